@@ -1,0 +1,154 @@
+"""The mission: fleet, targets, threats and every algorithm parameter, in SI units.
+
+Frames: positions are local ENU metres about ``origin`` (x east, y north, z up); headings are the
+paper's psi, radians counter-clockwise from +x (east). Human units (km, km/h, deg) exist only in the
+YAML file; :func:`load_mission` converts them at the edge.
+
+The target *truth* (waypoints and speed profile) is what the emulator flies; the ground station
+loads the mission with ``include_truth=False`` and never sees it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GeodeticOrigin:
+    """WGS-84 point that is (0, 0, 0) of the local ENU frame."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # metres above the WGS-84 ellipsoid (MAVLink GLOBAL_POSITION_INT.alt is AMSL)
+
+
+@dataclass(frozen=True)
+class UavSpec:
+    """One UAV: start state, motion limits (eq. 6-9), autopilot lags and its bearing sensor."""
+
+    name: str
+    sysid: int  # MAVLink system id of this vehicle
+    position_m: tuple[float, float, float]  # ENU start position; z is its held altitude
+    heading_rad: float  # paper psi at start
+    speed_mps: float  # airspeed at start
+    speed_min_mps: float  # eq. 6
+    speed_max_mps: float  # eq. 6
+    accel_min_mps2: float  # eq. 7 (negative)
+    accel_max_mps2: float  # eq. 7
+    turn_rate_min_radps: float  # eq. 8 (negative: right turn)
+    turn_rate_max_radps: float  # eq. 8
+    climb_rate_max_mps: float  # eq. 9, symmetric bound on |z'|
+    altitude_gain_per_s: float  # K_z in u3 = -K_z (z - z_des)
+    heading_tau_s: float  # first-order lag of the heading loop
+    speed_tau_s: float  # first-order lag of the speed loop
+    sigma_az_rad: float  # sensor azimuth noise sigma_mu (eq. 11)
+    sigma_el_rad: float  # sensor elevation noise sigma_nu (eq. 11)
+    r0_m: float  # detection reference range of eq. 12
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """What the ground station knows of a target at mission start."""
+
+    name: str
+    initial_position_m: tuple[float, float, float]  # rough ENU start position
+
+
+@dataclass(frozen=True)
+class TargetTruth:
+    """How a target really moves (emulator only): a polyline at a piecewise-linear speed."""
+
+    name: str
+    waypoints_m: FloatArray  # (W, 2) ENU x, y; the first is the true start
+    speed_times_s: FloatArray  # (T,) strictly increasing, starting at 0
+    speeds_mps: FloatArray  # (T,) speed at those times, linear in between, held after the last
+    altitude_m: float = 0.0  # surface targets
+    loop: bool = False  # after the last waypoint, go back to the first
+
+
+@dataclass(frozen=True)
+class HardThreat:
+    """A terrain/no-fly ellipsoid {A, P} (eq. 1), rotated by ``yaw_rad`` about the vertical."""
+
+    name: str
+    center_m: tuple[float, float, float]  # A, ENU (z is usually 0: the base of a hill)
+    semi_axes_m: tuple[float, float, float]  # a (along yaw), b, c (vertical: the height)
+    yaw_rad: float = 0.0  # rotation of the a-axis from +x, counter-clockwise
+
+    @property
+    def shape_matrix(self) -> FloatArray:
+        """P of eq. 1 (m^2), so that F(p) = 1 - (p - A)^T P^-1 (p - A)."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return rot @ np.diag(np.square(self.semi_axes_m)) @ rot.T
+
+
+@dataclass(frozen=True)
+class SoftThreat:
+    """An air defence site G_m (eq. 3) with altitude-independent intensity lambda."""
+
+    name: str
+    center_m: tuple[float, float]  # B_m, ENU x, y
+    covariance_m2: FloatArray  # Q_m, (2, 2) positive definite
+    intensity: float = 1.0  # lambda
+
+
+@dataclass(frozen=True)
+class AlgorithmParams:
+    """Every parameter of ALGORITHM.md, SI units. Defaults are the paper's (Sec. IV-A)."""
+
+    dt_s: float = 3.0  # pipeline step
+    duration_s: float = 1300.0  # t_f
+    eps_m: float = 1.0  # Gauss-Newton step tolerance (paper: 0.001 km)
+    max_iterations: int = 200  # L_max
+    rho_m: float = 2000.0  # divergence threshold on the last step (paper: 2.0 km)
+    window: int = 15  # L, estimates used by the quadratic fit
+    k_v: float = 0.5  # K_V, eq. 42 speed gain in Case 4
+    k_r: float = 0.05  # K_r, position gain in Case 4
+    g_th_offset: float = 0.1  # G_TH(alpha) = alpha + offset
+    alpha: float = 1.0  # trade-off of eq. 35: dummy target vs soft threat
+    standoff_m: float = 500.0  # R_sf
+    r_th_m: float = 300.0  # r_TH, closeness threshold of Case 3/4
+    psi0_rad: float = 3.0 * math.pi / 4.0  # psi_0 of eq. 32
+    coverage_k: int = 2  # K of the K-coverage problem (eq. 31)
+    # --- product additions (ALGORITHM.md "known weaknesses"), each documented there ---
+    gate_m: float = 2000.0  # estimates farther than this from the prediction are rejected
+    coast_speed_max_mps: float = 45.0  # bound on a coasting (unseen) target's speed
+    stopped_speed_mps: float = 2.0  # below this the target heading is held, not re-estimated
+    threat_margin_m: float = 100.0  # clearance kept from hard-threat ellipses along the arc
+    max_pairs: int | None = None  # bound on ANLSE pairs per target (None: all C(J, 2))
+    association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual
+    lost_after_s: float = 5.0  # a vehicle silent this long is marked lost (daemon)
+
+    @property
+    def g_th(self) -> float:
+        """Soft-threat threshold G_TH(alpha) (Sec. III-F)."""
+        return self.alpha + self.g_th_offset
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A whole mission as the ground station (``truth is None``) or the emulator sees it."""
+
+    name: str
+    origin: GeodeticOrigin
+    uavs: tuple[UavSpec, ...]
+    targets: tuple[TargetSpec, ...]
+    hard_threats: tuple[HardThreat, ...]
+    soft_threats: tuple[SoftThreat, ...]
+    params: AlgorithmParams = field(default_factory=AlgorithmParams)
+    truth: tuple[TargetTruth, ...] | None = None  # emulator only; None in the ground station
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uavs)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.targets)

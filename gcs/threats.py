@@ -1,0 +1,145 @@
+"""Threat map: hard threats F (eq. 1-2), soft threats G (eq. 3-4), grad G and terrain masking.
+
+All functions are vectorised over leading axes of the query points. Frame: local ENU metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.mission import HardThreat, Mission, SoftThreat
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class ThreatMap:
+    """Arrays of M1 hard ellipsoids and M2 soft Gaussian threats."""
+
+    hard_center_m: FloatArray  # (M1, 3) A_m
+    hard_shape_inv: FloatArray  # (M1, 3, 3) P_m^-1 (1/m^2)
+    hard_semi_axes_m: FloatArray  # (M1, 3)
+    hard_yaw_rad: FloatArray  # (M1,)
+    soft_center_m: FloatArray  # (M2, 2) B_m
+    soft_cov_inv: FloatArray  # (M2, 2, 2) Q_m^-1
+    soft_intensity: FloatArray  # (M2,) lambda
+
+    @classmethod
+    def build(cls, hard: tuple[HardThreat, ...], soft: tuple[SoftThreat, ...]) -> ThreatMap:
+        if hard:
+            hc = np.array([h.center_m for h in hard], dtype=float)
+            hp = np.linalg.inv(np.array([h.shape_matrix for h in hard]))
+            ha = np.array([h.semi_axes_m for h in hard], dtype=float)
+            hy = np.array([h.yaw_rad for h in hard], dtype=float)
+        else:
+            hc, hp, ha, hy = np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0)
+        if soft:
+            sc = np.array([s.center_m for s in soft], dtype=float)
+            sq = np.linalg.inv(np.array([np.asarray(s.covariance_m2, float) for s in soft]))
+            si = np.array([s.intensity for s in soft], dtype=float)
+        else:
+            sc, sq, si = np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0)
+        return cls(hc, hp, ha, hy, sc, sq, si)
+
+    @classmethod
+    def from_mission(cls, mission: Mission) -> ThreatMap:
+        return cls.build(mission.hard_threats, mission.soft_threats)
+
+    @property
+    def n_hard(self) -> int:
+        return int(self.hard_center_m.shape[0])
+
+    # ---- hard threats -------------------------------------------------------------------------
+    def hard_f(self, p: FloatArray) -> FloatArray:
+        """F_m(p) = 1 - (p - A)^T P^-1 (p - A) (eq. 1) for p (..., 3): returns (..., M1).
+
+        Inside (forbidden) where F >= 0.
+        """
+        d = np.asarray(p, float)[..., None, :] - self.hard_center_m  # (..., M1, 3)
+        return 1.0 - np.einsum("...mi,mij,...mj->...m", d, self.hard_shape_inv, d)
+
+    def cross_section(self, z: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Ellipse {A_m(z), P_m(z)} of each hard threat at altitudes z (...,) (eq. 2).
+
+        Returns centres (..., M1, 2), shape matrices P(z) (..., M1, 2, 2) in m^2 and a mask
+        (..., M1) that is False where z lies above the top (or below the base) of the ellipsoid.
+        The threats rotate about the vertical only, so the section is the horizontal ellipse
+        scaled by 1 - ((z - A_z) / c)^2.
+        """
+        z = np.asarray(z, float)
+        dz = (z[..., None] - self.hard_center_m[:, 2]) / self.hard_semi_axes_m[:, 2]
+        scale = 1.0 - dz**2  # (..., M1)
+        valid = scale > 0.0
+        c, s = np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
+        rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (M1, 2, 2)
+        diag = np.zeros((self.n_hard, 2, 2))
+        diag[:, 0, 0] = self.hard_semi_axes_m[:, 0] ** 2
+        diag[:, 1, 1] = self.hard_semi_axes_m[:, 1] ** 2
+        p2 = rot @ diag @ np.swapaxes(rot, -1, -2)  # (M1, 2, 2)
+        shape = p2 * np.where(valid, scale, 0.0)[..., None, None]
+        centres = np.broadcast_to(self.hard_center_m[:, :2], scale.shape + (2,))
+        return centres, shape, valid
+
+    def inside_hard(self, p: FloatArray, margin_m: float = 0.0) -> BoolArray:
+        """True where a point (..., 3) is inside any hard threat grown by ``margin_m``.
+
+        The margin grows each semi-axis; ``margin_m = 0`` is exactly F_m(p) >= 0 (eq. 1).
+        """
+        p = np.asarray(p, float)
+        if self.n_hard == 0:
+            return np.zeros(p.shape[:-1], dtype=bool)
+        if margin_m == 0.0:
+            return np.any(self.hard_f(p) >= 0.0, axis=-1)
+        return np.any(self._grown_f(p, margin_m) >= 0.0, axis=-1)
+
+    def _grown_f(self, p: FloatArray, margin_m: float) -> FloatArray:
+        c, s = np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
+        d = p[..., None, :] - self.hard_center_m  # (..., M1, 3)
+        u = c * d[..., 0] + s * d[..., 1]
+        v = -s * d[..., 0] + c * d[..., 1]
+        ax = self.hard_semi_axes_m + margin_m
+        return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (d[..., 2] / ax[:, 2]) ** 2
+
+    def segment_blocked(self, a: FloatArray, b: FloatArray) -> BoolArray:
+        """True where the segment a -> b (both (..., 3)) crosses any hard ellipsoid (eq. 12).
+
+        Solved exactly: with d = b - a and w = a - A, the quadratic
+        (d^T P^-1 d) t^2 + 2 (d^T P^-1 w) t + (w^T P^-1 w - 1) = 0 has a root in [0, 1].
+        """
+        a = np.asarray(a, float)
+        b = np.asarray(b, float)
+        shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
+        if self.n_hard == 0:
+            return np.zeros(shape, dtype=bool)
+        d = (b - a)[..., None, :]  # (..., 1, 3)
+        w = a[..., None, :] - self.hard_center_m  # (..., M1, 3)
+        qa = np.einsum("...mi,mij,...mj->...m", np.broadcast_to(d, w.shape), self.hard_shape_inv, np.broadcast_to(d, w.shape))
+        qb = np.einsum("...mi,mij,...mj->...m", np.broadcast_to(d, w.shape), self.hard_shape_inv, w)
+        qc = np.einsum("...mi,mij,...mj->...m", w, self.hard_shape_inv, w) - 1.0
+        disc = qb**2 - qa * qc
+        ok = disc >= 0.0
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        qa_safe = np.where(qa > 0.0, qa, 1.0)
+        t1 = (-qb - sq) / qa_safe
+        t2 = (-qb + sq) / qa_safe
+        hit = ok & (qa > 0.0) & (t2 >= 0.0) & (t1 <= 1.0)
+        hit |= qc <= 0.0  # an end point inside
+        return np.any(hit, axis=-1)
+
+    # ---- soft threats -------------------------------------------------------------------------
+    def soft_g(self, p2: FloatArray) -> FloatArray:
+        """Total soft threat G(p) = sum_m lambda_m exp(-1/2 d^T Q^-1 d) (eq. 3-4), p2 (..., 2+)."""
+        d = np.asarray(p2, float)[..., None, :2] - self.soft_center_m
+        q = np.einsum("...mi,mij,...mj->...m", d, self.soft_cov_inv, d)
+        return np.sum(self.soft_intensity * np.exp(-0.5 * q), axis=-1)
+
+    def soft_grad(self, p2: FloatArray) -> FloatArray:
+        """Gradient of G with respect to (x, y), (..., 2), in 1/m (used by eq. 47)."""
+        d = np.asarray(p2, float)[..., None, :2] - self.soft_center_m  # (..., M2, 2)
+        qd = np.einsum("mij,...mj->...mi", self.soft_cov_inv, d)
+        g = self.soft_intensity * np.exp(-0.5 * np.sum(d * qd, axis=-1))  # (..., M2)
+        return -np.sum(g[..., None] * qd, axis=-2)
