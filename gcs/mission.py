@@ -118,7 +118,7 @@ class AlgorithmParams:
     psi0_rad: float = 3.0 * math.pi / 4.0  # psi_0 of eq. 32
     coverage_k: int = 2  # K of the K-coverage problem (eq. 31)
     # --- product additions (ALGORITHM.md "known weaknesses"), each documented there ---
-    gate_m: float = 2000.0  # estimates farther than this from the prediction are rejected
+    gate_m: float = 600.0  # estimates farther than this (+3 sigma of the prediction) are refused
     coast_speed_max_mps: float = 45.0  # bound on a coasting (unseen) target's speed
     stopped_speed_mps: float = 2.0  # below this the target heading is held, not re-estimated
     threat_margin_m: float = 100.0  # clearance kept from hard-threat ellipses along the arc

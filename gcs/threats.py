@@ -110,15 +110,13 @@ class ThreatMap:
         Solved exactly: with d = b - a and w = a - A, the quadratic
         (d^T P^-1 d) t^2 + 2 (d^T P^-1 w) t + (w^T P^-1 w - 1) = 0 has a root in [0, 1].
         """
-        a = np.asarray(a, float)
-        b = np.asarray(b, float)
-        shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
+        a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
         if self.n_hard == 0:
-            return np.zeros(shape, dtype=bool)
-        d = (b - a)[..., None, :]  # (..., 1, 3)
+            return np.zeros(a.shape[:-1], dtype=bool)
         w = a[..., None, :] - self.hard_center_m  # (..., M1, 3)
-        qa = np.einsum("...mi,mij,...mj->...m", np.broadcast_to(d, w.shape), self.hard_shape_inv, np.broadcast_to(d, w.shape))
-        qb = np.einsum("...mi,mij,...mj->...m", np.broadcast_to(d, w.shape), self.hard_shape_inv, w)
+        d = np.broadcast_to((b - a)[..., None, :], w.shape)  # (..., M1, 3)
+        qa = np.einsum("...mi,mij,...mj->...m", d, self.hard_shape_inv, d)
+        qb = np.einsum("...mi,mij,...mj->...m", d, self.hard_shape_inv, w)
         qc = np.einsum("...mi,mij,...mj->...m", w, self.hard_shape_inv, w) - 1.0
         disc = qb**2 - qa * qc
         ok = disc >= 0.0

@@ -1,0 +1,110 @@
+"""``standoff-gcs``: the ground station's command line, one subcommand per tool.
+
+Subcommands live in their own modules and are registered through :data:`SUBCOMMANDS`, an explicit
+list (no discovery). To add one:
+
+1. write a module (e.g. ``gcs/tools/evaluate.py``) exposing ``register(subparsers) -> None`` that
+   calls ``p = subparsers.add_parser("evaluate", help=...)``, adds its arguments and sets
+   ``p.set_defaults(func=run)`` where ``run(args: argparse.Namespace) -> int`` returns the exit
+   code (0 ok, 2 bad input such as a :class:`~gcs.mission_file.MissionError`);
+2. append ``"gcs.tools.evaluate"`` to :data:`SUBCOMMANDS` (or ``"module:function"`` to use a
+   register function with another name).
+
+Modules are imported only when :func:`main` builds the parser, so ``import gcs.cli`` stays cheap.
+A listed module that does not exist yet is skipped (so an entry may land before its module); an
+import error *inside* an existing module is not hidden.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+# Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
+SUBCOMMANDS: list[str] = [
+    "gcs.cli:register_check",
+]
+
+
+# ---- check ---------------------------------------------------------------------------------------
+
+
+def register_check(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "check",
+        help="validate mission files",
+        description="Validate mission YAML files: print 'FILE: ok (...)' or the first mistake.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="mission YAML file(s)")
+    p.add_argument(
+        "--truth",
+        action="store_true",
+        help="also require the emulator-only 'truth' section (it is validated when present)",
+    )
+    p.set_defaults(func=_run_check)
+
+
+def _run_check(args: argparse.Namespace) -> int:
+    from gcs.mission_file import MissionError, load_mission
+
+    status = 0
+    for f in args.files:
+        try:
+            m = load_mission(f, include_truth=args.truth)
+        except MissionError as exc:
+            print(str(exc), file=sys.stderr)
+            status = 2
+            continue
+        print(
+            f"{f}: ok ({m.n_uavs} uavs, {m.n_targets} targets, {len(m.hard_threats)} hard, "
+            f"{len(m.soft_threats)} soft threats, {m.params.duration_s:g} s)"
+        )
+    return status
+
+
+# ---- parser --------------------------------------------------------------------------------------
+
+
+def _load_register(entry: str) -> Any | None:
+    module_name, _, func_name = entry.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        # Skip only when the listed module itself (or its package) is absent.
+        if exc.name is not None and (
+            module_name == exc.name or module_name.startswith(exc.name + ".")
+        ):
+            return None
+        raise
+    return getattr(module, func_name or "register")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="standoff-gcs",
+        description="Ground station for bearing-only standoff multi-target following.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers.required = True
+    for entry in SUBCOMMANDS:
+        register = _load_register(entry)
+        if register is not None:
+            register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return 2
+    return int(func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

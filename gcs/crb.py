@@ -1,0 +1,165 @@
+"""Per-scan Cramer-Rao bound for bearing-only localisation of a stationary point target.
+
+Measurement model (paper eq. 11), sensor j at s_j, target at p, d = p - s_j:
+    theta_j = atan2(d_y, d_x)                          azimuth, CCW from +x, noise sigma_az
+    phi_j   = atan2(d_z, sqrt(d_x^2 + d_y^2))          elevation, noise sigma_el
+with independent zero-mean Gaussian noise. From one scan of J sensors at known positions the
+Fisher information of p is FIM = sum_j H_j^T R_j^-1 H_j, H_j the 2x3 Jacobian of (theta_j, phi_j)
+with respect to p and R_j = diag(sigma_az^2, sigma_el^2); the CRB is FIM^-1 (m^2). Any unbiased
+estimator from that scan has E||p_hat - p||^2 >= trace(CRB), so the bound on the RMS 3-D
+position error is sqrt(trace(CRB)) (m); the horizontal bound is sqrt(CRB_xx + CRB_yy).
+
+The bound is "per scan": it ignores the motion model, so it is the right yardstick for a
+single-scan estimator such as ANLSE (eq. 18-21), not for a filtered track.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:  # pragma: no cover - import only for the annotation (avoids a cycle)
+    from gcs.metrics import RunLog
+
+FloatArray = NDArray[np.float64]
+
+_RCOND = 1e-12  # FIM eigenvalue ratio below which the geometry is treated as singular
+
+
+def bearing_jacobian(sensor_pos: ArrayLike, target: ArrayLike) -> FloatArray:
+    """Jacobian of (azimuth, elevation) with respect to the target position.
+
+    Args:
+        sensor_pos: (..., J, 3) sensor positions, m.
+        target: (..., 3) target position, m (broadcast against the sensor axis).
+    Returns:
+        (..., J, 2, 3), rad/m: row 0 d theta / d p, row 1 d phi / d p. NaN where a sensor is
+        directly above/below the target (azimuth undefined) or coincides with it.
+    """
+    s = np.asarray(sensor_pos, float)
+    p = np.asarray(target, float)[..., None, :]
+    d = p - s  # (..., J, 3)
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    rh2 = dx * dx + dy * dy
+    r2 = rh2 + dz * dz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rh = np.sqrt(rh2)
+        bad = rh2 <= 0.0
+        rh2s = np.where(bad, np.nan, rh2)
+        jac = np.empty(d.shape[:-1] + (2, 3))
+        jac[..., 0, 0] = -dy / rh2s
+        jac[..., 0, 1] = dx / rh2s
+        jac[..., 0, 2] = 0.0
+        k = -dz / (r2 * np.where(bad, np.nan, rh))
+        jac[..., 1, 0] = k * dx
+        jac[..., 1, 1] = k * dy
+        jac[..., 1, 2] = rh / r2
+    jac[bad] = np.nan
+    return jac
+
+
+def fisher_information(
+    sensor_pos: ArrayLike,
+    target: ArrayLike,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    mask: ArrayLike | None = None,
+) -> FloatArray:
+    """FIM = sum_j mask_j H_j^T diag(sigma_az_j^-2, sigma_el_j^-2) H_j, (..., 3, 3) in 1/m^2.
+
+    ``sigma_az`` / ``sigma_el`` (rad) are scalars or broadcast against (..., J); ``mask``
+    (..., J) bool selects the sensors that measured (default: all). Masked-out or degenerate
+    sensors (NaN Jacobian) contribute nothing.
+    """
+    h = bearing_jacobian(sensor_pos, target)  # (..., J, 2, 3)
+    lead = h.shape[:-2]
+    m = np.ones(lead, bool) if mask is None else np.broadcast_to(np.asarray(mask, bool), lead)
+    saz = np.broadcast_to(np.asarray(sigma_az, float), lead)
+    sel = np.broadcast_to(np.asarray(sigma_el, float), lead)
+    use = m & np.all(np.isfinite(h), axis=(-2, -1))
+    with np.errstate(divide="ignore"):
+        w = np.stack([1.0 / saz**2, 1.0 / sel**2], axis=-1)  # (..., J, 2)
+    w = np.where(use[..., None], w, 0.0)
+    h0 = np.where(use[..., None, None], h, 0.0)
+    return np.einsum("...jai,...ja,...jak->...ik", h0, w, h0)
+
+
+def crb_covariance(
+    sensor_pos: ArrayLike,
+    target: ArrayLike,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    mask: ArrayLike | None = None,
+) -> FloatArray:
+    """CRB = FIM^-1, (..., 3, 3) in m^2; all NaN where fewer than 2 sensors or FIM singular.
+
+    Arguments as :func:`fisher_information`.
+    """
+    h_shape = np.broadcast_shapes(
+        np.shape(sensor_pos)[:-1], np.shape(target)[:-1] + (1,)
+    )  # (..., J)
+    m = np.ones(h_shape, bool) if mask is None else np.broadcast_to(np.asarray(mask, bool), h_shape)
+    fim = fisher_information(sensor_pos, target, sigma_az, sigma_el, m)
+    fim = 0.5 * (fim + np.swapaxes(fim, -1, -2))
+    if not np.all(np.isfinite(fim)):  # infinite information (sigma 0): no meaningful bound
+        fim = np.where(np.isfinite(fim), fim, np.nan)
+    ok = np.all(np.isfinite(fim), axis=(-2, -1)) & (m.sum(axis=-1) >= 2)
+    safe = np.where(ok[..., None, None], fim, np.eye(3))
+    w, v = np.linalg.eigh(safe)
+    ok &= w[..., 0] > _RCOND * np.maximum(w[..., -1], 0.0)
+    ok &= w[..., 0] > 0.0
+    winv = np.where(ok[..., None], 1.0 / np.where(w > 0.0, w, 1.0), np.nan)
+    cov = np.einsum("...ij,...j,...kj->...ik", v, winv, v)
+    return np.where(ok[..., None, None], cov, np.nan)
+
+
+def crb_rms_m(
+    sensor_pos: ArrayLike,
+    target: ArrayLike,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    mask: ArrayLike | None = None,
+    horizontal: bool = False,
+) -> FloatArray:
+    """Bound on the RMS position error (m) from one scan, shape (...).
+
+    sqrt(trace(CRB)) (3-D), or sqrt(CRB_xx + CRB_yy) with ``horizontal=True``. NaN where fewer
+    than 2 sensors are unmasked or the geometry is singular. Arguments as
+    :func:`fisher_information`.
+    """
+    cov = crb_covariance(sensor_pos, target, sigma_az, sigma_el, mask)
+    diag = np.diagonal(cov, axis1=-2, axis2=-1)
+    tr = diag[..., :2].sum(axis=-1) if horizontal else diag.sum(axis=-1)
+    return np.sqrt(tr)
+
+
+def crb_for_log(
+    log: RunLog,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    horizontal: bool = False,
+) -> FloatArray:
+    """Per-target RMS of the per-scan CRB over a run (m), shape (N,).
+
+    For target n, with D_n the steps k at which at least 2 sensors truly detected it
+    (``log.detected[k, :, n]``) and b_n(k) = :func:`crb_rms_m` of those sensors at
+    ``log.uav_position_m[k]`` for the true position ``log.target_true_m[k, n]``:
+    CRB_n = sqrt(mean_{k in D_n} b_n(k)^2), NaN if D_n is empty (or every bound is singular).
+    It is the RMS counterpart of :func:`gcs.metrics.armse_m` (computed over the steps with an
+    estimate, which are the steps with >= 2 associated detections). ``sigma_az`` / ``sigma_el``
+    (rad) are scalars or per UAV (S,).
+    """
+    pos = np.asarray(log.uav_position_m, float)  # (K, S, 3)
+    k, s, n = log.detected.shape
+    sensors = np.broadcast_to(pos[:, None, :, :], (k, n, s, 3))
+    mask = np.swapaxes(np.asarray(log.detected, bool), 1, 2)  # (K, N, S)
+    b = crb_rms_m(
+        sensors, log.target_true_m, sigma_az, sigma_el, mask=mask, horizontal=horizontal
+    )  # (K, N)
+    have = np.isfinite(b)
+    cnt = have.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.sqrt((np.where(have, b, 0.0) ** 2).sum(axis=0) / cnt)
+    return np.where(cnt > 0, out, np.nan)

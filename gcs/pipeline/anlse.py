@@ -1,0 +1,239 @@
+"""Step 2: average nonlinear least-squares estimation (ANLSE, Sec. III-B, eq. 14-21).
+
+For each target with J >= 2 associated bearings, every pair of bearings gives an initial point by
+two-ray triangulation (eq. 15-17); Gauss-Newton on all J bearings (eq. 18) refines each; the
+estimate is the mean of the runs that converged (eq. 20-21) or of the initial points when none
+did (eq. 19). All targets and all pairs are iterated together as one batch.
+
+Frame: local ENU metres; bearings in the paper's convention (see :mod:`gcs.pipeline.bearings`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.pipeline.bearings import bearing, bearing_jacobian, wrap_pi
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+
+_MIN_CROSSING_SIN = np.sin(np.deg2rad(1.0))  # rays closer than 1 deg to parallel meet nowhere
+_FAR_M = 1.0e6  # a run that wanders farther than this from its start has diverged
+
+
+@dataclass(frozen=True)
+class AssociatedBearings:
+    """The J-tuples of eq. 14 for N targets, padded to ``J_max`` columns.
+
+    Entries where ``mask`` is False are padding and ignored.
+    """
+
+    sensor_m: FloatArray  # (N, J, 3) ENU position of the sensor of each bearing
+    azimuth_rad: FloatArray  # (N, J) theta
+    elevation_rad: FloatArray  # (N, J) phi
+    sigma_az_rad: FloatArray  # (N, J)
+    sigma_el_rad: FloatArray  # (N, J)
+    mask: BoolArray  # (N, J) a real (non-dummy) measurement
+
+    @property
+    def count(self) -> IntArray:
+        return self.mask.sum(axis=1).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class AnlseResult:
+    """Estimates for N targets (NaN rows: fewer than two bearings or no usable pair)."""
+
+    position_m: FloatArray  # (N, 3) p_hat_n(k), eq. 19-20
+    covariance_m2: FloatArray  # (N, 3, 3) (H^T R^-1 H)^-1 at the estimate (NaN if none)
+    runs: IntArray  # (N,) M, the number of usable pairs started
+    converged: IntArray  # (N,) runs that stopped on the step tolerance (c_m = 1, eq. 21)
+    iterations: int  # Gauss-Newton iterations the batch needed
+
+
+@dataclass(frozen=True)
+class Anlse:
+    """The ANLSE stage. Parameters are ALGORITHM.md's (SI units)."""
+
+    eps_m: float = 1.0  # stop when the Gauss-Newton step is below this (paper 0.001 km)
+    max_iterations: int = 200  # L_max
+    rho_m: float = 2000.0  # a run whose last step exceeds this diverged (eq. 21)
+    max_pairs: int | None = None  # keep at most this many best-conditioned pairs per target
+
+    def __call__(self, z: AssociatedBearings) -> AnlseResult:
+        n_targets, j_max = z.mask.shape
+        nan3 = np.full((n_targets, 3), np.nan)
+        empty = AnlseResult(
+            nan3,
+            np.full((n_targets, 3, 3), np.nan),
+            np.zeros(n_targets, np.int64),
+            np.zeros(n_targets, np.int64),
+            0,
+        )
+        if j_max < 2 or n_targets == 0:
+            return empty
+        ii, jj = np.triu_indices(j_max, 1)  # all C(J_max, 2) pairs
+        init, usable, score = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
+        if self.max_pairs is not None and usable.shape[1] > self.max_pairs:
+            # keep the best-conditioned pairs: widest crossing angle for the shortest range
+            order = np.argsort(np.where(usable, -score, np.inf), axis=1)[:, : self.max_pairs]
+            init = np.take_along_axis(init, order[..., None], axis=1)
+            usable = np.take_along_axis(usable, order, axis=1)
+        final, conv, iters = self._gauss_newton(z, init, usable)
+        n_runs = usable.sum(axis=1)
+        n_conv = conv.sum(axis=1)
+        # eq. 20: mean of converged runs; eq. 19: mean of initial points when none converged
+        w_conv = conv.astype(float)
+        w_init = usable.astype(float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean_conv = (w_conv[..., None] * np.nan_to_num(final)).sum(1) / w_conv.sum(1)[:, None]
+            mean_init = (w_init[..., None] * np.nan_to_num(init)).sum(1) / w_init.sum(1)[:, None]
+        est = np.where((n_conv > 0)[:, None], mean_conv, mean_init)
+        est[n_runs == 0] = np.nan
+        cov = information_covariance(z, est)
+        return AnlseResult(est, cov, n_runs.astype(np.int64), n_conv.astype(np.int64), iters)
+
+    def _gauss_newton(
+        self, z: AssociatedBearings, init: FloatArray, usable: BoolArray
+    ) -> tuple[FloatArray, BoolArray, int]:
+        """Eq. 18 for every usable (target, pair) run; returns final points and c_m."""
+        tgt, pair = np.nonzero(usable)
+        p = init[tgt, pair].copy()  # (R, 3)
+        start = p.copy()
+        sensors = z.sensor_m[tgt]  # (R, J, 3)
+        meas_az = z.azimuth_rad[tgt]
+        meas_el = z.elevation_rad[tgt]
+        w_az = _weights(z.sigma_az_rad[tgt], z.mask[tgt])
+        w_el = _weights(z.sigma_el_rad[tgt], z.mask[tgt])
+        n_runs = p.shape[0]
+        converged = np.zeros(n_runs, bool)
+        active = np.arange(n_runs)
+        iters = 0
+        for _ in range(self.max_iterations):
+            if active.size == 0:
+                break
+            iters += 1
+            s = sensors[active]
+            pa = p[active][:, None, :]
+            az, el = bearing(s, pa)
+            r_az = wrap_pi(meas_az[active] - az) * w_az[active]
+            r_el = (meas_el[active] - el) * w_el[active]
+            jac = bearing_jacobian(s, pa)  # (A, J, 2, 3)
+            h_az, h_el = jac[:, :, 0, :], jac[:, :, 1, :]
+            info = np.einsum("aji,aj,ajk->aik", h_az, w_az[active], h_az)
+            info += np.einsum("aji,aj,ajk->aik", h_el, w_el[active], h_el)
+            grad = np.einsum("aji,aj->ai", h_az, r_az) + np.einsum("aji,aj->ai", h_el, r_el)
+            ok = np.abs(np.linalg.det(info)) > 1e-30
+            step = np.zeros_like(grad)
+            if np.any(ok):
+                step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
+            norm = np.linalg.norm(step, axis=1)
+            p[active] += step
+            done_conv = ok & (norm < self.eps_m)
+            far = np.linalg.norm(p[active] - start[active], axis=1) > _FAR_M
+            done_div = ~ok | (norm > self.rho_m) | far | ~np.isfinite(norm)
+            converged[active[done_conv]] = True
+            active = active[~(done_conv | done_div)]
+        # runs still active at L_max stopped on the cap, not on the tolerance: c_m = 0
+        final = np.full(init.shape, np.nan)
+        conv = np.zeros(usable.shape, bool)
+        final[tgt, pair] = p
+        conv[tgt, pair] = converged
+        return final, conv, iters
+
+
+_SIGMA_FLOOR_RAD = 1e-6  # exact (noise-free) bearings still get a finite weight
+
+
+def _weights(sigma: FloatArray, mask: BoolArray) -> FloatArray:
+    """R^-1 diagonal of eq. 18: 1 / sigma^2 for real measurements, 0 for padding."""
+    sig = np.where(mask, np.maximum(np.nan_to_num(sigma, nan=1.0), _SIGMA_FLOOR_RAD), 1.0)
+    return np.where(mask, 1.0 / np.square(sig), 0.0)
+
+
+def triangulate_pairs(
+    z: AssociatedBearings, ii: IntArray, jj: IntArray
+) -> tuple[FloatArray, BoolArray, FloatArray]:
+    """Initial points of eq. 15-17 for the bearing pairs (ii, jj) of every target.
+
+    Eq. 15-16 intersect the two horizontal rays in tangent form, which is singular at
+    theta = +-90 deg; the same intersection is solved here in vector form:
+    s_i + t_i u_i = s_j + t_j u_j with u = (cos theta, sin theta). Eq. 17 then lifts it with the
+    first ray's elevation: z = z_i + t_i tan(phi_i), t_i being the horizontal range from s_i.
+    Returns points (N, P, 3), a usable mask (both real, rays cross ahead of both sensors at more
+    than 1 deg) and a conditioning score sin(crossing) / max range used to bound the pairs.
+    """
+    si, sj = z.sensor_m[:, ii], z.sensor_m[:, jj]  # (N, P, 3)
+    ti_, tj_ = z.azimuth_rad[:, ii], z.azimuth_rad[:, jj]
+    ui = np.stack([np.cos(ti_), np.sin(ti_)], -1)
+    uj = np.stack([np.cos(tj_), np.sin(tj_)], -1)
+    cross = ui[..., 0] * uj[..., 1] - ui[..., 1] * uj[..., 0]  # sin(theta_j - theta_i)
+    dsp = sj[..., :2] - si[..., :2]
+    safe = np.where(np.abs(cross) > 1e-12, cross, 1.0)
+    t_i = (dsp[..., 0] * uj[..., 1] - dsp[..., 1] * uj[..., 0]) / safe
+    t_j = (dsp[..., 0] * ui[..., 1] - dsp[..., 1] * ui[..., 0]) / safe
+    xy = si[..., :2] + t_i[..., None] * ui
+    zz = si[..., 2] + t_i * np.tan(z.elevation_rad[:, ii])  # eq. 17
+    pts = np.concatenate([xy, zz[..., None]], -1)
+    planar_ok = (np.abs(cross) > _MIN_CROSSING_SIN) & (t_i > 0.0) & (t_j > 0.0)
+    # Where the horizontal rays (nearly) coincide, as for sensors in line with the target, eq. 15-17
+    # has no solution, but the elevations still fix the range: take the midpoint of the common
+    # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry).
+    pts3, ok3 = _closest_approach(si, sj, ti_, tj_, z.elevation_rad[:, ii], z.elevation_rad[:, jj])
+    pts = np.where(planar_ok[..., None], pts, pts3)
+    usable = (
+        z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.all(np.isfinite(pts), -1)
+    )
+    score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
+    return pts, usable, score
+
+
+def _closest_approach(
+    si: FloatArray,
+    sj: FloatArray,
+    az_i: FloatArray,
+    az_j: FloatArray,
+    el_i: FloatArray,
+    el_j: FloatArray,
+) -> tuple[FloatArray, BoolArray]:
+    """Midpoint of the shortest segment between two 3-D bearing rays, and where it is valid."""
+
+    def unit(az: FloatArray, el: FloatArray) -> FloatArray:
+        return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
+
+    di, dj = unit(az_i, el_i), unit(az_j, el_j)
+    w = si - sj
+    b = np.sum(di * dj, -1)
+    d = np.sum(di * w, -1)
+    e = np.sum(dj * w, -1)
+    den = 1.0 - b * b
+    safe = np.where(den > 1e-12, den, 1.0)
+    t_i = (b * e - d) / safe
+    t_j = (e - b * d) / safe
+    mid = 0.5 * ((si + t_i[..., None] * di) + (sj + t_j[..., None] * dj))
+    ok = (den > _MIN_CROSSING_SIN**2) & (t_i > 0.0) & (t_j > 0.0)
+    return mid, ok
+
+
+def information_covariance(z: AssociatedBearings, p: FloatArray) -> FloatArray:
+    """(H^T R^-1 H)^-1 of eq. 18 at points p (N, 3): the estimate's covariance, m^2."""
+    n = p.shape[0]
+    cov = np.full((n, 3, 3), np.nan)
+    good = np.all(np.isfinite(p), axis=1)
+    if not np.any(good):
+        return cov
+    jac = bearing_jacobian(z.sensor_m[good], p[good][:, None, :])  # (G, J, 2, 3)
+    w_az = _weights(z.sigma_az_rad[good], z.mask[good])
+    w_el = _weights(z.sigma_el_rad[good], z.mask[good])
+    info = np.einsum("gji,gj,gjk->gik", jac[:, :, 0], w_az, jac[:, :, 0])
+    info += np.einsum("gji,gj,gjk->gik", jac[:, :, 1], w_el, jac[:, :, 1])
+    ok = np.abs(np.linalg.det(info)) > 1e-30
+    sub = np.full((int(good.sum()), 3, 3), np.nan)
+    if np.any(ok):
+        sub[ok] = np.linalg.inv(info[ok])
+    cov[good] = sub
+    return cov

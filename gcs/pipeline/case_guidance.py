@@ -1,0 +1,248 @@
+"""Step 6: case-based guidance (Sec. III-F, eq. 38-50, Table 1, Appendix eq. 54-57).
+
+For each UAV s the reachable heading range V_psi (eq. 39) is sampled as a grid of candidate
+headings, so that every heading range of the paper (V_a, V_min, CAHR, TAHR; eq. 46-50) is a
+boolean mask over the same grid: intersections of arcs on the circle become logical ANDs, and the
+command "closest admissible value to the desired one" is an argmin over the mask. Everything is
+vectorised over UAVs x candidates.
+
+Table 1:
+  Case 1  CAHR empty               head psi_a,   admissible V_psi, speed V + a_min dt
+  Case 2  TAHR empty               head psi_min, admissible CAHR,  speed V + a_min dt
+  Case 3  r_s > r_TH               head psi_c,   admissible TAHR,  speed V + a_max dt
+  Case 4  otherwise                blend (eq. in Table 1), TAHR,  speed V + K_V dV + K_r r_s / dt
+Speeds are then clipped to V_V (eq. 40).
+
+Product change (ALGORITHM.md, "it enters hard threats"): the 90-degree-turn look-ahead
+(eq. 44-45) reaches less than one step's travel, so on its own it lets UAVs into hills. Every
+candidate heading is therefore also flown forward (turn at full rate onto it, then straight) over
+``horizon_s``; candidates whose path enters a hard threat grown by ``margin_m`` are removed from
+the admissible set. If none is left the paper's set gives way to any safe heading, and if no
+heading at all is safe, the one that penetrates least is taken at full deceleration (Case 1).
+
+Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.pipeline.bearings import wrap_pi
+from gcs.threats import ThreatMap
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class UavLimits:
+    """Motion limits of S UAVs (eq. 6-9), SI units."""
+
+    speed_min_mps: FloatArray  # (S,)
+    speed_max_mps: FloatArray  # (S,)
+    accel_min_mps2: FloatArray  # (S,) negative
+    accel_max_mps2: FloatArray  # (S,)
+    turn_rate_min_radps: FloatArray  # (S,) negative
+    turn_rate_max_radps: FloatArray  # (S,)
+
+
+@dataclass(frozen=True)
+class GuidanceResult:
+    heading_rad: FloatArray  # (S,) commanded psi (NaN: inactive)
+    speed_mps: FloatArray  # (S,) commanded airspeed (NaN: inactive)
+    case: IntArray  # (S,) Table 1 case, 0 for inactive
+    unsafe: BoolArray  # (S,) no safe heading existed (least-penetration fallback)
+
+
+@dataclass(frozen=True)
+class CaseGuidance:
+    """The guidance stage. Parameters as in ALGORITHM.md (SI)."""
+
+    dt_s: float = 3.0
+    alpha: float = 1.0  # weight of the dummy target against the soft threat (beta = 1 - alpha)
+    g_th: float = 1.1  # G_TH(alpha)
+    r_th_m: float = 300.0  # r_TH
+    k_v: float = 0.5  # K_V
+    k_r: float = 0.05  # K_r
+    margin_m: float = 100.0  # clearance kept from hard threats (product change)
+    n_candidates: int = 61  # grid over V_psi
+    horizon_s: float = 6.0  # how far each candidate is flown forward for the safety check
+    sample_s: float = 0.5  # path sampling interval of the safety check
+    safety_filter: bool = True  # the product change; False is the paper as written
+
+    def __call__(
+        self,
+        position_m: FloatArray,
+        heading_rad: FloatArray,
+        speed_mps: FloatArray,
+        limits: UavLimits,
+        dummy_m: FloatArray,
+        dummy_vel_mps: FloatArray,
+        threats: ThreatMap,
+        active: BoolArray | None = None,
+    ) -> GuidanceResult:
+        p = np.asarray(position_m, float)
+        psi = np.asarray(heading_rad, float)
+        v = np.asarray(speed_mps, float)
+        n = p.shape[0]
+        act = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        dt = self.dt_s
+        w_min, w_max = limits.turn_rate_min_radps, limits.turn_rate_max_radps
+
+        # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
+        frac = np.linspace(0.0, 1.0, self.n_candidates)
+        delta = (w_min * dt)[:, None] + frac[None, :] * ((w_max - w_min) * dt)[:, None]  # (S, C)
+        cand = wrap_pi(psi[:, None] + delta)
+        v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
+        v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
+
+        # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
+        look = np.stack(
+            [_turn_point(p, psi, v, w_max, np.pi / (2 * w_max)), _turn_point(p, psi, v, w_min, np.pi / (2 * w_max))],
+            axis=1,
+        )  # (S, 2, 3)
+
+        # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
+        hard_trig, psi_a_m, f_look = self._hard_trigger(p, look, threats)  # (S, M1) x3
+        in_va = np.ones_like(cand, bool)
+        if threats.n_hard:
+            ang = np.abs(wrap_pi(cand[:, :, None] - psi_a_m[:, None, :]))  # (S, C, M1)
+            in_va = np.all((ang <= np.pi / 2) | ~hard_trig[:, None, :], axis=2)
+            worst = np.argmax(np.where(hard_trig, f_look, -np.inf), axis=1)
+            psi_a = psi_a_m[np.arange(n), worst]
+        else:
+            psi_a = psi.copy()
+
+        # Soft threats: psi_min (eq. 47), V_min (eq. 48)
+        grad = threats.soft_grad(p[:, :2])
+        psi_min = np.arctan2(-grad[:, 1], -grad[:, 0])
+        soft_trig = np.any(threats.soft_g(look[..., :2]) >= self.g_th, axis=1) if threats.soft_intensity.size else np.zeros(n, bool)
+        in_vmin = (np.abs(wrap_pi(cand - psi_min[:, None])) <= np.pi / 2) | ~soft_trig[:, None]
+
+        cahr = in_va  # eq. 49 (the grid already spans V_psi)
+        tahr = cahr & in_vmin  # eq. 50
+
+        # eq. 41-43: distance and line-of-sight angle to the predicted dummy point
+        has_dummy = np.all(np.isfinite(dummy_m), axis=1)
+        dq = np.where(has_dummy[:, None], dummy_m - p[:, :2], 0.0)
+        r_s = np.hypot(dq[:, 0], dq[:, 1])
+        psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
+        w_speed = np.where(has_dummy, np.linalg.norm(np.nan_to_num(dummy_vel_mps[:, :2]), axis=1), v)
+        d_v = w_speed - v  # eq. 42
+
+        beta = 1.0 - self.alpha
+        blend = np.arctan2(
+            self.alpha * np.sin(psi_c) + beta * np.sin(psi_min),
+            self.alpha * np.cos(psi_c) + beta * np.cos(psi_min),
+        )
+        case1 = ~np.any(cahr, axis=1)
+        case2 = ~case1 & ~np.any(tahr, axis=1)
+        case3 = ~case1 & ~case2 & (r_s > self.r_th_m)
+        case = np.where(case1, 1, np.where(case2, 2, np.where(case3, 3, 4)))
+        desired = np.select([case1, case2, case3], [psi_a, psi_min, psi_c], blend)
+        admissible = np.select(
+            [case1[:, None], case2[:, None]], [np.ones_like(cand, bool), cahr], tahr
+        )
+        v_des = np.select(
+            [case <= 2, case == 3],
+            [v + limits.accel_min_mps2 * dt, v + limits.accel_max_mps2 * dt],
+            v + self.k_v * d_v + self.k_r * r_s / dt,
+        )
+        v_des = np.where(has_dummy | (case <= 2), v_des, v)  # no task: hold speed
+        speed = np.clip(v_des, v_lo, v_hi)
+
+        unsafe = np.zeros(n, bool)
+        if self.safety_filter and threats.n_hard:
+            pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, w_min, w_max, threats)
+            safe = pen < 0.0
+            choice = admissible & safe
+            none_adm = ~np.any(choice, axis=1)
+            choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
+            unsafe = ~np.any(safe, axis=1)
+            least = pen == np.min(pen, axis=1, keepdims=True)
+            choice = np.where(unsafe[:, None], least, choice)
+            admissible = choice
+            case = np.where(unsafe, 1, case)
+            speed = np.where(unsafe, v_lo, speed)
+
+        err = np.abs(wrap_pi(cand - desired[:, None]))
+        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
+        heading = cand[np.arange(n), idx]
+        # use the exact desired heading when it is reachable and its neighbourhood is admissible
+        step = (w_max - w_min) * dt / (self.n_candidates - 1)
+        d_des = wrap_pi(desired - psi)
+        exact = (d_des >= w_min * dt) & (d_des <= w_max * dt) & (err[np.arange(n), idx] <= step)
+        heading = np.where(exact, wrap_pi(desired), heading)
+
+        heading = np.where(act, heading, np.nan)
+        speed = np.where(act, speed, np.nan)
+        return GuidanceResult(heading, speed, np.where(act, case, 0).astype(np.int64), unsafe & act)
+
+    def _hard_trigger(
+        self, p: FloatArray, look: FloatArray, threats: ThreatMap
+    ) -> tuple[BoolArray, FloatArray, FloatArray]:
+        """Which threats a look-ahead point enters, their psi_a (eq. 54-57) and max F there."""
+        n = p.shape[0]
+        if threats.n_hard == 0:
+            z = np.zeros((n, 0))
+            return z.astype(bool), z, z
+        f = threats._grown_f(look, self.margin_m)  # (S, 2, M1)
+        trig = np.any(f >= 0.0, axis=1)
+        centre, shape, valid = threats.cross_section(p[:, 2])  # (S, M1, 2), (S, M1, 2, 2)
+        d = p[:, None, :2] - centre  # A_m(z) -> p_s
+        # Appendix: the line from the centre through the UAV meets the ellipse at p_i, a point
+        # along d; the outward normal there is P(z)^-1 (p_i - A), parallel to P(z)^-1 d
+        # (eq. 57 writes it with the adjugate of P(z), which has the same direction).
+        adj = np.stack(
+            [shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1],
+             shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0]],
+            -1,
+        )
+        psi_a = np.arctan2(adj[..., 1], adj[..., 0])
+        psi_a = np.where(valid, psi_a, np.arctan2(d[..., 1], d[..., 0]))
+        return trig, psi_a, np.max(f, axis=1)
+
+    def _path_penetration(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        delta: FloatArray,
+        w_min: FloatArray,
+        w_max: FloatArray,
+        threats: ThreatMap,
+    ) -> FloatArray:
+        """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
+
+        The path turns at full rate onto the candidate heading, then flies straight, sampled
+        every ``sample_s`` over ``horizon_s``; a value below 0 means the path stays clear.
+        """
+        t = np.arange(self.sample_s, self.horizon_s + 1e-9, self.sample_s)  # (T,)
+        rate = np.where(delta >= 0.0, w_max[:, None], w_min[:, None])  # (S, C)
+        t_turn = np.where(np.abs(rate) > 1e-9, delta / np.where(rate == 0, 1.0, rate), 0.0)
+        tt = np.minimum(t[None, None, :], t_turn[..., None])  # (S, C, T) time spent turning
+        ts = t[None, None, :] - tt  # time flown straight after the turn
+        w = rate[..., None]
+        psi0 = psi[:, None, None]
+        vv = v[:, None, None]
+        small = np.abs(w * tt) < 1e-6
+        w_safe = np.where(small, 1.0, w)
+        ax = np.where(small, vv * tt * np.cos(psi0), vv / w_safe * (np.sin(psi0 + w * tt) - np.sin(psi0)))
+        ay = np.where(small, vv * tt * np.sin(psi0), -vv / w_safe * (np.cos(psi0 + w * tt) - np.cos(psi0)))
+        hd = psi0 + w * tt
+        x = p[:, 0, None, None] + ax + vv * ts * np.cos(hd)
+        y = p[:, 1, None, None] + ay + vv * ts * np.sin(hd)
+        z = np.broadcast_to(p[:, 2, None, None], x.shape)
+        f = threats._grown_f(np.stack([x, y, z], -1), self.margin_m)  # (S, C, T, M1)
+        return np.max(f, axis=(2, 3))
+
+
+def _turn_point(p: FloatArray, psi: FloatArray, v: FloatArray, w: FloatArray, t: FloatArray) -> FloatArray:
+    """Position after turning at rate w for time t from (p, psi) at speed v (eq. 44-45)."""
+    x = p[:, 0] + v / w * (np.sin(psi + w * t) - np.sin(psi))
+    y = p[:, 1] + v / w * (-np.cos(psi + w * t) + np.cos(psi))
+    return np.stack([x, y, p[:, 2]], -1)

@@ -1,0 +1,176 @@
+"""Step 3: second-order trajectory approximation (Sec. III-C, eq. 22-27).
+
+Each target keeps its latest L position estimates. A quadratic p(t) = p0 + v0 tau + a0 tau^2 / 2 is
+fitted by least squares (eq. 24-25), with tau centred on the newest sample for conditioning, and
+evaluated at t_{k+1} (eq. 26-27). Fewer than three samples fit a line or a constant.
+
+Product changes (ALGORITHM.md, "known weaknesses"): a target not seen this step coasts at
+constant, bounded velocity instead of extrapolating its acceleration; predicted speed is bounded;
+the heading of a (nearly) stopped target is held; the prediction carries an uncertainty that grows
+while the target is unseen, so association and gating re-open and the track can re-acquire.
+
+Frame: local ENU metres, seconds of mission time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class TrackHistory:
+    """The estimates each of N targets keeps for the fit (a ring of L slots per target)."""
+
+    time_s: FloatArray  # (N, L) estimate times (NaN: empty slot)
+    position_m: FloatArray  # (N, L, 3)
+    uncertainty_m: FloatArray  # (N, L) 1-sigma horizontal uncertainty of each estimate
+    heading_rad: FloatArray  # (N,) last trusted heading
+    initial_m: FloatArray  # (N, 3) rough start positions (used until a first estimate)
+
+    @classmethod
+    def start(cls, initial_m: FloatArray, window: int) -> TrackHistory:
+        n = initial_m.shape[0]
+        return cls(
+            np.full((n, window), np.nan),
+            np.full((n, window, 3), np.nan),
+            np.full((n, window), np.nan),
+            np.zeros(n),
+            np.asarray(initial_m, float).copy(),
+        )
+
+    @property
+    def newest_s(self) -> FloatArray:
+        """(N,) time of each target's newest estimate (NaN: never estimated)."""
+        t = self.time_s
+        has = np.any(np.isfinite(t), axis=1)
+        out = np.full(t.shape[0], np.nan)
+        out[has] = np.nanmax(t[has], axis=1)
+        return out
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """p_hat(k+1|k), v_hat(k+1|k) (eq. 26-27) and what goes with them, for N targets."""
+
+    position_m: FloatArray  # (N, 3)
+    velocity_mps: FloatArray  # (N, 3)
+    uncertainty_m: FloatArray  # (N,) 1-sigma horizontal
+    heading_rad: FloatArray  # (N,) heading for the dummy targets (held when stopped)
+    seen_recently: BoolArray  # (N,) the newest estimate is from the current step
+
+
+@dataclass(frozen=True)
+class QuadraticPredictor:
+    """The prediction stage; parameters in SI units."""
+
+    window: int = 15  # L
+    speed_max_mps: float = 45.0  # bound on predicted target speed
+    stopped_speed_mps: float = 2.0  # below this the heading is held
+    initial_uncertainty_m: float = 2000.0  # of the rough start positions
+    min_uncertainty_m: float = 15.0  # floor on a fresh track's uncertainty
+    growth_mps: float = 15.0  # uncertainty growth per second unseen
+    max_age_s: float = 90.0  # estimates older than this (relative to the newest) are not fitted
+
+    def update(
+        self, hist: TrackHistory, time_s: float, est_m: FloatArray, est_unc_m: FloatArray
+    ) -> TrackHistory:
+        """Push this step's estimates (N, 3; NaN rows: none) into the ring (eq. 24's stack)."""
+        ok = np.all(np.isfinite(est_m), axis=1)
+        if not np.any(ok):
+            return hist
+        t = hist.time_s.copy()
+        p = hist.position_m.copy()
+        u = hist.uncertainty_m.copy()
+        # overwrite the oldest (or an empty) slot of each updated target
+        slot = np.argmin(np.where(np.isfinite(t), t, -np.inf), axis=1)
+        rows = np.nonzero(ok)[0]
+        t[rows, slot[rows]] = time_s
+        p[rows, slot[rows]] = est_m[rows]
+        u[rows, slot[rows]] = np.where(np.isfinite(est_unc_m[rows]), est_unc_m[rows], 100.0)
+        return replace(hist, time_s=t, position_m=p, uncertainty_m=u)
+
+    def fit(
+        self, hist: TrackHistory
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Least-squares Theta_n (eq. 25) about each target's newest sample time.
+
+        Returns (t_ref (N,), p0 (N, 3), v0 (N, 3), a0 (N, 3), horizontal fit residual RMS (N,));
+        NaN where never estimated.
+        """
+        n = hist.time_s.shape[0]
+        t_ref = hist.newest_s
+        tau = hist.time_s - t_ref[:, None]
+        use = np.isfinite(tau) & (tau >= -self.max_age_s)
+        count = use.sum(axis=1)
+        p0 = np.full((n, 3), np.nan)
+        v0 = np.zeros((n, 3))
+        a0 = np.zeros((n, 3))
+        resid = np.zeros(n)
+        for order in (1, 2, 3):  # constant, line, quadratic: one batched solve each
+            rows = np.nonzero(np.minimum(count, 3) == order)[0]
+            if rows.size == 0:
+                continue
+            ta = np.where(use[rows], tau[rows], 0.0)
+            w = use[rows].astype(float)
+            basis = np.stack([np.ones_like(ta), ta, 0.5 * ta * ta], -1)[..., :order]  # A(t)
+            normal = np.einsum("rli,rl,rlj->rij", basis, w, basis)
+            rhs = np.einsum("rli,rl,rld->rid", basis, w, np.nan_to_num(hist.position_m[rows]))
+            theta = np.linalg.solve(normal, rhs)  # eq. 25, (R, order, 3)
+            p0[rows] = theta[:, 0]
+            if order >= 2:
+                v0[rows] = theta[:, 1]
+            if order == 3:
+                a0[rows] = theta[:, 2]
+            fitted = np.einsum("rli,rid->rld", basis, theta)
+            res = np.where(use[rows][..., None], hist.position_m[rows] - fitted, 0.0)[..., :2]
+            dof = np.maximum(count[rows] - order, 1)
+            resid[rows] = np.sqrt(np.sum(res**2, axis=(1, 2)) / dof)
+        # surface targets move horizontally: no vertical rate, the mean height of the window
+        v0[:, 2] = 0.0
+        a0[:, 2] = 0.0
+        zsum = np.sum(np.where(use, np.nan_to_num(hist.position_m[..., 2]), 0.0), axis=1)
+        p0[:, 2] = np.where(count > 0, zsum / np.maximum(count, 1), p0[:, 2])
+        return t_ref, p0, v0, a0, resid
+
+    def predict(self, hist: TrackHistory, time_s: float, next_time_s: float) -> Prediction:
+        """Eq. 26-27 at ``next_time_s``; a target unseen at ``time_s`` coasts at bounded speed."""
+        t_ref, p0, v0, a0, resid = self.fit(hist)
+        never = ~np.isfinite(t_ref)
+        seen_now = np.isfinite(t_ref) & (np.abs(t_ref - time_s) < 1e-6)
+        tau = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))[:, None]
+        # seen now: the quadratic (eq. 26-27); unseen: constant velocity from the last fit
+        acc = np.where(seen_now[:, None], a0, 0.0)
+        vel = v0 + acc * tau
+        vel = _bound_speed(vel, self.speed_max_mps)
+        pos = np.where(
+            seen_now[:, None], p0 + v0 * tau + 0.5 * acc * tau * tau, p0 + _bound_speed(v0, self.speed_max_mps) * tau
+        )
+        if not np.all(np.isfinite(pos[~never])):
+            bad = ~np.all(np.isfinite(pos), axis=1) & ~never
+            pos[bad] = p0[bad]
+        pos[never] = hist.initial_m[never]
+        vel[never] = 0.0
+        # uncertainty: the newest estimate's, growing while the target goes unseen
+        newest_unc = np.full(len(t_ref), self.initial_uncertainty_m)
+        has = ~never
+        if np.any(has):
+            idx = np.nanargmax(np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1)
+            newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
+        gap = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))
+        base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
+        unc = base + self.growth_mps * np.maximum(gap - (next_time_s - time_s), 0.0)
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        heading = np.where(speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), hist.heading_rad)
+        return Prediction(pos, vel, unc, heading, seen_now)
+
+
+def _bound_speed(vel: FloatArray, vmax: float) -> FloatArray:
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    scale = np.where(speed > vmax, vmax / np.maximum(speed, 1e-12), 1.0)
+    return vel * scale

@@ -1,0 +1,183 @@
+"""Fleet kinematics: the paper's UAV model (eq. 5-9) behind a first-order-lag autopilot.
+
+Frame: local ENU metres (x east, y north, z up); heading psi is the paper's (radians, CCW from
++x, wrapped to (-pi, pi]); speed is airspeed in m/s (no wind, so it is also ground speed).
+
+Per UAV s, with commanded heading psi_c, speed V_c and altitude z_c (eq. 5):
+    x' = V cos psi,  y' = V sin psi,  z' = u3,  psi' = u2,  V' = a
+    u2 = clip(wrap(psi_c - psi) / tau_psi, w_min, w_max)               (eq. 8)
+    a  = clip((V_c - V) / tau_V, a_min, a_max),  V in [V_min, V_max]     (eq. 6-7)
+    u3 = clip(-K_z (z - z_c), -c_max, c_max)                           (eq. 9)
+Integration uses a fixed internal substep h (default 0.05 s). Each lag is advanced with its
+exact exponential solution over h and the increment is then clamped to the rate limit, so even
+the paper's 0.01 s speed lag can neither overshoot nor go unstable. Position advances along the
+exact circular arc of the substep's mean turn rate at its mean speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcs.frames import wrap_pi
+from gcs.mission import UavSpec
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class FleetKinematics:
+    """S UAVs integrated together; all state is held in (S,) / (S, 3) numpy arrays."""
+
+    def __init__(
+        self,
+        uavs: tuple[UavSpec, ...],
+        substep_s: float = 0.05,
+        loiter_turn_fraction: float = 0.8,
+    ) -> None:
+        """``loiter_turn_fraction``: loiter turn rate as a fraction of ``turn_rate_max``."""
+        if substep_s <= 0.0:
+            raise ValueError("substep_s must be positive")
+        self.substep_s = float(substep_s)
+        self.n = len(uavs)
+
+        def col(attr: str) -> FloatArray:
+            return np.array([float(getattr(u, attr)) for u in uavs], dtype=float)
+
+        # limits (S,)
+        self.speed_min_mps = col("speed_min_mps")
+        self.speed_max_mps = col("speed_max_mps")
+        self.accel_min_mps2 = col("accel_min_mps2")
+        self.accel_max_mps2 = col("accel_max_mps2")
+        self.turn_rate_min_radps = col("turn_rate_min_radps")
+        self.turn_rate_max_radps = col("turn_rate_max_radps")
+        self.climb_rate_max_mps = col("climb_rate_max_mps")
+        self.altitude_gain_per_s = col("altitude_gain_per_s")
+        self.heading_tau_s = col("heading_tau_s")
+        self.speed_tau_s = col("speed_tau_s")
+        self.loiter_rate_radps = loiter_turn_fraction * self.turn_rate_max_radps
+
+        # state
+        self.position_m: FloatArray = np.array([u.position_m for u in uavs], dtype=float).reshape(
+            self.n, 3
+        )
+        self.heading_rad: FloatArray = np.asarray(wrap_pi(col("heading_rad")), dtype=float)
+        self.speed_mps: FloatArray = np.clip(
+            col("speed_mps"), self.speed_min_mps, self.speed_max_mps
+        )
+        self.distance_flown_m: FloatArray = np.zeros(self.n)
+        self.turn_rate_radps: FloatArray = np.zeros(self.n)  # mean u2 of the last substep
+        self.accel_mps2: FloatArray = np.zeros(self.n)  # mean V' of the last substep
+        self.climb_rate_mps: FloatArray = np.zeros(self.n)  # mean u3 of the last substep
+        self.time_s = 0.0
+
+        # autopilot targets: hold the start state until commanded
+        self.cmd_heading_rad: FloatArray = self.heading_rad.copy()
+        self.cmd_speed_mps: FloatArray = self.speed_mps.copy()
+        self.cmd_altitude_m: FloatArray = self.position_m[:, 2].copy()
+        self.loitering: BoolArray = np.zeros(self.n, dtype=bool)
+
+    # ---- commands ------------------------------------------------------------------------------
+    def set_commands(
+        self,
+        heading_rad: ArrayLike,
+        speed_mps: ArrayLike,
+        altitude_m: ArrayLike,
+        mask: ArrayLike | None = None,
+    ) -> None:
+        """New autopilot targets (paper psi rad, airspeed m/s, ENU altitude m), each (S,).
+
+        Where a value is NaN, or ``mask`` is False, the previous target is kept. A finite heading
+        command ends a loiter. Speed commands are clipped to [speed_min, speed_max].
+        """
+        m = np.ones(self.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        m = np.broadcast_to(m, (self.n,))
+        hdg = np.broadcast_to(np.asarray(heading_rad, dtype=float), (self.n,))
+        spd = np.broadcast_to(np.asarray(speed_mps, dtype=float), (self.n,))
+        alt = np.broadcast_to(np.asarray(altitude_m, dtype=float), (self.n,))
+        use_h = m & np.isfinite(hdg)
+        use_v = m & np.isfinite(spd)
+        use_z = m & np.isfinite(alt)
+        self.cmd_heading_rad = np.where(
+            use_h, wrap_pi(np.where(use_h, hdg, 0.0)), self.cmd_heading_rad
+        )
+        self.cmd_speed_mps = np.where(
+            use_v,
+            np.clip(np.where(use_v, spd, 0.0), self.speed_min_mps, self.speed_max_mps),
+            self.cmd_speed_mps,
+        )
+        self.cmd_altitude_m = np.where(use_z, alt, self.cmd_altitude_m)
+        self.loitering = self.loitering & ~use_h
+
+    def loiter(self, mask: ArrayLike) -> None:
+        """Make the masked UAVs circle where they are, as ArduPlane's GCS failsafe does.
+
+        They turn left at ``loiter_turn_fraction * turn_rate_max`` holding the commanded speed
+        and altitude, so the circle (radius V / rate) passes through the loiter-entry point,
+        until a finite heading command arrives through :meth:`set_commands`.
+        """
+        self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
+
+    # ---- integration ---------------------------------------------------------------------------
+    def step(self, dt_s: float, substeps: int | None = None) -> None:
+        """Advance every UAV by ``dt_s`` seconds in ``substeps`` equal substeps.
+
+        ``substeps=None`` picks ceil(dt / substep_s) so that each is at most ``substep_s``.
+        """
+        if dt_s <= 0.0:
+            return
+        n_sub = max(1, math.ceil(dt_s / self.substep_s - 1e-9)) if substeps is None else substeps
+        h = dt_s / n_sub
+        # exact decay factors of the three lags over one substep
+        k_psi = -np.expm1(-h / self.heading_tau_s)
+        k_v = -np.expm1(-h / self.speed_tau_s)
+        k_z = -np.expm1(-h * self.altitude_gain_per_s)
+        for _ in range(n_sub):
+            # heading (eq. 8): lag to the command, or a constant loiter turn
+            dpsi = np.clip(
+                wrap_pi(self.cmd_heading_rad - self.heading_rad) * k_psi,
+                self.turn_rate_min_radps * h,
+                self.turn_rate_max_radps * h,
+            )
+            dpsi = np.where(self.loitering, self.loiter_rate_radps * h, dpsi)
+            # speed (eq. 6-7)
+            v0 = self.speed_mps
+            dv = np.clip(
+                (self.cmd_speed_mps - v0) * k_v, self.accel_min_mps2 * h, self.accel_max_mps2 * h
+            )
+            v1 = np.clip(v0 + dv, self.speed_min_mps, self.speed_max_mps)
+            # altitude hold (eq. 9)
+            z0 = self.position_m[:, 2]
+            dz = np.clip(
+                (self.cmd_altitude_m - z0) * k_z,
+                -self.climb_rate_max_mps * h,
+                self.climb_rate_max_mps * h,
+            )
+            # position (eq. 5): chord of the arc at mean speed and constant turn rate
+            v_mean = 0.5 * (v0 + v1)
+            chord = v_mean * h * np.sinc(dpsi / (2.0 * math.pi))  # np.sinc(x) = sin(pi x)/(pi x)
+            mid = self.heading_rad + 0.5 * dpsi
+            self.position_m = self.position_m + np.stack(
+                [chord * np.cos(mid), chord * np.sin(mid), dz], axis=-1
+            )
+            self.heading_rad = np.asarray(wrap_pi(self.heading_rad + dpsi), dtype=float)
+            self.speed_mps = v1
+            self.distance_flown_m = self.distance_flown_m + np.hypot(v_mean * h, dz)
+            self.turn_rate_radps = dpsi / h
+            self.accel_mps2 = (v1 - v0) / h
+            self.climb_rate_mps = dz / h
+        self.time_s += dt_s
+
+    @property
+    def velocity_mps(self) -> FloatArray:
+        """(S, 3) ENU velocity (horizontal from heading and speed, vertical from the last u3)."""
+        return np.stack(
+            [
+                self.speed_mps * np.cos(self.heading_rad),
+                self.speed_mps * np.sin(self.heading_rad),
+                self.climb_rate_mps,
+            ],
+            axis=-1,
+        )

@@ -1,0 +1,134 @@
+"""Bearing-only sensor emulation: measurements of eq. 11 with the detection model of eq. 12.
+
+Frame: local ENU metres. Azimuth theta is the paper's (radians, CCW from +x/east, wrapped to
+(-pi, pi]); elevation phi is radians up from the horizontal plane.
+
+This module only *generates* measurements; the ground station has its own measurement model.
+
+Random streams: each scan draws a fixed number of variates (S*N normals for azimuth, S*N for
+elevation, S*N uniforms for detection, S*N uniforms for the shuffle), whatever is detected, so
+the streams never depend on the geometry and hence on the guidance commands.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcs.frames import wrap_pi
+from gcs.mission import Mission
+from gcs.threats import ThreatMap
+from gcs.types import BearingScan
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def bearing(uav_pos: ArrayLike, target_pos: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Noise-free (azimuth, elevation) in rad from sensors (S, 3) to targets (N, 3): (S, N) each.
+
+    theta = atan2(dy, dx), phi = atan2(dz, sqrt(dx^2 + dy^2)) with d = target - sensor (eq. 11).
+    """
+    d = (
+        np.asarray(target_pos, dtype=float)[None, :, :]
+        - np.asarray(uav_pos, dtype=float)[:, None, :]
+    )
+    az = np.arctan2(d[..., 1], d[..., 0])
+    el = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+    return az, el
+
+
+class BearingSensorModel:
+    """The S UAVs' bearing sensors over the N targets of a mission.
+
+    ``rng`` drives the measurement noise; ``detection_rng`` and ``shuffle_rng`` (default: ``rng``)
+    drive the detection draws and the order of the detections within a scan.
+    """
+
+    def __init__(
+        self,
+        mission: Mission,
+        threat_map: ThreatMap,
+        rng: np.random.Generator,
+        *,
+        detection_rng: np.random.Generator | None = None,
+        shuffle_rng: np.random.Generator | None = None,
+    ) -> None:
+        self.threat_map = threat_map
+        self.n_uavs = mission.n_uavs
+        self.r0_m: FloatArray = np.array([u.r0_m for u in mission.uavs], dtype=float)  # (S,)
+        self.sigma_az_rad: FloatArray = np.array([u.sigma_az_rad for u in mission.uavs], float)
+        self.sigma_el_rad: FloatArray = np.array([u.sigma_el_rad for u in mission.uavs], float)
+        self._noise_rng = rng
+        self._detect_rng = rng if detection_rng is None else detection_rng
+        self._shuffle_rng = rng if shuffle_rng is None else shuffle_rng
+
+    def detection_probability(self, uav_pos: ArrayLike, target_pos: ArrayLike) -> FloatArray:
+        """(S, N) probability exp(-r / r0) (eq. 12), r the 3-D range; 0 when terrain masks."""
+        u = np.asarray(uav_pos, dtype=float)
+        p = np.asarray(target_pos, dtype=float)
+        r = np.linalg.norm(p[None, :, :] - u[:, None, :], axis=-1)  # (S, N)
+        pd = np.exp(-r / self.r0_m[:, None])
+        shape = (u.shape[0], p.shape[0], 3)  # broadcast both ends explicitly to (S, N, 3)
+        blocked = self.threat_map.segment_blocked(
+            np.broadcast_to(u[:, None, :], shape), np.broadcast_to(p[None, :, :], shape)
+        )  # (S, N)
+        return np.where(blocked, 0.0, pd)
+
+    def scan(
+        self,
+        time_s: float,
+        uav_pos: ArrayLike,
+        target_pos: ArrayLike,
+        sigma_az: ArrayLike | None = None,
+        sigma_el: ArrayLike | None = None,
+    ) -> tuple[tuple[BearingScan, ...], BoolArray]:
+        """One scan of every sensor: S :class:`BearingScan` (one per UAV, maybe empty) and the
+        (S, N) truth of which target each UAV detected.
+
+        ``uav_pos`` (S, 3) and ``target_pos`` (N, 3) are ENU metres at ``time_s``; ``sigma_az``,
+        ``sigma_el`` (S,) are the noise standard deviations in rad (default: the mission's).
+        Detections are shuffled within each scan, so their order carries no identity.
+        """
+        u = np.asarray(uav_pos, dtype=float).reshape(self.n_uavs, 3)
+        p = np.asarray(target_pos, dtype=float).reshape(-1, 3)
+        s, n = u.shape[0], p.shape[0]
+        sa = (
+            self.sigma_az_rad
+            if sigma_az is None
+            else np.broadcast_to(np.asarray(sigma_az, float), (s,))
+        )
+        se = (
+            self.sigma_el_rad
+            if sigma_el is None
+            else np.broadcast_to(np.asarray(sigma_el, float), (s,))
+        )
+
+        # fixed draws per scan, in a fixed order
+        z_az = self._noise_rng.standard_normal((s, n))
+        z_el = self._noise_rng.standard_normal((s, n))
+        u_det = self._detect_rng.random((s, n))
+        keys = self._shuffle_rng.random((s, n))
+
+        az0, el0 = bearing(u, p)
+        az = np.asarray(wrap_pi(az0 + sa[:, None] * z_az), dtype=float)  # eq. 11, mu_s
+        el = el0 + se[:, None] * z_el  # eq. 11, nu_s
+        detected = u_det < self.detection_probability(u, p)  # eq. 12
+
+        order = np.argsort(np.where(detected, keys, np.inf), axis=1)  # detected first, shuffled
+        counts = detected.sum(axis=1)
+        az_sorted = np.take_along_axis(az, order, axis=1)
+        el_sorted = np.take_along_axis(el, order, axis=1)
+        scans = tuple(
+            BearingScan(
+                uav_index=i,
+                time_s=float(time_s),
+                sensor_position_m=u[i].copy(),
+                azimuth_rad=az_sorted[i, : counts[i]].copy(),
+                elevation_rad=el_sorted[i, : counts[i]].copy(),
+                sigma_az_rad=np.full(int(counts[i]), float(sa[i])),
+                sigma_el_rad=np.full(int(counts[i]), float(se[i])),
+            )
+            for i in range(s)
+        )
+        return scans, detected

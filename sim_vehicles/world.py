@@ -1,0 +1,186 @@
+"""The offline world: UAV kinematics, true target motion and bearing sensors in one clock.
+
+Frame: local ENU metres (x east, y north, z up); paper angles (radians, CCW from +x). Time
+starts at 0 and advances by the mission's ``params.dt_s`` per :meth:`World.advance`.
+
+Random streams: ``np.random.SeedSequence(seed).spawn(3)`` gives independent generators for the
+measurement noise, the detection draws and the shuffle of each scan. Each scan consumes a fixed
+number of variates from each, so two runs with the same seed (for instance with estimated and
+with true target trajectories) see the same target motion and the same noise draws, whatever
+their commands. Target motion itself is deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.mission import Mission
+from gcs.threats import ThreatMap
+from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
+from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.sensor import BearingSensorModel
+from sim_vehicles.targets import TargetMotion
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class World:
+    """Ground truth of one simulated mission, stepped by the pipeline's commands."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        seed: int,
+        noise_sigma_rad: float | None = None,
+        substep_s: float = 0.05,
+    ) -> None:
+        """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact)."""
+        if mission.truth is None:
+            raise ValueError("the world needs the mission's target truth (include_truth=True)")
+        if len(mission.truth) != mission.n_targets:
+            raise ValueError("mission.truth must hold one TargetTruth per target")
+        self.mission = mission
+        self.seed = seed
+        self.dt_s = float(mission.params.dt_s)
+        self.threat_map = ThreatMap.from_mission(mission)
+        self.kinematics = FleetKinematics(mission.uavs, substep_s=substep_s)
+        self.targets = TargetMotion(mission.truth)
+        noise_ss, detect_ss, shuffle_ss = np.random.SeedSequence(seed).spawn(3)
+        self.sensor = BearingSensorModel(
+            mission,
+            self.threat_map,
+            np.random.default_rng(noise_ss),
+            detection_rng=np.random.default_rng(detect_ss),
+            shuffle_rng=np.random.default_rng(shuffle_ss),
+        )
+        s = mission.n_uavs
+        if noise_sigma_rad is None:
+            self.sigma_az_rad: FloatArray = self.sensor.sigma_az_rad.copy()
+            self.sigma_el_rad: FloatArray = self.sensor.sigma_el_rad.copy()
+        else:
+            self.sigma_az_rad = np.full(s, float(noise_sigma_rad))
+            self.sigma_el_rad = np.full(s, float(noise_sigma_rad))
+        self.step_index = 0
+        self.incursion_check_s = 0.5  # how often the path is checked against the hard threats
+        self.incursion_during_step: BoolArray = np.zeros(s, dtype=bool)
+        self.last_detected: BoolArray = np.zeros((s, mission.n_targets), dtype=bool)
+        self._observed: StepInput | None = None  # scan of the current step, drawn once
+
+    # ---- clock and truth -----------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Mission time (s); k * dt exactly, without accumulated rounding."""
+        return self.step_index * self.dt_s
+
+    @property
+    def uav_position_m(self) -> FloatArray:
+        """(S, 3) true ENU UAV positions (m)."""
+        return self.kinematics.position_m.copy()
+
+    @property
+    def uav_heading_rad(self) -> FloatArray:
+        """(S,) true paper headings (rad)."""
+        return self.kinematics.heading_rad.copy()
+
+    @property
+    def uav_speed_mps(self) -> FloatArray:
+        """(S,) true airspeeds (m/s)."""
+        return self.kinematics.speed_mps.copy()
+
+    @property
+    def distance_flown_m(self) -> FloatArray:
+        """(S,) path length flown since t = 0 (m)."""
+        return self.kinematics.distance_flown_m.copy()
+
+    @property
+    def target_position_m(self) -> FloatArray:
+        """(N, 3) true ENU target positions at the current time (m)."""
+        return self.targets.position(self.time_s)
+
+    @property
+    def target_velocity_mps(self) -> FloatArray:
+        """(N, 3) true ENU target velocities at the current time (m/s)."""
+        return self.targets.velocity(self.time_s)
+
+    @property
+    def hard_incursion(self) -> BoolArray:
+        """(S,) True where a UAV is inside a hard threat now (F_m >= 0, eq. 1)."""
+        return self.threat_map.inside_hard(self.kinematics.position_m)
+
+    @property
+    def soft_threat(self) -> FloatArray:
+        """(S,) total soft threat G at each UAV now (eq. 4)."""
+        return self.threat_map.soft_g(self.kinematics.position_m)
+
+    @property
+    def min_separation_m(self) -> float:
+        """Smallest 3-D distance between two UAVs now (m); inf with fewer than two."""
+        p = self.kinematics.position_m
+        if p.shape[0] < 2:
+            return float("inf")
+        d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+        iu = np.triu_indices(p.shape[0], k=1)
+        return float(d[iu].min())
+
+    def fleet_state(self) -> FleetState:
+        """Telemetry of all UAVs at the current time (all active)."""
+        k = self.kinematics
+        return FleetState(
+            time_s=self.time_s,
+            position_m=k.position_m.copy(),
+            heading_rad=k.heading_rad.copy(),
+            speed_mps=k.speed_mps.copy(),
+            active=np.ones(k.n, dtype=bool),
+        )
+
+    def truth_now(self) -> TruthOverride:
+        """Target truth at t_k and at t_{k+1} = t_k + dt (positions and velocities)."""
+        return self.targets.truth_override(self.time_s, self.dt_s)
+
+    # ---- step ----------------------------------------------------------------------------------
+    def observe(self, include_truth: bool = False) -> StepInput:
+        """Fleet telemetry and every sensor's scan at the current time.
+
+        The scan is drawn once per step: repeated calls in the same step return the same
+        measurements. ``include_truth`` attaches :meth:`truth_now` ("true trajectories" mode).
+        """
+        if self._observed is None:
+            scans, detected = self.sensor.scan(
+                self.time_s,
+                self.kinematics.position_m,
+                self.target_position_m,
+                self.sigma_az_rad,
+                self.sigma_el_rad,
+            )
+            self.last_detected = detected
+            self._observed = StepInput(time_s=self.time_s, fleet=self.fleet_state(), scans=scans)
+        if include_truth:
+            o = self._observed
+            return StepInput(time_s=o.time_s, fleet=o.fleet, scans=o.scans, truth=self.truth_now())
+        return self._observed
+
+    def advance(self, commands: GuidanceCommands) -> None:
+        """Apply the commands (NaN entries keep the previous setpoint) and integrate one dt.
+
+        A step that was never observed still draws (and discards) its scan, so the random
+        streams stay aligned with the step count.
+        """
+        if self._observed is None:
+            self.observe()
+        self.kinematics.set_commands(commands.heading_rad, commands.speed_mps, commands.altitude_m)
+        # integrate in slices and check the threat map after each, so that an incursion between
+        # two steps is seen too (the metrics count incursions over the whole path)
+        n_check = max(1, int(np.ceil(self.dt_s / self.incursion_check_s - 1e-9)))
+        inside = np.zeros(self.kinematics.n, dtype=bool)
+        for _ in range(n_check):
+            self.kinematics.step(self.dt_s / n_check)
+            inside |= self.threat_map.inside_hard(self.kinematics.position_m)
+        self.incursion_during_step = inside
+        self.step_index += 1
+        self._observed = None
+
+    def loiter(self, mask: NDArray[np.bool_]) -> None:
+        """Masked UAVs circle where they are until their next heading command (GCS failsafe)."""
+        self.kinematics.loiter(mask)

@@ -1,0 +1,104 @@
+"""The figures render to non-blank PNGs, also with NaN-heavy estimates."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from gcs.metrics import RunLog
+from gcs.mission import HardThreat, SoftThreat
+from gcs.plot import plot_errors, plot_trajectories
+from gcs.threats import ThreatMap
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def synthetic_log(nan_fraction: float = 0.1, seed: int = 0) -> RunLog:
+    rng = np.random.default_rng(seed)
+    k, s, n = 120, 4, 2
+    t = np.arange(k, dtype=np.float64) * 3.0
+    tgt = np.zeros((k, n, 3))
+    tgt[:, 0, 0] = 3000.0 + 20.0 * t
+    tgt[:, 0, 1] = 17000.0 - 8.0 * t
+    tgt[:, 1, 0] = 0.0 + 15.0 * t
+    tgt[:, 1, 1] = 4000.0 + 10.0 * t
+    uav = np.zeros((k, s, 3))
+    for i in range(s):
+        a = 0.02 * t + i * math.pi / 2
+        uav[:, i, :2] = tgt[:, i % n, :2] + 500.0 * np.stack([np.cos(a), np.sin(a)], -1)
+        uav[:, i, 2] = 500.0 + 250.0 * i
+    est = tgt + rng.normal(scale=30.0, size=tgt.shape)
+    est[rng.random((k, n)) < nan_fraction] = np.nan
+    pred = np.vstack([np.full((1, n, 3), np.nan), est[:-1]])
+    return RunLog(
+        time_s=t,
+        uav_position_m=uav,
+        uav_heading_rad=np.zeros((k, s)),
+        uav_speed_mps=np.full((k, s), 30.0),
+        target_true_m=tgt,
+        target_estimate_m=est,
+        target_predicted_m=pred,
+        assignment=np.tile(np.arange(s) % n, (k, 1)),
+        case=np.full((k, s), 4),
+        n_sensors=np.full((k, n), 2),
+        detected=np.ones((k, s, n), bool),
+        soft_threat=np.zeros((k, s)),
+        g_th=1.0,
+        hard_incursion=np.zeros((k, s), bool),
+        standoff_m=500.0,
+        true_trajectories=False,
+    )
+
+
+def threat_map() -> ThreatMap:
+    hard = (
+        HardThreat("hill", (5000.0, 12000.0, 0.0), (1500.0, 800.0, 1200.0), yaw_rad=0.5),
+        HardThreat("ridge", (2000.0, 8000.0, 0.0), (700.0, 700.0, 600.0)),
+    )
+    soft = (
+        SoftThreat("sam1", (6000.0, 6000.0), np.diag([1.0e6, 2.0e6])),
+        SoftThreat("sam2", (3000.0, 14000.0), np.array([[1.5e6, 3e5], [3e5, 1.0e6]]), 1.2),
+    )
+    return ThreatMap.build(hard, soft)
+
+
+def assert_png_not_blank(path: Path) -> None:
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    assert len(data) > 10_000
+    img = imread(path)
+    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
+    assert float(np.var(img[..., :3])) > 1e-3
+    assert np.mean(np.all(img[..., :3] > 0.98, axis=-1)) < 0.99  # not (almost) all white
+
+
+@pytest.mark.parametrize("altitude", [None, 800.0])
+def test_plot_trajectories_renders(tmp_path: Path, altitude: float | None) -> None:
+    p = tmp_path / "map.png"
+    plot_trajectories(synthetic_log(), threat_map(), str(p), title="test", uav_altitude_m=altitude)
+    assert_png_not_blank(p)
+
+
+def test_plot_errors_renders(tmp_path: Path) -> None:
+    p = tmp_path / "err.png"
+    plot_errors(synthetic_log(), p)
+    assert_png_not_blank(p)
+
+
+def test_nan_heavy_and_empty_estimates_do_not_crash(tmp_path: Path) -> None:
+    log = synthetic_log(nan_fraction=0.95)
+    log.target_estimate_m[:, 1] = np.nan  # one target never estimated
+    plot_trajectories(log, threat_map(), tmp_path / "map.png")
+    plot_errors(log, tmp_path / "err.png")
+    assert_png_not_blank(tmp_path / "map.png")
+    assert_png_not_blank(tmp_path / "err.png")
+
+
+def test_no_threats(tmp_path: Path) -> None:
+    p = tmp_path / "bare.png"
+    plot_trajectories(synthetic_log(), ThreatMap.build((), ()), p)
+    assert_png_not_blank(p)
