@@ -121,6 +121,7 @@ class AlgorithmParams:
     gate_m: float = 600.0  # estimates farther than this (+3 sigma of the prediction) are refused
     coast_speed_max_mps: float = 45.0  # bound on a coasting (unseen) target's speed
     stopped_speed_mps: float = 2.0  # below this the target heading is held, not re-estimated
+    max_estimate_uncertainty_m: float = 400.0  # ANLSE estimates less certain are refused
     threat_margin_m: float = 100.0  # clearance kept from hard-threat ellipses along the arc
     max_pairs: int | None = None  # bound on ANLSE pairs per target (None: all C(J, 2))
     association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual

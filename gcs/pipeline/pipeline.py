@@ -146,7 +146,9 @@ class Pipeline:
             dist = np.linalg.norm(est[:, :2] - prior.position_m[:, :2], axis=1)
             has = np.all(np.isfinite(est), 1)
             gate = p.gate_m + 3.0 * prior.uncertainty_m
-            refused = has & ~(dist <= gate)
+            # an estimate whose own covariance is wide (two far sensors nearly in line) says little
+            # and is often a ghost: refuse it too
+            refused = has & ~((dist <= gate) & (unc <= p.max_estimate_uncertainty_m))
             rejects = np.where(refused, st.gate_rejects + 1, 0.0)
             restart = refused & (rejects >= 3)  # three refusals in a row: the track is wrong
             if np.any(restart):

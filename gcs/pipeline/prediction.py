@@ -74,7 +74,7 @@ class QuadraticPredictor:
     stopped_speed_mps: float = 2.0  # below this the heading is held
     initial_uncertainty_m: float = 2000.0  # of the rough start positions
     min_uncertainty_m: float = 15.0  # floor on a fresh track's uncertainty
-    growth_mps: float = 15.0  # uncertainty growth per second unseen
+    growth_mps: float = 25.0  # uncertainty growth per second since the newest estimate
     max_age_s: float = 90.0  # estimates older than this (relative to the newest) are not fitted
 
     def update(
@@ -149,7 +149,9 @@ class QuadraticPredictor:
         vel = v0 + acc * tau
         vel = _bound_speed(vel, self.speed_max_mps)
         pos = np.where(
-            seen_now[:, None], p0 + v0 * tau + 0.5 * acc * tau * tau, p0 + _bound_speed(v0, self.speed_max_mps) * tau
+            seen_now[:, None],
+            p0 + v0 * tau + 0.5 * acc * tau * tau,
+            p0 + _bound_speed(v0, self.speed_max_mps) * tau,
         )
         if not np.all(np.isfinite(pos[~never])):
             bad = ~np.all(np.isfinite(pos), axis=1) & ~never
@@ -164,7 +166,7 @@ class QuadraticPredictor:
             newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
         gap = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))
         base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
-        unc = base + self.growth_mps * np.maximum(gap - (next_time_s - time_s), 0.0)
+        unc = base + self.growth_mps * gap
         speed = np.hypot(vel[:, 0], vel[:, 1])
         heading = np.where(speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), hist.heading_rad)
         return Prediction(pos, vel, unc, heading, seen_now)
