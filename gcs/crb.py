@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.pipeline.bearings import bearing_jacobian as pipeline_bearing_jacobian
+
 if TYPE_CHECKING:  # pragma: no cover - import only for the annotation (avoids a cycle)
     from gcs.metrics import RunLog
 
@@ -40,23 +42,9 @@ def bearing_jacobian(sensor_pos: ArrayLike, target: ArrayLike) -> FloatArray:
     """
     s = np.asarray(sensor_pos, float)
     p = np.asarray(target, float)[..., None, :]
-    d = p - s  # (..., J, 3)
-    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    rh2 = dx * dx + dy * dy
-    r2 = rh2 + dz * dz
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rh = np.sqrt(rh2)
-        bad = rh2 <= 0.0
-        rh2s = np.where(bad, np.nan, rh2)
-        jac = np.empty(d.shape[:-1] + (2, 3))
-        jac[..., 0, 0] = -dy / rh2s
-        jac[..., 0, 1] = dx / rh2s
-        jac[..., 0, 2] = 0.0
-        k = -dz / (r2 * np.where(bad, np.nan, rh))
-        jac[..., 1, 0] = k * dx
-        jac[..., 1, 1] = k * dy
-        jac[..., 1, 2] = rh / r2
-    jac[bad] = np.nan
+    jac = pipeline_bearing_jacobian(s, p)  # the one measurement model (eq. 11)
+    d = p - s
+    jac[(d[..., 0] ** 2 + d[..., 1] ** 2) <= 0.0] = np.nan
     return jac
 
 
