@@ -26,6 +26,7 @@ from typing import Any
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
     "gcs.cli:register_check",
+    "gcs.tools.evaluate",
 ]
 
 

@@ -132,7 +132,7 @@ def crb_for_log(
     """Per-target RMS of the per-scan CRB over a run (m), shape (N,).
 
     For target n, with D_n the steps k at which at least 2 sensors truly detected it
-    (``log.detected[k, :, n]``) and b_n(k) = :func:`crb_rms_m` of those sensors at
+    (``log.detected[k, :, n]``) and the pipeline produced an estimate (the steps ARMSE uses) and b_n(k) = :func:`crb_rms_m` of those sensors at
     ``log.uav_position_m[k]`` for the true position ``log.target_true_m[k, n]``:
     CRB_n = sqrt(mean_{k in D_n} b_n(k)^2), NaN if D_n is empty (or every bound is singular).
     It is the RMS counterpart of :func:`gcs.metrics.armse_m` (computed over the steps with an
@@ -146,7 +146,9 @@ def crb_for_log(
     b = crb_rms_m(
         sensors, log.target_true_m, sigma_az, sigma_el, mask=mask, horizontal=horizontal
     )  # (K, N)
-    have = np.isfinite(b)
+    # like for like with ARMSE: only the steps at which the pipeline produced an estimate
+    estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)  # (K, N)
+    have = np.isfinite(b) & estimated
     cnt = have.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt((np.where(have, b, 0.0) ** 2).sum(axis=0) / cnt)

@@ -33,9 +33,9 @@ class PipelineState:
     """What the pipeline carries from one step to the next (all it needs to resume)."""
 
     history: TrackHistory
+    formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
+    gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
-    formation_offset_rad: FloatArray | None = None  # (N,) dummy formation turn per target
-    gate_rejects: FloatArray | None = None  # (N,) consecutive estimates refused by the gate
 
 
 class Pipeline:
@@ -89,8 +89,8 @@ class Pipeline:
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
         self.state = PipelineState(
             TrackHistory.start(initial, self.predictor.window),
-            formation_offset_rad=np.zeros(len(initial)),
-            gate_rejects=np.zeros(len(initial)),
+            np.zeros(len(initial)),
+            np.zeros(len(initial)),
         )
 
     def prior(self, time_s: float) -> Prediction:

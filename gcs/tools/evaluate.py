@@ -1,0 +1,536 @@
+"""``standoff-gcs evaluate``: the Monte Carlo grid of the paper's Sec. IV-C (Tables 3-4).
+
+For each cell (noise level sigma in degrees, trade-off alpha) the offline closed loop
+(:func:`gcs.tools.closed_loop.run_closed_loop`) is flown ``runs`` times and the per-run metrics
+(:func:`gcs.metrics.run_metrics`) are pooled into one table row (:func:`gcs.metrics.aggregate`).
+
+Conventions:
+
+* Run r of every cell uses the seed ``seed * 100003 + r``. The world draws sensor noise,
+  detections and report shuffling from separate streams and the targets' motion is
+  deterministic, so run r of every cell sees the same target motion; in particular the
+  estimated-trajectory run r and the true-trajectory run r of the same alpha pair up.
+* Noise level 0 is the paper's "true trajectories": the pipeline is fed the true target states
+  (sensor noise set to 0). ARMSE and the CRB are meaningless there and written as null.
+* TTLR of a cell (noise > 0, alpha) = mean path length of its runs / mean path length of the
+  true-trajectory runs at the same alpha and seeds (:func:`gcs.metrics.ttlr`, default
+  convention). Those reference runs are flown whenever some row needs them, even when noise 0
+  is not in the grid, and each (alpha, seed) only once. The noise-0 row's TTLR is computed
+  against itself (1 by definition).
+* The CRB column is the per-scan Cramer-Rao bound (:func:`gcs.crb.crb_for_log`) with
+  sigma_az = sigma_el = the cell's noise level, averaged over runs like ARMSE.
+* Runs are spread over a :class:`concurrent.futures.ProcessPoolExecutor`; each task is one run
+  and returns only its metrics dict and a small timing summary. Results are sorted by run index
+  before pooling, so the numbers do not depend on the number of workers (step timings, being
+  wall-clock measurements, do).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.metrics import aggregate, run_metrics
+from gcs.mission import Mission
+from gcs.mission_file import MissionError, load_mission
+from gcs.tools.closed_loop import run_closed_loop, with_alpha
+
+SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
+
+ProgressFn = Callable[[int, int], None]  # (runs done, runs in total)
+
+
+def run_seed(seed: int, run: int) -> int:
+    """The world seed of Monte Carlo run ``run`` of a grid with seed ``seed``."""
+    return int(seed) * SEED_STRIDE + int(run)
+
+
+# ---- one run (in a worker process) ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Task:
+    kind: str  # "est" (estimated trajectories) or "true" (true trajectories)
+    noise_deg: float  # 0 for "true"
+    alpha: float
+    run: int
+    seed: int
+
+
+_WORKER_MISSION: Mission | None = None
+
+
+def _init_worker(mission: Mission) -> None:
+    global _WORKER_MISSION
+    _WORKER_MISSION = mission
+
+
+def _step_totals_ms(timings: dict[str, list[float]]) -> list[float]:
+    """Per-step pipeline time (ms): the sum over the stages of each step."""
+    if not timings:
+        return []
+    arr = np.asarray([v for v in timings.values()], float)
+    return [float(x) for x in arr.sum(axis=0)]
+
+
+def _fly(mission: Mission, task: _Task, steps: int | None) -> dict[str, Any]:
+    """One closed-loop run; returns its metrics and per-step times, never the RunLog."""
+    m = with_alpha(mission, task.alpha)
+    if task.kind == "true":
+        log, timings = run_closed_loop(
+            m, task.seed, noise_sigma_rad=0.0, true_trajectories=True, steps=steps
+        )
+        metrics = run_metrics(log)
+    else:
+        sigma = math.radians(task.noise_deg)
+        log, timings = run_closed_loop(m, task.seed, noise_sigma_rad=sigma, steps=steps)
+        metrics = run_metrics(log, sigma, sigma)
+    return {"metrics": metrics, "step_ms": _step_totals_ms(timings)}
+
+
+def _worker(task: _Task, steps: int | None) -> tuple[_Task, dict[str, Any]]:
+    assert _WORKER_MISSION is not None, "worker not initialised"
+    return task, _fly(_WORKER_MISSION, task, steps)
+
+
+# ---- the grid ---------------------------------------------------------------------------------
+
+
+def _check_grid(
+    noises_deg: Sequence[float], alphas: Sequence[float], runs: int, workers: int | None
+) -> tuple[list[float], list[float]]:
+    noises = [float(x) for x in noises_deg]
+    als = [float(a) for a in alphas]
+    if not noises:
+        raise ValueError("--noise-deg: no noise level given, expected e.g. 0,0.5,1,2")
+    if not als:
+        raise ValueError("--alpha: no alpha given, expected e.g. 1,0.9,0.8")
+    for x in noises:
+        if not math.isfinite(x) or x < 0:
+            raise ValueError(f"--noise-deg: {x:g} is not allowed, expected finite values >= 0")
+    for a in als:
+        if not (math.isfinite(a) and 0.0 < a <= 1.0):
+            raise ValueError(f"--alpha: {a:g} is outside (0, 1]")
+    if int(runs) < 1:
+        raise ValueError(f"--runs: {runs} is not allowed, expected an integer >= 1")
+    if workers is not None and int(workers) < 1:
+        raise ValueError(f"--workers: {workers} is not allowed, expected an integer >= 1")
+    # dedupe, keep the order given (rows are grouped by noise, then alpha, in that order)
+    return list(dict.fromkeys(noises)), list(dict.fromkeys(als))
+
+
+def _percentiles(values: list[float]) -> tuple[float | None, float | None]:
+    if not values:
+        return None, None
+    p50, p99 = np.percentile(np.asarray(values, float), [50.0, 99.0])
+    return float(p50), float(p99)
+
+
+def evaluate_grid(
+    mission_path_or_mission: str | os.PathLike[str] | Mission,
+    noises_deg: Sequence[float],
+    alphas: Sequence[float],
+    runs: int,
+    seed: int,
+    workers: int | None = None,
+    steps: int | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Fly the Monte Carlo grid and pool it into table rows (strict-JSON friendly dict).
+
+    Args:
+        mission_path_or_mission: a mission YAML path (loaded with its truth section) or a
+            :class:`Mission` that has ``truth``.
+        noises_deg: noise levels sigma (deg) applied to every sensor's azimuth and elevation;
+            0 means true trajectories.
+        alphas: trade-off values, each in (0, 1].
+        runs: Monte Carlo runs per cell (>= 1).
+        seed: grid seed; run r uses :func:`run_seed` (seed, r).
+        workers: worker processes (default ``os.cpu_count()``); 1 runs in this process.
+        steps: fly only this many steps per run (quick runs; None: the whole mission).
+        progress: called as ``progress(done, total)`` at start and after each finished run.
+
+    Returns:
+        ``{"mission", "seed", "runs", "steps", "workers", "wall_s", "step_ms_p50",
+        "step_ms_p99", "rows": [...]}``; each row is :func:`gcs.metrics.aggregate`'s dict plus
+        ``step_ms_p50`` / ``step_ms_p99`` (pipeline time per step over the cell's runs, ms),
+        ordered by noise then alpha as given. NaN is written as None.
+
+    Raises:
+        ValueError: a bad grid argument (negative noise, alpha outside (0, 1], runs < 1, ...).
+        MissionError: the mission file is bad or lacks the truth section.
+    """
+    noises, als = _check_grid(noises_deg, alphas, runs, workers)
+    runs = int(runs)
+    if steps is not None and int(steps) < 1:
+        raise ValueError(f"--steps: {steps} is not allowed, expected an integer >= 1")
+    if isinstance(mission_path_or_mission, Mission):
+        mission = mission_path_or_mission
+    else:
+        mission = load_mission(Path(os.fspath(mission_path_or_mission)), include_truth=True)
+    if mission.truth is None:
+        raise MissionError(
+            mission.name, "truth", "missing, the evaluator needs the targets' motion"
+        )
+    n_workers = int(workers) if workers is not None else (os.cpu_count() or 1)
+
+    # Tasks: every estimated cell, plus the true-trajectory reference of each alpha, once.
+    tasks: list[_Task] = []
+    for a in als:
+        for r in range(runs):
+            tasks.append(_Task("true", 0.0, a, r, run_seed(seed, r)))
+    for x in noises:
+        if x == 0.0:
+            continue
+        for a in als:
+            for r in range(runs):
+                tasks.append(_Task("est", x, a, r, run_seed(seed, r)))
+
+    results: dict[_Task, dict[str, Any]] = {}
+    total = len(tasks)
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress(0, total)
+    if n_workers == 1 or total == 1:
+        for t in tasks:
+            results[t] = _fly(mission, t, steps)
+            if progress is not None:
+                progress(len(results), total)
+    else:
+        with ProcessPoolExecutor(
+            max_workers=min(n_workers, total), initializer=_init_worker, initargs=(mission,)
+        ) as pool:
+            pending: set[Future[tuple[_Task, dict[str, Any]]]] = {
+                pool.submit(_worker, t, steps) for t in tasks
+            }
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        task, one = f.result()
+                        results[task] = one
+                        if progress is not None:
+                            progress(len(results), total)
+            except BaseException:
+                for f in pending:
+                    f.cancel()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    wall_s = time.perf_counter() - t0
+
+    def cell(kind: str, x: float, a: float) -> list[dict[str, Any]]:
+        sel = [t for t in results if t.kind == kind and t.noise_deg == x and t.alpha == a]
+        return [results[t] for t in sorted(sel, key=lambda t: t.run)]
+
+    rows: list[dict[str, Any]] = []
+    for x in noises:
+        for a in als:
+            true_res = cell("true", 0.0, a)
+            true_rows = [res_["metrics"] for res_ in true_res]
+            if x == 0.0:
+                res = true_res
+                row = aggregate(true_rows, true_rows, noise_deg=x, alpha=a)
+                for key in ("armse_m", "armse_median_m", "armse_p95_m", "crb_m"):
+                    row[key] = [None] * mission.n_targets
+            else:
+                res = cell("est", x, a)
+                est_rows = [res_["metrics"] for res_ in res]
+                row = aggregate(est_rows, true_rows, noise_deg=x, alpha=a)
+            row["step_ms_p50"], row["step_ms_p99"] = _percentiles(
+                [v for res_ in res for v in res_["step_ms"]]
+            )
+            rows.append(row)
+    # overall timing: every run flown once (the reference runs included)
+    all_ms = [v for t in tasks for v in results[t]["step_ms"]]
+    p50, p99 = _percentiles(all_ms)
+    out = {
+        "mission": mission.name,
+        "seed": int(seed),
+        "runs": runs,
+        "steps": None if steps is None else int(steps),
+        "workers": n_workers,
+        "runs_flown": total,
+        "noise_deg": noises,
+        "alpha": als,
+        "wall_s": wall_s,
+        "step_ms_p50": p50,
+        "step_ms_p99": p99,
+        "rows": rows,
+    }
+    return dict(_strict(out))
+
+
+def _strict(x: Any) -> Any:
+    """Nested dicts/lists with numpy scalars made plain and NaN/inf replaced by None."""
+    if isinstance(x, dict):
+        return {str(k): _strict(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray):
+        return _strict(x.tolist())
+    if isinstance(x, list | tuple):
+        return [_strict(v) for v in x]
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, int | np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
+
+
+# ---- the table --------------------------------------------------------------------------------
+
+
+def _f(x: Any, fmt: str) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "-"
+    return format(x, fmt)
+
+
+def table_columns(n_targets: int) -> list[str]:
+    """Headers of the Table-3-shaped table (distances in metres)."""
+    return (
+        ["Noise (deg)", "alpha"]
+        + [f"ARMSE {i + 1} (m)" for i in range(n_targets)]
+        + [f"CRB {i + 1} (m)" for i in range(n_targets)]
+        + [
+            "TTLR",
+            "ASD (m)",
+            "AASD (rad)",
+            "PTTR",
+            "incursions",
+            "steps>G_TH",
+            "min sep (m)",
+            "step ms p50/p99",
+        ]
+    )
+
+
+def table_rows(result: dict[str, Any]) -> list[list[str]]:
+    """The rows of the table as strings; the noise label only on the first row of its group."""
+    out: list[list[str]] = []
+    prev_noise: Any = object()
+    for row in result["rows"]:
+        n_t = len(row["armse_m"] or [])
+        armse = row["armse_m"] or [None] * n_t
+        crb = row["crb_m"] or [None] * n_t
+        noise = row["noise_deg"]
+        label = _f(noise, "g") if noise != prev_noise else ""
+        prev_noise = noise
+        out.append(
+            [label, _f(row["alpha"], "g")]
+            + [_f(v, ".1f") for v in armse]
+            + [_f(v, ".1f") for v in crb]
+            + [
+                _f(row["ttlr"], ".3f"),
+                _f(row["asd_m"], ".0f"),
+                _f(row["aasd_rad"], ".3f"),
+                _f(row["pttr"], ".3f"),
+                str(row["hard_threat_incursions"]),
+                str(row["steps_above_gth"]),
+                _f(row["min_separation_m"], ".0f"),
+                f"{_f(row['step_ms_p50'], '.2f')}/{_f(row['step_ms_p99'], '.2f')}",
+            ]
+        )
+    return out
+
+
+def format_plain_table(result: dict[str, Any]) -> str:
+    """The table as plain, right-aligned text (for pipes and logs)."""
+    n_t = len(result["rows"][0]["armse_m"] or []) if result["rows"] else 0
+    head = table_columns(n_t)
+    body = table_rows(result)
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    prev = None
+    for r in body:
+        if r[0] and prev is not None:
+            lines.append("")  # blank line between noise groups
+        prev = r[0] or prev
+        lines.append("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)))
+    return "\n".join(lines)
+
+
+def _title(result: dict[str, Any]) -> str:
+    steps = "" if result.get("steps") is None else f", {result['steps']} steps"
+    return (
+        f"{result['mission']}: {result['runs']} runs per cell, seed {result['seed']}{steps} "
+        "(ARMSE, CRB, ASD, min sep in metres; paper Table 3 prints km)"
+    )
+
+
+def _summary(result: dict[str, Any]) -> str:
+    return (
+        f"wall time {result['wall_s']:.1f} s for {result['runs_flown']} runs on "
+        f"{result['workers']} worker(s); pipeline step time p50 "
+        f"{_f(result['step_ms_p50'], '.2f')} ms, p99 {_f(result['step_ms_p99'], '.2f')} ms"
+    )
+
+
+def print_result(result: dict[str, Any], tty: bool) -> None:
+    if tty:
+        from rich.console import Console
+        from rich.table import Table
+
+        n_t = len(result["rows"][0]["armse_m"] or []) if result["rows"] else 0
+        table = Table(title=_title(result))
+        for i, h in enumerate(table_columns(n_t)):
+            table.add_column(h, justify="right", style="bold" if i < 2 else None)
+        prev = None
+        for r in table_rows(result):
+            if r[0] and prev is not None:
+                table.add_section()
+            prev = r[0] or prev
+            table.add_row(*r)
+        console = Console()
+        console.print(table)
+        console.print(_summary(result), highlight=False)
+    else:
+        print(_title(result))
+        print(format_plain_table(result))
+        print(_summary(result))
+
+
+# ---- CLI --------------------------------------------------------------------------------------
+
+
+def parse_float_list(text: str, option: str) -> list[float]:
+    """``"0,0.5,1"`` -> [0.0, 0.5, 1.0]; ValueError with a one-line message otherwise."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if not parts or any(p == "" for p in parts):
+        raise ValueError(f"{option}: {text!r} is not a comma-separated list of numbers")
+    out = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise ValueError(
+                f"{option}: {p!r} in {text!r} is not a number, expected e.g. 0,0.5,1"
+            ) from None
+        if not math.isfinite(v):
+            raise ValueError(f"{option}: {p!r} is not a finite number")
+        out.append(v)
+    return out
+
+
+def _parse_int(text: str, option: str) -> int:
+    try:
+        return int(str(text).strip())
+    except ValueError:
+        raise ValueError(f"{option}: {text!r} is not an integer") from None
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "evaluate",
+        help="Monte Carlo grid over noise levels and alpha (paper Tables 3-4)",
+        description=(
+            "Fly the offline closed loop N times per (noise, alpha) cell and print a table "
+            "shaped like the paper's Table 3 (distances in metres). Noise 0 = true "
+            "trajectories; TTLR uses the true-trajectory runs with the same alpha and seeds."
+        ),
+    )
+    p.add_argument("--mission", required=True, help="mission YAML file (with its truth section)")
+    p.add_argument("--runs", default="50", help="Monte Carlo runs per cell (default 50)")
+    p.add_argument(
+        "--noise-deg", default="0,0.5,1,2", help="noise levels in deg (default 0,0.5,1,2)"
+    )
+    p.add_argument("--alpha", default="1,0.9,0.8", help="alpha values in (0,1] (default 1,0.9,0.8)")
+    p.add_argument("--seed", default="1", help="grid seed (default 1)")
+    p.add_argument("--workers", default=None, help="worker processes (default: all CPUs)")
+    p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _err(msg: str) -> int:
+    print(f"standoff-gcs evaluate: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        noises = parse_float_list(args.noise_deg, "--noise-deg")
+        alphas = parse_float_list(args.alpha, "--alpha")
+        runs = _parse_int(args.runs, "--runs")
+        seed = _parse_int(args.seed, "--seed")
+        workers = None if args.workers is None else _parse_int(args.workers, "--workers")
+        steps = None if args.steps is None else _parse_int(args.steps, "--steps")
+        _check_grid(noises, alphas, runs, workers)
+        if steps is not None and steps < 1:
+            raise ValueError(f"--steps: {steps} is not allowed, expected an integer >= 1")
+        if seed < 0:
+            raise ValueError(f"--seed: {seed} is not allowed, expected an integer >= 0")
+    except ValueError as exc:
+        return _err(str(exc))
+    try:
+        mission = load_mission(args.mission, include_truth=True)
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    if args.json is not None:
+        out_dir = Path(args.json).parent
+        if not out_dir.is_dir():
+            return _err(f"--json: directory {str(out_dir)!r} does not exist")
+
+    show_bar = not args.quiet and sys.stderr.isatty()
+    try:
+        if show_bar:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            with Progress(
+                TextColumn("evaluate"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+                transient=True,
+            ) as bar:
+                job = bar.add_task("runs", total=None)
+
+                def tick(done: int, total: int) -> None:
+                    bar.update(job, completed=done, total=total)
+
+                result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps, tick)
+        else:
+            result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps)
+    except ValueError as exc:
+        return _err(str(exc))
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("standoff-gcs evaluate: interrupted", file=sys.stderr)
+        return 130
+
+    print_result(result, tty=sys.stdout.isatty())
+    if args.json is not None:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(result, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+    return 0
