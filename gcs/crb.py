@@ -132,7 +132,8 @@ def crb_for_log(
     """Per-target RMS of the per-scan CRB over a run (m), shape (N,).
 
     For target n, with D_n the steps k at which at least 2 sensors truly detected it
-    (``log.detected[k, :, n]``) and the pipeline produced an estimate (the steps ARMSE uses) and b_n(k) = :func:`crb_rms_m` of those sensors at
+    (``log.detected[k, :, n]``) and the pipeline produced an estimate (the steps ARMSE uses),
+    and b_n(k) = :func:`crb_rms_m` of those sensors at
     ``log.uav_position_m[k]`` for the true position ``log.target_true_m[k, n]``:
     CRB_n = sqrt(mean_{k in D_n} b_n(k)^2), NaN if D_n is empty (or every bound is singular).
     It is the RMS counterpart of :func:`gcs.metrics.armse_m` (computed over the steps with an

@@ -185,9 +185,7 @@ def triangulate_pairs(
     # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry).
     pts3, ok3 = _closest_approach(si, sj, ti_, tj_, z.elevation_rad[:, ii], z.elevation_rad[:, jj])
     pts = np.where(planar_ok[..., None], pts, pts3)
-    usable = (
-        z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.all(np.isfinite(pts), -1)
-    )
+    usable = z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.all(np.isfinite(pts), -1)
     score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
     return pts, usable, score
 

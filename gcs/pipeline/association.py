@@ -88,7 +88,15 @@ class SequentialAssociator:
             if az.size == 0 or n_tgt == 0:
                 continue
             tgt, det = self._assign_scan(
-                sensor, az, el, sa, se, predicted_m, predicted_unc_m, float(r0_m[scan.uav_index]), threats
+                sensor,
+                az,
+                el,
+                sa,
+                se,
+                predicted_m,
+                predicted_unc_m,
+                float(r0_m[scan.uav_index]),
+                threats,
             )
             n_unassoc += az.size - tgt.size
             kept = np.nonzero(good)[0][det]
@@ -116,7 +124,11 @@ class SequentialAssociator:
             sidx[tgt, col] = uav
             fill[tgt] += 1
         return AssociationResult(
-            AssociatedBearings(sensor_m, az_o, el_o, sa_o, se_o, mask), sidx, n_det, n_unassoc, dropped
+            AssociatedBearings(sensor_m, az_o, el_o, sa_o, se_o, mask),
+            sidx,
+            n_det,
+            n_unassoc,
+            dropped,
         )
 
     def _assign_scan(

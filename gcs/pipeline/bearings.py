@@ -19,7 +19,7 @@ def wrap_pi(angle: FloatArray | float) -> FloatArray:
 
 
 def bearing(sensor_m: FloatArray, point_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Azimuth and elevation (eq. 11) of ``point_m`` seen from ``sensor_m`` (broadcast, (..., 3))."""
+    """Azimuth and elevation (eq. 11) of ``point_m`` seen from ``sensor_m``, both (..., 3)."""
     d = np.asarray(point_m, float) - np.asarray(sensor_m, float)
     horiz = np.hypot(d[..., 0], d[..., 1])
     return np.arctan2(d[..., 1], d[..., 0]), np.arctan2(d[..., 2], horiz)

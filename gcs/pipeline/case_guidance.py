@@ -102,7 +102,10 @@ class CaseGuidance:
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
         look = np.stack(
-            [_turn_point(p, psi, v, w_max, np.pi / (2 * w_max)), _turn_point(p, psi, v, w_min, np.pi / (2 * w_max))],
+            [
+                _turn_point(p, psi, v, w_max, np.pi / (2 * w_max)),
+                _turn_point(p, psi, v, w_min, np.pi / (2 * w_max)),
+            ],
             axis=1,
         )  # (S, 2, 3)
 
@@ -120,7 +123,11 @@ class CaseGuidance:
         # Soft threats: psi_min (eq. 47), V_min (eq. 48)
         grad = threats.soft_grad(p[:, :2])
         psi_min = np.arctan2(-grad[:, 1], -grad[:, 0])
-        soft_trig = np.any(threats.soft_g(look[..., :2]) >= self.g_th, axis=1) if threats.soft_intensity.size else np.zeros(n, bool)
+        soft_trig = (
+            np.any(threats.soft_g(look[..., :2]) >= self.g_th, axis=1)
+            if threats.soft_intensity.size
+            else np.zeros(n, bool)
+        )
         in_vmin = (np.abs(wrap_pi(cand - psi_min[:, None])) <= np.pi / 2) | ~soft_trig[:, None]
 
         cahr = in_va  # eq. 49 (the grid already spans V_psi)
@@ -131,7 +138,9 @@ class CaseGuidance:
         dq = np.where(has_dummy[:, None], dummy_m - p[:, :2], 0.0)
         r_s = np.hypot(dq[:, 0], dq[:, 1])
         psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
-        w_speed = np.where(has_dummy, np.linalg.norm(np.nan_to_num(dummy_vel_mps[:, :2]), axis=1), v)
+        w_speed = np.where(
+            has_dummy, np.linalg.norm(np.nan_to_num(dummy_vel_mps[:, :2]), axis=1), v
+        )
         d_v = w_speed - v  # eq. 42
 
         beta = 1.0 - self.alpha
@@ -198,8 +207,10 @@ class CaseGuidance:
         # along d; the outward normal there is P(z)^-1 (p_i - A), parallel to P(z)^-1 d
         # (eq. 57 writes it with the adjugate of P(z), which has the same direction).
         adj = np.stack(
-            [shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1],
-             shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0]],
+            [
+                shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1],
+                shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0],
+            ],
             -1,
         )
         psi_a = np.arctan2(adj[..., 1], adj[..., 0])
@@ -231,8 +242,12 @@ class CaseGuidance:
         vv = v[:, None, None]
         small = np.abs(w * tt) < 1e-6
         w_safe = np.where(small, 1.0, w)
-        ax = np.where(small, vv * tt * np.cos(psi0), vv / w_safe * (np.sin(psi0 + w * tt) - np.sin(psi0)))
-        ay = np.where(small, vv * tt * np.sin(psi0), -vv / w_safe * (np.cos(psi0 + w * tt) - np.cos(psi0)))
+        ax = np.where(
+            small, vv * tt * np.cos(psi0), vv / w_safe * (np.sin(psi0 + w * tt) - np.sin(psi0))
+        )
+        ay = np.where(
+            small, vv * tt * np.sin(psi0), -vv / w_safe * (np.cos(psi0 + w * tt) - np.cos(psi0))
+        )
         hd = psi0 + w * tt
         x = p[:, 0, None, None] + ax + vv * ts * np.cos(hd)
         y = p[:, 1, None, None] + ay + vv * ts * np.sin(hd)
@@ -241,7 +256,9 @@ class CaseGuidance:
         return np.max(f, axis=(2, 3))
 
 
-def _turn_point(p: FloatArray, psi: FloatArray, v: FloatArray, w: FloatArray, t: FloatArray) -> FloatArray:
+def _turn_point(
+    p: FloatArray, psi: FloatArray, v: FloatArray, w: FloatArray, t: FloatArray
+) -> FloatArray:
     """Position after turning at rate w for time t from (p, psi) at speed v (eq. 44-45)."""
     x = p[:, 0] + v / w * (np.sin(psi + w * t) - np.sin(psi))
     y = p[:, 1] + v / w * (-np.cos(psi + w * t) + np.cos(psi))

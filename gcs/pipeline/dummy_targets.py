@@ -27,7 +27,9 @@ from gcs.threats import ThreatMap
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-_OFFSETS = np.deg2rad(np.concatenate([[0.0], np.repeat(np.arange(10, 181, 10), 2) * np.tile([1, -1], 18)]))
+_OFFSETS = np.deg2rad(
+    np.concatenate([[0.0], np.repeat(np.arange(10, 181, 10), 2) * np.tile([1, -1], 18)])
+)
 
 
 def formation_spacing(n_followers: int) -> float:

@@ -65,14 +65,24 @@ class Pipeline:
             eps_m=p.eps_m, max_iterations=p.max_iterations, rho_m=p.rho_m, max_pairs=p.max_pairs
         )
         self.predictor = predictor or QuadraticPredictor(
-            window=p.window, speed_max_mps=p.coast_speed_max_mps, stopped_speed_mps=p.stopped_speed_mps
+            window=p.window,
+            speed_max_mps=p.coast_speed_max_mps,
+            stopped_speed_mps=p.stopped_speed_mps,
         )
         self.allocator = allocator or KCoverageAllocator(coverage_k=p.coverage_k)
         self.planner = planner or DummyTargetPlanner(
-            standoff_m=p.standoff_m, psi0_rad=p.psi0_rad, threat_margin_m=p.threat_margin_m, g_th=p.g_th
+            standoff_m=p.standoff_m,
+            psi0_rad=p.psi0_rad,
+            threat_margin_m=p.threat_margin_m,
+            g_th=p.g_th,
         )
         self.guidance = guidance or CaseGuidance(
-            dt_s=p.dt_s, alpha=p.alpha, g_th=p.g_th, r_th_m=p.r_th_m, k_v=p.k_v, k_r=p.k_r,
+            dt_s=p.dt_s,
+            alpha=p.alpha,
+            g_th=p.g_th,
+            r_th_m=p.r_th_m,
+            k_v=p.k_v,
+            k_r=p.k_r,
             margin_m=p.threat_margin_m,
         )
         u = mission.uavs
@@ -108,7 +118,11 @@ class Pipeline:
         dropped: dict[str, int] = {}
         fleet = inp.fleet
         pos = np.asarray(fleet.position_m, float)
-        ok_uav = np.all(np.isfinite(pos), 1) & np.isfinite(fleet.heading_rad) & np.isfinite(fleet.speed_mps)
+        ok_uav = (
+            np.all(np.isfinite(pos), 1)
+            & np.isfinite(fleet.heading_rad)
+            & np.isfinite(fleet.speed_mps)
+        )
         dropped["malformed_telemetry"] = int((~ok_uav & fleet.active).sum())
         active = np.asarray(fleet.active, bool) & ok_uav
         n_tgt = self.mission.n_targets
@@ -122,7 +136,9 @@ class Pipeline:
             pred_vel = np.asarray(inp.truth.next_velocity_mps, float)
             speed = np.hypot(pred_vel[:, 0], pred_vel[:, 1])
             heading = np.where(
-                speed >= p.stopped_speed_mps, np.arctan2(pred_vel[:, 1], pred_vel[:, 0]), st.history.heading_rad
+                speed >= p.stopped_speed_mps,
+                np.arctan2(pred_vel[:, 1], pred_vel[:, 0]),
+                st.history.heading_rad,
             )
             st.history = replace(st.history, heading_rad=heading)
             pred_unc = np.zeros(n_tgt)
@@ -132,7 +148,9 @@ class Pipeline:
         else:
             prior = self.prior(t)
             t0 = time.perf_counter()
-            assoc = self.associator(inp.scans, prior.position_m, prior.uncertainty_m, self.r0_m, self.threats)
+            assoc = self.associator(
+                inp.scans, prior.position_m, prior.uncertainty_m, self.r0_m, self.threats
+            )
             t1 = time.perf_counter()
             result = self.estimator(assoc.bearings)
             t2 = time.perf_counter()
@@ -165,7 +183,10 @@ class Pipeline:
             pred = self.predictor.predict(st.history, t, t + dt)
             st.history = replace(st.history, heading_rad=pred.heading_rad)
             pred_pos, pred_vel, pred_unc, heading = (
-                pred.position_m, pred.velocity_mps, pred.uncertainty_m, pred.heading_rad
+                pred.position_m,
+                pred.velocity_mps,
+                pred.uncertainty_m,
+                pred.heading_rad,
             )
             t3 = time.perf_counter()
             ms["association"] = (t1 - t0) * 1e3
@@ -176,7 +197,13 @@ class Pipeline:
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
         dummies = self.planner(
-            np.nan_to_num(pos), alloc.target, pred_pos, pred_vel, heading, self.threats, st.formation_offset_rad
+            np.nan_to_num(pos),
+            alloc.target,
+            pred_pos,
+            pred_vel,
+            heading,
+            self.threats,
+            st.formation_offset_rad,
         )
         st.formation_offset_rad = dummies.offset_rad
         t5 = time.perf_counter()

@@ -162,13 +162,17 @@ class QuadraticPredictor:
         newest_unc = np.full(len(t_ref), self.initial_uncertainty_m)
         has = ~never
         if np.any(has):
-            idx = np.nanargmax(np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1)
+            idx = np.nanargmax(
+                np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1
+            )
             newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
         gap = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))
         base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
         unc = base + self.growth_mps * gap
         speed = np.hypot(vel[:, 0], vel[:, 1])
-        heading = np.where(speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), hist.heading_rad)
+        heading = np.where(
+            speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), hist.heading_rad
+        )
         return Prediction(pos, vel, unc, heading, seen_now)
 
 
