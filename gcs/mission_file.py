@@ -12,8 +12,9 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
     timing?:  {dt_s?: 3, duration_s?: 1300}
     algorithm?:                              # every field of AlgorithmParams; paper defaults
       eps_m, max_iterations, rho_km, window, k_v, k_r, g_th_offset, alpha, standoff_km,
-      r_th_km, psi0_deg, coverage_k, gate_km, coast_speed_max_kmh, stopped_speed_kmh,
-      threat_margin_m, max_pairs (int or null), association_gate_sigma, lost_after_s
+      r_th_km, psi0_deg, coverage_k, gate_km, max_estimate_uncertainty_m, coast_speed_max_kmh,
+      stopped_speed_kmh, threat_margin_m, max_pairs (int or null), association_gate_sigma,
+      lost_after_s
     fleet:
       defaults?: {<any UAV key except name, sysid, position_km>}
       uavs:                                  # per-UAV keys override fleet.defaults (deep merge)
@@ -339,6 +340,7 @@ _ALGO: dict[str, tuple[str, float, str, float | None]] = {
     "psi0_deg": ("psi0_rad", DEG, "any", None),
     "coverage_k": ("coverage_k", 1.0, "int", 1),
     "gate_km": ("gate_m", KM, "gt", 0.0),
+    "max_estimate_uncertainty_m": ("max_estimate_uncertainty_m", 1.0, "gt", 0.0),
     "coast_speed_max_kmh": ("coast_speed_max_mps", KMH, "gt", 0.0),
     "stopped_speed_kmh": ("stopped_speed_mps", KMH, "ge", 0.0),
     "threat_margin_m": ("threat_margin_m", 1.0, "ge", 0.0),
