@@ -232,4 +232,4 @@ def test_signing_accepts_signed_and_rejects_unsigned() -> None:
             got += gcs.recv(0.05)
     assert [m.get_srcSystem() for m in got] == [4]
     assert got[0].get_signed()
-    assert gcs.counters["bad_signature"] == 1
+    assert gcs.counters["unsigned"] == 1  # counted apart from bad signatures

@@ -65,6 +65,7 @@ os.environ["MAVLINK20"] = "1"  # must precede the mavutil import: see the module
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
+from gcs.link.signing import SigningMAVLink  # noqa: E402
 
 MAVLinkMessage = Any  # generated message classes are untyped for mypy (module excluded)
 
@@ -76,7 +77,8 @@ COUNTER_NAMES = (
     "rx_frames",  # decoded messages returned by recv()
     "tx_frames",  # frames written
     "bad_crc",  # CRC mismatch (includes frames of a known id with a different CRC extra)
-    "bad_signature",  # signing enabled and signature missing/invalid
+    "bad_signature",  # signing enabled and the signature invalid (forged, replayed, stale)
+    "unsigned",  # signing required and the frame carries no signature
     "malformed",  # bad prefix, bad length, bad flags, truncated frame, undecodable payload
     "unknown_id",  # well-formed frame of a message id not in the dialect
     "no_route",  # send to a system id that never spoke (udpin)
@@ -102,7 +104,7 @@ def install_dialect(
     conn: Any, source_system: int = 255, source_component: int = 0
 ) -> dialect.MAVLink:
     """Put a standoff-dialect codec on a mavutil connection and stop mavutil replacing it."""
-    mav = dialect.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    mav = SigningMAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     mav.robust_parsing = True
     conn.mav = mav
     conn.robust_parsing = True
@@ -138,6 +140,8 @@ def _classify_bad(reason: str) -> str:
     r = reason.lower()
     if "crc" in r:
         return "bad_crc"
+    if "unsigned" in r:
+        return "unsigned"
     if "signature" in r:
         return "bad_signature"
     return "malformed"
