@@ -27,6 +27,10 @@ from typing import Any
 SUBCOMMANDS: list[str] = [
     "gcs.cli:register_check",
     "gcs.tools.evaluate",
+    "gcs.daemon.cli",
+    "gcs.tools.demo",
+    "gcs.feed.watch",
+    "gcs.tools.bench",
 ]
 
 

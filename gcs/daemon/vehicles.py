@@ -1,0 +1,197 @@
+"""Vehicle registry of the daemon: discovery by HEARTBEAT, sysid -> mission UAV, telemetry.
+
+A vehicle is discovered by a HEARTBEAT from its autopilot (component 1, any type but GCS) and
+mapped to the mission UAV with that ``UavSpec.sysid``; a system id the mission does not know is
+rejected (counted as ``unknown_system``) and ignored. Telemetry of a discovered vehicle is kept
+as a short history of GLOBAL_POSITION_INT samples converted to the mission frame:
+
+* position: WGS-84 lat/lon/alt (AMSL) -> local ENU through :class:`gcs.frames.LocalFrame`;
+* heading: ``hdg`` (compass, centidegrees) -> paper psi; from the velocity if ``hdg`` is unknown;
+* speed: VFR_HUD airspeed when the vehicle sends it, else the horizontal ground speed
+  |(vx, vy)| of GLOBAL_POSITION_INT (equal to the airspeed without wind, as in the emulator);
+* time: ``time_boot_ms`` (the vehicles' clock, the same as BEARING_REPORT ``time_usec``).
+
+:meth:`VehicleState.state_at` interpolates the history to a scan's time (position linearly,
+heading on the circle) and extrapolates at most ``max_extrapolate_s`` past the newest sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.dialect import mavlink as mav
+from gcs.frames import LocalFrame, compass_deg_to_paper, wrap_pi
+from gcs.link.codec import PLANE_MODE_GUIDED, decode_global_position_int
+from gcs.mission import Mission
+
+FloatArray = NDArray[np.float64]
+MAVLinkMessage = Any
+
+AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One telemetry sample in the mission frame."""
+
+    time_s: float
+    position_m: FloatArray  # (3,) ENU
+    heading_rad: float  # paper psi
+    speed_mps: float
+
+
+@dataclass
+class VehicleState:
+    """What the daemon knows about one discovered vehicle."""
+
+    sysid: int
+    index: int  # mission UAV index
+    name: str
+    custom_mode: int | None = None
+    base_mode: int = 0
+    mav_type: int = 0
+    last_heard_wall: float = -math.inf
+    airspeed_mps: float | None = None
+    samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
+
+    @property
+    def guided(self) -> bool:
+        return self.custom_mode == PLANE_MODE_GUIDED
+
+    def online(self, now_wall: float, lost_after_s: float) -> bool:
+        return now_wall - self.last_heard_wall <= lost_after_s
+
+    def state_at(self, t_s: float, max_extrapolate_s: float = 1.0) -> Sample | None:
+        """Telemetry interpolated to mission time ``t_s`` (None: no sample brackets it)."""
+        if not self.samples:
+            return None
+        newest = self.samples[-1]
+        if t_s >= newest.time_s:
+            dt = t_s - newest.time_s
+            if dt > max_extrapolate_s:
+                return None
+            if dt == 0.0:
+                return newest
+            v = newest.speed_mps
+            psi = newest.heading_rad
+            p = newest.position_m + np.array([v * math.cos(psi) * dt, v * math.sin(psi) * dt, 0.0])
+            return Sample(t_s, p, psi, v)
+        prev = None
+        nxt = newest
+        for s in reversed(self.samples):
+            if s.time_s <= t_s:
+                prev = s
+                break
+            nxt = s
+        if prev is None:
+            return None
+        if prev.time_s == t_s:
+            return prev
+        f = (t_s - prev.time_s) / (nxt.time_s - prev.time_s)
+        p = prev.position_m + f * (nxt.position_m - prev.position_m)
+        dpsi = float(wrap_pi(nxt.heading_rad - prev.heading_rad))
+        psi = float(wrap_pi(prev.heading_rad + f * dpsi))
+        v = prev.speed_mps + f * (nxt.speed_mps - prev.speed_mps)
+        return Sample(t_s, p, psi, v)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the runner may want to react to or report."""
+
+    kind: str  # "discovered" | "mode"
+    vehicle: VehicleState
+    old_mode: int | None = None
+
+
+class VehicleRegistry:
+    """Discovered vehicles of one mission, keyed by system id."""
+
+    def __init__(self, mission: Mission, lost_after_s: float | None = None) -> None:
+        self.mission = mission
+        self.frame = LocalFrame(mission.origin)
+        self.lost_after_s = float(
+            mission.params.lost_after_s if lost_after_s is None else lost_after_s
+        )
+        self.expected = {int(u.sysid): i for i, u in enumerate(mission.uavs)}
+        self.by_sysid: dict[int, VehicleState] = {}
+        self.rejected: Counter[str] = Counter()
+        self.first_discovery_wall: float | None = None
+
+    def by_index(self, index: int) -> VehicleState | None:
+        sysid = int(self.mission.uavs[index].sysid)
+        return self.by_sysid.get(sysid)
+
+    def online(self, now_wall: float) -> list[VehicleState]:
+        return [v for v in self.by_sysid.values() if v.online(now_wall, self.lost_after_s)]
+
+    def handle(self, msg: MAVLinkMessage, now_wall: float) -> Event | None:
+        """Update from one received message; returns a discovery / mode-change event."""
+        sysid = int(msg.get_srcSystem())
+        mtype = msg.get_type()
+        v = self.by_sysid.get(sysid)
+        if mtype == "HEARTBEAT":
+            if int(msg.type) == mav.MAV_TYPE_GCS:
+                return None  # another ground station: not a vehicle
+            if int(msg.get_srcComponent()) != AUTOPILOT_COMPONENT:
+                if v is not None:
+                    v.last_heard_wall = now_wall
+                return None  # companion components (the bearing sensor) do not make a vehicle
+            if sysid not in self.expected:
+                self.rejected["unknown_system"] += 1
+                return None
+            event: Event | None = None
+            if v is None:
+                idx = self.expected[sysid]
+                v = VehicleState(sysid, idx, self.mission.uavs[idx].name)
+                self.by_sysid[sysid] = v
+                if self.first_discovery_wall is None:
+                    self.first_discovery_wall = now_wall
+                event = Event("discovered", v)
+            old = v.custom_mode
+            v.custom_mode = int(msg.custom_mode)
+            v.base_mode = int(msg.base_mode)
+            v.mav_type = int(msg.type)
+            v.last_heard_wall = now_wall
+            if event is None and old != v.custom_mode:
+                event = Event("mode", v, old)
+            return event
+        if v is None:
+            if sysid not in self.expected:
+                self.rejected["unknown_system"] += 1
+            else:
+                self.rejected["undiscovered"] += 1
+            return None
+        v.last_heard_wall = now_wall
+        if mtype == "GLOBAL_POSITION_INT":
+            self._position(v, msg)
+        elif mtype == "VFR_HUD":
+            a = float(msg.airspeed)
+            v.airspeed_mps = a if math.isfinite(a) else None
+        return None
+
+    def _position(self, v: VehicleState, msg: MAVLinkMessage) -> None:
+        g = decode_global_position_int(msg)
+        x, y, z = self.frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
+        if math.isfinite(g.hdg_deg):
+            psi = float(compass_deg_to_paper(g.hdg_deg))
+        else:
+            psi = math.atan2(g.vn_mps, g.ve_mps)
+        speed = v.airspeed_mps if v.airspeed_mps is not None else math.hypot(g.vn_mps, g.ve_mps)
+        t = g.time_boot_ms * 1e-3
+        pos = np.array([x, y, z], dtype=float)
+        if not np.all(np.isfinite(pos)):
+            self.rejected["non_finite"] += 1
+            return
+        if v.samples and t < v.samples[-1].time_s:
+            # the vehicle's clock went back (reboot): start its history again
+            v.samples.clear()
+        elif v.samples and t == v.samples[-1].time_s:
+            v.samples.pop()
+        v.samples.append(Sample(t, pos, psi, float(speed)))

@@ -1,0 +1,452 @@
+"""``standoff-gcs demo``: the emulated fleet and the daemon as two processes over loopback UDP.
+
+    standoff-gcs demo --mission missions/paper-4uav.yaml --out demo-run
+
+starts ``standoff-gcs run`` on a free loopback port (the daemon reports the port it bound) and
+``standoff-sim`` pointed at it, shows the mission time as a progress bar, and when the mission
+is flown writes to ``--out``:
+
+* ``metrics.json``: one evaluate row (:func:`gcs.metrics.aggregate` of the run's
+  :func:`gcs.metrics.run_metrics`), computed from the emulator's truth log and the daemon's log
+  aligned by step time (:func:`assemble_runlog`);
+* ``trajectories.png``: the map (:func:`gcs.plot.plot_trajectories`);
+* ``flight.tlog``: every frame the daemon received and sent (written by the daemon);
+* ``runlog.npz`` (the assembled :class:`~gcs.metrics.RunLog`), ``truth.npz``, ``gcs_log.npz``,
+  ``daemon.log`` and ``sim.log`` (the children's output).
+
+The emulator runs in lockstep by default (its clock holds at each step until the setpoints of
+that step arrived, as SITL lockstep does), so the run matches the offline evaluation with the
+same seed; ``--free-run`` lets the clock run on at ``--speedup`` whatever the daemon does.
+Ctrl-C stops both children.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from gcs.metrics import RunLog, aggregate, run_metrics
+from gcs.mission import Mission
+
+DEFAULT_SPEEDUP = 50.0
+
+
+class DemoError(RuntimeError):
+    """A child failed or timed out (the message says which and shows its log's tail)."""
+
+
+# ---- assembling the run log ----------------------------------------------------------------------
+def assemble_runlog(
+    truth: dict[str, Any], gcs: dict[str, Any], mission: Mission, tol_s: float = 1e-3
+) -> RunLog:
+    """The :class:`RunLog` of a networked run, aligned by step time.
+
+    UAV and target states, detections, soft threat and hard incursions come from the
+    emulator's truth log; estimates, predictions, assignment, cases and associated sensor counts
+    from the daemon's log. A truth step the daemon did not run has no estimate (NaN), no
+    assignment (-1) and case 0. A prediction counts only when the daemon's previous step was the
+    truth's previous step.
+    """
+    p = mission.params
+    t_true = np.asarray(truth["time_s"], float)
+    k = t_true.shape[0]
+    s, n = mission.n_uavs, mission.n_targets
+    t_gcs = np.asarray(gcs["time_s"], float)
+    est = np.full((k, n, 3), np.nan)
+    pred = np.full((k, n, 3), np.nan)
+    assign = np.full((k, s), -1, np.int64)
+    case = np.zeros((k, s), np.int64)
+    n_sens = np.zeros((k, n), np.int64)
+    if t_gcs.size:
+        j = np.clip(np.searchsorted(t_gcs, t_true), 0, t_gcs.size - 1)
+        j_lo = np.clip(j - 1, 0, t_gcs.size - 1)
+        j = np.where(np.abs(t_gcs[j_lo] - t_true) < np.abs(t_gcs[j] - t_true), j_lo, j)
+        hit = np.abs(t_gcs[j] - t_true) <= tol_s
+        rows = j[hit]
+        est[hit] = gcs["estimate_m"][rows]
+        assign[hit] = gcs["assignment"][rows]
+        case[hit] = gcs["case"][rows]
+        n_sens[hit] = gcs["n_sensors"][rows]
+        prev_ok = (rows > 0) & (
+            np.abs(t_gcs[np.maximum(rows - 1, 0)] - (t_gcs[rows] - p.dt_s)) <= tol_s
+        )
+        pr = gcs["predicted_m"][rows]
+        pr[~prev_ok] = np.nan
+        pred[hit] = pr
+    return RunLog(
+        time_s=t_true,
+        uav_position_m=truth["uav_position_m"],
+        uav_heading_rad=truth["uav_heading_rad"],
+        uav_speed_mps=truth["uav_speed_mps"],
+        target_true_m=truth["target_position_m"],
+        target_estimate_m=est,
+        target_predicted_m=pred,
+        assignment=assign,
+        case=case,
+        n_sensors=n_sens,
+        detected=truth["detected"],
+        soft_threat=truth["soft_threat"],
+        g_th=p.g_th,
+        hard_incursion=truth["hard_incursion"],
+        standoff_m=p.standoff_m,
+        true_trajectories=False,
+    )
+
+
+def demo_metrics(
+    log: RunLog, mission: Mission, noise_deg: float | None, alpha: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(evaluate row, per-run metrics) of the demo's run."""
+    if noise_deg is None:
+        saz: Any = np.array([u.sigma_az_rad for u in mission.uavs])
+        sel: Any = np.array([u.sigma_el_rad for u in mission.uavs])
+    else:
+        saz = sel = math.radians(noise_deg)
+    row = run_metrics(log, saz, sel)
+    return aggregate([row], noise_deg=noise_deg, alpha=alpha), row
+
+
+# ---- children ------------------------------------------------------------------------------------
+class Child:
+    """A child process with its output in a log file (and, optionally, stdout in a thread)."""
+
+    def __init__(self, name: str, argv: list[str], log_path: Path, read_stdout: bool) -> None:
+        self.name = name
+        self.log_path = log_path
+        self._log = open(log_path, "w")  # noqa: SIM115 - closed in close()
+        self.lines: deque[str] = deque(maxlen=200)
+        self.listening: str | None = None
+        self.progress_t = 0.0
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE if read_stdout else self._log,
+            stderr=self._log,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=env,
+            start_new_session=True,  # Ctrl-C in the terminal reaches only the demo
+        )
+        self._reader: threading.Thread | None = None
+        if read_stdout:
+            self._reader = threading.Thread(target=self._read, daemon=True)
+            self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            if line.startswith("progress "):
+                try:
+                    self.progress_t = float(line.split()[1])
+                except (IndexError, ValueError):
+                    pass
+                continue
+            if line.startswith("listening "):
+                self.listening = line.split()[1]
+            self.lines.append(line)
+            self._log.write(line + "\n")
+            self._log.flush()
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, n: int = 15) -> str:
+        self._log.flush()
+        try:
+            text = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            text = list(self.lines)
+        return "\n".join(text[-n:])
+
+    def stop(self, grace_s: float = 3.0) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGTERM)
+                self.proc.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+            except ProcessLookupError:
+                pass
+
+    def close(self) -> None:
+        self.stop()
+        if self._reader is not None:
+            self._reader.join(timeout=2.0)
+        self._log.close()
+
+
+def _fail(child: Child, what: str) -> DemoError:
+    return DemoError(
+        f"{child.name} {what} (exit code {child.proc.poll()}); last lines of "
+        f"{child.log_path}:\n{child.tail()}"
+    )
+
+
+def run_demo(
+    mission_path: str,
+    out_dir: str | Path,
+    *,
+    speedup: float = DEFAULT_SPEEDUP,
+    duration_s: float | None = None,
+    seed: int = 0,
+    noise_deg: float | None = None,
+    alpha: float | None = None,
+    lockstep: bool = True,
+    timeout_s: float | None = None,
+    show_progress: bool = True,
+    out: IO[str] | None = None,
+) -> dict[str, Any]:
+    """Fly the demo; returns a summary dict (metrics row, run metrics, counters, paths)."""
+    from gcs.daemon.runner import load_gcs_log, mission_with_alpha
+    from gcs.mission_file import load_mission
+    from gcs.plot import plot_trajectories
+    from gcs.threats import ThreatMap
+    from sim_vehicles.fleet import load_truth
+
+    out = out if out is not None else sys.stdout
+    mission = mission_with_alpha(load_mission(mission_path, include_truth=True), alpha)
+    if mission.truth is None:
+        raise DemoError(f"{mission_path}: the demo needs the mission's truth section")
+    dur = mission.params.duration_s if duration_s is None else float(duration_s)
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    for name in ("flight.tlog", "gcs_log.npz", "truth.npz", "metrics.json", "trajectories.png"):
+        (d / name).unlink(missing_ok=True)
+    py = sys.executable
+    gcs_argv = [
+        py,
+        "-m",
+        "gcs.cli",
+        "run",
+        "--mission",
+        mission_path,
+        "--mavlink",
+        "udpin:127.0.0.1:0",
+        "--out",
+        str(d),
+        "--duration",
+        f"{dur}",
+        "--progress",
+    ]
+    if alpha is not None:
+        gcs_argv += ["--alpha", f"{alpha}"]
+    wall_budget = (
+        timeout_s
+        if timeout_s is not None
+        else 60.0 + 3.0 * dur / (speedup if speedup > 0 else 200.0)
+    )
+    children: list[Child] = []
+    t_start = time.monotonic()
+    try:
+        daemon = Child("daemon (standoff-gcs run)", gcs_argv, d / "daemon.log", read_stdout=True)
+        children.append(daemon)
+        while daemon.listening is None:
+            if not daemon.alive():
+                raise _fail(daemon, "exited before listening")
+            if time.monotonic() - t_start > 30.0:
+                raise _fail(daemon, "did not report its port within 30 s")
+            time.sleep(0.02)
+        port = daemon.listening.rsplit(":", 1)[1]
+        sim_argv = [
+            py,
+            "-m",
+            "sim_vehicles.cli",
+            "--mission",
+            mission_path,
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            f"{speedup}",
+            "--seed",
+            str(seed),
+            "--truth-log",
+            str(d / "truth.npz"),
+            "--duration",
+            f"{dur}",
+        ]
+        if noise_deg is not None:
+            sim_argv += ["--noise-deg", f"{noise_deg}"]
+        if lockstep:
+            sim_argv += ["--lockstep"]
+        sim = Child("emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False)
+        children.append(sim)
+        _wait(daemon, sim, dur, t_start, wall_budget, show_progress, out)
+        # the daemon stops by itself after the last step; give it a moment to write its log
+        try:
+            daemon.proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            daemon.stop()
+        if daemon.proc.returncode not in (0, None):
+            raise _fail(daemon, "failed")
+    finally:
+        for c in children:
+            c.close()
+    truth = load_truth(d / "truth.npz")
+    gcs, meta = load_gcs_log(d / "gcs_log.npz")
+    log = assemble_runlog(truth, gcs, mission)
+    log.save(d / "runlog.npz")
+    row, per_run = demo_metrics(log, mission, noise_deg, mission.params.alpha)
+    (d / "metrics.json").write_text(json.dumps(row, indent=2) + "\n")
+    title = (
+        f"{mission.name} over MAVLink: seed {seed}, alpha {mission.params.alpha:g}, "
+        f"noise {'mission' if noise_deg is None else f'{noise_deg:g} deg'}"
+    )
+    plot_trajectories(log, ThreatMap.from_mission(mission), d / "trajectories.png", title)
+    lat = np.asarray(gcs["latency_s"], float)
+    summary = {
+        "metrics": row,
+        "run": per_run,
+        "steps_truth": int(log.n_steps),
+        "steps_daemon": int(np.asarray(gcs["time_s"]).size),
+        "latency_ms_p50": float(np.percentile(lat, 50) * 1e3) if lat.size else None,
+        "latency_ms_p99": float(np.percentile(lat, 99) * 1e3) if lat.size else None,
+        "wall_s": time.monotonic() - t_start,
+        "daemon": meta.get("counters", {}),
+        "out_dir": str(d),
+    }
+    (d / "demo_summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return summary
+
+
+def _wait(
+    daemon: Child,
+    sim: Child,
+    dur: float,
+    t_start: float,
+    budget_s: float,
+    show_progress: bool,
+    out: IO[str],
+) -> None:
+    """Until the emulator is done; raise DemoError if a child dies or the budget runs out."""
+
+    def check() -> bool:
+        rc = sim.proc.poll()
+        if rc is not None:
+            if rc != 0:
+                raise _fail(sim, "failed")
+            return True
+        if not daemon.alive() and daemon.proc.returncode != 0:
+            raise _fail(daemon, "died")
+        if time.monotonic() - t_start > budget_s:
+            raise DemoError(
+                f"the demo did not finish within {budget_s:.0f} s (mission time "
+                f"{daemon.progress_t:.0f} of {dur:.0f} s); see {daemon.log_path} and {sim.log_path}"
+            )
+        return False
+
+    if show_progress:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(
+            TextColumn("[bold]mission time"),
+            BarColumn(),
+            TextColumn("{task.completed:.0f} / {task.total:.0f} s"),
+            TimeElapsedColumn(),
+            transient=False,
+        ) as bar:
+            task = bar.add_task("mission", total=dur)
+            while not check():
+                bar.update(task, completed=min(daemon.progress_t, dur))
+                time.sleep(0.1)
+            bar.update(task, completed=dur)
+    else:
+        while not check():
+            time.sleep(0.05)
+
+
+# ---- command line --------------------------------------------------------------------------------
+def print_summary(summary: dict[str, Any], out: IO[str]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    row = summary["metrics"]
+    table = Table(title="demo metrics (truth log + daemon log)")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+
+    def fmt(v: Any) -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, list):
+            return ", ".join(fmt(x) for x in v)
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    for key, v in row.items():
+        table.add_row(key, fmt(v))
+    table.add_row("steps (truth / daemon)", f"{summary['steps_truth']} / {summary['steps_daemon']}")
+    table.add_row(
+        "latency p50 / p99 (ms)",
+        f"{fmt(summary['latency_ms_p50'])} / {fmt(summary['latency_ms_p99'])}",
+    )
+    table.add_row("wall time (s)", f"{summary['wall_s']:.1f}")
+    Console(file=out).print(table)
+    print(f"wrote {summary['out_dir']}/metrics.json, trajectories.png, flight.tlog", file=out)
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="fly the emulated fleet with the daemon over loopback UDP",
+        description="Start the emulator and the daemon as two processes, fly the mission, then "
+        "write metrics.json, trajectories.png and flight.tlog to --out.",
+    )
+    p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
+    p.add_argument("--duration", type=float, default=None, help="mission seconds (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise-deg", type=float, default=None, help="sensor sigma override (deg)")
+    p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
+    p.add_argument(
+        "--free-run",
+        action="store_true",
+        help="no lockstep: the emulator's clock runs on whatever the daemon's latency",
+    )
+    p.add_argument("--timeout", type=float, default=None, help="wall-clock limit (s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.mission_file import MissionError
+
+    try:
+        summary = run_demo(
+            args.mission,
+            args.out,
+            speedup=args.speedup,
+            duration_s=args.duration,
+            seed=args.seed,
+            noise_deg=args.noise_deg,
+            alpha=args.alpha,
+            lockstep=not args.free_run,
+            timeout_s=args.timeout,
+            show_progress=not args.no_progress and sys.stdout.isatty(),
+        )
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except DemoError as exc:
+        print(f"standoff-gcs demo: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("standoff-gcs demo: interrupted; children stopped", file=sys.stderr)
+        return 130
+    print_summary(summary, sys.stdout)
+    return 0

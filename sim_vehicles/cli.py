@@ -1,0 +1,104 @@
+"""``standoff-sim``: the emulated fleet on MAVLink (see :mod:`sim_vehicles.fleet`).
+
+Example::
+
+    standoff-sim --mission missions/paper-4uav.yaml --gcs udpout:127.0.0.1:14550 --speedup 10
+
+Watch it in MAVProxy (each UAV is its own system)::
+
+    mavproxy.py --master=udpin:127.0.0.1:14550 --console --map
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+
+from gcs.mission_file import MissionError, load_mission
+from sim_vehicles.fleet import EmulatedFleet, FleetConfig, install_signal_handlers
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="standoff-sim",
+        description="Emulated fixed-wing fleet with bearing-only sensors, on MAVLink 2.",
+    )
+    p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
+    p.add_argument(
+        "--gcs", required=True, help="ground station endpoint, e.g. udpout:127.0.0.1:14550"
+    )
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated/wall time (<= 0: max)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
+    p.add_argument(
+        "--noise-deg", type=float, default=None, help="override every sensor's sigma (deg)"
+    )
+    p.add_argument("--truth-log", default=None, help="write the true states here (npz)")
+    p.add_argument(
+        "--duration", type=float, default=None, help="mission seconds (default: mission's)"
+    )
+    p.add_argument(
+        "--gcs-timeout", type=float, default=5.0, help="GCS failsafe after S wall seconds"
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="hold the clock at each step until the GCS's setpoints arrived (like SITL lockstep)",
+    )
+    p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    try:
+        mission = load_mission(args.mission, include_truth=True)
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    if mission.truth is None:
+        print(f"{args.mission}: the emulator needs the mission's truth section", file=sys.stderr)
+        return 2
+    cfg = FleetConfig(
+        gcs_url=args.gcs,
+        seed=args.seed,
+        noise_sigma_rad=None if args.noise_deg is None else math.radians(args.noise_deg),
+        speedup=args.speedup,
+        duration_s=args.duration,
+        truth_log=args.truth_log,
+        gcs_timeout_s=args.gcs_timeout,
+        lockstep=args.lockstep,
+        lockstep_timeout_s=args.lockstep_timeout,
+    )
+    try:
+        fleet = EmulatedFleet(mission, cfg)
+    except (ValueError, OSError) as exc:
+        print(f"standoff-sim: {exc}", file=sys.stderr)
+        return 2
+    install_signal_handlers(fleet.stop)
+    last = [0.0]
+
+    def progress(k: int, t: float) -> None:
+        now = time.monotonic()
+        if not args.quiet and now - last[0] >= 5.0:
+            last[0] = now
+            print(f"sim t={t:.0f} s step {k}/{fleet.n_steps}", flush=True)
+
+    fleet.on_step = progress
+    if not args.quiet:
+        ids = ", ".join(str(v.sysid) for v in fleet.vehicles)
+        print(f"standoff-sim: {mission.name}, systems {ids} -> {args.gcs}", flush=True)
+    try:
+        steps = fleet.run()
+    finally:
+        fleet.close()
+    if not args.quiet:
+        print(f"standoff-sim: done, {steps} steps, counters {fleet.counters}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,537 @@
+"""The emulated fleet: the offline :class:`~sim_vehicles.world.World` behind MAVLink vehicles.
+
+Every UAV is its own MAVLink system (``UavSpec.sysid``) on its own ``udpout`` socket: the
+autopilot is component 1 (HEARTBEAT fixed wing / ArduPilot, custom mode, telemetry, command
+handling by :class:`~sim_vehicles.autopilot.Autopilot`) and the bearing sensor is component
+MAV_COMP_ID_ONBOARD_COMPUTER (191) of the same system, sending one BEARING_REPORT scan per step.
+
+Clock
+-----
+Simulated time starts at 0 (= vehicle boot = mission time 0) and advances in slices of
+``slice_s`` (0.25 s: telemetry at 4 Hz of simulated time), paced at ``speedup`` times the wall
+clock (``speedup <= 0``: as fast as possible). Every message is stamped with simulated time
+(``time_boot_ms``, ``time_usec``; SYSTEM_TIME's ``time_unix_usec`` is the wall time at start plus
+the simulated time). At each step boundary t_k = k dt the world draws its scans
+(:meth:`World.observe`), the telemetry of t_k goes out first and the scans after it. A command
+received while a slice's wall interval runs applies to that whole slice. With ``lockstep`` the
+clock also holds at a step boundary until every GUIDED vehicle with a live GCS has accepted a
+heading, a speed and an altitude since the scans went out (or ``lockstep_timeout_s`` of wall
+time passed), as SITL lockstep does; the ground station's latency then costs no simulated time.
+
+The world is stepped in slices by :class:`SlicedWorld` with exactly the effect of
+:meth:`World.advance` (hard-threat check every 0.5 s of the step, scans at step boundaries, the
+same random streams), so the emulator and the offline loop see the same noise for a seed.
+
+GCS failsafe: a vehicle that has heard a GCS HEARTBEAT and then hears none for
+``gcs_timeout_s`` of WALL time (the GCS sends at 1 Hz of wall time whatever the speedup) starts
+to loiter, as ArduPlane's GCS failsafe does, and resumes with the next heading command.
+
+Truth (evaluation only, never on the link) goes to ``truth_log`` (npz): per step time_s,
+uav_position_m, uav_heading_rad, uav_speed_mps, target_position_m, detected, hard_incursion
+(:attr:`World.incursion_during_step` | :attr:`World.hard_incursion` after the step, as the
+offline loop records it), soft_threat (G at t_k), plus mode and failsafe per UAV.
+
+Frames: local ENU positions become WGS-84 through :class:`gcs.frames.LocalFrame` (exact);
+headings and bearings are reported in the mission's ENU axes (compass = 90 deg - psi), i.e. the
+flat local frame is taken as the vehicles' NED; the meridian convergence this ignores is below
+0.2 deg over the 20 km of the paper's scenario and the ground station uses the same convention.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.dialect import mavlink as mav
+from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
+from gcs.link import Link, encode_bearing_scan, open_link
+from gcs.mission import Mission
+from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
+from sim_vehicles.world import World
+
+FloatArray = NDArray[np.float64]
+MAVLinkMessage = Any
+
+SENSOR_COMPONENT = int(mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+GRAVITY_MSS = 9.80665
+
+
+class SlicedWorld(World):
+    """A :class:`World` that can be advanced through a step in slices.
+
+    ``begin_step`` + ``advance_slice`` (summing to dt) + ``end_step`` has the same effect as
+    :meth:`World.advance` with the commands already set on the kinematics: the hard threats are
+    checked every ``incursion_check_s`` of the step and ``step_index`` moves on at the end.
+    (Candidate for an upstream ``World.advance_partial``.)
+    """
+
+    def begin_step(self) -> None:
+        if self._observed is None:
+            self.observe()  # keep the random streams aligned with the step count
+        self._step_elapsed_s = 0.0
+        self._next_check_s = self.incursion_check_s
+        self._inside = np.zeros(self.kinematics.n, dtype=bool)
+
+    def advance_slice(self, h_s: float) -> None:
+        """Integrate ``h_s`` seconds of the current step (threat checks on the 0.5 s grid)."""
+        end = self._step_elapsed_s + h_s
+        while self._next_check_s <= end + 1e-9:
+            seg = self._next_check_s - self._step_elapsed_s
+            if seg > 0.0:
+                self.kinematics.step(seg)
+            self._step_elapsed_s = self._next_check_s
+            self._inside |= self.threat_map.inside_hard(self.kinematics.position_m)
+            self._next_check_s += self.incursion_check_s
+        rest = end - self._step_elapsed_s
+        if rest > 1e-12:
+            self.kinematics.step(rest)
+        self._step_elapsed_s = end
+
+    def end_step(self) -> None:
+        self.incursion_during_step = self._inside | self.threat_map.inside_hard(
+            self.kinematics.position_m
+        )
+        self.step_index += 1
+        self._observed = None
+
+
+@dataclass
+class Vehicle:
+    """One emulated system: its socket, autopilot and GCS-failsafe state."""
+
+    index: int
+    sysid: int
+    link: Link
+    autopilot: Autopilot
+    scan_seq: int = 0
+    gcs_last_hb_wall: float | None = None  # GCS HEARTBEATs only (the failsafe's clock)
+    gcs_contact_wall: float | None = None  # any GCS heartbeat or command to this vehicle
+    failsafe: bool = False
+    failsafe_events: int = 0
+    mark: dict[int, int] = field(default_factory=dict)  # accepted counts at the last boundary
+
+
+@dataclass
+class FleetConfig:
+    gcs_url: str
+    seed: int = 0
+    noise_sigma_rad: float | None = None
+    speedup: float = 1.0
+    duration_s: float | None = None  # None: the mission's duration
+    truth_log: str | None = None
+    slice_s: float = 0.25
+    gcs_timeout_s: float = 5.0
+    lockstep: bool = False
+    lockstep_timeout_s: float = 1.0
+    truth_every_steps: int = 20  # also write the truth log every so many steps
+
+
+class EmulatedFleet:
+    """The emulator: :meth:`run` flies the mission until its duration or :meth:`stop`."""
+
+    def __init__(self, mission: Mission, config: FleetConfig) -> None:
+        self.mission = mission
+        self.cfg = config
+        dt = float(mission.params.dt_s)
+        n_slices = round(dt / config.slice_s)
+        if n_slices < 1 or abs(n_slices * config.slice_s - dt) > 1e-9:
+            raise ValueError(f"slice_s {config.slice_s} must divide dt {dt}")
+        self.dt_s = dt
+        self.n_slices = n_slices
+        self.world = SlicedWorld(mission, seed=config.seed, noise_sigma_rad=config.noise_sigma_rad)
+        self.frame = LocalFrame(mission.origin)
+        duration = mission.params.duration_s if config.duration_s is None else config.duration_s
+        self.n_steps = int(round(duration / dt)) + 1
+        self.boot_unix_usec = int(time.time() * 1e6)
+        self.vehicles: list[Vehicle] = []
+        for i, spec in enumerate(mission.uavs):
+            link = open_link(config.gcs_url, int(spec.sysid), int(mav.MAV_COMP_ID_AUTOPILOT1))
+            v = Vehicle(i, int(spec.sysid), link, None)  # type: ignore[arg-type]
+            v.autopilot = Autopilot(
+                i, spec, self.world.kinematics, mission.origin, send_message=self._sender(v)
+            )
+            self.vehicles.append(v)
+        self._stop = False
+        self.sim_time_s = 0.0
+        self._truth: dict[str, list[Any]] = {k: [] for k in _TRUTH_KEYS}
+        self.on_step: Callable[[int, float], None] | None = None
+        self.counters = {"lockstep_timeouts": 0, "late_wall_s": 0.0}
+
+    # ---- control -------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop = True
+
+    def close(self) -> None:
+        for v in self.vehicles:
+            v.link.close()
+
+    # ---- messages ------------------------------------------------------------------------------
+    def _sender(self, v: Vehicle) -> Callable[[int], bool]:
+        def send(msg_id: int) -> bool:
+            msg = self._make(v, msg_id)
+            if msg is None:
+                return False
+            return v.link.send(msg)
+
+        return send
+
+    def _make(self, v: Vehicle, msg_id: int) -> MAVLinkMessage | None:
+        i = v.index
+        k = self.world.kinematics
+        t = self.sim_time_s
+        boot_ms = int(round(t * 1e3)) & 0xFFFFFFFF
+        if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
+            if v.autopilot.mode == MODE_GUIDED:
+                base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+            else:
+                base |= mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+            return mav.MAVLink_heartbeat_message(
+                mav.MAV_TYPE_FIXED_WING,
+                mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                base,
+                v.autopilot.mode,
+                mav.MAV_STATE_ACTIVE,
+                3,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            p = k.position_m[i]
+            lat, lon, h = self.frame.to_geodetic(float(p[0]), float(p[1]), float(p[2]))
+            speed = float(k.speed_mps[i])
+            psi = float(k.heading_rad[i])
+            hdg_cdeg = int(round(float(paper_to_compass_deg(psi)) * 100.0)) % 36000
+            return mav.MAVLink_global_position_int_message(
+                boot_ms,
+                int(round(lat * 1e7)),
+                int(round(lon * 1e7)),
+                int(round(h * 1e3)),
+                int(round((h - self.mission.origin.alt_m) * 1e3)),
+                _i16(speed * math.sin(psi) * 100.0),  # north
+                _i16(speed * math.cos(psi) * 100.0),  # east
+                _i16(-float(k.climb_rate_mps[i]) * 100.0),  # down
+                hdg_cdeg,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
+            w = float(k.turn_rate_radps[i])
+            speed = float(k.speed_mps[i])
+            roll = -math.atan2(speed * w, GRAVITY_MSS)  # coordinated turn; left turn = roll < 0
+            pitch = math.asin(max(-1.0, min(1.0, float(k.climb_rate_mps[i]) / max(speed, 1.0))))
+            yaw = float(wrap_pi(float(paper_to_compass(float(k.heading_rad[i])))))
+            return mav.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, 0.0, 0.0, -w)
+        if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = (
+                mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | mav.MAV_SYS_STATUS_SENSOR_GPS
+                | mav.MAV_SYS_STATUS_AHRS
+            )
+            return mav.MAVLink_sys_status_message(
+                sensors, sensors, sensors, 200, 12600, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return mav.MAVLink_system_time_message(
+                self.boot_unix_usec + int(round(t * 1e6)), boot_ms
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            caps = (
+                mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            )
+            return mav.MAVLink_autopilot_version_message(
+                caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, v.sysid, [0] * 18
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            o = self.mission.origin
+            return mav.MAVLink_home_position_message(
+                int(round(o.lat_deg * 1e7)),
+                int(round(o.lon_deg * 1e7)),
+                int(round(o.alt_m * 1e3)),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(round(t * 1e6)),
+            )
+        return None
+
+    def _send_heartbeats(self) -> None:
+        for v in self.vehicles:
+            v.link.send(self._make(v, mav.MAVLINK_MSG_ID_HEARTBEAT))
+            v.link.send_as(
+                mav.MAVLink_heartbeat_message(
+                    mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                    mav.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mav.MAV_STATE_ACTIVE,
+                    3,
+                ),
+                v.sysid,
+                SENSOR_COMPONENT,
+            )
+
+    def _send_telemetry(self) -> None:
+        for v in self.vehicles:
+            for mid in _TELEMETRY:
+                v.link.send(self._make(v, mid))
+
+    def _send_scans(self, scans: tuple[Any, ...]) -> None:
+        t_usec = int(round(self.sim_time_s * 1e6))
+        for v in self.vehicles:
+            sc = scans[v.index]
+            msgs = encode_bearing_scan(
+                v.link.mav,
+                t_usec,
+                v.scan_seq,
+                np.asarray(paper_to_compass(sc.azimuth_rad), float),
+                sc.elevation_rad,
+                sc.sigma_az_rad,
+                sc.sigma_el_rad,
+            )
+            v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
+            for m in msgs:
+                v.link.send_as(m, v.sysid, SENSOR_COMPONENT)
+
+    # ---- receive -------------------------------------------------------------------------------
+    def _handle(self, v: Vehicle, msg: MAVLinkMessage, now: float) -> None:
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if int(msg.type) == mav.MAV_TYPE_GCS:
+                v.gcs_last_hb_wall = now
+                v.gcs_contact_wall = now
+                v.failsafe = False
+            return
+        if t in ("COMMAND_INT", "COMMAND_LONG") and v.autopilot.addressed_to_me(msg):
+            v.gcs_contact_wall = now
+        replies = v.autopilot.handle(msg)
+        for r in replies:
+            v.link.send(r)
+        if replies:
+            v.autopilot.after_reply()
+
+    def pump(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for incoming frames and handle everything available."""
+        fds = {v.link.fileno(): v for v in self.vehicles}
+        try:
+            ready, _, _ = select.select(list(fds), [], [], max(0.0, timeout_s))
+        except (InterruptedError, OSError):
+            return
+        now = time.monotonic()
+        for fd in ready:
+            v = fds[fd]
+            for msg in v.link.recv(0.0):
+                self._handle(v, msg, now)
+
+    def _check_failsafe(self, now: float) -> None:
+        for v in self.vehicles:
+            if (
+                v.gcs_last_hb_wall is not None
+                and not v.failsafe
+                and now - v.gcs_last_hb_wall > self.cfg.gcs_timeout_s
+            ):
+                v.failsafe = True
+                v.failsafe_events += 1
+                self.world.kinematics.loiter(v.autopilot.mask)
+
+    def _gcs_alive(self, v: Vehicle, now: float) -> bool:
+        return v.gcs_last_hb_wall is not None and now - v.gcs_last_hb_wall <= self.cfg.gcs_timeout_s
+
+    def _gcs_contact(self, v: Vehicle, now: float) -> bool:
+        """A GCS heartbeat or command was heard lately (lockstep waits only for such vehicles)."""
+        return v.gcs_contact_wall is not None and now - v.gcs_contact_wall <= self.cfg.gcs_timeout_s
+
+    def _commanded_since_mark(self, v: Vehicle) -> bool:
+        acc = v.autopilot.accepted
+        return all(acc[c] > v.mark.get(c, 0) for c in GUIDED_COMMANDS)
+
+    # ---- truth ---------------------------------------------------------------------------------
+    def _record_truth_start(self) -> None:
+        w = self.world
+        tr = self._truth
+        tr["time_s"].append(w.time_s)
+        tr["uav_position_m"].append(w.uav_position_m)
+        tr["uav_heading_rad"].append(w.uav_heading_rad)
+        tr["uav_speed_mps"].append(w.uav_speed_mps)
+        tr["target_position_m"].append(w.target_position_m)
+        tr["detected"].append(w.last_detected.copy())
+        tr["soft_threat"].append(w.soft_threat)
+        tr["mode"].append(np.array([v.autopilot.mode for v in self.vehicles], np.int64))
+        tr["failsafe"].append(np.array([v.failsafe for v in self.vehicles], bool))
+
+    def _record_truth_end(self) -> None:
+        w = self.world
+        self._truth["hard_incursion"].append(w.incursion_during_step | w.hard_incursion)
+
+    def write_truth(self) -> None:
+        path = self.cfg.truth_log
+        if path is None:
+            return
+        k = len(self._truth["hard_incursion"])  # complete steps only
+        s, n = self.mission.n_uavs, self.mission.n_targets
+        shapes = {
+            "time_s": (0,),
+            "uav_position_m": (0, s, 3),
+            "uav_heading_rad": (0, s),
+            "uav_speed_mps": (0, s),
+            "target_position_m": (0, n, 3),
+            "detected": (0, s, n),
+            "soft_threat": (0, s),
+            "mode": (0, s),
+            "failsafe": (0, s),
+            "hard_incursion": (0, s),
+        }
+        arrays: dict[str, Any] = {}
+        for key, shape in shapes.items():
+            rows = self._truth[key][:k]
+            arrays[key] = np.asarray(rows) if rows else np.zeros(shape)
+        arrays["dt_s"] = np.asarray(self.dt_s)
+        arrays["seed"] = np.asarray(self.cfg.seed)
+        arrays["sysid"] = np.array([v.sysid for v in self.vehicles], np.int64)
+        p = Path(path)
+        tmp = p.with_name(p.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, p)
+
+    # ---- main loop -----------------------------------------------------------------------------
+    def run(self) -> int:
+        """Fly ``n_steps`` steps (the last one integrated too); returns the steps completed."""
+        cfg = self.cfg
+        h = cfg.slice_s
+        paced = cfg.speedup > 0.0
+        wall_base = time.monotonic()
+        sim_base = 0.0
+        next_hb_s = 0.0
+        done = 0
+        for k in range(self.n_steps):
+            if self._stop:
+                break
+            w = self.world
+            self.sim_time_s = w.time_s
+            obs = w.observe()
+            self._record_truth_start()
+            if self.sim_time_s >= next_hb_s - 1e-9:
+                self._send_heartbeats()
+                next_hb_s += 1.0
+            self._send_telemetry()
+            self._send_scans(obs.scans)
+            for v in self.vehicles:
+                v.mark = dict(v.autopilot.accepted)
+            w.begin_step()
+            if self.on_step is not None:
+                self.on_step(k, self.sim_time_s)
+            for j in range(self.n_slices):
+                # wait for this slice's wall deadline, handling commands as they come
+                deadline = (
+                    wall_base + (self.sim_time_s + h - sim_base) / cfg.speedup if paced else 0.0
+                )
+                lock_until = time.monotonic() + cfg.lockstep_timeout_s
+                while not self._stop:
+                    now = time.monotonic()
+                    waiting = (
+                        cfg.lockstep
+                        and j == 0
+                        and now < lock_until
+                        and any(
+                            v.autopilot.mode == MODE_GUIDED
+                            # at t = 0 no GCS has been heard yet: wait for the first one too
+                            and (
+                                self._gcs_contact(v, now) or (k == 0 and v.gcs_contact_wall is None)
+                            )
+                            and not self._commanded_since_mark(v)
+                            for v in self.vehicles
+                        )
+                    )
+                    if not waiting and now >= deadline:
+                        if cfg.lockstep and j == 0 and now >= lock_until:
+                            self.counters["lockstep_timeouts"] += 1
+                        break
+                    left = max(deadline - now, 0.0)
+                    if waiting:
+                        left = min(max(left, 0.002), lock_until - now)
+                    self.pump(min(left, 0.05))
+                self.pump(0.0)
+                now = time.monotonic()
+                if paced and now - deadline > 0.2:  # fell behind (or held): do not rush
+                    self.counters["late_wall_s"] += now - deadline
+                    wall_base, sim_base = now, self.sim_time_s + h
+                self._check_failsafe(now)
+                w.advance_slice(h)
+                self.sim_time_s = w.time_s + (j + 1) * h
+                if j < self.n_slices - 1:
+                    if self.sim_time_s >= next_hb_s - 1e-9:
+                        self._send_heartbeats()
+                        next_hb_s += 1.0
+                    self._send_telemetry()
+            w.end_step()
+            self._record_truth_end()
+            done += 1
+            if cfg.truth_every_steps > 0 and done % cfg.truth_every_steps == 0:
+                self.write_truth()
+        self.write_truth()
+        return done
+
+
+_TELEMETRY = (
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mav.MAVLINK_MSG_ID_ATTITUDE,
+    mav.MAVLINK_MSG_ID_SYS_STATUS,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME,
+)
+
+_TRUTH_KEYS = (
+    "time_s",
+    "uav_position_m",
+    "uav_heading_rad",
+    "uav_speed_mps",
+    "target_position_m",
+    "detected",
+    "soft_threat",
+    "mode",
+    "failsafe",
+    "hard_incursion",
+)
+
+
+def _i16(x: float) -> int:
+    return int(max(-32768, min(32767, round(x))))
+
+
+def load_truth(path: str | os.PathLike[str]) -> dict[str, FloatArray]:
+    """Read a truth log written by :meth:`EmulatedFleet.write_truth` (arrays by name)."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def install_signal_handlers(stop: Callable[[], None]) -> None:
+    """SIGINT/SIGTERM call ``stop`` (the loop notices within one slice)."""
+
+    def handler(signum: int, frame: Any) -> None:
+        stop()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+__all__ = [
+    "EmulatedFleet",
+    "FleetConfig",
+    "SENSOR_COMPONENT",
+    "SlicedWorld",
+    "install_signal_handlers",
+    "load_truth",
+]

@@ -1,0 +1,122 @@
+"""The closed loop over real UDP on loopback: daemon and emulator in separate processes.
+
+The demo's metrics (truth log + daemon log) must match the offline evaluation
+(:func:`gcs.tools.closed_loop.run_closed_loop`, same mission, seed and noise) within 10%: same
+pipeline, a faithful link. paper-4uav, sigma 1 deg, alpha 0.8.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.cli import main
+from gcs.link import open_tlog
+from gcs.metrics import RunLog, run_metrics
+from gcs.mission_file import load_mission
+from gcs.tools.closed_loop import run_closed_loop, with_alpha
+from gcs.tools.demo import run_demo
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSION = ROOT / "missions" / "paper-4uav.yaml"
+SEED, NOISE_DEG, ALPHA = 1, 1.0, 0.8
+
+
+def _offline(n_steps: int) -> dict[str, Any]:
+    m = with_alpha(load_mission(MISSION, include_truth=True), ALPHA)
+    log, _ = run_closed_loop(m, seed=SEED, noise_sigma_rad=math.radians(NOISE_DEG), steps=n_steps)
+    return run_metrics(log)
+
+
+def _close(a: float, b: float, rel: float = 0.10) -> bool:
+    return abs(a - b) <= rel * abs(b)
+
+
+def test_demo_cli_short_run_matches_offline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "demo"
+    rc = main(
+        [
+            "demo",
+            "--mission",
+            str(MISSION),
+            "--out",
+            str(out),
+            "--duration",
+            "150",
+            "--speedup",
+            "50",
+            "--seed",
+            str(SEED),
+            "--noise-deg",
+            str(NOISE_DEG),
+            "--alpha",
+            str(ALPHA),
+            "--no-progress",
+        ]
+    )
+    printed = capsys.readouterr().out
+    assert rc == 0
+    assert "asd_m" in printed and "pttr" in printed
+    for name in ("metrics.json", "trajectories.png", "flight.tlog"):
+        assert (out / name).stat().st_size > 0, name
+    row = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "noise_deg",
+        "alpha",
+        "runs",
+        "armse_m",
+        "asd_m",
+        "aasd_rad",
+        "pttr",
+        "hard_threat_incursions",
+        "steps_above_gth",
+        "min_separation_m",
+        "crb_m",
+    ):
+        assert key in row, key
+    assert row["alpha"] == ALPHA and row["noise_deg"] == NOISE_DEG
+    log = RunLog.load(out / "runlog.npz")
+    assert log.n_steps == 51
+    assert (log.assignment >= 0).all()  # the daemon ran every step
+    off = _offline(log.n_steps)
+    assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
+    assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
+    # the tlog holds what went in and out
+    conn = open_tlog(out / "flight.tlog")
+    seen = set()
+    while (m := conn.recv_match(blocking=False)) is not None:
+        seen.add(m.get_type())
+    conn.close()
+    assert {
+        "BEARING_REPORT",
+        "COMMAND_INT",
+        "COMMAND_ACK",
+        "GLOBAL_POSITION_INT",
+        "HEARTBEAT",
+    } <= seen
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "free-run"])
+def test_full_mission_demo_within_10_percent_of_offline(tmp_path: Path, lockstep: bool) -> None:
+    summary = run_demo(
+        str(MISSION),
+        tmp_path / "demo",
+        speedup=50.0,
+        seed=SEED,
+        noise_deg=NOISE_DEG,
+        alpha=ALPHA,
+        lockstep=lockstep,
+        show_progress=False,
+    )
+    row = summary["metrics"]
+    off = _offline(summary["steps_truth"])
+    assert summary["steps_truth"] == 434
+    assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
+    assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
