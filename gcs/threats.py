@@ -96,12 +96,21 @@ class ThreatMap:
             return np.any(self.hard_f(p) >= 0.0, axis=-1)
         return np.any(self._grown_f(p, margin_m) >= 0.0, axis=-1)
 
-    def _grown_f(self, p: FloatArray, margin_m: float) -> FloatArray:
-        c, s = np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
-        d = p[..., None, :] - self.hard_center_m  # (..., M1, 3)
+    def _grown_f(
+        self, p: FloatArray, margin_m: float, which: NDArray[np.intp] | None = None
+    ) -> FloatArray:
+        """F of the hard threats with each semi-axis grown by ``margin_m``, (..., M1).
+
+        ``which`` restricts the evaluation to those threats (the last axis is then theirs).
+        """
+        yaw, centre, axes = self.hard_yaw_rad, self.hard_center_m, self.hard_semi_axes_m
+        if which is not None:
+            yaw, centre, axes = yaw[which], centre[which], axes[which]
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = p[..., None, :] - centre  # (..., M1, 3)
         u = c * d[..., 0] + s * d[..., 1]
         v = -s * d[..., 0] + c * d[..., 1]
-        ax = self.hard_semi_axes_m + margin_m
+        ax = axes + margin_m
         return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (d[..., 2] / ax[:, 2]) ** 2
 
     def segment_blocked(self, a: FloatArray, b: FloatArray) -> BoolArray:
@@ -109,15 +118,34 @@ class ThreatMap:
 
         Solved exactly: with d = b - a and w = a - A, the quadratic
         (d^T P^-1 d) t^2 + 2 (d^T P^-1 w) t + (w^T P^-1 w - 1) = 0 has a root in [0, 1].
+        A threat whose horizontal bounding disc (radius: its larger horizontal semi-axis) the
+        segment's ground track misses cannot be crossed; the quadratic is solved only for the
+        (segment, threat) pairs that pass this cheap test, which at fleet scale are few.
         """
         a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+        shape = a.shape[:-1]
         if self.n_hard == 0:
-            return np.zeros(a.shape[:-1], dtype=bool)
-        w = a[..., None, :] - self.hard_center_m  # (..., M1, 3)
-        d = np.broadcast_to((b - a)[..., None, :], w.shape)  # (..., M1, 3)
-        qa = np.einsum("...mi,mij,...mj->...m", d, self.hard_shape_inv, d)
-        qb = np.einsum("...mi,mij,...mj->...m", d, self.hard_shape_inv, w)
-        qc = np.einsum("...mi,mij,...mj->...m", w, self.hard_shape_inv, w) - 1.0
+            return np.zeros(shape, dtype=bool)
+        a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
+        # 2-D distance from each centre to each segment's ground track, (K, M1)
+        seg = b2[:, None, :2] - a2[:, None, :2]
+        rel = self.hard_center_m[None, :, :2] - a2[:, None, :2]
+        len2 = seg[..., 0] ** 2 + seg[..., 1] ** 2
+        t = (rel[..., 0] * seg[..., 0] + rel[..., 1] * seg[..., 1]) / np.maximum(len2, 1e-12)
+        t = np.clip(t, 0.0, 1.0)
+        ex = rel[..., 0] - t * seg[..., 0]
+        ey = rel[..., 1] - t * seg[..., 1]
+        reach = np.max(self.hard_semi_axes_m[:, :2], axis=1) * (1.0 + 1e-9) + 1e-6
+        k, m = np.nonzero(ex * ex + ey * ey <= (reach * reach)[None, :])
+        out = np.zeros(a2.shape[0], dtype=bool)
+        if k.size == 0:
+            return out.reshape(shape)
+        inv = self.hard_shape_inv[m]  # (C, 3, 3)
+        w = a2[k] - self.hard_center_m[m]  # (C, 3)
+        d = b2[k] - a2[k]
+        qa = np.einsum("ci,cij,cj->c", d, inv, d)
+        qb = np.einsum("ci,cij,cj->c", d, inv, w)
+        qc = np.einsum("ci,cij,cj->c", w, inv, w) - 1.0
         disc = qb**2 - qa * qc
         ok = disc >= 0.0
         sq = np.sqrt(np.where(ok, disc, 0.0))
@@ -126,13 +154,17 @@ class ThreatMap:
         t2 = (-qb + sq) / qa_safe
         hit = ok & (qa > 0.0) & (t2 >= 0.0) & (t1 <= 1.0)
         hit |= qc <= 0.0  # an end point inside
-        return np.any(hit, axis=-1)
+        out[k[hit]] = True
+        return out.reshape(shape)
 
     # ---- soft threats -------------------------------------------------------------------------
     def soft_g(self, p2: FloatArray) -> FloatArray:
         """Total soft threat G(p) = sum_m lambda_m exp(-1/2 d^T Q^-1 d) (eq. 3-4), p2 (..., 2+)."""
         d = np.asarray(p2, float)[..., None, :2] - self.soft_center_m
-        q = np.einsum("...mi,mij,...mj->...m", d, self.soft_cov_inv, d)
+        qi = self.soft_cov_inv
+        dx, dy = d[..., 0], d[..., 1]
+        # d^T Q^-1 d written out (Q^-1 symmetric): a quarter of the einsum's time
+        q = qi[:, 0, 0] * dx * dx + (qi[:, 0, 1] + qi[:, 1, 0]) * dx * dy + qi[:, 1, 1] * dy * dy
         return np.sum(self.soft_intensity * np.exp(-0.5 * q), axis=-1)
 
     def soft_grad(self, p2: FloatArray) -> FloatArray:

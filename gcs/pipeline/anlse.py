@@ -64,7 +64,12 @@ class Anlse:
     rho_m: float = 2000.0  # a run whose last step exceeds this diverged (eq. 21)
     max_pairs: int | None = None  # keep at most this many best-conditioned pairs per target
 
-    def __call__(self, z: AssociatedBearings) -> AnlseResult:
+    def __call__(self, z: AssociatedBearings, prior_m: FloatArray | None = None) -> AnlseResult:
+        """Estimate the N targets from their J-tuples ``z``.
+
+        ``prior_m`` (N, 3), the predicted positions, is used only with ``max_pairs``: it picks
+        which sensors' pairs are triangulated at all (see :meth:`_bounded_pairs`).
+        """
         n_targets, j_max = z.mask.shape
         nan3 = np.full((n_targets, 3), np.nan)
         empty = AnlseResult(
@@ -76,13 +81,11 @@ class Anlse:
         )
         if j_max < 2 or n_targets == 0:
             return empty
-        ii, jj = np.triu_indices(j_max, 1)  # all C(J_max, 2) pairs
-        init, usable, score = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
-        if self.max_pairs is not None and usable.shape[1] > self.max_pairs:
-            # keep the best-conditioned pairs: widest crossing angle for the shortest range
-            order = np.argsort(np.where(usable, -score, np.inf), axis=1)[:, : self.max_pairs]
-            init = np.take_along_axis(init, order[..., None], axis=1)
-            usable = np.take_along_axis(usable, order, axis=1)
+        if self.max_pairs is None:
+            ii, jj = np.triu_indices(j_max, 1)  # all C(J_max, 2) pairs
+            init, usable, _ = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
+        else:
+            init, usable = self._bounded_pairs(z, prior_m)
         final, conv, iters = self._gauss_newton(z, init, usable)
         n_runs = usable.sum(axis=1)
         n_conv = conv.sum(axis=1)
@@ -96,6 +99,47 @@ class Anlse:
         est[n_runs == 0] = np.nan
         cov = information_covariance(z, est)
         return AnlseResult(est, cov, n_runs.astype(np.int64), n_conv.astype(np.int64), iters)
+
+    def _bounded_pairs(
+        self, z: AssociatedBearings, prior_m: FloatArray | None
+    ) -> tuple[FloatArray, BoolArray]:
+        """Initial points of at most ``max_pairs`` best-conditioned pairs per target.
+
+        Triangulating all C(J, 2) pairs to rank them grows with J^2, so the candidates are first
+        cut by geometry: the J' sensors nearest the prior position (those give the shortest
+        ranges, and followers spread around their target give wide crossings), J' the smallest
+        number with C(J', 2) >= 2 max_pairs. Only their C(J', 2) pairs are triangulated and ranked
+        by sin(crossing) / max range; the best ``max_pairs`` are kept. Targets with J <= J', or
+        calls without a prior, rank all their pairs (the cut changes nothing there). The
+        Gauss-Newton refinement still uses all J bearings of the target: its cost is linear in J.
+        """
+        k = int(self.max_pairs or 0)
+        n_targets, j_max = z.mask.shape
+        j_cand = max(2, int(np.ceil((1.0 + np.sqrt(1.0 + 16.0 * k)) / 2.0)))  # C(J', 2) >= 2k
+        if prior_m is not None and j_max > j_cand:
+            prior = np.asarray(prior_m, float)
+            d = z.sensor_m - prior[:, None, :]
+            rng = np.where(z.mask, np.sum(d * d, axis=-1), np.inf)  # padding last
+            lost = ~np.all(np.isfinite(prior), axis=1)  # no prior: its first J' real sensors
+            rng[lost] = np.where(z.mask[lost], 0.0, np.inf)
+            cand = np.argsort(rng, axis=1, kind="stable")[:, :j_cand]  # (N, J')
+            z = AssociatedBearings(
+                np.take_along_axis(z.sensor_m, cand[..., None], axis=1),
+                np.take_along_axis(z.azimuth_rad, cand, axis=1),
+                np.take_along_axis(z.elevation_rad, cand, axis=1),
+                np.take_along_axis(z.sigma_az_rad, cand, axis=1),
+                np.take_along_axis(z.sigma_el_rad, cand, axis=1),
+                np.take_along_axis(z.mask, cand, axis=1),
+            )
+            j_max = j_cand
+        ii, jj = np.triu_indices(j_max, 1)
+        init, usable, score = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
+        if usable.shape[1] > k:
+            # keep the best-conditioned pairs: widest crossing angle for the shortest range
+            order = np.argsort(np.where(usable, -score, np.inf), axis=1)[:, :k]
+            init = np.take_along_axis(init, order[..., None], axis=1)
+            usable = np.take_along_axis(usable, order, axis=1)
+        return init, usable
 
     def _gauss_newton(
         self, z: AssociatedBearings, init: FloatArray, usable: BoolArray

@@ -159,7 +159,15 @@ class SequentialAssociator:
         r_el = el[None, :] - el_hat[:, None]
         m2 = r_az**2 / var_az + r_el**2 / var_el
         pd = np.exp(-rng / r0)  # eq. 12
-        hidden = threats.segment_blocked(np.broadcast_to(sensor, pred.shape), pred)
+        # terrain masking only matters for targets some detection could be assigned to: a target
+        # with every detection outside the gate takes its miss whatever its Pd, so the
+        # line-of-sight test (the costly part at fleet scale) is run for the others only
+        gated = np.any(m2 <= self.gate_sigma**2, axis=1)
+        hidden = np.zeros(n_tgt, bool)
+        if np.any(gated):
+            hidden[gated] = threats.segment_blocked(
+                np.broadcast_to(sensor, pred[gated].shape), pred[gated]
+            )
         pd = np.clip(np.where(hidden, self.masked_pd, pd), self.min_pd, self.max_pd)
         cost_det = 0.5 * m2 + 0.5 * np.log((2 * np.pi) ** 2 * var_az * var_el) - np.log(pd)[:, None]
         cost_det = np.where(m2 <= self.gate_sigma**2, cost_det, _FORBIDDEN)

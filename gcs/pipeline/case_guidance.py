@@ -112,13 +112,15 @@ class CaseGuidance:
         # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
         hard_trig, psi_a_m, f_look = self._hard_trigger(p, look, threats)  # (S, M1) x3
         in_va = np.ones_like(cand, bool)
-        if threats.n_hard:
-            ang = np.abs(wrap_pi(cand[:, :, None] - psi_a_m[:, None, :]))  # (S, C, M1)
-            in_va = np.all((ang <= np.pi / 2) | ~hard_trig[:, None, :], axis=2)
-            worst = np.argmax(np.where(hard_trig, f_look, -np.inf), axis=1)
-            psi_a = psi_a_m[np.arange(n), worst]
-        else:
-            psi_a = psi.copy()
+        psi_a = psi.copy()
+        # only threats some look-ahead point enters shape V_a; the others are not looked at
+        hit = np.nonzero(np.any(hard_trig, axis=0))[0]
+        if hit.size:
+            trig_h, psi_h = hard_trig[:, hit], psi_a_m[:, hit]
+            ang = np.abs(wrap_pi(cand[:, :, None] - psi_h[:, None, :]))  # (S, C, M1')
+            in_va = np.all((ang <= np.pi / 2) | ~trig_h[:, None, :], axis=2)
+            worst = np.argmax(np.where(trig_h, f_look[:, hit], -np.inf), axis=1)
+            psi_a = psi_h[np.arange(n), worst]  # only used by Case 1, where a threat triggers
 
         # Soft threats: psi_min (eq. 47), V_min (eq. 48)
         grad = threats.soft_grad(p[:, :2])
@@ -231,7 +233,25 @@ class CaseGuidance:
 
         The path turns at full rate onto the candidate heading, then flies straight, sampled
         every ``sample_s`` over ``horizon_s``; a value below 0 means the path stays clear.
+
+        Only the sign of the result and, where no candidate is clear, its exact value matter.
+        A threat whose grown ellipse lies farther (horizontally) from the UAV than the path can
+        reach, ``v * horizon_s``, has F < 0 on the whole path, so it is pruned before the
+        (S, C, T, M1) evaluation: UAVs near no threat get -1 (clear) without any path at all,
+        and the rest are evaluated against the union of the threats near any of them. Values
+        >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
+        reach = v * self.horizon_s + 1.0  # (S,) no sample lies farther than this from p
+        grown = np.max(threats.hard_semi_axes_m[:, :2], axis=1) + self.margin_m  # (M1,)
+        dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
+        near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
+        out = np.full(delta.shape, -1.0)
+        rows = np.nonzero(np.any(near, axis=1))[0]
+        if rows.size == 0:
+            return out
+        cols = np.nonzero(np.any(near[rows], axis=0))[0]
+        p, psi, v, delta = p[rows], psi[rows], v[rows], delta[rows]
+        w_min, w_max = w_min[rows], w_max[rows]
         t = np.arange(self.sample_s, self.horizon_s + 1e-9, self.sample_s)  # (T,)
         rate = np.where(delta >= 0.0, w_max[:, None], w_min[:, None])  # (S, C)
         t_turn = np.where(np.abs(rate) > 1e-9, delta / np.where(rate == 0, 1.0, rate), 0.0)
@@ -252,8 +272,9 @@ class CaseGuidance:
         x = p[:, 0, None, None] + ax + vv * ts * np.cos(hd)
         y = p[:, 1, None, None] + ay + vv * ts * np.sin(hd)
         z = np.broadcast_to(p[:, 2, None, None], x.shape)
-        f = threats._grown_f(np.stack([x, y, z], -1), self.margin_m)  # (S, C, T, M1)
-        return np.max(f, axis=(2, 3))
+        f = threats._grown_f(np.stack([x, y, z], -1), self.margin_m, cols)  # (S', C, T, M1')
+        out[rows] = np.max(f, axis=(2, 3))
+        return out
 
 
 def _turn_point(

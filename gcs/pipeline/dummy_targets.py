@@ -103,7 +103,16 @@ class DummyTargetPlanner:
         pts = centre[:2] + self.standoff_m * np.stack([np.cos(ang), np.sin(ang)], -1)
         z = float(np.min(altitudes))  # the lowest follower sees the widest hill sections
         p3 = np.concatenate([pts, np.full(pts.shape[:-1] + (1,), z)], -1)
-        hard = np.any(threats.inside_hard(p3, self.threat_margin_m), axis=1)
+        # only hills whose grown ellipse can reach the standoff circle are looked at (exact)
+        grown = np.max(threats.hard_semi_axes_m[:, :2], axis=1) + self.threat_margin_m
+        dc = threats.hard_center_m[:, :2] - centre[:2]
+        near = np.nonzero(np.hypot(dc[:, 0], dc[:, 1]) <= self.standoff_m + grown + 1.0)[0]
+        hard = np.zeros(ang.shape[0], bool)
+        if self.threat_margin_m == 0.0:
+            hard = np.any(threats.inside_hard(p3, 0.0), axis=1)  # F >= 0 of eq. 1 itself
+        elif near.size:
+            f = threats._grown_f(p3, self.threat_margin_m, near)  # (C, S_n, M1')
+            hard = np.any(f >= 0.0, axis=(1, 2))
         soft = np.any(threats.soft_g(pts) >= self.g_th, axis=1)
         if not (hard[0] or soft[0]) and abs(prev) < 1e-9:
             return 0.0

@@ -152,7 +152,7 @@ class Pipeline:
                 inp.scans, prior.position_m, prior.uncertainty_m, self.r0_m, self.threats
             )
             t1 = time.perf_counter()
-            result = self.estimator(assoc.bearings)
+            result = self.estimator(assoc.bearings, prior.position_m)
             t2 = time.perf_counter()
             for k, v in assoc.dropped.items():
                 dropped[k] = dropped.get(k, 0) + v
