@@ -25,10 +25,14 @@ Fleet routing (udpin)
 ---------------------
 A ground station listening on ``udpin:`` hears N vehicles on one socket. mavutil's ``write``
 sends every frame to every address that ever spoke (or, in older versions, only to the last one).
-:class:`Link` keeps ``peers``: system id -> last source address of a frame from that system, and
-:meth:`Link.send` of a message with a non-zero ``target_system`` goes with ``sendto`` to that
-system's address only (counted as ``no_route`` and dropped if it never spoke); broadcasts
-(``target_system == 0`` or messages without a target) go to every known peer address once.
+:class:`Link` keeps ``component_peers``: (system, component) -> last source address of a frame
+from that component. One system may speak from several sockets (an autopilot, component 1, and a
+bearing sensor, component 191, each with its own link), so routing is by component: a message with
+a non-zero ``target_system`` goes with ``sendto`` to its ``target_component``'s address; a target
+component of 0 or one never heard goes to the system's autopilot (component 1) if known, else to
+the system's last address (``peers``: system id -> that address). It is counted as ``no_route`` and
+dropped if the system never spoke; broadcasts (``target_system == 0`` or messages without a
+target) go to every known address once.
 
 Emulated vehicles
 -----------------
@@ -69,6 +73,7 @@ from gcs.link.signing import SigningMAVLink  # noqa: E402
 
 MAVLinkMessage = Any  # generated message classes are untyped for mypy (module excluded)
 
+_AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 _UDP_MAX = 65535
 _TCP_CHUNK = 65536
 _MAX_READS_PER_RECV = 4096  # bound one recv() call under a flood
@@ -163,6 +168,7 @@ class Link:
         self.is_udp = isinstance(conn, mavutil.mavudp)
         self.is_udp_server = self.is_udp and bool(conn.udp_server)
         self.peers: dict[int, tuple[str, int]] = {}
+        self.component_peers: dict[tuple[int, int], tuple[str, int]] = {}
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
         self._packers: dict[tuple[int, int], Any] = {}
         self._tlog: IO[bytes] | None = None
@@ -248,7 +254,14 @@ class Link:
             self.counters["unknown_id"] += 1
             return
         if addr is not None:
-            self.peers[int(msg.get_srcSystem())] = addr
+            sysid, compid = int(msg.get_srcSystem()), int(msg.get_srcComponent())
+            self.component_peers[(sysid, compid)] = addr
+            # a system's default route is its autopilot; other components only until it speaks
+            if (
+                compid == _AUTOPILOT_COMPID
+                or (sysid, _AUTOPILOT_COMPID) not in self.component_peers
+            ):
+                self.peers[sysid] = addr
         self.counters["rx_frames"] += 1
         out.append(msg)
 
@@ -334,23 +347,29 @@ class Link:
         packer.seq = (packer.seq + 1) % 256
         packer.total_packets_sent += 1
         packer.total_bytes_sent += len(buf)
-        ok = self._write(buf, int(getattr(msg, "target_system", 0) or 0))
+        ok = self._write(
+            buf,
+            int(getattr(msg, "target_system", 0) or 0),
+            int(getattr(msg, "target_component", 0) or 0),
+        )
         if ok:
             self.counters["tx_frames"] += 1
             self._log(buf)
         return ok
 
-    def _write(self, buf: bytes, target_system: int) -> bool:
+    def _write(self, buf: bytes, target_system: int, target_component: int = 0) -> bool:
         try:
             if self.is_udp_server:
                 if target_system != 0:
-                    addr = self.peers.get(target_system)
+                    addr = self.component_peers.get((target_system, target_component))
+                    if addr is None or target_component == 0:
+                        addr = self.peers.get(target_system)
                     if addr is None:
                         self.counters["no_route"] += 1
                         return False
                     self.conn.port.sendto(buf, addr)
                     return True
-                addrs = set(self.peers.values())
+                addrs = set(self.component_peers.values())
                 if not addrs:
                     self.counters["no_route"] += 1
                     return False
