@@ -18,7 +18,13 @@ import time
 from collections.abc import Sequence
 
 from gcs.mission_file import MissionError, load_mission
-from sim_vehicles.fleet import EmulatedFleet, FleetConfig, install_signal_handlers
+from sim_vehicles.fleet import (
+    EmulatedFleet,
+    FleetConfig,
+    add_fault_arguments,
+    fault_options,
+    install_signal_handlers,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,11 +55,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--sensors-only",
+        action="store_true",
+        help="emulate only the targets and the bearing sensors; the vehicles are real "
+        "autopilots heard on --vehicles (see sim_vehicles.sensors_only)",
+    )
+    p.add_argument(
+        "--vehicles",
+        nargs="+",
+        metavar="ENDPOINT",
+        default=None,
+        help="with --sensors-only: MAVLink endpoints where the autopilots can be heard, "
+        "e.g. udpin:127.0.0.1:14560",
+    )
+    add_fault_arguments(p)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.vehicles is not None and not args.sensors_only:
+        parser.error("--vehicles needs --sensors-only (the full emulator flies its own vehicles)")
+    if args.sensors_only and not args.vehicles:
+        parser.error("--sensors-only needs --vehicles ENDPOINT [ENDPOINT ...]")
     try:
         mission = load_mission(args.mission, include_truth=True)
     except MissionError as exc:
@@ -61,6 +87,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if mission.truth is None:
         print(f"{args.mission}: the emulator needs the mission's truth section", file=sys.stderr)
+        return 2
+    if args.sensors_only:
+        from sim_vehicles.sensors_only import run_from_args
+
+        return run_from_args(args, mission)
+    try:
+        faults = fault_options(args, mission)
+    except ValueError as exc:
+        print(f"standoff-sim: {exc}", file=sys.stderr)
         return 2
     cfg = FleetConfig(
         gcs_url=args.gcs,
@@ -72,6 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        **faults,
     )
     try:
         fleet = EmulatedFleet(mission, cfg)
@@ -96,7 +132,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         fleet.close()
     if not args.quiet:
-        print(f"standoff-sim: done, {steps} steps, counters {fleet.counters}", flush=True)
+        print(
+            f"standoff-sim: done, {steps} steps, counters {fleet.counters}, "
+            f"link {fleet.link_counters()}",
+            flush=True,
+        )
     return 0
 
 

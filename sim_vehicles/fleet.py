@@ -29,7 +29,15 @@ to loiter, as ArduPlane's GCS failsafe does, and resumes with the next heading c
 Truth (evaluation only, never on the link) goes to ``truth_log`` (npz): per step time_s,
 uav_position_m, uav_heading_rad, uav_speed_mps, target_position_m, detected, hard_incursion
 (:attr:`World.incursion_during_step` | :attr:`World.hard_incursion` after the step, as the
-offline loop records it), soft_threat (G at t_k), plus mode and failsafe per UAV.
+offline loop records it), soft_threat (G at t_k), plus mode, failsafe and silent (failed) per UAV.
+
+Hostile links: with ``signing_key`` every vehicle signs what it sends and refuses unsigned or
+badly signed frames (counted by its link). ``loss`` drops that fraction of frames each way (the
+draws come from their own generator seeded by ``loss_seed``, default ``seed``, so the sensor noise
+stays the same as without loss). ``failures`` make a vehicle silent (nothing sent, everything
+received ignored) from mission time t0 until t1 (or for ever): it then hears no GCS, so its GCS
+failsafe makes it loiter, and it resumes with the next heading command once it talks again. A
+silent vehicle is not waited for in lockstep. ``counters`` count what was dropped.
 
 Frames: local ENU positions become WGS-84 through :class:`gcs.frames.LocalFrame` (exact);
 headings and bearings are reported in the mission's ENU axes (compass = 90 deg - psi), i.e. the
@@ -54,7 +62,7 @@ from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, encode_bearing_scan, open_link
+from gcs.link import Link, Signing, encode_bearing_scan, open_link
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
 from sim_vehicles.world import World
@@ -121,6 +129,89 @@ class Vehicle:
     mark: dict[int, int] = field(default_factory=dict)  # accepted counts at the last boundary
 
 
+@dataclass(frozen=True)
+class Failure:
+    """UAV ``index`` is silent for mission times in [t0_s, t1_s)."""
+
+    index: int
+    t0_s: float
+    t1_s: float = math.inf
+
+    def active(self, t_s: float) -> bool:
+        return self.t0_s <= t_s < self.t1_s
+
+
+def parse_failure(spec: str, mission: Mission) -> Failure:
+    """``ID@T0[-T1]``: vehicle ID (its name or its system id) silent from T0 to T1 seconds of
+    mission time (for ever without T1). Raises ValueError with a readable message."""
+    ident, sep, when = spec.partition("@")
+    if not sep or not ident or not when:
+        raise ValueError(f"--fail {spec!r}: expected ID@T0 or ID@T0-T1")
+    index = next((i for i, u in enumerate(mission.uavs) if u.name == ident), None)
+    if index is None and ident.isdigit():
+        index = next((i for i, u in enumerate(mission.uavs) if int(u.sysid) == int(ident)), None)
+    if index is None:
+        names = ", ".join(f"{u.name} ({u.sysid})" for u in mission.uavs)
+        raise ValueError(f"--fail {spec!r}: no vehicle {ident!r} in the mission ({names})")
+    t0_txt, dash, t1_txt = when.partition("-")
+    try:
+        t0 = float(t0_txt)
+        t1 = float(t1_txt) if dash else math.inf
+    except ValueError:
+        raise ValueError(f"--fail {spec!r}: times must be numbers of seconds") from None
+    if not (math.isfinite(t0) and t0 >= 0.0 and t1 > t0):
+        raise ValueError(f"--fail {spec!r}: expected 0 <= T0 < T1")
+    return Failure(index, t0, t1)
+
+
+def read_signing_key(path: str | os.PathLike[str]) -> bytes:
+    """The 32-byte signing key of a file holding it as 64 hex characters (ValueError if not).
+    (Same format as ``standoff-gcs run --signing-key``.)"""
+    try:
+        with open(path, encoding="ascii") as fh:
+            text = fh.read(4096).strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the signing key: {exc}") from exc
+    if len(text) != 64 or any(c not in "0123456789abcdefABCDEF" for c in text):
+        raise ValueError(f"{path}: expected the 32-byte key as 64 hex characters")
+    return bytes.fromhex(text)
+
+
+def add_fault_arguments(p: Any) -> None:
+    """``--signing-key``, ``--loss`` and ``--fail`` of ``standoff-sim``."""
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds the 32-byte key as 64 hex characters",
+    )
+    p.add_argument(
+        "--loss", type=float, default=0.0, help="drop this fraction of frames each way (seeded)"
+    )
+    p.add_argument("--loss-seed", type=int, default=None, help="seed of the drops (default --seed)")
+    p.add_argument(
+        "--fail",
+        action="append",
+        default=[],
+        metavar="ID@T0[-T1]",
+        help="vehicle ID (name or system id) silent from mission time T0 to T1 (or for ever); "
+        "repeatable",
+    )
+
+
+def fault_options(args: Any, mission: Mission) -> dict[str, Any]:
+    """FleetConfig keywords of :func:`add_fault_arguments`' options (ValueError if bad)."""
+    if not 0.0 <= float(args.loss) < 1.0:
+        raise ValueError(f"--loss must be in [0, 1), got {args.loss}")
+    key = None if args.signing_key is None else read_signing_key(args.signing_key)
+    return {
+        "signing_key": key,
+        "loss": float(args.loss),
+        "loss_seed": args.loss_seed,
+        "failures": tuple(parse_failure(f, mission) for f in args.fail),
+    }
+
+
 @dataclass
 class FleetConfig:
     gcs_url: str
@@ -134,6 +225,10 @@ class FleetConfig:
     lockstep: bool = False
     lockstep_timeout_s: float = 1.0
     truth_every_steps: int = 20  # also write the truth log every so many steps
+    signing_key: bytes | None = None  # MAVLink 2 signing (sign and require)
+    loss: float = 0.0  # fraction of frames dropped each way
+    loss_seed: int | None = None  # None: seed
+    failures: tuple[Failure, ...] = ()
 
 
 class EmulatedFleet:
@@ -153,9 +248,19 @@ class EmulatedFleet:
         duration = mission.params.duration_s if config.duration_s is None else config.duration_s
         self.n_steps = int(round(duration / dt)) + 1
         self.boot_unix_usec = int(time.time() * 1e6)
+        if not 0.0 <= config.loss < 1.0:
+            raise ValueError(f"loss must be in [0, 1), got {config.loss}")
+        for f in config.failures:
+            if not 0 <= f.index < mission.n_uavs:
+                raise ValueError(f"failure of unknown UAV index {f.index}")
+        seed = config.seed if config.loss_seed is None else config.loss_seed
+        self._loss_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1055]))
+        signing = None if config.signing_key is None else Signing(bytes(config.signing_key))
         self.vehicles: list[Vehicle] = []
         for i, spec in enumerate(mission.uavs):
-            link = open_link(config.gcs_url, int(spec.sysid), int(mav.MAV_COMP_ID_AUTOPILOT1))
+            link = open_link(
+                config.gcs_url, int(spec.sysid), int(mav.MAV_COMP_ID_AUTOPILOT1), signing=signing
+            )
             v = Vehicle(i, int(spec.sysid), link, None)  # type: ignore[arg-type]
             v.autopilot = Autopilot(
                 i, spec, self.world.kinematics, mission.origin, send_message=self._sender(v)
@@ -165,7 +270,14 @@ class EmulatedFleet:
         self.sim_time_s = 0.0
         self._truth: dict[str, list[Any]] = {k: [] for k in _TRUTH_KEYS}
         self.on_step: Callable[[int, float], None] | None = None
-        self.counters = {"lockstep_timeouts": 0, "late_wall_s": 0.0}
+        self.counters: dict[str, float] = {
+            "lockstep_timeouts": 0,
+            "late_wall_s": 0.0,
+            "lost_tx": 0,  # frames dropped by --loss on the way out
+            "lost_rx": 0,  # ... and on the way in
+            "silent_tx": 0,  # frames not sent by a failed (silent) vehicle
+            "silent_rx": 0,  # frames a silent vehicle did not hear
+        }
 
     # ---- control -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -181,7 +293,7 @@ class EmulatedFleet:
             msg = self._make(v, msg_id)
             if msg is None:
                 return False
-            return v.link.send(msg)
+            return self._tx(v, msg)
 
         return send
 
@@ -268,10 +380,40 @@ class EmulatedFleet:
             )
         return None
 
+    def silent(self, v: Vehicle) -> bool:
+        """The vehicle is failed (silent) at the current simulated time."""
+        return any(f.index == v.index and f.active(self.sim_time_s) for f in self.cfg.failures)
+
+    def _dropped(self, v: Vehicle, way: str) -> bool:
+        if self.silent(v):
+            self.counters[f"silent_{way}"] += 1
+            return True
+        if self.cfg.loss > 0.0 and self._loss_rng.random() < self.cfg.loss:
+            self.counters[f"lost_{way}"] += 1
+            return True
+        return False
+
+    def _tx(self, v: Vehicle, msg: MAVLinkMessage, component: int | None = None) -> bool:
+        """Send ``msg`` from ``v`` (as ``component`` of its system), unless lost or silent."""
+        if self._dropped(v, "tx"):
+            return True  # gone into the air
+        if component is None:
+            return v.link.send(msg)
+        return v.link.send_as(msg, v.sysid, component)
+
+    def link_counters(self) -> dict[str, int]:
+        """The vehicles' link counters, summed (unsigned, bad_signature, ... on receive)."""
+        out: dict[str, int] = {}
+        for v in self.vehicles:
+            for k, n in v.link.counters.items():
+                out[k] = out.get(k, 0) + int(n)
+        return out
+
     def _send_heartbeats(self) -> None:
         for v in self.vehicles:
-            v.link.send(self._make(v, mav.MAVLINK_MSG_ID_HEARTBEAT))
-            v.link.send_as(
+            self._tx(v, self._make(v, mav.MAVLINK_MSG_ID_HEARTBEAT))
+            self._tx(
+                v,
                 mav.MAVLink_heartbeat_message(
                     mav.MAV_TYPE_ONBOARD_CONTROLLER,
                     mav.MAV_AUTOPILOT_INVALID,
@@ -280,14 +422,13 @@ class EmulatedFleet:
                     mav.MAV_STATE_ACTIVE,
                     3,
                 ),
-                v.sysid,
                 SENSOR_COMPONENT,
             )
 
     def _send_telemetry(self) -> None:
         for v in self.vehicles:
             for mid in _TELEMETRY:
-                v.link.send(self._make(v, mid))
+                self._tx(v, self._make(v, mid))
 
     def _send_scans(self, scans: tuple[Any, ...]) -> None:
         t_usec = int(round(self.sim_time_s * 1e6))
@@ -304,7 +445,7 @@ class EmulatedFleet:
             )
             v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
             for m in msgs:
-                v.link.send_as(m, v.sysid, SENSOR_COMPONENT)
+                self._tx(v, m, SENSOR_COMPONENT)
 
     # ---- receive -------------------------------------------------------------------------------
     def _handle(self, v: Vehicle, msg: MAVLinkMessage, now: float) -> None:
@@ -319,7 +460,7 @@ class EmulatedFleet:
             v.gcs_contact_wall = now
         replies = v.autopilot.handle(msg)
         for r in replies:
-            v.link.send(r)
+            self._tx(v, r)
         if replies:
             v.autopilot.after_reply()
 
@@ -334,7 +475,8 @@ class EmulatedFleet:
         for fd in ready:
             v = fds[fd]
             for msg in v.link.recv(0.0):
-                self._handle(v, msg, now)
+                if not self._dropped(v, "rx"):
+                    self._handle(v, msg, now)
 
     def _check_failsafe(self, now: float) -> None:
         for v in self.vehicles:
@@ -371,6 +513,7 @@ class EmulatedFleet:
         tr["soft_threat"].append(w.soft_threat)
         tr["mode"].append(np.array([v.autopilot.mode for v in self.vehicles], np.int64))
         tr["failsafe"].append(np.array([v.failsafe for v in self.vehicles], bool))
+        tr["silent"].append(np.array([self.silent(v) for v in self.vehicles], bool))
 
     def _record_truth_end(self) -> None:
         w = self.world
@@ -392,6 +535,7 @@ class EmulatedFleet:
             "soft_threat": (0, s),
             "mode": (0, s),
             "failsafe": (0, s),
+            "silent": (0, s),
             "hard_incursion": (0, s),
         }
         arrays: dict[str, Any] = {}
@@ -448,6 +592,7 @@ class EmulatedFleet:
                         and now < lock_until
                         and any(
                             v.autopilot.mode == MODE_GUIDED
+                            and not self.silent(v)
                             # at t = 0 no GCS has been heard yet: wait for the first one too
                             and (
                                 self._gcs_contact(v, now) or (k == 0 and v.gcs_contact_wall is None)
@@ -503,6 +648,7 @@ _TRUTH_KEYS = (
     "soft_threat",
     "mode",
     "failsafe",
+    "silent",
     "hard_incursion",
 )
 
@@ -529,7 +675,10 @@ def install_signal_handlers(stop: Callable[[], None]) -> None:
 
 __all__ = [
     "EmulatedFleet",
+    "Failure",
     "FleetConfig",
+    "parse_failure",
+    "read_signing_key",
     "SENSOR_COMPONENT",
     "SlicedWorld",
     "install_signal_handlers",

@@ -4,8 +4,10 @@ Example::
 
     standoff-gcs run --mission missions/paper-4uav.yaml --mavlink udpin:0.0.0.0:14550 --out run1
 
-Writes ``run1/flight.tlog`` (every frame in and out) and ``run1/gcs_log.npz`` (per step); exits
-0 within 2 s on SIGINT or SIGTERM.
+Writes ``run1/flight.tlog`` (every frame in and out), ``run1/gcs_log.npz`` (per step) and
+``run1/checkpoint.npz`` (after every step; started again with the same arguments the daemon
+resumes from it); exits 0 within 2 s on SIGINT or SIGTERM. ``--signing-key FILE`` turns on
+MAVLink 2 signing (required on receive, applied on send); a bad key file exits 2.
 """
 
 from __future__ import annotations
@@ -38,12 +40,44 @@ def register(subparsers: Any) -> None:
         "--zenoh-connect", action="append", default=[], help="Zenoh endpoint to connect (repeat)"
     )
     p.add_argument("--no-feed", action="store_true", help="do not publish the status feed")
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds the 32-byte key as 64 hex characters; unsigned and "
+        "badly signed frames are then refused and everything sent is signed",
+    )
+    p.add_argument(
+        "--lost-after",
+        type=float,
+        default=None,
+        metavar="S",
+        help="a vehicle silent for S wall seconds is lost (default: mission lost_after_s)",
+    )
+    p.add_argument("--resend", type=float, default=0.3, help="wall s between setpoint resends")
+    p.add_argument(
+        "--no-checkpoint",
+        action="store_true",
+        help="do not write or resume OUT/checkpoint.npz",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.daemon.keyfile import KeyFileError, read_signing_key
     from gcs.daemon.runner import Daemon, DaemonConfig, mission_with_alpha
     from gcs.mission_file import MissionError, load_mission
+
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = read_signing_key(args.signing_key)
+        except KeyFileError as exc:
+            print(f"standoff-gcs: {exc}", file=sys.stderr)
+            return 2
+    if args.lost_after is not None and not args.lost_after > 0:
+        print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
+        return 2
 
     try:
         mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
@@ -57,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
         engage=args.engage,
         scan_timeout_s=args.scan_timeout,
         progress=args.progress,
+        signing_key=key,
+        lost_after_s=args.lost_after,
+        resend_s=args.resend,
+        checkpoint=not args.no_checkpoint,
     )
     try:
         daemon = Daemon(mission, cfg)
@@ -83,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     c = daemon.counters()
     print(
         f"standoff-gcs: stopped after {c['steps']} steps; setpoints {c['setpoints']}, "
-        f"rejected {c['rejected']}",
+        f"rejected {daemon.rejections()}",
         file=sys.stderr,
     )
     return rc

@@ -45,16 +45,32 @@ def vehicle_infos(daemon: Daemon, now_wall: float) -> tuple[Any, ...]:
     return tuple(out)
 
 
+def daemon_health(daemon: Daemon) -> dict[str, Any]:
+    """The feed's health dict: :func:`gcs.feed.schema.health_from_counters` of the daemon's
+    counters, with ``rejected`` replaced by every refusal by reason (:meth:`Daemon.rejections`:
+    the link's frame checks, unsigned included, and the daemon's own), plus ``degraded``,
+    ``uncovered_targets`` (targets the last step left with fewer than K followers) and
+    ``events`` (lost, rejoined, resumed, ...)."""
+    from gcs.feed.schema import health_from_counters
+
+    c = daemon.counters()
+    health = health_from_counters(c)
+    health["rejected"] = daemon.rejections()
+    health["degraded"] = bool(c["degraded"])
+    health["uncovered_targets"] = list(c["uncovered_targets"])
+    health["events"] = dict(c["events"])
+    return health
+
+
 def attach_feed(daemon: Daemon, zenoh_config: str | None, connect: Sequence[str] = ()) -> Any:
     """Open a :class:`StatusFeed` for the daemon's mission and publish every step to it."""
     from gcs.feed.publisher import StatusFeed, feed_config
-    from gcs.feed.schema import health_from_counters
 
     feed = StatusFeed(daemon.mission, feed_config(zenoh_config, connect=list(connect)))
 
     def publish(inp: StepInput, out: StepOutput) -> None:
         now = time.perf_counter()
-        health = health_from_counters(daemon.counters())
+        health = daemon_health(daemon)
         feed.publish_step(inp.time_s, out, inp.fleet, vehicle_infos(daemon, now), health)
 
     daemon.step_listeners.append(publish)

@@ -10,6 +10,25 @@ are inactive for the pipeline). Wall-clock jitter and the speedup of an emulator
 Per step the daemon log (:class:`GcsLog`, ``DIR/gcs_log.npz``) records the time, the fleet as
 seen, the estimates, the one-step predictions, the assignment, the cases, the commands and the
 latency from the arrival of the scan's last report to the setpoints leaving.
+
+Hostile links (see :mod:`gcs.daemon.vehicles` and :mod:`gcs.daemon.scans` for the checks):
+every decoded message goes through :meth:`Daemon.dispatch`, which either takes it (counted by
+type in ``received``) or refuses it (counted by reason in ``rejected``); frames the link refuses
+(``malformed``, ``bad_crc``, ``unknown_id``, ``unsigned``, ``bad_signature``) are counted by the
+link. :meth:`Daemon.rejections` merges both. With ``signing_key`` the link requires and checks
+MAVLink 2 signatures (:mod:`gcs.link.signing`) and signs everything it sends.
+
+Link loss: a vehicle heard of nothing acceptable for ``lost_after_s`` wall seconds is lost: it
+is inactive for the pipeline (the allocation re-runs without it; with fewer UAVs than N*K the
+allocator covers targets in mission order, K each, see :mod:`gcs.pipeline.allocation`) and its
+setpoints are cancelled; it rejoins with its next accepted report. ``counters()`` reports
+``lost``, ``degraded`` and ``uncovered_targets``.
+
+Restart: with ``out_dir`` the daemon checkpoints after every step (:mod:`gcs.daemon.checkpoint`)
+and, started again with the same mission and folder, resumes from it: the pipeline's state, the
+last step's time (older reports are stale), the vehicle map and the log so far. If the vehicles'
+clock turns out to be older than the checkpoint (the fleet restarted), the checkpoint is dropped
+and the mission rebuilt from fresh reports.
 """
 
 from __future__ import annotations
@@ -19,6 +38,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -27,12 +47,14 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.daemon.checkpoint import FILE_NAME as CHECKPOINT_NAME
+from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
 from gcs.daemon.scans import Bucket, ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
-from gcs.daemon.vehicles import Event, VehicleRegistry
+from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_to_paper, paper_to_compass_deg
-from gcs.link import Link, bound_address, open_link
+from gcs.link import Link, Signing, bound_address, open_link
 from gcs.link.codec import PLANE_MODE_GUIDED, cmd_set_mode, gcs_heartbeat
 from gcs.mission import Mission
 from gcs.pipeline.pipeline import Pipeline
@@ -41,6 +63,7 @@ from gcs.types import BearingScan, FleetState, StepInput, StepOutput
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
+LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
 
@@ -58,6 +81,12 @@ class DaemonConfig:
     progress: bool = False
     sysid: int = GCS_SYSID
     compid: int = GCS_COMPID
+    signing_key: bytes | None = None  # 32 bytes: require signed frames and sign what is sent
+    lost_after_s: float | None = None  # wall s of silence before a vehicle is lost (None: mission)
+    future_s: float = 60.0  # reports dated this far ahead of the fleet's clock are refused
+    reorder_s: float = 10.0  # telemetry this far behind the newest sample is stale (else reboot)
+    checkpoint: bool = True  # write/resume DIR/checkpoint.npz (needs out_dir)
+    log_every_steps: int = 10  # also write DIR/gcs_log.npz every so many steps
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -173,12 +202,17 @@ class Daemon:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         tlog = None if self.out_dir is None else self.out_dir / "flight.tlog"
         if link is None:
-            link = open_link(config.mavlink_url, config.sysid, config.compid, tlog=tlog)
+            signing = None if config.signing_key is None else Signing(bytes(config.signing_key))
+            link = open_link(
+                config.mavlink_url, config.sysid, config.compid, signing=signing, tlog=tlog
+            )
         elif tlog is not None:
             link.write_tlog(tlog)
         self.link = link
         self.frame = LocalFrame(mission.origin)
-        self.registry = VehicleRegistry(mission)
+        self.registry = VehicleRegistry(
+            mission, config.lost_after_s, future_s=config.future_s, reorder_s=config.reorder_s
+        )
         self.gatherer = ScanGatherer(self.registry, timeout_s=config.scan_timeout_s)
         self.setpoints = SetpointSender(link, config.resend_s, config.max_tries)
         self.pipeline = Pipeline(mission)
@@ -196,6 +230,14 @@ class Daemon:
         self.close_hooks: list[Callable[[], None]] = []
         self.finished = False  # the duration was reached
         self.wall_start = time.perf_counter()
+        self.received: Counter[str] = Counter()  # accepted messages by type
+        self.events: Counter[str] = Counter()  # lost, rejoined, resumed, step_error ...
+        self._online: dict[int, bool] = {}
+        self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
+        self._resume_pending = False
+        self._restarts: list[dict[str, Any]] = []
+        if self.out_dir is not None and config.checkpoint:
+            self._resume()
 
     # ---- control -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -232,12 +274,31 @@ class Daemon:
         now = time.perf_counter()
         for msg in msgs:
             self.dispatch(msg, now)
+        self.advance(now)
+
+    def receive(self, data: bytes, now: float, addr: tuple[str, int] | None = None) -> int:
+        """Feed raw bytes (one datagram) through the link's parser and :meth:`dispatch`;
+        returns how many messages were decoded. Never raises on bad input."""
+        msgs = self.link.feed(data, addr)
+        for msg in msgs:
+            self.dispatch(msg, now)
+        return len(msgs)
+
+    def advance(self, now: float) -> None:
+        """Everything of a loop turn after receiving: lost vehicles, steps, resends, heartbeat."""
+        self._check_links(now)
+        if self._resume_pending:
+            self._check_resume(now)
         self.gatherer.poll(now)
         while not self.finished:
             bucket = self.gatherer.ready(now)
             if bucket is None:
                 break
-            self.step(bucket)
+            try:
+                self.step(bucket)
+            except Exception as exc:  # one bad step must not ground the fleet
+                self.events["step_error"] += 1
+                self.info(f"step at t={bucket.time_s:.3f} s failed: {exc!r}")
             now = time.perf_counter()
         self.setpoints.poll(now)
         if now >= self._next_hb:
@@ -246,25 +307,71 @@ class Daemon:
         if self.cfg.engage:
             self._engage(now)
 
-    def dispatch(self, msg: MAVLinkMessage, now: float) -> None:
+    def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
+        """Take or refuse one decoded message; returns the reason it was refused (None: taken).
+
+        Every call counts exactly once: in ``received[type]`` or in ``rejected[reason]``.
+        """
+        reg = self.registry
+        reg.last_rejected = None
+        try:
+            reason = self._dispatch(msg, now)
+        except Exception as exc:  # a message must never stop the daemon
+            self.info(f"message {msg.get_type()} refused: {exc!r}")
+            reason = "handler_error"
+        if reason is not None:
+            reg.reject(reason)
+            return reason
+        if reg.last_rejected is not None:
+            return reg.last_rejected
+        self.received[str(msg.get_type())] += 1
+        return None
+
+    def _dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
         t = msg.get_type()
+        sysid = int(msg.get_srcSystem())
         if t == "BEARING_REPORT":
-            if int(msg.get_srcSystem()) in self.registry.by_sysid:
-                self.gatherer.add(msg, now)
-            else:
-                self.registry.rejected[
-                    "unknown_system"
-                    if int(msg.get_srcSystem()) not in self.registry.expected
-                    else "undiscovered"
-                ] += 1
-            return
+            if sysid not in self.registry.by_sysid:
+                return "unknown_system" if sysid not in self.registry.expected else "undiscovered"
+            reason = self.gatherer.add(msg, now)
+            if reason is None:
+                v = self.registry.by_sysid[sysid]
+                v.last_heard_wall = now
+            return reason
         if t == "COMMAND_ACK":
-            if int(msg.get_srcSystem()) in self.registry.by_sysid:
-                self.setpoints.on_ack(msg)
-            return
+            if sysid not in self.registry.by_sysid:
+                return "unknown_system" if sysid not in self.registry.expected else "undiscovered"
+            self.setpoints.on_ack(msg)
+            return None
         ev = self.registry.handle(msg, now)
         if ev is not None:
             self._event(ev, now)
+        return None
+
+    def rejections(self) -> dict[str, int]:
+        """Every refused input by reason: the link's frame checks and the daemon's own."""
+        out = {k: int(self.link.counters.get(k, 0)) for k in LINK_REJECTS}
+        for k, v in self.registry.rejected.items():
+            out[k] = out.get(k, 0) + int(v)
+        return out
+
+    def _check_links(self, now: float) -> None:
+        for v in self.registry.by_sysid.values():
+            online = v.online(now, self.registry.lost_after_s)
+            was = self._online.get(v.sysid)
+            self._online[v.sysid] = online
+            if was is None or was == online:
+                continue
+            if online:
+                self.events["rejoined"] += 1
+                self.info(f"{v.name} (system {v.sysid}) heard again: rejoins the allocation")
+            else:
+                self.events["lost"] += 1
+                self.setpoints.cancel(v.sysid)
+                self.info(
+                    f"{v.name} (system {v.sysid}) silent for {self.registry.lost_after_s:g} s: "
+                    "lost, allocation re-runs without it"
+                )
 
     def _event(self, ev: Event, now: float) -> None:
         v = ev.vehicle
@@ -392,24 +499,56 @@ class Daemon:
             except Exception as exc:  # a listener never stops the flight
                 self.gatherer.counters["listener_errors"] += 1
                 self.info(f"step listener failed: {exc!r}")
-        if self.cfg.progress:
+        if self._resume_pending:
+            self._resume_pending = False
+            if self.restart is not None:
+                self.restart["first_step_s"] = inp.time_s
+                self.info(
+                    f"resumed: first step at t={inp.time_s:.1f} s "
+                    f"(checkpoint t={self.restart['checkpoint_s']:.1f} s)"
+                )
+        if self.out_dir is not None and self.cfg.checkpoint:
+            self.write_checkpoint()
+        if self.cfg.progress:  # after the checkpoint: a step reported is a step kept
             print(f"progress {inp.time_s:.3f} {len(self.log)}", file=self.out, flush=True)
-        if self.out_dir is not None and len(self.log) % 50 == 0:
+        if self.out_dir is not None and len(self.log) % self.cfg.log_every_steps == 0:
             self.save()
         if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - 1e-6:
             self.finished = True
         return out
 
     # ---- output --------------------------------------------------------------------------------
+    def coverage(self) -> tuple[list[str], list[str]]:
+        """(lost vehicle names, names of the targets the last step left without K followers)."""
+        reg = self.registry
+        now = time.perf_counter()
+        lost = [v.name for v in reg.by_sysid.values() if not v.online(now, reg.lost_after_s)]
+        uncovered: list[str] = []
+        out = self.last_output
+        if out is not None:
+            a = np.asarray(out.assignment)
+            n = self.mission.n_targets
+            counts = np.bincount(a[a >= 0], minlength=n)
+            k = self.mission.params.coverage_k
+            uncovered = [self.mission.targets[i].name for i in range(n) if counts[i] < k]
+        return lost, uncovered
+
     def counters(self) -> dict[str, Any]:
+        lost, uncovered = self.coverage()
         return {
             "link": dict(self.link.counters),
             "rejected": dict(self.registry.rejected),
+            "received": dict(self.received),
+            "events": dict(self.events) | dict(self.registry.events),
             "scans": dict(self.gatherer.counters),
             "assembler": dict(self.gatherer.assembler.counters),
             "setpoints": dict(self.setpoints.counters),
             "steps": len(self.log),
             "wall_s": time.perf_counter() - self.wall_start,
+            "lost": lost,
+            "degraded": bool(uncovered),
+            "uncovered_targets": uncovered,
+            "restarts": list(self._restarts) + ([self.restart] if self.restart else []),
             "vehicles": {
                 str(v.sysid): {"uav": v.name, "mode": v.custom_mode}
                 for v in self.registry.by_sysid.values()
@@ -419,12 +558,104 @@ class Daemon:
     def save(self) -> None:
         if self.out_dir is None:
             return
-        self.log.meta = {"mission": self.mission.name, "counters": self.counters()}
+        self.log.meta = {
+            "mission": self.mission.name,
+            "counters": self.counters(),
+            "rejections": self.rejections(),
+        }
         self.log.save(self.out_dir / "gcs_log.npz")
+
+    # ---- checkpoint / restart ------------------------------------------------------------------
+    def write_checkpoint(self) -> None:
+        assert self.out_dir is not None
+        last = self.gatherer.last_step_usec
+        if last is None:
+            return
+        try:
+            save_checkpoint(
+                self.out_dir / CHECKPOINT_NAME,
+                self.mission,
+                len(self.log),
+                last,
+                {v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
+                self._prev_pred,
+                self.pipeline.state,
+            )
+        except OSError as exc:
+            self.events["checkpoint_error"] += 1
+            self.info(f"checkpoint not written: {exc!r}")
+
+    def _resume(self) -> None:
+        """Pick the mission up from DIR/checkpoint.npz (and DIR/gcs_log.npz) if they fit."""
+        assert self.out_dir is not None
+        ck = load_checkpoint(self.out_dir / CHECKPOINT_NAME, self.mission, self.pipeline.state)
+        if ck is None:
+            if (self.out_dir / CHECKPOINT_NAME).exists():
+                self.info("checkpoint does not fit this mission: starting from fresh reports")
+            return
+        self.pipeline.state = ck.state
+        self.gatherer.last_step_usec = ck.last_step_usec
+        self._prev_pred = ck.prev_pred
+        for sysid, mode in ck.vehicles.items():
+            idx = self.registry.expected.get(sysid)
+            if idx is None:
+                continue
+            v = VehicleState(sysid, idx, self.mission.uavs[idx].name, custom_mode=mode)
+            self.registry.by_sysid[sysid] = v
+        t_ck = ck.last_step_usec * 1e-6
+        self._restore_log(t_ck)
+        self.restart = {"checkpoint_s": t_ck, "steps": ck.steps, "first_step_s": None}
+        self._resume_pending = True
+        self.events["resumed"] += 1
+        self.info(f"resuming from checkpoint: step {ck.steps}, t={t_ck:.1f} s")
+
+    def _restore_log(self, t_ck: float) -> None:
+        assert self.out_dir is not None
+        path = self.out_dir / "gcs_log.npz"
+        if not path.is_file():
+            return
+        try:
+            arrays, meta = load_gcs_log(path)
+            t = np.asarray(arrays["time_s"], float)
+            keep = int(np.sum(t <= t_ck + 1e-6))
+            rows = {k: list(np.asarray(arrays[k])[:keep]) for k in GcsLog.KEYS}
+        except Exception as exc:  # an unreadable log is not a reason to stay on the ground
+            self.info(f"previous gcs_log.npz not restored: {exc!r}")
+            return
+        self.log.rows = rows
+        self._restarts = list(dict(meta.get("counters") or {}).get("restarts") or [])
+
+    def _check_resume(self, now: float) -> None:
+        """Drop the checkpoint if the vehicles' clock is older than it (the fleet restarted)."""
+        if self.restart is None:
+            return
+        ref = self.registry.fleet_clock_s(now)
+        if ref is None:
+            return
+        if self.restart.get("first_heard_s") is None:
+            self.restart["first_heard_s"] = ref  # the vehicles' clock when first heard again
+        t_ck = float(self.restart["checkpoint_s"])
+        if ref >= t_ck - self.mission.params.dt_s:
+            return
+        self.info(
+            f"vehicles' clock t={ref:.1f} s is older than the checkpoint (t={t_ck:.1f} s): "
+            "rebuilding from fresh reports"
+        )
+        self.events["checkpoint_dropped"] += 1
+        self.pipeline = Pipeline(self.mission)
+        self.gatherer.last_step_usec = None
+        self.gatherer.buckets.clear()
+        self._prev_pred = np.full((self.mission.n_targets, 3), np.nan)
+        self.log = GcsLog(self.mission)
+        self.restart = None
+        self._resume_pending = False
 
     def close(self) -> None:
         try:
             self.save()
+            if self.finished and self.out_dir is not None:
+                # the mission is flown: nothing to resume
+                (self.out_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
         finally:
             self.link.close()
             for hook in self.close_hooks:

@@ -8,10 +8,20 @@ time, when ``timeout_s`` (wall) has passed since its first report
 arrived, or when a newer bucket is already ready (steps run in time order). Reports older than
 the last step run are dropped (``late_scan``); reports of systems the registry does not know are
 dropped (``unknown_sensor``).
+
+Each BEARING_REPORT is checked before it reaches the assembler (:meth:`ScanGatherer.check`):
+``invalid_value`` for a non-finite field, an azimuth outside [0, 2pi), an elevation outside
+[-pi/2, pi/2], a standard deviation <= 0 or > pi, or an index >= a non-zero count; ``stale`` for a
+scan time not after the last step run; ``future`` for a scan time more than the registry's
+``future_s`` ahead of the sensor's own telemetry (or of the fleet's clock when it has none).
+What the assembler then refuses is ``duplicate`` (the same detection again) or ``stale`` (a
+detection of a scan already emitted) or ``invalid_value`` (count or time differing from the
+scan's first report).
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +30,9 @@ from gcs.daemon.vehicles import VehicleRegistry
 from gcs.link.codec import AssembledScan, ScanAssembler
 
 MAVLinkMessage = Any
+
+_TWO_PI = 2.0 * math.pi
+_HALF_PI = 0.5 * math.pi
 
 
 @dataclass
@@ -49,10 +62,51 @@ class ScanGatherer:
         self.last_step_usec: int | None = None
         self.counters: Counter[str] = Counter()
 
-    def add(self, msg: MAVLinkMessage, now: float) -> None:
-        """Feed one BEARING_REPORT (other messages are ignored)."""
+    def check(self, msg: MAVLinkMessage, now: float) -> str | None:
+        """Why the BEARING_REPORT ``msg`` of a discovered vehicle is refused (None: it is fine)."""
+        az, el = float(msg.azimuth), float(msg.elevation)
+        saz, sel = float(msg.azimuth_std), float(msg.elevation_std)
+        count, index = int(msg.count), int(msg.index)
+        if count > 0 and not (
+            math.isfinite(az)
+            and math.isfinite(el)
+            and math.isfinite(saz)
+            and math.isfinite(sel)
+            and 0.0 <= az < _TWO_PI
+            and -_HALF_PI <= el <= _HALF_PI
+            and 0.0 < saz <= math.pi
+            and 0.0 < sel <= math.pi
+            and index < count
+        ):
+            return "invalid_value"
+        t_usec = int(msg.time_usec)
+        if self.last_step_usec is not None and t_usec <= self.last_step_usec:
+            self.counters["late_scan"] += 1
+            return "stale"
+        reg = self.registry
+        v = reg.by_sysid.get(int(msg.get_srcSystem()))
+        ref = v.samples[-1].time_s if v is not None and v.samples else reg.fleet_clock_s(now)
+        if ref is not None and t_usec * 1e-6 > ref + reg.future_s:
+            return "future"
+        return None
+
+    def add(self, msg: MAVLinkMessage, now: float) -> str | None:
+        """Feed one BEARING_REPORT; returns the reason it was refused (None: taken)."""
+        reason = self.check(msg, now)
+        if reason is not None:
+            return reason
+        a = self.assembler.counters
+        before = (a["duplicate"], a["late"], a["inconsistent"], a["bad_index"])
         for scan in self.assembler.add(msg, now):
             self._file(scan, now)
+        after = (a["duplicate"], a["late"], a["inconsistent"], a["bad_index"])
+        if after[0] > before[0]:
+            return "duplicate"
+        if after[1] > before[1]:
+            return "stale"
+        if after[2] > before[2] or after[3] > before[3]:
+            return "invalid_value"
+        return None
 
     def poll(self, now: float) -> None:
         """Let timed-out partial scans out of the assembler."""

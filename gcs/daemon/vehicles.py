@@ -13,6 +13,24 @@ as a short history of GLOBAL_POSITION_INT samples converted to the mission frame
 
 :meth:`VehicleState.state_at` interpolates the history to a scan's time (position linearly,
 heading on the circle) and extrapolates at most ``max_extrapolate_s`` past the newest sample.
+
+Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.rejected`):
+
+* ``unknown_system``: a system id the mission does not know; ``undiscovered``: a mission system
+  heard before its autopilot's HEARTBEAT;
+* ``invalid_value``: NaN/inf, latitude outside [-90, 90], longitude outside [-180, 180], an
+  altitude outside [-1 km, 50 km], a position more than 2000 km from the mission origin, a heading
+  outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
+* ``duplicate``: a GLOBAL_POSITION_INT with the time of the newest sample;
+* ``stale``: one older than the newest sample by at most ``reorder_s`` (reordered/replayed);
+  further back the vehicle's clock is taken to have restarted (reboot) and its history starts
+  again (``events["clock_reset"]``), so a forged far-future sample cannot lock a vehicle out;
+* ``future``: dated more than ``future_s`` ahead of the fleet's clock (the newest sample of any
+  other vehicle heard within ``lost_after_s``); with no other vehicle to compare with, the sample
+  is accepted.
+
+Only accepted messages refresh ``last_heard_wall``: a vehicle silent (or sending only rejected
+frames) for longer than ``lost_after_s`` of wall time is lost.
 """
 
 from __future__ import annotations
@@ -34,6 +52,7 @@ FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
+MAX_RANGE_M = 2.0e6  # telemetry farther than this from the mission origin is refused
 
 
 @dataclass(frozen=True)
@@ -113,8 +132,16 @@ class Event:
 class VehicleRegistry:
     """Discovered vehicles of one mission, keyed by system id."""
 
-    def __init__(self, mission: Mission, lost_after_s: float | None = None) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        lost_after_s: float | None = None,
+        future_s: float = 60.0,
+        reorder_s: float = 10.0,
+    ) -> None:
         self.mission = mission
+        self.future_s = float(future_s)
+        self.reorder_s = float(reorder_s)
         self.frame = LocalFrame(mission.origin)
         self.lost_after_s = float(
             mission.params.lost_after_s if lost_after_s is None else lost_after_s
@@ -122,7 +149,14 @@ class VehicleRegistry:
         self.expected = {int(u.sysid): i for i, u in enumerate(mission.uavs)}
         self.by_sysid: dict[int, VehicleState] = {}
         self.rejected: Counter[str] = Counter()
+        self.events: Counter[str] = Counter()
+        self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
+
+    def reject(self, reason: str) -> None:
+        """Count one refused message (``last_rejected`` says why, for the caller)."""
+        self.rejected[reason] += 1
+        self.last_rejected = reason
 
     def by_index(self, index: int) -> VehicleState | None:
         sysid = int(self.mission.uavs[index].sysid)
@@ -144,7 +178,7 @@ class VehicleRegistry:
                     v.last_heard_wall = now_wall
                 return None  # companion components (the bearing sensor) do not make a vehicle
             if sysid not in self.expected:
-                self.rejected["unknown_system"] += 1
+                self.reject("unknown_system")
                 return None
             event: Event | None = None
             if v is None:
@@ -164,34 +198,71 @@ class VehicleRegistry:
             return event
         if v is None:
             if sysid not in self.expected:
-                self.rejected["unknown_system"] += 1
+                self.reject("unknown_system")
             else:
-                self.rejected["undiscovered"] += 1
+                self.reject("undiscovered")
             return None
-        v.last_heard_wall = now_wall
         if mtype == "GLOBAL_POSITION_INT":
-            self._position(v, msg)
+            if self._position(v, msg, now_wall):
+                v.last_heard_wall = now_wall
         elif mtype == "VFR_HUD":
             a = float(msg.airspeed)
-            v.airspeed_mps = a if math.isfinite(a) else None
+            if not (math.isfinite(a) and a >= 0.0):
+                self.reject("invalid_value")
+                return None
+            v.airspeed_mps = a
+            v.last_heard_wall = now_wall
+        else:
+            v.last_heard_wall = now_wall
         return None
 
-    def _position(self, v: VehicleState, msg: MAVLinkMessage) -> None:
+    def fleet_clock_s(self, now_wall: float, exclude: int | None = None) -> float | None:
+        """Newest telemetry time of the vehicles heard lately (None: none to compare with)."""
+        best: float | None = None
+        for v in self.by_sysid.values():
+            if v.sysid == exclude or not v.samples or not v.online(now_wall, self.lost_after_s):
+                continue
+            t = v.samples[-1].time_s
+            best = t if best is None else max(best, t)
+        return best
+
+    def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> bool:
+        """Add one GLOBAL_POSITION_INT sample; False (and counted) when it is refused."""
         g = decode_global_position_int(msg)
+        if not (
+            -90.0 <= g.lat_deg <= 90.0
+            and -180.0 <= g.lon_deg <= 180.0
+            and -1000.0 <= g.alt_m <= 50000.0
+            and (math.isnan(g.hdg_deg) or 0.0 <= g.hdg_deg < 360.0)
+        ):
+            self.reject("invalid_value")
+            return False
         x, y, z = self.frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
+        pos = np.array([x, y, z], dtype=float)
+        if not np.all(np.isfinite(pos)) or math.hypot(x, y) > MAX_RANGE_M:
+            self.reject("invalid_value")
+            return False
         if math.isfinite(g.hdg_deg):
             psi = float(compass_deg_to_paper(g.hdg_deg))
         else:
             psi = math.atan2(g.vn_mps, g.ve_mps)
         speed = v.airspeed_mps if v.airspeed_mps is not None else math.hypot(g.vn_mps, g.ve_mps)
         t = g.time_boot_ms * 1e-3
-        pos = np.array([x, y, z], dtype=float)
-        if not np.all(np.isfinite(pos)):
-            self.rejected["non_finite"] += 1
-            return
+        if v.samples:
+            newest = v.samples[-1].time_s
+            if t == newest:
+                self.reject("duplicate")
+                return False
+            if newest - self.reorder_s <= t < newest:
+                self.reject("stale")
+                return False
+        ref = self.fleet_clock_s(now_wall, exclude=v.sysid)
+        if ref is not None and t > ref + self.future_s:
+            self.reject("future")
+            return False
         if v.samples and t < v.samples[-1].time_s:
-            # the vehicle's clock went back (reboot): start its history again
+            # the vehicle's clock went back by more than reorder_s (reboot): start again
             v.samples.clear()
-        elif v.samples and t == v.samples[-1].time_s:
-            v.samples.pop()
+            self.events["clock_reset"] += 1
         v.samples.append(Sample(t, pos, psi, float(speed)))
+        return True

@@ -209,8 +209,19 @@ def run_demo(
     timeout_s: float | None = None,
     show_progress: bool = True,
     out: IO[str] | None = None,
+    signing_key: str | None = None,
+    loss: float = 0.0,
+    fail: tuple[str, ...] | list[str] = (),
+    lost_after_s: float | None = None,
+    gcs_args: tuple[str, ...] | list[str] = (),
+    sim_args: tuple[str, ...] | list[str] = (),
 ) -> dict[str, Any]:
-    """Fly the demo; returns a summary dict (metrics row, run metrics, counters, paths)."""
+    """Fly the demo; returns a summary dict (metrics row, run metrics, counters, paths).
+
+    ``signing_key`` (a key file) goes to both children; ``loss`` and ``fail`` to the emulator
+    (``--loss``, ``--fail``), ``lost_after_s`` to the daemon (``--lost-after``); ``gcs_args`` and
+    ``sim_args`` are appended to the children's command lines as they are.
+    """
     from gcs.daemon.runner import load_gcs_log, mission_with_alpha
     from gcs.mission_file import load_mission
     from gcs.plot import plot_trajectories
@@ -224,7 +235,14 @@ def run_demo(
     dur = mission.params.duration_s if duration_s is None else float(duration_s)
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
-    for name in ("flight.tlog", "gcs_log.npz", "truth.npz", "metrics.json", "trajectories.png"):
+    for name in (
+        "flight.tlog",
+        "gcs_log.npz",
+        "checkpoint.npz",
+        "truth.npz",
+        "metrics.json",
+        "trajectories.png",
+    ):
         (d / name).unlink(missing_ok=True)
     py = sys.executable
     gcs_argv = [
@@ -244,6 +262,11 @@ def run_demo(
     ]
     if alpha is not None:
         gcs_argv += ["--alpha", f"{alpha}"]
+    if signing_key is not None:
+        gcs_argv += ["--signing-key", str(signing_key)]
+    if lost_after_s is not None:
+        gcs_argv += ["--lost-after", f"{lost_after_s}"]
+    gcs_argv += list(gcs_args)
     wall_budget = (
         timeout_s
         if timeout_s is not None
@@ -282,6 +305,13 @@ def run_demo(
             sim_argv += ["--noise-deg", f"{noise_deg}"]
         if lockstep:
             sim_argv += ["--lockstep"]
+        if signing_key is not None:
+            sim_argv += ["--signing-key", str(signing_key)]
+        if loss:
+            sim_argv += ["--loss", f"{loss}"]
+        for f in fail:
+            sim_argv += ["--fail", str(f)]
+        sim_argv += list(sim_args)
         sim = Child("emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False)
         children.append(sim)
         _wait(daemon, sim, dur, t_start, wall_budget, show_progress, out)
@@ -419,13 +449,40 @@ def register(subparsers: Any) -> None:
         help="no lockstep: the emulator's clock runs on whatever the daemon's latency",
     )
     p.add_argument("--timeout", type=float, default=None, help="wall-clock limit (s)")
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing on both sides (FILE: the 32-byte key as 64 hex characters)",
+    )
+    p.add_argument("--loss", type=float, default=0.0, help="emulator drops this fraction each way")
+    p.add_argument(
+        "--fail",
+        action="append",
+        default=[],
+        metavar="ID@T0[-T1]",
+        help="emulated vehicle ID silent from T0 to T1 (repeatable)",
+    )
+    p.add_argument(
+        "--lost-after", type=float, default=None, help="daemon: lost after S wall seconds"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.daemon.keyfile import KeyFileError, read_signing_key
     from gcs.mission_file import MissionError
 
+    if args.signing_key is not None:
+        try:
+            read_signing_key(args.signing_key)
+        except KeyFileError as exc:
+            print(f"standoff-gcs demo: {exc}", file=sys.stderr)
+            return 2
+    if not 0.0 <= args.loss < 1.0:
+        print("standoff-gcs demo: --loss must be in [0, 1)", file=sys.stderr)
+        return 2
     try:
         summary = run_demo(
             args.mission,
@@ -438,6 +495,10 @@ def run(args: argparse.Namespace) -> int:
             lockstep=not args.free_run,
             timeout_s=args.timeout,
             show_progress=not args.no_progress and sys.stdout.isatty(),
+            signing_key=args.signing_key,
+            loss=args.loss,
+            fail=args.fail,
+            lost_after_s=args.lost_after,
         )
     except MissionError as exc:
         print(str(exc), file=sys.stderr)

@@ -1,0 +1,180 @@
+"""Restart: ``kill -9`` the daemon mid-mission, start it again with the same arguments, and it
+picks the mission up from its checkpoint: the fleet is commanded again within 3 steps and the
+UAVs stay with their targets."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs.daemon.checkpoint import load_checkpoint, mission_fingerprint, save_checkpoint
+from gcs.daemon.runner import Daemon, DaemonConfig, load_gcs_log
+from gcs.link import open_link
+from gcs.mission import Mission
+from gcs.mission_file import load_mission
+from gcs.pipeline.pipeline import Pipeline
+from sim_vehicles.fleet import load_truth
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSION = ROOT / "missions" / "paper-4uav.yaml"
+OTHER = ROOT / "missions" / "paper-5uav.yaml"
+
+
+@pytest.fixture(scope="module")
+def mission() -> Mission:
+    return load_mission(MISSION, include_truth=False)
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def _asd(
+    truth: dict[str, Any], t_gcs: np.ndarray, assign: np.ndarray, t0: float, t1: float
+) -> float:
+    """Mean distance of each UAV to the true position of its allocated target, steps in [t0, t1]."""
+    t_true = np.asarray(truth["time_s"])
+    d: list[float] = []
+    for k, t in enumerate(t_gcs):
+        if not t0 <= t <= t1:
+            continue
+        j = int(np.argmin(np.abs(t_true - t)))
+        if abs(t_true[j] - t) > 1e-3:
+            continue
+        for s, n in enumerate(assign[k]):
+            if n >= 0:
+                p = truth["uav_position_m"][j, s, :2]
+                q = truth["target_position_m"][j, n, :2]
+                d.append(float(np.linalg.norm(p - q)))
+    return float(np.mean(d))
+
+
+def test_checkpoint_round_trip_and_refusals(tmp_path: Path, mission: Mission) -> None:
+    pipe = Pipeline(mission)
+    pipe.state.formation_offset_rad[:] = [0.25, -0.5]
+    pipe.state.last_time_s = 42.0
+    path = tmp_path / "checkpoint.npz"
+    pred = np.arange(6.0).reshape(2, 3)
+    save_checkpoint(path, mission, 14, 42_000_000, {1: 15, 2: None}, pred, pipe.state)
+    ck = load_checkpoint(path, mission, Pipeline(mission).state)
+    assert ck is not None and ck.steps == 14 and ck.last_step_usec == 42_000_000
+    assert ck.vehicles == {1: 15, 2: None}
+    np.testing.assert_array_equal(ck.prev_pred, pred)
+    np.testing.assert_array_equal(ck.state.formation_offset_rad, [0.25, -0.5])
+    assert ck.state.last_time_s == 42.0
+    # another mission, a truncated file, garbage: not used
+    other = load_mission(OTHER, include_truth=False)
+    assert mission_fingerprint(other) != mission_fingerprint(mission)
+    assert load_checkpoint(path, other, Pipeline(other).state) is None
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])
+    assert load_checkpoint(path, mission, Pipeline(mission).state) is None
+    path.write_bytes(b"garbage")
+    assert load_checkpoint(path, mission, Pipeline(mission).state) is None
+
+
+def test_checkpoint_older_than_the_fleet_clock_is_dropped(tmp_path: Path, mission: Mission) -> None:
+    """The fleet restarted (its clock is back at 0): the daemon rebuilds from fresh reports."""
+    from test_hostile_link import Bench
+
+    pipe = Pipeline(mission)
+    save_checkpoint(
+        tmp_path / "checkpoint.npz",
+        mission,
+        100,
+        300_000_000,
+        {1: 15},
+        np.zeros((2, 3)),
+        pipe.state,
+    )
+    b = Bench(mission)
+    b.daemon.link.close()
+    link = open_link("udpin:127.0.0.1:0", 255, 190)
+    b.daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", out_dir=str(tmp_path)), link)
+    assert b.daemon.restart is not None and b.daemon.gatherer.last_step_usec == 300_000_000
+    for _ in range(3):
+        b.fly_step(strict=False)
+    assert b.daemon.events["checkpoint_dropped"] == 1
+    assert len(b.daemon.log) >= 2 and b.daemon.log.rows["time_s"][0] <= 3.0
+    b.daemon.link.close()
+
+
+def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
+    port = _free_udp_port()
+    out = tmp_path / "gcs"
+    dur = 180.0
+    gcs_argv = [
+        sys.executable, "-m", "gcs.cli", "run", "--mission", str(MISSION),
+        "--mavlink", f"udpin:127.0.0.1:{port}", "--out", str(out), "--duration", f"{dur}",
+        "--progress",
+    ]  # fmt: skip
+    sim_argv = [
+        sys.executable, "-m", "sim_vehicles.cli", "--mission", str(MISSION),
+        "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20", "--duration", f"{dur}",
+        "--truth-log", str(tmp_path / "truth.npz"), "--quiet", "--seed", "2",
+    ]  # fmt: skip
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    log1 = open(tmp_path / "daemon1.log", "w")  # noqa: SIM115
+    d1 = subprocess.Popen(gcs_argv, stdout=subprocess.PIPE, stderr=log1, text=True, env=env)
+    procs: list[subprocess.Popen[Any]] = [d1]
+    try:
+        assert d1.stdout is not None
+        assert d1.stdout.readline().startswith("listening")
+        sim = subprocess.Popen(sim_argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+        procs.append(sim)
+        t_kill = 0.0
+        for line in d1.stdout:
+            if line.startswith("progress "):
+                t_kill = float(line.split()[1])
+                if t_kill >= 60.0:
+                    break
+        d1.send_signal(signal.SIGKILL)
+        d1.wait(5)
+        assert (out / "checkpoint.npz").exists()
+        time.sleep(0.5)
+        log2 = open(tmp_path / "daemon2.log", "w")  # noqa: SIM115
+        d2 = subprocess.Popen(gcs_argv, stdout=subprocess.DEVNULL, stderr=log2, env=env)
+        procs.append(d2)
+        assert sim.wait(60) == 0
+        assert d2.wait(20) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    err2 = (tmp_path / "daemon2.log").read_text()
+    assert "resuming from checkpoint" in err2, err2
+    arrays, meta = load_gcs_log(out / "gcs_log.npz")
+    restarts = meta["counters"]["restarts"]
+    assert len(restarts) == 1
+    r = restarts[0]
+    assert abs(r["checkpoint_s"] - t_kill) <= 3.0
+    # commanded again within 3 steps of the vehicles' clock when the daemon heard them again
+    assert r["first_step_s"] - r["first_heard_s"] <= 3 * 3.0 + 1e-6, r
+    t = np.asarray(arrays["time_s"])
+    assert np.all(np.diff(t) > 0)  # one log, in time order, across the restart
+    assert t[-1] == pytest.approx(dur)
+    after = t >= r["first_step_s"]
+    assert np.isfinite(np.asarray(arrays["cmd_heading_rad"])[after]).all()
+    assert (np.asarray(arrays["assignment"])[after] >= 0).all()
+    # the resumed allocation still follows: ASD after the restart like ASD before it
+    truth = load_truth(tmp_path / "truth.npz")
+    assign = np.asarray(arrays["assignment"])
+    before_asd = _asd(truth, t, assign, 30.0, r["checkpoint_s"])
+    after_asd = _asd(truth, t, assign, r["first_step_s"] + 9.0, dur)
+    print(f"restart {r}, ASD before {before_asd:.0f} m, after {after_asd:.0f} m")
+    assert after_asd < 1.5 * before_asd + 300.0, (before_asd, after_asd)
+    assert int(truth["hard_incursion"].sum()) == 0
