@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
 from gcs.link import Link, Signing, encode_bearing_scan, open_link
+from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
 from sim_vehicles.world import World
@@ -162,19 +163,6 @@ def parse_failure(spec: str, mission: Mission) -> Failure:
     if not (math.isfinite(t0) and t0 >= 0.0 and t1 > t0):
         raise ValueError(f"--fail {spec!r}: expected 0 <= T0 < T1")
     return Failure(index, t0, t1)
-
-
-def read_signing_key(path: str | os.PathLike[str]) -> bytes:
-    """The 32-byte signing key of a file holding it as 64 hex characters (ValueError if not).
-    (Same format as ``standoff-gcs run --signing-key``.)"""
-    try:
-        with open(path, encoding="ascii") as fh:
-            text = fh.read(4096).strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the signing key: {exc}") from exc
-    if len(text) != 64 or any(c not in "0123456789abcdefABCDEF" for c in text):
-        raise ValueError(f"{path}: expected the 32-byte key as 64 hex characters")
-    return bytes.fromhex(text)
 
 
 def add_fault_arguments(p: Any) -> None:

@@ -23,12 +23,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs.cli import main as gcs_main
-from gcs.daemon.keyfile import KeyFileError, parse_signing_key, read_signing_key
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass_deg
 from gcs.link import bound_address, encode_bearing_scan, open_link
+from gcs.link.signing import KeyFileError, parse_signing_key, read_signing_key
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 from sim_vehicles.cli import main as sim_main

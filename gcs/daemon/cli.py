@@ -64,8 +64,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.daemon.keyfile import KeyFileError, read_signing_key
     from gcs.daemon.runner import Daemon, DaemonConfig, mission_with_alpha
+    from gcs.link.signing import KeyFileError, read_signing_key
     from gcs.mission_file import MissionError, load_mission
 
     key = None
@@ -102,15 +102,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"standoff-gcs: cannot open {args.mavlink}: {exc}", file=sys.stderr)
         return 2
 
-    if not args.no_feed and (args.zenoh_config or args.zenoh_connect):
+    if not args.no_feed:
+        # without a config: a peer listening on tcp/127.0.0.1:7447, multicast scouting off
         from gcs.daemon.feed import attach_feed
 
+        explicit = bool(args.zenoh_config or args.zenoh_connect)
         try:
             attach_feed(daemon, args.zenoh_config, args.zenoh_connect)
         except Exception as exc:
-            print(f"standoff-gcs: status feed not started: {exc}", file=sys.stderr)
-            daemon.link.close()
-            return 2
+            if explicit:  # the operator asked for this feed: refuse to run without it
+                print(f"standoff-gcs: status feed not started: {exc}", file=sys.stderr)
+                daemon.link.close()
+                return 2
+            print(
+                f"standoff-gcs: warning: default status feed not started ({exc}); "
+                "flying without it (pass --zenoh-config to choose another endpoint)",
+                file=sys.stderr,
+            )
 
     def handler(signum: int, frame: Any) -> None:
         daemon.stop()

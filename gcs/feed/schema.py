@@ -53,7 +53,7 @@ REJECT_REASONS = (
     "bad_signature",
 )
 # link counters (gcs.link.connection.COUNTER_NAMES) that are rejections of received frames
-_LINK_REJECTS = ("bad_crc", "bad_signature", "malformed", "unknown_id")
+_LINK_REJECTS = ("bad_crc", "bad_signature", "unsigned", "malformed", "unknown_id")
 
 _KEY_BAD = re.compile(r"[^A-Za-z0-9_.\-]")
 

@@ -467,11 +467,15 @@ def register(subparsers: Any) -> None:
         "--lost-after", type=float, default=None, help="daemon: lost after S wall seconds"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--zenoh-config", default=None, help="daemon: publish the status feed with this config"
+    )
+    p.add_argument("--no-feed", action="store_true", help="daemon: no Zenoh status feed")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.daemon.keyfile import KeyFileError, read_signing_key
+    from gcs.link.signing import KeyFileError, read_signing_key
     from gcs.mission_file import MissionError
 
     if args.signing_key is not None:
@@ -499,6 +503,10 @@ def run(args: argparse.Namespace) -> int:
             loss=args.loss,
             fail=args.fail,
             lost_after_s=args.lost_after,
+            gcs_args=(
+                (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
+                + (["--no-feed"] if args.no_feed else [])
+            ),
         )
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
