@@ -30,8 +30,8 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
     port = free_port()
     cfg = tmp_path / "gcs.json5"
     cfg.write_text(
-        '{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:%d"] },'
-        " scouting: { multicast: { enabled: false } } }" % port
+        f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},'
+        " scouting: { multicast: { enabled: false } } }"
     )
     sub = Child(
         COLLECT,
