@@ -28,7 +28,7 @@ _GRID = 220  # soft-threat contour grid per axis
 
 def _save(fig: Figure, path: str | os.PathLike[str]) -> None:
     FigureCanvasAgg(fig)
-    fig.savefig(os.fspath(path), dpi=110)
+    fig.savefig(os.fspath(path), dpi=110, bbox_inches="tight")
 
 
 def _finite_xy(*arrays: FloatArray) -> FloatArray:
@@ -92,7 +92,7 @@ def plot_trajectories(
     start marked with a circle, end with a square (UAVs) or triangle (targets). Axes in km,
     equal aspect.
     """
-    fig = Figure(figsize=(8.0, 8.0))
+    fig = Figure(figsize=(10.5, 8.0))
     ax = fig.add_subplot(1, 1, 1)
     x0, x1, y0, y1 = _extent(log, threat_map)
     handles: list[Patch | Line2D] = []
@@ -174,7 +174,10 @@ def plot_trajectories(
     handles.append(Line2D([], [], marker="s", ls="", color="0.3", label="end (UAV)"))
     handles.append(Line2D([], [], marker="^", ls="", color="0.3", label="end (target)"))
     line_handles, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=line_handles + handles, loc="best", fontsize=7, framealpha=0.85)
+    # outside the map, so no path or threat is hidden behind it
+    ax.legend(
+        handles=line_handles + handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8
+    )
     ax.set_xlim(x0 * _KM, x1 * _KM)
     ax.set_ylim(y0 * _KM, y1 * _KM)
     ax.set_aspect("equal", adjustable="box")

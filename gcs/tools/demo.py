@@ -196,6 +196,14 @@ def _fail(child: Child, what: str) -> DemoError:
     )
 
 
+def _noise_label(mission: Any, noise_deg: float | None) -> str:
+    """The azimuth noise the run used, in degrees (the mission's own unless overridden)."""
+    if noise_deg is not None:
+        return f"{noise_deg:g} deg"
+    sig = sorted({round(math.degrees(u.sigma_az_rad), 3) for u in mission.uavs})
+    return "/".join(f"{x:g}" for x in sig) + " deg"
+
+
 def run_demo(
     mission_path: str,
     out_dir: str | Path,
@@ -333,7 +341,7 @@ def run_demo(
     (d / "metrics.json").write_text(json.dumps(row, indent=2) + "\n")
     title = (
         f"{mission.name} over MAVLink: seed {seed}, alpha {mission.params.alpha:g}, "
-        f"noise {'mission' if noise_deg is None else f'{noise_deg:g} deg'}"
+        f"sensor noise {_noise_label(mission, noise_deg)}"
     )
     plot_trajectories(log, ThreatMap.from_mission(mission), d / "trajectories.png", title)
     lat = np.asarray(gcs["latency_s"], float)
