@@ -6,6 +6,7 @@ All functions are vectorised over leading axes of the query points. Frame: local
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,6 +15,8 @@ from gcs.mission import HardThreat, Mission, SoftThreat
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+_SOFT_FULL_SUM = 16  # up to this many soft threats, soft_at_least sums them all
 
 
 @dataclass(frozen=True)
@@ -74,15 +77,19 @@ class ThreatMap:
         dz = (z[..., None] - self.hard_center_m[:, 2]) / self.hard_semi_axes_m[:, 2]
         scale = 1.0 - dz**2  # (..., M1)
         valid = scale > 0.0
+        shape = self._base_section_m2 * np.where(valid, scale, 0.0)[..., None, None]
+        centres = np.broadcast_to(self.hard_center_m[:, :2], scale.shape + (2,))
+        return centres, shape, valid
+
+    @cached_property
+    def _base_section_m2(self) -> FloatArray:
+        """(M1, 2, 2) R diag(a^2, b^2) R^T: each hill's horizontal ellipse at its centre height."""
         c, s = np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
         rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (M1, 2, 2)
         diag = np.zeros((self.n_hard, 2, 2))
         diag[:, 0, 0] = self.hard_semi_axes_m[:, 0] ** 2
         diag[:, 1, 1] = self.hard_semi_axes_m[:, 1] ** 2
-        p2 = rot @ diag @ np.swapaxes(rot, -1, -2)  # (M1, 2, 2)
-        shape = p2 * np.where(valid, scale, 0.0)[..., None, None]
-        centres = np.broadcast_to(self.hard_center_m[:, :2], scale.shape + (2,))
-        return centres, shape, valid
+        return rot @ diag @ np.swapaxes(rot, -1, -2)
 
     def inside_hard(self, p: FloatArray, margin_m: float = 0.0) -> BoolArray:
         """True where a point (..., 3) is inside any hard threat grown by ``margin_m``.
@@ -120,24 +127,38 @@ class ThreatMap:
         (d^T P^-1 d) t^2 + 2 (d^T P^-1 w) t + (w^T P^-1 w - 1) = 0 has a root in [0, 1].
         A threat whose horizontal bounding disc (radius: its larger horizontal semi-axis) the
         segment's ground track misses cannot be crossed; the quadratic is solved only for the
-        (segment, threat) pairs that pass this cheap test, which at fleet scale are few.
+        (segment, threat) pairs that pass this test, which at fleet scale are few. The disc test
+        itself runs only on the pairs whose grown bounding box holds the centre (a few
+        comparisons per pair, a necessary condition of the disc test).
         """
         a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
         shape = a.shape[:-1]
         if self.n_hard == 0:
             return np.zeros(shape, dtype=bool)
         a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
-        # 2-D distance from each centre to each segment's ground track, (K, M1)
-        seg = b2[:, None, :2] - a2[:, None, :2]
-        rel = self.hard_center_m[None, :, :2] - a2[:, None, :2]
-        len2 = seg[..., 0] ** 2 + seg[..., 1] ** 2
-        t = (rel[..., 0] * seg[..., 0] + rel[..., 1] * seg[..., 1]) / np.maximum(len2, 1e-12)
-        t = np.clip(t, 0.0, 1.0)
-        ex = rel[..., 0] - t * seg[..., 0]
-        ey = rel[..., 1] - t * seg[..., 1]
-        reach = np.max(self.hard_semi_axes_m[:, :2], axis=1) * (1.0 + 1e-9) + 1e-6
-        k, m = np.nonzero(ex * ex + ey * ey <= (reach * reach)[None, :])
         out = np.zeros(a2.shape[0], dtype=bool)
+        reach = np.max(self.hard_semi_axes_m[:, :2], axis=1) * (1.0 + 1e-9) + 1e-6
+        # coarsest test first, on all (K, M1) pairs: the centre lies in the ground track's
+        # bounding box grown by the threat's reach (implied by the disc test below; the reach
+        # exceeds the semi-axis by 1e-6 m, so rounding at a box edge cannot drop a crossing)
+        lo = np.minimum(a2[:, :2], b2[:, :2])
+        hi = np.maximum(a2[:, :2], b2[:, :2])
+        cx, cy = self.hard_center_m[:, 0], self.hard_center_m[:, 1]
+        box = (cx + reach >= lo[:, 0, None]) & (cx - reach <= hi[:, 0, None])
+        box &= (cy + reach >= lo[:, 1, None]) & (cy - reach <= hi[:, 1, None])
+        k, m = np.nonzero(box)
+        if k.size == 0:
+            return out.reshape(shape)
+        # 2-D distance from each remaining centre to its segment's ground track
+        seg = b2[k, :2] - a2[k, :2]
+        rel = self.hard_center_m[m, :2] - a2[k, :2]
+        len2 = seg[:, 0] ** 2 + seg[:, 1] ** 2
+        t = (rel[:, 0] * seg[:, 0] + rel[:, 1] * seg[:, 1]) / np.maximum(len2, 1e-12)
+        t = np.clip(t, 0.0, 1.0)
+        ex = rel[:, 0] - t * seg[:, 0]
+        ey = rel[:, 1] - t * seg[:, 1]
+        near = ex * ex + ey * ey <= reach[m] * reach[m]
+        k, m = k[near], m[near]
         if k.size == 0:
             return out.reshape(shape)
         inv = self.hard_shape_inv[m]  # (C, 3, 3)
@@ -166,6 +187,54 @@ class ThreatMap:
         # d^T Q^-1 d written out (Q^-1 symmetric): a quarter of the einsum's time
         q = qi[:, 0, 0] * dx * dx + (qi[:, 0, 1] + qi[:, 1, 0]) * dx * dy + qi[:, 1, 1] * dy * dy
         return np.sum(self.soft_intensity * np.exp(-0.5 * q), axis=-1)
+
+    @cached_property
+    def soft_sigma_max_m(self) -> FloatArray:
+        """(M2,) the largest standard deviation of each soft threat, sqrt(lambda_max(Q))."""
+        if self.soft_intensity.size == 0:
+            return np.zeros(0)
+        return 1.0 / np.sqrt(np.linalg.eigvalsh(self.soft_cov_inv)[:, 0])
+
+    def soft_at_least(self, p2: FloatArray, g_th: float) -> BoolArray:
+        """G(p) >= g_th for points p2 (..., 2+), exactly as ``soft_g(p2) >= g_th``.
+
+        Threats far from every point are skipped with a bound. All points lie within r of the
+        centre c of their bounding box, so a threat m at horizontal distance D_m from c is at
+        least D_m - r from each of them, and since d^T Q^-1 d >= |d|^2 / sigma_max^2 its term is
+        at most e_m = lambda_m exp(-(D_m - r)^2 / (2 sigma_max^2)). Threats with e_m <= 1e-8
+        (about six sigma away) are left out of the sum G' of the others; the skipped terms add up
+        to at most E = sum e_m, so G' <= G <= G' + E. The decision is taken from G' only where
+        it is clear by a margin, G' >= g_th + 1e-9 or G' + E < g_th - 1e-9; the points in
+        between (none in practice) get the full sum, so no decision flips.
+        """
+        p2 = np.asarray(p2, float)[..., :2]
+        if self.soft_intensity.size <= _SOFT_FULL_SUM:  # a few threats: the bound costs more
+            return self.soft_g(p2) >= g_th
+        flat = p2.reshape(-1, 2)
+        lo, hi = flat.min(axis=0), flat.max(axis=0)
+        c = 0.5 * (lo + hi)
+        r = float(np.max(np.hypot(flat[:, 0] - c[0], flat[:, 1] - c[1]))) + 1.0  # 1 m slack
+        dc = self.soft_center_m - c
+        gap = np.maximum(np.hypot(dc[:, 0], dc[:, 1]) - r, 0.0)
+        bound = self.soft_intensity * np.exp(-0.5 * (gap / self.soft_sigma_max_m) ** 2)
+        keep = bound > 1e-8
+        if keep.all():
+            return self.soft_g(p2) >= g_th
+        part = self._soft_g_of(flat, np.nonzero(keep)[0])
+        slack = float(np.sum(bound[~keep]))
+        out = part >= g_th + 1e-9
+        close = ~out & (part + slack >= g_th - 1e-9)
+        if close.any():
+            out[close] = self.soft_g(flat[close]) >= g_th
+        return out.reshape(p2.shape[:-1])
+
+    def _soft_g_of(self, p2: FloatArray, which: NDArray[np.intp]) -> FloatArray:
+        """The sum of eq. 3-4 over the soft threats ``which`` only, points (..., 2)."""
+        d = p2[..., None, :] - self.soft_center_m[which]
+        qi = self.soft_cov_inv[which]
+        dx, dy = d[..., 0], d[..., 1]
+        q = qi[:, 0, 0] * dx * dx + (qi[:, 0, 1] + qi[:, 1, 0]) * dx * dy + qi[:, 1, 1] * dy * dy
+        return np.sum(self.soft_intensity[which] * np.exp(-0.5 * q), axis=-1)
 
     def soft_grad(self, p2: FloatArray) -> FloatArray:
         """Gradient of G with respect to (x, y), (..., 2), in 1/m (used by eq. 47)."""

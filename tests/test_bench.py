@@ -27,3 +27,45 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         assert set(c["stages"]) == stages
     assert "armse_m" in res["ours"]
     assert "stonesoup" in res["peers"]
+    assert "not_measured" in res["loop"] and "not_measured" in res["sim"]  # skipped by --quick
+
+
+def test_generated_mission_file_round_trips(tmp_path: Path) -> None:
+    """write_mission_yaml emits the mission-file schema: load_mission gives the mission back."""
+    import dataclasses
+
+    import numpy as np
+
+    from gcs.mission_file import load_mission
+    from gcs.tools.scenarios import generated_mission, write_mission_yaml
+
+    m = generated_mission(8, 3, seed=4)
+    back = load_mission(write_mission_yaml(m, tmp_path / "m.yaml"), include_truth=True)
+    assert back.name == m.name
+    for f in dataclasses.fields(m.params):
+        a, b = getattr(m.params, f.name), getattr(back.params, f.name)
+        assert (a is None and b is None) or np.isclose(a, b, rtol=1e-12), f.name
+    for u, v in zip(m.uavs, back.uavs, strict=True):
+        for f in dataclasses.fields(u):
+            a, b = getattr(u, f.name), getattr(v, f.name)
+            assert a == b if isinstance(a, str) else np.allclose(a, b, rtol=1e-12), f.name
+    assert m.truth is not None and back.truth is not None
+    for t, s in zip(m.truth, back.truth, strict=True):
+        assert np.allclose(t.waypoints_m, s.waypoints_m, rtol=1e-12)
+        assert np.allclose(t.speeds_mps, s.speeds_mps, rtol=1e-12)
+    for h, g in zip(m.hard_threats, back.hard_threats, strict=True):
+        assert np.allclose(h.center_m, g.center_m) and np.isclose(h.yaw_rad, g.yaw_rad)
+    for s1, s2 in zip(m.soft_threats, back.soft_threats, strict=True):
+        assert np.allclose(s1.covariance_m2, s2.covariance_m2, rtol=1e-12)
+    assert main(["check", str(tmp_path / "m.yaml")]) == 0
+
+
+def test_frame_counter_counts_mavlink2_frames() -> None:
+    from gcs.tools.bench import _count_frames
+
+    # two MAVLink 2 frames in one datagram: HEARTBEAT (id 0, 9 bytes) and id 33 (28 bytes)
+    hb = bytes([0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0]) + bytes(9) + bytes(2)
+    gpi = bytes([0xFD, 28, 0, 0, 1, 1, 1, 33, 0, 0]) + bytes(28) + bytes(2)
+    counts: dict[int, int] = {}
+    assert _count_frames(hb + gpi, counts) == 2
+    assert counts == {0: 1, 33: 1}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import bearing, bearing_jacobian, wrap_pi
+from gcs.pipeline.bearings import bearing, bearing_jacobian, nan_to_num, row_norm, wrap_pi
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -93,8 +93,8 @@ class Anlse:
         w_conv = conv.astype(float)
         w_init = usable.astype(float)
         with np.errstate(invalid="ignore", divide="ignore"):
-            mean_conv = (w_conv[..., None] * np.nan_to_num(final)).sum(1) / w_conv.sum(1)[:, None]
-            mean_init = (w_init[..., None] * np.nan_to_num(init)).sum(1) / w_init.sum(1)[:, None]
+            mean_conv = (w_conv[..., None] * nan_to_num(final)).sum(1) / w_conv.sum(1)[:, None]
+            mean_init = (w_init[..., None] * nan_to_num(init)).sum(1) / w_init.sum(1)[:, None]
         est = np.where((n_conv > 0)[:, None], mean_conv, mean_init)
         est[n_runs == 0] = np.nan
         cov = information_covariance(z, est)
@@ -120,7 +120,7 @@ class Anlse:
             prior = np.asarray(prior_m, float)
             d = z.sensor_m - prior[:, None, :]
             rng = np.where(z.mask, np.sum(d * d, axis=-1), np.inf)  # padding last
-            lost = ~np.all(np.isfinite(prior), axis=1)  # no prior: its first J' real sensors
+            lost = ~np.isfinite(prior).all(axis=1)  # no prior: its first J' real sensors
             rng[lost] = np.where(z.mask[lost], 0.0, np.inf)
             cand = np.argsort(rng, axis=1, kind="stable")[:, :j_cand]  # (N, J')
             z = AssociatedBearings(
@@ -155,33 +155,45 @@ class Anlse:
         w_el = _weights(z.sigma_el_rad[tgt], z.mask[tgt])
         n_runs = p.shape[0]
         converged = np.zeros(n_runs, bool)
+        # the working set: the runs still iterating (run index ``active``) and their data, cut
+        # down only on the iterations where some run stopped (most iterations stop none)
         active = np.arange(n_runs)
+        s, m_az, m_el, wa, we, q, q0 = sensors, meas_az, meas_el, w_az, w_el, p.copy(), start
         iters = 0
         for _ in range(self.max_iterations):
             if active.size == 0:
                 break
             iters += 1
-            s = sensors[active]
-            pa = p[active][:, None, :]
+            pa = q[:, None, :]
             az, el = bearing(s, pa)
-            r_az = wrap_pi(meas_az[active] - az) * w_az[active]
-            r_el = (meas_el[active] - el) * w_el[active]
+            r_az = wrap_pi(m_az - az) * wa
+            r_el = (m_el - el) * we
             jac = bearing_jacobian(s, pa)  # (A, J, 2, 3)
             h_az, h_el = jac[:, :, 0, :], jac[:, :, 1, :]
-            info = np.einsum("aji,aj,ajk->aik", h_az, w_az[active], h_az)
-            info += np.einsum("aji,aj,ajk->aik", h_el, w_el[active], h_el)
+            info = np.einsum("aji,aj,ajk->aik", h_az, wa, h_az)
+            info += np.einsum("aji,aj,ajk->aik", h_el, we, h_el)
             grad = np.einsum("aji,aj->ai", h_az, r_az) + np.einsum("aji,aj->ai", h_el, r_el)
             ok = np.abs(np.linalg.det(info)) > 1e-30
-            step = np.zeros_like(grad)
-            if np.any(ok):
-                step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
-            norm = np.linalg.norm(step, axis=1)
-            p[active] += step
+            if ok.all():
+                step = np.linalg.solve(info, grad[..., None])[..., 0]
+            else:
+                step = np.zeros_like(grad)
+                if ok.any():
+                    step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
+            norm = row_norm(step)
+            q = q + step
             done_conv = ok & (norm < self.eps_m)
-            far = np.linalg.norm(p[active] - start[active], axis=1) > _FAR_M
+            far = row_norm(q - q0) > _FAR_M
             done_div = ~ok | (norm > self.rho_m) | far | ~np.isfinite(norm)
             converged[active[done_conv]] = True
-            active = active[~(done_conv | done_div)]
+            done = done_conv | done_div
+            if done.any():
+                p[active[done]] = q[done]
+                keep = ~done
+                active = active[keep]
+                s, m_az, m_el, wa, we = s[keep], m_az[keep], m_el[keep], wa[keep], we[keep]
+                q, q0 = q[keep], q0[keep]
+        p[active] = q  # runs stopped by the cap
         # runs still active at L_max stopped on the cap, not on the tolerance: c_m = 0
         final = np.full(init.shape, np.nan)
         conv = np.zeros(usable.shape, bool)
@@ -195,7 +207,7 @@ _SIGMA_FLOOR_RAD = 1e-6  # exact (noise-free) bearings still get a finite weight
 
 def _weights(sigma: FloatArray, mask: BoolArray) -> FloatArray:
     """R^-1 diagonal of eq. 18: 1 / sigma^2 for real measurements, 0 for padding."""
-    sig = np.where(mask, np.maximum(np.nan_to_num(sigma, nan=1.0), _SIGMA_FLOOR_RAD), 1.0)
+    sig = np.where(mask, np.maximum(nan_to_num(sigma, nan=1.0), _SIGMA_FLOOR_RAD), 1.0)
     return np.where(mask, 1.0 / np.square(sig), 0.0)
 
 
@@ -229,7 +241,7 @@ def triangulate_pairs(
     # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry).
     pts3, ok3 = _closest_approach(si, sj, ti_, tj_, z.elevation_rad[:, ii], z.elevation_rad[:, jj])
     pts = np.where(planar_ok[..., None], pts, pts3)
-    usable = z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.all(np.isfinite(pts), -1)
+    usable = z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.isfinite(pts).all(axis=-1)
     score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
     return pts, usable, score
 
@@ -265,8 +277,8 @@ def information_covariance(z: AssociatedBearings, p: FloatArray) -> FloatArray:
     """(H^T R^-1 H)^-1 of eq. 18 at points p (N, 3): the estimate's covariance, m^2."""
     n = p.shape[0]
     cov = np.full((n, 3, 3), np.nan)
-    good = np.all(np.isfinite(p), axis=1)
-    if not np.any(good):
+    good = np.isfinite(p).all(axis=1)
+    if not good.any():
         return cov
     jac = bearing_jacobian(z.sensor_m[good], p[good][:, None, :])  # (G, J, 2, 3)
     w_az = _weights(z.sigma_az_rad[good], z.mask[good])
@@ -275,7 +287,7 @@ def information_covariance(z: AssociatedBearings, p: FloatArray) -> FloatArray:
     info += np.einsum("gji,gj,gjk->gik", jac[:, :, 1], w_el, jac[:, :, 1])
     ok = np.abs(np.linalg.det(info)) > 1e-30
     sub = np.full((int(good.sum()), 3, 3), np.nan)
-    if np.any(ok):
+    if ok.any():
         sub[ok] = np.linalg.inv(info[ok])
     cov[good] = sub
     return cov

@@ -32,6 +32,7 @@ from gcs.types import BearingScan
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 _FORBIDDEN = 1.0e9
 _SIGMA_FLOOR_RAD = 1e-4
@@ -63,48 +64,165 @@ class SequentialAssociator:
         r0_m: FloatArray,
         threats: ThreatMap,
     ) -> AssociationResult:
-        """Associate each scan's detections with the N predicted targets (N, 3)."""
+        """Associate each scan's detections with the N predicted targets (N, 3).
+
+        All sensors' cost matrices are built in one batched pass over the stacked detections
+        (:meth:`_costs`); only the 2-D assignments themselves run sensor by sensor, and only for
+        the sensors whose assignment is not forced (:meth:`_forced`).
+        """
         n_tgt = predicted_m.shape[0]
         dropped = {"malformed": 0}
-        entries: list[tuple[int, IntArray, IntArray, BearingScan]] = []
-        n_det = 0
-        n_unassoc = 0
+        # ---- well-formed detections of every scan, stacked (scan j owns rows off[j]:off[j+1]);
+        # the checks run once over all scans' detections
+        fields_ = ("azimuth_rad", "elevation_rad", "sigma_az_rad", "sigma_el_rad")
+        valid: list[BearingScan] = []
         for scan in scans:
-            sensor = np.asarray(scan.sensor_position_m, float)
-            if not np.all(np.isfinite(sensor)):
+            if np.isfinite(np.asarray(scan.sensor_position_m, float)).all():
+                valid.append(scan)
+            else:
                 dropped["malformed"] += int(len(scan.azimuth_rad))
-                continue
-            az = np.asarray(scan.azimuth_rad, float)
-            el = np.asarray(scan.elevation_rad, float)
-            sa = np.asarray(scan.sigma_az_rad, float)
-            se = np.asarray(scan.sigma_el_rad, float)
-            good = np.isfinite(az) & np.isfinite(el) & np.isfinite(sa) & np.isfinite(se)
-            good &= (sa >= 0) & (se >= 0) & (np.abs(el) <= np.pi / 2)
-            dropped["malformed"] += int((~good).sum())
-            az, el = az[good], el[good]
-            # an exact (sigma 0) bearing still needs a finite variance in the likelihood
-            sa, se = np.maximum(sa[good], _SIGMA_FLOOR_RAD), np.maximum(se[good], _SIGMA_FLOOR_RAD)
-            n_det += az.size
-            if az.size == 0 or n_tgt == 0:
-                continue
-            tgt, det = self._assign_scan(
-                sensor,
-                az,
-                el,
-                sa,
-                se,
-                predicted_m,
-                predicted_unc_m,
-                float(r0_m[scan.uav_index]),
-                threats,
-            )
-            n_unassoc += az.size - tgt.size
-            kept = np.nonzero(good)[0][det]
-            entries.append((scan.uav_index, tgt, kept, scan))
-        # pack into (N, J) with J the most sensors any target got
-        counts = np.zeros(n_tgt, np.int64)
-        for _, tgt, _, _ in entries:
-            counts[tgt] += 1
+        cols = [[np.asarray(getattr(sc, f), float).reshape(-1) for sc in valid] for f in fields_]
+        sizes_all = [a.size for a in cols[0]]
+        if any([a.size for a in c] != sizes_all for c in cols[1:]):
+            raise ValueError("a BearingScan's azimuth, elevation and sigma arrays differ in length")
+        az, el, sa, se = (np.concatenate(c) if c else np.zeros(0) for c in cols)
+        good = np.isfinite(az) & np.isfinite(el) & np.isfinite(sa) & np.isfinite(se)
+        good &= (sa >= 0) & (se >= 0) & (np.abs(el) <= np.pi / 2)
+        n_det = int(good.sum())
+        dropped["malformed"] += good.size - n_det
+        if n_det == 0 or n_tgt == 0:
+            none = np.zeros(0, np.int64)
+            return self._pack(n_tgt, [], none, none, {}, none, n_det, 0, dropped)
+        # the scans with a well-formed detection, in order, and each detection's index among them
+        scan_of = np.repeat(np.arange(len(valid)), sizes_all)[good]
+        per_scan = np.bincount(scan_of, minlength=len(valid))
+        used = [valid[i] for i in np.nonzero(per_scan)[0]]
+        sid = (np.cumsum(per_scan > 0) - 1)[scan_of]
+        off = np.concatenate([[0], np.cumsum(per_scan[per_scan > 0])])
+        raw = {f: x[good] for f, x in zip(fields_, (az, el, sa, se), strict=True)}
+        sensor = np.array([sc.sensor_position_m for sc in used], float)  # (J, 3)
+        r0 = np.asarray(r0_m, float)[[sc.uav_index for sc in used]]
+        cost_det, gate, miss = self._costs(
+            sensor, sid, off[:-1], raw, predicted_m, predicted_unc_m, r0, threats
+        )
+
+        # ---- the assignments: forced ones in one pass, the others by linear_sum_assignment
+        forced, take_det, take_tgt = self._forced(cost_det, gate, miss, sid, off[:-1])
+        tgt_l: list[IntArray] = []
+        det_l: list[IntArray] = []
+        for j in np.nonzero(~forced)[0]:
+            a, b = off[j], off[j + 1]
+            miss_j = np.full((n_tgt, n_tgt), _FORBIDDEN)
+            np.fill_diagonal(miss_j, miss[j])
+            cost = np.concatenate([cost_det[a:b].T, miss_j], axis=1)
+            rows, cols = linear_sum_assignment(cost)
+            hit = (cols < b - a) & (cost[rows, cols] < _FORBIDDEN)
+            tgt_l.append(rows[hit].astype(np.int64))
+            det_l.append(a + cols[hit].astype(np.int64))
+        tgt = np.concatenate([take_tgt, *tgt_l])
+        det = np.concatenate([take_det, *det_l])
+        order = np.argsort(det, kind="stable")  # scan order, as the sequential pass packs them
+        n_unassoc = int(off[-1]) - tgt.size
+        return self._pack(n_tgt, used, tgt[order], det[order], raw, sid, n_det, n_unassoc, dropped)
+
+    def _costs(
+        self,
+        sensor: FloatArray,
+        sid: IntArray,
+        start: IntArray,
+        raw: dict[str, FloatArray],
+        pred: FloatArray,
+        unc: FloatArray,
+        r0: FloatArray,
+        threats: ThreatMap,
+    ) -> tuple[FloatArray, BoolArray, FloatArray]:
+        """Every sensor's costs at once: detections (D, N), their gate (D, N), misses (J, N).
+
+        Row d of the detection costs is the column of detection d in its sensor's 2-D problem;
+        ``miss[j]`` the diagonal of sensor j's z_s0 block. Element by element the arithmetic is
+        the per-sensor formula of the module docstring.
+        """
+        az, el = raw["azimuth_rad"], raw["elevation_rad"]
+        # an exact (sigma 0) bearing still needs a finite variance in the likelihood
+        sa = np.maximum(raw["sigma_az_rad"], _SIGMA_FLOOR_RAD)
+        se = np.maximum(raw["sigma_el_rad"], _SIGMA_FLOOR_RAD)
+        s3 = sensor[:, None, :]  # (J, 1, 3)
+        az_hat, el_hat = bearing(s3, pred[None])  # (J, N)
+        d = pred[None] - s3
+        horiz = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1.0)
+        rng = np.maximum(np.linalg.norm(d, axis=-1), 1.0)
+        # the prediction's horizontal uncertainty seen as angle: d theta = dh / h,
+        # d phi = |dz| dh / r^2 (from phi = atan2(dz, h))
+        ang_az = unc[None, :] / horiz
+        ang_el = unc[None, :] * np.abs(d[..., 2]) / (rng * rng)
+        var_az = sa[:, None] ** 2 + (ang_az**2)[sid]  # (D, N)
+        var_el = se[:, None] ** 2 + (ang_el**2)[sid]
+        r_az = wrap_pi(az[:, None] - az_hat[sid])
+        r_el = el[:, None] - el_hat[sid]
+        m2 = r_az**2 / var_az + r_el**2 / var_el
+        gate = m2 <= self.gate_sigma**2
+        pd = np.exp(-rng / r0[:, None])  # eq. 12, (J, N)
+        # terrain masking only matters for (sensor, target) pairs some detection of the sensor
+        # could be assigned to: a target with every detection outside the gate takes its miss
+        # whatever its Pd, so the line-of-sight test (the costly part at fleet scale) is run for
+        # the others only, all sensors in one call
+        gated = np.logical_or.reduceat(gate, start, axis=0)  # (J, N)
+        jj, nn = np.nonzero(gated)
+        hidden = np.zeros(gated.shape, bool)
+        if jj.size:
+            hidden[jj, nn] = threats.segment_blocked(sensor[jj], pred[nn])
+        pd = np.clip(np.where(hidden, self.masked_pd, pd), self.min_pd, self.max_pd)
+        cost_det = 0.5 * m2 + 0.5 * np.log((2 * np.pi) ** 2 * var_az * var_el) - np.log(pd)[sid]
+        cost_det = np.where(gate, cost_det, _FORBIDDEN)
+        return cost_det, gate, -np.log1p(-pd)
+
+    @staticmethod
+    def _forced(
+        cost_det: FloatArray, gate: BoolArray, miss: FloatArray, sid: IntArray, start: IntArray
+    ) -> tuple[BoolArray, IntArray, IntArray]:
+        """Sensors whose 2-D assignment is forced, and the (detection, target) pairs it makes.
+
+        A sensor's assignment is forced when each of its detections gates to at most one target
+        and each target has at most one gated detection. Proof that it then equals
+        linear_sum_assignment's: every row n of the cost matrix has two finite entries at most,
+        its private miss column (z_s0 of n) and its own gated detection, which no other row can
+        take; so every choice per row is feasible together and the total cost is a sum of
+        independent per-row terms, minimised by each row taking the cheaper of the two (the
+        forbidden 1e9 entries are never optimal). With a tie the optimum is not unique and the
+        solver's choice would decide: such a sensor is left to the solver.
+        Returns ``forced`` (J,) and the detection rows / targets of the pairs made by them.
+        """
+        per_det = gate.sum(axis=1)  # (D,) targets each detection gates to
+        per_tgt = np.add.reduceat(gate.astype(np.int64), start, axis=0)  # (J, N)
+        single = per_det == 1
+        n = np.argmax(gate, axis=1)  # the one target of a single-gated detection
+        c_det = cost_det[np.arange(gate.shape[0]), n]
+        c_miss = miss[sid, n]
+        tie = single & (c_det == c_miss)
+        bad = (per_det > 1) | tie
+        forced = ~np.logical_or.reduceat(bad, start) & (per_tgt <= 1).all(axis=1)
+        take = single & forced[sid] & (c_det < c_miss) & (c_det < _FORBIDDEN)
+        d = np.nonzero(take)[0]
+        return forced, d.astype(np.int64), n[d].astype(np.int64)
+
+    @staticmethod
+    def _pack(
+        n_tgt: int,
+        used: list[BearingScan],
+        tgt: IntArray,
+        det: IntArray,
+        raw: dict[str, FloatArray],
+        sid: IntArray,
+        n_det: int,
+        n_unassoc: int,
+        dropped: dict[str, int],
+    ) -> AssociationResult:
+        """The (N, J) padded J-tuples of eq. 14, entries in scan order per target.
+
+        ``det`` indexes the stacked detections, ascending (scan order); J is the most sensors
+        any target got.
+        """
+        counts = np.bincount(tgt, minlength=n_tgt) if n_tgt else np.zeros(0, np.int64)
         j_max = int(counts.max()) if n_tgt else 0
         shape = (n_tgt, max(j_max, 0))
         sensor_m = np.zeros(shape + (3,))
@@ -112,17 +230,20 @@ class SequentialAssociator:
         sa_o, se_o = np.ones(shape), np.ones(shape)
         mask = np.zeros(shape, bool)
         sidx = np.full(shape, -1, np.int64)
-        fill = np.zeros(n_tgt, np.int64)
-        for uav, tgt, kept, scan in entries:
-            col = fill[tgt]
-            sensor_m[tgt, col] = scan.sensor_position_m
-            az_o[tgt, col] = np.asarray(scan.azimuth_rad, float)[kept]
-            el_o[tgt, col] = np.asarray(scan.elevation_rad, float)[kept]
-            sa_o[tgt, col] = np.asarray(scan.sigma_az_rad, float)[kept]
-            se_o[tgt, col] = np.asarray(scan.sigma_el_rad, float)[kept]
+        if tgt.size:
+            # column of each pair: how many earlier (in scan order) pairs its target already has
+            by_tgt = np.argsort(tgt, kind="stable")
+            first = np.concatenate([[0], np.cumsum(counts)])[:-1]
+            col = np.empty_like(tgt)
+            col[by_tgt] = np.arange(tgt.size) - first[tgt[by_tgt]]
+            scan_of = sid[det]
+            sensor_m[tgt, col] = np.array([sc.sensor_position_m for sc in used], float)[scan_of]
+            az_o[tgt, col] = raw["azimuth_rad"][det]
+            el_o[tgt, col] = raw["elevation_rad"][det]
+            sa_o[tgt, col] = raw["sigma_az_rad"][det]
+            se_o[tgt, col] = raw["sigma_el_rad"][det]
             mask[tgt, col] = True
-            sidx[tgt, col] = uav
-            fill[tgt] += 1
+            sidx[tgt, col] = np.array([sc.uav_index for sc in used], np.int64)[scan_of]
         return AssociationResult(
             AssociatedBearings(sensor_m, az_o, el_o, sa_o, se_o, mask),
             sidx,
@@ -130,50 +251,3 @@ class SequentialAssociator:
             n_unassoc,
             dropped,
         )
-
-    def _assign_scan(
-        self,
-        sensor: FloatArray,
-        az: FloatArray,
-        el: FloatArray,
-        sa: FloatArray,
-        se: FloatArray,
-        pred: FloatArray,
-        unc: FloatArray,
-        r0: float,
-        threats: ThreatMap,
-    ) -> tuple[IntArray, IntArray]:
-        """One sensor's 2-D assignment; returns matched (target, detection) index pairs."""
-        n_tgt, n_det = pred.shape[0], az.size
-        az_hat, el_hat = bearing(sensor, pred)  # (N,)
-        d = pred - sensor
-        horiz = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1.0)
-        rng = np.maximum(np.linalg.norm(d, axis=1), 1.0)
-        # the prediction's horizontal uncertainty seen as angle: d theta = dh / h,
-        # d phi = |dz| dh / r^2 (from phi = atan2(dz, h))
-        ang_az = unc / horiz
-        ang_el = unc * np.abs(d[:, 2]) / (rng * rng)
-        var_az = sa[None, :] ** 2 + (ang_az**2)[:, None]  # (N, D)
-        var_el = se[None, :] ** 2 + (ang_el**2)[:, None]
-        r_az = wrap_pi(az[None, :] - az_hat[:, None])
-        r_el = el[None, :] - el_hat[:, None]
-        m2 = r_az**2 / var_az + r_el**2 / var_el
-        pd = np.exp(-rng / r0)  # eq. 12
-        # terrain masking only matters for targets some detection could be assigned to: a target
-        # with every detection outside the gate takes its miss whatever its Pd, so the
-        # line-of-sight test (the costly part at fleet scale) is run for the others only
-        gated = np.any(m2 <= self.gate_sigma**2, axis=1)
-        hidden = np.zeros(n_tgt, bool)
-        if np.any(gated):
-            hidden[gated] = threats.segment_blocked(
-                np.broadcast_to(sensor, pred[gated].shape), pred[gated]
-            )
-        pd = np.clip(np.where(hidden, self.masked_pd, pd), self.min_pd, self.max_pd)
-        cost_det = 0.5 * m2 + 0.5 * np.log((2 * np.pi) ** 2 * var_az * var_el) - np.log(pd)[:, None]
-        cost_det = np.where(m2 <= self.gate_sigma**2, cost_det, _FORBIDDEN)
-        miss = np.full((n_tgt, n_tgt), _FORBIDDEN)
-        np.fill_diagonal(miss, -np.log1p(-pd))
-        cost = np.concatenate([cost_det, miss], axis=1)
-        rows, cols = linear_sum_assignment(cost)
-        hit = (cols < n_det) & (cost[rows, cols] < _FORBIDDEN)
-        return rows[hit].astype(np.int64), cols[hit].astype(np.int64)

@@ -12,6 +12,24 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
+_FMAX = float(np.finfo(np.float64).max)
+
+
+def nan_to_num(x: FloatArray | float, nan: float = 0.0) -> FloatArray:
+    """``np.nan_to_num`` of a float64 array (NaN -> ``nan``, +-inf -> +-max float), same values.
+
+    Three ufunc calls instead of numpy's general version (dtype checks, isposinf, isneginf,
+    finfo): at a few UAVs the pipeline is bound by such per-call overhead.
+    """
+    a = np.asarray(x, dtype=float)
+    return np.minimum(np.maximum(np.where(np.isnan(a), nan, a), -_FMAX), _FMAX)
+
+
+def row_norm(x: FloatArray) -> FloatArray:
+    """``np.linalg.norm(x, axis=-1)`` of a float array, the same arithmetic without its checks."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
+
+
 def wrap_pi(angle: FloatArray | float) -> FloatArray:
     """Wrap angles to (-pi, pi]."""
     a = np.asarray(angle, dtype=float)
@@ -35,7 +53,8 @@ def bearing_jacobian(sensor_m: FloatArray, point_m: FloatArray) -> FloatArray:
     jac = np.zeros(d.shape[:-1] + (2, 3))
     jac[..., 0, 0] = -dy / h2
     jac[..., 0, 1] = dx / h2
-    jac[..., 1, 0] = -dx * dz / (h * r2)
-    jac[..., 1, 1] = -dy * dz / (h * r2)
+    hr2 = h * r2
+    jac[..., 1, 0] = -dx * dz / hr2
+    jac[..., 1, 1] = -dy * dz / hr2
     jac[..., 1, 2] = h / r2
     return jac

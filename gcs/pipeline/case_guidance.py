@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -140,9 +140,7 @@ class CaseGuidance:
         dq = np.where(has_dummy[:, None], dummy_m - p[:, :2], 0.0)
         r_s = np.hypot(dq[:, 0], dq[:, 1])
         psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
-        w_speed = np.where(
-            has_dummy, np.linalg.norm(np.nan_to_num(dummy_vel_mps[:, :2]), axis=1), v
-        )
+        w_speed = np.where(has_dummy, np.linalg.norm(nan_to_num(dummy_vel_mps[:, :2]), axis=1), v)
         d_v = w_speed - v  # eq. 42
 
         beta = 1.0 - self.alpha
@@ -154,14 +152,15 @@ class CaseGuidance:
         case2 = ~case1 & ~np.any(tahr, axis=1)
         case3 = ~case1 & ~case2 & (r_s > self.r_th_m)
         case = np.where(case1, 1, np.where(case2, 2, np.where(case3, 3, 4)))
-        desired = np.select([case1, case2, case3], [psi_a, psi_min, psi_c], blend)
-        admissible = np.select(
-            [case1[:, None], case2[:, None]], [np.ones_like(cand, bool), cahr], tahr
-        )
-        v_des = np.select(
-            [case <= 2, case == 3],
-            [v + limits.accel_min_mps2 * dt, v + limits.accel_max_mps2 * dt],
-            v + self.k_v * d_v + self.k_r * r_s / dt,
+        # the Table 1 choices as nested where (np.select's list building costs more at a few UAVs)
+        desired = np.where(case1, psi_a, np.where(case2, psi_min, np.where(case3, psi_c, blend)))
+        admissible = np.where(case1[:, None], True, np.where(case2[:, None], cahr, tahr))
+        v_des = np.where(
+            case <= 2,
+            v + limits.accel_min_mps2 * dt,
+            np.where(
+                case == 3, v + limits.accel_max_mps2 * dt, v + self.k_v * d_v + self.k_r * r_s / dt
+            ),
         )
         v_des = np.where(has_dummy | (case <= 2), v_des, v)  # no task: hold speed
         speed = np.clip(v_des, v_lo, v_hi)

@@ -113,7 +113,7 @@ class DummyTargetPlanner:
         elif near.size:
             f = threats._grown_f(p3, self.threat_margin_m, near)  # (C, S_n, M1')
             hard = np.any(f >= 0.0, axis=(1, 2))
-        soft = np.any(threats.soft_g(pts) >= self.g_th, axis=1)
+        soft = np.any(threats.soft_at_least(pts, self.g_th), axis=1)  # = soft_g >= g_th
         if not (hard[0] or soft[0]) and abs(prev) < 1e-9:
             return 0.0
         change = np.abs(np.angle(np.exp(1j * (_OFFSETS - prev))))

@@ -17,6 +17,7 @@ from gcs.mission import Mission
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
+from gcs.pipeline.bearings import nan_to_num
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
@@ -102,11 +103,29 @@ class Pipeline:
             np.zeros(len(initial)),
             np.zeros(len(initial)),
         )
+        # (history, time, next time, prediction) of the last step's prediction, for prior()
+        self._next_prior: tuple[TrackHistory, float, float, Prediction] | None = None
 
     def prior(self, time_s: float) -> Prediction:
-        """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against."""
+        """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against.
+
+        When the previous step predicted exactly this time from exactly this history (the
+        steady case: steps dt apart, state not replaced), that prediction is returned instead of
+        fitting again: ``predict`` is a pure function of (history, last time, time), and the only
+        field the step changed since, the held heading, was set to that prediction's own heading,
+        which ``predict`` returns unchanged (it keeps ``hist.heading_rad`` exactly where it keeps
+        the old heading).
+        """
         last = self.state.last_time_s
         ref = time_s if last is None else last
+        cached = self._next_prior
+        if (
+            cached is not None
+            and cached[0] is self.state.history
+            and cached[1] == ref
+            and cached[2] == time_s
+        ):
+            return cached[3]
         return self.predictor.predict(self.state.history, ref, time_s)
 
     def step(self, inp: StepInput) -> StepOutput:
@@ -119,7 +138,7 @@ class Pipeline:
         fleet = inp.fleet
         pos = np.asarray(fleet.position_m, float)
         ok_uav = (
-            np.all(np.isfinite(pos), 1)
+            np.isfinite(pos).all(axis=1)
             & np.isfinite(fleet.heading_rad)
             & np.isfinite(fleet.speed_mps)
         )
@@ -162,14 +181,14 @@ class Pipeline:
             n_sensors = assoc.bearings.count
             # gate the estimates against the prior (ALGORITHM.md: outliers dominate ARMSE)
             dist = np.linalg.norm(est[:, :2] - prior.position_m[:, :2], axis=1)
-            has = np.all(np.isfinite(est), 1)
+            has = np.isfinite(est).all(axis=1)
             gate = p.gate_m + 3.0 * prior.uncertainty_m
             # an estimate whose own covariance is wide (two far sensors nearly in line) says little
             # and is often a ghost: refuse it too
             refused = has & ~((dist <= gate) & (unc <= p.max_estimate_uncertainty_m))
             rejects = np.where(refused, st.gate_rejects + 1, 0.0)
             restart = refused & (rejects >= 3)  # three refusals in a row: the track is wrong
-            if np.any(restart):
+            if restart.any():
                 hist = st.history
                 tt = hist.time_s.copy()
                 tt[restart] = np.nan
@@ -182,6 +201,7 @@ class Pipeline:
             st.history = self.predictor.update(st.history, t, est, unc)
             pred = self.predictor.predict(st.history, t, t + dt)
             st.history = replace(st.history, heading_rad=pred.heading_rad)
+            self._next_prior = (st.history, t, t + dt, pred)  # the next step's prior (see prior)
             pred_pos, pred_vel, pred_unc, heading = (
                 pred.position_m,
                 pred.velocity_mps,
@@ -197,7 +217,7 @@ class Pipeline:
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
         dummies = self.planner(
-            np.nan_to_num(pos),
+            nan_to_num(pos),
             alloc.target,
             pred_pos,
             pred_vel,
@@ -208,9 +228,9 @@ class Pipeline:
         st.formation_offset_rad = dummies.offset_rad
         t5 = time.perf_counter()
         g = self.guidance(
-            np.nan_to_num(pos),
-            np.nan_to_num(fleet.heading_rad),
-            np.nan_to_num(fleet.speed_mps),
+            nan_to_num(pos),
+            nan_to_num(fleet.heading_rad),
+            nan_to_num(fleet.speed_mps),
             self.limits,
             dummies.position_m,
             dummies.velocity_mps,
@@ -226,7 +246,7 @@ class Pipeline:
         estimates = TargetEstimates(
             position_m=est,
             n_sensors=np.asarray(n_sensors, np.int64),
-            uncertainty_m=np.where(np.all(np.isfinite(est), 1), unc, np.nan),
+            uncertainty_m=np.where(np.isfinite(est).all(axis=1), unc, np.nan),
             predicted_position_m=pred_pos,
             predicted_velocity_mps=pred_vel,
             heading_rad=heading,

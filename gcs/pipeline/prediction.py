@@ -19,6 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.pipeline.bearings import nan_to_num
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -48,7 +50,7 @@ class TrackHistory:
     def newest_s(self) -> FloatArray:
         """(N,) time of each target's newest estimate (NaN: never estimated)."""
         t = self.time_s
-        has = np.any(np.isfinite(t), axis=1)
+        has = np.isfinite(t).any(axis=1)
         out = np.full(t.shape[0], np.nan)
         out[has] = np.nanmax(t[has], axis=1)
         return out
@@ -81,8 +83,8 @@ class QuadraticPredictor:
         self, hist: TrackHistory, time_s: float, est_m: FloatArray, est_unc_m: FloatArray
     ) -> TrackHistory:
         """Push this step's estimates (N, 3; NaN rows: none) into the ring (eq. 24's stack)."""
-        ok = np.all(np.isfinite(est_m), axis=1)
-        if not np.any(ok):
+        ok = np.isfinite(est_m).all(axis=1)
+        if not ok.any():
             return hist
         t = hist.time_s.copy()
         p = hist.position_m.copy()
@@ -120,7 +122,7 @@ class QuadraticPredictor:
             w = use[rows].astype(float)
             basis = np.stack([np.ones_like(ta), ta, 0.5 * ta * ta], -1)[..., :order]  # A(t)
             normal = np.einsum("rli,rl,rlj->rij", basis, w, basis)
-            rhs = np.einsum("rli,rl,rld->rid", basis, w, np.nan_to_num(hist.position_m[rows]))
+            rhs = np.einsum("rli,rl,rld->rid", basis, w, nan_to_num(hist.position_m[rows]))
             theta = np.linalg.solve(normal, rhs)  # eq. 25, (R, order, 3)
             p0[rows] = theta[:, 0]
             if order >= 2:
@@ -134,7 +136,7 @@ class QuadraticPredictor:
         # surface targets move horizontally: no vertical rate, the mean height of the window
         v0[:, 2] = 0.0
         a0[:, 2] = 0.0
-        zsum = np.sum(np.where(use, np.nan_to_num(hist.position_m[..., 2]), 0.0), axis=1)
+        zsum = np.sum(np.where(use, nan_to_num(hist.position_m[..., 2]), 0.0), axis=1)
         p0[:, 2] = np.where(count > 0, zsum / np.maximum(count, 1), p0[:, 2])
         return t_ref, p0, v0, a0, resid
 
@@ -143,7 +145,7 @@ class QuadraticPredictor:
         t_ref, p0, v0, a0, resid = self.fit(hist)
         never = ~np.isfinite(t_ref)
         seen_now = np.isfinite(t_ref) & (np.abs(t_ref - time_s) < 1e-6)
-        tau = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))[:, None]
+        tau = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))[:, None]
         # seen now: the quadratic (eq. 26-27); unseen: constant velocity from the last fit
         acc = np.where(seen_now[:, None], a0, 0.0)
         vel = v0 + acc * tau
@@ -153,20 +155,20 @@ class QuadraticPredictor:
             p0 + v0 * tau + 0.5 * acc * tau * tau,
             p0 + _bound_speed(v0, self.speed_max_mps) * tau,
         )
-        if not np.all(np.isfinite(pos[~never])):
-            bad = ~np.all(np.isfinite(pos), axis=1) & ~never
+        if not np.isfinite(pos[~never]).all():
+            bad = ~np.isfinite(pos).all(axis=1) & ~never
             pos[bad] = p0[bad]
         pos[never] = hist.initial_m[never]
         vel[never] = 0.0
         # uncertainty: the newest estimate's, growing while the target goes unseen
         newest_unc = np.full(len(t_ref), self.initial_uncertainty_m)
         has = ~never
-        if np.any(has):
+        if has.any():
             idx = np.nanargmax(
                 np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1
             )
             newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
-        gap = np.where(never, 0.0, next_time_s - np.nan_to_num(t_ref))
+        gap = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))
         base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
         unc = base + self.growth_mps * gap
         speed = np.hypot(vel[:, 0], vel[:, 1])

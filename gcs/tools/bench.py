@@ -17,8 +17,12 @@ Sections of the report (and of the JSON written with ``--json OUT``):
   targets of the per-target 3-D RMSE, over the steps each method has an estimate) and ms per
   step of fusion, for both; plus our whole-step p50 against the paper's MATLAB figures
   (0.197 s per step for 4 UAVs, 0.283 s for 5).
-- ``loop`` / ``sim``: the daemon's report-to-setpoint latency and the emulator's capacity, when
-  their instrumentation exists (``bench/daemon_latency.py``); otherwise a "not measured" reason.
+- ``loop``: the daemon's report-to-setpoint latency (p50, p99) and frames per second over
+  loopback MAVLink, daemon and emulator as two processes (``standoff-gcs demo``, lockstep) on
+  generated 4x2 and 64x16 missions written as mission files (:func:`bench_loop`).
+- ``sim``: the emulator's capacity, the largest generated fleet that ``standoff-sim`` simulates
+  in real time at full telemetry rate on one core, against a passive sink (:func:`bench_sim`).
+  ``loop`` and ``sim`` are skipped by ``--quick`` (with the reason in their place).
 
 No figure here is asserted by the test suite; timings depend on the machine and its load.
 """
@@ -232,19 +236,229 @@ def bench_peers(steps: int | None, with_peers: bool) -> tuple[dict[str, Any], di
     return ours, peers
 
 
-def bench_loop() -> tuple[dict[str, Any], dict[str, Any]]:
-    """Loop and emulator figures: not measured by this command yet (see the reasons)."""
-    script = _ROOT / "bench" / "daemon_latency.py"
-    if script.exists():
-        loop = (
-            "not measured here: bench/daemon_latency.py (daemon + emulator over loopback UDP, "
-            "from a mission file) exists but is not wired into this command, and there is no "
-            "64x16 mission file for it; run it directly for the 4x2 latency"
-        )
-    else:
-        loop = "not measured: no daemon latency instrumentation (bench/daemon_latency.py) yet"
-    sim = "not measured: no emulator capacity (vehicles in real time on one core) probe yet"
-    return {"not_measured": loop}, {"not_measured": sim}
+LOOP_CASES = ((4, 2, 20.0, 240.0), (64, 16, 5.0, 90.0))  # UAVs, targets, speedup, mission s
+SIM_FLEETS = (64, 128, 240)  # UAVs (targets: a quarter); MAVLink system ids stop at 255
+SIM_WINDOW_S = 6.0  # wall seconds counted per fleet, after SIM_WARMUP_S
+SIM_WARMUP_S = 1.5
+_TELEMETRY_HZ = 4.0  # the emulator's telemetry rate (one slice of 0.25 s)
+
+
+def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
+    """Report-to-setpoint latency of the daemon over loopback MAVLink (``standoff-gcs demo``).
+
+    For each of :data:`LOOP_CASES` a generated mission is written as a mission file
+    (:func:`~gcs.tools.scenarios.write_mission_yaml`) and flown by the daemon and the emulator
+    as two processes over loopback UDP, in lockstep, at the given speedup, for the given mission
+    seconds, with the ANLSE pair bound ``max_pairs`` of the pipeline cases (written into the
+    file's ``algorithm.max_pairs``). From the daemon's own log (``gcs_log.npz``): latency from
+    the arrival of a step's last BEARING_REPORT to the moment its last setpoint left the socket,
+    p50/p99 over the steps (the pipeline's share apart), and frames per second (received + sent
+    by the daemon over the flight's wall time, as ``bench/daemon_latency.py`` counts them). The
+    start-up steps, before the first complete one (the daemon waits for the whole fleet to be
+    heard), are left out and counted; a step that went out incomplete (a scan's frames lost on
+    the loopback socket, so the gatherer waited for its timeout) is kept in p50/p99 and also
+    counted, with the p50/p99 of the complete steps alone beside it.
+    """
+    import io
+    import tempfile
+
+    from gcs.daemon.runner import load_gcs_log
+    from gcs.tools.demo import run_demo
+    from gcs.tools.scenarios import write_mission_yaml
+
+    loop: dict[str, Any] = {}
+    for n_uavs, n_targets, speedup, duration in LOOP_CASES:
+        key = f"{n_uavs}x{n_targets}"
+        with tempfile.TemporaryDirectory(prefix="standoff-bench-loop-") as tmp:
+            m = generated_mission(n_uavs, n_targets, seed=0)
+            m = replace(m, params=replace(m.params, max_pairs=max_pairs))
+            path = write_mission_yaml(m, Path(tmp) / f"{key}.yaml")
+            try:
+                run_demo(
+                    str(path),
+                    Path(tmp) / "run",
+                    speedup=speedup,
+                    duration_s=duration,
+                    seed=1,
+                    noise_deg=1.0,
+                    lockstep=True,
+                    show_progress=False,
+                    out=io.StringIO(),
+                )
+                gcs, meta = load_gcs_log(Path(tmp) / "run" / "gcs_log.npz")
+            except Exception as exc:  # a failed child is reported, the bench goes on
+                loop[key] = {"not_measured": f"demo failed: {str(exc).splitlines()[0]}"}
+                continue
+        link = meta["counters"]["link"]
+        complete = np.asarray(gcs["complete"], bool)
+        # start-up: the steps before the first complete one waited for the fleet to be heard
+        # (the gatherer's discovery timeout); they are left out of the latency figures
+        start = int(np.argmax(complete)) if complete.any() else 0
+        lat_all = np.asarray(gcs["latency_s"], float) * 1e3
+        lat_ms = lat_all[start:]
+        pipe_ms = np.asarray(gcs["pipeline_ms"], float)[start:]
+        w = np.asarray(gcs["wall_s"], float)
+        wall = float(w[-1] - w[0]) * len(w) / max(len(w) - 1, 1)
+        loop[key] = {
+            "latency_ms_p50": _pct(lat_ms, 50),
+            "latency_ms_p99": _pct(lat_ms, 99),
+            "frames_per_s": (link["rx_frames"] + link["tx_frames"]) / wall if wall > 0 else None,
+            "pipeline_ms_p50": _pct(pipe_ms, 50),
+            "pipeline_ms_p99": _pct(pipe_ms, 99),
+            "latency_ms_p50_complete_steps": _pct(lat_all[start:][complete[start:]], 50),
+            "latency_ms_p99_complete_steps": _pct(lat_all[start:][complete[start:]], 99),
+            "steps": int(lat_ms.size),
+            "startup_steps_excluded": start,
+            "startup_latency_ms_max": float(lat_all[:start].max()) if start else None,
+            "incomplete_steps": int(np.count_nonzero(~complete[start:])),
+            "partial_scans": int(meta["counters"].get("scans", {}).get("partial_scan", 0)),
+            "speedup": speedup,
+            "mission_s": duration,
+            "max_pairs": max_pairs,
+        }
+    return loop
+
+
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, seconds (/proc/PID/stat fields 14 and 15)."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields_ = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _count_frames(data: bytes, counts: dict[int, int]) -> int:
+    """Count the MAVLink (v1 or v2) frames of a datagram by message id; returns the frames."""
+    i, n = 0, 0
+    while i < len(data):
+        magic = data[i]
+        if magic == 0xFD and i + 10 <= len(data):
+            ln, incompat = data[i + 1], data[i + 2]
+            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            i += 12 + ln + (13 if incompat & 1 else 0)
+        elif magic == 0xFE and i + 6 <= len(data):
+            ln, msg_id = data[i + 1], data[i + 5]
+            i += 8 + ln
+        else:
+            break
+        counts[msg_id] = counts.get(msg_id, 0) + 1
+        n += 1
+    return n
+
+
+def sim_capacity_probe(n_uavs: int, window_s: float = SIM_WINDOW_S) -> dict[str, Any]:
+    """Run ``standoff-sim`` at speedup 1 for a generated fleet against a passive UDP sink.
+
+    The sink (this process) only counts frames; nothing answers the vehicles, so they fly their
+    mission plan at full telemetry rate (HEARTBEAT 1 Hz, GLOBAL_POSITION_INT, ATTITUDE,
+    SYS_STATUS and SYSTEM_TIME at 4 Hz, a BEARING_REPORT scan each dt). Over ``window_s`` wall
+    seconds after a warm-up: the emulator's CPU time (/proc utime + stime) per wall second, and
+    the GLOBAL_POSITION_INT rate achieved per vehicle. It keeps up when it needs less than one
+    core and every vehicle's telemetry arrives at >= 97.5% of 4 Hz on average (the window's edges
+    cost up to one slice).
+    """
+    import select
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+
+    from gcs.tools.scenarios import write_mission_yaml
+
+    mavlink_gpi = 33  # GLOBAL_POSITION_INT
+    with tempfile.TemporaryDirectory(prefix="standoff-bench-sim-") as tmp:
+        m = generated_mission(n_uavs, max(1, n_uavs // 4), seed=0)
+        path = write_mission_yaml(m, Path(tmp) / "fleet.yaml")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+        argv = [
+            sys.executable,
+            "-m",
+            "sim_vehicles.cli",
+            "--mission",
+            str(path),
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "1",
+            "--quiet",
+            "--seed",
+            "1",
+            "--duration",
+            f"{window_s + SIM_WARMUP_S + 60.0:.0f}",
+        ]
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        counts: dict[int, int] = {}
+        frames = 0
+        try:
+            t_first = None
+            t_end = time.monotonic() + 60.0  # start-up limit
+            cpu0 = t0 = None
+            while time.monotonic() < t_end:
+                ready, _, _ = select.select([sock], [], [], 0.1)
+                now = time.monotonic()
+                if ready:
+                    data = sock.recv(65536)
+                    if t_first is None:
+                        t_first, t_end = now, now + SIM_WARMUP_S + window_s
+                    if t0 is not None:
+                        frames += _count_frames(data, counts)
+                if t_first is not None and t0 is None and now >= t_first + SIM_WARMUP_S:
+                    t0, cpu0 = now, _cpu_s(proc.pid)
+                if proc.poll() is not None:
+                    break
+            if t0 is None or proc.poll() is not None:
+                err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+                return {"uavs": n_uavs, "not_measured": f"emulator did not run: {err[-200:]}"}
+            wall = time.monotonic() - t0
+            cpu = _cpu_s(proc.pid) - float(cpu0 or 0.0)
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            sock.close()
+    rate = counts.get(mavlink_gpi, 0) / wall / n_uavs
+    cpu_frac = cpu / wall
+    return {
+        "uavs": n_uavs,
+        "targets": max(1, n_uavs // 4),
+        "wall_s": wall,
+        "cpu_frac": cpu_frac,
+        "frames_per_s": frames / wall,
+        "telemetry_hz_per_uav": rate,
+        "keeps_up": bool(cpu_frac < 1.0 and rate >= 0.975 * _TELEMETRY_HZ),
+    }
+
+
+def bench_sim(fleets: tuple[int, ...] = SIM_FLEETS) -> dict[str, Any]:
+    """The emulator's capacity: the largest fleet of ``fleets`` simulated in real time.
+
+    Fleets are probed in increasing size (:func:`sim_capacity_probe`) until one does not keep
+    up; the machine's other load counts against the emulator, so quote it with the figure.
+    """
+    rows = []
+    for n in fleets:
+        row = sim_capacity_probe(n)
+        rows.append(row)
+        if not row.get("keeps_up", False):
+            break
+    ok = [r["uavs"] for r in rows if r.get("keeps_up")]
+    last = rows[-1]
+    # one mission's fleet is capped by the MAVLink system ids (1..255); past the largest fleet,
+    # the CPU per vehicle gives the capacity one core would have (an extrapolation, so labelled)
+    per_uav = last.get("cpu_frac", 0.0) / last["uavs"] if last.get("keeps_up") else 0.0
+    return {
+        "extrapolated_uavs_per_core": int(1.0 / per_uav) if per_uav > 0 else None,
+        "max_realtime_uavs": max(ok) if ok else 0,
+        "limit": "largest fleet probed"
+        if len(rows) == len(fleets) and rows[-1].get("keeps_up")
+        else "next fleet fell behind",
+        "telemetry": "HEARTBEAT 1 Hz, 4 telemetry messages at 4 Hz, a scan per dt, per vehicle",
+        "rows": rows,
+    }
 
 
 # ---- report -------------------------------------------------------------------------------------
@@ -287,9 +501,43 @@ def _print_report(result: dict[str, Any]) -> None:
         f"(5 UAVs); paper (MATLAB) 197 / 283 ms: x{o['paper_over_ours_4uav']:.0f} / "
         f"x{o['paper_over_ours_5uav']:.0f}"
     )
-    for key in ("loop", "sim"):
-        v = result[key]
-        print(f"{key}: {v.get('not_measured', json.dumps(v))}")
+    loop = result["loop"]
+    print("\nloop (daemon over loopback MAVLink, lockstep): report-to-setpoint latency")
+    if "not_measured" in loop:
+        print(f"  {loop['not_measured']}")
+    for key, v in loop.items():
+        if key == "not_measured":
+            continue
+        if "not_measured" in v:
+            print(f"  {key:>6}: {v['not_measured']}")
+            continue
+        print(
+            f"  {key:>6}: p50 {v['latency_ms_p50']:7.2f} ms, p99 {v['latency_ms_p99']:7.2f} ms "
+            f"(pipeline p50 {v['pipeline_ms_p50']:.2f} ms), {v['frames_per_s']:8.0f} frames/s, "
+            f"{v['steps']} steps at {v['speedup']:g}x; {v['incomplete_steps']} incomplete "
+            f"(complete steps: p99 {v['latency_ms_p99_complete_steps']:.2f} ms), "
+            f"{v['startup_steps_excluded']} start-up steps left out"
+        )
+    sim = result["sim"]
+    print("\nsim (standoff-sim at speedup 1, full telemetry rate, passive sink)")
+    if "not_measured" in sim:
+        print(f"  {sim['not_measured']}")
+    else:
+        for r in sim["rows"]:
+            if "not_measured" in r:
+                print(f"  {r['uavs']:>4} UAVs: {r['not_measured']}")
+                continue
+            print(
+                f"  {r['uavs']:>4} UAVs: CPU {100 * r['cpu_frac']:5.1f}% of a core, telemetry "
+                f"{r['telemetry_hz_per_uav']:4.2f} Hz/UAV, {r['frames_per_s']:7.0f} frames/s: "
+                f"{'keeps up' if r['keeps_up'] else 'falls behind'}"
+            )
+        print(f"  real-time capacity: {sim['max_realtime_uavs']} UAVs ({sim['limit']})")
+        if sim.get("extrapolated_uavs_per_core"):
+            print(
+                f"  (CPU per vehicle extrapolated to one core: ~{sim['extrapolated_uavs_per_core']}"
+                " UAVs; one MAVLink network holds 255 systems at most)"
+            )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -298,8 +546,13 @@ def run(args: argparse.Namespace) -> int:
     cases = [bench_case(s, n, steps[s], args.max_pairs) for s, n in CASES]
     max_pairs = bench_max_pairs(6 if args.quick else 120)
     ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
-    loop, sim = bench_loop()
-    result = {
+    if args.quick:
+        why = "skipped in --quick (daemon and emulator runs take tens of seconds); run `bench`"
+        loop: dict[str, Any] = {"not_measured": why}
+        sim: dict[str, Any] = {"not_measured": why}
+    else:
+        loop, sim = bench_loop(args.max_pairs), bench_sim()
+    result: dict[str, Any] = {
         "cases": cases,
         "max_pairs": max_pairs,
         "peers": peers,

@@ -100,10 +100,10 @@ def run_stonesoup(
     for k, inp in enumerate(inputs):
         stamp = _EPOCH + _dt.timedelta(seconds=float(inp.time_s))
         t0 = time.perf_counter()
-        for n in np.nonzero(first_step == k)[0]:
-            x, y, z = first_estimate_m[n]
+        for first in np.nonzero(first_step == k)[0]:
+            x, y, z = first_estimate_m[first]
             sv = StateVector([x, 0.0, y, 0.0, z, 0.0])
-            tracks[int(n)] = Track([GaussianState(sv, CovarianceMatrix(p0), stamp)])
+            tracks[int(first)] = Track([GaussianState(sv, CovarianceMatrix(p0), stamp)])
         if tracks:
             live = set(tracks.values())
             for scan in inp.scans:

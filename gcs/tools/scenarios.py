@@ -15,14 +15,21 @@ like ``missions/paper-4uav.yaml`` at a larger scale:
 
 Everything derives from ``seed``; the same (S, N, seed) gives the same mission. Frame: local ENU
 metres about the paper mission's origin.
+
+:func:`write_mission_yaml` writes any :class:`~gcs.mission.Mission` (with its truth) as a mission
+file in the schema of :mod:`gcs.mission_file` (docs/mission-file.md), so that a generated mission
+can be flown by the daemon and the emulator (``standoff-gcs demo``) like a hand-written one.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
 from gcs.mission import (
     AlgorithmParams,
@@ -164,3 +171,138 @@ def generated_mission(
         params=replace(base, duration_s=duration_s),
         truth=tuple(truths),
     )
+
+
+# ---- mission files -------------------------------------------------------------------------------
+_KM = 1000.0
+_KMH = 1000.0 / 3600.0
+_DEG = math.pi / 180.0
+
+
+def _f(x: float, scale: float = 1.0) -> float:
+    """SI value -> file unit, as a plain float (repr round-trips it)."""
+    return float(x) / scale
+
+
+def _algorithm_section(mission: Mission) -> dict[str, Any]:
+    """Every AlgorithmParams field under its file key and unit (the loader's table, inverted)."""
+    from gcs.mission_file import _ALGO  # file key -> (field, scale to SI, validator, bound)
+
+    params = mission.params
+    out: dict[str, Any] = {}
+    by_field = {
+        field_name: (key, scale, kind) for key, (field_name, scale, kind, _) in _ALGO.items()
+    }
+    for fld in fields(params):
+        if fld.name in ("dt_s", "duration_s"):
+            continue  # the timing section
+        key, scale, kind = by_field[fld.name]  # a new parameter must be given a file key
+        value = getattr(params, fld.name)
+        if kind in ("int", "int_or_null"):
+            out[key] = None if value is None else int(value)
+        else:
+            out[key] = _f(value, scale)
+    return out
+
+
+def mission_to_dict(mission: Mission) -> dict[str, Any]:
+    """The mission file's mapping (YAML-ready) for ``mission``; needs ``mission.truth``."""
+    if mission.truth is None:
+        raise ValueError(f"{mission.name}: a mission file for the emulator needs the truth")
+    p = mission.params
+    uavs = []
+    for u in mission.uavs:
+        uavs.append(
+            {
+                "name": u.name,
+                "sysid": int(u.sysid),
+                "position_km": [_f(x, _KM) for x in u.position_m],
+                "heading_deg": _f(u.heading_rad, _DEG),
+                "speed_kmh": _f(u.speed_mps, _KMH),
+                "speed": {
+                    "min_kmh": _f(u.speed_min_mps, _KMH),
+                    "max_kmh": _f(u.speed_max_mps, _KMH),
+                },
+                "accel": {"min_mps2": _f(u.accel_min_mps2), "max_mps2": _f(u.accel_max_mps2)},
+                "turn_rate": {
+                    "min_degps": _f(u.turn_rate_min_radps, _DEG),
+                    "max_degps": _f(u.turn_rate_max_radps, _DEG),
+                },
+                "climb_rate_max_mps": _f(u.climb_rate_max_mps),
+                "altitude_gain_per_s": _f(u.altitude_gain_per_s),
+                "heading_tau_s": _f(u.heading_tau_s),
+                "speed_tau_s": _f(u.speed_tau_s),
+                "sensor": {
+                    "sigma_az_deg": _f(u.sigma_az_rad, _DEG),
+                    "sigma_el_deg": _f(u.sigma_el_rad, _DEG),
+                    "r0_km": _f(u.r0_m, _KM),
+                },
+            }
+        )
+    return {
+        "name": mission.name,
+        "origin": {
+            "lat_deg": _f(mission.origin.lat_deg),
+            "lon_deg": _f(mission.origin.lon_deg),
+            "alt_m": _f(mission.origin.alt_m),
+        },
+        "timing": {"dt_s": _f(p.dt_s), "duration_s": _f(p.duration_s)},
+        "algorithm": _algorithm_section(mission),
+        "fleet": {"uavs": uavs},
+        "targets": [
+            {"name": t.name, "initial_position_km": [_f(x, _KM) for x in t.initial_position_m]}
+            for t in mission.targets
+        ],
+        "truth": [
+            {
+                "name": t.name,
+                "waypoints_km": [[_f(x, _KM), _f(y, _KM)] for x, y in np.asarray(t.waypoints_m)],
+                "speed_profile": [
+                    [_f(ts), _f(v, _KMH)]
+                    for ts, v in zip(t.speed_times_s, t.speeds_mps, strict=True)
+                ],
+                "altitude_m": _f(t.altitude_m),
+                "loop": bool(t.loop),
+            }
+            for t in mission.truth
+        ],
+        "hard_threats": [
+            {
+                "name": h.name,
+                "center_km": [_f(x, _KM) for x in h.center_m],
+                "semi_axes_km": [_f(x, _KM) for x in h.semi_axes_m],
+                "yaw_deg": _f(h.yaw_rad, _DEG),
+            }
+            for h in mission.hard_threats
+        ],
+        "soft_threats": [
+            {
+                "name": s.name,
+                "center_km": [_f(x, _KM) for x in s.center_m],
+                "covariance_km2": [
+                    [_f(q, _KM * _KM) for q in row] for row in np.asarray(s.covariance_m2)
+                ],
+                "intensity": _f(s.intensity),
+            }
+            for s in mission.soft_threats
+        ],
+    }
+
+
+def write_mission_yaml(mission: Mission, path: str | Path) -> Path:
+    """Write ``mission`` (with its truth) as a mission YAML file that ``load_mission`` reads back.
+
+    Every value is written explicitly (no fleet defaults), in the file's units; floats are
+    written with Python's shortest round-tripping repr, so the loaded mission equals ``mission``
+    to within the unit conversions' rounding (a few ulp).
+    """
+    out = Path(path)
+    head = (
+        f"# {mission.name}: written by gcs.tools.scenarios.write_mission_yaml "
+        f"({mission.n_uavs} UAVs, {mission.n_targets} targets)\n"
+    )
+    body = yaml.safe_dump(
+        mission_to_dict(mission), sort_keys=False, default_flow_style=None, width=100
+    )
+    out.write_text(head + body)
+    return out
