@@ -56,6 +56,7 @@ from __future__ import annotations
 import errno
 import os
 import select
+import socket
 import struct
 import time
 from collections.abc import Iterator
@@ -75,6 +76,7 @@ MAVLinkMessage = Any  # generated message classes are untyped for mypy (module e
 
 _AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 _UDP_MAX = 65535
+UDP_RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024  # requested SO_RCVBUF of a udpin socket
 _TCP_CHUNK = 65536
 _MAX_READS_PER_RECV = 4096  # bound one recv() call under a flood
 
@@ -433,10 +435,26 @@ def open_link(
     conn = mavutil.mavlink_connection(
         url, source_system=source_system, source_component=source_component
     )
+    if url.startswith("udpin"):
+        _grow_receive_buffer(conn.port)
     link = Link(conn, url, signing)
     if tlog is not None:
         link.write_tlog(tlog)
     return link
+
+
+def _grow_receive_buffer(sock: Any, size: int = UDP_RECEIVE_BUFFER_BYTES) -> None:
+    """Ask for a large kernel receive buffer on a listening UDP socket.
+
+    A ground station hears the whole fleet on one socket; while it runs a pipeline step the
+    kernel must hold every datagram that arrives. The default (~200 KiB) overflows at 64 vehicles,
+    and the lost BEARING_REPORTs leave scans incomplete. The kernel caps the request at
+    net.core.rmem_max, which is fine: this only asks.
+    """
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+    except OSError:
+        pass
 
 
 def bound_address(link: Link) -> tuple[str, int]:
