@@ -70,6 +70,7 @@ from sim_vehicles.world import World
 
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
+MIN_REPORTED_STD_RAD = 1e-4  # floor of a reported bearing std (as sensors_only.py uses)
 
 SENSOR_COMPONENT = int(mav.MAV_COMP_ID_ONBOARD_COMPUTER)
 GRAVITY_MSS = 9.80665
@@ -428,8 +429,9 @@ class EmulatedFleet:
                 v.scan_seq,
                 np.asarray(paper_to_compass(sc.azimuth_rad), float),
                 sc.elevation_rad,
-                sc.sigma_az_rad,
-                sc.sigma_el_rad,
+                # an exact (noise 0) sensor still reports a positive std: the link refuses 0
+                np.maximum(sc.sigma_az_rad, MIN_REPORTED_STD_RAD),
+                np.maximum(sc.sigma_el_rad, MIN_REPORTED_STD_RAD),
             )
             v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
             for m in msgs:
