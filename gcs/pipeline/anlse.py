@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import bearing, bearing_jacobian, nan_to_num, row_norm, wrap_pi
+from gcs.pipeline.bearings import bearing_jacobian, nan_to_num, row_norm
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -144,55 +144,80 @@ class Anlse:
     def _gauss_newton(
         self, z: AssociatedBearings, init: FloatArray, usable: BoolArray
     ) -> tuple[FloatArray, BoolArray, int]:
-        """Eq. 18 for every usable (target, pair) run; returns final points and c_m."""
+        """Eq. 18 for every usable (target, pair) run; returns final points and c_m.
+
+        At a few UAVs each iteration is bound by numpy's per-call overhead, not arithmetic, so
+        the loop body is written with few calls: the Jacobian of all J bearings lives in one
+        (A, J, 2, 3) buffer (the layout of :func:`bearing_jacobian`; its d(theta)/dz entries stay
+        0), rewritten in full every iteration, and H^T R^-1 H, H^T R^-1 r are formed for the
+        azimuth and elevation rows at once. The arithmetic is that of the einsum form
+        sum_j (h_ji w_j) h_jk, term for term and in the same order, so results are bit-identical
+        (a matmul would be fewer calls but rounds differently, and the closed loop amplifies that).
+        The working set is cut down only on iterations where some run stopped.
+        """
         tgt, pair = np.nonzero(usable)
         p = init[tgt, pair].copy()  # (R, 3)
-        start = p.copy()
-        sensors = z.sensor_m[tgt]  # (R, J, 3)
-        meas_az = z.azimuth_rad[tgt]
-        meas_el = z.elevation_rad[tgt]
-        w_az = _weights(z.sigma_az_rad[tgt], z.mask[tgt])
-        w_el = _weights(z.sigma_el_rad[tgt], z.mask[tgt])
-        n_runs = p.shape[0]
+        n_runs, j_max = p.shape[0], z.mask.shape[1]
+        mask = z.mask[tgt]
+        w = np.stack(
+            [_weights(z.sigma_az_rad[tgt], mask), _weights(z.sigma_el_rad[tgt], mask)], -1
+        )  # (R, J, 2) R^-1 diagonal, (theta, phi) of each bearing
         converged = np.zeros(n_runs, bool)
         # the working set: the runs still iterating (run index ``active``) and their data, cut
         # down only on the iterations where some run stopped (most iterations stop none)
         active = np.arange(n_runs)
-        s, m_az, m_el, wa, we, q, q0 = sensors, meas_az, meas_el, w_az, w_el, p.copy(), start
+        s, m_az, m_el = z.sensor_m[tgt], z.azimuth_rad[tgt], z.elevation_rad[tgt]
+        q, q0 = p.copy(), p.copy()
+        jac = np.zeros((n_runs, j_max, 2, 3))  # d(theta, phi)/dp of each bearing
+        res = np.empty((n_runs, j_max, 2))  # (theta, phi) residual of each bearing
+        far2 = _FAR_M * _FAR_M
         iters = 0
         for _ in range(self.max_iterations):
             if active.size == 0:
                 break
             iters += 1
-            pa = q[:, None, :]
-            az, el = bearing(s, pa)
-            r_az = wrap_pi(m_az - az) * wa
-            r_el = (m_el - el) * we
-            jac = bearing_jacobian(s, pa)  # (A, J, 2, 3)
-            h_az, h_el = jac[:, :, 0, :], jac[:, :, 1, :]
-            info = np.einsum("aji,aj,ajk->aik", h_az, wa, h_az)
-            info += np.einsum("aji,aj,ajk->aik", h_el, we, h_el)
-            grad = np.einsum("aji,aj->ai", h_az, r_az) + np.einsum("aji,aj->ai", h_el, r_el)
+            n_act = active.size
+            # eq. 11 and its Jacobian at q (as bearing() and bearing_jacobian(), inlined)
+            d = q[:, None, :] - s
+            dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+            res[..., 0] = np.pi - np.mod(np.pi - (m_az - np.arctan2(dy, dx)), 2.0 * np.pi)
+            res[..., 1] = m_el - np.arctan2(dz, np.hypot(dx, dy))
+            h2 = np.maximum(dx * dx + dy * dy, 1e-12)
+            h = np.sqrt(h2)
+            r2 = h2 + dz * dz
+            hr2 = h * r2
+            jac[..., 0, 0] = -dy / h2
+            jac[..., 0, 1] = dx / h2
+            jac[..., 1, 0] = -dx * dz / hr2
+            jac[..., 1, 1] = -dy * dz / hr2
+            jac[..., 1, 2] = h / r2
+            r = res * w  # R^-1 r
+            # sum over j of (h_ji w_j) h_jk and h_ji (w_j r_j), az and el rows apart, then added
+            info_ae = np.add.reduce(jac[..., :, None] * w[..., None, None] * jac[..., None, :], 1)
+            grad_ae = np.add.reduce(jac * r[..., None], 1)
+            info = info_ae[:, 0] + info_ae[:, 1]  # (A, 3, 3)
+            grad = (grad_ae[:, 0] + grad_ae[:, 1])[..., None]  # (A, 3, 1)
             ok = np.abs(np.linalg.det(info)) > 1e-30
             if ok.all():
-                step = np.linalg.solve(info, grad[..., None])[..., 0]
+                step = np.linalg.solve(info, grad)[..., 0]
             else:
-                step = np.zeros_like(grad)
+                step = np.zeros((n_act, 3))
                 if ok.any():
-                    step[ok] = np.linalg.solve(info[ok], grad[ok][..., None])[..., 0]
+                    step[ok] = np.linalg.solve(info[ok], grad[ok])[..., 0]
             norm = row_norm(step)
             q = q + step
-            done_conv = ok & (norm < self.eps_m)
-            far = row_norm(q - q0) > _FAR_M
-            done_div = ~ok | (norm > self.rho_m) | far | ~np.isfinite(norm)
-            converged[active[done_conv]] = True
-            done = done_conv | done_div
-            if done.any():
+            moved = q - q0
+            # keep iterating: a usable step neither below the tolerance (converged) nor above
+            # rho, nor NaN, nor far from the start (diverged)
+            going = ok & (norm >= self.eps_m) & (norm <= self.rho_m)
+            going &= np.add.reduce(moved * moved, axis=-1) <= far2
+            if not going.all():
+                done = ~going
+                converged[active[done & ok & (norm < self.eps_m)]] = True
                 p[active[done]] = q[done]
-                keep = ~done
-                active = active[keep]
-                s, m_az, m_el, wa, we = s[keep], m_az[keep], m_el[keep], wa[keep], we[keep]
-                q, q0 = q[keep], q0[keep]
+                active = active[going]
+                s, m_az, m_el, w = s[going], m_az[going], m_el[going], w[going]
+                q, q0, jac, res = q[going], q0[going], jac[going], res[going]
         p[active] = q  # runs stopped by the cap
         # runs still active at L_max stopped on the cap, not on the tolerance: c_m = 0
         final = np.full(init.shape, np.nan)

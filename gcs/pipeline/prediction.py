@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import nan_to_num
+from gcs.pipeline.bearings import nan_to_num, row_norm
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -52,7 +52,7 @@ class TrackHistory:
         t = self.time_s
         has = np.isfinite(t).any(axis=1)
         out = np.full(t.shape[0], np.nan)
-        out[has] = np.nanmax(t[has], axis=1)
+        out[has] = np.max(np.where(np.isnan(t[has]), -np.inf, t[has]), axis=1)  # nanmax, cheaper
         return out
 
 
@@ -164,7 +164,7 @@ class QuadraticPredictor:
         newest_unc = np.full(len(t_ref), self.initial_uncertainty_m)
         has = ~never
         if has.any():
-            idx = np.nanargmax(
+            idx = np.argmax(  # no NaN left: argmax is nanargmax without its checks
                 np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1
             )
             newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
@@ -179,6 +179,6 @@ class QuadraticPredictor:
 
 
 def _bound_speed(vel: FloatArray, vmax: float) -> FloatArray:
-    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    speed = row_norm(vel)[..., None]
     scale = np.where(speed > vmax, vmax / np.maximum(speed, 1e-12), 1.0)
     return vel * scale
