@@ -169,7 +169,17 @@ def test_fleet_loiters_while_the_gcs_is_silent_and_resumes(full: Mission) -> Non
         n_paused = len(daemon.log)
         paused.clear()  # and comes back
         deadline = time.monotonic() + 5
-        while (k.loitering.any() or len(daemon.log) < n_paused + 3) and time.monotonic() < deadline:
+
+        def resumed() -> bool:
+            # the backlog's setpoints end the loiter before the next GCS heartbeat clears the
+            # failsafe flag, so wait for both (bounded)
+            return (
+                not k.loitering.any()
+                and not any(v.failsafe for v in fleet.vehicles)
+                and len(daemon.log) >= n_paused + 3
+            )
+
+        while not resumed() and time.monotonic() < deadline:
             time.sleep(0.02)
         assert not any(v.failsafe for v in fleet.vehicles)
         assert not k.loitering.any()
