@@ -381,12 +381,14 @@ def min_separation_m(log: RunLog) -> float:
 
 
 # ---- one run, many runs -------------------------------------------------------------------------
-def _jsonable(x: Any) -> Any:
-    """Floats and nested lists with NaN/inf replaced by None (strict-JSON friendly)."""
+def jsonable(x: Any) -> Any:
+    """Nested dicts and lists with numpy values made plain and NaN/inf as None (strict JSON)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, bool | np.bool_):
         return bool(x)
     if isinstance(x, int | np.integer):
@@ -398,7 +400,7 @@ def _jsonable(x: Any) -> Any:
 
 
 def _num(x: Any) -> FloatArray:
-    """Inverse of :func:`_jsonable` for numbers: None -> NaN."""
+    """Inverse of :func:`jsonable` for numbers: None -> NaN."""
     if isinstance(x, list | tuple):
         return np.array([_num(v) for v in x], dtype=float)
     return np.asarray(np.nan if x is None else x, dtype=float)
@@ -439,7 +441,7 @@ def run_metrics(
     }
     if sigma_az_rad is not None and sigma_el_rad is not None:
         row["crb_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad)
-    return {k: _jsonable(v) for k, v in row.items()}
+    return {k: jsonable(v) for k, v in row.items()}
 
 
 def _mean_over_runs(rows: Sequence[Mapping[str, Any]], key: str) -> Any:
@@ -451,7 +453,7 @@ def _mean_over_runs(rows: Sequence[Mapping[str, Any]], key: str) -> Any:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: mean of empty slice
         m = np.nanmean(a, axis=0)
-    return _jsonable(m)
+    return jsonable(m)
 
 
 def aggregate(
@@ -501,9 +503,9 @@ def aggregate(
     seps = [
         float(_num(r["min_separation_m"])) for r in rows if r.get("min_separation_m") is not None
     ]
-    out["min_separation_m"] = _jsonable(min(seps)) if seps else None
+    out["min_separation_m"] = jsonable(min(seps)) if seps else None
     if true_rows is not None:
-        out["ttlr"] = _jsonable(
+        out["ttlr"] = jsonable(
             ttlr_from_lengths(
                 [float(r["path_length_m"]) for r in rows],
                 [float(r["path_length_m"]) for r in true_rows],
@@ -511,7 +513,7 @@ def aggregate(
             )
         )
     if crb_m is not None:
-        out["crb_m"] = _jsonable(np.asarray(crb_m, float))
+        out["crb_m"] = jsonable(np.asarray(crb_m, float))
     else:
         out["crb_m"] = _mean_over_runs(rows, "crb_m")
     return out

@@ -62,15 +62,15 @@ from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, Signing, encode_bearing_scan, open_link
+from gcs.link import Link, Signing, open_link
 from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
+from sim_vehicles.reports import scan_reports
 from sim_vehicles.world import World
 
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
-MIN_REPORTED_STD_RAD = 1e-4  # floor of a reported bearing std (as sensors_only.py uses)
 
 SENSOR_COMPONENT = int(mav.MAV_COMP_ID_ONBOARD_COMPUTER)
 GRAVITY_MSS = 9.80665
@@ -423,16 +423,7 @@ class EmulatedFleet:
         t_usec = int(round(self.sim_time_s * 1e6))
         for v in self.vehicles:
             sc = scans[v.index]
-            msgs = encode_bearing_scan(
-                v.link.mav,
-                t_usec,
-                v.scan_seq,
-                np.asarray(paper_to_compass(sc.azimuth_rad), float),
-                sc.elevation_rad,
-                # an exact (noise 0) sensor still reports a positive std: the link refuses 0
-                np.maximum(sc.sigma_az_rad, MIN_REPORTED_STD_RAD),
-                np.maximum(sc.sigma_el_rad, MIN_REPORTED_STD_RAD),
-            )
+            msgs = scan_reports(v.link.mav, t_usec, v.scan_seq, sc)
             v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
             for m in msgs:
                 self._tx(v, m, SENSOR_COMPONENT)

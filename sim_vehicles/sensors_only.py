@@ -76,11 +76,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, compass_deg_to_paper, paper_to_compass, wrap_pi
-from gcs.link import Link, decode_global_position_int, encode_bearing_scan, open_link
+from gcs.frames import LocalFrame, compass_deg_to_paper, wrap_pi
+from gcs.link import Link, decode_global_position_int, open_link
 from gcs.link.codec import cmd_set_message_interval
 from gcs.mission import Mission
 from gcs.threats import ThreatMap
+from sim_vehicles.reports import MIN_REPORTED_STD_RAD, scan_reports
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
 
@@ -89,7 +90,6 @@ MAVLinkMessage = Any
 
 SENSOR_COMPONENT = int(mav.MAV_COMP_ID_ONBOARD_COMPUTER)
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
-MIN_REPORTED_STD_RAD = 1e-4
 """Standard deviation reported for exact (noise 0) bearings: BEARING_REPORT requires sigma > 0."""
 _LISTEN_ID = (254, SENSOR_COMPONENT)  # our ids on the vehicle endpoints (we only listen there)
 
@@ -334,15 +334,7 @@ class SensorsOnly:
             self.sigma_el_rad[i : i + 1],
         )
         sc = scans[0]
-        msgs = encode_bearing_scan(
-            v.gcs.mav,
-            t_us,
-            v.scan_seq,
-            np.asarray(paper_to_compass(sc.azimuth_rad), float),
-            sc.elevation_rad,
-            np.maximum(sc.sigma_az_rad, MIN_REPORTED_STD_RAD),
-            np.maximum(sc.sigma_el_rad, MIN_REPORTED_STD_RAD),
-        )
+        msgs = scan_reports(v.gcs.mav, t_us, v.scan_seq, sc)
         v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
         for m in msgs:
             v.gcs.send(m)

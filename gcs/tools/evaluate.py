@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.metrics import aggregate, run_metrics
+from gcs.metrics import aggregate, jsonable, run_metrics
 from gcs.mission import Mission
 from gcs.mission_file import MissionError, load_mission
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
@@ -268,25 +268,7 @@ def evaluate_grid(
         "step_ms_p99": p99,
         "rows": rows,
     }
-    return dict(_strict(out))
-
-
-def _strict(x: Any) -> Any:
-    """Nested dicts/lists with numpy scalars made plain and NaN/inf replaced by None."""
-    if isinstance(x, dict):
-        return {str(k): _strict(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray):
-        return _strict(x.tolist())
-    if isinstance(x, list | tuple):
-        return [_strict(v) for v in x]
-    if isinstance(x, bool | np.bool_):
-        return bool(x)
-    if isinstance(x, int | np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    return x
+    return dict(jsonable(out))
 
 
 # ---- the table --------------------------------------------------------------------------------
