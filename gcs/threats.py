@@ -182,11 +182,17 @@ class ThreatMap:
     def soft_g(self, p2: FloatArray) -> FloatArray:
         """Total soft threat G(p) = sum_m lambda_m exp(-1/2 d^T Q^-1 d) (eq. 3-4), p2 (..., 2+)."""
         d = np.asarray(p2, float)[..., None, :2] - self.soft_center_m
-        qi = self.soft_cov_inv
+        c_xx, c_xy, c_yy = self._soft_quadratic
         dx, dy = d[..., 0], d[..., 1]
-        # d^T Q^-1 d written out (Q^-1 symmetric): a quarter of the einsum's time
-        q = qi[:, 0, 0] * dx * dx + (qi[:, 0, 1] + qi[:, 1, 0]) * dx * dy + qi[:, 1, 1] * dy * dy
-        return np.sum(self.soft_intensity * np.exp(-0.5 * q), axis=-1)
+        # -1/2 d^T Q^-1 d written out: a quarter of the einsum's time
+        q = c_xx * dx * dx + c_xy * dx * dy + c_yy * dy * dy
+        return np.add.reduce(self.soft_intensity * np.exp(q), axis=-1)
+
+    @cached_property
+    def _soft_quadratic(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(M2,) x3 coefficients of dx^2, dx dy, dy^2 in -1/2 d^T Q^-1 d (fixed per map)."""
+        qi = self.soft_cov_inv
+        return -0.5 * qi[:, 0, 0], -0.5 * (qi[:, 0, 1] + qi[:, 1, 0]), -0.5 * qi[:, 1, 1]
 
     @cached_property
     def soft_sigma_max_m(self) -> FloatArray:
@@ -231,14 +237,14 @@ class ThreatMap:
     def _soft_g_of(self, p2: FloatArray, which: NDArray[np.intp]) -> FloatArray:
         """The sum of eq. 3-4 over the soft threats ``which`` only, points (..., 2)."""
         d = p2[..., None, :] - self.soft_center_m[which]
-        qi = self.soft_cov_inv[which]
+        c_xx, c_xy, c_yy = (c[which] for c in self._soft_quadratic)
         dx, dy = d[..., 0], d[..., 1]
-        q = qi[:, 0, 0] * dx * dx + (qi[:, 0, 1] + qi[:, 1, 0]) * dx * dy + qi[:, 1, 1] * dy * dy
-        return np.sum(self.soft_intensity[which] * np.exp(-0.5 * q), axis=-1)
+        q = c_xx * dx * dx + c_xy * dx * dy + c_yy * dy * dy  # as in soft_g
+        return np.add.reduce(self.soft_intensity[which] * np.exp(q), axis=-1)
 
     def soft_grad(self, p2: FloatArray) -> FloatArray:
         """Gradient of G with respect to (x, y), (..., 2), in 1/m (used by eq. 47)."""
         d = np.asarray(p2, float)[..., None, :2] - self.soft_center_m  # (..., M2, 2)
-        qd = np.einsum("mij,...mj->...mi", self.soft_cov_inv, d)
-        g = self.soft_intensity * np.exp(-0.5 * np.sum(d * qd, axis=-1))  # (..., M2)
-        return -np.sum(g[..., None] * qd, axis=-2)
+        qd = (self.soft_cov_inv @ d[..., None])[..., 0]  # Q^-1 d
+        g = self.soft_intensity * np.exp(-0.5 * np.add.reduce(d * qd, axis=-1))  # (..., M2)
+        return -np.add.reduce(g[..., None] * qd, axis=-2)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import bearing_jacobian, nan_to_num, row_norm
+from gcs.pipeline.bearings import bearing_jacobian, nan_to_num
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -86,7 +86,8 @@ class Anlse:
             init, usable, _ = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
         else:
             init, usable = self._bounded_pairs(z, prior_m)
-        final, conv, iters = self._gauss_newton(z, init, usable)
+        w = bearing_weights(z)
+        final, conv, iters = self._gauss_newton(z, init, usable, w)
         n_runs = usable.sum(axis=1)
         n_conv = conv.sum(axis=1)
         # eq. 20: mean of converged runs; eq. 19: mean of initial points when none converged
@@ -97,7 +98,7 @@ class Anlse:
             mean_init = (w_init[..., None] * nan_to_num(init)).sum(1) / w_init.sum(1)[:, None]
         est = np.where((n_conv > 0)[:, None], mean_conv, mean_init)
         est[n_runs == 0] = np.nan
-        cov = information_covariance(z, est)
+        cov = information_covariance(z, est, w)
         return AnlseResult(est, cov, n_runs.astype(np.int64), n_conv.astype(np.int64), iters)
 
     def _bounded_pairs(
@@ -142,82 +143,84 @@ class Anlse:
         return init, usable
 
     def _gauss_newton(
-        self, z: AssociatedBearings, init: FloatArray, usable: BoolArray
+        self,
+        z: AssociatedBearings,
+        init: FloatArray,
+        usable: BoolArray,
+        weights: FloatArray | None = None,
     ) -> tuple[FloatArray, BoolArray, int]:
         """Eq. 18 for every usable (target, pair) run; returns final points and c_m.
 
         At a few UAVs each iteration is bound by numpy's per-call overhead, not arithmetic, so
-        the loop body is written with few calls: the Jacobian of all J bearings lives in one
-        (A, J, 2, 3) buffer (the layout of :func:`bearing_jacobian`; its d(theta)/dz entries stay
-        0), rewritten in full every iteration, and H^T R^-1 H, H^T R^-1 r are formed for the
-        azimuth and elevation rows at once. The arithmetic is that of the einsum form
-        sum_j (h_ji w_j) h_jk, term for term and in the same order, so results are bit-identical
-        (a matmul would be fewer calls but rounds differently, and the closed loop amplifies that).
-        The working set is cut down only on iterations where some run stopped.
+        the loop body is written with few calls. The azimuth and elevation rows of all J
+        bearings, each with its residual appended as a fourth column, live in one (A, J, 2, 4)
+        buffer ``g`` = [H | r] (the row layout of :func:`bearing_jacobian`; the d(theta)/dz
+        entries stay 0), rewritten in full every iteration. One batched matmul
+        [H | r]^T R^-1 [H | r] then gives H^T R^-1 H (the 3x3 block) and H^T R^-1 r (its fourth
+        column) at once, and the 3x3 system is solved in closed form (:func:`_solve_3x3`). The
+        working set is cut down only on iterations where some run stopped. ``weights`` is
+        :func:`bearing_weights` of ``z`` when the caller has it already.
         """
         tgt, pair = np.nonzero(usable)
         p = init[tgt, pair].copy()  # (R, 3)
         n_runs, j_max = p.shape[0], z.mask.shape[1]
-        mask = z.mask[tgt]
-        w = np.stack(
-            [_weights(z.sigma_az_rad[tgt], mask), _weights(z.sigma_el_rad[tgt], mask)], -1
-        )  # (R, J, 2) R^-1 diagonal, (theta, phi) of each bearing
+        # R^-1 diagonal (R, 1, 2J), interleaved (theta, phi) per bearing like the rows of g
+        w = (bearing_weights(z) if weights is None else weights)[tgt].reshape(n_runs, 1, 2 * j_max)
         converged = np.zeros(n_runs, bool)
         # the working set: the runs still iterating (run index ``active``) and their data, cut
         # down only on the iterations where some run stopped (most iterations stop none)
         active = np.arange(n_runs)
-        s, m_az, m_el = z.sensor_m[tgt], z.azimuth_rad[tgt], z.elevation_rad[tgt]
+        s, m_el = z.sensor_m[tgt], z.elevation_rad[tgt]
+        pi_az = np.pi - z.azimuth_rad[tgt]  # pi - theta, for the wrapped azimuth residual
         q, q0 = p.copy(), p.copy()
-        jac = np.zeros((n_runs, j_max, 2, 3))  # d(theta, phi)/dp of each bearing
-        res = np.empty((n_runs, j_max, 2))  # (theta, phi) residual of each bearing
-        far2 = _FAR_M * _FAR_M
+        g = np.zeros((n_runs, j_max, 2, 4))  # [d(theta, phi)/dp | residual] of each bearing
+        e = np.empty((n_runs, j_max, 4))  # (dx, dy, dz, h): q - s and its horizontal range
+        eps2, rho2, far2 = self.eps_m**2, self.rho_m**2, _FAR_M * _FAR_M
+        # every step taken is at most rho, so a run can only get far if L_max rho exceeds it
+        check_far = self.max_iterations * self.rho_m > _FAR_M
         iters = 0
         for _ in range(self.max_iterations):
-            if active.size == 0:
+            n_act = active.size
+            if n_act == 0:
                 break
             iters += 1
-            n_act = active.size
             # eq. 11 and its Jacobian at q (as bearing() and bearing_jacobian(), inlined)
-            d = q[:, None, :] - s
-            dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-            res[..., 0] = np.pi - np.mod(np.pi - (m_az - np.arctan2(dy, dx)), 2.0 * np.pi)
-            res[..., 1] = m_el - np.arctan2(dz, np.hypot(dx, dy))
-            h2 = np.maximum(dx * dx + dy * dy, 1e-12)
-            h = np.sqrt(h2)
-            r2 = h2 + dz * dz
-            hr2 = h * r2
-            jac[..., 0, 0] = -dy / h2
-            jac[..., 0, 1] = dx / h2
-            jac[..., 1, 0] = -dx * dz / hr2
-            jac[..., 1, 1] = -dy * dz / hr2
-            jac[..., 1, 2] = h / r2
-            r = res * w  # R^-1 r
-            # sum over j of (h_ji w_j) h_jk and h_ji (w_j r_j), az and el rows apart, then added
-            info_ae = np.add.reduce(jac[..., :, None] * w[..., None, None] * jac[..., None, :], 1)
-            grad_ae = np.add.reduce(jac * r[..., None], 1)
-            info = info_ae[:, 0] + info_ae[:, 1]  # (A, 3, 3)
-            grad = (grad_ae[:, 0] + grad_ae[:, 1])[..., None]  # (A, 3, 1)
-            ok = np.abs(np.linalg.det(info)) > 1e-30
-            if ok.all():
-                step = np.linalg.solve(info, grad)[..., 0]
-            else:
-                step = np.zeros((n_act, 3))
-                if ok.any():
-                    step[ok] = np.linalg.solve(info[ok], grad[ok])[..., 0]
-            norm = row_norm(step)
+            d = e[..., :3]
+            np.subtract(q[:, None, :], s, out=d)
+            d2 = d * d
+            dz = d[..., 2]
+            h2 = np.maximum(d2[..., 0] + d2[..., 1], 1e-12)
+            r2 = h2 + d2[..., 2]
+            h = np.sqrt(h2, out=e[..., 3])
+            # (theta, phi) = (atan2(dy, dx), atan2(dz, h)) in one call
+            ang = np.arctan2(e[..., 1:3], e[..., ::3])
+            # azimuth row (-dy, dx, 0) / h^2 and wrap_pi(theta_meas - theta)
+            np.multiply(d[..., 1::-1], _AZ_SIGN / h2[..., None], out=g[..., 0, :2])
+            np.subtract(np.pi, np.mod(pi_az + ang[..., 0], 2.0 * np.pi), out=g[..., 0, 3])
+            # elevation row (-dx dz, -dy dz, h^2) / (h r^2) and phi_meas - phi
+            np.multiply(d[..., :2], (-dz / (h * r2))[..., None], out=g[..., 1, :2])
+            np.divide(h, r2, out=g[..., 1, 2])
+            np.subtract(m_el, ang[..., 1], out=g[..., 1, 3])
+            gm = g.reshape(n_act, 2 * j_max, 4)
+            normal = (gm.transpose(0, 2, 1) * w) @ gm  # (A, 4, 4): [H^T R^-1 H | H^T R^-1 r]
+            step, ok = _solve_3x3(normal)
             q = q + step
-            moved = q - q0
             # keep iterating: a usable step neither below the tolerance (converged) nor above
-            # rho, nor NaN, nor far from the start (diverged)
-            going = ok & (norm >= self.eps_m) & (norm <= self.rho_m)
-            going &= np.add.reduce(moved * moved, axis=-1) <= far2
+            # rho, nor NaN, nor far from the start (diverged); an unusable step is 0 (or NaN)
+            n2 = np.add.reduce(step * step, axis=-1)
+            going = (n2 >= eps2) & (n2 <= rho2)
+            if eps2 <= 0.0:
+                going &= ok
+            if check_far:
+                moved = q - q0
+                going &= np.add.reduce(moved * moved, axis=-1) <= far2
             if not going.all():
                 done = ~going
-                converged[active[done & ok & (norm < self.eps_m)]] = True
+                converged[active[done & ok & (n2 < eps2)]] = True
                 p[active[done]] = q[done]
                 active = active[going]
-                s, m_az, m_el, w = s[going], m_az[going], m_el[going], w[going]
-                q, q0, jac, res = q[going], q0[going], jac[going], res[going]
+                s, m_el, pi_az, w = s[going], m_el[going], pi_az[going], w[going]
+                q, q0, g, e = q[going], q0[going], g[going], e[going]
         p[active] = q  # runs stopped by the cap
         # runs still active at L_max stopped on the cap, not on the tolerance: c_m = 0
         final = np.full(init.shape, np.nan)
@@ -227,6 +230,42 @@ class Anlse:
         return final, conv, iters
 
 
+_AZ_SIGN = np.array([-1.0, 1.0])  # d(theta)/d(x, y) = (-dy, dx) / h^2, from (dy, dx) / h^2
+
+# flat indices into a row-major 4x4 of the products a*b - c*d that form the adjugate of its
+# leading 3x3 block, rows (a, b, c, d): adj[i, j] = cofactor[j, i] with cyclic indices, so no
+# signs are needed
+_ADJ_INDEX = np.array(
+    [
+        [4 * ((j + 1) % 3) + (i + 1) % 3 for i in range(3) for j in range(3)],
+        [4 * ((j + 2) % 3) + (i + 2) % 3 for i in range(3) for j in range(3)],
+        [4 * ((j + 1) % 3) + (i + 2) % 3 for i in range(3) for j in range(3)],
+        [4 * ((j + 2) % 3) + (i + 1) % 3 for i in range(3) for j in range(3)],
+    ]
+).reshape(2, 2, 9)  # ((a, b), (c, d))
+
+
+def _adjugate_3x3(normal: FloatArray) -> FloatArray:
+    """adj(A) (K, 3, 3) of the leading 3x3 blocks A of a batch (K, 4, 4), so adj(A) A = det(A) I."""
+    k = normal.shape[0]
+    f = normal.reshape(k, 16)[:, _ADJ_INDEX]  # (K, 2, 2, 9)
+    prod = f[:, :, 0] * f[:, :, 1]  # (K, 2, 9): a b, c d
+    return (prod[:, 0] - prod[:, 1]).reshape(k, 3, 3)
+
+
+def _solve_3x3(normal: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """Gauss-Newton steps A^-1 b for a batch (K, 4, 4) of [A | b] blocks; and where |det A| > 0.
+
+    Cramer's rule through the adjugate: adj(A) applied to A's first column gives det(A) in its
+    first entry, and adj(A) b / det(A) is the step; both come from one matmul. Where
+    |det A| <= 1e-30 (a singular system) the step is 0 (a finite adj(A) b over inf).
+    """
+    x = _adjugate_3x3(normal) @ normal[:, :3, ::3]  # (K, 3, 2): [adj(A) A e_0 | adj(A) b]
+    det = x[:, 0, 0]
+    ok = np.abs(det) > 1e-30
+    return x[:, :, 1] / np.where(ok, det, np.inf)[:, None], ok
+
+
 _SIGMA_FLOOR_RAD = 1e-6  # exact (noise-free) bearings still get a finite weight
 
 
@@ -234,6 +273,11 @@ def _weights(sigma: FloatArray, mask: BoolArray) -> FloatArray:
     """R^-1 diagonal of eq. 18: 1 / sigma^2 for real measurements, 0 for padding."""
     sig = np.where(mask, np.maximum(nan_to_num(sigma, nan=1.0), _SIGMA_FLOOR_RAD), 1.0)
     return np.where(mask, 1.0 / np.square(sig), 0.0)
+
+
+def bearing_weights(z: AssociatedBearings) -> FloatArray:
+    """R^-1 diagonal (N, J, 2) of eq. 18, (theta, phi) of each bearing (0 for padding)."""
+    return np.stack([_weights(z.sigma_az_rad, z.mask), _weights(z.sigma_el_rad, z.mask)], -1)
 
 
 def triangulate_pairs(
@@ -298,21 +342,28 @@ def _closest_approach(
     return mid, ok
 
 
-def information_covariance(z: AssociatedBearings, p: FloatArray) -> FloatArray:
-    """(H^T R^-1 H)^-1 of eq. 18 at points p (N, 3): the estimate's covariance, m^2."""
+def information_covariance(
+    z: AssociatedBearings, p: FloatArray, weights: FloatArray | None = None
+) -> FloatArray:
+    """(H^T R^-1 H)^-1 of eq. 18 at points p (N, 3): the estimate's covariance, m^2.
+
+    ``weights`` is :func:`bearing_weights` of ``z`` when the caller has it already.
+    """
     n = p.shape[0]
     cov = np.full((n, 3, 3), np.nan)
     good = np.isfinite(p).all(axis=1)
     if not good.any():
         return cov
-    jac = bearing_jacobian(z.sensor_m[good], p[good][:, None, :])  # (G, J, 2, 3)
-    w_az = _weights(z.sigma_az_rad[good], z.mask[good])
-    w_el = _weights(z.sigma_el_rad[good], z.mask[good])
-    info = np.einsum("gji,gj,gjk->gik", jac[:, :, 0], w_az, jac[:, :, 0])
-    info += np.einsum("gji,gj,gjk->gik", jac[:, :, 1], w_el, jac[:, :, 1])
-    ok = np.abs(np.linalg.det(info)) > 1e-30
-    sub = np.full((int(good.sum()), 3, 3), np.nan)
-    if ok.any():
-        sub[ok] = np.linalg.inv(info[ok])
-    cov[good] = sub
+    sub_z = z.sensor_m[good]
+    n_good, j_max = sub_z.shape[:2]
+    # the normal matrix as in Anlse._gauss_newton: [H | 0]^T R^-1 [H | 0] by one matmul
+    g = np.zeros((n_good, j_max, 2, 4))
+    g[..., :3] = bearing_jacobian(sub_z, p[good][:, None, :])  # (G, J, 2, 3)
+    w = (bearing_weights(z) if weights is None else weights)[good].reshape(n_good, 1, 2 * j_max)
+    gm = g.reshape(n_good, 2 * j_max, 4)
+    normal = (gm.transpose(0, 2, 1) * w) @ gm
+    adj = _adjugate_3x3(normal)
+    det = (adj[:, 0, :] * normal[:, :3, 0]).sum(axis=-1)  # first row of adj(A) A = det(A) I
+    ok = np.abs(det) > 1e-30
+    cov[good] = adj / np.where(ok, det, np.nan)[:, None, None]  # NaN where singular
     return cov

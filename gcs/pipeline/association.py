@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from gcs.pipeline.anlse import AssociatedBearings
-from gcs.pipeline.bearings import bearing, wrap_pi
+from gcs.pipeline.bearings import row_norm, wrap_pi
 from gcs.threats import ThreatMap
 from gcs.types import BearingScan
 
@@ -147,10 +147,11 @@ class SequentialAssociator:
         sa = np.maximum(raw["sigma_az_rad"], _SIGMA_FLOOR_RAD)
         se = np.maximum(raw["sigma_el_rad"], _SIGMA_FLOOR_RAD)
         s3 = sensor[:, None, :]  # (J, 1, 3)
-        az_hat, el_hat = bearing(s3, pred[None])  # (J, N)
         d = pred[None] - s3
-        horiz = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1.0)
-        rng = np.maximum(np.linalg.norm(d, axis=-1), 1.0)
+        h_xy = np.hypot(d[..., 0], d[..., 1])
+        az_hat, el_hat = np.arctan2(d[..., 1], d[..., 0]), np.arctan2(d[..., 2], h_xy)  # bearing()
+        horiz = np.maximum(h_xy, 1.0)
+        rng = np.maximum(row_norm(d), 1.0)
         # the prediction's horizontal uncertainty seen as angle: d theta = dh / h,
         # d phi = |dz| dh / r^2 (from phi = atan2(dz, h))
         ang_az = unc[None, :] / horiz

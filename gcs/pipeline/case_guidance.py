@@ -25,7 +25,7 @@ Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,6 +73,14 @@ class CaseGuidance:
     horizon_s: float = 6.0  # how far each candidate is flown forward for the safety check
     sample_s: float = 0.5  # path sampling interval of the safety check
     safety_filter: bool = True  # the product change; False is the paper as written
+    # per-configuration constants, derived once from the (frozen) fields above
+    _frac: FloatArray = field(init=False, repr=False, compare=False)  # (C,) grid over [0, 1]
+    _times_s: FloatArray = field(init=False, repr=False, compare=False)  # (T,) path samples
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, self.n_candidates))
+        t = np.arange(self.sample_s, self.horizon_s + 1e-9, self.sample_s)
+        object.__setattr__(self, "_times_s", t)
 
     def __call__(
         self,
@@ -94,20 +102,14 @@ class CaseGuidance:
         w_min, w_max = limits.turn_rate_min_radps, limits.turn_rate_max_radps
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
-        frac = np.linspace(0.0, 1.0, self.n_candidates)
+        frac = self._frac
         delta = (w_min * dt)[:, None] + frac[None, :] * ((w_max - w_min) * dt)[:, None]  # (S, C)
         cand = wrap_pi(psi[:, None] + delta)
         v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
         v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
-        look = np.stack(
-            [
-                _turn_point(p, psi, v, w_max, np.pi / (2 * w_max)),
-                _turn_point(p, psi, v, w_min, np.pi / (2 * w_max)),
-            ],
-            axis=1,
-        )  # (S, 2, 3)
+        look = _turn_points(p, psi, v, np.stack([w_max, w_min], 1), np.pi / (2 * w_max))
 
         # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
         hard_trig, psi_a_m, f_look = self._hard_trigger(p, look, threats)  # (S, M1) x3
@@ -140,7 +142,7 @@ class CaseGuidance:
         dq = np.where(has_dummy[:, None], dummy_m - p[:, :2], 0.0)
         r_s = np.hypot(dq[:, 0], dq[:, 1])
         psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
-        w_speed = np.where(has_dummy, np.linalg.norm(nan_to_num(dummy_vel_mps[:, :2]), axis=1), v)
+        w_speed = np.where(has_dummy, np.hypot(*nan_to_num(dummy_vel_mps[:, :2]).T), v)
         d_v = w_speed - v  # eq. 42
 
         beta = 1.0 - self.alpha
@@ -173,7 +175,7 @@ class CaseGuidance:
             none_adm = ~np.any(choice, axis=1)
             choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
             unsafe = ~np.any(safe, axis=1)
-            least = pen == np.min(pen, axis=1, keepdims=True)
+            least = pen == pen.min(axis=1, keepdims=True)
             choice = np.where(unsafe[:, None], least, choice)
             admissible = choice
             case = np.where(unsafe, 1, case)
@@ -207,16 +209,11 @@ class CaseGuidance:
         # Appendix: the line from the centre through the UAV meets the ellipse at p_i, a point
         # along d; the outward normal there is P(z)^-1 (p_i - A), parallel to P(z)^-1 d
         # (eq. 57 writes it with the adjugate of P(z), which has the same direction).
-        adj = np.stack(
-            [
-                shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1],
-                shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0],
-            ],
-            -1,
-        )
-        psi_a = np.arctan2(adj[..., 1], adj[..., 0])
+        adj_x = shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1]
+        adj_y = shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0]
+        psi_a = np.arctan2(adj_y, adj_x)
         psi_a = np.where(valid, psi_a, np.arctan2(d[..., 1], d[..., 0]))
-        return trig, psi_a, np.max(f, axis=1)
+        return trig, psi_a, f.max(axis=1)
 
     def _path_penetration(
         self,
@@ -251,7 +248,7 @@ class CaseGuidance:
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
         p, psi, v, delta = p[rows], psi[rows], v[rows], delta[rows]
         w_min, w_max = w_min[rows], w_max[rows]
-        t = np.arange(self.sample_s, self.horizon_s + 1e-9, self.sample_s)  # (T,)
+        t = self._times_s  # (T,)
         rate = np.where(delta >= 0.0, w_max[:, None], w_min[:, None])  # (S, C)
         t_turn = np.where(np.abs(rate) > 1e-9, delta / np.where(rate == 0, 1.0, rate), 0.0)
         tt = np.minimum(t[None, None, :], t_turn[..., None])  # (S, C, T) time spent turning
@@ -272,14 +269,16 @@ class CaseGuidance:
         y = p[:, 1, None, None] + ay + vv * ts * np.sin(hd)
         z = np.broadcast_to(p[:, 2, None, None], x.shape)
         f = threats._grown_f(np.stack([x, y, z], -1), self.margin_m, cols)  # (S', C, T, M1')
-        out[rows] = np.max(f, axis=(2, 3))
+        out[rows] = f.max(axis=(2, 3))
         return out
 
 
-def _turn_point(
+def _turn_points(
     p: FloatArray, psi: FloatArray, v: FloatArray, w: FloatArray, t: FloatArray
 ) -> FloatArray:
-    """Position after turning at rate w for time t from (p, psi) at speed v (eq. 44-45)."""
-    x = p[:, 0] + v / w * (np.sin(psi + w * t) - np.sin(psi))
-    y = p[:, 1] + v / w * (-np.cos(psi + w * t) + np.cos(psi))
-    return np.stack([x, y, p[:, 2]], -1)
+    """Positions (S, K, 3) after turning at each rate w (S, K) for time t (S,) from (p, psi) at
+    speed v (eq. 44-45)."""
+    psi_k, v_w, t_k = psi[:, None], v[:, None] / w, w * t[:, None]
+    x = p[:, 0, None] + v_w * (np.sin(psi_k + t_k) - np.sin(psi_k))
+    y = p[:, 1, None] + v_w * (np.cos(psi_k) - np.cos(psi_k + t_k))
+    return np.stack([x, y, np.broadcast_to(p[:, 2, None], x.shape)], -1)

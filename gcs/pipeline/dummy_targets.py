@@ -71,6 +71,8 @@ class DummyTargetPlanner:
         vel = np.full((n_uav, 3), np.nan)
         prev = np.zeros(n_tgt) if prev_offset_rad is None else np.asarray(prev_offset_rad, float)
         offsets = prev.copy()
+        # horizontal reach of each hill grown by the margin (the same for every target)
+        grown = threats.hard_semi_axes_m[:, :2].max(axis=1) + self.threat_margin_m
         for n in range(n_tgt):
             followers = np.nonzero(assignment == n)[0]
             s_n = followers.size
@@ -78,11 +80,14 @@ class DummyTargetPlanner:
                 continue
             dpsi = formation_spacing(s_n)
             base = target_heading_rad[n] + self.psi0_rad + dpsi * np.arange(s_n)  # eq. 32
-            off = self._clear_offset(base, target_m[n], uav_m[followers, 2], threats, prev[n])
+            off = self._clear_offset(
+                base, target_m[n], uav_m[followers, 2], threats, grown, prev[n]
+            )
             offsets[n] = off
             ang = base + off
             pts = target_m[n, :2] + self.standoff_m * np.stack([np.cos(ang), np.sin(ang)], -1)
-            d = np.linalg.norm(uav_m[followers, None, :2] - pts[None], axis=-1)
+            dxy = uav_m[followers, None, :2] - pts[None]
+            d = np.hypot(dxy[..., 0], dxy[..., 1])
             r, c = linear_sum_assignment(d)
             pos[followers[r]] = pts[c]
             vel[followers] = target_vel_mps[n]  # eq. 33
@@ -94,9 +99,13 @@ class DummyTargetPlanner:
         centre: FloatArray,
         altitudes: FloatArray,
         threats: ThreatMap,
+        grown: FloatArray,
         prev: float,
     ) -> float:
-        """Smallest formation turn (rad) whose points are clear of hard and soft threats."""
+        """Smallest formation turn (rad) whose points are clear of hard and soft threats.
+
+        ``grown`` (M1,) is each hill's largest horizontal semi-axis plus ``threat_margin_m``.
+        """
         if not self.avoid_threats:
             return 0.0
         ang = base[None, :] + _OFFSETS[:, None]  # (C, S_n)
@@ -104,7 +113,6 @@ class DummyTargetPlanner:
         z = float(np.min(altitudes))  # the lowest follower sees the widest hill sections
         p3 = np.concatenate([pts, np.full(pts.shape[:-1] + (1,), z)], -1)
         # only hills whose grown ellipse can reach the standoff circle are looked at (exact)
-        grown = np.max(threats.hard_semi_axes_m[:, :2], axis=1) + self.threat_margin_m
         dc = threats.hard_center_m[:, :2] - centre[:2]
         near = np.nonzero(np.hypot(dc[:, 0], dc[:, 1]) <= self.standoff_m + grown + 1.0)[0]
         hard = np.zeros(ang.shape[0], bool)

@@ -216,8 +216,9 @@ class Pipeline:
         t3 = time.perf_counter()
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
+        pos0 = nan_to_num(pos)
         dummies = self.planner(
-            nan_to_num(pos),
+            pos0,
             alloc.target,
             pred_pos,
             pred_vel,
@@ -228,7 +229,7 @@ class Pipeline:
         st.formation_offset_rad = dummies.offset_rad
         t5 = time.perf_counter()
         g = self.guidance(
-            nan_to_num(pos),
+            pos0,
             nan_to_num(fleet.heading_rad),
             nan_to_num(fleet.speed_mps),
             self.limits,

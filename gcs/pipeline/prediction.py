@@ -121,15 +121,16 @@ class QuadraticPredictor:
             ta = np.where(use[rows], tau[rows], 0.0)
             w = use[rows].astype(float)
             basis = np.stack([np.ones_like(ta), ta, 0.5 * ta * ta], -1)[..., :order]  # A(t)
-            normal = np.einsum("rli,rl,rlj->rij", basis, w, basis)
-            rhs = np.einsum("rli,rl,rld->rid", basis, w, nan_to_num(hist.position_m[rows]))
+            bt_w = basis.transpose(0, 2, 1) * w[:, None, :]  # A^T W, (R, order, L)
+            normal = bt_w @ basis
+            rhs = bt_w @ nan_to_num(hist.position_m[rows])
             theta = np.linalg.solve(normal, rhs)  # eq. 25, (R, order, 3)
             p0[rows] = theta[:, 0]
             if order >= 2:
                 v0[rows] = theta[:, 1]
             if order == 3:
                 a0[rows] = theta[:, 2]
-            fitted = np.einsum("rli,rid->rld", basis, theta)
+            fitted = basis @ theta
             res = np.where(use[rows][..., None], hist.position_m[rows] - fitted, 0.0)[..., :2]
             dof = np.maximum(count[rows] - order, 1)
             resid[rows] = np.sqrt(np.sum(res**2, axis=(1, 2)) / dof)
@@ -145,7 +146,8 @@ class QuadraticPredictor:
         t_ref, p0, v0, a0, resid = self.fit(hist)
         never = ~np.isfinite(t_ref)
         seen_now = np.isfinite(t_ref) & (np.abs(t_ref - time_s) < 1e-6)
-        tau = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))[:, None]
+        gap = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))  # since the newest fit
+        tau = gap[:, None]
         # seen now: the quadratic (eq. 26-27); unseen: constant velocity from the last fit
         acc = np.where(seen_now[:, None], a0, 0.0)
         vel = v0 + acc * tau
@@ -168,7 +170,6 @@ class QuadraticPredictor:
                 np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1
             )
             newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
-        gap = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))
         base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
         unc = base + self.growth_mps * gap
         speed = np.hypot(vel[:, 0], vel[:, 1])
