@@ -62,7 +62,7 @@ from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, Signing, open_link
+from gcs.link import Link, Signing, encode_global_position_int, open_link
 from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
@@ -310,17 +310,16 @@ class EmulatedFleet:
             lat, lon, h = self.frame.to_geodetic(float(p[0]), float(p[1]), float(p[2]))
             speed = float(k.speed_mps[i])
             psi = float(k.heading_rad[i])
-            hdg_cdeg = int(round(float(paper_to_compass_deg(psi)) * 100.0)) % 36000
-            return mav.MAVLink_global_position_int_message(
+            return encode_global_position_int(
                 boot_ms,
-                int(round(lat * 1e7)),
-                int(round(lon * 1e7)),
-                int(round(h * 1e3)),
-                int(round((h - self.mission.origin.alt_m) * 1e3)),
-                _i16(speed * math.sin(psi) * 100.0),  # north
-                _i16(speed * math.cos(psi) * 100.0),  # east
-                _i16(-float(k.climb_rate_mps[i]) * 100.0),  # down
-                hdg_cdeg,
+                lat,
+                lon,
+                h,
+                h - self.mission.origin.alt_m,
+                speed * math.sin(psi),  # north
+                speed * math.cos(psi),  # east
+                -float(k.climb_rate_mps[i]),  # down
+                float(paper_to_compass_deg(psi)),
             )
         if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
             w = float(k.turn_rate_radps[i])
@@ -632,10 +631,6 @@ _TRUTH_KEYS = (
     "silent",
     "hard_incursion",
 )
-
-
-def _i16(x: float) -> int:
-    return int(max(-32768, min(32767, round(x))))
 
 
 def load_truth(path: str | os.PathLike[str]) -> dict[str, FloatArray]:

@@ -28,6 +28,7 @@ from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass_deg
 from gcs.link import bound_address, encode_bearing_scan, open_link
+from gcs.link.codec import encode_global_position_int
 from gcs.link.signing import KeyFileError, parse_signing_key, read_signing_key
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -69,17 +70,16 @@ def heartbeat(mode: int = 15) -> Any:
 
 def gpi(frame: LocalFrame, t_s: float, enu: Any, psi: float = 0.0, speed: float = 30.0) -> Any:
     lat, lon, h = frame.to_geodetic(*map(float, enu))
-    hdg = int(round(float(paper_to_compass_deg(psi)) * 100)) % 36000
-    return mav.MAVLink_global_position_int_message(
+    return encode_global_position_int(
         int(round(t_s * 1e3)),
-        int(round(lat * 1e7)),
-        int(round(lon * 1e7)),
-        int(round(h * 1e3)),
-        int(round((h - frame.origin.alt_m) * 1e3)),
-        int(round(speed * math.sin(psi) * 100)),
-        int(round(speed * math.cos(psi) * 100)),
-        0,
-        hdg,
+        lat,
+        lon,
+        h,
+        h - frame.origin.alt_m,
+        speed * math.sin(psi),
+        speed * math.cos(psi),
+        0.0,
+        float(paper_to_compass_deg(psi)),
     )
 
 

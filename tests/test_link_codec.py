@@ -322,3 +322,24 @@ def test_random_datagrams_over_real_socket_never_raise() -> None:
         assert (
             link.counters["malformed"] + link.counters["bad_crc"] + link.counters["unknown_id"] > 0
         )
+
+
+def test_global_position_int_encode_decode_round_trip() -> None:
+    from gcs.link.codec import decode_global_position_int, encode_global_position_int
+
+    msg = encode_global_position_int(
+        12345, 47.3977419, 8.5455939, 988.4, 500.2, 29.5, -3.25, 0.5, 359.996
+    )
+    g = decode_global_position_int(msg)
+    assert (g.time_boot_ms, round(g.lat_deg, 7), round(g.lon_deg, 7)) == (
+        12345,
+        47.3977419,
+        8.5455939,
+    )
+    assert abs(g.alt_m - 988.4) < 1e-3 and abs(g.relative_alt_m - 500.2) < 1e-3
+    assert (g.vn_mps, g.ve_mps, g.vd_mps) == (29.5, -3.25, 0.5)
+    assert g.hdg_deg == 0.0  # 359.996 rounds to 36000 cdeg, wrapped into [0, 36000)
+    fast = decode_global_position_int(encode_global_position_int(0, 0, 0, 0, 0, 400.0, 0, 0, 0))
+    assert fast.vn_mps == 327.67  # clipped to int16 cm/s, not wrapped
+    unknown = encode_global_position_int(0, 0, 0, 0, 0, 0, 0, 0, float("nan"))
+    assert unknown.hdg == 65535 and math.isnan(decode_global_position_int(unknown).hdg_deg)

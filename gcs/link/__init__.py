@@ -10,6 +10,7 @@ from gcs.link.codec import (
     ScanAssembler,
     decode_global_position_int,
     encode_bearing_scan,
+    encode_global_position_int,
     finite,
 )
 from gcs.link.connection import Link, Signing, bound_address, open_link, open_tlog
@@ -23,6 +24,7 @@ __all__ = [
     "bound_address",
     "decode_global_position_int",
     "encode_bearing_scan",
+    "encode_global_position_int",
     "finite",
     "open_link",
     "open_tlog",

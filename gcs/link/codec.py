@@ -343,6 +343,38 @@ class GlobalPosition(NamedTuple):
     hdg_deg: float  # compass heading [0, 360), NaN if unknown (65535)
 
 
+def _i16(x: float) -> int:
+    return int(max(-32768, min(32767, round(x))))
+
+
+def encode_global_position_int(
+    time_boot_ms: int,
+    lat_deg: float,
+    lon_deg: float,
+    alt_m: float,
+    relative_alt_m: float,
+    vn_mps: float,
+    ve_mps: float,
+    vd_mps: float,
+    hdg_deg: float,
+) -> MAVLinkMessage:
+    """GLOBAL_POSITION_INT in its wire units (the inverse of :func:`decode_global_position_int`):
+    lat/lon 1e7 deg, altitudes mm, velocities cm/s (clipped to int16), heading cdeg [0, 36000)
+    or 65535 when ``hdg_deg`` is NaN (unknown)."""
+    hdg = 65535 if math.isnan(hdg_deg) else int(round(hdg_deg * 100.0)) % 36000
+    return mav_d.MAVLink_global_position_int_message(
+        int(time_boot_ms),
+        int(round(lat_deg * 1e7)),
+        int(round(lon_deg * 1e7)),
+        int(round(alt_m * 1e3)),
+        int(round(relative_alt_m * 1e3)),
+        _i16(vn_mps * 100.0),
+        _i16(ve_mps * 100.0),
+        _i16(vd_mps * 100.0),
+        hdg,
+    )
+
+
 def decode_global_position_int(msg: MAVLinkMessage) -> GlobalPosition:
     hdg = int(msg.hdg)
     return GlobalPosition(
