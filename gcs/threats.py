@@ -71,15 +71,30 @@ class ThreatMap:
         Returns centres (..., M1, 2), shape matrices P(z) (..., M1, 2, 2) in m^2 and a mask
         (..., M1) that is False where z lies above the top (or below the base) of the ellipsoid.
         The threats rotate about the vertical only, so the section is the horizontal ellipse
-        scaled by 1 - ((z - A_z) / c)^2.
+        scaled by 1 - ((z - A_z) / c)^2, and its centre is A_m's (x, y) at every height.
         """
+        shape, valid = self.section_shape(z)
+        centres = np.broadcast_to(self.hard_center_m[:, :2], valid.shape + (2,))
+        return centres, shape, valid
+
+    def section_shape(self, z: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """The P_m(z) (..., M1, 2, 2) and mask (..., M1) of :meth:`cross_section`, no centres."""
         z = np.asarray(z, float)
         dz = (z[..., None] - self.hard_center_m[:, 2]) / self.hard_semi_axes_m[:, 2]
         scale = 1.0 - dz**2  # (..., M1)
         valid = scale > 0.0
         shape = self._base_section_m2 * np.where(valid, scale, 0.0)[..., None, None]
-        centres = np.broadcast_to(self.hard_center_m[:, :2], scale.shape + (2,))
-        return centres, shape, valid
+        return shape, valid
+
+    @cached_property
+    def hard_reach_m(self) -> FloatArray:
+        """(M1,) each hill's larger horizontal semi-axis: no part of it is farther from A_m."""
+        return np.max(self.hard_semi_axes_m[:, :2], axis=1)
+
+    @cached_property
+    def _hard_cos_sin_yaw(self) -> tuple[FloatArray, FloatArray]:
+        """(M1,) x2 cos and sin of each hill's yaw (fixed per map)."""
+        return np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
 
     @cached_property
     def _base_section_m2(self) -> FloatArray:
@@ -101,20 +116,26 @@ class ThreatMap:
             return np.zeros(p.shape[:-1], dtype=bool)
         if margin_m == 0.0:
             return np.any(self.hard_f(p) >= 0.0, axis=-1)
-        return np.any(self._grown_f(p, margin_m) >= 0.0, axis=-1)
+        return np.any(self.grown_f(p, margin_m) >= 0.0, axis=-1)
 
-    def _grown_f(
-        self, p: FloatArray, margin_m: float, which: NDArray[np.intp] | None = None
+    def grown_f(
+        self,
+        p: FloatArray,
+        margin_m: float,
+        which: NDArray[np.intp] | None = None,
+        paired: bool = False,
     ) -> FloatArray:
         """F of the hard threats with each semi-axis grown by ``margin_m``, (..., M1).
 
-        ``which`` restricts the evaluation to those threats (the last axis is then theirs).
+        Points p (..., 3); inside the grown threat where F >= 0. ``which`` restricts the
+        evaluation to those threats (the last axis is then theirs). With ``paired``, p is
+        (..., K, 3) and ``which`` (K,) names one threat per point: the result is (..., K), the
+        same values as the matching entries of the unpaired evaluation.
         """
-        yaw, centre, axes = self.hard_yaw_rad, self.hard_center_m, self.hard_semi_axes_m
+        (c, s), centre, axes = self._hard_cos_sin_yaw, self.hard_center_m, self.hard_semi_axes_m
         if which is not None:
-            yaw, centre, axes = yaw[which], centre[which], axes[which]
-        c, s = np.cos(yaw), np.sin(yaw)
-        d = p[..., None, :] - centre  # (..., M1, 3)
+            c, s, centre, axes = c[which], s[which], centre[which], axes[which]
+        d = p - centre if paired else p[..., None, :] - centre  # (..., M1, 3)
         u = c * d[..., 0] + s * d[..., 1]
         v = -s * d[..., 0] + c * d[..., 1]
         ax = axes + margin_m
@@ -137,7 +158,7 @@ class ThreatMap:
             return np.zeros(shape, dtype=bool)
         a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
         out = np.zeros(a2.shape[0], dtype=bool)
-        reach = np.max(self.hard_semi_axes_m[:, :2], axis=1) * (1.0 + 1e-9) + 1e-6
+        reach = self.hard_reach_m * (1.0 + 1e-9) + 1e-6
         # coarsest test first, on all (K, M1) pairs: the centre lies in the ground track's
         # bounding box grown by the threat's reach (implied by the disc test below; the reach
         # exceeds the semi-axis by 1e-6 m, so rounding at a box edge cannot drop a crossing)
@@ -201,46 +222,51 @@ class ThreatMap:
             return np.zeros(0)
         return 1.0 / np.sqrt(np.linalg.eigvalsh(self.soft_cov_inv)[:, 0])
 
-    def soft_at_least(self, p2: FloatArray, g_th: float) -> BoolArray:
-        """G(p) >= g_th for points p2 (..., 2+), exactly as ``soft_g(p2) >= g_th``.
+    def soft_at_least(
+        self, p2: FloatArray, g_th: float, centre_m: FloatArray, radius_m: float
+    ) -> BoolArray:
+        """G(p) >= g_th for points p2 (..., F, 2+), exactly as ``soft_g(p2) >= g_th``.
 
-        Threats far from every point are skipped with a bound. All points lie within r of the
-        centre c of their bounding box, so a threat m at horizontal distance D_m from c is at
-        least D_m - r from each of them, and since d^T Q^-1 d >= |d|^2 / sigma_max^2 its term is
-        at most e_m = lambda_m exp(-(D_m - r)^2 / (2 sigma_max^2)). Threats with e_m <= 1e-8
-        (about six sigma away) are left out of the sum G' of the others; the skipped terms add up
-        to at most E = sum e_m, so G' <= G <= G' + E. The decision is taken from G' only where
-        it is clear by a margin, G' >= g_th + 1e-9 or G' + E < g_th - 1e-9; the points in
-        between (none in practice) get the full sum, so no decision flips.
+        Every point of column f must lie within ``radius_m`` of ``centre_m[f]`` (F, 2), as the
+        points of a formation lie on the standoff circle about their target. Threats far from a
+        column's centre are then skipped with a bound: a threat m at horizontal distance D_fm
+        from centre f is at least D_fm - r from each of the column's points, and since
+        d^T Q^-1 d >= |d|^2 / sigma_max^2 its term is at most
+        e_fm = lambda_m exp(-(D_fm - r)^2 / (2 sigma_max^2)). Pairs with e_fm <= 1e-8 (about six
+        sigma away) are left out of the sum G' of the others; the skipped terms add up to at most
+        E_f = sum_m e_fm, so G' <= G <= G' + E_f. The decision is taken from G' only where it is
+        clear by a margin, G' >= g_th + 1e-9 or G' + E_f < g_th - 1e-9; the points in between
+        (none in practice) get the full sum, so no decision flips. With a few threats
+        (``_SOFT_FULL_SUM``) the full sum is cheaper than the bound and is taken directly.
         """
         p2 = np.asarray(p2, float)[..., :2]
-        if self.soft_intensity.size <= _SOFT_FULL_SUM:  # a few threats: the bound costs more
+        if self.soft_intensity.size <= _SOFT_FULL_SUM:
             return self.soft_g(p2) >= g_th
-        flat = p2.reshape(-1, 2)
-        lo, hi = flat.min(axis=0), flat.max(axis=0)
-        c = 0.5 * (lo + hi)
-        r = float(np.max(np.hypot(flat[:, 0] - c[0], flat[:, 1] - c[1]))) + 1.0  # 1 m slack
-        dc = self.soft_center_m - c
-        gap = np.maximum(np.hypot(dc[:, 0], dc[:, 1]) - r, 0.0)
+        n_col = p2.shape[-2]
+        flat = p2.reshape(-1, n_col, 2)  # (P, F, 2)
+        dc = self.soft_center_m[None, :, :] - np.asarray(centre_m, float)[:, None, :2]
+        gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - radius_m, 0.0)  # (F, M2)
         bound = self.soft_intensity * np.exp(-0.5 * (gap / self.soft_sigma_max_m) ** 2)
         keep = bound > 1e-8
-        if keep.all():
-            return self.soft_g(p2) >= g_th
-        part = self._soft_g_of(flat, np.nonzero(keep)[0])
-        slack = float(np.sum(bound[~keep]))
+        col, thr = np.nonzero(keep)  # the kept (column, threat) pairs, by column
+        part = np.zeros(flat.shape[:2])  # (P, F) G' of each point
+        if col.size:
+            d = flat[:, col, :] - self.soft_center_m[thr]  # (P, K, 2)
+            c_xx, c_xy, c_yy = (c[thr] for c in self._soft_quadratic)
+            dx, dy = d[..., 0], d[..., 1]
+            q = c_xx * dx * dx + c_xy * dx * dy + c_yy * dy * dy  # as in soft_g
+            terms = self.soft_intensity[thr] * np.exp(q)
+            new = np.empty(col.size, bool)  # each column's first pair
+            new[0] = True
+            np.not_equal(col[1:], col[:-1], out=new[1:])
+            first = np.flatnonzero(new)
+            part[:, col[first]] = np.add.reduceat(terms, first, axis=1)
+        slack = np.add.reduce(np.where(keep, 0.0, bound), axis=1)  # (F,) E_f
         out = part >= g_th + 1e-9
         close = ~out & (part + slack >= g_th - 1e-9)
         if close.any():
             out[close] = self.soft_g(flat[close]) >= g_th
         return out.reshape(p2.shape[:-1])
-
-    def _soft_g_of(self, p2: FloatArray, which: NDArray[np.intp]) -> FloatArray:
-        """The sum of eq. 3-4 over the soft threats ``which`` only, points (..., 2)."""
-        d = p2[..., None, :] - self.soft_center_m[which]
-        c_xx, c_xy, c_yy = (c[which] for c in self._soft_quadratic)
-        dx, dy = d[..., 0], d[..., 1]
-        q = c_xx * dx * dx + c_xy * dx * dy + c_yy * dy * dy  # as in soft_g
-        return np.add.reduce(self.soft_intensity[which] * np.exp(q), axis=-1)
 
     def soft_grad(self, p2: FloatArray) -> FloatArray:
         """Gradient of G with respect to (x, y), (..., 2), in 1/m (used by eq. 47)."""
