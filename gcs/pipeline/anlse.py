@@ -11,6 +11,7 @@ Frame: local ENU metres; bearings in the paper's convention (see :mod:`gcs.pipel
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,19 +72,16 @@ class Anlse:
         which sensors' pairs are triangulated at all (see :meth:`_bounded_pairs`).
         """
         n_targets, j_max = z.mask.shape
-        nan3 = np.full((n_targets, 3), np.nan)
-        empty = AnlseResult(
-            nan3,
-            np.full((n_targets, 3, 3), np.nan),
-            np.zeros(n_targets, np.int64),
-            np.zeros(n_targets, np.int64),
-            0,
-        )
         if j_max < 2 or n_targets == 0:
-            return empty
+            return AnlseResult(
+                np.full((n_targets, 3), np.nan),
+                np.full((n_targets, 3, 3), np.nan),
+                np.zeros(n_targets, np.int64),
+                np.zeros(n_targets, np.int64),
+                0,
+            )
         if self.max_pairs is None:
-            ii, jj = np.triu_indices(j_max, 1)  # all C(J_max, 2) pairs
-            init, usable, _ = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
+            init, usable, _ = triangulate_pairs(z, *pair_indices(j_max))  # (N, P, 3), (N, P) x2
         else:
             init, usable = self._bounded_pairs(z, prior_m)
         w = bearing_weights(z)
@@ -91,11 +89,10 @@ class Anlse:
         n_runs = usable.sum(axis=1)
         n_conv = conv.sum(axis=1)
         # eq. 20: mean of converged runs; eq. 19: mean of initial points when none converged
-        w_conv = conv.astype(float)
-        w_init = usable.astype(float)
+        # (converged runs and usable initial points are finite: the masked sums add only them)
         with np.errstate(invalid="ignore", divide="ignore"):
-            mean_conv = (w_conv[..., None] * nan_to_num(final)).sum(1) / w_conv.sum(1)[:, None]
-            mean_init = (w_init[..., None] * nan_to_num(init)).sum(1) / w_init.sum(1)[:, None]
+            mean_conv = np.where(conv[..., None], final, 0.0).sum(1) / n_conv[:, None]
+            mean_init = np.where(usable[..., None], init, 0.0).sum(1) / n_runs[:, None]
         est = np.where((n_conv > 0)[:, None], mean_conv, mean_init)
         est[n_runs == 0] = np.nan
         cov = information_covariance(z, est, w)
@@ -133,8 +130,7 @@ class Anlse:
                 np.take_along_axis(z.mask, cand, axis=1),
             )
             j_max = j_cand
-        ii, jj = np.triu_indices(j_max, 1)
-        init, usable, score = triangulate_pairs(z, ii, jj)  # (N, P, 3), (N, P), (N, P)
+        init, usable, score = triangulate_pairs(z, *pair_indices(j_max))  # (N, P, 3), (N, P) x2
         if usable.shape[1] > k:
             # keep the best-conditioned pairs: widest crossing angle for the shortest range
             order = np.argsort(np.where(usable, -score, np.inf), axis=1)[:, :k]
@@ -162,19 +158,27 @@ class Anlse:
         :func:`bearing_weights` of ``z`` when the caller has it already.
         """
         tgt, pair = np.nonzero(usable)
-        p = init[tgt, pair].copy()  # (R, 3)
+        p = init[tgt, pair]  # (R, 3), a copy (fancy indexing)
         n_runs, j_max = p.shape[0], z.mask.shape[1]
         # R^-1 diagonal (R, 1, 2J), interleaved (theta, phi) per bearing like the rows of g
         w = (bearing_weights(z) if weights is None else weights)[tgt].reshape(n_runs, 1, 2 * j_max)
         converged = np.zeros(n_runs, bool)
         # the working set: the runs still iterating (run index ``active``) and their data, cut
-        # down only on the iterations where some run stopped (most iterations stop none)
+        # down only on the iterations where some run stopped (most iterations stop none). The
+        # per-bearing data travel as one (A, J, 5) array [s | phi | pi - theta] (pi - theta for
+        # the wrapped azimuth residual), so a cut is one gather; the buffers g and e are rewritten
+        # in full every iteration and are only ever used as their first A rows.
+        data = np.empty((n_runs, j_max, 5))
+        data[..., :3] = z.sensor_m[tgt]
+        data[..., 3] = z.elevation_rad[tgt]
+        np.subtract(np.pi, z.azimuth_rad[tgt], out=data[..., 4])
+        s, m_el, pi_az = data[..., :3], data[..., 3], data[..., 4]
         active = np.arange(n_runs)
-        s, m_el = z.sensor_m[tgt], z.elevation_rad[tgt]
-        pi_az = np.pi - z.azimuth_rad[tgt]  # pi - theta, for the wrapped azimuth residual
-        q, q0 = p.copy(), p.copy()
-        g = np.zeros((n_runs, j_max, 2, 4))  # [d(theta, phi)/dp | residual] of each bearing
-        e = np.empty((n_runs, j_max, 4))  # (dx, dy, dz, h): q - s and its horizontal range
+        q = p.copy()
+        q0 = p.copy()
+        g_buf = np.zeros((n_runs, j_max, 2, 4))  # [d(theta, phi)/dp | residual] of each bearing
+        e_buf = np.empty((n_runs, j_max, 4))  # (dx, dy, dz, h): q - s and its horizontal range
+        g, e = g_buf, e_buf
         eps2, rho2, far2 = self.eps_m**2, self.rho_m**2, _FAR_M * _FAR_M
         # every step taken is at most rho, so a run can only get far if L_max rho exceeds it
         check_far = self.max_iterations * self.rho_m > _FAR_M
@@ -219,8 +223,11 @@ class Anlse:
                 converged[active[done & ok & (n2 < eps2)]] = True
                 p[active[done]] = q[done]
                 active = active[going]
-                s, m_el, pi_az, w = s[going], m_el[going], pi_az[going], w[going]
-                q, q0, g, e = q[going], q0[going], g[going], e[going]
+                data, w, q = data[going], w[going], q[going]
+                s, m_el, pi_az = data[..., :3], data[..., 3], data[..., 4]
+                if check_far:
+                    q0 = q0[going]
+                g, e = g_buf[: active.size], e_buf[: active.size]
         p[active] = q  # runs stopped by the cap
         # runs still active at L_max stopped on the cap, not on the tolerance: c_m = 0
         final = np.full(init.shape, np.nan)
@@ -280,6 +287,15 @@ def bearing_weights(z: AssociatedBearings) -> FloatArray:
     return np.stack([_weights(z.sigma_az_rad, z.mask), _weights(z.sigma_el_rad, z.mask)], -1)
 
 
+@lru_cache(maxsize=128)
+def pair_indices(j: int) -> tuple[IntArray, IntArray]:
+    """``np.triu_indices(j, 1)``: the C(j, 2) bearing pairs (i < j), cached read-only per j."""
+    ii, jj = np.triu_indices(j, 1)
+    ii.flags.writeable = False
+    jj.flags.writeable = False
+    return ii, jj
+
+
 def triangulate_pairs(
     z: AssociatedBearings, ii: IntArray, jj: IntArray
 ) -> tuple[FloatArray, BoolArray, FloatArray]:
@@ -291,24 +307,33 @@ def triangulate_pairs(
     first ray's elevation: z = z_i + t_i tan(phi_i), t_i being the horizontal range from s_i.
     Returns points (N, P, 3), a usable mask (both real, rays cross ahead of both sensors at more
     than 1 deg) and a conditioning score sin(crossing) / max range used to bound the pairs.
+    The trigonometry is done once per bearing (N, J) and gathered per pair.
     """
+    az, el = z.azimuth_rad, z.elevation_rad
+    cos_el = np.cos(el)
+    # per bearing: (cos theta, sin theta, cos phi cos theta, cos phi sin theta, sin phi, tan phi)
+    trig = np.empty(az.shape + (6,))
+    np.cos(az, out=trig[..., 0])
+    np.sin(az, out=trig[..., 1])
+    np.multiply(cos_el[..., None], trig[..., :2], out=trig[..., 2:4])
+    np.sin(el, out=trig[..., 4])
+    np.tan(el, out=trig[..., 5])
     si, sj = z.sensor_m[:, ii], z.sensor_m[:, jj]  # (N, P, 3)
-    ti_, tj_ = z.azimuth_rad[:, ii], z.azimuth_rad[:, jj]
-    ui = np.stack([np.cos(ti_), np.sin(ti_)], -1)
-    uj = np.stack([np.cos(tj_), np.sin(tj_)], -1)
+    gi, gj = trig[:, ii], trig[:, jj]  # (N, P, 6)
+    ui, uj = gi[..., :2], gj[..., :2]
     cross = ui[..., 0] * uj[..., 1] - ui[..., 1] * uj[..., 0]  # sin(theta_j - theta_i)
     dsp = sj[..., :2] - si[..., :2]
     safe = np.where(np.abs(cross) > 1e-12, cross, 1.0)
     t_i = (dsp[..., 0] * uj[..., 1] - dsp[..., 1] * uj[..., 0]) / safe
     t_j = (dsp[..., 0] * ui[..., 1] - dsp[..., 1] * ui[..., 0]) / safe
-    xy = si[..., :2] + t_i[..., None] * ui
-    zz = si[..., 2] + t_i * np.tan(z.elevation_rad[:, ii])  # eq. 17
-    pts = np.concatenate([xy, zz[..., None]], -1)
+    pts = np.empty(si.shape)
+    np.add(si[..., :2], t_i[..., None] * ui, out=pts[..., :2])
+    np.add(si[..., 2], t_i * gi[..., 5], out=pts[..., 2])  # eq. 17
     planar_ok = (np.abs(cross) > _MIN_CROSSING_SIN) & (t_i > 0.0) & (t_j > 0.0)
     # Where the horizontal rays (nearly) coincide, as for sensors in line with the target, eq. 15-17
     # has no solution, but the elevations still fix the range: take the midpoint of the common
     # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry).
-    pts3, ok3 = _closest_approach(si, sj, ti_, tj_, z.elevation_rad[:, ii], z.elevation_rad[:, jj])
+    pts3, ok3 = _closest_approach(si, sj, gi[..., 2:5], gj[..., 2:5])
     pts = np.where(planar_ok[..., None], pts, pts3)
     usable = z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.isfinite(pts).all(axis=-1)
     score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
@@ -316,23 +341,13 @@ def triangulate_pairs(
 
 
 def _closest_approach(
-    si: FloatArray,
-    sj: FloatArray,
-    az_i: FloatArray,
-    az_j: FloatArray,
-    el_i: FloatArray,
-    el_j: FloatArray,
+    si: FloatArray, sj: FloatArray, di: FloatArray, dj: FloatArray
 ) -> tuple[FloatArray, BoolArray]:
-    """Midpoint of the shortest segment between two 3-D bearing rays, and where it is valid."""
-
-    def unit(az: FloatArray, el: FloatArray) -> FloatArray:
-        return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
-
-    di, dj = unit(az_i, el_i), unit(az_j, el_j)
+    """Midpoint of the shortest segment between two 3-D rays s + t d (unit d), and where valid."""
     w = si - sj
-    b = np.sum(di * dj, -1)
-    d = np.sum(di * w, -1)
-    e = np.sum(dj * w, -1)
+    b = np.add.reduce(di * dj, axis=-1)
+    d = np.add.reduce(di * w, axis=-1)
+    e = np.add.reduce(dj * w, axis=-1)
     den = 1.0 - b * b
     safe = np.where(den > 1e-12, den, 1.0)
     t_i = (b * e - d) / safe
