@@ -202,10 +202,10 @@ class CaseGuidance:
         if threats.n_hard == 0:
             z = np.zeros((n, 0))
             return z.astype(bool), z, z
-        f = threats._grown_f(look, self.margin_m)  # (S, 2, M1)
+        f = threats.grown_f(look, self.margin_m)  # (S, 2, M1)
         trig = np.any(f >= 0.0, axis=1)
-        centre, shape, valid = threats.cross_section(p[:, 2])  # (S, M1, 2), (S, M1, 2, 2)
-        d = p[:, None, :2] - centre  # A_m(z) -> p_s
+        shape, valid = threats.section_shape(p[:, 2])  # (S, M1, 2, 2), (S, M1)
+        d = p[:, None, :2] - threats.hard_center_m[:, :2]  # A_m(z) -> p_s, (S, M1, 2)
         # Appendix: the line from the centre through the UAV meets the ellipse at p_i, a point
         # along d; the outward normal there is P(z)^-1 (p_i - A), parallel to P(z)^-1 d
         # (eq. 57 writes it with the adjugate of P(z), which has the same direction).
@@ -238,7 +238,7 @@ class CaseGuidance:
         >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
         reach = v * self.horizon_s + 1.0  # (S,) no sample lies farther than this from p
-        grown = np.max(threats.hard_semi_axes_m[:, :2], axis=1) + self.margin_m  # (M1,)
+        grown = threats.hard_reach_m + self.margin_m  # (M1,)
         dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
         near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
         out = np.full(delta.shape, -1.0)
@@ -265,10 +265,11 @@ class CaseGuidance:
             small, vv * tt * np.sin(psi0), -vv / w_safe * (np.cos(psi0 + w * tt) - np.cos(psi0))
         )
         hd = psi0 + w * tt
-        x = p[:, 0, None, None] + ax + vv * ts * np.cos(hd)
-        y = p[:, 1, None, None] + ay + vv * ts * np.sin(hd)
-        z = np.broadcast_to(p[:, 2, None, None], x.shape)
-        f = threats._grown_f(np.stack([x, y, z], -1), self.margin_m, cols)  # (S', C, T, M1')
+        path = np.empty(hd.shape + (3,))  # (S', C, T, 3) the sampled path
+        np.add(p[:, 0, None, None] + ax, vv * ts * np.cos(hd), out=path[..., 0])
+        np.add(p[:, 1, None, None] + ay, vv * ts * np.sin(hd), out=path[..., 1])
+        path[..., 2] = p[:, 2, None, None]
+        f = threats.grown_f(path, self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
         return out
 
@@ -279,6 +280,8 @@ def _turn_points(
     """Positions (S, K, 3) after turning at each rate w (S, K) for time t (S,) from (p, psi) at
     speed v (eq. 44-45)."""
     psi_k, v_w, t_k = psi[:, None], v[:, None] / w, w * t[:, None]
-    x = p[:, 0, None] + v_w * (np.sin(psi_k + t_k) - np.sin(psi_k))
-    y = p[:, 1, None] + v_w * (np.cos(psi_k) - np.cos(psi_k + t_k))
-    return np.stack([x, y, np.broadcast_to(p[:, 2, None], x.shape)], -1)
+    out = np.empty(w.shape + (3,))
+    np.add(p[:, 0, None], v_w * (np.sin(psi_k + t_k) - np.sin(psi_k)), out=out[..., 0])
+    np.add(p[:, 1, None], v_w * (np.cos(psi_k) - np.cos(psi_k + t_k)), out=out[..., 1])
+    out[..., 2] = p[:, 2, None]
+    return out

@@ -49,11 +49,9 @@ class TrackHistory:
     @property
     def newest_s(self) -> FloatArray:
         """(N,) time of each target's newest estimate (NaN: never estimated)."""
-        t = self.time_s
-        has = np.isfinite(t).any(axis=1)
-        out = np.full(t.shape[0], np.nan)
-        out[has] = np.max(np.where(np.isnan(t[has]), -np.inf, t[has]), axis=1)  # nanmax, cheaper
-        return out
+        newest = np.max(np.where(np.isnan(self.time_s), -np.inf, self.time_s), axis=1)  # nanmax
+        newest[newest == -np.inf] = np.nan  # all slots empty
+        return newest
 
 
 @dataclass(frozen=True)
@@ -114,16 +112,29 @@ class QuadraticPredictor:
         v0 = np.zeros((n, 3))
         a0 = np.zeros((n, 3))
         resid = np.zeros(n)
-        for order in (1, 2, 3):  # constant, line, quadratic: one batched solve each
-            rows = np.nonzero(np.minimum(count, 3) == order)[0]
-            if rows.size == 0:
-                continue
-            ta = np.where(use[rows], tau[rows], 0.0)
-            w = use[rows].astype(float)
-            basis = np.stack([np.ones_like(ta), ta, 0.5 * ta * ta], -1)[..., :order]  # A(t)
-            bt_w = basis.transpose(0, 2, 1) * w[:, None, :]  # A^T W, (R, order, L)
+        fit_order = np.minimum(count, 3)
+        # constant, line, quadratic: one batched solve each; in the steady state every target
+        # has a full window, and its rows are then taken as views, not gathered
+        orders = (3,) if (fit_order == 3).all() else (1, 2, 3)
+        for order in orders:
+            rows: NDArray[np.intp] | slice
+            if len(orders) == 1:
+                rows = slice(None)
+            else:
+                rows = np.nonzero(fit_order == order)[0]
+                if rows.size == 0:
+                    continue
+            use_r, pos_r = use[rows], hist.position_m[rows]
+            ta = np.where(use_r, tau[rows], 0.0)
+            basis = np.empty(ta.shape + (order,))  # A(t), (R, L, order)
+            basis[..., 0] = 1.0
+            if order >= 2:
+                basis[..., 1] = ta
+            if order == 3:
+                np.multiply(0.5 * ta, ta, out=basis[..., 2])
+            bt_w = basis.transpose(0, 2, 1) * use_r[:, None, :]  # A^T W, (R, order, L)
             normal = bt_w @ basis
-            rhs = bt_w @ nan_to_num(hist.position_m[rows])
+            rhs = bt_w @ np.where(use_r[..., None], pos_r, 0.0)
             theta = np.linalg.solve(normal, rhs)  # eq. 25, (R, order, 3)
             p0[rows] = theta[:, 0]
             if order >= 2:
@@ -131,9 +142,9 @@ class QuadraticPredictor:
             if order == 3:
                 a0[rows] = theta[:, 2]
             fitted = basis @ theta
-            res = np.where(use[rows][..., None], hist.position_m[rows] - fitted, 0.0)[..., :2]
+            res = np.where(use_r[..., None], pos_r - fitted, 0.0)[..., :2]
             dof = np.maximum(count[rows] - order, 1)
-            resid[rows] = np.sqrt(np.sum(res**2, axis=(1, 2)) / dof)
+            resid[rows] = np.sqrt(np.sum(res * res, axis=(1, 2)) / dof)
         # surface targets move horizontally: no vertical rate, the mean height of the window
         v0[:, 2] = 0.0
         a0[:, 2] = 0.0
