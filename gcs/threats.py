@@ -92,6 +92,14 @@ class ThreatMap:
         return np.max(self.hard_semi_axes_m[:, :2], axis=1)
 
     @cached_property
+    def _segment_box(self) -> tuple[FloatArray, FloatArray]:
+        """segment_blocked's reach (M1,) (each hill's, plus rounding slack) and the (4, M1)
+        box bounds x + reach, y + reach, x - reach, y - reach about the hills' centres."""
+        reach = self.hard_reach_m * (1.0 + 1e-9) + 1e-6
+        cx, cy = self.hard_center_m[:, 0], self.hard_center_m[:, 1]
+        return reach, np.stack([cx + reach, cy + reach, cx - reach, cy - reach])
+
+    @cached_property
     def _hard_cos_sin_yaw(self) -> tuple[FloatArray, FloatArray]:
         """(M1,) x2 cos and sin of each hill's yaw (fixed per map)."""
         return np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
@@ -152,21 +160,22 @@ class ThreatMap:
         itself runs only on the pairs whose grown bounding box holds the centre (a few
         comparisons per pair, a necessary condition of the disc test).
         """
-        a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        if a.shape != b.shape:
+            a, b = np.broadcast_arrays(a, b)
         shape = a.shape[:-1]
         if self.n_hard == 0:
             return np.zeros(shape, dtype=bool)
         a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
         out = np.zeros(a2.shape[0], dtype=bool)
-        reach = self.hard_reach_m * (1.0 + 1e-9) + 1e-6
+        reach, (x_hi, y_hi, x_lo, y_lo) = self._segment_box
         # coarsest test first, on all (K, M1) pairs: the centre lies in the ground track's
         # bounding box grown by the threat's reach (implied by the disc test below; the reach
         # exceeds the semi-axis by 1e-6 m, so rounding at a box edge cannot drop a crossing)
         lo = np.minimum(a2[:, :2], b2[:, :2])
         hi = np.maximum(a2[:, :2], b2[:, :2])
-        cx, cy = self.hard_center_m[:, 0], self.hard_center_m[:, 1]
-        box = (cx + reach >= lo[:, 0, None]) & (cx - reach <= hi[:, 0, None])
-        box &= (cy + reach >= lo[:, 1, None]) & (cy - reach <= hi[:, 1, None])
+        box = (x_hi >= lo[:, 0, None]) & (x_lo <= hi[:, 0, None])
+        box &= (y_hi >= lo[:, 1, None]) & (y_lo <= hi[:, 1, None])
         k, m = np.nonzero(box)
         if k.size == 0:
             return out.reshape(shape)
@@ -175,7 +184,7 @@ class ThreatMap:
         rel = self.hard_center_m[m, :2] - a2[k, :2]
         len2 = seg[:, 0] ** 2 + seg[:, 1] ** 2
         t = (rel[:, 0] * seg[:, 0] + rel[:, 1] * seg[:, 1]) / np.maximum(len2, 1e-12)
-        t = np.clip(t, 0.0, 1.0)
+        t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip without its wrapper
         ex = rel[:, 0] - t * seg[:, 0]
         ey = rel[:, 1] - t * seg[:, 1]
         near = ex * ex + ey * ey <= reach[m] * reach[m]

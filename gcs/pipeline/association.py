@@ -80,28 +80,37 @@ class SequentialAssociator:
             if np.isfinite(np.asarray(scan.sensor_position_m, float)).all():
                 valid.append(scan)
             else:
-                dropped["malformed"] += int(len(scan.azimuth_rad))
-        cols = [[np.asarray(getattr(sc, f), float).reshape(-1) for sc in valid] for f in fields_]
-        sizes_all = [a.size for a in cols[0]]
-        if any([a.size for a in c] != sizes_all for c in cols[1:]):
-            raise ValueError("a BearingScan's azimuth, elevation and sigma arrays differ in length")
-        az, el, sa, se = (np.concatenate(c) if c else np.zeros(0) for c in cols)
-        good = np.isfinite(az) & np.isfinite(el) & np.isfinite(sa) & np.isfinite(se)
+                dropped["malformed"] += int(np.size(scan.azimuth_rad))
+        sizes_all = [np.size(sc.azimuth_rad) for sc in valid]
+        for f in fields_[1:]:
+            if [np.size(getattr(sc, f)) for sc in valid] != sizes_all:
+                raise ValueError(
+                    "a BearingScan's azimuth, elevation and sigma arrays differ in length"
+                )
+        # (D0, 4) [theta, phi, sigma_theta, sigma_phi] of every detection, each scan's flattened
+        det_all = np.empty((sum(sizes_all), 4))
+        for i, f in enumerate(fields_):
+            if valid:
+                np.concatenate([getattr(sc, f) for sc in valid], axis=None, out=det_all[:, i])
+        az, el, sa, se = det_all.T
+        good = np.isfinite(det_all).all(axis=1)
         good &= (sa >= 0) & (se >= 0) & (np.abs(el) <= np.pi / 2)
         n_det = int(good.sum())
         dropped["malformed"] += good.size - n_det
         if n_det == 0 or n_tgt == 0:
             none = np.zeros(0, np.int64)
-            return self._pack(n_tgt, [], none, none, {}, none, n_det, 0, dropped)
+            return self._pack(n_tgt, none, none, np.zeros((0, 8)), n_det, 0, dropped)
         # the scans with a well-formed detection, in order, and each detection's index among them
         scan_of = np.repeat(np.arange(len(valid)), sizes_all)[good]
         per_scan = np.bincount(scan_of, minlength=len(valid))
         used = [valid[i] for i in np.nonzero(per_scan)[0]]
         sid = (np.cumsum(per_scan > 0) - 1)[scan_of]
         off = np.concatenate([[0], np.cumsum(per_scan[per_scan > 0])])
-        raw = {f: x[good] for f, x in zip(fields_, (az, el, sa, se), strict=True)}
+        det = det_all[good]
+        raw = dict(zip(fields_, det.T, strict=True))
         sensor = np.array([sc.sensor_position_m for sc in used], float)  # (J, 3)
-        r0 = np.asarray(r0_m, float)[[sc.uav_index for sc in used]]
+        uav_index = np.array([sc.uav_index for sc in used], np.int64)
+        r0 = np.asarray(r0_m, float)[uav_index]
         cost_det, gate, miss = self._costs(
             sensor, sid, off[:-1], raw, predicted_m, predicted_unc_m, r0, threats
         )
@@ -120,10 +129,12 @@ class SequentialAssociator:
             tgt_l.append(rows[hit].astype(np.int64))
             det_l.append(a + cols[hit].astype(np.int64))
         tgt = np.concatenate([take_tgt, *tgt_l])
-        det = np.concatenate([take_det, *det_l])
-        order = np.argsort(det, kind="stable")  # scan order, as the sequential pass packs them
+        pick = np.concatenate([take_det, *det_l])
+        order = np.argsort(pick, kind="stable")  # scan order, as the sequential pass packs them
         n_unassoc = int(off[-1]) - tgt.size
-        return self._pack(n_tgt, used, tgt[order], det[order], raw, sid, n_det, n_unassoc, dropped)
+        # (D, 8) rows of the J-tuples: [sensor position | theta, phi, sigma_theta, sigma_phi | UAV]
+        rows_all = np.concatenate([sensor[sid], det, uav_index[sid, None]], axis=1)
+        return self._pack(n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped)
 
     def _costs(
         self,
@@ -209,45 +220,37 @@ class SequentialAssociator:
     @staticmethod
     def _pack(
         n_tgt: int,
-        used: list[BearingScan],
         tgt: IntArray,
         det: IntArray,
-        raw: dict[str, FloatArray],
-        sid: IntArray,
+        rows: FloatArray,
         n_det: int,
         n_unassoc: int,
         dropped: dict[str, int],
     ) -> AssociationResult:
         """The (N, J) padded J-tuples of eq. 14, entries in scan order per target.
 
-        ``det`` indexes the stacked detections, ascending (scan order); J is the most sensors
-        any target got.
+        ``det`` indexes the detections' ``rows`` (D, 8) (see ``__call__``), ascending (scan
+        order), ``tgt`` gives each one's target; J is the most sensors any target got. All
+        fields are scattered at once into one (N, J, 8) array, of which the result holds views.
         """
         counts = np.bincount(tgt, minlength=n_tgt) if n_tgt else np.zeros(0, np.int64)
         j_max = int(counts.max()) if n_tgt else 0
-        shape = (n_tgt, max(j_max, 0))
-        sensor_m = np.zeros(shape + (3,))
-        az_o, el_o = np.zeros(shape), np.zeros(shape)
-        sa_o, se_o = np.ones(shape), np.ones(shape)
-        mask = np.zeros(shape, bool)
-        sidx = np.full(shape, -1, np.int64)
+        out = np.zeros((n_tgt, j_max, 8))
+        out[..., 5:7] = 1.0  # padding sigmas
+        out[..., 7] = -1.0  # padding: no UAV
+        mask = np.zeros((n_tgt, j_max), bool)
         if tgt.size:
             # column of each pair: how many earlier (in scan order) pairs its target already has
             by_tgt = np.argsort(tgt, kind="stable")
-            first = np.concatenate([[0], np.cumsum(counts)])[:-1]
             col = np.empty_like(tgt)
-            col[by_tgt] = np.arange(tgt.size) - first[tgt[by_tgt]]
-            scan_of = sid[det]
-            sensor_m[tgt, col] = np.array([sc.sensor_position_m for sc in used], float)[scan_of]
-            az_o[tgt, col] = raw["azimuth_rad"][det]
-            el_o[tgt, col] = raw["elevation_rad"][det]
-            sa_o[tgt, col] = raw["sigma_az_rad"][det]
-            se_o[tgt, col] = raw["sigma_el_rad"][det]
+            col[by_tgt] = np.arange(tgt.size) - (np.cumsum(counts) - counts)[tgt[by_tgt]]
+            out[tgt, col] = rows[det]
             mask[tgt, col] = True
-            sidx[tgt, col] = np.array([sc.uav_index for sc in used], np.int64)[scan_of]
         return AssociationResult(
-            AssociatedBearings(sensor_m, az_o, el_o, sa_o, se_o, mask),
-            sidx,
+            AssociatedBearings(
+                out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
+            ),
+            out[..., 7].astype(np.int64),
             n_det,
             n_unassoc,
             dropped,
