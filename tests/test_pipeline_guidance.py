@@ -61,8 +61,7 @@ def test_psi_a_is_outward_normal_of_rotated_ellipse(yaw_deg: float) -> None:
         -200.0 + 900.0 * rr.ravel() * np.sin(aa.ravel()),
         np.full(rr.size, z),
     ]
-    look = np.repeat(pos[:, None, :], 2, axis=1)
-    _, psi_a, _ = CaseGuidance()._hard_trigger(pos, look, threats)
+    psi_a = CaseGuidance._escape_heading(pos, threats, np.array([0]))
     centre, shape, valid = threats.cross_section(pos[:, 2])
     assert valid.all()
     p_inv = np.linalg.inv(shape[:, 0])

@@ -112,17 +112,20 @@ class CaseGuidance:
         look = _turn_points(p, psi, v, np.stack([w_max, w_min], 1), np.pi / (2 * w_max))
 
         # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
-        hard_trig, psi_a_m, f_look = self._hard_trigger(p, look, threats)  # (S, M1) x3
         in_va = np.ones_like(cand, bool)
         psi_a = psi.copy()
-        # only threats some look-ahead point enters shape V_a; the others are not looked at
-        hit = np.nonzero(np.any(hard_trig, axis=0))[0]
-        if hit.size:
-            trig_h, psi_h = hard_trig[:, hit], psi_a_m[:, hit]
-            ang = np.abs(wrap_pi(cand[:, :, None] - psi_h[:, None, :]))  # (S, C, M1')
-            in_va = np.all((ang <= np.pi / 2) | ~trig_h[:, None, :], axis=2)
-            worst = np.argmax(np.where(trig_h, f_look[:, hit], -np.inf), axis=1)
-            psi_a = psi_h[np.arange(n), worst]  # only used by Case 1, where a threat triggers
+        if threats.n_hard:
+            f_look = threats.grown_f(look, self.margin_m)  # (S, 2, M1)
+            hard_trig = np.any(f_look >= 0.0, axis=1)  # (S, M1)
+            # only threats some look-ahead point enters shape V_a; the others are not looked at
+            hit = np.nonzero(np.any(hard_trig, axis=0))[0]
+            if hit.size:
+                trig_h = hard_trig[:, hit]
+                psi_h = self._escape_heading(p, threats, hit)  # (S, M1')
+                ang = np.abs(wrap_pi(cand[:, :, None] - psi_h[:, None, :]))  # (S, C, M1')
+                in_va = np.all((ang <= np.pi / 2) | ~trig_h[:, None, :], axis=2)
+                worst = np.argmax(np.where(trig_h, f_look[:, :, hit].max(axis=1), -np.inf), axis=1)
+                psi_a = psi_h[np.arange(n), worst]  # only used by Case 1, where a threat triggers
 
         # Soft threats: psi_min (eq. 47), V_min (eq. 48)
         grad = threats.soft_grad(p[:, :2])
@@ -194,26 +197,19 @@ class CaseGuidance:
         speed = np.where(act, speed, np.nan)
         return GuidanceResult(heading, speed, np.where(act, case, 0).astype(np.int64), unsafe & act)
 
-    def _hard_trigger(
-        self, p: FloatArray, look: FloatArray, threats: ThreatMap
-    ) -> tuple[BoolArray, FloatArray, FloatArray]:
-        """Which threats a look-ahead point enters, their psi_a (eq. 54-57) and max F there."""
-        n = p.shape[0]
-        if threats.n_hard == 0:
-            z = np.zeros((n, 0))
-            return z.astype(bool), z, z
-        f = threats.grown_f(look, self.margin_m)  # (S, 2, M1)
-        trig = np.any(f >= 0.0, axis=1)
+    @staticmethod
+    def _escape_heading(p: FloatArray, threats: ThreatMap, which: NDArray[np.intp]) -> FloatArray:
+        """psi_a (eq. 54-57) of UAVs at p (S, 3) away from the hard threats ``which``, (S, M1')."""
         shape, valid = threats.section_shape(p[:, 2])  # (S, M1, 2, 2), (S, M1)
-        d = p[:, None, :2] - threats.hard_center_m[:, :2]  # A_m(z) -> p_s, (S, M1, 2)
+        shape, valid = shape[:, which], valid[:, which]
+        d = p[:, None, :2] - threats.hard_center_m[which, :2]  # A_m(z) -> p_s, (S, M1', 2)
         # Appendix: the line from the centre through the UAV meets the ellipse at p_i, a point
         # along d; the outward normal there is P(z)^-1 (p_i - A), parallel to P(z)^-1 d
         # (eq. 57 writes it with the adjugate of P(z), which has the same direction).
         adj_x = shape[..., 1, 1] * d[..., 0] - shape[..., 0, 1] * d[..., 1]
         adj_y = shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0]
         psi_a = np.arctan2(adj_y, adj_x)
-        psi_a = np.where(valid, psi_a, np.arctan2(d[..., 1], d[..., 0]))
-        return trig, psi_a, f.max(axis=1)
+        return np.where(valid, psi_a, np.arctan2(d[..., 1], d[..., 0]))
 
     def _path_penetration(
         self,
