@@ -16,8 +16,6 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import bearing_jacobian, nan_to_num
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
@@ -188,23 +186,7 @@ class Anlse:
             if n_act == 0:
                 break
             iters += 1
-            # eq. 11 and its Jacobian at q (as bearing() and bearing_jacobian(), inlined)
-            d = e[..., :3]
-            np.subtract(q[:, None, :], s, out=d)
-            d2 = d * d
-            dz = d[..., 2]
-            h2 = np.maximum(d2[..., 0] + d2[..., 1], 1e-12)
-            r2 = h2 + d2[..., 2]
-            h = np.sqrt(h2, out=e[..., 3])
-            # (theta, phi) = (atan2(dy, dx), atan2(dz, h)) in one call
-            ang = np.arctan2(e[..., 1:3], e[..., ::3])
-            # azimuth row (-dy, dx, 0) / h^2 and wrap_pi(theta_meas - theta)
-            np.multiply(d[..., 1::-1], _AZ_SIGN / h2[..., None], out=g[..., 0, :2])
-            np.subtract(np.pi, np.mod(pi_az + ang[..., 0], 2.0 * np.pi), out=g[..., 0, 3])
-            # elevation row (-dx dz, -dy dz, h^2) / (h r^2) and phi_meas - phi
-            np.multiply(d[..., :2], (-dz / (h * r2))[..., None], out=g[..., 1, :2])
-            np.divide(h, r2, out=g[..., 1, 2])
-            np.subtract(m_el, ang[..., 1], out=g[..., 1, 3])
+            _bearing_rows(q[:, None, :], s, e, g, pi_az, m_el)
             gm = g.reshape(n_act, 2 * j_max, 4)
             normal = (gm.transpose(0, 2, 1) * w) @ gm  # (A, 4, 4): [H^T R^-1 H | H^T R^-1 r]
             step, ok = _solve_3x3(normal)
@@ -238,6 +220,41 @@ class Anlse:
 
 
 _AZ_SIGN = np.array([-1.0, 1.0])  # d(theta)/d(x, y) = (-dy, dx) / h^2, from (dy, dx) / h^2
+
+
+def _bearing_rows(
+    q: FloatArray,
+    s: FloatArray,
+    e: FloatArray,
+    g: FloatArray,
+    pi_az: FloatArray | None = None,
+    m_el: FloatArray | None = None,
+) -> None:
+    """Eq. 11's Jacobian at points q (A, 1, 3) seen from sensors s (A, J, 3), written into g.
+
+    g (A, J, 2, 4) gets the azimuth row (-dy, dx, 0) / h^2 and the elevation row
+    (-dx dz, -dy dz, h^2) / (h r^2) of each bearing (the layout of
+    :func:`~gcs.pipeline.bearings.bearing_jacobian`; the d(theta)/dz entries are left as they
+    are, 0); with the measurements given (``pi_az`` = pi - theta and ``m_el`` = phi, (A, J)),
+    the fourth column gets the residuals wrap_pi(theta - theta(q)) and phi - phi(q). e (A, J, 4)
+    is scratch space: q - s and the horizontal range. Few numpy calls: at a few UAVs the cost is
+    their overhead, not arithmetic.
+    """
+    d = e[..., :3]
+    np.subtract(q, s, out=d)
+    d2 = d * d
+    dz = d[..., 2]
+    h2 = np.maximum(d2[..., 0] + d2[..., 1], 1e-12)
+    r2 = h2 + d2[..., 2]
+    h = np.sqrt(h2, out=e[..., 3])
+    np.multiply(d[..., 1::-1], _AZ_SIGN / h2[..., None], out=g[..., 0, :2])
+    np.multiply(d[..., :2], (-dz / (h * r2))[..., None], out=g[..., 1, :2])
+    np.divide(h, r2, out=g[..., 1, 2])
+    if pi_az is not None and m_el is not None:
+        # (theta, phi) = (atan2(dy, dx), atan2(dz, h)) in one call
+        ang = np.arctan2(e[..., 1:3], e[..., ::3])
+        np.subtract(np.pi, np.mod(pi_az + ang[..., 0], 2.0 * np.pi), out=g[..., 0, 3])
+        np.subtract(m_el, ang[..., 1], out=g[..., 1, 3])
 
 # flat indices into a row-major 4x4 of the products a*b - c*d that form the adjugate of its
 # leading 3x3 block, rows (a, b, c, d): adj[i, j] = cofactor[j, i] with cyclic indices, so no
@@ -276,15 +293,16 @@ def _solve_3x3(normal: FloatArray) -> tuple[FloatArray, BoolArray]:
 _SIGMA_FLOOR_RAD = 1e-6  # exact (noise-free) bearings still get a finite weight
 
 
-def _weights(sigma: FloatArray, mask: BoolArray) -> FloatArray:
-    """R^-1 diagonal of eq. 18: 1 / sigma^2 for real measurements, 0 for padding."""
-    sig = np.where(mask, np.maximum(nan_to_num(sigma, nan=1.0), _SIGMA_FLOOR_RAD), 1.0)
-    return np.where(mask, 1.0 / np.square(sig), 0.0)
-
-
 def bearing_weights(z: AssociatedBearings) -> FloatArray:
-    """R^-1 diagonal (N, J, 2) of eq. 18, (theta, phi) of each bearing (0 for padding)."""
-    return np.stack([_weights(z.sigma_az_rad, z.mask), _weights(z.sigma_el_rad, z.mask)], -1)
+    """R^-1 diagonal (N, J, 2) of eq. 18, (theta, phi) of each bearing (0 for padding).
+
+    1 / sigma^2 for real measurements, sigma floored at ``_SIGMA_FLOOR_RAD``; a NaN sigma counts
+    as 1 rad.
+    """
+    sigma = np.stack([z.sigma_az_rad, z.sigma_el_rad], -1)
+    real = z.mask[..., None]
+    sig = np.where(real & ~np.isnan(sigma), np.maximum(sigma, _SIGMA_FLOOR_RAD), 1.0)
+    return np.where(real, 1.0 / np.square(sig), 0.0)
 
 
 @lru_cache(maxsize=128)
@@ -373,7 +391,7 @@ def information_covariance(
     n_good, j_max = sub_z.shape[:2]
     # the normal matrix as in Anlse._gauss_newton: [H | 0]^T R^-1 [H | 0] by one matmul
     g = np.zeros((n_good, j_max, 2, 4))
-    g[..., :3] = bearing_jacobian(sub_z, p[good][:, None, :])  # (G, J, 2, 3)
+    _bearing_rows(p[good][:, None, :], sub_z, np.empty((n_good, j_max, 4)), g)
     w = (bearing_weights(z) if weights is None else weights)[good].reshape(n_good, 1, 2 * j_max)
     gm = g.reshape(n_good, 2 * j_max, 4)
     normal = (gm.transpose(0, 2, 1) * w) @ gm
