@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from gcs.pipeline.bearings import row_norm
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
@@ -54,7 +56,7 @@ class KCoverageAllocator:
         k = self.coverage_k
         if n_tgt == 0 or idx.size == 0:
             return Allocation(out, np.zeros(n_tgt, bool), 0.0)
-        d = np.linalg.norm(uav_m[idx, None, :2] - target_m[None, :, :2], axis=-1)  # (S', N)
+        d = row_norm(uav_m[idx, None, :2] - target_m[None, :, :2])  # (S', N)
         n_cover = n_tgt
         if idx.size < n_tgt * k:
             if not self.allow_degraded:

@@ -17,7 +17,7 @@ from gcs.mission import Mission
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
-from gcs.pipeline.bearings import nan_to_num
+from gcs.pipeline.bearings import nan_to_num, row_norm
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
@@ -180,7 +180,7 @@ class Pipeline:
             unc = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
             n_sensors = assoc.bearings.count
             # gate the estimates against the prior (ALGORITHM.md: outliers dominate ARMSE)
-            dist = np.linalg.norm(est[:, :2] - prior.position_m[:, :2], axis=1)
+            dist = row_norm(est[:, :2] - prior.position_m[:, :2])
             has = np.isfinite(est).all(axis=1)
             gate = p.gate_m + 3.0 * prior.uncertainty_m
             # an estimate whose own covariance is wide (two far sensors nearly in line) says little

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import nan_to_num, row_norm
+from gcs.pipeline.bearings import row_norm
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -49,9 +49,7 @@ class TrackHistory:
     @property
     def newest_s(self) -> FloatArray:
         """(N,) time of each target's newest estimate (NaN: never estimated)."""
-        newest = np.max(np.where(np.isnan(self.time_s), -np.inf, self.time_s), axis=1)  # nanmax
-        newest[newest == -np.inf] = np.nan  # all slots empty
-        return newest
+        return _newest(self.time_s)[1]
 
 
 @dataclass(frozen=True)
@@ -103,8 +101,13 @@ class QuadraticPredictor:
         Returns (t_ref (N,), p0 (N, 3), v0 (N, 3), a0 (N, 3), horizontal fit residual RMS (N,));
         NaN where never estimated.
         """
+        return self._fit(hist, hist.newest_s)
+
+    def _fit(
+        self, hist: TrackHistory, t_ref: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`fit` with the newest sample times ``t_ref`` (N,) already known."""
         n = hist.time_s.shape[0]
-        t_ref = hist.newest_s
         tau = hist.time_s - t_ref[:, None]
         use = np.isfinite(tau) & (tau >= -self.max_age_s)
         count = use.sum(axis=1)
@@ -148,16 +151,17 @@ class QuadraticPredictor:
         # surface targets move horizontally: no vertical rate, the mean height of the window
         v0[:, 2] = 0.0
         a0[:, 2] = 0.0
-        zsum = np.sum(np.where(use, nan_to_num(hist.position_m[..., 2]), 0.0), axis=1)
+        zsum = np.sum(np.where(use, hist.position_m[..., 2], 0.0), axis=1)  # used slots: finite
         p0[:, 2] = np.where(count > 0, zsum / np.maximum(count, 1), p0[:, 2])
         return t_ref, p0, v0, a0, resid
 
     def predict(self, hist: TrackHistory, time_s: float, next_time_s: float) -> Prediction:
         """Eq. 26-27 at ``next_time_s``; a target unseen at ``time_s`` coasts at bounded speed."""
-        t_ref, p0, v0, a0, resid = self.fit(hist)
-        never = ~np.isfinite(t_ref)
-        seen_now = np.isfinite(t_ref) & (np.abs(t_ref - time_s) < 1e-6)
-        gap = np.where(never, 0.0, next_time_s - nan_to_num(t_ref))  # since the newest fit
+        slot, t_ref = _newest(hist.time_s)
+        _, p0, v0, a0, resid = self._fit(hist, t_ref)
+        never = np.isnan(t_ref)
+        seen_now = np.abs(t_ref - time_s) < 1e-6  # (False where never)
+        gap = np.where(never, 0.0, next_time_s - t_ref)  # since the newest fit
         tau = gap[:, None]
         # seen now: the quadratic (eq. 26-27); unseen: constant velocity from the last fit
         acc = np.where(seen_now[:, None], a0, 0.0)
@@ -168,19 +172,17 @@ class QuadraticPredictor:
             p0 + v0 * tau + 0.5 * acc * tau * tau,
             p0 + _bound_speed(v0, self.speed_max_mps) * tau,
         )
-        if not np.isfinite(pos[~never]).all():
+        if not np.isfinite(pos).all():  # never estimated (p0 NaN), or a fit that overflowed
             bad = ~np.isfinite(pos).all(axis=1) & ~never
             pos[bad] = p0[bad]
-        pos[never] = hist.initial_m[never]
-        vel[never] = 0.0
+            pos[never] = hist.initial_m[never]
+            vel[never] = 0.0
         # uncertainty: the newest estimate's, growing while the target goes unseen
-        newest_unc = np.full(len(t_ref), self.initial_uncertainty_m)
-        has = ~never
-        if has.any():
-            idx = np.argmax(  # no NaN left: argmax is nanargmax without its checks
-                np.where(np.isfinite(hist.time_s[has]), hist.time_s[has], -np.inf), axis=1
-            )
-            newest_unc[has] = hist.uncertainty_m[has][np.arange(idx.size), idx]
+        newest_unc = np.where(
+            never,
+            self.initial_uncertainty_m,
+            hist.uncertainty_m[np.arange(slot.size), slot],
+        )
         base = np.maximum(np.hypot(newest_unc, resid), self.min_uncertainty_m)
         unc = base + self.growth_mps * gap
         speed = np.hypot(vel[:, 0], vel[:, 1])
@@ -188,6 +190,13 @@ class QuadraticPredictor:
             speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), hist.heading_rad
         )
         return Prediction(pos, vel, unc, heading, seen_now)
+
+
+def _newest(time_s: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
+    """Slot (N,) of each target's newest estimate in the ring ``time_s`` (N, L), and its time
+    (NaN where every slot is empty; the slot is then 0)."""
+    slot = np.argmax(np.where(np.isnan(time_s), -np.inf, time_s), axis=1)
+    return slot, time_s[np.arange(slot.size), slot]
 
 
 def _bound_speed(vel: FloatArray, vmax: float) -> FloatArray:
