@@ -48,6 +48,40 @@ class UavLimits:
     accel_max_mps2: FloatArray  # (S,)
     turn_rate_min_radps: FloatArray  # (S,) negative
     turn_rate_max_radps: FloatArray  # (S,)
+    # what the guidance derives from the turn limits, per (dt, grid), computed once
+    _grids: dict[tuple[float, int], _TurnGrid] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
+    def turn_grid(self, dt_s: float, frac: FloatArray) -> _TurnGrid:
+        """The heading grid over V_psi (eq. 39) for steps of ``dt_s`` and grid fractions
+        ``frac`` (C,) in [0, 1], with the constants guidance derives from it; cached."""
+        key = (dt_s, frac.size)
+        grid = self._grids.get(key)
+        if grid is None:
+            w_min, w_max = self.turn_rate_min_radps, self.turn_rate_max_radps
+            grid = _TurnGrid(
+                (w_min * dt_s)[:, None] + frac[None, :] * ((w_max - w_min) * dt_s)[:, None],
+                w_min * dt_s,
+                w_max * dt_s,
+                (w_max - w_min) * dt_s / (frac.size - 1),
+                np.stack([w_max, w_min], 1),
+                np.pi / (2 * w_max),
+            )
+            self._grids[key] = grid
+        return grid
+
+
+@dataclass(frozen=True)
+class _TurnGrid:
+    """Per-UAV constants of the heading grid (radians, seconds)."""
+
+    delta_rad: FloatArray  # (S, C) candidate heading changes over one step, w_min dt..w_max dt
+    lo_rad: FloatArray  # (S,) w_min dt
+    hi_rad: FloatArray  # (S,) w_max dt
+    spacing_rad: FloatArray  # (S,) between neighbouring candidates
+    look_rates_radps: FloatArray  # (S, 2) (w_max, w_min): the 90-degree look-ahead turns
+    look_time_s: FloatArray  # (S,) time of a 90-degree turn at w_max (eq. 44-45)
 
 
 @dataclass(frozen=True)
@@ -102,14 +136,14 @@ class CaseGuidance:
         w_min, w_max = limits.turn_rate_min_radps, limits.turn_rate_max_radps
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
-        frac = self._frac
-        delta = (w_min * dt)[:, None] + frac[None, :] * ((w_max - w_min) * dt)[:, None]  # (S, C)
+        grid = limits.turn_grid(dt, self._frac)
+        delta = grid.delta_rad  # (S, C)
         cand = wrap_pi(psi[:, None] + delta)
         v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
         v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
-        look = _turn_points(p, psi, v, np.stack([w_max, w_min], 1), np.pi / (2 * w_max))
+        look = _turn_points(p, psi, v, grid.look_rates_radps, grid.look_time_s)
 
         # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
         in_va = np.ones_like(cand, bool)
@@ -135,10 +169,11 @@ class CaseGuidance:
             if threats.soft_intensity.size
             else np.zeros(n, bool)
         )
-        in_vmin = (np.abs(wrap_pi(cand - psi_min[:, None])) <= np.pi / 2) | ~soft_trig[:, None]
-
         cahr = in_va  # eq. 49 (the grid already spans V_psi)
-        tahr = cahr & in_vmin  # eq. 50
+        tahr = cahr  # eq. 50: V_min restricts only where a soft threat triggers
+        if soft_trig.any():
+            in_vmin = (np.abs(wrap_pi(cand - psi_min[:, None])) <= np.pi / 2) | ~soft_trig[:, None]
+            tahr = cahr & in_vmin
 
         # eq. 41-43: distance and line-of-sight angle to the predicted dummy point
         has_dummy = np.all(np.isfinite(dummy_m), axis=1)
@@ -168,11 +203,13 @@ class CaseGuidance:
             ),
         )
         v_des = np.where(has_dummy | (case <= 2), v_des, v)  # no task: hold speed
-        speed = np.clip(v_des, v_lo, v_hi)
+        speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
 
         unsafe = np.zeros(n, bool)
+        pen = None
         if self.safety_filter and threats.n_hard:
             pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, w_min, w_max, threats)
+        if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
             safe = pen < 0.0
             choice = admissible & safe
             none_adm = ~np.any(choice, axis=1)
@@ -188,9 +225,9 @@ class CaseGuidance:
         idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
         heading = cand[np.arange(n), idx]
         # use the exact desired heading when it is reachable and its neighbourhood is admissible
-        step = (w_max - w_min) * dt / (self.n_candidates - 1)
         d_des = wrap_pi(desired - psi)
-        exact = (d_des >= w_min * dt) & (d_des <= w_max * dt) & (err[np.arange(n), idx] <= step)
+        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
+        exact &= err[np.arange(n), idx] <= grid.spacing_rad
         heading = np.where(exact, wrap_pi(desired), heading)
 
         heading = np.where(act, heading, np.nan)
@@ -220,8 +257,10 @@ class CaseGuidance:
         w_min: FloatArray,
         w_max: FloatArray,
         threats: ThreatMap,
-    ) -> FloatArray:
+    ) -> FloatArray | None:
         """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
+
+        None when no UAV is near any hill: every path is then clear.
 
         The path turns at full rate onto the candidate heading, then flies straight, sampled
         every ``sample_s`` over ``horizon_s``; a value below 0 means the path stays clear.
@@ -237,10 +276,10 @@ class CaseGuidance:
         grown = threats.hard_reach_m + self.margin_m  # (M1,)
         dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
         near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
-        out = np.full(delta.shape, -1.0)
         rows = np.nonzero(np.any(near, axis=1))[0]
         if rows.size == 0:
-            return out
+            return None
+        out = np.full(delta.shape, -1.0)
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
         p, psi, v, delta = p[rows], psi[rows], v[rows], delta[rows]
         w_min, w_max = w_min[rows], w_max[rows]
