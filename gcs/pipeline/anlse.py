@@ -88,13 +88,19 @@ class Anlse:
         n_conv = conv.sum(axis=1)
         # eq. 20: mean of converged runs; eq. 19: mean of initial points when none converged
         # (converged runs and usable initial points are finite: the masked sums add only them)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean_conv = np.where(conv[..., None], final, 0.0).sum(1) / n_conv[:, None]
-            mean_init = np.where(usable[..., None], init, 0.0).sum(1) / n_runs[:, None]
+        # (the counts are floored at 1 for the division; est takes neither mean where it is 0)
+        mean_conv = np.where(conv[..., None], final, 0.0).sum(1) / np.maximum(n_conv, 1)[:, None]
+        mean_init = np.where(usable[..., None], init, 0.0).sum(1) / np.maximum(n_runs, 1)[:, None]
         est = np.where((n_conv > 0)[:, None], mean_conv, mean_init)
         est[n_runs == 0] = np.nan
         cov = information_covariance(z, est, w)
-        return AnlseResult(est, cov, n_runs.astype(np.int64), n_conv.astype(np.int64), iters)
+        return AnlseResult(
+            est,
+            cov,
+            n_runs.astype(np.int64, copy=False),
+            n_conv.astype(np.int64, copy=False),
+            iters,
+        )
 
     def _bounded_pairs(
         self, z: AssociatedBearings, prior_m: FloatArray | None
@@ -256,6 +262,7 @@ def _bearing_rows(
         np.subtract(np.pi, np.mod(pi_az + ang[..., 0], 2.0 * np.pi), out=g[..., 0, 3])
         np.subtract(m_el, ang[..., 1], out=g[..., 1, 3])
 
+
 # flat indices into a row-major 4x4 of the products a*b - c*d that form the adjugate of its
 # leading 3x3 block, rows (a, b, c, d): adj[i, j] = cofactor[j, i] with cyclic indices, so no
 # signs are needed
@@ -348,12 +355,19 @@ def triangulate_pairs(
     np.add(si[..., :2], t_i[..., None] * ui, out=pts[..., :2])
     np.add(si[..., 2], t_i * gi[..., 5], out=pts[..., 2])  # eq. 17
     planar_ok = (np.abs(cross) > _MIN_CROSSING_SIN) & (t_i > 0.0) & (t_j > 0.0)
+    real = z.mask[:, ii] & z.mask[:, jj]
     # Where the horizontal rays (nearly) coincide, as for sensors in line with the target, eq. 15-17
     # has no solution, but the elevations still fix the range: take the midpoint of the common
-    # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry).
-    pts3, ok3 = _closest_approach(si, sj, gi[..., 2:5], gj[..., 2:5])
-    pts = np.where(planar_ok[..., None], pts, pts3)
-    usable = z.mask[:, ii] & z.mask[:, jj] & (planar_ok | ok3) & np.isfinite(pts).all(axis=-1)
+    # perpendicular of the two 3-D rays instead (an extension of the paper, same geometry). Only
+    # the real pairs that need it are solved so.
+    ok = planar_ok
+    need = real & ~planar_ok
+    if need.any():
+        at = np.nonzero(need)
+        pts[at], ok3 = _closest_approach(si[at], sj[at], gi[at][..., 2:5], gj[at][..., 2:5])
+        ok = planar_ok.copy()
+        ok[at] = ok3
+    usable = real & ok & np.isfinite(pts).all(axis=-1)
     score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
     return pts, usable, score
 
