@@ -136,8 +136,10 @@ class DummyTargetPlanner:
         no point of the turned formation is inside a hard threat grown by the margin, at the
         height of the target's lowest follower (which sees the widest hill sections), nor in a
         soft threat at G >= G_TH. A target that was not turned and is clear at turn 0 stays at
-        0; only the others have every candidate turn of ``_OFFSETS`` checked, the smallest clear
-        one winning, the previous one preferred.
+        0; the others take the smallest clear turn of ``_OFFSETS``, the previous one preferred.
+        Usually turn 0 is checked first and only the targets that do not stay check every
+        candidate; when a quarter or more of the formations are turned (and so check every
+        candidate anyway), all targets are checked in one pass, which gives the same turns.
         """
         z_f = np.minimum.reduceat(altitude_m, first)[rank]  # (F,) its target's lowest follower
         if threats.n_hard and self.threat_margin_m != 0.0:
@@ -147,17 +149,26 @@ class DummyTargetPlanner:
             near = np.hypot(dc[..., 0], dc[..., 1]) <= self.standoff_m + grown + 1.0  # (T, M1)
         else:
             near = np.zeros((first.size, 0), bool)
-        # turn 0 first: a target clear there and not turned before keeps its formation as it is
-        at0 = self._blocked(base[None, :], tgt_f, z_f, near[rank], target_m, threats)  # (1, F)
-        bad0 = np.logical_or.reduceat(at0[0], first)  # (T,)
-        stay = ~bad0 & (np.abs(prev) < 1e-9)
+        turned = np.abs(prev) >= 1e-9  # (T,) these check every candidate turn in any case
         out = np.zeros(first.size)
-        if stay.all():
-            return out
-        # every candidate turn for the other targets' followers
-        redo = np.nonzero(~stay)[0]
-        sel = np.nonzero(~stay[rank])[0]  # their followers, still grouped by target
-        sub_first = _group_starts(rank[sel])
+        one_pass = 4 * np.count_nonzero(turned) >= first.size
+        if one_pass:
+            # many turned formations: every candidate for every target in one pass (turn 0 is
+            # the first candidate, so the stay test below reads the same flags)
+            redo = np.arange(first.size)
+            sel = np.arange(tgt_f.size)
+            sub_first = first
+        else:
+            # turn 0 first: a target clear there and not turned before keeps its formation
+            at0 = self._blocked(base[None, :], tgt_f, z_f, near[rank], target_m, threats)
+            bad0 = np.logical_or.reduceat(at0[0], first)  # (T,)
+            stay = ~bad0 & ~turned
+            if stay.all():
+                return out
+            # every candidate turn for the other targets' followers
+            redo = np.nonzero(~stay)[0]
+            sel = np.nonzero(~stay[rank])[0]  # their followers, still grouped by target
+            sub_first = _group_starts(rank[sel])
         ang = base[sel][None, :] + _OFFSETS[:, None]  # (C, F')
         blocked = self._blocked(ang, tgt_f[sel], z_f[sel], near[rank[sel]], target_m, threats)
         bad = np.bitwise_or.reduceat(blocked, sub_first, axis=1)  # (C, T') bit flags
@@ -168,7 +179,10 @@ class DummyTargetPlanner:
             + (np.abs(_OFFSETS) / (2.0 * np.pi))[:, None]
             + change / (4.0 * np.pi)
         )
-        out[redo] = _OFFSETS[np.argmin(score, axis=0)]
+        best = _OFFSETS[np.argmin(score, axis=0)]
+        if one_pass:  # the stay rule, from the turn-0 flags of the same pass
+            best = np.where((bad[0] == 0) & ~turned, 0.0, best)
+        out[redo] = best
         return out
 
     def _blocked(
