@@ -11,7 +11,7 @@ import pytest
 from gcs.mission import HardThreat, SoftThreat
 from gcs.mission_file import load_mission
 from gcs.pipeline.bearings import wrap_pi
-from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
+from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, flown_paths
 from gcs.threats import ThreatMap
 
 V_MIN, V_MAX = 20.0, 50.0
@@ -236,6 +236,43 @@ def _fly(p: np.ndarray, psi: float, v: float, psi_cmd: float, t_end: float) -> n
         y += v * np.sin(hd) * h
         xs.append((x, y, p[2]))
     return np.array(xs)
+
+
+def _integrate(p: np.ndarray, psi: float, v: float, rate: float, d_psi: float, t: np.ndarray):
+    """Eq. 5 integrated in small steps: turn at ``rate`` until the heading changed by d_psi,
+    then straight; positions (T, 2) at the times t."""
+    h = 2e-3
+    x, y, turned = float(p[0]), float(p[1]), 0.0
+    out, k = [], 0
+    for i in range(1, int(round(t[-1] / h)) + 1):
+        dpsi = float(np.clip(d_psi - turned, -abs(rate) * h, abs(rate) * h))
+        # midpoint heading over the sub-step
+        x += v * np.cos(psi + turned + 0.5 * dpsi) * h
+        y += v * np.sin(psi + turned + 0.5 * dpsi) * h
+        turned += dpsi
+        if k < t.size and abs(i * h - t[k]) < 0.5 * h:
+            out.append((x, y))
+            k += 1
+    return np.array(out)
+
+
+def test_flown_paths_follow_the_kinematics() -> None:
+    """The safety filter's sampled paths (turn at full rate onto each candidate heading, then
+    straight) agree with eq. 5 integrated numerically: left, right, no turn, a turn longer than
+    the horizon, and unequal left/right rate limits."""
+    p = np.array([[100.0, -50.0, 500.0], [-3000.0, 2000.0, 800.0]])
+    psi = np.array([0.3, -2.9])
+    v = np.array([30.0, 42.0])
+    w_min, w_max = np.array([-0.2, -0.15]), np.array([0.25, 0.15])
+    delta = np.array([[0.6, -0.45, 0.0, 1e-8, 2.0], [-0.45, 0.3, -1e-7, 0.05, -1.2]])
+    t = np.arange(0.5, 6.0 + 1e-9, 0.5)
+    got = flown_paths(p, psi, v, delta, w_min, w_max, t)
+    assert got.shape == (2, 5, t.size, 2)
+    for s in range(2):
+        for c in range(5):
+            rate = w_max[s] if delta[s, c] >= 0 else w_min[s]
+            ref = _integrate(p[s], psi[s], v[s], rate, delta[s, c], t)
+            np.testing.assert_allclose(got[s, c], ref, atol=0.02)
 
 
 def test_safety_filter_keeps_the_flown_path_clear() -> None:

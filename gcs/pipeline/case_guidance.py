@@ -281,32 +281,65 @@ class CaseGuidance:
             return None
         out = np.full(delta.shape, -1.0)
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
-        p, psi, v, delta = p[rows], psi[rows], v[rows], delta[rows]
-        w_min, w_max = w_min[rows], w_max[rows]
-        t = self._times_s  # (T,)
-        rate = np.where(delta >= 0.0, w_max[:, None], w_min[:, None])  # (S, C)
-        t_turn = np.where(np.abs(rate) > 1e-9, delta / np.where(rate == 0, 1.0, rate), 0.0)
-        tt = np.minimum(t[None, None, :], t_turn[..., None])  # (S, C, T) time spent turning
-        ts = t[None, None, :] - tt  # time flown straight after the turn
-        w = rate[..., None]
-        psi0 = psi[:, None, None]
-        vv = v[:, None, None]
-        small = np.abs(w * tt) < 1e-6
-        w_safe = np.where(small, 1.0, w)
-        ax = np.where(
-            small, vv * tt * np.cos(psi0), vv / w_safe * (np.sin(psi0 + w * tt) - np.sin(psi0))
-        )
-        ay = np.where(
-            small, vv * tt * np.sin(psi0), -vv / w_safe * (np.cos(psi0 + w * tt) - np.cos(psi0))
-        )
-        hd = psi0 + w * tt
-        path = np.empty(hd.shape + (3,))  # (S', C, T, 3) the sampled path
-        np.add(p[:, 0, None, None] + ax, vv * ts * np.cos(hd), out=path[..., 0])
-        np.add(p[:, 1, None, None] + ay, vv * ts * np.sin(hd), out=path[..., 1])
-        path[..., 2] = p[:, 2, None, None]
+        xy = flown_paths(
+            p[rows], psi[rows], v[rows], delta[rows], w_min[rows], w_max[rows], self._times_s
+        )  # (S', C, T, 2)
+        path = np.empty(xy.shape[:-1] + (3,))  # (S', C, T, 3) the sampled path
+        path[..., :2] = xy
+        path[..., 2] = p[rows, 2, None, None]
         f = threats.grown_f(path, self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
         return out
+
+
+def flown_paths(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    delta: FloatArray,
+    w_min: FloatArray,
+    w_max: FloatArray,
+    t: FloatArray,
+) -> FloatArray:
+    """Horizontal positions (S, C, T, 2) at times t (T,) of UAVs at p (S, 2+) heading psi (S,)
+    at speed v (S,) that turn at full rate (w_max for a change delta (S, C) >= 0, w_min below)
+    until the heading has changed by delta, then fly straight (eq. 5 with the rate saturated).
+
+    During the turn a UAV is on one of its two full-rate circles whatever the candidate, so the
+    arc points are computed per UAV and rate, (S, 2, T), and gathered; each candidate adds its
+    turn's end point and straight direction, (S, C). A turn of less than 1e-6 rad is taken as
+    straight from the start (the arc formula cancels there).
+    """
+    left = delta >= 0.0
+    rate = np.where(left, w_max[:, None], w_min[:, None])  # (S, C)
+    ok = np.abs(rate) > 1e-9
+    t_turn = np.where(ok, delta / np.where(ok, rate, 1.0), 0.0)  # (S, C) time spent turning
+    vx = v[:, None]
+    # the two full-rate circles: x + v/w (sin(psi + w t) - sin psi), y + v/w (cos psi - cos(..))
+    w2 = np.stack([w_min, w_max], 1)  # (S, 2): index 1 = left
+    ang = psi[:, None, None] + w2[..., None] * t  # (S, 2, T)
+    r = (v[:, None] / np.where(np.abs(w2) > 1e-9, w2, 1.0))[..., None]  # (S, 2, 1) v / w
+    sin0, cos0 = np.sin(psi)[:, None, None], np.cos(psi)[:, None, None]
+    arc = np.empty(ang.shape + (2,))
+    np.multiply(r, np.sin(ang) - sin0, out=arc[..., 0])
+    np.multiply(r, cos0 - np.cos(ang), out=arc[..., 1])
+    arc += p[:, None, None, :2]
+    # each candidate's end of turn and its straight leg after it
+    heading = psi[:, None] + delta  # (S, C)
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    r_c = vx / np.where(ok, rate, 1.0)
+    small = np.abs(delta) < 1e-6
+    end_x = np.where(small, vx * t_turn * np.cos(psi)[:, None], r_c * (sin_h - sin0[:, 0]))
+    end_y = np.where(small, vx * t_turn * np.sin(psi)[:, None], r_c * (cos0[:, 0] - cos_h))
+    after = np.maximum(t[None, None, :] - t_turn[..., None], 0.0) * vx[..., None]  # (S, C, T)
+    out = np.empty(after.shape + (2,))
+    np.add((p[:, 0, None] + end_x)[..., None], after * cos_h[..., None], out=out[..., 0])
+    np.add((p[:, 1, None] + end_y)[..., None], after * sin_h[..., None], out=out[..., 1])
+    turning = t[None, None, :] < t_turn[..., None]  # (S, C, T)
+    if turning.any():
+        on_arc = arc[np.arange(p.shape[0])[:, None], left.astype(np.intp)]  # (S, C, T, 2)
+        out = np.where(turning[..., None], on_arc, out)
+    return out
 
 
 def _turn_points(
