@@ -7,7 +7,10 @@ Sections of the report (and of the JSON written with ``--json OUT``):
   stage (``StepOutput.stage_ms``; the world's own time is not counted) after one warm-up step:
   step p50/p99, mean ms per stage, and the peak Python/numpy heap of a step (tracemalloc, on
   extra steps run after the timed ones so that tracing does not slow the timed steps). The cases
-  run with ANLSE ``max_pairs`` = ``--max-pairs`` (default 10, the bound on C(J, 2)).
+  run with ANLSE ``max_pairs`` = ``--max-pairs`` (default 10, the bound on C(J, 2)). The
+  pipeline sections (``cases``, ``max_pairs``, ``peers``) run pinned to one CPU
+  (:func:`pinned_cpu`; ``--no-pin`` leaves them free), recorded as
+  ``machine.pipeline_pinned_cpu``.
 - ``max_pairs``: what that bound costs: the scans of one 16x4 closed-loop run are replayed
   through pipelines with max_pairs None (all pairs), 10 and 3; ARMSE and ANLSE time of each on
   the identical measurements.
@@ -35,6 +38,8 @@ import os
 import platform
 import time
 import tracemalloc
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -47,7 +52,7 @@ from gcs.tools.scenarios import generated_mission
 from gcs.types import StepInput, StepOutput
 
 CASES = ((4, 2), (16, 4), (64, 16), (256, 64))
-FULL_STEPS = {4: 200, 16: 80, 64: 30, 256: 10}  # timed steps per case (by UAV count)
+FULL_STEPS = {4: 1000, 16: 200, 64: 30, 256: 10}  # timed steps per case (by UAV count)
 QUICK_STEPS = {4: 4, 16: 3, 64: 2, 256: 1}
 PAPER_STEP_MS = {"4": 197.0, "5": 283.0}  # Jiang & Liang 2018, MATLAB, per 3 s step
 _ROOT = Path(__file__).resolve().parents[2]
@@ -63,7 +68,33 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--max-pairs", type=int, default=10, help="ANLSE pair bound of the cases")
     p.add_argument("--no-peers", action="store_true", help="skip the Stone Soup comparison")
+    p.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="leave the pipeline timings free to migrate between CPUs (default: pinned to one)",
+    )
     p.set_defaults(func=run)
+
+
+@contextmanager
+def pinned_cpu(enabled: bool = True) -> Iterator[int | None]:
+    """Run the block on one CPU (the last one this process may use); yields it, or None.
+
+    A step of a few milliseconds that the scheduler moves to another core starts with cold
+    caches there; on a shared machine that, not the pipeline, sets the tail of the timings.
+    Pinning is what a real-time ground station would do with its loop too. The previous CPU
+    set is restored afterwards; where affinity is not supported, nothing is pinned.
+    """
+    if not enabled or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    before = os.sched_getaffinity(0)
+    cpu = max(before)
+    os.sched_setaffinity(0, {cpu})
+    try:
+        yield cpu
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 # ---- closed loop with recording ---------------------------------------------------------------
@@ -466,7 +497,9 @@ def _print_report(result: dict[str, Any]) -> None:
     head = f"{'case':>8} {'J':>5} {'p50 ms':>8} {'p99 ms':>8} " + " ".join(
         f"{s[:8]:>8}" for s in STAGES
     )
-    print("pipeline step (stage columns: mean ms)")
+    cpu = result["machine"].get("pipeline_pinned_cpu")
+    where = f"pinned to CPU {cpu}" if cpu is not None else "not pinned"
+    print(f"pipeline step (stage columns: mean ms; {where})")
     print(head + f" {'peak MiB':>8}")
     for c in result["cases"]:
         print(
@@ -543,9 +576,10 @@ def _print_report(result: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     steps = QUICK_STEPS if args.quick else FULL_STEPS
-    cases = [bench_case(s, n, steps[s], args.max_pairs) for s, n in CASES]
-    max_pairs = bench_max_pairs(6 if args.quick else 120)
-    ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
+    with pinned_cpu(not args.no_pin) as cpu:
+        cases = [bench_case(s, n, steps[s], args.max_pairs) for s, n in CASES]
+        max_pairs = bench_max_pairs(6 if args.quick else 120)
+        ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
     if args.quick:
         why = "skipped in --quick (daemon and emulator runs take tens of seconds); run `bench`"
         loop: dict[str, Any] = {"not_measured": why}
@@ -565,6 +599,7 @@ def run(args: argparse.Namespace) -> int:
             "numpy": np.__version__,
             "cpus": os.cpu_count(),
             "load_avg_1m": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+            "pipeline_pinned_cpu": cpu,
         },
         "quick": bool(args.quick),
     }
