@@ -140,14 +140,32 @@ class ThreatMap:
         (..., K, 3) and ``which`` (K,) names one threat per point: the result is (..., K), the
         same values as the matching entries of the unpaired evaluation.
         """
+        return self.grown_f_xy(p[..., :2], p[..., 2], margin_m, which, paired)
+
+    def grown_f_xy(
+        self,
+        xy: FloatArray,
+        z: FloatArray,
+        margin_m: float,
+        which: NDArray[np.intp] | None = None,
+        paired: bool = False,
+    ) -> FloatArray:
+        """:meth:`grown_f` of points given as horizontal positions xy (..., 2) and heights z,
+        which need only broadcast against xy's leading axes (a path at one height is one z)."""
         (c, s), centre, axes = self._hard_cos_sin_yaw, self.hard_center_m, self.hard_semi_axes_m
         if which is not None:
             c, s, centre, axes = c[which], s[which], centre[which], axes[which]
-        d = p - centre if paired else p[..., None, :] - centre  # (..., M1, 3)
+        z = np.asarray(z, float)
+        if paired:
+            d = xy - centre[:, :2]  # (..., K, 2)
+            dz = z - centre[:, 2]
+        else:
+            d = xy[..., None, :] - centre[:, :2]  # (..., M1, 2)
+            dz = z[..., None] - centre[:, 2]
         u = c * d[..., 0] + s * d[..., 1]
         v = -s * d[..., 0] + c * d[..., 1]
         ax = axes + margin_m
-        return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (d[..., 2] / ax[:, 2]) ** 2
+        return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (dz / ax[:, 2]) ** 2
 
     def segment_blocked(self, a: FloatArray, b: FloatArray) -> BoolArray:
         """True where the segment a -> b (both (..., 3)) crosses any hard ellipsoid (eq. 12).

@@ -284,10 +284,8 @@ class CaseGuidance:
         xy = flown_paths(
             p[rows], psi[rows], v[rows], delta[rows], w_min[rows], w_max[rows], self._times_s
         )  # (S', C, T, 2)
-        path = np.empty(xy.shape[:-1] + (3,))  # (S', C, T, 3) the sampled path
-        path[..., :2] = xy
-        path[..., 2] = p[rows, 2, None, None]
-        f = threats.grown_f(path, self.margin_m, cols)  # (S', C, T, M1')
+        # the path keeps its UAV's height
+        f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
         return out
 
@@ -307,8 +305,7 @@ def flown_paths(
 
     During the turn a UAV is on one of its two full-rate circles whatever the candidate, so the
     arc points are computed per UAV and rate, (S, 2, T), and gathered; each candidate adds its
-    turn's end point and straight direction, (S, C). A turn of less than 1e-6 rad is taken as
-    straight from the start (the arc formula cancels there).
+    turn's end point and straight direction, (S, C).
     """
     left = delta >= 0.0
     rate = np.where(left, w_max[:, None], w_min[:, None])  # (S, C)
@@ -316,7 +313,8 @@ def flown_paths(
     t_turn = np.where(ok, delta / np.where(ok, rate, 1.0), 0.0)  # (S, C) time spent turning
     vx = v[:, None]
     # the two full-rate circles: x + v/w (sin(psi + w t) - sin psi), y + v/w (cos psi - cos(..))
-    w2 = np.stack([w_min, w_max], 1)  # (S, 2): index 1 = left
+    w2 = np.empty((v.size, 2))  # (S, 2): index 1 = left
+    w2[:, 0], w2[:, 1] = w_min, w_max
     ang = psi[:, None, None] + w2[..., None] * t  # (S, 2, T)
     r = (v[:, None] / np.where(np.abs(w2) > 1e-9, w2, 1.0))[..., None]  # (S, 2, 1) v / w
     sin0, cos0 = np.sin(psi)[:, None, None], np.cos(psi)[:, None, None]
@@ -327,10 +325,11 @@ def flown_paths(
     # each candidate's end of turn and its straight leg after it
     heading = psi[:, None] + delta  # (S, C)
     cos_h, sin_h = np.cos(heading), np.sin(heading)
+    # (a change delta = w t_turn: for small delta the differences below are ~ delta, so the
+    # end point stays accurate to ~1e-16 of the speed; where the rate is 0, delta is 0 too)
     r_c = vx / np.where(ok, rate, 1.0)
-    small = np.abs(delta) < 1e-6
-    end_x = np.where(small, vx * t_turn * np.cos(psi)[:, None], r_c * (sin_h - sin0[:, 0]))
-    end_y = np.where(small, vx * t_turn * np.sin(psi)[:, None], r_c * (cos0[:, 0] - cos_h))
+    end_x = r_c * (sin_h - sin0[:, 0])
+    end_y = r_c * (cos0[:, 0] - cos_h)
     after = np.maximum(t[None, None, :] - t_turn[..., None], 0.0) * vx[..., None]  # (S, C, T)
     out = np.empty(after.shape + (2,))
     np.add((p[:, 0, None] + end_x)[..., None], after * cos_h[..., None], out=out[..., 0])

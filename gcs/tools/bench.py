@@ -6,7 +6,8 @@ Sections of the report (and of the JSON written with ``--json OUT``):
   UAVs x targets flown in closed loop with the emulator's world; each pipeline step is timed per
   stage (``StepOutput.stage_ms``; the world's own time is not counted) after one warm-up step:
   step p50/p99, mean ms per stage, and the peak Python/numpy heap of a step (tracemalloc, on
-  extra steps run after the timed ones so that tracing does not slow the timed steps). The cases
+  extra steps run after the timed ones so that tracing does not slow the timed steps); 4x2 times
+  the whole 1300 s mission, the larger cases its first 200, 30 and 10 steps. The cases
   run with ANLSE ``max_pairs`` = ``--max-pairs`` (default 10, the bound on C(J, 2)). The
   pipeline sections (``cases``, ``max_pairs``, ``peers``) run pinned to one CPU
   (:func:`pinned_cpu`; ``--no-pin`` leaves them free), recorded as
@@ -52,7 +53,8 @@ from gcs.tools.scenarios import generated_mission
 from gcs.types import StepInput, StepOutput
 
 CASES = ((4, 2), (16, 4), (64, 16), (256, 64))
-FULL_STEPS = {4: 1000, 16: 200, 64: 30, 256: 10}  # timed steps per case (by UAV count)
+# timed steps per case (by UAV count); at most the whole generated mission (1300 s: 433 steps)
+FULL_STEPS = {4: 433, 16: 200, 64: 30, 256: 10}
 QUICK_STEPS = {4: 4, 16: 3, 64: 2, 256: 1}
 PAPER_STEP_MS = {"4": 197.0, "5": 283.0}  # Jiang & Liang 2018, MATLAB, per 3 s step
 _ROOT = Path(__file__).resolve().parents[2]
@@ -141,11 +143,13 @@ def _pct(x: list[float] | np.ndarray, q: float) -> float:
 
 # ---- pipeline cases ---------------------------------------------------------------------------
 def bench_case(n_uavs: int, n_targets: int, steps: int, max_pairs: int | None) -> dict[str, Any]:
-    """Time ``steps`` closed-loop pipeline steps (after one warm-up) of a generated mission."""
+    """Time ``steps`` closed-loop pipeline steps (after one warm-up) of a generated mission;
+    no more than the mission has (its duration over dt, the warm-up included)."""
     from sim_vehicles.world import World
 
     m = generated_mission(n_uavs, n_targets, seed=0)
     m = replace(m, params=replace(m.params, max_pairs=max_pairs))
+    steps = min(steps, int(m.params.duration_s / m.params.dt_s) - 1)
     world = World(m, seed=1, noise_sigma_rad=np.deg2rad(1.0))
     pipe = Pipeline(m)
     step_ms: list[float] = []
