@@ -79,7 +79,7 @@ class Anlse:
                 0,
             )
         if self.max_pairs is None:
-            init, usable, _ = triangulate_pairs(z, *pair_indices(j_max))  # (N, P, 3), (N, P) x2
+            init, usable, _ = triangulate_pairs(z, *pair_indices(j_max), with_score=False)
         else:
             init, usable = self._bounded_pairs(z, prior_m)
         w = bearing_weights(z)
@@ -134,8 +134,10 @@ class Anlse:
                 np.take_along_axis(z.mask, cand, axis=1),
             )
             j_max = j_cand
-        init, usable, score = triangulate_pairs(z, *pair_indices(j_max))  # (N, P, 3), (N, P) x2
-        if usable.shape[1] > k:
+        ii, jj = pair_indices(j_max)
+        ranked = ii.size > k
+        init, usable, score = triangulate_pairs(z, ii, jj, ranked)  # (N, P, 3), (N, P) x2
+        if score is not None:
             # keep the best-conditioned pairs: widest crossing angle for the shortest range
             order = np.argsort(np.where(usable, -score, np.inf), axis=1)[:, :k]
             init = np.take_along_axis(init, order[..., None], axis=1)
@@ -322,8 +324,8 @@ def pair_indices(j: int) -> tuple[IntArray, IntArray]:
 
 
 def triangulate_pairs(
-    z: AssociatedBearings, ii: IntArray, jj: IntArray
-) -> tuple[FloatArray, BoolArray, FloatArray]:
+    z: AssociatedBearings, ii: IntArray, jj: IntArray, with_score: bool = True
+) -> tuple[FloatArray, BoolArray, FloatArray | None]:
     """Initial points of eq. 15-17 for the bearing pairs (ii, jj) of every target.
 
     Eq. 15-16 intersect the two horizontal rays in tangent form, which is singular at
@@ -331,8 +333,9 @@ def triangulate_pairs(
     s_i + t_i u_i = s_j + t_j u_j with u = (cos theta, sin theta). Eq. 17 then lifts it with the
     first ray's elevation: z = z_i + t_i tan(phi_i), t_i being the horizontal range from s_i.
     Returns points (N, P, 3), a usable mask (both real, rays cross ahead of both sensors at more
-    than 1 deg) and a conditioning score sin(crossing) / max range used to bound the pairs.
-    The trigonometry is done once per bearing (N, J) and gathered per pair.
+    than 1 deg) and a conditioning score sin(crossing) / max range used to bound the pairs
+    (None unless ``with_score``). The trigonometry is done once per bearing (N, J) and
+    gathered per pair.
     """
     az, el = z.azimuth_rad, z.elevation_rad
     cos_el = np.cos(el)
@@ -348,13 +351,14 @@ def triangulate_pairs(
     ui, uj = gi[..., :2], gj[..., :2]
     cross = ui[..., 0] * uj[..., 1] - ui[..., 1] * uj[..., 0]  # sin(theta_j - theta_i)
     dsp = sj[..., :2] - si[..., :2]
-    safe = np.where(np.abs(cross) > 1e-12, cross, 1.0)
+    abs_cross = np.abs(cross)
+    safe = np.where(abs_cross > 1e-12, cross, 1.0)
     t_i = (dsp[..., 0] * uj[..., 1] - dsp[..., 1] * uj[..., 0]) / safe
     t_j = (dsp[..., 0] * ui[..., 1] - dsp[..., 1] * ui[..., 0]) / safe
     pts = np.empty(si.shape)
     np.add(si[..., :2], t_i[..., None] * ui, out=pts[..., :2])
     np.add(si[..., 2], t_i * gi[..., 5], out=pts[..., 2])  # eq. 17
-    planar_ok = (np.abs(cross) > _MIN_CROSSING_SIN) & (t_i > 0.0) & (t_j > 0.0)
+    planar_ok = (abs_cross > _MIN_CROSSING_SIN) & (t_i > 0.0) & (t_j > 0.0)
     real = z.mask[:, ii] & z.mask[:, jj]
     # Where the horizontal rays (nearly) coincide, as for sensors in line with the target, eq. 15-17
     # has no solution, but the elevations still fix the range: take the midpoint of the common
@@ -368,8 +372,9 @@ def triangulate_pairs(
         ok = planar_ok.copy()
         ok[at] = ok3
     usable = real & ok & np.isfinite(pts).all(axis=-1)
-    score = np.abs(cross) / np.maximum(np.maximum(t_i, t_j), 1.0)
-    return pts, usable, score
+    if not with_score:
+        return pts, usable, None
+    return pts, usable, abs_cross / np.maximum(np.maximum(t_i, t_j), 1.0)
 
 
 def _closest_approach(

@@ -76,17 +76,21 @@ class SequentialAssociator:
         # the checks run once over all scans' detections
         fields_ = ("azimuth_rad", "elevation_rad", "sigma_az_rad", "sigma_el_rad")
         valid: list[BearingScan] = []
-        for scan in scans:
-            if np.isfinite(np.asarray(scan.sensor_position_m, float)).all():
-                valid.append(scan)
-            else:
-                dropped["malformed"] += int(np.size(scan.azimuth_rad))
-        sizes_all = [np.size(sc.azimuth_rad) for sc in valid]
-        for f in fields_[1:]:
-            if [np.size(getattr(sc, f)) for sc in valid] != sizes_all:
-                raise ValueError(
-                    "a BearingScan's azimuth, elevation and sigma arrays differ in length"
-                )
+        if scans:
+            positions = np.array([sc.sensor_position_m for sc in scans], float)  # (S, 3)
+            finite = np.isfinite(positions).all(axis=1).tolist()
+            for scan, ok in zip(scans, finite, strict=True):
+                if ok:
+                    valid.append(scan)
+                else:
+                    dropped["malformed"] += int(np.size(scan.azimuth_rad))
+        try:
+            sizes = [[len(getattr(sc, f)) for f in fields_] for sc in valid]
+        except TypeError:  # a 0-d field: one value
+            sizes = [[int(np.size(getattr(sc, f))) for f in fields_] for sc in valid]
+        if any(min(row) != max(row) for row in sizes):
+            raise ValueError("a BearingScan's azimuth, elevation and sigma arrays differ in length")
+        sizes_all = [row[0] for row in sizes]
         # (D0, 4) [theta, phi, sigma_theta, sigma_phi] of every detection, each scan's flattened
         det_all = np.empty((sum(sizes_all), 4))
         for i, f in enumerate(fields_):
@@ -101,11 +105,19 @@ class SequentialAssociator:
             none = np.zeros(0, np.int64)
             return self._pack(n_tgt, none, none, np.zeros((0, 8)), n_det, 0, dropped)
         # the scans with a well-formed detection, in order, and each detection's index among them
-        scan_of = np.repeat(np.arange(len(valid)), sizes_all)[good]
+        scan_of = np.repeat(np.arange(len(valid)), sizes_all)
+        if n_det < good.size:
+            scan_of = scan_of[good]
         per_scan = np.bincount(scan_of, minlength=len(valid))
-        used = [valid[i] for i in np.nonzero(per_scan)[0]]
-        sid = (np.cumsum(per_scan > 0) - 1)[scan_of]
-        off = np.concatenate([[0], np.cumsum(per_scan[per_scan > 0])])
+        if n_det == sum(sizes_all) and min(sizes_all) > 0:  # every scan has a good detection
+            used, sid = valid, scan_of
+        else:
+            has = per_scan > 0
+            used = [valid[i] for i in np.nonzero(has)[0]]
+            sid = (np.cumsum(has) - 1)[scan_of]
+            per_scan = per_scan[has]
+        off = np.zeros(len(used) + 1, np.int64)
+        np.cumsum(per_scan, out=off[1:])
         det = det_all[good]
         raw = dict(zip(fields_, det.T, strict=True))
         sensor = np.array([sc.sensor_position_m for sc in used], float)  # (J, 3)
