@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 from gcs.cli import main
 
@@ -25,9 +29,26 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         for key in ("uavs", "targets", "step_ms_p50", "step_ms_p99", "stages", "peak_mib"):
             assert key in c
         assert set(c["stages"]) == stages
+    four = res["cases"][0]
+    assert four["replays"] == 5 and np.isfinite(four["step_ms_p99_replay_min"])
+    assert all(c["replays"] == 0 and c["step_ms_p99_replay_min"] is None for c in res["cases"][1:])
+    assert "pipeline_pinned_cpu" in res["machine"]
     assert "armse_m" in res["ours"]
     assert "stonesoup" in res["peers"]
     assert "not_measured" in res["loop"] and "not_measured" in res["sim"]  # skipped by --quick
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this OS")
+def test_pinned_cpu_pins_and_restores() -> None:
+    """The pipeline timings run on one CPU; the process's CPU set is given back afterwards."""
+    from gcs.tools.bench import pinned_cpu
+
+    before = os.sched_getaffinity(0)
+    with pinned_cpu() as cpu:
+        assert cpu in before and os.sched_getaffinity(0) == {cpu}
+    assert os.sched_getaffinity(0) == before
+    with pinned_cpu(enabled=False) as cpu:
+        assert cpu is None and os.sched_getaffinity(0) == before
 
 
 def test_generated_mission_file_round_trips(tmp_path: Path) -> None:

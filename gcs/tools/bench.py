@@ -11,7 +11,9 @@ Sections of the report (and of the JSON written with ``--json OUT``):
   run with ANLSE ``max_pairs`` = ``--max-pairs`` (default 10, the bound on C(J, 2)). The
   pipeline sections (``cases``, ``max_pairs``, ``peers``) run pinned to one CPU
   (:func:`pinned_cpu`; ``--no-pin`` leaves them free), recorded as
-  ``machine.pipeline_pinned_cpu``.
+  ``machine.pipeline_pinned_cpu``. At 4x2 the recorded inputs are also replayed 5 times
+  through fresh pipelines, and each step's least time gives ``step_ms_p50_replay_min`` /
+  ``step_ms_p99_replay_min``: the pipeline's own cost, the machine's noise filtered out.
 - ``max_pairs``: what that bound costs: the scans of one 16x4 closed-loop run are replayed
   through pipelines with max_pairs None (all pairs), 10 and 3; ARMSE and ANLSE time of each on
   the identical measurements.
@@ -56,6 +58,7 @@ CASES = ((4, 2), (16, 4), (64, 16), (256, 64))
 # timed steps per case (by UAV count); at most the whole generated mission (1300 s: 433 steps)
 FULL_STEPS = {4: 433, 16: 200, 64: 30, 256: 10}
 QUICK_STEPS = {4: 4, 16: 3, 64: 2, 256: 1}
+REPLAYS = {4: 5}  # noise-filtered replays of the recorded inputs (by UAV count)
 PAPER_STEP_MS = {"4": 197.0, "5": 283.0}  # Jiang & Liang 2018, MATLAB, per 3 s step
 _ROOT = Path(__file__).resolve().parents[2]
 
@@ -142,9 +145,16 @@ def _pct(x: list[float] | np.ndarray, q: float) -> float:
 
 
 # ---- pipeline cases ---------------------------------------------------------------------------
-def bench_case(n_uavs: int, n_targets: int, steps: int, max_pairs: int | None) -> dict[str, Any]:
+def bench_case(
+    n_uavs: int, n_targets: int, steps: int, max_pairs: int | None, replays: int = 0
+) -> dict[str, Any]:
     """Time ``steps`` closed-loop pipeline steps (after one warm-up) of a generated mission;
-    no more than the mission has (its duration over dt, the warm-up included)."""
+    no more than the mission has (its duration over dt, the warm-up included).
+
+    With ``replays`` > 0 the recorded step inputs are also fed, that many times, to fresh
+    pipelines: the pipeline is deterministic, so every replay does exactly the work of the
+    closed loop, and the minimum over them of each step's time is that step's cost with the
+    machine's noise (other processes, interrupts) filtered out (``step_ms_*_replay_min``)."""
     from sim_vehicles.world import World
 
     m = generated_mission(n_uavs, n_targets, seed=0)
@@ -155,10 +165,13 @@ def bench_case(n_uavs: int, n_targets: int, steps: int, max_pairs: int | None) -
     step_ms: list[float] = []
     stages: dict[str, list[float]] = {s: [] for s in STAGES}
     n_sensors: list[float] = []
+    inputs = []
     mem_steps = 1
     peak = 0
     for k in range(steps + 1 + mem_steps):
         inp = world.observe()
+        if replays and k <= steps:
+            inputs.append(inp)
         tracing = k > steps
         if tracing:
             tracemalloc.start()
@@ -172,6 +185,16 @@ def bench_case(n_uavs: int, n_targets: int, steps: int, max_pairs: int | None) -
                 stages[s].append(out.stage_ms.get(s, 0.0))
             n_sensors.append(float(np.mean(out.estimates.n_sensors)))
         world.advance(out.commands)
+    best = np.full(len(inputs), np.inf)
+    for _ in range(replays):
+        again = Pipeline(m)
+        for k, inp in enumerate(inputs):
+            best[k] = min(best[k], sum(again.step(inp).stage_ms.values()))
+    replay = {
+        "replays": replays,
+        "step_ms_p50_replay_min": _pct(best[1:], 50) if replays else None,
+        "step_ms_p99_replay_min": _pct(best[1:], 99) if replays else None,
+    }
     return {
         "uavs": n_uavs,
         "targets": n_targets,
@@ -185,6 +208,7 @@ def bench_case(n_uavs: int, n_targets: int, steps: int, max_pairs: int | None) -
         "stages": {s: float(np.mean(v)) if v else float("nan") for s, v in stages.items()},
         "stages_p99": {s: _pct(v, 99) for s, v in stages.items()},
         "peak_mib": peak / 2**20,
+        **replay,
     }
 
 
@@ -512,6 +536,14 @@ def _print_report(result: dict[str, Any]) -> None:
             + " ".join(f"{c['stages'][s]:8.2f}" for s in STAGES)
             + f" {c['peak_mib']:8.2f}"
         )
+    for c in result["cases"]:
+        if c.get("replays"):
+            print(
+                f"  {c['uavs']}x{c['targets']}, each step's least time over {c['replays']} "
+                "replays of its inputs (machine noise filtered): "
+                f"p50 {c['step_ms_p50_replay_min']:.2f} ms, "
+                f"p99 {c['step_ms_p99_replay_min']:.2f} ms"
+            )
     mp = result.get("max_pairs")
     if mp:
         print(f"\nANLSE pair bound on {mp['mission']} ({mp['steps']} steps, same scans)")
@@ -581,7 +613,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     steps = QUICK_STEPS if args.quick else FULL_STEPS
     with pinned_cpu(not args.no_pin) as cpu:
-        cases = [bench_case(s, n, steps[s], args.max_pairs) for s, n in CASES]
+        cases = [
+            bench_case(s, n, steps[s], args.max_pairs, replays=REPLAYS.get(s, 0)) for s, n in CASES
+        ]
         max_pairs = bench_max_pairs(6 if args.quick else 120)
         ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
     if args.quick:
