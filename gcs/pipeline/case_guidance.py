@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import nan_to_num, wrap_pi
+from gcs.pipeline.bearings import wrap_pi
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -180,7 +180,8 @@ class CaseGuidance:
         dq = np.where(has_dummy[:, None], dummy_m - p[:, :2], 0.0)
         r_s = np.hypot(dq[:, 0], dq[:, 1])
         psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
-        w_speed = np.where(has_dummy, np.hypot(*nan_to_num(dummy_vel_mps[:, :2]).T), v)
+        # (a UAV without a dummy point has a NaN velocity there too: where() drops it)
+        w_speed = np.where(has_dummy, np.hypot(dummy_vel_mps[:, 0], dummy_vel_mps[:, 1]), v)
         d_v = w_speed - v  # eq. 42
 
         beta = 1.0 - self.alpha
@@ -188,21 +189,21 @@ class CaseGuidance:
             self.alpha * np.sin(psi_c) + beta * np.sin(psi_min),
             self.alpha * np.cos(psi_c) + beta * np.cos(psi_min),
         )
+        # Table 1 as nested where (np.select's list building costs more at a few UAVs): each
+        # inner choice applies only where the outer cases do not
         case1 = ~np.any(cahr, axis=1)
-        case2 = ~case1 & ~np.any(tahr, axis=1)
-        case3 = ~case1 & ~case2 & (r_s > self.r_th_m)
-        case = np.where(case1, 1, np.where(case2, 2, np.where(case3, 3, 4)))
-        # the Table 1 choices as nested where (np.select's list building costs more at a few UAVs)
-        desired = np.where(case1, psi_a, np.where(case2, psi_min, np.where(case3, psi_c, blend)))
+        case2 = ~np.any(tahr, axis=1)  # (Case 2 where not Case 1)
+        far = r_s > self.r_th_m  # (Case 3 where neither)
+        case = np.where(case1, 1, np.where(case2, 2, np.where(far, 3, 4)))
+        desired = np.where(case1, psi_a, np.where(case2, psi_min, np.where(far, psi_c, blend)))
         admissible = np.where(case1[:, None], True, np.where(case2[:, None], cahr, tahr))
+        slow = case1 | case2
         v_des = np.where(
-            case <= 2,
+            slow,
             v + limits.accel_min_mps2 * dt,
-            np.where(
-                case == 3, v + limits.accel_max_mps2 * dt, v + self.k_v * d_v + self.k_r * r_s / dt
-            ),
+            np.where(far, v + limits.accel_max_mps2 * dt, v + self.k_v * d_v + self.k_r * r_s / dt),
         )
-        v_des = np.where(has_dummy | (case <= 2), v_des, v)  # no task: hold speed
+        v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
         speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
 
         unsafe = np.zeros(n, bool)
@@ -230,9 +231,12 @@ class CaseGuidance:
         exact &= err[np.arange(n), idx] <= grid.spacing_rad
         heading = np.where(exact, wrap_pi(desired), heading)
 
-        heading = np.where(act, heading, np.nan)
-        speed = np.where(act, speed, np.nan)
-        return GuidanceResult(heading, speed, np.where(act, case, 0).astype(np.int64), unsafe & act)
+        if not act.all():
+            heading = np.where(act, heading, np.nan)
+            speed = np.where(act, speed, np.nan)
+            case = np.where(act, case, 0)
+            unsafe = unsafe & act
+        return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
 
     @staticmethod
     def _escape_heading(p: FloatArray, threats: ThreatMap, which: NDArray[np.intp]) -> FloatArray:
