@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -70,7 +72,7 @@ def _ellipse_patches(tm: ThreatMap, z: float, **kw: object) -> list[Ellipse]:
                 width=2.0 * math.sqrt(w[1]) * _KM,
                 height=2.0 * math.sqrt(w[0]) * _KM,
                 angle=ang,
-                **kw,  # type: ignore[arg-type]
+                **kw,
             )
         )
     return out
@@ -228,6 +230,59 @@ def plot_errors(log: RunLog, path: str | os.PathLike[str], title: str = "") -> N
         ax.grid(True, lw=0.3, alpha=0.5)
         if i == log.n_targets - 1:
             ax.set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_bench(
+    cases: Sequence[Mapping[str, Any]],
+    path: str | os.PathLike[str],
+    targets_ms: dict[int, float] | None = None,
+    title: str = "",
+) -> None:
+    """The pipeline cases of ``standoff-gcs bench``: where a step's time goes, and how it grows.
+
+    Left: each case's mean step split into its stages, as shares of the step (stacked bars).
+    Right: step p50 and p99 (ms, log scale) against the number of UAVs (log scale), with the
+    per-case targets ``targets_ms`` (UAVs -> ms) as markers. ``cases`` are the ``cases`` rows of
+    the bench JSON (``uavs``, ``targets``, ``step_ms_p50``, ``step_ms_p99``, ``stages``).
+    """
+    fig = Figure(figsize=(10.0, 3.8))
+    ax, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    labels = [f"{c['uavs']}x{c['targets']}" for c in cases]
+    stages = list(cases[0]["stages"]) if cases else []
+    shares = np.array([[float(c["stages"][s]) for s in stages] for c in cases])
+    shares = 100.0 * shares / np.maximum(shares.sum(axis=1, keepdims=True), 1e-12)
+    bottom = np.zeros(len(cases))
+    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown"]
+    for i, s in enumerate(stages):
+        ax.bar(labels, shares[:, i], bottom=bottom, label=s, color=colors[i % len(colors)])
+        bottom += shares[:, i]
+    ax.set_ylabel("share of the mean step (%)")
+    ax.set_xlabel("UAVs x targets")
+    ax.set_ylim(0.0, 100.0)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    uavs = np.array([float(c["uavs"]) for c in cases])
+    p50 = np.array([float(c["step_ms_p50"]) for c in cases])
+    p99 = np.array([float(c["step_ms_p99"]) for c in cases])
+    ax2.loglog(uavs, p50, "o-", color="tab:blue", label="step p50")
+    ax2.loglog(uavs, p99, "s--", color="tab:red", label="step p99")
+    filt = [(float(c["uavs"]), c.get("step_ms_p99_replay_min")) for c in cases]
+    filt = [(u, float(v)) for u, v in filt if v is not None]
+    if filt:
+        fx, fy = zip(*filt, strict=True)
+        ax2.loglog(fx, fy, "s", mfc="none", color="tab:red", label="p99, noise filtered")
+    if targets_ms:
+        tx = np.array(sorted(targets_ms), float)
+        ax2.loglog(tx, [targets_ms[int(x)] for x in tx], "v", color="k", label="p99 target")
+    ax2.set_xticks(uavs, labels)
+    ax2.minorticks_off()
+    ax2.set_xlabel("UAVs x targets")
+    ax2.set_ylabel("pipeline step (ms)")
+    ax2.grid(True, which="both", lw=0.3, alpha=0.5)
+    ax2.legend(fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

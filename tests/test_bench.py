@@ -14,7 +14,9 @@ from gcs.cli import main
 
 def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    png = tmp_path / "bench.png"
+    assert main(["bench", "--quick", "--json", str(out), "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = json.loads(out.read_text())
     for key in ("cases", "peers", "ours", "loop", "sim", "max_pairs"):
         assert key in res

@@ -11,7 +11,7 @@ from matplotlib.image import imread
 
 from gcs.metrics import RunLog
 from gcs.mission import HardThreat, SoftThreat
-from gcs.plot import plot_errors, plot_trajectories
+from gcs.plot import plot_bench, plot_errors, plot_trajectories
 from gcs.threats import ThreatMap
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -101,4 +101,23 @@ def test_nan_heavy_and_empty_estimates_do_not_crash(tmp_path: Path) -> None:
 def test_no_threats(tmp_path: Path) -> None:
     p = tmp_path / "bare.png"
     plot_trajectories(synthetic_log(), ThreatMap.build((), ()), p)
+    assert_png_not_blank(p)
+
+
+def test_plot_bench_renders(tmp_path: Path) -> None:
+    """The bench figure: stage shares per case and step time against fleet size."""
+    stages = ("association", "anlse", "prediction", "allocation", "dummy_targets", "guidance")
+    cases = [
+        {
+            "uavs": s,
+            "targets": n,
+            "step_ms_p50": 0.3 * s,
+            "step_ms_p99": 0.4 * s,
+            "stages": {st: (i + 1) * 0.01 * s for i, st in enumerate(stages)},
+            "step_ms_p99_replay_min": 0.35 * s if s == 4 else None,
+        }
+        for s, n in ((4, 2), (16, 4), (64, 16), (256, 64))
+    ]
+    p = tmp_path / "bench.png"
+    plot_bench(cases, p, {4: 2.0, 64: 50.0, 256: 250.0}, title="bench")
     assert_png_not_blank(p)

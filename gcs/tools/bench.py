@@ -59,6 +59,7 @@ CASES = ((4, 2), (16, 4), (64, 16), (256, 64))
 FULL_STEPS = {4: 433, 16: 200, 64: 30, 256: 10}
 QUICK_STEPS = {4: 4, 16: 3, 64: 2, 256: 1}
 REPLAYS = {4: 5}  # noise-filtered replays of the recorded inputs (by UAV count)
+P99_TARGET_MS = {4: 2.0, 64: 50.0, 256: 250.0}  # the step p99 targets (issue 5), by UAV count
 PAPER_STEP_MS = {"4": 197.0, "5": 283.0}  # Jiang & Liang 2018, MATLAB, per 3 s step
 _ROOT = Path(__file__).resolve().parents[2]
 
@@ -71,6 +72,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--quick", action="store_true", help="a few steps per case (smoke test)")
     p.add_argument("--json", metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument(
+        "--plot", metavar="PNG", help="draw the pipeline cases (stage shares, growth) to PNG"
+    )
     p.add_argument("--max-pairs", type=int, default=10, help="ANLSE pair bound of the cases")
     p.add_argument("--no-peers", action="store_true", help="skip the Stone Soup comparison")
     p.add_argument(
@@ -648,6 +652,11 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2, default=_json_default) + "\n")
+    if args.plot:
+        from gcs.plot import plot_bench
+
+        plot_bench(cases, args.plot, P99_TARGET_MS, title="standoff-gcs bench: pipeline step")
+        print(f"plot: {args.plot}")
     return 0
 
 
