@@ -26,6 +26,7 @@ FloatArray = NDArray[np.float64]
 
 _KM = 1e-3
 _GRID = 220  # soft-threat contour grid per axis
+_LEGEND_EACH = 8  # up to this many targets (UAVs), each gets its own legend entry
 
 
 def _save(fig: Figure, path: str | os.PathLike[str]) -> None:
@@ -140,11 +141,16 @@ def plot_trajectories(
                     Line2D([], [], color="darkred", lw=2.2, label=f"G = G_TH ({log.g_th:.2f})")
                 )
 
+    # a legend entry per target and UAV up to _LEGEND_EACH of them; a large fleet is labelled
+    # once per kind, so that the legend still fits beside the map
+    each_t = log.n_targets <= _LEGEND_EACH
+    each_u = log.n_uavs <= _LEGEND_EACH
     tcolors = ["black", "tab:brown", "tab:olive", "tab:gray", "tab:pink"]
     for n in range(log.n_targets):
         c = tcolors[n % len(tcolors)]
         tr = log.target_true_m[:, n] * _KM
-        ax.plot(tr[:, 0], tr[:, 1], "-", color=c, lw=1.8, label=f"target {n + 1} true")
+        true_label = f"target {n + 1} true" if each_t else ("targets, true" if n == 0 else None)
+        ax.plot(tr[:, 0], tr[:, 1], "-", color=c, lw=1.8, label=true_label)
         est = log.target_estimate_m[:, n] * _KM
         ok = np.all(np.isfinite(est[:, :2]), axis=1)
         if np.any(ok):
@@ -155,7 +161,7 @@ def plot_trajectories(
                 color=c,
                 ms=2.0,
                 alpha=0.6,
-                label=f"target {n + 1} estimate",
+                label=f"target {n + 1} estimate" if each_t else ("estimates" if n == 0 else None),
             )
         fin = np.flatnonzero(np.all(np.isfinite(tr[:, :2]), axis=1))
         if fin.size:
@@ -166,7 +172,8 @@ def plot_trajectories(
     for s in range(log.n_uavs):
         c = cmap[s % len(cmap)]
         p = log.uav_position_m[:, s] * _KM
-        ax.plot(p[:, 0], p[:, 1], "-", color=c, lw=1.0, label=f"UAV {s + 1}")
+        uav_label = f"UAV {s + 1}" if each_u else (f"UAVs ({log.n_uavs})" if s == 0 else None)
+        ax.plot(p[:, 0], p[:, 1], "-", color=c, lw=1.0, label=uav_label)
         fin = np.flatnonzero(np.all(np.isfinite(p[:, :2]), axis=1))
         if fin.size:
             ax.plot(*p[fin[0], :2], "o", color=c, ms=6)

@@ -121,3 +121,19 @@ def test_plot_bench_renders(tmp_path: Path) -> None:
     p = tmp_path / "bench.png"
     plot_bench(cases, p, {4: 2.0, 64: 50.0, 256: 250.0}, title="bench")
     assert_png_not_blank(p)
+
+
+def test_large_fleet_map_fits_its_legend(tmp_path: Path) -> None:
+    """64 UAVs and 16 targets: one legend entry per kind, so the layout fits (no warning)."""
+    import warnings
+
+    from gcs.tools.closed_loop import run_closed_loop
+    from gcs.tools.scenarios import generated_mission
+
+    m = generated_mission(64, 16, seed=0)
+    log, _ = run_closed_loop(m, 1, noise_sigma_rad=np.deg2rad(1.0), steps=4)
+    p = tmp_path / "big.png"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot_trajectories(log, ThreatMap.from_mission(m), p, "64x16")
+    assert_png_not_blank(p)
