@@ -156,14 +156,12 @@ class ThreatMap:
         if which is not None:
             c, s, centre, axes = c[which], s[which], centre[which], axes[which]
         z = np.asarray(z, float)
-        if paired:
-            d = xy - centre[:, :2]  # (..., K, 2)
-            dz = z - centre[:, 2]
-        else:
-            d = xy[..., None, :] - centre[:, :2]  # (..., M1, 2)
-            dz = z[..., None] - centre[:, 2]
-        u = c * d[..., 0] + s * d[..., 1]
-        v = -s * d[..., 0] + c * d[..., 1]
+        x, y = xy[..., 0], xy[..., 1]
+        if not paired:  # (..., 1) against the threats' (M1,)
+            x, y, z = x[..., None], y[..., None], z[..., None]
+        dx, dy, dz = x - centre[:, 0], y - centre[:, 1], z - centre[:, 2]  # (..., M1)
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
         ax = axes + margin_m
         return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (dz / ax[:, 2]) ** 2
 
