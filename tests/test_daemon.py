@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -317,3 +318,34 @@ def test_sigterm_exits_zero_within_2s(tmp_path: Path) -> None:
     arrays, meta = load_gcs_log(tmp_path / "gcs_log.npz")
     assert arrays["time_s"].shape == (0,)
     assert meta["mission"] == "paper-4uav"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this OS")
+def test_cpu_option_pins_the_daemon(tmp_path: Path) -> None:
+    """--cpu N: the running daemon may use CPU N only."""
+    cpu = max(os.sched_getaffinity(0))
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "--mission", str(MISSION)]
+    cmd += ["--mavlink", "udpin:127.0.0.1:0", "--out", str(tmp_path), "--cpu", str(cpu)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith("listening 127.0.0.1:")
+        assert os.sched_getaffinity(proc.pid) == {cpu}
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=2.0) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_cpu_option_refuses_a_cpu_it_may_not_use(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gcs.cli import main
+
+    rc = main(["run", "--mission", str(MISSION), "--mavlink", "udpin:127.0.0.1:0", "--cpu", "4096"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--cpu 4096" in err
+    assert "expected one of" in err or "not supported" in err

@@ -7,12 +7,14 @@ Example::
 Writes ``run1/flight.tlog`` (every frame in and out), ``run1/gcs_log.npz`` (per step) and
 ``run1/checkpoint.npz`` (after every step; started again with the same arguments the daemon
 resumes from it); exits 0 within 2 s on SIGINT or SIGTERM. ``--signing-key FILE`` turns on
-MAVLink 2 signing (required on receive, applied on send); a bad key file exits 2.
+MAVLink 2 signing (required on receive, applied on send); a bad key file exits 2. ``--cpu N``
+pins the daemon to one CPU, as a real-time loop would be.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from typing import Any
@@ -60,7 +62,25 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="do not write or resume OUT/checkpoint.npz",
     )
+    p.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pin the daemon to CPU N (a step that stays on one core keeps its caches warm)",
+    )
     p.set_defaults(func=run)
+
+
+def pin_to_cpu(cpu: int) -> str | None:
+    """Pin this process to CPU ``cpu``; returns None, or why it cannot be done."""
+    if not hasattr(os, "sched_setaffinity"):
+        return "CPU affinity is not supported on this system"
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        return f"CPU {cpu} is not one this process may use, expected one of {allowed}"
+    os.sched_setaffinity(0, {cpu})
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,6 +98,11 @@ def run(args: argparse.Namespace) -> int:
     if args.lost_after is not None and not args.lost_after > 0:
         print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
         return 2
+    if args.cpu is not None:
+        why = pin_to_cpu(args.cpu)
+        if why is not None:
+            print(f"standoff-gcs: --cpu {args.cpu}: {why}", file=sys.stderr)
+            return 2
 
     try:
         mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)

@@ -306,7 +306,7 @@ SIM_WARMUP_S = 1.5
 _TELEMETRY_HZ = 4.0  # the emulator's telemetry rate (one slice of 0.25 s)
 
 
-def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
+def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
     """Report-to-setpoint latency of the daemon over loopback MAVLink (``standoff-gcs demo``).
 
     For each of :data:`LOOP_CASES` a generated mission is written as a mission file
@@ -320,7 +320,8 @@ def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
     start-up steps, before the first complete one (the daemon waits for the whole fleet to be
     heard), are left out and counted; a step that went out incomplete (a scan's frames lost on
     the loopback socket, so the gatherer waited for its timeout) is kept in p50/p99 and also
-    counted, with the p50/p99 of the complete steps alone beside it.
+    counted, with the p50/p99 of the complete steps alone beside it. With ``pin`` and two or
+    more CPUs the daemon runs on the last one (``standoff-gcs run --cpu``; ``daemon_cpu``).
     """
     import io
     import tempfile
@@ -329,6 +330,9 @@ def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
     from gcs.tools.demo import run_demo
     from gcs.tools.scenarios import write_mission_yaml
 
+    # the daemon on one CPU (the emulator is left to the others), like its pipeline cases
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    daemon_cpu = cpus[-1] if pin and len(cpus) >= 2 else None
     loop: dict[str, Any] = {}
     for n_uavs, n_targets, speedup, duration in LOOP_CASES:
         key = f"{n_uavs}x{n_targets}"
@@ -347,6 +351,7 @@ def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
                     lockstep=True,
                     show_progress=False,
                     out=io.StringIO(),
+                    gcs_args=("--cpu", str(daemon_cpu)) if daemon_cpu is not None else (),
                 )
                 gcs, meta = load_gcs_log(Path(tmp) / "run" / "gcs_log.npz")
             except Exception as exc:  # a failed child is reported, the bench goes on
@@ -378,6 +383,7 @@ def bench_loop(max_pairs: int | None = 10) -> dict[str, Any]:
             "speedup": speedup,
             "mission_s": duration,
             "max_pairs": max_pairs,
+            "daemon_cpu": daemon_cpu,
         }
     return loop
 
@@ -627,7 +633,7 @@ def run(args: argparse.Namespace) -> int:
         loop: dict[str, Any] = {"not_measured": why}
         sim: dict[str, Any] = {"not_measured": why}
     else:
-        loop, sim = bench_loop(args.max_pairs), bench_sim()
+        loop, sim = bench_loop(args.max_pairs, pin=not args.no_pin), bench_sim()
     result: dict[str, Any] = {
         "cases": cases,
         "max_pairs": max_pairs,
