@@ -133,7 +133,6 @@ class CaseGuidance:
         n = p.shape[0]
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
-        w_min, w_max = limits.turn_rate_min_radps, limits.turn_rate_max_radps
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
         grid = limits.turn_grid(dt, self._frac)
@@ -209,7 +208,7 @@ class CaseGuidance:
         unsafe = np.zeros(n, bool)
         pen = None
         if self.safety_filter and threats.n_hard:
-            pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, w_min, w_max, threats)
+            pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, limits, threats)
         if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
             safe = pen < 0.0
             choice = admissible & safe
@@ -258,8 +257,7 @@ class CaseGuidance:
         psi: FloatArray,
         v: FloatArray,
         delta: FloatArray,
-        w_min: FloatArray,
-        w_max: FloatArray,
+        limits: UavLimits,
         threats: ThreatMap,
     ) -> FloatArray | None:
         """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
@@ -285,9 +283,8 @@ class CaseGuidance:
             return None
         out = np.full(delta.shape, -1.0)
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
-        xy = flown_paths(
-            p[rows], psi[rows], v[rows], delta[rows], w_min[rows], w_max[rows], self._times_s
-        )  # (S', C, T, 2)
+        w_min, w_max = limits.turn_rate_min_radps[rows], limits.turn_rate_max_radps[rows]
+        xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, self._times_s)
         # the path keeps its UAV's height
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
