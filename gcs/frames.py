@@ -124,6 +124,20 @@ ned_bearing_deg_to_paper = compass_deg_to_paper
 paper_to_ned_bearing_deg = paper_to_compass_deg
 
 
+# ---- vehicle state ------------------------------------------------------------------------------
+def interpolate_state(
+    p0: FloatArray, psi0: float, v0: float, p1: FloatArray, psi1: float, v1: float, f: float
+) -> tuple[FloatArray, float, float]:
+    """A vehicle's state the fraction ``f`` of the way from state 0 to state 1.
+
+    Positions (ENU m) and speeds (m/s) are linear in f; the paper heading (rad) turns along the
+    shorter arc, across +-pi when that is shorter, and is wrapped to (-pi, pi].
+    """
+    p = p0 + f * (p1 - p0)
+    dpsi = float(wrap_pi(psi1 - psi0))
+    return p, float(wrap_pi(psi0 + f * dpsi)), v0 + f * (v1 - v0)
+
+
 # ---- vectors -----------------------------------------------------------------------------------
 def ned_to_enu(v: ArrayLike) -> FloatArray:
     """NED vector(s) (..., 3) -> ENU: (n, e, d) -> (e, n, -d). Positions or velocities."""

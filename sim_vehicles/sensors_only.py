@@ -76,7 +76,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, compass_deg_to_paper, wrap_pi
+from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
 from gcs.link import Link, decode_global_position_int, open_link
 from gcs.link.codec import cmd_set_message_interval
 from gcs.mission import Mission
@@ -140,10 +140,10 @@ class SensedVehicle:
         if nxt is None or nxt.time_ms - prev.time_ms > max_gap_ms:
             return None
         f = (t_ms - prev.time_ms) / (nxt.time_ms - prev.time_ms)
-        p = prev.position_m + f * (nxt.position_m - prev.position_m)
-        dpsi = float(wrap_pi(nxt.heading_rad - prev.heading_rad))
-        psi = float(wrap_pi(prev.heading_rad + f * dpsi))
-        v = prev.speed_mps + f * (nxt.speed_mps - prev.speed_mps)
+        p, psi, v = interpolate_state(
+            prev.position_m, prev.heading_rad, prev.speed_mps,
+            nxt.position_m, nxt.heading_rad, nxt.speed_mps, f,
+        )  # fmt: skip
         return Sample(int(round(t_ms)), p, psi, v)
 
 

@@ -16,6 +16,7 @@ from gcs.frames import (
     ecef_to_geodetic,
     enu_to_ned,
     geodetic_to_ecef,
+    interpolate_state,
     ned_bearing_deg_to_paper,
     ned_to_enu,
     paper_to_compass,
@@ -197,3 +198,20 @@ def test_ned_enu() -> None:
     # a velocity due north in NED is +y in ENU, and its course matches the compass heading
     v = ned_to_enu([10.0, 0.0, 0.0])
     assert math.atan2(v[1], v[0]) == pytest.approx(compass_deg_to_paper(0.0))
+
+
+def test_interpolate_state_linear_and_shorter_heading_arc() -> None:
+    """Position and speed linear in f; heading along the shorter arc, across +-pi."""
+    p0, p1 = np.array([0.0, 100.0, 500.0]), np.array([40.0, -20.0, 520.0])
+    p, psi, v = interpolate_state(p0, 0.2, 20.0, p1, 0.6, 30.0, 0.25)
+    np.testing.assert_allclose(p, [10.0, 70.0, 505.0])
+    assert psi == pytest.approx(0.3) and v == pytest.approx(22.5)
+    # 170 deg -> -170 deg turns 20 deg through 180, not 340 deg back through 0
+    _, psi, _ = interpolate_state(p0, np.deg2rad(170.0), 20.0, p1, np.deg2rad(-170.0), 20.0, 0.75)
+    assert psi == pytest.approx(np.deg2rad(-175.0))
+    _, psi, _ = interpolate_state(p0, np.deg2rad(170.0), 20.0, p1, np.deg2rad(-170.0), 20.0, 0.25)
+    assert psi == pytest.approx(np.deg2rad(175.0))
+    # the ends
+    p, psi, v = interpolate_state(p0, 1.0, 20.0, p1, -1.0, 30.0, 1.0)
+    np.testing.assert_allclose(p, p1)
+    assert psi == pytest.approx(-1.0) and v == pytest.approx(30.0)

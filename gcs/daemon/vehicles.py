@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, compass_deg_to_paper, wrap_pi
+from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
 from gcs.link.codec import PLANE_MODE_GUIDED, decode_global_position_int
 from gcs.mission import Mission
 
@@ -113,10 +113,10 @@ class VehicleState:
         if prev.time_s == t_s:
             return prev
         f = (t_s - prev.time_s) / (nxt.time_s - prev.time_s)
-        p = prev.position_m + f * (nxt.position_m - prev.position_m)
-        dpsi = float(wrap_pi(nxt.heading_rad - prev.heading_rad))
-        psi = float(wrap_pi(prev.heading_rad + f * dpsi))
-        v = prev.speed_mps + f * (nxt.speed_mps - prev.speed_mps)
+        p, psi, v = interpolate_state(
+            prev.position_m, prev.heading_rad, prev.speed_mps,
+            nxt.position_m, nxt.heading_rad, nxt.speed_mps, f,
+        )  # fmt: skip
         return Sample(t_s, p, psi, v)
 
 
