@@ -150,6 +150,29 @@ def test_scans_are_gathered_by_scan_time(mission: Mission) -> None:
     assert g.counters["late_scan"] == 1
 
 
+def test_scan_after_a_silence_is_dated_by_the_fleet_clock(mission: Mission) -> None:
+    """A vehicle back from a silence may send its first scan before its first position: the scan
+    is checked against the fleet's clock too, not only the vehicle's own old telemetry (the soak's
+    uav2 was silent 600-900 s). Far beyond both, a scan is still refused as from the future."""
+    fr = LocalFrame(mission.origin)
+    reg = VehicleRegistry(mission, lost_after_s=5.0)
+    p = np.asarray(mission.uavs[0].position_m)
+    w = 0.0
+    for sysid in (1, 2):
+        reg.handle(frame_from(heartbeat(), sysid, 1), w)
+        reg.handle(frame_from(gpi(fr, 600.0, p, 0.0, 30.0), sysid, 1), w)
+    for k, t in enumerate(np.arange(603.0, 900.5, 3.0)):  # only uav1 is heard meanwhile
+        w = 10.0 + 0.01 * k
+        reg.handle(frame_from(heartbeat(), 1, 1), w)
+        reg.handle(frame_from(gpi(fr, float(t), p, 0.0, 30.0), 1, 1), w)
+    reg.handle(frame_from(heartbeat(), 2, 1), w)  # uav2 is back ...
+    g = ScanGatherer(reg, timeout_s=0.5)
+    for m in _scan_msgs(2, 900.0, 7, 2):  # ... and its scan comes before its position
+        assert g.check(m, w) is None
+    for m in _scan_msgs(2, 900.0 + reg.future_s + 5.0, 8, 1):
+        assert g.check(m, w) == "future"
+
+
 # ---- setpoints with fake vehicles ----------------------------------------------------------------
 class FakeVehicle:
     """A vehicle that answers the guided commands, optionally ignoring the first few."""

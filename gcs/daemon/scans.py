@@ -13,7 +13,8 @@ Each BEARING_REPORT is checked before it reaches the assembler (:meth:`ScanGathe
 ``invalid_value`` for a non-finite field, an azimuth outside [0, 2pi), an elevation outside
 [-pi/2, pi/2], a standard deviation <= 0 or > pi, or an index >= a non-zero count; ``stale`` for a
 scan time not after the last step run; ``future`` for a scan time more than the registry's
-``future_s`` ahead of the sensor's own telemetry (or of the fleet's clock when it has none).
+``future_s`` ahead of both the sensor's own telemetry and the fleet's clock (a vehicle back from
+a silence may send a scan before its first position since).
 What the assembler then refuses is ``duplicate`` (the same detection again) or ``stale`` (a
 detection of a scan already emitted) or ``invalid_value`` (count or time differing from the
 scan's first report).
@@ -85,8 +86,12 @@ class ScanGatherer:
             return "stale"
         reg = self.registry
         v = reg.by_sysid.get(int(msg.get_srcSystem()))
-        ref = v.samples[-1].time_s if v is not None and v.samples else reg.fleet_clock_s(now)
-        if ref is not None and t_usec * 1e-6 > ref + reg.future_s:
+        # the newer of the sensor's own telemetry and the fleet's clock: a vehicle back from a
+        # silence may send its first scan before its first position, dated by the fleet's time
+        own = v.samples[-1].time_s if v is not None and v.samples else None
+        fleet = reg.fleet_clock_s(now)
+        known = [x for x in (own, fleet) if x is not None]
+        if known and t_usec * 1e-6 > max(known) + reg.future_s:
             return "future"
         return None
 
