@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import struct
@@ -85,6 +86,9 @@ class Injector:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.run, daemon=True)
         self.mission_time_s = 0.0  # updated by the caller from the daemon's progress
+        # no injection from this mission time on: frames sent while the daemon shuts down would be
+        # counted as sent but never read, and the exact comparison would fail on the race
+        self.stop_after_s = math.inf
 
     def _packer(self, sysid: int, compid: int, key: bytes | None, link_id: int = 9) -> Any:
         m = MAVLink(None, srcSystem=sysid, srcComponent=compid)
@@ -125,6 +129,8 @@ class Injector:
         i = 0
         while not self.stop.wait(self.period_s):
             if self.mission_time_s < 30.0:  # let the fleet be discovered first
+                continue
+            if self.mission_time_s >= self.stop_after_s:
                 continue
             kinds = self.frames()
             kind, data = kinds[i % len(kinds)]
@@ -192,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         sim = Child("sim", sim_argv, out / "sim.log", read_stdout=False)
         children.append(sim)
         injector = Injector(port, key, args.inject_every)
+        injector.stop_after_s = args.duration - 60.0
         injector.thread.start()
         next_rss = 0.0
         while sim.proc.poll() is None:
