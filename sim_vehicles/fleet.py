@@ -61,8 +61,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, Signing, encode_global_position_int, open_link
+from gcs.frames import LocalFrame, paper_to_compass, wrap_pi
+from gcs.link import Link, Signing, encode_enu_state, open_link
 from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
@@ -306,20 +306,13 @@ class EmulatedFleet:
                 3,
             )
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            p = k.position_m[i]
-            lat, lon, h = self.frame.to_geodetic(float(p[0]), float(p[1]), float(p[2]))
-            speed = float(k.speed_mps[i])
-            psi = float(k.heading_rad[i])
-            return encode_global_position_int(
+            return encode_enu_state(
+                self.frame,
                 boot_ms,
-                lat,
-                lon,
-                h,
-                h - self.mission.origin.alt_m,
-                speed * math.sin(psi),  # north
-                speed * math.cos(psi),  # east
-                -float(k.climb_rate_mps[i]),  # down
-                float(paper_to_compass_deg(psi)),
+                k.position_m[i],
+                float(k.heading_rad[i]),
+                float(k.speed_mps[i]),
+                float(k.climb_rate_mps[i]),
             )
         if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
             w = float(k.turn_rate_radps[i])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -21,9 +20,9 @@ from gcs.daemon.setpoints import Setpoint, SetpointSender
 from gcs.daemon.vehicles import VehicleRegistry
 from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, paper_to_compass_deg
+from gcs.frames import LocalFrame
 from gcs.link import Link, bound_address, encode_bearing_scan, open_link
-from gcs.link.codec import encode_global_position_int
+from gcs.link.codec import encode_enu_state
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 
@@ -56,18 +55,7 @@ def heartbeat(custom_mode: int = 15, mav_type: int = mav.MAV_TYPE_FIXED_WING) ->
 
 
 def gpi(frame: LocalFrame, t_s: float, enu: Any, psi: float, speed: float) -> Any:
-    lat, lon, h = frame.to_geodetic(*map(float, enu))
-    return encode_global_position_int(
-        int(round(t_s * 1e3)),
-        lat,
-        lon,
-        h,
-        h - frame.origin.alt_m,
-        speed * math.sin(psi),
-        speed * math.cos(psi),
-        0.0,
-        float(paper_to_compass_deg(psi)),
-    )
+    return encode_enu_state(frame, int(round(t_s * 1e3)), enu, psi, speed)
 
 
 # ---- registry ------------------------------------------------------------------------------------

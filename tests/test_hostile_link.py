@@ -26,9 +26,9 @@ from gcs.cli import main as gcs_main
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, paper_to_compass_deg
+from gcs.frames import LocalFrame
 from gcs.link import bound_address, encode_bearing_scan, open_link
-from gcs.link.codec import encode_global_position_int
+from gcs.link.codec import encode_enu_state
 from gcs.link.signing import KeyFileError, parse_signing_key, read_signing_key
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -69,18 +69,7 @@ def heartbeat(mode: int = 15) -> Any:
 
 
 def gpi(frame: LocalFrame, t_s: float, enu: Any, psi: float = 0.0, speed: float = 30.0) -> Any:
-    lat, lon, h = frame.to_geodetic(*map(float, enu))
-    return encode_global_position_int(
-        int(round(t_s * 1e3)),
-        lat,
-        lon,
-        h,
-        h - frame.origin.alt_m,
-        speed * math.sin(psi),
-        speed * math.cos(psi),
-        0.0,
-        float(paper_to_compass_deg(psi)),
-    )
+    return encode_enu_state(frame, int(round(t_s * 1e3)), enu, psi, speed)
 
 
 def bearing(t_s: float, seq: int, index: int = 0, count: int = 1, **kw: float) -> Any:

@@ -10,6 +10,7 @@ from gcs.link.codec import (
     ScanAssembler,
     decode_global_position_int,
     encode_bearing_scan,
+    encode_enu_state,
     encode_global_position_int,
     finite,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "bound_address",
     "decode_global_position_int",
     "encode_bearing_scan",
+    "encode_enu_state",
     "encode_global_position_int",
     "finite",
     "open_link",

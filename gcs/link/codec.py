@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.dialect import mavlink as mav_d
+from gcs.frames import LocalFrame, paper_to_compass_deg
 
 MAVLinkMessage = Any
 
@@ -372,6 +373,32 @@ def encode_global_position_int(
         _i16(ve_mps * 100.0),
         _i16(vd_mps * 100.0),
         hdg,
+    )
+
+
+def encode_enu_state(
+    frame: LocalFrame,
+    time_boot_ms: int,
+    position_m: ArrayLike,
+    heading_rad: float,
+    speed_mps: float,
+    climb_mps: float = 0.0,
+) -> MAVLinkMessage:
+    """GLOBAL_POSITION_INT of a vehicle at local ENU ``position_m`` (m) of ``frame``, flying at
+    paper heading ``heading_rad`` (CCW from east) and ``speed_mps`` over the ground, climbing at
+    ``climb_mps``: geodetic position, NED velocity and compass heading, as an autopilot sends it."""
+    x, y, z = (float(c) for c in np.asarray(position_m, float)[:3])
+    lat, lon, h = frame.to_geodetic(x, y, z)
+    return encode_global_position_int(
+        time_boot_ms,
+        lat,
+        lon,
+        h,
+        h - frame.origin.alt_m,
+        speed_mps * math.sin(heading_rad),  # north
+        speed_mps * math.cos(heading_rad),  # east
+        -climb_mps,  # down
+        float(paper_to_compass_deg(heading_rad)),
     )
 
 
