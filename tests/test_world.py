@@ -20,6 +20,7 @@ from gcs.mission import (
     UavSpec,
 )
 from gcs.threats import ThreatMap
+from gcs.tools.scenarios import uav_spec
 from gcs.types import GuidanceCommands
 from sim_vehicles.kinematics import FleetKinematics
 from sim_vehicles.sensor import BearingSensorModel, bearing
@@ -37,28 +38,8 @@ def make_uav(
     speed: float = 30.0,
     **kw: float,
 ) -> UavSpec:
-    base = dict(
-        name=f"uav{i}",
-        sysid=i + 1,
-        position_m=position,
-        heading_rad=heading,
-        speed_mps=speed,
-        speed_min_mps=20.0,
-        speed_max_mps=50.0,
-        accel_min_mps2=-3.0,
-        accel_max_mps2=3.0,
-        turn_rate_min_radps=-20.0 * DEG,
-        turn_rate_max_radps=20.0 * DEG,
-        climb_rate_max_mps=5.0,
-        altitude_gain_per_s=0.5,
-        heading_tau_s=0.5,
-        speed_tau_s=0.01,
-        sigma_az_rad=1.0 * DEG,
-        sigma_el_rad=1.0 * DEG,
-        r0_m=70_000.0,
-    )
-    base.update(kw)
-    return UavSpec(**base)  # type: ignore[arg-type]
+    """The generated missions' UAV (gcs.tools.scenarios.uav_spec), named uav<i>, system i + 1."""
+    return uav_spec(f"uav{i}", i + 1, position, heading, speed_mps=speed, **kw)
 
 
 def make_truth(

@@ -47,9 +47,13 @@ PAPER_THREATS = 7
 _ORIGIN = GeodeticOrigin(47.397742, 8.545594, 488.0)
 
 
-def _uav(name: str, sysid: int, pos: tuple[float, float, float], heading: float) -> UavSpec:
+def uav_spec(
+    name: str, sysid: int, pos: tuple[float, float, float], heading: float, **overrides: Any
+) -> UavSpec:
+    """A UAV of the generated missions: the paper's fixed-wing limits and sensor (SI units),
+    at ``pos`` (ENU m) heading ``heading`` (rad, CCW from east); ``overrides`` replace fields."""
     deg = math.pi / 180.0
-    return UavSpec(
+    spec = UavSpec(
         name=name,
         sysid=sysid,
         position_m=pos,
@@ -69,6 +73,7 @@ def _uav(name: str, sysid: int, pos: tuple[float, float, float], heading: float)
         sigma_el_rad=1.0 * deg,
         r0_m=70_000.0,
     )
+    return replace(spec, **overrides) if overrides else spec
 
 
 def generated_mission(
@@ -121,7 +126,7 @@ def generated_mission(
         xy = starts[n] + r * np.array([math.cos(a), math.sin(a)])
         alt = 500.0 + 250.0 * (s % 4)
         heading = math.atan2(starts[n, 1] - xy[1], starts[n, 0] - xy[0])
-        uavs.append(_uav(f"uav{s + 1}", s + 1, (float(xy[0]), float(xy[1]), alt), heading))
+        uavs.append(uav_spec(f"uav{s + 1}", s + 1, (float(xy[0]), float(xy[1]), alt), heading))
     uav_xy = np.array([u.position_m[:2] for u in uavs])
     wp_xy = np.concatenate(all_wp)
 
