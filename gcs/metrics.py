@@ -55,6 +55,9 @@ class RunLog:
         hard_incursion: (K, S) truth: the UAV is inside a hard threat (F >= 0, eq. 1).
         standoff_m: R_sf, m.
         true_trajectories: True for the reference mode (true target states replace estimates).
+        hard_clearance_m: (K, S) truth: least hard-threat clearance of the UAV's path during
+            step k (m, :meth:`gcs.threats.ThreatMap.hard_clearance_m`: the growth of the
+            threat's semi-axes that reaches it, the guidance's margin sense); NaN: not recorded.
     """
 
     time_s: FloatArray
@@ -73,9 +76,13 @@ class RunLog:
     hard_incursion: BoolArray
     standoff_m: float
     true_trajectories: bool
+    hard_clearance_m: FloatArray | None = None
 
     def __post_init__(self) -> None:
         f = np.float64
+        if self.hard_clearance_m is None:
+            self.hard_clearance_m = np.full(np.shape(self.hard_incursion), np.nan)
+        self.hard_clearance_m = np.asarray(self.hard_clearance_m, f)
         self.time_s = np.asarray(self.time_s, f)
         self.uav_position_m = np.asarray(self.uav_position_m, f)
         self.uav_heading_rad = np.asarray(self.uav_heading_rad, f)
@@ -107,6 +114,7 @@ class RunLog:
             "detected": (k, s, n),
             "soft_threat": (k, s),
             "hard_incursion": (k, s),
+            "hard_clearance_m": (k, s),
         }
         for name, shape in expected.items():
             got = getattr(self, name).shape
@@ -137,6 +145,8 @@ class RunLog:
         with np.load(path, allow_pickle=False) as z:
             kw: dict[str, Any] = {}
             for f in fields(cls):
+                if f.name not in z.files and f.name == "hard_clearance_m":
+                    continue  # a log from before the clearance was recorded
                 a = z[f.name]
                 kw[f.name] = _SCALARS[f.name](a.item()) if f.name in _SCALARS else a
         return cls(**kw)
@@ -370,6 +380,15 @@ def steps_above_gth(log: RunLog) -> int:
     return int(np.count_nonzero(log.soft_threat >= log.g_th))
 
 
+def min_hard_clearance_m(log: RunLog) -> float:
+    """Least hard-threat clearance (m) over all steps and UAVs (``log.hard_clearance_m``, the
+    guidance's margin sense; negative: inside); NaN where it was not recorded."""
+    c = np.asarray(log.hard_clearance_m, float)
+    if c.size == 0 or not np.isfinite(c).any():
+        return math.nan
+    return float(np.nanmin(c))
+
+
 def min_separation_m(log: RunLog) -> float:
     """Minimum over steps and UAV pairs of the 3-D distance between UAVs (m); inf if S < 2."""
     s = log.n_uavs
@@ -416,8 +435,9 @@ def run_metrics(
     Keys: armse_m (per-target RMSE list, m), error_median_m, error_p95_m (per-target lists, m),
     prediction_rmse_m (per-target list, m), asd_m, aasd_rad, aasd_per_target_rad (list), pttr,
     path_length_m, hard_threat_incursions, incursion_events, steps_above_gth, min_separation_m,
-    n_steps, n_uavs, n_targets, true_trajectories, and, when both sigmas are given (rad, scalar
-    or per UAV (S,)), crb_m (per-target list, :func:`gcs.crb.crb_for_log`).
+    min_hard_clearance_m (m, NaN when not recorded), n_steps, n_uavs, n_targets,
+    true_trajectories, and, when both sigmas are given (rad, scalar or per UAV (S,)), crb_m
+    (per-target list, :func:`gcs.crb.crb_for_log`).
     """
     pct = error_percentiles_m(log)
     row: dict[str, Any] = {
@@ -434,6 +454,7 @@ def run_metrics(
         "incursion_events": incursion_events(log),
         "steps_above_gth": steps_above_gth(log),
         "min_separation_m": min_separation_m(log),
+        "min_hard_clearance_m": min_hard_clearance_m(log),
         "n_steps": log.n_steps,
         "n_uavs": log.n_uavs,
         "n_targets": log.n_targets,
@@ -479,9 +500,9 @@ def aggregate(
     the paper's ARMSE, m); armse_median_m and armse_p95_m (per target: mean over runs of the
     per-run median / 95th percentile of the per-step error, m); ttlr; asd_m, aasd_rad, pttr
     (means over runs); hard_threat_incursions, incursion_events, steps_above_gth (totals over
-    runs); min_separation_m (minimum over runs); crb_m (per target, m: mean over runs of the
-    per-run RMS per-scan CRB, directly comparable with armse_m). Means skip runs where a value
-    is missing (None/NaN); a value missing in every run is None.
+    runs); min_separation_m and min_hard_clearance_m (minima over runs); crb_m (per target, m:
+    mean over runs of the per-run RMS per-scan CRB, directly comparable with armse_m). Means
+    skip runs where a value is missing (None/NaN); a value missing in every run is None.
     """
     out: dict[str, Any] = {
         "noise_deg": None if noise_deg is None else float(noise_deg),
@@ -504,6 +525,12 @@ def aggregate(
         float(_num(r["min_separation_m"])) for r in rows if r.get("min_separation_m") is not None
     ]
     out["min_separation_m"] = jsonable(min(seps)) if seps else None
+    clears = [
+        float(_num(r["min_hard_clearance_m"]))
+        for r in rows
+        if r.get("min_hard_clearance_m") is not None
+    ]
+    out["min_hard_clearance_m"] = jsonable(min(clears)) if clears else None
     if true_rows is not None:
         out["ttlr"] = jsonable(
             ttlr_from_lengths(

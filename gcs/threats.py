@@ -165,6 +165,48 @@ class ThreatMap:
         ax = axes + margin_m
         return 1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (dz / ax[:, 2]) ** 2
 
+    def hard_clearance_m(self, p: FloatArray, cap_m: float = 1000.0) -> FloatArray:
+        """Clearance (m) of points p (..., 3) from the hard threats, in the guidance's terms: the
+        least, over the threats, margin by which a threat's semi-axes must grow to reach the
+        point (the F of :meth:`grown_f` is 0 there); negative inside (down to minus the least
+        semi-axis); ``cap_m`` where no threat is nearer (and with no hard threat). Bisection on
+        the points and threats within ``cap_m`` only."""
+        p = np.asarray(p, float)
+        out = np.full(p.shape[:-1], float(cap_m))
+        if not self.n_hard:
+            return out
+        near = self.grown_f(p, cap_m) >= 0.0  # (..., M1): within cap of that threat
+        idx = np.nonzero(near)
+        if idx[0].size == 0:
+            return out
+        pts = p[idx[:-1]]  # (K, 3)
+        which = idx[-1]
+        lo = -self.hard_semi_axes_m[which].min(axis=1) + 1e-6
+        hi = np.full(which.size, float(cap_m))
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            # F >= 0: the point is inside the threat grown by mid, the clearance is below mid
+            f = self._grown_f_paired(pts, which, mid)
+            hi = np.where(f >= 0.0, mid, hi)
+            lo = np.where(f >= 0.0, lo, mid)
+        clear = 0.5 * (lo + hi)
+        flat = out.reshape(-1)
+        lin = np.ravel_multi_index(idx[:-1], p.shape[:-1]) if p.ndim > 1 else np.zeros_like(which)
+        np.minimum.at(flat, lin, clear)
+        return flat.reshape(out.shape)
+
+    def _grown_f_paired(
+        self, p: FloatArray, which: NDArray[np.intp], margin: FloatArray
+    ) -> FloatArray:
+        """F of threat ``which[k]`` grown by ``margin[k]`` at point p[k] (K, 3) -> (K,)."""
+        (c, s), centre, axes = self._hard_cos_sin_yaw, self.hard_center_m, self.hard_semi_axes_m
+        c, s, centre, axes = c[which], s[which], centre[which], axes[which]
+        dx, dy, dz = (p - centre).T
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        ax = axes + margin[:, None]
+        return np.asarray(1.0 - (u / ax[:, 0]) ** 2 - (v / ax[:, 1]) ** 2 - (dz / ax[:, 2]) ** 2)
+
     def segment_blocked(self, a: FloatArray, b: FloatArray) -> BoolArray:
         """True where the segment a -> b (both (..., 3)) crosses any hard ellipsoid (eq. 12).
 

@@ -38,7 +38,7 @@ import numpy as np
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_deg_to_paper
 from gcs.mission import GeodeticOrigin, UavSpec
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.airframe import Airframe
 
 MAVLinkMessage = Any
 
@@ -93,7 +93,7 @@ class Autopilot:
         self,
         index: int,
         spec: UavSpec,
-        kinematics: FleetKinematics,
+        kinematics: Airframe,
         origin: GeodeticOrigin,
         send_message: Callable[[int], bool] | None = None,
         mode: int = MODE_GUIDED,

@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 
 from gcs.mission_file import MissionError, load_mission
+from sim_vehicles.airframe import AIRFRAMES
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -55,6 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--airframe",
+        choices=AIRFRAMES,
+        default="kinematic",
+        help="how the UAVs respond to their setpoints: the mission's kinematic model, or "
+        "ArduPlane in GUIDED (bank-to-turn, P heading loop, TECS; see sim_vehicles.airframe)",
+    )
     p.add_argument(
         "--sensors-only",
         action="store_true",
@@ -107,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        airframe=args.airframe,
         **faults,
     )
     try:

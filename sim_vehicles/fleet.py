@@ -218,6 +218,7 @@ class FleetConfig:
     loss: float = 0.0  # fraction of frames dropped each way
     loss_seed: int | None = None  # None: seed
     failures: tuple[Failure, ...] = ()
+    airframe: str = "kinematic"  # sim_vehicles.airframe.AIRFRAMES
 
 
 class EmulatedFleet:
@@ -232,7 +233,12 @@ class EmulatedFleet:
             raise ValueError(f"slice_s {config.slice_s} must divide dt {dt}")
         self.dt_s = dt
         self.n_slices = n_slices
-        self.world = SlicedWorld(mission, seed=config.seed, noise_sigma_rad=config.noise_sigma_rad)
+        self.world = SlicedWorld(
+            mission,
+            seed=config.seed,
+            noise_sigma_rad=config.noise_sigma_rad,
+            airframe=config.airframe,
+        )
         self.frame = LocalFrame(mission.origin)
         duration = mission.params.duration_s if config.duration_s is None else config.duration_s
         self.n_steps = int(round(duration / dt)) + 1

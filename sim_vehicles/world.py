@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from gcs.mission import Mission
 from gcs.threats import ThreatMap
 from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.airframe import Airframe, make_airframe
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
 
@@ -35,8 +35,13 @@ class World:
         seed: int,
         noise_sigma_rad: float | None = None,
         substep_s: float = 0.05,
+        airframe: str = "kinematic",
     ) -> None:
-        """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact)."""
+        """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact).
+
+        ``airframe``: how the UAVs respond to their targets, one of
+        :data:`sim_vehicles.airframe.AIRFRAMES` (ValueError for another name).
+        """
         if mission.truth is None:
             raise ValueError("the world needs the mission's target truth (include_truth=True)")
         if len(mission.truth) != mission.n_targets:
@@ -45,7 +50,8 @@ class World:
         self.seed = seed
         self.dt_s = float(mission.params.dt_s)
         self.threat_map = ThreatMap.from_mission(mission)
-        self.kinematics = FleetKinematics(mission.uavs, substep_s=substep_s)
+        self.airframe = airframe
+        self.kinematics: Airframe = make_airframe(airframe, mission.uavs, substep_s=substep_s)
         self.targets = TargetMotion(mission.truth)
         noise_ss, detect_ss, shuffle_ss = np.random.SeedSequence(seed).spawn(3)
         self.sensor = BearingSensorModel(
@@ -65,6 +71,10 @@ class World:
         self.step_index = 0
         self.incursion_check_s = 0.5  # how often the path is checked against the hard threats
         self.incursion_during_step: BoolArray = np.zeros(s, dtype=bool)
+        # least hard-threat clearance (m, ThreatMap.hard_clearance_m) on the same check grid
+        self.clearance_during_step: FloatArray = self.threat_map.hard_clearance_m(
+            self.kinematics.position_m
+        )
         self.last_detected: BoolArray = np.zeros((s, mission.n_targets), dtype=bool)
         self._observed: StepInput | None = None  # scan of the current step, drawn once
 
@@ -174,10 +184,13 @@ class World:
         # two steps is seen too (the metrics count incursions over the whole path)
         n_check = max(1, int(np.ceil(self.dt_s / self.incursion_check_s - 1e-9)))
         inside = np.zeros(self.kinematics.n, dtype=bool)
+        clear = np.full(self.kinematics.n, np.inf)
         for _ in range(n_check):
             self.kinematics.step(self.dt_s / n_check)
             inside |= self.threat_map.inside_hard(self.kinematics.position_m)
+            clear = np.minimum(clear, self.threat_map.hard_clearance_m(self.kinematics.position_m))
         self.incursion_during_step = inside
+        self.clearance_during_step = clear
         self.step_index += 1
         self._observed = None
 

@@ -20,6 +20,16 @@ candidate heading is therefore also flown forward (turn at full rate onto it, th
 the admissible set. If none is left the paper's set gives way to any safe heading, and if no
 heading at all is safe, the one that penetrates least is taken at full deceleration (Case 1).
 
+Learned response (``response``, :mod:`gcs.pipeline.response`): a real autopilot does not turn
+at full rate onto a heading nor reach a speed within one step (ArduPlane's proportional GUIDED
+heading loop trails a steady turn by tens of degrees). Given the UAV's learned response, the
+candidate grid spans the heading changes it really reaches in dt under the largest command
+(``max_command_rad`` ahead), the 90-degree look-ahead turns at its learned rate limit, V_V is
+the speed it really reaches in dt, each candidate (a heading to have at t + dt) is commanded as
+the heading error that gets there in dt under the learned lag (turn planning), and the safety
+check flies that command under the learned model (:func:`response_paths`). Without it the
+mission's limits are trusted as written above.
+
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
 """
 
@@ -31,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.response import ResponseModel, lag_error_for
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -107,6 +118,7 @@ class CaseGuidance:
     horizon_s: float = 6.0  # how far each candidate is flown forward for the safety check
     sample_s: float = 0.5  # path sampling interval of the safety check
     safety_filter: bool = True  # the product change; False is the paper as written
+    max_command_rad: float = 2.0  # largest heading error commanded with a learned response
     # per-configuration constants, derived once from the (frozen) fields above
     _frac: FloatArray = field(init=False, repr=False, compare=False)  # (C,) grid over [0, 1]
     _times_s: FloatArray = field(init=False, repr=False, compare=False)  # (T,) path samples
@@ -126,7 +138,10 @@ class CaseGuidance:
         dummy_vel_mps: FloatArray,
         threats: ThreatMap,
         active: BoolArray | None = None,
+        response: ResponseModel | None = None,
     ) -> GuidanceResult:
+        """Commands of S UAVs; ``response`` (learned, per UAV) replaces the mission's limits
+        where given (see the module docstring)."""
         p = np.asarray(position_m, float)
         psi = np.asarray(heading_rad, float)
         v = np.asarray(speed_mps, float)
@@ -135,11 +150,18 @@ class CaseGuidance:
         dt = self.dt_s
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
-        grid = limits.turn_grid(dt, self._frac)
+        if response is None:
+            grid = limits.turn_grid(dt, self._frac)
+            v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
+            v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
+            dv_min, dv_max = limits.accel_min_mps2 * dt, limits.accel_max_mps2 * dt
+        else:
+            grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
+            v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
+            v_hi = v + response.speed_change(limits.speed_max_mps - v, dt)
+            dv_min, dv_max = v_lo - v, v_hi - v
         delta = grid.delta_rad  # (S, C)
         cand = wrap_pi(psi[:, None] + delta)
-        v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
-        v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
         look = _turn_points(p, psi, v, grid.look_rates_radps, grid.look_time_s)
@@ -199,16 +221,26 @@ class CaseGuidance:
         slow = case1 | case2
         v_des = np.where(
             slow,
-            v + limits.accel_min_mps2 * dt,
-            np.where(far, v + limits.accel_max_mps2 * dt, v + self.k_v * d_v + self.k_r * r_s / dt),
+            v + dv_min,
+            np.where(far, v + dv_max, v + self.k_v * d_v + self.k_r * r_s / dt),
         )
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
         speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
 
         unsafe = np.zeros(n, bool)
         pen = None
+        err_h = None
+        if response is not None:  # turn planning: the command that reaches each candidate
+            err_h = _heading_commands(response, v, delta, dt, self.max_command_rad)
         if self.safety_filter and threats.n_hard:
-            pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, limits, threats)
+            if response is None:
+                pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, limits, threats)
+            else:
+                assert err_h is not None
+                cmd_v = v + _speed_commands(response, v, speed, dt, limits)
+                pen = self._path_penetration(
+                    p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v)
+                )
         if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
             safe = pen < 0.0
             choice = admissible & safe
@@ -229,6 +261,12 @@ class CaseGuidance:
         exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
         exact &= err[np.arange(n), idx] <= grid.spacing_rad
         heading = np.where(exact, wrap_pi(desired), heading)
+        if response is not None:  # command what reaches the chosen heading in dt
+            assert err_h is not None
+            change = np.where(exact, d_des, delta[np.arange(n), idx])
+            e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
+            heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
+            speed = v + _speed_commands(response, v, speed, dt, limits)
 
         if not act.all():
             heading = np.where(act, heading, np.nan)
@@ -259,8 +297,12 @@ class CaseGuidance:
         delta: FloatArray,
         limits: UavLimits,
         threats: ThreatMap,
+        learned: tuple[ResponseModel, FloatArray, FloatArray] | None = None,
     ) -> FloatArray | None:
         """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
+
+        ``learned`` = (response, heading command errors (S, C), speed command errors (S,)): the
+        paths are then flown under the learned response (:func:`response_paths`).
 
         None when no UAV is near any hill: every path is then clear.
 
@@ -284,7 +326,19 @@ class CaseGuidance:
         out = np.full(delta.shape, -1.0)
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
         w_min, w_max = limits.turn_rate_min_radps[rows], limits.turn_rate_max_radps[rows]
-        xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, self._times_s)
+        if learned is None:
+            xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, self._times_s)
+        else:
+            model, err_h, err_v = learned
+            xy = response_paths(
+                p[rows],
+                psi[rows],
+                v[rows],
+                err_h[rows],
+                err_v[rows],
+                model.take(rows),
+                self._times_s,
+            )
         # the path keeps its UAV's height
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
@@ -339,6 +393,81 @@ def flown_paths(
     if turning.any():
         on_arc = arc[np.arange(p.shape[0])[:, None], left.astype(np.intp)]  # (S, C, T, 2)
         out = np.where(turning[..., None], on_arc, out)
+    return out
+
+
+def _learned_grid(
+    response: ResponseModel, v: FloatArray, dt: float, frac: FloatArray, cap: float
+) -> _TurnGrid:
+    """The heading grid of the changes reachable in dt under the learned response (commands up
+    to ``cap`` either way), with the look-ahead turn at the learned rate limit."""
+    hi = response.heading_change(np.full(v.shape, cap), dt, v)  # (S,)
+    lo = -hi
+    w = response.turn_rate_radps(v)
+    return _TurnGrid(
+        lo[:, None] + frac[None, :] * (hi - lo)[:, None],
+        lo,
+        hi,
+        (hi - lo) / (frac.size - 1),
+        np.stack([w, -w], 1),
+        np.pi / (2 * w),
+    )
+
+
+def _heading_commands(
+    response: ResponseModel, v: FloatArray, change: FloatArray, dt: float, cap: float
+) -> FloatArray:
+    """Heading errors (S, C) to command so that the heading changes by ``change`` (S, C) in dt."""
+    w = response.turn_rate_radps(v)[:, None]
+    return lag_error_for(change, dt, response.heading_tau_s[:, None], w, w, cap, iterations=30)
+
+
+def _speed_commands(
+    response: ResponseModel, v: FloatArray, speed: FloatArray, dt: float, limits: UavLimits
+) -> FloatArray:
+    """Speed errors (S,) to command so that the airspeed is ``speed`` after dt (within the
+    speed limits)."""
+    change = speed - v
+    cap = np.where(change >= 0.0, limits.speed_max_mps - v, v - limits.speed_min_mps)
+    e = lag_error_for(
+        change,
+        dt,
+        response.speed_tau_s,
+        response.accel_up_mps2,
+        response.accel_down_mps2,
+        np.maximum(cap, 0.0),
+        iterations=30,
+    )
+    return np.asarray(np.clip(v + e, limits.speed_min_mps, limits.speed_max_mps) - v)
+
+
+def response_paths(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    model: ResponseModel,
+    t: FloatArray,
+    substeps: int = 2,
+) -> FloatArray:
+    """Horizontal positions (S, C, T, 2) at times t (T,) (equally spaced from t[0] = spacing) of
+    UAVs at p (S, 2+) heading psi (S,) at speed v (S,) that hold, from t = 0, the heading command
+    psi + err_h (S, C) and the speed command v + err_v (S,), responding as ``model`` says
+    (:mod:`gcs.pipeline.response`; turn-rate limit at the current speed). Midpoint rule on
+    ``substeps`` sub-intervals per sample interval.
+    """
+    n_t = t.size
+    h = float(t[0]) / substeps
+    mid: FloatArray = np.asarray((np.arange(n_t * substeps) + 0.5) * h, float)  # (J,)
+    turn = model.heading_change(err_h[..., None], mid[None, None, :], v)  # (S, C, J)
+    heading = np.add(psi[:, None, None], turn)
+    speed = np.add(v[:, None], model.speed_change(err_v[:, None], mid[None, :]))  # (S, J)
+    step = (speed * h)[:, None, :]
+    out = np.empty(heading.shape[:2] + (n_t, 2))
+    out[..., 0] = np.cumsum(step * np.cos(heading), axis=-1)[..., substeps - 1 :: substeps]
+    out[..., 1] = np.cumsum(step * np.sin(heading), axis=-1)[..., substeps - 1 :: substeps]
+    out += p[:, None, None, :2]
     return out
 
 

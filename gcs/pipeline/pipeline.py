@@ -21,6 +21,7 @@ from gcs.pipeline.bearings import nan_to_num, row_norm
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
+from gcs.pipeline.response import ResponseLearner, ResponseState
 from gcs.threats import ThreatMap
 from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
 
@@ -37,6 +38,7 @@ class PipelineState:
     formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
     gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
+    response: ResponseState | None = None  # each UAV's learned heading/speed response
 
 
 class Pipeline:
@@ -57,7 +59,11 @@ class Pipeline:
         allocator: KCoverageAllocator | None = None,
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
+        response: ResponseLearner | None = None,
     ) -> None:
+        """Stages default to the mission's parameters. ``response``: the stage that learns each
+        UAV's heading and speed response (default :meth:`ResponseLearner.from_mission`; pass
+        one with ``learn=False`` to plan with the mission's constants)."""
         p = mission.params
         self.mission = mission
         self.threats = ThreatMap.from_mission(mission)
@@ -86,6 +92,7 @@ class Pipeline:
             k_r=p.k_r,
             margin_m=p.threat_margin_m,
         )
+        self.response = response or ResponseLearner.from_mission(mission)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -102,6 +109,7 @@ class Pipeline:
             TrackHistory.start(initial, self.predictor.window),
             np.zeros(len(initial)),
             np.zeros(len(initial)),
+            response=self.response.start(),
         )
         # (history, time, next time, prediction) of the last step's prediction, for prior()
         self._next_prior: tuple[TrackHistory, float, float, Prediction] | None = None
@@ -228,6 +236,11 @@ class Pipeline:
         )
         st.formation_offset_rad = dummies.offset_rad
         t5 = time.perf_counter()
+        if st.response is None:  # a state from before response learning
+            st.response = self.response.start()
+        st.response = self.response.update(
+            st.response, t, fleet.heading_rad, fleet.speed_mps, active
+        )
         g = self.guidance(
             pos0,
             nan_to_num(fleet.heading_rad),
@@ -237,7 +250,9 @@ class Pipeline:
             dummies.velocity_mps,
             self.threats,
             active,
+            self.response.model(st.response),
         )
+        st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
         t6 = time.perf_counter()
         ms["allocation"] = (t4 - t3) * 1e3
         ms["dummy_targets"] = (t5 - t4) * 1e3

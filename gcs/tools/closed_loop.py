@@ -28,14 +28,18 @@ def run_closed_loop(
     noise_sigma_rad: float | None = None,
     true_trajectories: bool = False,
     steps: int | None = None,
+    airframe: str = "kinematic",
+    pipeline: Pipeline | None = None,
 ) -> tuple[RunLog, dict[str, list[float]]]:
     """Fly one whole mission; returns its :class:`RunLog` and per-stage step times (ms).
 
     ``noise_sigma_rad`` overrides every sensor's noise (None: the mission's own). With
     ``true_trajectories`` the pipeline is fed the true target states (the paper's noise level 0).
+    ``airframe`` names the world's airframe (:data:`sim_vehicles.airframe.AIRFRAMES`);
+    ``pipeline`` replaces the default ``Pipeline(mission)`` (e.g. with response learning off).
     """
-    world = World(mission, seed=seed, noise_sigma_rad=noise_sigma_rad)
-    pipe = Pipeline(mission)
+    world = World(mission, seed=seed, noise_sigma_rad=noise_sigma_rad, airframe=airframe)
+    pipe = Pipeline(mission) if pipeline is None else pipeline
     p = mission.params
     k_steps = int(round(p.duration_s / p.dt_s)) + 1 if steps is None else steps
     s, n = mission.n_uavs, mission.n_targets
@@ -52,6 +56,7 @@ def run_closed_loop(
     detected = np.zeros((k_steps, s, n), bool)
     soft = np.zeros((k_steps, s))
     hard = np.zeros((k_steps, s), bool)
+    clearance = np.zeros((k_steps, s))
     timings: dict[str, list[float]] = {}
     prev_pred = np.full((n, 3), np.nan)
     for k in range(k_steps):
@@ -74,6 +79,7 @@ def run_closed_loop(
             timings.setdefault(name, []).append(ms)
         world.advance(out.commands)
         hard[k] = world.incursion_during_step | world.hard_incursion
+        clearance[k] = world.clearance_during_step
     log = RunLog(
         time_s=time_s,
         uav_position_m=uav_p,
@@ -91,5 +97,6 @@ def run_closed_loop(
         hard_incursion=hard,
         standoff_m=p.standoff_m,
         true_trajectories=true_trajectories,
+        hard_clearance_m=clearance,
     )
     return log, timings

@@ -452,6 +452,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--noise-deg", type=float, default=None, help="sensor sigma override (deg)")
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument(
+        "--airframe",
+        choices=("kinematic", "arduplane"),
+        default="kinematic",
+        help="the emulated UAVs' response, passed to standoff-sim (default kinematic)",
+    )
+    p.add_argument(
         "--free-run",
         action="store_true",
         help="no lockstep: the emulator's clock runs on whatever the daemon's latency",
@@ -515,6 +521,7 @@ def run(args: argparse.Namespace) -> int:
                 (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
                 + (["--no-feed"] if args.no_feed else [])
             ),
+            sim_args=["--airframe", args.airframe],
         )
     except MissionError as exc:
         print(str(exc), file=sys.stderr)

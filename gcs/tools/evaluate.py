@@ -44,6 +44,8 @@ import numpy as np
 from gcs.metrics import aggregate, jsonable, run_metrics
 from gcs.mission import Mission
 from gcs.mission_file import MissionError, load_mission
+from gcs.pipeline.pipeline import Pipeline
+from gcs.pipeline.response import ResponseLearner
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 
 SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
@@ -66,6 +68,8 @@ class _Task:
     alpha: float
     run: int
     seed: int
+    airframe: str = "kinematic"  # the world's airframe (sim_vehicles.airframe.AIRFRAMES)
+    learn_response: bool = True  # the pipeline learns each UAV's response
 
 
 _WORKER_MISSION: Mission | None = None
@@ -87,14 +91,19 @@ def _step_totals_ms(timings: dict[str, list[float]]) -> list[float]:
 def _fly(mission: Mission, task: _Task, steps: int | None) -> dict[str, Any]:
     """One closed-loop run; returns its metrics and per-step times, never the RunLog."""
     m = with_alpha(mission, task.alpha)
+    kw: dict[str, Any] = {
+        "steps": steps,
+        "airframe": task.airframe,
+        "pipeline": Pipeline(m, response=ResponseLearner.from_mission(m, task.learn_response)),
+    }
     if task.kind == "true":
         log, timings = run_closed_loop(
-            m, task.seed, noise_sigma_rad=0.0, true_trajectories=True, steps=steps
+            m, task.seed, noise_sigma_rad=0.0, true_trajectories=True, **kw
         )
         metrics = run_metrics(log)
     else:
         sigma = math.radians(task.noise_deg)
-        log, timings = run_closed_loop(m, task.seed, noise_sigma_rad=sigma, steps=steps)
+        log, timings = run_closed_loop(m, task.seed, noise_sigma_rad=sigma, **kw)
         metrics = run_metrics(log, sigma, sigma)
     return {"metrics": metrics, "step_ms": _step_totals_ms(timings)}
 
@@ -146,6 +155,8 @@ def evaluate_grid(
     workers: int | None = None,
     steps: int | None = None,
     progress: ProgressFn | None = None,
+    airframe: str = "kinematic",
+    learn_response: bool = True,
 ) -> dict[str, Any]:
     """Fly the Monte Carlo grid and pool it into table rows (strict-JSON friendly dict).
 
@@ -160,6 +171,10 @@ def evaluate_grid(
         workers: worker processes (default ``os.cpu_count()``); 1 runs in this process.
         steps: fly only this many steps per run (quick runs; None: the whole mission).
         progress: called as ``progress(done, total)`` at start and after each finished run.
+        airframe: the offline world's airframe, ``kinematic`` or ``arduplane``
+            (:mod:`sim_vehicles.airframe`).
+        learn_response: the pipeline learns each UAV's heading and speed response
+            (:mod:`gcs.pipeline.response`); False plans with the mission's constants.
 
     Returns:
         ``{"mission", "seed", "runs", "steps", "workers", "wall_s", "step_ms_p50",
@@ -189,13 +204,13 @@ def evaluate_grid(
     tasks: list[_Task] = []
     for a in als:
         for r in range(runs):
-            tasks.append(_Task("true", 0.0, a, r, run_seed(seed, r)))
+            tasks.append(_Task("true", 0.0, a, r, run_seed(seed, r), airframe, learn_response))
     for x in noises:
         if x == 0.0:
             continue
         for a in als:
             for r in range(runs):
-                tasks.append(_Task("est", x, a, r, run_seed(seed, r)))
+                tasks.append(_Task("est", x, a, r, run_seed(seed, r), airframe, learn_response))
 
     results: dict[_Task, dict[str, Any]] = {}
     total = len(tasks)
@@ -260,6 +275,8 @@ def evaluate_grid(
         "runs": runs,
         "steps": None if steps is None else int(steps),
         "workers": n_workers,
+        "airframe": airframe,
+        "learn_response": bool(learn_response),
         "runs_flown": total,
         "noise_deg": noises,
         "alpha": als,
@@ -296,6 +313,7 @@ def table_columns(n_targets: int) -> list[str]:
             "incursions",
             "steps>G_TH",
             "min sep (m)",
+            "min clear (m)",
             "step ms p50/p99",
         ]
     )
@@ -324,6 +342,7 @@ def table_rows(result: dict[str, Any]) -> list[list[str]]:
                 str(row["hard_threat_incursions"]),
                 str(row["steps_above_gth"]),
                 _f(row["min_separation_m"], ".0f"),
+                _f(row.get("min_hard_clearance_m"), ".0f"),
                 f"{_f(row['step_ms_p50'], '.2f')}/{_f(row['step_ms_p99'], '.2f')}",
             ]
         )
@@ -349,8 +368,11 @@ def format_plain_table(result: dict[str, Any]) -> str:
 
 def _title(result: dict[str, Any]) -> str:
     steps = "" if result.get("steps") is None else f", {result['steps']} steps"
+    af = result.get("airframe", "kinematic")
+    learn = "" if result.get("learn_response", True) else ", response learning off"
     return (
-        f"{result['mission']}: {result['runs']} runs per cell, seed {result['seed']}{steps} "
+        f"{result['mission']}: {result['runs']} runs per cell, seed {result['seed']}{steps}, "
+        f"airframe {af}{learn} "
         "(ARMSE, CRB, ASD, min sep in metres; paper Table 3 prints km)"
     )
 
@@ -435,6 +457,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", default="1", help="grid seed (default 1)")
     p.add_argument("--workers", default=None, help="worker processes (default: all CPUs)")
     p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
+    p.add_argument(
+        "--airframe",
+        choices=("kinematic", "arduplane"),
+        default="kinematic",
+        help="the offline world's UAV response (default kinematic; see sim_vehicles.airframe)",
+    )
+    p.add_argument(
+        "--response-learning",
+        choices=("on", "off"),
+        default="on",
+        help="learn each UAV's heading/speed response in flight (off: trust the mission's "
+        "constants; default on)",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -470,6 +505,10 @@ def run(args: argparse.Namespace) -> int:
         if not out_dir.is_dir():
             return _err(f"--json: directory {str(out_dir)!r} does not exist")
 
+    world_kw: dict[str, Any] = {
+        "airframe": args.airframe,
+        "learn_response": args.response_learning == "on",
+    }
     show_bar = not args.quiet and sys.stderr.isatty()
     try:
         if show_bar:
@@ -498,9 +537,13 @@ def run(args: argparse.Namespace) -> int:
                 def tick(done: int, total: int) -> None:
                     bar.update(job, completed=done, total=total)
 
-                result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps, tick)
+                result = evaluate_grid(
+                    mission, noises, alphas, runs, seed, workers, steps, tick, **world_kw
+                )
         else:
-            result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps)
+            result = evaluate_grid(
+                mission, noises, alphas, runs, seed, workers, steps, None, **world_kw
+            )
     except ValueError as exc:
         return _err(str(exc))
     except MissionError as exc:
