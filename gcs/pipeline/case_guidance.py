@@ -26,8 +26,11 @@ heading loop trails a steady turn by tens of degrees). Given the UAV's learned r
 candidate grid spans the heading changes it really reaches in dt under the largest command
 (``max_command_rad`` ahead), the 90-degree look-ahead turns at its learned rate limit, V_V is
 the speed it really reaches in dt, each candidate (a heading to have at t + dt) is commanded as
-the heading error that gets there in dt under the learned lag (turn planning), and the safety
-check flies that command under the learned model (:func:`response_paths`). Without it the
+the heading error that gets there in dt under the learned lag (turn planning), the speed is kept
+below what the learned deceleration can still shed before the dummy point (v^2 <= w^2 + 2 a_dn
+(r_s - r_TH)), and the safety check flies the command under the learned model
+(:func:`response_paths`) over a horizon long enough for the learned response to turn 90 degrees
+away (tau_h + (pi/2) / w, at least ``horizon_s``, at most ``max_horizon_s``). Without it the
 mission's limits are trusted as written above.
 
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
@@ -119,6 +122,8 @@ class CaseGuidance:
     sample_s: float = 0.5  # path sampling interval of the safety check
     safety_filter: bool = True  # the product change; False is the paper as written
     max_command_rad: float = 2.0  # largest heading error commanded with a learned response
+    brake_fraction: float = 1.0  # share of the learned deceleration the speed plan counts on
+    max_horizon_s: float = 20.0  # the look-ahead's longest horizon with a learned response
     # per-configuration constants, derived once from the (frozen) fields above
     _frac: FloatArray = field(init=False, repr=False, compare=False)  # (C,) grid over [0, 1]
     _times_s: FloatArray = field(init=False, repr=False, compare=False)  # (T,) path samples
@@ -224,6 +229,17 @@ class CaseGuidance:
             v + dv_min,
             np.where(far, v + dv_max, v + self.k_v * d_v + self.k_r * r_s / dt),
         )
+        if response is not None:
+            # turn planning with the learned deceleration: never be faster than what can still
+            # be shed before reaching the dummy's neighbourhood (v^2 <= w^2 + 2 a_dn (r - r_TH))
+            brake = np.sqrt(
+                w_speed**2
+                + 2.0
+                * self.brake_fraction
+                * response.accel_down_mps2
+                * np.maximum(r_s - self.r_th_m, 0.0)
+            )
+            v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
         speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
 
@@ -316,7 +332,12 @@ class CaseGuidance:
         and the rest are evaluated against the union of the threats near any of them. Values
         >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
-        reach = v * self.horizon_s + 1.0  # (S,) no sample lies farther than this from p
+        horizon = self.horizon_s
+        if learned is not None:  # look as far as the learned response needs to turn away
+            model = learned[0]
+            need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
+            horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
+        reach = v * horizon + 1.0  # (S,) no sample lies farther than this from p
         grown = threats.hard_reach_m + self.margin_m  # (M1,)
         dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
         near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
@@ -325,6 +346,9 @@ class CaseGuidance:
             return None
         out = np.full(delta.shape, -1.0)
         cols = np.nonzero(np.any(near[rows], axis=0))[0]
+        times = self._times_s
+        if horizon > self.horizon_s:
+            times = np.arange(self.sample_s, horizon + 1e-9, self.sample_s)
         w_min, w_max = limits.turn_rate_min_radps[rows], limits.turn_rate_max_radps[rows]
         if learned is None:
             xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, self._times_s)
@@ -337,7 +361,7 @@ class CaseGuidance:
                 err_h[rows],
                 err_v[rows],
                 model.take(rows),
-                self._times_s,
+                times,
             )
         # the path keeps its UAV's height
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')

@@ -16,15 +16,16 @@ Model (the paper's eq. 6-8 with its constants left free), for a command held fro
 
 Both have the closed form :func:`lag_change`. Each step gives one sample per UAV and loop: the
 change over the step, predicted from the previous state and the command sent then, against the
-change flown. The fit is recursive least squares with exponential forgetting (``forgetting``)
-solved exactly on a bounded log-spaced grid of the parameters (``*_bounds``, ``grid``): per UAV
-the forgetting-weighted sum of squared residuals of every grid point is carried from step to step
-(SSE <- lambda SSE + r^2) and the estimate is its minimum plus a prior term pulling towards the
-mission's constants (log-space standard deviation ``prior_log_sd``). A linearised (Gauss-Newton)
-RLS stalls on this model: where the mission says "converged within the step" (tau << dt) or
-"not saturated", its gradient in tau or in the rate limit is zero, however wrong the constants
-are. The grid has no such flat spot, stays bounded by construction, and a loop that is not
-excited (straight flight) keeps its estimate: its residuals are the same at every grid point.
+change flown. The fit is recursive least squares with exponential forgetting (``forgetting``) solved
+exactly on a bounded log-spaced grid of the parameters (``*_bounds``, ``grid``): per UAV the
+forgetting-weighted sum of squared residuals of every grid point is carried from step to step (SSE
+<- lambda SSE + (r / sd)^2, sd absolute plus relative to the command error) and the estimate is its
+minimum plus a prior term pulling towards the mission's constants (log-space standard deviation
+``prior_log_sd``). A linearised (Gauss-Newton) RLS stalls on this model: where the mission says
+"converged within the step" (tau << dt) or "not saturated", its gradient in tau or in the rate limit
+is zero, however wrong the constants are. The grid has no such flat spot, stays bounded by
+construction, and a loop that is not excited (straight flight) keeps its estimate: its residuals are
+the same at every grid point.
 
 Frames and units: paper headings (rad, CCW from +x), airspeed m/s, seconds.
 """
@@ -174,8 +175,12 @@ class ResponseLearner:
     learn: bool = True
     forgetting: float = 0.97  # per sample: about 1 / (1 - 0.97) = 33 samples remembered
     prior_log_sd: float = 1.0
-    heading_sd_rad: float = math.radians(1.5)  # model + telemetry error of one heading change
-    speed_sd_mps: float = 0.3
+    # error of one sample's change (model + telemetry): absolute + relative to the command error,
+    # so that the many small corrections of steady flight pin the lag down as well as the turns
+    heading_sd_rad: float = math.radians(0.5)
+    heading_sd_rel: float = 0.1
+    speed_sd_mps: float = 0.1
+    speed_sd_rel: float = 0.1
     min_heading_error_rad: float = math.radians(0.5)  # smaller commands teach nothing
     min_speed_error_mps: float = 0.2
     max_gap_s: float = 10.0  # samples farther apart are not used
@@ -235,7 +240,7 @@ class ResponseLearner:
         )
 
     def _prior_penalty(self) -> tuple[FloatArray, FloatArray]:
-        """Prior terms on the grids, in squared-residual units: (S, G, G) and (S, G, G, G)."""
+        """Prior terms on the grids (squared standardised residuals): (S, G, G), (S, G, G, G)."""
 
         def z(grid: FloatArray, prior: FloatArray) -> FloatArray:
             lo, hi = grid[0], grid[-1]
@@ -251,7 +256,7 @@ class ResponseLearner:
             + z(self._g_acc, self.prior_accel_up_mps2)[:, None, :, None]
             + z(self._g_acc, self.prior_accel_down_mps2)[:, None, None, :]
         )
-        return zh * self.heading_sd_rad**2, zv * self.speed_sd_mps**2
+        return zh, zv
 
     def model(self, state: ResponseState) -> ResponseModel:
         """The response model of the current estimate (the grid's least-squares point)."""
@@ -320,7 +325,10 @@ class ResponseLearner:
                     w,
                 )
                 sse_h = sse_h.copy()
-                sse_h[rows] = lam * sse_h[rows] + (pred - d_obs[:, None, None]) ** 2
+                sd = self.heading_sd_rad + self.heading_sd_rel * np.abs(e_h[rows])
+                sse_h[rows] = (
+                    lam * sse_h[rows] + ((pred - d_obs[:, None, None]) / sd[:, None, None]) ** 2
+                )
                 n_h = n_h + use_h
             # speed: (S, G, G, G)
             e_v = np.nan_to_num(state.cmd_speed_mps) - v0
@@ -338,7 +346,12 @@ class ResponseLearner:
                     a[None, None, None, :],
                 )
                 sse_v = sse_v.copy()
-                sse_v[rows] = lam * sse_v[rows] + (pred_v - dv_obs[:, None, None, None]) ** 2
+                sd_v = (self.speed_sd_mps + self.speed_sd_rel * np.abs(e_v[rows]))[
+                    :, None, None, None
+                ]
+                sse_v[rows] = (
+                    lam * sse_v[rows] + ((pred_v - dv_obs[:, None, None, None]) / sd_v) ** 2
+                )
                 n_v = n_v + use_v
         return replace(
             state,

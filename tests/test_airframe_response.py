@@ -1,0 +1,237 @@
+"""The arduplane airframe, the learned vehicle response and the guidance that uses it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
+from gcs.link.codec import GRAVITY_MSS
+from gcs.metrics import RunLog, min_hard_clearance_m
+from gcs.mission import HardThreat
+from gcs.pipeline.case_guidance import flown_paths, response_paths
+from gcs.pipeline.pipeline import Pipeline
+from gcs.pipeline.response import ResponseLearner, lag_change, lag_error_for
+from gcs.threats import ThreatMap
+from gcs.tools.closed_loop import run_closed_loop
+from gcs.tools.scenarios import uav_spec
+from sim_vehicles.airframe import AIRFRAMES, ArduPlaneAirframe, ArduPlaneParams, make_airframe
+from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.world import World
+from tests.test_world import four_uav_mission
+
+DEG = math.pi / 180.0
+
+
+def _uavs(n: int = 3, speed: float = 30.0) -> tuple:
+    return tuple(
+        uav_spec(f"u{i}", i + 1, (0.0, 0.0, 500.0), 0.0, speed_mps=speed) for i in range(n)
+    )
+
+
+# ---- the arduplane airframe ---------------------------------------------------------------------
+def test_arduplane_turns_bank_limited_and_trails_a_steady_turn() -> None:
+    a = ArduPlaneAirframe(_uavs(1))
+    a.set_commands(math.pi / 2, math.nan, math.nan)
+    max_roll = 0.0
+    for _ in range(40):
+        a.step(0.25)
+        max_roll = max(max_roll, abs(float(a.roll_rad[0])))
+    assert max_roll <= math.radians(45.0) + 1e-9  # ROLL_LIMIT_DEG
+    assert max_roll > math.radians(40.0)  # a 90 deg error saturates the P loop
+    # a loiter at the roll limit: the coordinated turn psi' = g tan(phi) / V
+    lo = ArduPlaneAirframe(_uavs(1))
+    lo.loiter(np.array([True]))
+    lo.step(10.0)
+    assert float(lo.roll_rad[0]) == pytest.approx(math.radians(45.0), abs=1e-3)
+    assert float(lo.turn_rate_radps[0]) == pytest.approx(GRAVITY_MSS / 30.0, rel=1e-3)
+    # a steady turn commanded 30 deg ahead every 3 s: the P loop trails by far more than the
+    # mission's 0.5 s lag would (which flies 30 deg per step, i.e. 10 deg/s)
+    k = FleetKinematics(_uavs(1))
+    rate = []
+    for airframe in (a, k):
+        turned = 0.0
+        for i in range(10):
+            before = float(airframe.heading_rad[0])
+            airframe.set_commands(airframe.heading_rad + 30 * DEG, math.nan, math.nan)
+            airframe.step(3.0)
+            if i >= 5:  # steady
+                turned += float(np.mod(airframe.heading_rad[0] - before, 2 * math.pi))
+        rate.append(turned / 15.0)
+    assert rate[1] == pytest.approx(10 * DEG, rel=0.02)  # kinematic: 30 deg per step
+    assert rate[0] < 7 * DEG  # arduplane (6.1 deg/s): trails the command by ~12 deg per scan
+
+
+def test_arduplane_heading_integrator_resets_at_each_command() -> None:
+    a = ArduPlaneAirframe(_uavs(1), params=ArduPlaneParams(guided_i=500.0, guided_imax=1000.0))
+    a.set_commands(0.5, math.nan, math.nan)
+    a.step(2.0)
+    assert a.heading_integrator_cd[0] > 1.0
+    a.set_commands(math.nan, 25.0, math.nan)  # a speed command leaves it alone
+    assert a.heading_integrator_cd[0] > 1.0
+    a.set_commands(0.6, math.nan, math.nan)
+    assert a.heading_integrator_cd[0] == 0.0
+
+
+def test_arduplane_speed_follows_tecs_rate_limits() -> None:
+    a = ArduPlaneAirframe(_uavs(1, speed=30.0))
+    a.set_commands(math.nan, 20.0, math.nan)
+    a.step(3.0)
+    # 0.5 STEdot_min / V = 0.5 g TECS_SINK_MIN / V ~ 0.33 m/s^2 at 30 m/s
+    assert (30.0 - a.speed_mps[0]) / 3.0 == pytest.approx(0.5 * GRAVITY_MSS * 2.0 / 30.0, rel=0.1)
+    a.set_commands(math.nan, 60.0, 700.0)  # clipped to AIRSPEED_MAX (the mission's 50)
+    for _ in range(100):
+        a.step(3.0)
+    assert a.speed_mps[0] == pytest.approx(50.0, abs=1e-6)
+    assert a.position_m[0, 2] == pytest.approx(700.0, abs=0.5)
+    assert np.all(np.abs(a.climb_rate_mps) <= 5.0 + 1e-9)  # TECS_CLMB_MAX
+
+
+def test_make_airframe_and_world() -> None:
+    assert AIRFRAMES == ("kinematic", "arduplane")
+    assert isinstance(make_airframe("arduplane", _uavs(2)), ArduPlaneAirframe)
+    assert isinstance(make_airframe("kinematic", _uavs(2)), FleetKinematics)
+    with pytest.raises(ValueError, match="jsbsim"):
+        make_airframe("jsbsim", _uavs(2))
+    m = four_uav_mission()
+    w = World(m, seed=1, airframe="arduplane")
+    assert isinstance(w.kinematics, ArduPlaneAirframe)
+    log, _ = run_closed_loop(m, 1, airframe="arduplane", steps=5)
+    assert log.n_steps == 5
+
+
+# ---- the response model -------------------------------------------------------------------------
+def test_lag_change_matches_the_kinematics_and_inverts() -> None:
+    k = FleetKinematics(_uavs(1))
+    k.set_commands(80 * DEG, math.nan, math.nan)
+    k.step(3.0)
+    w = 20 * DEG
+    d = lag_change(np.array([80 * DEG]), 3.0, np.array([0.5]), np.array([w]), np.array([w]))
+    assert float(d[0]) == pytest.approx(float(k.heading_rad[0]), abs=0.5 * DEG)
+    e = np.array([-1.0, -0.2, 0.1, 0.7])
+    tau, up, dn = np.full(4, 2.0), np.full(4, 0.3), np.full(4, 0.2)
+    ch = lag_change(e, 3.0, tau, up, dn)
+    np.testing.assert_allclose(lag_error_for(ch, 3.0, tau, up, dn, 2.0), e, atol=1e-9)
+    # beyond what the cap reaches: the cap
+    assert float(lag_error_for(np.array([5.0]), 3.0, tau[:1], up[:1], dn[:1], 2.0)[0]) == 2.0
+
+
+def _excite(airframe: ArduPlaneAirframe | FleetKinematics, learner: ResponseLearner, steps: int):
+    """Fly random heading and speed commands for ``steps`` steps of 3 s, learning."""
+    rng = np.random.default_rng(3)
+    st = learner.start()
+    n = airframe.n
+    for k in range(steps):
+        st = learner.update(st, 3.0 * k, airframe.heading_rad, airframe.speed_mps, np.ones(n, bool))
+        hc = airframe.heading_rad + rng.uniform(-1.2, 1.2, n)
+        vc = np.clip(airframe.speed_mps + rng.uniform(-6.0, 6.0, n), 25.0, 35.0)
+        airframe.set_commands(hc, vc, math.nan)
+        st = learner.sent(st, hc, vc)
+        airframe.step(3.0)
+    return st
+
+
+def _prior(n: int) -> ResponseLearner:
+    m = replace(four_uav_mission(), uavs=_uavs(n))
+    return ResponseLearner.from_mission(m)
+
+
+def test_learner_converges_to_the_arduplane_response() -> None:
+    n = 3
+    learner = _prior(n)
+    prior = learner.model(learner.start())
+    assert np.allclose(prior.heading_tau_s, 0.5, rtol=0.2)  # the mission's heading_tau_s
+    a = ArduPlaneAirframe(_uavs(n))
+    model = learner.model(_excite(a, learner, 60))
+    v = 30.0  # the commanded speeds stay in 25..35 m/s
+    p = math.radians(ArduPlaneParams().guided_p / 100.0)
+    # unsaturated, the P loop and the coordinated turn give psi' ~ g P err / V: tau = V / (g P)
+    tau_true = v / (GRAVITY_MSS * p)
+    assert np.all(np.abs(np.log(model.heading_tau_s / tau_true)) < math.log(1.5))
+    # the bank limit: a_lat = g tan(45 deg)
+    assert np.all(np.abs(np.log(model.lateral_accel_mps2 / GRAVITY_MSS)) < math.log(1.5))
+    # TECS: slowing 0.5 g TECS_SINK_MIN / V, speeding up 0.5 g TECS_CLMB_MAX / V
+    dn, up = 0.5 * GRAVITY_MSS * 2.0 / v, 0.5 * GRAVITY_MSS * 5.0 / v
+    assert np.all(np.abs(np.log(model.accel_down_mps2 / dn)) < math.log(1.5))
+    assert np.all(np.abs(np.log(model.accel_up_mps2 / up)) < math.log(1.5))
+    # and the kinematic airframe: it stays at the mission's constants
+    k_model = learner.model(_excite(FleetKinematics(_uavs(n)), learner, 60))
+    assert np.all(np.abs(np.log(k_model.heading_tau_s / 0.5)) < math.log(1.8))
+    assert np.all(np.abs(np.log(k_model.accel_down_mps2 / 3.0)) < math.log(1.5))
+    # learning off: the prior for ever
+    off = replace(learner, learn=False)
+    np.testing.assert_array_equal(
+        off.model(_excite(ArduPlaneAirframe(_uavs(n)), off, 20)).heading_tau_s,
+        prior.heading_tau_s,
+    )
+
+
+def test_look_ahead_with_the_learned_response_predicts_the_flown_path() -> None:
+    n = 3
+    learner = _prior(n)
+    a = ArduPlaneAirframe(_uavs(n))
+    st = _excite(a, learner, 60)
+    learned, prior = learner.model(st), learner.model(learner.start())
+    # from the state it is in now, command turns of 30, 60 and 90 degrees held for 6 s
+    err = np.array([30.0, 60.0, 90.0]) * DEG
+    p0, psi0, v0 = a.position_m.copy(), a.heading_rad.copy(), a.speed_mps.copy()
+    a.set_commands(psi0 + err, v0, math.nan)
+    times = np.arange(0.5, 6.0 + 1e-9, 0.5)
+    flown = np.zeros((n, times.size, 2))
+    for j in range(times.size):
+        a.step(0.5)
+        flown[:, j] = a.position_m[:, :2]
+
+    def miss(model):  # mean path error (m)
+        xy = response_paths(p0, psi0, v0, err[:, None], np.zeros(n), model, times)[:, 0]
+        return float(np.mean(np.linalg.norm(xy - flown, axis=-1)))
+
+    w = np.full(n, 20 * DEG)
+    legacy = flown_paths(p0, psi0, v0, err[:, None], -w, w, times)[:, 0]
+    legacy_miss = float(np.mean(np.linalg.norm(legacy - flown, axis=-1)))
+    assert miss(learned) < 0.4 * miss(prior)
+    assert miss(learned) < 0.4 * legacy_miss
+    assert miss(learned) < 10.0  # metres, over 6 s at 30 m/s
+
+
+def test_pipeline_keeps_the_learned_response_in_its_checkpoint(tmp_path) -> None:
+    m = four_uav_mission()
+    world, pipe = World(m, seed=2, airframe="arduplane"), Pipeline(m)
+    for _ in range(8):
+        out = pipe.step(world.observe())
+        world.advance(out.commands)
+    st = pipe.state.response
+    assert st is not None and st.samples_h.sum() > 0
+    path = tmp_path / "ck.npz"
+    save_checkpoint(path, m, 8, 0, {1: 15}, np.zeros((m.n_targets, 3)), pipe.state)
+    ck = load_checkpoint(path, m, Pipeline(m).state)
+    assert ck is not None and ck.state.response is not None
+    np.testing.assert_array_equal(ck.state.response.sse_h, st.sse_h)
+    np.testing.assert_array_equal(ck.state.response.last_heading_rad, st.last_heading_rad)
+    a = pipe.response.model(st)
+    b = pipe.response.model(ck.state.response)
+    np.testing.assert_array_equal(a.heading_tau_s, b.heading_tau_s)
+
+
+# ---- clearance ----------------------------------------------------------------------------------
+def test_hard_clearance_is_the_margin_sense_distance() -> None:
+    hill = HardThreat("h", (0.0, 0.0, 0.0), (900.0, 700.0, 1500.0), 0.0)
+    tm = ThreatMap.build((hill,), ())
+    pts = np.array([[980.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 5000.0, 0.0], [0.0, 750.0, 0.0]])
+    c = tm.hard_clearance_m(pts, cap_m=1000.0)
+    np.testing.assert_allclose(c, [80.0, -700.0, 1000.0, 50.0], atol=1e-3)
+    # grown by its own clearance, the threat's F is 0 at the point
+    f = tm.grown_f(pts[:1], 80.0)
+    assert abs(float(f[0, 0])) < 1e-6
+
+
+def test_run_metrics_report_the_least_clearance() -> None:
+    m = four_uav_mission()
+    log, _ = run_closed_loop(m, 1, steps=6)
+    assert np.isfinite(log.hard_clearance_m).all()
+    assert min_hard_clearance_m(log) == pytest.approx(float(log.hard_clearance_m.min()))
+    old = RunLog(**{**log.__dict__, "hard_clearance_m": None})  # a log from before
+    assert math.isnan(min_hard_clearance_m(old))
