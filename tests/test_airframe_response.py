@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import replace
 
@@ -235,3 +236,28 @@ def test_run_metrics_report_the_least_clearance() -> None:
     assert min_hard_clearance_m(log) == pytest.approx(float(log.hard_clearance_m.min()))
     old = RunLog(**{**log.__dict__, "hard_clearance_m": None})  # a log from before
     assert math.isnan(min_hard_clearance_m(old))
+
+
+# ---- the command lines -------------------------------------------------------------------------
+def test_airframe_options_on_the_command_lines() -> None:
+    from gcs.tools import demo
+    from gcs.tools.evaluate import evaluate_grid
+    from sim_vehicles.cli import build_parser
+
+    args = build_parser().parse_args(["--mission", "m", "--gcs", "g", "--airframe", "arduplane"])
+    assert args.airframe == "arduplane"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--mission", "m", "--gcs", "g", "--airframe", "glider"])
+    top = argparse.ArgumentParser()
+    demo.register(top.add_subparsers())
+    d = top.parse_args(["demo", "--mission", "m", "--out", "o", "--airframe", "arduplane"])
+    assert d.airframe == "arduplane"
+    m = four_uav_mission()
+    res = evaluate_grid(m, [1.0], [1.0], 1, 1, workers=1, steps=4, airframe="arduplane")
+    assert res["airframe"] == "arduplane" and res["learn_response"] is True
+    row = res["rows"][0]
+    assert row["min_hard_clearance_m"] is not None
+    off = evaluate_grid(
+        m, [1.0], [1.0], 1, 1, workers=1, steps=4, airframe="arduplane", learn_response=False
+    )
+    assert off["learn_response"] is False
