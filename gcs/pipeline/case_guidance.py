@@ -442,8 +442,8 @@ def _heading_commands(
     response: ResponseModel, v: FloatArray, change: FloatArray, dt: float, cap: float
 ) -> FloatArray:
     """Heading errors (S, C) to command so that the heading changes by ``change`` (S, C) in dt."""
-    w = response.turn_rate_radps(v)[:, None]
-    return lag_error_for(change, dt, response.heading_tau_s[:, None], w, w, cap, iterations=30)
+    w = response.turn_rate_radps(v)
+    return lag_error_for(change, dt, response.heading_tau_s, w, w, cap)
 
 
 def _speed_commands(
@@ -460,7 +460,6 @@ def _speed_commands(
         response.accel_up_mps2,
         response.accel_down_mps2,
         np.maximum(cap, 0.0),
-        iterations=30,
     )
     return np.asarray(np.clip(v + e, limits.speed_min_mps, limits.speed_max_mps) - v)
 

@@ -72,21 +72,39 @@ def lag_error_for(
     up: FloatArray,
     down: FloatArray,
     cap: FloatArray | float,
-    iterations: int = 40,
+    table: int = 513,
 ) -> FloatArray:
     """Inverse of :func:`lag_change` in the error: the command error (|e| <= ``cap``) whose
-    change after ``t_s`` is ``change``; beyond the reachable change, +-``cap``. Bisection."""
+    change after ``t_s`` is ``change``; beyond the reachable change, +-``cap``.
+
+    ``change`` is (S,) or (S, C) with one row per UAV; ``tau_s``, ``up``, ``down`` and ``cap``
+    are per row (S,) (or scalars). The change is monotone in the error, so each row's inverse is
+    a linear interpolation in a table of ``table`` errors from 0 to the cap; where the change
+    saturates for the whole of t, the least error that reaches it.
+    """
     c = np.asarray(change, float)
-    s = np.where(c >= 0.0, 1.0, -1.0)
-    target = np.abs(c)
-    lo = np.zeros_like(target)
-    hi = np.broadcast_to(np.asarray(cap, float), target.shape).copy()
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        below = np.abs(lag_change(s * mid, t_s, tau_s, up, down)) < target
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
-    return s * hi
+    n = c.shape[0]
+    col = (slice(None), None)
+
+    def rows(x: FloatArray | float) -> FloatArray:
+        return np.broadcast_to(np.asarray(x, float).reshape(-1), (n,))
+
+    tau, u, d, cp = rows(tau_s), rows(up), rows(down), rows(cap)
+    e = np.linspace(0.0, 1.0, table)[None, :] * cp[col]  # (S, K)
+    # a change saturated over the whole of t is reached by many errors: the least is taken (a
+    # 1e-9 slope makes the table strictly increasing, so interpolation lands on its start)
+    d_up = lag_change(e, t_s, tau[col], u[col], d[col]) + 1e-9 * e  # positive errors
+    d_dn = -lag_change(-e, t_s, tau[col], u[col], d[col]) + 1e-9 * e
+    flat = c.reshape(n, -1)
+    out = np.empty_like(flat)
+    for s in range(n):
+        pos = flat[s] >= 0.0
+        out[s] = np.where(
+            pos,
+            np.interp(np.abs(flat[s]), d_up[s], e[s]),
+            -np.interp(np.abs(flat[s]), d_dn[s], e[s]),
+        )
+    return out.reshape(c.shape)
 
 
 @dataclass
@@ -184,23 +202,26 @@ class ResponseLearner:
     min_heading_error_rad: float = math.radians(0.5)  # smaller commands teach nothing
     min_speed_error_mps: float = 0.2
     max_gap_s: float = 10.0  # samples farther apart are not used
-    grid: int = 24  # grid points per parameter
+    grid: int = 24  # grid points per heading parameter
+    speed_grid: int = 20  # grid points per speed parameter
     heading_tau_bounds_s: tuple[float, float] = (0.05, 30.0)
     lateral_accel_bounds_mps2: tuple[float, float] = (0.5, 40.0)
     speed_tau_bounds_s: tuple[float, float] = (0.005, 60.0)
-    accel_bounds_mps2: tuple[float, float] = (0.05, 20.0)
+    accel_bounds_mps2: tuple[float, float] = (0.05, 10.0)
     # the grids (G,) and the prior's penalty on them, derived once
     _g_tau_h: FloatArray = field(init=False, repr=False, compare=False)
     _g_alat: FloatArray = field(init=False, repr=False, compare=False)
     _g_tau_v: FloatArray = field(init=False, repr=False, compare=False)
     _g_acc: FloatArray = field(init=False, repr=False, compare=False)
+    _penalty: tuple[FloatArray, FloatArray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        g = self.grid
+        g, gv = self.grid, self.speed_grid
         object.__setattr__(self, "_g_tau_h", _log_grid(self.heading_tau_bounds_s, g))
         object.__setattr__(self, "_g_alat", _log_grid(self.lateral_accel_bounds_mps2, g))
-        object.__setattr__(self, "_g_tau_v", _log_grid(self.speed_tau_bounds_s, g))
-        object.__setattr__(self, "_g_acc", _log_grid(self.accel_bounds_mps2, g))
+        object.__setattr__(self, "_g_tau_v", _log_grid(self.speed_tau_bounds_s, gv))
+        object.__setattr__(self, "_g_acc", _log_grid(self.accel_bounds_mps2, gv))
+        object.__setattr__(self, "_penalty", self._prior_penalty())
 
     @classmethod
     def from_mission(cls, mission: Mission, learn: bool = True) -> ResponseLearner:
@@ -225,11 +246,11 @@ class ResponseLearner:
     def start(self) -> ResponseState:
         """The prior state (no sample yet)."""
         n = self.prior_heading_tau_s.size
-        g = self.grid
+        g, gv = self.grid, self.speed_grid
         nan = np.full(n, np.nan)
         return ResponseState(
             np.zeros((n, g, g)),
-            np.zeros((n, g, g, g)),
+            np.zeros((n, gv, gv, gv)),
             nan.copy(),
             nan.copy(),
             nan.copy(),
@@ -261,7 +282,7 @@ class ResponseLearner:
     def model(self, state: ResponseState) -> ResponseModel:
         """The response model of the current estimate (the grid's least-squares point)."""
         n = state.sse_h.shape[0]
-        zh, zv = self._prior_penalty()
+        zh, zv = self._penalty
         ih = np.argmin((state.sse_h + zh).reshape(n, -1), axis=1)
         it, ia = np.unravel_index(ih, state.sse_h.shape[1:])
         iv = np.argmin((state.sse_v + zv).reshape(n, -1), axis=1)
