@@ -101,7 +101,10 @@ class SoftThreat:
 
 @dataclass(frozen=True)
 class AlgorithmParams:
-    """Every parameter of ALGORITHM.md, SI units. Defaults are the paper's (Sec. IV-A)."""
+    """Every parameter of the method (docs/method.md), SI units.
+
+    Defaults are the paper's (Sec. IV-A).
+    """
 
     dt_s: float = 3.0  # pipeline step
     duration_s: float = 1300.0  # t_f
@@ -117,7 +120,7 @@ class AlgorithmParams:
     r_th_m: float = 300.0  # r_TH, closeness threshold of Case 3/4
     psi0_rad: float = 3.0 * math.pi / 4.0  # psi_0 of eq. 32
     coverage_k: int = 2  # K of the K-coverage problem (eq. 31)
-    # --- product additions (ALGORITHM.md "known weaknesses"), each documented there ---
+    # --- product additions (docs/method.md, "Departures"), each documented there ---
     gate_m: float = 600.0  # estimates farther than this (+3 sigma of the prediction) are refused
     coast_speed_max_mps: float = 45.0  # bound on a coasting (unseen) target's speed
     stopped_speed_mps: float = 2.0  # below this the target heading is held, not re-estimated

@@ -6,7 +6,7 @@
 # target paths turn several times and drive through hills, and the air defences sit 1.4-1.8 km
 # off the paths so that G reaches 0.9-1.1 around the followers (alpha 0.8 vs 1.0 matters).
 # The paper's Table 2 (motion limits) is empty in the extracted text; the limits below are the
-# ones ALGORITHM.md fixes: speed 72..180 km/h, accel -3..+3 m/s^2, turn rate -20..+20 deg/s.
+# ones docs/method.md fixes ("Parameters"): speed 72..180 km/h, accel -3..+3 m/s^2, turn rate -20..+20 deg/s.
 # Frame: local ENU about `origin`, km; x = east, y = north, z = up.
 # heading_deg is the paper's psi: counter-clockwise from EAST (0 = east, 90 = north), not compass.
 

@@ -308,3 +308,34 @@ if __name__ == "__main__":
         unit, default, limits = algorithm_row(key)
         meaning = meanings.get(f"algorithm.{key}", {}).get("meaning", "TODO")
         print(f"| `algorithm.{key}` | {unit} | {default} | {limits} | {meaning} |")
+
+
+# ---- the method lives in the repository ---------------------------------------------------------
+
+
+def test_code_cites_the_method_in_the_repo_not_outside() -> None:
+    """Docstrings and comments cite docs/method.md; no source cites a file outside the repo."""
+    method = ROOT / "docs" / "method.md"
+    assert method.is_file()
+    sources = [
+        p
+        for d in ("gcs", "sim_vehicles", "tests", "missions", "bench")
+        for p in (ROOT / d).rglob("*")
+        if p.suffix in {".py", ".yaml"} and p.name != Path(__file__).name
+    ]
+    outside = [str(p.relative_to(ROOT)) for p in sources if "ALGORITHM.md" in p.read_text("utf-8")]
+    assert outside == []
+    citing = {p.name for p in sources if "docs/method.md" in p.read_text("utf-8")}
+    for stage in ("anlse.py", "prediction.py", "case_guidance.py", "dummy_targets.py"):
+        assert stage in citing, stage
+
+
+def test_the_method_names_every_pipeline_stage_module() -> None:
+    text = (ROOT / "docs" / "method.md").read_text("utf-8")
+    stages = sorted(
+        p.name
+        for p in (ROOT / "gcs" / "pipeline").glob("*.py")
+        if p.name not in {"__init__.py", "bearings.py"}
+    )
+    missing = [s for s in stages if f"`{s}`" not in text]
+    assert missing == []

@@ -171,7 +171,7 @@ def test_estimate_is_mean_of_converged_runs() -> None:
 def test_eq19_fallback_when_no_run_converges() -> None:
     """Eq. 19: no converged run (L_max = 1 with a tiny eps) -> mean of the initial points.
 
-    Also the count semantics of eq. 21 as ALGORITHM.md fixes it: a run that stops on the
+    Also the count semantics of eq. 21 as docs/method.md fixes it: a run that stops on the
     iteration cap L_max did not stop on the step tolerance, so c_m = 0."""
     rng = np.random.default_rng(7)
     z = _bearings(SENSORS, TARGET, np.deg2rad(1.0), rng)

@@ -1,4 +1,4 @@
-"""The whole pipeline (ALGORITHM.md "Pipeline, once per step", steps 1-6) in the offline loop."""
+"""The whole pipeline (docs/method.md, "The pipeline, once per step") in the offline loop."""
 
 from __future__ import annotations
 

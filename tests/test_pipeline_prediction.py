@@ -128,7 +128,7 @@ def test_coasting_speed_is_bounded() -> None:
 
 def test_stopped_target_heading_is_held() -> None:
     """Eq. 32 needs the target heading; a stopped target has none, so the last trusted one is
-    kept (ALGORITHM.md, "a stopped target has no heading")."""
+    kept (docs/method.md, "Departures": a stopped target keeps its heading)."""
     pred = QuadraticPredictor(stopped_speed_mps=2.0)
     times = np.arange(0.0, 6 * DT, DT)
     rng = np.random.default_rng(0)

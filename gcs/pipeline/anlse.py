@@ -56,7 +56,7 @@ class AnlseResult:
 
 @dataclass(frozen=True)
 class Anlse:
-    """The ANLSE stage. Parameters are ALGORITHM.md's (SI units)."""
+    """The ANLSE stage. Parameters are docs/method.md's (SI units)."""
 
     eps_m: float = 1.0  # stop when the Gauss-Newton step is below this (paper 0.001 km)
     max_iterations: int = 200  # L_max

@@ -13,12 +13,12 @@ Table 1:
   Case 4  otherwise                blend (eq. in Table 1), TAHR,  speed V + K_V dV + K_r r_s / dt
 Speeds are then clipped to V_V (eq. 40).
 
-Product change (ALGORITHM.md, "it enters hard threats"): the 90-degree-turn look-ahead
-(eq. 44-45) reaches less than one step's travel, so on its own it lets UAVs into hills. Every
-candidate heading is therefore also flown forward (turn at full rate onto it, then straight) over
-``horizon_s``; candidates whose path enters a hard threat grown by ``margin_m`` are removed from
-the admissible set. If none is left the paper's set gives way to any safe heading, and if no
-heading at all is safe, the one that penetrates least is taken at full deceleration (Case 1).
+Product change (docs/method.md, "Departures"): the 90-degree-turn look-ahead (eq. 44-45) reaches
+less than one step's travel, so on its own it lets UAVs into hills. Every candidate heading is
+therefore also flown forward (turn at full rate onto it, then straight) over ``horizon_s``;
+candidates whose path enters a hard threat grown by ``margin_m`` are removed from the admissible
+set. If none is left the paper's set gives way to any safe heading, and if no heading at all is
+safe, the one that penetrates least is taken at full deceleration (Case 1).
 
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
 """
@@ -94,7 +94,7 @@ class GuidanceResult:
 
 @dataclass(frozen=True)
 class CaseGuidance:
-    """The guidance stage. Parameters as in ALGORITHM.md (SI)."""
+    """The guidance stage. Parameters as in docs/method.md (SI)."""
 
     dt_s: float = 3.0
     alpha: float = 1.0  # weight of the dummy target against the soft threat (beta = 1 - alpha)

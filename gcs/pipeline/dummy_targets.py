@@ -6,10 +6,10 @@ target (eq. 33), dpsi = pi/2 for two followers and 2 pi / S_n otherwise (eq. 34)
 maximises the bearing-only Fisher information. Which follower takes which point is an assignment
 (nearest overall, so paths do not cross).
 
-Product change (ALGORITHM.md): a dummy point inside a hard threat, or in a soft threat above
-G_TH, is no place to send a UAV. The whole formation is then turned about the target by the
-smallest extra angle that clears it (which keeps eq. 34's spacing), preferring the previous turn
-so the points do not jump from step to step.
+Product change (docs/method.md, "Departures"): a dummy point inside a hard threat, or in a soft
+threat above G_TH, is no place to send a UAV. The whole formation is then turned about the target
+by the smallest extra angle that clears it (which keeps eq. 34's spacing), preferring the previous
+turn so the points do not jump from step to step.
 
 Frame: local ENU metres; angles counter-clockwise from +x.
 """

@@ -179,7 +179,7 @@ class Pipeline:
             cov = result.covariance_m2
             unc = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
             n_sensors = assoc.bearings.count
-            # gate the estimates against the prior (ALGORITHM.md: outliers dominate ARMSE)
+            # gate the estimates against the prior (docs/method.md, "Departures")
             dist = row_norm(est[:, :2] - prior.position_m[:, :2])
             has = np.isfinite(est).all(axis=1)
             gate = p.gate_m + 3.0 * prior.uncertainty_m

@@ -4,7 +4,7 @@ Each target keeps its latest L position estimates. A quadratic p(t) = p0 + v0 ta
 fitted by least squares (eq. 24-25), with tau centred on the newest sample for conditioning, and
 evaluated at t_{k+1} (eq. 26-27). Fewer than three samples fit a line or a constant.
 
-Product changes (ALGORITHM.md, "known weaknesses"): a target not seen this step coasts at
+Product changes (docs/method.md, "Departures"): a target not seen this step coasts at
 constant, bounded velocity instead of extrapolating its acceleration; predicted speed is bounded;
 the heading of a (nearly) stopped target is held; the prediction carries an uncertainty that grows
 while the target is unseen, so association and gating re-open and the track can re-acquire.
