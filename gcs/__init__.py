@@ -1,0 +1,1 @@
+"""standoff's ground station: mission model, pipeline, daemon, feed and tools."""

@@ -11,8 +11,7 @@ list (no discovery). To add one:
    register function with another name).
 
 Modules are imported only when :func:`main` builds the parser, so ``import gcs.cli`` stays cheap.
-A listed module that does not exist yet is skipped (so an entry may land before its module); an
-import error *inside* an existing module is not hidden.
+Every listed module must exist: a missing one is an installation error and is not hidden.
 """
 
 from __future__ import annotations
@@ -22,6 +21,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 from typing import Any
+
+from gcs.version import package_version
 
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
@@ -73,17 +74,9 @@ def _run_check(args: argparse.Namespace) -> int:
 # ---- parser --------------------------------------------------------------------------------------
 
 
-def _load_register(entry: str) -> Any | None:
+def _load_register(entry: str) -> Any:
     module_name, _, func_name = entry.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        # Skip only when the listed module itself (or its package) is absent.
-        if exc.name is not None and (
-            module_name == exc.name or module_name.startswith(exc.name + ".")
-        ):
-            return None
-        raise
+    module = importlib.import_module(module_name)
     return getattr(module, func_name or "register")
 
 
@@ -92,12 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-gcs",
         description="Ground station for bearing-only standoff multi-target following.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
-        register = _load_register(entry)
-        if register is not None:
-            register(subparsers)
+        _load_register(entry)(subparsers)
     return parser
 
 

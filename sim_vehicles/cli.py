@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 
 from gcs.mission_file import MissionError, load_mission
+from gcs.version import package_version
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-sim",
         description="Emulated fixed-wing fleet with bearing-only sensors, on MAVLink 2.",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
     p.add_argument(
         "--gcs", required=True, help="ground station endpoint, e.g. udpout:127.0.0.1:14550"

@@ -59,6 +59,7 @@ SIM_ALLOWED_GCS = (
     "gcs.types",
     "gcs.dialect",
     "gcs.link",
+    "gcs.version",
 )
 _MODULE_STRING = re.compile(r"sim_vehicles(\.\w+)*(:\w+)?")
 

@@ -36,7 +36,13 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert all(c["replays"] == 0 and c["step_ms_p99_replay_min"] is None for c in res["cases"][1:])
     assert "pipeline_pinned_cpu" in res["machine"]
     assert "armse_m" in res["ours"]
-    assert "stonesoup" in res["peers"]
+    # Stone Soup is a test dependency: its peer must really run (12 steps of paper-4uav measured
+    # ARMSE 189 m, median 60 m; the bounds are about twice that)
+    peer = res["peers"]["stonesoup"]
+    assert "not_measured" not in peer, peer
+    assert peer["steps"] == res["ours"]["steps"] == 12
+    assert 0.0 < peer["armse_m"] < 400.0 and 0.0 < peer["median_error_m"] < 150.0
+    assert peer["step_ms_p50"] > 0.0
     assert "not_measured" in res["loop"] and "not_measured" in res["sim"]  # skipped by --quick
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import pytest
 import yaml
+import zenoh
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"
@@ -80,7 +81,6 @@ def test_package_services_build_this_repo(compose: dict[str, Any]) -> None:
 
 
 def test_router_is_eclipse_zenoh_with_its_config_file(compose: dict[str, Any]) -> None:
-    zenoh = pytest.importorskip("zenoh")
     router = compose["services"]["zenoh-router"]
     assert str(router["image"]).startswith("eclipse/zenoh"), router["image"]
     cmd = _command(router)
@@ -98,7 +98,6 @@ def test_router_is_eclipse_zenoh_with_its_config_file(compose: dict[str, Any]) -
 
 
 def test_gcs_zenoh_client_config_points_at_the_router(compose: dict[str, Any]) -> None:
-    zenoh = pytest.importorskip("zenoh")
     gcs = compose["services"]["gcs"]
     target = _option(_command(gcs), "--zenoh-config")
     mounts = _mounts(gcs)

@@ -55,13 +55,13 @@ def test_encode_wraps_azimuth_and_validates() -> None:
     az = [m.azimuth for m in msgs]
     assert az[0] == pytest.approx(2 * math.pi - 0.1) and az[1] == 0.0 and az[2] == 0.0
     assert np.all(np.float32(wrap_compass_rad(az)) < np.float32(2 * math.pi))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="must have the same length"):
         encode_bearing_scan(None, 0, 0, [0.1], [0.1, 0.2], [0.1], [0.1])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="non-finite azimuth"):
         encode_bearing_scan(None, 0, 0, [math.nan], [0.1], [0.1], [0.1])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="standard deviations must be > 0"):
         encode_bearing_scan(None, 0, 0, [0.1], [0.1], [0.0], [0.1])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="at most 255 detections, got 256"):
         encode_bearing_scan(None, 0, 0, *([np.zeros(256) + 0.1] * 4))
 
 
@@ -201,9 +201,9 @@ def test_change_heading() -> None:
     assert m.param3 == pytest.approx(DEFAULT_HEADING_ACCEL_MSS, rel=1e-6) and m.param3 > 0.05
     assert wrap_heading_deg(360.0) == 0.0 and wrap_heading_deg(-1e-9) == 0.0
     assert wrap_heading_deg(720.5) == pytest.approx(0.5)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="accel_limit_mss must be > 0"):
         cmd_change_heading(3, 1, 10.0, accel_limit_mss=0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="heading_deg must be finite"):
         cmd_change_heading(3, 1, math.nan)
 
 
@@ -212,7 +212,7 @@ def test_change_speed() -> None:
     assert m.command == mavlink.MAV_CMD_GUIDED_CHANGE_SPEED == 43000
     assert m.param1 == mavlink.SPEED_TYPE_AIRSPEED == 0
     assert (m.param2, m.param3) == (22.5, 0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="airspeed_mps must be finite"):
         cmd_change_speed(3, 1, math.inf)
 
 
@@ -221,10 +221,14 @@ def test_change_altitude() -> None:
     assert m.command == mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE == 43001
     assert m.frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
     assert m.z == 120.0 and m.param3 == 0.0
-    for bad in (0.0, -1.0, math.nan):
-        with pytest.raises(ValueError):
+    for bad, why in (
+        (0.0, "exactly 0 m or -1 m"),
+        (-1.0, "exactly 0 m or -1 m"),
+        (math.nan, "finite"),
+    ):
+        with pytest.raises(ValueError, match=why):
             cmd_change_altitude(3, 1, bad)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="in frame 1"):
         cmd_change_altitude(3, 1, 100.0, frame=mavlink.MAV_FRAME_LOCAL_NED)
 
 

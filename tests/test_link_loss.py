@@ -34,8 +34,16 @@ def test_parse_failure(full: Mission) -> None:
     assert parse_failure("3@12.5", full) == Failure(2, 12.5, math.inf)
     f = parse_failure("uav1@10-20", full)
     assert not f.active(9.9) and f.active(10.0) and f.active(19.9) and not f.active(20.0)
-    for bad in ("uav9@1", "uav1", "uav1@", "uav1@x", "uav1@20-10", "@3", "uav1@-5"):
-        with pytest.raises(ValueError):
+    for bad, why in (
+        ("uav9@1", "no vehicle 'uav9' in the mission"),
+        ("uav1", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@x", "times must be numbers of seconds"),
+        ("uav1@20-10", "expected 0 <= T0 < T1"),
+        ("@3", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@-5", "times must be numbers of seconds"),
+    ):
+        with pytest.raises(ValueError, match=why):
             parse_failure(bad, full)
 
 

@@ -17,12 +17,10 @@ from typing import Any
 
 import pytest
 
-mavsdk = pytest.importorskip("mavsdk")
-
-from gcs.dialect import xml_path  # noqa: E402
-from gcs.frames import LocalFrame  # noqa: E402
-from gcs.mission_file import load_mission  # noqa: E402
-from sim_vehicles.fleet import EmulatedFleet, FleetConfig  # noqa: E402
+from gcs.dialect import xml_path
+from gcs.frames import LocalFrame
+from gcs.mission_file import load_mission
+from sim_vehicles.fleet import EmulatedFleet, FleetConfig
 
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper-4uav.yaml"
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import math
 import re
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from hypothesis import strategies as st
 from gcs import cli
 from gcs.mission_file import MissionError, load_mission, parse_mission
 from gcs.threats import ThreatMap
+from sim_vehicles import cli as sim_cli
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 SHIPPED = sorted(MISSIONS.glob("*.yaml"))
@@ -428,10 +430,21 @@ def test_check_mixed_good_and_bad(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "ok (4 uavs" in cap.out and "timing.dt_s" in cap.err
 
 
-def test_registry_skips_absent_module(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_registry_refuses_an_absent_module(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A listed subcommand whose module is missing is a broken install, not something to hide."""
     monkeypatch.setattr(cli, "SUBCOMMANDS", [*cli.SUBCOMMANDS, "gcs.tools.not_written_yet"])
-    parser = cli.build_parser()
-    assert parser.parse_args(["check", "x.yaml"]).files == ["x.yaml"]
+    with pytest.raises(ModuleNotFoundError, match="gcs.tools.not_written_yet"):
+        cli.build_parser()
+
+
+@pytest.mark.parametrize(
+    ("main", "prog"), [(cli.main, "standoff-gcs"), (sim_cli.main, "standoff-sim")]
+)
+def test_version(main: Any, prog: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"{prog} {metadata.version('standoff')}"
 
 
 # ---- fuzz ---------------------------------------------------------------------------------------

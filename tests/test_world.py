@@ -508,5 +508,5 @@ def test_world_hard_incursion_flag() -> None:
 
 
 def test_world_needs_truth() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="needs the mission's target truth"):
         World(replace(four_uav_mission(), truth=None), seed=0)

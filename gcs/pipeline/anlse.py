@@ -40,7 +40,8 @@ class AssociatedBearings:
 
     @property
     def count(self) -> IntArray:
-        return self.mask.sum(axis=1).astype(np.int64)
+        out: IntArray = self.mask.sum(axis=1).astype(np.int64)
+        return out
 
 
 @dataclass(frozen=True)

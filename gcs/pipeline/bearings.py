@@ -27,7 +27,8 @@ def nan_to_num(x: FloatArray | float, nan: float = 0.0) -> FloatArray:
 
 def row_norm(x: FloatArray) -> FloatArray:
     """``np.linalg.norm(x, axis=-1)`` of a float array, the same arithmetic without its checks."""
-    return np.sqrt(np.add.reduce(x * x, axis=-1))
+    out: FloatArray = np.sqrt(np.add.reduce(x * x, axis=-1))
+    return out
 
 
 def wrap_pi(angle: FloatArray | float) -> FloatArray:

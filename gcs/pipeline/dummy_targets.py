@@ -212,7 +212,8 @@ class DummyTargetPlanner:
             starts = _group_starts(col)
             hard[:, col[starts]] = np.logical_or.reduceat(inside, starts, axis=1)
         soft = threats.soft_at_least(pts, self.g_th, centre_f, self.standoff_m + 1.0)  # (C, F)
-        return (hard + 2 * soft).astype(np.int8)
+        out: NDArray[np.int8] = (hard + 2 * soft).astype(np.int8)
+        return out
 
     def _circle_points(self, centre_m: FloatArray, ang: FloatArray) -> FloatArray:
         """centre + R_sf (cos ang, sin ang) (eq. 32): points (..., 2) for angles (...) about
@@ -243,7 +244,8 @@ def _least_total_assignment(dist: FloatArray) -> NDArray[np.intp]:
     perms = _PERMUTATIONS.get(k)
     if perms is not None:
         total = dist[:, np.arange(k), perms].sum(axis=-1)  # (G, k!)
-        return perms[np.argmin(total, axis=1)]
+        best: NDArray[np.intp] = perms[np.argmin(total, axis=1)]
+        return best
     choice = np.empty((n_grp, k), np.intp)
     for g in range(n_grp):
         r, c = linear_sum_assignment(dist[g])
