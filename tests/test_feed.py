@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import queue
-import socket
 import subprocess
 import sys
+import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -93,10 +94,10 @@ def constructed_step(mission: Mission, t: float = 30.0) -> tuple[StepOutput, Fle
     return out, fleet
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def feed_endpoint() -> str:
+    """A Zenoh endpoint of its own for one test: a Unix socket in a fresh directory, so no TCP
+    port is probed, raced for or shared with the operator's 7447."""
+    return f"unixsock-stream/{tempfile.mkdtemp(prefix='standoff-feed-')}/zenoh.sock"
 
 
 class Child:
@@ -281,10 +282,10 @@ print("RESULT " + json.dumps({"n": n, "snapshot": snap, "peers": peers}), flush=
 )
 
 
-def client_overrides(port: int) -> dict[str, Any]:
+def client_overrides(endpoint: str) -> dict[str, Any]:
     return {
         "mode": "client",
-        "connect/endpoints": [f"tcp/127.0.0.1:{port}"],
+        "connect/endpoints": [endpoint],
         "scouting/multicast/enabled": False,
     }
 
@@ -356,10 +357,10 @@ def expected_keys(mission: Mission) -> list[str]:
 def feed(mission: Mission) -> Iterator[tuple[Any, int]]:
     from gcs.feed.publisher import StatusFeed, feed_config
 
-    port = free_port()
-    f = StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{port}"]))
+    endpoint = feed_endpoint()
+    f = StatusFeed(mission, feed_config(listen=[endpoint]))
     try:
-        yield f, port
+        yield f, endpoint
     finally:
         f.close()
 
@@ -463,12 +464,12 @@ def test_key_chunks_are_single_safe_chunks() -> None:
 def test_separate_process_receives_every_topic_and_a_late_joiner_the_snapshot(
     mission: Mission, flown: list[Any], feed: tuple[Any, int]
 ) -> None:
-    f, port = feed
+    f, endpoint = feed
     tp = Topics.for_mission(mission.name)
     keys = expected_keys(mission)
     sub = Child(
         COLLECT,
-        {"overrides": client_overrides(port), "key": tp.all, "expect": keys, "max_wait_s": 20},
+        {"overrides": client_overrides(endpoint), "key": tp.all, "expect": keys, "max_wait_s": 20},
     )
     try:
         sub.wait_line("READY")
@@ -494,7 +495,7 @@ def test_separate_process_receives_every_topic_and_a_late_joiner_the_snapshot(
     late = Child(
         LATE,
         {
-            "overrides": client_overrides(port),
+            "overrides": client_overrides(endpoint),
             "snapshot": tp.snapshot,
             "alive": f"{tp.root}/alive/**",
             "max_wait_s": 15,
@@ -516,14 +517,14 @@ def test_publish_never_waits_for_a_stalled_subscriber(
     mission: Mission, flown: list[Any], feed: tuple[Any, int]
 ) -> None:
     """A subscriber whose callback blocks does not block publish(), the worker, or others."""
-    f, port = feed
+    f, endpoint = feed
     tp = Topics.for_mission(mission.name)
     final_t = 1.0e6
-    slow = Child(SLOW, {"overrides": client_overrides(port), "key": tp.all}, stdin=True)
+    slow = Child(SLOW, {"overrides": client_overrides(endpoint), "key": tp.all}, stdin=True)
     fast = Child(
         COLLECT,
         {
-            "overrides": client_overrides(port),
+            "overrides": client_overrides(endpoint),
             "key": tp.all,
             "expect": [tp.health],
             "until_time": final_t,
@@ -596,7 +597,7 @@ def test_queue_drops_the_oldest_step_when_the_worker_is_stalled(
 def test_feed_refuses_to_publish_from_a_forked_child(mission: Mission, flown: list[Any]) -> None:
     from gcs.feed.publisher import StatusFeed, feed_config
 
-    with StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{free_port()}"])) as f:
+    with StatusFeed(mission, feed_config(listen=[feed_endpoint()])) as f:
         f._pid = -1  # as seen from a child forked after the session was opened
         out, fleet = flown[0]
         with pytest.raises(RuntimeError, match="fork"):
@@ -607,19 +608,21 @@ def test_feed_refuses_to_publish_from_a_forked_child(mission: Mission, flown: li
 
 
 # ---- access control ------------------------------------------------------------------------------
-def acl_feed(mission: Mission, port: int) -> Any:
+def acl_feed(mission: Mission, endpoint: str) -> Any:
     import zenoh
 
     from gcs.feed.publisher import StatusFeed
 
     cfg = zenoh.Config.from_file(str(ACL_CONFIG))
-    cfg.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    cfg.insert_json5("listen/endpoints", json.dumps([endpoint]))
     cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(CREDENTIALS)))
     return StatusFeed(mission, cfg)
 
 
-def operator_args(port: int, tp: Topics, password: str | None = None, **kw: Any) -> dict[str, Any]:
-    ov: dict[str, Any] = {"connect/endpoints": [f"tcp/127.0.0.1:{port}"]}
+def operator_args(
+    endpoint: str, tp: Topics, password: str | None = None, **kw: Any
+) -> dict[str, Any]:
+    ov: dict[str, Any] = {"connect/endpoints": [endpoint]}
     if password is not None:
         ov["transport/auth/usrpwd/password"] = password
     ov.update(kw.pop("overrides", {}))
@@ -638,15 +641,15 @@ def test_acl_operators_read_but_cannot_put_and_wrong_credentials_get_nothing(
     import zenoh
 
     tp = Topics.for_mission(mission.name)
-    port = free_port()
+    endpoint = feed_endpoint()
     forged = [tp.uav_state("uav1"), tp.health, f"{tp.root}/command"]
-    with acl_feed(mission, port) as f:
+    with acl_feed(mission, endpoint) as f:
         gcs_side = f.session.declare_subscriber(tp.all, zenoh.handlers.FifoChannel(100000))
         with Stepper(f, mission, flown, period_s=0.05):
             operator = Child(
                 OPERATOR,
                 operator_args(
-                    port,
+                    endpoint,
                     tp,
                     who="operator",
                     listen_s=15,
@@ -658,7 +661,7 @@ def test_acl_operators_read_but_cannot_put_and_wrong_credentials_get_nothing(
             wrong_peer = Child(
                 OPERATOR,
                 operator_args(
-                    port,
+                    endpoint,
                     tp,
                     password="not-the-password",
                     overrides={"mode": "peer", "listen/endpoints": []},
@@ -669,14 +672,14 @@ def test_acl_operators_read_but_cannot_put_and_wrong_credentials_get_nothing(
                 ),
             )
             wrong_client = Child(
-                OPERATOR, operator_args(port, tp, password="not-the-password", listen_s=1)
+                OPERATOR, operator_args(endpoint, tp, password="not-the-password", listen_s=1)
             )
             op, wp, wc = operator.result(), wrong_peer.result(), wrong_client.result()
             # positive control: the GCS user may put, and the GCS-side subscriber sees it
             relay = Child(
                 OPERATOR,
                 operator_args(
-                    port,
+                    endpoint,
                     tp,
                     overrides={"transport/auth/usrpwd/user": "gcs"},
                     password="change-me-gcs",
@@ -718,14 +721,14 @@ def test_feed_config_errors_and_cli_options(mission: Mission) -> None:
     p = argparse.ArgumentParser()
     add_feed_arguments(p)
     assert open_feed(mission, p.parse_args(["--no-feed"])) is None
-    port = free_port()
+    endpoint = feed_endpoint()
     cfg_file = ROOT / "config" / "zenoh" / "gcs-peer.json5"
     args = p.parse_args(["--zenoh-config", str(cfg_file)])
     assert args.zenoh_config == str(cfg_file) and args.zenoh_connect is None
-    with StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{port}"])):
+    with StatusFeed(mission, feed_config(listen=[endpoint])):
         # the endpoint is taken: a clear error, not a hang
         with pytest.raises(FeedError, match="cannot open"):
-            StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{port}"]))
+            StatusFeed(mission, feed_config(listen=[endpoint]))
 
 
 def test_vehicle_infos_from_a_registry(mission: Mission) -> None:
@@ -756,3 +759,19 @@ def test_vehicle_infos_from_a_registry(mission: Mission) -> None:
         ["uav2"],
         ["uav3", "uav4"],
     )
+
+
+def test_default_listen_endpoint_follows_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a config file the feed listens on 7447, unless $STANDOFF_FEED_LISTEN says
+    otherwise (the suite's conftest sets an OS-chosen port, so no test touches 7447)."""
+    from gcs.feed.publisher import DEFAULT_LISTEN, LISTEN_ENV, feed_config
+
+    assert DEFAULT_LISTEN == "tcp/127.0.0.1:7447"
+    assert os.environ[LISTEN_ENV] == "tcp/127.0.0.1:0"  # set by conftest for every child too
+    assert json.loads(feed_config().get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    monkeypatch.delenv(LISTEN_ENV)
+    assert json.loads(feed_config().get_json("listen/endpoints")) == [DEFAULT_LISTEN]
+    monkeypatch.setenv(LISTEN_ENV, "tcp/127.0.0.1:17447")
+    assert json.loads(feed_config().get_json("listen/endpoints")) == ["tcp/127.0.0.1:17447"]
+    # connecting to a router: no listener at all, whatever the environment says
+    assert json.loads(feed_config(connect=["tcp/127.0.0.1:1"]).get_json("listen/endpoints")) == []

@@ -8,17 +8,17 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_feed import COLLECT, LATE, MISSION_FILE, ROOT, Child, expected_keys, free_port
+from test_feed import COLLECT, LATE, MISSION_FILE, ROOT, Child, expected_keys, feed_endpoint
 
 from gcs.feed.schema import Topics
 from gcs.mission_file import load_mission
 
 
-def _peer_joining(port: int) -> dict[str, object]:
+def _peer_joining(endpoint: str) -> dict[str, object]:
     # a peer (not a client) so it can start before the daemon listens and connect when it does
     return {
         "mode": "peer",
-        "connect/endpoints": [f"tcp/127.0.0.1:{port}"],
+        "connect/endpoints": [endpoint],
         "listen/endpoints": [],
         "scouting/multicast/enabled": False,
     }
@@ -27,10 +27,10 @@ def _peer_joining(port: int) -> dict[str, object]:
 def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) -> None:
     mission = load_mission(MISSION_FILE)
     tp = Topics.for_mission(mission.name)
-    port = free_port()
+    endpoint = feed_endpoint()
     cfg = tmp_path / "gcs.json5"
     cfg.write_text(
-        f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},'
+        f'{{ mode: "peer", listen: {{ endpoints: ["{endpoint}"] }},'
         " scouting: { multicast: { enabled: false } } }"
     )
     sub = Child(
@@ -39,7 +39,7 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
             "key": f"{tp.root}/**",
             "expect": expected_keys(mission),
             "max_wait_s": 60,
-            "overrides": _peer_joining(port),
+            "overrides": _peer_joining(endpoint),
         },
     )
     demo = subprocess.Popen(
@@ -61,7 +61,7 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
                 "snapshot": tp.snapshot,
                 "alive": tp.alive,
                 "max_wait_s": 30,
-                "overrides": _peer_joining(port),
+                "overrides": _peer_joining(endpoint),
             },
         )
         got = sub.result(timeout_s=90)

@@ -59,6 +59,9 @@ from gcs.types import FleetState, StepOutput
 log = logging.getLogger(__name__)
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+# overrides DEFAULT_LISTEN, e.g. "tcp/127.0.0.1:0" for an OS-chosen port (the test suite sets it,
+# so no test ever publishes on the operator's 7447)
+LISTEN_ENV = "STANDOFF_FEED_LISTEN"
 DEFAULT_QUEUE_STEPS = 8
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -76,7 +79,7 @@ def feed_config(
     """The daemon's Zenoh config.
 
     ``zenoh_config``: a Zenoh JSON5 file, used as is. Without it: peer mode, multicast scouting
-    off, listening on ``listen`` (default ``[DEFAULT_LISTEN]``, or nothing when ``connect`` is
+    off, listening on ``listen`` (default :func:`default_listen`, or nothing when ``connect`` is
     given: the daemon then joins e.g. a router). ``connect`` endpoints are set on either; an
     explicit ``listen`` overrides the file's.
     """
@@ -88,7 +91,7 @@ def feed_config(
             cfg.insert_json5("mode", json.dumps("peer"))
             cfg.insert_json5("scouting/multicast/enabled", "false")
             if listen is None:
-                listen = [] if connect else [DEFAULT_LISTEN]
+                listen = [] if connect else [default_listen()]
         if listen is not None:
             cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
         if connect:
@@ -96,6 +99,12 @@ def feed_config(
     except (zenoh.ZError, OSError, ValueError) as exc:
         raise FeedError(f"bad Zenoh config {zenoh_config or ''}: {exc}") from exc
     return cfg
+
+
+def default_listen() -> str:
+    """The feed's listen endpoint without a config file: ``$STANDOFF_FEED_LISTEN`` if set, else
+    :data:`DEFAULT_LISTEN` (the Zenoh convention, port 7447)."""
+    return os.environ.get(LISTEN_ENV) or DEFAULT_LISTEN
 
 
 def add_feed_arguments(parser: Any) -> None:
@@ -106,7 +115,7 @@ def add_feed_arguments(parser: Any) -> None:
         metavar="FILE",
         default=None,
         help="Zenoh JSON5 config of the operator status feed (default: a peer listening on "
-        f"{DEFAULT_LISTEN}, multicast scouting off)",
+        f"{DEFAULT_LISTEN} or ${LISTEN_ENV}, multicast scouting off)",
     )
     parser.add_argument(
         "--zenoh-connect",
