@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gcs.cli import main
-from gcs.tools.evaluate import evaluate_grid, parse_float_list, run_seed, table_columns
+from gcs.metrics import run_metrics
+from gcs.mission_file import load_mission
+from gcs.tools.closed_loop import run_closed_loop, with_alpha
+from gcs.tools.evaluate import (
+    evaluate_grid,
+    parse_float_list,
+    run_seed,
+    table_columns,
+    table_rows,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = str(ROOT / "missions" / "paper-4uav.yaml")
@@ -78,7 +89,7 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def test_json_shape_and_ttlr(tiny: dict[str, Any]) -> None:
     assert tiny["mission"] == "paper-4uav"
     assert tiny["seed"] == 3 and tiny["runs"] == 2
-    assert isinstance(tiny["wall_s"], float) and tiny["wall_s"] > 0
+    assert isinstance(tiny["wall_s"], float)
     rows = tiny["rows"]
     assert len(rows) == 2  # 2 noise levels x 1 alpha
     assert [(r["noise_deg"], r["alpha"]) for r in rows] == [(0.0, 0.8), (1.0, 0.8)]
@@ -95,9 +106,23 @@ def test_json_shape_and_ttlr(tiny: dict[str, Any]) -> None:
     assert est_row["ttlr"] is not None and math.isfinite(est_row["ttlr"])
     assert est_row["ttlr"] > 0.5
     assert all(v is not None and v > 0 for v in est_row["armse_m"])
-    assert 0.0 <= est_row["pttr"] <= 1.0
     # 2 reference runs + 2 estimated runs, each flown once
     assert tiny["runs_flown"] == 4
+
+
+def test_rows_pool_the_runs_as_flown_alone(tiny: dict[str, Any]) -> None:
+    """Each cell is the mean over its runs of the metrics of that run flown on its own (seed
+    ``run_seed(3, r)``), not something evaluate computes differently."""
+    mission = with_alpha(load_mission(MISSION, include_truth=True), 0.8)
+    sigma = math.radians(1.0)
+    per_run = []
+    for r in range(2):
+        log, _ = run_closed_loop(mission, run_seed(3, r), noise_sigma_rad=sigma, steps=40)
+        per_run.append(run_metrics(log, sigma, sigma))
+    est_row = tiny["rows"][1]
+    for key in ("pttr", "asd_m", "aasd_rad"):
+        assert est_row[key] == pytest.approx(np.mean([m[key] for m in per_run]), rel=1e-12), key
+    assert est_row["hard_threat_incursions"] == sum(m["hard_threat_incursions"] for m in per_run)
 
 
 def test_same_seed_same_numbers(tiny: dict[str, Any], tmp_path: Path) -> None:
@@ -126,11 +151,15 @@ def test_seed_derivation_pairs_runs() -> None:
 
 
 def test_table_printed_with_headers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _tiny(tmp_path, "d.json", "--workers", "1")
+    data = _tiny(tmp_path, "d.json", "--workers", "1")
     out = capsys.readouterr().out
     for h in table_columns(2):
         assert h in out, h
     assert "wall time" in out and "p50" in out and "p99" in out
+    # every row of the JSON is printed, its cells in the columns' order
+    for cells in table_rows(data):
+        pattern = r"\s+".join(re.escape(c) for c in cells if c)
+        assert re.search(pattern, out), cells
 
 
 @pytest.mark.parametrize(

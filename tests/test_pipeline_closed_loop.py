@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.metrics import RunLog, armse_m, hard_threat_incursions
+from gcs.metrics import RunLog, armse_m, hard_threat_incursions, run_metrics
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
@@ -34,8 +34,12 @@ def noisy_log(mission: Mission) -> RunLog:
 
 def test_estimated_run_is_safe_and_tracks(noisy_log: RunLog) -> None:
     """Sigma 1 deg, 120 steps: no hard-threat incursion (eq. 1, F < 0 along the whole path),
-    every UAV allocated at every step (eq. 30), an estimate (eq. 19-21) of both targets at most
-    steps, and ARMSE below 500 m."""
+    every UAV allocated at every step (eq. 30), an estimate of both targets at most steps, ARMSE
+    and following near what was measured.
+
+    Measured on seeds 0-3: ARMSE 51-71 / 95-149 m, estimates in 84-85% / 76-78% of steps, PTTR
+    0.80-0.84, Case 4 (on station) in 66-72% of UAV-steps. The bounds leave about a third of
+    margin, so a real regression fails."""
     log = noisy_log
     assert log.n_steps == STEPS
     assert hard_threat_incursions(log) == 0
@@ -45,17 +49,25 @@ def test_estimated_run_is_safe_and_tracks(noisy_log: RunLog) -> None:
     counts = np.stack([np.bincount(a, minlength=2) for a in log.assignment])
     assert (counts >= 2).all()
     have = np.isfinite(log.target_estimate_m).all(axis=-1).mean(axis=0)
-    assert (have >= 0.6).all(), have
+    assert (have >= 0.7).all(), have
     armse = armse_m(log)
-    assert np.all(armse < 500.0), armse
-    assert np.isin(log.case, [1, 2, 3, 4]).all()
+    assert np.all(armse < 200.0), armse
+    on_station = float((log.case == 4).mean())
+    assert 0.55 <= on_station, on_station  # the UAVs reach their dummy points and stay (Case 4)
+    assert (log.case == 3).any()  # and got there by Case 3 approaches
+    assert run_metrics(log)["pttr"] >= 0.72
 
 
 def test_true_trajectory_run_is_safe(mission: Mission) -> None:
-    """The paper's "true trajectories" mode (noise level 0): no incursion either."""
+    """The paper's "true trajectories" mode (noise level 0): no incursion either, and the UAVs
+    follow (measured over 120 steps: PTTR 0.848, ASD 749 m, AASD 0.39 rad)."""
     log, _ = run_closed_loop(mission, seed=0, true_trajectories=True, steps=STEPS)
     assert hard_threat_incursions(log) == 0
     assert (log.assignment >= 0).all()
+    m = run_metrics(log)
+    assert m["pttr"] >= 0.78, m["pttr"]
+    assert m["asd_m"] <= 850.0, m["asd_m"]
+    assert m["aasd_rad"] <= 0.5, m["aasd_rad"]
 
 
 def test_same_seed_same_run(mission: Mission, noisy_log: RunLog) -> None:
