@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from matplotlib.image import imread
+from numpy.typing import NDArray
 
 from gcs.metrics import RunLog
 from gcs.mission import HardThreat, SoftThreat
 from gcs.plot import plot_bench, plot_errors, plot_trajectories
 from gcs.threats import ThreatMap
+
+FloatArray = NDArray[np.float64]
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -76,32 +80,94 @@ def assert_png_not_blank(path: Path) -> None:
     assert np.mean(np.all(img[..., :3] > 0.98, axis=-1)) < 0.99  # not (almost) all white
 
 
+@pytest.fixture
+def figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """Every Figure the plot functions save, kept so a test can check what was drawn."""
+    import gcs.plot as plot_module
+
+    saved: list[Any] = []
+    real = plot_module._save
+
+    def keep(fig: Any, path: Any) -> None:
+        saved.append(fig)
+        real(fig, path)
+
+    monkeypatch.setattr(plot_module, "_save", keep)
+    return saved
+
+
+def _lines_km(ax: Any) -> list[FloatArray]:
+    return [np.column_stack([ln.get_xdata(), ln.get_ydata()]) for ln in ax.get_lines()]
+
+
+def _drawn(lines: list[FloatArray], xy_km: FloatArray) -> bool:
+    return any(ln.shape == xy_km.shape and np.allclose(ln, xy_km, equal_nan=True) for ln in lines)
+
+
 @pytest.mark.parametrize("altitude", [None, 800.0])
-def test_plot_trajectories_renders(tmp_path: Path, altitude: float | None) -> None:
+def test_plot_trajectories_draws_every_path_and_threat(
+    tmp_path: Path, altitude: float | None, figures: list[Any]
+) -> None:
     p = tmp_path / "map.png"
-    plot_trajectories(synthetic_log(), threat_map(), str(p), title="test", uav_altitude_m=altitude)
+    log, tm = synthetic_log(), threat_map()
+    plot_trajectories(log, tm, str(p), title="test", uav_altitude_m=altitude)
     assert_png_not_blank(p)
+    (fig,) = figures
+    ax = fig.axes[0]
+    lines = _lines_km(ax)
+    for s in range(log.n_uavs):  # each UAV's path, in km
+        assert _drawn(lines, log.uav_position_m[:, s, :2] / 1000.0), f"UAV {s + 1}"
+    for n in range(log.n_targets):  # each target's true path and its estimates
+        assert _drawn(lines, log.target_true_m[:, n, :2] / 1000.0), f"target {n + 1}"
+        est = log.target_estimate_m[:, n, :2]
+        assert _drawn(lines, est[np.isfinite(est).all(axis=1)] / 1000.0), f"estimates {n + 1}"
+    # the hill and the ridge: filled sections, plus dashed footprints when drawn at altitude
+    filled = [e for e in ax.patches if e.get_fill()]
+    footprints = [e for e in ax.patches if not e.get_fill()]
+    assert len(filled) == (2 if altitude is None else 1)  # the ridge (600 m) is below 800 m
+    assert len(footprints) == (0 if altitude is None else 2)
+    assert len(ax.collections) >= 2  # soft-threat contours and the bold G_TH line
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "UAV 1" in labels and "target 2 true" in labels
+    assert ax.get_title() == "test" and ax.get_xlabel() == "x east (km)"
 
 
-def test_plot_errors_renders(tmp_path: Path) -> None:
+def test_plot_errors_draws_each_targets_error(tmp_path: Path, figures: list[Any]) -> None:
     p = tmp_path / "err.png"
-    plot_errors(synthetic_log(), p)
+    log = synthetic_log()
+    plot_errors(log, p)
     assert_png_not_blank(p)
+    (fig,) = figures
+    assert len(fig.axes) == log.n_targets
+    err = np.linalg.norm(log.target_estimate_m - log.target_true_m, axis=-1)
+    for i, ax in enumerate(fig.axes):
+        y = np.asarray(ax.get_lines()[0].get_ydata(), float)
+        np.testing.assert_allclose(y, err[:, i], equal_nan=True)
+        ok = np.isfinite(err[:, i])
+        rmse = float(np.sqrt(np.mean(err[ok, i] ** 2)))
+        assert ax.get_title().startswith(f"target {i + 1}: RMSE {rmse:.0f} m")
 
 
-def test_nan_heavy_and_empty_estimates_do_not_crash(tmp_path: Path) -> None:
+def test_nan_heavy_and_empty_estimates_do_not_crash(tmp_path: Path, figures: list[Any]) -> None:
     log = synthetic_log(nan_fraction=0.95)
     log.target_estimate_m[:, 1] = np.nan  # one target never estimated
     plot_trajectories(log, threat_map(), tmp_path / "map.png")
     plot_errors(log, tmp_path / "err.png")
     assert_png_not_blank(tmp_path / "map.png")
     assert_png_not_blank(tmp_path / "err.png")
+    err_fig = figures[-1]
+    assert err_fig.axes[1].get_title() == "target 2: no estimate"
+    # the never-estimated target's missing steps are all marked along the bottom
+    marks = err_fig.axes[1].get_lines()[-1]
+    assert len(marks.get_xdata()) == log.n_steps
 
 
-def test_no_threats(tmp_path: Path) -> None:
+def test_no_threats(tmp_path: Path, figures: list[Any]) -> None:
     p = tmp_path / "bare.png"
     plot_trajectories(synthetic_log(), ThreatMap.build((), ()), p)
     assert_png_not_blank(p)
+    ax = figures[0].axes[0]
+    assert not ax.patches and not ax.collections  # nothing drawn for threats that are not there
 
 
 def test_plot_bench_renders(tmp_path: Path) -> None:
