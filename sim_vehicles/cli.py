@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from gcs.link.url import mavlink_url_arg
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.fleet import (
@@ -36,7 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
     p.add_argument(
-        "--gcs", required=True, help="ground station endpoint, e.g. udpout:127.0.0.1:14550"
+        "--gcs",
+        required=True,
+        type=mavlink_url_arg,
+        help="ground station endpoint, e.g. udpout:127.0.0.1:14550",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated/wall time (<= 0: max)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
@@ -67,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicles",
         nargs="+",
         metavar="ENDPOINT",
+        type=mavlink_url_arg,
         default=None,
         help="with --sensors-only: MAVLink endpoints where the autopilots can be heard, "
         "e.g. udpin:127.0.0.1:14560",

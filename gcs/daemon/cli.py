@@ -19,6 +19,9 @@ import signal
 import sys
 from typing import Any
 
+from gcs.cli_types import output_dir, positive_float
+from gcs.link.url import mavlink_url_arg
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -28,12 +31,23 @@ def register(subparsers: Any) -> None:
         "bearing reports and send guided setpoints once per step.",
     )
     p.add_argument("--mission", required=True, help="mission YAML")
-    p.add_argument("--mavlink", required=True, help="endpoint, e.g. udpin:0.0.0.0:14550")
-    p.add_argument("--out", default=None, help="folder for flight.tlog and gcs_log.npz")
-    p.add_argument("--duration", type=float, default=None, help="stop after this mission time (s)")
+    p.add_argument(
+        "--mavlink",
+        required=True,
+        type=mavlink_url_arg,
+        help="endpoint, e.g. udpin:0.0.0.0:14550",
+    )
+    p.add_argument(
+        "--out", default=None, type=output_dir, help="folder for flight.tlog and gcs_log.npz"
+    )
+    p.add_argument(
+        "--duration", type=positive_float, default=None, help="stop after this mission time (s)"
+    )
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument("--engage", action="store_true", help="switch every vehicle to GUIDED at start")
-    p.add_argument("--scan-timeout", type=float, default=0.5, help="wall s to wait for all scans")
+    p.add_argument(
+        "--scan-timeout", type=positive_float, default=0.5, help="wall s to wait for all scans"
+    )
     p.add_argument("--progress", action="store_true", help="print 'progress T K' per step")
     p.add_argument(
         "--zenoh-config", default=None, help="publish the status feed with this Zenoh JSON5 config"
@@ -51,12 +65,14 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--lost-after",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="S",
         help="a vehicle silent for S wall seconds is lost (default: mission lost_after_s)",
     )
-    p.add_argument("--resend", type=float, default=0.3, help="wall s between setpoint resends")
+    p.add_argument(
+        "--resend", type=positive_float, default=0.3, help="wall s between setpoint resends"
+    )
     p.add_argument(
         "--no-checkpoint",
         action="store_true",
@@ -95,9 +111,6 @@ def run(args: argparse.Namespace) -> int:
         except KeyFileError as exc:
             print(f"standoff-gcs: {exc}", file=sys.stderr)
             return 2
-    if args.lost_after is not None and not args.lost_after > 0:
-        print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
-        return 2
     if args.cpu is not None:
         why = pin_to_cpu(args.cpu)
         if why is not None:

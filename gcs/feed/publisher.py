@@ -36,6 +36,7 @@ import atexit
 import json
 import logging
 import os
+import re
 import threading
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -70,6 +71,20 @@ class FeedError(RuntimeError):
     """The feed cannot be configured or opened (bad config file, endpoint in use, ...)."""
 
 
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+_JSON5_MESSAGE = re.compile(r'msg:\s*"((?:[^"\\]|\\.)*)"')
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """What a Zenoh error says, for an operator: the message itself, without the Rust source
+    locations and debug wrappers (``Json5Err(Message { msg: ... })``) zenoh-python passes on."""
+    text = str(exc)
+    m = _JSON5_MESSAGE.search(text)
+    if m:
+        text = m.group(1).encode().decode("unicode_escape")
+    return _RUST_LOCATION.sub("", text).strip().rstrip(".")
+
+
 def feed_config(
     zenoh_config: str | os.PathLike[str] | None = None,
     *,
@@ -97,7 +112,8 @@ def feed_config(
         if connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except (zenoh.ZError, OSError, ValueError) as exc:
-        raise FeedError(f"bad Zenoh config {zenoh_config or ''}: {exc}") from exc
+        where = f" {zenoh_config}" if zenoh_config else ""
+        raise FeedError(f"bad Zenoh config{where}: {zenoh_error_text(exc)}") from exc
     return cfg
 
 
@@ -187,7 +203,7 @@ class StatusFeed:
         try:
             self.session = zenoh.open(config if config is not None else feed_config())
         except zenoh.ZError as exc:
-            raise FeedError(f"cannot open the Zenoh session: {exc}") from exc
+            raise FeedError(f"cannot open the Zenoh session: {zenoh_error_text(exc)}") from exc
         try:
             keys = [self.topics.uav_state(u.name) for u in mission.uavs]
             keys += [self.topics.target_estimate(t.name) for t in mission.targets]

@@ -257,7 +257,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = watch_config(args.zenoh_config, args.connect)
         session = zenoh.open(cfg)
     except (zenoh.ZError, OSError, ValueError) as exc:
-        print(f"standoff-gcs watch: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        from gcs.feed.publisher import zenoh_error_text
+
+        why = zenoh_error_text(exc)
+        print(f"standoff-gcs watch: cannot open the Zenoh session: {why}", file=sys.stderr)
         return 2
     with session:
         if args.once:

@@ -37,6 +37,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from gcs.cli_types import output_dir
 from gcs.metrics import RunLog, aggregate, run_metrics
 from gcs.mission import Mission
 
@@ -445,7 +446,7 @@ def register(subparsers: Any) -> None:
         "write metrics.json, trajectories.png and flight.tlog to --out.",
     )
     p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=output_dir, help="output folder")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
     p.add_argument("--duration", type=float, default=None, help="mission seconds (default: all)")
     p.add_argument("--seed", type=int, default=0)
