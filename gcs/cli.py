@@ -94,13 +94,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from gcs.mission_file import MissionError
+
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)
         return 2
-    return int(func(args))
+    try:
+        return int(func(args))
+    except MissionError as exc:  # every subcommand: FILE: key: message, exit 2
+        print(str(exc), file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

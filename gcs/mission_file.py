@@ -53,8 +53,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -812,13 +811,3 @@ def load_mission(path: str | Path, include_truth: bool = False) -> Mission:
     file = str(path)
     data = _read_yaml(p, file)
     return parse_mission(data, file=file, default_name=p.stem, include_truth=include_truth)
-
-
-@contextmanager
-def mission_errors_to_exit(printer: Callable[[str], None]) -> Iterator[None]:
-    """Helper for tools: turn a MissionError into ``printer(str(err))`` and ``SystemExit(2)``."""
-    try:
-        yield
-    except MissionError as exc:
-        printer(str(exc))
-        raise SystemExit(2) from None

@@ -89,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--sensors-only needs --vehicles ENDPOINT [ENDPOINT ...]")
     try:
         mission = load_mission(args.mission, include_truth=True)
-    except MissionError as exc:
+    except MissionError as exc:  # the one place the emulator's command reports a mission error
         print(str(exc), file=sys.stderr)
         return 2
     if mission.truth is None:

@@ -80,3 +80,26 @@ def test_zenoh_errors_read_without_rust_internals() -> None:
     assert text.endswith(": garbage")
     for internal in (".rs:", "Json5Err", "Message {", "/.cargo/"):
         assert internal not in text
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--mavlink", "udpin:127.0.0.1:0", "--no-feed", "--mission"],
+        ["demo", "--out", "OUT", "--mission"],
+        ["evaluate", "--runs", "1", "--mission"],
+        ["sim", "--gcs", "udpout:127.0.0.1:14550", "--mission"],
+    ],
+    ids=["run", "demo", "evaluate", "standoff-sim"],
+)
+def test_a_bad_mission_is_one_line_and_exit_2(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = (ROOT / "missions" / "paper-4uav.yaml").read_text()
+    bad.write_text(text.replace("dt_s: 3", "dt_s: -3", 1))
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv] + [str(bad)]
+    rc = sim_main(argv[1:]) if argv[0] == "sim" else main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"{bad}: timing.dt_s: -3" in err and "Traceback" not in err

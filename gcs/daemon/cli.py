@@ -102,7 +102,7 @@ def pin_to_cpu(cpu: int) -> str | None:
 def run(args: argparse.Namespace) -> int:
     from gcs.daemon.runner import Daemon, DaemonConfig, mission_with_alpha
     from gcs.link.signing import KeyFileError, read_signing_key
-    from gcs.mission_file import MissionError, load_mission
+    from gcs.mission_file import load_mission
 
     key = None
     if args.signing_key is not None:
@@ -117,11 +117,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"standoff-gcs: --cpu {args.cpu}: {why}", file=sys.stderr)
             return 2
 
-    try:
-        mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
+    mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
     cfg = DaemonConfig(
         mavlink_url=args.mavlink,
         out_dir=args.out,

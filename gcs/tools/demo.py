@@ -485,7 +485,6 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.link.signing import KeyFileError, read_signing_key
-    from gcs.mission_file import MissionError
 
     if args.signing_key is not None:
         try:
@@ -517,9 +516,6 @@ def run(args: argparse.Namespace) -> int:
                 + (["--no-feed"] if args.no_feed else [])
             ),
         )
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
     except DemoError as exc:
         print(f"standoff-gcs demo: {exc}", file=sys.stderr)
         return 1

@@ -460,11 +460,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--seed: {seed} is not allowed, expected an integer >= 0")
     except ValueError as exc:
         return _err(str(exc))
-    try:
-        mission = load_mission(args.mission, include_truth=True)
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
+    mission = load_mission(args.mission, include_truth=True)
     if args.json is not None:
         out_dir = Path(args.json).parent
         if not out_dir.is_dir():
@@ -503,9 +499,6 @@ def run(args: argparse.Namespace) -> int:
             result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps)
     except ValueError as exc:
         return _err(str(exc))
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("standoff-gcs evaluate: interrupted", file=sys.stderr)
         return 130
