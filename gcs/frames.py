@@ -117,11 +117,8 @@ def paper_to_compass_deg(psi_rad: ArrayLike) -> float | FloatArray:
 
 
 # A sensor's azimuth reported as an NED bearing (clockwise from north) relates to the paper's
-# azimuth theta (eq. 11, CCW from east) exactly as a heading does; elevation is the same in both.
-ned_bearing_to_paper = compass_to_paper
-paper_to_ned_bearing = paper_to_compass
-ned_bearing_deg_to_paper = compass_deg_to_paper
-paper_to_ned_bearing_deg = paper_to_compass_deg
+# azimuth theta (eq. 11, CCW from east) exactly as a heading does, so the compass conversions
+# above serve both; elevation is the same in both.
 
 
 # ---- vehicle state ------------------------------------------------------------------------------

@@ -17,11 +17,9 @@ from gcs.frames import (
     enu_to_ned,
     geodetic_to_ecef,
     interpolate_state,
-    ned_bearing_deg_to_paper,
     ned_to_enu,
     paper_to_compass,
     paper_to_compass_deg,
-    paper_to_ned_bearing_deg,
     wrap_pi,
 )
 from gcs.mission import GeodeticOrigin
@@ -145,8 +143,9 @@ def test_compass_known() -> None:
     assert paper_to_compass_deg(-math.pi / 2) == pytest.approx(180.0)
     assert paper_to_compass(0.0) == pytest.approx(math.pi / 2)
     assert compass_to_paper(math.pi) == pytest.approx(-math.pi / 2)
-    assert ned_bearing_deg_to_paper(45.0) == pytest.approx(math.pi / 4)
-    assert paper_to_ned_bearing_deg(3 * math.pi / 4) == pytest.approx(315.0)
+    # an NED bearing converts as a compass heading does
+    assert compass_deg_to_paper(45.0) == pytest.approx(math.pi / 4)
+    assert paper_to_compass_deg(3 * math.pi / 4) == pytest.approx(315.0)
 
 
 @settings(max_examples=500, deadline=None)
