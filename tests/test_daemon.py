@@ -17,6 +17,7 @@ import pytest
 from gcs.daemon.runner import Daemon, DaemonConfig, enu_z_to_relative_alt, load_gcs_log
 from gcs.daemon.scans import ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
+from gcs.daemon.stdout_lines import Listening, parse_line
 from gcs.daemon.vehicles import VehicleRegistry
 from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
@@ -317,7 +318,8 @@ def test_sigterm_exits_zero_within_2s(tmp_path: Path) -> None:
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
-        assert line.startswith("listening 127.0.0.1:"), line
+        said = parse_line(line)
+        assert isinstance(said, Listening) and said.host == "127.0.0.1" and said.port > 0, line
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=2.0)
     finally:
@@ -340,7 +342,7 @@ def test_cpu_option_pins_the_daemon(tmp_path: Path) -> None:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
-        assert proc.stdout.readline().startswith("listening 127.0.0.1:")
+        assert isinstance(parse_line(proc.stdout.readline()), Listening)
         assert os.sched_getaffinity(proc.pid) == {cpu}
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=2.0) == 0
@@ -360,3 +362,13 @@ def test_cpu_option_refuses_a_cpu_it_may_not_use(
     err = capsys.readouterr().err
     assert "--cpu 4096" in err
     assert "expected one of" in err or "not supported" in err
+
+
+def test_stdout_lines_round_trip_and_refuse_other_text() -> None:
+    from gcs.daemon.stdout_lines import Progress, listening_line, progress_line
+
+    assert parse_line(listening_line("127.0.0.1", 14550) + "\n") == Listening("127.0.0.1", 14550)
+    assert parse_line(progress_line(12.0, 4)) == Progress(12.0, 4)
+    assert progress_line(12.0, 4) == "progress 12.000 4"
+    for other in ("", "listening", "listening nowhere", "progress x 1", "progress 1.0", "hello"):
+        assert parse_line(other) is None, other

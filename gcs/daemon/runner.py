@@ -51,6 +51,7 @@ from gcs.daemon.checkpoint import FILE_NAME as CHECKPOINT_NAME
 from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
 from gcs.daemon.scans import Bucket, ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
+from gcs.daemon.stdout_lines import listening_line, progress_line
 from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_to_paper, paper_to_compass_deg
@@ -250,7 +251,7 @@ class Daemon:
     def run(self) -> int:
         host, port = bound_address(self.link) if self.link.is_udp_server else ("", 0)
         if self.link.is_udp_server:
-            print(f"listening {host}:{port}", file=self.out, flush=True)
+            print(listening_line(host, port), file=self.out, flush=True)
         self.wall_start = time.perf_counter()
         linger_until: float | None = None
         try:
@@ -510,7 +511,7 @@ class Daemon:
         if self.out_dir is not None and self.cfg.checkpoint:
             self.write_checkpoint()
         if self.cfg.progress:  # after the checkpoint: a step reported is a step kept
-            print(f"progress {inp.time_s:.3f} {len(self.log)}", file=self.out, flush=True)
+            print(progress_line(inp.time_s, len(self.log)), file=self.out, flush=True)
         if self.out_dir is not None and len(self.log) % self.cfg.log_every_steps == 0:
             self.save()
         if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - 1e-6:

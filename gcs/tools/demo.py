@@ -38,6 +38,7 @@ from typing import IO, Any
 import numpy as np
 
 from gcs.cli_types import output_dir
+from gcs.daemon.stdout_lines import Listening, Progress, parse_line
 from gcs.metrics import RunLog, aggregate, run_metrics
 from gcs.mission import Mission
 
@@ -149,14 +150,12 @@ class Child:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             line = line.rstrip("\n")
-            if line.startswith("progress "):
-                try:
-                    self.progress_t = float(line.split()[1])
-                except (IndexError, ValueError):
-                    pass
+            said = parse_line(line)
+            if isinstance(said, Progress):
+                self.progress_t = said.time_s
                 continue
-            if line.startswith("listening "):
-                self.listening = line.split()[1]
+            if isinstance(said, Listening):
+                self.listening = f"{said.host}:{said.port}"
             self.lines.append(line)
             self._log.write(line + "\n")
             self._log.flush()
