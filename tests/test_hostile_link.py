@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import wait_for
 
 from gcs.cli import main as gcs_main
 from gcs.daemon.runner import Daemon, DaemonConfig
@@ -218,8 +219,18 @@ def test_signed_fleet_refuses_strangers_and_the_forged_timestamp(mission: Missio
         stranger.sendto(pack(cmd, 255, 190), v1_addr)
         stranger.sendto(_forged_future(pack(cmd, 255, 190, key=KEY)), v1_addr)
         steps_at_attack = len(daemon.log)
-        time.sleep(0.5)
         c = daemon.link.counters
+        # every hostile frame counted (they are handled in order, so all were seen by then)
+        wait_for(
+            lambda: (
+                c["unsigned"] >= len(fakes)
+                and c["bad_signature"] >= len(wrong_key) + 1
+                and v1.link.counters["unsigned"] >= 1
+                and v1.link.counters["bad_signature"] >= 1
+            ),
+            10.0,
+            "the stranger's frames to be refused",
+        )
         assert c["unsigned"] == len(fakes)
         assert c["bad_signature"] == len(wrong_key) + 1
         assert set(daemon.registry.by_sysid) == {1, 2, 3, 4}

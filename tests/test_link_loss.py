@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import wait_for
 
 from gcs.daemon.feed import daemon_health
 from gcs.daemon.runner import Daemon, DaemonConfig
@@ -172,8 +173,11 @@ def test_fleet_loiters_while_the_gcs_is_silent_and_resumes(full: Mission) -> Non
             time.sleep(0.02)
         assert len(daemon.log) >= 5 and not k.loitering.any()
         paused.set()  # the GCS goes silent
-        time.sleep(1.5)
-        assert all(v.failsafe for v in fleet.vehicles) and k.loitering.all()
+        wait_for(
+            lambda: all(v.failsafe for v in fleet.vehicles) and k.loitering.all(),
+            10.0,
+            "every vehicle in GCS failsafe, loitering",
+        )
         n_paused = len(daemon.log)
         paused.clear()  # and comes back
         deadline = time.monotonic() + 5

@@ -11,11 +11,11 @@ import json
 import math
 import socket
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
+from support import wait_for
 
 from gcs.dialect import xml_path
 from gcs.frames import LocalFrame
@@ -31,14 +31,8 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _wait(cond, timeout_s: float, step_s: float = 0.05):  # type: ignore[no-untyped-def]
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        v = cond()
-        if v:
-            return v
-        time.sleep(step_s)
-    return cond()
+def _wait(cond, timeout_s: float):  # type: ignore[no-untyped-def]
+    return wait_for(cond, timeout_s, step_s=0.05)
 
 
 def _finite(value, attr: str):  # type: ignore[no-untyped-def]
