@@ -26,9 +26,9 @@ MISSION = ROOT / "missions" / "paper-4uav.yaml"
 SEED, NOISE_DEG, ALPHA = 1, 1.0, 0.8
 
 
-def _offline(n_steps: int) -> dict[str, Any]:
+def _offline(n_steps: int, seed: int = SEED) -> dict[str, Any]:
     m = with_alpha(load_mission(MISSION, include_truth=True), ALPHA)
-    log, _ = run_closed_loop(m, seed=SEED, noise_sigma_rad=math.radians(NOISE_DEG), steps=n_steps)
+    log, _ = run_closed_loop(m, seed=seed, noise_sigma_rad=math.radians(NOISE_DEG), steps=n_steps)
     return run_metrics(log)
 
 
@@ -108,7 +108,9 @@ def test_full_mission_demo_within_10_percent_of_offline(tmp_path: Path, lockstep
     summary = run_demo(
         str(MISSION),
         tmp_path / "demo",
-        speedup=50.0,
+        # free-running, the daemon must keep up with the emulator's clock: 20x leaves a loaded
+        # 2-core machine 150 ms of wall time per 3 s step (at 50x, 60 ms was missed under load)
+        speedup=50.0 if lockstep else 20.0,
         seed=SEED,
         noise_deg=NOISE_DEG,
         alpha=ALPHA,
@@ -116,7 +118,18 @@ def test_full_mission_demo_within_10_percent_of_offline(tmp_path: Path, lockstep
         show_progress=False,
     )
     row = summary["metrics"]
-    off = _offline(summary["steps_truth"])
     assert summary["steps_truth"] == 434
-    assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
-    assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
+    if lockstep:  # the daemon steps with the world: the same run as offline, to within 10%
+        off = _offline(summary["steps_truth"])
+        assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
+        assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
+        return
+    # Free-running, wall-clock jitter decides which telemetry sample each step sees, so the run
+    # is another realisation of the same mission rather than the offline run itself: it must lie
+    # within the spread of offline runs over seeds (with 10% beyond), not at one seed's value.
+    spread = [_offline(summary["steps_truth"], seed) for seed in range(1, 6)]
+    asd = [m["asd_m"] for m in spread]
+    pttr = [m["pttr"] for m in spread]
+    assert row["asd_m"] <= 1.1 * max(asd), (row["asd_m"], asd)
+    assert row["pttr"] >= 0.9 * min(pttr), (row["pttr"], pttr)
+    assert row["hard_threat_incursions"] == 0
