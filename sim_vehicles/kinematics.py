@@ -121,11 +121,60 @@ class FleetKinematics:
         self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
 
     # ---- integration ---------------------------------------------------------------------------
-    def step(self, dt_s: float, substeps: int | None = None) -> None:
-        """Advance every UAV by ``dt_s`` seconds in ``substeps`` equal substeps.
+    def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:
+        """Advance every UAV by ``dt_s`` seconds in ``substeps`` equal substeps; returns the
+        (n_sub, S, 3) ENU positions at the end of each substep (for threat checks along the path).
 
         ``substeps=None`` picks ceil(dt / substep_s) so that each is at most ``substep_s``.
+
+        The substep recurrence (see the module docstring) is solved in closed form over the whole
+        step, vectorised over substeps x UAVs: a rate-limited lag first moves at its limit, then
+        decays geometrically (:func:`_lag_increments`); positions are the cumulative sums of the
+        substeps' arc chords. It gives the substep loop's numbers (:meth:`step_reference`, kept as
+        the reference it is tested against) to floating-point rounding, at a fraction of the calls.
         """
+        if dt_s <= 0.0:
+            return np.empty((0, self.n, 3))
+        n_sub = max(1, math.ceil(dt_s / self.substep_s - 1e-9)) if substeps is None else substeps
+        h = dt_s / n_sub
+        k_psi = -np.expm1(-h / self.heading_tau_s)
+        k_v = -np.expm1(-h / self.speed_tau_s)
+        k_z = -np.expm1(-h * self.altitude_gain_per_s)
+        e_psi = np.asarray(wrap_pi(self.cmd_heading_rad - self.heading_rad), dtype=float)
+        dpsi = _lag_increments(
+            e_psi, k_psi, self.turn_rate_min_radps * h, self.turn_rate_max_radps * h, n_sub
+        )
+        dpsi = np.where(self.loitering, self.loiter_rate_radps * h, dpsi)  # (n_sub, S)
+        v0 = self.speed_mps
+        dv = _lag_increments(
+            self.cmd_speed_mps - v0, k_v, self.accel_min_mps2 * h, self.accel_max_mps2 * h, n_sub
+        )
+        z0 = self.position_m[:, 2]
+        climb = self.climb_rate_max_mps * h
+        dz = _lag_increments(self.cmd_altitude_m - z0, k_z, -climb, climb, n_sub)
+        # speed and heading at the start and end of each substep
+        v_end = np.clip(v0 + np.cumsum(dv, axis=0), self.speed_min_mps, self.speed_max_mps)
+        v_start = np.vstack([v0[None, :], v_end[:-1]])
+        psi_start = self.heading_rad + np.vstack([np.zeros((1, self.n)), np.cumsum(dpsi, 0)[:-1]])
+        # position (eq. 5): chord of each substep's arc at mean speed and constant turn rate
+        v_mean = 0.5 * (v_start + v_end)
+        chord = v_mean * h * np.sinc(dpsi / (2.0 * math.pi))  # np.sinc(x) = sin(pi x)/(pi x)
+        mid = psi_start + 0.5 * dpsi
+        step_xyz = np.stack([chord * np.cos(mid), chord * np.sin(mid), dz], axis=-1)
+        path = self.position_m + np.cumsum(step_xyz, axis=0)  # (n_sub, S, 3)
+        self.position_m = path[-1].copy()
+        self.heading_rad = np.asarray(wrap_pi(psi_start[-1] + dpsi[-1]), dtype=float)
+        self.speed_mps = v_end[-1].copy()
+        self.distance_flown_m = self.distance_flown_m + np.hypot(v_mean * h, dz).sum(axis=0)
+        self.turn_rate_radps = dpsi[-1] / h
+        self.accel_mps2 = (v_end[-1] - v_start[-1]) / h
+        self.climb_rate_mps = dz[-1] / h
+        self.time_s += dt_s
+        return path
+
+    def step_reference(self, dt_s: float, substeps: int | None = None) -> None:
+        """The substep-by-substep integration :meth:`step` solves in closed form (the reference
+        for its tests, and the definition of the model)."""
         if dt_s <= 0.0:
             return
         n_sub = max(1, math.ceil(dt_s / self.substep_s - 1e-9)) if substeps is None else substeps
@@ -181,3 +230,23 @@ class FleetKinematics:
             ],
             axis=-1,
         )
+
+
+def _lag_increments(
+    e0: FloatArray, k: FloatArray, lo: FloatArray, hi: FloatArray, n: int
+) -> FloatArray:
+    """The n increments d_j of the rate-limited discrete lag e_{j+1} = e_j - d_j,
+    d_j = clip(k e_j, lo, hi) (lo <= 0 <= hi, 0 < k <= 1), for S lags at once: (n, S).
+
+    While k e_j is past a limit the lag moves at that limit, so e_j = e0 - j * limit for the
+    first J = ceil((e0 - limit / k) / limit) substeps; from there on e_j = e_J (1 - k)^(j - J).
+    """
+    e0 = np.asarray(e0, dtype=float)
+    rate = np.where(k * e0 > hi, hi, np.where(k * e0 < lo, lo, 0.0))  # the limit that binds
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n_sat = np.where(rate != 0.0, np.ceil((e0 - rate / k) / rate), 0.0)
+    n_sat = np.clip(n_sat, 0.0, float(n))
+    j = np.arange(n, dtype=float)[:, None]  # (n, 1)
+    e_free = e0 - n_sat * rate  # the error when the limit stops binding
+    decay = np.power(1.0 - k, np.maximum(j - n_sat, 0.0))
+    return np.where(j < n_sat, rate, k * e_free * decay)

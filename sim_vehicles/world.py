@@ -12,6 +12,8 @@ their commands. Target motion itself is deterministic.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -173,11 +175,11 @@ class World:
         # integrate in slices and check the threat map after each, so that an incursion between
         # two steps is seen too (the metrics count incursions over the whole path)
         n_check = max(1, int(np.ceil(self.dt_s / self.incursion_check_s - 1e-9)))
-        inside = np.zeros(self.kinematics.n, dtype=bool)
-        for _ in range(n_check):
-            self.kinematics.step(self.dt_s / n_check)
-            inside |= self.threat_map.inside_hard(self.kinematics.position_m)
-        self.incursion_during_step = inside
+        kin = self.kinematics
+        per_check = max(1, math.ceil(self.dt_s / n_check / kin.substep_s - 1e-9))
+        path = kin.step(self.dt_s, substeps=n_check * per_check)  # one closed-form step
+        at_checks = path[per_check - 1 :: per_check]  # (n_check, S, 3)
+        self.incursion_during_step = np.asarray(self.threat_map.inside_hard(at_checks).any(axis=0))
         self.step_index += 1
         self._observed = None
 

@@ -114,14 +114,16 @@ def test_sliced_world_matches_world_advance(mission: Mission) -> None:
     for _ in range(4):
         sa, sb = a.observe(), b.observe()
         for x, y in zip(sa.scans, sb.scans, strict=True):
-            np.testing.assert_array_equal(x.azimuth_rad, y.azimuth_rad)
+            # the same noise draws (the random streams stay aligned) at the same positions
+            np.testing.assert_allclose(x.azimuth_rad, y.azimuth_rad, rtol=0, atol=1e-12)
         a.advance(cmds)
         b.kinematics.set_commands(cmds.heading_rad, cmds.speed_mps, cmds.altitude_m)
         b.begin_step()
         for _ in range(12):
             b.advance_slice(0.25)
         b.end_step()
-        np.testing.assert_array_equal(a.kinematics.position_m, b.kinematics.position_m)
+        # one closed-form step against twelve: the same path up to the order of float additions
+        np.testing.assert_allclose(a.kinematics.position_m, b.kinematics.position_m, atol=1e-9)
         np.testing.assert_array_equal(a.incursion_during_step, b.incursion_during_step)
         assert a.time_s == b.time_s
 
