@@ -47,6 +47,7 @@ class Airframe(Protocol):
     """
 
     n: int
+    substep_s: float  # longest integration substep (s)
     time_s: float
     position_m: FloatArray  # (S, 3) ENU m
     heading_rad: FloatArray  # (S,) paper psi
@@ -72,8 +73,9 @@ class Airframe(Protocol):
     def loiter(self, mask: ArrayLike) -> None:
         """Make the masked UAVs circle where they are until their next heading target."""
 
-    def step(self, dt_s: float, substeps: int | None = None) -> None:
-        """Advance every UAV by ``dt_s`` seconds."""
+    def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:
+        """Advance every UAV by ``dt_s`` seconds in ``substeps`` equal substeps (None: each at
+        most ``substep_s``); returns the (n_sub, S, 3) ENU positions at the end of each."""
 
     @property
     def velocity_mps(self) -> FloatArray:
@@ -216,10 +218,11 @@ class ArduPlaneAirframe:
         self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
 
     # ---- integration ---------------------------------------------------------------------------
-    def step(self, dt_s: float, substeps: int | None = None) -> None:
-        """Advance every UAV by ``dt_s`` seconds in equal substeps of at most ``substep_s``."""
+    def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:
+        """Advance every UAV by ``dt_s`` seconds in equal substeps of at most ``substep_s``
+        (or ``substeps`` of them); returns the (n_sub, S, 3) positions at each substep's end."""
         if dt_s <= 0.0:
-            return
+            return np.empty((0, self.n, 3))
         n_sub = max(1, math.ceil(dt_s / self.substep_s - 1e-9)) if substeps is None else substeps
         h = dt_s / n_sub
         pr = self.params
@@ -228,7 +231,8 @@ class ArduPlaneAirframe:
         k_roll = -math.expm1(-h / pr.roll_tau_s)
         k_tecs = -math.expm1(-h / pr.tecs_time_const_s)
         p_gain = math.radians(pr.guided_p / 100.0)  # cd/rad -> rad of bank per rad of error
-        for _ in range(n_sub):
+        path = np.empty((n_sub, self.n, 3))
+        for j in range(n_sub):
             v0 = self.speed_mps
             # lateral: GUIDED heading PID -> bank demand -> roll lag -> coordinated turn
             err = np.asarray(wrap_pi(self.cmd_heading_rad - self.heading_rad), dtype=float)
@@ -277,7 +281,9 @@ class ArduPlaneAirframe:
             self.turn_rate_radps = w
             self.accel_mps2 = (v1 - v0) / h
             self.climb_rate_mps = dz / h
+            path[j] = self.position_m
         self.time_s += dt_s
+        return path
 
     @property
     def velocity_mps(self) -> FloatArray:

@@ -244,10 +244,14 @@ def test_airframe_options_on_the_command_lines() -> None:
     from gcs.tools.evaluate import evaluate_grid
     from sim_vehicles.cli import build_parser
 
-    args = build_parser().parse_args(["--mission", "m", "--gcs", "g", "--airframe", "arduplane"])
+    args = build_parser().parse_args(
+        ["--mission", "m", "--gcs", "udpout:127.0.0.1:14550", "--airframe", "arduplane"]
+    )
     assert args.airframe == "arduplane"
     with pytest.raises(SystemExit):
-        build_parser().parse_args(["--mission", "m", "--gcs", "g", "--airframe", "glider"])
+        build_parser().parse_args(
+            ["--mission", "m", "--gcs", "udpout:127.0.0.1:14550", "--airframe", "glider"]
+        )
     top = argparse.ArgumentParser()
     demo.register(top.add_subparsers())
     d = top.parse_args(["demo", "--mission", "m", "--out", "o", "--airframe", "arduplane"])

@@ -62,7 +62,7 @@ def lag_change(
     t = np.asarray(t_s, float)
     sat = t <= t_sat
     d = np.where(sat, rate * t, a - e_s * np.exp(-np.maximum(t - t_sat, 0.0) / tau_s))
-    return np.sign(e) * d
+    return np.asarray(np.sign(e) * d, float)
 
 
 def lag_error_for(
@@ -150,7 +150,7 @@ class ResponseModel:
 
     def turn_rate_radps(self, speed_mps: FloatArray) -> FloatArray:
         """Turn-rate limit w = a_lat / V (rad/s) at airspeed V (S,)."""
-        return self.lateral_accel_mps2 / np.maximum(np.asarray(speed_mps, float), 1.0)
+        return np.asarray(self.lateral_accel_mps2 / np.maximum(np.asarray(speed_mps, float), 1.0))
 
     def heading_change(
         self, error_rad: FloatArray, t_s: FloatArray | float, speed_mps: FloatArray
