@@ -6,6 +6,13 @@
 #
 # Ports: MAVLink UDP 14550 (daemon, udpin), Zenoh TCP 7447 (router). Mission files are mounted
 # read-only from ../missions, never baked into the image; the daemon's logs go to volume gcs-data.
+#
+# A large Monte Carlo grid on a Dask cluster of this image (profile "grid": not started by a
+# plain `up`); the result and its resumable journal land in volume grid-data:
+#
+#   docker compose -f docker/compose.yaml --profile grid up --build --scale worker=8 evaluate
+#
+# The evaluate service's command is the grid; override it with `run evaluate standoff-gcs ...`.
 name: standoff
 
 x-standoff: &standoff
@@ -70,5 +77,47 @@ services:
     depends_on:
       - zenoh-router
 
+  scheduler:
+    <<: *standoff
+    profiles: ["grid"]
+    command: ["dask", "scheduler", "--port", "8786", "--no-dashboard"]
+
+  worker:
+    <<: *standoff
+    profiles: ["grid"]
+    # one single-threaded worker per container: the runs are numpy-bound and hold the GIL
+    command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--no-dashboard"]
+    depends_on:
+      - scheduler
+
+  evaluate:
+    <<: *standoff
+    profiles: ["grid"]
+    command:
+      - standoff-gcs
+      - evaluate
+      - --mission
+      - /missions/paper-4uav.yaml
+      - --runs
+      - "50"
+      - --noise-deg
+      - 0,0.5,1,2
+      - --alpha
+      - 1,0.9,0.8
+      - --seed
+      - "1"
+      - --scheduler
+      - tcp://scheduler:8786
+      - --json
+      - /data/eval.json
+      - --resume
+      - --quiet
+    volumes:
+      - ../missions:/missions:ro
+      - grid-data:/data
+    depends_on:
+      - worker
+
 volumes:
   gcs-data:
+  grid-data:

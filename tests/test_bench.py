@@ -18,8 +18,12 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
     assert main(["bench", "--quick", "--json", str(out), "--plot", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = json.loads(out.read_text())
-    for key in ("cases", "peers", "ours", "loop", "sim", "max_pairs"):
+    for key in ("cases", "peers", "ours", "loop", "sim", "max_pairs", "throughput"):
         assert key in res
+    tp = res["throughput"]
+    assert (tp["runs"], tp["steps_per_run"]) == (1, 40)
+    assert tp["runs_per_s_per_core"] == pytest.approx(1.0 / tp["s_per_run"])
+    assert 0.0 < tp["pipeline_share"] < 1.0
     assert [(c["uavs"], c["targets"]) for c in res["cases"]] == [
         (4, 2),
         (16, 4),

@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"
 COMPOSE = DOCKER / "compose.yaml"
 DOCKERFILE = DOCKER / "Dockerfile"
-SERVICES = ("zenoh-router", "gcs", "sim", "watch")
-PACKAGE_SERVICES = ("gcs", "sim", "watch")  # the ones running this project's image
+SERVICES = ("zenoh-router", "gcs", "sim", "watch", "scheduler", "worker", "evaluate")
+PACKAGE_SERVICES = ("gcs", "sim", "watch", "evaluate")  # running this project's commands
+DASK_SERVICES = ("scheduler", "worker")  # this project's image, Dask's own commands
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +74,7 @@ def test_the_four_services_exist(compose: dict[str, Any]) -> None:
 
 
 def test_package_services_build_this_repo(compose: dict[str, Any]) -> None:
-    for name in PACKAGE_SERVICES:
+    for name in PACKAGE_SERVICES + DASK_SERVICES:
         build = compose["services"][name]["build"]
         assert (DOCKER / build["context"]).resolve() == ROOT, name
         assert build["dockerfile"] == "docker/Dockerfile", name
@@ -204,3 +205,25 @@ def test_dockerfile_slim_multistage_non_root_from_wheel() -> None:
     assert any("build --wheel" in ln or "pip wheel" in ln for ln in builder)
     exposed = " ".join(ln for ln in runtime if ln.upper().startswith("EXPOSE"))
     assert "14550/udp" in exposed
+
+
+def test_the_grid_runs_on_a_dask_cluster_of_this_image(compose: dict[str, Any]) -> None:
+    """scheduler + N workers (dask's CLI, installed with the package) + the evaluate grid,
+    which points at the scheduler, resumes from its journal and writes to a volume; none of
+    it starts with a plain `up` (profile grid)."""
+    svc = compose["services"]
+    for name in (*DASK_SERVICES, "evaluate"):
+        assert svc[name].get("profiles") == ["grid"], name
+    sched = _command(svc["scheduler"])
+    assert sched[:2] == ["dask", "scheduler"] and _option(sched, "--port") == "8786"
+    worker = _command(svc["worker"])
+    assert worker[:2] == ["dask", "worker"] and worker[2] == "tcp://scheduler:8786"
+    assert _option(worker, "--nthreads") == "1"
+    ev = _command(svc["evaluate"])
+    assert _option(ev, "--scheduler") == "tcp://scheduler:8786"
+    assert "--resume" in ev and _option(ev, "--json").startswith("/data/")
+    assert _mounts(svc["evaluate"])["/data"] == ("grid-data", "rw")
+    # the dask CLI the image runs is the one the package's dependencies install
+    import shutil
+
+    assert shutil.which("dask") is not None

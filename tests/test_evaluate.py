@@ -201,3 +201,44 @@ def test_parse_float_list() -> None:
     for bad in ("", "a", "1,", "nan", "inf"):
         with pytest.raises(ValueError, match="--x"):
             parse_float_list(bad, "--x")
+
+
+def test_dask_local_cluster_gives_the_same_numbers(tiny: dict[str, Any]) -> None:
+    """The same tiny grid on a Dask LocalCluster of 2 worker processes (OS-chosen ports)."""
+    res = evaluate_grid(
+        MISSION, [0.0, 1.0], [0.8], runs=2, seed=3, workers=2, steps=40, scheduler="local"
+    )
+    assert res["scheduler"] == "local" and res["runs_flown"] == 4
+    assert _stable_rows(res) == _stable_rows(tiny)
+
+
+def test_a_grid_resumes_from_its_journal(tiny: dict[str, Any], tmp_path: Path) -> None:
+    """Kill a grid after two runs (and mid-line): --resume flies only the two missing runs and
+    gives the same numbers as the grid flown in one go."""
+    out = tmp_path / "g.json"
+    first = _tiny(tmp_path, "g.json", "--workers", "1")
+    journal = tmp_path / "g.runs.jsonl"
+    lines = journal.read_text().splitlines()
+    assert first["runs_flown"] == 4 and len(lines) == 4
+    journal.write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])  # two runs and a torn line
+    again = _tiny(tmp_path, "g.json", "--workers", "1", "--resume")
+    assert (again["runs_flown"], again["runs_resumed"]) == (2, 2)
+    assert _stable_rows(again) == _stable_rows(tiny)
+    assert out.is_file()
+    # another grid (other steps) in the same journal is not taken for this one
+    other = evaluate_grid(
+        MISSION, [1.0], [0.8], runs=2, seed=3, workers=1, steps=20, journal=journal, resume=True
+    )
+    assert other["runs_resumed"] == 0
+
+
+def test_resume_needs_json_and_a_bad_scheduler_is_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    base = ["evaluate", "--mission", MISSION, "--runs", "1", "--steps", "5", "--quiet"]
+    assert main([*base, "--resume"]) == 2
+    assert "--resume needs --json" in capsys.readouterr().err
+    assert main([*base, "--scheduler", "tcp://127.0.0.1:1", "--noise-deg", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler tcp://127.0.0.1:1: cannot run the grid there" in err
+    assert "Traceback" not in err

@@ -17,6 +17,8 @@ Sections of the report (and of the JSON written with ``--json OUT``):
 - ``max_pairs``: what that bound costs: the scans of one 16x4 closed-loop run are replayed
   through pipelines with max_pairs None (all pairs), 10 and 3; ARMSE and ANLSE time of each on
   the identical measurements.
+- ``throughput``: evaluate's closed-loop runs per second on one core, and the pipeline's share
+  of a run (:func:`bench_throughput`).
 - ``peers`` / ``ours``: ``missions/paper-4uav.yaml`` (alpha 0.8, 1 deg noise, seed 1) in closed
   loop; its recorded scans are then fed to the Stone Soup tracker of
   :mod:`gcs.tools.peer_stonesoup`, started from our first ANLSE estimates. ARMSE (mean over
@@ -306,6 +308,39 @@ SIM_WARMUP_S = 1.5
 _TELEMETRY_HZ = 4.0  # the emulator's telemetry rate (one slice of 0.25 s)
 
 
+def bench_throughput(runs: int, steps: int | None) -> dict[str, Any]:
+    """evaluate's throughput on one core: ``runs`` closed-loop runs of paper-4uav (sigma 1 deg)
+    flown one after another in this process, as one evaluate worker flies them; how much of a
+    run is the pipeline and how much the emulated world (sensors, targets, kinematics)."""
+    import math
+
+    from gcs.mission_file import load_mission
+    from gcs.tools.closed_loop import run_closed_loop
+
+    mission = load_mission(_ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    walls: list[float] = []
+    pipeline_s = 0.0
+    n_steps = 0
+    for r in range(runs):
+        t0 = time.perf_counter()
+        _, timings = run_closed_loop(
+            mission, seed=r, noise_sigma_rad=math.radians(1.0), steps=steps
+        )
+        walls.append(time.perf_counter() - t0)
+        pipeline_s += sum(sum(v) for v in timings.values()) / 1e3
+        n_steps += len(next(iter(timings.values()), []))
+    total = float(sum(walls))
+    return {
+        "mission": mission.name,
+        "runs": runs,
+        "steps_per_run": n_steps // max(runs, 1),
+        "s_per_run": total / runs,
+        "runs_per_s_per_core": runs / total,
+        "pipeline_share": pipeline_s / total,
+        "world_and_loop_share": 1.0 - pipeline_s / total,
+    }
+
+
 def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
     """Report-to-setpoint latency of the daemon over loopback MAVLink (``standoff-gcs demo``).
 
@@ -580,6 +615,13 @@ def _print_report(result: dict[str, Any]) -> None:
         f"(5 UAVs); paper (MATLAB) 197 / 283 ms: x{o['paper_over_ours_4uav']:.0f} / "
         f"x{o['paper_over_ours_5uav']:.0f}"
     )
+    tp = result["throughput"]
+    print(
+        f"\nevaluate throughput, one core: {tp['runs_per_s_per_core']:.3f} runs/s "
+        f"({tp['s_per_run']:.2f} s per {tp['steps_per_run']}-step run of {tp['mission']}; "
+        f"pipeline {100 * tp['pipeline_share']:.0f}%, world and loop "
+        f"{100 * tp['world_and_loop_share']:.0f}%)"
+    )
     loop = result["loop"]
     print("\nloop (daemon over loopback MAVLink, lockstep): report-to-setpoint latency")
     if "not_measured" in loop:
@@ -628,6 +670,7 @@ def run(args: argparse.Namespace) -> int:
         ]
         max_pairs = bench_max_pairs(6 if args.quick else 120)
         ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
+        throughput = bench_throughput(1, 40) if args.quick else bench_throughput(3, None)
     if args.quick:
         why = "skipped in --quick (daemon and emulator runs take tens of seconds); run `bench`"
         loop: dict[str, Any] = {"not_measured": why}
@@ -639,6 +682,7 @@ def run(args: argparse.Namespace) -> int:
         "max_pairs": max_pairs,
         "peers": peers,
         "ours": ours,
+        "throughput": throughput,
         "loop": loop,
         "sim": sim,
         "machine": {

@@ -19,10 +19,11 @@ Conventions:
   against itself (1 by definition).
 * The CRB column is the per-scan Cramer-Rao bound (:func:`gcs.crb.crb_for_log`) with
   sigma_az = sigma_el = the cell's noise level, averaged over runs like ARMSE.
-* Runs are spread over a :class:`concurrent.futures.ProcessPoolExecutor`; each task is one run
-  and returns only its metrics dict and a small timing summary. Results are sorted by run index
-  before pooling, so the numbers do not depend on the number of workers (step timings, being
-  wall-clock measurements, do).
+* Runs are spread over worker processes or a Dask cluster (:mod:`gcs.tools.grid_runner`); each
+  task is one run and returns only its metrics dict and a small timing summary. Results are
+  sorted by run index before pooling, so the numbers do not depend on the backend or the number
+  of workers (step timings, being wall-clock measurements, do). With ``--json OUT`` every
+  finished run is also kept in ``OUT.runs.jsonl``; ``--resume`` flies only the missing runs.
 """
 
 from __future__ import annotations
@@ -34,7 +35,6 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,13 @@ from gcs.metrics import aggregate, jsonable, run_metrics
 from gcs.mission import Mission
 from gcs.mission_file import MissionError, load_mission
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
+from gcs.tools.grid_runner import (
+    RunJournal,
+    grid_fingerprint,
+    journal_path,
+    run_tasks,
+    task_key,
+)
 
 SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
 
@@ -68,14 +75,6 @@ class _Task:
     seed: int
 
 
-_WORKER_MISSION: Mission | None = None
-
-
-def _init_worker(mission: Mission) -> None:
-    global _WORKER_MISSION
-    _WORKER_MISSION = mission
-
-
 def _step_totals_ms(timings: dict[str, list[float]]) -> list[float]:
     """Per-step pipeline time (ms): the sum over the stages of each step."""
     if not timings:
@@ -97,11 +96,6 @@ def _fly(mission: Mission, task: _Task, steps: int | None) -> dict[str, Any]:
         log, timings = run_closed_loop(m, task.seed, noise_sigma_rad=sigma, steps=steps)
         metrics = run_metrics(log, sigma, sigma)
     return {"metrics": metrics, "step_ms": _step_totals_ms(timings)}
-
-
-def _worker(task: _Task, steps: int | None) -> tuple[_Task, dict[str, Any]]:
-    assert _WORKER_MISSION is not None, "worker not initialised"
-    return task, _fly(_WORKER_MISSION, task, steps)
 
 
 # ---- the grid ---------------------------------------------------------------------------------
@@ -146,6 +140,10 @@ def evaluate_grid(
     workers: int | None = None,
     steps: int | None = None,
     progress: ProgressFn | None = None,
+    *,
+    scheduler: str | None = None,
+    journal: str | os.PathLike[str] | None = None,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Fly the Monte Carlo grid and pool it into table rows (strict-JSON friendly dict).
 
@@ -160,6 +158,11 @@ def evaluate_grid(
         workers: worker processes (default ``os.cpu_count()``); 1 runs in this process.
         steps: fly only this many steps per run (quick runs; None: the whole mission).
         progress: called as ``progress(done, total)`` at start and after each finished run.
+        scheduler: fly the runs on a Dask cluster: ``"local"`` starts a LocalCluster of
+            ``workers`` processes, anything else is a scheduler address (``tcp://HOST:PORT``).
+            The numbers are the same as with ``workers`` (see :mod:`gcs.tools.grid_runner`).
+        journal: keep each finished run in this JSON-lines file (:class:`RunJournal`).
+        resume: take the runs already in ``journal`` and fly only the missing ones.
 
     Returns:
         ``{"mission", "seed", "runs", "steps", "workers", "wall_s", "step_ms_p50",
@@ -199,34 +202,27 @@ def evaluate_grid(
 
     results: dict[_Task, dict[str, Any]] = {}
     total = len(tasks)
+    book = None
+    if journal is not None:
+        book = RunJournal(journal, grid_fingerprint(mission, steps), resume)
+        results = {t: book.done[task_key(t)] for t in tasks if task_key(t) in book.done}
+    todo = [t for t in tasks if t not in results]
     t0 = time.perf_counter()
     if progress is not None:
-        progress(0, total)
-    if n_workers == 1 or total == 1:
-        for t in tasks:
-            results[t] = _fly(mission, t, steps)
+        progress(len(results), total)
+    try:
+        for task, one in run_tasks(
+            _fly, mission, todo, steps, workers=n_workers, scheduler=scheduler
+        ):
+            one = json.loads(json.dumps(jsonable(one)))  # as a resumed run reads it back
+            results[task] = one
+            if book is not None:
+                book.record(task, one)
             if progress is not None:
                 progress(len(results), total)
-    else:
-        with ProcessPoolExecutor(
-            max_workers=min(n_workers, total), initializer=_init_worker, initargs=(mission,)
-        ) as pool:
-            pending: set[Future[tuple[_Task, dict[str, Any]]]] = {
-                pool.submit(_worker, t, steps) for t in tasks
-            }
-            try:
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        task, one = f.result()
-                        results[task] = one
-                        if progress is not None:
-                            progress(len(results), total)
-            except BaseException:
-                for f in pending:
-                    f.cancel()
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+    finally:
+        if book is not None:
+            book.close()
     wall_s = time.perf_counter() - t0
 
     def cell(kind: str, x: float, a: float) -> list[dict[str, Any]]:
@@ -260,7 +256,9 @@ def evaluate_grid(
         "runs": runs,
         "steps": None if steps is None else int(steps),
         "workers": n_workers,
-        "runs_flown": total,
+        "scheduler": scheduler,
+        "runs_flown": len(todo),
+        "runs_resumed": total - len(todo),
         "noise_deg": noises,
         "alpha": als,
         "wall_s": wall_s,
@@ -436,6 +434,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", default=None, help="worker processes (default: all CPUs)")
     p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="fly the runs on a Dask cluster: 'local' starts one with --workers processes, "
+        "else a scheduler address such as tcp://scheduler:8786",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --json OUT: keep the runs already in OUT.runs.jsonl, fly only the rest",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -465,6 +475,13 @@ def run(args: argparse.Namespace) -> int:
         out_dir = Path(args.json).parent
         if not out_dir.is_dir():
             return _err(f"--json: directory {str(out_dir)!r} does not exist")
+    elif args.resume:
+        return _err("--resume needs --json OUT (the finished runs are kept in OUT.runs.jsonl)")
+    grid_opts: dict[str, Any] = {
+        "scheduler": args.scheduler,
+        "journal": None if args.json is None else journal_path(args.json),
+        "resume": bool(args.resume),
+    }
 
     show_bar = not args.quiet and sys.stderr.isatty()
     try:
@@ -494,11 +511,17 @@ def run(args: argparse.Namespace) -> int:
                 def tick(done: int, total: int) -> None:
                     bar.update(job, completed=done, total=total)
 
-                result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps, tick)
+                result = evaluate_grid(
+                    mission, noises, alphas, runs, seed, workers, steps, tick, **grid_opts
+                )
         else:
-            result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps)
+            result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps, **grid_opts)
     except ValueError as exc:
         return _err(str(exc))
+    except (OSError, TimeoutError) as exc:  # e.g. no Dask scheduler at --scheduler ADDRESS
+        if args.scheduler is None:
+            raise
+        return _err(f"--scheduler {args.scheduler}: cannot run the grid there: {exc}")
     except KeyboardInterrupt:
         print("standoff-gcs evaluate: interrupted", file=sys.stderr)
         return 130
