@@ -19,6 +19,12 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
+ARDUPILOT = "ardupilot"
+PX4 = "px4"
+AUTOPILOTS = (ARDUPILOT, PX4)
+"""Autopilots a UAV may have (``UavSpec.autopilot``; told apart on the link by HEARTBEAT)."""
+
+
 @dataclass(frozen=True)
 class GeodeticOrigin:
     """WGS-84 point that is (0, 0, 0) of the local ENU frame."""
@@ -50,6 +56,7 @@ class UavSpec:
     sigma_az_rad: float  # sensor azimuth noise sigma_mu (eq. 11)
     sigma_el_rad: float  # sensor elevation noise sigma_nu (eq. 11)
     r0_m: float  # detection reference range of eq. 12
+    autopilot: str = "ardupilot"  # "ardupilot" | "px4": the autopilot the emulator mimics
 
 
 @dataclass(frozen=True)

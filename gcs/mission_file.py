@@ -30,6 +30,7 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
           altitude_gain_per_s?: 0.5          # K_z of u3 = -K_z (z - z_des)
           heading_tau_s?: 0.5                # autopilot heading lag
           speed_tau_s?: 0.01                 # autopilot speed lag
+          autopilot?: ardupilot              # ardupilot | px4: what the emulator mimics
           sensor:    {sigma_az_deg, sigma_el_deg, r0_km}   # eq. 11-12
     targets:                                 # what the ground station knows at start
       - {name, initial_position_km: [x, y] or [x, y, z]}
@@ -62,6 +63,8 @@ import numpy as np
 import yaml
 
 from gcs.mission import (
+    ARDUPILOT,
+    AUTOPILOTS,
     AlgorithmParams,
     GeodeticOrigin,
     HardThreat,
@@ -402,7 +405,8 @@ _UAV_FLAT_DEFAULTS: dict[str, float | None] = {
     "heading_tau_s": 0.5,
     "speed_tau_s": 0.01,
 }
-_UAV_SHARED = tuple(_UAV_FLAT_DEFAULTS) + tuple(_UAV_NESTED)
+_UAV_AUTOPILOT_DEFAULT = ARDUPILOT
+_UAV_SHARED = (*_UAV_FLAT_DEFAULTS, "autopilot", *_UAV_NESTED)
 _UAV_OWN = ("name", "sysid", "position_km")
 
 
@@ -502,6 +506,7 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
         saz, _ = num("sensor", "sigma_az_deg", scale=DEG, ge=0.0)
         sel, _ = num("sensor", "sigma_el_deg", scale=DEG, ge=0.0)
         r0, _ = num("sensor", "r0_km", scale=KM, gt=0.0)
+        autopilot = _autopilot(ctx, own, base, dflt)
         with np.errstate(all="ignore"):
             inside = bool(tmap.inside_hard(np.array(pos, dtype=float)))
             f_val = tmap.hard_f(np.array(pos, dtype=float)) if inside else np.zeros(0)
@@ -533,11 +538,26 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
                 sigma_az_rad=saz,
                 sigma_el_rad=sel,
                 r0_m=r0,
+                autopilot=autopilot,
             )
         )
     _unique(ctx, names, "UAV name")
     _unique(ctx, sysids, "sysid")
     return tuple(out)
+
+
+def _autopilot(ctx: _Ctx, own: dict[str, Any], base: str, dflt: dict[str, Any]) -> str:
+    if "autopilot" in own:
+        value, path = own["autopilot"], f"{base}.autopilot"
+    elif "autopilot" in dflt:
+        value, path = dflt["autopilot"], "fleet.defaults.autopilot"
+    else:
+        return _UAV_AUTOPILOT_DEFAULT
+    name = ctx.string(value, path)
+    if name not in AUTOPILOTS:
+        choices = ", ".join(AUTOPILOTS)
+        raise ctx.fail(path, f"{name!r} is not an autopilot, expected one of: {choices}")
+    return name
 
 
 def _threat_map(ctx: _Ctx, hard: tuple[HardThreat, ...]) -> ThreatMap:

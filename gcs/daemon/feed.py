@@ -35,7 +35,7 @@ def vehicle_infos(daemon: Daemon, now_wall: float) -> tuple[Any, ...]:
                 int(u.sysid),
                 u.name,
                 link="ok" if v.online(now_wall, reg.lost_after_s) else "lost",
-                mode=_mode_name(v.custom_mode),
+                mode=_mode_name(v.custom_mode, v.autopilot),
                 last_seen_s=max(0.0, now_wall - v.last_heard_wall),
                 lat_deg=lat,
                 lon_deg=lon,

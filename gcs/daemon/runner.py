@@ -55,7 +55,8 @@ from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_to_paper, paper_to_compass_deg
 from gcs.link import Link, Signing, bound_address, open_link
-from gcs.link.codec import PLANE_MODE_GUIDED, cmd_set_mode, gcs_heartbeat
+from gcs.link.autopilots import ARDUPILOT, cmd_engage, is_guided, mode_name
+from gcs.link.codec import gcs_heartbeat
 from gcs.mission import Mission
 from gcs.pipeline.pipeline import Pipeline
 from gcs.types import BearingScan, FleetState, StepInput, StepOutput
@@ -214,7 +215,9 @@ class Daemon:
             mission, config.lost_after_s, future_s=config.future_s, reorder_s=config.reorder_s
         )
         self.gatherer = ScanGatherer(self.registry, timeout_s=config.scan_timeout_s)
-        self.setpoints = SetpointSender(link, config.resend_s, config.max_tries)
+        self.setpoints = SetpointSender(
+            link, config.resend_s, config.max_tries, autopilot_of=self._autopilot_of
+        )
         self.pipeline = Pipeline(mission)
         self.log = GcsLog(mission)
         self.speed_min = np.array([u.speed_min_mps for u in mission.uavs], float)
@@ -240,6 +243,10 @@ class Daemon:
             self._resume()
 
     # ---- control -------------------------------------------------------------------------------
+    def _autopilot_of(self, sysid: int) -> str | None:
+        v = self.registry.by_sysid.get(sysid)
+        return None if v is None else v.autopilot
+
     def stop(self) -> None:
         self._stop = True
 
@@ -375,18 +382,18 @@ class Daemon:
 
     def _event(self, ev: Event, now: float) -> None:
         v = ev.vehicle
-        mode = _mode_name(v.custom_mode)
+        mode = _mode_name(v.custom_mode, v.autopilot)
         if ev.kind == "discovered":
             self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
             self.info(f"discovered system {v.sysid} as {v.name} (mode {mode})")
             if not v.guided:
                 self.info(f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded")
             return
-        old = _mode_name(ev.old_mode)
+        old = _mode_name(ev.old_mode, v.autopilot)
         if v.guided:
             self.info(f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending")
             self.setpoints.resend_last(v.sysid, now)
-        elif ev.old_mode == PLANE_MODE_GUIDED:
+        elif is_guided(v.autopilot, ev.old_mode):
             self.info(f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded")
             self.setpoints.cancel(v.sysid)
 
@@ -402,8 +409,10 @@ class Daemon:
                 continue
             self._engage_tries[v.sysid] = tries + 1
             self._engage_last[v.sysid] = now
-            self.info(f"engaging {v.name} (system {v.sysid}): DO_SET_MODE GUIDED")
-            self.link.send(cmd_set_mode(v.sysid, 1, PLANE_MODE_GUIDED))
+            ap = v.autopilot or ARDUPILOT
+            target = "GUIDED_COURSE" if ap != ARDUPILOT else "GUIDED"
+            self.info(f"engaging {v.name} (system {v.sysid}, {ap}): DO_SET_MODE {target}")
+            self.link.send(cmd_engage(ap, v.sysid, 1))
 
     # ---- one step ------------------------------------------------------------------------------
     def build_input(self, bucket: Bucket, now: float) -> tuple[StepInput, list[int]]:
@@ -460,10 +469,12 @@ class Daemon:
             if not (math.isfinite(h) and math.isfinite(v) and math.isfinite(z)):
                 continue
             sysid = int(self.mission.uavs[i].sysid)
+            rel = enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z)
             sp = Setpoint(
                 heading_deg=float(paper_to_compass_deg(h)),
                 airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
-                altitude_rel_m=enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z),
+                altitude_rel_m=rel,
+                altitude_amsl_m=rel + self.frame.origin.alt_m,  # home = the mission origin
             )
             self.setpoints.send(sysid, sp, t1)
         sent = time.perf_counter()
@@ -550,7 +561,12 @@ class Daemon:
             "uncovered_targets": uncovered,
             "restarts": list(self._restarts) + ([self.restart] if self.restart else []),
             "vehicles": {
-                str(v.sysid): {"uav": v.name, "mode": v.custom_mode}
+                str(v.sysid): {
+                    "uav": v.name,
+                    "mode": v.custom_mode,
+                    "mode_name": _mode_name(v.custom_mode, v.autopilot),
+                    "autopilot": v.autopilot,
+                }
                 for v in self.registry.by_sysid.values()
             },
         }
@@ -665,10 +681,6 @@ class Daemon:
                     self.info(f"close hook failed: {exc!r}")
 
 
-_MODES = {0: "MANUAL", 10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED"}
-
-
-def _mode_name(mode: int | None) -> str:
-    if mode is None:
-        return "unknown"
-    return _MODES.get(mode, f"mode {mode}")
+def _mode_name(mode: int | None, autopilot: str | None = None) -> str:
+    """Name of ``mode`` on ``autopilot`` (pymavlink's mode mappings, see gcs.link.autopilots)."""
+    return mode_name(autopilot, mode)

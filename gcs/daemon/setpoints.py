@@ -1,35 +1,34 @@
-"""Guided setpoints to each vehicle: the three COMMAND_INTs, resent until acknowledged.
+"""Guided setpoints to each vehicle: three commands per autopilot, resent until acknowledged.
 
-Per vehicle and command (MAV_CMD_GUIDED_CHANGE_HEADING, _SPEED, _ALTITUDE) at most one command
+What the three commands are depends on the vehicle's autopilot (:mod:`gcs.link.autopilots`):
+ArduPlane gets the COMMAND_INTs MAV_CMD_GUIDED_CHANGE_HEADING, _SPEED and _ALTITUDE (altitude
+above home), PX4 the COMMAND_LONGs MAV_CMD_GUIDED_CHANGE_HEADING (course), MAV_CMD_DO_CHANGE_SPEED
+and MAV_CMD_DO_CHANGE_ALTITUDE (altitude AMSL). Per vehicle and command at most one command
 is outstanding: a new setpoint replaces the previous one. An outstanding command is resent every
 ``resend_s`` (wall) until a COMMAND_ACK with that command id comes back from that system, for at
 most ``max_tries`` sends. ACCEPTED settles it; FAILED, DENIED and UNSUPPORTED settle it as
 refused (counted by result, not resent: FAILED means "not in GUIDED" and is handled by resending
 after the mode change); IN_PROGRESS / TEMPORARILY_REJECTED keep it outstanding.
 
-Builders come from :mod:`gcs.link.codec` (heading param3 = the lateral acceleration limit, not
-0; altitude param3 = 0, ArduPilot issue 33846).
+ArduPlane builders come from :mod:`gcs.link.codec` (heading param3 = the lateral acceleration
+limit, not 0; altitude param3 = 0, ArduPilot issue 33846).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from gcs.dialect import mavlink as mav
 from gcs.link import Link
-from gcs.link.codec import cmd_change_altitude, cmd_change_heading, cmd_change_speed
+from gcs.link.autopilots import ARDUPILOT, setpoint_commands
 
 MAVLinkMessage = Any
 
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
-ORDER = (
-    mav.MAV_CMD_GUIDED_CHANGE_HEADING,
-    mav.MAV_CMD_GUIDED_CHANGE_SPEED,
-    mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE,
-)
 _REFUSED = {
     mav.MAV_RESULT_FAILED: "failed",
     mav.MAV_RESULT_DENIED: "denied",
@@ -44,6 +43,7 @@ class Setpoint:
     heading_deg: float  # compass, [0, 360)
     airspeed_mps: float
     altitude_rel_m: float  # above home (MAV_FRAME_GLOBAL_RELATIVE_ALT)
+    altitude_amsl_m: float = math.nan  # above mean sea level (PX4); NaN: home taken at 0 m
 
 
 @dataclass
@@ -55,10 +55,21 @@ class Outstanding:
 
 
 class SetpointSender:
-    """Sends setpoints on ``link`` and tracks their COMMAND_ACKs."""
+    """Sends setpoints on ``link`` and tracks their COMMAND_ACKs.
 
-    def __init__(self, link: Link, resend_s: float = 0.3, max_tries: int = 5) -> None:
+    ``autopilot_of(sysid)`` names a vehicle's autopilot (``ardupilot`` / ``px4``; None or no
+    callback: ArduPilot).
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        resend_s: float = 0.3,
+        max_tries: int = 5,
+        autopilot_of: Callable[[int], str | None] | None = None,
+    ) -> None:
         self.link = link
+        self.autopilot_of = autopilot_of
         self.resend_s = float(resend_s)
         self.max_tries = int(max_tries)
         self.outstanding: dict[tuple[int, int], Outstanding] = {}
@@ -69,12 +80,18 @@ class SetpointSender:
     def send(self, sysid: int, sp: Setpoint, now: float) -> None:
         """Send the three commands of ``sp`` to ``sysid`` (replacing outstanding ones)."""
         self.last[sysid] = sp
-        msgs = (
-            cmd_change_heading(sysid, AUTOPILOT_COMPONENT, sp.heading_deg),
-            cmd_change_speed(sysid, AUTOPILOT_COMPONENT, sp.airspeed_mps),
-            cmd_change_altitude(sysid, AUTOPILOT_COMPONENT, sp.altitude_rel_m),
+        autopilot = (None if self.autopilot_of is None else self.autopilot_of(sysid)) or ARDUPILOT
+        amsl = sp.altitude_rel_m if math.isnan(sp.altitude_amsl_m) else sp.altitude_amsl_m
+        msgs = setpoint_commands(
+            autopilot,
+            sysid,
+            AUTOPILOT_COMPONENT,
+            sp.heading_deg,
+            sp.airspeed_mps,
+            sp.altitude_rel_m,
+            amsl,
         )
-        for cmd, msg in zip(ORDER, msgs, strict=True):
+        for cmd, msg in msgs:
             self.outstanding[(sysid, cmd)] = Outstanding(msg, now, now, 1)
             self._write(msg)
             self.counters["sent"] += 1

@@ -45,7 +45,8 @@ from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
-from gcs.link.codec import PLANE_MODE_GUIDED, decode_global_position_int
+from gcs.link.autopilots import autopilot_name, is_guided
+from gcs.link.codec import decode_global_position_int
 from gcs.mission import Mission
 
 FloatArray = NDArray[np.float64]
@@ -75,13 +76,14 @@ class VehicleState:
     custom_mode: int | None = None
     base_mode: int = 0
     mav_type: int = 0
+    autopilot: str | None = None  # "ardupilot" / "px4" from HEARTBEAT.autopilot (None: other)
     last_heard_wall: float = -math.inf
     airspeed_mps: float | None = None
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
 
     @property
     def guided(self) -> bool:
-        return self.custom_mode == PLANE_MODE_GUIDED
+        return is_guided(self.autopilot, self.custom_mode)
 
     def online(self, now_wall: float, lost_after_s: float) -> bool:
         return now_wall - self.last_heard_wall <= lost_after_s
@@ -192,6 +194,7 @@ class VehicleRegistry:
             v.custom_mode = int(msg.custom_mode)
             v.base_mode = int(msg.base_mode)
             v.mav_type = int(msg.type)
+            v.autopilot = autopilot_name(int(msg.autopilot))
             v.last_heard_wall = now_wall
             if event is None and old != v.custom_mode:
                 event = Event("mode", v, old)
