@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from sim_vehicles.fleet import (
     EmulatedFleet,
@@ -55,6 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--autopilot",
+        choices=AUTOPILOTS,
+        default=None,
+        help="mimic this autopilot on every UAV (heartbeat, modes, commands, parameters); "
+        "default: each UAV's own 'autopilot' key (ardupilot)",
+    )
     p.add_argument(
         "--sensors-only",
         action="store_true",
@@ -107,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        autopilot=args.autopilot,
         **faults,
     )
     try:

@@ -1,7 +1,7 @@
 """The emulated fleet: the offline :class:`~sim_vehicles.world.World` behind MAVLink vehicles.
 
 Every UAV is its own MAVLink system (``UavSpec.sysid``) on its own ``udpout`` socket: the
-autopilot is component 1 (HEARTBEAT fixed wing / ArduPilot, custom mode, telemetry, command
+autopilot is component 1 (HEARTBEAT fixed wing / ArduPilot or PX4, custom mode, telemetry, command
 handling by :class:`~sim_vehicles.autopilot.Autopilot`) and the bearing sensor is component
 MAV_COMP_ID_ONBOARD_COMPUTER (191) of the same system, sending one BEARING_REPORT scan per step.
 
@@ -65,7 +65,7 @@ from gcs.frames import LocalFrame, paper_to_compass, wrap_pi
 from gcs.link import Link, Signing, encode_enu_state, open_link
 from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
-from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
+from sim_vehicles.autopilot import Autopilot, make_autopilot
 from sim_vehicles.reports import scan_reports
 from sim_vehicles.world import World
 
@@ -218,6 +218,7 @@ class FleetConfig:
     loss: float = 0.0  # fraction of frames dropped each way
     loss_seed: int | None = None  # None: seed
     failures: tuple[Failure, ...] = ()
+    autopilot: str | None = None  # "ardupilot" / "px4" for every UAV (None: each UAV's own)
 
 
 class EmulatedFleet:
@@ -251,8 +252,13 @@ class EmulatedFleet:
                 config.gcs_url, int(spec.sysid), int(mav.MAV_COMP_ID_AUTOPILOT1), signing=signing
             )
             v = Vehicle(i, int(spec.sysid), link, None)  # type: ignore[arg-type]
-            v.autopilot = Autopilot(
-                i, spec, self.world.kinematics, mission.origin, send_message=self._sender(v)
+            v.autopilot = make_autopilot(
+                config.autopilot or spec.autopilot,
+                i,
+                spec,
+                self.world.kinematics,
+                mission.origin,
+                send_message=self._sender(v),
             )
             self.vehicles.append(v)
         self._stop = False
@@ -291,20 +297,9 @@ class EmulatedFleet:
         k = self.world.kinematics
         t = self.sim_time_s
         boot_ms = int(round(t * 1e3)) & 0xFFFFFFFF
-        if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
-            if v.autopilot.mode == MODE_GUIDED:
-                base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            else:
-                base |= mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            return mav.MAVLink_heartbeat_message(
-                mav.MAV_TYPE_FIXED_WING,
-                mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                base,
-                v.autopilot.mode,
-                mav.MAV_STATE_ACTIVE,
-                3,
-            )
+        own = v.autopilot.make(msg_id)  # HEARTBEAT, SYS_STATUS, ...: per autopilot
+        if own is not None:
+            return own
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return encode_enu_state(
                 self.frame,
@@ -321,28 +316,9 @@ class EmulatedFleet:
             pitch = math.asin(max(-1.0, min(1.0, float(k.climb_rate_mps[i]) / max(speed, 1.0))))
             yaw = float(wrap_pi(float(paper_to_compass(float(k.heading_rad[i])))))
             return mav.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, 0.0, 0.0, -w)
-        if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
-            sensors = (
-                mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
-                | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | mav.MAV_SYS_STATUS_SENSOR_GPS
-                | mav.MAV_SYS_STATUS_AHRS
-            )
-            return mav.MAVLink_sys_status_message(
-                sensors, sensors, sensors, 200, 12600, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0, 0
-            )
         if msg_id == mav.MAVLINK_MSG_ID_SYSTEM_TIME:
             return mav.MAVLink_system_time_message(
                 self.boot_unix_usec + int(round(t * 1e6)), boot_ms
-            )
-        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (
-                mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-            )
-            return mav.MAVLink_autopilot_version_message(
-                caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, v.sysid, [0] * 18
             )
         if msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
             o = self.mission.origin
@@ -393,6 +369,7 @@ class EmulatedFleet:
     def _send_heartbeats(self) -> None:
         for v in self.vehicles:
             self._tx(v, self._make(v, mav.MAVLINK_MSG_ID_HEARTBEAT))
+            self._tx(v, self._make(v, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE))  # in the air
             self._tx(
                 v,
                 mav.MAVLink_heartbeat_message(
@@ -471,7 +448,7 @@ class EmulatedFleet:
 
     def _commanded_since_mark(self, v: Vehicle) -> bool:
         acc = v.autopilot.accepted
-        return all(acc[c] > v.mark.get(c, 0) for c in GUIDED_COMMANDS)
+        return all(acc[c] > v.mark.get(c, 0) for c in v.autopilot.guided_commands)
 
     # ---- truth ---------------------------------------------------------------------------------
     def _record_truth_start(self) -> None:
@@ -564,7 +541,7 @@ class EmulatedFleet:
                         and j == 0
                         and now < lock_until
                         and any(
-                            v.autopilot.mode == MODE_GUIDED
+                            v.autopilot.guided
                             and not self.silent(v)
                             # at t = 0 no GCS has been heard yet: wait for the first one too
                             and (

@@ -134,8 +134,8 @@ def mode_name(autopilot: str | None, custom_mode: int | None, mav_type: int | No
             return f"PX4 mode {main}.{sub}"
         return name
     table = mavutil.mode_mapping_bynumber(mav.MAV_TYPE_FIXED_WING if mav_type is None else mav_type)
-    name = None if table is None else table.get(cm)
-    return str(name) if name is not None else f"mode {cm}"
+    found = None if table is None else table.get(cm)
+    return str(found) if found is not None else f"mode {cm}"
 
 
 def cmd_engage(autopilot: str, target_system: int, target_component: int = 1) -> MAVLinkMessage:
