@@ -71,6 +71,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
 from gcs.link.signing import SigningMAVLink  # noqa: E402
+from gcs.link.ports import claim_udp_port, keep_udp_port  # noqa: E402
 
 MAVLinkMessage = Any  # generated message classes are untyped for mypy (module excluded)
 
@@ -432,10 +433,13 @@ def open_link(
         raise ValueError(f"unsupported MAVLink URL {url!r} (want one of {', '.join(_SCHEMES)})")
     if not (1 <= source_system <= 255 and 0 <= source_component <= 255):
         raise ValueError("source_system must be 1..255 and source_component 0..255")
+    if url.startswith("udpin"):
+        claim_udp_port(url)  # one daemon per port (gcs.link.ports)
     conn = mavutil.mavlink_connection(
         url, source_system=source_system, source_component=source_component
     )
     if url.startswith("udpin"):
+        keep_udp_port(conn.port)
         _grow_receive_buffer(conn.port)
     link = Link(conn, url, signing)
     if tlog is not None:
