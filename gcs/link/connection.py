@@ -70,8 +70,8 @@ os.environ["MAVLINK20"] = "1"  # must precede the mavutil import: see the module
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
-from gcs.link.signing import SigningMAVLink  # noqa: E402
 from gcs.link.ports import claim_udp_port, keep_udp_port  # noqa: E402
+from gcs.link.signing import SigningMAVLink  # noqa: E402
 
 MAVLinkMessage = Any  # generated message classes are untyped for mypy (module excluded)
 
