@@ -5,7 +5,8 @@ picks one by name (``UavSpec.autopilot`` or ``standoff-sim --autopilot``). Both 
 the parameter protocol (:mod:`sim_vehicles.parameters`, a realistic set per autopilot whose
 airspeed limits are the ones the emulator enforces), the mission protocol (an empty mission,
 :mod:`sim_vehicles.mission_protocol`), MAV_CMD_REQUEST_MESSAGE and
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (AUTOPILOT_VERSION), and make their own HEARTBEAT,
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (AUTOPILOT_VERSION), MAVLink FTP (no files:
+:mod:`sim_vehicles.ftp` refuses at once), and make their own HEARTBEAT,
 SYS_STATUS (sensor bits that raise no alarm: every present sensor healthy, the geofence bit
 healthy and not enabled, as ArduPilot reports with FENCE_ENABLE 0), EXTENDED_SYS_STATE (in the
 air) and AUTOPILOT_VERSION (:meth:`Autopilot.make`).
@@ -77,6 +78,7 @@ from gcs.link.autopilots import (
     px4_custom_mode,
 )
 from gcs.mission import GeodeticOrigin, UavSpec
+from sim_vehicles import ftp
 from sim_vehicles.kinematics import FleetKinematics
 from sim_vehicles.mission_protocol import EmptyMission
 from sim_vehicles.parameters import ParameterTable, ardupilot_parameters, px4_parameters
@@ -266,7 +268,7 @@ class Autopilot:
     # ---- entry point ---------------------------------------------------------------------------
     def handle(self, msg: MAVLinkMessage) -> list[MAVLinkMessage]:
         """Process one received message; returns the replies (COMMAND_ACK, PARAM_VALUE,
-        MISSION_COUNT / MISSION_ACK) to send."""
+        MISSION_COUNT / MISSION_ACK, FILE_TRANSFER_PROTOCOL NAKs) to send."""
         t = msg.get_type()
         if t == "SET_MODE":
             if int(msg.target_system) == self.sysid and (
@@ -278,6 +280,11 @@ class Autopilot:
             return self.params.handle(msg) if self.addressed_to_me(msg) else []
         if t.startswith("MISSION_"):
             return self.mission.handle(msg) if self.addressed_to_me(msg) else []
+        if t == "FILE_TRANSFER_PROTOCOL":
+            if int(msg.target_system) != self.sysid:
+                return []
+            r = ftp.reply(msg)  # no files: NAK at once, so ground stations fall back fast
+            return [] if r is None else [r]
         if t not in ("COMMAND_INT", "COMMAND_LONG") or not self.addressed_to_me(msg):
             return []
         cmd = int(msg.command)

@@ -38,7 +38,18 @@ def test_message_id_in_xml_and_module() -> None:
 
 
 def test_includes_ship_next_to_the_xml() -> None:
-    for name in ("standoff.xml", "common.xml", "standard.xml", "minimal.xml"):
+    for name in (
+        "standoff.xml",
+        "ardupilotmega.xml",
+        "common.xml",
+        "standard.xml",
+        "minimal.xml",
+        "uAvionix.xml",
+        "icarous.xml",
+        "loweheiser.xml",
+        "cubepilot.xml",
+        "csAirLink.xml",
+    ):
         assert (DIALECT_DIR / name).is_file(), name
 
 

@@ -2,10 +2,12 @@
 <!--
   standoff: private MAVLink 2 dialect of the standoff ground station.
 
-  It is common.xml plus one message, BEARING_REPORT, sent by a UAV's bearing-only sensor.
-  common.xml, standard.xml and minimal.xml next to this file are unmodified copies of the
-  definitions shipped with pymavlink 2.4.50 (pymavlink/dialects/v20/); mavgen resolves
-  <include> relative to this file, so they must stay in this folder.
+  It is ardupilotmega.xml (itself common.xml plus ArduPilot's messages) plus one message,
+  BEARING_REPORT, sent by a UAV's bearing-only sensor. ardupilotmega.xml, common.xml,
+  standard.xml, minimal.xml, uAvionix.xml, icarous.xml, loweheiser.xml, cubepilot.xml and
+  csAirLink.xml next to this file are unmodified copies of the definitions shipped with pymavlink
+  2.4.50 (pymavlink/dialects/v20/); mavgen resolves <include> relative to this file, so they
+  must stay in this folder.
 
   Message id choice (BEARING_REPORT = 1001000; block 1001000 - 1001099 reserved for standoff):
     MAVLink 2 message ids are 24 bit (0 - 16777215). The MAVLink guide ("How to Define MAVLink
@@ -21,8 +23,10 @@
     limit.
 -->
 <mavlink>
-  <include>common.xml</include>
-  <!-- version is taken from common.xml -->
+  <!-- ardupilotmega.xml is common.xml plus ArduPilot's own messages (AHRS, AHRS2, MEMINFO,
+       SIMSTATE, WIND, EKF_STATUS_REPORT, ...), so a real ArduPilot's telemetry decodes; PX4
+       speaks common.xml. Version is taken from common.xml. -->
+  <include>ardupilotmega.xml</include>
   <dialect>100</dialect>
   <messages>
     <message id="1001000" name="BEARING_REPORT">

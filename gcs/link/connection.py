@@ -70,6 +70,7 @@ os.environ["MAVLINK20"] = "1"  # must precede the mavutil import: see the module
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
+from gcs.link.foreign import is_public, unknown_msg_id  # noqa: E402
 from gcs.link.ports import claim_udp_port, keep_udp_port  # noqa: E402
 from gcs.link.signing import SigningMAVLink  # noqa: E402
 
@@ -88,7 +89,8 @@ COUNTER_NAMES = (
     "bad_signature",  # signing enabled and the signature invalid (forged, replayed, stale)
     "unsigned",  # signing required and the frame carries no signature
     "malformed",  # bad prefix, bad length, bad flags, truncated frame, undecodable payload
-    "unknown_id",  # well-formed frame of a message id not in the dialect
+    "unknown_id",  # well-formed frame of a message id in no public dialect
+    "ignored",  # well-formed frame of another public dialect's message (gcs.link.foreign)
     "no_route",  # send to a system id that never spoke (udpin)
     "io_error",  # socket errors swallowed by recv()/send()
 )
@@ -254,7 +256,8 @@ class Link:
             return
         self._log(bytes(msg.get_msgbuf()))
         if msg_id == dialect.MAVLINK_MSG_ID_UNKNOWN:
-            self.counters["unknown_id"] += 1
+            real = unknown_msg_id(str(msg.get_type()))  # another public dialect's: not rejected
+            self.counters["ignored" if real is not None and is_public(real) else "unknown_id"] += 1
             return
         if addr is not None:
             sysid, compid = int(msg.get_srcSystem()), int(msg.get_srcComponent())
