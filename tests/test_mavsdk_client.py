@@ -138,3 +138,60 @@ def test_mavsdk_mavlink_direct_decodes_bearing_report(sdk_and_fleet) -> None:  #
     if int(m["count"]) > 0:
         assert 0.0 <= float(m["azimuth"]) < 2.0 * math.pi
         assert float(m["azimuth_std"]) > 0.0
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_mavsdk_reads_each_autopilots_mode_and_in_air(autopilot: str) -> None:
+    """MAVSDK tells ArduPilot from PX4 and decodes each one's custom mode: HOLD, RTL and MISSION
+    by name; MAVSDK 4.1's Telemetry.FlightMode has no value for ArduPlane GUIDED or PX4 Guided
+    Course (its core maps GUIDED to a mode the plugin lacks), so those read UNKNOWN, as they do
+    against a real autopilot. in_air comes from EXTENDED_SYS_STATE."""
+    from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+    from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
+
+    from gcs.link.autopilots import px4_custom_mode
+
+    if autopilot == "ardupilot":
+        modes = {1: 12, 2: 11, 3: 10}  # LOITER, RTL, AUTO
+    else:
+        modes = {1: px4_custom_mode(4, 3), 2: px4_custom_mode(4, 5), 3: px4_custom_mode(4, 4)}
+    want = {
+        1: FlightMode.HOLD,
+        2: FlightMode.RETURN_TO_LAUNCH,
+        3: FlightMode.MISSION,
+        4: FlightMode.UNKNOWN,  # in its guided mode (see the docstring)
+    }
+    port = _free_udp_port()
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    assert sdk.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
+    mission = load_mission(MISSION, include_truth=True)
+    fleet = EmulatedFleet(
+        mission,
+        FleetConfig(gcs_url=f"udpout:127.0.0.1:{port}", seed=3, speedup=1.0, autopilot=autopilot),
+    )
+    for v in fleet.vehicles:
+        if v.sysid in modes:
+            assert v.autopilot.set_mode(modes[v.sysid]) == 0
+    th = threading.Thread(target=fleet.run, daemon=True)
+    th.start()
+    try:
+
+        def autopilots() -> list[Any] | None:
+            found = [y for y in sdk.get_systems() if y.has_autopilot()]
+            return found if {y.get_system_id() for y in found} >= set(want) else None
+
+        systems = _wait(autopilots, 15.0)
+        assert systems
+        tels = {s.get_system_id(): Telemetry(s) for s in systems}
+
+        def seen() -> dict[int, Any] | None:
+            got = {i: (t.flight_mode(), t.in_air()) for i, t in tels.items() if i in want}
+            return got if got == {i: (m, True) for i, m in want.items()} else None
+
+        got = _wait(seen, 15.0)
+        assert got, {i: (t.flight_mode(), t.in_air()) for i, t in tels.items()}
+    finally:
+        fleet.stop()
+        th.join(5.0)
+        fleet.close()
+        sdk.destroy()
