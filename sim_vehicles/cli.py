@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from gcs.dialect import mavlink as mav
 from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from sim_vehicles.fleet import (
@@ -146,6 +147,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"link {fleet.link_counters()}",
             flush=True,
         )
+        for v in fleet.vehicles:
+            ap = v.autopilot
+            acks = {
+                mav.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_"): n
+                for r, n in sorted(ap.acks.items())
+            }
+            print(
+                f"standoff-sim: system {v.sysid} {ap.name} in {ap.mode_name}: ACKs sent {acks}",
+                flush=True,
+            )
     return 0
 
 

@@ -474,6 +474,12 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--lost-after", type=float, default=None, help="daemon: lost after S wall seconds"
     )
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default=None,
+        help="emulator: mimic this autopilot on every UAV (default: the mission's)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--zenoh-config", default=None, help="daemon: publish the status feed with this config"
@@ -515,6 +521,7 @@ def run(args: argparse.Namespace) -> int:
                 (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
                 + (["--no-feed"] if args.no_feed else [])
             ),
+            sim_args=["--autopilot", args.autopilot] if args.autopilot else [],
         )
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
