@@ -89,7 +89,8 @@ MODE_AUTO = 10
 MODE_RTL = 11
 MODE_LOITER = 12
 MODE_GUIDED = 15
-MODE_NAMES = {MODE_AUTO: "AUTO", MODE_RTL: "RTL", MODE_LOITER: "LOITER", MODE_GUIDED: "GUIDED"}
+MODE_NAMES = {m: mode_name(ARDUPILOT, m) for m in (MODE_AUTO, MODE_RTL, MODE_LOITER, MODE_GUIDED)}
+"""The ArduPlane modes the emulator flies, named by pymavlink's mode mapping."""
 
 GUIDED_COMMANDS = (
     mav.MAV_CMD_GUIDED_CHANGE_SPEED,
@@ -401,10 +402,13 @@ class Autopilot:
 
 
 PX4_MODES = {
-    PX4_MODE_GUIDED_COURSE: "GUIDED_COURSE",
-    px4_custom_mode(4, 3): "LOITER",
-    px4_custom_mode(4, 4): "MISSION",
-    px4_custom_mode(4, 5): "RTL",
+    m: mode_name(PX4, m)
+    for m in (
+        PX4_MODE_GUIDED_COURSE,
+        px4_custom_mode(4, 3),  # AUTO.LOITER
+        px4_custom_mode(4, 4),  # AUTO.MISSION
+        px4_custom_mode(4, 5),  # AUTO.RTL
+    )
 }
 PX4_COMMANDS = (
     mav.MAV_CMD_GUIDED_CHANGE_HEADING,

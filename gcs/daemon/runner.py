@@ -385,7 +385,8 @@ class Daemon:
         mode = _mode_name(v.custom_mode, v.autopilot)
         if ev.kind == "discovered":
             self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
-            self.info(f"discovered system {v.sysid} as {v.name} (mode {mode})")
+            ap = v.autopilot or "unknown autopilot"
+            self.info(f"discovered system {v.sysid} as {v.name} ({ap}, mode {mode})")
             if not v.guided:
                 self.info(f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded")
             return

@@ -4,8 +4,8 @@ A vehicle is discovered by a HEARTBEAT from its autopilot (component 1, any type
 mapped to the mission UAV with that ``UavSpec.sysid``; a system id the mission does not know is
 rejected (counted as ``unknown_system``) and ignored. Each HEARTBEAT also records the vehicle's
 autopilot (``HEARTBEAT.autopilot``: ArduPilot or PX4, :mod:`gcs.link.autopilots`), which decides
-what its guided mode is and which setpoint commands it gets. Telemetry of a discovered vehicle is kept
-as a short history of GLOBAL_POSITION_INT samples converted to the mission frame:
+what its guided mode is and which setpoint commands it gets. Telemetry of a discovered vehicle
+is kept as a short history of GLOBAL_POSITION_INT samples converted to the mission frame:
 
 * position: WGS-84 lat/lon/alt (AMSL) -> local ENU through :class:`gcs.frames.LocalFrame`;
 * heading: ``hdg`` (compass, centidegrees) -> paper psi; from the velocity if ``hdg`` is unknown;
