@@ -273,6 +273,10 @@ def test_autopilot_dialect_frames_are_decoded_or_ignored_never_rejected(full: Mi
             mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 217, 15, 4, 3
         )
         now = time.perf_counter()
+        # a mission vehicle heard before its HEARTBEAT (a lost first heartbeat): dropped, ignored
+        early = mav.MAVLink(None, srcSystem=2, srcComponent=1)
+        daemon.receive(bytes(mav.MAVLink_wind_message(0, 0, 0).pack(early)), now, ("127.0.0.1", 8))
+        assert daemon.registry.ignored["undiscovered"] == 1
         daemon.receive(bytes(hb.pack(vehicle)), now, ("127.0.0.1", 9))
         ardupilot_own = [
             mav.MAVLink_ahrs_message(0, 0, 0, 1, 1, 0, 0),

@@ -317,7 +317,8 @@ class Daemon:
     def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
         """Take or refuse one decoded message; returns the reason it was refused (None: taken).
 
-        Every call counts exactly once: in ``received[type]`` or in ``rejected[reason]``.
+        Every call counts exactly once: in ``received[type]``, in ``rejected[reason]``, or (a
+        mission vehicle heard before its HEARTBEAT) in the registry's ``ignored[reason]``.
         """
         reg = self.registry
         reg.last_rejected = None
@@ -327,7 +328,10 @@ class Daemon:
             self.info(f"message {msg.get_type()} refused: {exc!r}")
             reason = "handler_error"
         if reason is not None:
-            reg.reject(reason)
+            if reason == "undiscovered":  # ordinary traffic heard before its HEARTBEAT
+                reg.ignore(reason)
+            else:
+                reg.reject(reason)
             return reason
         if reg.last_rejected is not None:
             return reg.last_rejected
@@ -550,6 +554,7 @@ class Daemon:
         return {
             "link": dict(self.link.counters),
             "rejected": dict(self.registry.rejected),
+            "ignored": dict(self.registry.ignored),
             "received": dict(self.received),
             "events": dict(self.events) | dict(self.registry.events),
             "scans": dict(self.gatherer.counters),

@@ -18,8 +18,7 @@ heading on the circle) and extrapolates at most ``max_extrapolate_s`` past the n
 
 Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.rejected`):
 
-* ``unknown_system``: a system id the mission does not know; ``undiscovered``: a mission system
-  heard before its autopilot's HEARTBEAT;
+* ``unknown_system``: a system id the mission does not know;
 * ``invalid_value``: NaN/inf, latitude outside [-90, 90], longitude outside [-180, 180], an
   altitude outside [-1 km, 50 km], a position more than 2000 km from the mission origin, a heading
   outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
@@ -30,6 +29,10 @@ Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.reje
 * ``future``: dated more than ``future_s`` ahead of the fleet's clock (the newest sample of any
   other vehicle heard within ``lost_after_s``); with no other vehicle to compare with, the sample
   is accepted.
+
+A mission system heard before its autopilot's HEARTBEAT (``undiscovered``: a lost or late
+first heartbeat, ordinary on a lossy link) is dropped too but counted in
+:attr:`VehicleRegistry.ignored`, not as a rejection.
 
 Only accepted messages refresh ``last_heard_wall``: a vehicle silent (or sending only rejected
 frames) for longer than ``lost_after_s`` of wall time is lost.
@@ -153,6 +156,7 @@ class VehicleRegistry:
         self.expected = {int(u.sysid): i for i, u in enumerate(mission.uavs)}
         self.by_sysid: dict[int, VehicleState] = {}
         self.rejected: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()  # dropped, but not bad input (undiscovered)
         self.events: Counter[str] = Counter()
         self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
@@ -160,6 +164,11 @@ class VehicleRegistry:
     def reject(self, reason: str) -> None:
         """Count one refused message (``last_rejected`` says why, for the caller)."""
         self.rejected[reason] += 1
+        self.last_rejected = reason
+
+    def ignore(self, reason: str) -> None:
+        """Count one dropped message that is not bad input (``last_rejected`` says why)."""
+        self.ignored[reason] += 1
         self.last_rejected = reason
 
     def by_index(self, index: int) -> VehicleState | None:
@@ -205,7 +214,7 @@ class VehicleRegistry:
             if sysid not in self.expected:
                 self.reject("unknown_system")
             else:
-                self.reject("undiscovered")
+                self.ignore("undiscovered")
             return None
         if mtype == "GLOBAL_POSITION_INT":
             if self._position(v, msg, now_wall):
