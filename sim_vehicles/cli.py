@@ -18,8 +18,10 @@ import time
 from collections.abc import Sequence
 
 from gcs.dialect import mavlink as mav
+from gcs.link.url import mavlink_url_arg
 from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
+from gcs.version import package_version
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -34,9 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-sim",
         description="Emulated fixed-wing fleet with bearing-only sensors, on MAVLink 2.",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
     p.add_argument(
-        "--gcs", required=True, help="ground station endpoint, e.g. udpout:127.0.0.1:14550"
+        "--gcs",
+        required=True,
+        type=mavlink_url_arg,
+        help="ground station endpoint, e.g. udpout:127.0.0.1:14550",
     )
     p.add_argument("--speedup", type=float, default=1.0, help="simulated/wall time (<= 0: max)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
@@ -74,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicles",
         nargs="+",
         metavar="ENDPOINT",
+        type=mavlink_url_arg,
         default=None,
         help="with --sensors-only: MAVLink endpoints where the autopilots can be heard, "
         "e.g. udpin:127.0.0.1:14560",
@@ -91,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--sensors-only needs --vehicles ENDPOINT [ENDPOINT ...]")
     try:
         mission = load_mission(args.mission, include_truth=True)
-    except MissionError as exc:
+    except MissionError as exc:  # the one place the emulator's command reports a mission error
         print(str(exc), file=sys.stderr)
         return 2
     if mission.truth is None:
