@@ -189,15 +189,17 @@ def test_param_set_moves_the_envelope_the_autopilot_flies(full: Mission) -> None
 
 
 # ---- a stock pymavlink loads the dialect exactly as the README says -------------------------
-def _stock_pymavlink_copy(dest: Path) -> Path:
-    """A throwaway copy of the installed pymavlink package (without its prebuilt dialects)."""
+def _stock_pymavlink_copy(dest: Path, keep: tuple[str, ...] = ()) -> Path:
+    """A throwaway copy of the installed pymavlink package (without its prebuilt dialects but
+    the v2.0 ones named in ``keep``)."""
     import pymavlink
 
     src = Path(pymavlink.__file__).resolve().parent
+    kept = {"__init__.py", *(f"{k}.py" for k in keep)}
 
     def skip(folder: str, names: list[str]) -> list[str]:
         if Path(folder).parent.name == "dialects" or Path(folder).name == "__pycache__":
-            return [n for n in names if n != "__init__.py" and n.endswith((".py", ".xml", ".pyc"))]
+            return [n for n in names if n not in kept and n.endswith((".py", ".xml", ".pyc"))]
         return [n for n in names if n == "__pycache__"]
 
     shutil.copytree(src, dest / "pymavlink", ignore=skip)
