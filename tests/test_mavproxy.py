@@ -1,4 +1,4 @@
-"""MAVProxy (the ``interop`` extra) against the emulated mixed ArduPilot/PX4 fleet: ``param
+"""MAVProxy (a test dependency) against the emulated mixed ArduPilot/PX4 fleet: ``param
 fetch`` completes without FTP timeouts, ``wp list`` answers, no "fence breach", and with the
 dialect installed as the README says BEARING_REPORT decodes."""
 
@@ -13,14 +13,12 @@ import threading
 import time
 from pathlib import Path
 
-import pytest
 from test_ground_stations import _free_udp_port, _stock_pymavlink_copy
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = ROOT / "missions" / "paper-4uav.yaml"
 
-pytest.importorskip("MAVProxy")
-MAVPROXY = shutil.which("mavproxy.py")
+MAVPROXY = shutil.which("mavproxy.py")  # installed with the test extra
 
 
 class Console:
@@ -75,8 +73,8 @@ class Console:
         self.proc.wait(10)
 
 
-@pytest.mark.skipif(MAVPROXY is None, reason="mavproxy.py not on PATH")
 def test_mavproxy_opens_the_mixed_fleet(tmp_path: Path) -> None:
+    assert MAVPROXY is not None, "mavproxy.py is not installed (pip install -e '.[test]')"
     import yaml
 
     doc = yaml.safe_load(MISSION.read_text())
