@@ -1,0 +1,135 @@
+"""``standoff-gcs web``: the live mission map in a browser, fed by the operator status feed.
+
+    standoff-gcs web --connect tcp/127.0.0.1:7447                 # http://127.0.0.1:8080/
+    standoff-gcs web --connect tcp/10.0.0.5:7447 --listen 0.0.0.0:8080 --mission paper-4uav
+    standoff-gcs web --zenoh-config config/zenoh/operator.json5
+
+Subscribes to the Zenoh feed like ``watch`` (a peer that keeps retrying, so it may start before
+the ground station) and serves one page that draws the map offline. ``--listen HOST:0`` takes a
+free port from the OS; the line ``standoff-gcs web: serving http://HOST:PORT/`` on stdout says
+which. Ctrl-C or SIGTERM stops it (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import socket
+import sys
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+DEFAULT_LISTEN = "127.0.0.1:8080"
+
+
+def register(subparsers: Any) -> None:
+    from gcs.feed.watch import DEFAULT_CONNECT
+
+    p = subparsers.add_parser(
+        "web",
+        help="live mission map in the browser, from the operator status feed (Zenoh)",
+        description="Serve a live map of the mission (threats, UAVs, targets, allocation, "
+        "health, problems) to a browser, fed by the ground station's Zenoh status feed.",
+    )
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
+    src.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"endpoint of the GCS or a router (default {DEFAULT_CONNECT}); repeatable",
+    )
+    p.add_argument("--mission", metavar="NAME", help="mission name (default: the first to answer)")
+    p.add_argument(
+        "--listen",
+        metavar="HOST:PORT",
+        default=DEFAULT_LISTEN,
+        help=f"HTTP address of the page (default {DEFAULT_LISTEN}; port 0: any free port)",
+    )
+    p.add_argument(
+        "--trail",
+        type=int,
+        default=400,
+        metavar="N",
+        help="points kept per UAV trail (default 400)",
+    )
+    p.set_defaults(func=run)
+
+
+def parse_listen(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT`` for IPv6) -> (host, port); ValueError with the reason."""
+    host, sep, port = str(text).rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"--listen: expected HOST:PORT, got {text!r}")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"--listen: port: expected an integer, got {port!r}") from None
+    if not 0 <= p <= 65535:
+        raise ValueError(f"--listen: port: expected 0..65535, got {p}")
+    return host, p
+
+
+def bind_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to (host, port), ready for uvicorn (which listens on it)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    import uvicorn
+    import zenoh
+
+    from gcs.feed.schema import key_chunk
+    from gcs.feed.watch import watch_config
+    from gcs.web.picture import LivePicture
+    from gcs.web.server import Hub, ZenohFeed, create_app
+
+    try:
+        host, port = parse_listen(args.listen)
+        sock = bind_socket(host, port)
+    except (ValueError, OSError) as exc:
+        print(f"standoff-gcs web: {exc}", file=sys.stderr)
+        return 2
+    mission_key = key_chunk(args.mission) if args.mission else "*"
+    try:
+        session = zenoh.open(watch_config(args.zenoh_config, args.connect))
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        sock.close()
+        print(f"standoff-gcs web: cannot open the Zenoh session: {exc}", file=sys.stderr)
+        return 2
+    hub = Hub(LivePicture(trail_points=max(2, args.trail)))
+    feed = ZenohFeed(session, mission_key, hub)
+    app = create_app(hub, feed.run)
+    bound = sock.getsockname()
+    shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
+    url = f"http://{shown}:{bound[1]}/"
+    config = uvicorn.Config(
+        app, log_level="warning", ws="websockets-sansio", lifespan="on", access_log=False
+    )
+    server = uvicorn.Server(config)
+    print(f"standoff-gcs web: serving {url}", flush=True)
+    log.info("web: serving %s, feed %s", url, args.zenoh_config or args.connect)
+    try:
+        asyncio.run(server.serve(sockets=[sock]))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sock.close()
+        session.close()
+    return 0
+
+
+__all__ = ["DEFAULT_LISTEN", "bind_socket", "parse_listen", "register", "run"]

@@ -1,0 +1,206 @@
+"""The live map in a real headless Chromium during a real demo (emulator and daemon over
+loopback MAVLink, the feed on Zenoh, ``standoff-gcs web`` as its own process).
+
+The page must show the 4 UAVs and 2 targets within :data:`FLEET_DEADLINE_S` of being opened on
+a running demo (issue 15), move them as the feed moves, and reconnect its WebSocket when the
+map server restarts. Ports come from the OS. The page's own clock (``data-fleet-ms``:
+``performance.now()`` when the whole fleet was first drawn, from navigation start) is printed;
+``STANDOFF_WEB_SCREENSHOT=PATH`` also saves the screenshot there (docs/live-map.png is made so).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import pytest
+from chromium_cdp import Chromium, chromium_executable
+from test_feed import MISSION_FILE, ROOT, free_port
+
+from gcs.mission_file import load_mission
+
+FLEET_DEADLINE_S = 2.0  # issue 15: 4 UAVs and 2 targets within 2 s of opening the page
+
+READ = (
+    "!document.body ? '{}' : JSON.stringify({uavs: +document.body.dataset.uavsDrawn, targets: "
+    "+document.body.dataset.targetsDrawn, time: document.body.dataset.time, ws: "
+    "document.body.dataset.ws, fleetMs: document.body.dataset.fleetMs, pos: "
+    "Array.from(document.querySelectorAll('g.uav')).map(g => [g.dataset.name, "
+    "+g.dataset.x, +g.dataset.y])})"
+)
+
+
+class Proc:
+    """A subprocess whose stdout lines are collected by a thread."""
+
+    def __init__(self, argv: list[str]) -> None:
+        self.proc = subprocess.Popen(
+            argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.all: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.all.append(line.rstrip("\n"))
+            self.lines.put(line.rstrip("\n"))
+
+    def wait_line(self, prefix: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            if line.startswith(prefix):
+                return line
+        pytest.fail(f"no {prefix!r} line within {timeout_s} s: {self.all[-30:]}")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def _web(zenoh_port: int, listen: str) -> tuple[Proc, str]:
+    web = Proc(
+        [sys.executable, "-m", "gcs.cli", "web", "--connect", f"tcp/127.0.0.1:{zenoh_port}"]
+        + ["--listen", listen]
+    )
+    line = web.wait_line("standoff-gcs web: serving ", 60)
+    return web, line.split("serving ", 1)[1].strip()
+
+
+def _until(what: str, cond: Any, timeout_s: float, poll_s: float = 0.02) -> Any:
+    """Poll ``cond()`` until it returns something truthy (returned) or fail at the deadline."""
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        last = cond()
+        if last:
+            return last
+        time.sleep(poll_s)
+    pytest.fail(f"{what}: not within {timeout_s} s (last: {last!r})")
+
+
+def _steps(url: str) -> int:
+    try:
+        with urllib.request.urlopen(url + "api/picture", timeout=5) as r:
+            return int(json.loads(r.read())["state"].get("steps") or 0)
+    except OSError:
+        return 0
+
+
+def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
+    if chromium_executable() is None:
+        pytest.fail("chromium is not installed (Debian: apt-get install chromium; .ci/run does)")
+    mission = load_mission(MISSION_FILE)
+    zport = free_port()
+    cfg = tmp_path / "gcs.json5"
+    cfg.write_text(
+        f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},'
+        " scouting: { multicast: { enabled: false } } }"
+    )
+    demo = Proc(
+        [sys.executable, "-m", "gcs.cli", "demo", "--mission", str(MISSION_FILE)]
+        + ["--duration", "600", "--speedup", "10", "--seed", "1", "--no-progress"]
+        + ["--zenoh-config", str(cfg), "--out", str(tmp_path / "demo")]
+    )
+    web: Proc | None = None
+    try:
+        web, url = _web(zport, "127.0.0.1:0")
+        with Chromium(tmp_path / "chromium") as browser:
+            # the demo is running and its feed reaches the map server
+            _until("feed through the map server", lambda: _steps(url) >= 3, 120, 0.2)
+
+            t0 = time.monotonic()
+            browser.navigate(url)
+            first = _until(
+                "4 UAVs and 2 targets drawn",
+                lambda: (
+                    r
+                    if (r := json.loads(browser.evaluate(READ) or "{}")).get("uavs")
+                    == mission.n_uavs
+                    and r.get("targets") == mission.n_targets
+                    else None
+                ),
+                FLEET_DEADLINE_S,
+            )
+            seen_s = time.monotonic() - t0
+            names = sorted(p[0] for p in first["pos"])
+            assert names == sorted(u.name for u in mission.uavs)
+            assert first["fleetMs"] is not None
+            print(
+                f"\nlive map: fleet drawn {float(first['fleetMs']):.1f} ms after navigation "
+                f"start (page clock); {seen_s * 1000:.0f} ms seen by the test"
+            )
+
+            # they move as the feed moves: two reads at different mission times
+            t1 = float(first["time"])
+            second = _until(
+                "a later step drawn",
+                lambda: (
+                    r
+                    if float((r := json.loads(browser.evaluate(READ))).get("time") or 0.0) > t1
+                    else None
+                ),
+                30,
+            )
+            a = {n: (x, y) for n, x, y in first["pos"]}
+            b = {n: (x, y) for n, x, y in second["pos"]}
+            for n in a:
+                assert a[n] != b[n], f"{n} did not move between t={t1} and {second['time']}"
+
+            # a picture with trails: some 90 mission seconds later (or at the mission time
+            # STANDOFF_WEB_SCREENSHOT_T, for the docs)
+            t_shot = float(os.environ.get("STANDOFF_WEB_SCREENSHOT_T") or t1 + 90)
+            _until(
+                f"mission time {t_shot:g} s",
+                lambda: float(json.loads(browser.evaluate(READ))["time"] or 0) >= t_shot,
+                120,
+                0.2,
+            )
+            shot = tmp_path / "live-map.png"
+            browser.screenshot(shot)
+            assert shot.stat().st_size > 20_000  # a drawn map, not a blank page
+            if os.environ.get("STANDOFF_WEB_SCREENSHOT"):
+                shutil.copyfile(shot, os.environ["STANDOFF_WEB_SCREENSHOT"])
+
+            # the map server restarts: the page says so, reconnects and goes on
+            port = url.rstrip("/").rsplit(":", 1)[1]
+            web.stop()
+            _until(
+                "page notices the server is gone",
+                lambda: json.loads(browser.evaluate(READ))["ws"] == "closed",
+                10,
+            )
+            t_before = float(json.loads(browser.evaluate(READ))["time"] or 0)
+            web, _ = _web(zport, f"127.0.0.1:{port}")
+            _until(
+                "page reconnected and live again",
+                lambda: (
+                    (r := json.loads(browser.evaluate(READ)))["ws"] == "open"
+                    and float(r["time"] or 0) > t_before
+                ),
+                30,
+                0.1,
+            )
+    finally:
+        if web is not None:
+            web.stop()
+        demo.stop()
