@@ -99,6 +99,7 @@ def test_wheel_contents(wheel: Path) -> None:
         "gcs/dialect/standoff_dialect.py",
         "gcs/dialect/__init__.py",
         "gcs/py.typed",
+        "gcs/web/static/index.html",  # the live map page (package data)
         "sim_vehicles/py.typed",
         "gcs/cli.py",
         "sim_vehicles/cli.py",
