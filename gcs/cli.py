@@ -11,8 +11,7 @@ list (no discovery). To add one:
    register function with another name).
 
 Modules are imported only when :func:`main` builds the parser, so ``import gcs.cli`` stays cheap.
-A listed module that does not exist yet is skipped (so an entry may land before its module); an
-import error *inside* an existing module is not hidden.
+Every listed module must exist: a missing one is an installation error and is not hidden.
 """
 
 from __future__ import annotations
@@ -22,6 +21,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 from typing import Any
+
+from gcs.version import package_version
 
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
@@ -74,17 +75,9 @@ def _run_check(args: argparse.Namespace) -> int:
 # ---- parser --------------------------------------------------------------------------------------
 
 
-def _load_register(entry: str) -> Any | None:
+def _load_register(entry: str) -> Any:
     module_name, _, func_name = entry.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        # Skip only when the listed module itself (or its package) is absent.
-        if exc.name is not None and (
-            module_name == exc.name or module_name.startswith(exc.name + ".")
-        ):
-            return None
-        raise
+    module = importlib.import_module(module_name)
     return getattr(module, func_name or "register")
 
 
@@ -93,23 +86,28 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-gcs",
         description="Ground station for bearing-only standoff multi-target following.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
-        register = _load_register(entry)
-        if register is not None:
-            register(subparsers)
+        _load_register(entry)(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from gcs.mission_file import MissionError
+
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)
         return 2
-    return int(func(args))
+    try:
+        return int(func(args))
+    except MissionError as exc:  # every subcommand: FILE: key: message, exit 2
+        print(str(exc), file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

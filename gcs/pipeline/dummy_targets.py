@@ -6,10 +6,10 @@ target (eq. 33), dpsi = pi/2 for two followers and 2 pi / S_n otherwise (eq. 34)
 maximises the bearing-only Fisher information. Which follower takes which point is an assignment
 (nearest overall, so paths do not cross).
 
-Product change (ALGORITHM.md): a dummy point inside a hard threat, or in a soft threat above
-G_TH, is no place to send a UAV. The whole formation is then turned about the target by the
-smallest extra angle that clears it (which keeps eq. 34's spacing), preferring the previous turn
-so the points do not jump from step to step.
+Product change (docs/method.md, "Departures"): a dummy point inside a hard threat, or in a soft
+threat above G_TH, is no place to send a UAV. The whole formation is then turned about the target
+by the smallest extra angle that clears it (which keeps eq. 34's spacing), preferring the previous
+turn so the points do not jump from step to step.
 
 Frame: local ENU metres; angles counter-clockwise from +x.
 """
@@ -212,7 +212,8 @@ class DummyTargetPlanner:
             starts = _group_starts(col)
             hard[:, col[starts]] = np.logical_or.reduceat(inside, starts, axis=1)
         soft = threats.soft_at_least(pts, self.g_th, centre_f, self.standoff_m + 1.0)  # (C, F)
-        return (hard + 2 * soft).astype(np.int8)
+        out: NDArray[np.int8] = (hard + 2 * soft).astype(np.int8)
+        return out
 
     def _circle_points(self, centre_m: FloatArray, ang: FloatArray) -> FloatArray:
         """centre + R_sf (cos ang, sin ang) (eq. 32): points (..., 2) for angles (...) about
@@ -243,7 +244,8 @@ def _least_total_assignment(dist: FloatArray) -> NDArray[np.intp]:
     perms = _PERMUTATIONS.get(k)
     if perms is not None:
         total = dist[:, np.arange(k), perms].sum(axis=-1)  # (G, k!)
-        return perms[np.argmin(total, axis=1)]
+        best: NDArray[np.intp] = perms[np.argmin(total, axis=1)]
+        return best
     choice = np.empty((n_grp, k), np.intp)
     for g in range(n_grp):
         r, c = linear_sum_assignment(dist[g])
