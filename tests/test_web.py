@@ -1,7 +1,7 @@
 """The live map's server side without a browser: the static layer (hard-threat polylines,
 soft-threat contours), payload shaping (positions, trails, predicted paths, allocation,
 problems), the ASGI app (page, JSON, WebSocket push) and the feed bridge across a daemon
-restart over real Zenoh on loopback (ports from the OS)."""
+restart over real Zenoh (a Unix socket of its own)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 from starlette.testclient import TestClient
-from test_feed import MISSION_FILE, constructed_step, free_port
+from test_feed import MISSION_FILE, constructed_step, feed_endpoint
 
 from gcs.cli import build_parser
 from gcs.feed.publisher import StatusFeed, feed_config
@@ -317,16 +317,21 @@ def test_cli_registered_and_listen_parsed() -> None:
     for bad, msg in (("8080", "HOST:PORT"), ("h:x", "integer"), ("h:70000", "0..65535")):
         with pytest.raises(ValueError, match=msg):
             parse_listen(bad)
+        with pytest.raises(SystemExit) as e:  # refused by the parser: usage and exit 2
+            build_parser().parse_args(["web", "--listen", bad])
+        assert e.value.code == 2
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["web", "--trail", "1"])
 
 
 # ---- the bridge over Zenoh, across a daemon restart ---------------------------------------------
-def _peer(port: int, listen: bool) -> Any:
+def _peer(endpoint: str, listen: bool) -> Any:
     import zenoh
 
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps("peer"))
     cfg.insert_json5("scouting/multicast/enabled", "false")
-    ep = json.dumps([f"tcp/127.0.0.1:{port}"])
+    ep = json.dumps([endpoint])
     cfg.insert_json5("listen/endpoints" if listen else "connect/endpoints", ep)
     if not listen:
         cfg.insert_json5("listen/endpoints", "[]")
@@ -336,7 +341,7 @@ def _peer(port: int, listen: bool) -> Any:
 def test_bridge_follows_the_feed_across_a_daemon_restart(mission: Mission) -> None:
     import zenoh
 
-    port = free_port()
+    endpoint = feed_endpoint()
 
     async def until(what: str, cond: Any, timeout_s: float = 20.0) -> None:
         deadline = time.monotonic() + timeout_s
@@ -348,10 +353,10 @@ def test_bridge_follows_the_feed_across_a_daemon_restart(mission: Mission) -> No
     async def main() -> None:
         hub = Hub()
         pic = hub.picture
-        session = zenoh.open(_peer(port, listen=False))
+        session = zenoh.open(_peer(endpoint, listen=False))
         bridge = ZenohFeed(session, key_chunk(mission.name), hub)
         task = asyncio.get_running_loop().create_task(bridge.run())
-        feed = StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{port}"]))
+        feed = StatusFeed(mission, feed_config(listen=[endpoint]))
         try:
             await until(
                 "first contact: token and snapshot", lambda: pic.gcs_alive and bridge.snapshots >= 1
@@ -365,7 +370,7 @@ def test_bridge_follows_the_feed_across_a_daemon_restart(mission: Mission) -> No
             await until("daemon gone", lambda: json.loads(hub.state_json)["gcs_alive"] is False)
             assert json.loads(hub.state_json)["problems"][0]["code"] == "gcs_lost"
             # the daemon comes back (same endpoint), its clock restarted
-            feed = StatusFeed(mission, feed_config(listen=[f"tcp/127.0.0.1:{port}"]))
+            feed = StatusFeed(mission, feed_config(listen=[endpoint]))
             await until(
                 "daemon back, snapshot asked again", lambda: pic.gcs_alive and bridge.snapshots >= 2
             )

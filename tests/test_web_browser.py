@@ -3,8 +3,9 @@ loopback MAVLink, the feed on Zenoh, ``standoff-gcs web`` as its own process).
 
 The page must show the 4 UAVs and 2 targets within :data:`FLEET_DEADLINE_S` of being opened on
 a running demo (issue 15), move them as the feed moves, and reconnect its WebSocket when the
-map server restarts. Ports come from the OS. The page's own clock (``data-fleet-ms``:
-``performance.now()`` when the whole fleet was first drawn, from navigation start) is printed;
+map server restarts. The feed uses a Unix socket of its own, the page an OS-given port. The
+page's own clock (``data-fleet-ms``: ``performance.now()`` when the whole fleet was first drawn,
+from navigation start) is printed;
 ``STANDOFF_WEB_SCREENSHOT=PATH`` also saves the screenshot there (docs/live-map.png is made so).
 """
 
@@ -24,7 +25,7 @@ from typing import Any
 
 import pytest
 from chromium_cdp import Chromium, chromium_executable
-from test_feed import MISSION_FILE, ROOT, free_port
+from test_feed import MISSION_FILE, ROOT, feed_endpoint
 
 from gcs.mission_file import load_mission
 
@@ -77,10 +78,9 @@ class Proc:
                 self.proc.wait()
 
 
-def _web(zenoh_port: int, listen: str) -> tuple[Proc, str]:
+def _web(endpoint: str, listen: str) -> tuple[Proc, str]:
     web = Proc(
-        [sys.executable, "-m", "gcs.cli", "web", "--connect", f"tcp/127.0.0.1:{zenoh_port}"]
-        + ["--listen", listen]
+        [sys.executable, "-m", "gcs.cli", "web", "--connect", endpoint] + ["--listen", listen]
     )
     line = web.wait_line("standoff-gcs web: serving ", 60)
     return web, line.split("serving ", 1)[1].strip()
@@ -110,10 +110,10 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
     if chromium_executable() is None:
         pytest.fail("chromium is not installed (Debian: apt-get install chromium; .ci/run does)")
     mission = load_mission(MISSION_FILE)
-    zport = free_port()
+    endpoint = feed_endpoint()
     cfg = tmp_path / "gcs.json5"
     cfg.write_text(
-        f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{zport}"] }},'
+        f'{{ mode: "peer", listen: {{ endpoints: ["{endpoint}"] }},'
         " scouting: { multicast: { enabled: false } } }"
     )
     demo = Proc(
@@ -123,7 +123,7 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
     )
     web: Proc | None = None
     try:
-        web, url = _web(zport, "127.0.0.1:0")
+        web, url = _web(endpoint, "127.0.0.1:0")
         with Chromium(tmp_path / "chromium") as browser:
             # the demo is running and its feed reaches the map server
             _until("feed through the map server", lambda: _steps(url) >= 3, 120, 0.2)
@@ -190,7 +190,7 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
                 10,
             )
             t_before = float(json.loads(browser.evaluate(READ))["time"] or 0)
-            web, _ = _web(zport, f"127.0.0.1:{port}")
+            web, _ = _web(endpoint, f"127.0.0.1:{port}")
             _until(
                 "page reconnected and live again",
                 lambda: (

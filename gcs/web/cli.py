@@ -44,12 +44,13 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--listen",
         metavar="HOST:PORT",
+        type=_listen_arg,
         default=DEFAULT_LISTEN,
         help=f"HTTP address of the page (default {DEFAULT_LISTEN}; port 0: any free port)",
     )
     p.add_argument(
         "--trail",
-        type=int,
+        type=_trail_arg,
         default=400,
         metavar="N",
         help="points kept per UAV trail (default 400)",
@@ -70,6 +71,24 @@ def parse_listen(text: str) -> tuple[str, int]:
     if not 0 <= p <= 65535:
         raise ValueError(f"--listen: port: expected 0..65535, got {p}")
     return host, p
+
+
+def _listen_arg(text: str) -> str:
+    try:
+        parse_listen(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--listen: ")) from None
+    return text
+
+
+def _trail_arg(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 2")
+    return n
 
 
 def bind_socket(host: str, port: int) -> socket.socket:
@@ -110,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         sock.close()
         print(f"standoff-gcs web: cannot open the Zenoh session: {exc}", file=sys.stderr)
         return 2
-    hub = Hub(LivePicture(trail_points=max(2, args.trail)))
+    hub = Hub(LivePicture(trail_points=args.trail))
     feed = ZenohFeed(session, mission_key, hub)
     app = create_app(hub, feed.run)
     bound = sock.getsockname()
