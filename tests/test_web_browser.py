@@ -204,3 +204,76 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
         if web is not None:
             web.stop()
         demo.stop()
+
+
+def test_page_lists_the_health_problems(tmp_path: Path) -> None:
+    """ops' problems contract on the page: every problem of the health payload is listed (errors
+    first), the daemon's absence is said, and a feed without problems says none."""
+    import asyncio
+
+    import uvicorn
+    from test_web import _snapshot, _step
+
+    from gcs.frames import LocalFrame
+    from gcs.web.cli import bind_socket
+    from gcs.web.server import Hub, create_app
+
+    if chromium_executable() is None:
+        pytest.fail("chromium is not installed (Debian: apt-get install chromium; .ci/run does)")
+    mission = load_mission(MISSION_FILE)
+    frame = LocalFrame(mission.origin)
+    hub = Hub()
+    hub.picture.apply_snapshot(_snapshot(mission, frame))
+    steps = _step(mission, frame, 30.0)
+    for p in steps[:-1]:
+        hub.picture.apply(p)
+    problems = [
+        {"code": "uav_not_guided", "severity": "warning", "subject": "uav2",
+         "message": "uav2 left GUIDED (LOITER)", "since_s": 12.0},
+        {"code": "target_uncovered", "severity": "error", "subject": "target2",
+         "message": "no UAV follows target2", "since_s": 27.0},
+    ]  # fmt: skip
+    hub.picture.apply({**steps[-1], "problems": problems})
+    sock = bind_socket("127.0.0.1", 0)
+    server = uvicorn.Server(uvicorn.Config(create_app(hub), log_level="warning", lifespan="on"))
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(
+        target=loop.run_until_complete, args=(server.serve(sockets=[sock]),), daemon=True
+    )
+    thread.start()
+    items = (
+        "!document.body ? null : Array.from(document.querySelectorAll('#problems li'))"
+        ".map(li => [li.className, li.textContent])"
+        ".filter(([, t]) => !t.startsWith('feed_silent'))"  # a slow machine: the page's own
+    )
+    try:
+        _until("server up", lambda: server.started, 20)
+        with Chromium(tmp_path / "chromium") as browser:
+            browser.navigate(f"http://127.0.0.1:{sock.getsockname()[1]}/")
+            got = _until(
+                "problems listed", lambda: (r := browser.evaluate(items)) and len(r) == 2 and r, 10
+            )
+            assert [c for c, _ in got] == ["error", "warning"]
+            assert "target_uncovered" in got[0][1] and "no UAV follows target2" in got[0][1]
+            assert "uav2" in got[1][1] and "since t = 12 s" in got[1][1]
+            # the daemon goes away: said first, as an error
+            hub.picture.set_alive(False)
+            asyncio.run_coroutine_threadsafe(hub.publish(), loop).result(10)
+            got = _until(
+                "gcs_lost listed", lambda: len(r := browser.evaluate(items)) == 3 and r, 10
+            )
+            assert got[0][0] == "error" and "gcs_lost" in got[0][1]
+            # back, and a health without problems (today's feed): none reported
+            hub.picture.set_alive(True)
+            hub.picture.apply(steps[-1])
+            asyncio.run_coroutine_threadsafe(hub.publish(), loop).result(10)
+            got = _until(
+                "no problems",
+                lambda: (r := browser.evaluate(items)) and r[0][0] == "none" and r,
+                10,
+            )
+            assert len(got) == 1
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()
