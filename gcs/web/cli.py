@@ -13,9 +13,12 @@ which. Ctrl-C or SIGTERM stops it (exit 0).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import signal
 import socket
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -105,6 +108,20 @@ def bind_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _quiet_server_class() -> type:
+    import uvicorn
+
+    class QuietServer(uvicorn.Server):
+        """uvicorn's server without its signal handling (it re-raises SIGTERM after shutdown,
+        so the process would die by the signal, not exit 0 with its Zenoh session closed)."""
+
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            yield
+
+    return QuietServer
+
+
 def run(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -115,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs.feed.watch import watch_config
     from gcs.web.picture import LivePicture
     from gcs.web.server import Hub, ZenohFeed, create_app
+
+    _QuietServer = _quiet_server_class()
 
     try:
         host, port = parse_listen(args.listen)
@@ -138,13 +157,28 @@ def run(args: argparse.Namespace) -> int:
     config = uvicorn.Config(
         app, log_level="warning", ws="websockets-sansio", lifespan="on", access_log=False
     )
-    server = uvicorn.Server(config)
-    print(f"standoff-gcs web: serving {url}", flush=True)
-    log.info("web: serving %s, feed %s", url, args.zenoh_config or args.connect)
+    server = _QuietServer(config)
+
+    async def serve() -> None:
+        loop = asyncio.get_running_loop()
+
+        def stop() -> None:
+            if server.should_exit:
+                server.force_exit = True  # a second Ctrl-C: do not wait for the pages
+            server.should_exit = True
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop)
+        task = loop.create_task(server.serve(sockets=[sock]))
+        while not server.started and not task.done():
+            await asyncio.sleep(0.01)
+        if server.started:  # listening now: the page can be opened
+            print(f"standoff-gcs web: serving {url}", flush=True)
+            log.info("web: serving %s, feed %s", url, args.zenoh_config or args.connect)
+        await task
+
     try:
-        asyncio.run(server.serve(sockets=[sock]))
-    except KeyboardInterrupt:
-        pass
+        asyncio.run(serve())
     finally:
         sock.close()
         session.close()
