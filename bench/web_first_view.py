@@ -73,7 +73,7 @@ def page_loads(n_loads: int) -> list[tuple[float, float]]:
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        start_new_session=True,  # the demo's daemon and emulator go with it
+        start_new_session=True,
     )
     web = subprocess.Popen(
         [sys.executable, "-m", "gcs.cli", "web", "--connect", endpoint, "--listen", "127.0.0.1:0"],
@@ -107,12 +107,13 @@ def page_loads(n_loads: int) -> list[tuple[float, float]]:
                 seen_ms = (time.monotonic() - t0) * 1000.0
                 out.append((float(b.evaluate(FLEET_MS)), seen_ms))
     finally:
-        for p in (web, demo):
-            os.killpg(p.pid, signal.SIGTERM)
-            p.wait(20)
-        time.sleep(2.0)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(demo.pid, signal.SIGKILL)
+        for p in (web, demo):  # SIGINT: the demo stops its daemon and emulator
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
     return out
 
 
@@ -157,7 +158,7 @@ def server_costs(reps: int = 50) -> tuple[float, float, int, float]:
             pic.apply(p)
         applies.append((time.perf_counter() - t0) * 1000.0)
         t0 = time.perf_counter()
-        blob = json.dumps(pic.state_message(), separators=(",", ":"), allow_nan=False)
+        blob = pic.state_json()  # what the server sends each step
         states.append((time.perf_counter() - t0) * 1000.0)
         size = len(blob)
     return float(np.median(states)), map_ms, size, float(np.median(applies))

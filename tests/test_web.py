@@ -148,8 +148,9 @@ def test_picture_positions_trails_predictions(mission: Mission, frame: LocalFram
     u = {x["name"]: x for x in st["uavs"]}
     # constructed_step: UAV i at (1000 i, 500) m, shifted 100 m east in the second step
     assert (u["uav2"]["x"], u["uav2"]["y"]) == (pytest.approx(1.1), pytest.approx(0.5))
-    assert u["uav2"]["trail"] == [[1.0, 0.5], [1.1, 0.5]]
-    assert u["uav4"]["x"] is None and u["uav4"]["trail"] == []  # no telemetry
+    assert st["trails"]["uav2"] == [[1.0, 0.5], [1.1, 0.5]]
+    assert u["uav4"]["x"] is None and st["trails"]["uav4"] == []  # no telemetry
+    assert st["target_trails"]["target1"] == [[2.0, 3.0]]  # the same estimate twice: once
     assert u["uav1"]["case"] == 1 and u["uav1"]["z_m"] == pytest.approx(400.0)
     t = {x["name"]: x for x in st["targets"]}
     t1 = t["target1"]
@@ -185,7 +186,7 @@ def test_picture_position_from_lat_lon_and_clock_going_back(
     # the daemon restarted its clock: the trail is broken, not joined across the restart
     for x in _step(mission, frame, 3.0, shift_m=500.0):
         pic.apply(x)
-    tr = pic.state_message()["uavs"][0]["trail"]
+    tr = pic.state_message()["trails"]["uav1"]
     assert tr[0] == [pytest.approx(1.234, abs=1e-4), pytest.approx(-0.567, abs=1e-4)]
     assert tr[1] is None and tr[2] == [0.5, 0.5]
 
@@ -378,7 +379,7 @@ def test_bridge_follows_the_feed_across_a_daemon_restart(mission: Mission) -> No
             fleet.position_m[:, 0] += 250.0
             feed.publish_step(3.0, out, fleet)
             await until("step 3 s of the new run", lambda: pic.time_s == 3.0)
-            tr = pic.state_message()["uavs"][0]["trail"]
+            tr = pic.state_message()["trails"]["uav1"]
             assert tr == [[0.0, 0.5], None, [0.25, 0.5]]
             assert not json.loads(hub.state_json)["problems"]
         finally:

@@ -46,7 +46,7 @@ class Proc:
     """A subprocess whose stdout lines are collected by a thread."""
 
     def __init__(self, argv: list[str]) -> None:
-        # a session of its own: stop() ends the demo's daemon and emulator children too
+        # a session of its own, so that a last-resort SIGKILL reaches its group
         self.proc = subprocess.Popen(
             argv,
             cwd=ROOT,
@@ -77,27 +77,16 @@ class Proc:
         pytest.fail(f"no {prefix!r} line within {timeout_s} s: {self.all[-30:]}")
 
     def stop(self) -> None:
-        """SIGTERM to the process group, SIGKILL to what is left of it after 10 s."""
-        try:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            return
-        try:
-            self.proc.wait(10)
-        except subprocess.TimeoutExpired:
-            pass
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:  # the children may outlive the leader a moment
-            try:
-                os.killpg(self.proc.pid, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.05)
-        else:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(self.proc.pid, signal.SIGKILL)
+        """SIGINT (``demo`` then stops its daemon and emulator, which run in sessions of their
+        own; ``web`` exits 0), then SIGKILL to the process group after 30 s."""
         if self.proc.poll() is None:
-            self.proc.wait()
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
 
 
 def _web(endpoint: str, listen: str) -> tuple[Proc, str]:

@@ -16,6 +16,7 @@ own ``gcs_lost`` problem while the daemon's liveliness token is gone.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import time
@@ -111,8 +112,10 @@ class LivePicture:
         self.steps = 0
         self.ignored = 0  # payloads of other missions, other schemas, unknown kinds
         self.last_update_wall: float | None = None
-        self.trails: dict[str, deque[list[float] | None]] = {}
-        self.target_trails: dict[str, deque[list[float] | None]] = {}
+        # trails as JSON text per point ("[x,y]" km, "null": a break), encoded once when added,
+        # so that a step's state message joins strings instead of re-encoding every point
+        self.trails: dict[str, deque[str]] = {}
+        self.target_trails: dict[str, deque[str]] = {}
         self.map_version = 0
         self._map: dict[str, Any] | None = None
         self._map_z_m: float | None = None
@@ -215,7 +218,7 @@ class LivePicture:
 
     def _trail(
         self,
-        trails: dict[str, deque[list[float] | None]],
+        trails: dict[str, deque[str]],
         name: str,
         xy: tuple[float, float] | None,
         t: float | None,
@@ -223,16 +226,22 @@ class LivePicture:
         tr = trails.setdefault(name, deque(maxlen=self.trail_points))
         key = (id(trails), name)
         last_t = self._last_t.get(key)
-        if t is not None and last_t is not None and t < last_t and tr and tr[-1] is not None:
-            tr.append(None)  # the mission clock went back (daemon restart): break the line
+        if t is not None and last_t is not None and t < last_t and tr and tr[-1] != "null":
+            tr.append("null")  # the mission clock went back (daemon restart): break the line
         if t is not None:
             self._last_t[key] = t
         if xy is None:
             return
-        pt = [round(xy[0], 4), round(xy[1], 4)]
-        if tr and tr[-1] == pt:
-            return
-        tr.append(pt)
+        pt = f"[{round(xy[0], 4)!r},{round(xy[1], 4)!r}]"
+        if not tr or tr[-1] != pt:
+            tr.append(pt)
+
+    @staticmethod
+    def _trails_json(trails: Mapping[str, deque[str]], names: list[str]) -> str:
+        """``{"name": [[x, y] | null, ...], ...}`` of ``names``, from the encoded points."""
+        return (
+            "{" + ",".join(f"{json.dumps(n)}:[{','.join(trails.get(n, ()))}]" for n in names) + "}"
+        )
 
     def _xy(self, p: Mapping[str, Any]) -> tuple[float, float] | None:
         """(x, y) km of a payload: its ``x_m``/``y_m``, else its lat/lon in the mission frame."""
@@ -300,7 +309,6 @@ class LivePicture:
             "cmd_speed_mps": _num(p.get("cmd_speed_mps")),
             "cmd_alt_m": _num(p.get("cmd_alt_m")),
             "time_s": _num(p.get("time_s")),
-            "trail": list(self.trails.get(name, ())),
         }
 
     def _target_view(self, name: str, covered: list[str]) -> dict[str, Any]:
@@ -336,12 +344,29 @@ class LivePicture:
             "path": path,
             "covered_by": covered,
             "time_s": _num(p.get("time_s")),
-            "trail": list(self.target_trails.get(name, ())),
         }
 
     def state_message(self) -> dict[str, Any]:
         """The ``state`` message: every UAV and target (mission order, then any others), the
-        allocation lines, health, problems, the daemon's liveliness and the map's version."""
+        allocation lines, health, problems, the daemon's liveliness, the map's version, and
+        ``trails`` (UAV -> [[x, y] km | null (a break), ...]) and ``target_trails`` (target ->
+        its estimates), oldest first. :meth:`state_json` is the same, serialised."""
+        return dict(json.loads(self.state_json()))
+
+    def state_json(self, **extra: Any) -> str:
+        """:meth:`state_message` as strict JSON text (``extra`` keys added), built without
+        re-encoding the trails."""
+        msg = self._state()
+        msg.update(extra)
+        unames = [u["name"] for u in msg["uavs"]]
+        tnames = [t["name"] for t in msg["targets"]]
+        head = json.dumps(msg, separators=(",", ":"), allow_nan=False)
+        return (
+            f'{head[:-1]},"trails":{self._trails_json(self.trails, unames)},'
+            f'"target_trails":{self._trails_json(self.target_trails, tnames)}}}'
+        )
+
+    def _state(self) -> dict[str, Any]:
         m = self.mission or {}
         unames = [str(u.get("name")) for u in m.get("uavs") or []]
         unames += sorted(n for n in self.uavs if n not in unames)

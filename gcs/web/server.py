@@ -62,10 +62,10 @@ class Hub:
         if m is not None and self.picture.map_version != self.map_version:
             self.map_json = _dumps(m)
             self.map_version = self.picture.map_version
-        state = self.picture.state_message()
         age = self.picture.last_update_wall
-        state["feed_age_s"] = round(time.monotonic() - age, 3) if age is not None else None
-        self.state_json = _dumps(state)
+        self.state_json = self.picture.state_json(
+            feed_age_s=round(time.monotonic() - age, 3) if age is not None else None
+        )
         self.published_wall = time.monotonic()
         async with self._cond:
             self.version += 1
