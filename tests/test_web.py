@@ -292,6 +292,17 @@ def test_app_serves_one_offline_page_and_pushes(mission: Mission, frame: LocalFr
         assert "@import" not in r.text and "url(http" not in r.text
         assert client.get("/api/picture").json()["map"] is None
         hub.picture.apply_snapshot(_snapshot(mission, frame, 30.0))
+        # the page carries the current picture, drawn before the WebSocket opens; a name
+        # cannot close its <script> early
+        hub.picture.uavs["</script><b>x"] = {}
+        html = client.get("/").text
+        m = re.search(r'<script id="initial" type="application/json">(.*?)</script>', html, re.S)
+        assert m is not None and "</script><b>" not in html
+        initial = json.loads(m.group(1))
+        assert initial["map"]["mission"]["name"] == mission.name
+        assert initial["state"]["time_s"] == 30.0 and len(initial["state"]["uavs"]) == 5
+        del hub.picture.uavs["</script><b>x"]
+        client.portal.call(hub.publish)
         with client.websocket_connect("/ws") as ws:
             first = ws.receive_json()
             assert first["type"] == "map" and first["mission"]["name"] == mission.name

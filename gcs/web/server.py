@@ -201,7 +201,15 @@ def create_app(
     page = _index_html()
 
     async def index(request: Request) -> Response:
-        return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+        # the current map and state ride along with the page, so that it draws the fleet at
+        # once, before its WebSocket is even open ("</" escaped: valid JSON, no early </script>)
+        if hub.version == 0 or (hub.map_json is None and hub.picture.mission is not None):
+            await hub.publish()
+        initial = f'{{"map":{hub.map_json or "null"},"state":{hub.state_json}}}'
+        escaped = initial.replace("</", "<\\/")
+        tag = '<script id="initial" type="application/json">' + escaped + "</script>"
+        html = page.replace("<!--INITIAL-->", tag, 1)
+        return HTMLResponse(html, headers={"Cache-Control": "no-store"})
 
     async def picture(request: Request) -> Response:
         return JSONResponse(hub.picture_json(), headers={"Cache-Control": "no-store"})
