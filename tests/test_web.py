@@ -149,7 +149,13 @@ def test_picture_positions_trails_predictions(mission: Mission, frame: LocalFram
     # constructed_step: UAV i at (1000 i, 500) m, shifted 100 m east in the second step
     assert (u["uav2"]["x"], u["uav2"]["y"]) == (pytest.approx(1.1), pytest.approx(0.5))
     assert st["trails"]["uav2"] == [[1.0, 0.5], [1.1, 0.5]]
-    assert u["uav4"]["x"] is None and st["trails"]["uav4"] == []  # no telemetry
+    assert u["uav4"]["x"] is None and st["trails"]["uav4"] == []  # no telemetry, never seen
+    assert not u["uav2"]["last_known"]
+    # uav2 loses its link: drawn where it was last seen, and said so
+    p = _step(mission, frame, 36.0)[1]
+    pic.apply({**p, "x_m": None, "y_m": None, "lat": None, "lon": None, "link": "lost"})
+    u2 = pic.state_message()["uavs"][1]
+    assert (u2["x"], u2["y"], u2["last_known"], u2["link"]) == (1.1, 0.5, True, "lost")
     assert st["target_trails"]["target1"] == [[2.0, 3.0]]  # the same estimate twice: once
     assert u["uav1"]["case"] == 1 and u["uav1"]["z_m"] == pytest.approx(400.0)
     t = {x["name"]: x for x in st["targets"]}

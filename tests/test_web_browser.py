@@ -32,13 +32,14 @@ from test_feed import MISSION_FILE, ROOT, feed_endpoint
 from gcs.mission_file import load_mission
 
 FLEET_DEADLINE_S = 2.0  # issue 15: 4 UAVs and 2 targets within 2 s of opening the page
+LOST_UAV, LOST_FROM_S = 3, 300.0  # uav3 goes silent at t = 300 s: drawn lost, where last seen
 
 READ = (
     "!document.body ? '{}' : JSON.stringify({uavs: +document.body.dataset.uavsDrawn, targets: "
     "+document.body.dataset.targetsDrawn, time: document.body.dataset.time, ws: "
     "document.body.dataset.ws, fleetMs: document.body.dataset.fleetMs, pos: "
     "Array.from(document.querySelectorAll('g.uav')).map(g => [g.dataset.name, "
-    "+g.dataset.x, +g.dataset.y])})"
+    "+g.dataset.x, +g.dataset.y, g.dataset.link, g.dataset.lastKnown])})"
 )
 
 
@@ -130,6 +131,7 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
     demo = Proc(
         [sys.executable, "-m", "gcs.cli", "demo", "--mission", str(MISSION_FILE)]
         + ["--duration", "600", "--speedup", "10", "--seed", "1", "--no-progress"]
+        + ["--fail", f"{LOST_UAV}@{LOST_FROM_S:g}-600"]  # its link lost for the rest of the run
         + ["--zenoh-config", str(cfg), "--out", str(tmp_path / "demo")]
     )
     web: Proc | None = None
@@ -172,14 +174,18 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
                 ),
                 30,
             )
-            a = {n: (x, y) for n, x, y in first["pos"]}
-            b = {n: (x, y) for n, x, y in second["pos"]}
-            for n in a:
+            a = {n: (x, y) for n, x, y, link, _ in first["pos"] if link == "ok"}
+            b = {n: (x, y) for n, x, y, link, _ in second["pos"] if link == "ok"}
+            both = set(a) & set(b)
+            assert len(both) >= mission.n_uavs - 1, (first, second)  # all but uav3, maybe
+            for n in both:
                 assert a[n] != b[n], f"{n} did not move between t={t1} and {second['time']}"
 
-            # a picture with trails: some 90 mission seconds later (or at the mission time
+            # a picture with trails, uav3 lost for a while (or at the mission time
             # STANDOFF_WEB_SCREENSHOT_T, for the docs)
-            t_shot = float(os.environ.get("STANDOFF_WEB_SCREENSHOT_T") or t1 + 90)
+            t_shot = float(
+                os.environ.get("STANDOFF_WEB_SCREENSHOT_T") or max(t1 + 90, LOST_FROM_S + 60)
+            )
             _until(
                 f"mission time {t_shot:g} s",
                 lambda: float(json.loads(browser.evaluate(READ))["time"] or 0) >= t_shot,
@@ -188,9 +194,14 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
             )
             shot = tmp_path / "live-map.png"
             browser.screenshot(shot)
-            assert shot.stat().st_size > 20_000  # a drawn map, not a blank page
             if os.environ.get("STANDOFF_WEB_SCREENSHOT"):
                 shutil.copyfile(shot, os.environ["STANDOFF_WEB_SCREENSHOT"])
+            assert shot.stat().st_size > 20_000  # a drawn map, not a blank page
+            now = json.loads(browser.evaluate(READ))
+            lost = {n: (link, last) for n, _, _, link, last in now["pos"]}  # last: no fix now
+            if float(now["time"]) >= LOST_FROM_S + 20:  # the daemon calls it lost after 5 s
+                assert lost[f"uav{LOST_UAV}"][0] == "lost", now
+                assert now["uavs"] == mission.n_uavs  # still on the map, where last seen
 
             # the map server restarts: the page says so, reconnects and goes on
             port = url.rstrip("/").rsplit(":", 1)[1]

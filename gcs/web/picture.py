@@ -120,6 +120,7 @@ class LivePicture:
         self._map: dict[str, Any] | None = None
         self._map_z_m: float | None = None
         self._last_t: dict[tuple[int, str], float] = {}
+        self._last_xy: dict[tuple[int, str], tuple[float, float]] = {}  # last known position
 
     # ---- input ---------------------------------------------------------------------------------
     @property
@@ -232,6 +233,7 @@ class LivePicture:
             self._last_t[key] = t
         if xy is None:
             return
+        self._last_xy[key] = xy
         pt = f"[{round(xy[0], 4)!r},{round(xy[1], 4)!r}]"
         if not tr or tr[-1] != pt:
             tr.append(pt)
@@ -289,12 +291,16 @@ class LivePicture:
     def _uav_view(self, name: str) -> dict[str, Any]:
         p = self.uavs.get(name) or {}
         xy = self._xy(p) if p else None
+        last_known = xy is None and (id(self.trails), name) in self._last_xy
+        if last_known:  # no position this step (link lost): where it was last seen
+            xy = self._last_xy[(id(self.trails), name)]
         alt = _num(p.get("alt_m"))
         return {
             "name": name,
             "sysid": p.get("sysid"),
             "x": _r(xy[0]) if xy else None,
             "y": _r(xy[1]) if xy else None,
+            "last_known": last_known,
             "alt_m": _r(alt, 1),
             "z_m": _r(alt - self.origin_alt_m, 1) if alt is not None else None,
             "heading_deg": _num(p.get("heading_deg")),
