@@ -17,7 +17,9 @@ import sys
 import time
 from collections.abc import Sequence
 
+from gcs.dialect import mavlink as mav
 from gcs.link.url import mavlink_url_arg
+from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.airframe import AIRFRAMES
@@ -68,6 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="kinematic",
         help="how the UAVs respond to their setpoints: the mission's kinematic model, or "
         "ArduPlane in GUIDED (bank-to-turn, P heading loop, TECS; see sim_vehicles.airframe)",
+    )
+    p.add_argument(
+        "--autopilot",
+        choices=AUTOPILOTS,
+        default=None,
+        help="mimic this autopilot on every UAV (heartbeat, modes, commands, parameters); "
+        "default: each UAV's own 'autopilot' key (ardupilot)",
     )
     p.add_argument(
         "--sensors-only",
@@ -123,6 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
         airframe=args.airframe,
+        autopilot=args.autopilot,
         **faults,
     )
     try:
@@ -153,6 +163,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"link {fleet.link_counters()}",
             flush=True,
         )
+        for v in fleet.vehicles:
+            ap = v.autopilot
+            acks = {
+                mav.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_"): n
+                for r, n in sorted(ap.acks.items())
+            }
+            print(
+                f"standoff-sim: system {v.sysid} {ap.name} in {ap.mode_name}: ACKs sent {acks}",
+                flush=True,
+            )
     return 0
 
 
