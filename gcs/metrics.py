@@ -77,11 +77,16 @@ class RunLog:
     standoff_m: float
     true_trajectories: bool
     hard_clearance_m: FloatArray | None = None
+    # (K, S) |estimated - true| wind at each UAV (m/s, gcs.pipeline.wind); NaN: not recorded
+    wind_error_mps: FloatArray | None = None
 
     def __post_init__(self) -> None:
         f = np.float64
         if self.hard_clearance_m is None:
             self.hard_clearance_m = np.full(np.shape(self.hard_incursion), np.nan)
+        if self.wind_error_mps is None:
+            self.wind_error_mps = np.full(np.shape(self.hard_incursion), np.nan)
+        self.wind_error_mps = np.asarray(self.wind_error_mps, f)
         self.hard_clearance_m = np.asarray(self.hard_clearance_m, f)
         self.time_s = np.asarray(self.time_s, f)
         self.uav_position_m = np.asarray(self.uav_position_m, f)
@@ -115,6 +120,7 @@ class RunLog:
             "soft_threat": (k, s),
             "hard_incursion": (k, s),
             "hard_clearance_m": (k, s),
+            "wind_error_mps": (k, s),
         }
         for name, shape in expected.items():
             got = getattr(self, name).shape
@@ -145,8 +151,8 @@ class RunLog:
         with np.load(path, allow_pickle=False) as z:
             kw: dict[str, Any] = {}
             for f in fields(cls):
-                if f.name not in z.files and f.name == "hard_clearance_m":
-                    continue  # a log from before the clearance was recorded
+                if f.name not in z.files and f.name in ("hard_clearance_m", "wind_error_mps"):
+                    continue  # a log from before the clearance / wind error was recorded
                 a = z[f.name]
                 kw[f.name] = _SCALARS[f.name](a.item()) if f.name in _SCALARS else a
         return cls(**kw)
@@ -425,6 +431,13 @@ def _num(x: Any) -> FloatArray:
     return np.asarray(np.nan if x is None else x, dtype=float)
 
 
+def wind_error_rms_mps(log: RunLog) -> float:
+    """RMS over steps and UAVs of the wind estimate's error |w_hat - w| (m/s); NaN: none."""
+    e = np.asarray(log.wind_error_mps, float)
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e * e))) if e.size else math.nan
+
+
 def run_metrics(
     log: RunLog,
     sigma_az_rad: float | FloatArray | None = None,
@@ -435,7 +448,8 @@ def run_metrics(
     Keys: armse_m (per-target RMSE list, m), error_median_m, error_p95_m (per-target lists, m),
     prediction_rmse_m (per-target list, m), asd_m, aasd_rad, aasd_per_target_rad (list), pttr,
     path_length_m, hard_threat_incursions, incursion_events, steps_above_gth, min_separation_m,
-    min_hard_clearance_m (m, NaN when not recorded), n_steps, n_uavs, n_targets,
+    min_hard_clearance_m (m, NaN when not recorded), wind_error_rms_mps (m/s, NaN when not
+    recorded), n_steps, n_uavs, n_targets,
     true_trajectories, and, when both sigmas are given (rad, scalar or per UAV (S,)), crb_m
     (per-target list, :func:`gcs.crb.crb_for_log`).
     """
@@ -455,6 +469,7 @@ def run_metrics(
         "steps_above_gth": steps_above_gth(log),
         "min_separation_m": min_separation_m(log),
         "min_hard_clearance_m": min_hard_clearance_m(log),
+        "wind_error_rms_mps": wind_error_rms_mps(log),
         "n_steps": log.n_steps,
         "n_uavs": log.n_uavs,
         "n_targets": log.n_targets,
@@ -500,7 +515,8 @@ def aggregate(
     the paper's ARMSE, m); armse_median_m and armse_p95_m (per target: mean over runs of the
     per-run median / 95th percentile of the per-step error, m); ttlr; asd_m, aasd_rad, pttr
     (means over runs); hard_threat_incursions, incursion_events, steps_above_gth (totals over
-    runs); min_separation_m and min_hard_clearance_m (minima over runs); crb_m (per target, m:
+    runs); wind_error_rms_mps (mean over runs of the per-run RMS error of the wind estimate,
+    m/s); min_separation_m and min_hard_clearance_m (minima over runs); crb_m (per target, m:
     mean over runs of the per-run RMS per-scan CRB, directly comparable with armse_m). Means
     skip runs where a value is missing (None/NaN); a value missing in every run is None.
     """
@@ -518,6 +534,7 @@ def aggregate(
         "hard_threat_incursions": int(sum(int(r["hard_threat_incursions"]) for r in rows)),
         "incursion_events": int(sum(int(r.get("incursion_events", 0)) for r in rows)),
         "steps_above_gth": int(sum(int(r["steps_above_gth"]) for r in rows)),
+        "wind_error_rms_mps": _mean_over_runs(rows, "wind_error_rms_mps"),
         "min_separation_m": None,
         "crb_m": None,
     }

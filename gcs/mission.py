@@ -107,6 +107,46 @@ class SoftThreat:
 
 
 @dataclass(frozen=True)
+class GustSpec:
+    """Random gusts on top of the steady wind: a first-order Gauss-Markov process per UAV and
+    axis (east, north), g' = -g / tau + sigma sqrt(2 / tau) w(t), stationary std ``intensity``."""
+
+    intensity_mps: float  # sigma of each horizontal gust component (m/s)
+    tau_s: float = 10.0  # correlation time (s)
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    """The air mass the emulator flies its UAVs through (the ground station estimates it).
+
+    ``velocity_mps`` is the steady wind as an ENU vector (where the air moves TO, m/s); the
+    mission file gives its speed and the compass direction it blows FROM.
+    """
+
+    velocity_mps: tuple[float, float] = (0.0, 0.0)  # ENU east, north (m/s)
+    gusts: GustSpec | None = None
+
+    @staticmethod
+    def from_speed(speed_mps: float, from_deg: float, gusts: GustSpec | None = None) -> WindSpec:
+        """Steady wind of ``speed_mps`` blowing FROM compass ``from_deg`` (0 = from the north)."""
+        a = math.radians(from_deg)
+        # (+ 0.0 turns the -0.0 of still air into 0.0)
+        return WindSpec((-speed_mps * math.sin(a) + 0.0, -speed_mps * math.cos(a) + 0.0), gusts)
+
+    @property
+    def speed_mps(self) -> float:
+        return math.hypot(*self.velocity_mps)
+
+    @property
+    def from_deg(self) -> float:
+        """Compass direction the steady wind blows from, [0, 360) deg (0 in still air)."""
+        vx, vy = self.velocity_mps
+        if vx == 0.0 and vy == 0.0:
+            return 0.0
+        return math.degrees(math.atan2(-vx, -vy)) % 360.0
+
+
+@dataclass(frozen=True)
 class AlgorithmParams:
     """Every parameter of the method (docs/method.md), SI units.
 
@@ -136,6 +176,7 @@ class AlgorithmParams:
     max_pairs: int | None = None  # bound on ANLSE pairs per target (None: all C(J, 2))
     association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual
     lost_after_s: float = 5.0  # a vehicle silent this long is marked lost (daemon)
+    wind_aware: bool = True  # estimate the wind and fly the guidance through it (gcs.pipeline.wind)
 
     @property
     def g_th(self) -> float:
@@ -155,6 +196,7 @@ class Mission:
     soft_threats: tuple[SoftThreat, ...]
     params: AlgorithmParams = field(default_factory=AlgorithmParams)
     truth: tuple[TargetTruth, ...] | None = None  # emulator only; None in the ground station
+    wind: WindSpec = field(default_factory=WindSpec)  # what the emulator flies through
 
     @property
     def n_uavs(self) -> int:
@@ -163,3 +205,31 @@ class Mission:
     @property
     def n_targets(self) -> int:
         return len(self.targets)
+
+
+def with_wind(
+    mission: Mission,
+    speed_mps: float | None = None,
+    from_deg: float | None = None,
+    wind_aware: bool | None = None,
+) -> Mission:
+    """The mission with its steady wind's speed and/or direction (compass, blowing FROM)
+    replaced (None: keep the mission's; gusts are kept), and ``algorithm.wind_aware`` replaced
+    where given: the ``--wind-mps`` / ``--wind-from-deg`` overrides of the command lines."""
+    from dataclasses import replace
+
+    w = mission.wind
+    if speed_mps is not None or from_deg is not None:
+        if speed_mps is not None and not (math.isfinite(speed_mps) and 0.0 <= speed_mps <= 60.0):
+            raise ValueError(f"--wind-mps: {speed_mps:g} is not allowed, expected 0..60 m/s")
+        if from_deg is not None and not math.isfinite(from_deg):
+            raise ValueError(f"--wind-from-deg: {from_deg:g} is not a finite angle")
+        w = WindSpec.from_speed(
+            w.speed_mps if speed_mps is None else float(speed_mps),
+            w.from_deg if from_deg is None else float(from_deg),
+            w.gusts,
+        )
+    params = mission.params
+    if wind_aware is not None:
+        params = replace(params, wind_aware=bool(wind_aware))
+    return replace(mission, wind=w, params=params)

@@ -14,7 +14,7 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
       eps_m, max_iterations, rho_km, window, k_v, k_r, g_th_offset, alpha, standoff_km,
       r_th_km, psi0_deg, coverage_k, gate_km, max_estimate_uncertainty_m, coast_speed_max_kmh,
       stopped_speed_kmh, threat_margin_m, max_pairs (int or null), association_gate_sigma,
-      lost_after_s
+      lost_after_s, wind_aware (bool)
     fleet:
       defaults?: {<any UAV key except name, sysid, position_km>}
       uavs:                                  # per-UAV keys override fleet.defaults (deep merge)
@@ -45,6 +45,10 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
     soft_threats?:                           # air defences (eq. 3)
       - {name?, center_km: [x, y], sigma_km: [sx, sy], rotation_deg?: 0, intensity?: 1}
       - {name?, center_km: [x, y], covariance_km2: [[qxx, qxy], [qxy, qyy]], intensity?: 1}
+    wind?:                                   # what the emulator flies through (default still)
+      speed_kmh? or speed_mps?: 0            # steady wind speed (one of the two)
+      from_deg?: 0                           # compass direction it blows FROM (0 = north)
+      gusts?: {intensity_mps, tau_s?: 10}    # first-order Gauss-Markov gust per UAV and axis
 
 The ``truth`` section is always validated when present (a typo there is still an error), but it
 is attached to :attr:`Mission.truth` only with ``include_truth=True``; that call requires it.
@@ -66,12 +70,14 @@ from gcs.mission import (
     AUTOPILOTS,
     AlgorithmParams,
     GeodeticOrigin,
+    GustSpec,
     HardThreat,
     Mission,
     SoftThreat,
     TargetSpec,
     TargetTruth,
     UavSpec,
+    WindSpec,
 )
 from gcs.threats import ThreatMap
 
@@ -315,6 +321,7 @@ _TOP_KEYS = (
     "truth",
     "hard_threats",
     "soft_threats",
+    "wind",
 )
 
 
@@ -349,6 +356,7 @@ _ALGO: dict[str, tuple[str, float, str, float | None]] = {
     "max_pairs": ("max_pairs", 1.0, "int_or_null", 1),
     "association_gate_sigma": ("association_gate_sigma", 1.0, "gt", 0.0),
     "lost_after_s": ("lost_after_s", 1.0, "gt", 0.0),
+    "wind_aware": ("wind_aware", 1.0, "bool", None),
 }
 
 
@@ -379,6 +387,8 @@ def _params(ctx: _Ctx, timing_raw: Any, algo_raw: Any) -> AlgorithmParams:
             kw[field_name] = ctx.number(value, path, scale=scale, gt=bound)
         elif kind == "ge":
             kw[field_name] = ctx.number(value, path, scale=scale, ge=bound)
+        elif kind == "bool":
+            kw[field_name] = ctx.boolean(value, path)
         elif kind == "alpha":
             x = ctx.number(value, path)
             if not 0.0 < x <= 1.0:
@@ -769,6 +779,37 @@ def _soft(ctx: _Ctx, raw: Any) -> tuple[SoftThreat, ...]:
     return tuple(out)
 
 
+WIND_SPEED_MAX_MPS = 60.0  # no fixed-wing UAV of this product flies in more
+
+
+def _wind(ctx: _Ctx, raw: Any) -> WindSpec:
+    d = ctx.mapping(
+        {} if raw is None else raw, "wind", optional=("speed_kmh", "speed_mps", "from_deg", "gusts")
+    )
+    if "speed_kmh" in d and "speed_mps" in d:
+        raise ctx.fail("wind.speed_mps", "given with speed_kmh, expected one of the two")
+    cap = f"expected a number <= {_fmt(WIND_SPEED_MAX_MPS)} m/s"
+    if "speed_kmh" in d:
+        speed = ctx.number(d["speed_kmh"], "wind.speed_kmh", scale=KMH, ge=0.0)
+        key = "wind.speed_kmh"
+    else:
+        speed = ctx.number(d.get("speed_mps", 0.0), "wind.speed_mps", ge=0.0)
+        key = "wind.speed_mps"
+    if speed > WIND_SPEED_MAX_MPS:
+        raise ctx.fail(key, f"is {_fmt(speed)} m/s, {cap}")
+    from_deg = ctx.number(d.get("from_deg", 0.0), "wind.from_deg")
+    gusts = None
+    if d.get("gusts") is not None:
+        g = ctx.mapping(d["gusts"], "wind.gusts", required=("intensity_mps",), optional=("tau_s",))
+        gusts = GustSpec(
+            intensity_mps=ctx.number(g["intensity_mps"], "wind.gusts.intensity_mps", ge=0.0),
+            tau_s=ctx.number(g.get("tau_s", 10.0), "wind.gusts.tau_s", gt=0.0),
+        )
+        if gusts.intensity_mps > WIND_SPEED_MAX_MPS:
+            raise ctx.fail("wind.gusts.intensity_mps", f"is {_fmt(gusts.intensity_mps)}, {cap}")
+    return WindSpec.from_speed(speed, from_deg, gusts)
+
+
 # ---- entry points -------------------------------------------------------------------------------
 
 
@@ -796,6 +837,7 @@ def parse_mission(
     params = _params(ctx, top.get("timing"), top.get("algorithm"))
     hard = _hard(ctx, top.get("hard_threats"))
     soft = _soft(ctx, top.get("soft_threats"))
+    wind = _wind(ctx, top.get("wind"))
     uavs = _uavs(ctx, top["fleet"], hard)
     targets = _targets(ctx, top["targets"])
     need = len(targets) * params.coverage_k
@@ -819,6 +861,7 @@ def parse_mission(
         soft_threats=soft,
         params=params,
         truth=truth if include_truth else None,
+        wind=wind,
     )
 
 

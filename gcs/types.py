@@ -27,6 +27,11 @@ class FleetState:
     heading_rad: FloatArray  # (S,) paper psi
     speed_mps: FloatArray  # (S,) airspeed
     active: BoolArray  # (S,) online and commandable (GUIDED); inactive UAVs get no task
+    # (S, 2) ENU ground velocity (GLOBAL_POSITION_INT vx/vy), None where not known
+    ground_velocity_mps: FloatArray | None = None
+    # (S, 2) ENU wind the autopilot reports (ArduPilot WIND, where the air moves to); NaN rows
+    # for vehicles that send none; None: no vehicle does
+    reported_wind_mps: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -94,3 +99,4 @@ class StepOutput:
     commands: GuidanceCommands
     stage_ms: dict[str, float] = field(default_factory=dict)  # wall time per stage
     dropped: dict[str, int] = field(default_factory=dict)  # inputs dropped this step, by reason
+    wind_mps: FloatArray | None = None  # (S, 2) estimated ENU wind per UAV (gcs.pipeline.wind)

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 from gcs.dialect import mavlink as mav
 from gcs.link.url import mavlink_url_arg
-from gcs.mission import AUTOPILOTS
+from gcs.mission import AUTOPILOTS, with_wind
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.airframe import AIRFRAMES
@@ -93,6 +93,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --sensors-only: MAVLink endpoints where the autopilots can be heard, "
         "e.g. udpin:127.0.0.1:14560",
     )
+    p.add_argument(
+        "--wind-mps", type=float, default=None, help="steady wind speed (m/s; default: mission's)"
+    )
+    p.add_argument(
+        "--wind-from-deg",
+        type=float,
+        default=None,
+        help="compass direction the wind blows FROM (deg; default: the mission's)",
+    )
     add_fault_arguments(p)
     return p
 
@@ -111,6 +120,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if mission.truth is None:
         print(f"{args.mission}: the emulator needs the mission's truth section", file=sys.stderr)
+        return 2
+    try:
+        mission = with_wind(mission, args.wind_mps, args.wind_from_deg)
+    except ValueError as exc:
+        print(f"standoff-sim: {exc}", file=sys.stderr)
         return 2
     if args.sensors_only:
         from sim_vehicles.sensors_only import run_from_args

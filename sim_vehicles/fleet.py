@@ -98,13 +98,13 @@ class SlicedWorld(World):
         while self._next_check_s <= end + 1e-9:
             seg = self._next_check_s - self._step_elapsed_s
             if seg > 0.0:
-                self.kinematics.step(seg)
+                self._fly(seg)
             self._step_elapsed_s = self._next_check_s
             self._inside |= self.threat_map.inside_hard(self.kinematics.position_m)
             self._next_check_s += self.incursion_check_s
         rest = end - self._step_elapsed_s
         if rest > 1e-12:
-            self.kinematics.step(rest)
+            self._fly(rest)
         self._step_elapsed_s = end
 
     def end_step(self) -> None:
@@ -307,6 +307,8 @@ class EmulatedFleet:
         if own is not None:
             return own
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            # vx/vy: ground velocity (air velocity + wind); hdg: the heading, as autopilots send
+            vg = self.world.uav_ground_velocity_mps[i]
             return encode_enu_state(
                 self.frame,
                 boot_ms,
@@ -314,7 +316,26 @@ class EmulatedFleet:
                 float(k.heading_rad[i]),
                 float(k.speed_mps[i]),
                 float(k.climb_rate_mps[i]),
+                ground_velocity_mps=(float(vg[0]), float(vg[1])),
             )
+        if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
+            vg = self.world.uav_ground_velocity_mps[i]
+            hdg = int(round(float(paper_to_compass(float(k.heading_rad[i]))) * 180.0 / math.pi))
+            return mav.MAVLink_vfr_hud_message(
+                float(k.speed_mps[i]),
+                float(math.hypot(vg[0], vg[1])),
+                hdg % 360,
+                50,
+                float(k.position_m[i][2]) + self.mission.origin.alt_m,
+                float(k.climb_rate_mps[i]),
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_WIND:
+            if v.autopilot.name != "ardupilot":
+                return None  # PX4 sends WIND_COV instead (not emulated)
+            w = self.world.wind_mps[i]
+            # direction the wind comes FROM (compass deg), as ArduPilot's send_wind
+            frm = math.degrees(math.atan2(-float(w[0]), -float(w[1]))) % 360.0
+            return mav.MAVLink_wind_message(frm, float(math.hypot(w[0], w[1])), 0.0)
         if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
             w = float(k.turn_rate_radps[i])
             speed = float(k.speed_mps[i])
@@ -392,7 +413,9 @@ class EmulatedFleet:
     def _send_telemetry(self) -> None:
         for v in self.vehicles:
             for mid in _TELEMETRY:
-                self._tx(v, self._make(v, mid))
+                msg = self._make(v, mid)
+                if msg is not None:
+                    self._tx(v, msg)
 
     def _send_scans(self, scans: tuple[Any, ...]) -> None:
         t_usec = int(round(self.sim_time_s * 1e6))
@@ -588,7 +611,9 @@ class EmulatedFleet:
 
 
 _TELEMETRY = (
+    mav.MAVLINK_MSG_ID_VFR_HUD,  # before GLOBAL_POSITION_INT: its airspeed goes with that sample
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mav.MAVLINK_MSG_ID_WIND,  # ArduPilot only
     mav.MAVLINK_MSG_ID_ATTITUDE,
     mav.MAVLINK_MSG_ID_SYS_STATUS,
     mav.MAVLINK_MSG_ID_SYSTEM_TIME,

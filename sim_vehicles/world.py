@@ -17,12 +17,13 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.mission import Mission
+from gcs.mission import Mission, WindSpec
 from gcs.threats import ThreatMap
 from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
 from sim_vehicles.airframe import Airframe, make_airframe
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
+from sim_vehicles.wind import WindField
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -38,8 +39,12 @@ class World:
         noise_sigma_rad: float | None = None,
         substep_s: float = 0.05,
         airframe: str = "kinematic",
+        wind: WindSpec | None = None,
     ) -> None:
         """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact).
+
+        ``wind``: the air mass the UAVs fly through (None: the mission's ``wind``); ground
+        velocity = airspeed along the heading + wind (:class:`sim_vehicles.wind.WindField`).
 
         ``airframe``: how the UAVs respond to their targets, one of
         :data:`sim_vehicles.airframe.AIRFRAMES` (ValueError for another name).
@@ -55,6 +60,7 @@ class World:
         self.airframe = airframe
         self.kinematics: Airframe = make_airframe(airframe, mission.uavs, substep_s=substep_s)
         self.targets = TargetMotion(mission.truth)
+        self.wind = WindField(mission.wind if wind is None else wind, mission.n_uavs, seed)
         noise_ss, detect_ss, shuffle_ss = np.random.SeedSequence(seed).spawn(3)
         self.sensor = BearingSensorModel(
             mission,
@@ -102,6 +108,16 @@ class World:
         return self.kinematics.speed_mps.copy()
 
     @property
+    def wind_mps(self) -> FloatArray:
+        """(S, 2) true ENU wind at each UAV now (m/s, where the air moves to)."""
+        return self.wind.velocity(self.kinematics.time_s)
+
+    @property
+    def uav_ground_velocity_mps(self) -> FloatArray:
+        """(S, 2) true ENU ground velocity (m/s): air velocity + wind."""
+        return self.kinematics.velocity_mps[:, :2] + self.wind_mps
+
+    @property
     def distance_flown_m(self) -> FloatArray:
         """(S,) path length flown since t = 0 (m)."""
         return self.kinematics.distance_flown_m.copy()
@@ -145,6 +161,7 @@ class World:
             heading_rad=k.heading_rad.copy(),
             speed_mps=k.speed_mps.copy(),
             active=np.ones(k.n, dtype=bool),
+            ground_velocity_mps=self.uav_ground_velocity_mps,
         )
 
     def truth_now(self) -> TruthOverride:
@@ -187,12 +204,26 @@ class World:
         n_check = max(1, int(np.ceil(self.dt_s / self.incursion_check_s - 1e-9)))
         kin = self.kinematics
         per_check = max(1, math.ceil(self.dt_s / n_check / kin.substep_s - 1e-9))
-        path = kin.step(self.dt_s, substeps=n_check * per_check)  # one closed-form step
+        path = self._fly(self.dt_s, substeps=n_check * per_check)  # one closed-form step
         at_checks = path[per_check - 1 :: per_check]  # (n_check, S, 3)
         self.incursion_during_step = np.asarray(self.threat_map.inside_hard(at_checks).any(axis=0))
         self.clearance_during_step = self.threat_map.hard_clearance_m(at_checks).min(axis=0)
         self.step_index += 1
         self._observed = None
+
+    def _fly(self, dt_s: float, substeps: int | None = None) -> FloatArray:
+        """Step the airframes through the air by ``dt_s`` and carry them with the air mass;
+        returns the (n_sub, S, 3) ground positions at the substeps' ends."""
+        kin = self.kinematics
+        t0 = kin.time_s
+        path = kin.step(dt_s, substeps=substeps)
+        n_sub = path.shape[0]
+        if n_sub == 0:
+            return path
+        drift = self.wind.drift(t0, dt_s / n_sub, n_sub)  # (n_sub, S, 2)
+        path[:, :, :2] += drift
+        kin.position_m = path[-1].copy()
+        return path
 
     def loiter(self, mask: NDArray[np.bool_]) -> None:
         """Masked UAVs circle where they are until their next heading command (GCS failsafe)."""

@@ -198,12 +198,15 @@ def algorithm_row(key: str) -> tuple[str, str, str]:
     field, scale, kind, bound = _ALGO[key]
     default = getattr(AlgorithmParams, field)
     shown = _fmt(None if default is None else default / scale)
+    if kind == "bool":
+        shown = str(default).lower()
     limits = {
         "gt": f"> {_fmt(bound)}",
         "ge": f">= {_fmt(bound)}",
         "int": f"integer >= {_fmt(bound)}",
         "int_or_null": f"integer >= {_fmt(bound)}, or null",
         "alpha": "0 < alpha <= 1",
+        "bool": "true or false",
         "any": "any",
     }[kind]
     unit = next((u for suffix, u in _SUFFIX_UNITS if key.endswith(suffix)), "—")

@@ -429,6 +429,8 @@ class Daemon:
         pos = np.full((s, 3), np.nan)
         hdg = np.full(s, np.nan)
         spd = np.full(s, np.nan)
+        vg = np.full((s, 2), np.nan)  # ground velocity and reported wind (gcs.pipeline.wind)
+        wind = np.full((s, 2), np.nan)
         active = np.zeros(s, dtype=bool)
         commanded: list[int] = []
         for v in self.registry.online(now):
@@ -438,6 +440,10 @@ class Daemon:
             pos[v.index] = st.position_m
             hdg[v.index] = st.heading_rad
             spd[v.index] = st.speed_mps
+            if st.ground_velocity_mps is not None:
+                vg[v.index] = st.ground_velocity_mps
+            if v.wind_mps is not None:
+                wind[v.index] = v.wind_mps
             if v.guided:
                 active[v.index] = True
                 commanded.append(v.index)
@@ -460,7 +466,7 @@ class Daemon:
                     sigma_el_rad=sc.elevation_std_rad.copy(),
                 )
             )
-        fleet = FleetState(t, pos, hdg, spd, active)
+        fleet = FleetState(t, pos, hdg, spd, active, vg, wind)
         return StepInput(time_s=t, fleet=fleet, scans=tuple(scans)), commanded
 
     def step(self, bucket: Bucket) -> StepOutput:

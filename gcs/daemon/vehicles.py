@@ -11,6 +11,8 @@ is kept as a short history of GLOBAL_POSITION_INT samples converted to the missi
 * heading: ``hdg`` (compass, centidegrees) -> paper psi; from the velocity if ``hdg`` is unknown;
 * speed: VFR_HUD airspeed when the vehicle sends it, else the horizontal ground speed
   |(vx, vy)| of GLOBAL_POSITION_INT (equal to the airspeed without wind, as in the emulator);
+* ground velocity: ``vx``/``vy`` of GLOBAL_POSITION_INT (ENU), and the wind of ArduPilot's WIND
+  message (``VehicleState.wind_mps``), for the pipeline's wind estimate (gcs.pipeline.wind);
 * time: ``time_boot_ms`` (the vehicles' clock, the same as BEARING_REPORT ``time_usec``).
 
 :meth:`VehicleState.state_at` interpolates the history to a scan's time (position linearly,
@@ -69,6 +71,14 @@ class Sample:
     position_m: FloatArray  # (3,) ENU
     heading_rad: float  # paper psi
     speed_mps: float
+    ground_velocity_mps: tuple[float, float] | None = None  # ENU (vx/vy of GLOBAL_POSITION_INT)
+
+
+def _lerp_velocity(a: Sample, b: Sample, f: float) -> tuple[float, float] | None:
+    if a.ground_velocity_mps is None or b.ground_velocity_mps is None:
+        return a.ground_velocity_mps or b.ground_velocity_mps
+    (ax, ay), (bx, by) = a.ground_velocity_mps, b.ground_velocity_mps
+    return (ax + f * (bx - ax), ay + f * (by - ay))
 
 
 @dataclass
@@ -84,6 +94,7 @@ class VehicleState:
     autopilot: str | None = None  # "ardupilot" / "px4" from HEARTBEAT.autopilot (None: other)
     last_heard_wall: float = -math.inf
     airspeed_mps: float | None = None
+    wind_mps: tuple[float, float] | None = None  # ENU wind from ArduPilot's WIND (moving to)
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
 
     @property
@@ -106,8 +117,10 @@ class VehicleState:
                 return newest
             v = newest.speed_mps
             psi = newest.heading_rad
-            p = newest.position_m + np.array([v * math.cos(psi) * dt, v * math.sin(psi) * dt, 0.0])
-            return Sample(t_s, p, psi, v)
+            vg = newest.ground_velocity_mps
+            gx, gy = (v * math.cos(psi), v * math.sin(psi)) if vg is None else vg
+            p = newest.position_m + np.array([gx * dt, gy * dt, 0.0])
+            return Sample(t_s, p, psi, v, vg)
         prev = None
         nxt = newest
         for s in reversed(self.samples):
@@ -124,7 +137,7 @@ class VehicleState:
             prev.position_m, prev.heading_rad, prev.speed_mps,
             nxt.position_m, nxt.heading_rad, nxt.speed_mps, f,
         )  # fmt: skip
-        return Sample(t_s, p, psi, v)
+        return Sample(t_s, p, psi, v, _lerp_velocity(prev, nxt, f))
 
 
 @dataclass(frozen=True)
@@ -226,6 +239,14 @@ class VehicleRegistry:
                 return None
             v.airspeed_mps = a
             v.last_heard_wall = now_wall
+        elif mtype == "WIND":
+            frm, spd = float(msg.direction), float(msg.speed)
+            if not (math.isfinite(frm) and math.isfinite(spd) and 0.0 <= spd < 100.0):
+                self.reject("invalid_value")
+                return None
+            a = math.radians(frm)  # where it blows FROM (compass) -> ENU vector it moves to
+            v.wind_mps = (-spd * math.sin(a), -spd * math.cos(a))
+            v.last_heard_wall = now_wall
         else:
             v.last_heard_wall = now_wall
         return None
@@ -278,5 +299,5 @@ class VehicleRegistry:
             # the vehicle's clock went back by more than reorder_s (reboot): start again
             v.samples.clear()
             self.events["clock_reset"] += 1
-        v.samples.append(Sample(t, pos, psi, float(speed)))
+        v.samples.append(Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps)))
         return True

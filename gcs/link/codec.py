@@ -383,20 +383,27 @@ def encode_enu_state(
     heading_rad: float,
     speed_mps: float,
     climb_mps: float = 0.0,
+    ground_velocity_mps: tuple[float, float] | None = None,
 ) -> MAVLinkMessage:
     """GLOBAL_POSITION_INT of a vehicle at local ENU ``position_m`` (m) of ``frame``, flying at
     paper heading ``heading_rad`` (CCW from east) and ``speed_mps`` over the ground, climbing at
-    ``climb_mps``: geodetic position, NED velocity and compass heading, as an autopilot sends it."""
+    ``climb_mps``: geodetic position, NED velocity and compass heading, as an autopilot sends it.
+    ``ground_velocity_mps`` (ENU east, north; in wind) replaces the velocity from heading and
+    speed (``hdg`` stays the heading)."""
     x, y, z = (float(c) for c in np.asarray(position_m, float)[:3])
     lat, lon, h = frame.to_geodetic(x, y, z)
+    if ground_velocity_mps is None:
+        ve, vn = speed_mps * math.cos(heading_rad), speed_mps * math.sin(heading_rad)
+    else:
+        ve, vn = ground_velocity_mps
     return encode_global_position_int(
         time_boot_ms,
         lat,
         lon,
         h,
         h - frame.origin.alt_m,
-        speed_mps * math.sin(heading_rad),  # north
-        speed_mps * math.cos(heading_rad),  # east
+        vn,  # north
+        ve,  # east
         -climb_mps,  # down
         float(paper_to_compass_deg(heading_rad)),
     )

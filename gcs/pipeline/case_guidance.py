@@ -33,6 +33,15 @@ below what the learned deceleration can still shed before the dummy point (v^2 <
 away (tau_h + (pi/2) / w, at least ``horizon_s``, at most ``max_horizon_s``). Without it the
 mission's limits are trusted as written above.
 
+Wind (``wind_mps``, the pipeline's estimate, :mod:`gcs.pipeline.wind`; None: still air as in
+the paper): the UAV flies through an air mass moving at w, so its ground velocity is
+V (cos psi, sin psi) + w. Every desired direction of Table 1 (psi_c to the dummy, psi_min,
+psi_a, the blend) is then a course over ground chi and is commanded as the heading that makes
+good that course, psi = chi - asin(w_perp / V) with w_perp the crosswind (the drift correction);
+Case 4's speed law runs on ground speeds (the UAV's |V u_psi + w| against the dummy's) and its
+result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound;
+the 90-degree look-ahead points and the safety check's paths drift by w t.
+
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
 """
 
@@ -144,13 +153,20 @@ class CaseGuidance:
         threats: ThreatMap,
         active: BoolArray | None = None,
         response: ResponseModel | None = None,
+        wind_mps: FloatArray | None = None,
     ) -> GuidanceResult:
         """Commands of S UAVs; ``response`` (learned, per UAV) replaces the mission's limits
-        where given (see the module docstring)."""
+        where given; ``wind_mps`` (S, 2) flies the guidance through that wind (see the module
+        docstring)."""
         p = np.asarray(position_m, float)
         psi = np.asarray(heading_rad, float)
         v = np.asarray(speed_mps, float)
         n = p.shape[0]
+        wind = None
+        if wind_mps is not None:
+            wind = np.nan_to_num(np.asarray(wind_mps, float).reshape(n, 2))
+            if not wind.any():
+                wind = None
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
 
@@ -170,6 +186,9 @@ class CaseGuidance:
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
         look = _turn_points(p, psi, v, grid.look_rates_radps, grid.look_time_s)
+        if wind is not None:  # the air mass carries the turn along
+            t_look = np.broadcast_to(grid.look_time_s, (n,))
+            look[..., :2] += wind[:, None, :] * t_look[:, None, None]
 
         # Hard threats: V_a,ms (eq. 46) for each threat reached by a look-ahead point
         in_va = np.ones_like(cand, bool)
@@ -208,7 +227,11 @@ class CaseGuidance:
         psi_c = np.where(has_dummy, np.arctan2(dq[:, 1], dq[:, 0]), psi)
         # (a UAV without a dummy point has a NaN velocity there too: where() drops it)
         w_speed = np.where(has_dummy, np.hypot(dummy_vel_mps[:, 0], dummy_vel_mps[:, 1]), v)
-        d_v = w_speed - v  # eq. 42
+        if wind is not None:  # eq. 42 in ground speeds: the UAV's against the dummy's
+            v_g = np.hypot(v * np.cos(psi) + wind[:, 0], v * np.sin(psi) + wind[:, 1])
+        else:
+            v_g = v
+        d_v = w_speed - v_g  # eq. 42
 
         beta = 1.0 - self.alpha
         blend = np.arctan2(
@@ -227,8 +250,15 @@ class CaseGuidance:
         v_des = np.where(
             slow,
             v + dv_min,
-            np.where(far, v + dv_max, v + self.k_v * d_v + self.k_r * r_s / dt),
+            np.where(far, v + dv_max, v_g + self.k_v * d_v + self.k_r * r_s / dt),
         )
+        if wind is not None:
+            # the desired directions are courses: head so that the wind triangle makes them good
+            desired = _crab(desired, v, wind)
+            # Case 4's ground speed along the course to the dummy, flown as an airspeed
+            u_c = np.stack([np.cos(psi_c), np.sin(psi_c)], axis=-1)
+            v4 = np.hypot(v_des * u_c[:, 0] - wind[:, 0], v_des * u_c[:, 1] - wind[:, 1])
+            v_des = np.where(~slow & ~far, v4, v_des)
         if response is not None:
             # turn planning with the learned deceleration: never be faster than what can still
             # be shed before reaching the dummy's neighbourhood (v^2 <= w^2 + 2 a_dn (r - r_TH))
@@ -239,6 +269,8 @@ class CaseGuidance:
                 * response.accel_down_mps2
                 * np.maximum(r_s - self.r_th_m, 0.0)
             )
+            if wind is not None:  # the bound is on ground speed toward the dummy
+                brake = np.hypot(brake * u_c[:, 0] - wind[:, 0], brake * u_c[:, 1] - wind[:, 1])
             v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
         speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
@@ -250,12 +282,14 @@ class CaseGuidance:
             err_h = _heading_commands(response, v, delta, dt, self.max_command_rad)
         if self.safety_filter and threats.n_hard:
             if response is None:
-                pen = self._path_penetration(p, psi, np.maximum(v, speed), delta, limits, threats)
+                pen = self._path_penetration(
+                    p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
+                )
             else:
                 assert err_h is not None
                 cmd_v = v + _speed_commands(response, v, speed, dt, limits)
                 pen = self._path_penetration(
-                    p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v)
+                    p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v), wind
                 )
         if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
             safe = pen < 0.0
@@ -314,6 +348,7 @@ class CaseGuidance:
         limits: UavLimits,
         threats: ThreatMap,
         learned: tuple[ResponseModel, FloatArray, FloatArray] | None = None,
+        wind: FloatArray | None = None,
     ) -> FloatArray | None:
         """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
 
@@ -338,6 +373,8 @@ class CaseGuidance:
             need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
             horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
         reach = v * horizon + 1.0  # (S,) no sample lies farther than this from p
+        if wind is not None:  # ... drifting with the wind ((S, 2), m/s) for the horizon
+            reach = reach + np.hypot(wind[:, 0], wind[:, 1]) * horizon
         grown = threats.hard_reach_m + self.margin_m  # (M1,)
         dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
         near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
@@ -351,7 +388,8 @@ class CaseGuidance:
             times = np.arange(self.sample_s, horizon + 1e-9, self.sample_s)
         w_min, w_max = limits.turn_rate_min_radps[rows], limits.turn_rate_max_radps[rows]
         if learned is None:
-            xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, self._times_s)
+            times = self._times_s
+            xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, times)
         else:
             model, err_h, err_v = learned
             xy = response_paths(
@@ -363,6 +401,8 @@ class CaseGuidance:
                 model.take(rows),
                 times,
             )
+        if wind is not None:  # the air mass carries the path: + w t
+            xy = xy + wind[rows][:, None, None, :] * times[None, None, :, None]
         # the path keeps its UAV's height
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
@@ -505,3 +545,13 @@ def _turn_points(
     np.add(p[:, 1, None], v_w * (np.cos(psi_k) - np.cos(psi_k + t_k)), out=out[..., 1])
     out[..., 2] = p[:, 2, None]
     return out
+
+
+def _crab(course_rad: FloatArray, v: FloatArray, wind: FloatArray) -> FloatArray:
+    """Headings (S,) at airspeed v (S,) whose ground track in wind (S, 2) is ``course_rad``:
+    psi = chi - asin(w_perp / V), w_perp the crosswind (to the left of the course); a crosswind
+    above V is met with the largest correction (90 degrees)."""
+    chi = np.asarray(course_rad, float)
+    w_perp = -wind[:, 0] * np.sin(chi) + wind[:, 1] * np.cos(chi)
+    ratio = np.clip(w_perp / np.maximum(v, 1.0), -1.0, 1.0)
+    return np.asarray(wrap_pi(chi - np.arcsin(ratio)), float)

@@ -22,6 +22,7 @@ from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
 from gcs.pipeline.response import ResponseLearner, ResponseState
+from gcs.pipeline.wind import WindEstimator, WindState
 from gcs.threats import ThreatMap
 from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
 
@@ -39,6 +40,7 @@ class PipelineState:
     gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
     response: ResponseState | None = None  # each UAV's learned heading/speed response
+    wind: WindState | None = None  # each UAV's estimated wind (gcs.pipeline.wind)
 
 
 class Pipeline:
@@ -93,6 +95,7 @@ class Pipeline:
             margin_m=p.threat_margin_m,
         )
         self.response = response or ResponseLearner.from_mission(mission)
+        self.wind = WindEstimator(mission.n_uavs)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -110,6 +113,7 @@ class Pipeline:
             np.zeros(len(initial)),
             np.zeros(len(initial)),
             response=self.response.start(),
+            wind=self.wind.start(),
         )
         # (history, time, next time, prediction) of the last step's prediction, for prior()
         self._next_prior: tuple[TrackHistory, float, float, Prediction] | None = None
@@ -241,6 +245,10 @@ class Pipeline:
         st.response = self.response.update(
             st.response, t, fleet.heading_rad, fleet.speed_mps, active
         )
+        if st.wind is None:  # a state from before wind estimation
+            st.wind = self.wind.start()
+        st.wind = self.wind.update(st.wind, fleet, active)
+        wind = st.wind.estimate()
         g = self.guidance(
             pos0,
             nan_to_num(fleet.heading_rad),
@@ -251,6 +259,7 @@ class Pipeline:
             self.threats,
             active,
             self.response.model(st.response),
+            wind if p.wind_aware else None,
         )
         st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
         t6 = time.perf_counter()
@@ -274,4 +283,6 @@ class Pipeline:
             case=g.case,
         )
         _ = pred_unc
-        return StepOutput(t, estimates, alloc.target, dummies.position_m, commands, ms, dropped)
+        return StepOutput(
+            t, estimates, alloc.target, dummies.position_m, commands, ms, dropped, wind_mps=wind
+        )

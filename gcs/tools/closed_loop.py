@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs.metrics import RunLog
-from gcs.mission import Mission
+from gcs.mission import Mission, WindSpec
 from gcs.pipeline.pipeline import Pipeline
 from sim_vehicles.world import World
 
@@ -30,6 +30,7 @@ def run_closed_loop(
     steps: int | None = None,
     airframe: str = "kinematic",
     pipeline: Pipeline | None = None,
+    wind: WindSpec | None = None,
 ) -> tuple[RunLog, dict[str, list[float]]]:
     """Fly one whole mission; returns its :class:`RunLog` and per-stage step times (ms).
 
@@ -37,8 +38,9 @@ def run_closed_loop(
     ``true_trajectories`` the pipeline is fed the true target states (the paper's noise level 0).
     ``airframe`` names the world's airframe (:data:`sim_vehicles.airframe.AIRFRAMES`);
     ``pipeline`` replaces the default ``Pipeline(mission)`` (e.g. with response learning off).
+    ``wind`` replaces the mission's wind (None: ``mission.wind``).
     """
-    world = World(mission, seed=seed, noise_sigma_rad=noise_sigma_rad, airframe=airframe)
+    world = World(mission, seed=seed, noise_sigma_rad=noise_sigma_rad, airframe=airframe, wind=wind)
     pipe = Pipeline(mission) if pipeline is None else pipeline
     p = mission.params
     k_steps = int(round(p.duration_s / p.dt_s)) + 1 if steps is None else steps
@@ -57,6 +59,7 @@ def run_closed_loop(
     soft = np.zeros((k_steps, s))
     hard = np.zeros((k_steps, s), bool)
     clearance = np.zeros((k_steps, s))
+    wind_err = np.full((k_steps, s), np.nan)
     timings: dict[str, list[float]] = {}
     prev_pred = np.full((n, 3), np.nan)
     for k in range(k_steps):
@@ -75,6 +78,8 @@ def run_closed_loop(
         n_sens[k] = out.estimates.n_sensors
         detected[k] = world.last_detected
         soft[k] = world.soft_threat
+        if out.wind_mps is not None:
+            wind_err[k] = np.linalg.norm(out.wind_mps - world.wind_mps, axis=1)
         for name, ms in out.stage_ms.items():
             timings.setdefault(name, []).append(ms)
         world.advance(out.commands)
@@ -98,5 +103,6 @@ def run_closed_loop(
         standoff_m=p.standoff_m,
         true_trajectories=true_trajectories,
         hard_clearance_m=clearance,
+        wind_error_mps=wind_err,
     )
     return log, timings

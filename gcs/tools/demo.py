@@ -486,6 +486,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="emulator: mimic this autopilot on every UAV (default: the mission's)",
     )
+    p.add_argument("--wind-mps", type=float, default=None, help="emulator: steady wind speed (m/s)")
+    p.add_argument(
+        "--wind-from-deg",
+        type=float,
+        default=None,
+        help="emulator: compass direction the wind blows FROM (deg)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--zenoh-config", default=None, help="daemon: publish the status feed with this config"
@@ -527,7 +534,13 @@ def run(args: argparse.Namespace) -> int:
                 + (["--no-feed"] if args.no_feed else [])
             ),
             sim_args=["--airframe", args.airframe]
-            + (["--autopilot", args.autopilot] if args.autopilot else []),
+            + (["--autopilot", args.autopilot] if args.autopilot else [])
+            + (["--wind-mps", str(args.wind_mps)] if args.wind_mps is not None else [])
+            + (
+                ["--wind-from-deg", str(args.wind_from_deg)]
+                if args.wind_from_deg is not None
+                else []
+            ),
         )
     except DemoError as exc:
         print(f"standoff-gcs demo: {exc}", file=sys.stderr)

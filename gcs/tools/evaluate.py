@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from gcs.metrics import aggregate, jsonable, run_metrics
-from gcs.mission import Mission
+from gcs.mission import Mission, with_wind
 from gcs.mission_file import MissionError, load_mission
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner
@@ -273,6 +273,9 @@ def evaluate_grid(
         "workers": n_workers,
         "airframe": airframe,
         "learn_response": bool(learn_response),
+        "wind_mps": mission.wind.speed_mps,
+        "wind_from_deg": mission.wind.from_deg,
+        "wind_aware": bool(mission.params.wind_aware),
         "scheduler": scheduler,
         "runs_flown": len(todo),
         "runs_resumed": total - len(todo),
@@ -368,9 +371,13 @@ def _title(result: dict[str, Any]) -> str:
     steps = "" if result.get("steps") is None else f", {result['steps']} steps"
     af = result.get("airframe", "kinematic")
     learn = "" if result.get("learn_response", True) else ", response learning off"
+    wind = ""
+    if result.get("wind_mps"):
+        aware = "" if result.get("wind_aware", True) else ", wind-awareness off"
+        wind = f", wind {result['wind_mps']:g} m/s from {result['wind_from_deg']:g} deg{aware}"
     return (
         f"{result['mission']}: {result['runs']} runs per cell, seed {result['seed']}{steps}, "
-        f"airframe {af}{learn} "
+        f"airframe {af}{learn}{wind} "
         "(ARMSE, CRB, ASD, min sep in metres; paper Table 3 prints km)"
     )
 
@@ -468,6 +475,22 @@ def register(subparsers: Any) -> None:
         help="learn each UAV's heading/speed response in flight (off: trust the mission's "
         "constants; default on)",
     )
+    p.add_argument(
+        "--wind-mps", type=float, default=None, help="steady wind speed (m/s; default: mission's)"
+    )
+    p.add_argument(
+        "--wind-from-deg",
+        type=float,
+        default=None,
+        help="compass direction the wind blows FROM (deg; default: the mission's)",
+    )
+    p.add_argument(
+        "--wind-aware",
+        choices=("on", "off"),
+        default=None,
+        help="estimate the wind and fly the guidance through it (default: the mission's "
+        "algorithm.wind_aware, true); off plans in still air",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
     p.add_argument(
         "--scheduler",
@@ -506,6 +529,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _err(str(exc))
     mission = load_mission(args.mission, include_truth=True)
+    try:
+        aware = None if args.wind_aware is None else args.wind_aware == "on"
+        mission = with_wind(mission, args.wind_mps, args.wind_from_deg, aware)
+    except ValueError as exc:
+        return _err(str(exc))
     if args.json is not None:
         out_dir = Path(args.json).parent
         if not out_dir.is_dir():

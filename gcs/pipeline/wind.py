@@ -1,0 +1,93 @@
+"""Wind estimation: each UAV's wind from its telemetry, for the wind-aware guidance.
+
+Frame: local ENU metres; a wind vector is where the air moves TO, (east, north) in m/s.
+
+A fixed-wing UAV's ground velocity is its air velocity plus the wind (the wind triangle), so one
+telemetry sample gives a raw wind w_raw = v_ground - V_air (cos psi, sin psi), from
+GLOBAL_POSITION_INT ``vx``/``vy`` (ground), VFR_HUD airspeed and the heading ``hdg``. Where the
+autopilot sends its own estimate (ArduPilot's WIND message, ``FleetState.reported_wind_mps``) that
+is taken as the raw sample instead. The raw samples are smoothed per UAV by a first-order filter
+of time constant ``tau_s`` (exact for irregular steps: gain 1 - exp(-dt / tau)); a UAV without
+any sample yet gets the mean of the fleet's estimates (the wind varies slowly in space), or
+still air when no UAV has one.
+
+Used by :class:`gcs.pipeline.pipeline.Pipeline` (``algorithm.wind_aware``) and read by the health
+feed; the estimate's error against the emulator's truth is a metric of ``evaluate``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.types import FleetState
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class WindState:
+    """Each UAV's filtered wind and when it was last updated."""
+
+    time_s: FloatArray  # (S,) time of the last sample (NaN: none yet)
+    wind_mps: FloatArray  # (S, 2) filtered ENU wind (NaN rows: none yet)
+
+    def estimate(self) -> FloatArray:
+        """(S, 2) the wind to fly with: the UAV's own, else the fleet's mean, else zero."""
+        w = self.wind_mps
+        have: BoolArray = np.asarray(np.isfinite(w).all(axis=1), bool)
+        if not have.any():
+            return np.zeros_like(w)
+        mean = w[have].mean(axis=0)
+        return np.where(have[:, None], w, mean[None, :])
+
+    def fleet_mps(self) -> FloatArray:
+        """(2,) mean of the UAVs' estimates (NaN: none)."""
+        w = self.wind_mps
+        have: BoolArray = np.asarray(np.isfinite(w).all(axis=1), bool)
+        return w[have].mean(axis=0) if have.any() else np.full(2, np.nan)
+
+
+@dataclass(frozen=True)
+class WindEstimator:
+    """The wind stage: ``start`` then ``update`` once per pipeline step (pure)."""
+
+    n_uavs: int
+    tau_s: float = 15.0  # smoothing time constant (s)
+    max_wind_mps: float = 60.0  # raw samples beyond this are refused (broken telemetry)
+
+    def start(self) -> WindState:
+        return WindState(np.full(self.n_uavs, np.nan), np.full((self.n_uavs, 2), np.nan))
+
+    @staticmethod
+    def raw(fleet: FleetState) -> FloatArray:
+        """(S, 2) one step's raw wind per UAV (NaN where the telemetry does not give one)."""
+        s = fleet.heading_rad.shape[0]
+        out = np.full((s, 2), np.nan)
+        if fleet.ground_velocity_mps is not None:
+            psi = np.asarray(fleet.heading_rad, float)
+            va = np.asarray(fleet.speed_mps, float)
+            air = np.stack([va * np.cos(psi), va * np.sin(psi)], axis=-1)
+            out = np.asarray(fleet.ground_velocity_mps, float) - air
+        if fleet.reported_wind_mps is not None:
+            rep = np.asarray(fleet.reported_wind_mps, float)
+            out = np.where(np.isfinite(rep).all(axis=1)[:, None], rep, out)
+        return out
+
+    def update(self, state: WindState, fleet: FleetState, active: BoolArray) -> WindState:
+        """Fold one step's telemetry into the filter (inactive UAVs keep their estimate)."""
+        t = float(fleet.time_s)
+        raw = self.raw(fleet)
+        ok = np.asarray(active, bool) & np.isfinite(raw).all(axis=1)
+        ok &= np.hypot(raw[:, 0], raw[:, 1]) <= self.max_wind_mps
+        first = ok & ~np.isfinite(state.time_s)
+        dt = np.where(np.isfinite(state.time_s), t - state.time_s, 0.0)
+        gain = np.where(first, 1.0, -np.expm1(-np.maximum(dt, 0.0) / self.tau_s))
+        old = np.where(np.isfinite(state.wind_mps), state.wind_mps, 0.0)
+        new = np.where(ok[:, None], old + gain[:, None] * (np.nan_to_num(raw) - old), 0.0)
+        wind = np.where(ok[:, None], new, state.wind_mps)
+        times = np.where(ok, t, state.time_s)
+        return WindState(times, wind)
