@@ -1,0 +1,106 @@
+"""The wind grid: still air and steady winds from four directions, wind-aware guidance on and off.
+
+Flies the offline closed loop (``standoff-gcs evaluate``'s: sigma ``--noise-deg`` estimated runs
+plus the true-trajectory reference runs TTLR needs) ``--runs`` times per cell with run r's seed
+``seed * 100003 + r``, and prints per cell (wind speed, from, awareness): PTTR (mean and sample sd
+over runs), ASD (m), AASD (rad), TTLR, hard-threat incursions (total, and the most in one run),
+steps above G_TH (total), and the wind estimate's RMS error (m/s, mean over runs). Still air is
+flown once (awareness changes nothing there: the estimate is zero).
+
+    python bench/wind_grid.py --mission missions/paper-4uav.yaml --runs 20 --workers 2 \\
+        --speeds 5,10,15 --from 0,90,180,270 --json wind_grid.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from gcs.metrics import aggregate, jsonable, run_metrics
+from gcs.mission import with_wind
+from gcs.mission_file import load_mission
+from gcs.tools.closed_loop import run_closed_loop, with_alpha
+from gcs.tools.evaluate import run_seed
+
+
+def _one(job: tuple[str, float, float, bool, float, float, int, bool]) -> dict[str, Any]:
+    path, speed, frm, aware, alpha, sigma, seed, true = job
+    m = with_alpha(with_wind(load_mission(path, include_truth=True), speed, frm, aware), alpha)
+    if true:
+        log, _ = run_closed_loop(m, seed, noise_sigma_rad=0.0, true_trajectories=True)
+        return run_metrics(log)
+    log, _ = run_closed_loop(m, seed, noise_sigma_rad=sigma)
+    return run_metrics(log, sigma, sigma)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--mission", default="missions/paper-4uav.yaml")
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--noise-deg", type=float, default=1.0)
+    ap.add_argument("--alpha", type=float, default=1.0)
+    ap.add_argument("--speeds", default="5,10,15", help="wind speeds (m/s)")
+    ap.add_argument("--from", dest="frm", default="0,90,180,270", help="from directions (deg)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    sigma = math.radians(a.noise_deg)
+    cells: list[tuple[float, float, bool]] = [(0.0, 0.0, True)]
+    for aware in (True, False):
+        for s in (float(x) for x in a.speeds.split(",")):
+            for f in (float(x) for x in a.frm.split(",")):
+                cells.append((s, f, aware))
+    jobs = [
+        (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true)
+        for (s, f, aw) in cells
+        for true in (False, True)
+        for r in range(a.runs)
+    ]
+    with ProcessPoolExecutor(a.workers) as pool:
+        res = list(pool.map(_one, jobs, chunksize=1))
+    out: list[dict[str, Any]] = []
+    hdr = (
+        f"{'wind':>5} {'from':>5} {'aware':>5} {'PTTR':>6} {'sd':>6} {'ASD m':>7} {'AASD':>6} "
+        f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8}"
+    )
+    print(f"{a.mission}: {a.runs} runs per cell, sigma {a.noise_deg:g} deg, alpha {a.alpha:g}")
+    print(hdr)
+    for i, (s, f, aw) in enumerate(cells):
+        base = i * 2 * a.runs
+        est, true = res[base : base + a.runs], res[base + a.runs : base + 2 * a.runs]
+        row = aggregate(est, true, noise_deg=a.noise_deg, alpha=a.alpha)
+        pttrs = np.array([float(r["pttr"]) for r in est])
+        inc = [int(r["hard_threat_incursions"]) for r in est + true]
+        row.update(
+            wind_mps=s,
+            wind_from_deg=f,
+            wind_aware=aw,
+            pttr_sd=float(pttrs.std(ddof=1)) if pttrs.size > 1 else None,
+            pttr_runs=pttrs.tolist(),
+            incursions_max_per_run=max(inc),
+            true_incursions=sum(int(r["hard_threat_incursions"]) for r in true),
+        )
+        out.append(dict(jsonable(row)))
+        err = row["wind_error_rms_mps"]
+        sd = row["pttr_sd"]
+        print(
+            f"{s:5g} {f:5g} {('on' if aw else 'off'):>5} {row['pttr']:6.3f} "
+            f"{(sd if sd is not None else float('nan')):6.3f} {row['asd_m']:7.1f} "
+            f"{row['aasd_rad']:6.3f} {row['ttlr']:6.3f} {row['hard_threat_incursions']:4d} "
+            f"{max(inc):7d} {row['steps_above_gth']:6d} "
+            f"{(err if err is not None else float('nan')):8.3f}",
+            flush=True,
+        )
+    if a.json:
+        with open(a.json, "w", encoding="utf-8") as fh:
+            json.dump({"mission": a.mission, "runs": a.runs, "rows": out}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
