@@ -342,3 +342,23 @@ def test_evaluate_takes_the_wind_overrides_and_reports_the_estimate_error(
     assert "wind-awareness off" in capsys.readouterr().out
     assert main([*base, "--wind-mps", "-2"]) == 2
     assert "--wind-mps" in capsys.readouterr().err
+
+
+def test_health_feed_and_watch_show_the_estimated_wind(mission: Mission) -> None:
+    from gcs.feed.schema import health_payload
+    from gcs.feed.watch import FeedView
+
+    m = with_wind(mission, 10.0, 225.0)  # from the south-west
+    world, pipe = World(m, seed=2), Pipeline(m)
+    inp = world.observe()
+    out = pipe.step(inp)
+    h = health_payload(m, out, inp.fleet)
+    assert h["wind"]["speed_mps"] == pytest.approx(10.0, abs=0.01)
+    assert h["wind"]["from_deg"] == pytest.approx(225.0, abs=0.1)
+    assert set(h["wind"]["uavs"]) == {u.name for u in m.uavs}
+    view = FeedView()
+    assert view.apply(h)
+    assert "wind 10.0 m/s from 225 deg" in view.health_line()
+    still = Pipeline(mission).step(World(mission, seed=2).observe())
+    h0 = health_payload(mission, still, inp.fleet)
+    assert h0["wind"]["speed_mps"] == 0.0

@@ -431,6 +431,27 @@ def health_from_counters(counters: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _wind_entry(w: Any) -> dict[str, float | None]:
+    """{speed_mps, from_deg}: a wind vector (ENU, where the air moves to) in the feed's units
+    (``from_deg`` compass, the direction it blows FROM)."""
+    x, y = float(w[0]), float(w[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return {"speed_mps": None, "from_deg": None}
+    return {
+        "speed_mps": _num(math.hypot(x, y), 2),
+        "from_deg": _num(math.degrees(math.atan2(-x, -y)) % 360.0, 1),
+    }
+
+
+def wind_payload(mission: Mission, wind_mps: Any) -> dict[str, Any]:
+    """The pipeline's estimated wind (gcs.pipeline.wind): the fleet's mean and each UAV's."""
+    w = np.asarray(wind_mps, float).reshape(-1, 2)
+    return {
+        **_wind_entry(w.mean(axis=0)),
+        "uavs": {u.name: _wind_entry(w[i]) for i, u in enumerate(mission.uavs) if i < len(w)},
+    }
+
+
 def health_payload(
     mission: Mission,
     output: StepOutput,
@@ -446,6 +467,8 @@ def health_payload(
     ``frames_out``, ``rejected`` (counts by reason) and any other JSON-able counters, which are
     passed through. ``vehicles_online`` counts UAVs whose link is ok (without ``vehicles``:
     the active ones). ``feed`` is the publisher's own counters (published, dropped).
+    ``wind`` (when the pipeline estimated one) is :func:`wind_payload`: ``speed_mps`` and
+    ``from_deg`` (compass, where it blows from) of the fleet's mean and of each UAV.
     """
     h = dict(health or {})
     stage = {str(k): _num(v, 3) for k, v in output.stage_ms.items()}
@@ -488,6 +511,8 @@ def health_payload(
         "rejected": rejected,
         "dropped": {str(k): _int(v) for k, v in output.dropped.items()},
     }
+    if output.wind_mps is not None:
+        out["wind"] = wind_payload(mission, output.wind_mps)
     if feed is not None:
         out["feed"] = {str(k): _int(v) for k, v in feed.items()}
     for k, v in h.items():

@@ -123,12 +123,18 @@ class FeedView:
         rej = h.get("rejected") or {}
         rej_txt = " ".join(f"{k}={v}" for k, v in rej.items() if v) or "none"
         feed = h.get("feed") or {}
+        wind = h.get("wind") or {}
+        wind_txt = (
+            f" | wind {_f(wind.get('speed_mps'), 1)} m/s from {_f(wind.get('from_deg'), 0)} deg"
+            if wind.get("speed_mps") is not None
+            else ""
+        )
         return (
             f"health: step {_f(h.get('step_ms'), 1)} ms | vehicles online "
             f"{h.get('vehicles_online')}/{h.get('vehicles_expected')} | targets estimated "
             f"{h.get('targets_estimated')}/{h.get('targets_expected')} | frames in "
             f"{h.get('frames_in')} out {h.get('frames_out')} | rejected {rej_txt} | feed dropped "
-            f"{feed.get('dropped', 0)}"
+            f"{feed.get('dropped', 0)}{wind_txt}"
         )
 
     def render(self) -> Any:
