@@ -86,6 +86,9 @@ class GuidanceCommands:
     speed_mps: FloatArray  # (S,) commanded airspeed
     altitude_m: FloatArray  # (S,) commanded altitude (ENU z)
     case: IntArray  # (S,) Table 1 case 1..4 (0: inactive)
+    # (S,) the course over ground the heading makes good in the estimated wind (wind-aware
+    # guidance; the daemon then commands the course); None: plan in still air, command headings
+    course_rad: FloatArray | None = None
 
 
 @dataclass(frozen=True)

@@ -185,6 +185,9 @@ class Autopilot:
         self.accepted: dict[int, int] = dict.fromkeys(self.guided_commands, 0)  # per command
         self.acks: dict[int, int] = {}  # count per MAV_RESULT sent
         self.mode_changes = 0
+        # course over ground target (paper rad) of a CHANGE_HEADING with HEADING_TYPE 0; None:
+        # a heading target (HEADING_TYPE 1) or none
+        self.course_rad: float | None = None
         self._pending_request: int | None = None
         self.params = self._parameters()
         self.mission = EmptyMission()
@@ -371,8 +374,28 @@ class Autopilot:
         if int(msg.param1) not in (mav.HEADING_TYPE_COURSE_OVER_GROUND, mav.HEADING_TYPE_HEADING):
             return int(mav.MAV_RESULT_DENIED)
         psi = float(compass_deg_to_paper(hdg_deg))
+        if int(msg.param1) == mav.HEADING_TYPE_COURSE_OVER_GROUND:
+            self.course_rad = psi  # flown by hold_course through the wind
+        else:
+            self.course_rad = None
         self.kin.set_commands(psi, math.nan, math.nan, self.mask)  # also ends a loiter
         return int(mav.MAV_RESULT_ACCEPTED)
+
+    def hold_course(self, wind_mps: np.ndarray) -> None:
+        """Steer the course target (if any) through ``wind_mps`` (ENU (2,), m/s): the heading
+        target becomes the one whose ground track is the course at the current airspeed
+        (psi = chi - asin(w_perp / V)), as the autopilot's course loop does with its own ground
+        velocity. Nothing while loitering or outside the guided mode."""
+        i = self.index
+        if self.course_rad is None or not self.guided or bool(self.kin.loitering[i]):
+            return
+        chi = self.course_rad
+        w_perp = -float(wind_mps[0]) * math.sin(chi) + float(wind_mps[1]) * math.cos(chi)
+        va = max(float(self.kin.speed_mps[i]), 1.0)
+        psi = chi - math.asin(max(-1.0, min(1.0, w_perp / va)))
+        target = float(np.asarray(self.kin.cmd_heading_rad)[i])
+        if abs(math.remainder(psi - target, 2.0 * math.pi)) > 1e-9:
+            self.kin.set_commands(psi, math.nan, math.nan, self.mask)
 
     def _speed(self, msg: MAVLinkMessage) -> int:
         if int(msg.param1) != mav.SPEED_TYPE_AIRSPEED:

@@ -594,6 +594,8 @@ class EmulatedFleet:
                     self.counters["late_wall_s"] += now - deadline
                     wall_base, sim_base = now, self.sim_time_s + h
                 self._check_failsafe(now)
+                for v in self.vehicles:  # a course over ground is flown through the wind
+                    v.autopilot.hold_course(self.world.wind_mps[v.index])
                 w.advance_slice(h)
                 self.sim_time_s = w.time_s + (j + 1) * h
                 if j < self.n_slices - 1:

@@ -236,7 +236,8 @@ def test_setpoints_sent_resent_until_ack_and_after_mode_change(mission: Mission)
         assert daemon.setpoints.pending() == 0
         for v, u in zip(vehicles, mission.uavs, strict=True):
             h = v.commands(hd)[0]
-            assert 0.0 <= h.param2 < 360.0 and h.param1 == mav.HEADING_TYPE_HEADING
+            # the wind-aware guidance (the default) commands the course over ground it planned
+            assert 0.0 <= h.param2 < 360.0 and h.param1 == mav.HEADING_TYPE_COURSE_OVER_GROUND
             assert h.param3 > 1.0  # a lateral acceleration limit, never 0
             sp = v.commands(mav.MAV_CMD_GUIDED_CHANGE_SPEED)[0]
             assert u.speed_min_mps <= sp.param2 <= u.speed_max_mps

@@ -302,6 +302,8 @@ def test_standoff_sim_cli_writes_truth_log(tmp_path: Path, mission: Mission) -> 
 _LINK_TYPES = {
     "HEARTBEAT",
     "GLOBAL_POSITION_INT",
+    "VFR_HUD",
+    "WIND",
     "ATTITUDE",
     "SYS_STATUS",
     "SYSTEM_TIME",

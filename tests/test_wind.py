@@ -362,3 +362,54 @@ def test_health_feed_and_watch_show_the_estimated_wind(mission: Mission) -> None
     still = Pipeline(mission).step(World(mission, seed=2).observe())
     h0 = health_payload(mission, still, inp.fleet)
     assert h0["wind"]["speed_mps"] == 0.0
+
+
+# ---- course over ground ------------------------------------------------------------------------
+def test_setpoints_command_a_course_over_ground_where_planned() -> None:
+    from gcs.link.autopilots import setpoint_commands
+
+    for course, want in ((True, mav.HEADING_TYPE_COURSE_OVER_GROUND), (False, 1)):
+        cmds = setpoint_commands("ardupilot", 1, 1, 90.0, 30.0, 500.0, 600.0, course=course)
+        head = dict(cmds)[int(mav.MAV_CMD_GUIDED_CHANGE_HEADING)]
+        assert int(head.param1) == want and head.param2 == pytest.approx(90.0)
+    px4 = dict(setpoint_commands("px4", 1, 1, 90.0, 30.0, 500.0, 600.0))
+    assert int(px4[int(mav.MAV_CMD_GUIDED_CHANGE_HEADING)].param1) == 0  # PX4: always a course
+
+
+def test_emulated_autopilot_flies_a_course_through_the_wind(mission: Mission) -> None:
+    from gcs.link.codec import cmd_change_heading
+
+    m = with_wind(mission, 10.0, 0.0)  # from the north: a crosswind for a course east
+    gcs = open_link("udpin:127.0.0.1:0", 255, 190)
+    url = f"udpout:127.0.0.1:{bound_address(gcs)[1]}"
+    fleet = EmulatedFleet(m, FleetConfig(gcs_url=url, seed=1))
+    try:
+        ap = fleet.vehicles[0].autopilot
+        k = fleet.world.kinematics
+        cog = _parse(cmd_change_heading(1, 1, 90.0, heading_type=0))  # course east
+        assert ap._heading(cog) == mav.MAV_RESULT_ACCEPTED
+        ap.hold_course(fleet.world.wind_mps[0])
+        va = float(k.speed_mps[0])
+        # head north of east so that the southward drift cancels: psi = asin(10 / V)
+        assert float(k.cmd_heading_rad[0]) == pytest.approx(math.asin(10.0 / va), abs=1e-9)
+        hdg = _parse(cmd_change_heading(1, 1, 90.0, heading_type=1))  # a heading east
+        assert ap._heading(hdg) == mav.MAV_RESULT_ACCEPTED
+        ap.hold_course(fleet.world.wind_mps[0])
+        assert float(k.cmd_heading_rad[0]) == pytest.approx(0.0, abs=1e-9)
+    finally:
+        fleet.close()
+        gcs.close()
+
+
+def test_the_pipeline_plans_the_course_its_heading_makes_good(mission: Mission) -> None:
+    m = with_wind(mission, 12.0, 300.0)
+    world = World(m, seed=2)
+    c = Pipeline(m).step(world.observe()).commands
+    assert c.course_rad is not None
+    w = world.wind_mps
+    gx = c.speed_mps * np.cos(c.heading_rad) + w[:, 0]
+    gy = c.speed_mps * np.sin(c.heading_rad) + w[:, 1]
+    np.testing.assert_allclose(c.course_rad, np.arctan2(gy, gx), atol=1e-9)
+    assert not np.allclose(c.course_rad, c.heading_rad, atol=0.05)
+    off = Pipeline(with_wind(m, wind_aware=False)).step(World(m, seed=2).observe())
+    assert off.commands.course_rad is None  # still-air planning commands headings

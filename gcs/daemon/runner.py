@@ -482,11 +482,15 @@ class Daemon:
                 continue
             sysid = int(self.mission.uavs[i].sysid)
             rel = enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z)
+            course = None if cmd.course_rad is None else float(cmd.course_rad[i])
+            if course is not None and math.isfinite(course):
+                h = course  # the course over ground the guidance planned (wind-aware)
             sp = Setpoint(
                 heading_deg=float(paper_to_compass_deg(h)),
                 airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
                 altitude_rel_m=rel,
                 altitude_amsl_m=rel + self.frame.origin.alt_m,  # home = the mission origin
+                course=course is not None and math.isfinite(course),
             )
             self.setpoints.send(sysid, sp, t1)
         sent = time.perf_counter()

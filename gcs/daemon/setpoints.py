@@ -44,6 +44,7 @@ class Setpoint:
     airspeed_mps: float
     altitude_rel_m: float  # above home (MAV_FRAME_GLOBAL_RELATIVE_ALT)
     altitude_amsl_m: float = math.nan  # above mean sea level (PX4); NaN: home taken at 0 m
+    course: bool = False  # heading_deg is a course over ground (gcs.pipeline.wind)
 
 
 @dataclass
@@ -90,6 +91,7 @@ class SetpointSender:
             sp.airspeed_mps,
             sp.altitude_rel_m,
             amsl,
+            course=sp.course,
         )
         for cmd, msg in msgs:
             self.outstanding[(sysid, cmd)] = Outstanding(msg, now, now, 1)

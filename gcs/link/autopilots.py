@@ -157,10 +157,13 @@ def setpoint_commands(
     airspeed_mps: float,
     altitude_rel_m: float,
     altitude_amsl_m: float,
+    course: bool = False,
 ) -> tuple[tuple[int, MAVLinkMessage], ...]:
     """(command id, message) of one setpoint, heading first, for ``autopilot``.
 
-    ``heading_deg`` is a compass course (degrees clockwise from north); ``altitude_rel_m`` is
+    ``heading_deg`` is compass degrees (clockwise from north): with ``course`` a course over
+    ground (ArduPlane: HEADING_TYPE_COURSE_OVER_GROUND, param1 = 0), else a heading (ArduPlane:
+    HEADING_TYPE_HEADING); PX4's guided course mode takes only a course. ``altitude_rel_m`` is
     above home (what ArduPlane is sent), ``altitude_amsl_m`` above mean sea level (what PX4 is
     sent).
     """
@@ -197,7 +200,14 @@ def setpoint_commands(
     return (
         (
             int(mav.MAV_CMD_GUIDED_CHANGE_HEADING),
-            cmd_change_heading(target_system, target_component, heading_deg),
+            cmd_change_heading(
+                target_system,
+                target_component,
+                heading_deg,
+                heading_type=int(
+                    mav.HEADING_TYPE_COURSE_OVER_GROUND if course else mav.HEADING_TYPE_HEADING
+                ),
+            ),
         ),
         (
             int(mav.MAV_CMD_GUIDED_CHANGE_SPEED),

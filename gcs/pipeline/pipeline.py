@@ -276,11 +276,17 @@ class Pipeline:
             predicted_velocity_mps=pred_vel,
             heading_rad=heading,
         )
+        course = None
+        if p.wind_aware:  # the course the commanded heading and airspeed make good in the wind
+            gx = g.speed_mps * np.cos(g.heading_rad) + wind[:, 0]
+            gy = g.speed_mps * np.sin(g.heading_rad) + wind[:, 1]
+            course = np.arctan2(gy, gx)
         commands = GuidanceCommands(
             heading_rad=g.heading_rad,
             speed_mps=g.speed_mps,
             altitude_m=np.where(active, self.altitude_m, np.nan),
             case=g.case,
+            course_rad=course,
         )
         _ = pred_unc
         return StepOutput(
