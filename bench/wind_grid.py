@@ -17,20 +17,23 @@ import argparse
 import json
 import math
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from gcs.metrics import aggregate, jsonable, run_metrics
-from gcs.mission import with_wind
+from gcs.mission import GustSpec, with_wind
 from gcs.mission_file import load_mission
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 from gcs.tools.evaluate import run_seed
 
 
-def _one(job: tuple[str, float, float, bool, float, float, int, bool]) -> dict[str, Any]:
-    path, speed, frm, aware, alpha, sigma, seed, true = job
+def _one(job: tuple[str, float, float, bool, float, float, int, bool, float]) -> dict[str, Any]:
+    path, speed, frm, aware, alpha, sigma, seed, true, gust = job
     m = with_alpha(with_wind(load_mission(path, include_truth=True), speed, frm, aware), alpha)
+    if gust > 0.0:
+        m = replace(m, wind=replace(m.wind, gusts=GustSpec(gust, 10.0)))
     if true:
         log, _ = run_closed_loop(m, seed, noise_sigma_rad=0.0, true_trajectories=True)
         return run_metrics(log)
@@ -48,32 +51,38 @@ def main() -> None:
     ap.add_argument("--speeds", default="5,10,15", help="wind speeds (m/s)")
     ap.add_argument("--from", dest="frm", default="0,90,180,270", help="from directions (deg)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--gust-mps", type=float, default=0.0, help="gust sigma (tau 10 s; 0: none)")
+    ap.add_argument("--no-still", action="store_true", help="skip the still-air cell")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     sigma = math.radians(a.noise_deg)
-    cells: list[tuple[float, float, bool]] = [(0.0, 0.0, True)]
+    cells: list[tuple[float, float, bool]] = [] if a.no_still else [(0.0, 0.0, True)]
     for aware in (True, False):
         for s in (float(x) for x in a.speeds.split(",")):
             for f in (float(x) for x in a.frm.split(",")):
                 cells.append((s, f, aware))
     jobs = [
-        (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true)
+        (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true, a.gust_mps)
         for (s, f, aw) in cells
         for true in (False, True)
         for r in range(a.runs)
     ]
-    with ProcessPoolExecutor(a.workers) as pool:
-        res = list(pool.map(_one, jobs, chunksize=1))
+    pool = ProcessPoolExecutor(a.workers)
+    futures = [pool.submit(_one, job) for job in jobs]  # in order: cells finish one by one
     out: list[dict[str, Any]] = []
     hdr = (
         f"{'wind':>5} {'from':>5} {'aware':>5} {'PTTR':>6} {'sd':>6} {'ASD m':>7} {'AASD':>6} "
         f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8}"
     )
-    print(f"{a.mission}: {a.runs} runs per cell, sigma {a.noise_deg:g} deg, alpha {a.alpha:g}")
+    gusts = f", gusts {a.gust_mps:g} m/s (tau 10 s)" if a.gust_mps > 0 else ""
+    print(
+        f"{a.mission}: {a.runs} runs per cell, sigma {a.noise_deg:g} deg, alpha {a.alpha:g}{gusts}"
+    )
     print(hdr)
     for i, (s, f, aw) in enumerate(cells):
         base = i * 2 * a.runs
-        est, true = res[base : base + a.runs], res[base + a.runs : base + 2 * a.runs]
+        res = [f.result() for f in futures[base : base + 2 * a.runs]]
+        est, true = res[: a.runs], res[a.runs :]
         row = aggregate(est, true, noise_deg=a.noise_deg, alpha=a.alpha)
         pttrs = np.array([float(r["pttr"]) for r in est])
         inc = [int(r["hard_threat_incursions"]) for r in est + true]
@@ -97,6 +106,7 @@ def main() -> None:
             f"{(err if err is not None else float('nan')):8.3f}",
             flush=True,
         )
+    pool.shutdown()
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump({"mission": a.mission, "runs": a.runs, "rows": out}, fh, indent=1)
