@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 
 from gcs.mission_file import MissionError, load_mission
+from sim_vehicles.clocks import add_clock_arguments, clock_options
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -70,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. udpin:127.0.0.1:14560",
     )
     add_fault_arguments(p)
+    add_clock_arguments(p)
     return p
 
 
@@ -94,6 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_from_args(args, mission)
     try:
         faults = fault_options(args, mission)
+        faults.update(clock_options(args, mission.n_uavs))
     except ValueError as exc:
         print(f"standoff-sim: {exc}", file=sys.stderr)
         return 2

@@ -7,11 +7,15 @@ MAV_COMP_ID_ONBOARD_COMPUTER (191) of the same system, sending one BEARING_REPOR
 
 Clock
 -----
-Simulated time starts at 0 (= vehicle boot = mission time 0) and advances in slices of
+Simulated time starts at 0 (= mission time 0) and advances in slices of
 ``slice_s`` (0.25 s: telemetry at 4 Hz of simulated time), paced at ``speedup`` times the wall
-clock (``speedup <= 0``: as fast as possible). Every message is stamped with simulated time
-(``time_boot_ms``, ``time_usec``; SYSTEM_TIME's ``time_unix_usec`` is the wall time at start plus
-the simulated time). At each step boundary t_k = k dt the world draws its scans
+clock (``speedup <= 0``: as fast as possible). Every message is stamped with its vehicle's own
+boot clock (:mod:`sim_vehicles.clocks`: ``boot_offsets_s``, ``clock_drift_ppm``; ideal clocks,
+the default, read simulated time) in ``time_boot_ms`` and ``time_usec``; SYSTEM_TIME's
+``time_unix_usec`` is the wall time at start plus the simulated time. The autopilot answers
+TIMESYNC requests (``tc1 = 0``) with its own clock in ``tc1``, and sends HOME_POSITION (the
+mission origin, AMSL) with each heartbeat. ``latency_ms`` delays every frame each way.
+At each step boundary t_k = k dt the world draws its scans
 (:meth:`World.observe`), the telemetry of t_k goes out first and the scans after it. A command
 received while a slice's wall interval runs applies to that whole slice. With ``lockstep`` the
 clock also holds at a step boundary until every GUIDED vehicle with a live GCS has accepted a
@@ -66,6 +70,7 @@ from gcs.link import Link, Signing, encode_enu_state, open_link
 from gcs.link.signing import read_signing_key
 from gcs.mission import Mission
 from sim_vehicles.autopilot import GUIDED_COMMANDS, MODE_GUIDED, Autopilot
+from sim_vehicles.clocks import DelayLine, vehicle_clock_s
 from sim_vehicles.reports import scan_reports
 from sim_vehicles.world import World
 
@@ -218,6 +223,9 @@ class FleetConfig:
     loss: float = 0.0  # fraction of frames dropped each way
     loss_seed: int | None = None  # None: seed
     failures: tuple[Failure, ...] = ()
+    boot_offsets_s: tuple[float, ...] = ()  # per vehicle (empty: all 0)
+    clock_drift_ppm: tuple[float, ...] = ()  # per vehicle (empty: all 0)
+    latency_ms: tuple[float, float] = (0.0, 0.0)  # one-way, each frame, simulated ms
 
 
 class EmulatedFleet:
@@ -245,6 +253,14 @@ class EmulatedFleet:
         seed = config.seed if config.loss_seed is None else config.loss_seed
         self._loss_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1055]))
         signing = None if config.signing_key is None else Signing(bytes(config.signing_key))
+        n = mission.n_uavs
+        self.boot_offsets_s = tuple(config.boot_offsets_s) or (0.0,) * n
+        self.clock_drift_ppm = tuple(config.clock_drift_ppm) or (0.0,) * n
+        if len(self.boot_offsets_s) != n or len(self.clock_drift_ppm) != n:
+            raise ValueError(f"boot offsets and clock drifts need {n} values each")
+        self._lat_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1A7]))
+        self._out = DelayLine(self._tx_now)
+        self._in = DelayLine(self._handle)
         self.vehicles: list[Vehicle] = []
         for i, spec in enumerate(mission.uavs):
             link = open_link(
@@ -290,7 +306,8 @@ class EmulatedFleet:
         i = v.index
         k = self.world.kinematics
         t = self.sim_time_s
-        boot_ms = int(round(t * 1e3)) & 0xFFFFFFFF
+        tau = self.clock_s(v)
+        boot_ms = int(round(tau * 1e3)) & 0xFFFFFFFF
         if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
             if v.autopilot.mode == MODE_GUIDED:
@@ -335,6 +352,8 @@ class EmulatedFleet:
             return mav.MAVLink_system_time_message(
                 self.boot_unix_usec + int(round(t * 1e6)), boot_ms
             )
+        if msg_id == mav.MAVLINK_MSG_ID_TIMESYNC:
+            return mav.MAVLink_timesync_message(int(round(tau * 1e9)), 0)
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (
                 mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -357,9 +376,21 @@ class EmulatedFleet:
                 0.0,
                 0.0,
                 0.0,
-                int(round(t * 1e6)),
+                int(round(tau * 1e6)),
             )
         return None
+
+    def clock_s(self, v: Vehicle) -> float:
+        """Vehicle ``v``'s own boot clock (s) now."""
+        i = v.index
+        return vehicle_clock_s(self.boot_offsets_s[i], self.clock_drift_ppm[i], self.sim_time_s)
+
+    def _latency_wall_s(self) -> float:
+        lo, hi = self.cfg.latency_ms
+        if hi <= 0.0:
+            return 0.0
+        d = float(self._lat_rng.uniform(lo, hi)) * 1e-3
+        return d / self.cfg.speedup if self.cfg.speedup > 0.0 else d
 
     def silent(self, v: Vehicle) -> bool:
         """The vehicle is failed (silent) at the current simulated time."""
@@ -378,6 +409,13 @@ class EmulatedFleet:
         """Send ``msg`` from ``v`` (as ``component`` of its system), unless lost or silent."""
         if self._dropped(v, "tx"):
             return True  # gone into the air
+        d = self._latency_wall_s()
+        if d > 0.0:
+            self._out.push(time.monotonic() + d, v, msg, component)
+            return True
+        return self._tx_now(v, msg, component)
+
+    def _tx_now(self, v: Vehicle, msg: MAVLinkMessage, component: int | None = None) -> bool:
         if component is None:
             return v.link.send(msg)
         return v.link.send_as(msg, v.sysid, component)
@@ -393,6 +431,7 @@ class EmulatedFleet:
     def _send_heartbeats(self) -> None:
         for v in self.vehicles:
             self._tx(v, self._make(v, mav.MAVLINK_MSG_ID_HEARTBEAT))
+            self._tx(v, self._make(v, mav.MAVLINK_MSG_ID_HOME_POSITION))
             self._tx(
                 v,
                 mav.MAVLink_heartbeat_message(
@@ -412,8 +451,8 @@ class EmulatedFleet:
                 self._tx(v, self._make(v, mid))
 
     def _send_scans(self, scans: tuple[Any, ...]) -> None:
-        t_usec = int(round(self.sim_time_s * 1e6))
         for v in self.vehicles:
+            t_usec = int(round(self.clock_s(v) * 1e6))  # the payload stamps in its vehicle's clock
             sc = scans[v.index]
             msgs = scan_reports(v.link.mav, t_usec, v.scan_seq, sc)
             v.scan_seq = (v.scan_seq + 1) & 0xFFFFFFFF
@@ -429,6 +468,12 @@ class EmulatedFleet:
                 v.gcs_contact_wall = now
                 v.failsafe = False
             return
+        if t == "TIMESYNC":
+            if int(msg.tc1) == 0:  # a request: answer with this vehicle's own clock
+                self._tx(
+                    v, mav.MAVLink_timesync_message(int(round(self.clock_s(v) * 1e9)), int(msg.ts1))
+                )
+            return
         if t in ("COMMAND_INT", "COMMAND_LONG") and v.autopilot.addressed_to_me(msg):
             v.gcs_contact_wall = now
         replies = v.autopilot.handle(msg)
@@ -440,6 +485,13 @@ class EmulatedFleet:
     def pump(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for incoming frames and handle everything available."""
         fds = {v.link.fileno(): v for v in self.vehicles}
+        now = time.monotonic()
+        self._out.flush(now)
+        self._in.flush(now)
+        for line in (self._out, self._in):
+            due = line.next_due()
+            if due is not None:
+                timeout_s = min(timeout_s, due - now)
         try:
             ready, _, _ = select.select(list(fds), [], [], max(0.0, timeout_s))
         except (InterruptedError, OSError):
@@ -449,7 +501,13 @@ class EmulatedFleet:
             v = fds[fd]
             for msg in v.link.recv(0.0):
                 if not self._dropped(v, "rx"):
-                    self._handle(v, msg, now)
+                    d = self._latency_wall_s()
+                    if d > 0.0:
+                        self._in.push(now + d, v, msg, now + d)
+                    else:
+                        self._handle(v, msg, now)
+        self._out.flush(now)
+        self._in.flush(now)
 
     def _check_failsafe(self, now: float) -> None:
         for v in self.vehicles:
@@ -487,6 +545,7 @@ class EmulatedFleet:
         tr["mode"].append(np.array([v.autopilot.mode for v in self.vehicles], np.int64))
         tr["failsafe"].append(np.array([v.failsafe for v in self.vehicles], bool))
         tr["silent"].append(np.array([self.silent(v) for v in self.vehicles], bool))
+        tr["uav_clock_s"].append(np.array([self.clock_s(v) for v in self.vehicles], float))
 
     def _record_truth_end(self) -> None:
         w = self.world
@@ -510,6 +569,7 @@ class EmulatedFleet:
             "failsafe": (0, s),
             "silent": (0, s),
             "hard_incursion": (0, s),
+            "uav_clock_s": (0, s),
         }
         arrays: dict[str, Any] = {}
         for key, shape in shapes.items():
@@ -623,6 +683,7 @@ _TRUTH_KEYS = (
     "failsafe",
     "silent",
     "hard_incursion",
+    "uav_clock_s",
 )
 
 

@@ -110,9 +110,12 @@ def _scan_msgs(sysid: int, t_s: float, seq: int, n: int) -> list[Any]:
 
 
 def test_scans_are_gathered_by_scan_time(mission: Mission) -> None:
-    reg = VehicleRegistry(mission, lost_after_s=5.0)
-    for sysid in (1, 2):
+    reg = VehicleRegistry(mission, lost_after_s=5.0, future_s=60.0)
+    fr = LocalFrame(mission.origin)
+    p = np.asarray(mission.uavs[0].position_m)
+    for sysid in (1, 2):  # heard at the same wall time with the same clock: synchronised
         reg.handle(frame_from(heartbeat(), sysid, 1), 0.0)
+        reg.handle(frame_from(gpi(fr, 2.0, p, 0.0, 30.0), sysid, 1), 0.0)
     g = ScanGatherer(reg, timeout_s=0.5)
     # start-up: for 0.5 s after the first discovery every mission UAV is waited for
     assert g.expected(0.1) == {0, 1, 2, 3}
@@ -127,11 +130,11 @@ def test_scans_are_gathered_by_scan_time(mission: Mission) -> None:
     for m in _scan_msgs(2, 3.0, 1, 0):  # its empty scan of t = 3
         g.add(m, w + 0.2)
     b = g.ready(w + 0.2)
-    assert b is not None and b.time_s == 3.0 and set(b.scans) == {0, 1}
+    assert b is not None and b.time_s == pytest.approx(1.0) and set(b.scans) == {0, 1}
     assert b.scans[0].n == 2 and b.scans[1].count == 0
     assert g.ready(w + 0.2) is None  # t = 6 still waits for system 1 ...
     b6 = g.ready(w + 0.15 + 0.5)  # ... until the timeout
-    assert b6 is not None and b6.time_s == 6.0 and set(b6.scans) == {1}
+    assert b6 is not None and b6.time_s == pytest.approx(4.0) and set(b6.scans) == {1}
     assert g.counters["incomplete_step"] == 1
     for m in _scan_msgs(1, 6.0, 2, 1):  # too late now
         g.add(m, w + 0.7)

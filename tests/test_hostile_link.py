@@ -515,9 +515,12 @@ def test_after_the_fuzz_the_daemon_still_flies(mission: Mission) -> None:
     # heartbeats are taken): fly on from after anything it sent; within a few steps the fleet is
     # flown again
     newest = [v.samples[-1].time_s for v in d.registry.by_sysid.values() if v.samples]
-    b.t = max([b.t, *newest]) + 30.0
-    if d.gatherer.last_step_usec is not None:
-        b.t = max(b.t, d.gatherer.last_step_usec * 1e-6 + 3.0)
+    # (reports far ahead of the fleet's consensus are refused, so fly on from the newest taken)
+    b.t = max([b.t, *newest]) + mission.params.dt_s
+    last = d.gatherer.last_step_s
+    tv = None if last is None else d.registry.clock.to_vehicle(int(mission.uavs[0].sysid), last)
+    if tv is not None:
+        b.t = max(b.t, tv + 3.0)
     b.t = math.ceil(b.t / 3.0) * 3.0
     before = len(d.log)
     for _ in range(4):

@@ -104,7 +104,7 @@ def test_checkpoint_older_than_the_fleet_clock_is_dropped(tmp_path: Path, missio
     b.daemon.link.close()
     link = open_link("udpin:127.0.0.1:0", 255, 190)
     b.daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", out_dir=str(tmp_path)), link)
-    assert b.daemon.restart is not None and b.daemon.gatherer.last_step_usec == 300_000_000
+    assert b.daemon.restart is not None and b.daemon.gatherer.last_step_s == 300.0
     for _ in range(3):
         b.fly_step(strict=False)
     assert b.daemon.events["checkpoint_dropped"] == 1

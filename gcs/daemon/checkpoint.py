@@ -58,6 +58,7 @@ class Checkpoint:
     vehicles: dict[int, int | None]  # sysid -> last custom mode
     prev_pred: np.ndarray
     state: PipelineState
+    clock: dict[str, Any] | None = None  # the fleet clock's epoch and offsets (runner's)
 
 
 def _flatten(state: PipelineState) -> dict[str, np.ndarray]:
@@ -112,6 +113,7 @@ def save_checkpoint(
     vehicles: dict[int, int | None],
     prev_pred: np.ndarray,
     state: PipelineState,
+    clock: dict[str, Any] | None = None,
 ) -> None:
     meta = {
         "version": VERSION,
@@ -119,6 +121,7 @@ def save_checkpoint(
         "steps": int(steps),
         "last_step_usec": int(last_step_usec),
         "vehicles": {str(k): v for k, v in vehicles.items()},
+        "clock": clock,
     }
     arrays = _flatten(state)
     arrays["prev_pred"] = np.asarray(prev_pred, float)
@@ -150,8 +153,14 @@ def load_checkpoint(
         vehicles = {
             int(k): (None if v is None else int(v)) for k, v in dict(meta["vehicles"]).items()
         }
+        clock = meta.get("clock")
         return Checkpoint(
-            int(meta["steps"]), int(meta["last_step_usec"]), vehicles, prev.copy(), state
+            int(meta["steps"]),
+            int(meta["last_step_usec"]),
+            vehicles,
+            prev.copy(),
+            state,
+            dict(clock) if isinstance(clock, dict) else None,
         )
     except Exception:  # unreadable, truncated or foreign: rebuild from fresh reports
         return None

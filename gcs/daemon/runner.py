@@ -1,9 +1,13 @@
 """The daemon's loop: MAVLink in, one :class:`~gcs.pipeline.pipeline.Pipeline` step per scan time,
 setpoints out. All the math is the pipeline's; this module only moves data.
 
-Step k runs on the vehicles' clock: when the bucket of scan time t_k is ready
+Steps run on the ground station's mission clock: every vehicle's own boot clock is mapped onto
+the fleet clock (:class:`gcs.daemon.clock.FleetClock`: TIMESYNC, broadcast every 0.25 s, and
+arrival times), and mission time is the fleet clock minus its value at the first step (t = 0 at
+the first step; ``duration_s`` counts mission time). When the bucket of fleet time F_k is ready
 (:class:`~gcs.daemon.scans.ScanGatherer`), the fleet state is the telemetry of every online
-vehicle interpolated to t_k, the scans' sensor positions likewise, and the commands of the step
+vehicle interpolated to F_k in that vehicle's own clock, each scan's sensor position is its
+vehicle's telemetry at the scan's own stamp, and the commands of the step
 go to every vehicle that is online and in GUIDED (the others are reported and not commanded, and
 are inactive for the pipeline). Wall-clock jitter and the speedup of an emulator change nothing.
 
@@ -34,6 +38,7 @@ and the mission rebuilt from fresh reports.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sys
@@ -63,6 +68,8 @@ from gcs.types import BearingScan, FleetState, StepInput, StepOutput
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
+log = logging.getLogger(__name__)
+
 LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
@@ -83,10 +90,12 @@ class DaemonConfig:
     compid: int = GCS_COMPID
     signing_key: bytes | None = None  # 32 bytes: require signed frames and sign what is sent
     lost_after_s: float | None = None  # wall s of silence before a vehicle is lost (None: mission)
-    future_s: float = 60.0  # reports dated this far ahead of the fleet's clock are refused
+    future_s: float | None = None  # reports this far past the fleet's consensus are refused
+    # (None: one step)
     reorder_s: float = 10.0  # telemetry this far behind the newest sample is stale (else reboot)
     checkpoint: bool = True  # write/resume DIR/checkpoint.npz (needs out_dir)
     log_every_steps: int = 10  # also write DIR/gcs_log.npz every so many steps
+    timesync_s: float = 0.25  # TIMESYNC request broadcast period (wall s)
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -95,10 +104,15 @@ def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
     return replace(mission, params=replace(mission.params, alpha=float(alpha)))
 
 
-def enu_z_to_relative_alt(frame: LocalFrame, position_m: FloatArray, z_m: float) -> float:
-    """Height above home (origin) of the point at ENU z ``z_m`` above ``position_m``'s x, y."""
+def enu_z_to_relative_alt(
+    frame: LocalFrame, position_m: FloatArray, z_m: float, home_amsl_m: float | None = None
+) -> float:
+    """Height above the vehicle's home (m) of the point at ENU z ``z_m`` above ``position_m``'s
+    x, y: its AMSL altitude minus ``home_amsl_m`` (the vehicle's HOME_POSITION altitude, AMSL),
+    or minus the mission origin's altitude while no HOME_POSITION was heard."""
     _, _, h = frame.to_geodetic(float(position_m[0]), float(position_m[1]), float(z_m))
-    return float(h) - frame.origin.alt_m
+    home = frame.origin.alt_m if home_amsl_m is None else float(home_amsl_m)
+    return float(h) - home
 
 
 class GcsLog:
@@ -124,6 +138,8 @@ class GcsLog:
         "pipeline_ms",
         "wait_s",
         "wall_s",
+        "fleet_clock_s",  # the step's time on the fleet clock (s)
+        "scan_clock_s",  # (S,) each UAV's scan stamp in its own clock (s; NaN: no scan)
     )
 
     def __init__(self, mission: Mission) -> None:
@@ -152,6 +168,7 @@ class GcsLog:
             "pipeline_ms": (0,),
             "wait_s": (0,),
             "wall_s": (0,),
+            "fleet_clock_s": (0,),
         }
         out: dict[str, Any] = {}
         for k in self.KEYS:
@@ -214,6 +231,7 @@ class Daemon:
             mission, config.lost_after_s, future_s=config.future_s, reorder_s=config.reorder_s
         )
         self.gatherer = ScanGatherer(self.registry, timeout_s=config.scan_timeout_s)
+        self.registry.clock.timesync_s = config.timesync_s
         self.setpoints = SetpointSender(link, config.resend_s, config.max_tries)
         self.pipeline = Pipeline(mission)
         self.log = GcsLog(mission)
@@ -236,6 +254,7 @@ class Daemon:
         self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
         self._resume_pending = False
         self._restarts: list[dict[str, Any]] = []
+        self.epoch_f: float | None = None  # fleet-clock time of mission time 0 (the first step)
         if self.out_dir is not None and config.checkpoint:
             self._resume()
 
@@ -301,6 +320,19 @@ class Daemon:
                 self.info(f"step at t={bucket.time_s:.3f} s failed: {exc!r}")
             now = time.perf_counter()
         self.setpoints.poll(now)
+        clock = self.registry.clock
+        if self.registry.by_sysid:
+            ts1 = clock.request(now)
+            if ts1 is not None:
+                self.link.send(mav.MAVLink_timesync_message(0, ts1))
+        for sysid in clock.unsynced(now):
+            v = self.registry.by_sysid.get(sysid)
+            log.warning(
+                "%s (system %d) cannot be synchronised: no clock estimate after %.0f s",
+                v.name if v else "?",
+                sysid,
+                clock.sync_timeout_s,
+            )
         if now >= self._next_hb:
             self.link.send(gcs_heartbeat())
             self._next_hb = now + self.cfg.heartbeat_s
@@ -409,7 +441,10 @@ class Daemon:
     def build_input(self, bucket: Bucket, now: float) -> tuple[StepInput, list[int]]:
         """The pipeline input of one scan time, and the indices of the UAVs to command."""
         m = self.mission
-        t = bucket.time_s
+        clock = self.registry.clock
+        if self.epoch_f is None:
+            self.epoch_f = bucket.time_s
+        t = bucket.time_s - self.epoch_f
         s = m.n_uavs
         pos = np.full((s, 3), np.nan)
         hdg = np.full(s, np.nan)
@@ -417,7 +452,8 @@ class Daemon:
         active = np.zeros(s, dtype=bool)
         commanded: list[int] = []
         for v in self.registry.online(now):
-            st = v.state_at(t)
+            tau = clock.to_vehicle(v.sysid, bucket.time_s)
+            st = None if tau is None else v.state_at(tau)
             if st is None:
                 continue
             pos[v.index] = st.position_m
@@ -434,10 +470,11 @@ class Daemon:
             if st is None:
                 self.gatherer.counters["scan_without_position"] += 1
                 continue
+            f_scan = bucket.fleet_time_s.get(idx, bucket.time_s)
             scans.append(
                 BearingScan(
                     uav_index=idx,
-                    time_s=sc.time_usec * 1e-6,
+                    time_s=f_scan - self.epoch_f,
                     sensor_position_m=st.position_m.copy(),
                     azimuth_rad=np.asarray(compass_to_paper(sc.azimuth_compass_rad), float),
                     elevation_rad=sc.elevation_rad.copy(),
@@ -460,10 +497,12 @@ class Daemon:
             if not (math.isfinite(h) and math.isfinite(v) and math.isfinite(z)):
                 continue
             sysid = int(self.mission.uavs[i].sysid)
+            veh = self.registry.by_sysid.get(sysid)
+            home = None if veh is None else veh.home_amsl_m
             sp = Setpoint(
                 heading_deg=float(paper_to_compass_deg(h)),
                 airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
-                altitude_rel_m=enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z),
+                altitude_rel_m=enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z, home),
             )
             self.setpoints.send(sysid, sp, t1)
         sent = time.perf_counter()
@@ -490,6 +529,13 @@ class Daemon:
             pipeline_ms=(t1 - t0) * 1e3,
             wait_s=bucket.last_rx - bucket.first_rx,
             wall_s=sent - self.wall_start,
+            fleet_clock_s=bucket.time_s,
+            scan_clock_s=np.array(
+                [
+                    bucket.scans[i].time_usec * 1e-6 if i in bucket.scans else np.nan
+                    for i in range(self.mission.n_uavs)
+                ]
+            ),
         )
         self._prev_pred = np.asarray(out.estimates.predicted_position_m, float).copy()
         self.last_output = out
@@ -513,7 +559,8 @@ class Daemon:
             print(f"progress {inp.time_s:.3f} {len(self.log)}", file=self.out, flush=True)
         if self.out_dir is not None and len(self.log) % self.cfg.log_every_steps == 0:
             self.save()
-        if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - 1e-6:
+        tol = self.gatherer.tol_s
+        if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - tol:
             self.finished = True
         return out
 
@@ -534,12 +581,15 @@ class Daemon:
         return lost, uncovered
 
     def counters(self) -> dict[str, Any]:
+        now = time.perf_counter()
         lost, uncovered = self.coverage()
         return {
             "link": dict(self.link.counters),
             "rejected": dict(self.registry.rejected),
             "received": dict(self.received),
-            "events": dict(self.events) | dict(self.registry.events),
+            "events": dict(self.events)
+            | dict(self.registry.events)
+            | {"fleet_clock_reset": self.registry.clock.events.get("fleet_clock_reset", 0)},
             "scans": dict(self.gatherer.counters),
             "assembler": dict(self.gatherer.assembler.counters),
             "setpoints": dict(self.setpoints.counters),
@@ -553,7 +603,17 @@ class Daemon:
                 str(v.sysid): {"uav": v.name, "mode": v.custom_mode}
                 for v in self.registry.by_sysid.values()
             },
+            "clocks": self.clock_status(now),
         }
+
+    def clock_status(self, now: float) -> dict[str, dict[str, Any]]:
+        """Per UAV name: its clock's offset from the ground station (s), drift (ppm), sync."""
+        st = self.registry.clock.status(now)
+        out: dict[str, dict[str, Any]] = {}
+        for v in self.registry.by_sysid.values():
+            if v.sysid in st:
+                out[v.name] = st[v.sysid]
+        return out
 
     def save(self) -> None:
         if self.out_dir is None:
@@ -568,9 +628,13 @@ class Daemon:
     # ---- checkpoint / restart ------------------------------------------------------------------
     def write_checkpoint(self) -> None:
         assert self.out_dir is not None
-        last = self.gatherer.last_step_usec
-        if last is None:
+        if self.gatherer.last_step_s is None or self.epoch_f is None:
             return
+        last = int(round((self.gatherer.last_step_s - self.epoch_f) * 1e6))  # mission time
+        clock = {
+            "epoch_f": self.epoch_f,
+            "deltas": {str(k): c.delta for k, c in self.registry.clock.clocks.items()},
+        }
         try:
             save_checkpoint(
                 self.out_dir / CHECKPOINT_NAME,
@@ -580,6 +644,7 @@ class Daemon:
                 {v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
                 self._prev_pred,
                 self.pipeline.state,
+                clock=clock,
             )
         except OSError as exc:
             self.events["checkpoint_error"] += 1
@@ -594,7 +659,16 @@ class Daemon:
                 self.info("checkpoint does not fit this mission: starting from fresh reports")
             return
         self.pipeline.state = ck.state
-        self.gatherer.last_step_usec = ck.last_step_usec
+        t_ck = ck.last_step_usec * 1e-6  # mission time of the last step
+        ckc = ck.clock or {}
+        self.epoch_f = float(ckc.get("epoch_f", 0.0))
+        self.gatherer.last_step_s = self.epoch_f + t_ck
+        deltas = ckc.get("deltas")
+        if deltas is None:  # a checkpoint without a clock map: its times were the vehicles'
+            deltas = {str(int(u.sysid)): 0.0 for u in self.mission.uavs}
+        self.registry.clock.seed = {
+            int(k): float(d) for k, d in dict(deltas).items() if d is not None
+        }
         self._prev_pred = ck.prev_pred
         for sysid, mode in ck.vehicles.items():
             idx = self.registry.expected.get(sysid)
@@ -602,7 +676,6 @@ class Daemon:
                 continue
             v = VehicleState(sysid, idx, self.mission.uavs[idx].name, custom_mode=mode)
             self.registry.by_sysid[sysid] = v
-        t_ck = ck.last_step_usec * 1e-6
         self._restore_log(t_ck)
         self.restart = {"checkpoint_s": t_ck, "steps": ck.steps, "first_step_s": None}
         self._resume_pending = True
@@ -629,9 +702,10 @@ class Daemon:
         """Drop the checkpoint if the vehicles' clock is older than it (the fleet restarted)."""
         if self.restart is None:
             return
-        ref = self.registry.fleet_clock_s(now)
-        if ref is None:
+        f = self.registry.fleet_clock_s(now)
+        if f is None or self.epoch_f is None:
             return
+        ref = f - self.epoch_f  # mission time of the vehicles' clocks as mapped
         if self.restart.get("first_heard_s") is None:
             self.restart["first_heard_s"] = ref  # the vehicles' clock when first heard again
         t_ck = float(self.restart["checkpoint_s"])
@@ -643,8 +717,19 @@ class Daemon:
         )
         self.events["checkpoint_dropped"] += 1
         self.pipeline = Pipeline(self.mission)
-        self.gatherer.last_step_usec = None
+        self.gatherer.last_step_s = None
         self.gatherer.buckets.clear()
+        self.epoch_f = None
+        clock = self.registry.clock
+        clock.seed = {}
+        clock.anchor = None
+        clock.last_f = None
+        for c in clock.clocks.values():
+            c.delta = None
+            c.rel.clear()
+        for c in clock.clocks.values():
+            if c.newest_tau is not None:
+                clock._update(c.sysid, now)
         self._prev_pred = np.full((self.mission.n_targets, 3), np.nan)
         self.log = GcsLog(self.mission)
         self.restart = None

@@ -1,20 +1,23 @@
-"""Gathering the fleet's bearing scans by scan time (the vehicles' clock).
+"""Gathering the fleet's bearing scans by scan time on the fleet clock.
 
 BEARING_REPORTs are put back together per source and scan_seq by
-:class:`gcs.link.codec.ScanAssembler`; each assembled scan is then filed under its
-``time_usec``. A time's bucket is ready for a pipeline step when every online vehicle (at start-up:
-every mission UAV, for ``timeout_s`` after the first discovery) has delivered its scan for that
-time, when ``timeout_s`` (wall) has passed since its first report
-arrived, or when a newer bucket is already ready (steps run in time order). Reports older than
-the last step run are dropped (``late_scan``); reports of systems the registry does not know are
-dropped (``unknown_sensor``).
+:class:`gcs.link.codec.ScanAssembler`; each assembled scan's ``time_usec`` (the sensor's OWN
+vehicle clock) is mapped onto the fleet clock (:class:`gcs.daemon.clock.FleetClock`) and the scan
+is filed in the open bucket whose time is within ``tol_s`` (default 0.3 dt) of it, else in a new
+bucket: scans of one instant group together whatever their vehicles' boot offsets and drift.
+A bucket is ready for a pipeline step when every online vehicle (at start-up: every mission UAV,
+for ``timeout_s`` after the first discovery) has delivered its scan for it, when ``timeout_s``
+(wall) has passed since its first report arrived, or when a newer bucket is already ready (steps
+run in time order). A late scan joins its bucket while that bucket is still open; once its step
+has run, reports dated at or before it are dropped (``late_scan``); reports of systems the
+registry does not know are dropped (``unknown_sensor``).
 
 Each BEARING_REPORT is checked before it reaches the assembler (:meth:`ScanGatherer.check`):
 ``invalid_value`` for a non-finite field, an azimuth outside [0, 2pi), an elevation outside
 [-pi/2, pi/2], a standard deviation <= 0 or > pi, or an index >= a non-zero count; ``stale`` for a
 scan time not after the last step run; ``future`` for a scan time more than the registry's
-``future_s`` ahead of both the sensor's own telemetry and the fleet's clock (a vehicle back from
-a silence may send a scan before its first position since).
+``future_s`` (a step) past the fleet's consensus clock (or, for a vehicle not synchronised yet,
+past its own clock); ``unsynced`` for a vehicle whose clock is not mapped yet.
 What the assembler then refuses is ``duplicate`` (the same detection again) or ``stale`` (a
 detection of a scan already emitted) or ``invalid_value`` (count or time differing from the
 scan's first report).
@@ -38,30 +41,40 @@ _HALF_PI = 0.5 * math.pi
 
 @dataclass
 class Bucket:
-    """All scans of one scan time."""
+    """All scans of one instant (``time_s`` on the fleet clock: its first scan's mapped time)."""
 
-    time_usec: int
+    time_s: float
     first_rx: float  # wall time of its first report
     last_rx: float  # wall time of the report that completed its newest scan
     scans: dict[int, AssembledScan] = field(default_factory=dict)  # by mission UAV index
+    fleet_time_s: dict[int, float] = field(default_factory=dict)  # each scan's mapped time
 
     @property
-    def time_s(self) -> float:
-        return self.time_usec * 1e-6
+    def time_usec(self) -> int:
+        return int(round(self.time_s * 1e6))
 
 
 class ScanGatherer:
     """Scans of the whole fleet, grouped by scan time."""
 
     def __init__(
-        self, registry: VehicleRegistry, timeout_s: float = 0.5, assembler_timeout_s: float = 0.3
+        self,
+        registry: VehicleRegistry,
+        timeout_s: float = 0.5,
+        assembler_timeout_s: float = 0.3,
+        tol_s: float | None = None,
     ) -> None:
         self.registry = registry
         self.timeout_s = float(timeout_s)
+        self.tol_s = float(registry.clock.tol_s if tol_s is None else tol_s)
         self.assembler = ScanAssembler(timeout_s=assembler_timeout_s, max_open=4)
         self.buckets: dict[int, Bucket] = {}
-        self.last_step_usec: int | None = None
+        self._next_id = 0
+        self.last_step_s: float | None = None  # fleet-clock time of the last step run
         self.counters: Counter[str] = Counter()
+
+    def _closed(self, f: float) -> bool:
+        return self.last_step_s is not None and f <= self.last_step_s + self.tol_s
 
     def check(self, msg: MAVLinkMessage, now: float) -> str | None:
         """Why the BEARING_REPORT ``msg`` of a discovered vehicle is refused (None: it is fine)."""
@@ -80,19 +93,23 @@ class ScanGatherer:
             and index < count
         ):
             return "invalid_value"
-        t_usec = int(msg.time_usec)
-        if self.last_step_usec is not None and t_usec <= self.last_step_usec:
+        tau = int(msg.time_usec) * 1e-6
+        clock = self.registry.clock
+        sysid = int(msg.get_srcSystem())
+        if clock.is_future(sysid, tau, now):
+            return "future"
+        f = clock.to_fleet(sysid, tau)
+        if f is None:
+            # the scan's own stamp is a reading of its vehicle's clock too
+            r = clock.observe(sysid, tau, now)
+            if r not in (None, "reset"):
+                return r
+            f = clock.to_fleet(sysid, tau)
+            if f is None:
+                return "unsynced"
+        if self._closed(f):
             self.counters["late_scan"] += 1
             return "stale"
-        reg = self.registry
-        v = reg.by_sysid.get(int(msg.get_srcSystem()))
-        # the newer of the sensor's own telemetry and the fleet's clock: a vehicle back from a
-        # silence may send its first scan before its first position, dated by the fleet's time
-        own = v.samples[-1].time_s if v is not None and v.samples else None
-        fleet = reg.fleet_clock_s(now)
-        known = [x for x in (own, fleet) if x is not None]
-        if known and t_usec * 1e-6 > max(known) + reg.future_s:
-            return "future"
         return None
 
     def add(self, msg: MAVLinkMessage, now: float) -> str | None:
@@ -123,19 +140,29 @@ class ScanGatherer:
         if v is None:
             self.counters["unknown_sensor"] += 1
             return
-        if self.last_step_usec is not None and scan.time_usec <= self.last_step_usec:
+        f = self.registry.clock.to_fleet(scan.sysid, scan.time_usec * 1e-6)
+        if f is None:
+            self.counters["unsynced_scan"] += 1
+            return
+        if self._closed(f):
             self.counters["late_scan"] += 1
             return
         if not scan.complete:
             self.counters["partial_scan"] += 1
-        b = self.buckets.get(scan.time_usec)
+        b = None
+        for cand in self.buckets.values():
+            if abs(cand.time_s - f) <= self.tol_s:
+                b = cand
+                break
         if b is None:
-            b = Bucket(scan.time_usec, now, now)
-            self.buckets[scan.time_usec] = b
+            b = Bucket(f, now, now)
+            self.buckets[self._next_id] = b
+            self._next_id += 1
         if v.index in b.scans:
             self.counters["duplicate_scan"] += 1
             return
         b.scans[v.index] = scan
+        b.fleet_time_s[v.index] = f
         b.last_rx = now
 
     def expected(self, now: float) -> set[int]:
@@ -155,17 +182,25 @@ class ScanGatherer:
         """Pop the oldest bucket that may be stepped now (None: wait)."""
         if not self.buckets:
             return None
-        times = sorted(self.buckets)
-        oldest = self.buckets[times[0]]
+        keys = sorted(self.buckets, key=lambda k: self.buckets[k].time_s)
+        oldest = self.buckets[keys[0]]
         go = (
             self._complete(oldest, now)
             or now - oldest.first_rx >= self.timeout_s
-            or any(self._complete(self.buckets[t], now) for t in times[1:])
+            or any(self._complete(self.buckets[k], now) for k in keys[1:])
         )
         if not go:
             return None
-        del self.buckets[times[0]]
+        del self.buckets[keys[0]]
+        if oldest.fleet_time_s:  # the median of its scans' mapped times (robust to one)
+            vals = sorted(oldest.fleet_time_s.values())
+            mid = len(vals) // 2
+            oldest.time_s = vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
         if not self._complete(oldest, now):
             self.counters["incomplete_step"] += 1
-        self.last_step_usec = oldest.time_usec
+        self.last_step_s = oldest.time_s
+        # buckets that now fall within the closed step's tolerance are late
+        for k in [k for k, b in self.buckets.items() if self._closed(b.time_s)]:
+            self.counters["late_scan"] += len(self.buckets[k].scans)
+            del self.buckets[k]
         return oldest

@@ -9,10 +9,14 @@ as a short history of GLOBAL_POSITION_INT samples converted to the mission frame
 * heading: ``hdg`` (compass, centidegrees) -> paper psi; from the velocity if ``hdg`` is unknown;
 * speed: VFR_HUD airspeed when the vehicle sends it, else the horizontal ground speed
   |(vx, vy)| of GLOBAL_POSITION_INT (equal to the airspeed without wind, as in the emulator);
-* time: ``time_boot_ms`` (the vehicles' clock, the same as BEARING_REPORT ``time_usec``).
+* time: ``time_boot_ms``, the vehicle's OWN boot clock (each vehicle has its own, started at its
+  own boot and drifting); :attr:`VehicleRegistry.clock` (:class:`gcs.daemon.clock.FleetClock`)
+  maps every vehicle's clock onto the fleet clock from TIMESYNC replies and arrival times;
+* home: HOME_POSITION (lat/lon AMSL alt) per vehicle, for altitudes relative to its own home.
 
-:meth:`VehicleState.state_at` interpolates the history to a scan's time (position linearly,
-heading on the circle) and extrapolates at most ``max_extrapolate_s`` past the newest sample.
+:meth:`VehicleState.state_at` interpolates the history to a time of the vehicle's own clock
+(position linearly, heading on the circle) and extrapolates at most ``max_extrapolate_s`` past
+the newest sample.
 
 Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.rejected`):
 
@@ -23,11 +27,10 @@ Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.reje
   outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
 * ``duplicate``: a GLOBAL_POSITION_INT with the time of the newest sample;
 * ``stale``: one older than the newest sample by at most ``reorder_s`` (reordered/replayed);
-  further back the vehicle's clock is taken to have restarted (reboot) and its history starts
-  again (``events["clock_reset"]``), so a forged far-future sample cannot lock a vehicle out;
-* ``future``: dated more than ``future_s`` ahead of the fleet's clock (the newest sample of any
-  other vehicle heard within ``lost_after_s``); with no other vehicle to compare with, the sample
-  is accepted.
+  further back, once a few consecutive samples agree, the vehicle's clock is taken to have
+  restarted (reboot) and its history starts again (``events["clock_reset"]``);
+* ``future``: dated more than ``future_s`` (default: one step) past the fleet's consensus clock
+  (:meth:`gcs.daemon.clock.FleetClock.is_future`), with one vehicle as with many.
 
 Only accepted messages refresh ``last_heard_wall``: a vehicle silent (or sending only rejected
 frames) for longer than ``lost_after_s`` of wall time is lost.
@@ -43,6 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.daemon.clock import FleetClock
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
 from gcs.link.codec import PLANE_MODE_GUIDED, decode_global_position_int
@@ -52,6 +56,7 @@ FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
+REORDER_INSERT_S = 0.5  # telemetry this much older than the newest is put in place, not refused
 MAX_RANGE_M = 2.0e6  # telemetry farther than this from the mission origin is refused
 
 
@@ -77,6 +82,8 @@ class VehicleState:
     mav_type: int = 0
     last_heard_wall: float = -math.inf
     airspeed_mps: float | None = None
+    home_amsl_m: float | None = None  # HOME_POSITION altitude (AMSL, m); None: not heard
+    home_enu_m: FloatArray | None = None  # HOME_POSITION in the mission's ENU frame
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
 
     @property
@@ -136,11 +143,12 @@ class VehicleRegistry:
         self,
         mission: Mission,
         lost_after_s: float | None = None,
-        future_s: float = 60.0,
+        future_s: float | None = None,
         reorder_s: float = 10.0,
     ) -> None:
         self.mission = mission
-        self.future_s = float(future_s)
+        dt = float(mission.params.dt_s)
+        self.future_s = dt if future_s is None else float(future_s)
         self.reorder_s = float(reorder_s)
         self.frame = LocalFrame(mission.origin)
         self.lost_after_s = float(
@@ -152,6 +160,7 @@ class VehicleRegistry:
         self.events: Counter[str] = Counter()
         self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
+        self.clock = FleetClock(dt, future_s=self.future_s, reorder_s=self.reorder_s)
 
     def reject(self, reason: str) -> None:
         """Count one refused message (``last_rejected`` says why, for the caller)."""
@@ -205,6 +214,32 @@ class VehicleRegistry:
         if mtype == "GLOBAL_POSITION_INT":
             if self._position(v, msg, now_wall):
                 v.last_heard_wall = now_wall
+        elif mtype == "TIMESYNC":
+            if int(msg.tc1) != 0:  # a reply to our request (tc1 = 0 is the vehicle asking)
+                r = self.clock.on_timesync(sysid, int(msg.tc1), int(msg.ts1), now_wall)
+                if r == "reset":
+                    self._clock_reset(v)
+                elif r is not None:
+                    self.reject(r)
+                    return None
+            v.last_heard_wall = now_wall
+        elif mtype == "SYSTEM_TIME":
+            self.clock.clock(sysid).system_time = True
+            r = self.clock.observe(sysid, int(msg.time_boot_ms) * 1e-3, now_wall)
+            if r == "reset":
+                self._clock_reset(v)
+            elif r is not None:
+                self.reject(r)
+                return None
+            v.last_heard_wall = now_wall
+        elif mtype == "HOME_POSITION":
+            lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
+            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -1000 <= alt <= 50000):
+                self.reject("invalid_value")
+                return None
+            v.home_amsl_m = float(alt)
+            v.home_enu_m = np.array(self.frame.to_enu(lat, lon, alt), float)
+            v.last_heard_wall = now_wall
         elif mtype == "VFR_HUD":
             a = float(msg.airspeed)
             if not (math.isfinite(a) and a >= 0.0):
@@ -216,15 +251,14 @@ class VehicleRegistry:
             v.last_heard_wall = now_wall
         return None
 
-    def fleet_clock_s(self, now_wall: float, exclude: int | None = None) -> float | None:
-        """Newest telemetry time of the vehicles heard lately (None: none to compare with)."""
-        best: float | None = None
-        for v in self.by_sysid.values():
-            if v.sysid == exclude or not v.samples or not v.online(now_wall, self.lost_after_s):
-                continue
-            t = v.samples[-1].time_s
-            best = t if best is None else max(best, t)
-        return best
+    def fleet_clock_s(self, now_wall: float) -> float | None:
+        """The fleet clock's consensus now (None: no synchronised vehicle heard lately)."""
+        online = {v.sysid for v in self.online(now_wall)}
+        return self.clock.now(now_wall, online) if online else None
+
+    def _clock_reset(self, v: VehicleState) -> None:
+        v.samples.clear()
+        self.events["clock_reset"] += 1
 
     def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> bool:
         """Add one GLOBAL_POSITION_INT sample; False (and counted) when it is refused."""
@@ -253,16 +287,27 @@ class VehicleRegistry:
             if t == newest:
                 self.reject("duplicate")
                 return False
+            if newest - REORDER_INSERT_S <= t < newest and all(
+                abs(x.time_s - t) > 1e-4 for x in v.samples
+            ):
+                # reordered on the link by less than REORDER_INSERT_S: put it in its place
+                samples = sorted([*v.samples, Sample(t, pos, psi, float(speed))], key=_time)
+                v.samples.clear()
+                v.samples.extend(samples)
+                self.events["reordered"] += 1
+                return True
             if newest - self.reorder_s <= t < newest:
                 self.reject("stale")
                 return False
-        ref = self.fleet_clock_s(now_wall, exclude=v.sysid)
-        if ref is not None and t > ref + self.future_s:
-            self.reject("future")
+        r = self.clock.observe(v.sysid, t, now_wall)
+        if r == "reset":  # the vehicle's clock went back by more than reorder_s (reboot)
+            self._clock_reset(v)
+        elif r is not None:
+            self.reject(r)
             return False
-        if v.samples and t < v.samples[-1].time_s:
-            # the vehicle's clock went back by more than reorder_s (reboot): start again
-            v.samples.clear()
-            self.events["clock_reset"] += 1
         v.samples.append(Sample(t, pos, psi, float(speed)))
         return True
+
+
+def _time(s: Sample) -> float:
+    return s.time_s

@@ -51,7 +51,13 @@ class DemoError(RuntimeError):
 def assemble_runlog(
     truth: dict[str, Any], gcs: dict[str, Any], mission: Mission, tol_s: float = 1e-3
 ) -> RunLog:
-    """The :class:`RunLog` of a networked run, aligned by step time.
+    """The :class:`RunLog` of a networked run, aligned by step.
+
+    The daemon's steps run on its own mission clock (t = 0 at its first step), the emulator's on
+    simulated time: a daemon step is matched to the truth step whose vehicles' clock readings
+    (truth ``uav_clock_s``) equal the stamps of the scans it used (daemon ``scan_clock_s``), so
+    boot offsets, drift and latency do not shift the alignment; logs without those keys are
+    aligned by step time (``tol_s``).
 
     UAV and target states, detections, soft threat and hard incursions come from the
     emulator's truth log; estimates, predictions, assignment, cases and associated sensor counts
@@ -64,6 +70,8 @@ def assemble_runlog(
     k = t_true.shape[0]
     s, n = mission.n_uavs, mission.n_targets
     t_gcs = np.asarray(gcs["time_s"], float)
+    if "uav_clock_s" in truth and "scan_clock_s" in gcs and t_gcs.size:
+        t_gcs = align_by_clock(truth, gcs, t_true)
     est = np.full((k, n, 3), np.nan)
     pred = np.full((k, n, 3), np.nan)
     assign = np.full((k, s), -1, np.int64)
@@ -103,6 +111,68 @@ def assemble_runlog(
         standoff_m=p.standoff_m,
         true_trajectories=False,
     )
+
+
+def align_by_clock(truth: dict[str, Any], gcs: dict[str, Any], t_true: Any) -> Any:
+    """Each daemon step's truth time: that of the truth step whose vehicle clocks match the
+    step's scan stamps (median over the step's scans; NaN: no scan matched within 1 ms)."""
+    clk = np.asarray(truth["uav_clock_s"], float)  # (K, S)
+    stamps = np.asarray(gcs["scan_clock_s"], float)  # (R, S)
+    out = np.full(stamps.shape[0], np.nan)
+    for r in range(stamps.shape[0]):
+        ks = []
+        for i in np.flatnonzero(np.isfinite(stamps[r])):
+            col = clk[:, i]
+            j = int(np.clip(np.searchsorted(col, stamps[r, i]), 0, col.size - 1))
+            cand = [x for x in (j - 1, j) if 0 <= x < col.size]
+            best = min(cand, key=lambda x: abs(col[x] - stamps[r, i]))
+            if abs(col[best] - stamps[r, i]) <= 1e-3:
+                ks.append(best)
+        if ks:
+            out[r] = t_true[int(np.median(ks))]
+    return out
+
+
+def score_run(
+    out_dir: str | Path,
+    truth_path: str | Path | None = None,
+    mission: Mission | str | Path | None = None,
+    noise_deg: float | None = None,
+) -> dict[str, Any]:
+    """Score a finished run: ``out_dir/gcs_log.npz`` against the emulator's truth log
+    (``truth_path``, default ``out_dir/truth.npz``; the full emulator's or the sensors-only
+    one's). Returns the evaluate row (:func:`demo_metrics`) plus ``complete_share`` (share of the
+    daemon's steps with every scan complete) and ``steps_truth``/``steps_daemon``."""
+    from gcs.daemon.runner import load_gcs_log
+    from gcs.mission_file import load_mission
+
+    d = Path(out_dir)
+    gcs, meta = load_gcs_log(d / "gcs_log.npz")
+    if mission is None:
+        raise ValueError(f"{d}: score_run needs the mission (a Mission or its YAML path)")
+    if not isinstance(mission, Mission):
+        mission = load_mission(mission, include_truth=True)
+    tp = Path(truth_path) if truth_path is not None else d / "truth.npz"
+    with np.load(tp, allow_pickle=False) as z:
+        truth = {k: z[k] for k in z.files}
+    if "scanned" in truth:  # a sensors-only truth log: positions are NaN where not scanned
+        truth = _sensors_only_truth(truth)
+    log = assemble_runlog(truth, gcs, mission)
+    row, _ = demo_metrics(log, mission, noise_deg, mission.params.alpha)
+    comp = np.asarray(gcs["complete"], bool)
+    row = dict(row)
+    row["complete_share"] = float(comp.mean()) if comp.size else 0.0
+    row["steps_truth"] = int(log.n_steps)
+    row["steps_daemon"] = int(comp.size)
+    return row
+
+
+def _sensors_only_truth(truth: dict[str, Any]) -> dict[str, Any]:
+    """A sensors-only truth log in the emulator's layout: ``uav_clock_s`` from its scan stamps."""
+    out = dict(truth)
+    st = np.asarray(truth["scan_time_usec"], float)
+    out["uav_clock_s"] = np.where(st >= 0, st * 1e-6, np.nan)
+    return out
 
 
 def demo_metrics(
@@ -223,6 +293,9 @@ def run_demo(
     lost_after_s: float | None = None,
     gcs_args: tuple[str, ...] | list[str] = (),
     sim_args: tuple[str, ...] | list[str] = (),
+    boot_offsets_s: str | None = None,
+    clock_drift_ppm: str | None = None,
+    latency_ms: str | None = None,
 ) -> dict[str, Any]:
     """Fly the demo; returns a summary dict (metrics row, run metrics, counters, paths).
 
@@ -319,6 +392,13 @@ def run_demo(
             sim_argv += ["--loss", f"{loss}"]
         for f in fail:
             sim_argv += ["--fail", str(f)]
+        for opt, val in (
+            ("--boot-offsets-s", boot_offsets_s),
+            ("--clock-drift-ppm", clock_drift_ppm),
+            ("--latency-ms", latency_ms),
+        ):
+            if val is not None:
+                sim_argv += [opt, str(val)]
         sim_argv += list(sim_args)
         sim = Child("emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False)
         children.append(sim)
@@ -345,7 +425,9 @@ def run_demo(
     )
     plot_trajectories(log, ThreatMap.from_mission(mission), d / "trajectories.png", title)
     lat = np.asarray(gcs["latency_s"], float)
+    comp = np.asarray(gcs["complete"], bool)
     summary = {
+        "complete_share": float(comp.mean()) if comp.size else 0.0,
         "metrics": row,
         "run": per_run,
         "steps_truth": int(log.n_steps),
@@ -474,6 +556,15 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--lost-after", type=float, default=None, help="daemon: lost after S wall seconds"
     )
+    p.add_argument(
+        "--boot-offsets-s", default=None, metavar="LIST", help="emulator: vehicles' boot clocks"
+    )
+    p.add_argument(
+        "--clock-drift-ppm", default=None, metavar="LIST", help="emulator: vehicles' clock drift"
+    )
+    p.add_argument(
+        "--latency-ms", default=None, metavar="MIN-MAX", help="emulator: link latency each way"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--zenoh-config", default=None, help="daemon: publish the status feed with this config"
@@ -511,6 +602,9 @@ def run(args: argparse.Namespace) -> int:
             loss=args.loss,
             fail=args.fail,
             lost_after_s=args.lost_after,
+            boot_offsets_s=args.boot_offsets_s,
+            clock_drift_ppm=args.clock_drift_ppm,
+            latency_ms=args.latency_ms,
             gcs_args=(
                 (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
                 + (["--no-feed"] if args.no_feed else [])

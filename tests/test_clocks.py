@@ -1,0 +1,300 @@
+"""Each vehicle's own clock: offsets hours apart, drift, latency, reboots, forged future times.
+
+The daemon is driven by hand (no sockets used) with a fake ground clock ``g``; every vehicle
+stamps its frames in its own boot clock ``tau_i = off_i + t (1 + drift_i)``, and answers the
+daemon's TIMESYNC requests with that clock after a (jittered) link latency.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs.daemon.clock import FleetClock
+from gcs.daemon.runner import Daemon, DaemonConfig
+from gcs.daemon.vehicles import VehicleRegistry
+from gcs.dialect import MAVLink
+from gcs.dialect import mavlink as mav
+from gcs.frames import LocalFrame
+from gcs.link import encode_bearing_scan, open_link
+from gcs.link.codec import encode_enu_state
+from gcs.mission import Mission
+from gcs.mission_file import load_mission
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSION = ROOT / "missions" / "paper-4uav.yaml"
+
+
+@pytest.fixture(scope="module")
+def mission() -> Mission:
+    return load_mission(MISSION, include_truth=False)
+
+
+def parsed(msg: Any, sysid: int, compid: int) -> Any:
+    buf = msg.pack(MAVLink(None, srcSystem=sysid, srcComponent=compid))
+    got = MAVLink(None).parse_buffer(buf)
+    assert got
+    return got[0]
+
+
+def heartbeat() -> Any:
+    return mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_FIXED_WING,
+        mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        15,
+        mav.MAV_STATE_ACTIVE,
+        3,
+    )
+
+
+class Fleet:
+    """A daemon and hand-fed vehicles with their own clocks on a fake ground clock."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        offsets_s: list[float],
+        drift_ppm: list[float] | None = None,
+        latency_s: tuple[float, float] = (0.0, 0.0),
+        timesync: bool = True,
+        seed: int = 0,
+    ) -> None:
+        self.mission = mission
+        link = open_link("udpin:127.0.0.1:0", 255, 190)
+        self.daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", scan_timeout_s=0.5), link)
+        self.frame = LocalFrame(mission.origin)
+        self.off = list(offsets_s)
+        self.drift = [0.0] * len(offsets_s) if drift_ppm is None else list(drift_ppm)
+        self.lat = latency_s
+        self.timesync = timesync
+        self.rng = np.random.default_rng(seed)
+        self.t = 0.0  # true time (= ground clock g here: the vehicles run at real time)
+        self.g0 = 1000.0
+        self.seq = 0
+        self.sent_requests: list[int] = []
+        orig_send = link.send
+
+        def send(msg: Any) -> bool:
+            if msg.get_type() == "TIMESYNC" and int(msg.tc1) == 0:
+                self.sent_requests.append(int(msg.ts1))
+            return orig_send(msg)
+
+        link.send = send  # type: ignore[method-assign]
+
+    def tau(self, i: int, t: float | None = None) -> float:
+        t = self.t if t is None else t
+        return self.off[i] + t * (1.0 + self.drift[i] * 1e-6)
+
+    @property
+    def g(self) -> float:
+        return self.g0 + self.t
+
+    def latency(self) -> float:
+        lo, hi = self.lat
+        return float(self.rng.uniform(lo, hi)) if hi > 0 else 0.0
+
+    def feed(self, msg: Any, sysid: int, compid: int = 1, g: float | None = None) -> str | None:
+        return self.daemon.dispatch(parsed(msg, sysid, compid), self.g if g is None else g)
+
+    def position(self, i: int) -> Any:
+        u = self.mission.uavs[i]
+        return np.asarray(u.position_m, float) + [30.0 * self.t, 0.0, 0.0]
+
+    def telemetry(self, i: int) -> str | None:
+        sysid = int(self.mission.uavs[i].sysid)
+        self.feed(heartbeat(), sysid)
+        m = encode_enu_state(self.frame, int(round(self.tau(i) * 1e3)), self.position(i), 0.0, 30.0)
+        return self.feed(m, sysid, g=self.g + self.latency())
+
+    def answer_timesync(self) -> None:
+        if not self.timesync:
+            return
+        for ts1 in self.sent_requests:
+            for i, u in enumerate(self.mission.uavs):
+                up, down = self.latency(), self.latency()
+                t_reply = ts1 * 1e-9 - self.g0 + up
+                tc1 = int(round(self.tau(i, t_reply) * 1e9))
+                g_recv = ts1 * 1e-9 + up + down
+                self.feed(mav.MAVLink_timesync_message(tc1, ts1), int(u.sysid), g=g_recv)
+        self.sent_requests.clear()
+
+    def scan(self, i: int, g: float | None = None) -> list[str | None]:
+        sysid = int(self.mission.uavs[i].sysid)
+        out = []
+        for m in encode_bearing_scan(
+            mav, int(round(self.tau(i) * 1e6)), self.seq, [0.3 + i], [-0.05], [0.02], [0.02]
+        ):
+            out.append(self.feed(m, sysid, 191, g=self.g + self.latency() if g is None else g))
+        return out
+
+    def run(self, seconds: float, scans: bool = True, skip: set[int] | None = None) -> None:
+        """Advance true time in 0.25 s slices: telemetry every slice, scans every dt."""
+        dt = self.mission.params.dt_s
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            for i in range(len(self.off)):
+                self.telemetry(i)
+            self.daemon.advance(self.g)
+            self.answer_timesync()
+            k = self.t / dt
+            if scans and abs(k - round(k)) < 1e-9:
+                for i in range(len(self.off)):
+                    if skip is None or i not in skip:
+                        self.scan(i)
+                self.seq += 1
+            self.daemon.advance(self.g + 0.01)
+            self.t = round(self.t + 0.25, 6)
+            self.daemon.advance(self.g)
+
+
+def test_single_vehicle_far_future_is_refused(mission: Mission) -> None:
+    """One vehicle: one forged position 1e5 s ahead used to be taken (no other vehicle to
+    compare with) and froze every later report as stale; now it is refused as future."""
+    reg = VehicleRegistry(mission)
+    fr = LocalFrame(mission.origin)
+    p = np.asarray(mission.uavs[0].position_m)
+    reg.handle(parsed(heartbeat(), 1, 1), 0.0)
+    for k in range(8):
+        m = encode_enu_state(fr, 100_000 + 250 * k, p, 0.0, 30.0)
+        assert reg.handle(parsed(m, 1, 1), 0.25 * k) is None
+    forged = encode_enu_state(fr, 100_000 + int(1e8), p, 0.0, 30.0)
+    reg.handle(parsed(forged, 1, 1), 2.0)
+    assert reg.rejected["future"] == 1
+    m = encode_enu_state(fr, 100_000 + 250 * 8, p, 0.0, 30.0)
+    reg.last_rejected = None
+    assert reg.handle(parsed(m, 1, 1), 2.0) is None and reg.last_rejected is None
+    assert reg.by_sysid[1].samples[-1].time_s == pytest.approx(102.0)
+
+
+def test_forged_future_positions_and_empty_scans_do_not_move_the_step_clock(
+    mission: Mission,
+) -> None:
+    """80 forged positions each 50 s ahead of the last, plus empty scans far ahead, used to move
+    the step clock past the mission; now all are refused and the fleet steps on."""
+    f = Fleet(mission, [0.0, 5.0, 3600.0, 7200.0])
+    f.run(12.0)
+    d = f.daemon
+    steps = len(d.log)
+    assert steps >= 3
+    p = f.position(0)
+    for k in range(80):
+        m = encode_enu_state(f.frame, int((f.tau(0) + 50.0 * (k + 1)) * 1e3), p, 0.0, 30.0)
+        f.feed(m, 1)
+    for k in range(3):
+        for m in encode_bearing_scan(
+            mav, int((f.tau(0) + 4000 + k) * 1e6), 900 + k, [], [], [], []
+        ):
+            assert f.feed(m, 1, 191) == "future"
+    assert d.registry.rejected["future"] >= 80
+    f.run(12.0)
+    assert len(d.log) >= steps + 3
+    assert d.log.rows["time_s"][-1] < 30.0
+    assert all(d.log.rows["complete"][-3:])
+
+
+@pytest.mark.parametrize(
+    ("offsets", "drift", "latency", "timesync"),
+    [
+        ([0.0, 5.0, 3600.0, 7200.0], None, (0.0, 0.0), True),
+        ([0.0, 5.0, 3600.0, 7200.0], [50.0, -50.0, 20.0, -20.0], (0.0, 0.2), True),
+        ([0.0, 0.3, 3600.7, 12.1], [50.0, -50.0, 20.0, -20.0], (0.0, 0.2), False),
+    ],
+)
+def test_clocks_hours_apart_with_drift_and_latency_step_complete(
+    mission: Mission,
+    offsets: list[float],
+    drift: list[float] | None,
+    latency: tuple[float, float],
+    timesync: bool,
+) -> None:
+    """Boot clocks hours apart (main grouped scans by exact time_usec: every step held one
+    scan), drifting, behind a jittered link: every step after the first has all four scans, the
+    steps are dt apart on the mission clock (t = 0 at the first step), and each vehicle's state
+    is its own telemetry at the step."""
+    f = Fleet(mission, offsets, drift, latency, timesync)
+    f.run(120.0)
+    d = f.daemon
+    t = np.asarray(d.log.rows["time_s"])
+    n = np.asarray(d.log.rows["n_scans"])
+    assert t[0] == 0.0 and len(t) >= 35
+    assert (n[2:] == 4).all(), n
+    np.testing.assert_allclose(np.diff(t[2:]), mission.params.dt_s, atol=0.05)
+    # the fleet state at a step is each vehicle at the same true instant (x = 30 t)
+    pos = np.asarray(d.log.rows["fleet_position_m"][-1])
+    x0 = np.array([u.position_m[0] for u in mission.uavs])
+    dx = pos[:, 0] - x0
+    assert np.ptp(dx) < 30.0 * 0.05  # within 50 ms of one another
+    st = d.clock_status(f.g)
+    assert set(st) == {u.name for u in mission.uavs}
+    assert all(s["sync"] in ("good", "arrival") for s in st.values())
+    assert all(s["source"] == ("timesync" if timesync else "arrival") for s in st.values())
+
+
+def test_late_scan_joins_its_step_while_it_is_open(mission: Mission) -> None:
+    f = Fleet(mission, [0.0, 5.0, 3600.0, 7200.0])
+    f.run(9.0)
+    d = f.daemon
+    steps = len(d.log)
+    # step at a new dt: three vehicles report now, the fourth 0.3 s later (still open)
+    f.t = round(f.t / mission.params.dt_s) * mission.params.dt_s
+    for i in range(4):
+        f.telemetry(i)
+    for i in range(3):
+        f.scan(i)
+    d.advance(f.g + 0.1)
+    assert len(d.log) == steps  # waits for the fourth
+    f.scan(3, g=f.g + 0.3)
+    d.advance(f.g + 0.3)
+    assert len(d.log) == steps + 1 and d.log.rows["n_scans"][-1] == 4
+    assert bool(d.log.rows["complete"][-1])
+    # once the step ran, the same scan again is late
+    assert f.scan(3, g=f.g + 0.4) == ["stale"]
+
+
+def test_emulator_restart_is_followed(mission: Mission) -> None:
+    """Every vehicle's clock goes back (the emulator restarted): main kept the last step's time
+    and refused every report as stale until the new clocks caught up; now the fleet clock is
+    carried on and the steps go on at once."""
+    f = Fleet(mission, [600.0, 605.0, 610.0, 615.0])
+    f.run(30.0)
+    d = f.daemon
+    steps = len(d.log)
+    t_last = d.log.rows["time_s"][-1]
+    f.off = [0.0, 0.0, 0.0, 0.0]  # restart: the clocks read ~0 again
+    f.t0_restart = f.t
+    f.off = [-f.t + x for x in (1.0, 2.0, 3.0, 4.0)]
+    f.run(15.0)
+    assert d.registry.events["clock_reset"] == 4
+    assert len(d.log) >= steps + 3
+    t = np.asarray(d.log.rows["time_s"])
+    assert (np.diff(t) > 0).all() and t[-1] > t_last
+    assert all(d.log.rows["complete"][-2:])
+
+
+def test_fleet_clock_unit_offsets_and_reset() -> None:
+    c = FleetClock(dt_s=1.0)
+    # two vehicles 7200 s apart, heard at 4 Hz at real time
+    for k in range(40):
+        g = 10.0 + 0.25 * k
+        assert c.observe(1, 100.0 + 0.25 * k, g + 0.01) is None
+        assert c.observe(2, 7300.0 + 0.25 * k, g + 0.02) is None
+    assert c.to_fleet(2, 7310.0) == pytest.approx(c.to_fleet(1, 110.0), abs=0.02)
+    f_before = c.now(20.0)
+    assert f_before is not None
+    # a single forged old stamp is stale, not a reboot
+    assert c.observe(1, 5.0, 20.0) == "stale"
+    assert c.events.get("clock_reset", 0) == 0
+    # both reboot: after RESET_CONFIRM stamps each the fleet clock goes on from where it was
+    for k in range(3):
+        c.observe(1, 1.0 + 0.25 * k, 21.0 + 0.25 * k)
+    for k in range(3):
+        c.observe(2, 2.0 + 0.25 * k, 21.0 + 0.25 * k)
+    assert c.events["clock_reset"] == 2
+    f_after = c.now(21.5)
+    assert f_after is not None and f_after >= f_before
+    assert math.isfinite(f_after)
