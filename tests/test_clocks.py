@@ -8,6 +8,7 @@ daemon's TIMESYNC requests with that clock after a (jittered) link latency.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +75,7 @@ class Fleet:
         self.timesync = timesync
         self.rng = np.random.default_rng(seed)
         self.t = 0.0  # true time (= ground clock g here: the vehicles run at real time)
-        self.g0 = 1000.0
+        self.g0 = time.perf_counter()  # the daemon reads perf_counter for 'online' too
         self.seq = 0
         self.sent_requests: list[int] = []
         orig_send = link.send
@@ -265,9 +266,7 @@ def test_emulator_restart_is_followed(mission: Mission) -> None:
     d = f.daemon
     steps = len(d.log)
     t_last = d.log.rows["time_s"][-1]
-    f.off = [0.0, 0.0, 0.0, 0.0]  # restart: the clocks read ~0 again
-    f.t0_restart = f.t
-    f.off = [-f.t + x for x in (1.0, 2.0, 3.0, 4.0)]
+    f.off = [-f.t + x for x in (1.0, 2.0, 3.0, 4.0)]  # restart: the clocks read ~0 again
     f.run(15.0)
     assert d.registry.events["clock_reset"] == 4
     assert len(d.log) >= steps + 3

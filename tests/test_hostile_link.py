@@ -234,7 +234,8 @@ def test_signed_fleet_refuses_strangers_and_the_forged_timestamp(mission: Missio
         active = np.asarray(daemon.log.rows["active"])
         assert len(daemon.log) > steps_at_attack + 10
         assert active[steps_at_attack:, 0].all()
-        assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0)
+        # mission time is the fleet clock mapped from the vehicles' clocks: within ms of the emulator's
+    assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0, abs=0.05)
         assert daemon.rejections()["unsigned"] == len(fakes)
         assert fleet.link_counters()["unsigned"] == 1
     finally:
@@ -520,7 +521,7 @@ def test_after_the_fuzz_the_daemon_still_flies(mission: Mission) -> None:
     last = d.gatherer.last_step_s
     tv = None if last is None else d.registry.clock.to_vehicle(int(mission.uavs[0].sysid), last)
     if tv is not None:
-        b.t = max(b.t, tv + 3.0)
+        b.t = max(b.t, tv + mission.params.dt_s)
     b.t = math.ceil(b.t / 3.0) * 3.0
     before = len(d.log)
     for _ in range(4):

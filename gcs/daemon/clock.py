@@ -149,6 +149,7 @@ class VehicleClock:
         return float(np.mean(yk)), 0.0, spread
 
 
+FRESH_S = 2.0  # a vehicle stamped within this (ground s) counts for the consensus first
 CLUSTER_S = 0.03  # TIMESYNC offsets within this of one another agree (s)
 DRIFT_SPAN_S = 5.0  # ground seconds of rounds needed before a drift is fitted
 
@@ -393,13 +394,17 @@ class FleetClock:
 
     def now(self, g: float, online: set[int] | None = None) -> float | None:
         """Consensus fleet time at ground time ``g`` (None: no synchronised vehicle heard)."""
-        vals = []
+        vals, fresh = [], []
         for s, c in self.clocks.items():
             if online is not None and s not in online:
                 continue
             p = self._predicted(c, g)
             if p is not None and c.delta is not None:
                 vals.append(p - c.delta)
+                if g - c.newest_g <= FRESH_S:
+                    fresh.append(p - c.delta)
+        if fresh:
+            vals = fresh  # vehicles heard lately: a silent one's extrapolation is a guess
         if not vals:
             return None
         f = float(np.median(vals))
