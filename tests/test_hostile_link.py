@@ -234,8 +234,8 @@ def test_signed_fleet_refuses_strangers_and_the_forged_timestamp(mission: Missio
         active = np.asarray(daemon.log.rows["active"])
         assert len(daemon.log) > steps_at_attack + 10
         assert active[steps_at_attack:, 0].all()
-        # mission time is the fleet clock mapped from the vehicles' clocks: within ms of the emulator's
-    assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0, abs=0.05)
+        # mission time: the fleet clock mapped from the vehicles' clocks (within ms)
+        assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0, abs=0.05)
         assert daemon.rejections()["unsigned"] == len(fakes)
         assert fleet.link_counters()["unsigned"] == 1
     finally:

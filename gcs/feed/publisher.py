@@ -36,6 +36,7 @@ import atexit
 import json
 import logging
 import os
+import re
 import threading
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -59,12 +60,29 @@ from gcs.types import FleetState, StepOutput
 log = logging.getLogger(__name__)
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+# overrides DEFAULT_LISTEN, e.g. "tcp/127.0.0.1:0" for an OS-chosen port (the test suite sets it,
+# so no test ever publishes on the operator's 7447)
+LISTEN_ENV = "STANDOFF_FEED_LISTEN"
 DEFAULT_QUEUE_STEPS = 8
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
 
 class FeedError(RuntimeError):
     """The feed cannot be configured or opened (bad config file, endpoint in use, ...)."""
+
+
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+_JSON5_MESSAGE = re.compile(r'msg:\s*"((?:[^"\\]|\\.)*)"')
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """What a Zenoh error says, for an operator: the message itself, without the Rust source
+    locations and debug wrappers (``Json5Err(Message { msg: ... })``) zenoh-python passes on."""
+    text = str(exc)
+    m = _JSON5_MESSAGE.search(text)
+    if m:
+        text = m.group(1).encode().decode("unicode_escape")
+    return _RUST_LOCATION.sub("", text).strip().rstrip(".")
 
 
 def feed_config(
@@ -76,7 +94,7 @@ def feed_config(
     """The daemon's Zenoh config.
 
     ``zenoh_config``: a Zenoh JSON5 file, used as is. Without it: peer mode, multicast scouting
-    off, listening on ``listen`` (default ``[DEFAULT_LISTEN]``, or nothing when ``connect`` is
+    off, listening on ``listen`` (default :func:`default_listen`, or nothing when ``connect`` is
     given: the daemon then joins e.g. a router). ``connect`` endpoints are set on either; an
     explicit ``listen`` overrides the file's.
     """
@@ -88,14 +106,21 @@ def feed_config(
             cfg.insert_json5("mode", json.dumps("peer"))
             cfg.insert_json5("scouting/multicast/enabled", "false")
             if listen is None:
-                listen = [] if connect else [DEFAULT_LISTEN]
+                listen = [] if connect else [default_listen()]
         if listen is not None:
             cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
         if connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except (zenoh.ZError, OSError, ValueError) as exc:
-        raise FeedError(f"bad Zenoh config {zenoh_config or ''}: {exc}") from exc
+        where = f" {zenoh_config}" if zenoh_config else ""
+        raise FeedError(f"bad Zenoh config{where}: {zenoh_error_text(exc)}") from exc
     return cfg
+
+
+def default_listen() -> str:
+    """The feed's listen endpoint without a config file: ``$STANDOFF_FEED_LISTEN`` if set, else
+    :data:`DEFAULT_LISTEN` (the Zenoh convention, port 7447)."""
+    return os.environ.get(LISTEN_ENV) or DEFAULT_LISTEN
 
 
 def add_feed_arguments(parser: Any) -> None:
@@ -106,7 +131,7 @@ def add_feed_arguments(parser: Any) -> None:
         metavar="FILE",
         default=None,
         help="Zenoh JSON5 config of the operator status feed (default: a peer listening on "
-        f"{DEFAULT_LISTEN}, multicast scouting off)",
+        f"{DEFAULT_LISTEN} or ${LISTEN_ENV}, multicast scouting off)",
     )
     parser.add_argument(
         "--zenoh-connect",
@@ -178,7 +203,7 @@ class StatusFeed:
         try:
             self.session = zenoh.open(config if config is not None else feed_config())
         except zenoh.ZError as exc:
-            raise FeedError(f"cannot open the Zenoh session: {exc}") from exc
+            raise FeedError(f"cannot open the Zenoh session: {zenoh_error_text(exc)}") from exc
         try:
             keys = [self.topics.uav_state(u.name) for u in mission.uavs]
             keys += [self.topics.target_estimate(t.name) for t in mission.targets]
