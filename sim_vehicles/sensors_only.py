@@ -19,17 +19,20 @@ it on that endpoint (``request_position_hz``; ArduPilot applies it to that chann
 
 Clock
 -----
-Mission time 0 is the ``time_boot_ms`` T0 of the first GLOBAL_POSITION_INT of the first vehicle
-heard; mission time is that autopilot clock minus T0, so whatever speed the autopilots run at
-(SITL ``--speedup``) carries through and there is no speedup of our own. Scan k is at
-T_k = T0 + k dt on the vehicles' clock. A vehicle's scan k is drawn as soon as its telemetry
-reaches T_k: its position is interpolated linearly between the two GLOBAL_POSITION_INT samples
-around T_k (the same interpolation the daemon does; refused across a gap over ``max_gap_s``),
-the targets are at mission time k dt (:class:`sim_vehicles.targets.TargetMotion`), and the
-BEARING_REPORTs carry ``time_usec = T_k`` on that autopilot's clock. All vehicles' scans of a
-step therefore carry the same ``time_usec`` (the daemon buckets scans by exact scan time), which
-is right when the autopilots share a time base (one SITL clock, or clocks within a few ms);
-autopilots with independent boot clocks would need a clock mapping in the daemon.
+Every autopilot has its own boot clock (started at its own boot, drifting). Mission time 0 is
+the ``time_boot_ms`` T0 of the first GLOBAL_POSITION_INT of the first vehicle heard (the
+reference); every other vehicle v gets its own T0_v, the reference's T0 read on v's clock:
+``T0_v = T0 + (o_v - o_ref)``, where o is the upper envelope of ``time_boot_ms - arrival time``
+over the last ``offset_window_s`` of wall time (the link only delays, so the largest value is the
+least delayed; re-estimated continuously, so drift is followed). Scan k of vehicle v is at
+T_k^v = T0_v + k dt on ITS OWN clock, i.e. at the same instant for every vehicle: its position is
+interpolated linearly between the two GLOBAL_POSITION_INT samples around T_k^v (the same
+interpolation the daemon does; refused across a gap over ``max_gap_s``), the targets are at
+mission time k dt (:class:`sim_vehicles.targets.TargetMotion`), and the BEARING_REPORTs carry
+``time_usec = T_k^v`` on that autopilot's clock, as an on-board payload stamps them; the ground
+station maps each vehicle's clock onto its own (:mod:`gcs.daemon.clock`). The arrival-time
+estimate assumes the autopilots run at real time (with SITL ``--speedup`` its error grows with
+the speedup).
 
 Sensors
 -------
@@ -51,7 +54,9 @@ alone sends a vehicle's commands to whichever address of that system spoke last.
 Truth (evaluation only) goes to ``truth_log`` (npz, :func:`load_truth`): per step k time_s,
 uav_position_m / uav_heading_rad / uav_speed_mps (the interpolated autopilot telemetry; NaN where
 the vehicle had no scan), target_position_m, detected, soft_threat and hard_incursion (at the
-scan position), mode, scanned, scan_time_usec, plus dt_s, seed, sysid and t0_usec.
+scan position), mode, scanned, scan_time_usec (each vehicle's own clock: the stamps the ground
+station logs as ``scan_clock_s``, so :func:`gcs.tools.demo.score_run` aligns the two logs step by
+step), plus dt_s, seed, sysid and t0_usec (the reference vehicle's T0).
 
 The run ends with :meth:`SensorsOnly.stop` or once every vehicle heard has sent its last scan of
 the mission's duration (or ``duration_s``), or has gone silent for ``lost_after_s`` while the
@@ -118,6 +123,7 @@ class SensedVehicle:
     last_position_wall: float = -math.inf
     yaw_rad: float | None = None  # ATTITUDE yaw (compass, rad), kept for inspection
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=256))
+    arrivals: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=512))
     next_k: int | None = None  # next scan index to draw
     scan_seq: int = 0
     scans_sent: int = 0
@@ -206,6 +212,8 @@ class SensorsOnly:
             raise
         self.vehicles: dict[int, SensedVehicle] = {}  # by sysid
         self.t0_ms: int | None = None
+        self.ref_sysid: int | None = None  # the vehicle whose clock T0 is read on
+        self.offset_window_s = 10.0
         self.counters: Counter[str] = Counter()
         self._truth: dict[int, dict[str, Any]] = {}
         self._next_hb_wall = 0.0
@@ -227,8 +235,12 @@ class SensorsOnly:
         """Mission time of the newest telemetry heard (None before the first position)."""
         if self.t0_ms is None:
             return None
-        newest = [v.samples[-1].time_ms for v in self.vehicles.values() if v.samples]
-        return (max(newest) - self.t0_ms) * 1e-3 if newest else 0.0
+        newest = [
+            (v.samples[-1].time_ms - self.t0_of(v) * 1e-3) * 1e-3
+            for v in self.vehicles.values()
+            if v.samples
+        ]
+        return max(newest) if newest else 0.0
 
     # ---- receive -------------------------------------------------------------------------------
     def handle(self, msg: MAVLinkMessage, endpoint: Link, now: float) -> None:
@@ -296,23 +308,57 @@ class SensorsOnly:
         elif v.samples and t_ms == v.samples[-1].time_ms:
             v.samples.pop()
         v.samples.append(Sample(t_ms, pos, psi, math.hypot(g.vn_mps, g.ve_mps)))
+        if v.arrivals and t_ms * 1e-3 < v.arrivals[-1][1] - 10.0:
+            v.arrivals.clear()  # rebooted: its old clock says nothing about the new one
+        v.arrivals.append((now, t_ms * 1e-3))
         v.last_position_wall = now
         if self.t0_ms is None:
             self.t0_ms = t_ms  # mission time 0: the first position of the first vehicle
+            self.ref_sysid = v.sysid
         if v.next_k is None:
-            v.next_k = max(0, math.ceil((t_ms - self.t0_ms) * 1e3 / self.dt_us - 1e-9))
+            t0_us = self.t0_of(v)
+            v.next_k = max(0, math.ceil((t_ms * 1e3 - t0_us) / self.dt_us - 1e-9))
         self._draw_due(v)
 
-    # ---- scans ---------------------------------------------------------------------------------
-    def scan_time_usec(self, k: int) -> int:
+    # ---- clocks --------------------------------------------------------------------------------
+    def clock_offset_s(self, v: SensedVehicle, g_ref: float) -> float | None:
+        """Upper envelope of v's ``time_boot_ms - arrival`` (s) over the window up to ``g_ref``."""
+        best: float | None = None
+        for g, tau in reversed(v.arrivals):
+            if g > g_ref:
+                continue
+            if g < g_ref - self.offset_window_s and best is not None:
+                break
+            best = tau - g if best is None else max(best, tau - g)
+        if best is None and v.arrivals:
+            g, tau = v.arrivals[0]
+            best = tau - g
+        return best
+
+    def t0_of(self, v: SensedVehicle) -> float:
+        """Mission time 0 on vehicle v's own clock (us)."""
         assert self.t0_ms is not None
-        return self.t0_ms * 1000 + k * self.dt_us
+        ref = self.vehicles.get(self.ref_sysid) if self.ref_sysid is not None else None
+        if ref is None or ref is v or not v.arrivals or not ref.arrivals:
+            return self.t0_ms * 1000.0
+        g = v.arrivals[-1][0]
+        ov, oref = self.clock_offset_s(v, g), self.clock_offset_s(ref, g)
+        if ov is None or oref is None:
+            return self.t0_ms * 1000.0
+        return self.t0_ms * 1000.0 + (ov - oref) * 1e6
+
+    # ---- scans ---------------------------------------------------------------------------------
+    def scan_time_usec(self, k: int, v: SensedVehicle | None = None) -> int:
+        """Scan k's time on vehicle v's own clock (us; v None: the reference vehicle's)."""
+        assert self.t0_ms is not None
+        t0 = self.t0_ms * 1000.0 if v is None else self.t0_of(v)
+        return int(round(t0)) + k * self.dt_us
 
     def _draw_due(self, v: SensedVehicle) -> None:
         newest_us = v.samples[-1].time_ms * 1000
         while v.next_k is not None and v.next_k < self.n_steps:
             k = v.next_k
-            t_us = self.scan_time_usec(k)
+            t_us = self.scan_time_usec(k, v)
             if t_us > newest_us:
                 return
             v.next_k = k + 1

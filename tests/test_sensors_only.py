@@ -59,8 +59,10 @@ class FakePlane:
         gcs_url: str | None = None,
         mode: int = PLANE_MODE_GUIDED,
         send_position: bool = True,
+        boot_offset_ms: int = 0,
     ) -> None:
         self.sysid = sysid
+        self.boot_offset_ms = boot_offset_ms  # its own boot clock: the shared one plus this
         self.frame = LocalFrame(mission.origin)
         spec = next((u for u in mission.uavs if int(u.sysid) == sysid), mission.uavs[0])
         self.p0 = np.asarray(spec.position_m, float)
@@ -80,6 +82,7 @@ class FakePlane:
 
     def send(self, boot_ms: int, heartbeat: bool) -> None:
         msgs: list[Any] = []
+        own_ms = boot_ms + self.boot_offset_ms
         if heartbeat:
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
             msgs.append(
@@ -98,7 +101,7 @@ class FakePlane:
             hdg = int(round(float(paper_to_compass_deg(0.0)) * 100)) % 36000
             msgs.append(
                 mav.MAVLink_global_position_int_message(
-                    boot_ms,
+                    own_ms,
                     int(round(lat * 1e7)),
                     int(round(lon * 1e7)),
                     int(round(h * 1e3)),
@@ -111,7 +114,7 @@ class FakePlane:
             )
             msgs.append(
                 mav.MAVLink_attitude_message(
-                    boot_ms, 0.0, 0.0, float(wrap_pi(paper_to_compass(0.0))), 0.0, 0.0, 0.0
+                    own_ms, 0.0, 0.0, float(wrap_pi(paper_to_compass(0.0))), 0.0, 0.0, 0.0
                 )
             )
         for link in self._links():
@@ -160,8 +163,9 @@ class FakePlane:
 class Sky:
     """Runs the stand-ins' shared clock in a thread."""
 
-    def __init__(self, planes: list[FakePlane]) -> None:
+    def __init__(self, planes: list[FakePlane], wall_per_tick_s: float = WALL_PER_TICK_S) -> None:
         self.planes = planes
+        self.wall_per_tick_s = wall_per_tick_s
         self.boot_ms = BOOT0_MS
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -173,7 +177,7 @@ class Sky:
             self.boot_ms = BOOT0_MS + int(round(tick * TICK_S * 1e3))
             for p in self.planes:
                 p.send(self.boot_ms, heartbeat=tick % 4 == 0)
-            next_wall += WALL_PER_TICK_S
+            next_wall += self.wall_per_tick_s
             while (left := next_wall - time.monotonic()) > 0 and not self._stop.is_set():
                 for p in self.planes:
                     p.serve()
@@ -469,3 +473,43 @@ def test_commands_are_routed_to_the_autopilot_not_the_sensor(flight_factory: Any
     f.fly(2.0)
     assert len(f.daemon.log) >= 2
     assert f.so.counters["commands_at_sensor"] == 0
+
+
+def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_path: Path) -> None:
+    """Two autopilots booted an hour apart (at real time): each vehicle's scan k is stamped on
+    its own clock at the same instant (main stamped both with the first vehicle's clock, so the
+    second one's scans were an hour off its telemetry and never drawn)."""
+    gcs = open_link("udpin:127.0.0.1:0", 255, 190)
+    truth = tmp_path / "truth.npz"
+    so = SensorsOnly(
+        mission,
+        ["udpin:127.0.0.1:0"],
+        f"udpout:127.0.0.1:{_port(gcs)}",
+        seed=3,
+        noise_sigma_rad=0.0,
+        duration_s=6.0,
+        truth_log=str(truth),
+    )
+    ep = f"udpout:127.0.0.1:{_port(so.endpoints[0])}"
+    planes = [FakePlane(mission, 1, [ep]), FakePlane(mission, 2, [ep], boot_offset_ms=3_600_000)]
+    try:
+        th = _start(so.run)
+        with Sky(planes, wall_per_tick_s=TICK_S):  # real time
+            deadline = time.monotonic() + 40.0
+            while th.is_alive() and time.monotonic() < deadline:
+                gcs.recv(0.05)
+            so.stop()
+            th.join(5.0)
+    finally:
+        so.close()
+        gcs.close()
+    tr = load_truth(truth)
+    st = np.asarray(tr["scan_time_usec"])[:, :2]
+    scanned = np.asarray(tr["scanned"])[:, :2].all(axis=1)
+    assert scanned.sum() >= 2, tr["scanned"]
+    diff_s = (st[scanned, 1] - st[scanned, 0]) * 1e-6
+    np.testing.assert_allclose(diff_s, 3600.0, atol=0.03)
+    # the same instant: both planes fly x = x0 + 30 t on the shared time
+    x = np.asarray(tr["uav_position_m"])[scanned, :2, 0]
+    x0 = np.array([u.position_m[0] for u in mission.uavs[:2]])
+    np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
