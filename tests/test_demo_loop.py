@@ -120,3 +120,38 @@ def test_full_mission_demo_within_10_percent_of_offline(tmp_path: Path, lockstep
     assert summary["steps_truth"] == 434
     assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
     assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
+
+
+def test_demo_with_real_clocks_matches_offline_and_scores_again(tmp_path: Path) -> None:
+    """Boot clocks hours apart, drifting, behind a 0-200 ms link: the daemon still steps with
+    every scan (main grouped scans by exact time_usec: every step held one scan) and the demo's
+    metrics stay within 10% of the offline loop; :func:`score_run` re-scores the folder the same."""
+    from gcs.tools.demo import score_run
+
+    out = tmp_path / "demo"
+    summary = run_demo(
+        str(MISSION),
+        out,
+        speedup=50.0,
+        duration_s=150.0,
+        seed=SEED,
+        noise_deg=NOISE_DEG,
+        alpha=ALPHA,
+        show_progress=False,
+        boot_offsets_s="0,5,3600,7200",
+        clock_drift_ppm="50,-50,20,-20",
+        latency_ms="0-200",
+        gcs_args=["--no-feed"],
+    )
+    row = summary["metrics"]
+    assert summary["complete_share"] >= 0.9, summary["complete_share"]
+    off = _offline(summary["steps_truth"])
+    assert _close(row["asd_m"], off["asd_m"]), (row["asd_m"], off["asd_m"])
+    assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
+    clocks = summary["daemon"]["clocks"]
+    assert {c["source"] for c in clocks.values()} == {"timesync"}
+    again = score_run(out, mission=with_alpha(load_mission(MISSION, include_truth=True), ALPHA),
+                      noise_deg=NOISE_DEG)  # fmt: skip
+    assert again["asd_m"] == pytest.approx(row["asd_m"])
+    assert again["pttr"] == pytest.approx(row["pttr"])
+    assert again["complete_share"] == pytest.approx(summary["complete_share"])

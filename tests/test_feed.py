@@ -453,6 +453,13 @@ def test_health_from_daemon_counters() -> None:
     assert h["scans"] == {"scan_without_position": 3}
 
 
+def test_health_carries_each_vehicles_clock() -> None:
+    """Offsets, drift and sync quality of every UAV's clock reach the health payload."""
+    clk = {"offset_s": -3600.0, "drift_ppm": 20.0, "sync": "good", "source": "timesync"}
+    h = health_from_counters({"link": {}, "clocks": {"uav3": clk}})
+    assert h["clocks"] == {"uav3": clk}
+
+
 def test_key_chunks_are_single_safe_chunks() -> None:
     assert key_chunk("uav-1.a_b") == "uav-1.a_b"
     assert key_chunk("a/b*c$d?e#f g") == "a_b_c_d_e_f_g"

@@ -403,7 +403,8 @@ def allocation_payload(mission: Mission, frame: LocalFrame, output: StepOutput) 
 
 def health_from_counters(counters: Mapping[str, Any]) -> dict[str, Any]:
     """The ``health`` argument of :meth:`StatusFeed.publish_step` from ``Daemon.counters()``
-    (``link``, ``rejected``, ``scans``, ``assembler``, ``setpoints``, ``steps``, ``wall_s``).
+    (``link``, ``rejected``, ``scans``, ``assembler``, ``setpoints``, ``steps``, ``wall_s``,
+    ``clocks``: each UAV's clock as :meth:`gcs.daemon.clock.FleetClock.status` gives it).
 
     Frames in/out are the link's ``rx_frames``/``tx_frames``; ``rejected`` merges the link's
     frame rejections (bad_crc, bad_signature, malformed, unknown_id) with the registry's
@@ -424,6 +425,9 @@ def health_from_counters(counters: Mapping[str, Any]) -> dict[str, Any]:
     for k in ("scans", "assembler", "setpoints"):
         if counters.get(k):
             out[k] = dict(counters[k])
+    if counters.get("clocks"):
+        # per UAV: offset_s (ground minus vehicle clock), drift_ppm, sync, source, anchor
+        out["clocks"] = {str(k): dict(v) for k, v in dict(counters["clocks"]).items()}
     if "steps" in counters:
         out["steps"] = _int(counters["steps"])
     if "wall_s" in counters:
