@@ -182,15 +182,14 @@ def test_forged_future_positions_and_empty_scans_do_not_move_the_step_clock(
     d = f.daemon
     steps = len(d.log)
     assert steps >= 3
-    p = f.position(0)
-    for k in range(80):
-        m = encode_enu_state(f.frame, int((f.tau(0) + 50.0 * (k + 1)) * 1e3), p, 0.0, 30.0)
-        f.feed(m, 1)
+    for k in range(80):  # from each vehicle in turn, each 50 s ahead of the last
+        i = k % 4
+        t_ms = int((f.tau(i) + 50.0 * (k + 1)) * 1e3)
+        f.feed(encode_enu_state(f.frame, t_ms, f.position(i), 0.0, 30.0), i + 1)
     for k in range(3):
-        for m in encode_bearing_scan(
-            mav, int((f.tau(0) + 4000 + k) * 1e6), 900 + k, [], [], [], []
-        ):
-            assert f.feed(m, 1, 191) == "future"
+        t_us = int((f.tau(k) + 4000 + k) * 1e6)
+        for m in encode_bearing_scan(mav, t_us, 900 + k, [], [], [], []):
+            assert f.feed(m, k + 1, 191) == "future"
     assert d.registry.rejected["future"] >= 80
     f.run(12.0)
     assert len(d.log) >= steps + 3
