@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from gcs.daemon.clock import FleetClock
-from gcs.daemon.runner import Daemon, DaemonConfig
+from gcs.daemon.runner import Daemon, DaemonConfig, enu_z_to_relative_alt
 from gcs.daemon.vehicles import VehicleRegistry
 from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
@@ -296,3 +296,36 @@ def test_fleet_clock_unit_offsets_and_reset() -> None:
     f_after = c.now(21.5)
     assert f_after is not None and f_after >= f_before
     assert math.isfinite(f_after)
+
+
+def test_guided_altitude_is_relative_to_each_vehicles_own_home(mission: Mission) -> None:
+    """HOME_POSITION is read per vehicle: a vehicle whose home is 40 m above the mission origin
+    is commanded 40 m less above home than one whose home is the origin (main: the origin for
+    every vehicle)."""
+    f = Fleet(mission, [0.0, 5.0, 3600.0, 7200.0])
+    o = mission.origin
+    home = mav.MAVLink_home_position_message(
+        int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)),
+        int(round((o.alt_m + 40.0) * 1e3)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0,
+    )  # fmt: skip
+    f.run(1.0)
+    assert f.feed(home, 2) is None
+    v2 = f.daemon.registry.by_sysid[2]
+    assert v2.home_amsl_m == pytest.approx(o.alt_m + 40.0, abs=1e-3)
+    sent: list[Any] = []
+    orig = f.daemon.setpoints.send
+
+    def spy(sysid: int, sp: Any, now: float) -> Any:
+        sent.append((sysid, sp))
+        return orig(sysid, sp, now)
+
+    f.daemon.setpoints.send = spy  # type: ignore[method-assign]
+    f.run(6.0)
+    alt = {s: sp.altitude_rel_m for s, sp in sent}  # the last step's, per system
+    rows = f.daemon.log.rows
+    want = {}
+    for i in (0, 1):
+        pos, z = rows["fleet_position_m"][-1][i], rows["cmd_altitude_m"][-1][i]
+        want[i + 1] = enu_z_to_relative_alt(f.frame, pos, z)  # above the origin
+    assert alt[1] == pytest.approx(want[1], abs=0.01)
+    assert alt[2] == pytest.approx(want[2] - 40.0, abs=0.01)  # above its own home
