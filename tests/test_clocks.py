@@ -329,3 +329,45 @@ def test_guided_altitude_is_relative_to_each_vehicles_own_home(mission: Mission)
         want[i + 1] = enu_z_to_relative_alt(f.frame, pos, z)  # above the origin
     assert alt[1] == pytest.approx(want[1], abs=0.01)
     assert alt[2] == pytest.approx(want[2] - 40.0, abs=0.01)  # above its own home
+
+
+def test_restarted_emulator_is_flown_again_at_once(mission: Mission) -> None:
+    """A real emulator restarted against a running daemon (main: no step until the new fleet's
+    clock passed the old one's, and the assembler then refused the restarted scan_seq): the
+    daemon follows the fleet clock reset and steps again within a few seconds."""
+    import threading
+
+    from gcs.link import bound_address
+    from sim_vehicles.fleet import EmulatedFleet, FleetConfig
+
+    m = load_mission(MISSION, include_truth=True)
+    d = Daemon(m, DaemonConfig(mavlink_url="udpin:127.0.0.1:0"))
+    port = bound_address(d.link)[1]
+    th = threading.Thread(target=d.run, daemon=True)
+    th.start()
+
+    def fly(duration_s: float) -> None:
+        cfg = FleetConfig(gcs_url=f"udpout:127.0.0.1:{port}", speedup=10.0, duration_s=duration_s)
+        fleet = EmulatedFleet(m, cfg)
+        try:
+            fleet.run()
+        finally:
+            fleet.close()
+
+    try:
+        fly(45.0)
+        steps = len(d.log)
+        assert steps >= 10
+        again = threading.Thread(target=fly, args=(30.0,), daemon=True)
+        t0 = time.monotonic()
+        again.start()
+        while len(d.log) < steps + 3 and time.monotonic() - t0 < 10.0:
+            time.sleep(0.05)
+        assert len(d.log) >= steps + 3, (len(d.log), steps, dict(d.registry.rejected))
+        assert d.registry.events["clock_reset"] == 4
+        t = np.asarray(d.log.rows["time_s"])
+        assert (np.diff(t) > 0).all()
+        again.join(10.0)
+    finally:
+        d.stop()
+        th.join(5.0)

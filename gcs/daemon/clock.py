@@ -130,13 +130,14 @@ class VehicleClock:
         cluster (the most samples within :data:`CLUSTER_S` of one another) is kept, the others
         being outliers (readings taken while the clocks moved); a line through the cluster follows
         the relative drift once it spans :data:`DRIFT_SPAN_S`, else its mean is the estimate."""
-        if not self.rel:
+        rel = list(self.rel)
+        if not rel:
             return None
-        rtt = np.array([r[2] for r in self.rel])
-        rows = [r for r in self.rel if r[2] <= 2.0 * float(np.median(rtt)) + 1e-9]
+        rtt = np.array([r[2] for r in rel])
+        rows = [r for r in rel if r[2] <= 2.0 * float(np.median(rtt)) + 1e-9]
         x = np.array([r[0] for r in rows])
         y = np.array([r[1] for r in rows])
-        x_now = float(max(r[0] for r in self.rel))
+        x_now = float(max(r[0] for r in rel))
         counts = np.sum(np.abs(y[:, None] - y[None, :]) <= CLUSTER_S, axis=1)
         best = int(np.argmax(counts))
         keep = np.abs(y - y[best]) <= CLUSTER_S

@@ -72,6 +72,7 @@ class ScanGatherer:
         self._next_id = 0
         self.last_step_s: float | None = None  # fleet-clock time of the last step run
         self.counters: Counter[str] = Counter()
+        registry.reset_listeners.append(self.assembler.forget)  # a reboot restarts scan_seq
 
     def _closed(self, f: float) -> bool:
         return self.last_step_s is not None and f <= self.last_step_s + self.tol_s
@@ -102,7 +103,9 @@ class ScanGatherer:
         if f is None:
             # the scan's own stamp is a reading of its vehicle's clock too
             r = clock.observe(sysid, tau, now)
-            if r not in (None, "reset"):
+            if r == "reset":
+                self.registry.clock_reset(sysid)
+            elif r is not None:
                 return r
             f = clock.to_fleet(sysid, tau)
             if f is None:

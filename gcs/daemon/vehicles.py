@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -161,6 +162,7 @@ class VehicleRegistry:
         self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
         self.clock = FleetClock(dt, future_s=self.future_s, reorder_s=self.reorder_s)
+        self.reset_listeners: list[Callable[[int], None]] = []  # called with a rebooted sysid
 
     def reject(self, reason: str) -> None:
         """Count one refused message (``last_rejected`` says why, for the caller)."""
@@ -257,8 +259,16 @@ class VehicleRegistry:
         return self.clock.now(now_wall, online) if online else None
 
     def _clock_reset(self, v: VehicleState) -> None:
-        v.samples.clear()
+        self.clock_reset(v.sysid)
+
+    def clock_reset(self, sysid: int) -> None:
+        """``sysid``'s clock started again (confirmed by :class:`FleetClock`): drop its history."""
+        v = self.by_sysid.get(sysid)
+        if v is not None:
+            v.samples.clear()
         self.events["clock_reset"] += 1
+        for listener in self.reset_listeners:
+            listener(sysid)
 
     def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> bool:
         """Add one GLOBAL_POSITION_INT sample; False (and counted) when it is refused."""

@@ -199,6 +199,13 @@ class ScanAssembler:
         self._open: dict[tuple[int, int], OrderedDict[int, _Pending]] = {}
         self._done: dict[tuple[int, int], OrderedDict[int, frozenset[int]]] = {}
 
+    def forget(self, sysid: int) -> None:
+        """Drop every open and remembered scan of system ``sysid`` (it rebooted: its scan_seq
+        starts again)."""
+        for table in (self._open, self._done):
+            for key in [k for k in table if k[0] == sysid]:
+                del table[key]
+
     def add(self, msg: MAVLinkMessage, now_s: float) -> list[AssembledScan]:
         """Feed one BEARING_REPORT received at ``now_s``; return the scans it completes/evicts.
 
