@@ -25,7 +25,9 @@ Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.reje
 * ``invalid_value``: NaN/inf, latitude outside [-90, 90], longitude outside [-180, 180], an
   altitude outside [-1 km, 50 km], a position more than 2000 km from the mission origin, a heading
   outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
-* ``duplicate``: a GLOBAL_POSITION_INT with the time of the newest sample;
+* ``duplicate``: a GLOBAL_POSITION_INT with the time of a sample already kept;
+* ``events["reordered"]``: one up to 0.5 s older than the newest (reordered by the link's
+  jitter): put in its place;
 * ``stale``: one older than the newest sample by at most ``reorder_s`` (reordered/replayed);
   further back, once a few consecutive samples agree, the vehicle's clock is taken to have
   restarted (reboot) and its history starts again (``events["clock_reset"]``);
@@ -297,9 +299,12 @@ class VehicleRegistry:
             if t == newest:
                 self.reject("duplicate")
                 return False
-            if newest - REORDER_INSERT_S <= t < newest and all(
-                abs(x.time_s - t) > 1e-4 for x in v.samples
+            if newest - REORDER_INSERT_S <= t < newest and any(
+                abs(x.time_s - t) <= 1e-4 for x in v.samples
             ):
+                self.reject("duplicate")  # the same sample again, reordered on the link
+                return False
+            if newest - REORDER_INSERT_S <= t < newest:
                 # reordered on the link by less than REORDER_INSERT_S: put it in its place
                 samples = sorted([*v.samples, Sample(t, pos, psi, float(speed))], key=_time)
                 v.samples.clear()
