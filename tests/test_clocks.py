@@ -64,10 +64,12 @@ class Fleet:
         latency_s: tuple[float, float] = (0.0, 0.0),
         timesync: bool = True,
         seed: int = 0,
+        duration_s: float | None = None,
     ) -> None:
         self.mission = mission
         link = open_link("udpin:127.0.0.1:0", 255, 190)
-        self.daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", scan_timeout_s=0.5), link)
+        cfg = DaemonConfig(mavlink_url="udpin", scan_timeout_s=0.5, duration_s=duration_s)
+        self.daemon = Daemon(mission, cfg, link)
         self.frame = LocalFrame(mission.origin)
         self.off = list(offsets_s)
         self.drift = [0.0] * len(offsets_s) if drift_ppm is None else list(drift_ppm)
@@ -371,3 +373,36 @@ def test_restarted_emulator_is_flown_again_at_once(mission: Mission) -> None:
     finally:
         d.stop()
         th.join(5.0)
+
+
+def test_a_vehicle_that_cannot_be_synchronised_is_named_at_once(
+    mission: Mission, caplog: pytest.LogCaptureFixture
+) -> None:
+    """uav3 answers TIMESYNC with readings seconds apart (a broken clock): its sync is poor and
+    a warning names it within a few seconds; the others stay good."""
+    f = Fleet(mission, [0.0, 5.0, 3600.0, 7200.0])
+    orig = f.tau
+
+    def tau(i: int, t: float | None = None) -> float:
+        jitter = float(f.rng.uniform(-2.0, 2.0)) if i == 2 and t is not None else 0.0
+        return orig(i, t) + jitter  # t given: a TIMESYNC answer
+
+    f.tau = tau  # type: ignore[method-assign]
+    with caplog.at_level("WARNING", logger="gcs.daemon.runner"):
+        f.run(10.0)
+    named = [r.getMessage() for r in caplog.records if "cannot be synchronised" in r.getMessage()]
+    assert len(named) == 1 and "uav3 (system 3)" in named[0], named
+    st = f.daemon.clock_status(f.g)
+    assert st["uav3"]["sync"] == "poor"
+    assert {st[u]["sync"] for u in ("uav1", "uav2", "uav4")} == {"good"}
+
+
+def test_duration_counts_mission_time_not_the_autopilots_uptime(mission: Mission) -> None:
+    """Autopilots up for an hour: ``duration_s`` 30 ends after the step at mission time 30 (main
+    compared it with the autopilots' boot clock and stopped at the first step)."""
+    f = Fleet(mission, [3600.0, 3605.0, 7200.0, 3700.0], duration_s=30.0)
+    f.run(45.0)
+    d = f.daemon
+    assert d.finished
+    t = np.asarray(d.log.rows["time_s"])
+    assert t[0] == 0.0 and t[-1] == pytest.approx(30.0, abs=0.05) and len(t) == 11

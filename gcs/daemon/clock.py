@@ -124,7 +124,8 @@ class VehicleClock:
         return 1.0
 
     def relative(self) -> tuple[float, float, float] | None:
-        """(o_v - o_anchor now, relative drift, quality spread) from the TIMESYNC rounds.
+        """(o_v - o_anchor now, relative drift, spread) from the TIMESYNC rounds; the spread is
+        the median distance (s) of the readings from the estimate.
 
         Late replies (round trip over twice the median) are dropped; of the rest the densest
         cluster (the most samples within :data:`CLUSTER_S` of one another) is kept, the others
@@ -142,12 +143,14 @@ class VehicleClock:
         best = int(np.argmax(counts))
         keep = np.abs(y - y[best]) <= CLUSTER_S
         xk, yk = x[keep], y[keep]
-        spread = float(np.ptp(yk)) if yk.size > 1 else 0.0
+        est, slope = float(np.mean(yk)), 0.0
         if yk.size >= 6 and float(np.ptp(xk)) >= DRIFT_SPAN_S:
-            slope, icpt = np.polyfit(xk - x_now, yk, 1)
-            if abs(slope) <= 1e-3:  # at most 1000 ppm between two clocks
-                return float(icpt), float(slope), spread
-        return float(np.mean(yk)), 0.0, spread
+            sl, icpt = np.polyfit(xk - x_now, yk, 1)
+            if abs(sl) <= 1e-3:  # at most 1000 ppm between two clocks
+                est, slope = float(icpt), float(sl)
+        # quality: median distance of all (timely) readings from the estimate
+        spread = float(np.median(np.abs(y - (est + slope * (x - x_now)))))
+        return est, slope, spread
 
 
 FRESH_S = 2.0  # a vehicle stamped within this (ground s) counts for the consensus first
@@ -184,6 +187,7 @@ class FleetClock:
         self._rounds: dict[int, dict[int, tuple[float, float]]] = {}  # ts1_ns -> sysid -> (o, rtt)
         self._round_order: deque[int] = deque(maxlen=16)
         self._next_request = -math.inf
+        self._next_sync_check = -math.inf
         self.seed: dict[int, float] = {}  # deltas from a checkpoint (sysid -> delta)
 
     # ---- bookkeeping ---------------------------------------------------------------------------
@@ -428,14 +432,22 @@ class FleetClock:
         return False
 
     def unsynced(self, g: float) -> list[int]:
-        """Vehicles with stamped traffic for ``sync_timeout_s`` and no estimate, newly warned."""
+        """Vehicles newly found unsynchronisable (checked once a second): stamped traffic for
+        ``sync_timeout_s`` and no estimate, or TIMESYNC readings that do not agree to
+        ``tol_s`` (``sync == "poor"``). Each is returned once until it is synchronised again."""
+        if g < self._next_sync_check:
+            return []
+        self._next_sync_check = g + 1.0
         out = []
         for s, c in self.clocks.items():
-            if c.delta is None and c.first_g is not None and g - c.first_g >= self.sync_timeout_s:
-                if not c.warned:
-                    c.warned = True
-                    out.append(s)
-            elif c.delta is not None:
+            if c.first_g is None or g - c.first_g < self.sync_timeout_s:
+                continue
+            rel = c.relative() if c.delta is not None else None
+            bad = c.delta is None or (rel is not None and rel[2] > self.tol_s)
+            if bad and not c.warned:
+                c.warned = True
+                out.append(s)
+            elif not bad:
                 c.warned = False
         return out
 
@@ -459,6 +471,7 @@ class FleetClock:
                 "delta_s": None if c.delta is None else round(float(c.delta), 6),
                 "drift_ppm": None if drift_ppm is None else round(float(drift_ppm), 1),
                 "rel_drift_ppm": None if rel is None else round(rel[1] * 1e6, 1),
+                "spread_s": None if rel is None else round(rel[2], 4),
                 "sync": sync,
                 "source": c.source,
                 "anchor": s == self.anchor,

@@ -329,10 +329,12 @@ class Daemon:
         for sysid in clock.unsynced(now):
             v = self.registry.by_sysid.get(sysid)
             log.warning(
-                "%s (system %d) cannot be synchronised: no clock estimate after %.0f s",
+                "%s (system %d) cannot be synchronised: no consistent clock estimate after "
+                "%.0f s (status %s)",
                 v.name if v else "?",
                 sysid,
                 clock.sync_timeout_s,
+                clock.status(now).get(sysid),
             )
         if now >= self._next_hb:
             self.link.send(gcs_heartbeat())
