@@ -150,8 +150,7 @@ def test_demo_with_real_clocks_matches_offline_and_scores_again(tmp_path: Path) 
     assert _close(row["pttr"], off["pttr"]), (row["pttr"], off["pttr"])
     clocks = summary["daemon"]["clocks"]
     assert {c["source"] for c in clocks.values()} == {"timesync"}
-    again = score_run(out, mission=with_alpha(load_mission(MISSION, include_truth=True), ALPHA),
-                      noise_deg=NOISE_DEG)  # fmt: skip
+    again = score_run(out, noise_deg=NOISE_DEG)  # the mission and alpha the daemon recorded
     assert again["asd_m"] == pytest.approx(row["asd_m"])
     assert again["pttr"] == pytest.approx(row["pttr"])
     assert again["complete_share"] == pytest.approx(summary["complete_share"])

@@ -17,6 +17,7 @@ import argparse
 import os
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 from gcs.cli_types import output_dir, positive_float
@@ -129,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         lost_after_s=args.lost_after,
         resend_s=args.resend,
         checkpoint=not args.no_checkpoint,
+        mission_path=str(Path(args.mission).resolve()),
     )
     try:
         daemon = Daemon(mission, cfg)

@@ -97,6 +97,7 @@ class DaemonConfig:
     checkpoint: bool = True  # write/resume DIR/checkpoint.npz (needs out_dir)
     log_every_steps: int = 10  # also write DIR/gcs_log.npz every so many steps
     timesync_s: float = 0.25  # TIMESYNC request broadcast period (wall s)
+    mission_path: str | None = None  # recorded in gcs_log's meta, for scoring the run later
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -623,6 +624,8 @@ class Daemon:
             return
         self.log.meta = {
             "mission": self.mission.name,
+            "mission_path": self.cfg.mission_path,
+            "alpha": self.mission.params.alpha,
             "counters": self.counters(),
             "rejections": self.rejections(),
         }

@@ -143,7 +143,10 @@ def score_run(
 ) -> dict[str, Any]:
     """Score a finished run: ``out_dir/gcs_log.npz`` against the emulator's truth log
     (``truth_path``, default ``out_dir/truth.npz``; the full emulator's or the sensors-only
-    one's). Returns the evaluate row (:func:`demo_metrics`) plus ``complete_share`` (share of the
+    one's). ``mission``: a Mission or its YAML path (default: the path the daemon recorded in
+    the log's meta, ``mission_path``, with the ``alpha`` it flew). ``noise_deg``: the sensors'
+    sigma the run used, for the bound (default: the mission's). Returns the evaluate row
+    (:func:`demo_metrics`) plus ``complete_share`` (share of the
     daemon's steps with every scan complete) and ``steps_truth``/``steps_daemon``."""
     from gcs.daemon.runner import load_gcs_log
     from gcs.mission_file import load_mission
@@ -151,9 +154,15 @@ def score_run(
     d = Path(out_dir)
     gcs, meta = load_gcs_log(d / "gcs_log.npz")
     if mission is None:
-        raise ValueError(f"{d}: score_run needs the mission (a Mission or its YAML path)")
+        mission = meta.get("mission_path")
+        if mission is None:
+            raise ValueError(f"{d}/gcs_log.npz: no mission_path recorded; pass the mission")
     if not isinstance(mission, Mission):
         mission = load_mission(mission, include_truth=True)
+        if meta.get("alpha") is not None:
+            from gcs.daemon.runner import mission_with_alpha
+
+            mission = mission_with_alpha(mission, float(meta["alpha"]))
     tp = Path(truth_path) if truth_path is not None else d / "truth.npz"
     with np.load(tp, allow_pickle=False) as z:
         truth = {k: z[k] for k in z.files}
