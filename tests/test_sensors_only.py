@@ -8,6 +8,7 @@ daemon tests) to the ground station, which they answer the way ArduPlane does.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import threading
@@ -381,21 +382,50 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
 class Flight:
     """Daemon (in-process) + SensorsOnly + stand-in planes that also talk to the daemon."""
 
-    def __init__(self, mission: Mission, modes: dict[int, int], engage: bool) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        modes: dict[int, int],
+        engage: bool,
+        out_dir: Path | None = None,
+        boot_offsets_ms: dict[int, int] | None = None,
+    ) -> None:
         gcs_mission = load_mission(MISSION, include_truth=False)
         link = open_link("udpin:127.0.0.1:0", 255, 190)
         self.daemon = Daemon(
             gcs_mission,
-            DaemonConfig(mavlink_url="udpin", engage=engage, resend_s=0.2, max_tries=8),
+            DaemonConfig(
+                mavlink_url="udpin",
+                engage=engage,
+                resend_s=0.2,
+                max_tries=8,
+                out_dir=None if out_dir is None else str(out_dir),
+                checkpoint=False,
+                mission_path=str(MISSION),
+            ),
             link,
         )
         port = _port(link)
+        truth = None if out_dir is None else out_dir / "truth.npz"
         self.so = SensorsOnly(
-            mission, ["udpin:127.0.0.1:0"], f"udpout:127.0.0.1:{port}", seed=1, duration_s=60.0
+            mission,
+            ["udpin:127.0.0.1:0"],
+            f"udpout:127.0.0.1:{port}",
+            seed=1,
+            duration_s=60.0,
+            truth_log=truth,
         )
         ep = f"udpout:127.0.0.1:{_port(self.so.endpoints[0])}"
+        offs = boot_offsets_ms or {}
         self.planes = [
-            FakePlane(mission, sysid, [ep], f"udpout:127.0.0.1:{port}", mode=mode)
+            FakePlane(
+                mission,
+                sysid,
+                [ep],
+                f"udpout:127.0.0.1:{port}",
+                mode=mode,
+                boot_offset_ms=offs.get(sysid, 0),
+            )
             for sysid, mode in modes.items()
         ]
         self._stop = threading.Event()
@@ -415,6 +445,7 @@ class Flight:
             for th in threads:
                 th.join(2.0)
             self.so.close()
+            self.daemon.save()
             self.daemon.link.close()
 
 
@@ -422,8 +453,8 @@ class Flight:
 def flight_factory(mission: Mission) -> Iterator[Any]:
     made: list[Flight] = []
 
-    def make(modes: dict[int, int], engage: bool) -> Flight:
-        f = Flight(mission, modes, engage)
+    def make(modes: dict[int, int], engage: bool, **kw: Any) -> Flight:
+        f = Flight(mission, modes, engage, **kw)
         made.append(f)
         return f
 
@@ -513,3 +544,26 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     x = np.asarray(tr["uav_position_m"])[scanned, :2, 0]
     x0 = np.array([u.position_m[0] for u in mission.uavs[:2]])
     np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
+
+
+def test_sensors_only_run_is_scored_against_its_truth_log(
+    flight_factory: Any, tmp_path: Path
+) -> None:
+    """Two autopilots an hour apart: the daemon steps with both scans, its log and the
+    sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
+    truth log started at 0 and the daemon's log at the autopilots' boot time)."""
+    from gcs.tools.demo import score_run
+
+    f = flight_factory(
+        {1: PLANE_MODE_GUIDED, 2: PLANE_MODE_GUIDED},
+        engage=False,
+        out_dir=tmp_path,
+        boot_offsets_ms={2: 3_600_000},
+    )
+    f.fly(4.0)
+    n = np.asarray(f.daemon.log.rows["n_scans"])
+    assert len(n) >= 5 and (n[1:] == 2).all(), n
+    row = score_run(tmp_path)  # the mission path the daemon recorded
+    assert row["steps_daemon"] == len(n)
+    assert row["complete_share"] >= 0.8
+    assert math.isfinite(row["asd_m"]) and math.isfinite(row["armse_m"][0])
