@@ -75,6 +75,8 @@ class VehicleClock:
     warned: bool = False
     resets: int = 0
     system_time: bool = False
+    _rel_cache: tuple[int, tuple[float, float, float] | None] | None = None
+    _rate_cache: tuple[float, float] | None = None  # (newest arrival g, rate)
 
     def clear(self) -> None:
         self.arrivals.clear()
@@ -82,6 +84,8 @@ class VehicleClock:
         self.ts.clear()
         self.newest_tau = None
         self.newest_g = -math.inf
+        self._rate_cache = None
+        self._rel_cache = None
         self.back = []
         self.delta = None
         self.source = None
@@ -112,9 +116,18 @@ class VehicleClock:
         return newest[1], 0.5 * keep[0][2]
 
     def rate(self) -> float:
-        """Vehicle clock seconds per ground-station second over the recent arrivals (>= 0)."""
+        """Vehicle clock seconds per ground-station second over the recent arrivals (>= 0;
+        re-estimated at most every 0.25 ground s)."""
         if len(self.arrivals) < 2:
             return 1.0
+        g_new = self.arrivals[-1][0]
+        if self._rate_cache is not None and 0.0 <= g_new - self._rate_cache[0] < 0.25:
+            return self._rate_cache[1]
+        r = self._rate()
+        self._rate_cache = (g_new, r)
+        return r
+
+    def _rate(self) -> float:
         g1, t1 = self.arrivals[-1]
         for g0, t0 in self.arrivals:
             if g1 - g0 >= 1.0 or (g0, t0) == self.arrivals[-2]:
@@ -131,6 +144,15 @@ class VehicleClock:
         cluster (the most samples within :data:`CLUSTER_S` of one another) is kept, the others
         being outliers (readings taken while the clocks moved); a line through the cluster follows
         the relative drift once it spans :data:`DRIFT_SPAN_S`, else its mean is the estimate."""
+        key = id(self.rel[-1]) if self.rel else 0
+        key = hash((key, len(self.rel)))
+        if self._rel_cache is not None and self._rel_cache[0] == key:
+            return self._rel_cache[1]
+        out = self._relative()
+        self._rel_cache = (key, out)
+        return out
+
+    def _relative(self) -> tuple[float, float, float] | None:
         rel = list(self.rel)
         if not rel:
             return None
