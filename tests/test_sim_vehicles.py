@@ -305,5 +305,7 @@ _LINK_TYPES = {
     "ATTITUDE",
     "SYS_STATUS",
     "SYSTEM_TIME",
+    "HOME_POSITION",  # the vehicle's home: where it booted, not truth
+    "TIMESYNC",  # answers to the GCS's clock requests
     "BEARING_REPORT",
 }

@@ -59,6 +59,7 @@ FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
+MAX_BACK_EXTRAPOLATE_S = 0.1  # a time this much before the oldest sample is extrapolated to
 REORDER_INSERT_S = 0.5  # telemetry this much older than the newest is put in place, not refused
 MAX_RANGE_M = 2.0e6  # telemetry farther than this from the mission origin is refused
 
@@ -119,7 +120,14 @@ class VehicleState:
                 break
             nxt = s
         if prev is None:
-            return None
+            # before the history: a mapped time a few ms early (clock estimate) still gets the
+            # oldest sample, extrapolated back; further back there is nothing to say
+            dt = t_s - nxt.time_s
+            if dt < -MAX_BACK_EXTRAPOLATE_S:
+                return None
+            v, psi = nxt.speed_mps, nxt.heading_rad
+            p = nxt.position_m + np.array([v * math.cos(psi) * dt, v * math.sin(psi) * dt, 0.0])
+            return Sample(t_s, p, psi, v)
         if prev.time_s == t_s:
             return prev
         f = (t_s - prev.time_s) / (nxt.time_s - prev.time_s)
