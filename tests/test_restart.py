@@ -22,6 +22,7 @@ from gcs.link import open_link
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
+from gcs.tools.demo import align_by_clock
 from sim_vehicles.fleet import load_truth
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,11 +44,18 @@ def _free_udp_port() -> int:
 
 
 def _asd(
-    truth: dict[str, Any], t_gcs: np.ndarray, assign: np.ndarray, t0: float, t1: float
+    truth: dict[str, Any],
+    t_gcs: np.ndarray,
+    assign: np.ndarray,
+    t0: float,
+    t1: float,
+    scan_clock: np.ndarray | None = None,
 ) -> float:
     """Mean distance of each UAV to the true position of its allocated target, steps in [t0, t1]."""
     t_true = np.asarray(truth["time_s"])
     d: list[float] = []
+    if scan_clock is not None:  # the daemon's mission clock is mapped: align by scan stamps
+        t_gcs = align_by_clock(truth, {"scan_clock_s": scan_clock}, t_true)
     for k, t in enumerate(t_gcs):
         if not t0 <= t <= t1:
             continue
@@ -166,15 +174,16 @@ def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
     assert r["first_step_s"] - r["first_heard_s"] <= 3 * 3.0 + 1e-6, r
     t = np.asarray(arrays["time_s"])
     assert np.all(np.diff(t) > 0)  # one log, in time order, across the restart
-    assert t[-1] == pytest.approx(dur)
+    assert t[-1] == pytest.approx(dur, abs=0.05)  # mission clock: the mapped fleet clock
     after = t >= r["first_step_s"]
     assert np.isfinite(np.asarray(arrays["cmd_heading_rad"])[after]).all()
     assert (np.asarray(arrays["assignment"])[after] >= 0).all()
     # the resumed allocation still follows: ASD after the restart like ASD before it
     truth = load_truth(tmp_path / "truth.npz")
     assign = np.asarray(arrays["assignment"])
-    before_asd = _asd(truth, t, assign, 30.0, r["checkpoint_s"])
-    after_asd = _asd(truth, t, assign, r["first_step_s"] + 9.0, dur)
+    clk = np.asarray(arrays["scan_clock_s"])
+    before_asd = _asd(truth, t, assign, 30.0, r["checkpoint_s"], clk)
+    after_asd = _asd(truth, t, assign, r["first_step_s"] + 9.0, dur, clk)
     print(f"restart {r}, ASD before {before_asd:.0f} m, after {after_asd:.0f} m")
     assert after_asd < 1.5 * before_asd + 300.0, (before_asd, after_asd)
     assert int(truth["hard_incursion"].sum()) == 0
