@@ -328,7 +328,7 @@ def test_each_bad_input_is_dropped_and_counted_by_reason(mission: Mission) -> No
         ),  # 6000 km away
         (_with(gpi(fr, newest + 0.05, p), hdg=40000), 1, 1, "invalid_value"),
         (gpi(fr, newest, p), 1, 1, "duplicate"),
-        (gpi(fr, newest - 1.0, p), 1, 1, "stale"),
+        (gpi(fr, newest - 5.0, p), 1, 1, "stale"),  # (up to 2 s back: reordered, put in place)
         (gpi(fr, newest + 3600.0, p), 1, 1, "future"),
         (mav.MAVLink_vfr_hud_message(-5.0, 0, 0, 0, 0, 0), 1, 1, "invalid_value"),
         (mav.MAVLink_vfr_hud_message(math.nan, 0, 0, 0, 0, 0), 1, 1, "invalid_value"),

@@ -168,7 +168,7 @@ class VehicleClock:
         est, slope = float(np.mean(yk)), 0.0
         if yk.size >= 6 and float(np.ptp(xk)) >= DRIFT_SPAN_S:
             sl, icpt = np.polyfit(xk - x_now, yk, 1)
-            if abs(sl) <= 1e-3:  # at most 1000 ppm between two clocks
+            if abs(sl) <= 0.02:  # per ground second: 1000 ppm of a clock run 20x (an emulator)
                 est, slope = float(icpt), float(sl)
         # quality: median distance of all (timely) readings from the estimate
         spread = float(np.median(np.abs(y - (est + slope * (x - x_now)))))

@@ -26,9 +26,9 @@ Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.reje
   altitude outside [-1 km, 50 km], a position more than 2000 km from the mission origin, a heading
   outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
 * ``duplicate``: a GLOBAL_POSITION_INT with the time of a sample already kept;
-* ``events["reordered"]``: one up to 0.5 s older than the newest (reordered by the link's
-  jitter): put in its place;
-* ``stale``: one older than the newest sample by at most ``reorder_s`` (reordered/replayed);
+* ``events["reordered"]``: one up to ``REORDER_INSERT_S`` (2 s) older than the newest
+  (reordered by the link's jitter): put in its place;
+* ``stale``: one older than the newest sample by 2 s up to ``reorder_s`` (replayed);
   further back, once a few consecutive samples agree, the vehicle's clock is taken to have
   restarted (reboot) and its history starts again (``events["clock_reset"]``);
 * ``future``: dated more than ``future_s`` (default: one step) past the fleet's consensus clock
@@ -60,7 +60,7 @@ MAVLinkMessage = Any
 
 AUTOPILOT_COMPONENT = int(mav.MAV_COMP_ID_AUTOPILOT1)
 MAX_BACK_EXTRAPOLATE_S = 0.1  # a time this much before the oldest sample is extrapolated to
-REORDER_INSERT_S = 0.5  # telemetry this much older than the newest is put in place, not refused
+REORDER_INSERT_S = 2.0  # telemetry this much older than the newest is put in place, not refused
 MAX_RANGE_M = 2.0e6  # telemetry farther than this from the mission origin is refused
 
 
