@@ -307,5 +307,6 @@ _LINK_TYPES = {
     "SYSTEM_TIME",
     "HOME_POSITION",  # the vehicle's home: where it booted, not truth
     "TIMESYNC",  # answers to the GCS's clock requests
+    "EXTENDED_SYS_STATE",
     "BEARING_REPORT",
 }

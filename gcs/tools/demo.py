@@ -543,6 +543,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--noise-deg", type=float, default=None, help="sensor sigma override (deg)")
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument(
+        "--airframe",
+        choices=("kinematic", "arduplane"),
+        default="kinematic",
+        help="the emulated UAVs' response, passed to standoff-sim (default kinematic)",
+    )
+    p.add_argument(
         "--free-run",
         action="store_true",
         help="no lockstep: the emulator's clock runs on whatever the daemon's latency",
@@ -573,6 +579,12 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--latency-ms", default=None, metavar="MIN-MAX", help="emulator: link latency each way"
+    )
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default=None,
+        help="emulator: mimic this autopilot on every UAV (default: the mission's)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
@@ -617,6 +629,8 @@ def run(args: argparse.Namespace) -> int:
                 (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
                 + (["--no-feed"] if args.no_feed else [])
             ),
+            sim_args=["--airframe", args.airframe]
+            + (["--autopilot", args.autopilot] if args.autopilot else []),
         )
     except DemoError as exc:
         print(f"standoff-gcs demo: {exc}", file=sys.stderr)
