@@ -23,6 +23,7 @@ from gcs.mission import AUTOPILOTS, with_wind
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.airframe import AIRFRAMES
+from sim_vehicles.clocks import add_clock_arguments, clock_options
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -103,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="compass direction the wind blows FROM (deg; default: the mission's)",
     )
     add_fault_arguments(p)
+    add_clock_arguments(p)
     return p
 
 
@@ -132,6 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_from_args(args, mission)
     try:
         faults = fault_options(args, mission)
+        faults.update(clock_options(args, mission.n_uavs))
     except ValueError as exc:
         print(f"standoff-sim: {exc}", file=sys.stderr)
         return 2

@@ -245,7 +245,8 @@ def test_signed_fleet_refuses_strangers_and_the_forged_timestamp(mission: Missio
         active = np.asarray(daemon.log.rows["active"])
         assert len(daemon.log) > steps_at_attack + 10
         assert active[steps_at_attack:, 0].all()
-        assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0)
+        # mission time: the fleet clock mapped from the vehicles' clocks (within ms)
+        assert daemon.log.rows["time_s"][-1] == pytest.approx(90.0, abs=0.05)
         assert daemon.rejections()["unsigned"] == len(fakes)
         assert fleet.link_counters()["unsigned"] == 1
     finally:
@@ -327,7 +328,7 @@ def test_each_bad_input_is_dropped_and_counted_by_reason(mission: Mission) -> No
         ),  # 6000 km away
         (_with(gpi(fr, newest + 0.05, p), hdg=40000), 1, 1, "invalid_value"),
         (gpi(fr, newest, p), 1, 1, "duplicate"),
-        (gpi(fr, newest - 1.0, p), 1, 1, "stale"),
+        (gpi(fr, newest - 5.0, p), 1, 1, "stale"),  # (up to 2 s back: reordered, put in place)
         (gpi(fr, newest + 3600.0, p), 1, 1, "future"),
         (mav.MAVLink_vfr_hud_message(-5.0, 0, 0, 0, 0, 0), 1, 1, "invalid_value"),
         (mav.MAVLink_vfr_hud_message(math.nan, 0, 0, 0, 0, 0), 1, 1, "invalid_value"),
@@ -526,9 +527,12 @@ def test_after_the_fuzz_the_daemon_still_flies(mission: Mission) -> None:
     # heartbeats are taken): fly on from after anything it sent; within a few steps the fleet is
     # flown again
     newest = [v.samples[-1].time_s for v in d.registry.by_sysid.values() if v.samples]
-    b.t = max([b.t, *newest]) + 30.0
-    if d.gatherer.last_step_usec is not None:
-        b.t = max(b.t, d.gatherer.last_step_usec * 1e-6 + 3.0)
+    # (reports far ahead of the fleet's consensus are refused, so fly on from the newest taken)
+    b.t = max([b.t, *newest]) + mission.params.dt_s
+    last = d.gatherer.last_step_s
+    tv = None if last is None else d.registry.clock.to_vehicle(int(mission.uavs[0].sysid), last)
+    if tv is not None:
+        b.t = max(b.t, tv + mission.params.dt_s)
     b.t = math.ceil(b.t / 3.0) * 3.0
     before = len(d.log)
     for _ in range(4):

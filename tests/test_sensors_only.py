@@ -8,6 +8,7 @@ daemon tests) to the ground station, which they answer the way ArduPlane does.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import threading
@@ -59,8 +60,10 @@ class FakePlane:
         gcs_url: str | None = None,
         mode: int = PLANE_MODE_GUIDED,
         send_position: bool = True,
+        boot_offset_ms: int = 0,
     ) -> None:
         self.sysid = sysid
+        self.boot_offset_ms = boot_offset_ms  # its own boot clock: the shared one plus this
         self.frame = LocalFrame(mission.origin)
         spec = next((u for u in mission.uavs if int(u.sysid) == sysid), mission.uavs[0])
         self.p0 = np.asarray(spec.position_m, float)
@@ -80,6 +83,7 @@ class FakePlane:
 
     def send(self, boot_ms: int, heartbeat: bool) -> None:
         msgs: list[Any] = []
+        own_ms = boot_ms + self.boot_offset_ms
         if heartbeat:
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
             msgs.append(
@@ -98,7 +102,7 @@ class FakePlane:
             hdg = int(round(float(paper_to_compass_deg(0.0)) * 100)) % 36000
             msgs.append(
                 mav.MAVLink_global_position_int_message(
-                    boot_ms,
+                    own_ms,
                     int(round(lat * 1e7)),
                     int(round(lon * 1e7)),
                     int(round(h * 1e3)),
@@ -111,7 +115,7 @@ class FakePlane:
             )
             msgs.append(
                 mav.MAVLink_attitude_message(
-                    boot_ms, 0.0, 0.0, float(wrap_pi(paper_to_compass(0.0))), 0.0, 0.0, 0.0
+                    own_ms, 0.0, 0.0, float(wrap_pi(paper_to_compass(0.0))), 0.0, 0.0, 0.0
                 )
             )
         for link in self._links():
@@ -160,8 +164,9 @@ class FakePlane:
 class Sky:
     """Runs the stand-ins' shared clock in a thread."""
 
-    def __init__(self, planes: list[FakePlane]) -> None:
+    def __init__(self, planes: list[FakePlane], wall_per_tick_s: float = WALL_PER_TICK_S) -> None:
         self.planes = planes
+        self.wall_per_tick_s = wall_per_tick_s
         self.boot_ms = BOOT0_MS
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -173,7 +178,7 @@ class Sky:
             self.boot_ms = BOOT0_MS + int(round(tick * TICK_S * 1e3))
             for p in self.planes:
                 p.send(self.boot_ms, heartbeat=tick % 4 == 0)
-            next_wall += WALL_PER_TICK_S
+            next_wall += self.wall_per_tick_s
             while (left := next_wall - time.monotonic()) > 0 and not self._stop.is_set():
                 for p in self.planes:
                     p.serve()
@@ -377,21 +382,50 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
 class Flight:
     """Daemon (in-process) + SensorsOnly + stand-in planes that also talk to the daemon."""
 
-    def __init__(self, mission: Mission, modes: dict[int, int], engage: bool) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        modes: dict[int, int],
+        engage: bool,
+        out_dir: Path | None = None,
+        boot_offsets_ms: dict[int, int] | None = None,
+    ) -> None:
         gcs_mission = load_mission(MISSION, include_truth=False)
         link = open_link("udpin:127.0.0.1:0", 255, 190)
         self.daemon = Daemon(
             gcs_mission,
-            DaemonConfig(mavlink_url="udpin", engage=engage, resend_s=0.2, max_tries=8),
+            DaemonConfig(
+                mavlink_url="udpin",
+                engage=engage,
+                resend_s=0.2,
+                max_tries=8,
+                out_dir=None if out_dir is None else str(out_dir),
+                checkpoint=False,
+                mission_path=str(MISSION),
+            ),
             link,
         )
         port = _port(link)
+        truth = None if out_dir is None else out_dir / "truth.npz"
         self.so = SensorsOnly(
-            mission, ["udpin:127.0.0.1:0"], f"udpout:127.0.0.1:{port}", seed=1, duration_s=60.0
+            mission,
+            ["udpin:127.0.0.1:0"],
+            f"udpout:127.0.0.1:{port}",
+            seed=1,
+            duration_s=60.0,
+            truth_log=truth,
         )
         ep = f"udpout:127.0.0.1:{_port(self.so.endpoints[0])}"
+        offs = boot_offsets_ms or {}
         self.planes = [
-            FakePlane(mission, sysid, [ep], f"udpout:127.0.0.1:{port}", mode=mode)
+            FakePlane(
+                mission,
+                sysid,
+                [ep],
+                f"udpout:127.0.0.1:{port}",
+                mode=mode,
+                boot_offset_ms=offs.get(sysid, 0),
+            )
             for sysid, mode in modes.items()
         ]
         self._stop = threading.Event()
@@ -411,6 +445,7 @@ class Flight:
             for th in threads:
                 th.join(2.0)
             self.so.close()
+            self.daemon.save()
             self.daemon.link.close()
 
 
@@ -418,8 +453,8 @@ class Flight:
 def flight_factory(mission: Mission) -> Iterator[Any]:
     made: list[Flight] = []
 
-    def make(modes: dict[int, int], engage: bool) -> Flight:
-        f = Flight(mission, modes, engage)
+    def make(modes: dict[int, int], engage: bool, **kw: Any) -> Flight:
+        f = Flight(mission, modes, engage, **kw)
         made.append(f)
         return f
 
@@ -469,3 +504,66 @@ def test_commands_are_routed_to_the_autopilot_not_the_sensor(flight_factory: Any
     f.fly(2.0)
     assert len(f.daemon.log) >= 2
     assert f.so.counters["commands_at_sensor"] == 0
+
+
+def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_path: Path) -> None:
+    """Two autopilots booted an hour apart (at real time): each vehicle's scan k is stamped on
+    its own clock at the same instant (main stamped both with the first vehicle's clock, so the
+    second one's scans were an hour off its telemetry and never drawn)."""
+    gcs = open_link("udpin:127.0.0.1:0", 255, 190)
+    truth = tmp_path / "truth.npz"
+    so = SensorsOnly(
+        mission,
+        ["udpin:127.0.0.1:0"],
+        f"udpout:127.0.0.1:{_port(gcs)}",
+        seed=3,
+        noise_sigma_rad=0.0,
+        duration_s=6.0,
+        truth_log=str(truth),
+    )
+    ep = f"udpout:127.0.0.1:{_port(so.endpoints[0])}"
+    planes = [FakePlane(mission, 1, [ep]), FakePlane(mission, 2, [ep], boot_offset_ms=3_600_000)]
+    try:
+        th = _start(so.run)
+        with Sky(planes, wall_per_tick_s=TICK_S):  # real time
+            deadline = time.monotonic() + 40.0
+            while th.is_alive() and time.monotonic() < deadline:
+                gcs.recv(0.05)
+            so.stop()
+            th.join(5.0)
+    finally:
+        so.close()
+        gcs.close()
+    tr = load_truth(truth)
+    st = np.asarray(tr["scan_time_usec"])[:, :2]
+    scanned = np.asarray(tr["scanned"])[:, :2].all(axis=1)
+    assert scanned.sum() >= 2, tr["scanned"]
+    diff_s = (st[scanned, 1] - st[scanned, 0]) * 1e-6
+    np.testing.assert_allclose(diff_s, 3600.0, atol=0.03)
+    # the same instant: both planes fly x = x0 + 30 t on the shared time
+    x = np.asarray(tr["uav_position_m"])[scanned, :2, 0]
+    x0 = np.array([u.position_m[0] for u in mission.uavs[:2]])
+    np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
+
+
+def test_sensors_only_run_is_scored_against_its_truth_log(
+    flight_factory: Any, tmp_path: Path
+) -> None:
+    """Two autopilots an hour apart: the daemon steps with both scans, its log and the
+    sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
+    truth log started at 0 and the daemon's log at the autopilots' boot time)."""
+    from gcs.tools.demo import score_run
+
+    f = flight_factory(
+        {1: PLANE_MODE_GUIDED, 2: PLANE_MODE_GUIDED},
+        engage=False,
+        out_dir=tmp_path,
+        boot_offsets_ms={2: 3_600_000},
+    )
+    f.fly(4.0)
+    n = np.asarray(f.daemon.log.rows["n_scans"])
+    assert len(n) >= 5 and (n[1:] == 2).all(), n
+    row = score_run(tmp_path)  # the mission path the daemon recorded
+    assert row["steps_daemon"] == len(n)
+    assert row["complete_share"] >= 0.8
+    assert math.isfinite(row["asd_m"]) and math.isfinite(row["armse_m"][0])

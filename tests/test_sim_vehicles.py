@@ -307,6 +307,8 @@ _LINK_TYPES = {
     "ATTITUDE",
     "SYS_STATUS",
     "SYSTEM_TIME",
+    "HOME_POSITION",  # the vehicle's home: where it booted, not truth
+    "TIMESYNC",  # answers to the GCS's clock requests
     "EXTENDED_SYS_STATE",
     "BEARING_REPORT",
 }
