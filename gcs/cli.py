@@ -51,7 +51,32 @@ def register_check(subparsers: Any) -> None:
         action="store_true",
         help="also require the emulator-only 'truth' section (it is validated when present)",
     )
+    p.add_argument(
+        "--airframe",
+        default=None,
+        choices=("kinematic", "arduplane", "jsbsim"),
+        help="also check that the UAVs' speed limits fit this emulated airframe",
+    )
     p.set_defaults(func=_run_check)
+
+
+def _airframe_misfit(mission: Any, airframe: str | None) -> str | None:
+    """``key: message`` when a UAV's speed limits lie outside ``airframe``'s envelope."""
+    from gcs.mission import AIRFRAME_SPEED_ENVELOPES_MPS
+
+    env = AIRFRAME_SPEED_ENVELOPES_MPS.get(airframe or "")
+    if env is None:
+        return None
+    lo, hi = env
+    kmh = 3.6
+    for i, u in enumerate(mission.uavs):
+        if u.speed_min_mps < lo - 1e-9 or u.speed_max_mps > hi + 1e-9:
+            return (
+                f"fleet.uavs[{i}].speed: {u.speed_min_mps * kmh:g}..{u.speed_max_mps * kmh:g} "
+                f"km/h does not fit the {airframe} airframe, expected within "
+                f"{lo * kmh:g}..{hi * kmh:g} km/h"
+            )
+    return None
 
 
 def _run_check(args: argparse.Namespace) -> int:
@@ -63,6 +88,11 @@ def _run_check(args: argparse.Namespace) -> int:
             m = load_mission(f, include_truth=args.truth)
         except MissionError as exc:
             print(str(exc), file=sys.stderr)
+            status = 2
+            continue
+        misfit = _airframe_misfit(m, args.airframe)
+        if misfit is not None:
+            print(f"{f}: {misfit}", file=sys.stderr)
             status = 2
             continue
         print(

@@ -19,6 +19,10 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
+AIRFRAME_SPEED_ENVELOPES_MPS = {"jsbsim": (28.0, 50.0)}
+"""Airspeeds (m/s) an emulated airframe flies (``standoff-gcs check --airframe``): jsbsim's c172p
+(sim_vehicles.jsbsim_airframe); the kinematic and arduplane airframes fly any mission's limits."""
+
 ARDUPILOT = "ardupilot"
 PX4 = "px4"
 AUTOPILOTS = (ARDUPILOT, PX4)

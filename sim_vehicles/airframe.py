@@ -14,8 +14,8 @@ Frame: local ENU metres (x east, y north, z up); heading psi is the paper's (rad
   (proportional only by default) whose integrator is reset at every heading command, and
   TECS-like speed and height responses whose rate limits come from the energy-rate limits.
 
-Another airframe (JSBSim) is added by writing one more class with the same members and naming it
-in :data:`AIRFRAMES` / :func:`make_airframe`.
+* ``jsbsim`` (:class:`sim_vehicles.jsbsim_airframe.JsbsimAirframe`): JSBSim's c172p behind a
+  small autopilot of ours (heading, TECS-like speed and height; bank and pitch limits).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from sim_vehicles.kinematics import FleetKinematics
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-AIRFRAMES = ("kinematic", "arduplane")
+AIRFRAMES = ("kinematic", "arduplane", "jsbsim")
 """Names accepted by ``--airframe`` and :func:`make_airframe`."""
 
 
@@ -304,4 +304,8 @@ def make_airframe(name: str, uavs: tuple[UavSpec, ...], substep_s: float = 0.05)
         return FleetKinematics(uavs, substep_s=substep_s)
     if name == "arduplane":
         return ArduPlaneAirframe(uavs, substep_s=substep_s)
+    if name == "jsbsim":
+        from sim_vehicles.jsbsim_airframe import JsbsimAirframe
+
+        return JsbsimAirframe(uavs, substep_s=substep_s)
     raise ValueError(f"airframe {name!r} is not known, expected one of {', '.join(AIRFRAMES)}")

@@ -544,7 +544,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument(
         "--airframe",
-        choices=("kinematic", "arduplane"),
+        choices=("kinematic", "arduplane", "jsbsim"),
         default="kinematic",
         help="the emulated UAVs' response, passed to standoff-sim (default kinematic)",
     )

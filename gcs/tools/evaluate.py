@@ -464,7 +464,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
     p.add_argument(
         "--airframe",
-        choices=("kinematic", "arduplane"),
+        choices=("kinematic", "arduplane", "jsbsim"),
         default="kinematic",
         help="the offline world's UAV response (default kinematic; see sim_vehicles.airframe)",
     )
