@@ -205,6 +205,8 @@ def _algorithm_section(mission: Mission) -> dict[str, Any]:
         value = getattr(params, fld.name)
         if kind in ("int", "int_or_null"):
             out[key] = None if value is None else int(value)
+        elif kind == "bool":
+            out[key] = bool(value)
         else:
             out[key] = _f(value, scale)
     return out
@@ -253,6 +255,7 @@ def mission_to_dict(mission: Mission) -> dict[str, Any]:
         },
         "timing": {"dt_s": _f(p.dt_s), "duration_s": _f(p.duration_s)},
         "algorithm": _algorithm_section(mission),
+        "wind": {"speed_mps": _f(mission.wind.speed_mps), "from_deg": _f(mission.wind.from_deg)},
         "fleet": {"uavs": uavs},
         "targets": [
             {"name": t.name, "initial_position_km": [_f(x, _KM) for x in t.initial_position_m]}
