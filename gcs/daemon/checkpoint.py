@@ -1,14 +1,18 @@
 """The daemon's checkpoint: what it needs to pick a mission up after ``kill -9``.
 
 Written after every step to ``DIR/checkpoint.npz`` (numpy ``savez`` of plain arrays, no pickle,
-to a temporary file that then replaces the old one with ``os.replace``, so a crash leaves either
-the previous or the new checkpoint, never half of one). It holds
+to a temporary file that is fsynced and then replaces the old one with ``os.replace``, the folder
+fsynced after it, so a crash or a power cut leaves either the previous or the new checkpoint,
+never half of one). It is written before the daemon reports the step (``progress``). It holds
 
 * ``meta_json``: format version, the mission's fingerprint (:func:`mission_fingerprint`), the
   number of steps run, the last step's scan time (``last_step_usec``), the vehicle map (system id
   -> mission index, last custom mode) and the previous one-step prediction;
 * ``ps.*``: every field of the pipeline's :class:`~gcs.pipeline.pipeline.PipelineState`, the
-  :class:`~gcs.pipeline.prediction.TrackHistory` flattened as ``ps.history.<field>``.
+  :class:`~gcs.pipeline.prediction.TrackHistory` flattened as ``ps.history.<field>``;
+* ``log.*``: the daemon log's rows not yet in ``gcs_log.chunks`` (see :mod:`gcs.daemon.gcs_log`),
+  so that the log and the checkpoint agree after ``kill -9``;
+* ``meta_json.extra``: what the daemon carries across restarts (the list of restarts).
 
 :func:`load_checkpoint` returns None for a missing, unreadable or foreign checkpoint (another
 mission, another format, fields the running pipeline does not have): the daemon then starts from
@@ -17,6 +21,7 @@ fresh reports.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -30,7 +35,7 @@ import numpy as np
 from gcs.mission import Mission
 from gcs.pipeline.pipeline import PipelineState
 
-VERSION = 1
+VERSION = 2
 FILE_NAME = "checkpoint.npz"
 
 
@@ -58,6 +63,8 @@ class Checkpoint:
     vehicles: dict[int, int | None]  # sysid -> last custom mode
     prev_pred: np.ndarray
     state: PipelineState
+    log_rows: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _flatten(state: PipelineState) -> dict[str, np.ndarray]:
@@ -112,6 +119,9 @@ def save_checkpoint(
     vehicles: dict[int, int | None],
     prev_pred: np.ndarray,
     state: PipelineState,
+    log_rows: dict[str, np.ndarray] | None = None,
+    extra: dict[str, Any] | None = None,
+    fsync: bool = True,
 ) -> None:
     meta = {
         "version": VERSION,
@@ -119,15 +129,33 @@ def save_checkpoint(
         "steps": int(steps),
         "last_step_usec": int(last_step_usec),
         "vehicles": {str(k): v for k, v in vehicles.items()},
+        "extra": dict(extra or {}),
     }
     arrays = _flatten(state)
     arrays["prev_pred"] = np.asarray(prev_pred, float)
-    arrays["meta_json"] = np.asarray(json.dumps(meta))
+    for k, v in (log_rows or {}).items():
+        arrays[f"log.{k}"] = np.asarray(v)
+    arrays["meta_json"] = np.asarray(json.dumps(meta, default=str))
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
     with open(tmp, "wb") as fh:
         np.savez(fh, **arrays)  # type: ignore[arg-type]
+        if fsync:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, p)
+    if fsync:
+        _fsync_dir(p.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (where the OS allows opening a folder)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def load_checkpoint(
@@ -146,12 +174,19 @@ def load_checkpoint(
         prev = np.asarray(arrays.pop("prev_pred"), float)
         if prev.shape != (mission.n_targets, 3):
             return None
+        log_rows = {k[4:]: arrays.pop(k) for k in list(arrays) if k.startswith("log.")}
         state = _unflatten(template, arrays)
         vehicles = {
             int(k): (None if v is None else int(v)) for k, v in dict(meta["vehicles"]).items()
         }
         return Checkpoint(
-            int(meta["steps"]), int(meta["last_step_usec"]), vehicles, prev.copy(), state
+            int(meta["steps"]),
+            int(meta["last_step_usec"]),
+            vehicles,
+            prev.copy(),
+            state,
+            log_rows,
+            dict(meta.get("extra") or {}),
         )
     except Exception:  # unreadable, truncated or foreign: rebuild from fresh reports
         return None

@@ -7,9 +7,18 @@ vehicle interpolated to t_k, the scans' sensor positions likewise, and the comma
 go to every vehicle that is online and in GUIDED (the others are reported and not commanded, and
 are inactive for the pipeline). Wall-clock jitter and the speedup of an emulator change nothing.
 
-Per step the daemon log (:class:`GcsLog`, ``DIR/gcs_log.npz``) records the time, the fleet as
-seen, the estimates, the one-step predictions, the assignment, the cases, the commands and the
-latency from the arrival of the scan's last report to the setpoints leaving.
+Per step the daemon log (:class:`~gcs.daemon.gcs_log.GcsLog`: ``DIR/gcs_log.chunks`` appended
+in chunks by a writer thread while flying, ``DIR/gcs_log.npz`` when the daemon stops) records the
+time, the fleet as seen, the estimates, the one-step predictions, the assignment, the cases, the
+commands and the latency from the arrival of the scan's last report to the setpoints leaving.
+``DIR/flight.tlog`` is rotated by size (``tlog_max_bytes``).
+
+Strangers: the link records routes only for the mission's system ids and sends the GCS heartbeat
+only to discovered vehicles (:mod:`gcs.link.connection`); a vehicle's mode changes are acted on
+(logged, setpoints resent) at most once per ``mode_event_min_s`` wall seconds, later changes
+within that time are counted (``events["mode_changes_suppressed"]``) and the newest state acted
+on when it ends. With signing, the outgoing timestamp is reserved in
+``DIR/signing-timestamp.json`` (:mod:`gcs.link.signing`).
 
 Hostile links (see :mod:`gcs.daemon.vehicles` and :mod:`gcs.daemon.scans` for the checks):
 every decoded message goes through :meth:`Daemon.dispatch`, which either takes it (counted by
@@ -24,18 +33,17 @@ allocator covers targets in mission order, K each, see :mod:`gcs.pipeline.alloca
 setpoints are cancelled; it rejoins with its next accepted report. ``counters()`` reports
 ``lost``, ``degraded`` and ``uncovered_targets``.
 
-Restart: with ``out_dir`` the daemon checkpoints after every step (:mod:`gcs.daemon.checkpoint`)
-and, started again with the same mission and folder, resumes from it: the pipeline's state, the
-last step's time (older reports are stale), the vehicle map and the log so far. If the vehicles'
-clock turns out to be older than the checkpoint (the fleet restarted), the checkpoint is dropped
-and the mission rebuilt from fresh reports.
+Restart: with ``out_dir`` the daemon checkpoints after every step (:mod:`gcs.daemon.checkpoint`,
+fsynced, before the ``progress`` line; it carries the log rows not yet on disk) and, started
+again with the same mission and folder, resumes from it: the pipeline's state, the last step's
+time (older reports are stale), the vehicle map and the log so far, every reported step kept.
+If the vehicles' clock turns out to be older than the checkpoint (the fleet restarted), the
+checkpoint is dropped and the mission rebuilt from fresh reports.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import sys
 import time
 from collections import Counter
@@ -49,6 +57,7 @@ from numpy.typing import NDArray
 
 from gcs.daemon.checkpoint import FILE_NAME as CHECKPOINT_NAME
 from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
+from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
 from gcs.daemon.scans import Bucket, ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
 from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
@@ -65,6 +74,7 @@ MAVLinkMessage = Any
 
 LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
+SIGNING_STATE_NAME = "signing-timestamp.json"
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
 
 
@@ -86,7 +96,9 @@ class DaemonConfig:
     future_s: float = 60.0  # reports dated this far ahead of the fleet's clock are refused
     reorder_s: float = 10.0  # telemetry this far behind the newest sample is stale (else reboot)
     checkpoint: bool = True  # write/resume DIR/checkpoint.npz (needs out_dir)
-    log_every_steps: int = 10  # also write DIR/gcs_log.npz every so many steps
+    log_every_steps: int = 10  # append a chunk to DIR/gcs_log.chunks every so many steps
+    tlog_max_bytes: int | None = 100 * 1024 * 1024  # rotate DIR/flight.tlog at this size
+    mode_event_min_s: float = 1.0  # act on one vehicle's mode changes at most this often
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -99,89 +111,6 @@ def enu_z_to_relative_alt(frame: LocalFrame, position_m: FloatArray, z_m: float)
     """Height above home (origin) of the point at ENU z ``z_m`` above ``position_m``'s x, y."""
     _, _, h = frame.to_geodetic(float(position_m[0]), float(position_m[1]), float(z_m))
     return float(h) - frame.origin.alt_m
-
-
-class GcsLog:
-    """Per-step record of the daemon, written as ``gcs_log.npz`` (no pickle)."""
-
-    KEYS = (
-        "time_s",
-        "fleet_position_m",
-        "fleet_heading_rad",
-        "fleet_speed_mps",
-        "active",
-        "estimate_m",
-        "predicted_m",
-        "assignment",
-        "case",
-        "n_sensors",
-        "n_scans",
-        "complete",
-        "cmd_heading_rad",
-        "cmd_speed_mps",
-        "cmd_altitude_m",
-        "latency_s",
-        "pipeline_ms",
-        "wait_s",
-        "wall_s",
-    )
-
-    def __init__(self, mission: Mission) -> None:
-        self.mission = mission
-        self.rows: dict[str, list[Any]] = {k: [] for k in self.KEYS}
-        self.meta: dict[str, Any] = {}
-
-    def append(self, **row: Any) -> None:
-        for k in self.KEYS:
-            self.rows[k].append(row[k])
-
-    def __len__(self) -> int:
-        return len(self.rows["time_s"])
-
-    def arrays(self) -> dict[str, Any]:
-        s, n = self.mission.n_uavs, self.mission.n_targets
-        empty = {
-            "time_s": (0,),
-            "fleet_position_m": (0, s, 3),
-            "estimate_m": (0, n, 3),
-            "predicted_m": (0, n, 3),
-            "n_sensors": (0, n),
-            "n_scans": (0,),
-            "complete": (0,),
-            "latency_s": (0,),
-            "pipeline_ms": (0,),
-            "wait_s": (0,),
-            "wall_s": (0,),
-        }
-        out: dict[str, Any] = {}
-        for k in self.KEYS:
-            rows = self.rows[k]
-            out[k] = np.asarray(rows) if rows else np.zeros(empty.get(k, (0, s)))
-        out["meta_json"] = np.asarray(json.dumps(self.meta, default=_json_default))
-        return out
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        p = Path(path)
-        tmp = p.with_name(p.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **self.arrays())
-        os.replace(tmp, p)
-
-
-def load_gcs_log(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read ``gcs_log.npz``: (arrays by name, meta dict)."""
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files if k != "meta_json"}
-        meta = json.loads(str(z["meta_json"])) if "meta_json" in z.files else {}
-    return arrays, meta
-
-
-def _json_default(x: Any) -> Any:
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating):
-        return float(x)
-    return str(x)
 
 
 class Daemon:
@@ -202,13 +131,24 @@ class Daemon:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         tlog = None if self.out_dir is None else self.out_dir / "flight.tlog"
         if link is None:
-            signing = None if config.signing_key is None else Signing(bytes(config.signing_key))
+            signing = None
+            if config.signing_key is not None:
+                state = None if self.out_dir is None else str(self.out_dir / SIGNING_STATE_NAME)
+                signing = Signing(bytes(config.signing_key), state_path=state)
             link = open_link(
-                config.mavlink_url, config.sysid, config.compid, signing=signing, tlog=tlog
+                config.mavlink_url,
+                config.sysid,
+                config.compid,
+                signing=signing,
+                tlog=tlog,
+                tlog_max_bytes=config.tlog_max_bytes,
             )
         elif tlog is not None:
-            link.write_tlog(tlog)
+            link.write_tlog(tlog, max_bytes=config.tlog_max_bytes)
         self.link = link
+        # per-sender state only for the mission's systems; heartbeats only to discovered ones
+        link.allowed_systems = frozenset(int(u.sysid) for u in mission.uavs)
+        link.broadcast_filter = self._discovered
         self.frame = LocalFrame(mission.origin)
         self.registry = VehicleRegistry(
             mission, config.lost_after_s, future_s=config.future_s, reorder_s=config.reorder_s
@@ -216,7 +156,7 @@ class Daemon:
         self.gatherer = ScanGatherer(self.registry, timeout_s=config.scan_timeout_s)
         self.setpoints = SetpointSender(link, config.resend_s, config.max_tries)
         self.pipeline = Pipeline(mission)
-        self.log = GcsLog(mission)
+        self.log = GcsLog(mission, self.out_dir, chunk_rows=config.log_every_steps)
         self.speed_min = np.array([u.speed_min_mps for u in mission.uavs], float)
         self.speed_max = np.array([u.speed_max_mps for u in mission.uavs], float)
         self._stop = False
@@ -236,12 +176,19 @@ class Daemon:
         self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
         self._resume_pending = False
         self._restarts: list[dict[str, Any]] = []
+        self._mode_acted: dict[int, float] = {}  # sysid -> wall time its mode was last acted on
+        self._mode_due: dict[int, float] = {}  # sysid -> when a suppressed change is acted on
         if self.out_dir is not None and config.checkpoint:
             self._resume()
+        if self.restart is None:
+            self.log.start_fresh()
 
     # ---- control -------------------------------------------------------------------------------
     def stop(self) -> None:
         self._stop = True
+
+    def _discovered(self, sysid: int) -> bool:
+        return sysid in self.registry.by_sysid
 
     def info(self, text: str) -> None:
         print(f"standoff-gcs: {text}", file=sys.stderr, flush=True)
@@ -300,6 +247,8 @@ class Daemon:
                 self.events["step_error"] += 1
                 self.info(f"step at t={bucket.time_s:.3f} s failed: {exc!r}")
             now = time.perf_counter()
+        if self._mode_due:
+            self._mode_catch_up(now)
         self.setpoints.poll(now)
         if now >= self._next_hb:
             self.link.send(gcs_heartbeat())
@@ -382,13 +331,38 @@ class Daemon:
             if not v.guided:
                 self.info(f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded")
             return
+        if not v.guided:
+            self.setpoints.cancel(v.sysid)  # never command a vehicle out of GUIDED (sends nothing)
+        if now - self._mode_acted.get(v.sysid, -math.inf) < self.cfg.mode_event_min_s:
+            # a vehicle toggling modes (or someone forging its heartbeats): act once per period
+            self.events["mode_changes_suppressed"] += 1
+            due = self._mode_acted[v.sysid] + self.cfg.mode_event_min_s
+            self._mode_due.setdefault(v.sysid, due)
+            return
+        self._mode_acted[v.sysid] = now
         old = _mode_name(ev.old_mode)
         if v.guided:
             self.info(f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending")
             self.setpoints.resend_last(v.sysid, now)
         elif ev.old_mode == PLANE_MODE_GUIDED:
             self.info(f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded")
-            self.setpoints.cancel(v.sysid)
+
+    def _mode_catch_up(self, now: float) -> None:
+        """Act on the newest mode of vehicles whose changes were suppressed, once due."""
+        for sysid, due in list(self._mode_due.items()):
+            if now < due:
+                continue
+            del self._mode_due[sysid]
+            v = self.registry.by_sysid.get(sysid)
+            if v is None:
+                continue
+            self._mode_acted[sysid] = now
+            if v.guided:
+                self.info(f"{v.name} (system {sysid}) in GUIDED after mode changes: resending")
+                self.setpoints.resend_last(sysid, now)
+            else:
+                mode = _mode_name(v.custom_mode)
+                self.info(f"{v.name} (system {sysid}) in {mode}: not commanded")
 
     def _engage(self, now: float) -> None:
         for v in self.registry.by_sysid.values():
@@ -511,8 +485,7 @@ class Daemon:
             self.write_checkpoint()
         if self.cfg.progress:  # after the checkpoint: a step reported is a step kept
             print(f"progress {inp.time_s:.3f} {len(self.log)}", file=self.out, flush=True)
-        if self.out_dir is not None and len(self.log) % self.cfg.log_every_steps == 0:
-            self.save()
+        self.log.maybe_flush()  # the writer thread appends the chunk
         if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - 1e-6:
             self.finished = True
         return out
@@ -556,6 +529,8 @@ class Daemon:
         }
 
     def save(self) -> None:
+        """Write everything of the log and then ``DIR/gcs_log.npz`` with the counters (at the
+        end: while flying, the writer thread appends chunks)."""
         if self.out_dir is None:
             return
         self.log.meta = {
@@ -563,7 +538,7 @@ class Daemon:
             "counters": self.counters(),
             "rejections": self.rejections(),
         }
-        self.log.save(self.out_dir / "gcs_log.npz")
+        self.log.finish()
 
     # ---- checkpoint / restart ------------------------------------------------------------------
     def write_checkpoint(self) -> None:
@@ -580,6 +555,8 @@ class Daemon:
                 {v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
                 self._prev_pred,
                 self.pipeline.state,
+                log_rows=self.log.pending_arrays(),
+                extra={"restarts": list(self._restarts) + ([self.restart] if self.restart else [])},
             )
         except OSError as exc:
             self.events["checkpoint_error"] += 1
@@ -603,27 +580,16 @@ class Daemon:
             v = VehicleState(sysid, idx, self.mission.uavs[idx].name, custom_mode=mode)
             self.registry.by_sysid[sysid] = v
         t_ck = ck.last_step_usec * 1e-6
-        self._restore_log(t_ck)
+        try:
+            self.log.restore(t_ck, ck.log_rows)
+        except Exception as exc:  # an unreadable log is not a reason to stay on the ground
+            self.info(f"previous gcs log not restored: {exc!r}")
+            self.log.start_fresh()
+        self._restarts = [r for r in ck.extra.get("restarts", []) if isinstance(r, dict)]
         self.restart = {"checkpoint_s": t_ck, "steps": ck.steps, "first_step_s": None}
         self._resume_pending = True
         self.events["resumed"] += 1
         self.info(f"resuming from checkpoint: step {ck.steps}, t={t_ck:.1f} s")
-
-    def _restore_log(self, t_ck: float) -> None:
-        assert self.out_dir is not None
-        path = self.out_dir / "gcs_log.npz"
-        if not path.is_file():
-            return
-        try:
-            arrays, meta = load_gcs_log(path)
-            t = np.asarray(arrays["time_s"], float)
-            keep = int(np.sum(t <= t_ck + 1e-6))
-            rows = {k: list(np.asarray(arrays[k])[:keep]) for k in GcsLog.KEYS}
-        except Exception as exc:  # an unreadable log is not a reason to stay on the ground
-            self.info(f"previous gcs_log.npz not restored: {exc!r}")
-            return
-        self.log.rows = rows
-        self._restarts = list(dict(meta.get("counters") or {}).get("restarts") or [])
 
     def _check_resume(self, now: float) -> None:
         """Drop the checkpoint if the vehicles' clock is older than it (the fleet restarted)."""
@@ -646,12 +612,16 @@ class Daemon:
         self.gatherer.last_step_usec = None
         self.gatherer.buckets.clear()
         self._prev_pred = np.full((self.mission.n_targets, 3), np.nan)
-        self.log = GcsLog(self.mission)
+        self.log.drain()
+        self.log = GcsLog(self.mission, self.out_dir, chunk_rows=self.cfg.log_every_steps)
+        self.log.start_fresh()
         self.restart = None
         self._resume_pending = False
 
     def close(self) -> None:
         try:
+            if self.out_dir is None:
+                self.log.drain()
             self.save()
             if self.finished and self.out_dir is not None:
                 # the mission is flown: nothing to resume

@@ -32,7 +32,16 @@ a non-zero ``target_system`` goes with ``sendto`` to its ``target_component``'s 
 component of 0 or one never heard goes to the system's autopilot (component 1) if known, else to
 the system's last address (``peers``: system id -> that address). It is counted as ``no_route`` and
 dropped if the system never spoke; broadcasts (``target_system == 0`` or messages without a
-target) go to every known address once.
+target) go to every known address once, or, with :attr:`Link.broadcast_filter` (the daemon: the
+discovered vehicles), only to the addresses of the systems it accepts.
+
+Per-sender state is bounded and expires: a route is recorded only for a frame that passed CRC
+and, on a signed link, the signature (the codec refuses everything else before it is returned),
+only for a system :attr:`Link.allowed_systems` accepts (the daemon: the mission's), at most
+:data:`MAX_COMPONENTS_PER_SYSTEM` components per system and :data:`MAX_ROUTES` in all (the least
+recently heard goes first), and a route not heard for :data:`ROUTE_TTL_S` is dropped. mavutil's
+own per-address client table is not fed at all (nothing here sends through ``conn.write`` on a
+listening socket).
 
 Emulated vehicles
 -----------------
@@ -45,21 +54,29 @@ the autopilot): it packs with the given ids and keeps a separate sequence counte
 
 tlog
 ----
-:meth:`Link.write_tlog` appends every frame received (decoded, unknown ids included, bad data
-excluded, like mavutil's ``logfile``) and every frame sent, each as an 8-byte big-endian
-microsecond UNIX timestamp (low 2 bits = 0: link 0, mavutil's convention) followed by the raw
-frame. :func:`open_tlog` reads one back through mavutil with the dialect installed.
+:meth:`Link.write_tlog` appends every frame received that decoded (CRC checked and, on a
+signed link, signature checked; frames of unknown ids are not logged: their CRC cannot be
+checked) and every frame sent, each as an 8-byte big-endian microsecond UNIX timestamp (low 2
+bits = 0: link 0, mavutil's convention) followed by the raw frame. With ``max_bytes`` the file
+is rotated by size: ``flight.tlog`` becomes ``flight.1.tlog`` (the older ones move up to
+``flight.N.tlog``, at most ``keep`` kept) and a new one is started. :func:`open_tlog` reads one
+back through mavutil with the dialect installed.
+
+Signing: see :mod:`gcs.link.signing` for the wall-clock timestamp, its state file
+(``Signing.state_path``) and the restart handshake (``stale_stream`` and ``challenges`` count it).
 """
 
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import select
 import socket
 import struct
 import time
-from collections.abc import Iterator
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -70,9 +87,16 @@ os.environ["MAVLINK20"] = "1"  # must precede the mavutil import: see the module
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
-from gcs.link.signing import SigningMAVLink  # noqa: E402
+from gcs.link.signing import ChallengeLimiter, SigningMAVLink, TimestampStore  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 MAVLinkMessage = Any  # generated message classes are untyped for mypy (module excluded)
+Address = tuple[str, int]
+
+MAX_ROUTES = 1024  # (system, component) routes kept in all
+MAX_COMPONENTS_PER_SYSTEM = 16  # routes kept per system
+ROUTE_TTL_S = 600.0  # a route not heard for this long (monotonic s) is dropped
 
 _AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 _UDP_MAX = 65535
@@ -90,6 +114,10 @@ COUNTER_NAMES = (
     "unknown_id",  # well-formed frame of a message id not in the dialect
     "no_route",  # send to a system id that never spoke (udpin)
     "io_error",  # socket errors swallowed by recv()/send()
+    "stale_stream",  # genuinely signed, but a new stream too old to take (also bad_signature)
+    "challenges",  # signed TIMESYNC answers to stale streams (the restart handshake)
+    "routes_evicted",  # routes dropped: expired, or over the bounds
+    "tlog_rotations",  # flight.tlog files rotated by size
 )
 
 
@@ -98,18 +126,21 @@ class Signing:
     """MAVLink 2 signing configuration (applied to incoming and outgoing frames).
 
     ``secret_key`` is the 32-byte key; ``allow_unsigned`` accepts unsigned incoming frames
-    (they are still counted by the codec's ``signing.unsigned_count``).
+    (they are still counted by the codec's ``signing.unsigned_count``); ``state_path`` is a small
+    file where the outgoing timestamp is reserved ahead of use, so that a restarted process never
+    signs with a timestamp it already used (None: the wall clock is the only floor).
     """
 
     secret_key: bytes
     link_id: int = 0
     sign_outgoing: bool = True
     allow_unsigned: bool = False
+    state_path: str | None = None
 
 
 def install_dialect(
     conn: Any, source_system: int = 255, source_component: int = 0
-) -> dialect.MAVLink:
+) -> SigningMAVLink:
     """Put a standoff-dialect codec on a mavutil connection and stop mavutil replacing it."""
     mav = SigningMAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     mav.robust_parsing = True
@@ -128,8 +159,8 @@ def _apply_signing(mav: Any, signing: Signing | None) -> None:
     mav.signing.secret_key = signing.secret_key
     mav.signing.link_id = signing.link_id
     mav.signing.sign_outgoing = signing.sign_outgoing
-    # signing timestamp: 10 us units since 2015-01-01 00:00 UTC
-    mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+    # signing timestamp: 10 us units since 2015-01-01 00:00 UTC, following the wall clock
+    mav.start_clock(None if signing.state_path is None else TimestampStore(signing.state_path))
     if signing.allow_unsigned:
         mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True
 
@@ -169,11 +200,23 @@ class Link:
         _apply_signing(self.mav, signing)
         self.is_udp = isinstance(conn, mavutil.mavudp)
         self.is_udp_server = self.is_udp and bool(conn.udp_server)
-        self.peers: dict[int, tuple[str, int]] = {}
-        self.component_peers: dict[tuple[int, int], tuple[str, int]] = {}
+        self.peers: dict[int, Address] = {}
+        self.component_peers: OrderedDict[tuple[int, int], Address] = OrderedDict()
+        self._route_heard: dict[tuple[int, int], float] = {}  # monotonic s of the last frame
+        self._components: dict[int, dict[int, Address]] = {}  # system -> component -> address
+        self._next_expiry = 0.0
+        # routes only for these systems (None: any); the daemon sets the mission's
+        self.allowed_systems: frozenset[int] | None = None
+        # broadcasts only to systems this accepts (None: every route); the daemon: discovered
+        self.broadcast_filter: Callable[[int], bool] | None = None
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
         self._packers: dict[tuple[int, int], Any] = {}
         self._tlog: IO[bytes] | None = None
+        self._tlog_path: Path | None = None
+        self._tlog_bytes = 0
+        self.tlog_max_bytes: int | None = None
+        self.tlog_keep = 10
+        self._challenges = ChallengeLimiter()
         self._closed = False
 
     # -- identity -------------------------------------------------------------------------
@@ -193,17 +236,65 @@ class Link:
         return int(self.conn.fd)
 
     # -- logging --------------------------------------------------------------------------
-    def write_tlog(self, path: str | Path | None) -> None:
-        """Append every frame in and out to ``path`` (pymavlink tlog format); None stops."""
+    def write_tlog(
+        self, path: str | Path | None, max_bytes: int | None = None, keep: int = 10
+    ) -> None:
+        """Append every frame in and out to ``path`` (pymavlink tlog format); None stops.
+
+        With ``max_bytes`` the file is rotated when it would grow past it (see module docs),
+        keeping ``keep`` rotated files.
+        """
         if self._tlog is not None:
             self._tlog.close()
             self._tlog = None
+        self._tlog_path = None
         if path is not None:
+            self._tlog_path = Path(path)
+            self.tlog_max_bytes = max_bytes
+            self.tlog_keep = max(1, int(keep))
             self._tlog = open(path, "ab")  # noqa: SIM115 - lives as long as the link
+            self._tlog_bytes = self._tlog.tell()
 
     def _log(self, frame: bytes) -> None:
-        if self._tlog is not None:
-            self._tlog.write(_tlog_stamp() + frame)
+        if self._tlog is None:
+            return
+        rec = _tlog_stamp() + frame
+        if (
+            self.tlog_max_bytes is not None
+            and self._tlog_bytes > 0
+            and self._tlog_bytes + len(rec) > self.tlog_max_bytes
+        ):
+            self._rotate_tlog()
+            if self._tlog is None:
+                return
+        self._tlog.write(rec)
+        self._tlog_bytes += len(rec)
+
+    def _rotate_tlog(self) -> None:
+        """flight.tlog -> flight.1.tlog (older ones up one, at most ``tlog_keep``), new file."""
+        path = self._tlog_path
+        assert path is not None and self._tlog is not None
+        self._tlog.close()
+        self._tlog = None
+
+        def numbered(i: int) -> Path:
+            return path.with_name(f"{path.stem}.{i}{path.suffix}")
+
+        try:
+            numbered(self.tlog_keep).unlink(missing_ok=True)
+            for i in range(self.tlog_keep - 1, 0, -1):
+                if numbered(i).exists():
+                    os.replace(numbered(i), numbered(i + 1))
+            os.replace(path, numbered(1))
+        except OSError as exc:
+            log.warning("tlog %s not rotated: %r", path, exc)
+        self.counters["tlog_rotations"] += 1
+        try:
+            self._tlog = open(path, "ab")  # noqa: SIM115 - lives as long as the link
+            self._tlog_bytes = self._tlog.tell()
+        except OSError as exc:
+            log.error("tlog %s not reopened: %r", path, exc)
+            self._tlog_path = None
 
     # -- receive --------------------------------------------------------------------------
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> list[MAVLinkMessage]:
@@ -250,22 +341,100 @@ class Link:
         msg_id = msg.get_msgId()
         if msg_id == dialect.MAVLINK_MSG_ID_BAD_DATA:
             self.counters[_classify_bad(str(getattr(msg, "reason", "")))] += 1
+            stale = getattr(self.mav, "last_stale", None)
+            if stale is not None:
+                self.mav.last_stale = None
+                self.counters["stale_stream"] += 1
+                self._challenge(addr)
             return
-        self._log(bytes(msg.get_msgbuf()))
         if msg_id == dialect.MAVLINK_MSG_ID_UNKNOWN:
+            # no CRC extra, so no CRC check: never logged, never routed (signed links have
+            # checked its signature in the codec already)
             self.counters["unknown_id"] += 1
             return
+        self._log(bytes(msg.get_msgbuf()))
         if addr is not None:
-            sysid, compid = int(msg.get_srcSystem()), int(msg.get_srcComponent())
-            self.component_peers[(sysid, compid)] = addr
-            # a system's default route is its autopilot; other components only until it speaks
-            if (
-                compid == _AUTOPILOT_COMPID
-                or (sysid, _AUTOPILOT_COMPID) not in self.component_peers
-            ):
-                self.peers[sysid] = addr
+            self._route(int(msg.get_srcSystem()), int(msg.get_srcComponent()), addr)
         self.counters["rx_frames"] += 1
         out.append(msg)
+
+    # -- routes ---------------------------------------------------------------------------
+    def _route(self, sysid: int, compid: int, addr: Address) -> None:
+        if self.allowed_systems is not None and sysid not in self.allowed_systems:
+            return
+        now = time.monotonic()
+        key = (sysid, compid)
+        comps = self._components.setdefault(sysid, {})
+        if key in self.component_peers:
+            self.component_peers.move_to_end(key)
+        elif len(comps) >= MAX_COMPONENTS_PER_SYSTEM:
+            oldest = min(comps, key=lambda c: self._route_heard.get((sysid, c), 0.0))
+            self._drop_route((sysid, oldest))
+            comps = self._components.setdefault(sysid, {})
+        self.component_peers[key] = addr
+        self._route_heard[key] = now
+        comps[compid] = addr
+        # a system's default route is its autopilot; other components only until it speaks
+        if compid == _AUTOPILOT_COMPID or _AUTOPILOT_COMPID not in comps:
+            self.peers[sysid] = addr
+        while len(self.component_peers) > MAX_ROUTES:
+            self._drop_route(next(iter(self.component_peers)))
+        if now >= self._next_expiry:
+            self.expire_routes(now)
+
+    def expire_routes(self, now: float | None = None) -> int:
+        """Drop the routes not heard for :data:`ROUTE_TTL_S`; returns how many went."""
+        now = time.monotonic() if now is None else now
+        self._next_expiry = now + 1.0
+        old = [k for k in self.component_peers if now - self._route_heard.get(k, now) > ROUTE_TTL_S]
+        for k in old:
+            self._drop_route(k)
+        return len(old)
+
+    def _drop_route(self, key: tuple[int, int]) -> None:
+        sysid, compid = key
+        self.component_peers.pop(key, None)
+        self._route_heard.pop(key, None)
+        self.counters["routes_evicted"] += 1
+        comps = self._components.get(sysid)
+        if comps is None:
+            return
+        comps.pop(compid, None)
+        if not comps:
+            del self._components[sysid]
+            self.peers.pop(sysid, None)
+        elif _AUTOPILOT_COMPID in comps:
+            self.peers[sysid] = comps[_AUTOPILOT_COMPID]
+        else:
+            newest = max(comps, key=lambda c: self._route_heard.get((sysid, c), 0.0))
+            self.peers[sysid] = comps[newest]
+
+    # -- restart handshake ----------------------------------------------------------------
+    def _challenge(self, addr: Address | None) -> None:
+        """Answer a genuine but stale stream with one signed TIMESYNC request (rate-limited):
+        the peer moves its signing timestamp up to ours, and its next frames are fresh."""
+        if self._closed or self.mav.signing.secret_key is None:
+            return
+        if self.is_udp_server and addr is None:
+            return
+        if not self._challenges.allow(addr, time.monotonic()):
+            return
+        msg = dialect.MAVLink_timesync_message(0, time.time_ns())
+        self.mav.stamp_outgoing()
+        buf = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        try:
+            if self.is_udp_server:
+                assert addr is not None
+                self.conn.port.sendto(buf, addr)
+            else:
+                self.conn.write(buf)
+        except OSError:
+            self.counters["io_error"] += 1
+            return
+        self.counters["challenges"] += 1
+        self.counters["tx_frames"] += 1
+        self._log(buf)
 
     def recv(self, timeout_s: float = 0.0) -> list[MAVLinkMessage]:
         """Wait up to ``timeout_s`` for data, then read everything available and decode it.
@@ -300,10 +469,7 @@ class Link:
                 if e.errno not in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
                     self.counters["io_error"] += 1
                 return False
-            if self.is_udp_server:
-                # keep mavutil's own client bookkeeping coherent for anyone using conn.write
-                self.conn.clients.add(addr)
-                self.conn.clients_last_alive[addr] = time.time()
+            # (mavutil's per-address client table is not fed: unbounded, and unused here)
             out.extend(self.feed(data, addr))
             return True
         try:
@@ -345,6 +511,8 @@ class Link:
     def _send_with(self, packer: Any, msg: MAVLinkMessage) -> bool:
         if self._closed:
             return False
+        if self.mav.signing.sign_outgoing and self.mav.signing.secret_key is not None:
+            self.mav.stamp_outgoing()  # follows the wall clock (shared by every packer)
         buf = bytes(msg.pack(packer))
         packer.seq = (packer.seq + 1) % 256
         packer.total_packets_sent += 1
@@ -371,7 +539,8 @@ class Link:
                         return False
                     self.conn.port.sendto(buf, addr)
                     return True
-                addrs = set(self.component_peers.values())
+                flt = self.broadcast_filter
+                addrs = {a for (s, _c), a in self.component_peers.items() if flt is None or flt(s)}
                 if not addrs:
                     self.counters["no_route"] += 1
                     return False
@@ -422,6 +591,7 @@ def open_link(
     source_component: int,
     signing: Signing | None = None,
     tlog: str | Path | None = None,
+    tlog_max_bytes: int | None = None,
 ) -> Link:
     """Open ``udpin:HOST:PORT`` (listen; GCS side), ``udpout:HOST:PORT`` (send to; vehicle
     side), ``tcp:HOST:PORT`` (connect) or ``tcpin:HOST:PORT`` (accept one client).
@@ -439,7 +609,7 @@ def open_link(
         _grow_receive_buffer(conn.port)
     link = Link(conn, url, signing)
     if tlog is not None:
-        link.write_tlog(tlog)
+        link.write_tlog(tlog, max_bytes=tlog_max_bytes)
     return link
 
 
