@@ -32,7 +32,13 @@ uav_position_m, uav_heading_rad, uav_speed_mps, target_position_m, detected, har
 offline loop records it), soft_threat (G at t_k), plus mode, failsafe and silent (failed) per UAV.
 
 Hostile links: with ``signing_key`` every vehicle signs what it sends and refuses unsigned or
-badly signed frames (counted by its link). ``loss`` drops that fraction of frames each way (the
+badly signed frames (counted by its link); its signing timestamp follows the wall clock and is
+reserved in ``signing_state`` (the sim CLI: ``KEYFILE.sim-timestamp.json`` unless
+``--signing-state`` says otherwise), so an emulator started again never reuses a timestamp
+(:mod:`gcs.link.signing`). A vehicle obeys commands (COMMAND_INT/LONG, SET_MODE) and takes
+GCS heartbeats for its failsafe only from its ground station's system id ``gcs_sysid`` (255) and,
+signed, only signed ones; the others are counted (``foreign_commands``, ``unsigned_commands``).
+``loss`` drops that fraction of frames each way (the
 draws come from their own generator seeded by ``loss_seed``, default ``seed``, so the sensor noise
 stays the same as without loss). ``failures`` make a vehicle silent (nothing sent, everything
 received ignored) from mission time t0 until t1 (or for ever): it then hears no GCS, so its GCS
@@ -175,6 +181,13 @@ def add_fault_arguments(p: Any) -> None:
         help="MAVLink 2 signing: FILE holds the 32-byte key as 64 hex characters",
     )
     p.add_argument(
+        "--signing-state",
+        default=None,
+        metavar="FILE",
+        help="where the signing timestamp is reserved across restarts "
+        "(default: KEYFILE.sim-timestamp.json)",
+    )
+    p.add_argument(
         "--loss", type=float, default=0.0, help="drop this fraction of frames each way (seeded)"
     )
     p.add_argument("--loss-seed", type=int, default=None, help="seed of the drops (default --seed)")
@@ -193,8 +206,12 @@ def fault_options(args: Any, mission: Mission) -> dict[str, Any]:
     if not 0.0 <= float(args.loss) < 1.0:
         raise ValueError(f"--loss must be in [0, 1), got {args.loss}")
     key = None if args.signing_key is None else read_signing_key(args.signing_key)
+    state = getattr(args, "signing_state", None)
+    if key is not None and state is None:
+        state = f"{args.signing_key}.sim-timestamp.json"
     return {
         "signing_key": key,
+        "signing_state": state,
         "loss": float(args.loss),
         "loss_seed": args.loss_seed,
         "failures": tuple(parse_failure(f, mission) for f in args.fail),
@@ -215,6 +232,8 @@ class FleetConfig:
     lockstep_timeout_s: float = 1.0
     truth_every_steps: int = 20  # also write the truth log every so many steps
     signing_key: bytes | None = None  # MAVLink 2 signing (sign and require)
+    signing_state: str | None = None  # file reserving the signing timestamp (None: wall clock)
+    gcs_sysid: int = 255  # the only system whose commands and heartbeats are obeyed
     loss: float = 0.0  # fraction of frames dropped each way
     loss_seed: int | None = None  # None: seed
     failures: tuple[Failure, ...] = ()
@@ -244,7 +263,9 @@ class EmulatedFleet:
                 raise ValueError(f"failure of unknown UAV index {f.index}")
         seed = config.seed if config.loss_seed is None else config.loss_seed
         self._loss_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1055]))
-        signing = None if config.signing_key is None else Signing(bytes(config.signing_key))
+        signing = None
+        if config.signing_key is not None:
+            signing = Signing(bytes(config.signing_key), state_path=config.signing_state)
         self.vehicles: list[Vehicle] = []
         for i, spec in enumerate(mission.uavs):
             link = open_link(
@@ -266,6 +287,8 @@ class EmulatedFleet:
             "lost_rx": 0,  # ... and on the way in
             "silent_tx": 0,  # frames not sent by a failed (silent) vehicle
             "silent_rx": 0,  # frames a silent vehicle did not hear
+            "foreign_commands": 0,  # commands/GCS heartbeats from another system id: ignored
+            "unsigned_commands": 0,  # unsigned commands on a signed link: ignored
         }
 
     # ---- control -------------------------------------------------------------------------------
@@ -423,6 +446,13 @@ class EmulatedFleet:
     # ---- receive -------------------------------------------------------------------------------
     def _handle(self, v: Vehicle, msg: MAVLinkMessage, now: float) -> None:
         t = msg.get_type()
+        if t in _OBEYED or (t == "HEARTBEAT" and int(msg.type) == mav.MAV_TYPE_GCS):
+            if int(msg.get_srcSystem()) != self.cfg.gcs_sysid:
+                self.counters["foreign_commands"] += 1
+                return
+            if self.cfg.signing_key is not None and not getattr(msg, "_signed", False):
+                self.counters["unsigned_commands"] += 1
+                return
         if t == "HEARTBEAT":
             if int(msg.type) == mav.MAV_TYPE_GCS:
                 v.gcs_last_hb_wall = now
@@ -603,6 +633,8 @@ class EmulatedFleet:
         self.write_truth()
         return done
 
+
+_OBEYED = ("COMMAND_INT", "COMMAND_LONG", "SET_MODE")  # what only the GCS may send
 
 _TELEMETRY = (
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,

@@ -33,13 +33,14 @@ component of 0 or one never heard goes to the system's autopilot (component 1) i
 the system's last address (``peers``: system id -> that address). It is counted as ``no_route`` and
 dropped if the system never spoke; broadcasts (``target_system == 0`` or messages without a
 target) go to every known address once, or, with :attr:`Link.broadcast_filter` (the daemon: the
-discovered vehicles), only to the addresses of the systems it accepts.
+discovered vehicles), once to the default address (the autopilot) of each system it accepts.
 
 Per-sender state is bounded and expires: a route is recorded only for a frame that passed CRC
 and, on a signed link, the signature (the codec refuses everything else before it is returned),
 only for a system :attr:`Link.allowed_systems` accepts (the daemon: the mission's), at most
 :data:`MAX_COMPONENTS_PER_SYSTEM` components per system and :data:`MAX_ROUTES` in all (the least
-recently heard goes first), and a route not heard for :data:`ROUTE_TTL_S` is dropped. mavutil's
+recently heard goes first; a system's autopilot is not pushed out by its other components), and
+a route not heard for :data:`ROUTE_TTL_S` is dropped. mavutil's
 own per-address client table is not fed at all (nothing here sends through ``conn.write`` on a
 listening socket).
 
@@ -160,7 +161,8 @@ def _apply_signing(mav: Any, signing: Signing | None) -> None:
     mav.signing.link_id = signing.link_id
     mav.signing.sign_outgoing = signing.sign_outgoing
     # signing timestamp: 10 us units since 2015-01-01 00:00 UTC, following the wall clock
-    mav.start_clock(None if signing.state_path is None else TimestampStore(signing.state_path))
+    store = None if signing.state_path is None else TimestampStore.shared(signing.state_path)
+    mav.start_clock(store)
     if signing.allow_unsigned:
         mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True
 
@@ -368,7 +370,9 @@ class Link:
         if key in self.component_peers:
             self.component_peers.move_to_end(key)
         elif len(comps) >= MAX_COMPONENTS_PER_SYSTEM:
-            oldest = min(comps, key=lambda c: self._route_heard.get((sysid, c), 0.0))
+            # the least recently heard goes, never the autopilot for another component
+            others = [c for c in comps if c != _AUTOPILOT_COMPID] or list(comps)
+            oldest = min(others, key=lambda c: self._route_heard.get((sysid, c), 0.0))
             self._drop_route((sysid, oldest))
             comps = self._components.setdefault(sysid, {})
         self.component_peers[key] = addr
@@ -540,7 +544,10 @@ class Link:
                     self.conn.port.sendto(buf, addr)
                     return True
                 flt = self.broadcast_filter
-                addrs = {a for (s, _c), a in self.component_peers.items() if flt is None or flt(s)}
+                if flt is None:
+                    addrs = set(self.component_peers.values())
+                else:  # one datagram per accepted system, to its default route (autopilot)
+                    addrs = {a for s, a in self.peers.items() if flt(s)}
                 if not addrs:
                     self.counters["no_route"] += 1
                     return False

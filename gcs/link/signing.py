@@ -26,14 +26,19 @@ timestamp it already signed with.
 
 Restart handshake (old-but-genuine streams)
 -------------------------------------------
-A side that starts again knows none of its peers' streams. A frame whose HMAC is valid but whose
-timestamp is more than :data:`NEW_STREAM_SLACK_TICKS` behind this side's clock is still refused
-(it could be a replay), counted as ``bad_signature`` and also as ``stale_stream``; the codec notes
-the stream in :attr:`SigningMAVLink.stale_streams` (bounded) and the link answers the source
-address with one signed TIMESYNC request (rate-limited: :class:`ChallengeLimiter`). A genuine
-peer verifies that frame and, as MAVLink 2 signing requires, moves its own timestamp up to it;
-its next frames start within the window and are taken as a new stream. A replayer gains nothing:
-its old frames stay refused, and it cannot sign new ones. Replay protection is never relaxed.
+A side that starts again knows none of its peers' streams. MAVLink 2 takes a new stream whose
+timestamp is at most a minute old, so a frame recorded in the minute before a restart could be
+replayed to the restarted side once. Here a new stream must be newer than both this side's start
+(:attr:`SigningMAVLink.start_timestamp`: nothing signed before this process existed is taken as
+a new stream) and the last minute (:data:`NEW_STREAM_SLACK_TICKS`). A frame whose HMAC is valid
+but that fails this is refused (it may be a replay), counted as ``bad_signature`` and also as
+``stale_stream``; the codec notes the stream in :attr:`SigningMAVLink.stale_streams` (bounded)
+and the link answers the source address with one signed TIMESYNC request (rate-limited:
+:class:`ChallengeLimiter`). A genuine peer verifies that frame and, as MAVLink 2 signing
+requires, moves its own timestamp up to it; its next frames are newer than our start and are
+taken as a new stream, one round trip after it was first heard. A peer that lags by hours (an
+autopilot without a real-time clock) is brought forward the same way. A replayer gains nothing:
+its old frames stay refused, and it cannot sign new ones.
 """
 
 from __future__ import annotations
@@ -73,13 +78,26 @@ class TimestampStore:
 
     :meth:`reserve` writes ``timestamp + RESERVE_TICKS`` (to a temporary file, fsynced, then
     renamed); a process started again begins at the stored value or later. An unreadable file is
-    ignored (logged): the wall clock is then the only floor.
+    ignored (logged): the wall clock is then the only floor. Links of one process that name the
+    same file share one store (:meth:`shared`; the emulator's vehicles): it keeps the highest.
     """
+
+    _shared: dict[str, TimestampStore] = {}
 
     def __init__(self, path: str | os.PathLike[str], reserve_ticks: int = RESERVE_TICKS) -> None:
         self.path = Path(path)
         self.reserve_ticks = int(reserve_ticks)
         self.writes = 0
+        self._floor = 0
+
+    @classmethod
+    def shared(cls, path: str | os.PathLike[str]) -> TimestampStore:
+        """The one store of this process for ``path``."""
+        key = os.path.abspath(os.fspath(path))
+        store = cls._shared.get(key)
+        if store is None:
+            store = cls._shared[key] = cls(path)
+        return store
 
     def load(self) -> int:
         try:
@@ -91,11 +109,14 @@ class TimestampStore:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             log.warning("signing timestamp state %s not used: %r", self.path, exc)
             return 0
-        return min(max(ts, 0), _TIMESTAMP_MAX)
+        return max(min(max(ts, 0), _TIMESTAMP_MAX), self._floor)
 
     def reserve(self, timestamp: int) -> int:
-        """Store ``timestamp + reserve`` as the floor; returns it (``timestamp`` if not written)."""
+        """Store ``timestamp + reserve`` as the floor; returns it (the next timestamp to reserve
+        at)."""
         floor = min(int(timestamp) + self.reserve_ticks, _TIMESTAMP_MAX)
+        if floor <= self._floor:
+            return self._floor
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:
             with open(tmp, "w", encoding="ascii") as fh:
@@ -105,8 +126,9 @@ class TimestampStore:
             os.replace(tmp, self.path)
         except OSError as exc:
             log.warning("signing timestamp state %s not written: %r", self.path, exc)
-            return int(timestamp)
+            return floor  # not durable; try again once this reserve is used up
         self.writes += 1
+        self._floor = floor
         return floor
 
 
@@ -123,6 +145,7 @@ class SigningMAVLink(dialect.MAVLink):  # type: ignore[misc]
         super().__init__(*args, **kwargs)
         self.timestamp_store: TimestampStore | None = None
         self._reserved = 0
+        self.start_timestamp = 0  # a new stream must be newer than this (our start)
         # (link id, system, component) -> newest timestamp of a genuine stream refused as old
         self.stale_streams: OrderedDict[tuple[int, int, int], int] = OrderedDict()
         self.last_stale: tuple[int, int, int] | None = None  # set by the last refused frame
@@ -133,6 +156,7 @@ class SigningMAVLink(dialect.MAVLink):  # type: ignore[misc]
         self.timestamp_store = store
         floor = 0 if store is None else store.load()
         self.signing.timestamp = max(int(self.signing.timestamp), wall_timestamp(), floor)
+        self.start_timestamp = int(self.signing.timestamp)
         self._reserved = floor
 
     def stamp_outgoing(self) -> int:
@@ -159,9 +183,11 @@ class SigningMAVLink(dialect.MAVLink):  # type: ignore[misc]
         if last is not None and timestamp <= last:
             return False  # replay
         now = max(int(self.signing.timestamp), wall_timestamp())
-        if last is None and timestamp + NEW_STREAM_SLACK_TICKS < now:
-            # genuine key, but a new stream must not start more than a minute in the past: it
-            # may be a replay, or a peer whose clock lags ours (we restarted); see the handshake
+        if last is None and (
+            timestamp < self.start_timestamp or timestamp + NEW_STREAM_SLACK_TICKS < now
+        ):
+            # genuine key, but a new stream must start after we did and within the last minute:
+            # it may be a replay, or a peer whose clock lags ours; see the handshake
             self.stale_streams[stream_key] = max(timestamp, self.stale_streams.get(stream_key, 0))
             self.stale_streams.move_to_end(stream_key)
             while len(self.stale_streams) > MAX_STALE_STREAMS:
