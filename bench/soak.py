@@ -2,6 +2,8 @@
 
     .venv/bin/python bench/soak.py --out soak-run            # 3600 s, 20 % loss, uav2@600-900
     .venv/bin/python bench/soak.py --duration 300 --out s    # a short one
+    # signed kill -9 of the daemon after 100 wall s of fleet uptime, restarted on the same port:
+    .venv/bin/python bench/soak.py --duration 700 --speedup 5 --kill-at 100 --out r100
 
 What it does:
 
@@ -21,6 +23,17 @@ What it does:
   fails (an incursion, a rejection count that does not match what was injected, memory growing by
   more than ``--max-rss-growth-mb`` over the second half of the run, or the mission not flown to
   the end).
+
+Restart (``--kill-at S``, repeatable): S wall seconds after the emulator started the daemon is
+killed with SIGKILL and started again with the same arguments on the same port (after
+``--restart-gap`` s). Fleet uptime is wall time: MAVLink signing timestamps count wall time
+whatever the emulator's ``--speedup``, so a kill at S = 600 means the emulator's signing clocks
+have run for 600 s (the mission clock for about S x speedup). Each restart is reported: the
+checkpoint's time, the vehicles' clock when the new daemon heard them again, its first step
+(``steps_to_resume``: how many dt after being heard again), the wall seconds from the restart to
+the first step, and the new daemon's signing counters. The injected-vs-counted check covers the
+last daemon only, so it is reported but not required with ``--kill-at``;
+``--inject-every 0`` injects nothing. A restart that never steps again fails the run.
 """
 
 from __future__ import annotations
@@ -29,6 +42,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import socket
 import struct
 import sys
@@ -158,11 +172,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lost-after", type=float, default=2.0)
     p.add_argument("--max-rss-growth-mb", type=float, default=20.0)
     p.add_argument("--timeout", type=float, default=3000.0, help="wall s")
+    p.add_argument(
+        "--kill-at",
+        type=float,
+        action="append",
+        default=[],
+        metavar="S",
+        help="kill -9 the daemon S wall s after the emulator started and start it again",
+    )
+    p.add_argument("--restart-gap", type=float, default=0.5, help="wall s between kill and start")
     args = p.parse_args(argv)
     fail = args.fail if args.fail is not None else ["uav2@600-900"]
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("checkpoint.npz", "gcs_log.npz", "flight.tlog", "truth.npz"):
+    for name in (
+        "checkpoint.npz",
+        "gcs_log.npz",
+        "gcs_log.chunks",
+        "flight.tlog",
+        "truth.npz",
+        "signing-timestamp.json",
+    ):
         (out / name).unlink(missing_ok=True)
     mission = soak_mission(Path(args.mission), out / "mission.yaml", args.duration)
     key = os.urandom(32)
@@ -180,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     children = [daemon]
     injector: Injector | None = None
     rss: dict[str, list[tuple[float, float, int]]] = {"daemon": [], "sim": []}
+    restarts: list[dict[str, Any]] = []
     try:
         while daemon.listening is None:
             if not daemon.alive() or time.monotonic() - t0 > 30:
@@ -197,15 +228,40 @@ def main(argv: list[str] | None = None) -> int:
             sim_argv += ["--fail", f]
         sim = Child("sim", sim_argv, out / "sim.log", read_stdout=False)
         children.append(sim)
-        injector = Injector(port, key, args.inject_every)
+        injector = Injector(port, key, args.inject_every if args.inject_every > 0 else 1e9)
         injector.stop_after_s = args.duration - 60.0
         injector.thread.start()
         next_rss = 0.0
+        sim_t0 = time.monotonic()
+        kills = sorted(args.kill_at)
         while sim.proc.poll() is None:
             now = time.monotonic()
             if now - t0 > args.timeout:
                 raise RuntimeError(f"soak did not finish within {args.timeout} s")
+            if kills and now - sim_t0 >= kills[0]:
+                kills.pop(0)
+                rec = {"uptime_wall_s": round(now - sim_t0, 1), "killed_at_s": daemon.progress_t}
+                daemon.proc.send_signal(signal.SIGKILL)
+                daemon.proc.wait(10)
+                daemon.close()
+                time.sleep(args.restart_gap)
+                same_port = f"udpin:127.0.0.1:{port}"
+                argv2 = [same_port if a == "udpin:127.0.0.1:0" else a for a in gcs_argv]
+                n = len(restarts) + 2
+                daemon = Child(f"daemon{n}", argv2, out / f"daemon{n}.log", read_stdout=True)
+                children.append(daemon)
+                rec["restarted_wall"] = time.monotonic()
+                restarts.append(rec)
+            if restarts and "first_progress_wall_s" not in restarts[-1]:
+                if daemon.progress_t > restarts[-1]["killed_at_s"]:
+                    restarts[-1]["first_progress_wall_s"] = round(
+                        time.monotonic() - restarts[-1]["restarted_wall"], 2
+                    )
             if not daemon.alive():
+                if daemon.proc.returncode == 0 and daemon.progress_t >= args.duration - 1e-6:
+                    injector.mission_time_s = daemon.progress_t  # flown to the end first
+                    time.sleep(0.05)
+                    continue
                 raise RuntimeError(f"daemon died:\n{daemon.tail()}")
             injector.mission_time_s = daemon.progress_t
             if now >= next_rss:
@@ -217,7 +273,10 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.05)
         injector.close()
         time.sleep(0.3)
-        daemon.proc.wait(20)
+        try:
+            daemon.proc.wait(20)
+        except Exception:  # a daemon that never resumed does not reach the end: stop it
+            daemon.stop()
     finally:
         if injector is not None:
             injector.close()
@@ -227,6 +286,15 @@ def main(argv: list[str] | None = None) -> int:
     truth = load_truth(out / "truth.npz")
     arrays, meta = load_gcs_log(out / "gcs_log.npz")
     counters = meta.get("counters", {})
+    dt = float(yaml.safe_load(mission.read_text()).get("timing", {}).get("dt_s", 3.0))
+    logged = [r for r in counters.get("restarts", []) if isinstance(r, dict)]
+    for rec, r in zip(restarts, logged[-len(restarts) :] if restarts else [], strict=False):
+        rec.pop("restarted_wall", None)
+        rec.update({k: r.get(k) for k in ("checkpoint_s", "first_heard_s", "first_step_s")})
+        if r.get("first_step_s") is not None and r.get("first_heard_s") is not None:
+            rec["steps_to_resume"] = round((r["first_step_s"] - r["first_heard_s"]) / dt, 2)
+    for rec in restarts:
+        rec.pop("restarted_wall", None)
     rejections = {k: int(v) for k, v in meta.get("rejections", {}).items() if v}
     sim_tail = (out / "sim.log").read_text().splitlines()[-1:]
     assert injector is not None
@@ -269,11 +337,14 @@ def main(argv: list[str] | None = None) -> int:
         "link": counters.get("link", {}),
         "sim": sim_tail,
         "rss": rss_report,
+        "restarts": restarts,
     }
     growth = max(r["second_half_growth_mb"] for r in rss_report.values())
+    resumed = all(r.get("steps_to_resume") is not None for r in restarts)
     ok = (
         incursions == 0
-        and not mismatched
+        and (not mismatched or bool(restarts))
+        and resumed
         and growth <= args.max_rss_growth_mb
         and t_log.size > 0
         and abs(float(t_log[-1]) - args.duration) < 1e-6

@@ -47,12 +47,24 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
 
 The ``truth`` section is always validated when present (a typo there is still an error), but it
 is attached to :attr:`Mission.truth` only with ``include_truth=True``; that call requires it.
+
+Limits (so that ``check`` and ``run`` agree: what loads can be flown): the file must be a regular
+file (not a device, FIFO or folder) of at most :data:`MAX_FILE_BYTES`, with at most
+:data:`MAX_YAML_NODES` YAML values (aliases counted expanded) and no unknown top-level key (both
+checked on the event stream before anything is built); every number has a range that a unit or
+an order-of-magnitude typo leaves (docs/mission-file.md lists them); system ids are 1..254 (255
+is the ground station's); names are 1..64 characters of ``A-Z a-z 0-9 _ . -`` and space, not
+starting or ending with a space, and unique once cleaned for the feed's keys (space -> ``_``,
+as :func:`gcs.feed.schema.key_chunk` does).
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
+import re
+import stat
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -76,6 +88,20 @@ from gcs.threats import ThreatMap
 KM = 1000.0
 KMH = 1000.0 / 3600.0
 DEG = math.pi / 180.0
+
+MAX_FILE_BYTES = 10 * 1024 * 1024
+MAX_YAML_NODES = 200_000
+MAX_NAME_CHARS = 64
+MAX_STEPS = 1_000_000  # duration_s / dt_s
+MAX_UAVS = 254  # one MAVLink system id each, 255 being the ground station's
+GCS_SYSID = 255
+MAX_TARGETS = 1000
+MAX_THREATS = 10_000
+MAX_WAYPOINTS = 100_000
+MAX_RANGE_KM = 2000.0  # positions from the origin (the daemon refuses telemetry farther out)
+MAX_ALT_KM = 50.0
+_NAME_OK = re.compile(r"[A-Za-z0-9_.\- ]+")
+_KEY_BAD = re.compile(r"[^A-Za-z0-9_.\-]")  # what gcs.feed.schema.key_chunk replaces by "_"
 
 
 class MissionError(Exception):
@@ -123,22 +149,112 @@ _StrictLoader.add_constructor(
 )
 
 
-def _read_yaml(path: Path, file: str) -> Any:
+def _read_text(path: Path, file: str) -> str:
+    """The file's text: a regular file of at most MAX_FILE_BYTES, UTF-8. Opened non-blocking
+    and checked with fstat, so a FIFO or a device is refused without being read."""
     try:
-        text = path.read_text(encoding="utf-8")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
         raise MissionError(file, "(file)", "no such file, expected a mission YAML file") from None
     except IsADirectoryError:
         raise MissionError(file, "(file)", "is a directory, expected a mission YAML file") from None
-    except UnicodeDecodeError as exc:
-        raise MissionError(
-            file, "(file)", f"not UTF-8 text ({exc.reason}), expected YAML"
-        ) from None
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise MissionError(
             file, "(file)", f"cannot read ({why}), expected a readable file"
         ) from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise MissionError(file, "(file)", "is a directory, expected a mission YAML file")
+        if not stat.S_ISREG(st.st_mode):
+            kind = (
+                "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else "a device"
+                if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a socket"
+                if stat.S_ISSOCK(st.st_mode)
+                else "not a regular file"
+            )
+            raise MissionError(file, "(file)", f"is {kind}, expected a regular mission YAML file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise MissionError(
+                file,
+                "(file)",
+                f"is {st.st_size} bytes, expected a mission file of at most {MAX_FILE_BYTES} bytes",
+            )
+        with os.fdopen(fd, "rb", closefd=True) as fh:
+            fd = -1
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise MissionError(
+            file, "(file)", f"cannot read ({why}), expected a readable file"
+        ) from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise MissionError(
+            file, "(file)", f"grew past {MAX_FILE_BYTES} bytes, expected a smaller mission file"
+        )
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MissionError(
+            file, "(file)", f"not UTF-8 text ({exc.reason}), expected YAML"
+        ) from None
+
+
+def _prescan(text: str, file: str) -> None:
+    """Walk the YAML event stream (nothing is built): at most MAX_YAML_NODES values (an alias
+    counts as the values of its anchor), and the top-level keys known. A YAML error is left for
+    the loader to report with its position."""
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    nodes = 0
+    sizes: dict[str, int] = {}  # anchor -> values it stands for
+    open_: list[tuple[str | None, int]] = []  # collections being read: (anchor, nodes at start)
+    top_is_map = False
+    top_key_next = False  # in the top-level mapping, the next node at depth 1 is a key
+    try:
+        for ev in yaml.parse(text, Loader=loader):
+            if isinstance(ev, yaml.CollectionEndEvent):
+                if open_:
+                    anchor, start = open_.pop()
+                    if anchor is not None:
+                        sizes[str(anchor)] = nodes - start + 1
+                continue
+            if not isinstance(ev, yaml.NodeEvent):
+                continue
+            if len(open_) == 1 and top_is_map:
+                if top_key_next and isinstance(ev, yaml.ScalarEvent) and ev.value not in _TOP_KEYS:
+                    _Ctx(file).mapping({ev.value: None}, "", optional=_TOP_KEYS)  # raises
+                top_key_next = not top_key_next
+            if isinstance(ev, yaml.AliasEvent):
+                nodes += sizes.get(str(ev.anchor), 1)
+            else:
+                nodes += 1
+                if isinstance(ev, yaml.CollectionStartEvent):
+                    if not open_ and isinstance(ev, yaml.MappingStartEvent):
+                        top_is_map = top_key_next = True
+                    open_.append((ev.anchor, nodes))
+                elif ev.anchor is not None:
+                    sizes[str(ev.anchor)] = 1
+            if nodes > MAX_YAML_NODES:
+                raise MissionError(
+                    file,
+                    "(yaml)",
+                    f"more than {MAX_YAML_NODES} values, expected a mission of at most "
+                    f"{MAX_YAML_NODES} YAML values",
+                )
+    except yaml.YAMLError:
+        return  # the loader reports it, with line and column
+
+
+def _read_yaml(path: Path, file: str) -> Any:
+    text = _read_text(path, file)
+    _prescan(text, file)
     try:
         return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.MarkedYAMLError as exc:
@@ -211,11 +327,20 @@ class _Ctx:
                 raise self.fail(_join(key, k), "missing, expected it to be given")
         return dict(value)
 
-    def seq(self, value: Any, key: str, min_len: int = 0, what: str = "items") -> list[Any]:
+    def seq(
+        self,
+        value: Any,
+        key: str,
+        min_len: int = 0,
+        what: str = "items",
+        max_len: int | None = None,
+    ) -> list[Any]:
         if not isinstance(value, list):
             raise self.fail(key, f"is {_describe(value)}, expected a list of {what}")
         if len(value) < min_len:
             raise self.fail(key, f"has {len(value)} {what}, expected at least {min_len}")
+        if max_len is not None and len(value) > max_len:
+            raise self.fail(key, f"has {len(value)} {what}, expected at most {max_len}")
         return value
 
     # -- scalars --
@@ -270,20 +395,47 @@ class _Ctx:
             raise self.fail(key, "is empty, expected a non-empty string")
         return value
 
+    def name(self, value: Any, key: str) -> str:
+        """A name that is safe in logs and feed keys (see the module docs)."""
+        if isinstance(value, str) and len(value) > MAX_NAME_CHARS:
+            raise self.fail(
+                key, f"has {len(value)} characters, expected a name of at most {MAX_NAME_CHARS}"
+            )
+        text = self.string(value, key)
+        if not _NAME_OK.fullmatch(text) or text != text.strip():
+            raise self.fail(
+                key,
+                f"{text!r} has characters other than letters, digits, '_', '.', '-' and inner "
+                "spaces, expected a plain name",
+            )
+        return text
+
     def boolean(self, value: Any, key: str) -> bool:
         if not isinstance(value, bool):
             raise self.fail(key, f"is {_describe(value)}, expected true or false")
         return value
 
     def vector(
-        self, value: Any, key: str, lengths: tuple[int, ...], *, scale: float = 1.0
+        self,
+        value: Any,
+        key: str,
+        lengths: tuple[int, ...],
+        *,
+        scale: float = 1.0,
+        limits: tuple[tuple[float, float], ...] | None = None,
     ) -> list[float]:
+        """A list of numbers; ``limits`` (lo, hi) per element in file units (the last one
+        repeats)."""
         want = " or ".join(str(n) for n in lengths)
         if not isinstance(value, list):
             raise self.fail(key, f"is {_describe(value)}, expected a list of {want} numbers")
         if len(value) not in lengths:
             raise self.fail(key, f"has {len(value)} numbers, expected {want}")
-        return [self.number(v, f"{key}[{i}]", scale=scale) for i, v in enumerate(value)]
+        out = []
+        for i, v in enumerate(value):
+            lo, hi = (None, None) if limits is None else limits[min(i, len(limits) - 1)]
+            out.append(self.number(v, f"{key}[{i}]", scale=scale, ge=lo, le=hi))
+        return out
 
 
 def _join(key: str, sub: str) -> str:
@@ -298,6 +450,23 @@ def _unique(ctx: _Ctx, items: list[tuple[Any, str]], what: str) -> None:
                 key, f"duplicate {what} {value!r} (also at {seen[value]}), expected unique"
             )
         seen[value] = key
+    cleaned: dict[str, tuple[Any, str]] = {}
+    for value, key in items:
+        if not isinstance(value, str):
+            continue
+        k = _KEY_BAD.sub("_", value)
+        if k in cleaned:
+            other, where = cleaned[k]
+            raise ctx.fail(
+                key,
+                f"{what} {value!r} and {other!r} (at {where}) are the same feed key {k!r}, "
+                "expected names that differ in more than spaces",
+            )
+        cleaned[k] = (value, key)
+
+
+_XY_KM = ((-MAX_RANGE_KM, MAX_RANGE_KM),)
+_XYZ_KM = ((-MAX_RANGE_KM, MAX_RANGE_KM), (-MAX_RANGE_KM, MAX_RANGE_KM), (-MAX_ALT_KM, MAX_ALT_KM))
 
 
 # ---- sections -----------------------------------------------------------------------------------
@@ -321,7 +490,7 @@ def _origin(ctx: _Ctx, raw: Any) -> GeodeticOrigin:
     return GeodeticOrigin(
         lat_deg=ctx.number(d["lat_deg"], "origin.lat_deg", ge=-90.0, le=90.0),
         lon_deg=ctx.number(d["lon_deg"], "origin.lon_deg", ge=-180.0, le=180.0),
-        alt_m=ctx.number(d["alt_m"], "origin.alt_m"),
+        alt_m=ctx.number(d["alt_m"], "origin.alt_m", ge=-1000.0, le=10000.0),
     )
 
 
@@ -350,40 +519,73 @@ _ALGO: dict[str, tuple[str, float, str, float | None]] = {
 }
 
 
+# file key -> (lowest, highest) in file units: the typo guard on top of _ALGO's own bound
+_ALGO_RANGE: dict[str, tuple[float | None, float]] = {
+    "eps_m": (None, 1e4),
+    "max_iterations": (None, 10_000),
+    "rho_km": (None, 1000.0),
+    "window": (None, 1000),
+    "k_v": (None, 1000.0),
+    "k_r": (None, 1000.0),
+    "g_th_offset": (-1e6, 1e6),
+    "standoff_km": (None, 1000.0),
+    "r_th_km": (None, 1000.0),
+    "psi0_deg": (-360.0, 360.0),
+    "coverage_k": (None, 64),
+    "gate_km": (None, 10_000.0),
+    "max_estimate_uncertainty_m": (None, 1e7),
+    "coast_speed_max_kmh": (None, 2000.0),
+    "stopped_speed_kmh": (None, 1000.0),
+    "threat_margin_m": (None, 1e5),
+    "max_pairs": (None, 10_000_000),
+    "association_gate_sigma": (None, 1000.0),
+    "lost_after_s": (None, 86_400.0),
+}
+
+
 def _params(ctx: _Ctx, timing_raw: Any, algo_raw: Any) -> AlgorithmParams:
     kw: dict[str, Any] = {}
     t = ctx.mapping(
         {} if timing_raw is None else timing_raw, "timing", optional=("dt_s", "duration_s")
     )
     if "dt_s" in t:
-        kw["dt_s"] = ctx.number(t["dt_s"], "timing.dt_s", gt=0.0)
+        kw["dt_s"] = ctx.number(t["dt_s"], "timing.dt_s", gt=0.0, ge=0.01, le=3600.0)
     if "duration_s" in t:
-        kw["duration_s"] = ctx.number(t["duration_s"], "timing.duration_s", gt=0.0)
+        kw["duration_s"] = ctx.number(t["duration_s"], "timing.duration_s", gt=0.0, le=2_592_000.0)
     dt = kw.get("dt_s", AlgorithmParams.dt_s)
     dur = kw.get("duration_s", AlgorithmParams.duration_s)
     if dur < dt:
         raise ctx.fail(
             "timing.duration_s", f"{_fmt(dur)} is shorter than dt_s {_fmt(dt)}, expected >= dt_s"
         )
+    if dur / dt > MAX_STEPS:
+        raise ctx.fail(
+            "timing.duration_s",
+            f"{_fmt(dur)} is {_fmt(round(dur / dt))} steps of dt_s {_fmt(dt)}, expected at most "
+            f"{MAX_STEPS} steps",
+        )
     a = ctx.mapping({} if algo_raw is None else algo_raw, "algorithm", optional=tuple(_ALGO))
     for key, value in a.items():
         field_name, scale, kind, bound = _ALGO[key]
         path = f"algorithm.{key}"
+        lo, hi = _ALGO_RANGE.get(key, (None, math.inf))
         if kind == "int":
-            kw[field_name] = ctx.integer(value, path, ge=int(bound or 0))
+            kw[field_name] = ctx.integer(value, path, ge=int(bound or 0), le=int(hi))
         elif kind == "int_or_null":
-            kw[field_name] = None if value is None else ctx.integer(value, path, ge=int(bound or 0))
+            kw[field_name] = (
+                None if value is None else ctx.integer(value, path, ge=int(bound or 0), le=int(hi))
+            )
         elif kind == "gt":
-            kw[field_name] = ctx.number(value, path, scale=scale, gt=bound)
+            kw[field_name] = ctx.number(value, path, scale=scale, gt=bound, le=hi)
         elif kind == "ge":
-            kw[field_name] = ctx.number(value, path, scale=scale, ge=bound)
+            kw[field_name] = ctx.number(value, path, scale=scale, ge=bound, le=hi)
         elif kind == "alpha":
             x = ctx.number(value, path)
             if not 0.0 < x <= 1.0:
                 raise ctx.fail(path, f"{_fmt(x)} is outside (0, 1], expected 0 < alpha <= 1")
             kw[field_name] = x
         else:
-            kw[field_name] = ctx.number(value, path, scale=scale)
+            kw[field_name] = ctx.number(value, path, scale=scale, ge=lo, le=hi)
     return AlgorithmParams(**kw)
 
 
@@ -443,7 +645,7 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
         optional=_UAV_SHARED,
     )
     _check_nested(ctx, dflt, "fleet.defaults")
-    items = ctx.seq(fleet["uavs"], "fleet.uavs", min_len=1, what="UAVs")
+    items = ctx.seq(fleet["uavs"], "fleet.uavs", min_len=1, what="UAVs", max_len=MAX_UAVS)
     tmap = _threat_map(ctx, hard)
     out: list[UavSpec] = []
     names: list[tuple[Any, str]] = []
@@ -453,11 +655,11 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
         own = ctx.mapping(item, base, required=_UAV_OWN, optional=_UAV_SHARED)
         _check_nested(ctx, own, base)
         m = _Merged(ctx, own, base, dflt)
-        name = ctx.string(own["name"], f"{base}.name")
-        sysid = ctx.integer(own["sysid"], f"{base}.sysid", ge=1, le=255)
+        name = ctx.name(own["name"], f"{base}.name")
+        sysid = ctx.integer(own["sysid"], f"{base}.sysid", ge=1, le=GCS_SYSID - 1)
         names.append((name, f"{base}.name"))
         sysids.append((sysid, f"{base}.sysid"))
-        pos = ctx.vector(own["position_km"], f"{base}.position_km", (3,), scale=KM)
+        pos = ctx.vector(own["position_km"], f"{base}.position_km", (3,), scale=KM, limits=_XYZ_KM)
         if pos[2] <= 0.0:
             raise ctx.fail(
                 f"{base}.position_km[2]",
@@ -468,8 +670,8 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
             value, path = m.get(key, sub)
             return ctx.number(value, path, **kw), path
 
-        vmin, p_vmin = num("speed", "min_kmh", scale=KMH, gt=0.0)
-        vmax, p_vmax = num("speed", "max_kmh", scale=KMH, gt=0.0)
+        vmin, p_vmin = num("speed", "min_kmh", scale=KMH, gt=0.0, le=2000.0)
+        vmax, p_vmax = num("speed", "max_kmh", scale=KMH, gt=0.0, le=2000.0)
         if vmin > vmax:
             raise ctx.fail(
                 p_vmin,
@@ -482,26 +684,26 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
                 f"{_fmt(v0 / KMH)} is outside the speed limits "
                 f"{_fmt(vmin / KMH)}..{_fmt(vmax / KMH)}, expected min_kmh <= speed_kmh <= max_kmh",
             )
-        amin, p_amin = num("accel", "min_mps2")
-        amax, p_amax = num("accel", "max_mps2")
+        amin, p_amin = num("accel", "min_mps2", ge=-100.0)
+        amax, p_amax = num("accel", "max_mps2", le=100.0)
         if amin >= 0.0:
             raise ctx.fail(p_amin, f"{_fmt(amin)} is not negative, expected min_mps2 < 0")
         if amax <= 0.0:
             raise ctx.fail(p_amax, f"{_fmt(amax)} is not positive, expected max_mps2 > 0")
-        wmin, p_wmin = num("turn_rate", "min_degps", scale=DEG)
-        wmax, p_wmax = num("turn_rate", "max_degps", scale=DEG)
+        wmin, p_wmin = num("turn_rate", "min_degps", scale=DEG, ge=-360.0)
+        wmax, p_wmax = num("turn_rate", "max_degps", scale=DEG, le=360.0)
         if wmin >= 0.0:
             raise ctx.fail(p_wmin, f"{_fmt(wmin / DEG)} is not negative, expected min_degps < 0")
         if wmax <= 0.0:
             raise ctx.fail(p_wmax, f"{_fmt(wmax / DEG)} is not positive, expected max_degps > 0")
-        heading, _ = num("heading_deg", scale=DEG)
-        climb, _ = num("climb_rate_max_mps", gt=0.0)
-        kz, _ = num("altitude_gain_per_s", gt=0.0)
-        htau, _ = num("heading_tau_s", gt=0.0)
-        vtau, _ = num("speed_tau_s", gt=0.0)
-        saz, _ = num("sensor", "sigma_az_deg", scale=DEG, ge=0.0)
-        sel, _ = num("sensor", "sigma_el_deg", scale=DEG, ge=0.0)
-        r0, _ = num("sensor", "r0_km", scale=KM, gt=0.0)
+        heading, _ = num("heading_deg", scale=DEG, ge=-360.0, le=360.0)
+        climb, _ = num("climb_rate_max_mps", gt=0.0, le=200.0)
+        kz, _ = num("altitude_gain_per_s", gt=0.0, le=100.0)
+        htau, _ = num("heading_tau_s", gt=0.0, le=600.0)
+        vtau, _ = num("speed_tau_s", gt=0.0, le=600.0)
+        saz, _ = num("sensor", "sigma_az_deg", scale=DEG, ge=0.0, le=90.0)
+        sel, _ = num("sensor", "sigma_el_deg", scale=DEG, ge=0.0, le=90.0)
+        r0, _ = num("sensor", "r0_km", scale=KM, gt=0.0, le=10_000.0)
         with np.errstate(all="ignore"):
             inside = bool(tmap.inside_hard(np.array(pos, dtype=float)))
             f_val = tmap.hard_f(np.array(pos, dtype=float)) if inside else np.zeros(0)
@@ -555,22 +757,28 @@ def _xyz(xy: list[float]) -> tuple[float, float, float]:
 
 
 def _targets(ctx: _Ctx, raw: Any) -> tuple[TargetSpec, ...]:
-    items = ctx.seq(raw, "targets", min_len=1, what="targets")
+    items = ctx.seq(raw, "targets", min_len=1, what="targets", max_len=MAX_TARGETS)
     out: list[TargetSpec] = []
     names: list[tuple[Any, str]] = []
     for i, item in enumerate(items):
         base = f"targets[{i}]"
         d = ctx.mapping(item, base, required=("name", "initial_position_km"))
-        name = ctx.string(d["name"], f"{base}.name")
+        name = ctx.name(d["name"], f"{base}.name")
         names.append((name, f"{base}.name"))
-        pos = ctx.vector(d["initial_position_km"], f"{base}.initial_position_km", (2, 3), scale=KM)
+        pos = ctx.vector(
+            d["initial_position_km"],
+            f"{base}.initial_position_km",
+            (2, 3),
+            scale=KM,
+            limits=_XYZ_KM,
+        )
         out.append(TargetSpec(name=name, initial_position_m=_xyz(pos)))
     _unique(ctx, names, "target name")
     return tuple(out)
 
 
 def _truth(ctx: _Ctx, raw: Any, targets: tuple[TargetSpec, ...]) -> tuple[TargetTruth, ...]:
-    items = ctx.seq(raw, "truth", what="target trajectories")
+    items = ctx.seq(raw, "truth", what="target trajectories", max_len=MAX_TARGETS)
     by_name: dict[str, TargetTruth] = {}
     target_names = [t.name for t in targets]
     for i, item in enumerate(items):
@@ -590,23 +798,31 @@ def _truth(ctx: _Ctx, raw: Any, targets: tuple[TargetSpec, ...]) -> tuple[Target
         if name in by_name:
             raise ctx.fail(f"{base}.name", f"duplicate truth for {name!r}, expected one per target")
         wkey = f"{base}.waypoints_km"
-        wps = ctx.seq(d["waypoints_km"], wkey, min_len=2, what="waypoints")
-        pts = [ctx.vector(w, f"{wkey}[{j}]", (2,), scale=KM) for j, w in enumerate(wps)]
+        wps = ctx.seq(d["waypoints_km"], wkey, min_len=2, what="waypoints", max_len=MAX_WAYPOINTS)
+        pts = [
+            ctx.vector(w, f"{wkey}[{j}]", (2,), scale=KM, limits=_XY_KM) for j, w in enumerate(wps)
+        ]
         for j in range(1, len(pts)):
             if pts[j] == pts[j - 1]:
                 raise ctx.fail(
                     f"{wkey}[{j}]", "repeats the previous waypoint, expected distinct waypoints"
                 )
         skey = f"{base}.speed_profile"
-        prof = ctx.seq(d["speed_profile"], skey, min_len=1, what="[t_s, speed_kmh] pairs")
+        prof = ctx.seq(
+            d["speed_profile"],
+            skey,
+            min_len=1,
+            what="[t_s, speed_kmh] pairs",
+            max_len=MAX_WAYPOINTS,
+        )
         times: list[float] = []
         speeds: list[float] = []
         for j, pair in enumerate(prof):
             pkey = f"{skey}[{j}]"
             if not isinstance(pair, list) or len(pair) != 2:
                 raise ctx.fail(pkey, f"is {_describe(pair)}, expected a pair [t_s, speed_kmh]")
-            t = ctx.number(pair[0], f"{pkey}[0]", ge=0.0)
-            v = ctx.number(pair[1], f"{pkey}[1]", scale=KMH, ge=0.0)
+            t = ctx.number(pair[0], f"{pkey}[0]", ge=0.0, le=1e7)
+            v = ctx.number(pair[1], f"{pkey}[1]", scale=KMH, ge=0.0, le=2000.0)
             if j == 0 and t != 0.0:
                 raise ctx.fail(f"{pkey}[0]", f"first time is {_fmt(t)}, expected 0")
             if j > 0 and t <= times[-1]:
@@ -616,7 +832,7 @@ def _truth(ctx: _Ctx, raw: Any, targets: tuple[TargetSpec, ...]) -> tuple[Target
                 )
             times.append(t)
             speeds.append(v)
-        alt = ctx.number(d.get("altitude_m", 0.0), f"{base}.altitude_m")
+        alt = ctx.number(d.get("altitude_m", 0.0), f"{base}.altitude_m", ge=-1000.0, le=50_000.0)
         loop = ctx.boolean(d.get("loop", False), f"{base}.loop")
         by_name[name] = TargetTruth(
             name=name,
@@ -633,7 +849,9 @@ def _truth(ctx: _Ctx, raw: Any, targets: tuple[TargetSpec, ...]) -> tuple[Target
 
 
 def _hard(ctx: _Ctx, raw: Any) -> tuple[HardThreat, ...]:
-    items = ctx.seq([] if raw is None else raw, "hard_threats", what="hard threats")
+    items = ctx.seq(
+        [] if raw is None else raw, "hard_threats", what="hard threats", max_len=MAX_THREATS
+    )
     out: list[HardThreat] = []
     names: list[tuple[Any, str]] = []
     for i, item in enumerate(items):
@@ -641,10 +859,12 @@ def _hard(ctx: _Ctx, raw: Any) -> tuple[HardThreat, ...]:
         d = ctx.mapping(
             item, base, required=("center_km", "semi_axes_km"), optional=("name", "yaw_deg")
         )
-        name = ctx.string(d.get("name", f"hard{i + 1}"), f"{base}.name")
+        name = ctx.name(d.get("name", f"hard{i + 1}"), f"{base}.name")
         names.append((name, f"{base}.name"))
-        center = ctx.vector(d["center_km"], f"{base}.center_km", (2, 3), scale=KM)
-        axes = ctx.vector(d["semi_axes_km"], f"{base}.semi_axes_km", (3,))
+        center = ctx.vector(d["center_km"], f"{base}.center_km", (2, 3), scale=KM, limits=_XYZ_KM)
+        axes = ctx.vector(
+            d["semi_axes_km"], f"{base}.semi_axes_km", (3,), limits=((-math.inf, 1000.0),)
+        )
         for j, a in enumerate(axes):
             if not a > 0.0:
                 raise ctx.fail(
@@ -654,7 +874,7 @@ def _hard(ctx: _Ctx, raw: Any) -> tuple[HardThreat, ...]:
                 raise ctx.fail(
                     f"{base}.semi_axes_km[{j}]", f"{_fmt(a)} is below 1 mm, expected larger"
                 )
-        yaw = ctx.number(d.get("yaw_deg", 0.0), f"{base}.yaw_deg", scale=DEG)
+        yaw = ctx.number(d.get("yaw_deg", 0.0), f"{base}.yaw_deg", scale=DEG, ge=-360.0, le=360.0)
         threat = HardThreat(
             name=name,
             center_m=_xyz(center),
@@ -674,7 +894,9 @@ def _hard(ctx: _Ctx, raw: Any) -> tuple[HardThreat, ...]:
 
 
 def _soft(ctx: _Ctx, raw: Any) -> tuple[SoftThreat, ...]:
-    items = ctx.seq([] if raw is None else raw, "soft_threats", what="soft threats")
+    items = ctx.seq(
+        [] if raw is None else raw, "soft_threats", what="soft threats", max_len=MAX_THREATS
+    )
     out: list[SoftThreat] = []
     names: list[tuple[Any, str]] = []
     for i, item in enumerate(items):
@@ -685,10 +907,10 @@ def _soft(ctx: _Ctx, raw: Any) -> tuple[SoftThreat, ...]:
             required=("center_km",),
             optional=("name", "sigma_km", "rotation_deg", "covariance_km2", "intensity"),
         )
-        name = ctx.string(d.get("name", f"soft{i + 1}"), f"{base}.name")
+        name = ctx.name(d.get("name", f"soft{i + 1}"), f"{base}.name")
         names.append((name, f"{base}.name"))
-        center = ctx.vector(d["center_km"], f"{base}.center_km", (2,), scale=KM)
-        intensity = ctx.number(d.get("intensity", 1.0), f"{base}.intensity", gt=0.0)
+        center = ctx.vector(d["center_km"], f"{base}.center_km", (2,), scale=KM, limits=_XY_KM)
+        intensity = ctx.number(d.get("intensity", 1.0), f"{base}.intensity", gt=0.0, le=1e6)
         has_sigma, has_cov = "sigma_km" in d, "covariance_km2" in d
         if has_sigma == has_cov:
             raise ctx.fail(
@@ -697,13 +919,15 @@ def _soft(ctx: _Ctx, raw: Any) -> tuple[SoftThreat, ...]:
                 + ", expected exactly one of sigma_km or covariance_km2",
             )
         if has_sigma:
-            sig = ctx.vector(d["sigma_km"], f"{base}.sigma_km", (2,))
+            sig = ctx.vector(d["sigma_km"], f"{base}.sigma_km", (2,), limits=((-math.inf, 1000.0),))
             for j, s in enumerate(sig):
                 if not s > 0.0:
                     raise ctx.fail(
                         f"{base}.sigma_km[{j}]", f"{_fmt(s)} is not positive, expected sigma > 0"
                     )
-            rot = ctx.number(d.get("rotation_deg", 0.0), f"{base}.rotation_deg", scale=DEG)
+            rot = ctx.number(
+                d.get("rotation_deg", 0.0), f"{base}.rotation_deg", scale=DEG, ge=-360.0, le=360.0
+            )
             c, s_ = math.cos(rot), math.sin(rot)
             r = np.array([[c, -s_], [s_, c]])
             with np.errstate(all="ignore"):
@@ -720,7 +944,10 @@ def _soft(ctx: _Ctx, raw: Any) -> tuple[SoftThreat, ...]:
             rows = ctx.seq(d["covariance_km2"], ckey, what="rows")
             if len(rows) != 2:
                 raise ctx.fail(ckey, f"has {len(rows)} rows, expected a 2x2 matrix")
-            m = [ctx.vector(row, f"{ckey}[{j}]", (2,)) for j, row in enumerate(rows)]
+            m = [
+                ctx.vector(row, f"{ckey}[{j}]", (2,), limits=((-1e6, 1e6),))
+                for j, row in enumerate(rows)
+            ]
             if abs(m[0][1] - m[1][0]) > 1e-9 * max(1.0, abs(m[0][1]), abs(m[1][0])):
                 raise ctx.fail(
                     f"{ckey}[0][1]",
@@ -770,7 +997,7 @@ def parse_mission(
         required=("origin", "fleet", "targets"),
         optional=tuple(k for k in _TOP_KEYS if k not in ("origin", "fleet", "targets")),
     )
-    name = ctx.string(top["name"], "name") if "name" in top else default_name
+    name = ctx.name(top["name"], "name") if "name" in top else default_name
     if "description" in top and not isinstance(top["description"], str):
         raise ctx.fail("description", f"is {_describe(top['description'])}, expected a string")
     origin = _origin(ctx, top["origin"])

@@ -26,7 +26,7 @@ import pytest
 import yaml
 
 from gcs.mission import AlgorithmParams
-from gcs.mission_file import _ALGO, _UAV_FLAT_DEFAULTS, MissionError, parse_mission
+from gcs.mission_file import _ALGO, _ALGO_RANGE, _UAV_FLAT_DEFAULTS, MissionError, parse_mission
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "mission-file.md"
@@ -206,6 +206,12 @@ def algorithm_row(key: str) -> tuple[str, str, str]:
         "alpha": "0 < alpha <= 1",
         "any": "any",
     }[kind]
+    lo, hi = _ALGO_RANGE.get(key, (None, None))
+    if kind == "any" and lo is not None:
+        limits = f"{_fmt(lo)} ..= {_fmt(hi)}"
+    elif hi is not None:
+        limits = limits.replace(", or null", f", <= {_fmt(hi)}, or null")
+        limits = limits if limits.endswith("or null") else f"{limits}, <= {_fmt(hi)}"
     unit = next((u for suffix, u in _SUFFIX_UNITS if key.endswith(suffix)), "—")
     return unit, shown, limits
 

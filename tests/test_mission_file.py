@@ -299,7 +299,7 @@ BROKEN: list[tuple[str, Edit, str]] = [
     (
         "sysid_256",
         _set(("fleet", "uavs", 0, "sysid"), 256),
-        "fleet.uavs[0].sysid: 256 is above 255",
+        "fleet.uavs[0].sysid: 256 is above 254",
     ),
     ("too_few_uavs", _too_few_uavs, "fleet.uavs: 3 UAVs cannot cover 2 targets with coverage_k 2"),
     (
