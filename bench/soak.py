@@ -295,6 +295,10 @@ def main(argv: list[str] | None = None) -> int:
             rec["steps_to_resume"] = round((r["first_step_s"] - r["first_heard_s"]) / dt, 2)
     for rec in restarts:
         rec.pop("restarted_wall", None)
+        # every step the killed daemon reported (its last progress line) is in the log
+        rec["reported_step_kept"] = bool(
+            np.any(np.abs(np.asarray(arrays["time_s"]) - rec["killed_at_s"]) < 1e-6)
+        )
     rejections = {k: int(v) for k, v in meta.get("rejections", {}).items() if v}
     sim_tail = (out / "sim.log").read_text().splitlines()[-1:]
     assert injector is not None

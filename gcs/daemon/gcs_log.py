@@ -142,7 +142,8 @@ class _Writer(threading.Thread):
     def __init__(self, path: Path, durable: int = 0) -> None:
         super().__init__(name="gcs-log-writer", daemon=True)
         self.path = path
-        self.jobs: queue.Queue[tuple[bytes, int] | None] = queue.Queue()
+        # (rows by key, global end index): stacked and encoded here, off the loop thread
+        self.jobs: queue.Queue[tuple[dict[str, list[Any]], int] | None] = queue.Queue()
         self.errors = 0
         self.chunks_written = 0
         self.durable = durable  # rows [0, durable) are on disk (set by this thread only)
@@ -152,15 +153,16 @@ class _Writer(threading.Thread):
             job = self.jobs.get()
             if job is None:
                 return
-            chunk, end = job
+            rows, end = job
             try:
+                chunk = encode_chunk({k: np.asarray(rows[k]) for k in KEYS})
                 with open(self.path, "ab") as fh:
                     fh.write(chunk)
                     fh.flush()
                     os.fsync(fh.fileno())
                 self.chunks_written += 1
                 self.durable = end
-            except OSError as exc:
+            except (OSError, ValueError) as exc:
                 self.errors += 1
                 log.error("gcs log chunk not written to %s: %r", self.path, exc)
 
@@ -241,8 +243,8 @@ class GcsLog:
         if self._writer is None or end <= self._handed:
             return
         first = self._handed - self._pending_start
-        rows = {k: self.pending[k][first:] for k in KEYS}
-        self._writer.jobs.put((encode_chunk(stack_rows(rows, self.mission)), end))
+        rows = {k: self.pending[k][first:] for k in KEYS}  # copies of the lists, shared arrays
+        self._writer.jobs.put((rows, end))
         self._handed = end
 
     def drain(self) -> None:
