@@ -150,8 +150,8 @@ def cmd_unknown_ids(args: argparse.Namespace) -> dict[str, Any]:
         frame = bytearray(base)
         frame[-2:] = os.urandom(2)  # garbage CRC (or signature)
         sock.sendto(bytes(frame), d.addr)
-        if i % 2000 == 1999:
-            time.sleep(0.02)
+        if i % 200 == 199:
+            time.sleep(0.01)  # about 20k/s: what the daemon reads without kernel drops
     sock.close()
     time.sleep(2.0)
     err = d.stop()
@@ -191,12 +191,15 @@ def cmd_amplifier(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.monotonic()
     got = 0
     window = 5.0
+    sources: dict[str, int] = {}
     while time.monotonic() - t0 < window:
         for s in socks:
             while True:
                 try:
-                    s.recv(65535)
+                    data, src = s.recvfrom(65535)
                     got += 1
+                    key = f"{src[0]}:{src[1]}" + ("" if src == d.addr else " (not the daemon)")
+                    sources[key] = sources.get(key, 0) + 1
                 except BlockingIOError:
                     break
         time.sleep(0.05)
@@ -208,6 +211,7 @@ def cmd_amplifier(args: argparse.Namespace) -> dict[str, Any]:
         "forged_pairs": pair,
         "sockets": args.sockets,
         "datagrams_per_s_to_forgers": round(got / window, 1),
+        "from": dict(sorted(sources.items(), key=lambda kv: -kv[1])[:5]),
     }
 
 

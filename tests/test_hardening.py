@@ -358,3 +358,32 @@ def test_tlog_rotates_by_size(tmp_path: Path) -> None:
         assert np.all(np.array(sizes[1:]) > 3000)  # full files but the newest
     finally:
         gcs.close()
+
+
+def test_a_stranger_cannot_replay_the_ground_station_to_a_restarted_signed_vehicle() -> None:
+    """Issue 14.8 on a signed link: a stranger without the key who recorded the ground station's
+    signed DO_SET_MODE LOITER replays it to a vehicle that just restarted. MAVLink's one-minute
+    window for new streams would take it; a vehicle takes no stream signed before it started."""
+    from sim_vehicles.autopilot import MODE_GUIDED, MODE_LOITER
+    from sim_vehicles.fleet import EmulatedFleet, FleetConfig
+
+    full = load_mission(MISSION, include_truth=True)
+    loiter = mav.MAVLink_command_long_message(
+        1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, MODE_LOITER, 0, 0, 0, 0, 0
+    )
+    recorded = bytes(loiter.pack(_stock(255, 190, KEY)))  # signed by the genuine GCS, earlier
+    time.sleep(0.01)
+    fleet = EmulatedFleet(full, FleetConfig(gcs_url="udpout:127.0.0.1:9", signing_key=KEY))
+    try:
+        v = fleet.vehicles[0]
+        for msg in v.link.feed(recorded):
+            fleet._handle(v, msg, time.monotonic())
+        assert v.autopilot.mode == MODE_GUIDED
+        assert v.link.counters["bad_signature"] == 1
+        # a stranger's own frames: unsigned, or signed with another key, are refused as before
+        for key in (None, bytes(32)):
+            for msg in v.link.feed(bytes(loiter.pack(_stock(255, 190, key)))):
+                fleet._handle(v, msg, time.monotonic())
+        assert v.autopilot.mode == MODE_GUIDED
+    finally:
+        fleet.close()

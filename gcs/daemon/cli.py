@@ -58,6 +58,13 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--resend", type=float, default=0.3, help="wall s between setpoint resends")
     p.add_argument(
+        "--tlog-max-mb",
+        type=float,
+        default=100.0,
+        metavar="MB",
+        help="rotate OUT/flight.tlog at this size (flight.1.tlog ... flight.10.tlog kept)",
+    )
+    p.add_argument(
         "--no-checkpoint",
         action="store_true",
         help="do not write or resume OUT/checkpoint.npz",
@@ -98,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
     if args.lost_after is not None and not args.lost_after > 0:
         print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
         return 2
+    if not args.tlog_max_mb > 0:
+        print("standoff-gcs: --tlog-max-mb must be > 0", file=sys.stderr)
+        return 2
     if args.cpu is not None:
         why = pin_to_cpu(args.cpu)
         if why is not None:
@@ -120,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
         lost_after_s=args.lost_after,
         resend_s=args.resend,
         checkpoint=not args.no_checkpoint,
+        tlog_max_bytes=int(args.tlog_max_mb * 1024 * 1024),
     )
     try:
         daemon = Daemon(mission, cfg)
