@@ -76,24 +76,30 @@ def _fleet(port: int, duration_s: float) -> tuple[EmulatedFleet, threading.Threa
     return fleet, th
 
 
+@pytest.mark.parametrize("jump_s", [600.0, -30.0], ids=["uptime_10_min", "clock_back_30_s"])
 def test_signed_daemon_restarted_after_minutes_of_fleet_uptime_resumes(
-    tmp_path: Path, mission: Mission, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, mission: Mission, monkeypatch: pytest.MonkeyPatch, jump_s: float
 ) -> None:
+    """``uptime_10_min``: the wall clock is 10 minutes on at the restart (the fleet has flown
+    that long). ``clock_back_30_s``: the ground station's clock stepped back 30 s: the daemon
+    starts at its reserved timestamp, ahead of the vehicles, refuses their streams as older than
+    its start, and the TIMESYNC handshake brings them in."""
     real = time.time
     offset = [0.0]
     monkeypatch.setattr(time, "time", lambda: real() + offset[0])
     out = tmp_path / "gcs"
-    link = open_link("udpin:127.0.0.1:0", 255, 190, signing=Signing(KEY))
-    port = bound_address(link)[1]
+    probe = open_link("udpin:127.0.0.1:0", 255, 190)
+    port = bound_address(probe)[1]
+    probe.close()
     cfg = DaemonConfig(mavlink_url=f"udpin:127.0.0.1:{port}", out_dir=str(out), signing_key=KEY)
-    d1 = Daemon(mission, cfg, link)
+    d1 = Daemon(mission, cfg)  # its own link: the signing timestamp reserved in OUT
     loop1 = _Loop(d1)
     fleet, th_f = _fleet(port, 300.0)
     d2: Daemon | None = None
     try:
         assert _wait(lambda: len(d1.log) >= 6, 20), d1.counters()
         loop1.kill()
-        offset[0] = 600.0  # the fleet has been up for ten minutes of wall time
+        offset[0] = jump_s
         d2 = Daemon(mission, cfg)  # the same arguments: same port, same folder, same key
         assert d2.restart is not None
         t_heard_wall: list[float] = []
@@ -111,7 +117,10 @@ def test_signed_daemon_restarted_after_minutes_of_fleet_uptime_resumes(
         steps = len(d2.log)
         assert _wait(lambda: len(d2.log) >= steps + 3, 15)
         assert d2.setpoints.counters["accepted"] > 0
-        assert d2.link.counters["bad_signature"] <= d2.link.counters["stale_stream"]
+        c = d2.link.counters
+        assert c["bad_signature"] <= c["stale_stream"]
+        if jump_s < 0:
+            assert c["stale_stream"] > 0 and 0 < c["challenges"] <= 20, c
     finally:
         fleet.stop()
         th_f.join(10)
