@@ -6,6 +6,7 @@
     .venv/bin/python bench/attacks.py unknown-ids --frames 50000 --unsigned-frames
     .venv/bin/python bench/attacks.py amplifier --sockets 2000 --pairs 32   # heartbeat fan-out
     .venv/bin/python bench/attacks.py mode-toggles --heartbeats 20000       # commands out
+    .venv/bin/python bench/attacks.py mission-files [--skip-heavy]         # standoff-gcs check
 
 Each prints one JSON object. ``junk``: the daemon's resident memory (VmRSS) before, right after
 and 10 s after the senders, and what the daemon counted. ``unknown-ids``: flight.tlog bytes
@@ -257,6 +258,97 @@ def cmd_mode_toggles(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def _check(path: Path, timeout_s: float) -> dict[str, Any]:
+    """``standoff-gcs check PATH``: exit status, wall s, peak RSS, the last stderr line."""
+    err = tempfile.TemporaryFile()
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", "check", str(path)],
+        stdout=subprocess.DEVNULL,
+        stderr=err,
+        cwd=ROOT,
+    )
+    rc: int | None = None
+    ru: Any = None
+    while time.monotonic() - t0 < timeout_s:
+        pid, status, ru = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            rc = os.waitstatus_to_exitcode(status)
+            break
+        time.sleep(0.05)
+    if rc is None:
+        proc.kill()
+        _, status, ru = os.wait4(proc.pid, 0)
+    err.seek(0)
+    lines = err.read().decode(errors="replace").strip().splitlines()
+    return {
+        "rc": "timeout" if rc is None else rc,
+        "wall_s": round(time.monotonic() - t0, 2),
+        "peak_rss_mb": round(ru.ru_maxrss / 1024, 1) if ru is not None else None,
+        "last_line": (lines[-1][:160] if lines else ""),
+    }
+
+
+def cmd_mission_files(args: argparse.Namespace) -> dict[str, Any]:
+    import yaml
+
+    tmp = Path(tempfile.mkdtemp(prefix="missions-"))
+    text = MISSION.read_text()
+    raw = yaml.safe_load(text)
+
+    def variant(name: str, edit: Any) -> Path:
+        d = json.loads(json.dumps(raw))
+        edit(d)
+        p = tmp / f"{name}.yaml"
+        p.write_text(yaml.safe_dump(d, sort_keys=False))
+        return p
+
+    def uav0(key: str, value: Any) -> Any:
+        return lambda d: d["fleet"]["uavs"][0].__setitem__(key, value)
+
+    cases: dict[str, Path] = {}
+    fifo = tmp / "fifo.yaml"
+    os.mkfifo(fifo)
+    cases["fifo"] = fifo
+    if not args.skip_heavy:
+        cases["dev_zero"] = Path("/dev/zero")
+        cases["dev_urandom"] = Path("/dev/urandom")
+    big = tmp / "name_50mb.yaml"
+    big.write_text(text.replace("name: paper-4uav", "name: " + "m" * 50_000_000, 1))
+    cases["name_50mb"] = big
+    junk = tmp / "unknown_list_50mb.yaml"
+    junk.write_text(text + "zz_junk:\n" + "  - 123456\n" * 4_600_000)
+    cases["unknown_list_50mb"] = junk
+    junk9 = tmp / "unknown_list_9mb.yaml"
+    junk9.write_text(text + "zz_junk:\n" + "  - 123456\n" * 900_000)
+    cases["unknown_list_9.9mb"] = junk9
+    cases["window_1e8"] = variant("window", lambda d: d["algorithm"].__setitem__("window", 10**8))
+    cases["speed_1e308"] = variant("speed", uav0("speed", {"min_kmh": 72.0, "max_kmh": 1e308}))
+    cases["accel_1e308"] = variant("accel", uav0("accel", {"min_mps2": -3.0, "max_mps2": 1e308}))
+    cases["turn_1e308"] = variant(
+        "turn", uav0("turn_rate", {"min_degps": -20.0, "max_degps": 1e308})
+    )
+    cases["dt_1e-308"] = variant("dt", lambda d: d.setdefault("timing", {}).update(dt_s=1e-308))
+    cases["lost_after_1e308"] = variant(
+        "lost", lambda d: d["algorithm"].__setitem__("lost_after_s", 1e308)
+    )
+    cases["sysid_255"] = variant("sysid", uav0("sysid", 255))
+    cases["name_nul"] = variant("nul", uav0("name", "uav\x001"))
+    cases["name_rlo"] = variant("rlo", uav0("name", "uav\u202e1"))
+    cases["name_slash"] = variant("slash", uav0("name", "uav/1"))
+    cases["name_star"] = variant("star", uav0("name", "uav*1"))
+
+    def collide(d: dict[str, Any]) -> None:
+        d["fleet"]["uavs"][0]["name"] = "uav 1"
+        d["fleet"]["uavs"][1]["name"] = "uav_1"
+
+    cases["names_same_feed_key"] = variant("collide", collide)
+    out: dict[str, Any] = {"attack": "mission-files"}
+    for name, path in cases.items():
+        out[name] = _check(path, args.timeout)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -271,12 +363,16 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--pairs", type=int, default=32)
     m = sub.add_parser("mode-toggles")
     m.add_argument("--heartbeats", type=int, default=20_000)
+    f = sub.add_parser("mission-files")
+    f.add_argument("--timeout", type=float, default=60.0, help="wall s per check")
+    f.add_argument("--skip-heavy", action="store_true", help="not /dev/zero, /dev/urandom")
     args = p.parse_args(argv)
     fn = {
         "junk": cmd_junk,
         "unknown-ids": cmd_unknown_ids,
         "amplifier": cmd_amplifier,
         "mode-toggles": cmd_mode_toggles,
+        "mission-files": cmd_mission_files,
     }[args.cmd]
     print(json.dumps(fn(args)))
     return 0

@@ -5,8 +5,8 @@ Files in the daemon's folder:
 * ``gcs_log.chunks``: the record while the mission flies. Every ``chunk_rows`` steps the rows
   not yet written are handed to a writer thread, which appends them as one chunk and fsyncs: a
   chunk is ``b"GLC1"``, the byte length (8 bytes, big-endian), the CRC-32 of the body (4 bytes)
-  and the body, an ``np.savez`` of the rows stacked (no pickle). A reader stops at the first torn
-  or corrupt chunk. The loop thread never writes the log itself.
+  and the body, an ``np.savez_compressed`` of the rows stacked (no pickle). A reader stops at
+  the first torn or corrupt chunk. The loop thread never writes the log itself.
 * ``gcs_log.npz``: the whole record with ``meta_json`` (the daemon's counters), written once when
   the daemon stops (:meth:`GcsLog.finish`), for the tools. :func:`load_gcs_log` reads it, or the
   chunks file next to it when the daemon was killed before it could write it.
@@ -102,7 +102,7 @@ def _concat(parts: list[dict[str, np.ndarray]], mission: Mission) -> dict[str, n
 
 def encode_chunk(arrays: dict[str, np.ndarray]) -> bytes:
     buf = io.BytesIO()
-    np.savez(buf, **arrays)  # type: ignore[arg-type]
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
     body = buf.getvalue()
     return _HEAD.pack(_MAGIC, len(body), zlib.crc32(body)) + body
 
