@@ -58,11 +58,12 @@ def test_log_is_appended_in_chunks_not_rewritten(tmp_path: Path, mission: Missio
     rows: list[int] = []
     at = 0
     while at < len(raw):
-        magic, n, _crc = struct.unpack(">4sQI", raw[at : at + 16])
+        magic, n, _crc, k = struct.unpack(">4sQII", raw[at : at + 20])
         assert magic == b"GLC1"
-        with np.load(io.BytesIO(raw[at + 16 : at + 16 + n])) as z:
-            rows.append(len(z["time_s"]))
-        at += 16 + n
+        with np.load(io.BytesIO(raw[at + 20 : at + 20 + n])) as z:
+            assert len(z["time_s"]) == k
+            rows.append(k)
+        at += 20 + n
     assert rows[:2] == [10, 10]  # one chunk per 10 steps, appended: the first left as it was
     d.link.close()
 
@@ -148,3 +149,39 @@ def test_memory_keeps_a_window_of_rows(tmp_path: Path, mission: Mission) -> None
     log.drain()
     assert len(log.pending_arrays()["time_s"]) == 0
     np.testing.assert_allclose(log.arrays()["time_s"], 3.0 * np.arange(40))
+
+
+def test_restore_cuts_a_torn_tail_and_rows_after_the_checkpoint(
+    tmp_path: Path, mission: Mission
+) -> None:
+    from gcs.daemon.gcs_log import CHUNKS_NAME, GcsLog
+
+    def fill(log: GcsLog, ks: range) -> None:
+        s, n = mission.n_uavs, mission.n_targets
+        for k in ks:
+            log.append(
+                time_s=3.0 * k, fleet_position_m=np.zeros((s, 3)), fleet_heading_rad=np.zeros(s),
+                fleet_speed_mps=np.zeros(s), active=np.ones(s, bool), estimate_m=np.zeros((n, 3)),
+                predicted_m=np.zeros((n, 3)), assignment=np.zeros(s, int), case=np.ones(s, int),
+                n_sensors=np.zeros(n, int), n_scans=s, complete=True,
+                cmd_heading_rad=np.zeros(s), cmd_speed_mps=np.zeros(s),
+                cmd_altitude_m=np.zeros(s), latency_s=0.0, pipeline_ms=1.0, wait_s=0.0,
+                wall_s=float(k),
+            )  # fmt: skip
+            log.maybe_flush()
+
+    log = GcsLog(mission, tmp_path, chunk_rows=5, memory_rows=7)
+    fill(log, range(30))
+    log.drain()
+    path = tmp_path / CHUNKS_NAME
+    with open(path, "ab") as fh:
+        fh.write(b"GLC1\x00\x00\x00\x00\x00\x01\x00\x00garbage")  # a chunk torn by a power cut
+    # the checkpoint is at step 22 (t = 66 s): rows 23.. were written but never checkpointed
+    pending = {k: np.asarray(v) for k, v in log.rows.items()}
+    log2 = GcsLog(mission, tmp_path, chunk_rows=5, memory_rows=7)
+    log2.restore(66.0, pending)
+    assert len(log2) == 23
+    np.testing.assert_allclose(log2.rows["time_s"], 3.0 * np.arange(16, 23))
+    fill(log2, range(23, 26))
+    log2.drain()
+    np.testing.assert_allclose(log2.arrays()["time_s"], 3.0 * np.arange(26))

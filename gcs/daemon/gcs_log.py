@@ -4,9 +4,10 @@ Files in the daemon's folder:
 
 * ``gcs_log.chunks``: the record while the mission flies. Every ``chunk_rows`` steps the rows
   not yet written are handed to a writer thread, which appends them as one chunk and fsyncs: a
-  chunk is ``b"GLC1"``, the byte length (8 bytes, big-endian), the CRC-32 of the body (4 bytes)
-  and the body, an ``np.savez_compressed`` of the rows stacked (no pickle). A reader stops at
-  the first torn or corrupt chunk. The loop thread never writes the log itself.
+  chunk is ``b"GLC1"``, the byte length (8 bytes, big-endian), the CRC-32 of the body and the
+  number of rows (4 bytes each) and the body, an ``np.savez_compressed`` of the rows stacked (no
+  pickle). A reader stops at the first torn or corrupt chunk. The loop thread never writes the
+  log itself.
 * ``gcs_log.npz``: the whole record with ``meta_json`` (the daemon's counters), written once when
   the daemon stops (:meth:`GcsLog.finish`), for the tools. :func:`load_gcs_log` reads it, or the
   chunks file next to it when the daemon was killed before it could write it.
@@ -63,7 +64,7 @@ KEYS = (
 CHUNKS_NAME = "gcs_log.chunks"
 NPZ_NAME = "gcs_log.npz"
 _MAGIC = b"GLC1"
-_HEAD = struct.Struct(">4sQI")
+_HEAD = struct.Struct(">4sQII")  # magic, body bytes, CRC-32 of the body, rows
 MAX_CHUNK_BYTES = 256 * 1024 * 1024  # a larger length field is corruption
 
 
@@ -104,35 +105,61 @@ def encode_chunk(arrays: dict[str, np.ndarray]) -> bytes:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
     body = buf.getvalue()
-    return _HEAD.pack(_MAGIC, len(body), zlib.crc32(body)) + body
+    rows = len(np.asarray(arrays["time_s"]))
+    return _HEAD.pack(_MAGIC, len(body), zlib.crc32(body), rows) + body
 
 
-def read_chunks(path: str | os.PathLike[str], mission: Mission) -> dict[str, np.ndarray]:
-    """Every whole chunk of ``path`` concatenated (zero rows if missing); stops at a torn one."""
-    parts: list[dict[str, np.ndarray]] = []
+class _Span:
+    """One whole chunk of a chunks file: where it starts, its body and its row count."""
+
+    def __init__(self, start: int, body_at: int, n: int, rows: int) -> None:
+        self.start, self.body_at, self.n, self.rows = start, body_at, n, rows
+
+
+def _scan(path: str | os.PathLike[str]) -> tuple[list[_Span], int]:
+    """The whole chunks of ``path`` (CRC checked) and the byte offset where they end."""
+    spans: list[_Span] = []
+    end = 0
     try:
         fh = open(path, "rb")  # noqa: SIM115 - closed below
     except FileNotFoundError:
-        return empty_arrays(mission)
+        return spans, 0
     with fh:
         while True:
             head = fh.read(_HEAD.size)
             if len(head) < _HEAD.size:
                 break
-            magic, n, crc = _HEAD.unpack(head)
+            magic, n, crc, rows = _HEAD.unpack(head)
             if magic != _MAGIC or n > MAX_CHUNK_BYTES:
-                log.warning("%s: corrupt chunk header, the rest is ignored", path)
+                log.warning("%s: corrupt chunk header at byte %d, the rest is ignored", path, end)
                 break
             body = fh.read(n)
             if len(body) < n or zlib.crc32(body) != crc:
-                log.warning("%s: torn chunk at the end, ignored", path)
+                log.warning("%s: torn chunk at byte %d, ignored", path, end)
                 break
-            try:
-                with np.load(io.BytesIO(body), allow_pickle=False) as z:
-                    parts.append({k: z[k] for k in KEYS})
-            except Exception as exc:  # a chunk that does not fit: stop there
-                log.warning("%s: unreadable chunk (%r), the rest is ignored", path, exc)
-                break
+            spans.append(_Span(end, end + _HEAD.size, n, rows))
+            end += _HEAD.size + n
+    return spans, end
+
+
+def _decode(fh: Any, span: _Span) -> dict[str, np.ndarray]:
+    fh.seek(span.body_at)
+    with np.load(io.BytesIO(fh.read(span.n)), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def read_chunks(path: str | os.PathLike[str], mission: Mission) -> dict[str, np.ndarray]:
+    """Every whole chunk of ``path`` concatenated (zero rows if missing); stops at a torn one."""
+    spans, _ = _scan(path)
+    parts: list[dict[str, np.ndarray]] = []
+    if spans:
+        with open(path, "rb") as fh:
+            for sp in spans:
+                try:
+                    parts.append(_decode(fh, sp))
+                except Exception as exc:  # a chunk that does not fit: stop there
+                    log.warning("%s: unreadable chunk (%r), the rest is ignored", path, exc)
+                    break
     return _concat(parts, mission)
 
 
@@ -264,33 +291,58 @@ class GcsLog:
 
     def restore(self, t_ck_s: float, checkpoint_rows: dict[str, np.ndarray] | None) -> None:
         """Resume: the chunks' rows up to ``t_ck_s`` plus the checkpoint's pending rows (the
-        steps after the last chunk written), rewritten as one chunk; the npz goes (it is written
-        again when this daemon stops)."""
+        steps after the last chunk written). Only the file's tail is touched: a torn chunk is cut
+        off, chunks with rows after the checkpoint are cut back, the checkpoint's rows appended;
+        only the last ``memory_rows`` rows are decoded. The npz goes (it is written again when
+        this daemon stops)."""
         if self.out_dir is None:
             return
         path = self.out_dir / CHUNKS_NAME
-        disk = read_chunks(path, self.mission)
-        t = np.asarray(disk["time_s"], float)
-        keep = t <= t_ck_s + 1e-6
-        parts = [{k: np.asarray(disk[k])[keep] for k in KEYS}]
-        last = float(t[keep][-1]) if keep.any() else -np.inf
+        spans, end = _scan(path)
+        tail: list[dict[str, np.ndarray]] = []  # decoded chunks from the end, newest first
+        append: list[dict[str, np.ndarray]] = []  # rows to write after the cut
+        cut = end
+        with open(path, "rb") if spans else open(os.devnull, "rb") as fh:
+            i = len(spans)
+            while i > 0:  # chunks with rows after the checkpoint (a checkpoint write failed)
+                d = _decode(fh, spans[i - 1])
+                t = np.asarray(d["time_s"], float)
+                if not (t.size and t.max() > t_ck_s + 1e-6):
+                    break
+                keep = t <= t_ck_s + 1e-6
+                i -= 1
+                cut = spans[i].start
+                if keep.any():
+                    append.insert(0, {k: np.asarray(d[k])[keep] for k in KEYS})
+            spans = spans[:i]
+            have = sum(len(a["time_s"]) for a in append)
+            j = len(spans)
+            while j > 0 and have < self.memory_rows:
+                d = _decode(fh, spans[j - 1])
+                tail.insert(0, {k: np.asarray(d[k]) for k in KEYS})
+                have += spans[j - 1].rows
+                j -= 1
+        kept = _concat([*tail, *append], self.mission)
+        last = float(kept["time_s"][-1]) if len(kept["time_s"]) else -np.inf
         if checkpoint_rows is not None and len(checkpoint_rows.get("time_s", ())):
             ct = np.asarray(checkpoint_rows["time_s"], float)
             newer = (ct > last + 1e-6) & (ct <= t_ck_s + 1e-6)
-            parts.append({k: np.asarray(checkpoint_rows[k])[newer] for k in KEYS})
-        rows = _concat(parts, self.mission)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            if len(rows["time_s"]):
-                fh.write(encode_chunk(rows))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+            if newer.any():
+                append.append({k: np.asarray(checkpoint_rows[k])[newer] for k in KEYS})
+        new_rows = _concat(append, self.mission)
+        with open(path, "ab") as out:
+            out.truncate(cut)
+            if len(new_rows["time_s"]):
+                out.write(encode_chunk(new_rows))
+            out.flush()
+            os.fsync(out.fileno())
         (self.out_dir / NPZ_NAME).unlink(missing_ok=True)
-        n = len(rows["time_s"])
-        tail = max(0, n - self.memory_rows)
-        self.rows = {k: list(np.asarray(rows[k])[tail:]) for k in KEYS}
-        self._dropped = tail
+        n = sum(sp.rows for sp in spans) + len(new_rows["time_s"])
+        window = _concat([*tail, new_rows], self.mission)
+        w = len(window["time_s"])
+        first = max(0, w - self.memory_rows)
+        self.rows = {k: list(np.asarray(window[k])[first:]) for k in KEYS}
+        self._dropped = n - (w - first)
         self.pending = {k: [] for k in KEYS}
         self._pending_start = self._handed = n
         if self._writer is not None:
@@ -335,22 +387,11 @@ def load_gcs_log(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str
 
 def _load_chunks_only(path: Path) -> dict[str, Any]:
     """Chunks without the mission (shapes of empty keys are then unknown: (0,))."""
-    parts: list[dict[str, np.ndarray]] = []
-    with open(path, "rb") as fh:
-        while True:
-            head = fh.read(_HEAD.size)
-            if len(head) < _HEAD.size:
-                break
-            magic, n, crc = _HEAD.unpack(head)
-            if magic != _MAGIC or n > MAX_CHUNK_BYTES:
-                break
-            body = fh.read(n)
-            if len(body) < n or zlib.crc32(body) != crc:
-                break
-            with np.load(io.BytesIO(body), allow_pickle=False) as z:
-                parts.append({k: z[k] for k in z.files})
-    if not parts:
+    spans, _ = _scan(path)
+    if not spans:
         return {k: np.zeros((0,)) for k in KEYS}
+    with open(path, "rb") as fh:
+        parts = [_decode(fh, sp) for sp in spans]
     return {k: np.concatenate([p[k] for p in parts]) for k in KEYS}
 
 
