@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import wait_for
 
 from gcs.daemon.feed import daemon_health
 from gcs.daemon.runner import Daemon, DaemonConfig
@@ -34,8 +35,16 @@ def test_parse_failure(full: Mission) -> None:
     assert parse_failure("3@12.5", full) == Failure(2, 12.5, math.inf)
     f = parse_failure("uav1@10-20", full)
     assert not f.active(9.9) and f.active(10.0) and f.active(19.9) and not f.active(20.0)
-    for bad in ("uav9@1", "uav1", "uav1@", "uav1@x", "uav1@20-10", "@3", "uav1@-5"):
-        with pytest.raises(ValueError):
+    for bad, why in (
+        ("uav9@1", "no vehicle 'uav9' in the mission"),
+        ("uav1", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@x", "times must be numbers of seconds"),
+        ("uav1@20-10", "expected 0 <= T0 < T1"),
+        ("@3", "expected ID@T0 or ID@T0-T1"),
+        ("uav1@-5", "times must be numbers of seconds"),
+    ):
+        with pytest.raises(ValueError, match=why):
             parse_failure(bad, full)
 
 
@@ -164,8 +173,11 @@ def test_fleet_loiters_while_the_gcs_is_silent_and_resumes(full: Mission) -> Non
             time.sleep(0.02)
         assert len(daemon.log) >= 5 and not k.loitering.any()
         paused.set()  # the GCS goes silent
-        time.sleep(1.5)
-        assert all(v.failsafe for v in fleet.vehicles) and k.loitering.all()
+        wait_for(
+            lambda: all(v.failsafe for v in fleet.vehicles) and k.loitering.all(),
+            10.0,
+            "every vehicle in GCS failsafe, loitering",
+        )
         n_paused = len(daemon.log)
         paused.clear()  # and comes back
         deadline = time.monotonic() + 5

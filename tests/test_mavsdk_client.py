@@ -11,18 +11,16 @@ import json
 import math
 import socket
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
+from support import wait_for
 
-mavsdk = pytest.importorskip("mavsdk")
-
-from gcs.dialect import xml_path  # noqa: E402
-from gcs.frames import LocalFrame  # noqa: E402
-from gcs.mission_file import load_mission  # noqa: E402
-from sim_vehicles.fleet import EmulatedFleet, FleetConfig  # noqa: E402
+from gcs.dialect import xml_path
+from gcs.frames import LocalFrame
+from gcs.mission_file import load_mission
+from sim_vehicles.fleet import EmulatedFleet, FleetConfig
 
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper-4uav.yaml"
 
@@ -33,14 +31,8 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _wait(cond, timeout_s: float, step_s: float = 0.05):  # type: ignore[no-untyped-def]
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        v = cond()
-        if v:
-            return v
-        time.sleep(step_s)
-    return cond()
+def _wait(cond, timeout_s: float):  # type: ignore[no-untyped-def]
+    return wait_for(cond, timeout_s, step_s=0.05)
 
 
 def _finite(value, attr: str):  # type: ignore[no-untyped-def]

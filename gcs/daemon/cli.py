@@ -19,6 +19,9 @@ import signal
 import sys
 from typing import Any
 
+from gcs.cli_types import output_dir, positive_float
+from gcs.link.url import mavlink_url_arg
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -28,12 +31,23 @@ def register(subparsers: Any) -> None:
         "bearing reports and send guided setpoints once per step.",
     )
     p.add_argument("--mission", required=True, help="mission YAML")
-    p.add_argument("--mavlink", required=True, help="endpoint, e.g. udpin:0.0.0.0:14550")
-    p.add_argument("--out", default=None, help="folder for flight.tlog and gcs_log.npz")
-    p.add_argument("--duration", type=float, default=None, help="stop after this mission time (s)")
+    p.add_argument(
+        "--mavlink",
+        required=True,
+        type=mavlink_url_arg,
+        help="endpoint, e.g. udpin:0.0.0.0:14550",
+    )
+    p.add_argument(
+        "--out", default=None, type=output_dir, help="folder for flight.tlog and gcs_log.npz"
+    )
+    p.add_argument(
+        "--duration", type=positive_float, default=None, help="stop after this mission time (s)"
+    )
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument("--engage", action="store_true", help="switch every vehicle to GUIDED at start")
-    p.add_argument("--scan-timeout", type=float, default=0.5, help="wall s to wait for all scans")
+    p.add_argument(
+        "--scan-timeout", type=positive_float, default=0.5, help="wall s to wait for all scans"
+    )
     p.add_argument("--progress", action="store_true", help="print 'progress T K' per step")
     p.add_argument(
         "--zenoh-config", default=None, help="publish the status feed with this Zenoh JSON5 config"
@@ -51,15 +65,17 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--lost-after",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="S",
         help="a vehicle silent for S wall seconds is lost (default: mission lost_after_s)",
     )
-    p.add_argument("--resend", type=float, default=0.3, help="wall s between setpoint resends")
+    p.add_argument(
+        "--resend", type=positive_float, default=0.3, help="wall s between setpoint resends"
+    )
     p.add_argument(
         "--tlog-max-mb",
-        type=float,
+        type=positive_float,
         default=100.0,
         metavar="MB",
         help="rotate OUT/flight.tlog at this size (flight.1.tlog ... flight.10.tlog kept)",
@@ -93,7 +109,7 @@ def pin_to_cpu(cpu: int) -> str | None:
 def run(args: argparse.Namespace) -> int:
     from gcs.daemon.runner import Daemon, DaemonConfig, mission_with_alpha
     from gcs.link.signing import KeyFileError, read_signing_key
-    from gcs.mission_file import MissionError, load_mission
+    from gcs.mission_file import load_mission
 
     key = None
     if args.signing_key is not None:
@@ -102,23 +118,13 @@ def run(args: argparse.Namespace) -> int:
         except KeyFileError as exc:
             print(f"standoff-gcs: {exc}", file=sys.stderr)
             return 2
-    if args.lost_after is not None and not args.lost_after > 0:
-        print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
-        return 2
-    if not args.tlog_max_mb > 0:
-        print("standoff-gcs: --tlog-max-mb must be > 0", file=sys.stderr)
-        return 2
     if args.cpu is not None:
         why = pin_to_cpu(args.cpu)
         if why is not None:
             print(f"standoff-gcs: --cpu {args.cpu}: {why}", file=sys.stderr)
             return 2
 
-    try:
-        mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
+    mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
     cfg = DaemonConfig(
         mavlink_url=args.mavlink,
         out_dir=args.out,
