@@ -280,7 +280,7 @@ def test_forged_mode_toggles_are_acted_on_once_per_second(mission: Mission) -> N
         d.advance(b.wall)
     elapsed = time.perf_counter() - t0
     out = d.link.counters["tx_frames"] + d.link.counters["no_route"] - tx0
-    acted = int(elapsed / d.cfg.mode_event_min_s) + 2
+    acted = int(elapsed / d.cfg.mode_event_min_s) + 2 + 3  # + the burst taken at once
     assert d.events["mode_changes_suppressed"] >= 2000 - 2 * acted
     assert d.setpoints.counters["resent_after_mode"] <= acted
     assert len(lines) <= acted + 1, lines[:5]

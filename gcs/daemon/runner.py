@@ -15,10 +15,11 @@ commands and the latency from the arrival of the scan's last report to the setpo
 
 Strangers: the link records routes only for the mission's system ids and sends the GCS heartbeat
 only to discovered vehicles (:mod:`gcs.link.connection`); a vehicle's mode changes are acted on
-(logged, setpoints resent) at most once per ``mode_event_min_s`` wall seconds, later changes
-within that time are counted (``events["mode_changes_suppressed"]``) and the newest state acted
-on when it ends. With signing, the outgoing timestamp is reserved in
-``DIR/signing-timestamp.json`` (:mod:`gcs.link.signing`).
+(logged, setpoints resent) in a burst of :data:`MODE_EVENT_BURST`, then at most once per
+``mode_event_min_s`` wall seconds; the changes beyond are counted
+(``events["mode_changes_suppressed"]``) and the newest state acted on a period later. With
+signing, the outgoing timestamp is reserved in ``DIR/signing-timestamp.json``
+(:mod:`gcs.link.signing`).
 
 Hostile links (see :mod:`gcs.daemon.vehicles` and :mod:`gcs.daemon.scans` for the checks):
 every decoded message goes through :meth:`Daemon.dispatch`, which either takes it (counted by
@@ -65,7 +66,8 @@ from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_to_paper, paper_to_compass_deg
 from gcs.link import Link, Signing, bound_address, open_link
-from gcs.link.codec import PLANE_MODE_GUIDED, cmd_set_mode, gcs_heartbeat
+from gcs.link.autopilots import ARDUPILOT, cmd_engage, is_guided, mode_name
+from gcs.link.codec import gcs_heartbeat
 from gcs.mission import Mission
 from gcs.pipeline.pipeline import Pipeline
 from gcs.types import BearingScan, FleetState, StepInput, StepOutput
@@ -76,6 +78,7 @@ MAVLinkMessage = Any
 LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
 SIGNING_STATE_NAME = "signing-timestamp.json"
+MODE_EVENT_BURST = 3  # mode changes of one vehicle acted on at once before the rate limit
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
 
 
@@ -155,7 +158,9 @@ class Daemon:
             mission, config.lost_after_s, future_s=config.future_s, reorder_s=config.reorder_s
         )
         self.gatherer = ScanGatherer(self.registry, timeout_s=config.scan_timeout_s)
-        self.setpoints = SetpointSender(link, config.resend_s, config.max_tries)
+        self.setpoints = SetpointSender(
+            link, config.resend_s, config.max_tries, autopilot_of=self._autopilot_of
+        )
         self.pipeline = Pipeline(mission)
         self.log = GcsLog(mission, self.out_dir, chunk_rows=config.log_every_steps)
         self.speed_min = np.array([u.speed_min_mps for u in mission.uavs], float)
@@ -177,7 +182,7 @@ class Daemon:
         self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
         self._resume_pending = False
         self._restarts: list[dict[str, Any]] = []
-        self._mode_acted: dict[int, float] = {}  # sysid -> wall time its mode was last acted on
+        self._mode_acted: dict[int, tuple[float, float]] = {}  # sysid -> (tokens, when)
         self._mode_due: dict[int, float] = {}  # sysid -> when a suppressed change is acted on
         if self.out_dir is not None and config.checkpoint:
             self._resume()
@@ -185,6 +190,10 @@ class Daemon:
             self.log.start_fresh()
 
     # ---- control -------------------------------------------------------------------------------
+    def _autopilot_of(self, sysid: int) -> str | None:
+        v = self.registry.by_sysid.get(sysid)
+        return None if v is None else v.autopilot
+
     def stop(self) -> None:
         self._stop = True
 
@@ -260,7 +269,8 @@ class Daemon:
     def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
         """Take or refuse one decoded message; returns the reason it was refused (None: taken).
 
-        Every call counts exactly once: in ``received[type]`` or in ``rejected[reason]``.
+        Every call counts exactly once: in ``received[type]``, in ``rejected[reason]``, or (a
+        mission vehicle heard before its HEARTBEAT) in the registry's ``ignored[reason]``.
         """
         reg = self.registry
         reg.last_rejected = None
@@ -270,7 +280,10 @@ class Daemon:
             self.info(f"message {msg.get_type()} refused: {exc!r}")
             reason = "handler_error"
         if reason is not None:
-            reg.reject(reason)
+            if reason == "undiscovered":  # ordinary traffic heard before its HEARTBEAT
+                reg.ignore(reason)
+            else:
+                reg.reject(reason)
             return reason
         if reg.last_rejected is not None:
             return reg.last_rejected
@@ -325,28 +338,39 @@ class Daemon:
 
     def _event(self, ev: Event, now: float) -> None:
         v = ev.vehicle
-        mode = _mode_name(v.custom_mode)
+        mode = _mode_name(v.custom_mode, v.autopilot)
         if ev.kind == "discovered":
             self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
-            self.info(f"discovered system {v.sysid} as {v.name} (mode {mode})")
+            ap = v.autopilot or "unknown autopilot"
+            self.info(f"discovered system {v.sysid} as {v.name} ({ap}, mode {mode})")
             if not v.guided:
                 self.info(f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded")
             return
         if not v.guided:
             self.setpoints.cancel(v.sysid)  # never command a vehicle out of GUIDED (sends nothing)
-        if now - self._mode_acted.get(v.sysid, -math.inf) < self.cfg.mode_event_min_s:
+        if not self._mode_token(v.sysid, now):
             # a vehicle toggling modes (or someone forging its heartbeats): act once per period
             self.events["mode_changes_suppressed"] += 1
-            due = self._mode_acted[v.sysid] + self.cfg.mode_event_min_s
-            self._mode_due.setdefault(v.sysid, due)
+            self._mode_due.setdefault(v.sysid, now + self.cfg.mode_event_min_s)
             return
-        self._mode_acted[v.sysid] = now
-        old = _mode_name(ev.old_mode)
+        old = _mode_name(ev.old_mode, v.autopilot)
         if v.guided:
             self.info(f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending")
             self.setpoints.resend_last(v.sysid, now)
-        elif ev.old_mode == PLANE_MODE_GUIDED:
+        elif is_guided(v.autopilot, ev.old_mode):
             self.info(f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded")
+
+    def _mode_token(self, sysid: int, now: float) -> bool:
+        """Token bucket per vehicle: a burst of MODE_EVENT_BURST mode changes is acted on at
+        once (an operator switching out and back), then one per ``mode_event_min_s``."""
+        period = max(self.cfg.mode_event_min_s, 1e-9)
+        tokens, last = self._mode_acted.get(sysid, (float(MODE_EVENT_BURST), now))
+        tokens = min(float(MODE_EVENT_BURST), tokens + (now - last) / period)
+        if tokens < 1.0:
+            self._mode_acted[sysid] = (tokens, now)
+            return False
+        self._mode_acted[sysid] = (tokens - 1.0, now)
+        return True
 
     def _mode_catch_up(self, now: float) -> None:
         """Act on the newest mode of vehicles whose changes were suppressed, once due."""
@@ -357,12 +381,11 @@ class Daemon:
             v = self.registry.by_sysid.get(sysid)
             if v is None:
                 continue
-            self._mode_acted[sysid] = now
             if v.guided:
                 self.info(f"{v.name} (system {sysid}) in GUIDED after mode changes: resending")
                 self.setpoints.resend_last(sysid, now)
             else:
-                mode = _mode_name(v.custom_mode)
+                mode = _mode_name(v.custom_mode, v.autopilot)
                 self.info(f"{v.name} (system {sysid}) in {mode}: not commanded")
 
     def _engage(self, now: float) -> None:
@@ -377,8 +400,10 @@ class Daemon:
                 continue
             self._engage_tries[v.sysid] = tries + 1
             self._engage_last[v.sysid] = now
-            self.info(f"engaging {v.name} (system {v.sysid}): DO_SET_MODE GUIDED")
-            self.link.send(cmd_set_mode(v.sysid, 1, PLANE_MODE_GUIDED))
+            ap = v.autopilot or ARDUPILOT
+            target = "GUIDED_COURSE" if ap != ARDUPILOT else "GUIDED"
+            self.info(f"engaging {v.name} (system {v.sysid}, {ap}): DO_SET_MODE {target}")
+            self.link.send(cmd_engage(ap, v.sysid, 1))
 
     # ---- one step ------------------------------------------------------------------------------
     def build_input(self, bucket: Bucket, now: float) -> tuple[StepInput, list[int]]:
@@ -435,10 +460,12 @@ class Daemon:
             if not (math.isfinite(h) and math.isfinite(v) and math.isfinite(z)):
                 continue
             sysid = int(self.mission.uavs[i].sysid)
+            rel = enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z)
             sp = Setpoint(
                 heading_deg=float(paper_to_compass_deg(h)),
                 airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
-                altitude_rel_m=enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z),
+                altitude_rel_m=rel,
+                altitude_amsl_m=rel + self.frame.origin.alt_m,  # home = the mission origin
             )
             self.setpoints.send(sysid, sp, t1)
         sent = time.perf_counter()
@@ -512,6 +539,7 @@ class Daemon:
         return {
             "link": dict(self.link.counters),
             "rejected": dict(self.registry.rejected),
+            "ignored": dict(self.registry.ignored),
             "received": dict(self.received),
             "events": dict(self.events) | dict(self.registry.events),
             "scans": dict(self.gatherer.counters),
@@ -524,7 +552,12 @@ class Daemon:
             "uncovered_targets": uncovered,
             "restarts": list(self._restarts) + ([self.restart] if self.restart else []),
             "vehicles": {
-                str(v.sysid): {"uav": v.name, "mode": v.custom_mode}
+                str(v.sysid): {
+                    "uav": v.name,
+                    "mode": v.custom_mode,
+                    "mode_name": _mode_name(v.custom_mode, v.autopilot),
+                    "autopilot": v.autopilot,
+                }
                 for v in self.registry.by_sysid.values()
             },
         }
@@ -636,10 +669,6 @@ class Daemon:
                     self.info(f"close hook failed: {exc!r}")
 
 
-_MODES = {0: "MANUAL", 10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED"}
-
-
-def _mode_name(mode: int | None) -> str:
-    if mode is None:
-        return "unknown"
-    return _MODES.get(mode, f"mode {mode}")
+def _mode_name(mode: int | None, autopilot: str | None = None) -> str:
+    """Name of ``mode`` on ``autopilot`` (pymavlink's mode mappings, see gcs.link.autopilots)."""
+    return mode_name(autopilot, mode)

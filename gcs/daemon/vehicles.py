@@ -2,8 +2,10 @@
 
 A vehicle is discovered by a HEARTBEAT from its autopilot (component 1, any type but GCS) and
 mapped to the mission UAV with that ``UavSpec.sysid``; a system id the mission does not know is
-rejected (counted as ``unknown_system``) and ignored. Telemetry of a discovered vehicle is kept
-as a short history of GLOBAL_POSITION_INT samples converted to the mission frame:
+rejected (counted as ``unknown_system``) and ignored. Each HEARTBEAT also records the vehicle's
+autopilot (``HEARTBEAT.autopilot``: ArduPilot or PX4, :mod:`gcs.link.autopilots`), which decides
+what its guided mode is and which setpoint commands it gets. Telemetry of a discovered vehicle
+is kept as a short history of GLOBAL_POSITION_INT samples converted to the mission frame:
 
 * position: WGS-84 lat/lon/alt (AMSL) -> local ENU through :class:`gcs.frames.LocalFrame`;
 * heading: ``hdg`` (compass, centidegrees) -> paper psi; from the velocity if ``hdg`` is unknown;
@@ -16,8 +18,7 @@ heading on the circle) and extrapolates at most ``max_extrapolate_s`` past the n
 
 Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.rejected`):
 
-* ``unknown_system``: a system id the mission does not know; ``undiscovered``: a mission system
-  heard before its autopilot's HEARTBEAT;
+* ``unknown_system``: a system id the mission does not know;
 * ``invalid_value``: NaN/inf, latitude outside [-90, 90], longitude outside [-180, 180], an
   altitude outside [-1 km, 50 km], a position more than 2000 km from the mission origin, a heading
   outside [0, 360) deg (65535 = unknown is allowed), a negative or non-finite airspeed;
@@ -28,6 +29,10 @@ Hostile or broken input (each dropped and counted in :attr:`VehicleRegistry.reje
 * ``future``: dated more than ``future_s`` ahead of the fleet's clock (the newest sample of any
   other vehicle heard within ``lost_after_s``); with no other vehicle to compare with, the sample
   is accepted.
+
+A mission system heard before its autopilot's HEARTBEAT (``undiscovered``: a lost or late
+first heartbeat, ordinary on a lossy link) is dropped too but counted in
+:attr:`VehicleRegistry.ignored`, not as a rejection.
 
 Only accepted messages refresh ``last_heard_wall``: a vehicle silent (or sending only rejected
 frames) for longer than ``lost_after_s`` of wall time is lost.
@@ -45,7 +50,8 @@ from numpy.typing import NDArray
 
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
-from gcs.link.codec import PLANE_MODE_GUIDED, decode_global_position_int
+from gcs.link.autopilots import autopilot_name, is_guided
+from gcs.link.codec import decode_global_position_int
 from gcs.mission import Mission
 
 FloatArray = NDArray[np.float64]
@@ -75,13 +81,14 @@ class VehicleState:
     custom_mode: int | None = None
     base_mode: int = 0
     mav_type: int = 0
+    autopilot: str | None = None  # "ardupilot" / "px4" from HEARTBEAT.autopilot (None: other)
     last_heard_wall: float = -math.inf
     airspeed_mps: float | None = None
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
 
     @property
     def guided(self) -> bool:
-        return self.custom_mode == PLANE_MODE_GUIDED
+        return is_guided(self.autopilot, self.custom_mode)
 
     def online(self, now_wall: float, lost_after_s: float) -> bool:
         return now_wall - self.last_heard_wall <= lost_after_s
@@ -149,6 +156,7 @@ class VehicleRegistry:
         self.expected = {int(u.sysid): i for i, u in enumerate(mission.uavs)}
         self.by_sysid: dict[int, VehicleState] = {}
         self.rejected: Counter[str] = Counter()
+        self.ignored: Counter[str] = Counter()  # dropped, but not bad input (undiscovered)
         self.events: Counter[str] = Counter()
         self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
@@ -156,6 +164,11 @@ class VehicleRegistry:
     def reject(self, reason: str) -> None:
         """Count one refused message (``last_rejected`` says why, for the caller)."""
         self.rejected[reason] += 1
+        self.last_rejected = reason
+
+    def ignore(self, reason: str) -> None:
+        """Count one dropped message that is not bad input (``last_rejected`` says why)."""
+        self.ignored[reason] += 1
         self.last_rejected = reason
 
     def by_index(self, index: int) -> VehicleState | None:
@@ -192,6 +205,7 @@ class VehicleRegistry:
             v.custom_mode = int(msg.custom_mode)
             v.base_mode = int(msg.base_mode)
             v.mav_type = int(msg.type)
+            v.autopilot = autopilot_name(int(msg.autopilot))
             v.last_heard_wall = now_wall
             if event is None and old != v.custom_mode:
                 event = Event("mode", v, old)
@@ -200,7 +214,7 @@ class VehicleRegistry:
             if sysid not in self.expected:
                 self.reject("unknown_system")
             else:
-                self.reject("undiscovered")
+                self.ignore("undiscovered")
             return None
         if mtype == "GLOBAL_POSITION_INT":
             if self._position(v, msg, now_wall):
