@@ -79,7 +79,7 @@ from gcs.link.autopilots import (
 )
 from gcs.mission import GeodeticOrigin, UavSpec
 from sim_vehicles import ftp
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.airframe import Airframe
 from sim_vehicles.mission_protocol import EmptyMission
 from sim_vehicles.parameters import ParameterTable, ardupilot_parameters, px4_parameters
 
@@ -168,7 +168,7 @@ class Autopilot:
         self,
         index: int,
         spec: UavSpec,
-        kinematics: FleetKinematics,
+        kinematics: Airframe,
         origin: GeodeticOrigin,
         send_message: Callable[[int], bool] | None = None,
         mode: int | None = None,
@@ -503,7 +503,7 @@ def make_autopilot(
     autopilot: str,
     index: int,
     spec: UavSpec,
-    kinematics: FleetKinematics,
+    kinematics: Airframe,
     origin: GeodeticOrigin,
     send_message: Callable[[int], bool] | None = None,
 ) -> Autopilot:

@@ -22,6 +22,7 @@ from gcs.link.url import mavlink_url_arg
 from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
+from sim_vehicles.airframe import AIRFRAMES
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -63,6 +64,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--airframe",
+        choices=AIRFRAMES,
+        default="kinematic",
+        help="how the UAVs respond to their setpoints: the mission's kinematic model, or "
+        "ArduPlane in GUIDED (bank-to-turn, P heading loop, TECS; see sim_vehicles.airframe)",
+    )
     p.add_argument(
         "--autopilot",
         choices=AUTOPILOTS,
@@ -123,6 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        airframe=args.airframe,
         autopilot=args.autopilot,
         **faults,
     )
