@@ -86,7 +86,11 @@ class Bench:
     def __init__(self, mission: Mission) -> None:
         link = open_link("udpin:127.0.0.1:0", 255, 190)
         self.mission = mission
-        self.daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", scan_timeout_s=0.05), link)
+        # the bench flies its vehicles' clocks far faster than the wall clock the daemon maps them
+        # to (it answers no TIMESYNC), so the consensus "future" margin is widened from one step
+        # to 60 s here; the one-step refusal itself is tested in test_clocks.py
+        cfg = DaemonConfig(mavlink_url="udpin", scan_timeout_s=0.05, future_s=60.0)
+        self.daemon = Daemon(mission, cfg, link)
         self.frame = LocalFrame(mission.origin)
         self.t = 0.0
         self.seq = 0
@@ -533,7 +537,8 @@ def test_after_the_fuzz_the_daemon_still_flies(mission: Mission) -> None:
     tv = None if last is None else d.registry.clock.to_vehicle(int(mission.uavs[0].sysid), last)
     if tv is not None:
         b.t = max(b.t, tv + mission.params.dt_s)
-    b.t = math.ceil(b.t / 3.0) * 3.0
+    # next step on the 3 s grid; the clock map's ms-level error must not push it a whole step on
+    b.t = math.ceil(b.t / 3.0 - 0.1) * 3.0
     before = len(d.log)
     for _ in range(4):
         b.fly_step(strict=False)
