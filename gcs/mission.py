@@ -50,6 +50,17 @@ class UavSpec:
     sigma_az_rad: float  # sensor azimuth noise sigma_mu (eq. 11)
     sigma_el_rad: float  # sensor elevation noise sigma_nu (eq. 11)
     r0_m: float  # detection reference range of eq. 12
+    # --- sensor realism (defaults: the paper's ideal sensor) ---
+    false_alarms_per_scan: float = 0.0  # Poisson mean of false detections per scan
+    p_detect: float | None = None  # constant detection probability (None: exp(-r / r0), eq. 12)
+    for_el_min_rad: float = -math.pi / 2  # field of regard: elevation band (all azimuths)
+    for_el_max_rad: float = math.pi / 2
+    max_range_m: float = math.inf  # field of regard: nothing is detected farther than this
+
+    @property
+    def for_area_rad2(self) -> float:
+        """Azimuth x elevation extent of the field of regard, rad^2 (clutter is uniform on it)."""
+        return 2.0 * math.pi * (self.for_el_max_rad - self.for_el_min_rad)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,8 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
           heading_tau_s?: 0.5                # autopilot heading lag
           speed_tau_s?: 0.01                 # autopilot speed lag
           sensor:    {sigma_az_deg, sigma_el_deg, r0_km}   # eq. 11-12
+                     # optional: false_alarms_per_scan?: 0, p_detect?: null (exp(-r/r0)),
+                     # for_el_min_deg?: -90, for_el_max_deg?: 90, max_range_km?: null
     targets:                                 # what the ground station knows at start
       - {name, initial_position_km: [x, y] or [x, y, z]}
     truth?:                                  # emulator only: how the targets really move
@@ -392,7 +394,16 @@ _UAV_NESTED: dict[str, tuple[str, ...]] = {
     "speed": ("min_kmh", "max_kmh"),
     "accel": ("min_mps2", "max_mps2"),
     "turn_rate": ("min_degps", "max_degps"),
-    "sensor": ("sigma_az_deg", "sigma_el_deg", "r0_km"),
+    "sensor": (
+        "sigma_az_deg",
+        "sigma_el_deg",
+        "r0_km",
+        "false_alarms_per_scan",
+        "p_detect",
+        "for_el_min_deg",
+        "for_el_max_deg",
+        "max_range_km",
+    ),
 }
 _UAV_FLAT_DEFAULTS: dict[str, float | None] = {
     "heading_deg": 0.0,
@@ -401,6 +412,14 @@ _UAV_FLAT_DEFAULTS: dict[str, float | None] = {
     "altitude_gain_per_s": 0.5,
     "heading_tau_s": 0.5,
     "speed_tau_s": 0.01,
+}
+# optional sensor keys and their defaults (None: the key's "off" value)
+_SENSOR_OPTIONAL: dict[str, float | None] = {
+    "false_alarms_per_scan": 0.0,
+    "p_detect": None,
+    "for_el_min_deg": -90.0,
+    "for_el_max_deg": 90.0,
+    "max_range_km": None,
 }
 _UAV_SHARED = tuple(_UAV_FLAT_DEFAULTS) + tuple(_UAV_NESTED)
 _UAV_OWN = ("name", "sysid", "position_km")
@@ -422,6 +441,8 @@ class _Merged:
             if sub in block:
                 return block[sub], f"{base}.{key}.{sub}"
         name = key if sub is None else f"{key}.{sub}"
+        if sub is not None and sub in _SENSOR_OPTIONAL:
+            return _SENSOR_OPTIONAL[sub], f"{self.own_key}.{name}"
         if sub is None and _UAV_FLAT_DEFAULTS.get(key) is not None:
             return _UAV_FLAT_DEFAULTS[key], f"{self.own_key}.{name}"
         raise self.ctx.fail(
@@ -502,6 +523,23 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
         saz, _ = num("sensor", "sigma_az_deg", scale=DEG, ge=0.0)
         sel, _ = num("sensor", "sigma_el_deg", scale=DEG, ge=0.0)
         r0, _ = num("sensor", "r0_km", scale=KM, gt=0.0)
+        fa, _ = num("sensor", "false_alarms_per_scan", ge=0.0)
+        pd_raw, p_pd = m.get("sensor", "p_detect")
+        pd = None
+        if pd_raw is not None:
+            pd = ctx.number(pd_raw, p_pd)
+            if not 0.0 <= pd <= 1.0:
+                raise ctx.fail(p_pd, f"{_fmt(pd)} is outside [0, 1], expected a probability")
+        el_lo, p_lo = num("sensor", "for_el_min_deg", scale=DEG, ge=-90.0)
+        el_hi, _ = num("sensor", "for_el_max_deg", scale=DEG, le=90.0)
+        if el_lo >= el_hi:
+            raise ctx.fail(
+                p_lo,
+                f"{_fmt(el_lo / DEG)} is not below for_el_max_deg {_fmt(el_hi / DEG)}, "
+                "expected for_el_min_deg < for_el_max_deg",
+            )
+        rng_raw, p_rng = m.get("sensor", "max_range_km")
+        max_rng = math.inf if rng_raw is None else ctx.number(rng_raw, p_rng, scale=KM, gt=0.0)
         with np.errstate(all="ignore"):
             inside = bool(tmap.inside_hard(np.array(pos, dtype=float)))
             f_val = tmap.hard_f(np.array(pos, dtype=float)) if inside else np.zeros(0)
@@ -533,6 +571,11 @@ def _uavs(ctx: _Ctx, raw: Any, hard: tuple[HardThreat, ...]) -> tuple[UavSpec, .
                 sigma_az_rad=saz,
                 sigma_el_rad=sel,
                 r0_m=r0,
+                false_alarms_per_scan=fa,
+                p_detect=pd,
+                for_el_min_rad=el_lo,
+                for_el_max_rad=el_hi,
+                max_range_m=max_rng,
             )
         )
     _unique(ctx, names, "UAV name")

@@ -71,6 +71,11 @@ class TargetEstimates:
     predicted_position_m: FloatArray  # (N, 3) p_hat(k+1|k), eq. 26
     predicted_velocity_mps: FloatArray  # (N, 3) v_hat(k+1|k), eq. 27
     heading_rad: FloatArray  # (N,) target heading used for dummy points (held when stopped)
+    # (N,) track status (gcs.pipeline.tracker.STATUS: 0 tentative, 1 confirmed, 2 coasting,
+    # 3 lost); empty where the producer has no tracks
+    track_status: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # (N,) horizontal 1-sigma of each track, also where it gives no estimate (m); empty: none
+    track_sigma_m: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,11 @@
 """Bearing-only sensor emulation: measurements of eq. 11 with the detection model of eq. 12.
 
+Beyond the paper's ideal sensor (each UAV's ``UavSpec``): a constant detection probability
+``p_detect`` instead of exp(-r / r0); a field of regard (an elevation band over all azimuths and a
+maximum range) outside which nothing is detected; and false detections, a Poisson number with
+mean ``false_alarms_per_scan`` per scan, uniform in azimuth (-pi, pi] and in elevation over the
+band, mixed into the scan like any detection (no identity: BEARING_REPORT carries them alike).
+
 Frame: local ENU metres. Azimuth theta is the paper's (radians, CCW from +x/east, wrapped to
 (-pi, pi]); elevation phi is radians up from the horizontal plane.
 
@@ -7,7 +13,9 @@ This module only *generates* measurements; the ground station has its own measur
 
 Random streams: each scan draws a fixed number of variates (S*N normals for azimuth, S*N for
 elevation, S*N uniforms for detection, S*N uniforms for the shuffle), whatever is detected, so
-the streams never depend on the geometry and hence on the guidance commands.
+the streams never depend on the geometry and hence on the guidance commands. False detections
+come from a fourth stream (``clutter_rng``), drawn only when some sensor has false alarms, so a
+clutter-free mission sees exactly the draws it saw before clutter existed.
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ class BearingSensorModel:
         *,
         detection_rng: np.random.Generator | None = None,
         shuffle_rng: np.random.Generator | None = None,
+        clutter_rng: np.random.Generator | None = None,
     ) -> None:
         self.threat_map = threat_map
         self.n_uavs = mission.n_uavs
@@ -62,13 +71,31 @@ class BearingSensorModel:
         self._noise_rng = rng
         self._detect_rng = rng if detection_rng is None else detection_rng
         self._shuffle_rng = rng if shuffle_rng is None else shuffle_rng
+        self._clutter_rng = self._shuffle_rng if clutter_rng is None else clutter_rng
+        u = mission.uavs
+        self.false_alarms_per_scan: FloatArray = np.array([x.false_alarms_per_scan for x in u])
+        self.p_detect: FloatArray = np.array(
+            [np.nan if x.p_detect is None else x.p_detect for x in u], float
+        )
+        self.for_el_min_rad: FloatArray = np.array([x.for_el_min_rad for x in u], float)
+        self.for_el_max_rad: FloatArray = np.array([x.for_el_max_rad for x in u], float)
+        self.max_range_m: FloatArray = np.array([x.max_range_m for x in u], float)
 
     def detection_probability(self, uav_pos: ArrayLike, target_pos: ArrayLike) -> FloatArray:
-        """(S, N) probability exp(-r / r0) (eq. 12), r the 3-D range; 0 when terrain masks."""
+        """(S, N) probability exp(-r / r0) (eq. 12), r the 3-D range, or the sensor's constant
+        ``p_detect``; 0 when terrain masks or the target is outside the field of regard."""
         u = np.asarray(uav_pos, dtype=float)
         p = np.asarray(target_pos, dtype=float)
-        r = np.linalg.norm(p[None, :, :] - u[:, None, :], axis=-1)  # (S, N)
+        d = p[None, :, :] - u[:, None, :]
+        r = np.linalg.norm(d, axis=-1)  # (S, N)
         pd = np.exp(-r / self.r0_m[:, None])
+        const = np.isfinite(self.p_detect)
+        if const.any():
+            pd = np.where(const[:, None], self.p_detect[:, None], pd)
+        el = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+        inside = (el >= self.for_el_min_rad[:, None]) & (el <= self.for_el_max_rad[:, None])
+        inside &= r <= self.max_range_m[:, None]
+        pd = np.where(inside, pd, 0.0)
         shape = (u.shape[0], p.shape[0], 3)  # broadcast both ends explicitly to (S, N, 3)
         blocked = self.threat_map.segment_blocked(
             np.broadcast_to(u[:, None, :], shape), np.broadcast_to(p[None, :, :], shape)
@@ -119,6 +146,8 @@ class BearingSensorModel:
         counts = detected.sum(axis=1)
         az_sorted = np.take_along_axis(az, order, axis=1)
         el_sorted = np.take_along_axis(el, order, axis=1)
+        if (self.false_alarms_per_scan > 0).any():
+            return self._with_clutter(time_s, u, az_sorted, el_sorted, counts, sa, se), detected
         scans = tuple(
             BearingScan(
                 uav_index=i,
@@ -132,3 +161,38 @@ class BearingSensorModel:
             for i in range(s)
         )
         return scans, detected
+
+    def _with_clutter(
+        self,
+        time_s: float,
+        u: FloatArray,
+        az: FloatArray,
+        el: FloatArray,
+        counts: NDArray[np.int64],
+        sa: FloatArray,
+        se: FloatArray,
+    ) -> tuple[BearingScan, ...]:
+        """The scans with each sensor's false detections mixed in (see the module docstring)."""
+        rng = self._clutter_rng
+        n_fa = rng.poisson(self.false_alarms_per_scan)  # (S,)
+        out = []
+        for i in range(u.shape[0]):
+            k = int(n_fa[i])
+            f_az = np.pi - rng.random(k) * 2.0 * np.pi  # (-pi, pi]
+            lo, hi = self.for_el_min_rad[i], self.for_el_max_rad[i]
+            f_el = lo + rng.random(k) * (hi - lo)
+            a = np.concatenate([az[i, : counts[i]], f_az])
+            e = np.concatenate([el[i, : counts[i]], f_el])
+            perm = rng.permutation(a.size)
+            out.append(
+                BearingScan(
+                    uav_index=i,
+                    time_s=float(time_s),
+                    sensor_position_m=u[i].copy(),
+                    azimuth_rad=a[perm],
+                    elevation_rad=e[perm],
+                    sigma_az_rad=np.full(a.size, float(sa[i])),
+                    sigma_el_rad=np.full(a.size, float(se[i])),
+                )
+            )
+        return tuple(out)

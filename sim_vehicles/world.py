@@ -3,8 +3,9 @@
 Frame: local ENU metres (x east, y north, z up); paper angles (radians, CCW from +x). Time
 starts at 0 and advances by the mission's ``params.dt_s`` per :meth:`World.advance`.
 
-Random streams: ``np.random.SeedSequence(seed).spawn(3)`` gives independent generators for the
-measurement noise, the detection draws and the shuffle of each scan. Each scan consumes a fixed
+Random streams: ``np.random.SeedSequence(seed).spawn(4)`` gives independent generators for the
+measurement noise, the detection draws, the shuffle of each scan and the false detections. Each
+scan consumes a fixed
 number of variates from each, so two runs with the same seed (for instance with estimated and
 with true target trajectories) see the same target motion and the same noise draws, whatever
 their commands. Target motion itself is deterministic.
@@ -47,13 +48,15 @@ class World:
         self.threat_map = ThreatMap.from_mission(mission)
         self.kinematics = FleetKinematics(mission.uavs, substep_s=substep_s)
         self.targets = TargetMotion(mission.truth)
-        noise_ss, detect_ss, shuffle_ss = np.random.SeedSequence(seed).spawn(3)
+        # spawn(4)'s first three children are spawn(3)'s: the clutter stream changes none of them
+        noise_ss, detect_ss, shuffle_ss, clutter_ss = np.random.SeedSequence(seed).spawn(4)
         self.sensor = BearingSensorModel(
             mission,
             self.threat_map,
             np.random.default_rng(noise_ss),
             detection_rng=np.random.default_rng(detect_ss),
             shuffle_rng=np.random.default_rng(shuffle_ss),
+            clutter_rng=np.random.default_rng(clutter_ss),
         )
         s = mission.n_uavs
         if noise_sigma_rad is None:

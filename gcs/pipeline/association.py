@@ -5,12 +5,22 @@ predicted position p_hat(k|k-1) with an uncertainty. Sensor by sensor, a 2-D ass
 that sensor's detections to the target list (the fixed first dimension of the S-tuples), each
 target also having the dummy "missed" measurement z_s0. Costs are negative log-likelihoods:
 
-  detection d for target n:  1/2 r^T C^-1 r + 1/2 log det(2 pi C) - log Pd_sn
+  detection d for target n:  1/2 r^T C^-1 r + 1/2 log det(2 pi C) - log Pd_sn + log lambda_s
   missed (z_s0) for target n: -log(1 - Pd_sn)
 
 with r the (wrapped) azimuth/elevation residual, C the sensor noise plus the prediction's
-position uncertainty seen as angle, and Pd_sn = exp(-r_sn / r0) (eq. 12), small where the threat
-map's terrain hides the predicted target. A detection outside a ``gate_sigma`` gate cannot be
+position uncertainty seen as angle, and Pd_sn = exp(-r_sn / r0) (eq. 12) or the sensor's constant
+``p_detect``, small where the threat map's terrain hides the predicted target. lambda_s is the
+sensor's clutter density (false detections per rad^2 of azimuth x elevation over its field of
+regard): a detection left to no target is clutter, cost 0, so the detection cost is the negative
+log likelihood *ratio* target vs clutter (a likelihood-ratio GNN). Without ``clutter_density``
+lambda = 1 rad^-2 (the costs before clutter was modelled).
+
+Why GNN and not JPDA: the tracker downstream (:mod:`gcs.pipeline.tracker`) runs an iterated EKF
+whose guard and re-initiation need hard bearing-to-target decisions, and with clutter densities of
+a few false detections per scan over a whole sphere (lambda ~ 0.1 rad^-2) against 1-degree
+sensors the gate holds a false detection with probability ~1e-4: JPDA's soft weights would
+change almost nothing at many times the cost. A detection outside a ``gate_sigma`` gate cannot be
 assigned. scipy's linear_sum_assignment solves each 2-D problem optimally; the result is one
 S-tuple per target, returned as the padded J-tuples of eq. 14.
 
@@ -42,6 +52,10 @@ _SIGMA_FLOOR_RAD = 1e-4
 class AssociationResult:
     bearings: AssociatedBearings  # (N, J) per target, J = sensors that saw it (padded)
     sensor_index: IntArray  # (N, J) index of the scan's UAV for each entry (-1: padding)
+    # (D, 8) every well-formed detection [sensor position | theta, phi, sigma_theta, sigma_phi |
+    # UAV index], scan order, and the target each went to (-1: left over, i.e. clutter so far)
+    detections: FloatArray
+    assigned_to: IntArray
     n_detections: int  # well-formed detections received
     n_unassociated: int  # well-formed detections matched to no target
     dropped: dict[str, int]  # counts of dropped input, by reason
@@ -63,8 +77,17 @@ class SequentialAssociator:
         predicted_unc_m: FloatArray,
         r0_m: FloatArray,
         threats: ThreatMap,
+        *,
+        predicted_cov_m2: FloatArray | None = None,
+        clutter_density: FloatArray | None = None,
+        p_detect: FloatArray | None = None,
     ) -> AssociationResult:
         """Associate each scan's detections with the N predicted targets (N, 3).
+
+        ``predicted_cov_m2`` (N, 2, 2), the horizontal covariance of the predictions, replaces
+        the isotropic ``predicted_unc_m`` where given (its component across and along each line
+        of sight becomes the azimuth and elevation spread). ``clutter_density`` (S,) per UAV,
+        rad^-2; ``p_detect`` (S,) a constant detection probability per UAV (NaN: eq. 12).
 
         All sensors' cost matrices are built in one batched pass over the stacked detections
         (:meth:`_costs`); only the 2-D assignments themselves run sensor by sensor, and only for
@@ -103,7 +126,15 @@ class SequentialAssociator:
         dropped["malformed"] += good.size - n_det
         if n_det == 0 or n_tgt == 0:
             none = np.zeros(0, np.int64)
-            return self._pack(n_tgt, none, none, np.zeros((0, 8)), n_det, 0, dropped)
+            rows0 = np.zeros((0, 8))
+            if n_det:
+                sc_of = np.repeat(np.arange(len(valid)), sizes_all)[good]
+                sp = np.array([sc.sensor_position_m for sc in valid], float)[sc_of]
+                ui = np.array([sc.uav_index for sc in valid], float)[sc_of]
+                rows0 = np.concatenate([sp, det_all[good], ui[:, None]], axis=1)
+            return self._pack(
+                n_tgt, none, none, rows0, n_det, n_det, dropped, np.full(n_det, -1, np.int64)
+            )
         # the scans with a well-formed detection, in order, and each detection's index among them
         scan_of = np.repeat(np.arange(len(valid)), sizes_all)
         if n_det < good.size:
@@ -123,8 +154,20 @@ class SequentialAssociator:
         sensor = np.array([sc.sensor_position_m for sc in used], float)  # (J, 3)
         uav_index = np.array([sc.uav_index for sc in used], np.int64)
         r0 = np.asarray(r0_m, float)[uav_index]
+        lam = None if clutter_density is None else np.asarray(clutter_density, float)[uav_index]
+        pdc = None if p_detect is None else np.asarray(p_detect, float)[uav_index]
         cost_det, gate, miss = self._costs(
-            sensor, sid, off[:-1], raw, predicted_m, predicted_unc_m, r0, threats
+            sensor,
+            sid,
+            off[:-1],
+            raw,
+            predicted_m,
+            predicted_unc_m,
+            r0,
+            threats,
+            predicted_cov_m2,
+            lam,
+            pdc,
         )
 
         # ---- the assignments: forced ones in one pass, the others by linear_sum_assignment
@@ -146,7 +189,11 @@ class SequentialAssociator:
         n_unassoc = int(off[-1]) - tgt.size
         # (D, 8) rows of the J-tuples: [sensor position | theta, phi, sigma_theta, sigma_phi | UAV]
         rows_all = np.concatenate([sensor[sid], det, uav_index[sid, None]], axis=1)
-        return self._pack(n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped)
+        assigned = np.full(int(off[-1]), -1, np.int64)
+        assigned[pick] = tgt
+        return self._pack(
+            n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped, assigned
+        )
 
     def _costs(
         self,
@@ -158,6 +205,9 @@ class SequentialAssociator:
         unc: FloatArray,
         r0: FloatArray,
         threats: ThreatMap,
+        cov: FloatArray | None = None,
+        lam: FloatArray | None = None,
+        pd_const: FloatArray | None = None,
     ) -> tuple[FloatArray, BoolArray, FloatArray]:
         """Every sensor's costs at once: detections (D, N), their gate (D, N), misses (J, N).
 
@@ -177,15 +227,26 @@ class SequentialAssociator:
         rng = np.maximum(row_norm(d), 1.0)
         # the prediction's horizontal uncertainty seen as angle: d theta = dh / h,
         # d phi = |dz| dh / r^2 (from phi = atan2(dz, h))
-        ang_az = unc[None, :] / horiz
-        ang_el = unc[None, :] * np.abs(d[..., 2]) / (rng * rng)
-        var_az = sa[:, None] ** 2 + (ang_az**2)[sid]  # (D, N)
-        var_el = se[:, None] ** 2 + (ang_el**2)[sid]
+        if cov is None:
+            ang_az2 = (unc[None, :] / horiz) ** 2
+            ang_el2 = (unc[None, :] * np.abs(d[..., 2]) / (rng * rng)) ** 2
+        else:
+            # across the line of sight (unit (-sin, cos)) for theta, along it for phi
+            c, s = d[..., 0] / horiz, d[..., 1] / horiz
+            pxx, pxy, pyy = cov[None, :, 0, 0], cov[None, :, 0, 1], cov[None, :, 1, 1]
+            across = s * s * pxx - 2 * s * c * pxy + c * c * pyy
+            along = c * c * pxx + 2 * s * c * pxy + s * s * pyy
+            ang_az2 = np.maximum(across, 0.0) / (horiz * horiz)
+            ang_el2 = np.maximum(along, 0.0) * (d[..., 2] / (rng * rng)) ** 2
+        var_az = sa[:, None] ** 2 + ang_az2[sid]  # (D, N)
+        var_el = se[:, None] ** 2 + ang_el2[sid]
         r_az = wrap_pi(az[:, None] - az_hat[sid])
         r_el = el[:, None] - el_hat[sid]
         m2 = r_az**2 / var_az + r_el**2 / var_el
         gate = m2 <= self.gate_sigma**2
         pd = np.exp(-rng / r0[:, None])  # eq. 12, (J, N)
+        if pd_const is not None:
+            pd = np.where(np.isfinite(pd_const)[:, None], pd_const[:, None], pd)
         # terrain masking only matters for (sensor, target) pairs some detection of the sensor
         # could be assigned to: a target with every detection outside the gate takes its miss
         # whatever its Pd, so the line-of-sight test (the costly part at fleet scale) is run for
@@ -197,6 +258,8 @@ class SequentialAssociator:
             hidden[jj, nn] = threats.segment_blocked(sensor[jj], pred[nn])
         pd = np.clip(np.where(hidden, self.masked_pd, pd), self.min_pd, self.max_pd)
         cost_det = 0.5 * m2 + 0.5 * np.log((2 * np.pi) ** 2 * var_az * var_el) - np.log(pd)[sid]
+        if lam is not None:  # likelihood ratio against clutter
+            cost_det = cost_det + np.log(lam)[sid, None]
         cost_det = np.where(gate, cost_det, _FORBIDDEN)
         return cost_det, gate, -np.log1p(-pd)
 
@@ -238,6 +301,7 @@ class SequentialAssociator:
         n_det: int,
         n_unassoc: int,
         dropped: dict[str, int],
+        assigned: IntArray,
     ) -> AssociationResult:
         """The (N, J) padded J-tuples of eq. 14, entries in scan order per target.
 
@@ -263,6 +327,8 @@ class SequentialAssociator:
                 out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
             ),
             out[..., 7].astype(np.int64),
+            rows,
+            assigned,
             n_det,
             n_unassoc,
             dropped,

@@ -1,5 +1,12 @@
 """The one pipeline: the paper's six steps run once per step on what a ground station knows.
 
+Fusion (steps 1-3) is recursive: association against each track's prediction
+(:mod:`gcs.pipeline.association`, clutter-aware costs), ANLSE fixes only where a track needs one
+(initiation, re-acquisition, the guard of a wide prior), a second association over the left-over
+detections for lost tracks (:mod:`gcs.pipeline.reacquire`), the estimate gate
+(:mod:`gcs.pipeline.estimate_gate`) and one iterated-EKF track per target
+(:mod:`gcs.pipeline.tracker`).
+
 The daemon, the offline evaluator and the benchmarks all drive this class; it does no I/O.
 Each stage is a small frozen component with one call (Stone Soup style) and can be swapped by
 passing another to the constructor.
@@ -17,14 +24,24 @@ from gcs.mission import Mission
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
-from gcs.pipeline.bearings import nan_to_num, row_norm
+from gcs.pipeline.bearings import nan_to_num
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
-from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
+from gcs.pipeline.estimate_gate import EstimateGate
+from gcs.pipeline.reacquire import RayReacquirer
+from gcs.pipeline.tracker import (
+    LOST,
+    TENTATIVE,
+    BearingTracker,
+    TrackPrediction,
+    TrackState,
+    take_rows,
+)
 from gcs.threats import ThreatMap
 from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 STAGES = ("association", "anlse", "prediction", "allocation", "dummy_targets", "guidance")
 
@@ -33,9 +50,8 @@ STAGES = ("association", "anlse", "prediction", "allocation", "dummy_targets", "
 class PipelineState:
     """What the pipeline carries from one step to the next (all it needs to resume)."""
 
-    history: TrackHistory
+    track: TrackState
     formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
-    gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
 
 
@@ -53,7 +69,9 @@ class Pipeline:
         *,
         associator: SequentialAssociator | None = None,
         estimator: Anlse | None = None,
-        predictor: QuadraticPredictor | None = None,
+        tracker: BearingTracker | None = None,
+        gate: EstimateGate | None = None,
+        reacquirer: RayReacquirer | None = None,
         allocator: KCoverageAllocator | None = None,
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
@@ -65,11 +83,13 @@ class Pipeline:
         self.estimator = estimator or Anlse(
             eps_m=p.eps_m, max_iterations=p.max_iterations, rho_m=p.rho_m, max_pairs=p.max_pairs
         )
-        self.predictor = predictor or QuadraticPredictor(
-            window=p.window,
-            speed_max_mps=p.coast_speed_max_mps,
-            stopped_speed_mps=p.stopped_speed_mps,
+        self.tracker = tracker or BearingTracker(
+            speed_max_mps=p.coast_speed_max_mps, stopped_speed_mps=p.stopped_speed_mps
         )
+        self.gate = gate or EstimateGate(
+            gate_m=p.gate_m, max_fix_sigma_m=p.max_estimate_uncertainty_m
+        )
+        self.reacquirer = reacquirer or RayReacquirer()
         self.allocator = allocator or KCoverageAllocator(coverage_k=p.coverage_k)
         self.planner = planner or DummyTargetPlanner(
             standoff_m=p.standoff_m,
@@ -96,37 +116,20 @@ class Pipeline:
             np.array([x.turn_rate_max_radps for x in u]),
         )
         self.r0_m = np.array([x.r0_m for x in u])
+        # clutter density per sensor (rad^-2); a clean sensor is credited with 0.1 false alarm
+        # per scan so that the gate, not a vanishing lambda, bounds what association accepts
+        self.clutter_density = np.array(
+            [max(x.false_alarms_per_scan, 0.1) / x.for_area_rad2 for x in u]
+        )
+        self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
-        self.state = PipelineState(
-            TrackHistory.start(initial, self.predictor.window),
-            np.zeros(len(initial)),
-            np.zeros(len(initial)),
-        )
-        # (history, time, next time, prediction) of the last step's prediction, for prior()
-        self._next_prior: tuple[TrackHistory, float, float, Prediction] | None = None
+        self.state = PipelineState(self.tracker.start(initial), np.zeros(len(initial)))
+        self.search_rate_radps = np.deg2rad(3.0)  # formation turn about a lost target's region
 
-    def prior(self, time_s: float) -> Prediction:
-        """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against.
-
-        When the previous step predicted exactly this time from exactly this history (the
-        steady case: steps dt apart, state not replaced), that prediction is returned instead of
-        fitting again: ``predict`` is a pure function of (history, last time, time), and the only
-        field the step changed since, the held heading, was set to that prediction's own heading,
-        which ``predict`` returns unchanged (it keeps ``hist.heading_rad`` exactly where it keeps
-        the old heading).
-        """
-        last = self.state.last_time_s
-        ref = time_s if last is None else last
-        cached = self._next_prior
-        if (
-            cached is not None
-            and cached[0] is self.state.history
-            and cached[1] == ref
-            and cached[2] == time_s
-        ):
-            return cached[3]
-        return self.predictor.predict(self.state.history, ref, time_s)
+    def prior(self, time_s: float) -> TrackPrediction:
+        """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against."""
+        return self.tracker.predict(self.state.track, time_s)
 
     def step(self, inp: StepInput) -> StepOutput:
         t = inp.time_s
@@ -157,61 +160,22 @@ class Pipeline:
             heading = np.where(
                 speed >= p.stopped_speed_mps,
                 np.arctan2(pred_vel[:, 1], pred_vel[:, 0]),
-                st.history.heading_rad,
+                st.track.heading_rad,
             )
-            st.history = replace(st.history, heading_rad=heading)
+            st.track = replace(st.track, heading_rad=heading)
             pred_unc = np.zeros(n_tgt)
+            status = np.zeros(0, np.int64)
+            sigma = np.zeros(0)
+            guide_heading = heading
             for name in STAGES[:3]:
                 ms[name] = 0.0
             ms["prediction"] = (time.perf_counter() - t0) * 1e3
         else:
-            prior = self.prior(t)
-            t0 = time.perf_counter()
-            assoc = self.associator(
-                inp.scans, prior.position_m, prior.uncertainty_m, self.r0_m, self.threats
+            est, unc, n_sensors, pred_pos, pred_vel, heading, guide_heading = self._fuse(
+                inp, t, dt, ms, dropped
             )
-            t1 = time.perf_counter()
-            result = self.estimator(assoc.bearings, prior.position_m)
-            t2 = time.perf_counter()
-            for k, v in assoc.dropped.items():
-                dropped[k] = dropped.get(k, 0) + v
-            est = result.position_m.copy()
-            cov = result.covariance_m2
-            unc = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
-            n_sensors = assoc.bearings.count
-            # gate the estimates against the prior (ALGORITHM.md: outliers dominate ARMSE)
-            dist = row_norm(est[:, :2] - prior.position_m[:, :2])
-            has = np.isfinite(est).all(axis=1)
-            gate = p.gate_m + 3.0 * prior.uncertainty_m
-            # an estimate whose own covariance is wide (two far sensors nearly in line) says little
-            # and is often a ghost: refuse it too
-            refused = has & ~((dist <= gate) & (unc <= p.max_estimate_uncertainty_m))
-            rejects = np.where(refused, st.gate_rejects + 1, 0.0)
-            restart = refused & (rejects >= 3)  # three refusals in a row: the track is wrong
-            if restart.any():
-                hist = st.history
-                tt = hist.time_s.copy()
-                tt[restart] = np.nan
-                st.history = replace(hist, time_s=tt)
-                rejects[restart] = 0
-            refused &= ~restart
-            st.gate_rejects = rejects
-            dropped["gated_estimate"] = int(refused.sum())
-            est[refused] = np.nan
-            st.history = self.predictor.update(st.history, t, est, unc)
-            pred = self.predictor.predict(st.history, t, t + dt)
-            st.history = replace(st.history, heading_rad=pred.heading_rad)
-            self._next_prior = (st.history, t, t + dt, pred)  # the next step's prior (see prior)
-            pred_pos, pred_vel, pred_unc, heading = (
-                pred.position_m,
-                pred.velocity_mps,
-                pred.uncertainty_m,
-                pred.heading_rad,
-            )
-            t3 = time.perf_counter()
-            ms["association"] = (t1 - t0) * 1e3
-            ms["anlse"] = (t2 - t1) * 1e3
-            ms["prediction"] = (t3 - t2) * 1e3
+            pred_unc = st.track.horizontal_sigma_m
+            status, sigma = st.track.status.copy(), pred_unc.copy()
 
         t3 = time.perf_counter()
         alloc = self.allocator(pos, pred_pos, active)
@@ -222,7 +186,7 @@ class Pipeline:
             alloc.target,
             pred_pos,
             pred_vel,
-            heading,
+            guide_heading,
             self.threats,
             st.formation_offset_rad,
         )
@@ -251,6 +215,8 @@ class Pipeline:
             predicted_position_m=pred_pos,
             predicted_velocity_mps=pred_vel,
             heading_rad=heading,
+            track_status=status,
+            track_sigma_m=sigma,
         )
         commands = GuidanceCommands(
             heading_rad=g.heading_rad,
@@ -260,3 +226,93 @@ class Pipeline:
         )
         _ = pred_unc
         return StepOutput(t, estimates, alloc.target, dummies.position_m, commands, ms, dropped)
+
+    def _fuse(
+        self, inp: StepInput, t: float, dt: float, ms: dict[str, float], dropped: dict[str, int]
+    ) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Steps 1-3 on the tracks: returns the estimate (N, 3) at t with its sigma (N,), the
+        bearings fused per target (N,), the guidance position and velocity (N, 3) for t + dt,
+        the target heading and the heading the dummy formation is laid from (N,)."""
+        st = self.state
+        trk = self.tracker
+        t0 = time.perf_counter()
+        prior = trk.predict(st.track, t)
+        assoc = self.associator(
+            inp.scans,
+            prior.position_m,
+            prior.uncertainty_m,
+            self.r0_m,
+            self.threats,
+            predicted_cov_m2=trk.association_cov(prior),
+            clutter_density=self.clutter_density,
+            p_detect=self.p_detect,
+        )
+        for k, v in assoc.dropped.items():
+            dropped[k] = dropped.get(k, 0) + v
+        t1 = time.perf_counter()
+        z = assoc.bearings
+        count = z.count
+        n = count.size
+        wide = (st.track.status == TENTATIVE) | (prior.uncertainty_m > trk.lost_unc_m)
+        # ANLSE fixes only where a track needs one: (re-)initiation, or the guard of a prior
+        # much wider than a fix could be (the best fixes here are ~10-30 m)
+        need = (count >= 2) & (wide | (prior.uncertainty_m > trk.guard_ratio * 50.0))
+        fix = np.full((n, 3), np.nan)
+        fix_cov = np.full((n, 3, 3), np.nan)
+        rows = np.nonzero(need)[0]
+        if rows.size:
+            res = self.estimator(take_rows(z, rows), prior.position_m[rows])
+            fix[rows], fix_cov[rows] = res.position_m, res.covariance_m2
+        fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
+        ok = self.gate.plausible(fix, fix_sig, prior.position_m, prior.uncertainty_m)
+        # re-acquisition: lost / tentative tracks without an accepted fix search the detections
+        # no other track took for a consistent multi-sensor ray intersection in their gate
+        again = np.nonzero(wide & ~ok)[0]
+        if again.size and assoc.detections.shape[0] >= 2:
+            taken = assoc.assigned_to
+            free = (taken < 0) | np.isin(taken, again)
+            radius = self.gate.radius_m(prior.uncertainty_m)
+            z2, _ = self.reacquirer(assoc.detections, free, again, prior.position_m, radius)
+            has = z2.mask.sum(axis=1) >= 2
+            if has.any():
+                sub = np.nonzero(has)[0]
+                res2 = self.estimator(take_rows(z2, sub), prior.position_m[again[sub]])
+                s2 = np.sqrt(
+                    np.abs(res2.covariance_m2[:, 0, 0]) + np.abs(res2.covariance_m2[:, 1, 1])
+                )
+                tg = again[sub]
+                ok2 = self.gate.plausible(
+                    res2.position_m, s2, prior.position_m[tg], prior.uncertainty_m[tg]
+                )
+                tg = tg[ok2]
+                fix[tg], fix_cov[tg], fix_sig[tg] = (
+                    res2.position_m[ok2],
+                    res2.covariance_m2[ok2],
+                    s2[ok2],
+                )
+                ok[tg] = True
+                count = count.copy()
+                count[tg] = z2.mask[sub[ok2]].sum(axis=1)
+        dropped["gated_estimate"] = int((np.isfinite(fix_sig) & ~ok).sum())
+        t2 = time.perf_counter()
+        track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok)
+        st.track = track
+        sigma = track.horizontal_sigma_m
+        est = self.gate.estimate(track.x[:, :3], sigma, track.status != TENTATIVE)
+        unc = np.where(np.isfinite(est).all(axis=1), sigma, np.nan)
+        nxt = trk.predict(track, t + dt)
+        pos = trk.guidance_point(track, nxt, t + dt)
+        vel = nxt.velocity_mps.copy()
+        held = (pos != nxt.position_m).any(axis=1)
+        vel[held] = 0.0
+        heading = nxt.heading_rad
+        # a lost target: its followers sweep the formation round the reachable region's centre
+        lost = track.status == LOST
+        guide = heading.copy()
+        if lost.any():
+            guide[lost] += self.search_rate_radps * (t - track.lost_since_s[lost])
+        t3 = time.perf_counter()
+        ms["association"] = (t1 - t0) * 1e3
+        ms["anlse"] = (t2 - t1) * 1e3
+        ms["prediction"] = (t3 - t2) * 1e3
+        return est, unc, count.astype(np.int64), pos, vel, heading, guide

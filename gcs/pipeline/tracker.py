@@ -1,0 +1,364 @@
+"""Steps 2-3, recursive: one bearing-only track per target (replaces per-scan ANLSE + eq. 22-27).
+
+State per target n: x_n = [x, y, z, v_x, v_y] (local ENU m, m/s) with covariance P_n (5, 5).
+Motion: nearly constant velocity in the horizontal plane (white acceleration, spectral density
+``accel_psd``), the height a slow random walk (surface targets). Measurement: every bearing
+associated with the target this step, (theta, phi) of eq. 11 with the scan's own sigmas.
+
+Update: an iterated EKF in information form, i.e. Gauss-Newton on the MAP cost
+
+    (x - x_pred)^T P_pred^-1 (x - x_pred) + sum_j r_j^T R_j^-1 r_j,   r_j = z_j - h_j(x)
+
+all J bearings of a step together (J = 1 is enough), all targets batched. Guard: a linearised
+update from a prior far wider than a fix converges hundreds of metres off, so where the prior's
+horizontal sigma exceeds ``guard_ratio`` times the ANLSE fix's, the iteration starts at the fix
+(the MAP cost is the same; only its starting point changes).
+
+Track status (``STATUS``): tentative (no fix yet: only the mission's rough start), confirmed
+(updated this step), coasting (not updated, uncertainty below ``lost_unc_m``) and lost (above).
+A tentative or lost track is (re-)initiated only by an ANLSE fix accepted by the estimate gate
+(:mod:`gcs.pipeline.estimate_gate`); a tentative or lost track is never updated from a single
+bearing (a wide prior and one ray converge anywhere along it).
+
+Uncertainty cap: the horizontal position covariance handed on is capped by what the target could
+have done since its last update, sigma <= (sigma_last + v_max * age) / sqrt(2) (the RMS radius
+of a disc of reach radius); uncapped white-noise growth is cubic in the age and gave ghost
+restarts 10-20 km away.
+
+Prediction (for guidance): p(k+1|k) = p + v dt, v bounded by ``speed_max_mps``; the heading is
+held while the predicted speed is below ``stopped_speed_mps``. A lost track's guidance point stops
+coasting after ``coast_hold_s``: its followers circle the centre of the reachable region.
+
+Frame: local ENU metres, seconds of mission time, angles as :mod:`gcs.pipeline.bearings`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.pipeline.anlse import AssociatedBearings, bearing_weights
+from gcs.pipeline.bearings import bearing_jacobian, row_norm, wrap_pi
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+TENTATIVE, CONFIRMED, COASTING, LOST = 0, 1, 2, 3
+STATUS = ("tentative", "confirmed", "coasting", "lost")
+_NX = 5
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """The N tracks (plain arrays: the daemon checkpoints them field by field)."""
+
+    x: FloatArray  # (N, 5) [x, y, z, vx, vy], ENU m and m/s
+    cov: FloatArray  # (N, 5, 5)
+    status: IntArray  # (N,) TENTATIVE / CONFIRMED / COASTING / LOST
+    last_update_s: FloatArray  # (N,) time of the newest update (NaN: never)
+    last_sigma_m: FloatArray  # (N,) horizontal 1-sigma right after that update
+    heading_rad: FloatArray  # (N,) last trusted heading (held when slow)
+    lost_since_s: FloatArray  # (N,) time the track went lost (NaN: not lost)
+    time_s: FloatArray  # (N,) time the state refers to (NaN: mission start, not yet stepped)
+
+    @property
+    def horizontal_sigma_m(self) -> FloatArray:
+        """(N,) sqrt(P_xx + P_yy)."""
+        return np.sqrt(np.abs(self.cov[:, 0, 0]) + np.abs(self.cov[:, 1, 1]))
+
+
+@dataclass(frozen=True)
+class TrackPrediction:
+    """The tracks propagated to one time: what association matches and guidance follows."""
+
+    x: FloatArray  # (N, 5)
+    cov: FloatArray  # (N, 5, 5) (horizontal block capped by the reach)
+    position_m: FloatArray  # (N, 3)
+    velocity_mps: FloatArray  # (N, 3) (vz = 0)
+    uncertainty_m: FloatArray  # (N,) horizontal 1-sigma, capped
+    heading_rad: FloatArray  # (N,)
+
+
+@dataclass(frozen=True)
+class BearingTracker:
+    """The recursive tracking stage; parameters in SI units."""
+
+    accel_psd: float = 0.5  # q of the white-acceleration model, m^2/s^3 per horizontal axis
+    height_psd: float = 0.05  # random walk of the height, m^2/s
+    initial_uncertainty_m: float = 2000.0  # per axis, of the mission's rough start positions
+    initial_speed_sigma_mps: float = 20.0  # per axis, of a freshly initiated track's velocity
+    min_fix_sigma_m: float = 10.0  # floor on the per-axis sigma a fix initiates with
+    speed_max_mps: float = 45.0  # bound on a target's speed (reach and prediction)
+    stopped_speed_mps: float = 2.0  # heading held below this predicted speed
+    lost_unc_m: float = 1000.0  # horizontal sigma past which a track is lost
+    guard_ratio: float = 3.0  # prior sigma / fix sigma above which the IEKF starts at the fix
+    iterations: int = 5  # IEKF iterations at most
+    step_tol_m: float = 0.5  # stop iterating when every step is below this
+    coast_hold_s: float = 30.0  # a lost track's guidance point coasts this long at most
+    outlier_nis: float = 30.0  # a step whose mean NIS per bearing exceeds this is refused
+    # manoeuvres (the targets turn on the spot at waypoints): an update whose mean NIS per
+    # bearing exceeds ``maneuver_nis`` is redone from a prior widened by one step's worth of an
+    # unmodelled turn (position and velocity sigmas below), and association always allows for it
+    maneuver_nis: float = 3.0
+    maneuver_pos_sigma_m: float = 40.0
+    maneuver_vel_sigma_mps: float = 15.0
+
+    # ---- state ---------------------------------------------------------------------------------
+    def start(self, initial_m: FloatArray) -> TrackState:
+        """Tentative tracks at the rough start positions (N, 3), at rest, widely uncertain."""
+        p = np.asarray(initial_m, float).reshape(-1, 3)
+        n = p.shape[0]
+        x = np.zeros((n, _NX))
+        x[:, :3] = p
+        cov = np.zeros((n, _NX, _NX))
+        s0 = self.initial_uncertainty_m
+        cov[:, 0, 0] = cov[:, 1, 1] = s0 * s0
+        cov[:, 2, 2] = 100.0**2
+        cov[:, 3, 3] = cov[:, 4, 4] = self.initial_speed_sigma_mps**2
+        nan = np.full(n, np.nan)
+        return TrackState(
+            x,
+            cov,
+            np.full(n, TENTATIVE, np.int64),
+            nan.copy(),
+            np.full(n, np.sqrt(2.0) * s0),
+            np.zeros(n),
+            nan.copy(),
+            nan.copy(),
+        )
+
+    # ---- prediction ----------------------------------------------------------------------------
+    def predict(self, st: TrackState, time_s: float) -> TrackPrediction:
+        """The tracks at ``time_s``: constant velocity, covariance capped by the reach."""
+        dt = np.where(np.isfinite(st.time_s), time_s - st.time_s, 0.0)
+        x, cov = self._propagate(st.x, st.cov, dt)
+        # the reach: sigma_h <= (sigma_last + v_max age) / sqrt(2); never-updated tracks from t=0
+        age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
+        reach = (st.last_sigma_m + self.speed_max_mps * np.maximum(age, 0.0)) / np.sqrt(2.0)
+        cov = _cap_horizontal(cov, np.maximum(reach, 1.0))
+        vel = np.zeros((x.shape[0], 3))
+        vel[:, :2] = _bound_speed(x[:, 3:5], self.speed_max_mps)
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        heading = np.where(
+            speed >= self.stopped_speed_mps, np.arctan2(vel[:, 1], vel[:, 0]), st.heading_rad
+        )
+        unc = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
+        return TrackPrediction(x, cov, x[:, :3].copy(), vel, unc, heading)
+
+    def guidance_point(self, st: TrackState, pred: TrackPrediction, time_s: float) -> FloatArray:
+        """(N, 3) where followers should go at ``time_s``: the prediction, except that a lost or
+        never-initiated track coasts at most ``coast_hold_s`` past its last update."""
+        pos = pred.position_m.copy()
+        age = time_s - st.last_update_s
+        hold = (st.status == LOST) & np.isfinite(age) & (age > self.coast_hold_s)
+        if hold.any():
+            base = (
+                st.x[hold, :2]
+                - st.x[hold, 3:5] * (st.time_s[hold] - st.last_update_s[hold])[:, None]
+            )  # the state at the last update (constant velocity back-propagated)
+            v = _bound_speed(st.x[hold, 3:5], self.speed_max_mps)
+            pos[hold, :2] = base + v * self.coast_hold_s
+        return pos
+
+    def _maneuver_q(self) -> FloatArray:
+        q = np.zeros((_NX, _NX))
+        q[0, 0] = q[1, 1] = self.maneuver_pos_sigma_m**2
+        q[3, 3] = q[4, 4] = self.maneuver_vel_sigma_mps**2
+        return q
+
+    def association_cov(self, pred: TrackPrediction) -> FloatArray:
+        """(N, 2, 2) horizontal covariance association uses: the prediction's plus one step's
+        worth of an unmodelled turn, so a turning target's bearings still gate."""
+        return pred.cov[:, :2, :2] + np.eye(2) * self.maneuver_pos_sigma_m**2
+
+    def _propagate(
+        self, x: FloatArray, cov: FloatArray, dt: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """CV transition F and white-acceleration Q over dt (N,) (discrete Wiener model)."""
+        x2 = x.copy()
+        x2[:, 0:2] += x[:, 3:5] * dt[:, None]
+        f = np.broadcast_to(np.eye(_NX), (x.shape[0], _NX, _NX)).copy()
+        f[:, 0, 3] = f[:, 1, 4] = dt
+        q = np.zeros_like(cov)
+        a = self.accel_psd
+        for i, j in ((0, 3), (1, 4)):
+            q[:, i, i] = a * dt**3 / 3.0
+            q[:, i, j] = q[:, j, i] = a * dt**2 / 2.0
+            q[:, j, j] = a * dt
+        q[:, 2, 2] = self.height_psd * np.abs(dt)
+        cov2 = f @ cov @ f.transpose(0, 2, 1) + q
+        return x2, 0.5 * (cov2 + cov2.transpose(0, 2, 1))
+
+    # ---- update --------------------------------------------------------------------------------
+    def step(
+        self,
+        st: TrackState,
+        pred: TrackPrediction,
+        time_s: float,
+        z: AssociatedBearings,
+        fix_m: FloatArray,
+        fix_cov_m2: FloatArray,
+        fix_ok: BoolArray,
+    ) -> tuple[TrackState, BoolArray]:
+        """Fuse this step's bearings ``z`` (N, J) into the predicted tracks.
+
+        ``fix_m`` / ``fix_cov_m2`` (N, 3) / (N, 3, 3) are ANLSE fixes of the same bearings, NaN
+        where none was computed; ``fix_ok`` (N,) the fixes the estimate gate accepted. Returns
+        the new state and (N,) which tracks were updated (initiated, re-acquired or fused).
+        """
+        n = pred.x.shape[0]
+        x = pred.x.copy()
+        cov = pred.cov.copy()
+        count = z.mask.sum(axis=1) if z.mask.size else np.zeros(n, np.int64)
+        wide = (st.status == TENTATIVE) | (pred.uncertainty_m > self.lost_unc_m)
+        # (re-)initiation: a tentative or lost track takes the accepted fix as its position
+        init = wide & fix_ok
+        if init.any():
+            x[init, :3] = fix_m[init]
+            keep_v = (st.status[init] != TENTATIVE)[:, None]
+            x[init, 3:5] = np.where(keep_v, _bound_speed(x[init, 3:5], self.speed_max_mps), 0.0)
+            c = np.zeros((int(init.sum()), _NX, _NX))
+            fc = np.nan_to_num(fix_cov_m2[init], nan=0.0)
+            c[:, :3, :3] = fc + np.eye(3) * self.min_fix_sigma_m**2
+            c[:, 3, 3] = c[:, 4, 4] = self.initial_speed_sigma_mps**2
+            cov[init] = c
+            log.debug("initiated/re-acquired tracks %s at t=%.1f", np.nonzero(init)[0], time_s)
+        # fusion: confirmed or coasting tracks with >= 1 bearing
+        fuse = ~wide & (count >= 1)
+        updated = init.copy()
+        if fuse.any():
+            rows = np.nonzero(fuse)[0]
+            # guard: prior far wider than the fix -> start the iteration at the fix
+            fix_sig = np.sqrt(np.abs(fix_cov_m2[rows, 0, 0]) + np.abs(fix_cov_m2[rows, 1, 1]))
+            guard = fix_ok[rows] & (pred.uncertainty_m[rows] > self.guard_ratio * fix_sig)
+            x0 = x[rows].copy()
+            x0[guard, :3] = fix_m[rows][guard]
+            zr = _take(z, rows)
+            xs, cs, nis = self._iekf(x[rows], cov[rows], x0, zr)
+            man = nis > self.maneuver_nis
+            if man.any():
+                wider = cov[rows[man]] + self._maneuver_q()
+                xm, cm, nm = self._iekf(x[rows[man]], wider, x0[man], _take(zr, np.nonzero(man)[0]))
+                xs[man], cs[man], nis[man] = xm, cm, nm
+            good = nis <= self.outlier_nis
+            x[rows[good]] = xs[good]
+            cov[rows[good]] = cs[good]
+            updated[rows[good]] = True
+            if (~good).any():
+                log.debug("refused updates %s (NIS %s)", rows[~good], nis[~good])
+        x[:, 3:5] = _bound_speed(x[:, 3:5], self.speed_max_mps)
+        sig = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
+        last_t = np.where(updated, time_s, st.last_update_s)
+        last_sig = np.where(updated, sig, st.last_sigma_m)
+        status = np.where(
+            updated,
+            CONFIRMED,
+            np.where(
+                st.status == TENTATIVE,
+                TENTATIVE,
+                np.where(sig > self.lost_unc_m, LOST, COASTING),
+            ),
+        ).astype(np.int64)
+        lost_since = np.where(
+            status == LOST, np.where(st.status == LOST, st.lost_since_s, time_s), np.nan
+        )
+        speed = np.hypot(x[:, 3], x[:, 4])
+        heading = np.where(
+            updated & (speed >= self.stopped_speed_mps),
+            np.arctan2(x[:, 4], x[:, 3]),
+            pred.heading_rad,
+        )
+        new = TrackState(
+            x,
+            cov,
+            status,
+            last_t,
+            last_sig,
+            heading,
+            lost_since,
+            np.full(n, float(time_s)),
+        )
+        return new, updated
+
+    def _iekf(
+        self, xp: FloatArray, pp: FloatArray, x0: FloatArray, z: AssociatedBearings
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Gauss-Newton on the MAP cost for R rows; returns x, P (information inverse) and the
+        mean normalised innovation squared per real bearing at the solution."""
+        w = bearing_weights(z)  # (R, J, 2)
+        meas = np.stack([z.azimuth_rad, z.elevation_rad], -1)
+        pinv = np.linalg.inv(pp)
+        xi = x0.copy()
+        info = pinv
+        for _ in range(self.iterations):
+            h, jac = _h_and_jac(z.sensor_m, xi[:, None, :3])  # (R, J, 2), (R, J, 2, 3)
+            r = meas - h
+            r[..., 0] = wrap_pi(r[..., 0])
+            r = np.where(z.mask[..., None], r, 0.0)
+            jw = jac * w[..., None]  # (R, J, 2, 3)
+            info = pinv.copy()
+            info[:, :3, :3] += np.einsum("rjai,rjak->rik", jw, jac)
+            grad = -np.einsum("rik,rk->ri", pinv, xi - xp)
+            grad[:, :3] += np.einsum("rjai,rja->ri", jw, r)
+            dx = np.linalg.solve(info, grad[..., None])[..., 0]
+            xi = xi + dx
+            if row_norm(dx[:, :3]).max() < self.step_tol_m:
+                break
+        h, _ = _h_and_jac(z.sensor_m, xi[:, None, :3])
+        r = meas - h
+        r[..., 0] = wrap_pi(r[..., 0])
+        chi = np.where(z.mask[..., None], r * r * w, 0.0).sum(axis=(1, 2))
+        nis = chi / np.maximum(2.0 * z.mask.sum(axis=1), 1.0)
+        cov = np.linalg.inv(info)
+        return xi, 0.5 * (cov + cov.transpose(0, 2, 1)), nis
+
+
+def _h_and_jac(sensor_m: FloatArray, point_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """h (..., 2) of eq. 11 and its Jacobian (..., 2, 3)."""
+    d = point_m - sensor_m
+    hor = np.hypot(d[..., 0], d[..., 1])
+    h = np.stack([np.arctan2(d[..., 1], d[..., 0]), np.arctan2(d[..., 2], hor)], -1)
+    return h, bearing_jacobian(sensor_m, point_m)
+
+
+def _take(z: AssociatedBearings, rows: IntArray) -> AssociatedBearings:
+    return AssociatedBearings(
+        z.sensor_m[rows],
+        z.azimuth_rad[rows],
+        z.elevation_rad[rows],
+        z.sigma_az_rad[rows],
+        z.sigma_el_rad[rows],
+        z.mask[rows],
+    )
+
+
+def take_rows(z: AssociatedBearings, rows: IntArray) -> AssociatedBearings:
+    """The J-tuples of the targets ``rows`` only."""
+    return _take(z, rows)
+
+
+def _cap_horizontal(cov: FloatArray, sigma_max: FloatArray) -> FloatArray:
+    """Scale the horizontal position block (and its cross terms) so that sqrt(Pxx + Pyy) <= cap."""
+    sig = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
+    s = np.minimum(1.0, sigma_max / np.maximum(sig, 1e-9))
+    if (s >= 1.0).all():
+        return cov
+    d = np.ones((cov.shape[0], _NX))
+    d[:, 0] = d[:, 1] = s
+    return cov * d[:, :, None] * d[:, None, :]
+
+
+def _bound_speed(v: FloatArray, vmax: float) -> FloatArray:
+    sp = row_norm(v)[..., None]
+    return v * np.where(sp > vmax, vmax / np.maximum(sp, 1e-12), 1.0)
+
+
+def with_time(st: TrackState, time_s: float) -> TrackState:
+    """``st`` stamped at ``time_s`` (no propagation)."""
+    return replace(st, time_s=np.full(st.x.shape[0], float(time_s)))
