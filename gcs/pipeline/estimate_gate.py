@@ -37,6 +37,9 @@ class EstimateGate:
     n_sigma: float = 3.0  # times the prediction's (capped) horizontal sigma
     max_fix_sigma_m: float = 400.0  # fixes less certain than this are refused
     max_estimate_sigma_m: float = 1000.0  # tracks less certain give no estimate
+    max_fix_chi2: float = 6.0  # a fix whose bearings disagree more (chi^2 per dof) is refused
+    height_sigma: float = 3.0  # a fix's height within this many prior sigmas (+ height_m)
+    height_m: float = 100.0
 
     def plausible(
         self,
@@ -44,12 +47,25 @@ class EstimateGate:
         fix_sigma_m: FloatArray,
         predicted_m: FloatArray,
         predicted_sigma_m: FloatArray,
+        chi2: FloatArray | None = None,
+        predicted_height_sigma_m: FloatArray | None = None,
     ) -> BoolArray:
-        """(N,) fixes (N, 3) inside the plausibility gate of the predictions (N, 3)."""
+        """(N,) fixes (N, 3) inside the plausibility gate of the predictions (N, 3).
+
+        With ``chi2`` (N,) (:func:`gcs.pipeline.tracker.fix_consistency`; NaN: one bearing
+        short of a check, accepted) the fix's bearings must agree; with
+        ``predicted_height_sigma_m`` (N,) its height must be the prediction's within
+        ``height_sigma`` of them plus ``height_m``."""
         have = np.isfinite(fix_m).all(axis=1) & np.isfinite(fix_sigma_m)
         dist = row_norm(np.nan_to_num(fix_m[:, :2] - predicted_m[:, :2], nan=np.inf))
         radius = self.gate_m + self.n_sigma * predicted_sigma_m
-        return have & (dist <= radius) & (fix_sigma_m <= self.max_fix_sigma_m)
+        ok = have & (dist <= radius) & (fix_sigma_m <= self.max_fix_sigma_m)
+        if chi2 is not None:
+            ok &= ~(np.asarray(chi2) > self.max_fix_chi2)
+        if predicted_height_sigma_m is not None:
+            dz = np.abs(np.nan_to_num(fix_m[:, 2] - predicted_m[:, 2], nan=np.inf))
+            ok &= dz <= self.height_m + self.height_sigma * predicted_height_sigma_m
+        return ok
 
     def radius_m(self, predicted_sigma_m: FloatArray) -> FloatArray:
         """(N,) the plausibility radius about each prediction."""

@@ -35,6 +35,7 @@ from gcs.pipeline.tracker import (
     BearingTracker,
     TrackPrediction,
     TrackState,
+    fix_consistency,
     take_rows,
 )
 from gcs.threats import ThreatMap
@@ -264,7 +265,11 @@ class Pipeline:
             res = self.estimator(take_rows(z, rows), prior.position_m[rows])
             fix[rows], fix_cov[rows] = res.position_m, res.covariance_m2
         fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
-        ok = self.gate.plausible(fix, fix_sig, prior.position_m, prior.uncertainty_m)
+        z_sig = np.sqrt(np.abs(prior.cov[:, 2, 2]))
+        chi = np.full(n, np.nan)
+        if rows.size:
+            chi[rows] = fix_consistency(take_rows(z, rows), fix[rows])
+        ok = self.gate.plausible(fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig)
         # re-acquisition: lost / tentative tracks without an accepted fix search the detections
         # no other track took for a consistent multi-sensor ray intersection in their gate
         again = np.nonzero(wide & ~ok)[0]
@@ -282,7 +287,12 @@ class Pipeline:
                 )
                 tg = again[sub]
                 ok2 = self.gate.plausible(
-                    res2.position_m, s2, prior.position_m[tg], prior.uncertainty_m[tg]
+                    res2.position_m,
+                    s2,
+                    prior.position_m[tg],
+                    prior.uncertainty_m[tg],
+                    fix_consistency(take_rows(z2, sub), res2.position_m),
+                    z_sig[tg],
                 )
                 tg = tg[ok2]
                 fix[tg], fix_cov[tg], fix_sig[tg] = (

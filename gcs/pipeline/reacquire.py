@@ -37,6 +37,7 @@ class RayReacquirer:
     n_sigma: float = 3.0  # a ray supports a point within this many sigma in az and el
     min_sensors: int = 2  # a point needs rays from at least this many sensors
     max_rays: int = 24  # candidate rays per target at most (nearest in azimuth first)
+    max_height_offset_m: float = 400.0  # ray intersections this far off the predicted height
 
     def __call__(
         self,
@@ -95,6 +96,7 @@ class RayReacquirer:
         pts, usable, _ = triangulate_pairs(z, ii, jj, with_score=False)
         pts, usable = pts[0], usable[0] & diff
         inside = np.hypot(pts[:, 0] - pred[0], pts[:, 1] - pred[1]) <= radius
+        inside &= np.abs(pts[:, 2] - pred[2]) <= self.max_height_offset_m
         cand = np.nonzero(usable & inside)[0]
         if cand.size == 0:
             return np.zeros(0, np.int64)

@@ -90,8 +90,9 @@ class BearingTracker:
     """The recursive tracking stage; parameters in SI units."""
 
     accel_psd: float = 0.5  # q of the white-acceleration model, m^2/s^3 per horizontal axis
-    height_psd: float = 0.05  # random walk of the height, m^2/s
+    height_psd: float = 0.5  # random walk of the height, m^2/s
     initial_uncertainty_m: float = 2000.0  # per axis, of the mission's rough start positions
+    initial_height_sigma_m: float = 50.0  # of the start height (surface targets)
     initial_speed_sigma_mps: float = 20.0  # per axis, of a freshly initiated track's velocity
     min_fix_sigma_m: float = 10.0  # floor on the per-axis sigma a fix initiates with
     speed_max_mps: float = 45.0  # bound on a target's speed (reach and prediction)
@@ -101,7 +102,7 @@ class BearingTracker:
     iterations: int = 5  # IEKF iterations at most
     step_tol_m: float = 0.5  # stop iterating when every step is below this
     coast_hold_s: float = 30.0  # a lost track's guidance point coasts this long at most
-    outlier_nis: float = 30.0  # a step whose mean NIS per bearing exceeds this is refused
+    outlier_nis: float = 9.0  # an update whose mean NIS per measurement exceeds this is refused
     # manoeuvres (the targets turn on the spot at waypoints): an update whose mean NIS per
     # bearing exceeds ``maneuver_nis`` is redone from a prior widened by one step's worth of an
     # unmodelled turn (position and velocity sigmas below), and association always allows for it
@@ -119,7 +120,7 @@ class BearingTracker:
         cov = np.zeros((n, _NX, _NX))
         s0 = self.initial_uncertainty_m
         cov[:, 0, 0] = cov[:, 1, 1] = s0 * s0
-        cov[:, 2, 2] = 100.0**2
+        cov[:, 2, 2] = self.initial_height_sigma_m**2
         cov[:, 3, 3] = cov[:, 4, 4] = self.initial_speed_sigma_mps**2
         nan = np.full(n, np.nan)
         return TrackState(
@@ -220,14 +221,22 @@ class BearingTracker:
         # (re-)initiation: a tentative or lost track takes the accepted fix as its position
         init = wide & fix_ok
         if init.any():
-            x[init, :3] = fix_m[init]
+            # a Kalman update of a prior that knows only the height (surface targets) and,
+            # for a lost track, its velocity, by the fix (3-D, its own covariance)
+            k = int(init.sum())
+            x0 = x[init].copy()
             keep_v = (st.status[init] != TENTATIVE)[:, None]
-            x[init, 3:5] = np.where(keep_v, _bound_speed(x[init, 3:5], self.speed_max_mps), 0.0)
-            c = np.zeros((int(init.sum()), _NX, _NX))
-            fc = np.nan_to_num(fix_cov_m2[init], nan=0.0)
-            c[:, :3, :3] = fc + np.eye(3) * self.min_fix_sigma_m**2
-            c[:, 3, 3] = c[:, 4, 4] = self.initial_speed_sigma_mps**2
-            cov[init] = c
+            x0[:, 3:5] = np.where(keep_v, _bound_speed(x0[:, 3:5], self.speed_max_mps), 0.0)
+            p0 = np.zeros((k, _NX, _NX))
+            p0[:, 0, 0] = p0[:, 1, 1] = 1e10
+            p0[:, 2, 2] = np.maximum(cov[init, 2, 2], 1.0)
+            p0[:, 3, 3] = p0[:, 4, 4] = self.initial_speed_sigma_mps**2
+            fc = np.nan_to_num(fix_cov_m2[init], nan=0.0) + np.eye(3) * self.min_fix_sigma_m**2
+            s_inv = np.linalg.inv(p0[:, :3, :3] + fc)
+            gain = p0[:, :, :3] @ s_inv  # (k, 5, 3)
+            x[init] = x0 + (gain @ (fix_m[init] - x0[:, :3])[..., None])[..., 0]
+            c = p0 - gain @ p0[:, :3, :]
+            cov[init] = 0.5 * (c + c.transpose(0, 2, 1))
             log.debug("initiated/re-acquired tracks %s at t=%.1f", np.nonzero(init)[0], time_s)
         # fusion: confirmed or coasting tracks with >= 1 bearing
         fuse = ~wide & (count >= 1)
@@ -317,6 +326,21 @@ class BearingTracker:
         nis = chi / np.maximum(2.0 * z.mask.sum(axis=1), 1.0)
         cov = np.linalg.inv(info)
         return xi, 0.5 * (cov + cov.transpose(0, 2, 1)), nis
+
+
+def fix_consistency(z: AssociatedBearings, fix_m: FloatArray) -> FloatArray:
+    """(N,) chi^2 per degree of freedom of the bearings ``z`` at their fix (N, 3): sum of the
+    squared normalised residuals over 2J - 3 (J >= 2; NaN where no fix or J < 2). About 1 for
+    bearings of one point; false detections that happen to cross give far more, mostly through
+    their elevations, which must agree on the height."""
+    w = bearing_weights(z)
+    h, _ = _h_and_jac(z.sensor_m, fix_m[:, None, :])
+    r = np.stack([z.azimuth_rad, z.elevation_rad], -1) - h
+    r[..., 0] = wrap_pi(r[..., 0])
+    chi = np.where(z.mask[..., None], r * r * w, 0.0).sum(axis=(1, 2))
+    dof = 2.0 * z.mask.sum(axis=1) - 3.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where((dof >= 1) & np.isfinite(fix_m).all(axis=1), chi / dof, np.nan)
 
 
 def _h_and_jac(sensor_m: FloatArray, point_m: FloatArray) -> tuple[FloatArray, FloatArray]:
