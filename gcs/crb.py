@@ -11,6 +11,16 @@ position error is sqrt(trace(CRB)) (m); the horizontal bound is sqrt(CRB_xx + CR
 
 The bound is "per scan": it ignores the motion model, so it is the right yardstick for a
 single-scan estimator such as ANLSE (eq. 18-21), not for a filtered track.
+
+The posterior (recursive) CRB (:func:`pcrb_for_log`, Tichavsky et al.'s recursion for a linear
+motion model with additive noise) is the yardstick for a filtered track: state
+x = [x, y, z, vx, vy], constant velocity with white acceleration (spectral density q per
+horizontal axis, the tracker's model) and the height a random walk,
+
+    J_k = (Q + F J_{k-1}^-1 F^T)^-1 + sum_{j detecting at k} H_j^T R_j^-1 H_j
+
+with H_j the bearing Jacobian at the TRUE position (zero on the velocity), J_0 the tracker's
+initial information. sqrt of the position block's trace of J_k^-1 bounds the RMS 3-D error.
 """
 
 from __future__ import annotations
@@ -153,4 +163,62 @@ def crb_for_log(
     cnt = have.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt((np.where(have, b, 0.0) ** 2).sum(axis=0) / cnt)
+    return np.where(cnt > 0, out, np.nan)
+
+
+def pcrb_for_log(
+    log: RunLog,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    *,
+    accel_psd: float = 0.5,
+    height_psd: float = 0.5,
+    initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 50.0),
+    initial_speed_sigma_mps: float = 20.0,
+    median: bool = False,
+) -> FloatArray:
+    """Per-target RMS (``median``: median) over a run of the posterior CRB (m), shape (N,).
+
+    The recursion of the module docstring along the true trajectory with the sensors that truly
+    detected the target (``log.detected``); the RMS is taken over the steps at which the pipeline
+    produced an estimate (as :func:`gcs.metrics.armse_m`). Defaults are the tracker's model
+    (:class:`gcs.pipeline.tracker.BearingTracker`). NaN where no step had an estimate.
+    """
+    k, s, n = log.detected.shape
+    t = np.asarray(log.time_s, float)
+    sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
+    se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
+    with np.errstate(divide="ignore"):
+        w = np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
+    info = np.zeros((n, 5, 5))
+    d0 = np.array([*initial_sigma_m, initial_speed_sigma_mps, initial_speed_sigma_mps])
+    info[:] = np.diag(1.0 / d0**2)
+    bound = np.full((k, n), np.nan)
+    for i in range(k):
+        if i > 0:
+            dt = t[i] - t[i - 1]
+            f = np.eye(5)
+            f[0, 3] = f[1, 4] = dt
+            q = np.zeros((5, 5))
+            for a, b in ((0, 3), (1, 4)):
+                q[a, a] = accel_psd * dt**3 / 3.0
+                q[a, b] = q[b, a] = accel_psd * dt**2 / 2.0
+                q[b, b] = accel_psd * dt
+            q[2, 2] = height_psd * dt
+            info = np.linalg.inv(q + f @ np.linalg.inv(info) @ f.T)
+        h = bearing_jacobian(log.uav_position_m[i][None, :, :], log.target_true_m[i])  # (N,S,2,3)
+        use = np.swapaxes(log.detected[i], 0, 1) & np.all(np.isfinite(h), axis=(-2, -1))
+        h = np.where(use[..., None, None], h, 0.0)
+        info[:, :3, :3] += np.einsum("nsai,sa,nsak->nik", h, w, h)
+        cov = np.linalg.inv(info)
+        bound[i] = np.sqrt(np.clip(np.trace(cov[:, :3, :3], axis1=1, axis2=2), 0.0, None))
+    estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)
+    have = np.isfinite(bound) & estimated
+    if median:
+        return np.array(
+            [np.median(bound[have[:, j], j]) if have[:, j].any() else np.nan for j in range(n)]
+        )
+    cnt = have.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.sqrt((np.where(have, bound, 0.0) ** 2).sum(axis=0) / cnt)
     return np.where(cnt > 0, out, np.nan)

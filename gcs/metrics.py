@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.crb import crb_for_log
+from gcs.crb import crb_for_log, pcrb_for_log
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -193,6 +193,58 @@ def prediction_rmse_m(log: RunLog) -> FloatArray:
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt((np.where(have, e, 0.0) ** 2).sum(axis=0) / cnt)
     return np.where(cnt > 0, out, np.nan)
+
+
+# ---- track continuity ---------------------------------------------------------------------------
+LOST_ERROR_M = 1000.0  # an estimate farther than this from its target does not hold it
+SWAP_M = 300.0  # an estimate this close to another target (and farther from its own) is swapped
+
+
+def availability(log: RunLog) -> FloatArray:
+    """(N,) fraction of the steps at which target n has an estimate (non-NaN)."""
+    if log.n_steps == 0:
+        return np.full(log.n_targets, np.nan)
+    return np.all(np.isfinite(log.target_estimate_m), axis=-1).mean(axis=0)
+
+
+def _held(log: RunLog) -> BoolArray:
+    """(K, N) target n has an estimate within LOST_ERROR_M (3-D) of its true position."""
+    e = estimation_errors_m(log)
+    return np.isfinite(e) & (np.nan_to_num(e, nan=np.inf) <= LOST_ERROR_M)
+
+
+def track_lost_s(log: RunLog) -> FloatArray:
+    """(N,) seconds during which target n was not held: steps without an estimate within
+    ``LOST_ERROR_M`` of the truth (none at all, or one that wandered off), times the step."""
+    if log.n_steps < 2:
+        return np.zeros(log.n_targets)
+    dt = float(np.median(np.diff(log.time_s)))
+    return (~_held(log)).sum(axis=0) * dt
+
+
+def permanent_losses(log: RunLog) -> int:
+    """Targets not held (see :func:`track_lost_s`) at any step of the last 25% of the mission."""
+    k0 = int(np.floor(0.75 * log.n_steps))
+    if log.n_steps == 0:
+        return 0
+    return int((~_held(log)[k0:].any(axis=0)).sum())
+
+
+def identity_swaps(log: RunLog) -> int:
+    """Times an estimate was taken over by another target: the number of onsets (False -> True
+    per target) of "the estimate of n lies within ``SWAP_M`` of another target m's true position
+    and farther from n's own than from m's"."""
+    n = log.n_targets
+    if n < 2 or log.n_steps == 0:
+        return 0
+    est = log.target_estimate_m  # (K, N, 3)
+    d = np.linalg.norm(est[:, :, None, :] - log.target_true_m[:, None, :, :], axis=-1)  # (K,N,M)
+    own = np.diagonal(d, axis1=1, axis2=2)  # (K, N)
+    other = np.where(np.eye(n, dtype=bool)[None], np.inf, np.nan_to_num(d, nan=np.inf))
+    near = other.min(axis=2)
+    swapped = np.isfinite(own) & (near <= SWAP_M) & (near < own)
+    prev = np.vstack([np.zeros((1, n), bool), swapped[:-1]])
+    return int(np.count_nonzero(swapped & ~prev))
 
 
 # ---- following ----------------------------------------------------------------------------------
@@ -416,8 +468,10 @@ def run_metrics(
     Keys: armse_m (per-target RMSE list, m), error_median_m, error_p95_m (per-target lists, m),
     prediction_rmse_m (per-target list, m), asd_m, aasd_rad, aasd_per_target_rad (list), pttr,
     path_length_m, hard_threat_incursions, incursion_events, steps_above_gth, min_separation_m,
-    n_steps, n_uavs, n_targets, true_trajectories, and, when both sigmas are given (rad, scalar
-    or per UAV (S,)), crb_m (per-target list, :func:`gcs.crb.crb_for_log`).
+    n_steps, n_uavs, n_targets, true_trajectories, availability (per target),
+    track_lost_s (per target), permanent_losses, identity_swaps, and, when both sigmas are given
+    (rad, scalar or per UAV (S,)), crb_m (per-target list, :func:`gcs.crb.crb_for_log`) and
+    pcrb_m (:func:`gcs.crb.pcrb_for_log`).
     """
     pct = error_percentiles_m(log)
     row: dict[str, Any] = {
@@ -439,8 +493,14 @@ def run_metrics(
         "n_targets": log.n_targets,
         "true_trajectories": log.true_trajectories,
     }
+    row["availability"] = availability(log)
+    row["track_lost_s"] = track_lost_s(log)
+    row["permanent_losses"] = permanent_losses(log)
+    row["identity_swaps"] = identity_swaps(log)
     if sigma_az_rad is not None and sigma_el_rad is not None:
         row["crb_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad)
+        row["pcrb_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad)
+        row["pcrb_median_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad, median=True)
     return {k: jsonable(v) for k, v in row.items()}
 
 
@@ -480,8 +540,10 @@ def aggregate(
     per-run median / 95th percentile of the per-step error, m); ttlr; asd_m, aasd_rad, pttr
     (means over runs); hard_threat_incursions, incursion_events, steps_above_gth (totals over
     runs); min_separation_m (minimum over runs); crb_m (per target, m: mean over runs of the
-    per-run RMS per-scan CRB, directly comparable with armse_m). Means skip runs where a value
-    is missing (None/NaN); a value missing in every run is None.
+    per-run RMS per-scan CRB, directly comparable with armse_m); pcrb_m (the same for the
+    posterior CRB); availability, track_lost_s (per target, means over runs); permanent_losses
+    (total lost target-runs), lost_runs (runs with at least one), identity_swaps (total). Means
+    skip runs where a value is missing (None/NaN); a value missing in every run is None.
     """
     out: dict[str, Any] = {
         "noise_deg": None if noise_deg is None else float(noise_deg),
@@ -499,6 +561,13 @@ def aggregate(
         "steps_above_gth": int(sum(int(r["steps_above_gth"]) for r in rows)),
         "min_separation_m": None,
         "crb_m": None,
+        "pcrb_m": _mean_over_runs(rows, "pcrb_m"),
+        "pcrb_median_m": _mean_over_runs(rows, "pcrb_median_m"),
+        "availability": _mean_over_runs(rows, "availability"),
+        "track_lost_s": _mean_over_runs(rows, "track_lost_s"),
+        "permanent_losses": int(sum(int(r.get("permanent_losses", 0)) for r in rows)),
+        "lost_runs": int(sum(1 for r in rows if int(r.get("permanent_losses", 0)) > 0)),
+        "identity_swaps": int(sum(int(r.get("identity_swaps", 0)) for r in rows)),
     }
     seps = [
         float(_num(r["min_separation_m"])) for r in rows if r.get("min_separation_m") is not None

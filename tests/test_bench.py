@@ -71,7 +71,8 @@ def test_generated_mission_file_round_trips(tmp_path: Path) -> None:
     for u, v in zip(m.uavs, back.uavs, strict=True):
         for f in dataclasses.fields(u):
             a, b = getattr(u, f.name), getattr(v, f.name)
-            assert a == b if isinstance(a, str) else np.allclose(a, b, rtol=1e-12), f.name
+            exact = isinstance(a, str) or a is None
+            assert a == b if exact else np.allclose(a, b, rtol=1e-12), f.name
     assert m.truth is not None and back.truth is not None
     for t, s in zip(m.truth, back.truth, strict=True):
         assert np.allclose(t.waypoints_m, s.waypoints_m, rtol=1e-12)

@@ -56,6 +56,9 @@ class AssociationResult:
     # UAV index], scan order, and the target each went to (-1: left over, i.e. clutter so far)
     detections: FloatArray
     assigned_to: IntArray
+    # (N,) sum over the scans with a detection of each target's Pd (terrain masking included):
+    # how many detections it should have got; the tracker's quality score compares
+    expected_detections: FloatArray
     n_detections: int  # well-formed detections received
     n_unassociated: int  # well-formed detections matched to no target
     dropped: dict[str, int]  # counts of dropped input, by reason
@@ -133,7 +136,15 @@ class SequentialAssociator:
                 ui = np.array([sc.uav_index for sc in valid], float)[sc_of]
                 rows0 = np.concatenate([sp, det_all[good], ui[:, None]], axis=1)
             return self._pack(
-                n_tgt, none, none, rows0, n_det, n_det, dropped, np.full(n_det, -1, np.int64)
+                n_tgt,
+                none,
+                none,
+                rows0,
+                n_det,
+                n_det,
+                dropped,
+                np.full(n_det, -1, np.int64),
+                np.zeros(n_tgt),
             )
         # the scans with a well-formed detection, in order, and each detection's index among them
         scan_of = np.repeat(np.arange(len(valid)), sizes_all)
@@ -156,7 +167,7 @@ class SequentialAssociator:
         r0 = np.asarray(r0_m, float)[uav_index]
         lam = None if clutter_density is None else np.asarray(clutter_density, float)[uav_index]
         pdc = None if p_detect is None else np.asarray(p_detect, float)[uav_index]
-        cost_det, gate, miss = self._costs(
+        cost_det, gate, miss, expected = self._costs(
             sensor,
             sid,
             off[:-1],
@@ -192,7 +203,7 @@ class SequentialAssociator:
         assigned = np.full(int(off[-1]), -1, np.int64)
         assigned[pick] = tgt
         return self._pack(
-            n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped, assigned
+            n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped, assigned, expected
         )
 
     def _costs(
@@ -208,8 +219,9 @@ class SequentialAssociator:
         cov: FloatArray | None = None,
         lam: FloatArray | None = None,
         pd_const: FloatArray | None = None,
-    ) -> tuple[FloatArray, BoolArray, FloatArray]:
-        """Every sensor's costs at once: detections (D, N), their gate (D, N), misses (J, N).
+    ) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray]:
+        """Every sensor's costs at once: detections (D, N), their gate (D, N), misses (J, N), and
+        the expected detection count of each target (N,), sum of Pd over these sensors.
 
         Row d of the detection costs is the column of detection d in its sensor's 2-D problem;
         ``miss[j]`` the diagonal of sensor j's z_s0 block. Element by element the arithmetic is
@@ -256,12 +268,16 @@ class SequentialAssociator:
         hidden = np.zeros(gated.shape, bool)
         if jj.size:
             hidden[jj, nn] = threats.segment_blocked(sensor[jj], pred[nn])
+        rest = ~gated
+        if rest.any():  # the expected detection count needs the masking everywhere
+            jj, nn = np.nonzero(rest)
+            hidden[jj, nn] = threats.segment_blocked(sensor[jj], pred[nn])
         pd = np.clip(np.where(hidden, self.masked_pd, pd), self.min_pd, self.max_pd)
         cost_det = 0.5 * m2 + 0.5 * np.log((2 * np.pi) ** 2 * var_az * var_el) - np.log(pd)[sid]
         if lam is not None:  # likelihood ratio against clutter
             cost_det = cost_det + np.log(lam)[sid, None]
         cost_det = np.where(gate, cost_det, _FORBIDDEN)
-        return cost_det, gate, -np.log1p(-pd)
+        return cost_det, gate, -np.log1p(-pd), pd.sum(axis=0)
 
     @staticmethod
     def _forced(
@@ -302,6 +318,7 @@ class SequentialAssociator:
         n_unassoc: int,
         dropped: dict[str, int],
         assigned: IntArray,
+        expected: FloatArray,
     ) -> AssociationResult:
         """The (N, J) padded J-tuples of eq. 14, entries in scan order per target.
 
@@ -329,6 +346,7 @@ class SequentialAssociator:
             out[..., 7].astype(np.int64),
             rows,
             assigned,
+            expected,
             n_det,
             n_unassoc,
             dropped,

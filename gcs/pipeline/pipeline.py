@@ -305,7 +305,7 @@ class Pipeline:
                 count[tg] = z2.mask[sub[ok2]].sum(axis=1)
         dropped["gated_estimate"] = int((np.isfinite(fix_sig) & ~ok).sum())
         t2 = time.perf_counter()
-        track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok)
+        track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok, assoc.expected_detections)
         st.track = track
         sigma = track.horizontal_sigma_m
         est = self.gate.estimate(track.x[:, :3], sigma, track.status != TENTATIVE)

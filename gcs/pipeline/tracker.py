@@ -18,7 +18,8 @@ Track status (``STATUS``): tentative (no fix yet: only the mission's rough start
 (updated this step), coasting (not updated, uncertainty below ``lost_unc_m``) and lost (above).
 A tentative or lost track is (re-)initiated only by an ANLSE fix accepted by the estimate gate
 (:mod:`gcs.pipeline.estimate_gate`); a tentative or lost track is never updated from a single
-bearing (a wide prior and one ray converge anywhere along it).
+bearing (a wide prior and one ray converge anywhere along it), nor is a track whose prior
+sigma exceeds ``single_max_m``.
 
 Uncertainty cap: the horizontal position covariance handed on is capped by what the target could
 have done since its last update, sigma <= (sigma_last + v_max * age) / sqrt(2) (the RMS radius
@@ -66,6 +67,7 @@ class TrackState:
     heading_rad: FloatArray  # (N,) last trusted heading (held when slow)
     lost_since_s: FloatArray  # (N,) time the track went lost (NaN: not lost)
     time_s: FloatArray  # (N,) time the state refers to (NaN: mission start, not yet stepped)
+    quality: FloatArray  # (N,) fading sum of (associated - expected) detections per step
 
     @property
     def horizontal_sigma_m(self) -> FloatArray:
@@ -98,10 +100,16 @@ class BearingTracker:
     speed_max_mps: float = 45.0  # bound on a target's speed (reach and prediction)
     stopped_speed_mps: float = 2.0  # heading held below this predicted speed
     lost_unc_m: float = 1000.0  # horizontal sigma past which a track is lost
+    single_max_m: float = 250.0  # prior sigma above which one bearing alone updates nothing
     guard_ratio: float = 3.0  # prior sigma / fix sigma above which the IEKF starts at the fix
     iterations: int = 5  # IEKF iterations at most
     step_tol_m: float = 0.5  # stop iterating when every step is below this
     coast_hold_s: float = 30.0  # a lost track's guidance point coasts this long at most
+    # track quality: q <- fade q + (associated - expected detections); a track whose q falls
+    # below ``quality_lost`` (about one detection short per step for several steps: it is
+    # following something that is not there) is declared lost and must be re-initiated by a fix
+    quality_fade: float = 0.7
+    quality_lost: float = -2.5
     outlier_nis: float = 9.0  # an update whose mean NIS per measurement exceeds this is refused
     # manoeuvres (the targets turn on the spot at waypoints): an update whose mean NIS per
     # bearing exceeds ``maneuver_nis`` is redone from a prior widened by one step's worth of an
@@ -132,6 +140,7 @@ class BearingTracker:
             np.zeros(n),
             nan.copy(),
             nan.copy(),
+            np.zeros(n),
         )
 
     # ---- prediction ----------------------------------------------------------------------------
@@ -206,11 +215,13 @@ class BearingTracker:
         fix_m: FloatArray,
         fix_cov_m2: FloatArray,
         fix_ok: BoolArray,
+        expected: FloatArray | None = None,
     ) -> tuple[TrackState, BoolArray]:
         """Fuse this step's bearings ``z`` (N, J) into the predicted tracks.
 
         ``fix_m`` / ``fix_cov_m2`` (N, 3) / (N, 3, 3) are ANLSE fixes of the same bearings, NaN
-        where none was computed; ``fix_ok`` (N,) the fixes the estimate gate accepted. Returns
+        where none was computed; ``fix_ok`` (N,) the fixes the estimate gate accepted;
+        ``expected`` (N,) the detections association expected (None: no quality score). Returns
         the new state and (N,) which tracks were updated (initiated, re-acquired or fused).
         """
         n = pred.x.shape[0]
@@ -239,7 +250,9 @@ class BearingTracker:
             cov[init] = 0.5 * (c + c.transpose(0, 2, 1))
             log.debug("initiated/re-acquired tracks %s at t=%.1f", np.nonzero(init)[0], time_s)
         # fusion: confirmed or coasting tracks with >= 1 bearing
-        fuse = ~wide & (count >= 1)
+        # a lone bearing may only refine a tight track: on a wider one, false detections in its
+        # (wide) gate would drag it along the ray, step after step
+        fuse = ~wide & ((count >= 2) | ((count == 1) & (pred.uncertainty_m <= self.single_max_m)))
         updated = init.copy()
         if fuse.any():
             rows = np.nonzero(fuse)[0]
@@ -262,6 +275,23 @@ class BearingTracker:
             if (~good).any():
                 log.debug("refused updates %s (NIS %s)", rows[~good], nis[~good])
         x[:, 3:5] = _bound_speed(x[:, 3:5], self.speed_max_mps)
+        quality = st.quality.copy()
+        if expected is not None:
+            got = np.where(updated & ~init, count, 0)
+            quality = np.where(
+                init | (st.status == TENTATIVE),
+                0.0,
+                self.quality_fade * quality + got - np.asarray(expected, float),
+            )
+            bad = (quality < self.quality_lost) & ~init & (st.status != TENTATIVE)
+            if bad.any():  # declared lost: widen it past lost_unc_m so only a fix restarts it
+                s_now = np.sqrt(np.abs(cov[bad, 0, 0]) + np.abs(cov[bad, 1, 1]))
+                f = np.maximum(1.0, 1.05 * self.lost_unc_m / np.maximum(s_now, 1e-9))
+                cov[bad, :2, :] *= f[:, None, None]
+                cov[bad, :, :2] *= f[:, None, None]
+                updated[bad] = False
+                quality[bad] = 0.0
+                log.debug("tracks %s declared lost (quality) at t=%.1f", np.nonzero(bad)[0], time_s)
         sig = np.sqrt(np.abs(cov[:, 0, 0]) + np.abs(cov[:, 1, 1]))
         last_t = np.where(updated, time_s, st.last_update_s)
         last_sig = np.where(updated, sig, st.last_sigma_m)
@@ -292,6 +322,7 @@ class BearingTracker:
             heading,
             lost_since,
             np.full(n, float(time_s)),
+            quality,
         )
         return new, updated
 

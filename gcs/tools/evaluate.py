@@ -19,6 +19,8 @@ Conventions:
   against itself (1 by definition).
 * The CRB column is the per-scan Cramer-Rao bound (:func:`gcs.crb.crb_for_log`) with
   sigma_az = sigma_el = the cell's noise level, averaged over runs like ARMSE.
+* ``--r0-km`` and ``--false-alarms`` override every UAV's sensor (detection range of eq. 12,
+  Poisson mean of false detections per scan) before the grid is flown (:func:`with_sensor`).
 * Runs are spread over a :class:`concurrent.futures.ProcessPoolExecutor`; each task is one run
   and returns only its metrics dict and a small timing summary. Results are sorted by run index
   before pooling, so the numbers do not depend on the number of workers (step timings, being
@@ -35,7 +37,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,24 @@ from gcs.tools.closed_loop import run_closed_loop, with_alpha
 SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
 
 ProgressFn = Callable[[int, int], None]  # (runs done, runs in total)
+
+
+def with_sensor(
+    mission: Mission, r0_km: float | None = None, false_alarms: float | None = None
+) -> Mission:
+    """The mission with every UAV's r0 (km) and/or false alarms per scan replaced (None: kept)."""
+    kw: dict[str, float] = {}
+    if r0_km is not None:
+        if not (math.isfinite(r0_km) and r0_km > 0):
+            raise ValueError(f"--r0-km: {r0_km:g} is not allowed, expected a number > 0")
+        kw["r0_m"] = float(r0_km) * 1000.0
+    if false_alarms is not None:
+        if not (math.isfinite(false_alarms) and false_alarms >= 0):
+            raise ValueError(f"--false-alarms: {false_alarms:g} is not allowed, expected >= 0")
+        kw["false_alarms_per_scan"] = float(false_alarms)
+    if not kw:
+        return mission
+    return replace(mission, uavs=tuple(replace(u, **kw) for u in mission.uavs))
 
 
 def run_seed(seed: int, run: int) -> int:
@@ -241,7 +261,14 @@ def evaluate_grid(
             if x == 0.0:
                 res = true_res
                 row = aggregate(true_rows, true_rows, noise_deg=x, alpha=a)
-                for key in ("armse_m", "armse_median_m", "armse_p95_m", "crb_m"):
+                for key in (
+                    "armse_m",
+                    "armse_median_m",
+                    "armse_p95_m",
+                    "crb_m",
+                    "pcrb_m",
+                    "pcrb_median_m",
+                ):
                     row[key] = [None] * mission.n_targets
             else:
                 res = cell("est", x, a)
@@ -287,7 +314,11 @@ def table_columns(n_targets: int) -> list[str]:
     return (
         ["Noise (deg)", "alpha"]
         + [f"ARMSE {i + 1} (m)" for i in range(n_targets)]
+        + [f"med/p95 {i + 1} (m)" for i in range(n_targets)]
         + [f"CRB {i + 1} (m)" for i in range(n_targets)]
+        + [f"PCRB {i + 1} (m)" for i in range(n_targets)]
+        + [f"lost s {i + 1}" for i in range(n_targets)]
+        + ["avail", "perm lost", "swaps"]
         + [
             "TTLR",
             "ASD (m)",
@@ -309,13 +340,27 @@ def table_rows(result: dict[str, Any]) -> list[list[str]]:
         n_t = len(row["armse_m"] or [])
         armse = row["armse_m"] or [None] * n_t
         crb = row["crb_m"] or [None] * n_t
+        pcrb = row.get("pcrb_m") or [None] * n_t
+        med = row.get("armse_median_m") or [None] * n_t
+        p95 = row.get("armse_p95_m") or [None] * n_t
+        lost = row.get("track_lost_s") or [None] * n_t
+        avail = row.get("availability") or []
+        av = [a for a in avail if a is not None]
         noise = row["noise_deg"]
         label = _f(noise, "g") if noise != prev_noise else ""
         prev_noise = noise
         out.append(
             [label, _f(row["alpha"], "g")]
             + [_f(v, ".1f") for v in armse]
+            + [f"{_f(a, '.1f')}/{_f(b, '.0f')}" for a, b in zip(med, p95, strict=True)]
             + [_f(v, ".1f") for v in crb]
+            + [_f(v, ".1f") for v in pcrb]
+            + [_f(v, ".0f") for v in lost]
+            + [
+                _f(min(av), ".3f") if av else "-",
+                f"{row.get('permanent_losses', '-')} ({row.get('lost_runs', '-')} runs)",
+                str(row.get("identity_swaps", "-")),
+            ]
             + [
                 _f(row["ttlr"], ".3f"),
                 _f(row["asd_m"], ".0f"),
@@ -435,6 +480,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", default="1", help="grid seed (default 1)")
     p.add_argument("--workers", default=None, help="worker processes (default: all CPUs)")
     p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
+    p.add_argument("--r0-km", default=None, help="override every sensor's r0 (km, eq. 12)")
+    p.add_argument(
+        "--false-alarms", default=None, help="override every sensor's false alarms per scan"
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -465,6 +514,16 @@ def run(args: argparse.Namespace) -> int:
     except MissionError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    try:
+        r0 = None if args.r0_km is None else parse_float_list(args.r0_km, "--r0-km")[0]
+        fa = (
+            None
+            if args.false_alarms is None
+            else parse_float_list(args.false_alarms, "--false-alarms")[0]
+        )
+        mission = with_sensor(mission, r0, fa)
+    except ValueError as exc:
+        return _err(str(exc))
     if args.json is not None:
         out_dir = Path(args.json).parent
         if not out_dir.is_dir():
