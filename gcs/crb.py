@@ -190,7 +190,7 @@ def pcrb_for_log(
     se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
     with np.errstate(divide="ignore"):
         w = np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
-    info = np.zeros((n, 5, 5))
+    info: FloatArray = np.zeros((n, 5, 5))
     d0 = np.array([*initial_sigma_m, initial_speed_sigma_mps, initial_speed_sigma_mps])
     info[:] = np.diag(1.0 / d0**2)
     bound = np.full((k, n), np.nan)
@@ -205,7 +205,7 @@ def pcrb_for_log(
                 q[a, b] = q[b, a] = accel_psd * dt**2 / 2.0
                 q[b, b] = accel_psd * dt
             q[2, 2] = height_psd * dt
-            info = np.linalg.inv(q + f @ np.linalg.inv(info) @ f.T)
+            info = np.asarray(np.linalg.inv(q + f @ np.linalg.inv(info) @ f.T), float)
         h = bearing_jacobian(log.uav_position_m[i][None, :, :], log.target_true_m[i])  # (N,S,2,3)
         use = np.swapaxes(log.detected[i], 0, 1) & np.all(np.isfinite(h), axis=(-2, -1))
         h = np.where(use[..., None, None], h, 0.0)

@@ -27,8 +27,12 @@ of a disc of reach radius); uncapped white-noise growth is cubic in the age and 
 restarts 10-20 km away.
 
 Prediction (for guidance): p(k+1|k) = p + v dt, v bounded by ``speed_max_mps``; the heading is
-held while the predicted speed is below ``stopped_speed_mps``. A lost track's guidance point stops
-coasting after ``coast_hold_s``: its followers circle the centre of the reachable region.
+held while the predicted speed is below ``stopped_speed_mps``. A lost track's guidance point
+coasts at most ``coast_hold_s`` past the last update, then holds: its followers sweep a ring
+there (the pipeline turns the formation) instead of chasing a coast for ever. On
+missions/hard-occlusion.yaml (one seed) a hold after 30 / 120 / 300 s left the hidden target
+unheld for 276 / 189 / 147 s (ASD 2465 / 1274 / 805 m): targets keep going, so the coast is the
+best first guess, bounded.
 
 Frame: local ENU metres, seconds of mission time, angles as :mod:`gcs.pipeline.bearings`.
 """
@@ -104,7 +108,7 @@ class BearingTracker:
     guard_ratio: float = 3.0  # prior sigma / fix sigma above which the IEKF starts at the fix
     iterations: int = 5  # IEKF iterations at most
     step_tol_m: float = 0.5  # stop iterating when every step is below this
-    coast_hold_s: float = 30.0  # a lost track's guidance point coasts this long at most
+    coast_hold_s: float = 300.0  # a lost track's guidance point coasts this long at most
     # track quality: q <- fade q + (associated - expected detections); a track whose q falls
     # below ``quality_lost`` (about one detection short per step for several steps: it is
     # following something that is not there) is declared lost and must be re-initiated by a fix

@@ -57,7 +57,7 @@ def with_sensor(
     mission: Mission, r0_km: float | None = None, false_alarms: float | None = None
 ) -> Mission:
     """The mission with every UAV's r0 (km) and/or false alarms per scan replaced (None: kept)."""
-    kw: dict[str, float] = {}
+    kw: dict[str, Any] = {}
     if r0_km is not None:
         if not (math.isfinite(r0_km) and r0_km > 0):
             raise ValueError(f"--r0-km: {r0_km:g} is not allowed, expected a number > 0")

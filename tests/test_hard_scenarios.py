@@ -1,0 +1,73 @@
+"""Issue 13's hard scenarios (missions/hard-*.yaml), short closed loops: tracks must survive them.
+
+Each mission is flown once (seed 0, its own sensor noise, 700 s) with the whole pipeline. The
+bounds are about twice the figures measured when the scenarios were written (in comments).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.metrics import (
+    availability,
+    error_percentiles_m,
+    hard_threat_incursions,
+    identity_swaps,
+    permanent_losses,
+    track_lost_s,
+)
+from gcs.mission_file import load_mission
+from gcs.tools.closed_loop import run_closed_loop
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def _fly(name: str):
+    m = load_mission(MISSIONS / f"{name}.yaml", include_truth=True)
+    log, _ = run_closed_loop(m, seed=0)
+    return m, log
+
+
+def test_crossing_targets_keep_their_identities() -> None:
+    """Two targets cross within 100 m at the same time: no identity swap, both held."""
+    m, log = _fly("hard-crossing")
+    d = np.linalg.norm(log.target_true_m[:, 0, :2] - log.target_true_m[:, 1, :2], axis=-1)
+    assert d.min() < 100.0  # the scenario really crosses
+    assert identity_swaps(log) == 0
+    assert permanent_losses(log) == 0
+    assert hard_threat_incursions(log) == 0
+    assert (availability(log) > 0.95).all(), availability(log)  # measured 1.0 / 1.0
+    med = error_percentiles_m(log)[:, 0]
+    assert (med < 20.0).all(), med  # measured ~8 m
+
+
+def test_long_occlusion_is_re_acquired() -> None:
+    """About 260 s without line of sight to one target: it is lost, then held again."""
+    m, log = _fly("hard-occlusion")
+    hidden = ~log.detected[:, :, 1].any(axis=1)
+    assert hidden.sum() * m.params.dt_s > 200.0  # the scenario really hides it that long
+    assert permanent_losses(log) == 0
+    assert hard_threat_incursions(log) == 0
+    lost = track_lost_s(log)
+    assert lost[1] < 300.0, lost  # hidden 291 s; measured 147 s
+    # after it reappears, the target is held again within a minute
+    back = np.nonzero(hidden)[0].max() + 1
+    err = np.linalg.norm(log.target_estimate_m[:, 1] - log.target_true_m[:, 1], axis=-1)
+    held = np.isfinite(err) & (np.nan_to_num(err, nan=np.inf) < 200.0)
+    assert held[back : back + 20].any()
+    assert held[back + 20 :].mean() > 0.9
+
+
+@pytest.mark.parametrize("name", ["hard-clutter", "hard-weak"])
+def test_clutter_and_weak_sensors_lose_no_target(name: str) -> None:
+    """False detections on every scan (and weak, 2-degree, Pd 0.5 sensors): no permanent loss,
+    no incursion, estimates most of the time with a median error of metres to tens."""
+    m, log = _fly(name)
+    assert permanent_losses(log) == 0
+    assert hard_threat_incursions(log) == 0
+    assert (availability(log) > 0.8).all(), availability(log)  # measured 0.93-0.97
+    med = error_percentiles_m(log)[:, 0]
+    assert (med < 60.0).all(), med  # measured 9 / 9 m (clutter), 26 / 22 m (weak)

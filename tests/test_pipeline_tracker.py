@@ -1,0 +1,233 @@
+"""The recursive tracker, its estimate gate, re-acquisition and clutter-aware association."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.pipeline.anlse import AssociatedBearings
+from gcs.pipeline.association import SequentialAssociator
+from gcs.pipeline.bearings import bearing
+from gcs.pipeline.estimate_gate import EstimateGate
+from gcs.pipeline.reacquire import RayReacquirer
+from gcs.pipeline.tracker import (
+    COASTING,
+    CONFIRMED,
+    LOST,
+    TENTATIVE,
+    BearingTracker,
+    fix_consistency,
+)
+from gcs.threats import ThreatMap
+from gcs.types import BearingScan
+
+SIG = np.deg2rad(1.0)
+
+
+def _bearings(sensors: np.ndarray, target: np.ndarray, rng: np.random.Generator | None = None):
+    """AssociatedBearings (1, J) of ``target`` (3,) from ``sensors`` (J, 3), noisy with rng."""
+    az, el = bearing(sensors, target[None, :])
+    if rng is not None:
+        az = az + SIG * rng.standard_normal(az.shape)
+        el = el + SIG * rng.standard_normal(el.shape)
+    j = sensors.shape[0]
+    return AssociatedBearings(
+        sensors[None],
+        az[None],
+        el[None],
+        np.full((1, j), SIG),
+        np.full((1, j), SIG),
+        np.ones((1, j), bool),
+    )
+
+
+def _nofix(n: int = 1):
+    return np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n, bool)
+
+
+def test_track_initiates_from_a_fix_and_then_follows_one_bearing_per_step() -> None:
+    """A constant-velocity target: initiated by a fix, then one bearing per step (alternating
+    sensors) keeps the track within tens of metres, velocity included."""
+    rng = np.random.default_rng(3)
+    trk = BearingTracker()
+    st = trk.start(np.array([[900.0, 900.0, 0.0]]))
+    assert st.status[0] == TENTATIVE
+    sensors = np.array([[0.0, -800.0, 800.0], [800.0, 0.0, 1000.0]])
+    v = np.array([4.0, 2.0, 0.0])
+    p0 = np.array([1000.0, 1000.0, 0.0])
+    # initiation: the fix from the first scan's two bearings
+    fix = p0 + np.array([15.0, -10.0, 0.0])
+    pred = trk.predict(st, 0.0)
+    st, upd = trk.step(
+        st,
+        pred,
+        0.0,
+        _bearings(sensors, p0, rng),
+        fix[None],
+        np.eye(3)[None] * 400.0,
+        np.array([True]),
+    )
+    assert upd[0] and st.status[0] == CONFIRMED
+    assert np.linalg.norm(st.x[0, :2] - fix[:2]) < 1.0
+    errs = []
+    for k in range(1, 60):
+        t = 3.0 * k
+        p = p0 + v * t
+        pred = trk.predict(st, t)
+        z = _bearings(sensors[k % 2 : k % 2 + 1], p, rng)  # one bearing only
+        st, upd = trk.step(st, pred, t, z, *_nofix())
+        assert upd[0]
+        errs.append(np.linalg.norm(st.x[0, :2] - p[:2]))
+    assert np.median(errs[20:]) < 60.0, np.median(errs[20:])  # measured 39 m (1 deg, 1.5 km)
+    assert np.linalg.norm(st.x[0, 3:5] - v[:2]) < 3.0
+
+
+def test_iekf_beats_a_single_linearisation_from_a_wide_prior_with_the_guard() -> None:
+    """Prior 2 km off with sigma 1.5 km: starting the iteration at the fix (the guard) lands
+    within metres of the truth; one linearisation at the prior mean lands hundreds off."""
+    trk = BearingTracker()
+    truth = np.array([2000.0, 0.0, 0.0])
+    sensors = np.array([[-1500.0, -1500.0, 1000.0], [2500.0, -1500.0, 800.0], [600, 1500, 900]])
+    z = _bearings(sensors, truth)
+    cov = np.diag([1500.0**2, 1500.0**2, 100.0, 100.0, 100.0])[None]
+    xp = np.zeros((1, 5))
+    x0 = xp.copy()
+    x0[0, :3] = truth + np.array([5.0, -5.0, 0.0])  # the fix
+    x, _, nis = trk._iekf(xp, cov, x0, z)
+    assert np.linalg.norm(x[0, :3] - truth) < 5.0
+    assert nis[0] < 1.0
+    # the same update linearised once at the (wide, wrong) prior mean lands far off
+    one = BearingTracker(iterations=1)._iekf(xp, cov, xp.copy(), z)[0]
+    assert np.linalg.norm(one[0, :3] - truth) > 200.0  # measured 358 m
+    # and the five-iteration filter from the wrong mean still gets there (a clean geometry)
+    five = trk._iekf(xp, cov, xp.copy(), z)[0]
+    assert np.linalg.norm(five[0, :3] - truth) < 5.0
+
+
+def test_uncertainty_is_capped_by_the_reach_and_a_far_track_is_lost_and_gives_no_estimate() -> None:
+    trk = BearingTracker()
+    gate = EstimateGate()
+    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    pred = trk.predict(st, 0.0)
+    st, _ = trk.step(
+        st, pred, 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)), np.zeros((1, 3)),
+        np.eye(3)[None] * 100.0, np.array([True]),
+    )  # fmt: skip
+    sig0 = st.horizontal_sigma_m[0]
+    for t in (30.0, 300.0, 900.0):
+        p = trk.predict(st, t)
+        assert p.uncertainty_m[0] <= (sig0 + trk.speed_max_mps * t) / np.sqrt(2.0) + 1e-6
+    # unseen for 15 s: coasting; for 600 s: lost, no estimate, still predicted
+    empty = AssociatedBearings(
+        np.zeros((1, 0, 3)), np.zeros((1, 0)), np.zeros((1, 0)), np.ones((1, 0)),
+        np.ones((1, 0)), np.zeros((1, 0), bool),
+    )  # fmt: skip
+    s60, _ = trk.step(st, trk.predict(st, 15.0), 15.0, empty, *_nofix())
+    assert s60.status[0] == COASTING
+    s600, _ = trk.step(st, trk.predict(st, 600.0), 600.0, empty, *_nofix())
+    assert s600.status[0] == LOST
+    est = gate.estimate(s600.x[:, :3], s600.horizontal_sigma_m, s600.status != TENTATIVE)
+    assert np.isnan(est).all()
+    est60 = gate.estimate(s60.x[:, :3], s60.horizontal_sigma_m, s60.status != TENTATIVE)
+    assert np.isfinite(est60).all()
+
+
+def test_quality_score_declares_a_track_lost_that_gets_nothing_it_expects() -> None:
+    trk = BearingTracker()
+    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    st, _ = trk.step(
+        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
+        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
+    )  # fmt: skip
+    empty = AssociatedBearings(
+        np.zeros((1, 0, 3)), np.zeros((1, 0)), np.zeros((1, 0)), np.ones((1, 0)),
+        np.ones((1, 0)), np.zeros((1, 0), bool),
+    )  # fmt: skip
+    statuses = []
+    for k in range(1, 6):
+        t = 3.0 * k
+        st, _ = trk.step(st, trk.predict(st, t), t, empty, *_nofix(), np.array([3.0]))
+        statuses.append(int(st.status[0]))
+    # three sensors expected to see it, none did: lost within two steps
+    assert LOST in statuses[:2], statuses
+    # with nothing expected (hidden), the same silence only coasts
+    st2 = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    st2, _ = trk.step(
+        st2, trk.predict(st2, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
+        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
+    )  # fmt: skip
+    for k in range(1, 6):
+        st2, _ = trk.step(
+            st2, trk.predict(st2, 3.0 * k), 3.0 * k, empty, *_nofix(), np.array([0.05])
+        )
+    assert st2.status[0] == COASTING
+
+
+def test_fix_consistency_tells_one_point_from_crossing_false_rays() -> None:
+    sensors = np.array([[0.0, 0.0, 1000.0], [3000.0, 0.0, 800.0]])
+    target = np.array([1500.0, 2000.0, 0.0])
+    good = _bearings(sensors, target)
+    assert fix_consistency(good, target[None])[0] < 1e-6
+    # the second sensor's elevation from a point 300 m higher: the rays cross (azimuths agree)
+    # but their elevations disagree on the height
+    bad_el = bearing(sensors[1:], (target + [0, 0, 300.0])[None])[1]
+    bad = AssociatedBearings(
+        good.sensor_m, good.azimuth_rad, np.array([[good.elevation_rad[0, 0], bad_el[0]]]),
+        good.sigma_az_rad, good.sigma_el_rad, good.mask,
+    )  # fmt: skip
+    assert fix_consistency(bad, target[None])[0] > EstimateGate().max_fix_chi2
+
+
+def test_gate_refuses_far_wide_inconsistent_or_off_height_fixes() -> None:
+    g = EstimateGate(gate_m=600.0, n_sigma=3.0, max_fix_sigma_m=400.0)
+    pred = np.zeros((5, 3))
+    fix = np.array([[500, 0, 0], [2000, 0, 0], [100, 0, 0], [100, 0, 0], [100, 0, 900.0]])
+    sig = np.array([50.0, 50.0, 500.0, 50.0, 50.0])
+    chi = np.array([1.0, 1.0, 1.0, 20.0, 1.0])
+    ok = g.plausible(fix, sig, pred, np.full(5, 100.0), chi, np.full(5, 30.0))
+    assert ok.tolist() == [True, False, False, False, False]
+
+
+def test_reacquirer_finds_the_consistent_rays_among_false_ones() -> None:
+    rng = np.random.default_rng(0)
+    sensors = np.array([[0.0, 0.0, 800.0], [4000.0, 0.0, 1000.0], [2000.0, 4000.0, 1200.0]])
+    target = np.array([2000.0, 1500.0, 0.0])
+    rows = []
+    truth_rows = []
+    for j, s in enumerate(sensors):
+        az, el = bearing(s[None], target[None])
+        truth_rows.append(len(rows))
+        rows.append([*s, az[0] + 0.3 * SIG, el[0] - 0.3 * SIG, SIG, SIG, j])
+        for _ in range(3):  # false detections, some pointing near the target's area
+            rows.append([*s, az[0] + rng.uniform(-0.3, 0.3), rng.uniform(-1.2, -0.1), SIG,
+                         SIG, j])  # fmt: skip
+    det = np.array(rows)
+    z, used = RayReacquirer()(
+        det, np.ones(len(det), bool), np.array([0]), np.array([[2600.0, 1000.0, 0.0]]),
+        np.array([2500.0]),
+    )  # fmt: skip
+    assert sorted(used[0][used[0] >= 0].tolist()) == truth_rows
+    assert z.mask.sum() == 3
+
+
+def _scan(i: int, sensor: np.ndarray, points: list[np.ndarray], extra_az: float = 0.0):
+    az, el = bearing(sensor[None], np.array(points))
+    return BearingScan(
+        i, 0.0, sensor, az[0] + extra_az, el[0], np.full(len(points), SIG),
+        np.full(len(points), SIG),
+    )  # fmt: skip
+
+
+def test_clutter_density_decides_between_a_weak_detection_and_a_miss() -> None:
+    """A detection 4 sigma off the prediction: taken when false detections are rare, left as
+    clutter when they are dense (the likelihood ratio of the costs)."""
+    sensor = np.array([0.0, 0.0, 1000.0])
+    target = np.array([3000.0, 0.0, 0.0])
+    scan = _scan(0, sensor, [target], extra_az=4.0 * SIG)
+    assoc = SequentialAssociator(gate_sigma=5.0)
+    tm = ThreatMap.build((), ())
+    args = ((scan,), target[None], np.array([1.0]), np.array([70e3]), tm)
+    rare = assoc(*args, clutter_density=np.array([1e-3]))
+    dense = assoc(*args, clutter_density=np.array([1e3]))
+    assert rare.bearings.count[0] == 1 and rare.assigned_to.tolist() == [0]
+    assert dense.bearings.count[0] == 0 and dense.assigned_to.tolist() == [-1]
+    assert rare.expected_detections[0] > 0.9
