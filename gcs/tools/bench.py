@@ -144,6 +144,14 @@ def _median_error(est: np.ndarray, truth: np.ndarray) -> float:
     return float(np.median(e[np.isfinite(e)])) if np.isfinite(e).any() else float("nan")
 
 
+def _lost_targets(est: np.ndarray, truth: np.ndarray) -> int:
+    """Targets with no estimate within 1 km of the truth in the last 25% of the steps (as
+    :func:`gcs.metrics.permanent_losses`): a comparison of errors is fair only without them."""
+    e = np.linalg.norm(est - truth, axis=-1)
+    held = np.isfinite(e) & (np.nan_to_num(e, nan=np.inf) <= 1000.0)
+    return int((~held[int(0.75 * e.shape[0]) :].any(axis=0)).sum())
+
+
 def _pct(x: list[float] | np.ndarray, q: float) -> float:
     return float(np.percentile(np.asarray(x, float), q)) if len(x) else float("nan")
 
@@ -240,6 +248,51 @@ def bench_max_pairs(steps: int, bounds: tuple[int | None, ...] = (None, 10, 3)) 
     return {"mission": m.name, "steps": steps, "rows": rows}
 
 
+# ---- association with clutter -----------------------------------------------------------------
+def bench_clutter(
+    steps: int, false_alarms: tuple[float, ...] = (0.0, 2.0, 5.0), replays: int = 3
+) -> dict[str, Any]:
+    """Association and fusion cost per step on paper-4uav (r0 35 km, 1 deg) with false alarms:
+    each level's recorded inputs replayed ``replays`` times, each step's least time kept."""
+    from gcs.mission_file import load_mission
+
+    base = load_mission(_ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    rows = []
+    for fa in false_alarms:
+        m = replace(
+            base,
+            uavs=tuple(replace(u, r0_m=35e3, false_alarms_per_scan=fa) for u in base.uavs),
+        )
+        inputs, _, truth = _fly(m, seed=1, steps=steps, noise_sigma_rad=np.deg2rad(1.0))
+        assoc = np.full(len(inputs), np.inf)
+        fusion = np.full(len(inputs), np.inf)
+        step = np.full(len(inputs), np.inf)
+        est = np.full(truth.shape, np.nan)
+        for _ in range(replays):
+            pipe = Pipeline(m)
+            for k, inp in enumerate(inputs):
+                out = pipe.step(inp)
+                ms = out.stage_ms
+                assoc[k] = min(assoc[k], ms["association"])
+                fusion[k] = min(fusion[k], ms["association"] + ms["anlse"] + ms["prediction"])
+                step[k] = min(step[k], sum(ms.values()))
+                est[k] = out.estimates.position_m
+        n_det = [sum(int(np.size(sc.azimuth_rad)) for sc in inp.scans) for inp in inputs]
+        rows.append(
+            {
+                "false_alarms_per_scan": fa,
+                "detections_per_step": float(np.mean(n_det)),
+                "association_ms_p50": _pct(assoc[1:], 50),
+                "association_ms_p99": _pct(assoc[1:], 99),
+                "fusion_ms_p50": _pct(fusion[1:], 50),
+                "step_ms_p50": _pct(step[1:], 50),
+                "step_ms_p99": _pct(step[1:], 99),
+                "median_error_m": _median_error(est, truth),
+            }
+        )
+    return {"mission": "paper-4uav, r0 35 km", "steps": steps, "replays": replays, "rows": rows}
+
+
 # ---- peers --------------------------------------------------------------------------------------
 def bench_peers(steps: int | None, with_peers: bool) -> tuple[dict[str, Any], dict[str, Any]]:
     """Ours and Stone Soup on the same recorded scans of paper-4uav (alpha 0.8, 1 deg, seed 1)."""
@@ -293,6 +346,9 @@ def bench_peers(steps: int | None, with_peers: bool) -> tuple[dict[str, Any], di
             "step_ms_p99": _pct(res.step_ms[1:], 99),
             "armse_m": _armse(res.estimate_m, truth),
             "median_error_m": _median_error(res.estimate_m, truth),
+            "reinitiation": peer_stonesoup.REINITIATION,
+            "lost_targets": _lost_targets(res.estimate_m, truth),
+            "ours_lost_targets": _lost_targets(est, truth),
             "ours_fusion_ms_p50": ours["fusion_ms_p50"],
             "ours_armse_m": ours["armse_m"],
         }
@@ -562,6 +618,20 @@ def _print_report(result: dict[str, Any]) -> None:
                 f"  max_pairs {r['max_pairs']!s:>5}: ARMSE {r['armse_m']:7.1f} m, "
                 f"ANLSE {r['anlse_ms']:6.2f} ms"
             )
+    cl = result.get("clutter")
+    if cl:
+        print(
+            f"\nassociation with false detections, {cl['mission']} ({cl['steps']} steps, least "
+            f"of {cl['replays']} replays)"
+        )
+        for r in cl["rows"]:
+            print(
+                f"  {r['false_alarms_per_scan']:g} false/scan ({r['detections_per_step']:.1f} "
+                f"detections/step): association p50 {r['association_ms_p50']:.2f} ms, p99 "
+                f"{r['association_ms_p99']:.2f} ms; fusion p50 {r['fusion_ms_p50']:.2f} ms; step "
+                f"p50 {r['step_ms_p50']:.2f} / p99 {r['step_ms_p99']:.2f} ms; median error "
+                f"{r['median_error_m']:.1f} m"
+            )
     o = result["ours"]
     print(f"\nsame scans, {o['mission']} ({o['steps']} steps):")
     print(
@@ -573,7 +643,9 @@ def _print_report(result: dict[str, Any]) -> None:
         else:
             print(
                 f"  {name:<10}: fusion {p['step_ms_p50']:7.2f} ms/step p50, "
-                f"ARMSE {p['armse_m']:7.1f} m, median {p['median_error_m']:6.1f} m"
+                f"ARMSE {p['armse_m']:7.1f} m, median {p['median_error_m']:6.1f} m, "
+                f"lost targets {p['lost_targets']} (ours {p['ours_lost_targets']}); "
+                f"re-initiation: {p['reinitiation']}"
             )
     print(
         f"  whole step p50 {o['step_ms_p50']:.2f} ms (4 UAVs), {o['step_ms_p50_5uav']:.2f} ms "
@@ -627,6 +699,7 @@ def run(args: argparse.Namespace) -> int:
             bench_case(s, n, steps[s], args.max_pairs, replays=REPLAYS.get(s, 0)) for s, n in CASES
         ]
         max_pairs = bench_max_pairs(6 if args.quick else 120)
+        clutter = bench_clutter(6 if args.quick else 200)
         ours, peers = bench_peers(12 if args.quick else None, not args.no_peers)
     if args.quick:
         why = "skipped in --quick (daemon and emulator runs take tens of seconds); run `bench`"
@@ -637,6 +710,7 @@ def run(args: argparse.Namespace) -> int:
     result: dict[str, Any] = {
         "cases": cases,
         "max_pairs": max_pairs,
+        "clutter": clutter,
         "peers": peers,
         "ours": ours,
         "loop": loop,

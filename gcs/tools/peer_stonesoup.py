@@ -9,6 +9,11 @@ global-nearest-neighbour association (``GNNWith2DAssignment`` over a Mahalanobis
 association). Each track starts at the time and place of our ANLSE's first estimate of its
 target, so both start from the same information.
 
+It has NO re-initiation step: a track that loses its target (a long occlusion, a turn outside
+its gate) coasts for ever, whereas ours re-acquires (:mod:`gcs.pipeline.reacquire`). Its ARMSE
+is therefore comparable with ours only on runs where it lost no target; ``bench`` prints the
+lost-target count of both beside the errors (:data:`REINITIATION`).
+
 Frame: our local ENU metres; state (x, vx, y, vy, z, vz). Stone Soup's bearing is atan2(y, x)
 counter-clockwise from +x and its elevation asin(z / r): the paper's angles, unchanged.
 """
@@ -28,6 +33,8 @@ from gcs.types import StepInput
 FloatArray = NDArray[np.float64]
 
 _EPOCH = _dt.datetime(2000, 1, 1)
+
+REINITIATION = "none (a lost track coasts; compare errors only where no target was lost)"
 
 
 def available() -> bool:
