@@ -138,8 +138,9 @@ def crb_for_log(
     sigma_az: ArrayLike,
     sigma_el: ArrayLike,
     horizontal: bool = False,
+    median: bool = False,
 ) -> FloatArray:
-    """Per-target RMS of the per-scan CRB over a run (m), shape (N,).
+    """Per-target RMS (``median``: median) of the per-scan CRB over a run (m), shape (N,).
 
     For target n, with D_n the steps k at which at least 2 sensors truly detected it
     (``log.detected[k, :, n]``) and the pipeline produced an estimate (the steps ARMSE uses),
@@ -160,6 +161,10 @@ def crb_for_log(
     # like for like with ARMSE: only the steps at which the pipeline produced an estimate
     estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)  # (K, N)
     have = np.isfinite(b) & estimated
+    if median:
+        return np.array(
+            [np.median(b[have[:, j], j]) if have[:, j].any() else np.nan for j in range(n)]
+        )
     cnt = have.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt((np.where(have, b, 0.0) ** 2).sum(axis=0) / cnt)

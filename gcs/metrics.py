@@ -499,6 +499,7 @@ def run_metrics(
     row["identity_swaps"] = identity_swaps(log)
     if sigma_az_rad is not None and sigma_el_rad is not None:
         row["crb_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad)
+        row["crb_median_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad, median=True)
         row["pcrb_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad)
         row["pcrb_median_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad, median=True)
     return {k: jsonable(v) for k, v in row.items()}
@@ -561,6 +562,7 @@ def aggregate(
         "steps_above_gth": int(sum(int(r["steps_above_gth"]) for r in rows)),
         "min_separation_m": None,
         "crb_m": None,
+        "crb_median_m": _mean_over_runs(rows, "crb_median_m"),
         "pcrb_m": _mean_over_runs(rows, "pcrb_m"),
         "pcrb_median_m": _mean_over_runs(rows, "pcrb_median_m"),
         "availability": _mean_over_runs(rows, "availability"),

@@ -266,6 +266,7 @@ def evaluate_grid(
                     "armse_median_m",
                     "armse_p95_m",
                     "crb_m",
+                    "crb_median_m",
                     "pcrb_m",
                     "pcrb_median_m",
                 ):
