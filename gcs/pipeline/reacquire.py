@@ -122,4 +122,4 @@ class RayReacquirer:
         if support[b] < self.min_sensors:
             return np.zeros(0, np.int64)
         js = best_j[b][best_j[b] >= 0]
-        return idx[np.sort(js)].astype(np.int64)
+        return np.asarray(idx[np.sort(js)], np.int64)

@@ -76,7 +76,7 @@ class TrackState:
     @property
     def horizontal_sigma_m(self) -> FloatArray:
         """(N,) sqrt(P_xx + P_yy)."""
-        return np.sqrt(np.abs(self.cov[:, 0, 0]) + np.abs(self.cov[:, 1, 1]))
+        return np.asarray(np.sqrt(np.abs(self.cov[:, 0, 0]) + np.abs(self.cov[:, 1, 1])), float)
 
 
 @dataclass(frozen=True)
