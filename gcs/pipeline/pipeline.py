@@ -29,6 +29,7 @@ from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.estimate_gate import EstimateGate
 from gcs.pipeline.reacquire import RayReacquirer
+from gcs.pipeline.response import ResponseLearner, ResponseState
 from gcs.pipeline.tracker import (
     LOST,
     TENTATIVE,
@@ -54,6 +55,7 @@ class PipelineState:
     track: TrackState
     formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
     last_time_s: float | None = None  # time of the previous step
+    response: ResponseState | None = None  # each UAV's learned heading/speed response
 
 
 class Pipeline:
@@ -76,7 +78,11 @@ class Pipeline:
         allocator: KCoverageAllocator | None = None,
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
+        response: ResponseLearner | None = None,
     ) -> None:
+        """Stages default to the mission's parameters. ``response``: the stage that learns each
+        UAV's heading and speed response (default :meth:`ResponseLearner.from_mission`; pass
+        one with ``learn=False`` to plan with the mission's constants)."""
         p = mission.params
         self.mission = mission
         self.threats = ThreatMap.from_mission(mission)
@@ -107,6 +113,7 @@ class Pipeline:
             k_r=p.k_r,
             margin_m=p.threat_margin_m,
         )
+        self.response = response or ResponseLearner.from_mission(mission)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -125,7 +132,9 @@ class Pipeline:
         self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
-        self.state = PipelineState(self.tracker.start(initial), np.zeros(len(initial)))
+        self.state = PipelineState(
+            self.tracker.start(initial), np.zeros(len(initial)), response=self.response.start()
+        )
         self.search_rate_radps = np.deg2rad(3.0)  # formation turn about a lost target's region
 
     def prior(self, time_s: float) -> TrackPrediction:
@@ -193,6 +202,11 @@ class Pipeline:
         )
         st.formation_offset_rad = dummies.offset_rad
         t5 = time.perf_counter()
+        if st.response is None:  # a state from before response learning
+            st.response = self.response.start()
+        st.response = self.response.update(
+            st.response, t, fleet.heading_rad, fleet.speed_mps, active
+        )
         g = self.guidance(
             pos0,
             nan_to_num(fleet.heading_rad),
@@ -202,7 +216,9 @@ class Pipeline:
             dummies.velocity_mps,
             self.threats,
             active,
+            self.response.model(st.response),
         )
+        st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
         t6 = time.perf_counter()
         ms["allocation"] = (t4 - t3) * 1e3
         ms["dummy_targets"] = (t5 - t4) * 1e3
