@@ -563,8 +563,9 @@ def aggregate(
     (means over runs); hard_threat_incursions, incursion_events, steps_above_gth (totals over
     runs); min_separation_m and min_hard_clearance_m (minima over runs); crb_m (per target, m:
     mean over runs of the per-run RMS per-scan CRB, directly comparable with armse_m); pcrb_m
-    (the same for the posterior CRB); availability, track_lost_s (per target, means over runs); permanent_losses
-    (total lost target-runs), lost_runs (runs with at least one), identity_swaps (total). Means
+    (the same for the posterior CRB); availability, track_lost_s (per target, means over runs);
+    permanent_losses (total lost target-runs), lost_runs (runs with at least one),
+    identity_swaps (total). Means
     skip runs where a value is missing (None/NaN); a value missing in every run is None.
     """
     out: dict[str, Any] = {
