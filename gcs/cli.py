@@ -31,6 +31,7 @@ SUBCOMMANDS: list[str] = [
     "gcs.tools.demo",
     "gcs.feed.watch",
     "gcs.tools.bench",
+    "gcs.tools.bound",
 ]
 
 

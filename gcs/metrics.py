@@ -302,6 +302,40 @@ def aasd_rad(log: RunLog) -> float:
     return float(np.nanmean(per)) if np.any(np.isfinite(per)) else math.nan
 
 
+def standoff_error_m(log: RunLog) -> float:
+    """Mean standoff error (m): mean |d - R_sf| with d as in :func:`asd_m` (horizontal distance to
+    the allocated target's TRUE position), per UAV over its allocated steps, then over the UAVs
+    allocated at least once. Ideal 0; NaN if no UAV was ever allocated."""
+    d = _allocated_horizontal_distance_m(log)
+    have = np.isfinite(d)
+    cnt = have.sum(axis=0)
+    if not np.any(cnt > 0):
+        return math.nan
+    per_uav = np.where(have, np.abs(d - log.standoff_m), 0.0).sum(axis=0) / np.maximum(cnt, 1)
+    return float(np.mean(per_uav[cnt > 0]))
+
+
+def aasd_on_station_rad(log: RunLog) -> float:
+    """AASD (rad) as :func:`aasd_rad` but only over the steps at which every follower of the
+    target is on station (within 1.8 R_sf of it, the PTTR test): the formation's quality once it
+    has formed, without the approach and the catching up. NaN where no such step exists."""
+    lim = PTTR_FACTOR * log.standoff_m
+    per = []
+    for n in range(log.n_targets):
+        devs = []
+        for k in range(log.n_steps):
+            foll = np.flatnonzero(log.assignment[k] == n)
+            if foll.size < 2:
+                continue
+            d = log.uav_position_m[k, foll, :2] - log.target_true_m[k, n, :2]
+            if np.any(np.hypot(d[:, 0], d[:, 1]) > lim):
+                continue
+            devs.append(aasd_deviation_rad(np.arctan2(d[:, 1], d[:, 0])))
+        if devs:
+            per.append(float(np.mean(devs)))
+    return float(np.mean(per)) if per else math.nan
+
+
 def path_length_m(log: RunLog) -> float:
     """Total 3-D path length (m) of all UAVs: sum over s and k >= 1 of ||p_s(k) - p_s(k-1)||."""
     if log.n_steps < 2:
@@ -380,6 +414,18 @@ def min_separation_m(log: RunLog) -> float:
     return float(np.nanmin(d))
 
 
+def min_horizontal_separation_m(log: RunLog) -> float:
+    """Minimum over steps and UAV pairs of the HORIZONTAL distance between UAVs (m), whatever
+    their altitudes (two UAVs passing over each other show here, not in the 3-D minimum);
+    inf if S < 2."""
+    s = log.n_uavs
+    if s < 2 or log.n_steps == 0:
+        return math.inf
+    i, j = np.triu_indices(s, k=1)
+    dxy = log.uav_position_m[:, i, :2] - log.uav_position_m[:, j, :2]
+    return float(np.nanmin(np.hypot(dxy[..., 0], dxy[..., 1])))
+
+
 # ---- one run, many runs -------------------------------------------------------------------------
 def jsonable(x: Any) -> Any:
     """Nested dicts and lists with numpy values made plain and NaN/inf as None (strict JSON)."""
@@ -414,8 +460,9 @@ def run_metrics(
     """All metrics of one run as a JSON-friendly dict (NaN and inf written as ``None``).
 
     Keys: armse_m (per-target RMSE list, m), error_median_m, error_p95_m (per-target lists, m),
-    prediction_rmse_m (per-target list, m), asd_m, aasd_rad, aasd_per_target_rad (list), pttr,
-    path_length_m, hard_threat_incursions, incursion_events, steps_above_gth, min_separation_m,
+    prediction_rmse_m (per-target list, m), asd_m, aasd_rad, aasd_per_target_rad (list),
+    aasd_on_station_rad, standoff_error_m, pttr, path_length_m, hard_threat_incursions,
+    incursion_events, steps_above_gth, min_separation_m, min_horizontal_separation_m,
     n_steps, n_uavs, n_targets, true_trajectories, and, when both sigmas are given (rad, scalar
     or per UAV (S,)), crb_m (per-target list, :func:`gcs.crb.crb_for_log`).
     """
@@ -428,12 +475,15 @@ def run_metrics(
         "asd_m": asd_m(log),
         "aasd_rad": aasd_rad(log),
         "aasd_per_target_rad": aasd_per_target_rad(log),
+        "aasd_on_station_rad": aasd_on_station_rad(log),
+        "standoff_error_m": standoff_error_m(log),
         "pttr": pttr(log),
         "path_length_m": path_length_m(log),
         "hard_threat_incursions": hard_threat_incursions(log),
         "incursion_events": incursion_events(log),
         "steps_above_gth": steps_above_gth(log),
         "min_separation_m": min_separation_m(log),
+        "min_horizontal_separation_m": min_horizontal_separation_m(log),
         "n_steps": log.n_steps,
         "n_uavs": log.n_uavs,
         "n_targets": log.n_targets,
@@ -477,9 +527,10 @@ def aggregate(
 
     Returns keys: noise_deg, alpha, runs; armse_m (per target: mean over runs of the per-run RMSE,
     the paper's ARMSE, m); armse_median_m and armse_p95_m (per target: mean over runs of the
-    per-run median / 95th percentile of the per-step error, m); ttlr; asd_m, aasd_rad, pttr
-    (means over runs); hard_threat_incursions, incursion_events, steps_above_gth (totals over
-    runs); min_separation_m (minimum over runs); crb_m (per target, m: mean over runs of the
+    per-run median / 95th percentile of the per-step error, m); ttlr; asd_m, aasd_rad,
+    aasd_on_station_rad, standoff_error_m, pttr (means over runs); hard_threat_incursions,
+    incursion_events, steps_above_gth (totals over runs); min_separation_m,
+    min_horizontal_separation_m (minimum over runs); crb_m (per target, m: mean over runs of the
     per-run RMS per-scan CRB, directly comparable with armse_m). Means skip runs where a value
     is missing (None/NaN); a value missing in every run is None.
     """
@@ -493,17 +544,26 @@ def aggregate(
         "ttlr": None,
         "asd_m": _mean_over_runs(rows, "asd_m"),
         "aasd_rad": _mean_over_runs(rows, "aasd_rad"),
+        "aasd_on_station_rad": _mean_over_runs(rows, "aasd_on_station_rad"),
+        "standoff_error_m": _mean_over_runs(rows, "standoff_error_m"),
         "pttr": _mean_over_runs(rows, "pttr"),
         "hard_threat_incursions": int(sum(int(r["hard_threat_incursions"]) for r in rows)),
         "incursion_events": int(sum(int(r.get("incursion_events", 0)) for r in rows)),
         "steps_above_gth": int(sum(int(r["steps_above_gth"]) for r in rows)),
         "min_separation_m": None,
+        "min_horizontal_separation_m": None,
         "crb_m": None,
     }
     seps = [
         float(_num(r["min_separation_m"])) for r in rows if r.get("min_separation_m") is not None
     ]
     out["min_separation_m"] = jsonable(min(seps)) if seps else None
+    hseps = [
+        float(_num(r["min_horizontal_separation_m"]))
+        for r in rows
+        if r.get("min_horizontal_separation_m") is not None
+    ]
+    out["min_horizontal_separation_m"] = jsonable(min(hseps)) if hseps else None
     if true_rows is not None:
         out["ttlr"] = jsonable(
             ttlr_from_lengths(

@@ -14,7 +14,7 @@ load: km -> m, km/h -> m/s, deg -> rad, deg/s -> rad/s)::
       eps_m, max_iterations, rho_km, window, k_v, k_r, g_th_offset, alpha, standoff_km,
       r_th_km, psi0_deg, coverage_k, gate_km, max_estimate_uncertainty_m, coast_speed_max_kmh,
       stopped_speed_kmh, threat_margin_m, max_pairs (int or null), association_gate_sigma,
-      lost_after_s
+      lost_after_s, guidance (paper | ring), horizontal_separation_m, vertical_separation_m
     fleet:
       defaults?: {<any UAV key except name, sysid, position_km>}
       uavs:                                  # per-UAV keys override fleet.defaults (deep merge)
@@ -347,7 +347,11 @@ _ALGO: dict[str, tuple[str, float, str, float | None]] = {
     "max_pairs": ("max_pairs", 1.0, "int_or_null", 1),
     "association_gate_sigma": ("association_gate_sigma", 1.0, "gt", 0.0),
     "lost_after_s": ("lost_after_s", 1.0, "gt", 0.0),
+    "guidance": ("guidance", 1.0, "choice", None),
+    "horizontal_separation_m": ("horizontal_separation_m", 1.0, "ge", 0.0),
+    "vertical_separation_m": ("vertical_separation_m", 1.0, "ge", 0.0),
 }
+GUIDANCE_CHOICES = ("paper", "ring")  # algorithm.guidance
 
 
 def _params(ctx: _Ctx, timing_raw: Any, algo_raw: Any) -> AlgorithmParams:
@@ -377,6 +381,14 @@ def _params(ctx: _Ctx, timing_raw: Any, algo_raw: Any) -> AlgorithmParams:
             kw[field_name] = ctx.number(value, path, scale=scale, gt=bound)
         elif kind == "ge":
             kw[field_name] = ctx.number(value, path, scale=scale, ge=bound)
+        elif kind == "choice":
+            name = ctx.string(value, path)
+            if name not in GUIDANCE_CHOICES:
+                raise ctx.fail(
+                    path,
+                    f"{name!r} is not a guidance, expected one of {', '.join(GUIDANCE_CHOICES)}",
+                )
+            kw[field_name] = name
         elif kind == "alpha":
             x = ctx.number(value, path)
             if not 0.0 < x <= 1.0:

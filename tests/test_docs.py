@@ -26,7 +26,13 @@ import pytest
 import yaml
 
 from gcs.mission import AlgorithmParams
-from gcs.mission_file import _ALGO, _UAV_FLAT_DEFAULTS, MissionError, parse_mission
+from gcs.mission_file import (
+    _ALGO,
+    _UAV_FLAT_DEFAULTS,
+    GUIDANCE_CHOICES,
+    MissionError,
+    parse_mission,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "mission-file.md"
@@ -197,6 +203,8 @@ def algorithm_row(key: str) -> tuple[str, str, str]:
     """(unit, default, limits) of ``algorithm.<key>`` as the loader's tables give them."""
     field, scale, kind, bound = _ALGO[key]
     default = getattr(AlgorithmParams, field)
+    if kind == "choice":  # a name out of GUIDANCE_CHOICES
+        return "—", str(default), " or ".join(f"`{c}`" for c in GUIDANCE_CHOICES)
     shown = _fmt(None if default is None else default / scale)
     limits = {
         "gt": f"> {_fmt(bound)}",

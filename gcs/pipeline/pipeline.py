@@ -20,6 +20,7 @@ from gcs.pipeline.association import SequentialAssociator
 from gcs.pipeline.bearings import nan_to_num, row_norm
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
+from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceStage, PaperGuidance
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
 from gcs.threats import ThreatMap
 from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
@@ -34,9 +35,14 @@ class PipelineState:
     """What the pipeline carries from one step to the next (all it needs to resume)."""
 
     history: TrackHistory
-    formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
+    guidance_memory: FloatArray  # (N, M) what the guidance stage keeps per target
     gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
+
+    @property
+    def formation_offset_rad(self) -> FloatArray:
+        """(N,) first memory column: the paper's dummy formation turn per target (a view)."""
+        return self.guidance_memory[:, 0]
 
 
 class Pipeline:
@@ -57,6 +63,7 @@ class Pipeline:
         allocator: KCoverageAllocator | None = None,
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
+        stage: GuidanceStage | None = None,
     ) -> None:
         p = mission.params
         self.mission = mission
@@ -86,6 +93,7 @@ class Pipeline:
             k_r=p.k_r,
             margin_m=p.threat_margin_m,
         )
+        self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -100,7 +108,7 @@ class Pipeline:
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
         self.state = PipelineState(
             TrackHistory.start(initial, self.predictor.window),
-            np.zeros(len(initial)),
+            _initial_memory(self.stage, len(initial)),
             np.zeros(len(initial)),
         )
         # (history, time, next time, prediction) of the last step's prediction, for prior()
@@ -217,28 +225,24 @@ class Pipeline:
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
         pos0 = nan_to_num(pos)
-        dummies = self.planner(
-            pos0,
-            alloc.target,
-            pred_pos,
-            pred_vel,
-            heading,
-            self.threats,
-            st.formation_offset_rad,
+        g = self.stage(
+            GuidanceInput(
+                pos0,
+                nan_to_num(fleet.heading_rad),
+                nan_to_num(fleet.speed_mps),
+                self.limits,
+                active,
+                alloc.target,
+                pred_pos,
+                pred_vel,
+                heading,
+                self.threats,
+                st.guidance_memory,
+            )
         )
-        st.formation_offset_rad = dummies.offset_rad
-        t5 = time.perf_counter()
-        g = self.guidance(
-            pos0,
-            nan_to_num(fleet.heading_rad),
-            nan_to_num(fleet.speed_mps),
-            self.limits,
-            dummies.position_m,
-            dummies.velocity_mps,
-            self.threats,
-            active,
-        )
+        st.guidance_memory = g.memory
         t6 = time.perf_counter()
+        t5 = t4 + g.planning_ms * 1e-3
         ms["allocation"] = (t4 - t3) * 1e3
         ms["dummy_targets"] = (t5 - t4) * 1e3
         ms["guidance"] = (t6 - t5) * 1e3
@@ -259,4 +263,33 @@ class Pipeline:
             case=g.case,
         )
         _ = pred_unc
-        return StepOutput(t, estimates, alloc.target, dummies.position_m, commands, ms, dropped)
+        return StepOutput(t, estimates, alloc.target, g.dummy_m, commands, ms, dropped)
+
+
+def make_guidance_stage(
+    mission: Mission, planner: DummyTargetPlanner, guidance: CaseGuidance
+) -> GuidanceStage:
+    """The guidance stage the mission names (``algorithm.guidance``)."""
+    p = mission.params
+    if p.guidance == "ring":
+        from gcs.pipeline.ring_guidance import RingGuidance
+
+        return RingGuidance(
+            dt_s=p.dt_s,
+            standoff_m=p.standoff_m,
+            g_th=p.g_th,
+            r_th_m=p.r_th_m,
+            margin_m=p.threat_margin_m,
+            h_sep_m=p.horizontal_separation_m,
+            v_sep_m=p.vertical_separation_m,
+        )
+    if p.guidance != "paper":
+        raise ValueError(f"algorithm.guidance: {p.guidance!r}, expected 'paper' or 'ring'")
+    return PaperGuidance(planner, guidance)
+
+
+def _initial_memory(stage: GuidanceStage, n_targets: int) -> FloatArray:
+    """The stage's memory before the first step: zeros for the paper (no formation turn), NaN
+    (nothing known) for the others."""
+    fill = 0.0 if isinstance(stage, PaperGuidance) else np.nan
+    return np.full((n_targets, stage.memory_width), fill)

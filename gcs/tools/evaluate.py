@@ -35,7 +35,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -146,6 +146,8 @@ def evaluate_grid(
     workers: int | None = None,
     steps: int | None = None,
     progress: ProgressFn | None = None,
+    guidance: str | None = None,
+    bound_cell_m: float | None = None,
 ) -> dict[str, Any]:
     """Fly the Monte Carlo grid and pool it into table rows (strict-JSON friendly dict).
 
@@ -160,6 +162,10 @@ def evaluate_grid(
         workers: worker processes (default ``os.cpu_count()``); 1 runs in this process.
         steps: fly only this many steps per run (quick runs; None: the whole mission).
         progress: called as ``progress(done, total)`` at start and after each finished run.
+        guidance: ``paper`` or ``ring`` in place of the mission's ``algorithm.guidance``.
+        bound_cell_m: also compute the dynamic-programme bound (:mod:`gcs.tools.bound`) on a
+            grid of this cell, per alpha, with the allocation of the true-states run 0; each
+            row then carries ``bound`` and ``bound_gap`` (how far each metric is from it).
 
     Returns:
         ``{"mission", "seed", "runs", "steps", "workers", "wall_s", "step_ms_p50",
@@ -183,6 +189,10 @@ def evaluate_grid(
         raise MissionError(
             mission.name, "truth", "missing, the evaluator needs the targets' motion"
         )
+    if guidance is not None:
+        if guidance not in ("paper", "ring"):
+            raise ValueError(f"--guidance: {guidance!r}, expected paper or ring")
+        mission = replace(mission, params=replace(mission.params, guidance=guidance))
     n_workers = int(workers) if workers is not None else (os.cpu_count() or 1)
 
     # Tasks: every estimated cell, plus the true-trajectory reference of each alpha, once.
@@ -233,6 +243,16 @@ def evaluate_grid(
         sel = [t for t in results if t.kind == kind and t.noise_deg == x and t.alpha == a]
         return [results[t] for t in sorted(sel, key=lambda t: t.run)]
 
+    bounds: dict[float, dict[str, Any]] = {}
+    if bound_cell_m is not None:
+        from gcs.tools.bound import compute_bound, true_states_run
+
+        for a in als:
+            m_a = with_alpha(mission, a)
+            bounds[a] = compute_bound(
+                m_a, true_states_run(m_a, run_seed(seed, 0)), bound_cell_m
+            ).as_dict()
+
     rows: list[dict[str, Any]] = []
     for x in noises:
         for a in als:
@@ -250,6 +270,9 @@ def evaluate_grid(
             row["step_ms_p50"], row["step_ms_p99"] = _percentiles(
                 [v for res_ in res for v in res_["step_ms"]]
             )
+            if a in bounds:
+                row["bound"] = bounds[a]
+                row["bound_gap"] = bound_gap(row, bounds[a])
             rows.append(row)
     # overall timing: every run flown once (the reference runs included)
     all_ms = [v for t in tasks for v in results[t]["step_ms"]]
@@ -263,12 +286,30 @@ def evaluate_grid(
         "runs_flown": total,
         "noise_deg": noises,
         "alpha": als,
+        "guidance": mission.params.guidance,
         "wall_s": wall_s,
         "step_ms_p50": p50,
         "step_ms_p99": p99,
         "rows": rows,
     }
     return dict(jsonable(out))
+
+
+def bound_gap(row: dict[str, Any], bound: dict[str, Any]) -> dict[str, Any]:
+    """How far a row's metrics are from the bound (>= 0 up to the bound's relaxation): PTTR
+    bound - PTTR; |d - R_sf| - its floor; ASD - its floor; AASD - its floor."""
+
+    def gap(value: Any, ref: Any, sign: float) -> float | None:
+        if value is None or ref is None:
+            return None
+        return float(sign * (float(value) - float(ref)))
+
+    return {
+        "pttr": gap(row.get("pttr"), bound.get("pttr"), -1.0),
+        "standoff_error_m": gap(row.get("standoff_error_m"), bound.get("standoff_error_m"), 1.0),
+        "asd_m": gap(row.get("asd_m"), bound.get("asd_floor_m"), 1.0),
+        "aasd_rad": gap(row.get("aasd_rad"), bound.get("aasd_rad"), 1.0),
+    }
 
 
 # ---- the table --------------------------------------------------------------------------------
@@ -291,11 +332,14 @@ def table_columns(n_targets: int) -> list[str]:
         + [
             "TTLR",
             "ASD (m)",
+            "|d-R| (m)",
             "AASD (rad)",
+            "AASD stn",
             "PTTR",
             "incursions",
             "steps>G_TH",
             "min sep (m)",
+            "min hsep (m)",
             "step ms p50/p99",
         ]
     )
@@ -319,11 +363,14 @@ def table_rows(result: dict[str, Any]) -> list[list[str]]:
             + [
                 _f(row["ttlr"], ".3f"),
                 _f(row["asd_m"], ".0f"),
+                _f(row.get("standoff_error_m"), ".0f"),
                 _f(row["aasd_rad"], ".3f"),
+                _f(row.get("aasd_on_station_rad"), ".3f"),
                 _f(row["pttr"], ".3f"),
                 str(row["hard_threat_incursions"]),
                 str(row["steps_above_gth"]),
                 _f(row["min_separation_m"], ".0f"),
+                _f(row.get("min_horizontal_separation_m"), ".0f"),
                 f"{_f(row['step_ms_p50'], '.2f')}/{_f(row['step_ms_p99'], '.2f')}",
             ]
         )
@@ -355,6 +402,25 @@ def _title(result: dict[str, Any]) -> str:
     )
 
 
+def bound_lines(result: dict[str, Any]) -> list[str]:
+    """One line per row that has a bound: the bound and each metric's distance to it."""
+    out = []
+    for row in result["rows"]:
+        b, g = row.get("bound"), row.get("bound_gap")
+        if not b or not g:
+            continue
+        out.append(
+            f"noise {_f(row['noise_deg'], 'g')} alpha {_f(row['alpha'], 'g')}: "
+            f"PTTR {_f(row['pttr'], '.3f')} <= bound {_f(b['pttr'], '.3f')} "
+            f"(gap {_f(g['pttr'], '.3f')}); |d-R| {_f(row.get('standoff_error_m'), '.0f')} m >= "
+            f"{_f(b['standoff_error_m'], '.0f')} (gap {_f(g['standoff_error_m'], '.0f')}); "
+            f"ASD {_f(row['asd_m'], '.0f')} m, floor {_f(b['asd_floor_m'], '.0f')} "
+            f"(gap {_f(g['asd_m'], '.0f')}); AASD {_f(row['aasd_rad'], '.3f')} >= "
+            f"{_f(b['aasd_rad'], '.3f')} (gap {_f(g['aasd_rad'], '.3f')})"
+        )
+    return out
+
+
 def _summary(result: dict[str, Any]) -> str:
     return (
         f"wall time {result['wall_s']:.1f} s for {result['runs_flown']} runs on "
@@ -380,10 +446,14 @@ def print_result(result: dict[str, Any], tty: bool) -> None:
             table.add_row(*r)
         console = Console()
         console.print(table)
+        for line in bound_lines(result):
+            console.print(line, highlight=False)
         console.print(_summary(result), highlight=False)
     else:
         print(_title(result))
         print(format_plain_table(result))
+        for line in bound_lines(result):
+            print(line)
         print(_summary(result))
 
 
@@ -437,6 +507,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--steps", default=None, help="fly only this many steps per run (quick runs)")
     p.add_argument("--json", default=None, metavar="OUT", help="write the result as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--guidance", choices=("paper", "ring"), default=None, help="override algorithm.guidance"
+    )
+    p.add_argument(
+        "--bound",
+        action="store_true",
+        help="also compute the DP bound (standoff-gcs bound) and print each metric's distance",
+    )
+    p.add_argument("--bound-cell-m", type=float, default=100.0, help="bound grid (default 100)")
     p.set_defaults(func=run)
 
 
@@ -470,6 +549,9 @@ def run(args: argparse.Namespace) -> int:
         if not out_dir.is_dir():
             return _err(f"--json: directory {str(out_dir)!r} does not exist")
 
+    cell = args.bound_cell_m if args.bound else None
+    if cell is not None and not (math.isfinite(cell) and cell > 0):
+        return _err(f"--bound-cell-m: {cell:g} is not allowed, expected > 0")
     show_bar = not args.quiet and sys.stderr.isatty()
     try:
         if show_bar:
@@ -498,9 +580,13 @@ def run(args: argparse.Namespace) -> int:
                 def tick(done: int, total: int) -> None:
                     bar.update(job, completed=done, total=total)
 
-                result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps, tick)
+                result = evaluate_grid(
+                    mission, noises, alphas, runs, seed, workers, steps, tick, args.guidance, cell
+                )
         else:
-            result = evaluate_grid(mission, noises, alphas, runs, seed, workers, steps)
+            result = evaluate_grid(
+                mission, noises, alphas, runs, seed, workers, steps, None, args.guidance, cell
+            )
     except ValueError as exc:
         return _err(str(exc))
     except MissionError as exc:

@@ -1,0 +1,414 @@
+"""Steps 5-6, ring guidance: a free-phase standoff ring (mission key ``algorithm.guidance: ring``).
+
+The paper ties its dummy points to the target's heading (eq. 32, psi_0), so at each waypoint turn
+they jump hundreds of metres, and a slot beside a target slower than the UAVs' minimum speed can
+only be held by looping. Here the formation is a ring of radius R_sf about the target whose phase
+is free and whose rotation is chosen, every step, per target n with K followers:
+
+1. Geometry at mid-step (the command is held for dt): the target at t + dt/2 (the prediction
+   less half a step of its velocity), each UAV flown straight half a step.
+2. Followers ordered around the target by bearing; the spacing is eq. 34's (pi/2 for K = 2, else
+   2 pi / K); the formation's phase Phi is the circular mean of (bearing_i - slot_i dpsi), so it
+   sits where the UAVs already are rather than where the target's heading says.
+3. Candidates: phase shifts delta (every ``shift_step_deg``) x common ring rotation rates omega.
+   Each is flown forward along the target's predicted path (constant velocity) at the look-ahead
+   times; its slots are scored against hard threats (grown by the margin, at each follower's own
+   height), soft threats at G >= G_TH (the orbit actually flown), lines of sight blocked by
+   hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
+   60 s ahead along the route lets followers move to the free side of a hill before the target
+   reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
+   step's phase, slow rotation and keeping the rotation's sense are preferred. A target slower
+   than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
+4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
+   matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
+   total under the maximum speed.
+5. Safety, by the paper guidance's own filter (:class:`CaseGuidance`'s flown-path check): every
+   reachable heading is flown forward; those entering a grown hill are removed, then those whose
+   path reaches G >= G_TH, then those that bring two UAVs within ``h_sep_m`` horizontally unless
+   they are at least ``v_sep_m`` apart vertically; of what is left, the heading nearest the
+   desired one. Each filter gives way when it would leave nothing.
+
+Memory per target: (Phi, omega, label cycle) of the last step. Cases reported: 1 no safe heading
+(least penetration, full deceleration), 2 the soft-threat or separation filter moved the heading,
+3 approaching (farther than r_TH from the slot), 4 on station.
+
+Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, flown_paths
+from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
+from gcs.threats import ThreatMap
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+def ring_spacing(k: int) -> float:
+    """dpsi of eq. 34 for K followers (rad)."""
+    return np.pi / 2.0 if k == 2 else 2.0 * np.pi / max(k, 1)
+
+
+@dataclass(frozen=True)
+class RingGuidance:
+    """The ring guidance stage (see the module docstring). SI units."""
+
+    dt_s: float = 3.0
+    standoff_m: float = 500.0  # R_sf
+    g_th: float = 1.1  # G_TH(alpha)
+    r_th_m: float = 300.0  # approach / on-station threshold (case 3 / 4 label only)
+    margin_m: float = 100.0  # clearance from hard threats
+    h_sep_m: float = 150.0  # horizontal separation kept between UAVs ...
+    v_sep_m: float = 100.0  # ... unless at least this far apart vertically
+    time_constant_s: float = 12.0  # position error (m) -> velocity correction (m/s)
+    lookahead_s: tuple[float, ...] = (0.0, 12.0, 24.0, 40.0, 60.0)
+    lookahead_weight: tuple[float, ...] = (1.0, 0.8, 0.6, 0.45, 0.3)
+    shift_step_deg: float = 20.0  # grid of phase shifts
+    n_rates: int = 13  # grid of ring rotation rates over [-rate_max, rate_max]
+    speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
+    memory_width: int = 3
+    _filter: CaseGuidance = field(init=False, repr=False, compare=False)
+    _shifts: FloatArray = field(init=False, repr=False, compare=False)
+    _frac: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
+        object.__setattr__(self, "_filter", filt)
+        half = np.arange(self.shift_step_deg, 180.0 + 1e-9, self.shift_step_deg)
+        shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
+        object.__setattr__(self, "_shifts", shifts)
+        object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
+
+    # ---- the stage ------------------------------------------------------------------------
+    def __call__(self, inp: GuidanceInput) -> GuidanceOutput:
+        t0 = time.perf_counter()
+        p = np.asarray(inp.position_m, float)
+        psi = np.asarray(inp.heading_rad, float)
+        v = np.asarray(inp.speed_mps, float)
+        n_uav = p.shape[0]
+        n_tgt = inp.target_position_m.shape[0]
+        act = np.asarray(inp.active, bool)
+        lim = inp.limits
+        dt = self.dt_s
+        memory = np.array(inp.memory, float, copy=True)
+        if memory.shape != (n_tgt, self.memory_width):
+            memory = np.full((n_tgt, self.memory_width), np.nan)
+        tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
+        tgt_w = np.nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
+        tgt_ok = np.isfinite(tgt_p).all(axis=1)
+        a = np.asarray(inp.assignment)
+        task = act & (a >= 0) & (a < n_tgt)
+        task[task] &= tgt_ok[a[task]]
+
+        v_des = np.full((n_uav, 2), np.nan)  # desired velocity of each follower
+        slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
+        err_m = np.zeros(n_uav)  # distance to its slot at mid-step
+        pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
+        tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
+        fol = np.nonzero(task)[0]
+        if fol.size:
+            fol = fol[np.argsort(a[fol], kind="stable")]
+            tgt_f = a[fol]
+            s_n = np.bincount(tgt_f, minlength=n_tgt)
+            start = np.cumsum(s_n) - s_n
+            tgts = np.nonzero(s_n)[0]
+            for k in sorted(set(s_n[tgts].tolist())):
+                group = tgts[s_n[tgts] == k]
+                uav = fol[start[group][:, None] + np.arange(k)]  # (G, K)
+                self._plan_group(
+                    group, uav, k, p, v, pm, tgt_p, tgt_m, tgt_w, inp.threats, lim, memory,
+                    v_des, slot_end, err_m,
+                )  # fmt: skip
+        t1 = time.perf_counter()
+        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp)
+        return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
+
+    # ---- formation: phase, rotation, slots ------------------------------------------------
+    def _plan_group(
+        self,
+        group: IntArray,
+        uav: IntArray,
+        k: int,
+        p: FloatArray,
+        v: FloatArray,
+        pm: FloatArray,
+        tgt_p: FloatArray,
+        tgt_m: FloatArray,
+        tgt_w: FloatArray,
+        threats: ThreatMap,
+        lim: UavLimits,
+        memory: FloatArray,
+        v_des: FloatArray,
+        slot_end: FloatArray,
+        err_m: FloatArray,
+    ) -> None:
+        """Plan the G targets ``group`` that have ``k`` followers each (``uav`` (G, K)); writes
+        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory."""
+        r = self.standoff_m
+        dt = self.dt_s
+        n_g = group.size
+        rel = pm[uav] - tgt_m[group][:, None, :]
+        beta = np.arctan2(rel[..., 1], rel[..., 0])  # (G, K)
+        order = np.argsort(beta, axis=1)
+        uav = np.take_along_axis(uav, order, axis=1)
+        beta = np.take_along_axis(beta, order, axis=1)
+        dpsi = ring_spacing(k)
+        prev_phi, prev_w = memory[group, 0], memory[group, 1]
+        phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
+        has_prev = np.isfinite(phi_pred)
+        # label cycle c: follower of rank i takes slot (i - c) mod K; the best circular fit,
+        # continuity with the last phase breaking ties (K > 2 fits equally for every c)
+        cyc = (np.arange(k)[None, :] - np.arange(k)[:, None]) % k  # (c, K)
+        z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
+        fit = np.abs(z) + np.where(
+            has_prev[:, None], 0.05 * np.cos(np.angle(z) - phi_pred[:, None]), 0.0
+        )
+        c_best = np.argmax(fit, axis=1)
+        phase0 = np.angle(z[np.arange(n_g), c_best])  # (G,)
+        slot = cyc[c_best]  # (G, K)
+        slot_ang = slot * dpsi  # (G, K)
+
+        # candidates: shifts D x rates W x look-ahead times T
+        v_min = lim.speed_min_mps[uav]  # (G, K)
+        v_max = lim.speed_max_mps[uav]
+        rate_max = float(np.max(lim.speed_max_mps)) / r
+        rates = np.linspace(-rate_max, rate_max, self.n_rates)
+        sh = self._shifts
+        tau = np.asarray(self.lookahead_s, float)
+        wt = np.asarray(self.lookahead_weight, float)
+        # theta (G, D, W, T, K)
+        theta = (
+            phase0[:, None, None, None, None]
+            + sh[None, :, None, None, None]
+            + rates[None, None, :, None, None] * tau[None, None, None, :, None]
+            + slot_ang[:, None, None, None, :]
+        )
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        centre = tgt_m[group][:, None, :] + tau[None, :, None] * tgt_w[group][:, None, :]  # G,T,2
+        pts = np.empty(theta.shape + (2,))
+        pts[..., 0] = centre[:, None, None, :, None, 0] + r * cos_t
+        pts[..., 1] = centre[:, None, None, :, None, 1] + r * sin_t
+        z_f = p[uav, 2]  # (G, K)
+        score = np.zeros((n_g, sh.size, rates.size))
+        reach = r + float(np.max(np.hypot(tgt_w[group, 0], tgt_w[group, 1]))) * tau[-1] + 1.0
+        if threats.n_hard:
+            grown = threats.hard_reach_m + self.margin_m
+            dc = threats.hard_center_m[None, :, :2] - tgt_m[group][:, None, :]
+            near = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]  # (G, M1)
+            cols = np.nonzero(near.any(axis=0))[0]
+            if cols.size:
+                f = threats.grown_f_xy(pts, z_f[:, None, None, None, :], self.margin_m, cols)
+                hard = (f >= 0.0).any(axis=-1)  # (G, D, W, T, K)
+                score += 1000.0 * np.einsum("gdwtk,t->gdw", hard, wt)
+        if threats.soft_intensity.size:
+            # columns (G K) for soft_at_least's pruning, points (D W T) per column
+            flat = np.moveaxis(pts, (0, 4), (3, 4)).reshape(-1, n_g * k, 2)
+            cen = np.repeat(tgt_m[group], k, axis=0)
+            soft = threats.soft_at_least(flat, self.g_th, cen, reach + 1.0)
+            soft = np.moveaxis(soft.reshape(sh.size, rates.size, tau.size, n_g, k), 3, 0)
+            score += 300.0 * np.einsum("gdwtk,t->gdw", soft, wt)
+        if threats.n_hard:
+            # lines of sight now (tau = 0: independent of the rate), per shift
+            a3 = np.empty((n_g, sh.size, k, 3))
+            a3[..., :2] = pts[:, :, 0, 0, :, :]
+            a3[..., 2] = z_f[:, None, :]
+            b3 = np.zeros_like(a3)
+            b3[..., :2] = tgt_m[group][:, None, None, :]
+            blocked = threats.segment_blocked(a3, b3).sum(axis=-1)  # (G, D)
+            score += 40.0 * blocked[:, :, None]
+        # ring speed inside the limits: |w + omega R t_hat|
+        ux = (
+            tgt_w[group, 0][:, None, None, None, None]
+            - rates[None, None, :, None, None] * r * sin_t
+        )
+        uy = (
+            tgt_w[group, 1][:, None, None, None, None]
+            + rates[None, None, :, None, None] * r * cos_t
+        )
+        spd = np.hypot(ux, uy)
+        lo = (v_min + self.speed_margin_mps)[:, None, None, None, :]
+        hi = (v_max - self.speed_margin_mps)[:, None, None, None, :]
+        viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
+        score += 10.0 * np.einsum("gdwtk,t->gdw", viol, wt)
+        # preferences: small shift, continuity, slow rotation, same sense
+        score += 3.0 * np.abs(sh)[None, :, None]
+        cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
+        score += np.where(has_prev[:, None], 2.0, 0.0)[:, :, None] * np.nan_to_num(cont)[:, :, None]
+        score += (np.abs(rates) * r / 10.0)[None, None, :]
+        flip = (np.sign(rates)[None, :] * np.sign(np.nan_to_num(prev_w))[:, None]) < 0  # (G, W)
+        score += 3.0 * flip[:, None, :]
+        best = np.argmin(score.reshape(n_g, -1), axis=1)
+        d_i, w_i = np.unravel_index(best, score.shape[1:])
+        phi = wrap_pi(phase0 + sh[d_i])
+        omega = rates[w_i]
+        memory[group, 0], memory[group, 1], memory[group, 2] = phi, omega, c_best
+
+        # slots at mid-step, their velocity (feed-forward) and the correction
+        th = phi[:, None] + slot_ang  # (G, K)
+        ct, st = np.cos(th), np.sin(th)
+        slot_mid = tgt_m[group][:, None, :] + r * np.stack([ct, st], -1)
+        om = omega[:, None]
+        ff = tgt_w[group][:, None, :] + np.stack([-om * r * st, om * r * ct], -1)  # (G, K, 2)
+        e = slot_mid - pm[uav]
+        corr = e / self.time_constant_s
+        v_cap = v_max
+        ff_n = np.hypot(ff[..., 0], ff[..., 1])
+        ff = ff * np.minimum(1.0, v_cap / np.maximum(ff_n, 1e-9))[..., None]
+        b = (ff * corr).sum(-1)
+        cc = (corr * corr).sum(-1)
+        ffn2 = (ff * ff).sum(-1)
+        disc = np.maximum(b * b - cc * (ffn2 - v_cap**2), 0.0)
+        s_max = np.where(cc > 1e-12, (-b + np.sqrt(disc)) / np.maximum(cc, 1e-12), 1.0)
+        s = np.clip(s_max, 0.0, 1.0)
+        v_des[uav] = ff + s[..., None] * corr
+        th_end = th + om * 0.5 * dt
+        slot_end[uav] = tgt_p[group][:, None, :] + r * np.stack(
+            [np.cos(th_end), np.sin(th_end)], -1
+        )
+        err_m[uav] = np.hypot(e[..., 0], e[..., 1])
+        _ = v
+
+    # ---- heading and speed, through the safety filters -------------------------------------
+    def _command(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        v_des: FloatArray,
+        err_m: FloatArray,
+        task: BoolArray,
+        act: BoolArray,
+        inp: GuidanceInput,
+    ) -> tuple[FloatArray, FloatArray, IntArray]:
+        lim = inp.limits
+        threats = inp.threats
+        dt = self.dt_s
+        n = p.shape[0]
+        desired = np.where(task, np.arctan2(v_des[:, 1], v_des[:, 0]), psi)
+        desired = np.where(np.isfinite(desired), desired, psi)
+        want = np.where(task, np.hypot(v_des[:, 0], v_des[:, 1]), v)
+        want = np.where(np.isfinite(want), want, v)
+        v_lo = np.maximum(v + lim.accel_min_mps2 * dt, lim.speed_min_mps)
+        v_hi = np.minimum(v + lim.accel_max_mps2 * dt, lim.speed_max_mps)
+        speed = np.minimum(np.maximum(want, v_lo), v_hi)
+        case = np.where(err_m > self.r_th_m, 3, 4)
+
+        grid = lim.turn_grid(dt, self._frac)
+        delta = grid.delta_rad
+        cand = wrap_pi(psi[:, None] + delta)
+        admissible: BoolArray = np.ones(cand.shape, bool)
+        v_fly = np.maximum(v, speed)
+        filt = self._filter
+        pen = filt._path_penetration(p, psi, v_fly, delta, lim, threats) if threats.n_hard else None
+        xy: FloatArray | None = None
+
+        def paths() -> FloatArray:
+            nonlocal xy
+            if xy is None:
+                xy = flown_paths(
+                    p, psi, v_fly, delta, lim.turn_rate_min_radps, lim.turn_rate_max_radps,
+                    filt._times_s,
+                )  # fmt: skip
+            return xy
+
+        moved = np.zeros(n, bool)
+
+        def narrow(mask: BoolArray) -> None:
+            nonlocal admissible
+            new: BoolArray = admissible & mask
+            keep: BoolArray = np.any(new, axis=1)
+            before = np.argmin(np.where(admissible, np.abs(wrap_pi(cand - desired[:, None])), 9), 1)
+            lost = ~mask[np.arange(n), before] & keep
+            moved[lost] = True
+            admissible = np.where(keep[:, None], new, admissible)
+
+        unsafe: BoolArray = np.zeros(n, bool)
+        if pen is not None:
+            safe = pen < 0.0
+            unsafe = ~np.any(safe, axis=1)
+            least = pen == pen.min(axis=1, keepdims=True)
+            admissible = np.where(unsafe[:, None], least, safe)
+        if threats.soft_intensity.size:
+            g_now = threats.soft_g(p[:, :2])
+            reach = v_fly * filt.horizon_s + 1.0
+            # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
+            look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
+            if look.size:
+                pts = paths()[look]  # (S', C, T, 2)
+                flat = np.moveaxis(pts, 0, 2).reshape(-1, look.size, 2)
+                hot = threats.soft_at_least(flat, self.g_th, p[look, :2], float(reach.max()))
+                hot = np.moveaxis(hot.reshape(pts.shape[1], pts.shape[2], look.size), 2, 0)
+                ok = np.ones(cand.shape, bool)
+                ok[look] = ~hot.any(axis=2)
+                narrow(ok)
+        sep_ok = self._separation_mask(p, psi, v, v_fly, act, paths)
+        if sep_ok is not None:
+            narrow(sep_ok)
+        case = np.where(moved, 2, case)
+        case = np.where(unsafe, 1, case)
+        speed = np.where(unsafe, v_lo, speed)
+
+        err = np.abs(wrap_pi(cand - desired[:, None]))
+        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
+        heading = cand[np.arange(n), idx]
+        d_des = wrap_pi(desired - psi)
+        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
+        exact &= err[np.arange(n), idx] <= grid.spacing_rad
+        heading = np.where(exact, wrap_pi(desired), heading)
+        heading = np.where(act, heading, np.nan)
+        speed = np.where(act, speed, np.nan)
+        case = np.where(act, case, 0)
+        return heading, speed, case.astype(np.int64)
+
+    def _separation_mask(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        v_fly: FloatArray,
+        act: BoolArray,
+        paths: object,
+    ) -> BoolArray | None:
+        """(S, C) headings that keep every UAV at least ``h_sep_m`` from the others that are not
+        ``v_sep_m`` apart vertically (each other UAV flown straight on), or do not close in on one
+        already nearer; None when no pair can meet within the horizon."""
+        n = p.shape[0]
+        if n < 2 or self.h_sep_m <= 0.0:
+            return None
+        filt = self._filter
+        t = filt._times_s
+        i, j = np.triu_indices(n, 1)
+        both = act[i] & act[j] & (np.abs(p[i, 2] - p[j, 2]) < self.v_sep_m)
+        d0 = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+        both &= d0 <= self.h_sep_m + (v_fly[i] + v_fly[j]) * t[-1] + 1.0
+        if not both.any():
+            return None
+        i, j, d0 = i[both], j[both], d0[both]
+        ii = np.concatenate([i, j])  # each UAV of a pair against the other flown straight
+        jj = np.concatenate([j, i])
+        dd = np.concatenate([d0, d0])
+        assert callable(paths)
+        xy: FloatArray = paths()
+        straight = (
+            p[jj, None, :2]
+            + (v[jj, None] * t[None, :])[..., None]
+            * np.stack([np.cos(psi[jj]), np.sin(psi[jj])], -1)[:, None, :]
+        )  # (P, T, 2)
+        dx = xy[ii] - straight[:, None, :, :]  # (P, C, T, 2)
+        dmin = np.hypot(dx[..., 0], dx[..., 1]).min(axis=2)  # (P, C)
+        bad = (dmin < self.h_sep_m) & (dmin < dd[:, None])
+        out = np.ones((n, xy.shape[1]), bool)
+        np.logical_and.at(out, ii, ~bad)
+        return out
