@@ -55,6 +55,7 @@ def register_check(subparsers: Any) -> None:
 
 def _run_check(args: argparse.Namespace) -> int:
     from gcs.mission_file import MissionError, load_mission
+    from gcs.separation import separation_findings
 
     status = 0
     for f in args.files:
@@ -62,6 +63,14 @@ def _run_check(args: argparse.Namespace) -> int:
             m = load_mission(f, include_truth=args.truth)
         except MissionError as exc:
             print(str(exc), file=sys.stderr)
+            status = 2
+            continue
+        sep = separation_findings(m)
+        for w in sep.warnings:
+            print(f"{f}: warning: {w}", file=sys.stderr)
+        if sep.errors:
+            for e in sep.errors:
+                print(f"{f}: {e}", file=sys.stderr)
             status = 2
             continue
         print(

@@ -62,6 +62,19 @@ def ring_spacing(k: int) -> float:
 
 
 @dataclass(frozen=True)
+class _Ctx:
+    """The per-group constants the candidate scoring needs (G targets, K followers each)."""
+
+    tgt_m: FloatArray  # (G, 2) targets at mid-step
+    tgt_w: FloatArray  # (G, 2) their velocities
+    z_f: FloatArray  # (G, K) followers' heights
+    v_min: FloatArray  # (G, K) followers' speed limits
+    v_max: FloatArray
+    slot_ang: FloatArray  # (G, K) slot angle offsets (slot * dpsi)
+    threats: ThreatMap
+
+
+@dataclass(frozen=True)
 class RingGuidance:
     """The ring guidance stage (see the module docstring). SI units."""
 
@@ -72,12 +85,14 @@ class RingGuidance:
     margin_m: float = 100.0  # clearance from hard threats
     h_sep_m: float = 150.0  # horizontal separation kept between UAVs ...
     v_sep_m: float = 100.0  # ... unless at least this far apart vertically
-    time_constant_s: float = 12.0  # position error (m) -> velocity correction (m/s)
+    time_constant_s: float = 8.0  # position error (m) -> velocity correction (m/s)
     lookahead_s: tuple[float, ...] = (0.0, 12.0, 24.0, 40.0, 60.0)
     lookahead_weight: tuple[float, ...] = (1.0, 0.8, 0.6, 0.45, 0.3)
     shift_step_deg: float = 20.0  # grid of phase shifts
     n_rates: int = 13  # grid of ring rotation rates over [-rate_max, rate_max]
     speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
+    route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
+    route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     memory_width: int = 3
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
     _shifts: FloatArray = field(init=False, repr=False, compare=False)
@@ -180,79 +195,36 @@ class RingGuidance:
         slot = cyc[c_best]  # (G, K)
         slot_ang = slot * dpsi  # (G, K)
 
-        # candidates: shifts D x rates W x look-ahead times T
+        # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
         v_min = lim.speed_min_mps[uav]  # (G, K)
         v_max = lim.speed_max_mps[uav]
         rate_max = float(np.max(lim.speed_max_mps)) / r
         rates = np.linspace(-rate_max, rate_max, self.n_rates)
         sh = self._shifts
-        tau = np.asarray(self.lookahead_s, float)
-        wt = np.asarray(self.lookahead_weight, float)
-        # theta (G, D, W, T, K)
-        theta = (
-            phase0[:, None, None, None, None]
-            + sh[None, :, None, None, None]
-            + rates[None, None, :, None, None] * tau[None, None, None, :, None]
-            + slot_ang[:, None, None, None, :]
+        w0 = np.nan_to_num(prev_w)  # (G,)
+        ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats)
+        hazard = self._hazard(ctx)
+        if not hazard:  # nothing to avoid near any of these targets: no shift to look for
+            sh = sh[:1]
+        shift_c = np.broadcast_to(sh[None, :], (n_g, sh.size))
+        score = self._score(
+            ctx, phase0[:, None] + shift_c, np.broadcast_to(w0[:, None], shift_c.shape)
         )
-        cos_t, sin_t = np.cos(theta), np.sin(theta)
-        centre = tgt_m[group][:, None, :] + tau[None, :, None] * tgt_w[group][:, None, :]  # G,T,2
-        pts = np.empty(theta.shape + (2,))
-        pts[..., 0] = centre[:, None, None, :, None, 0] + r * cos_t
-        pts[..., 1] = centre[:, None, None, :, None, 1] + r * sin_t
-        z_f = p[uav, 2]  # (G, K)
-        score = np.zeros((n_g, sh.size, rates.size))
-        reach = r + float(np.max(np.hypot(tgt_w[group, 0], tgt_w[group, 1]))) * tau[-1] + 1.0
-        if threats.n_hard:
-            grown = threats.hard_reach_m + self.margin_m
-            dc = threats.hard_center_m[None, :, :2] - tgt_m[group][:, None, :]
-            near = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]  # (G, M1)
-            cols = np.nonzero(near.any(axis=0))[0]
-            if cols.size:
-                f = threats.grown_f_xy(pts, z_f[:, None, None, None, :], self.margin_m, cols)
-                hard = (f >= 0.0).any(axis=-1)  # (G, D, W, T, K)
-                score += 1000.0 * np.einsum("gdwtk,t->gdw", hard, wt)
-        if threats.soft_intensity.size:
-            # columns (G K) for soft_at_least's pruning, points (D W T) per column
-            flat = np.moveaxis(pts, (0, 4), (3, 4)).reshape(-1, n_g * k, 2)
-            cen = np.repeat(tgt_m[group], k, axis=0)
-            soft = threats.soft_at_least(flat, self.g_th, cen, reach + 1.0)
-            soft = np.moveaxis(soft.reshape(sh.size, rates.size, tau.size, n_g, k), 3, 0)
-            score += 300.0 * np.einsum("gdwtk,t->gdw", soft, wt)
-        if threats.n_hard:
-            # lines of sight now (tau = 0: independent of the rate), per shift
-            a3 = np.empty((n_g, sh.size, k, 3))
-            a3[..., :2] = pts[:, :, 0, 0, :, :]
-            a3[..., 2] = z_f[:, None, :]
-            b3 = np.zeros_like(a3)
-            b3[..., :2] = tgt_m[group][:, None, None, :]
-            blocked = threats.segment_blocked(a3, b3).sum(axis=-1)  # (G, D)
-            score += 40.0 * blocked[:, :, None]
-        # ring speed inside the limits: |w + omega R t_hat|
-        ux = (
-            tgt_w[group, 0][:, None, None, None, None]
-            - rates[None, None, :, None, None] * r * sin_t
-        )
-        uy = (
-            tgt_w[group, 1][:, None, None, None, None]
-            + rates[None, None, :, None, None] * r * cos_t
-        )
-        spd = np.hypot(ux, uy)
-        lo = (v_min + self.speed_margin_mps)[:, None, None, None, :]
-        hi = (v_max - self.speed_margin_mps)[:, None, None, None, :]
-        viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
-        score += 10.0 * np.einsum("gdwtk,t->gdw", viol, wt)
-        # preferences: small shift, continuity, slow rotation, same sense
-        score += 3.0 * np.abs(sh)[None, :, None]
+        score += 3.0 * np.abs(sh)[None, :]
         cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
-        score += np.where(has_prev[:, None], 2.0, 0.0)[:, :, None] * np.nan_to_num(cont)[:, :, None]
-        score += (np.abs(rates) * r / 10.0)[None, None, :]
-        flip = (np.sign(rates)[None, :] * np.sign(np.nan_to_num(prev_w))[:, None]) < 0  # (G, W)
-        score += 3.0 * flip[:, None, :]
-        best = np.argmin(score.reshape(n_g, -1), axis=1)
-        d_i, w_i = np.unravel_index(best, score.shape[1:])
-        phi = wrap_pi(phase0 + sh[d_i])
-        omega = rates[w_i]
+        score += np.where(has_prev[:, None], 2.0 * np.nan_to_num(cont), 0.0)
+        phi = wrap_pi(phase0 + sh[np.argmin(score, axis=1)])
+        w_speed = np.hypot(tgt_w[group, 0], tgt_w[group, 1])[:, None]
+        fast = (w_speed >= v_min + self.speed_margin_mps + 1.0) & (w_speed <= v_max - 5.0)
+        if not hazard and fast.all() and not w0.any():
+            omega = np.zeros(n_g)  # fast targets in the open: no rotation
+        else:
+            rate_c = np.broadcast_to(rates[None, :], (n_g, rates.size))
+            score = self._score(ctx, np.broadcast_to(phi[:, None], rate_c.shape), rate_c, los=False)
+            score += (np.abs(rates) * r / 10.0)[None, :]
+            flip = (np.sign(rates)[None, :] * np.sign(w0)[:, None]) < 0  # (G, W)
+            score += 3.0 * flip
+            omega = rates[np.argmin(score, axis=1)]
         memory[group, 0], memory[group, 1], memory[group, 2] = phi, omega, c_best
 
         # slots at mid-step, their velocity (feed-forward) and the correction
@@ -272,13 +244,142 @@ class RingGuidance:
         disc = np.maximum(b * b - cc * (ffn2 - v_cap**2), 0.0)
         s_max = np.where(cc > 1e-12, (-b + np.sqrt(disc)) / np.maximum(cc, 1e-12), 1.0)
         s = np.clip(s_max, 0.0, 1.0)
-        v_des[uav] = ff + s[..., None] * corr
+        vd = ff + s[..., None] * corr
+        if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
+            vd = self._route_lead(ctx, phi, omega, pm[uav], ff, vd)
+        v_des[uav] = vd
         th_end = th + om * 0.5 * dt
         slot_end[uav] = tgt_p[group][:, None, :] + r * np.stack(
             [np.cos(th_end), np.sin(th_end)], -1
         )
         err_m[uav] = np.hypot(e[..., 0], e[..., 1])
         _ = v
+
+    def _route_lead(
+        self,
+        ctx: _Ctx,
+        phi: FloatArray,
+        omega: FloatArray,
+        pm: FloatArray,
+        ff: FloatArray,
+        vd: FloatArray,
+    ) -> FloatArray:
+        """Route-level look-ahead: a follower whose slot the chosen formation will carry into a
+        hill (grown, at its height) within ``route_block_s`` heads, at the speed that gets it
+        there in time (detour allowance 1.25, at least the slot's own), for the slot's position
+        where the target's predicted path brings it out of the hill again (within
+        ``route_lookahead_s``): it starts the detour the hill forces before the target reaches
+        the hill instead of falling behind it. ``pm`` (G, K, 2) the followers at mid-step,
+        ``ff`` / ``vd`` (G, K, 2) slot and desired velocities; returns the new ``vd``."""
+        r = self.standoff_m
+        tau = np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0)  # (T,)
+        theta = (phi[:, None] + omega[:, None] * tau[None, :])[:, :, None] + ctx.slot_ang[:, None]
+        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
+        pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
+        threats = ctx.threats
+        grown = threats.hard_reach_m + self.margin_m
+        reach = r + float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1]))) * tau[-1] + 1.0
+        dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+        cols = np.nonzero((np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown).any(axis=0))[0]
+        if cols.size == 0:
+            return vd
+        f = threats.grown_f_xy(pts, ctx.z_f[:, None, :], self.margin_m, cols)  # (G, T, K, M1')
+        inside = (f >= 0.0).any(axis=-1)  # (G, T, K)
+        soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
+        first_in = np.argmax(inside, axis=1)  # (G, K)
+        after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
+        has_exit = after.any(axis=1)
+        lead = soon & has_exit
+        if not lead.any():
+            return vd
+        j_e = np.argmax(after, axis=1)  # (G, K) first free sample after the block
+        gi, ki = np.nonzero(lead)
+        goal = pts[gi, j_e[gi, ki], ki]  # (L, 2)
+        t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
+        d = goal - pm[gi, ki]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        need = np.maximum(1.25 * dist / t_e, np.hypot(ff[gi, ki, 0], ff[gi, ki, 1]))
+        need = np.minimum(need, ctx.v_max[gi, ki])
+        out = vd.copy()
+        out[gi, ki] = d / np.maximum(dist, 1e-9)[:, None] * need[:, None]
+        return out
+
+    def _hazard(self, ctx: _Ctx) -> bool:
+        """Whether any hill (grown) or soft threat (G_TH, by a bound) could touch the ring of
+        any of these targets within the look-ahead."""
+        threats = ctx.threats
+        speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+        reach = self.standoff_m + speed_w * self.lookahead_s[-1] + 1.0
+        if threats.n_hard:
+            grown = threats.hard_reach_m + self.margin_m
+            dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+            if np.any(np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]):
+                return True
+        if threats.soft_intensity.size:
+            dc = threats.soft_center_m[None, :, :] - ctx.tgt_m[:, None, :]
+            gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - reach, 0.0)
+            top = threats.soft_intensity * np.exp(-0.5 * (gap / threats.soft_sigma_max_m) ** 2)
+            if np.any(top.sum(axis=1) >= self.g_th):
+                return True
+        return False
+
+    def _score(
+        self, ctx: _Ctx, phase: FloatArray, rate: FloatArray, los: bool = True
+    ) -> FloatArray:
+        """Cost (G, C) of formations with phase ``phase`` (G, C) turning at ``rate`` (G, C)
+        rad/s, flown along the targets' predicted paths over the look-ahead times: hard-threat
+        hits, soft-threat hits (G >= G_TH), blocked lines of sight now, ring speed outside the
+        followers' limits; each weighted, nearer times more."""
+        r = self.standoff_m
+        tau = np.asarray(self.lookahead_s, float)
+        wt = np.asarray(self.lookahead_weight, float)
+        n_g, n_c = phase.shape
+        k = ctx.slot_ang.shape[1]
+        # theta (G, C, T, K)
+        theta = (phase[:, :, None] + rate[:, :, None] * tau[None, None, :])[
+            ..., None
+        ] + ctx.slot_ang[:, None, None, :]
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
+        pts = np.empty(theta.shape + (2,))
+        pts[..., 0] = centre[:, None, :, None, 0] + r * cos_t
+        pts[..., 1] = centre[:, None, :, None, 1] + r * sin_t
+        threats = ctx.threats
+        score = np.zeros((n_g, n_c))
+        speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+        reach = r + speed_w * tau[-1] + 1.0
+        if threats.n_hard:
+            grown = threats.hard_reach_m + self.margin_m
+            dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+            near = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]  # (G, M1)
+            cols = np.nonzero(near.any(axis=0))[0]
+            if cols.size:
+                f = threats.grown_f_xy(pts, ctx.z_f[:, None, None, :], self.margin_m, cols)
+                hard = (f >= 0.0).any(axis=-1)  # (G, C, T, K)
+                score += 1000.0 * np.einsum("gctk,t->gc", hard, wt)
+            if cols.size and los:  # lines of sight now (tau = 0)
+                a3 = np.empty((n_g, n_c, k, 3))
+                a3[..., :2] = pts[:, :, 0]
+                a3[..., 2] = ctx.z_f[:, None, :]
+                b3 = np.zeros_like(a3)
+                b3[..., :2] = ctx.tgt_m[:, None, None, :]
+                score += 40.0 * threats.segment_blocked(a3, b3).sum(axis=-1)
+        if threats.soft_intensity.size:
+            # columns (G K) for soft_at_least's pruning, points (C T) per column
+            flat = np.moveaxis(pts, 0, 2).reshape(n_c * tau.size, n_g * k, 2)
+            cen = np.repeat(ctx.tgt_m, k, axis=0)
+            soft = threats.soft_at_least(flat, self.g_th, cen, reach + 1.0)
+            soft = np.moveaxis(soft.reshape(n_c, tau.size, n_g, k), 2, 0)
+            score += 300.0 * np.einsum("gctk,t->gc", soft, wt)
+        # ring speed inside the limits: |w + omega R t_hat|
+        om = rate[:, :, None, None] * r
+        spd = np.hypot(ctx.tgt_w[:, 0, None, None, None] - om * sin_t,
+                       ctx.tgt_w[:, 1, None, None, None] + om * cos_t)  # fmt: skip
+        lo = (ctx.v_min + self.speed_margin_mps)[:, None, None, :]
+        hi = (ctx.v_max - self.speed_margin_mps)[:, None, None, :]
+        viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
+        score += 10.0 * np.einsum("gctk,t->gc", viol, wt)
+        return score
 
     # ---- heading and speed, through the safety filters -------------------------------------
     def _command(
@@ -342,16 +443,20 @@ class RingGuidance:
             admissible = np.where(unsafe[:, None], least, safe)
         if threats.soft_intensity.size:
             g_now = threats.soft_g(p[:, :2])
-            reach = v_fly * filt.horizon_s + 1.0
             # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
             look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
             if look.size:
-                pts = paths()[look]  # (S', C, T, 2)
-                flat = np.moveaxis(pts, 0, 2).reshape(-1, look.size, 2)
-                hot = threats.soft_at_least(flat, self.g_th, p[look, :2], float(reach.max()))
-                hot = np.moveaxis(hot.reshape(pts.shape[1], pts.shape[2], look.size), 2, 0)
+                pts = flown_paths(
+                    p[look], psi[look], v_fly[look], delta[look],
+                    lim.turn_rate_min_radps[look], lim.turn_rate_max_radps[look], filt._times_s,
+                )  # fmt: skip
+                g_peak = threats.soft_g(pts).max(axis=2)  # (S', C)
+                # below G_TH, or (none is) the least peak among the hard-safe headings
+                g_adm = np.where(admissible[look], g_peak, np.inf)
+                least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
                 ok = np.ones(cand.shape, bool)
-                ok[look] = ~hot.any(axis=2)
+                below: BoolArray = np.any(g_adm < self.g_th, axis=1)
+                ok[look] = np.where(below[:, None], g_peak < self.g_th, least)
                 narrow(ok)
         sep_ok = self._separation_mask(p, psi, v, v_fly, act, paths)
         if sep_ok is not None:

@@ -205,6 +205,8 @@ def _algorithm_section(mission: Mission) -> dict[str, Any]:
         value = getattr(params, fld.name)
         if kind in ("int", "int_or_null"):
             out[key] = None if value is None else int(value)
+        elif kind == "choice":
+            out[key] = str(value)
         else:
             out[key] = _f(value, scale)
     return out
