@@ -91,6 +91,7 @@ class RingGuidance:
     shift_step_deg: float = 20.0  # grid of phase shifts
     n_rates: int = 13  # grid of ring rotation rates over [-rate_max, rate_max]
     speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
+    soft_buffer: float = 0.05  # headings whose path stays this far below G_TH are preferred
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     memory_width: int = 3
@@ -284,7 +285,7 @@ class RingGuidance:
         if cols.size == 0:
             return vd
         f = threats.grown_f_xy(pts, ctx.z_f[:, None, :], self.margin_m, cols)  # (G, T, K, M1')
-        inside = (f >= 0.0).any(axis=-1)  # (G, T, K)
+        inside: BoolArray = np.any(f >= 0.0, axis=-1)  # (G, T, K)
         soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
         first_in = np.argmax(inside, axis=1)  # (G, K)
         after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
@@ -455,8 +456,12 @@ class RingGuidance:
                 g_adm = np.where(admissible[look], g_peak, np.inf)
                 least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
                 ok = np.ones(cand.shape, bool)
+                # tiers: clear of G_TH by the buffer, then below G_TH, then the least peak
+                g_buf = self.g_th - self.soft_buffer
+                clear: BoolArray = np.any(g_adm < g_buf, axis=1)
                 below: BoolArray = np.any(g_adm < self.g_th, axis=1)
-                ok[look] = np.where(below[:, None], g_peak < self.g_th, least)
+                tier = np.where(below[:, None], g_peak < self.g_th, least)
+                ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
                 narrow(ok)
         sep_ok = self._separation_mask(p, psi, v, v_fly, act, paths)
         if sep_ok is not None:
