@@ -76,3 +76,20 @@ def test_bound_cli_writes_json(tmp_path: Path) -> None:
     assert got["steps"] == 20 and 0.0 <= got["pttr"] <= 1.0
     assert np.isfinite(got["standoff_error_m"])
     assert main(["bound", "--mission", str(mpath), "--cell-m", "0"]) == 2
+
+
+def test_evaluate_prints_the_distance_to_the_bound(capsys: pytest.CaptureFixture[str]) -> None:
+    mission = str(ROOT / "missions" / "paper-4uav.yaml")
+    args = ["evaluate", "--mission", mission, "--runs", "1", "--noise-deg", "0", "--alpha", "1"]
+    args += ["--steps", "30", "--workers", "1", "--quiet", "--bound", "--bound-cell-m", "200"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "<= bound" in out and "|d-R|" in out
+    from gcs.tools.evaluate import evaluate_grid
+
+    res = evaluate_grid(mission, [0.0], [1.0], 1, 1, 1, 30, None, "paper", 200.0)
+    row = res["rows"][0]
+    assert res["guidance"] == "paper"
+    assert row["bound_gap"]["pttr"] >= -1e-9
+    assert row["bound_gap"]["standoff_error_m"] >= -1e-9
+    assert row["bound_gap"]["aasd_rad"] >= -1e-9

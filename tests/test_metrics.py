@@ -242,3 +242,30 @@ def test_run_metrics_and_aggregate_are_json() -> None:
     assert len(row["crb_m"]) == 1 and row["crb_m"][0] > 0.0
     for key in ("armse_median_m", "armse_p95_m", "steps_above_gth"):
         assert key in row
+
+
+def test_standoff_error_aasd_on_station_and_horizontal_separation() -> None:
+    """Two steps, one target at the origin, two followers: step 0 at 400 m and 700 m (errors 100
+    and 200 m) 90 deg apart, step 1 one of them 2 km out (off station) and 30 deg apart; the
+    followers at one point horizontally, 300 m apart vertically, at step 1."""
+    from gcs.metrics import aasd_on_station_rad, min_horizontal_separation_m, standoff_error_m
+
+    uav = np.array(
+        [
+            [[400.0, 0.0, 500.0], [0.0, 700.0, 800.0]],
+            [[2000.0, 0.0, 500.0], [2000.0, 0.0, 800.0]],
+        ]
+    )
+    uav[1, 1, :2] = [2000.0 * np.cos(np.radians(30)), 2000.0 * np.sin(np.radians(30))]
+    uav[1, 0, :2] = [600.0, 0.0]
+    tgt = np.zeros((2, 1, 3))
+    log = make_log(uav, tgt, np.zeros((2, 2), np.int64))
+    # UAV 0: |400-500|, |600-500| -> 100; UAV 1: |700-500|, |2000-500| -> 850; mean 475
+    assert standoff_error_m(log) == pytest.approx(475.0)
+    # only step 0 is on station (both within 900 m): deviation |90 - 90| = 0
+    assert aasd_on_station_rad(log) == pytest.approx(0.0, abs=1e-12)
+    assert aasd_rad(log) == pytest.approx(np.radians(60.0) / 2)
+    assert min_horizontal_separation_m(log) == pytest.approx(np.hypot(400.0, 700.0), rel=1e-12)
+    same = uav.copy()
+    same[1, 1, :2] = same[1, 0, :2]
+    assert min_horizontal_separation_m(make_log(same, tgt, np.zeros((2, 2), np.int64))) == 0.0

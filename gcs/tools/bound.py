@@ -210,11 +210,13 @@ def _aasd_bound(run: RunLog, az: list[list[BoolArray]]) -> float:
     return float(np.mean(per_target)) if per_target else math.nan
 
 
-def true_states_run(mission: Mission, seed: int = 1) -> RunLog:
+def true_states_run(mission: Mission, seed: int = 1, steps: int | None = None) -> RunLog:
     """A true-states closed-loop run of the mission (its allocation feeds the bound)."""
     from gcs.tools.closed_loop import run_closed_loop
 
-    run, _ = run_closed_loop(mission, seed, noise_sigma_rad=0.0, true_trajectories=True)
+    run, _ = run_closed_loop(
+        mission, seed, noise_sigma_rad=0.0, true_trajectories=True, steps=steps
+    )
     return run
 
 

@@ -250,7 +250,7 @@ def evaluate_grid(
         for a in als:
             m_a = with_alpha(mission, a)
             bounds[a] = compute_bound(
-                m_a, true_states_run(m_a, run_seed(seed, 0)), bound_cell_m
+                m_a, true_states_run(m_a, run_seed(seed, 0), steps), bound_cell_m
             ).as_dict()
 
     rows: list[dict[str, Any]] = []
