@@ -67,6 +67,9 @@ def test_generated_mission_file_round_trips(tmp_path: Path) -> None:
     assert back.name == m.name
     for f in dataclasses.fields(m.params):
         a, b = getattr(m.params, f.name), getattr(back.params, f.name)
+        if isinstance(a, str):  # algorithm.guidance
+            assert a == b, f.name
+            continue
         assert (a is None and b is None) or np.isclose(a, b, rtol=1e-12), f.name
     for u, v in zip(m.uavs, back.uavs, strict=True):
         for f in dataclasses.fields(u):

@@ -91,6 +91,7 @@ class RingGuidance:
     shift_step_deg: float = 20.0  # grid of phase shifts
     n_rates: int = 13  # grid of ring rotation rates over [-rate_max, rate_max]
     speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
+    max_neighbours: int = 4  # separation is checked against this many nearest UAVs
     soft_buffer: float = 0.05  # headings whose path stays this far below G_TH are preferred
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
@@ -278,14 +279,11 @@ class RingGuidance:
         centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
         pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
         threats = ctx.threats
-        grown = threats.hard_reach_m + self.margin_m
         reach = r + float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1]))) * tau[-1] + 1.0
-        dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
-        cols = np.nonzero((np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown).any(axis=0))[0]
-        if cols.size == 0:
+        near = self._near_hills(ctx, reach)
+        if not near.any():
             return vd
-        f = threats.grown_f_xy(pts, ctx.z_f[:, None, :], self.margin_m, cols)  # (G, T, K, M1')
-        inside: BoolArray = np.any(f >= 0.0, axis=-1)  # (G, T, K)
+        inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
         soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
         first_in = np.argmax(inside, axis=1)  # (G, K)
         after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
@@ -303,6 +301,35 @@ class RingGuidance:
         need = np.minimum(need, ctx.v_max[gi, ki])
         out = vd.copy()
         out[gi, ki] = d / np.maximum(dist, 1e-9)[:, None] * need[:, None]
+        return out
+
+    def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
+        """(G, M1) the hills whose grown ellipse comes within ``reach`` of each target."""
+        threats = ctx.threats
+        grown = threats.hard_reach_m + self.margin_m
+        dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+        out: BoolArray = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]
+        return out
+
+    def _hard_hits(
+        self, pts: FloatArray, z_f: FloatArray, near: BoolArray, threats: ThreatMap
+    ) -> BoolArray:
+        """Inside a hill grown by the margin, (G, ..., K), for points ``pts`` (G, ..., K, 2) of
+        each target's followers at their heights ``z_f`` (G, K); only the (target, hill) pairs
+        of ``near`` (G, M1) are evaluated (exact: the others are too far to be entered)."""
+        gi, mi = np.nonzero(near)  # pairs, grouped by target
+        sub = np.moveaxis(pts[gi], 0, -2)  # (..., K, P, 2)
+        z = z_f[gi].T  # (K, P)
+        shape = sub.shape[:-2]
+        flat = sub.reshape(shape[:-1] + (shape[-1] * gi.size, 2))  # (..., K P, 2)
+        zz = np.broadcast_to(z.reshape(-1), flat.shape[:-1])
+        which = np.tile(mi, shape[-1])
+        f = threats.grown_f_xy(flat, zz, self.margin_m, which, paired=True)
+        inside = (f >= 0.0).reshape(shape + (gi.size,))  # (..., K, P)
+        starts = np.flatnonzero(np.r_[True, gi[1:] != gi[:-1]])
+        per = np.logical_or.reduceat(inside, starts, axis=-1)  # (..., K, G')
+        out = np.zeros(pts.shape[:-1], bool)
+        out[gi[starts]] = np.moveaxis(per, -1, 0)
         return out
 
     def _hazard(self, ctx: _Ctx) -> bool:
@@ -350,15 +377,11 @@ class RingGuidance:
         speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
         reach = r + speed_w * tau[-1] + 1.0
         if threats.n_hard:
-            grown = threats.hard_reach_m + self.margin_m
-            dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
-            near = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]  # (G, M1)
-            cols = np.nonzero(near.any(axis=0))[0]
-            if cols.size:
-                f = threats.grown_f_xy(pts, ctx.z_f[:, None, None, :], self.margin_m, cols)
-                hard = (f >= 0.0).any(axis=-1)  # (G, C, T, K)
+            near = self._near_hills(ctx, reach)
+            if near.any():
+                hard = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, C, T, K)
                 score += 1000.0 * np.einsum("gctk,t->gc", hard, wt)
-            if cols.size and los:  # lines of sight now (tau = 0)
+            if near.any() and los:  # lines of sight now (tau = 0)
                 a3 = np.empty((n_g, n_c, k, 3))
                 a3[..., :2] = pts[:, :, 0]
                 a3[..., 2] = ctx.z_f[:, None, :]
@@ -451,7 +474,7 @@ class RingGuidance:
                     p[look], psi[look], v_fly[look], delta[look],
                     lim.turn_rate_min_radps[look], lim.turn_rate_max_radps[look], filt._times_s,
                 )  # fmt: skip
-                g_peak = threats.soft_g(pts).max(axis=2)  # (S', C)
+                g_peak = _soft_peak(threats, pts, p[look, :2], float(v_fly.max()) * 6.5 + 1.0)
                 # below G_TH, or (none is) the least peak among the hard-safe headings
                 g_adm = np.where(admissible[look], g_peak, np.inf)
                 least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
@@ -509,6 +532,12 @@ class RingGuidance:
         ii = np.concatenate([i, j])  # each UAV of a pair against the other flown straight
         jj = np.concatenate([j, i])
         dd = np.concatenate([d0, d0])
+        # each UAV against its nearest few only (a dense fleet stays linear in S)
+        order = np.lexsort((dd, ii))
+        ii, jj, dd = ii[order], jj[order], dd[order]
+        first = np.searchsorted(ii, ii, side="left")
+        keep = np.arange(ii.size) - first < self.max_neighbours
+        ii, jj, dd = ii[keep], jj[keep], dd[keep]
         assert callable(paths)
         xy: FloatArray = paths()
         straight = (
@@ -522,3 +551,31 @@ class RingGuidance:
         out = np.ones((n, xy.shape[1]), bool)
         np.logical_and.at(out, ii, ~bad)
         return out
+
+
+def _soft_peak(
+    threats: ThreatMap, pts: FloatArray, centre: FloatArray, radius: float
+) -> FloatArray:
+    """Peak total soft threat G (eq. 4) along each path, (S, C), for paths ``pts`` (S, C, T, 2)
+    that stay within ``radius`` of ``centre`` (S, 2). Threats that cannot add more than 1e-8
+    anywhere within the radius (by the bound of :meth:`ThreatMap.soft_at_least`) are left out
+    of each UAV's sum."""
+    dc = threats.soft_center_m[None, :, :] - centre[:, None, :]
+    gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - radius, 0.0)  # (S, M2)
+    top = threats.soft_intensity * np.exp(-0.5 * (gap / threats.soft_sigma_max_m) ** 2)
+    si, mi = np.nonzero(top > 1e-8)
+    out = np.zeros(pts.shape[:2])
+    if si.size == 0:
+        return out
+    d = pts[si] - threats.soft_center_m[mi][:, None, None, :]  # (P, C, T, 2)
+    qi = threats.soft_cov_inv[mi]
+    dx, dy = d[..., 0], d[..., 1]
+    q = (
+        qi[:, 0, 0, None, None] * dx * dx
+        + (qi[:, 0, 1] + qi[:, 1, 0])[:, None, None] * dx * dy
+        + qi[:, 1, 1, None, None] * dy * dy
+    )
+    terms = threats.soft_intensity[mi][:, None, None] * np.exp(-0.5 * q)
+    starts = np.flatnonzero(np.r_[True, si[1:] != si[:-1]])
+    out[si[starts]] = np.add.reduceat(terms, starts, axis=0).max(axis=-1)
+    return out
