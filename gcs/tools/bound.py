@@ -25,9 +25,11 @@ Figures (definitions of :mod:`gcs.metrics`):
 * ``asd_floor_m``: least mean of max(d, R_sf) any path reaches: ASD cannot settle at its ideal
   R_sf before the UAV has reached its ring (a follower inside its ring could show a smaller ASD,
   so this is the floor of ASD for one that keeps to the ring or outside it);
-* ``aasd_rad``: lower bound of AASD from each follower's forward-reachable set: at each step the
-  azimuths (1-degree bins, relaxed by two bins) about the target at which each follower can be;
-  for two followers the least spacing deviation over reachable pairs, for three or more 0.
+* ``aasd_rad``: lower bound of AASD from each follower's forward-reachable set (the union of
+  its reachable cells): at each step the azimuths about the target (1-degree bins, each cell
+  spanning asin(h / d) either side of its centre's; deviations relaxed by two bins) at which
+  each follower can be; for two followers the least spacing deviation over reachable pairs,
+  for three or more 0.
 
 The grid is vectorised numpy (scipy.ndimage for the one-step reach); one mission takes seconds.
 Frame: local ENU metres, seconds, radians.
@@ -124,6 +126,18 @@ def compute_bound(mission: Mission, run: RunLog, cell_m: float = 100.0) -> Bound
         else:
             free = np.ones(gx.shape, bool)
         foot = _footprint((u.speed_max_mps * dt + 2.0 * h) / cell_m)
+        square = bool(foot.all())  # a full square: the separable (fast) filter is the same
+
+        def grow_max(v: FloatArray, foot: BoolArray = foot, square: bool = square) -> FloatArray:
+            if square:
+                return ndimage.maximum_filter(v, size=foot.shape[0], mode="nearest")
+            return ndimage.maximum_filter(v, footprint=foot, mode="nearest")
+
+        def grow_min(v: FloatArray, foot: BoolArray = foot, square: bool = square) -> FloatArray:
+            if square:
+                return ndimage.minimum_filter(v, size=foot.shape[0], mode="nearest")
+            return ndimage.minimum_filter(v, footprint=foot, mode="nearest")
+
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
         # (K, X, Y) distance of each cell to the allocated target, computed step by step
@@ -134,9 +148,9 @@ def compute_bound(mission: Mission, run: RunLog, cell_m: float = 100.0) -> Bound
         pos = np.where(free, 0.0, 1e18)
         for k in range(k_steps - 1, -1, -1):
             if k < k_steps - 1:
-                v_pttr = ndimage.maximum_filter(v_pttr, footprint=foot, mode="nearest")
-                v_err = ndimage.minimum_filter(v_err, footprint=foot, mode="nearest")
-                v_asd = ndimage.minimum_filter(v_asd, footprint=foot, mode="nearest")
+                v_pttr = grow_max(v_pttr)
+                v_err = grow_min(v_err)
+                v_asd = grow_min(v_asd)
             if valid[k]:
                 t = tgt[k, a[k]]
                 d = np.hypot(gx - t[0], gy - t[1])
@@ -157,16 +171,19 @@ def compute_bound(mission: Mission, run: RunLog, cell_m: float = 100.0) -> Bound
         reach = np.zeros(gx.shape, bool)
         reach[i0, j0] = True
         az_sets: list[BoolArray] = []
+        saturated = False
         for k in range(k_steps):
-            if k > 0:
-                reach = ndimage.binary_dilation(reach, structure=foot) & free
+            if k > 0 and not saturated:
+                grown_reach = ndimage.binary_dilation(reach, structure=foot) & free
+                saturated = bool(np.array_equal(grown_reach, reach))
+                reach = grown_reach
             if valid[k]:
                 t = tgt[k, a[k]]
-                ang = np.arctan2(gy[reach] - t[1], gx[reach] - t[0])
-                bins = np.floor((ang + np.pi) / (2 * np.pi) * _BINS).astype(np.intp) % _BINS
-                present = np.zeros(_BINS, bool)
-                present[bins] = True
-                az_sets.append(present)
+                if _circle_reached(reach, gx, gy, t, cell_m):
+                    az_sets.append(np.ones(_BINS, bool))  # every azimuth (exactly)
+                    continue
+                az_sets.append(_azimuths(gx[reach] - t[0], gy[reach] - t[1], h))
+                continue
             else:
                 az_sets.append(np.zeros(_BINS, bool))
         reach_sets.append(az_sets)
@@ -180,6 +197,41 @@ def compute_bound(mission: Mission, run: RunLog, cell_m: float = 100.0) -> Bound
         steps=k_steps,
         per_uav_pttr=pttr_s,
     )
+
+
+def _azimuths(dx: FloatArray, dy: FloatArray, h: float) -> BoolArray:
+    """The 1-degree azimuth bins (about the target) of every point of the cells whose centres
+    are at (dx, dy) from it: a cell at distance d spans at most asin(h / d) either side."""
+    w = 2.0 * np.pi / _BINS
+    d = np.hypot(dx, dy)
+    az = np.arctan2(dy, dx)
+    half = np.arcsin(np.minimum(1.0, h / np.maximum(d, 1e-9)))
+    lo = np.floor((az - half + np.pi) / w).astype(np.intp)
+    hi = np.floor((az + half + np.pi) / w).astype(np.intp)
+    if np.any(hi - lo + 1 >= _BINS):
+        return np.ones(_BINS, bool)
+    start = lo % _BINS
+    diff = np.zeros(2 * _BINS + 1, np.int64)
+    np.add.at(diff, start, 1)
+    np.add.at(diff, start + (hi - lo + 1), -1)
+    c = np.cumsum(diff)[: 2 * _BINS]
+    present: BoolArray = (c[:_BINS] + c[_BINS:]) > 0
+    return present
+
+
+def _circle_reached(
+    reach: BoolArray, gx: FloatArray, gy: FloatArray, t: FloatArray, cell_m: float
+) -> bool:
+    """Whether the reachable cells hold a whole circle (of cells, radius 1 km) about ``t``: the
+    follower can then be at every azimuth about the target (each 1-degree bin is crossed)."""
+    i0 = (t[0] - gx[0, 0]) / cell_m
+    j0 = (t[1] - gy[0, 0]) / cell_m
+    ang = np.linspace(-np.pi, np.pi, 16 * _BINS, endpoint=False)
+    rad = 1000.0 / cell_m
+    ii = np.rint(i0 + rad * np.cos(ang)).astype(np.intp)
+    jj = np.rint(j0 + rad * np.sin(ang)).astype(np.intp)
+    inside = (ii >= 0) & (ii < reach.shape[0]) & (jj >= 0) & (jj < reach.shape[1])
+    return bool(inside.all() and reach[ii, jj].all())
 
 
 def _aasd_bound(run: RunLog, az: list[list[BoolArray]]) -> float:
