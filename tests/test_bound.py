@@ -87,7 +87,7 @@ def test_evaluate_prints_the_distance_to_the_bound(capsys: pytest.CaptureFixture
     assert "<= bound" in out and "|d-R|" in out
     from gcs.tools.evaluate import evaluate_grid
 
-    res = evaluate_grid(mission, [0.0], [1.0], 1, 1, 1, 30, None, "paper", 200.0)
+    res = evaluate_grid(mission, [0.0], [1.0], 1, 1, 1, 30, guidance="paper", bound_cell_m=200.0)
     row = res["rows"][0]
     assert res["guidance"] == "paper"
     assert row["bound_gap"]["pttr"] >= -1e-9

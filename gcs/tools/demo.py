@@ -37,6 +37,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from gcs.cli_types import output_dir
+from gcs.daemon.stdout_lines import Listening, Progress, parse_line
 from gcs.metrics import RunLog, aggregate, run_metrics
 from gcs.mission import Mission
 
@@ -148,14 +150,12 @@ class Child:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             line = line.rstrip("\n")
-            if line.startswith("progress "):
-                try:
-                    self.progress_t = float(line.split()[1])
-                except (IndexError, ValueError):
-                    pass
+            said = parse_line(line)
+            if isinstance(said, Progress):
+                self.progress_t = said.time_s
                 continue
-            if line.startswith("listening "):
-                self.listening = line.split()[1]
+            if isinstance(said, Listening):
+                self.listening = f"{said.host}:{said.port}"
             self.lines.append(line)
             self._log.write(line + "\n")
             self._log.flush()
@@ -445,7 +445,7 @@ def register(subparsers: Any) -> None:
         "write metrics.json, trajectories.png and flight.tlog to --out.",
     )
     p.add_argument("--mission", required=True, help="mission YAML (with its truth section)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=output_dir, help="output folder")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
     p.add_argument("--duration", type=float, default=None, help="mission seconds (default: all)")
     p.add_argument("--seed", type=int, default=0)
@@ -484,7 +484,6 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.link.signing import KeyFileError, read_signing_key
-    from gcs.mission_file import MissionError
 
     if args.signing_key is not None:
         try:
@@ -516,9 +515,6 @@ def run(args: argparse.Namespace) -> int:
                 + (["--no-feed"] if args.no_feed else [])
             ),
         )
-    except MissionError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
     except DemoError as exc:
         print(f"standoff-gcs demo: {exc}", file=sys.stderr)
         return 1
