@@ -297,10 +297,59 @@ class RingGuidance:
         t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
         d = goal - pm[gi, ki]
         dist = np.hypot(d[:, 0], d[:, 1])
+        d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
         need = np.maximum(1.25 * dist / t_e, np.hypot(ff[gi, ki, 0], ff[gi, ki, 1]))
         need = np.minimum(need, ctx.v_max[gi, ki])
         out = vd.copy()
-        out[gi, ki] = d / np.maximum(dist, 1e-9)[:, None] * need[:, None]
+        dn = np.hypot(d[:, 0], d[:, 1])
+        out[gi, ki] = d / np.maximum(dn, 1e-9)[:, None] * need[:, None]
+        return out
+
+    def _around(
+        self, ctx: _Ctx, start: FloatArray, goal: FloatArray, z: FloatArray, d: FloatArray
+    ) -> FloatArray:
+        """The direction (L, 2) to fly from ``start`` to ``goal`` (L, 2) at heights ``z`` (L,):
+        straight (``d``) where no hill's section is in the way, else towards the better of the
+        two points beside the first hill in the way (its section's support in the direction
+        across the line, grown by the margin and 200 m): the shorter way round whose point is
+        clear of hills and below G_TH less the buffer (so the side is chosen for the route,
+        not left to the step's heading filter)."""
+        threats = ctx.threats
+        a3 = np.column_stack([start, z])
+        b3 = np.column_stack([goal, z])
+        blocked = threats.segment_blocked(a3, b3)
+        if not blocked.any():
+            return d
+        out = d.copy()
+        for i in np.flatnonzero(blocked):  # few followers detour at once
+            seg = goal[i] - start[i]
+            shape, valid = threats.section_shape(np.asarray(z[i]))  # (M1, 2, 2), (M1,)
+            c = threats.hard_center_m[:, :2]
+            # hills in the way: their section meets the segment (closest point inside)
+            t = np.clip(((c - start[i]) @ seg) / max(float(seg @ seg), 1e-9), 0.0, 1.0)
+            closest = start[i] + t[:, None] * seg
+            f = threats.grown_f_xy(closest, np.full(len(c), z[i]), self.margin_m)
+            hit = np.flatnonzero(valid & (np.diagonal(f) >= 0.0))
+            if hit.size == 0:
+                continue
+            m = hit[np.argmin(t[hit])]
+            n = np.array([-seg[1], seg[0]]) / max(float(np.hypot(*seg)), 1e-9)
+            reach = np.sqrt(max(float(n @ shape[m] @ n), 0.0)) + self.margin_m + 200.0
+            best, best_cost = None, np.inf
+            for side in (1.0, -1.0):
+                via = c[m] + side * reach * n
+                cost = float(np.hypot(*(via - start[i])) + np.hypot(*(goal[i] - via)))
+                if threats.n_hard and threats.inside_hard(np.r_[via, z[i]], self.margin_m):
+                    cost += 1e5
+                if (
+                    threats.soft_intensity.size
+                    and threats.soft_g(via) >= self.g_th - self.soft_buffer
+                ):
+                    cost += 1e4
+                if cost < best_cost:
+                    best, best_cost = via, cost
+            assert best is not None
+            out[i] = best - start[i]
         return out
 
     def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
