@@ -246,3 +246,34 @@ def test_min_horizontal_separation_metric() -> None:
     log, _ = run_closed_loop(m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=3)
     # both start over the same point: 0 m horizontally, 400 m in 3-D
     assert min_horizontal_separation_m(log) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_route_goes_round_a_hill_on_the_side_clear_of_soft_threats() -> None:
+    """A hill lies across the line to the goal; an air defence covers the hill's north side:
+    the way round is the south side, even though the two sides are equally long."""
+    from gcs.pipeline.ring_guidance import _Ctx
+
+    hill = HardThreat("hill", (0.0, 0.0, 0.0), (600.0, 600.0, 2000.0))
+    q = np.diag([400.0**2, 400.0**2])
+    sam = SoftThreat("sam", (0.0, 1100.0), q, 3.0)
+    m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(3000.0, 0.0)], soft=(sam,), hard=(hill,))
+    threats = ThreatMap.from_mission(m)
+    stage = make_guidance_stage(m, DummyTargetPlanner(), CaseGuidance())
+    assert isinstance(stage, RingGuidance)
+    ctx = _Ctx(
+        np.zeros((1, 2)), np.zeros((1, 2)), np.full((1, 1), 500.0), np.full((1, 1), 20.0),
+        np.full((1, 1), 50.0), np.zeros((1, 1)), threats,
+    )  # fmt: skip
+    start, goal = np.array([[-3000.0, 0.0]]), np.array([[3000.0, 0.0]])
+    d = stage._around(ctx, start, goal, np.array([500.0]), goal - start)
+    assert d[0, 1] < -100.0  # south
+    # no soft threat: either side, but round the hill (not straight through it)
+    m2 = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(3000.0, 0.0)], hard=(hill,))
+    ctx2 = replace(ctx, threats=ThreatMap.from_mission(m2))
+    d2 = stage._around(ctx2, start, goal, np.array([500.0]), goal - start)
+    assert abs(d2[0, 1]) > 100.0
+    # nothing in the way: straight
+    d3 = stage._around(
+        ctx2, start, np.array([[-1000.0, 0.0]]), np.array([500.0]), np.array([[2000.0, 0.0]])
+    )
+    np.testing.assert_array_equal(d3, [[2000.0, 0.0]])
