@@ -33,6 +33,7 @@ SUBCOMMANDS: list[str] = [
     "gcs.feed.watch",
     "gcs.tools.bench",
     "gcs.tools.bound",
+    "gcs.web.cli",
 ]
 
 
