@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
+from gcs.pipeline.response import ResponseModel
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -48,6 +49,7 @@ class GuidanceInput:
     target_heading_rad: FloatArray  # (N,) predicted (or held) heading
     threats: ThreatMap
     memory: FloatArray  # (N, memory_width) what the stage kept from the previous step
+    response: ResponseModel | None = None  # the UAVs' learned heading/speed response, if any
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,7 @@ class PaperGuidance:
             dummies.velocity_mps,
             inp.threats,
             inp.active,
+            inp.response,
         )
         return GuidanceOutput(
             dummies.position_m,

@@ -22,6 +22,7 @@ from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceStage, PaperGuidance
 from gcs.pipeline.prediction import Prediction, QuadraticPredictor, TrackHistory
+from gcs.pipeline.response import ResponseLearner, ResponseState
 from gcs.threats import ThreatMap
 from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
 
@@ -38,6 +39,7 @@ class PipelineState:
     guidance_memory: FloatArray  # (N, M) what the guidance stage keeps per target
     gate_rejects: FloatArray  # (N,) consecutive estimates refused by the gate
     last_time_s: float | None = None  # time of the previous step
+    response: ResponseState | None = None  # each UAV's learned heading/speed response
 
     @property
     def formation_offset_rad(self) -> FloatArray:
@@ -64,7 +66,11 @@ class Pipeline:
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
         stage: GuidanceStage | None = None,
+        response: ResponseLearner | None = None,
     ) -> None:
+        """Stages default to the mission's parameters. ``response``: the stage that learns each
+        UAV's heading and speed response (default :meth:`ResponseLearner.from_mission`; pass
+        one with ``learn=False`` to plan with the mission's constants)."""
         p = mission.params
         self.mission = mission
         self.threats = ThreatMap.from_mission(mission)
@@ -94,6 +100,7 @@ class Pipeline:
             margin_m=p.threat_margin_m,
         )
         self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
+        self.response = response or ResponseLearner.from_mission(mission)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -110,6 +117,7 @@ class Pipeline:
             TrackHistory.start(initial, self.predictor.window),
             _initial_memory(self.stage, len(initial)),
             np.zeros(len(initial)),
+            response=self.response.start(),
         )
         # (history, time, next time, prediction) of the last step's prediction, for prior()
         self._next_prior: tuple[TrackHistory, float, float, Prediction] | None = None
@@ -225,6 +233,11 @@ class Pipeline:
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
         pos0 = nan_to_num(pos)
+        if st.response is None:  # a state from before response learning
+            st.response = self.response.start()
+        st.response = self.response.update(
+            st.response, t, fleet.heading_rad, fleet.speed_mps, active
+        )
         g = self.stage(
             GuidanceInput(
                 pos0,
@@ -238,9 +251,11 @@ class Pipeline:
                 heading,
                 self.threats,
                 st.guidance_memory,
+                self.response.model(st.response),
             )
         )
         st.guidance_memory = g.memory
+        st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
         t6 = time.perf_counter()
         t5 = t4 + g.planning_ms * 1e-3
         ms["allocation"] = (t4 - t3) * 1e3
