@@ -28,6 +28,7 @@ from gcs.pipeline.bearings import nan_to_num
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.dummy_targets import DummyTargetPlanner
 from gcs.pipeline.estimate_gate import EstimateGate
+from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceStage, PaperGuidance
 from gcs.pipeline.reacquire import RayReacquirer
 from gcs.pipeline.response import ResponseLearner, ResponseState
 from gcs.pipeline.tracker import (
@@ -53,9 +54,14 @@ class PipelineState:
     """What the pipeline carries from one step to the next (all it needs to resume)."""
 
     track: TrackState
-    formation_offset_rad: FloatArray  # (N,) dummy formation turn per target
+    guidance_memory: FloatArray  # (N, M) what the guidance stage keeps per target
     last_time_s: float | None = None  # time of the previous step
     response: ResponseState | None = None  # each UAV's learned heading/speed response
+
+    @property
+    def formation_offset_rad(self) -> FloatArray:
+        """(N,) first memory column: the paper's dummy formation turn per target (a view)."""
+        return self.guidance_memory[:, 0]
 
 
 class Pipeline:
@@ -79,6 +85,7 @@ class Pipeline:
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
         response: ResponseLearner | None = None,
+        stage: GuidanceStage | None = None,
     ) -> None:
         """Stages default to the mission's parameters. ``response``: the stage that learns each
         UAV's heading and speed response (default :meth:`ResponseLearner.from_mission`; pass
@@ -132,8 +139,11 @@ class Pipeline:
         self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
+        self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
         self.state = PipelineState(
-            self.tracker.start(initial), np.zeros(len(initial)), response=self.response.start()
+            self.tracker.start(initial),
+            _initial_memory(self.stage, len(initial)),
+            response=self.response.start(),
         )
         self.search_rate_radps = np.deg2rad(3.0)  # formation turn about a lost target's region
 
@@ -191,35 +201,31 @@ class Pipeline:
         alloc = self.allocator(pos, pred_pos, active)
         t4 = time.perf_counter()
         pos0 = nan_to_num(pos)
-        dummies = self.planner(
-            pos0,
-            alloc.target,
-            pred_pos,
-            pred_vel,
-            guide_heading,
-            self.threats,
-            st.formation_offset_rad,
-        )
-        st.formation_offset_rad = dummies.offset_rad
-        t5 = time.perf_counter()
         if st.response is None:  # a state from before response learning
             st.response = self.response.start()
         st.response = self.response.update(
             st.response, t, fleet.heading_rad, fleet.speed_mps, active
         )
-        g = self.guidance(
-            pos0,
-            nan_to_num(fleet.heading_rad),
-            nan_to_num(fleet.speed_mps),
-            self.limits,
-            dummies.position_m,
-            dummies.velocity_mps,
-            self.threats,
-            active,
-            self.response.model(st.response),
+        g = self.stage(
+            GuidanceInput(
+                pos0,
+                nan_to_num(fleet.heading_rad),
+                nan_to_num(fleet.speed_mps),
+                self.limits,
+                active,
+                alloc.target,
+                pred_pos,
+                pred_vel,
+                guide_heading,  # the heading the formation is laid from (held / searching)
+                self.threats,
+                st.guidance_memory,
+                self.response.model(st.response),
+            )
         )
+        st.guidance_memory = g.memory
         st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
         t6 = time.perf_counter()
+        t5 = t4 + g.planning_ms * 1e-3
         ms["allocation"] = (t4 - t3) * 1e3
         ms["dummy_targets"] = (t5 - t4) * 1e3
         ms["guidance"] = (t6 - t5) * 1e3
@@ -242,7 +248,7 @@ class Pipeline:
             case=g.case,
         )
         _ = pred_unc
-        return StepOutput(t, estimates, alloc.target, dummies.position_m, commands, ms, dropped)
+        return StepOutput(t, estimates, alloc.target, g.dummy_m, commands, ms, dropped)
 
     def _fuse(
         self, inp: StepInput, t: float, dt: float, ms: dict[str, float], dropped: dict[str, int]
@@ -342,3 +348,32 @@ class Pipeline:
         ms["anlse"] = (t2 - t1) * 1e3
         ms["prediction"] = (t3 - t2) * 1e3
         return est, unc, count.astype(np.int64), pos, vel, heading, guide
+
+
+def make_guidance_stage(
+    mission: Mission, planner: DummyTargetPlanner, guidance: CaseGuidance
+) -> GuidanceStage:
+    """The guidance stage the mission names (``algorithm.guidance``)."""
+    p = mission.params
+    if p.guidance == "ring":
+        from gcs.pipeline.ring_guidance import RingGuidance
+
+        return RingGuidance(
+            dt_s=p.dt_s,
+            standoff_m=p.standoff_m,
+            g_th=p.g_th,
+            r_th_m=p.r_th_m,
+            margin_m=p.threat_margin_m,
+            h_sep_m=p.horizontal_separation_m,
+            v_sep_m=p.vertical_separation_m,
+        )
+    if p.guidance != "paper":
+        raise ValueError(f"algorithm.guidance: {p.guidance!r}, expected 'paper' or 'ring'")
+    return PaperGuidance(planner, guidance)
+
+
+def _initial_memory(stage: GuidanceStage, n_targets: int) -> FloatArray:
+    """The stage's memory before the first step: zeros for the paper (no formation turn), NaN
+    (nothing known) for the others."""
+    fill = 0.0 if isinstance(stage, PaperGuidance) else np.nan
+    return np.full((n_targets, stage.memory_width), fill)

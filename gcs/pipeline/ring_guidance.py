@@ -1,0 +1,630 @@
+"""Steps 5-6, ring guidance: a free-phase standoff ring (mission key ``algorithm.guidance: ring``).
+
+The paper ties its dummy points to the target's heading (eq. 32, psi_0), so at each waypoint turn
+they jump hundreds of metres, and a slot beside a target slower than the UAVs' minimum speed can
+only be held by looping. Here the formation is a ring of radius R_sf about the target whose phase
+is free and whose rotation is chosen, every step, per target n with K followers:
+
+1. Geometry at mid-step (the command is held for dt): the target at t + dt/2 (the prediction
+   less half a step of its velocity), each UAV flown straight half a step.
+2. Followers ordered around the target by bearing; the spacing is eq. 34's (pi/2 for K = 2, else
+   2 pi / K); the formation's phase Phi is the circular mean of (bearing_i - slot_i dpsi), so it
+   sits where the UAVs already are rather than where the target's heading says.
+3. Candidates: phase shifts delta (every ``shift_step_deg``) x common ring rotation rates omega.
+   Each is flown forward along the target's predicted path (constant velocity) at the look-ahead
+   times; its slots are scored against hard threats (grown by the margin, at each follower's own
+   height), soft threats at G >= G_TH (the orbit actually flown), lines of sight blocked by
+   hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
+   60 s ahead along the route lets followers move to the free side of a hill before the target
+   reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
+   step's phase, slow rotation and keeping the rotation's sense are preferred. A target slower
+   than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
+4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
+   matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
+   total under the maximum speed.
+5. Safety, by the paper guidance's own filter (:class:`CaseGuidance`'s flown-path check): every
+   reachable heading is flown forward; those entering a grown hill are removed, then those whose
+   path reaches G >= G_TH, then those that bring two UAVs within ``h_sep_m`` horizontally unless
+   they are at least ``v_sep_m`` apart vertically; of what is left, the heading nearest the
+   desired one. Each filter gives way when it would leave nothing.
+
+Memory per target: (Phi, omega, label cycle) of the last step. Cases reported: 1 no safe heading
+(least penetration, full deceleration), 2 the soft-threat or separation filter moved the heading,
+3 approaching (farther than r_TH from the slot), 4 on station.
+
+Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, flown_paths
+from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
+from gcs.threats import ThreatMap
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+def ring_spacing(k: int) -> float:
+    """dpsi of eq. 34 for K followers (rad)."""
+    return np.pi / 2.0 if k == 2 else 2.0 * np.pi / max(k, 1)
+
+
+@dataclass(frozen=True)
+class _Ctx:
+    """The per-group constants the candidate scoring needs (G targets, K followers each)."""
+
+    tgt_m: FloatArray  # (G, 2) targets at mid-step
+    tgt_w: FloatArray  # (G, 2) their velocities
+    z_f: FloatArray  # (G, K) followers' heights
+    v_min: FloatArray  # (G, K) followers' speed limits
+    v_max: FloatArray
+    slot_ang: FloatArray  # (G, K) slot angle offsets (slot * dpsi)
+    threats: ThreatMap
+
+
+@dataclass(frozen=True)
+class RingGuidance:
+    """The ring guidance stage (see the module docstring). SI units."""
+
+    dt_s: float = 3.0
+    standoff_m: float = 500.0  # R_sf
+    g_th: float = 1.1  # G_TH(alpha)
+    r_th_m: float = 300.0  # approach / on-station threshold (case 3 / 4 label only)
+    margin_m: float = 100.0  # clearance from hard threats
+    h_sep_m: float = 150.0  # horizontal separation kept between UAVs ...
+    v_sep_m: float = 100.0  # ... unless at least this far apart vertically
+    time_constant_s: float = 8.0  # position error (m) -> velocity correction (m/s)
+    lookahead_s: tuple[float, ...] = (0.0, 12.0, 24.0, 40.0, 60.0)
+    lookahead_weight: tuple[float, ...] = (1.0, 0.8, 0.6, 0.45, 0.3)
+    shift_step_deg: float = 20.0  # grid of phase shifts
+    n_rates: int = 13  # grid of ring rotation rates over [-rate_max, rate_max]
+    speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
+    max_neighbours: int = 4  # separation is checked against this many nearest UAVs
+    soft_buffer: float = 0.05  # headings whose path stays this far below G_TH are preferred
+    route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
+    route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
+    memory_width: int = 3
+    _filter: CaseGuidance = field(init=False, repr=False, compare=False)
+    _shifts: FloatArray = field(init=False, repr=False, compare=False)
+    _frac: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
+        object.__setattr__(self, "_filter", filt)
+        half = np.arange(self.shift_step_deg, 180.0 + 1e-9, self.shift_step_deg)
+        shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
+        object.__setattr__(self, "_shifts", shifts)
+        object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
+
+    # ---- the stage ------------------------------------------------------------------------
+    def __call__(self, inp: GuidanceInput) -> GuidanceOutput:
+        t0 = time.perf_counter()
+        p = np.asarray(inp.position_m, float)
+        psi = np.asarray(inp.heading_rad, float)
+        v = np.asarray(inp.speed_mps, float)
+        n_uav = p.shape[0]
+        n_tgt = inp.target_position_m.shape[0]
+        act = np.asarray(inp.active, bool)
+        lim = inp.limits
+        dt = self.dt_s
+        memory = np.array(inp.memory, float, copy=True)
+        if memory.shape != (n_tgt, self.memory_width):
+            memory = np.full((n_tgt, self.memory_width), np.nan)
+        tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
+        tgt_w = np.nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
+        tgt_ok = np.isfinite(tgt_p).all(axis=1)
+        a = np.asarray(inp.assignment)
+        task = act & (a >= 0) & (a < n_tgt)
+        task[task] &= tgt_ok[a[task]]
+
+        v_des = np.full((n_uav, 2), np.nan)  # desired velocity of each follower
+        slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
+        err_m = np.zeros(n_uav)  # distance to its slot at mid-step
+        pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
+        tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
+        fol = np.nonzero(task)[0]
+        if fol.size:
+            fol = fol[np.argsort(a[fol], kind="stable")]
+            tgt_f = a[fol]
+            s_n = np.bincount(tgt_f, minlength=n_tgt)
+            start = np.cumsum(s_n) - s_n
+            tgts = np.nonzero(s_n)[0]
+            for k in sorted(set(s_n[tgts].tolist())):
+                group = tgts[s_n[tgts] == k]
+                uav = fol[start[group][:, None] + np.arange(k)]  # (G, K)
+                self._plan_group(
+                    group, uav, k, p, v, pm, tgt_p, tgt_m, tgt_w, inp.threats, lim, memory,
+                    v_des, slot_end, err_m,
+                )  # fmt: skip
+        t1 = time.perf_counter()
+        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp)
+        return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
+
+    # ---- formation: phase, rotation, slots ------------------------------------------------
+    def _plan_group(
+        self,
+        group: IntArray,
+        uav: IntArray,
+        k: int,
+        p: FloatArray,
+        v: FloatArray,
+        pm: FloatArray,
+        tgt_p: FloatArray,
+        tgt_m: FloatArray,
+        tgt_w: FloatArray,
+        threats: ThreatMap,
+        lim: UavLimits,
+        memory: FloatArray,
+        v_des: FloatArray,
+        slot_end: FloatArray,
+        err_m: FloatArray,
+    ) -> None:
+        """Plan the G targets ``group`` that have ``k`` followers each (``uav`` (G, K)); writes
+        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory."""
+        r = self.standoff_m
+        dt = self.dt_s
+        n_g = group.size
+        rel = pm[uav] - tgt_m[group][:, None, :]
+        beta = np.arctan2(rel[..., 1], rel[..., 0])  # (G, K)
+        order = np.argsort(beta, axis=1)
+        uav = np.take_along_axis(uav, order, axis=1)
+        beta = np.take_along_axis(beta, order, axis=1)
+        dpsi = ring_spacing(k)
+        prev_phi, prev_w = memory[group, 0], memory[group, 1]
+        phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
+        has_prev = np.isfinite(phi_pred)
+        # label cycle c: follower of rank i takes slot (i - c) mod K; the best circular fit,
+        # continuity with the last phase breaking ties (K > 2 fits equally for every c)
+        cyc = (np.arange(k)[None, :] - np.arange(k)[:, None]) % k  # (c, K)
+        z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
+        fit = np.abs(z) + np.where(
+            has_prev[:, None], 0.05 * np.cos(np.angle(z) - phi_pred[:, None]), 0.0
+        )
+        c_best = np.argmax(fit, axis=1)
+        phase0 = np.angle(z[np.arange(n_g), c_best])  # (G,)
+        slot = cyc[c_best]  # (G, K)
+        slot_ang = slot * dpsi  # (G, K)
+
+        # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
+        v_min = lim.speed_min_mps[uav]  # (G, K)
+        v_max = lim.speed_max_mps[uav]
+        rate_max = float(np.max(lim.speed_max_mps)) / r
+        rates = np.linspace(-rate_max, rate_max, self.n_rates)
+        sh = self._shifts
+        w0 = np.nan_to_num(prev_w)  # (G,)
+        ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats)
+        hazard = self._hazard(ctx)
+        if not hazard:  # nothing to avoid near any of these targets: no shift to look for
+            sh = sh[:1]
+        shift_c = np.broadcast_to(sh[None, :], (n_g, sh.size))
+        score = self._score(
+            ctx, phase0[:, None] + shift_c, np.broadcast_to(w0[:, None], shift_c.shape)
+        )
+        score += 3.0 * np.abs(sh)[None, :]
+        cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
+        score += np.where(has_prev[:, None], 2.0 * np.nan_to_num(cont), 0.0)
+        phi = wrap_pi(phase0 + sh[np.argmin(score, axis=1)])
+        w_speed = np.hypot(tgt_w[group, 0], tgt_w[group, 1])[:, None]
+        fast = (w_speed >= v_min + self.speed_margin_mps + 1.0) & (w_speed <= v_max - 5.0)
+        if not hazard and fast.all() and not w0.any():
+            omega = np.zeros(n_g)  # fast targets in the open: no rotation
+        else:
+            rate_c = np.broadcast_to(rates[None, :], (n_g, rates.size))
+            score = self._score(ctx, np.broadcast_to(phi[:, None], rate_c.shape), rate_c, los=False)
+            score += (np.abs(rates) * r / 10.0)[None, :]
+            flip = (np.sign(rates)[None, :] * np.sign(w0)[:, None]) < 0  # (G, W)
+            score += 3.0 * flip
+            omega = rates[np.argmin(score, axis=1)]
+        memory[group, 0], memory[group, 1], memory[group, 2] = phi, omega, c_best
+
+        # slots at mid-step, their velocity (feed-forward) and the correction
+        th = phi[:, None] + slot_ang  # (G, K)
+        ct, st = np.cos(th), np.sin(th)
+        slot_mid = tgt_m[group][:, None, :] + r * np.stack([ct, st], -1)
+        om = omega[:, None]
+        ff = tgt_w[group][:, None, :] + np.stack([-om * r * st, om * r * ct], -1)  # (G, K, 2)
+        e = slot_mid - pm[uav]
+        corr = e / self.time_constant_s
+        v_cap = v_max
+        ff_n = np.hypot(ff[..., 0], ff[..., 1])
+        ff = ff * np.minimum(1.0, v_cap / np.maximum(ff_n, 1e-9))[..., None]
+        b = (ff * corr).sum(-1)
+        cc = (corr * corr).sum(-1)
+        ffn2 = (ff * ff).sum(-1)
+        disc = np.maximum(b * b - cc * (ffn2 - v_cap**2), 0.0)
+        s_max = np.where(cc > 1e-12, (-b + np.sqrt(disc)) / np.maximum(cc, 1e-12), 1.0)
+        s = np.clip(s_max, 0.0, 1.0)
+        vd = ff + s[..., None] * corr
+        if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
+            vd = self._route_lead(ctx, phi, omega, pm[uav], ff, vd)
+        v_des[uav] = vd
+        th_end = th + om * 0.5 * dt
+        slot_end[uav] = tgt_p[group][:, None, :] + r * np.stack(
+            [np.cos(th_end), np.sin(th_end)], -1
+        )
+        err_m[uav] = np.hypot(e[..., 0], e[..., 1])
+        _ = v
+
+    def _route_lead(
+        self,
+        ctx: _Ctx,
+        phi: FloatArray,
+        omega: FloatArray,
+        pm: FloatArray,
+        ff: FloatArray,
+        vd: FloatArray,
+    ) -> FloatArray:
+        """Route-level look-ahead: a follower whose slot the chosen formation will carry into a
+        hill (grown, at its height) within ``route_block_s`` heads, at the speed that gets it
+        there in time (detour allowance 1.25, at least the slot's own), for the slot's position
+        where the target's predicted path brings it out of the hill again (within
+        ``route_lookahead_s``): it starts the detour the hill forces before the target reaches
+        the hill instead of falling behind it. ``pm`` (G, K, 2) the followers at mid-step,
+        ``ff`` / ``vd`` (G, K, 2) slot and desired velocities; returns the new ``vd``."""
+        r = self.standoff_m
+        tau = np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0)  # (T,)
+        theta = (phi[:, None] + omega[:, None] * tau[None, :])[:, :, None] + ctx.slot_ang[:, None]
+        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
+        pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
+        threats = ctx.threats
+        reach = r + float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1]))) * tau[-1] + 1.0
+        near = self._near_hills(ctx, reach)
+        if not near.any():
+            return vd
+        inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
+        soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
+        first_in = np.argmax(inside, axis=1)  # (G, K)
+        after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
+        has_exit = after.any(axis=1)
+        lead = soon & has_exit
+        if not lead.any():
+            return vd
+        j_e = np.argmax(after, axis=1)  # (G, K) first free sample after the block
+        gi, ki = np.nonzero(lead)
+        goal = pts[gi, j_e[gi, ki], ki]  # (L, 2)
+        t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
+        d = goal - pm[gi, ki]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
+        need = np.maximum(1.25 * dist / t_e, np.hypot(ff[gi, ki, 0], ff[gi, ki, 1]))
+        need = np.minimum(need, ctx.v_max[gi, ki])
+        out = vd.copy()
+        dn = np.hypot(d[:, 0], d[:, 1])
+        out[gi, ki] = d / np.maximum(dn, 1e-9)[:, None] * need[:, None]
+        return out
+
+    def _around(
+        self, ctx: _Ctx, start: FloatArray, goal: FloatArray, z: FloatArray, d: FloatArray
+    ) -> FloatArray:
+        """The direction (L, 2) to fly from ``start`` to ``goal`` (L, 2) at heights ``z`` (L,):
+        straight (``d``) where no hill's section is in the way, else towards the better of the
+        two points beside the first hill in the way (its section's support in the direction
+        across the line, grown by the margin and 200 m): the shorter way round whose point is
+        clear of hills and below G_TH less the buffer (so the side is chosen for the route,
+        not left to the step's heading filter)."""
+        threats = ctx.threats
+        a3 = np.column_stack([start, z])
+        b3 = np.column_stack([goal, z])
+        blocked = threats.segment_blocked(a3, b3)
+        if not blocked.any():
+            return d
+        out = d.copy()
+        for i in np.flatnonzero(blocked):  # few followers detour at once
+            seg = goal[i] - start[i]
+            shape, valid = threats.section_shape(np.asarray(z[i]))  # (M1, 2, 2), (M1,)
+            c = threats.hard_center_m[:, :2]
+            # hills in the way: their section meets the segment (closest point inside)
+            t = np.clip(((c - start[i]) @ seg) / max(float(seg @ seg), 1e-9), 0.0, 1.0)
+            closest = start[i] + t[:, None] * seg
+            f = threats.grown_f_xy(closest, np.full(len(c), z[i]), self.margin_m)
+            hit = np.flatnonzero(valid & (np.diagonal(f) >= 0.0))
+            if hit.size == 0:
+                continue
+            m = hit[np.argmin(t[hit])]
+            n = np.array([-seg[1], seg[0]]) / max(float(np.hypot(*seg)), 1e-9)
+            reach = np.sqrt(max(float(n @ shape[m] @ n), 0.0)) + self.margin_m + 200.0
+            best, best_cost = None, np.inf
+            for side in (1.0, -1.0):
+                via = c[m] + side * reach * n
+                cost = float(np.hypot(*(via - start[i])) + np.hypot(*(goal[i] - via)))
+                if threats.n_hard and threats.inside_hard(np.r_[via, z[i]], self.margin_m):
+                    cost += 1e5
+                if (
+                    threats.soft_intensity.size
+                    and threats.soft_g(via) >= self.g_th - self.soft_buffer
+                ):
+                    cost += 1e4
+                if cost < best_cost:
+                    best, best_cost = via, cost
+            assert best is not None
+            out[i] = best - start[i]
+        return out
+
+    def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
+        """(G, M1) the hills whose grown ellipse comes within ``reach`` of each target."""
+        threats = ctx.threats
+        grown = threats.hard_reach_m + self.margin_m
+        dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+        out: BoolArray = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]
+        return out
+
+    def _hard_hits(
+        self, pts: FloatArray, z_f: FloatArray, near: BoolArray, threats: ThreatMap
+    ) -> BoolArray:
+        """Inside a hill grown by the margin, (G, ..., K), for points ``pts`` (G, ..., K, 2) of
+        each target's followers at their heights ``z_f`` (G, K); only the (target, hill) pairs
+        of ``near`` (G, M1) are evaluated (exact: the others are too far to be entered)."""
+        gi, mi = np.nonzero(near)  # pairs, grouped by target
+        sub = np.moveaxis(pts[gi], 0, -2)  # (..., K, P, 2)
+        z = z_f[gi].T  # (K, P)
+        shape = sub.shape[:-2]
+        flat = sub.reshape(shape[:-1] + (shape[-1] * gi.size, 2))  # (..., K P, 2)
+        zz = np.broadcast_to(z.reshape(-1), flat.shape[:-1])
+        which = np.tile(mi, shape[-1])
+        f = threats.grown_f_xy(flat, zz, self.margin_m, which, paired=True)
+        inside = (f >= 0.0).reshape(shape + (gi.size,))  # (..., K, P)
+        starts = np.flatnonzero(np.r_[True, gi[1:] != gi[:-1]])
+        per = np.logical_or.reduceat(inside, starts, axis=-1)  # (..., K, G')
+        out = np.zeros(pts.shape[:-1], bool)
+        out[gi[starts]] = np.moveaxis(per, -1, 0)
+        return out
+
+    def _hazard(self, ctx: _Ctx) -> bool:
+        """Whether any hill (grown) or soft threat (G_TH, by a bound) could touch the ring of
+        any of these targets within the look-ahead."""
+        threats = ctx.threats
+        speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+        reach = self.standoff_m + speed_w * self.lookahead_s[-1] + 1.0
+        if threats.n_hard:
+            grown = threats.hard_reach_m + self.margin_m
+            dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
+            if np.any(np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]):
+                return True
+        if threats.soft_intensity.size:
+            dc = threats.soft_center_m[None, :, :] - ctx.tgt_m[:, None, :]
+            gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - reach, 0.0)
+            top = threats.soft_intensity * np.exp(-0.5 * (gap / threats.soft_sigma_max_m) ** 2)
+            if np.any(top.sum(axis=1) >= self.g_th):
+                return True
+        return False
+
+    def _score(
+        self, ctx: _Ctx, phase: FloatArray, rate: FloatArray, los: bool = True
+    ) -> FloatArray:
+        """Cost (G, C) of formations with phase ``phase`` (G, C) turning at ``rate`` (G, C)
+        rad/s, flown along the targets' predicted paths over the look-ahead times: hard-threat
+        hits, soft-threat hits (G >= G_TH), blocked lines of sight now, ring speed outside the
+        followers' limits; each weighted, nearer times more."""
+        r = self.standoff_m
+        tau = np.asarray(self.lookahead_s, float)
+        wt = np.asarray(self.lookahead_weight, float)
+        n_g, n_c = phase.shape
+        k = ctx.slot_ang.shape[1]
+        # theta (G, C, T, K)
+        theta = (phase[:, :, None] + rate[:, :, None] * tau[None, None, :])[
+            ..., None
+        ] + ctx.slot_ang[:, None, None, :]
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
+        pts = np.empty(theta.shape + (2,))
+        pts[..., 0] = centre[:, None, :, None, 0] + r * cos_t
+        pts[..., 1] = centre[:, None, :, None, 1] + r * sin_t
+        threats = ctx.threats
+        score = np.zeros((n_g, n_c))
+        speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+        reach = r + speed_w * tau[-1] + 1.0
+        if threats.n_hard:
+            near = self._near_hills(ctx, reach)
+            if near.any():
+                hard = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, C, T, K)
+                score += 1000.0 * np.einsum("gctk,t->gc", hard, wt)
+            if near.any() and los:  # lines of sight now (tau = 0)
+                a3 = np.empty((n_g, n_c, k, 3))
+                a3[..., :2] = pts[:, :, 0]
+                a3[..., 2] = ctx.z_f[:, None, :]
+                b3 = np.zeros_like(a3)
+                b3[..., :2] = ctx.tgt_m[:, None, None, :]
+                score += 40.0 * threats.segment_blocked(a3, b3).sum(axis=-1)
+        if threats.soft_intensity.size:
+            # columns (G K) for soft_at_least's pruning, points (C T) per column
+            flat = np.moveaxis(pts, 0, 2).reshape(n_c * tau.size, n_g * k, 2)
+            cen = np.repeat(ctx.tgt_m, k, axis=0)
+            soft = threats.soft_at_least(flat, self.g_th, cen, reach + 1.0)
+            soft = np.moveaxis(soft.reshape(n_c, tau.size, n_g, k), 2, 0)
+            score += 300.0 * np.einsum("gctk,t->gc", soft, wt)
+        # ring speed inside the limits: |w + omega R t_hat|
+        om = rate[:, :, None, None] * r
+        spd = np.hypot(ctx.tgt_w[:, 0, None, None, None] - om * sin_t,
+                       ctx.tgt_w[:, 1, None, None, None] + om * cos_t)  # fmt: skip
+        lo = (ctx.v_min + self.speed_margin_mps)[:, None, None, :]
+        hi = (ctx.v_max - self.speed_margin_mps)[:, None, None, :]
+        viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
+        score += 10.0 * np.einsum("gctk,t->gc", viol, wt)
+        return score
+
+    # ---- heading and speed, through the safety filters -------------------------------------
+    def _command(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        v_des: FloatArray,
+        err_m: FloatArray,
+        task: BoolArray,
+        act: BoolArray,
+        inp: GuidanceInput,
+    ) -> tuple[FloatArray, FloatArray, IntArray]:
+        lim = inp.limits
+        threats = inp.threats
+        dt = self.dt_s
+        n = p.shape[0]
+        desired = np.where(task, np.arctan2(v_des[:, 1], v_des[:, 0]), psi)
+        desired = np.where(np.isfinite(desired), desired, psi)
+        want = np.where(task, np.hypot(v_des[:, 0], v_des[:, 1]), v)
+        want = np.where(np.isfinite(want), want, v)
+        v_lo = np.maximum(v + lim.accel_min_mps2 * dt, lim.speed_min_mps)
+        v_hi = np.minimum(v + lim.accel_max_mps2 * dt, lim.speed_max_mps)
+        speed = np.minimum(np.maximum(want, v_lo), v_hi)
+        case = np.where(err_m > self.r_th_m, 3, 4)
+
+        grid = lim.turn_grid(dt, self._frac)
+        delta = grid.delta_rad
+        cand = wrap_pi(psi[:, None] + delta)
+        admissible: BoolArray = np.ones(cand.shape, bool)
+        v_fly = np.maximum(v, speed)
+        filt = self._filter
+        pen = filt._path_penetration(p, psi, v_fly, delta, lim, threats) if threats.n_hard else None
+        xy: FloatArray | None = None
+
+        def paths() -> FloatArray:
+            nonlocal xy
+            if xy is None:
+                xy = flown_paths(
+                    p, psi, v_fly, delta, lim.turn_rate_min_radps, lim.turn_rate_max_radps,
+                    filt._times_s,
+                )  # fmt: skip
+            return xy
+
+        moved = np.zeros(n, bool)
+
+        def narrow(mask: BoolArray) -> None:
+            nonlocal admissible
+            new: BoolArray = admissible & mask
+            keep: BoolArray = np.any(new, axis=1)
+            before = np.argmin(np.where(admissible, np.abs(wrap_pi(cand - desired[:, None])), 9), 1)
+            lost = ~mask[np.arange(n), before] & keep
+            moved[lost] = True
+            admissible = np.where(keep[:, None], new, admissible)
+
+        unsafe: BoolArray = np.zeros(n, bool)
+        if pen is not None:
+            safe = pen < 0.0
+            unsafe = ~np.any(safe, axis=1)
+            least = pen == pen.min(axis=1, keepdims=True)
+            admissible = np.where(unsafe[:, None], least, safe)
+        if threats.soft_intensity.size:
+            g_now = threats.soft_g(p[:, :2])
+            # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
+            look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
+            if look.size:
+                pts = flown_paths(
+                    p[look], psi[look], v_fly[look], delta[look],
+                    lim.turn_rate_min_radps[look], lim.turn_rate_max_radps[look], filt._times_s,
+                )  # fmt: skip
+                g_peak = _soft_peak(threats, pts, p[look, :2], float(v_fly.max()) * 6.5 + 1.0)
+                # below G_TH, or (none is) the least peak among the hard-safe headings
+                g_adm = np.where(admissible[look], g_peak, np.inf)
+                least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
+                ok = np.ones(cand.shape, bool)
+                # tiers: clear of G_TH by the buffer, then below G_TH, then the least peak
+                g_buf = self.g_th - self.soft_buffer
+                clear: BoolArray = np.any(g_adm < g_buf, axis=1)
+                below: BoolArray = np.any(g_adm < self.g_th, axis=1)
+                tier = np.where(below[:, None], g_peak < self.g_th, least)
+                ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
+                narrow(ok)
+        sep_ok = self._separation_mask(p, psi, v, v_fly, act, paths)
+        if sep_ok is not None:
+            narrow(sep_ok)
+        case = np.where(moved, 2, case)
+        case = np.where(unsafe, 1, case)
+        speed = np.where(unsafe, v_lo, speed)
+
+        err = np.abs(wrap_pi(cand - desired[:, None]))
+        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
+        heading = cand[np.arange(n), idx]
+        d_des = wrap_pi(desired - psi)
+        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
+        exact &= err[np.arange(n), idx] <= grid.spacing_rad
+        heading = np.where(exact, wrap_pi(desired), heading)
+        heading = np.where(act, heading, np.nan)
+        speed = np.where(act, speed, np.nan)
+        case = np.where(act, case, 0)
+        return heading, speed, case.astype(np.int64)
+
+    def _separation_mask(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        v_fly: FloatArray,
+        act: BoolArray,
+        paths: object,
+    ) -> BoolArray | None:
+        """(S, C) headings that keep every UAV at least ``h_sep_m`` from the others that are not
+        ``v_sep_m`` apart vertically (each other UAV flown straight on), or do not close in on one
+        already nearer; None when no pair can meet within the horizon."""
+        n = p.shape[0]
+        if n < 2 or self.h_sep_m <= 0.0:
+            return None
+        filt = self._filter
+        t = filt._times_s
+        i, j = np.triu_indices(n, 1)
+        both = act[i] & act[j] & (np.abs(p[i, 2] - p[j, 2]) < self.v_sep_m)
+        d0 = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+        both &= d0 <= self.h_sep_m + (v_fly[i] + v_fly[j]) * t[-1] + 1.0
+        if not both.any():
+            return None
+        i, j, d0 = i[both], j[both], d0[both]
+        ii = np.concatenate([i, j])  # each UAV of a pair against the other flown straight
+        jj = np.concatenate([j, i])
+        dd = np.concatenate([d0, d0])
+        # each UAV against its nearest few only (a dense fleet stays linear in S)
+        order = np.lexsort((dd, ii))
+        ii, jj, dd = ii[order], jj[order], dd[order]
+        first = np.searchsorted(ii, ii, side="left")
+        keep = np.arange(ii.size) - first < self.max_neighbours
+        ii, jj, dd = ii[keep], jj[keep], dd[keep]
+        assert callable(paths)
+        xy: FloatArray = paths()
+        straight = (
+            p[jj, None, :2]
+            + (v[jj, None] * t[None, :])[..., None]
+            * np.stack([np.cos(psi[jj]), np.sin(psi[jj])], -1)[:, None, :]
+        )  # (P, T, 2)
+        dx = xy[ii] - straight[:, None, :, :]  # (P, C, T, 2)
+        dmin = np.hypot(dx[..., 0], dx[..., 1]).min(axis=2)  # (P, C)
+        bad = (dmin < self.h_sep_m) & (dmin < dd[:, None])
+        out = np.ones((n, xy.shape[1]), bool)
+        np.logical_and.at(out, ii, ~bad)
+        return out
+
+
+def _soft_peak(
+    threats: ThreatMap, pts: FloatArray, centre: FloatArray, radius: float
+) -> FloatArray:
+    """Peak total soft threat G (eq. 4) along each path, (S, C), for paths ``pts`` (S, C, T, 2)
+    that stay within ``radius`` of ``centre`` (S, 2). Threats that cannot add more than 1e-8
+    anywhere within the radius (by the bound of :meth:`ThreatMap.soft_at_least`) are left out
+    of each UAV's sum."""
+    dc = threats.soft_center_m[None, :, :] - centre[:, None, :]
+    gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - radius, 0.0)  # (S, M2)
+    top = threats.soft_intensity * np.exp(-0.5 * (gap / threats.soft_sigma_max_m) ** 2)
+    si, mi = np.nonzero(top > 1e-8)
+    out = np.zeros(pts.shape[:2])
+    if si.size == 0:
+        return out
+    d = pts[si] - threats.soft_center_m[mi][:, None, None, :]  # (P, C, T, 2)
+    qi = threats.soft_cov_inv[mi]
+    dx, dy = d[..., 0], d[..., 1]
+    q = (
+        qi[:, 0, 0, None, None] * dx * dx
+        + (qi[:, 0, 1] + qi[:, 1, 0])[:, None, None] * dx * dy
+        + qi[:, 1, 1, None, None] * dy * dy
+    )
+    terms = threats.soft_intensity[mi][:, None, None] * np.exp(-0.5 * q)
+    starts = np.flatnonzero(np.r_[True, si[1:] != si[:-1]])
+    out[si[starts]] = np.add.reduceat(terms, starts, axis=0).max(axis=-1)
+    return out
