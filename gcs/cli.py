@@ -31,6 +31,8 @@ SUBCOMMANDS: list[str] = [
     "gcs.tools.demo",
     "gcs.feed.watch",
     "gcs.tools.bench",
+    "gcs.tools.report",
+    "gcs.tools.replay",
 ]
 
 
@@ -92,18 +94,26 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-gcs",
         description="Ground station for bearing-only standoff multi-target following.",
     )
+    from gcs.logs import add_logging_arguments
+
+    add_logging_arguments(parser)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
         register = _load_register(entry)
         if register is not None:
             register(subparsers)
+    for sub in subparsers.choices.values():  # every command takes them (before or after it)
+        add_logging_arguments(sub, suppress=True)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
+    from gcs.logs import configure_from_args
+
+    configure_from_args(args)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)

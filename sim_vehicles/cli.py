@@ -12,11 +12,13 @@ Watch it in MAVProxy (each UAV is its own system)::
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 import time
 from collections.abc import Sequence
 
+from gcs.logs import add_logging_arguments, configure_from_args
 from gcs.mission_file import MissionError, load_mission
 from sim_vehicles.fleet import (
     EmulatedFleet,
@@ -25,6 +27,8 @@ from sim_vehicles.fleet import (
     fault_options,
     install_signal_handlers,
 )
+
+log = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,12 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. udpin:127.0.0.1:14560",
     )
     add_fault_arguments(p)
+    add_logging_arguments(p)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
+    configure_from_args(args)
     if args.vehicles is not None and not args.sensors_only:
         parser.error("--vehicles needs --sensors-only (the full emulator flies its own vehicles)")
     if args.sensors_only and not args.vehicles:
@@ -83,10 +89,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         mission = load_mission(args.mission, include_truth=True)
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
     if mission.truth is None:
-        print(f"{args.mission}: the emulator needs the mission's truth section", file=sys.stderr)
+        log.error("%s: the emulator needs the mission's truth section", args.mission)
         return 2
     if args.sensors_only:
         from sim_vehicles.sensors_only import run_from_args
@@ -95,7 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         faults = fault_options(args, mission)
     except ValueError as exc:
-        print(f"standoff-sim: {exc}", file=sys.stderr)
+        log.error("standoff-sim: %s", exc)
         return 2
     cfg = FleetConfig(
         gcs_url=args.gcs,
@@ -112,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         fleet = EmulatedFleet(mission, cfg)
     except (ValueError, OSError) as exc:
-        print(f"standoff-sim: {exc}", file=sys.stderr)
+        log.error("standoff-sim: %s", exc)
         return 2
     install_signal_handlers(fleet.stop)
     last = [0.0]
@@ -121,21 +127,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         now = time.monotonic()
         if not args.quiet and now - last[0] >= 5.0:
             last[0] = now
-            print(f"sim t={t:.0f} s step {k}/{fleet.n_steps}", flush=True)
+            log.info("sim t=%.0f s step %d/%d", t, k, fleet.n_steps, extra={"t_s": float(t)})
 
     fleet.on_step = progress
     if not args.quiet:
         ids = ", ".join(str(v.sysid) for v in fleet.vehicles)
-        print(f"standoff-sim: {mission.name}, systems {ids} -> {args.gcs}", flush=True)
+        log.info("standoff-sim: %s, systems %s -> %s", mission.name, ids, args.gcs)
     try:
         steps = fleet.run()
     finally:
         fleet.close()
     if not args.quiet:
-        print(
-            f"standoff-sim: done, {steps} steps, counters {fleet.counters}, "
-            f"link {fleet.link_counters()}",
-            flush=True,
+        log.info(
+            "standoff-sim: done, %d steps, counters %s, link %s",
+            steps,
+            dict(fleet.counters),
+            fleet.link_counters(),
+            extra={"steps": int(steps)},
         )
     return 0
 

@@ -60,11 +60,11 @@ others finished.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import select
 import signal
-import sys
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
@@ -84,6 +84,8 @@ from gcs.threats import ThreatMap
 from sim_vehicles.reports import MIN_REPORTED_STD_RAD, scan_reports
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
+
+log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
@@ -539,7 +541,7 @@ def run_from_args(args: Any, mission: Mission) -> int:
             truth_log=args.truth_log,
         )
     except (ValueError, OSError) as exc:
-        print(f"standoff-sim: {exc}", file=sys.stderr)
+        log.error("standoff-sim: %s", exc)
         return 2
 
     def handler(signum: int, frame: Any) -> None:
@@ -550,10 +552,12 @@ def run_from_args(args: Any, mission: Mission) -> int:
     quiet = bool(getattr(args, "quiet", False))
     if not quiet:
         ids = ", ".join(str(int(u.sysid)) for u in mission.uavs)
-        print(
-            f"standoff-sim: {mission.name}, sensors only for systems {ids} heard on "
-            f"{' '.join(args.vehicles)} -> {args.gcs}",
-            flush=True,
+        log.info(
+            "standoff-sim: %s, sensors only for systems %s heard on %s -> %s",
+            mission.name,
+            ids,
+            " ".join(args.vehicles),
+            args.gcs,
         )
         last = [0.0]
 
@@ -564,7 +568,14 @@ def run_from_args(args: Any, mission: Mission) -> int:
                 heard = ", ".join(
                     f"{x.sysid}:{x.scans_sent}" for x in sorted(so.vehicles.values(), key=_sysid)
                 )
-                print(f"sim t={k * so.dt_s:.0f} s step {k}/{so.n_steps}, scans {heard}", flush=True)
+                log.info(
+                    "sim t=%.0f s step %d/%d, scans %s",
+                    k * so.dt_s,
+                    k,
+                    so.n_steps,
+                    heard,
+                    extra={"t_s": float(k * so.dt_s)},
+                )
 
         so.on_scan = progress
     try:
@@ -572,7 +583,7 @@ def run_from_args(args: Any, mission: Mission) -> int:
     finally:
         so.close()
     if not quiet:
-        print(f"standoff-sim: done, {scans} scans, counters {dict(so.counters)}", flush=True)
+        log.info("standoff-sim: done, %d scans, counters %s", scans, dict(so.counters))
     return 0
 
 

@@ -8,7 +8,7 @@ Rules (the layering of the product):
    ``gcs.dialect``, ``gcs.daemon``, ``gcs.tools``, MAVLink/zenoh libraries) and no file or
    network I/O module, and it calls no ``open()``.
 3. ``sim_vehicles/*`` imports from ``gcs`` only the shared model (mission, mission file,
-   threats, frames, types) and the MAVLink edge (dialect, link).
+   threats, frames, types), the MAVLink edge (dialect, link) and the logging setup (logs).
 """
 
 from __future__ import annotations
@@ -59,6 +59,7 @@ SIM_ALLOWED_GCS = (
     "gcs.types",
     "gcs.dialect",
     "gcs.link",
+    "gcs.logs",  # the one logging configuration of every command
 )
 _MODULE_STRING = re.compile(r"sim_vehicles(\.\w+)*(:\w+)?")
 

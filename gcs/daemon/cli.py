@@ -6,18 +6,24 @@ Example::
 
 Writes ``run1/flight.tlog`` (every frame in and out), ``run1/gcs_log.npz`` (per step) and
 ``run1/checkpoint.npz`` (after every step; started again with the same arguments the daemon
-resumes from it); exits 0 within 2 s on SIGINT or SIGTERM. ``--signing-key FILE`` turns on
-MAVLink 2 signing (required on receive, applied on send); a bad key file exits 2. ``--cpu N``
-pins the daemon to one CPU, as a real-time loop would be.
+resumes from it) and ``run1/mission.yaml`` (a copy of the mission, for ``standoff-gcs report``);
+exits 0 once the mission's duration (or ``--duration``) is flown, and within 2 s on SIGINT or
+SIGTERM. ``--log-level``/``--log-json`` choose the log (stderr; :mod:`gcs.logs`).
+``--signing-key FILE`` turns on MAVLink 2 signing (required on receive, applied on send); a bad
+key file exits 2. ``--cpu N`` pins the daemon to one CPU, as a real-time loop would be.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import shutil
 import signal
-import sys
+from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: Any) -> None:
@@ -30,7 +36,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--mission", required=True, help="mission YAML")
     p.add_argument("--mavlink", required=True, help="endpoint, e.g. udpin:0.0.0.0:14550")
     p.add_argument("--out", default=None, help="folder for flight.tlog and gcs_log.npz")
-    p.add_argument("--duration", type=float, default=None, help="stop after this mission time (s)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop (exit 0) after the step at this mission time, s (default: the mission's "
+        "duration; 0: run until stopped)",
+    )
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument("--engage", action="store_true", help="switch every vehicle to GUIDED at start")
     p.add_argument("--scan-timeout", type=float, default=0.5, help="wall s to wait for all scans")
@@ -93,26 +105,29 @@ def run(args: argparse.Namespace) -> int:
         try:
             key = read_signing_key(args.signing_key)
         except KeyFileError as exc:
-            print(f"standoff-gcs: {exc}", file=sys.stderr)
+            log.error("standoff-gcs: %s", exc)
             return 2
     if args.lost_after is not None and not args.lost_after > 0:
-        print("standoff-gcs: --lost-after must be > 0", file=sys.stderr)
+        log.error("standoff-gcs: --lost-after must be > 0")
         return 2
     if args.cpu is not None:
         why = pin_to_cpu(args.cpu)
         if why is not None:
-            print(f"standoff-gcs: --cpu {args.cpu}: {why}", file=sys.stderr)
+            log.error("standoff-gcs: --cpu %s: %s", args.cpu, why)
             return 2
 
     try:
         mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
+    duration = mission.params.duration_s if args.duration is None else float(args.duration)
+    if args.out is not None:
+        keep_mission_copy(args.mission, Path(args.out))
     cfg = DaemonConfig(
         mavlink_url=args.mavlink,
         out_dir=args.out,
-        duration_s=args.duration,
+        duration_s=duration if duration > 0 else None,
         engage=args.engage,
         scan_timeout_s=args.scan_timeout,
         progress=args.progress,
@@ -124,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         daemon = Daemon(mission, cfg)
     except (OSError, ValueError) as exc:
-        print(f"standoff-gcs: cannot open {args.mavlink}: {exc}", file=sys.stderr)
+        log.error("standoff-gcs: cannot open %s: %s", args.mavlink, exc)
         return 2
 
     if not args.no_feed:
@@ -136,13 +151,15 @@ def run(args: argparse.Namespace) -> int:
             attach_feed(daemon, args.zenoh_config, args.zenoh_connect)
         except Exception as exc:
             if explicit:  # the operator asked for this feed: refuse to run without it
-                print(f"standoff-gcs: status feed not started: {exc}", file=sys.stderr)
+                log.error("standoff-gcs: status feed not started: %s", exc)
                 daemon.link.close()
                 return 2
-            print(
-                f"standoff-gcs: warning: default status feed not started ({exc}); "
-                "flying without it (pass --zenoh-config to choose another endpoint)",
-                file=sys.stderr,
+            daemon.problems.raise_(
+                "feed_not_started",
+                None,
+                f"default status feed not started ({exc}); flying without it (pass "
+                "--zenoh-config to choose another endpoint)",
+                0.0,
             )
 
     def handler(signum: int, frame: Any) -> None:
@@ -152,9 +169,23 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, handler)
     rc = daemon.run()
     c = daemon.counters()
-    print(
-        f"standoff-gcs: stopped after {c['steps']} steps; setpoints {c['setpoints']}, "
-        f"rejected {daemon.rejections()}",
-        file=sys.stderr,
+    log.info(
+        "standoff-gcs: %s after %d steps; setpoints %s, rejected %s",
+        "mission flown" if daemon.finished else "stopped",
+        c["steps"],
+        c["setpoints"],
+        daemon.rejections(),
+        extra={"t_s": daemon.mission_time_s(), "steps": int(c["steps"])},
     )
     return rc
+
+
+def keep_mission_copy(mission_path: str, out_dir: Path) -> None:
+    """Copy the mission file to ``OUT/mission.yaml`` (``standoff-gcs report`` reads it)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dst = out_dir / "mission.yaml"
+    try:
+        if Path(mission_path).resolve() != dst.resolve():
+            shutil.copyfile(mission_path, dst)
+    except OSError as exc:
+        log.warning("mission file not copied to %s: %s", dst, exc)

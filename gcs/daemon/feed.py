@@ -50,7 +50,8 @@ def daemon_health(daemon: Daemon) -> dict[str, Any]:
     counters, with ``rejected`` replaced by every refusal by reason (:meth:`Daemon.rejections`:
     the link's frame checks, unsigned included, and the daemon's own), plus ``degraded``,
     ``uncovered_targets`` (targets the last step left with fewer than K followers) and
-    ``events`` (lost, rejoined, resumed, ...)."""
+    ``events`` (lost, rejoined, resumed, ...) and ``problems`` (:attr:`Daemon.problems`, open
+    now)."""
     from gcs.feed.schema import health_from_counters
 
     c = daemon.counters()
@@ -59,6 +60,7 @@ def daemon_health(daemon: Daemon) -> dict[str, Any]:
     health["degraded"] = bool(c["degraded"])
     health["uncovered_targets"] = list(c["uncovered_targets"])
     health["events"] = dict(c["events"])
+    health["problems"] = daemon.problems.active()
     return health
 
 

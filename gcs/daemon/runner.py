@@ -34,6 +34,7 @@ and the mission rebuilt from fresh reports.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sys
@@ -49,6 +50,7 @@ from numpy.typing import NDArray
 
 from gcs.daemon.checkpoint import FILE_NAME as CHECKPOINT_NAME
 from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
+from gcs.daemon.problems import STEP_LATE_S, UNKNOWN_QUIET_S, Problems
 from gcs.daemon.scans import Bucket, ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
 from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
@@ -62,6 +64,8 @@ from gcs.types import BearingScan, FleetState, StepInput, StepOutput
 
 FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
+
+log = logging.getLogger(__name__)
 
 LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
@@ -236,6 +240,10 @@ class Daemon:
         self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
         self._resume_pending = False
         self._restarts: list[dict[str, Any]] = []
+        # what is wrong now, said once when it starts and once when it ends (gcs.daemon.problems)
+        self.problems = Problems(log)
+        self.late_s = STEP_LATE_S
+        self._unknown_heard: dict[int, float] = {}  # unknown system id -> wall time last heard
         if self.out_dir is not None and config.checkpoint:
             self._resume()
 
@@ -243,8 +251,15 @@ class Daemon:
     def stop(self) -> None:
         self._stop = True
 
-    def info(self, text: str) -> None:
-        print(f"standoff-gcs: {text}", file=sys.stderr, flush=True)
+    def info(self, text: str, level: int = logging.INFO, exc: bool = False, **fields: Any) -> None:
+        """Log ``text`` (``fields``: extras such as sysid, uav, t_s; ``exc``: attach the
+        traceback of the exception being handled)."""
+        log.log(level, text, extra=fields, exc_info=exc)
+
+    def mission_time_s(self) -> float:
+        """The daemon's mission time: the last step's time (0 before the first)."""
+        t = self.log.rows["time_s"]
+        return float(t[-1]) if t else 0.0
 
     # ---- loop ----------------------------------------------------------------------------------
     def run(self) -> int:
@@ -298,7 +313,18 @@ class Daemon:
                 self.step(bucket)
             except Exception as exc:  # one bad step must not ground the fleet
                 self.events["step_error"] += 1
-                self.info(f"step at t={bucket.time_s:.3f} s failed: {exc!r}")
+                self.info(
+                    f"step at t={bucket.time_s:.3f} s failed: {exc!r}",
+                    logging.ERROR,
+                    exc=True,
+                    t_s=float(bucket.time_s),
+                )
+                self.problems.raise_(
+                    "step_failed",
+                    None,
+                    f"step at t={bucket.time_s:.1f} s failed: {exc!r}",
+                    float(bucket.time_s),
+                )
             now = time.perf_counter()
         self.setpoints.poll(now)
         if now >= self._next_hb:
@@ -317,13 +343,21 @@ class Daemon:
         try:
             reason = self._dispatch(msg, now)
         except Exception as exc:  # a message must never stop the daemon
-            self.info(f"message {msg.get_type()} refused: {exc!r}")
+            self.info(
+                f"message {msg.get_type()} refused: {exc!r}",
+                logging.WARNING,
+                exc=log.isEnabledFor(logging.DEBUG),
+                sysid=_src_system(msg),
+            )
             reason = "handler_error"
         if reason is not None:
             reg.reject(reason)
+        elif reg.last_rejected is not None:
+            reason = reg.last_rejected
+        if reason == "unknown_system":
+            self._unknown_system(msg, now)
+        if reason is not None:
             return reason
-        if reg.last_rejected is not None:
-            return reg.last_rejected
         self.received[str(msg.get_type())] += 1
         return None
 
@@ -355,7 +389,29 @@ class Daemon:
             out[k] = out.get(k, 0) + int(v)
         return out
 
+    def _unknown_system(self, msg: MAVLinkMessage, now: float) -> None:
+        sysid = _src_system(msg)
+        if sysid is None:
+            return
+        first = sysid not in self._unknown_heard
+        self._unknown_heard[sysid] = now
+        if first or not self.problems.is_open("unknown_system", f"system {sysid}"):
+            self.problems.raise_(
+                "unknown_system",
+                f"system {sysid}",
+                f"unknown system {sysid} is talking (not in the mission): its frames are refused",
+                self.mission_time_s(),
+                sysid=sysid,
+            )
+
     def _check_links(self, now: float) -> None:
+        t_s = self.mission_time_s()
+        for sysid, heard in list(self._unknown_heard.items()):
+            if now - heard > UNKNOWN_QUIET_S:
+                del self._unknown_heard[sysid]
+                self.problems.clear("unknown_system", f"system {sysid}", t_s, "silent since")
+        if self.finished or self._stop:
+            return  # the mission is flown: vehicles going quiet now are not lost
         for v in self.registry.by_sysid.values():
             online = v.online(now, self.registry.lost_after_s)
             was = self._online.get(v.sysid)
@@ -364,31 +420,61 @@ class Daemon:
                 continue
             if online:
                 self.events["rejoined"] += 1
-                self.info(f"{v.name} (system {v.sysid}) heard again: rejoins the allocation")
+                self.info(
+                    f"{v.name} (system {v.sysid}) heard again: rejoins the allocation",
+                    sysid=v.sysid,
+                    uav=v.name,
+                    t_s=t_s,
+                )
+                self.problems.clear("vehicle_lost", v.name, t_s, "heard again", sysid=v.sysid)
             else:
                 self.events["lost"] += 1
                 self.setpoints.cancel(v.sysid)
-                self.info(
+                self.problems.raise_(
+                    "vehicle_lost",
+                    v.name,
                     f"{v.name} (system {v.sysid}) silent for {self.registry.lost_after_s:g} s: "
-                    "lost, allocation re-runs without it"
+                    "lost, allocation re-runs without it",
+                    t_s,
+                    sysid=v.sysid,
+                    uav=v.name,
                 )
 
     def _event(self, ev: Event, now: float) -> None:
         v = ev.vehicle
         mode = _mode_name(v.custom_mode)
+        t_s = self.mission_time_s()
+        ids: dict[str, Any] = {"sysid": v.sysid, "uav": v.name}
         if ev.kind == "discovered":
             self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
-            self.info(f"discovered system {v.sysid} as {v.name} (mode {mode})")
+            self.info(f"discovered system {v.sysid} as {v.name} (mode {mode})", t_s=t_s, **ids)
             if not v.guided:
-                self.info(f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded")
+                self.problems.raise_(
+                    "not_guided",
+                    v.name,
+                    f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded",
+                    t_s,
+                    **ids,
+                )
             return
         old = _mode_name(ev.old_mode)
         if v.guided:
-            self.info(f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending")
+            self.info(
+                f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending", t_s=t_s, **ids
+            )
+            self.problems.clear("not_guided", v.name, t_s, "back in GUIDED", **ids)
             self.setpoints.resend_last(v.sysid, now)
         elif ev.old_mode == PLANE_MODE_GUIDED:
-            self.info(f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded")
+            self.problems.raise_(
+                "not_guided",
+                v.name,
+                f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded",
+                t_s,
+                **ids,
+            )
             self.setpoints.cancel(v.sysid)
+        else:
+            self.info(f"{v.name} (system {v.sysid}) mode {old} -> {mode}", t_s=t_s, **ids)
 
     def _engage(self, now: float) -> None:
         for v in self.registry.by_sysid.values():
@@ -402,7 +488,11 @@ class Daemon:
                 continue
             self._engage_tries[v.sysid] = tries + 1
             self._engage_last[v.sysid] = now
-            self.info(f"engaging {v.name} (system {v.sysid}): DO_SET_MODE GUIDED")
+            self.info(
+                f"engaging {v.name} (system {v.sysid}): DO_SET_MODE GUIDED",
+                sysid=v.sysid,
+                uav=v.name,
+            )
             self.link.send(cmd_set_mode(v.sysid, 1, PLANE_MODE_GUIDED))
 
     # ---- one step ------------------------------------------------------------------------------
@@ -493,12 +583,13 @@ class Daemon:
         )
         self._prev_pred = np.asarray(out.estimates.predicted_position_m, float).copy()
         self.last_output = out
+        self._step_problems(inp.time_s, bool(complete), sent - bucket.last_rx, out)
         for listener in self.step_listeners:
             try:
                 listener(inp, out)
             except Exception as exc:  # a listener never stops the flight
                 self.gatherer.counters["listener_errors"] += 1
-                self.info(f"step listener failed: {exc!r}")
+                self.info(f"step listener failed: {exc!r}", logging.ERROR, exc=True, t_s=inp.time_s)
         if self._resume_pending:
             self._resume_pending = False
             if self.restart is not None:
@@ -516,6 +607,39 @@ class Daemon:
         if self.cfg.duration_s is not None and inp.time_s >= self.cfg.duration_s - 1e-6:
             self.finished = True
         return out
+
+    def _step_problems(self, t_s: float, complete: bool, latency_s: float, out: StepOutput) -> None:
+        """The problems one step shows: incomplete, late, coverage (and the end of a failure)."""
+        pr = self.problems
+        pr.clear("step_failed", None, t_s, "the next step succeeded")
+        pr.streak(
+            "step_incomplete",
+            not complete,
+            f"step at t={t_s:.1f} s ran without every scan (scan timeout "
+            f"{self.cfg.scan_timeout_s:g} s)",
+            t_s,
+        )
+        pr.streak(
+            "step_late",
+            latency_s > self.late_s,
+            f"step at t={t_s:.1f} s: setpoints left {latency_s:.2f} s after its last report "
+            f"(over {self.late_s:g} s)",
+            t_s,
+        )
+        m = self.mission
+        a = np.asarray(out.assignment)
+        counts = np.bincount(a[a >= 0], minlength=m.n_targets)
+        k = int(m.params.coverage_k)
+        uncovered: dict[str | None, str] = {}
+        degraded: dict[str | None, str] = {}
+        for i, tgt in enumerate(m.targets):
+            c = int(counts[i])
+            if c == 0:
+                uncovered[tgt.name] = f"target {tgt.name} has no UAV following it (K={k})"
+            elif c < k:
+                degraded[tgt.name] = f"target {tgt.name} followed by {c} of K={k} UAVs"
+        pr.sync("target_uncovered", uncovered, t_s)
+        pr.sync("coverage_degraded", degraded, t_s)
 
     # ---- output --------------------------------------------------------------------------------
     def coverage(self) -> tuple[list[str], list[str]]:
@@ -553,6 +677,7 @@ class Daemon:
                 str(v.sysid): {"uav": v.name, "mode": v.custom_mode}
                 for v in self.registry.by_sysid.values()
             },
+            "problems": self.problems.active(),
         }
 
     def save(self) -> None:
@@ -583,7 +708,7 @@ class Daemon:
             )
         except OSError as exc:
             self.events["checkpoint_error"] += 1
-            self.info(f"checkpoint not written: {exc!r}")
+            self.info(f"checkpoint not written: {exc!r}", logging.WARNING)
 
     def _resume(self) -> None:
         """Pick the mission up from DIR/checkpoint.npz (and DIR/gcs_log.npz) if they fit."""
@@ -620,7 +745,7 @@ class Daemon:
             keep = int(np.sum(t <= t_ck + 1e-6))
             rows = {k: list(np.asarray(arrays[k])[:keep]) for k in GcsLog.KEYS}
         except Exception as exc:  # an unreadable log is not a reason to stay on the ground
-            self.info(f"previous gcs_log.npz not restored: {exc!r}")
+            self.info(f"previous gcs_log.npz not restored: {exc!r}", logging.WARNING, exc=True)
             return
         self.log.rows = rows
         self._restarts = list(dict(meta.get("counters") or {}).get("restarts") or [])
@@ -639,7 +764,8 @@ class Daemon:
             return
         self.info(
             f"vehicles' clock t={ref:.1f} s is older than the checkpoint (t={t_ck:.1f} s): "
-            "rebuilding from fresh reports"
+            "rebuilding from fresh reports",
+            logging.WARNING,
         )
         self.events["checkpoint_dropped"] += 1
         self.pipeline = Pipeline(self.mission)
@@ -662,10 +788,17 @@ class Daemon:
                 try:
                     hook()
                 except Exception as exc:
-                    self.info(f"close hook failed: {exc!r}")
+                    self.info(f"close hook failed: {exc!r}", logging.ERROR, exc=True)
 
 
 _MODES = {0: "MANUAL", 10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED"}
+
+
+def _src_system(msg: MAVLinkMessage) -> int | None:
+    try:
+        return int(msg.get_srcSystem())
+    except Exception:
+        return None
 
 
 def _mode_name(mode: int | None) -> str:

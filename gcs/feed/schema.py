@@ -446,6 +446,11 @@ def health_payload(
     ``frames_out``, ``rejected`` (counts by reason) and any other JSON-able counters, which are
     passed through. ``vehicles_online`` counts UAVs whose link is ok (without ``vehicles``:
     the active ones). ``feed`` is the publisher's own counters (published, dropped).
+
+    ``problems`` (always present, ``[]`` when none) lists what is wrong now, each
+    ``{"code": str, "severity": "warning" | "error", "subject": str | null, "message": str,
+    "since_s": float}`` (``since_s`` mission time, s; codes in :mod:`gcs.daemon.problems`), from
+    ``health["problems"]``.
     """
     h = dict(health or {})
     stage = {str(k): _num(v, 3) for k, v in output.stage_ms.items()}
@@ -455,6 +460,7 @@ def health_payload(
     rejected_in = {str(k): _int(v) for k, v in dict(h.pop("rejected", None) or {}).items()}
     rejected = {r: rejected_in.pop(r, 0) for r in REJECT_REASONS}
     rejected.update(rejected_in)
+    problems = problems_payload(h.pop("problems", None))
     vmap = _vehicle_map(mission, vehicles)
     active = [bool(a) for a in np.asarray(fleet.active).reshape(-1)]
     if vehicles:
@@ -487,11 +493,32 @@ def health_payload(
         "frames_out": _int(h.pop("frames_out", 0)),
         "rejected": rejected,
         "dropped": {str(k): _int(v) for k, v in output.dropped.items()},
+        "problems": problems,
     }
     if feed is not None:
         out["feed"] = {str(k): _int(v) for k, v in feed.items()}
     for k, v in h.items():
         out.setdefault(str(k), jsonable(v))
+    return out
+
+
+def problems_payload(problems: Any) -> list[dict[str, Any]]:
+    """The health payload's ``problems``: each entry reduced to the contract's five fields
+    (``severity`` "warning" unless "error", ``since_s`` a float, 0.0 when missing)."""
+    out: list[dict[str, Any]] = []
+    for p in problems or ():
+        if not isinstance(p, Mapping):
+            continue
+        subject = p.get("subject")
+        out.append(
+            {
+                "code": str(p.get("code") or "unknown"),
+                "severity": "error" if p.get("severity") == "error" else "warning",
+                "subject": None if subject is None else str(subject),
+                "message": str(p.get("message") or ""),
+                "since_s": _num(p.get("since_s")) or 0.0,
+            }
+        )
     return out
 
 
@@ -644,6 +671,7 @@ __all__ = [
     "jsonable",
     "key_chunk",
     "mission_payload",
+    "problems_payload",
     "snapshot_payload",
     "step_payloads",
     "target_estimate_payload",
