@@ -28,7 +28,7 @@ from sim_vehicles.fleet import (
     install_signal_handlers,
 )
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("sim_vehicles.cli")  # also when run as __main__
 
 
 def build_parser() -> argparse.ArgumentParser:
