@@ -10,8 +10,9 @@ to the terminal, 12 UAVs and 5 targets in 80x24), redrawn whenever a step's samp
 every second (so that silence shows: a feed silent for ``--stale-after`` seconds is shown as
 stale, every UAV link as ``stale`` and the online count as ``?``; a GCS whose liveliness token
 went away as ``GCS LOST``); it starts from the snapshot (``standoff/<mission>/snapshot``) and
-follows the GCS's liveliness token. Samples are received through Zenoh ring channels and drained by the display
-loop (no work in Zenoh callbacks); Ctrl-C or SIGTERM exits 0 after closing the session.
+follows the GCS's liveliness token. Samples are received through Zenoh ring channels and drained
+by the display loop (no work in Zenoh callbacks); Ctrl-C or SIGTERM exits 0 after closing the
+session.
 
 ``--once`` queries the snapshot, prints it (``--json``: the JSON payload, one line; otherwise
 the tables once) and exits: 0 with a snapshot, 1 when no GCS answered within ``--timeout``.
@@ -469,6 +470,7 @@ def _live(session: Any, mission_key: str, stale_after_s: float = STALE_AFTER_S) 
         if snap is not None:
             view.apply_snapshot(snap)
             view.gcs_alive = True
+
         def draw() -> Any:
             return view.render(height=console.size.height - 1)
 
