@@ -8,8 +8,10 @@ is flown writes to ``--out``:
 
 * ``metrics.json``: one evaluate row (:func:`gcs.metrics.aggregate` of the run's
   :func:`gcs.metrics.run_metrics`), computed from the emulator's truth log and the daemon's log
-  aligned by step time (:func:`assemble_runlog`);
-* ``trajectories.png``: the map (:func:`gcs.plot.plot_trajectories`);
+  aligned by step time (:func:`assemble_runlog`), with the target names, per-target values by
+  name and a glossary (:func:`gcs.tools.report.metrics_document`);
+* ``trajectories.png``: the map (:func:`gcs.plot.plot_trajectories`); ``errors.png``: each
+  target's estimation error against time (:func:`gcs.plot.plot_errors`);
 * ``flight.tlog``: every frame the daemon received and sent (written by the daemon);
 * ``runlog.npz`` (the assembled :class:`~gcs.metrics.RunLog`), ``truth.npz``, ``gcs_log.npz``,
   ``daemon.log`` and ``sim.log`` (the children's output).
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import signal
@@ -40,7 +43,10 @@ import numpy as np
 from gcs.metrics import RunLog, aggregate, run_metrics
 from gcs.mission import Mission
 
+log = logging.getLogger(__name__)
+
 DEFAULT_SPEEDUP = 50.0
+DEFAULT_SEED = 1  # the seed of the README's picture
 
 
 class DemoError(RuntimeError):
@@ -210,7 +216,7 @@ def run_demo(
     *,
     speedup: float = DEFAULT_SPEEDUP,
     duration_s: float | None = None,
-    seed: int = 0,
+    seed: int = DEFAULT_SEED,
     noise_deg: float | None = None,
     alpha: float | None = None,
     lockstep: bool = True,
@@ -232,8 +238,9 @@ def run_demo(
     """
     from gcs.daemon.runner import load_gcs_log, mission_with_alpha
     from gcs.mission_file import load_mission
-    from gcs.plot import plot_trajectories
+    from gcs.plot import plot_errors, plot_trajectories
     from gcs.threats import ThreatMap
+    from gcs.tools.report import metrics_document
     from sim_vehicles.fleet import load_truth
 
     out = out if out is not None else sys.stdout
@@ -250,6 +257,7 @@ def run_demo(
         "truth.npz",
         "metrics.json",
         "trajectories.png",
+        "errors.png",
     ):
         (d / name).unlink(missing_ok=True)
     py = sys.executable
@@ -338,12 +346,14 @@ def run_demo(
     log = assemble_runlog(truth, gcs, mission)
     log.save(d / "runlog.npz")
     row, per_run = demo_metrics(log, mission, noise_deg, mission.params.alpha)
-    (d / "metrics.json").write_text(json.dumps(row, indent=2) + "\n")
+    doc = metrics_document(row, mission, "emulator truth (standoff-sim) + daemon log")
+    (d / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     title = (
         f"{mission.name} over MAVLink: seed {seed}, alpha {mission.params.alpha:g}, "
         f"sensor noise {_noise_label(mission, noise_deg)}"
     )
     plot_trajectories(log, ThreatMap.from_mission(mission), d / "trajectories.png", title)
+    plot_errors(log, d / "errors.png", f"{mission.name}: estimation error, seed {seed}")
     lat = np.asarray(gcs["latency_s"], float)
     summary = {
         "metrics": row,
@@ -434,7 +444,11 @@ def print_summary(summary: dict[str, Any], out: IO[str]) -> None:
     )
     table.add_row("wall time (s)", f"{summary['wall_s']:.1f}")
     Console(file=out).print(table)
-    print(f"wrote {summary['out_dir']}/metrics.json, trajectories.png, flight.tlog", file=out)
+    print(
+        f"wrote {summary['out_dir']}/metrics.json, trajectories.png, errors.png, flight.tlog "
+        f"(standoff-gcs report {summary['out_dir']} redraws them)",
+        file=out,
+    )
 
 
 def register(subparsers: Any) -> None:
@@ -448,7 +462,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, help="simulated/wall time")
     p.add_argument("--duration", type=float, default=None, help="mission seconds (default: all)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"emulator seed (default {DEFAULT_SEED}, the README's picture)",
+    )
     p.add_argument("--noise-deg", type=float, default=None, help="sensor sigma override (deg)")
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument(
@@ -484,16 +503,17 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.link.signing import KeyFileError, read_signing_key
+    from gcs.logs import logging_argv
     from gcs.mission_file import MissionError
 
     if args.signing_key is not None:
         try:
             read_signing_key(args.signing_key)
         except KeyFileError as exc:
-            print(f"standoff-gcs demo: {exc}", file=sys.stderr)
+            log.error("standoff-gcs demo: %s", exc)
             return 2
     if not 0.0 <= args.loss < 1.0:
-        print("standoff-gcs demo: --loss must be in [0, 1)", file=sys.stderr)
+        log.error("standoff-gcs demo: --loss must be in [0, 1)")
         return 2
     try:
         summary = run_demo(
@@ -514,16 +534,18 @@ def run(args: argparse.Namespace) -> int:
             gcs_args=(
                 (["--zenoh-config", args.zenoh_config] if args.zenoh_config else [])
                 + (["--no-feed"] if args.no_feed else [])
+                + logging_argv(args)
             ),
+            sim_args=logging_argv(args),
         )
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
     except DemoError as exc:
-        print(f"standoff-gcs demo: {exc}", file=sys.stderr)
+        log.error("standoff-gcs demo: %s", exc)
         return 1
     except KeyboardInterrupt:
-        print("standoff-gcs demo: interrupted; children stopped", file=sys.stderr)
+        log.warning("standoff-gcs demo: interrupted; children stopped")
         return 130
     print_summary(summary, sys.stdout)
     return 0
