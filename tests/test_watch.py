@@ -254,3 +254,92 @@ def test_view_model_renders_every_topic(mission: Mission, flown: list[Any]) -> N
         assert u.name in text
     assert "lost" in text and "LOITER" in text
     assert "rejected malformed=3" in text and "vehicles online 3/4" in text
+
+
+# ---- 80x24, staleness, problems ------------------------------------------------------------------
+def _large_view(now: float) -> tuple[FeedView, Mission]:
+    from gcs.pipeline.pipeline import Pipeline
+    from sim_vehicles.world import World
+
+    m = load_mission(ROOT / "missions" / "large-12uav.yaml", include_truth=True)
+    world, pipe = World(m, seed=1), Pipeline(m)
+    for _ in range(3):
+        inp = world.observe()
+        out = pipe.step(inp)
+        world.advance(out.commands)
+    vs = [VehicleInfo(u.sysid, u.name, "ok", "GUIDED", 0.2) for u in m.uavs]
+    probs = [
+        {
+            "code": "not_guided",
+            "severity": "warning",
+            "subject": m.uavs[3].name,
+            "message": f"{m.uavs[3].name} left GUIDED for LOITER",
+            "since_s": 6.0,
+        },
+        {
+            "code": "vehicle_lost",
+            "severity": "error",
+            "subject": m.uavs[5].name,
+            "message": f"{m.uavs[5].name} silent for 5 s",
+            "since_s": 3.0,
+        },
+    ]
+    health = {
+        "frames_in": 91234,
+        "frames_out": 9876,
+        "rejected": {"unknown_system": 1321},
+        "problems": probs,
+    }
+    snap = StepSnapshot(inp.time_s, out, inp.fleet, tuple(vs), health)
+    view = FeedView(stale_after_s=5.0)
+    for _, p in step_payloads(m, LocalFrame(m.origin), snap, Topics.for_mission(m.name)):
+        view.apply(p, now=now)
+    view.gcs_alive = True
+    return view, m
+
+
+def _screen(view: FeedView, now: float) -> list[str]:
+    from rich.console import Console
+
+    c = Console(width=80, height=24, record=True, color_system=None, file=open(os.devnull, "w"))
+    c.print(view.render(now=now, height=24))
+    return c.export_text().rstrip("\n").split("\n")
+
+
+def test_80x24_shows_12_uavs_5_targets_health_and_problems() -> None:
+    view, m = _large_view(now=100.0)
+    lines = _screen(view, 100.5)
+    text = "\n".join(lines)
+    assert len(lines) <= 24 and max(len(x) for x in lines) <= 80, text
+    for u in m.uavs:
+        assert any(x.startswith(u.name + " ") for x in lines), (u.name, text)
+    for t in m.targets:
+        assert any(x.startswith(t.name + " ") for x in lines), (t.name, text)
+    assert "…" not in text, text  # nothing cut
+    for unit in ("E km", "N km", "alt m", "hdg°", "m/s", "seen s", "vn m/s", "1σ m"):
+        assert unit in text
+    assert "vehicles online 12/12" in text and "rejected unknown_system=1321" in text
+    # problems, errors first
+    err = next(i for i, x in enumerate(lines) if "vehicle_lost" in x)
+    warn = next(i for i, x in enumerate(lines) if "not_guided" in x)
+    assert err < warn and lines[err].startswith("ERR") and lines[warn].startswith("WARN")
+
+
+def test_a_silent_feed_is_shown_stale_not_ok() -> None:
+    view, m = _large_view(now=100.0)
+    live = "\n".join(_screen(view, 101.0))
+    assert "FEED STALE" not in live and "stale" not in live
+    view.gcs_alive = False
+    lines = _screen(view, 123.4)
+    text = "\n".join(lines)
+    assert "FEED STALE 23 s" in text and "GCS LOST" in text
+    assert "vehicles online ?/12" in text
+    rows = [x for x in lines if x.split(" ")[0] in {u.name for u in m.uavs}]
+    assert len(rows) == 12 and all(x.split()[1] == "stale" for x in rows), text
+    assert all(x.split()[-1] == "23.6" for x in rows)  # 0.2 s said + 23.4 s of silence
+    # one UAV two steps behind the others is stale on its own
+    view2, m2 = _large_view(now=100.0)
+    name = m2.uavs[0].name
+    view2.uavs[name]["time_s"] = float(view2.uavs[name]["time_s"]) - 2 * 3.0
+    row = next(x for x in _screen(view2, 100.5) if x.startswith(name + " "))
+    assert row.split()[1] == "stale"
