@@ -209,3 +209,18 @@ def test_run_exits_0_when_the_missions_duration_is_flown(tmp_path: Path) -> None
     assert any("mission flown after 5 steps" in r["message"] for r in rows), err
     assert not [r for r in rows if r.get("code") == "vehicle_lost"]
     assert (tmp_path / "out" / "mission.yaml").read_text() == text
+
+
+def test_readme_glossary_matches_the_report_glossary() -> None:
+    from gcs.tools.report import GLOSSARY
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("### Metrics glossary", 1)[1].split("\n## ", 1)[0]
+    rows = {
+        r.split("|")[1].strip().strip("`"): [c.strip() for c in r.split("|")[1:-1]]
+        for r in section.splitlines()
+        if r.startswith("| `")
+    }
+    assert set(rows) == set(GLOSSARY)
+    for key, (definition, unit, ideal, paper) in GLOSSARY.items():
+        assert rows[key][1:] == [definition, unit, ideal or "-", paper or "-"], key
