@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 # key -> (definition, unit, ideal, the paper's values (Table 3, 4 UAVs, 50 runs) or "")
 GLOSSARY: dict[str, tuple[str, str, str, str]] = {
     "armse_m": (
-        "per target: RMS of the 3-D error ||estimate - truth|| over the steps with an estimate "
+        "per target: RMS of the 3-D error (estimate - truth) over the steps with an estimate "
         "(mean over runs)",
         "m",
         "as low as the CRB (crb_m)",
