@@ -127,8 +127,8 @@ class Problems:
         self.cleared += 1
         extra = {"code": code, "subject": subject, "t_s": float(t_s), **fields}
         lasted = float(t_s) - p.since_s
-        tail = f": {why}" if why else ""
-        self.log.info("problem over after %.1f s: %s%s", lasted, p.message, tail, extra=extra)
+        why_txt = f", {why}" if why else ""
+        self.log.info("problem over after %.1f s%s: %s", lasted, why_txt, p.message, extra=extra)
         return True
 
     def set(self, code: str, subject: str | None, on: bool, message: str, t_s: float) -> bool:
