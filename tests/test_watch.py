@@ -334,6 +334,7 @@ def test_a_silent_feed_is_shown_stale_not_ok() -> None:
     text = "\n".join(lines)
     assert "FEED STALE 23 s" in text and "GCS LOST" in text
     assert "vehicles online ?/12" in text
+    assert "problems: none" not in text  # the problems are still the last said ones
     rows = [x for x in lines if x.split(" ")[0] in {u.name for u in m.uavs}]
     assert len(rows) == 12 and all(x.split()[1] == "stale" for x in rows), text
     assert all(x.split()[-1] == "23.6" for x in rows)  # 0.2 s said + 23.4 s of silence

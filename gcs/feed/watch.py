@@ -336,10 +336,15 @@ class FeedView:
             )
         health = Text(self.health_line(now), overflow="fold")
         if self.feed_stale(now) or self.gcs_alive is False:
-            health.stylize("dim")
+            health.stylize("dim")  # the daemon's last word, not the present
         lines: list[Any] = [header, uavs, tg, health]
+        stale = self.feed_stale(now) or self.gcs_alive is False
         if not probs:
-            lines.append(Text.from_markup("[green]problems: none[/]"))
+            lines.append(
+                Text("problems: none as last said (the feed is silent)", style="dim")
+                if stale
+                else Text.from_markup("[green]problems: none[/]")
+            )
         else:
             more = 1 if len(shown_uavs) < len(uav_names) else 0
             left = None if height is None else max(1, height - fixed - len(shown_uavs) - more)

@@ -86,8 +86,9 @@ GLOSSARY: dict[str, tuple[str, str, str, str]] = {
         "0.68-1.11 km",
     ),
     "aasd_rad": (
-        "average angular spacing deviation: mean absolute (gap - ideal gap) of the azimuths of a target's "
-        "followers (ideal gap pi/2 for two, 2 pi/S_n for more), averaged over targets (eq. 53)",
+        "average angular spacing deviation: mean absolute (gap - ideal gap) of the azimuths of "
+        "a target's followers (ideal gap pi/2 for two, 2 pi/S_n for more), averaged over "
+        "targets (eq. 53)",
         "rad",
         "0",
         "0.60-0.73",
