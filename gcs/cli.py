@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 from typing import Any
+
+log = logging.getLogger("gcs.cli")  # also when run as __main__
 
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
@@ -118,7 +121,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help(sys.stderr)
         return 2
-    return int(func(args))
+    try:
+        return int(func(args))
+    except Exception:  # a failure: said once, with its traceback, in the chosen log format
+        log.critical("standoff-gcs %s failed", args.command, exc_info=True)
+        return 1
 
 
 if __name__ == "__main__":

@@ -121,3 +121,19 @@ def test_every_gcs_subcommand_has_the_options() -> None:
     for name, p in sub.choices.items():  # type: ignore[union-attr]
         opts = {s for a in p._actions for s in a.option_strings}
         assert {"--log-level", "--log-json"} <= opts, name
+
+
+def test_a_failing_command_logs_its_traceback_once_and_exits_1(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], restore_root: None
+) -> None:
+    import gcs.cli
+
+    def boom(args: object) -> int:
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(gcs.cli, "_run_check", boom)
+    assert gcs.cli.main(["check", str(MISSION), "--log-json"]) == 1
+    rows = [json.loads(x) for x in capsys.readouterr().err.splitlines()]
+    assert len(rows) == 1 and rows[0]["level"] == "CRITICAL"
+    assert rows[0]["message"] == "standoff-gcs check failed"
+    assert "RuntimeError: disk on fire" in rows[0]["exc"]

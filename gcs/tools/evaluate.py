@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
@@ -49,6 +50,8 @@ from gcs.tools.closed_loop import run_closed_loop, with_alpha
 SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
 
 ProgressFn = Callable[[int, int], None]  # (runs done, runs in total)
+
+log = logging.getLogger(__name__)
 
 
 def run_seed(seed: int, run: int) -> int:
@@ -441,7 +444,7 @@ def register(subparsers: Any) -> None:
 
 
 def _err(msg: str) -> int:
-    print(f"standoff-gcs evaluate: {msg}", file=sys.stderr)
+    log.error("standoff-gcs evaluate: %s", msg)
     return 2
 
 
@@ -463,7 +466,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         mission = load_mission(args.mission, include_truth=True)
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
     if args.json is not None:
         out_dir = Path(args.json).parent
@@ -504,10 +507,10 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _err(str(exc))
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
     except KeyboardInterrupt:
-        print("standoff-gcs evaluate: interrupted", file=sys.stderr)
+        log.warning("standoff-gcs evaluate: interrupted")
         return 130
 
     print_result(result, tty=sys.stdout.isatty())
