@@ -11,8 +11,7 @@ list (no discovery). To add one:
    register function with another name).
 
 Modules are imported only when :func:`main` builds the parser, so ``import gcs.cli`` stays cheap.
-A listed module that does not exist yet is skipped (so an entry may land before its module); an
-import error *inside* an existing module is not hidden.
+Every listed module must exist: a missing one is an installation error and is not hidden.
 """
 
 from __future__ import annotations
@@ -23,6 +22,8 @@ import logging
 import sys
 from collections.abc import Sequence
 from typing import Any
+
+from gcs.version import package_version
 
 log = logging.getLogger("gcs.cli")  # also when run as __main__
 
@@ -78,17 +79,9 @@ def _run_check(args: argparse.Namespace) -> int:
 # ---- parser --------------------------------------------------------------------------------------
 
 
-def _load_register(entry: str) -> Any | None:
+def _load_register(entry: str) -> Any:
     module_name, _, func_name = entry.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        # Skip only when the listed module itself (or its package) is absent.
-        if exc.name is not None and (
-            module_name == exc.name or module_name.startswith(exc.name + ".")
-        ):
-            return None
-        raise
+    module = importlib.import_module(module_name)
     return getattr(module, func_name or "register")
 
 
@@ -99,19 +92,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     from gcs.logs import add_logging_arguments
 
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     add_logging_arguments(parser)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
-        register = _load_register(entry)
-        if register is not None:
-            register(subparsers)
+        _load_register(entry)(subparsers)
     for sub in subparsers.choices.values():  # every command takes them (before or after it)
         add_logging_arguments(sub, suppress=True)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from gcs.mission_file import MissionError
+
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
     from gcs.logs import configure_from_args
@@ -123,6 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(func(args))
+    except MissionError as exc:  # every subcommand: FILE: key: message, exit 2
+        log.error("%s", exc)
+        return 2
     except Exception:  # a failure: said once, with its traceback, in the chosen log format
         log.critical("standoff-gcs %s failed", args.command, exc_info=True)
         return 1

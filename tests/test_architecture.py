@@ -60,6 +60,7 @@ SIM_ALLOWED_GCS = (
     "gcs.dialect",
     "gcs.link",
     "gcs.logs",  # the one logging configuration of every command
+    "gcs.version",
 )
 _MODULE_STRING = re.compile(r"sim_vehicles(\.\w+)*(:\w+)?")
 

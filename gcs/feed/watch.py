@@ -427,7 +427,9 @@ def run(args: argparse.Namespace) -> int:
         cfg = watch_config(args.zenoh_config, args.connect)
         session = zenoh.open(cfg)
     except (zenoh.ZError, OSError, ValueError) as exc:
-        log.error("standoff-gcs watch: cannot open the Zenoh session: %s", exc)
+        from gcs.feed.publisher import zenoh_error_text
+
+        log.error("standoff-gcs watch: cannot open the Zenoh session: %s", zenoh_error_text(exc))
         return 2
     with session:
         if args.once:
