@@ -170,3 +170,27 @@ def test_feed_not_started_is_a_problem(monkeypatch: pytest.MonkeyPatch, tmp_path
     assert [p["code"] for p in seen[0].problems.active()] == ["feed_not_started"]
     assert "endpoint in use" in seen[0].problems.active()[0]["message"]
     seen[0].link.close()
+
+
+def test_clock_hook_and_handler_errors_said_once(
+    mission: Mission, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    caplog.set_level(logging.INFO)
+    d = _daemon(mission)
+    d.dispatch(frame_from(heartbeat(15), 1, 1), 0.0)
+    v = d.registry.by_sysid[1]
+    d.clock_sync(v, False, "no TIMESYNC answer")
+    d.clock_sync(v, False, "no TIMESYNC answer")
+    assert d.problems.subjects("clock_unsynced") == [v.name]
+    d.clock_sync(v, True)
+    assert [r.levelname for r in records(caplog, "clock_unsynced")] == ["WARNING", "INFO"]
+
+    def broken(msg: Any, now: float) -> None:
+        raise KeyError("boom")
+
+    monkeypatch.setattr(d.registry, "handle", broken)
+    caplog.clear()
+    for w in (1.0, 2.0, 3.0):
+        assert d.dispatch(frame_from(heartbeat(15), 1, 1), w) == "handler_error"
+    warned = [r for r in caplog.records if "refused" in r.getMessage()]
+    assert [r.levelname for r in warned] == ["WARNING"]  # once; the rest at debug

@@ -354,8 +354,8 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
     plane = FakePlane(mission, 2, [f"udpout:127.0.0.1:{ep_port}"])
     got: list[Any] = []
     try:
-        assert proc.stdout is not None
-        assert "sensors only" in proc.stdout.readline()
+        assert proc.stderr is not None  # the emulator's status lines are its log (stderr)
+        assert "sensors only" in proc.stderr.readline()
         with Sky([plane]):
             end = time.monotonic() + 10.0
             while proc.poll() is None and time.monotonic() < end:
@@ -367,7 +367,7 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
             proc.wait()
         gcs.close()
     assert proc.returncode == 0, err
-    assert "done, 3 scans" in out
+    assert "done, 3 scans" in err
     scans = {m.time_usec for m in got if m.get_type() == "BEARING_REPORT"}
     assert len(scans) == 3 and {m.get_srcSystem() for m in got} == {2}
     assert load_truth(truth)["scanned"][:, 1].all()

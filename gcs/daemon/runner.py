@@ -245,6 +245,7 @@ class Daemon:
         self.problems = Problems(log)
         self.late_s = STEP_LATE_S
         self._unknown_heard: dict[int, float] = {}  # unknown system id -> wall time last heard
+        self._handler_errors: set[str] = set()  # message types whose handler failed
         if self.out_dir is not None and config.checkpoint:
             self._resume()
 
@@ -344,9 +345,13 @@ class Daemon:
         try:
             reason = self._dispatch(msg, now)
         except Exception as exc:  # a message must never stop the daemon
+            kind = str(msg.get_type())
+            first = kind not in self._handler_errors  # said once per type, then at debug
+            self._handler_errors.add(kind)
             self.info(
-                f"message {msg.get_type()} refused: {exc!r}",
-                logging.WARNING,
+                f"message {kind} refused: {exc!r}"
+                + (" (further ones at debug level, counted as handler_error)" if first else ""),
+                logging.WARNING if first else logging.DEBUG,
                 exc=log.isEnabledFor(logging.DEBUG),
                 sysid=_src_system(msg),
             )
@@ -476,6 +481,20 @@ class Daemon:
             self.setpoints.cancel(v.sysid)
         else:
             self.info(f"{v.name} (system {v.sysid}) mode {old} -> {mode}", t_s=t_s, **ids)
+
+    def clock_sync(self, v: VehicleState, synced: bool, why: str = "") -> None:
+        """Hook for the per-vehicle clock synchronisation (see gcs.daemon.problems,
+        ``clock_unsynced``): call it whenever vehicle ``v``'s clock mapping onto the mission
+        clock is lost (``synced=False``, ``why`` says how) or found again (``synced=True``);
+        the problem is said once when it starts and once when it ends."""
+        t_s = self.mission_time_s()
+        if synced:
+            self.problems.clear("clock_unsynced", v.name, t_s, why, sysid=v.sysid, uav=v.name)
+            return
+        msg = f"{v.name} (system {v.sysid}): clock cannot be synchronised" + (
+            f" ({why})" if why else ""
+        )
+        self.problems.raise_("clock_unsynced", v.name, msg, t_s, sysid=v.sysid, uav=v.name)
 
     def _engage(self, now: float) -> None:
         for v in self.registry.by_sysid.values():
