@@ -37,6 +37,7 @@ SUBCOMMANDS: list[str] = [
     "gcs.tools.bench",
     "gcs.tools.report",
     "gcs.tools.replay",
+    "gcs.web.cli",
 ]
 
 

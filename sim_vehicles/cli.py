@@ -18,8 +18,10 @@ import sys
 import time
 from collections.abc import Sequence
 
+from gcs.dialect import mavlink as mav
 from gcs.link.url import mavlink_url_arg
 from gcs.logs import add_logging_arguments, configure_from_args
+from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.fleet import (
@@ -65,6 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--autopilot",
+        choices=AUTOPILOTS,
+        default=None,
+        help="mimic this autopilot on every UAV (heartbeat, modes, commands, parameters); "
+        "default: each UAV's own 'autopilot' key (ardupilot)",
+    )
     p.add_argument(
         "--sensors-only",
         action="store_true",
@@ -120,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        autopilot=args.autopilot,
         **faults,
     )
     try:
@@ -152,6 +162,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             fleet.link_counters(),
             extra={"steps": int(steps)},
         )
+        for v in fleet.vehicles:
+            ap = v.autopilot
+            acks = {
+                mav.enums["MAV_RESULT"][r].name.removeprefix("MAV_RESULT_"): n
+                for r, n in sorted(ap.acks.items())
+            }
+            log.info(
+                "standoff-sim: system %d %s in %s: ACKs sent %s",
+                v.sysid,
+                ap.name,
+                ap.mode_name,
+                acks,
+                extra={"sysid": int(v.sysid)},
+            )
     return 0
 
 

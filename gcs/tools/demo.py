@@ -493,6 +493,12 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--lost-after", type=float, default=None, help="daemon: lost after S wall seconds"
     )
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default=None,
+        help="emulator: mimic this autopilot on every UAV (default: the mission's)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--zenoh-config", default=None, help="daemon: publish the status feed with this config"
@@ -535,7 +541,8 @@ def run(args: argparse.Namespace) -> int:
                 + (["--no-feed"] if args.no_feed else [])
                 + logging_argv(args)
             ),
-            sim_args=logging_argv(args),
+            sim_args=(["--autopilot", args.autopilot] if args.autopilot else [])
+            + logging_argv(args),
         )
     except DemoError as exc:
         log.error("standoff-gcs demo: %s", exc)
