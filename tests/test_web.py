@@ -265,7 +265,11 @@ def test_problems_shown_when_present_tolerated_when_absent(
     pic.apply_snapshot(_snapshot(mission, frame))
     steps = _step(mission, frame, 30.0)
     health = steps[-1]
-    assert "problems" not in health  # today's feed: tolerated
+    assert health["problems"] == []  # the feed's health always carries the list (ops)
+    # a feed without the key (an older daemon) is tolerated
+    old = {k: v for k, v in health.items() if k != "problems"}
+    pic.apply(old)
+    assert pic.state_message()["problems"] == []
     for p in steps:
         pic.apply(p)
     assert pic.state_message()["problems"] == []
