@@ -24,6 +24,7 @@ from gcs.logs import add_logging_arguments, configure_from_args
 from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
+from sim_vehicles.airframe import AIRFRAMES
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -67,6 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--airframe",
+        choices=AIRFRAMES,
+        default="kinematic",
+        help="how the UAVs respond to their setpoints: the mission's kinematic model, or "
+        "ArduPlane in GUIDED (bank-to-turn, P heading loop, TECS; see sim_vehicles.airframe)",
+    )
     p.add_argument(
         "--autopilot",
         choices=AUTOPILOTS,
@@ -129,6 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs_timeout_s=args.gcs_timeout,
         lockstep=args.lockstep,
         lockstep_timeout_s=args.lockstep_timeout,
+        airframe=args.airframe,
         autopilot=args.autopilot,
         **faults,
     )

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from gcs.mission import Mission
 from gcs.threats import ThreatMap
 from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.airframe import Airframe, make_airframe
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
 
@@ -37,8 +37,13 @@ class World:
         seed: int,
         noise_sigma_rad: float | None = None,
         substep_s: float = 0.05,
+        airframe: str = "kinematic",
     ) -> None:
-        """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact)."""
+        """``noise_sigma_rad`` overrides every sensor's sigma_az and sigma_el (0: exact).
+
+        ``airframe``: how the UAVs respond to their targets, one of
+        :data:`sim_vehicles.airframe.AIRFRAMES` (ValueError for another name).
+        """
         if mission.truth is None:
             raise ValueError("the world needs the mission's target truth (include_truth=True)")
         if len(mission.truth) != mission.n_targets:
@@ -47,7 +52,8 @@ class World:
         self.seed = seed
         self.dt_s = float(mission.params.dt_s)
         self.threat_map = ThreatMap.from_mission(mission)
-        self.kinematics = FleetKinematics(mission.uavs, substep_s=substep_s)
+        self.airframe = airframe
+        self.kinematics: Airframe = make_airframe(airframe, mission.uavs, substep_s=substep_s)
         self.targets = TargetMotion(mission.truth)
         noise_ss, detect_ss, shuffle_ss = np.random.SeedSequence(seed).spawn(3)
         self.sensor = BearingSensorModel(
@@ -67,6 +73,10 @@ class World:
         self.step_index = 0
         self.incursion_check_s = 0.5  # how often the path is checked against the hard threats
         self.incursion_during_step: BoolArray = np.zeros(s, dtype=bool)
+        # least hard-threat clearance (m, ThreatMap.hard_clearance_m) on the same check grid
+        self.clearance_during_step: FloatArray = self.threat_map.hard_clearance_m(
+            self.kinematics.position_m
+        )
         self.last_detected: BoolArray = np.zeros((s, mission.n_targets), dtype=bool)
         self._observed: StepInput | None = None  # scan of the current step, drawn once
 
@@ -180,6 +190,7 @@ class World:
         path = kin.step(self.dt_s, substeps=n_check * per_check)  # one closed-form step
         at_checks = path[per_check - 1 :: per_check]  # (n_check, S, 3)
         self.incursion_during_step = np.asarray(self.threat_map.inside_hard(at_checks).any(axis=0))
+        self.clearance_during_step = self.threat_map.hard_clearance_m(at_checks).min(axis=0)
         self.step_index += 1
         self._observed = None
 

@@ -471,6 +471,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--noise-deg", type=float, default=None, help="sensor sigma override (deg)")
     p.add_argument("--alpha", type=float, default=None, help="override the mission's alpha")
     p.add_argument(
+        "--airframe",
+        choices=("kinematic", "arduplane"),
+        default="kinematic",
+        help="the emulated UAVs' response, passed to standoff-sim (default kinematic)",
+    )
+    p.add_argument(
         "--free-run",
         action="store_true",
         help="no lockstep: the emulator's clock runs on whatever the daemon's latency",
@@ -541,7 +547,8 @@ def run(args: argparse.Namespace) -> int:
                 + (["--no-feed"] if args.no_feed else [])
                 + logging_argv(args)
             ),
-            sim_args=(["--autopilot", args.autopilot] if args.autopilot else [])
+            sim_args=["--airframe", args.airframe]
+            + (["--autopilot", args.autopilot] if args.autopilot else [])
             + logging_argv(args),
         )
     except DemoError as exc:
