@@ -25,6 +25,7 @@ from gcs.mission import AUTOPILOTS
 from gcs.mission_file import MissionError, load_mission
 from gcs.version import package_version
 from sim_vehicles.airframe import AIRFRAMES
+from sim_vehicles.clocks import add_clock_arguments, clock_options
 from sim_vehicles.fleet import (
     EmulatedFleet,
     FleetConfig,
@@ -98,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. udpin:127.0.0.1:14560",
     )
     add_fault_arguments(p)
+    add_clock_arguments(p)
     add_logging_arguments(p)
     return p
 
@@ -124,6 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_from_args(args, mission)
     try:
         faults = fault_options(args, mission)
+        faults.update(clock_options(args, mission.n_uavs))
     except ValueError as exc:
         log.error("standoff-sim: %s", exc)
         return 2

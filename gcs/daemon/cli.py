@@ -142,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         lost_after_s=args.lost_after,
         resend_s=args.resend,
         checkpoint=not args.no_checkpoint,
+        mission_path=str(Path(args.mission).resolve()),
     )
     try:
         daemon = Daemon(mission, cfg)
