@@ -14,9 +14,10 @@ recorded command left; resends are not counted twice).
 
 Printed: steps replayed and recorded, setpoints compared, and the heading (deg, wrapped), speed
 (m/s) and altitude (m) differences: max and mean absolute, and how many differ by more than
-``--tol`` (1e-3 of the unit). The same pipeline code as the daemon runs, so a replay of a run
-of this version matches it exactly; a difference points at a version change or at state the
-tlog does not hold (e.g. a run that resumed from a checkpoint). ``--json`` prints the summary
+``--tol`` (1e-3 of the unit). The same pipeline code as the daemon runs; a difference points
+at a version change or at state the tlog does not hold (a run that resumed from a checkpoint,
+and, since the clock model of :mod:`gcs.daemon.clock`, the fleet clock's ground time: replays
+no longer match every setpoint exactly, an open item). ``--json`` prints the summary
 as JSON. Exit 0 (also when the setpoints differ: the summary says how), 2 on bad input.
 """
 
