@@ -266,7 +266,13 @@ def test_bearing_reports_from_each_vehicles_sensor_match_the_geometry(
     for m in reports:
         by_vehicle[m.get_srcSystem()][int(m.time_usec)].append(m)
     for sysid in (1, 3):
-        assert set(by_vehicle[sysid]) == want_times
+        # each vehicle's stamps are the grid's instants on its own clock, through the arrival-time
+        # offset estimate: within 10 ms of the grid (measured: 0-2.1 ms on a loaded machine),
+        # one scan per grid instant, and at most the first one missed while the link starts
+        stamps = sorted(by_vehicle[sysid])
+        nearest = [min(want_times, key=lambda w, t=t: abs(w - t)) for t in stamps]
+        assert all(abs(t - w) <= 10_000 for t, w in zip(stamps, nearest, strict=True)), stamps
+        assert len(set(nearest)) == len(nearest) >= len(want_times) - 1, stamps
 
     # noise 0: every azimuth is the compass bearing from the stand-in's position to a target
     motion = TargetMotion(mission.truth or ())

@@ -84,6 +84,13 @@ def register(subparsers: Any) -> None:
         "--resend", type=positive_float, default=0.3, help="wall s between setpoint resends"
     )
     p.add_argument(
+        "--tlog-max-mb",
+        type=positive_float,
+        default=100.0,
+        metavar="MB",
+        help="rotate OUT/flight.tlog at this size (flight.1.tlog ... flight.10.tlog kept)",
+    )
+    p.add_argument(
         "--no-checkpoint",
         action="store_true",
         help="do not write or resume OUT/checkpoint.npz",
@@ -143,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         resend_s=args.resend,
         checkpoint=not args.no_checkpoint,
         mission_path=str(Path(args.mission).resolve()),
+        tlog_max_bytes=int(args.tlog_max_mb * 1024 * 1024),
     )
     try:
         daemon = Daemon(mission, cfg)
