@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 from gcs.version import package_version
+
+log = logging.getLogger("gcs.cli")  # also when run as __main__
 
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
@@ -33,6 +36,8 @@ SUBCOMMANDS: list[str] = [
     "gcs.feed.watch",
     "gcs.tools.bench",
     "gcs.tools.bound",
+    "gcs.tools.report",
+    "gcs.tools.replay",
     "gcs.web.cli",
 ]
 
@@ -96,11 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-gcs",
         description="Ground station for bearing-only standoff multi-target following.",
     )
+    from gcs.logs import add_logging_arguments
+
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    add_logging_arguments(parser)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
         _load_register(entry)(subparsers)
+    for sub in subparsers.choices.values():  # every command takes them (before or after it)
+        add_logging_arguments(sub, suppress=True)
     return parser
 
 
@@ -109,6 +119,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
+    from gcs.logs import configure_from_args
+
+    configure_from_args(args)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)
@@ -116,8 +129,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(func(args))
     except MissionError as exc:  # every subcommand: FILE: key: message, exit 2
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
+    except Exception:  # a failure: said once, with its traceback, in the chosen log format
+        log.critical("standoff-gcs %s failed", args.command, exc_info=True)
+        return 1
 
 
 if __name__ == "__main__":

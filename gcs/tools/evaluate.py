@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
@@ -60,6 +61,8 @@ from gcs.tools.grid_runner import (
 SEED_STRIDE = 100003  # run r of the grid with seed S uses S * SEED_STRIDE + r
 
 ProgressFn = Callable[[int, int], None]  # (runs done, runs in total)
+
+log = logging.getLogger(__name__)
 
 
 def with_sensor(
@@ -615,7 +618,7 @@ def register(subparsers: Any) -> None:
 
 
 def _err(msg: str) -> int:
-    print(f"standoff-gcs evaluate: {msg}", file=sys.stderr)
+    log.error("standoff-gcs evaluate: %s", msg)
     return 2
 
 
@@ -717,7 +720,7 @@ def run(args: argparse.Namespace) -> int:
             raise
         return _err(f"--scheduler {args.scheduler}: cannot run the grid there: {exc}")
     except KeyboardInterrupt:
-        print("standoff-gcs evaluate: interrupted", file=sys.stderr)
+        log.warning("standoff-gcs evaluate: interrupted")
         return 130
 
     print_result(result, tty=sys.stdout.isatty())
