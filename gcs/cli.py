@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 from gcs.version import package_version
+
+log = logging.getLogger("gcs.cli")  # also when run as __main__
 
 # Registry of subcommand providers, "module" (uses its ``register``) or "module:function".
 SUBCOMMANDS: list[str] = [
@@ -32,6 +35,9 @@ SUBCOMMANDS: list[str] = [
     "gcs.tools.demo",
     "gcs.feed.watch",
     "gcs.tools.bench",
+    "gcs.tools.bound",
+    "gcs.tools.report",
+    "gcs.tools.replay",
     "gcs.web.cli",
 ]
 
@@ -81,6 +87,7 @@ def _airframe_misfit(mission: Any, airframe: str | None) -> str | None:
 
 def _run_check(args: argparse.Namespace) -> int:
     from gcs.mission_file import MissionError, load_mission
+    from gcs.separation import separation_findings
 
     status = 0
     for f in args.files:
@@ -93,6 +100,14 @@ def _run_check(args: argparse.Namespace) -> int:
         misfit = _airframe_misfit(m, args.airframe)
         if misfit is not None:
             print(f"{f}: {misfit}", file=sys.stderr)
+            status = 2
+            continue
+        sep = separation_findings(m)
+        for w in sep.warnings:
+            print(f"{f}: warning: {w}", file=sys.stderr)
+        if sep.errors:
+            for e in sep.errors:
+                print(f"{f}: {e}", file=sys.stderr)
             status = 2
             continue
         print(
@@ -116,11 +131,16 @@ def build_parser() -> argparse.ArgumentParser:
         prog="standoff-gcs",
         description="Ground station for bearing-only standoff multi-target following.",
     )
+    from gcs.logs import add_logging_arguments
+
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    add_logging_arguments(parser)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     subparsers.required = True
     for entry in SUBCOMMANDS:
         _load_register(entry)(subparsers)
+    for sub in subparsers.choices.values():  # every command takes them (before or after it)
+        add_logging_arguments(sub, suppress=True)
     return parser
 
 
@@ -129,6 +149,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
+    from gcs.logs import configure_from_args
+
+    configure_from_args(args)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help(sys.stderr)
@@ -136,8 +159,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(func(args))
     except MissionError as exc:  # every subcommand: FILE: key: message, exit 2
-        print(str(exc), file=sys.stderr)
+        log.error("%s", exc)
         return 2
+    except Exception:  # a failure: said once, with its traceback, in the chosen log format
+        log.critical("standoff-gcs %s failed", args.command, exc_info=True)
+        return 1
 
 
 if __name__ == "__main__":

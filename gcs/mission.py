@@ -192,6 +192,9 @@ class AlgorithmParams:
     association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual
     lost_after_s: float = 5.0  # a vehicle silent this long is marked lost (daemon)
     wind_aware: bool = True  # estimate the wind and fly the guidance through it (gcs.pipeline.wind)
+    guidance: str = "ring"  # steps 5-6: "ring" (ring_guidance) or "paper" (eq. 32-34 + Table 1)
+    horizontal_separation_m: float = 150.0  # kept between UAVs (ring guidance) ...
+    vertical_separation_m: float = 100.0  # ... unless at least this far apart in altitude
 
     @property
     def g_th(self) -> float:

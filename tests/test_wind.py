@@ -358,7 +358,8 @@ def test_health_feed_and_watch_show_the_estimated_wind(mission: Mission) -> None
     assert set(h["wind"]["uavs"]) == {u.name for u in m.uavs}
     view = FeedView()
     assert view.apply(h)
-    assert "wind 10.0 m/s from 225 deg" in view.health_line()
+    assert view.wind_text() == "wind 10.0 m/s from 225°"
+    assert "wind 10.0 m/s from 225°" in str(view.render().renderables[0])
     still = Pipeline(mission).step(World(mission, seed=2).observe())
     h0 = health_payload(mission, still, inp.fleet)
     assert h0["wind"]["speed_mps"] == 0.0
@@ -413,3 +414,38 @@ def test_the_pipeline_plans_the_course_its_heading_makes_good(mission: Mission) 
     assert not np.allclose(c.course_rad, c.heading_rad, atol=0.05)
     off = Pipeline(with_wind(m, wind_aware=False)).step(World(m, seed=2).observe())
     assert off.commands.course_rad is None  # still-air planning commands headings
+
+
+def test_ring_guidance_flies_its_ground_velocity_as_an_air_velocity() -> None:
+    from dataclasses import replace
+
+    from gcs.pipeline.guidance_stage import GuidanceInput
+
+    m = _no_threats()
+    pipe = Pipeline(m)
+    ring = pipe.stage
+    assert type(ring).__name__ == "RingGuidance"  # the default guidance
+    n = m.n_uavs
+    psi = np.zeros(n)
+    v = np.full(n, 35.0)
+    v_des = np.tile([[35.0, 0.0]], (n, 1))  # due east over the ground at 35 m/s
+    inp = GuidanceInput(
+        np.array([[0.0, 1000.0 * i, 800.0] for i in range(n)]),
+        psi,
+        v,
+        pipe.limits,
+        np.ones(n, bool),
+        np.zeros(n, np.int64),
+        np.zeros((m.n_targets, 3)),
+        np.zeros((m.n_targets, 3)),
+        np.zeros(m.n_targets),
+        ThreatMap.from_mission(m),
+        np.zeros((m.n_targets, ring.memory_width)),
+    )
+    args = (inp.position_m, psi, v, v_des, np.full(n, 1000.0), np.ones(n, bool), np.ones(n, bool))
+    h0, s0, _ = ring._command(*args, inp)
+    np.testing.assert_allclose(h0, 0.0, atol=1e-9)
+    w = np.array([0.0, -8.0])  # the air moves south: head north of east
+    h1, s1, _ = ring._command(*args, replace(inp, wind_mps=np.tile(w, (n, 1))))
+    np.testing.assert_allclose(h1, math.atan2(8.0, 35.0), atol=1e-9)
+    np.testing.assert_allclose(s1, min(math.hypot(35.0, 8.0), 35.0 + 3.0 * 3.0), atol=1e-9)

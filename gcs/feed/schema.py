@@ -473,6 +473,11 @@ def health_payload(
     the active ones). ``feed`` is the publisher's own counters (published, dropped).
     ``wind`` (when the pipeline estimated one) is :func:`wind_payload`: ``speed_mps`` and
     ``from_deg`` (compass, where it blows from) of the fleet's mean and of each UAV.
+
+    ``problems`` (always present, ``[]`` when none) lists what is wrong now, each
+    ``{"code": str, "severity": "warning" | "error", "subject": str | null, "message": str,
+    "since_s": float}`` (``since_s`` mission time, s; codes in :mod:`gcs.daemon.problems`), from
+    ``health["problems"]``.
     """
     h = dict(health or {})
     stage = {str(k): _num(v, 3) for k, v in output.stage_ms.items()}
@@ -482,6 +487,7 @@ def health_payload(
     rejected_in = {str(k): _int(v) for k, v in dict(h.pop("rejected", None) or {}).items()}
     rejected = {r: rejected_in.pop(r, 0) for r in REJECT_REASONS}
     rejected.update(rejected_in)
+    problems = problems_payload(h.pop("problems", None))
     vmap = _vehicle_map(mission, vehicles)
     active = [bool(a) for a in np.asarray(fleet.active).reshape(-1)]
     if vehicles:
@@ -514,6 +520,7 @@ def health_payload(
         "frames_out": _int(h.pop("frames_out", 0)),
         "rejected": rejected,
         "dropped": {str(k): _int(v) for k, v in output.dropped.items()},
+        "problems": problems,
     }
     if output.wind_mps is not None:
         out["wind"] = wind_payload(mission, output.wind_mps)
@@ -521,6 +528,26 @@ def health_payload(
         out["feed"] = {str(k): _int(v) for k, v in feed.items()}
     for k, v in h.items():
         out.setdefault(str(k), jsonable(v))
+    return out
+
+
+def problems_payload(problems: Any) -> list[dict[str, Any]]:
+    """The health payload's ``problems``: each entry reduced to the contract's five fields
+    (``severity`` "warning" unless "error", ``since_s`` a float, 0.0 when missing)."""
+    out: list[dict[str, Any]] = []
+    for p in problems or ():
+        if not isinstance(p, Mapping):
+            continue
+        subject = p.get("subject")
+        out.append(
+            {
+                "code": str(p.get("code") or "unknown"),
+                "severity": "error" if p.get("severity") == "error" else "warning",
+                "subject": None if subject is None else str(subject),
+                "message": str(p.get("message") or ""),
+                "since_s": _num(p.get("since_s")) or 0.0,
+            }
+        )
     return out
 
 
@@ -673,6 +700,7 @@ __all__ = [
     "jsonable",
     "key_chunk",
     "mission_payload",
+    "problems_payload",
     "snapshot_payload",
     "step_payloads",
     "target_estimate_payload",

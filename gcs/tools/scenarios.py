@@ -207,6 +207,8 @@ def _algorithm_section(mission: Mission) -> dict[str, Any]:
             out[key] = None if value is None else int(value)
         elif kind == "bool":
             out[key] = bool(value)
+        elif kind == "choice":
+            out[key] = str(value)
         else:
             out[key] = _f(value, scale)
     return out
