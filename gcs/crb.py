@@ -25,17 +25,26 @@ initial information. sqrt of the position block's trace of J_k^-1 bounds the RMS
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.pipeline.bearings import bearing_jacobian as pipeline_bearing_jacobian
 
-if TYPE_CHECKING:  # pragma: no cover - import only for the annotation (avoids a cycle)
-    from gcs.metrics import RunLog
-
 FloatArray = NDArray[np.float64]
+
+
+class RunGeometry(Protocol):
+    """What the run-level bounds read of a run: :class:`gcs.metrics.RunLog` has these (a
+    protocol, so that this module does not import the metrics that import it)."""
+
+    time_s: FloatArray  # (K,) s
+    uav_position_m: FloatArray  # (K, S, 3) ENU m
+    target_true_m: FloatArray  # (K, N, 3) ENU m
+    target_estimate_m: FloatArray  # (K, N, 3) ENU m, NaN where no estimate
+    detected: NDArray[np.bool_]  # (K, S, N) sensor s truly detected target n
+
 
 _RCOND = 1e-12  # FIM eigenvalue ratio below which the geometry is treated as singular
 
@@ -134,7 +143,7 @@ def crb_rms_m(
 
 
 def crb_for_log(
-    log: RunLog,
+    log: RunGeometry,
     sigma_az: ArrayLike,
     sigma_el: ArrayLike,
     horizontal: bool = False,
@@ -172,7 +181,7 @@ def crb_for_log(
 
 
 def pcrb_for_log(
-    log: RunLog,
+    log: RunGeometry,
     sigma_az: ArrayLike,
     sigma_el: ArrayLike,
     *,

@@ -204,3 +204,69 @@ def test_checker_detects_violations() -> None:
     assert not calls_open("x = 1\n")
     # a docstring mentioning the emulator is not an import
     assert not imports_of('"""Drives ``sim_vehicles`` offline."""\n', "gcs.x")
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports (any import, TYPE_CHECKING ones included)."""
+    mods = {_module_name(p): p for p in (*GCS_MODULES, *SIM_MODULES)}
+    graph: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        targets = set()
+        for imp in _imports(path):
+            # "from gcs.x import y" names gcs.x.y, which is a module only sometimes
+            while imp and imp not in mods:
+                imp = imp.rpartition(".")[0]
+            if imp and imp != name and not name.startswith(imp + "."):
+                targets.add(imp)
+        graph[name] = targets
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every strongly connected group of more than one module (Tarjan), sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def test_no_import_circle_in_gcs_or_sim_vehicles() -> None:
+    """Imports form no circle (a package importing its own submodules aside): a circle means two
+    modules that are really one, or a layer that leaks (crb and metrics were one)."""
+    assert import_cycles(_import_graph()) == []
+
+
+def test_the_circle_finder_finds_circles() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": {"e"}}
+    assert import_cycles(graph) == [["a", "b", "c"]]
+    src = (
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from gcs.metrics import RunLog\n"
+    )
+    assert "gcs.metrics" in imports_of(src, "gcs.crb")  # annotation-only imports count too

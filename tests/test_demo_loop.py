@@ -139,7 +139,7 @@ def test_demo_with_real_clocks_matches_offline_and_scores_again(tmp_path: Path) 
     """Boot clocks hours apart, drifting, behind a 0-200 ms link: the daemon still steps with
     every scan (main grouped scans by exact time_usec: every step held one scan) and the demo's
     metrics stay within 10% of the offline loop; :func:`score_run` re-scores the folder the same."""
-    from gcs.tools.demo import score_run
+    from gcs.tools.scoring import score_run
 
     out = tmp_path / "demo"
     summary = run_demo(

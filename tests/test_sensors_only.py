@@ -558,7 +558,7 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
     """Two autopilots an hour apart: the daemon steps with both scans, its log and the
     sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
     truth log started at 0 and the daemon's log at the autopilots' boot time)."""
-    from gcs.tools.demo import score_run
+    from gcs.tools.scoring import score_run
 
     f = flight_factory(
         {1: PLANE_MODE_GUIDED, 2: PLANE_MODE_GUIDED},

@@ -9,7 +9,7 @@ with the emulator's truth log beside it (``truth.npz``, as ``demo`` writes it, o
 The mission is ``--mission`` or ``DIR/mission.yaml``. Three cases, by what the folder holds:
 
 * **emulator truth** (``standoff-sim --truth-log``): the daemon's log aligned with the truth by
-  step time (:func:`gcs.tools.demo.assemble_runlog`), every metric of
+  step time (:func:`gcs.tools.scoring.assemble_runlog`), every metric of
   :func:`gcs.metrics.run_metrics`;
 * **sensors-only truth** (``standoff-sim --sensors-only --truth-log``, recognised by its
   ``t0_usec``): the daemon's steps are on the autopilots' clock, so they are shifted by the
@@ -216,10 +216,10 @@ def sensors_only_runlog(
     Seam for the clock mapping: the sensors-only truth's step k is at mission time k dt while
     the daemon's steps carry the autopilots' clock (T0 + k dt, T0 = ``truth["t0_usec"]``), so
     the daemon's times are shifted by -T0 and then aligned like the full emulator's
-    (:func:`gcs.tools.demo.assemble_runlog`). Vehicles without a scan at a step have NaN
+    (:func:`gcs.tools.scoring.assemble_runlog`). Vehicles without a scan at a step have NaN
     positions there (as in the truth log).
     """
-    from gcs.tools.demo import assemble_runlog
+    from gcs.tools.scoring import assemble_runlog
 
     t0_us = int(np.asarray(truth.get("t0_usec", -1)))
     shifted = dict(gcs)
@@ -342,7 +342,7 @@ def report(
             source = "sensors-only truth (standoff-sim --sensors-only) + daemon log"
             runlog = sensors_only_runlog(truth, gcs, mission)
         else:
-            from gcs.tools.demo import assemble_runlog
+            from gcs.tools.scoring import assemble_runlog
 
             source = "emulator truth (standoff-sim) + daemon log"
             runlog = assemble_runlog(truth, gcs, mission)
