@@ -71,7 +71,7 @@ def test_bound_cli_writes_json(tmp_path: Path) -> None:
 
     mpath = write_mission_yaml(m, tmp_path / "m.yaml")
     out = tmp_path / "b.json"
-    assert main(["bound", "--mission", str(mpath), "--log", str(path), "--json", str(out)]) == 0
+    assert main(["bound", "--mission", str(mpath), "--run-log", str(path), "--json", str(out)]) == 0
     got = json.loads(out.read_text())
     assert got["steps"] == 20 and 0.0 <= got["pttr"] <= 1.0
     assert np.isfinite(got["standoff_error_m"])

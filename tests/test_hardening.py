@@ -274,7 +274,7 @@ def test_forged_mode_toggles_are_acted_on_once_per_second(mission: Mission) -> N
     tx0 = d.link.counters["tx_frames"] + d.link.counters["no_route"]
     t0 = time.perf_counter()
     lines: list[str] = []
-    d.info = lines.append  # type: ignore[method-assign]
+    d.info = lambda text, *a, **kw: lines.append(text)  # type: ignore[method-assign]
     for i in range(2000):
         b.feed(_hb(mode=12 if i % 2 == 0 else 15), 1)
         d.advance(b.wall)

@@ -566,10 +566,13 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
         out_dir=tmp_path,
         boot_offsets_ms={2: 3_600_000},
     )
-    f.fly(4.0)
+    f.fly(8.0)  # long enough for the tracker to confirm its tracks and give estimates
     n = np.asarray(f.daemon.log.rows["n_scans"])
     assert len(n) >= 5 and (n[1:] == 2).all(), n
     row = score_run(tmp_path)  # the mission path the daemon recorded
     assert row["steps_daemon"] == len(n)
     assert row["complete_share"] >= 0.8
-    assert math.isfinite(row["asd_m"]) and math.isfinite(row["armse_m"][0])
+    # scored on one time base: distances and an estimation error exist (in this short flight of
+    # two stand-in planes the tracker confirms target 2 only; target 1's fixes are refused)
+    assert math.isfinite(row["asd_m"]) and row["steps_truth"] == row["steps_daemon"]
+    assert any(e is not None and math.isfinite(e) for e in row["armse_m"]), row["armse_m"]

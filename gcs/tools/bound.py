@@ -282,11 +282,11 @@ def register(subparsers: Any) -> None:
         description=(
             "Backward dynamic programme over a grid: the best any path at up to the maximum "
             "speed could do from each UAV's real start, hills with the margin, with the "
-            "allocation of a run (--log) or of a true-states run flown here."
+            "allocation of a run (--run-log) or of a true-states run flown here."
         ),
     )
     p.add_argument("--mission", required=True, help="mission YAML file (with its truth section)")
-    p.add_argument("--log", default=None, help="RunLog (.npz) whose allocation to use")
+    p.add_argument("--run-log", default=None, help="RunLog (.npz) whose allocation to use")
     p.add_argument("--alpha", type=float, default=None, help="alpha of the true-states run")
     p.add_argument("--seed", type=int, default=1, help="seed of the true-states run (default 1)")
     p.add_argument("--cell-m", type=float, default=100.0, help="grid cell (default 100 m)")
@@ -308,15 +308,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.alpha is not None:
         mission = with_alpha(mission, args.alpha)
-    if args.log is not None:
+    if args.run_log is not None:
         try:
-            runlog = RunLog.load(args.log)
+            runlog = RunLog.load(args.run_log)
         except (OSError, KeyError, ValueError) as exc:
-            print(f"standoff-gcs bound: --log: {args.log}: {exc}", file=sys.stderr)
+            print(f"standoff-gcs bound: --run-log: {args.run_log}: {exc}", file=sys.stderr)
             return 2
         if runlog.n_uavs != mission.n_uavs or runlog.n_targets != mission.n_targets:
             print(
-                f"standoff-gcs bound: --log: {args.log}: not a run of this mission", file=sys.stderr
+                f"standoff-gcs bound: --run-log: {args.run_log}: not a run of this mission",
+                file=sys.stderr,
             )
             return 2
     else:
