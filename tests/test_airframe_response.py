@@ -92,11 +92,11 @@ def test_arduplane_speed_follows_tecs_rate_limits() -> None:
 
 
 def test_make_airframe_and_world() -> None:
-    assert AIRFRAMES == ("kinematic", "arduplane")
+    assert AIRFRAMES == ("kinematic", "arduplane", "jsbsim")
     assert isinstance(make_airframe("arduplane", _uavs(2)), ArduPlaneAirframe)
     assert isinstance(make_airframe("kinematic", _uavs(2)), FleetKinematics)
-    with pytest.raises(ValueError, match="jsbsim"):
-        make_airframe("jsbsim", _uavs(2))
+    with pytest.raises(ValueError, match="kinematic, arduplane, jsbsim"):
+        make_airframe("x-plane", _uavs(2))
     m = four_uav_mission()
     w = World(m, seed=1, airframe="arduplane")
     assert isinstance(w.kinematics, ArduPlaneAirframe)

@@ -522,8 +522,9 @@ def health_payload(
         "dropped": {str(k): _int(v) for k, v in output.dropped.items()},
         "problems": problems,
     }
-    if output.wind_mps is not None:
-        out["wind"] = wind_payload(mission, output.wind_mps)
+    wind = getattr(output, "wind_mps", None)  # (a StepOutput from before wind estimation)
+    if wind is not None:
+        out["wind"] = wind_payload(mission, wind)
     if feed is not None:
         out["feed"] = {str(k): _int(v) for k, v in feed.items()}
     for k, v in h.items():
