@@ -56,7 +56,7 @@ class WindEstimator:
     """The wind stage: ``start`` then ``update`` once per pipeline step (pure)."""
 
     n_uavs: int
-    tau_s: float = 15.0  # smoothing time constant (s)
+    tau_s: float = 3.0  # smoothing time constant (s): one step, gusts of ~10 s still followed
     max_wind_mps: float = 60.0  # raw samples beyond this are refused (broken telemetry)
 
     def start(self) -> WindState:
