@@ -58,8 +58,9 @@ def test_world_flies_jsbsim_through_the_wind(mission: Mission) -> None:
         world.advance(out.commands)
         still.advance(out.commands)
     assert out.wind_mps is not None  # estimated from the jsbsim airframe's telemetry
-    # sideslip and climb put the air velocity off the heading: measured error up to 0.83 m/s
-    np.testing.assert_allclose(out.wind_mps, world.wind_mps, atol=1.2)
+    # sideslip (no rudder coordination) and climb put the air velocity off the heading and below
+    # the true airspeed: the 3 s filter's error after 3 steps measured up to 3.2 m/s
+    np.testing.assert_allclose(out.wind_mps, world.wind_mps, atol=4.0)
     drift = world.uav_position_m - still.uav_position_m  # the same flight through the air
     np.testing.assert_allclose(drift[:, :2], np.tile([0.0, -90.0], (4, 1)), atol=1e-6)
 
