@@ -147,7 +147,10 @@ class AlgorithmParams:
     max_pairs: int | None = None  # bound on ANLSE pairs per target (None: all C(J, 2))
     association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual
     lost_after_s: float = 5.0  # a vehicle silent this long is marked lost (daemon)
-    guidance: str = "ring"  # steps 5-6: "ring" (ring_guidance) or "paper" (eq. 32-34 + Table 1)
+    # steps 5-6: "paper" (eq. 32-34 + Table 1, with the learned response) or "ring"
+    # (ring_guidance). Paper by default: the ring does not fly its look-ahead through the learned
+    # response yet, and on the arduplane airframe it entered hills (docs/method.md)
+    guidance: str = "paper"
     horizontal_separation_m: float = 150.0  # kept between UAVs (ring guidance) ...
     vertical_separation_m: float = 100.0  # ... unless at least this far apart in altitude
 
