@@ -22,7 +22,7 @@ from gcs.link import open_link
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
-from gcs.tools.demo import align_by_clock
+from gcs.tools.scoring import align_by_clock
 from sim_vehicles.fleet import load_truth
 
 ROOT = Path(__file__).resolve().parent.parent
