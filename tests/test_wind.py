@@ -422,9 +422,10 @@ def test_ring_guidance_flies_its_ground_velocity_as_an_air_velocity() -> None:
     from gcs.pipeline.guidance_stage import GuidanceInput
 
     m = _no_threats()
+    m = replace(m, params=replace(m.params, guidance="ring"))
     pipe = Pipeline(m)
     ring = pipe.stage
-    assert type(ring).__name__ == "RingGuidance"  # the default guidance
+    assert type(ring).__name__ == "RingGuidance"
     n = m.n_uavs
     psi = np.zeros(n)
     v = np.full(n, 35.0)
