@@ -29,9 +29,13 @@ from gcs.tools.closed_loop import run_closed_loop, with_alpha
 from gcs.tools.evaluate import run_seed
 
 
-def _one(job: tuple[str, float, float, bool, float, float, int, bool, float]) -> dict[str, Any]:
-    path, speed, frm, aware, alpha, sigma, seed, true, gust = job
+def _one(
+    job: tuple[str, float, float, bool, float, float, int, bool, float, str | None],
+) -> dict[str, Any]:
+    path, speed, frm, aware, alpha, sigma, seed, true, gust, guidance = job
     m = with_alpha(with_wind(load_mission(path, include_truth=True), speed, frm, aware), alpha)
+    if guidance is not None:
+        m = replace(m, params=replace(m.params, guidance=guidance))
     if gust > 0.0:
         m = replace(m, wind=replace(m.wind, gusts=GustSpec(gust, 10.0)))
     if true:
@@ -52,6 +56,7 @@ def main() -> None:
     ap.add_argument("--from", dest="frm", default="0,90,180,270", help="from directions (deg)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--gust-mps", type=float, default=0.0, help="gust sigma (tau 10 s; 0: none)")
+    ap.add_argument("--guidance", default=None, help="paper | ring (default: the mission's)")
     ap.add_argument("--no-still", action="store_true", help="skip the still-air cell")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
@@ -62,7 +67,7 @@ def main() -> None:
             for f in (float(x) for x in a.frm.split(",")):
                 cells.append((s, f, aware))
     jobs = [
-        (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true, a.gust_mps)
+        (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true, a.gust_mps, a.guidance)
         for (s, f, aw) in cells
         for true in (False, True)
         for r in range(a.runs)
