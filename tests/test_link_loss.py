@@ -104,7 +104,9 @@ def test_loss_drops_the_fraction_each_way_and_the_daemon_keeps_flying(full: Miss
     log = f.daemon.log
     assert len(log) >= 19  # 21 steps flown; at most a couple lost to whole-scan loss
     active = np.asarray(log.rows["active"])
-    assert active[-5:].all()
+    # with 20% loss each way a UAV can miss the telemetry a step needs now and then: over the
+    # last 5 steps every UAV is flown in at least 4 and every step flies at least 3 of the 4
+    assert (active[-5:].sum(axis=0) >= 4).all() and (active[-5:].sum(axis=1) >= 3).all(), active
     rej = {k: n for k, n in f.daemon.rejections().items() if n}
     # loss is not a rejection, except that a vehicle whose first HEARTBEAT was lost is heard as
     # `undiscovered` until its next one (1 s of its frames, about 20, each of 4 vehicles)
