@@ -38,13 +38,9 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 log = logging.getLogger(__name__)
 
 
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "watch",
-        help="live terminal view of the operator status feed (Zenoh)",
-        description="Watch the ground station's status feed over Zenoh: UAVs, targets, "
-        "allocation and health, refreshed each step.",
-    )
+def add_feed_source_arguments(p: Any) -> None:
+    """``--zenoh-config FILE`` or ``--connect ENDPOINT`` (repeatable): where a feed reader
+    (``watch``, ``web``) joins the status feed; :func:`watch_config` turns them into a config."""
     src = p.add_mutually_exclusive_group()
     src.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
     src.add_argument(
@@ -53,6 +49,16 @@ def register(subparsers: Any) -> None:
         action="append",
         help=f"endpoint of the GCS or a router (default {DEFAULT_CONNECT}); repeatable",
     )
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "watch",
+        help="live terminal view of the operator status feed (Zenoh)",
+        description="Watch the ground station's status feed over Zenoh: UAVs, targets, "
+        "allocation and health, refreshed each step.",
+    )
+    add_feed_source_arguments(p)
     p.add_argument("--mission", metavar="NAME", help="mission name (default: any mission)")
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--json", action="store_true", help="with --once: print the snapshot JSON")
@@ -518,4 +524,12 @@ def _live(session: Any, mission_key: str, stale_after_s: float = STALE_AFTER_S) 
     return 0
 
 
-__all__ = ["DEFAULT_CONNECT", "FeedView", "query_snapshot", "register", "run", "watch_config"]
+__all__ = [
+    "DEFAULT_CONNECT",
+    "FeedView",
+    "add_feed_source_arguments",
+    "query_snapshot",
+    "register",
+    "run",
+    "watch_config",
+]

@@ -27,7 +27,7 @@ DEFAULT_LISTEN = "127.0.0.1:8080"
 
 
 def register(subparsers: Any) -> None:
-    from gcs.feed.watch import DEFAULT_CONNECT
+    from gcs.feed.watch import add_feed_source_arguments
 
     p = subparsers.add_parser(
         "web",
@@ -35,14 +35,7 @@ def register(subparsers: Any) -> None:
         description="Serve a live map of the mission (threats, UAVs, targets, allocation, "
         "health, problems) to a browser, fed by the ground station's Zenoh status feed.",
     )
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
-    src.add_argument(
-        "--connect",
-        metavar="ENDPOINT",
-        action="append",
-        help=f"endpoint of the GCS or a router (default {DEFAULT_CONNECT}); repeatable",
-    )
+    add_feed_source_arguments(p)
     p.add_argument("--mission", metavar="NAME", help="mission name (default: the first to answer)")
     p.add_argument(
         "--listen",
