@@ -313,7 +313,8 @@ def test_bearing_reports_from_each_vehicles_sensor_match_the_geometry(
         np.testing.assert_allclose(
             t["uav_position_m"][k, 0], planes[0].position(so.t0_ms + 3000 * k), atol=0.05
         )
-    assert t["mode"][0, 2] == MODE_AUTO and t["mode"][0, 0] == PLANE_MODE_GUIDED
+    # (at the last step: the first may come before a vehicle's first HEARTBEAT, mode -1)
+    assert t["mode"][-1, 2] == MODE_AUTO and t["mode"][-1, 0] == PLANE_MODE_GUIDED
     np.testing.assert_allclose(t["target_position_m"][5], motion.position(15.0))
 
 
