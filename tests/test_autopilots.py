@@ -211,6 +211,7 @@ def fly(full: Mission, kinds: list[str], duration: float, start_mode: str | None
     return daemon, fleet
 
 
+@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 @pytest.mark.parametrize(
     "kinds",
     [["px4"] * 4, ["ardupilot", "px4", "ardupilot", "px4"]],

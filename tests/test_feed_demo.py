@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from test_feed import COLLECT, LATE, MISSION_FILE, ROOT, Child, expected_keys, feed_endpoint
 
 from gcs.feed.schema import Topics
@@ -24,6 +25,7 @@ def _peer_joining(endpoint: str) -> dict[str, object]:
     }
 
 
+@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) -> None:
     mission = load_mission(MISSION_FILE)
     tp = Topics.for_mission(mission.name)

@@ -554,6 +554,7 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
 
 
+@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_sensors_only_run_is_scored_against_its_truth_log(
     flight_factory: Any, tmp_path: Path
 ) -> None:
