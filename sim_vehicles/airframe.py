@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from gcs.frames import wrap_pi
 from gcs.link.codec import DEFAULT_HEADING_ACCEL_MSS, GRAVITY_MSS
 from gcs.mission import UavSpec
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.kinematics import FleetKinematics, apply_guided_targets
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -193,25 +193,8 @@ class ArduPlaneAirframe:
         CHANGE_HEADING: it resets the heading PID's integrator and ends a loiter. Speeds are
         clipped to AIRSPEED_MIN..AIRSPEED_MAX.
         """
-        m = np.ones(self.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        m = np.broadcast_to(m, (self.n,))
-        hdg = np.broadcast_to(np.asarray(heading_rad, dtype=float), (self.n,))
-        spd = np.broadcast_to(np.asarray(speed_mps, dtype=float), (self.n,))
-        alt = np.broadcast_to(np.asarray(altitude_m, dtype=float), (self.n,))
-        use_h = m & np.isfinite(hdg)
-        use_v = m & np.isfinite(spd)
-        use_z = m & np.isfinite(alt)
-        self.cmd_heading_rad = np.where(
-            use_h, wrap_pi(np.where(use_h, hdg, 0.0)), self.cmd_heading_rad
-        )
+        use_h = apply_guided_targets(self, heading_rad, speed_mps, altitude_m, mask)
         self.heading_integrator_cd = np.where(use_h, 0.0, self.heading_integrator_cd)
-        self.cmd_speed_mps = np.where(
-            use_v,
-            np.clip(np.where(use_v, spd, 0.0), self.speed_min_mps, self.speed_max_mps),
-            self.cmd_speed_mps,
-        )
-        self.cmd_altitude_m = np.where(use_z, alt, self.cmd_altitude_m)
-        self.loitering = self.loitering & ~use_h
 
     def loiter(self, mask: ArrayLike) -> None:
         """Masked UAVs circle left (WP_LOITER_RAD, within the roll limit) until a heading."""

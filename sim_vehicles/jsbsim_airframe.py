@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcs.frames import wrap_pi
 from gcs.mission import AIRFRAME_SPEED_ENVELOPES_MPS, UavSpec
+from sim_vehicles.kinematics import apply_guided_targets
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -135,22 +136,7 @@ class JsbsimAirframe:
     ) -> None:
         """New targets (NaN or masked out: keep); a heading ends a loiter; speeds clipped to
         the mission's limits within :data:`ENVELOPE_MPS`."""
-        m = np.ones(self.n, bool) if mask is None else np.asarray(mask, bool)
-        m = np.broadcast_to(m, (self.n,))
-        hdg = np.broadcast_to(np.asarray(heading_rad, float), (self.n,))
-        spd = np.broadcast_to(np.asarray(speed_mps, float), (self.n,))
-        alt = np.broadcast_to(np.asarray(altitude_m, float), (self.n,))
-        use_h, use_v, use_z = m & np.isfinite(hdg), m & np.isfinite(spd), m & np.isfinite(alt)
-        self.cmd_heading_rad = np.where(
-            use_h, wrap_pi(np.where(use_h, hdg, 0.0)), self.cmd_heading_rad
-        )
-        self.cmd_speed_mps = np.where(
-            use_v,
-            np.clip(np.where(use_v, spd, 0.0), self.speed_min_mps, self.speed_max_mps),
-            self.cmd_speed_mps,
-        )
-        self.cmd_altitude_m = np.where(use_z, alt, self.cmd_altitude_m)
-        self.loitering = self.loitering & ~use_h
+        apply_guided_targets(self, heading_rad, speed_mps, altitude_m, mask)
 
     def loiter(self, mask: ArrayLike) -> None:
         """Masked UAVs circle left at 0.8 of the turn-rate limit until a heading target."""

@@ -17,6 +17,7 @@ exact circular arc of the substep's mean turn rate at its mean speed.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -92,24 +93,7 @@ class FleetKinematics:
         Where a value is NaN, or ``mask`` is False, the previous target is kept. A finite heading
         command ends a loiter. Speed commands are clipped to [speed_min, speed_max].
         """
-        m = np.ones(self.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        m = np.broadcast_to(m, (self.n,))
-        hdg = np.broadcast_to(np.asarray(heading_rad, dtype=float), (self.n,))
-        spd = np.broadcast_to(np.asarray(speed_mps, dtype=float), (self.n,))
-        alt = np.broadcast_to(np.asarray(altitude_m, dtype=float), (self.n,))
-        use_h = m & np.isfinite(hdg)
-        use_v = m & np.isfinite(spd)
-        use_z = m & np.isfinite(alt)
-        self.cmd_heading_rad = np.where(
-            use_h, wrap_pi(np.where(use_h, hdg, 0.0)), self.cmd_heading_rad
-        )
-        self.cmd_speed_mps = np.where(
-            use_v,
-            np.clip(np.where(use_v, spd, 0.0), self.speed_min_mps, self.speed_max_mps),
-            self.cmd_speed_mps,
-        )
-        self.cmd_altitude_m = np.where(use_z, alt, self.cmd_altitude_m)
-        self.loitering = self.loitering & ~use_h
+        apply_guided_targets(self, heading_rad, speed_mps, altitude_m, mask)
 
     def loiter(self, mask: ArrayLike) -> None:
         """Make the masked UAVs circle where they are, as ArduPlane's GCS failsafe does.
@@ -250,3 +234,35 @@ def _lag_increments(
     e_free = e0 - n_sat * rate  # the error when the limit stops binding
     decay = np.power(1.0 - k, np.maximum(j - n_sat, 0.0))
     return np.where(j < n_sat, rate, k * e_free * decay)
+
+
+def apply_guided_targets(
+    ap: Any,
+    heading_rad: ArrayLike,
+    speed_mps: ArrayLike,
+    altitude_m: ArrayLike,
+    mask: ArrayLike | None,
+) -> BoolArray:
+    """Merge new GUIDED targets into an airframe's ``cmd_heading_rad`` / ``cmd_speed_mps`` /
+    ``cmd_altitude_m`` (paper psi rad, airspeed m/s, ENU altitude m; each (S,)): NaN or masked-out
+    entries keep the previous target, speeds are clipped to the airframe's limits and a finite
+    heading ends a loiter. Returns the mask of the UAVs that got a new heading. Shared by every
+    airframe (kinematic, arduplane, jsbsim)."""
+    n = ap.n
+    m = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    m = np.broadcast_to(m, (n,))
+    hdg = np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,))
+    spd = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,))
+    alt = np.broadcast_to(np.asarray(altitude_m, dtype=float), (n,))
+    use_h = m & np.isfinite(hdg)
+    use_v = m & np.isfinite(spd)
+    use_z = m & np.isfinite(alt)
+    ap.cmd_heading_rad = np.where(use_h, wrap_pi(np.where(use_h, hdg, 0.0)), ap.cmd_heading_rad)
+    ap.cmd_speed_mps = np.where(
+        use_v,
+        np.clip(np.where(use_v, spd, 0.0), ap.speed_min_mps, ap.speed_max_mps),
+        ap.cmd_speed_mps,
+    )
+    ap.cmd_altitude_m = np.where(use_z, alt, ap.cmd_altitude_m)
+    ap.loitering = ap.loitering & ~use_h
+    return use_h
