@@ -34,11 +34,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
+from gcs.pipeline import kernels
 from gcs.pipeline.bearings import wrap_pi
 
 FloatArray = NDArray[np.float64]
@@ -51,8 +53,18 @@ def lag_change(
     """Change after ``t_s`` of x' = clip(e / tau, -down, up), e = error - change (broadcasting).
 
     ``error`` is the command minus the state at t = 0; ``up`` / ``down`` (> 0) bound the rate for
-    a positive / negative error. Saturated while |e| > rate * tau, then exponential.
+    a positive / negative error. Saturated while |e| > rate * tau, then exponential. Compiled
+    (:mod:`gcs.pipeline.kernels`) where enabled, else :func:`lag_change_reference`.
     """
+    if kernels.enabled():
+        return kernels.lag_change(error, t_s, tau_s, up, down)
+    return lag_change_reference(error, t_s, tau_s, up, down)
+
+
+def lag_change_reference(
+    error: FloatArray, t_s: FloatArray | float, tau_s: FloatArray, up: FloatArray, down: FloatArray
+) -> FloatArray:
+    """:func:`lag_change` in numpy (the reference the compiled kernel is tested against)."""
     e = np.asarray(error, float)
     a = np.abs(e)
     rate = np.where(e >= 0.0, up, down)
@@ -80,8 +92,42 @@ def lag_error_for(
     ``change`` is (S,) or (S, C) with one row per UAV; ``tau_s``, ``up``, ``down`` and ``cap``
     are per row (S,) (or scalars). The change is monotone in the error, so each row's inverse is
     a linear interpolation in a table of ``table`` errors from 0 to the cap; where the change
-    saturates for the whole of t, the least error that reaches it.
+    saturates for the whole of t, the least error that reaches it. Compiled
+    (:mod:`gcs.pipeline.kernels`, the same look-up evaluating only the table entries a
+    bisection reads) where enabled, else :func:`lag_error_for_reference`.
     """
+    if kernels.enabled():
+        c = np.asarray(change, float)
+        n = c.shape[0]
+
+        def per_row(x: FloatArray | float) -> FloatArray:
+            a = np.asarray(x, float).reshape(-1)
+            return a if a.size == n else np.full(n, a[0])
+
+        return kernels.lag_error_rows(
+            c, t_s, per_row(tau_s), per_row(up), per_row(down), per_row(cap), _fractions(table)
+        )
+    return lag_error_for_reference(change, t_s, tau_s, up, down, cap, table)
+
+
+@lru_cache(maxsize=8)
+def _fractions(table: int) -> FloatArray:
+    """np.linspace(0, 1, table), read-only, per table size."""
+    f = np.linspace(0.0, 1.0, table)
+    f.flags.writeable = False
+    return f
+
+
+def lag_error_for_reference(
+    change: FloatArray,
+    t_s: float,
+    tau_s: FloatArray,
+    up: FloatArray,
+    down: FloatArray,
+    cap: FloatArray | float,
+    table: int = 513,
+) -> FloatArray:
+    """:func:`lag_error_for` in numpy (the reference the compiled kernel is tested against)."""
     c = np.asarray(change, float)
     n = c.shape[0]
     col = (slice(None), None)
@@ -337,19 +383,25 @@ class ResponseLearner:
             if use_h.any():
                 rows = np.flatnonzero(use_h)
                 d_obs = np.asarray(wrap_pi(psi1[rows] - psi0[rows]), float)
-                w = self._g_alat[None, None, :] / v_mean[rows, None, None]
-                pred = lag_change(
-                    e_h[rows, None, None],
-                    dt_[rows, None, None],
-                    self._g_tau_h[None, :, None],
-                    w,
-                    w,
-                )
                 sse_h = sse_h.copy()
                 sd = self.heading_sd_rad + self.heading_sd_rel * np.abs(e_h[rows])
-                sse_h[rows] = (
-                    lam * sse_h[rows] + ((pred - d_obs[:, None, None]) / sd[:, None, None]) ** 2
-                )
+                if kernels.enabled():
+                    sse_h[rows] = kernels.sse_heading(
+                        sse_h[rows], e_h[rows], dt_[rows], v_mean[rows], d_obs, sd,
+                        self._g_tau_h, self._g_alat, lam,
+                    )  # fmt: skip
+                else:
+                    w = self._g_alat[None, None, :] / v_mean[rows, None, None]
+                    pred = lag_change_reference(
+                        e_h[rows, None, None],
+                        dt_[rows, None, None],
+                        self._g_tau_h[None, :, None],
+                        w,
+                        w,
+                    )
+                    sse_h[rows] = (
+                        lam * sse_h[rows] + ((pred - d_obs[:, None, None]) / sd[:, None, None]) ** 2
+                    )
                 n_h = n_h + use_h
             # speed: (S, G, G, G)
             e_v = np.nan_to_num(state.cmd_speed_mps) - v0
@@ -359,20 +411,24 @@ class ResponseLearner:
                 rows = np.flatnonzero(use_v)
                 dv_obs = v1[rows] - v0[rows]
                 a = self._g_acc
-                pred_v = lag_change(
-                    e_v[rows, None, None, None],
-                    dt_[rows, None, None, None],
-                    self._g_tau_v[None, :, None, None],
-                    a[None, None, :, None],
-                    a[None, None, None, :],
-                )
                 sse_v = sse_v.copy()
-                sd_v = (self.speed_sd_mps + self.speed_sd_rel * np.abs(e_v[rows]))[
-                    :, None, None, None
-                ]
-                sse_v[rows] = (
-                    lam * sse_v[rows] + ((pred_v - dv_obs[:, None, None, None]) / sd_v) ** 2
-                )
+                sd_r = self.speed_sd_mps + self.speed_sd_rel * np.abs(e_v[rows])
+                if kernels.enabled():
+                    sse_v[rows] = kernels.sse_speed(
+                        sse_v[rows], e_v[rows], dt_[rows], dv_obs, sd_r, self._g_tau_v, a, lam
+                    )
+                else:
+                    pred_v = lag_change_reference(
+                        e_v[rows, None, None, None],
+                        dt_[rows, None, None, None],
+                        self._g_tau_v[None, :, None, None],
+                        a[None, None, :, None],
+                        a[None, None, None, :],
+                    )
+                    sd_v = sd_r[:, None, None, None]
+                    sse_v[rows] = (
+                        lam * sse_v[rows] + ((pred_v - dv_obs[:, None, None, None]) / sd_v) ** 2
+                    )
                 n_v = n_v + use_v
         return replace(
             state,

@@ -1,0 +1,281 @@
+"""Compiled kernels (numba) for the pipeline's small-array hot loops, numpy kept as reference.
+
+At a few UAVs a pipeline step is bound by numpy's per-call overhead and by tables far larger
+than what is read from them, not by arithmetic. The loops below do the same arithmetic as the
+numpy code they replace, element by element, compiled once (``cache=True``: the machine code
+is kept next to this module, or in numba's user cache, so a new process loads it in
+milliseconds).
+
+The numpy implementations stay where they were (``*_reference`` in each stage's module) and
+are what the kernels are tested against (tests/test_kernels.py). They are run instead when
+numba is not installed or the environment says ``STANDOFF_KERNELS=numpy``
+(:func:`enabled`, read once at import; :func:`use_kernels` switches at run time, e.g. in a
+test). Results agree to rounding: numba's ``exp`` and ``atan2`` are the C library's, numpy's
+its own SIMD versions, which differ in the last bit now and then, so a closed loop that runs
+long enough ends on a different (equally likely) trajectory; Monte Carlo figures agree within
+their noise.
+
+Frame and units: as the calling stages (radians, seconds, metres).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+F = TypeVar("F", bound=Callable[..., Any])
+
+_numba: Any
+try:  # numba is a declared dependency; without it the numpy reference runs
+    import numba as _numba
+except ImportError:  # pragma: no cover - exercised only in a broken install
+    _numba = None
+
+_ENABLED = _numba is not None and os.environ.get("STANDOFF_KERNELS", "numba") != "numpy"
+
+
+def enabled() -> bool:
+    """Whether the stages call the compiled kernels (else their numpy reference)."""
+    return _ENABLED
+
+
+def use_kernels(on: bool) -> bool:
+    """Switch the kernels on or off (off: the numpy reference); returns the previous setting.
+    On without numba installed stays off."""
+    global _ENABLED
+    before = _ENABLED
+    _ENABLED = bool(on) and _numba is not None
+    return before
+
+
+def _jit(f: F) -> F:
+    """numba.njit with numpy's floating-point error model (inf/NaN, no exceptions), cached."""
+    if _numba is None:  # pragma: no cover
+        return f
+    return cast(F, _numba.njit(cache=True, error_model="numpy", nogil=True)(f))
+
+
+# ---- the first-order lag with a rate limit (gcs.pipeline.response) -----------------------------
+@_jit
+def _lag1(e: float, t: float, tau: float, up: float, down: float) -> float:
+    """One element of :func:`gcs.pipeline.response.lag_change_reference`, same operations."""
+    a = abs(e)
+    rate = up if e >= 0.0 else down
+    knee = rate * tau
+    e_s = knee if knee < a else a  # np.minimum(a, knee), NaN a propagating
+    t_sat = (a - e_s) / rate
+    if t <= t_sat:
+        d = rate * t
+    else:
+        x = t - t_sat
+        if x < 0.0:  # np.maximum(x, 0), NaN propagating
+            x = 0.0
+        d = a - e_s * math.exp(-x / tau)
+    if e > 0.0:
+        return d
+    if e < 0.0:
+        return -d
+    if e == 0.0:
+        return 0.0 * d
+    return e  # NaN
+
+
+@_jit
+def _lag_flat(
+    e: FloatArray, t: FloatArray, tau: FloatArray, up: FloatArray, down: FloatArray
+) -> FloatArray:
+    out = np.empty(e.size)
+    for i in range(e.size):
+        out[i] = _lag1(e[i], t[i], tau[i], up[i], down[i])
+    return out
+
+
+def lag_change(
+    error: FloatArray, t_s: FloatArray | float, tau_s: FloatArray, up: FloatArray, down: FloatArray
+) -> FloatArray:
+    """:func:`gcs.pipeline.response.lag_change_reference` compiled (arguments broadcast)."""
+    b = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (error, t_s, tau_s, up, down)))
+    flat = [np.ascontiguousarray(x).reshape(-1) for x in b]
+    return _lag_flat(*flat).reshape(b[0].shape)  # type: ignore[no-any-return]
+
+
+@_jit
+def _table_entry(e: float, t: float, tau: float, up: float, down: float, neg: bool) -> float:
+    """Entry of lag_error_for's tables: d_up = lag(e) + 1e-9 e, d_dn = -lag(-e) + 1e-9 e."""
+    if neg:
+        return -_lag1(-e, t, tau, up, down) + 1e-9 * e
+    return _lag1(e, t, tau, up, down) + 1e-9 * e
+
+
+@_jit
+def _lag_error_rows(
+    c: FloatArray,
+    t: float,
+    tau: FloatArray,
+    up: FloatArray,
+    down: FloatArray,
+    cap: FloatArray,
+    frac: FloatArray,
+) -> FloatArray:
+    """np.interp of |c| (S, K) in row s's table (errors frac * cap[s]), evaluated lazily: the
+    bisection computes only the ~log2(len(frac)) table entries it looks at (numpy's
+    ``arr_interp`` rules: below the table its first error, above its last, on an entry that
+    entry's error, NaN in NaN out)."""
+    n_s, n_k = c.shape
+    n = frac.size
+    out = np.empty((n_s, n_k))
+    for s in range(n_s):
+        cp, ts, us, ds = cap[s], tau[s], up[s], down[s]
+        for k in range(n_k):
+            x0 = c[s, k]
+            neg = not (x0 >= 0.0)
+            x = abs(x0)
+            if x != x:
+                out[s, k] = x0
+                continue
+            e_lo = frac[0] * cp
+            x_lo = _table_entry(e_lo, t, ts, us, ds, neg)
+            e_hi = frac[n - 1] * cp
+            x_hi = _table_entry(e_hi, t, ts, us, ds, neg)
+            if x < x_lo:
+                r = e_lo
+            elif x > x_hi:
+                r = e_hi
+            elif x == x_hi:
+                r = e_hi
+            else:
+                lo, hi = 0, n - 1  # table[lo] <= x < table[hi]
+                while hi - lo > 1:
+                    mid = (lo + hi) // 2
+                    e_m = frac[mid] * cp
+                    x_m = _table_entry(e_m, t, ts, us, ds, neg)
+                    if x_m <= x:
+                        lo, x_lo, e_lo = mid, x_m, e_m
+                    else:
+                        hi, x_hi, e_hi = mid, x_m, e_m
+                if x_lo == x:
+                    r = e_lo
+                else:
+                    slope = (e_hi - e_lo) / (x_hi - x_lo)
+                    r = slope * (x - x_lo) + e_lo
+                    if r != r:
+                        r = slope * (x - x_hi) + e_hi
+                        if r != r and e_lo == e_hi:
+                            r = e_lo
+            out[s, k] = -r if neg else r
+    return out
+
+
+def lag_error_rows(
+    change: FloatArray,
+    t_s: float,
+    tau_s: FloatArray,
+    up: FloatArray,
+    down: FloatArray,
+    cap: FloatArray,
+    frac: FloatArray,
+) -> FloatArray:
+    """:func:`gcs.pipeline.response.lag_error_for_reference`'s table look-up, compiled:
+    ``change`` (S, ...) one row per UAV, the per-row parameters (S,), ``frac`` the table's
+    fractions of the cap (np.linspace(0, 1, table))."""
+    c = np.asarray(change, np.float64)
+    flat = np.ascontiguousarray(c.reshape(c.shape[0], -1))
+    out = _lag_error_rows(flat, float(t_s), tau_s, up, down, cap, frac)
+    return out.reshape(c.shape)  # type: ignore[no-any-return]
+
+
+# ---- response learning's grids (gcs.pipeline.response.ResponseLearner.update) -----------------
+@_jit
+def _sse_heading(
+    sse: FloatArray,
+    e: FloatArray,
+    dt: FloatArray,
+    v_mean: FloatArray,
+    obs: FloatArray,
+    sd: FloatArray,
+    g_tau: FloatArray,
+    g_alat: FloatArray,
+    lam: float,
+) -> FloatArray:
+    """lam sse + ((lag(e, dt, tau_i, w_j, w_j) - obs) / sd)^2 over the (R, G, G) grid,
+    w_j = a_lat_j / v_mean (the operations of the numpy update, per element)."""
+    n_r, n_i, n_j = sse.shape
+    out = np.empty_like(sse)
+    for r in range(n_r):
+        for j in range(n_j):
+            w = g_alat[j] / v_mean[r]
+            for i in range(n_i):
+                x = (_lag1(e[r], dt[r], g_tau[i], w, w) - obs[r]) / sd[r]
+                out[r, i, j] = lam * sse[r, i, j] + x * x
+    return out
+
+
+@_jit
+def _sse_speed(
+    sse: FloatArray,
+    e: FloatArray,
+    dt: FloatArray,
+    obs: FloatArray,
+    sd: FloatArray,
+    g_tau: FloatArray,
+    g_acc: FloatArray,
+    lam: float,
+) -> FloatArray:
+    """lam sse + ((lag(e, dt, tau_i, a_j, a_k) - obs) / sd)^2 over the (R, G, G, G) grid. The
+    lag reads a_j (up) for e >= 0 and a_k (down) otherwise, so each row's G^2 distinct
+    predictions are computed once and spread over the other axis."""
+    n_r, n_i, n_j, n_k = sse.shape
+    out = np.empty_like(sse)
+    pred = np.empty((n_i, max(n_j, n_k)))
+    for r in range(n_r):
+        pos = e[r] >= 0.0
+        n_m = n_j if pos else n_k
+        for i in range(n_i):
+            for m in range(n_m):
+                a = g_acc[m]
+                x = (_lag1(e[r], dt[r], g_tau[i], a, a) - obs[r]) / sd[r]
+                pred[i, m] = x * x
+        for i in range(n_i):
+            for j in range(n_j):
+                for k in range(n_k):
+                    x2 = pred[i, j] if pos else pred[i, k]
+                    out[r, i, j, k] = lam * sse[r, i, j, k] + x2
+    return out
+
+
+def sse_heading(
+    sse: FloatArray,
+    e: FloatArray,
+    dt: FloatArray,
+    v_mean: FloatArray,
+    obs: FloatArray,
+    sd: FloatArray,
+    g_tau: FloatArray,
+    g_alat: FloatArray,
+    lam: float,
+) -> FloatArray:
+    """The heading grid's SSE update (R, G, G) of ``ResponseLearner.update``, compiled."""
+    return _sse_heading(sse, e, dt, v_mean, obs, sd, g_tau, g_alat, float(lam))  # type: ignore[no-any-return]
+
+
+def sse_speed(
+    sse: FloatArray,
+    e: FloatArray,
+    dt: FloatArray,
+    obs: FloatArray,
+    sd: FloatArray,
+    g_tau: FloatArray,
+    g_acc: FloatArray,
+    lam: float,
+) -> FloatArray:
+    """The speed grid's SSE update (R, G, G, G) of ``ResponseLearner.update``, compiled."""
+    return _sse_speed(sse, e, dt, obs, sd, g_tau, g_acc, float(lam))  # type: ignore[no-any-return]

@@ -1,0 +1,98 @@
+"""The compiled kernels (gcs.pipeline.kernels) against the numpy reference they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.pipeline import kernels, response
+from gcs.pipeline.response import ResponseLearner
+
+pytestmark = pytest.mark.skipif(not kernels.enabled(), reason="STANDOFF_KERNELS=numpy")
+
+
+def _close(a: np.ndarray, b: np.ndarray, rtol: float = 1e-13) -> None:
+    assert a.shape == b.shape
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=1e-15)
+
+
+def test_lag_change_matches_reference() -> None:
+    rng = np.random.default_rng(1)
+    e = rng.normal(0.0, 2.0, (4, 24, 24))
+    e[0, 0, :3] = [0.0, np.nan, -0.0]
+    tau = rng.uniform(0.05, 30.0, (1, 24, 1))
+    up = rng.uniform(0.1, 5.0, (4, 1, 24))
+    down = rng.uniform(0.1, 5.0, (4, 1, 24))
+    t = rng.uniform(0.0, 6.0, (4, 1, 1))
+    _close(
+        kernels.lag_change(e, t, tau, up, down), response.lag_change_reference(e, t, tau, up, down)
+    )
+
+
+@pytest.mark.parametrize("cols", [61, 1])
+def test_lag_error_for_matches_reference(cols: int) -> None:
+    rng = np.random.default_rng(cols)
+    change = rng.normal(0.0, 0.5, (5, cols))
+    change[0, 0], change[1, 0], change[2, 0], change[3, 0] = 0.0, 5.0, -5.0, np.nan
+    tau = rng.uniform(0.05, 5.0, 5)
+    w = rng.uniform(0.05, 0.5, 5)
+    cap = rng.uniform(0.0, 3.0, 5)
+    cap[4] = 0.0  # a zero cap: an all-zero table
+    ref = response.lag_error_for_reference(change, 3.0, tau, w, 2 * w, cap)
+    before = kernels.use_kernels(True)
+    try:
+        got = response.lag_error_for(change, 3.0, tau, w, 2 * w, cap)
+    finally:
+        kernels.use_kernels(before)
+    _close(got, ref, rtol=1e-12)
+    # and the inverse inverts: the change of the error found is the change asked (inside reach)
+    reach = response.lag_change_reference(np.broadcast_to(cap[:, None], change.shape), 3.0,
+                                          tau[:, None], w[:, None], 2 * w[:, None])  # fmt: skip
+    inside = np.abs(change) < 0.9 * reach
+    back = response.lag_change_reference(got, 3.0, tau[:, None], w[:, None], 2 * w[:, None])
+    np.testing.assert_allclose(back[inside], change[inside], atol=1e-3)
+
+
+def test_response_update_matches_reference() -> None:
+    """A learner fed the same telemetry learns the same grids with and without the kernels."""
+    rng = np.random.default_rng(3)
+    n = 4
+    learner = ResponseLearner(
+        np.full(n, 2.0), np.full(n, 6.0), np.full(n, 3.0), np.full(n, 1.0), np.full(n, 1.5)
+    )
+    states = []
+    for on in (False, True):
+        before = kernels.use_kernels(on)
+        try:
+            st = learner.start()
+            psi, v = np.zeros(n), np.full(n, 25.0)
+            for k in range(12):
+                st = learner.update(st, 3.0 * k, psi, v, np.ones(n, bool))
+                cmd_h, cmd_v = psi + rng.normal(0, 0.6, n), v + rng.normal(0, 3.0, n)
+                cmd_v[0] = v[0]  # one UAV without a speed sample
+                st = learner.sent(st, cmd_h, cmd_v)
+                psi = psi + 0.5 * (cmd_h - psi)
+                v = v + 0.4 * (cmd_v - v)
+            states.append(st)
+        finally:
+            kernels.use_kernels(before)
+        rng = np.random.default_rng(3)
+    ref, got = states
+    _close(got.sse_h, ref.sse_h, rtol=1e-12)
+    _close(got.sse_v, ref.sse_v, rtol=1e-12)
+    assert ref.sse_v.any() and ref.sse_h.any()
+
+
+def test_switch_runs_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the kernels off the stages call the numpy reference, not the kernel."""
+    calls: list[int] = []
+    monkeypatch.setattr(kernels, "lag_change", lambda *a: calls.append(1) or np.zeros(1))
+    before = kernels.use_kernels(False)
+    try:
+        response.lag_change(np.ones(1), 1.0, np.ones(1), np.ones(1), np.ones(1))
+    finally:
+        kernels.use_kernels(before)
+    assert calls == []
+    response.lag_change(np.ones(1), 1.0, np.ones(1), np.ones(1), np.ones(1))
+    assert calls == [1]
