@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gcs.cli import main
+from gcs.pipeline.pipeline import STAGES
 
 
 def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
@@ -30,7 +31,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         (64, 16),
         (256, 64),
     ]
-    stages = {"association", "anlse", "prediction", "allocation", "dummy_targets", "guidance"}
+    stages = set(STAGES)
     for c in res["cases"]:
         for key in ("uavs", "targets", "step_ms_p50", "step_ms_p99", "stages", "peak_mib"):
             assert key in c

@@ -8,13 +8,14 @@ detections for lost tracks (:mod:`gcs.pipeline.reacquire`), the estimate gate
 (:mod:`gcs.pipeline.tracker`).
 
 The daemon, the offline evaluator and the benchmarks all drive this class; it does no I/O.
-Each stage is a small frozen component with one call (Stone Soup style) and can be swapped by
-passing another to the constructor.
+Each stage is a small frozen component with one call (Stone Soup style), typed by its protocol
+(:mod:`gcs.pipeline.stages`), and can be swapped by passing any object that keeps the protocol to
+the constructor. A step is timed stage by stage (:class:`~gcs.pipeline.stages.StepTimer`,
+``StepOutput.stage_ms``) and its new state is committed only at its end.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -31,6 +32,17 @@ from gcs.pipeline.estimate_gate import EstimateGate
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceStage, PaperGuidance
 from gcs.pipeline.reacquire import RayReacquirer
 from gcs.pipeline.response import ResponseLearner, ResponseState
+from gcs.pipeline.stages import (
+    AllocationStage,
+    AssociationStage,
+    EstimationStage,
+    GateStage,
+    ReacquisitionStage,
+    ResponseStage,
+    StepTimer,
+    TrackingStage,
+    WindStage,
+)
 from gcs.pipeline.tracker import (
     LOST,
     TENTATIVE,
@@ -47,7 +59,18 @@ from gcs.types import GuidanceCommands, StepInput, StepOutput, TargetEstimates
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-STAGES = ("association", "anlse", "prediction", "allocation", "dummy_targets", "guidance")
+# the stages StepOutput.stage_ms reports, in step order (the guidance stage's own planning
+# reported as dummy_targets)
+STAGES = (
+    "association",
+    "anlse",
+    "prediction",
+    "allocation",
+    "response",
+    "wind",
+    "dummy_targets",
+    "guidance",
+)
 
 
 @dataclass
@@ -78,20 +101,24 @@ class Pipeline:
         self,
         mission: Mission,
         *,
-        associator: SequentialAssociator | None = None,
-        estimator: Anlse | None = None,
-        tracker: BearingTracker | None = None,
-        gate: EstimateGate | None = None,
-        reacquirer: RayReacquirer | None = None,
-        allocator: KCoverageAllocator | None = None,
+        associator: AssociationStage | None = None,
+        estimator: EstimationStage | None = None,
+        tracker: TrackingStage | None = None,
+        gate: GateStage | None = None,
+        reacquirer: ReacquisitionStage | None = None,
+        allocator: AllocationStage | None = None,
         planner: DummyTargetPlanner | None = None,
         guidance: CaseGuidance | None = None,
-        response: ResponseLearner | None = None,
+        response: ResponseStage | None = None,
         stage: GuidanceStage | None = None,
+        wind: WindStage | None = None,
     ) -> None:
-        """Stages default to the mission's parameters. ``response``: the stage that learns each
+        """Stages default to the mission's parameters; any object keeping a stage's protocol
+        (:mod:`gcs.pipeline.stages`) can replace it. ``response``: the stage that learns each
         UAV's heading and speed response (default :meth:`ResponseLearner.from_mission`; pass
-        one with ``learn=False`` to plan with the mission's constants)."""
+        one with ``learn=False`` to plan with the mission's constants). ``planner`` and
+        ``guidance`` are the parts of the default (paper) guidance stage; ``stage`` replaces
+        the whole of it."""
         p = mission.params
         self.mission = mission
         self.threats = ThreatMap.from_mission(mission)
@@ -123,7 +150,7 @@ class Pipeline:
             margin_m=p.threat_margin_m,
         )
         self.response = response or ResponseLearner.from_mission(mission)
-        self.wind = WindEstimator(mission.n_uavs)
+        self.wind = wind or WindEstimator(mission.n_uavs)
         u = mission.uavs
         self.limits = UavLimits(
             np.array([x.speed_min_mps for x in u]),
@@ -156,11 +183,17 @@ class Pipeline:
         return self.tracker.predict(self.state.track, time_s)
 
     def step(self, inp: StepInput) -> StepOutput:
+        """One step: setpoints for ``inp``'s fleet, with the picture behind them.
+
+        The state is committed at the end: ``self.state`` is replaced by the step's new state
+        only when every stage succeeded, so an exception in any stage leaves the pipeline as it
+        was before the step (it can be stepped again). Per-stage wall times come from one
+        :class:`~gcs.pipeline.stages.StepTimer` (``StepOutput.stage_ms``, :data:`STAGES`)."""
+        timer = StepTimer()
         t = inp.time_s
         dt = self.mission.params.dt_s
         p = self.mission.params
         st = self.state
-        ms: dict[str, float] = {}
         dropped: dict[str, int] = {}
         fleet = inp.fleet
         pos = np.asarray(fleet.position_m, float)
@@ -174,7 +207,8 @@ class Pipeline:
         n_tgt = self.mission.n_targets
 
         if inp.truth is not None:
-            t0 = time.perf_counter()
+            timer.lap("association")
+            timer.skip("anlse")
             est = np.asarray(inp.truth.position_m, float)
             n_sensors = np.zeros(n_tgt, np.int64)
             unc = np.zeros(n_tgt)
@@ -186,34 +220,28 @@ class Pipeline:
                 np.arctan2(pred_vel[:, 1], pred_vel[:, 0]),
                 st.track.heading_rad,
             )
-            st.track = replace(st.track, heading_rad=heading)
-            pred_unc = np.zeros(n_tgt)
+            track = replace(st.track, heading_rad=heading)
             status = np.zeros(0, np.int64)
             sigma = np.zeros(0)
             guide_heading = heading
-            for name in STAGES[:3]:
-                ms[name] = 0.0
-            ms["prediction"] = (time.perf_counter() - t0) * 1e3
+            timer.lap("prediction")
         else:
-            est, unc, n_sensors, pred_pos, pred_vel, heading, guide_heading = self._fuse(
-                inp, t, dt, ms, dropped
+            track, est, unc, n_sensors, pred_pos, pred_vel, heading, guide_heading = self._fuse(
+                inp, t, dt, timer, dropped
             )
-            pred_unc = st.track.horizontal_sigma_m
-            status, sigma = st.track.status.copy(), pred_unc.copy()
+            status, sigma = track.status.copy(), track.horizontal_sigma_m
 
-        t3 = time.perf_counter()
         alloc = self.allocator(pos, pred_pos, active)
-        t4 = time.perf_counter()
+        timer.lap("allocation")
         pos0 = nan_to_num(pos)
-        if st.response is None:  # a state from before response learning
-            st.response = self.response.start()
-        st.response = self.response.update(
-            st.response, t, fleet.heading_rad, fleet.speed_mps, active
-        )
-        if st.wind is None:  # a state from before wind estimation
-            st.wind = self.wind.start()
-        st.wind = self.wind.update(st.wind, fleet, active)
-        wind = st.wind.estimate()
+        response = st.response if st.response is not None else self.response.start()
+        response = self.response.update(response, t, fleet.heading_rad, fleet.speed_mps, active)
+        model = self.response.model(response)
+        timer.lap("response")
+        wind_state = st.wind if st.wind is not None else self.wind.start()
+        wind_state = self.wind.update(wind_state, fleet, active)
+        wind = wind_state.estimate()
+        timer.lap("wind")
         g = self.stage(
             GuidanceInput(
                 pos0,
@@ -227,18 +255,11 @@ class Pipeline:
                 guide_heading,  # the heading the formation is laid from (held / searching)
                 self.threats,
                 st.guidance_memory,
-                self.response.model(st.response),
+                model,
                 wind if p.wind_aware else None,
             )
         )
-        st.guidance_memory = g.memory
-        st.response = self.response.sent(st.response, g.heading_rad, g.speed_mps)
-        t6 = time.perf_counter()
-        t5 = t4 + g.planning_ms * 1e-3
-        ms["allocation"] = (t4 - t3) * 1e3
-        ms["dummy_targets"] = (t5 - t4) * 1e3
-        ms["guidance"] = (t6 - t5) * 1e3
-        st.last_time_s = t
+        response = self.response.sent(response, g.heading_rad, g.speed_mps)
         dropped["uncovered_targets"] = int((~alloc.covered).sum())
         estimates = TargetEstimates(
             position_m=est,
@@ -262,20 +283,33 @@ class Pipeline:
             case=g.case,
             course_rad=course,
         )
-        _ = pred_unc
+        timer.skip("dummy_targets")  # (reported in step order)
+        timer.lap("guidance")
+        timer.split("guidance", "dummy_targets", g.planning_ms)
+        # the commit: only a step that got this far changes the state
+        self.state = PipelineState(track, g.memory, t, response, wind_state)
         return StepOutput(
-            t, estimates, alloc.target, g.dummy_m, commands, ms, dropped, wind_mps=wind
+            t, estimates, alloc.target, g.dummy_m, commands, timer.ms, dropped, wind_mps=wind
         )
 
     def _fuse(
-        self, inp: StepInput, t: float, dt: float, ms: dict[str, float], dropped: dict[str, int]
-    ) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Steps 1-3 on the tracks: returns the estimate (N, 3) at t with its sigma (N,), the
-        bearings fused per target (N,), the guidance position and velocity (N, 3) for t + dt,
-        the target heading and the heading the dummy formation is laid from (N,)."""
+        self, inp: StepInput, t: float, dt: float, timer: StepTimer, dropped: dict[str, int]
+    ) -> tuple[
+        TrackState,
+        FloatArray,
+        FloatArray,
+        IntArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+        FloatArray,
+    ]:
+        """Steps 1-3 on the tracks: returns the new tracks (not yet committed), the estimate
+        (N, 3) at t with its sigma (N,), the bearings fused per target (N,), the guidance
+        position and velocity (N, 3) for t + dt, the target heading and the heading the dummy
+        formation is laid from (N,)."""
         st = self.state
         trk = self.tracker
-        t0 = time.perf_counter()
         prior = trk.predict(st.track, t)
         assoc = self.associator(
             inp.scans,
@@ -289,7 +323,7 @@ class Pipeline:
         )
         for k, v in assoc.dropped.items():
             dropped[k] = dropped.get(k, 0) + v
-        t1 = time.perf_counter()
+        timer.lap("association")
         z = assoc.bearings
         count = z.count
         n = count.size
@@ -343,9 +377,8 @@ class Pipeline:
                 count = count.copy()
                 count[tg] = z2.mask[sub[ok2]].sum(axis=1)
         dropped["gated_estimate"] = int((np.isfinite(fix_sig) & ~ok).sum())
-        t2 = time.perf_counter()
+        timer.lap("anlse")
         track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok, assoc.expected_detections)
-        st.track = track
         sigma = track.horizontal_sigma_m
         est = self.gate.estimate(track.x[:, :3], sigma, track.status != TENTATIVE)
         unc = np.where(np.isfinite(est).all(axis=1), sigma, np.nan)
@@ -360,11 +393,8 @@ class Pipeline:
         guide = heading.copy()
         if lost.any():
             guide[lost] += self.search_rate_radps * (t - track.lost_since_s[lost])
-        t3 = time.perf_counter()
-        ms["association"] = (t1 - t0) * 1e3
-        ms["anlse"] = (t2 - t1) * 1e3
-        ms["prediction"] = (t3 - t2) * 1e3
-        return est, unc, count.astype(np.int64), pos, vel, heading, guide
+        timer.lap("prediction")
+        return track, est, unc, count.astype(np.int64), pos, vel, heading, guide
 
 
 def make_guidance_stage(
