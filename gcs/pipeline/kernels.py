@@ -7,13 +7,13 @@ is kept next to this module, or in numba's user cache, so a new process loads it
 milliseconds).
 
 The numpy implementations stay where they were (``*_reference`` in each stage's module) and
-are what the kernels are tested against (tests/test_kernels.py). They are run instead when
-numba is not installed or the environment says ``STANDOFF_KERNELS=numpy``
-(:func:`enabled`, read once at import; :func:`use_kernels` switches at run time, e.g. in a
-test). Results agree to rounding: numba's ``exp`` and ``atan2`` are the C library's, numpy's
-its own SIMD versions, which differ in the last bit now and then, so a closed loop that runs
-long enough ends on a different (equally likely) trajectory; Monte Carlo figures agree within
-their noise.
+are what the kernels are tested against (tests/test_kernels.py). They run instead when numba
+is not installed or the environment says ``STANDOFF_KERNELS=numpy`` (read once, at the edge:
+:mod:`gcs.kernel_config`); :func:`enabled` tells which, :func:`use_kernels` switches at run
+time (e.g. in a test). The kernels keep numpy's operation order, so results agree to rounding:
+numba's ``exp`` is the C library's and numpy's its own SIMD version, which differ in the last
+bit now and then; on the recorded closed loops (paper-4uav seeds 0-2, large-12uav seed 0) the
+metrics came out identical.
 
 Frame and units: as the calling stages (radians, seconds, metres).
 """
@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
+
+from gcs.kernel_config import KERNELS_WANTED
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,7 @@ try:  # numba is a declared dependency; without it the numpy reference runs
 except ImportError:  # pragma: no cover - exercised only in a broken install
     _numba = None
 
-_ENABLED = _numba is not None and os.environ.get("STANDOFF_KERNELS", "numba") != "numpy"
+_ENABLED = _numba is not None and KERNELS_WANTED
 
 
 def enabled() -> bool:
