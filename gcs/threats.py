@@ -11,6 +11,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs import kernel_config, threat_kernels
 from gcs.mission import HardThreat, Mission, SoftThreat
 
 FloatArray = NDArray[np.float64]
@@ -183,13 +184,17 @@ class ThreatMap:
         which = idx[-1]
         lo = -self.hard_semi_axes_m[which].min(axis=1) + 1e-6
         hi = np.full(which.size, float(cap_m))
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            # F >= 0: the point is inside the threat grown by mid, the clearance is below mid
-            f = self._grown_f_paired(pts, which, mid)
-            hi = np.where(f >= 0.0, mid, hi)
-            lo = np.where(f >= 0.0, lo, mid)
-        clear = 0.5 * (lo + hi)
+        if kernel_config.enabled():  # the same bisection compiled (bit-identical)
+            (c, s), centre, axes = self._hard_cos_sin_yaw, self.hard_center_m, self.hard_semi_axes_m
+            clear = threat_kernels.clearance_bisection(pts, which, c, s, centre, axes, lo, hi, 40)
+        else:
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                # F >= 0: the point is inside the threat grown by mid, the clearance is below mid
+                f = self._grown_f_paired(pts, which, mid)
+                hi = np.where(f >= 0.0, mid, hi)
+                lo = np.where(f >= 0.0, lo, mid)
+            clear = 0.5 * (lo + hi)
         flat = out.reshape(-1)
         lin = np.ravel_multi_index(idx[:-1], p.shape[:-1]) if p.ndim > 1 else np.zeros_like(which)
         np.minimum.at(flat, lin, clear)

@@ -72,6 +72,7 @@ class TargetMotion:
         seg = np.diff(verts, axis=1)  # (N, K, 2)
         seg_len = np.linalg.norm(seg, axis=-1)  # (N, K)
         self._verts = verts
+        self._recent: dict[float, tuple[FloatArray, FloatArray]] = {}  # t -> state (state())
         self._seg_len = seg_len
         self._seg_dir = seg / np.where(seg_len > 0.0, seg_len, 1.0)[..., None]
         self._cum = np.concatenate([np.zeros((n, 1)), np.cumsum(seg_len, axis=1)], axis=1)
@@ -125,7 +126,20 @@ class TargetMotion:
         return point, self._seg_dir[rows, i], ended
 
     def state(self, t: float) -> tuple[FloatArray, FloatArray]:
-        """True (position (N, 3), velocity (N, 3)) at time t (s); ENU metres and m/s."""
+        """True (position (N, 3), velocity (N, 3)) at time t (s); ENU metres and m/s.
+
+        The motion is fixed, so the states of the last few times asked are kept (a step asks
+        for the same time several times: scan, log, truth) and handed out as copies."""
+        key = float(t)
+        hit = self._recent.get(key)
+        if hit is None:
+            hit = self._state(key)
+            if len(self._recent) >= 4:
+                self._recent.pop(next(iter(self._recent)))
+            self._recent[key] = hit
+        return hit[0].copy(), hit[1].copy()
+
+    def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
         point, tangent, ended = self._on_path(self.arc_length(t))
         speed = np.where(ended, 0.0, self.profile_speed(t)) if t >= 0.0 else np.zeros(self.n)
         pos = np.column_stack([point, self.altitude_m])

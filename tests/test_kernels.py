@@ -96,3 +96,27 @@ def test_switch_runs_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
     assert calls == []
     response.lag_change(np.ones(1), 1.0, np.ones(1), np.ones(1), np.ones(1))
     assert calls == [1]
+
+
+def test_hard_clearance_kernel_is_bit_identical() -> None:
+    """The compiled bisection of ThreatMap.hard_clearance_m gives the numpy loop's bits."""
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.threats import ThreatMap
+
+    root = Path(__file__).resolve().parent.parent
+    tm = ThreatMap.from_mission(load_mission(root / "missions" / "paper-4uav.yaml"))
+    rng = np.random.default_rng(5)
+    centre = tm.hard_center_m[rng.integers(0, tm.n_hard, 400)]
+    pts = centre + rng.normal(0.0, 900.0, (400, 3)) * np.array([1.0, 1.0, 0.2])
+    pts = pts.reshape(20, 20, 3)
+    before = kernels.use_kernels(False)
+    try:
+        ref = tm.hard_clearance_m(pts)
+        kernels.use_kernels(True)
+        got = tm.hard_clearance_m(pts)
+    finally:
+        kernels.use_kernels(before)
+    assert np.array_equal(got, ref)
+    assert (ref < 1000.0).any() and (ref < 0.0).any()  # near and inside points were drawn

@@ -22,47 +22,18 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.kernel_config import KERNELS_WANTED
+from gcs import kernel_config
 
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-F = TypeVar("F", bound=Callable[..., Any])
-
-_numba: Any
-try:  # numba is a declared dependency; without it the numpy reference runs
-    import numba as _numba
-except ImportError:  # pragma: no cover - exercised only in a broken install
-    _numba = None
-
-_ENABLED = _numba is not None and KERNELS_WANTED
-
-
-def enabled() -> bool:
-    """Whether the stages call the compiled kernels (else their numpy reference)."""
-    return _ENABLED
-
-
-def use_kernels(on: bool) -> bool:
-    """Switch the kernels on or off (off: the numpy reference); returns the previous setting.
-    On without numba installed stays off."""
-    global _ENABLED
-    before = _ENABLED
-    _ENABLED = bool(on) and _numba is not None
-    return before
-
-
-def _jit(f: F) -> F:
-    """numba.njit with numpy's floating-point error model (inf/NaN, no exceptions), cached."""
-    if _numba is None:  # pragma: no cover
-        return f
-    return cast(F, _numba.njit(cache=True, error_model="numpy", nogil=True)(f))
+enabled = kernel_config.enabled
+use_kernels = kernel_config.use_kernels
+_jit = kernel_config.jit
 
 
 # ---- the first-order lag with a rate limit (gcs.pipeline.response) -----------------------------
