@@ -120,3 +120,41 @@ def test_hard_clearance_kernel_is_bit_identical() -> None:
         kernels.use_kernels(before)
     assert np.array_equal(got, ref)
     assert (ref < 1000.0).any() and (ref < 0.0).any()  # near and inside points were drawn
+
+
+def test_iekf_kernel_matches_reference() -> None:
+    """The compiled iterated EKF against the numpy one, a padded bearing and a far start
+    included."""
+    from gcs.pipeline.anlse import AssociatedBearings
+    from gcs.pipeline.tracker import BearingTracker
+
+    rng = np.random.default_rng(2)
+    r, j = 4, 4
+    tgt = rng.uniform(-3000.0, 3000.0, (r, 3))
+    tgt[:, 2] = 0.0
+    sen = tgt[:, None, :] + rng.uniform(-2000.0, 2000.0, (r, j, 3))
+    sen[..., 2] = 1000.0
+    d = tgt[:, None, :] - sen
+    az = np.arctan2(d[..., 1], d[..., 0]) + rng.normal(0.0, 0.01, (r, j))
+    el = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+    mask = np.ones((r, j), bool)
+    mask[1, 3] = mask[2, 2:] = False
+    sig = np.full((r, j), 0.0175)
+    sig[3, 0] = np.nan  # counts as 1 rad
+    z = AssociatedBearings(sen, az, el, sig, sig.copy(), mask)
+    xp = np.zeros((r, 5))
+    xp[:, :3] = tgt + rng.normal(0.0, 150.0, (r, 3))
+    xp[:, 2] = 0.0
+    pp = np.stack([np.diag([1e4, 1e4, 100.0, 25.0, 25.0])] * r)
+    x0 = xp.copy()
+    x0[0, :2] += 900.0  # one row started far off: more iterations
+    tr = BearingTracker()
+    ref = tr._iekf_reference(xp, pp, x0, z)
+    before = kernels.use_kernels(True)
+    try:
+        got = tr._iekf(xp, pp, x0, z)
+    finally:
+        kernels.use_kernels(before)
+    for a, b in zip(got, ref, strict=True):
+        _close(a, b, rtol=1e-9)
+    assert np.abs(ref[0][:, :2] - tgt[:, :2]).max() < 300.0  # it did converge near the targets

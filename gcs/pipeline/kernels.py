@@ -251,3 +251,142 @@ def sse_speed(
 ) -> FloatArray:
     """The speed grid's SSE update (R, G, G, G) of ``ResponseLearner.update``, compiled."""
     return _sse_speed(sse, e, dt, obs, sd, g_tau, g_acc, float(lam))  # type: ignore[no-any-return]
+
+
+# ---- the tracker's iterated EKF (gcs.pipeline.tracker.BearingTracker._iekf) ------------------
+@_jit
+def _wrap_pi(a: float) -> float:
+    """bearings.wrap_pi of one angle: pi - mod(pi - a, 2 pi), numpy's (Python's) float mod."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+@_jit
+def _iekf_rows(
+    xp: FloatArray,
+    pp: FloatArray,
+    x0: FloatArray,
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+    iterations: int,
+    step_tol: float,
+    sigma_floor: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The numpy ``_iekf`` for R rows, loop by loop: the rows iterate together and stop when
+    every row's position step is below ``step_tol`` (as the batched numpy loop does)."""
+    n_r, n_j = mask.shape
+    nx = xp.shape[1]
+    # R^-1 diagonal (bearing_weights): 1 / max(sigma, floor)^2, a NaN sigma counting as 1 rad
+    w = np.zeros((n_r, n_j, 2))
+    for r in range(n_r):
+        for j in range(n_j):
+            if mask[r, j]:
+                sa, se = sig_az[r, j], sig_el[r, j]
+                sa = 1.0 if sa != sa else max(sa, sigma_floor)
+                se = 1.0 if se != se else max(se, sigma_floor)
+                w[r, j, 0] = 1.0 / (sa * sa)
+                w[r, j, 1] = 1.0 / (se * se)
+    pinv = np.empty_like(pp)
+    for r in range(n_r):
+        pinv[r] = np.linalg.inv(pp[r])
+    xi = x0.copy()
+    info = pinv.copy()
+    jac = np.zeros((n_j, 2, 3))
+    res = np.zeros((n_j, 2))
+    for _ in range(iterations):
+        worst = 0.0
+        for r in range(n_r):
+            for j in range(n_j):
+                dx = xi[r, 0] - sensor[r, j, 0]
+                dy = xi[r, 1] - sensor[r, j, 1]
+                dz = xi[r, 2] - sensor[r, j, 2]
+                hor = math.hypot(dx, dy)
+                h2 = max(dx * dx + dy * dy, 1e-12)
+                hh = math.sqrt(h2)
+                r2 = h2 + dz * dz
+                hr2 = hh * r2
+                jac[j, 0, 0] = -dy / h2
+                jac[j, 0, 1] = dx / h2
+                jac[j, 0, 2] = 0.0
+                jac[j, 1, 0] = -dx * dz / hr2
+                jac[j, 1, 1] = -dy * dz / hr2
+                jac[j, 1, 2] = hh / r2
+                if mask[r, j]:
+                    res[j, 0] = _wrap_pi(az[r, j] - math.atan2(dy, dx))
+                    res[j, 1] = el[r, j] - math.atan2(dz, hor)
+                else:
+                    res[j, 0] = 0.0
+                    res[j, 1] = 0.0
+            a = pinv[r].copy()
+            g = np.zeros(nx)
+            for i in range(nx):
+                acc = 0.0
+                for k in range(nx):
+                    acc += pinv[r, i, k] * (xi[r, k] - xp[r, k])
+                g[i] = -acc
+            for i in range(3):
+                for k in range(3):
+                    acc = 0.0
+                    for j in range(n_j):
+                        for c in range(2):
+                            acc += jac[j, c, i] * w[r, j, c] * jac[j, c, k]
+                    a[i, k] += acc
+                acc = 0.0
+                for j in range(n_j):
+                    for c in range(2):
+                        acc += jac[j, c, i] * w[r, j, c] * res[j, c]
+                g[i] += acc
+            info[r] = a
+            step = np.linalg.solve(a, g)
+            for i in range(nx):
+                xi[r, i] += step[i]
+            n2 = math.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
+            if n2 > worst or n2 != n2:
+                worst = n2
+        if worst < step_tol:
+            break
+    nis = np.empty(n_r)
+    cov = np.empty_like(pp)
+    for r in range(n_r):
+        chi = 0.0
+        cnt = 0
+        for j in range(n_j):
+            if mask[r, j]:
+                dx = xi[r, 0] - sensor[r, j, 0]
+                dy = xi[r, 1] - sensor[r, j, 1]
+                dz = xi[r, 2] - sensor[r, j, 2]
+                r0 = _wrap_pi(az[r, j] - math.atan2(dy, dx))
+                r1 = el[r, j] - math.atan2(dz, math.hypot(dx, dy))
+                chi += r0 * r0 * w[r, j, 0] + r1 * r1 * w[r, j, 1]
+                cnt += 1
+        nis[r] = chi / max(2.0 * cnt, 1.0)
+        ci = np.linalg.inv(info[r])
+        cov[r] = 0.5 * (ci + ci.T)
+    return xi, cov, nis
+
+
+def iekf_rows(
+    xp: FloatArray,
+    pp: FloatArray,
+    x0: FloatArray,
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+    iterations: int,
+    step_tol: float,
+    sigma_floor: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:meth:`gcs.pipeline.tracker.BearingTracker._iekf` compiled: x (R, 5), P (R, 5, 5) and
+    the mean NIS per real bearing (R,). Sums run in a fixed order and the 5x5 systems through
+    LAPACK, so the result matches numpy's to rounding (not bit for bit)."""
+    c = np.ascontiguousarray
+    return _iekf_rows(  # type: ignore[no-any-return]
+        c(xp), c(pp), c(x0), c(sensor), c(az), c(el), c(sig_az), c(sig_el), c(mask),
+        int(iterations), float(step_tol), float(sigma_floor),
+    )  # fmt: skip

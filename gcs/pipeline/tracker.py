@@ -45,7 +45,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.anlse import AssociatedBearings, bearing_weights
+from gcs.pipeline import kernels
+from gcs.pipeline.anlse import _SIGMA_FLOOR_RAD, AssociatedBearings, bearing_weights
 from gcs.pipeline.bearings import bearing_jacobian, row_norm, wrap_pi
 
 log = logging.getLogger(__name__)
@@ -334,7 +335,19 @@ class BearingTracker:
         self, xp: FloatArray, pp: FloatArray, x0: FloatArray, z: AssociatedBearings
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Gauss-Newton on the MAP cost for R rows; returns x, P (information inverse) and the
-        mean normalised innovation squared per real bearing at the solution."""
+        mean normalised innovation squared per real bearing at the solution. Compiled
+        (:func:`gcs.pipeline.kernels.iekf_rows`) where enabled, else :meth:`_iekf_reference`."""
+        if kernels.enabled():
+            return kernels.iekf_rows(
+                xp, pp, x0, z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad,
+                z.sigma_el_rad, z.mask, self.iterations, self.step_tol_m, _SIGMA_FLOOR_RAD,
+            )  # fmt: skip
+        return self._iekf_reference(xp, pp, x0, z)
+
+    def _iekf_reference(
+        self, xp: FloatArray, pp: FloatArray, x0: FloatArray, z: AssociatedBearings
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`_iekf` in numpy (the reference the kernel is tested against)."""
         w = bearing_weights(z)  # (R, J, 2)
         meas = np.stack([z.azimuth_rad, z.elevation_rad], -1)
         pinv = np.linalg.inv(pp)
