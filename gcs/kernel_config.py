@@ -13,6 +13,8 @@ import os
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
+import numpy as np
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 _numba: Any
@@ -45,3 +47,15 @@ def jit(f: F) -> F:
     if _numba is None:  # pragma: no cover
         return f
     return cast(F, _numba.njit(cache=True, error_model="numpy", nogil=True)(f))
+
+
+def vectorize(signature: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """numba.vectorize (a compiled ufunc: numpy's broadcasting, no Python loop) of a scalar
+    function of the given signature, cached on disk; the function itself without numba."""
+
+    def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
+        if _numba is None:  # pragma: no cover
+            return np.vectorize(f, otypes=[np.float64])
+        return cast(Callable[..., Any], _numba.vectorize([signature], cache=True)(f))
+
+    return wrap

@@ -158,3 +158,43 @@ def test_iekf_kernel_matches_reference() -> None:
     for a, b in zip(got, ref, strict=True):
         _close(a, b, rtol=1e-9)
     assert np.abs(ref[0][:, :2] - tgt[:, :2]).max() < 300.0  # it did converge near the targets
+
+
+@pytest.mark.parametrize("time_s", [13.0, 400.0])
+def test_predict_kernel_matches_reference(time_s: float) -> None:
+    """The compiled track prediction (propagation, reach cap, bounded speed, held heading)
+    against the numpy one; never-stepped and never-updated tracks included."""
+    from gcs.pipeline.tracker import BearingTracker, TrackState
+
+    rng = np.random.default_rng(0)
+    n = 6
+    a = rng.normal(size=(n, 5, 5))
+    cov = a @ a.transpose(0, 2, 1) * 100.0
+    cov[3:] *= 1e5  # wider than the reach: capped
+    x = rng.normal(0.0, 1000.0, (n, 5))
+    x[:, 3:] = rng.normal(0.0, 30.0, (n, 2))
+    x[0, 3:] = 0.1  # slow: heading held
+    st = TrackState(
+        x,
+        cov,
+        np.zeros(n, np.int64),
+        np.array([0.0, 1.0, np.nan, 3.0, 4.0, 5.0]),
+        np.full(n, 50.0),
+        rng.normal(size=n),
+        np.full(n, np.nan),
+        np.array([10.0, 10.0, np.nan, 9.0, 10.0, 10.0]),
+        np.zeros(n),
+    )
+    tr = BearingTracker()
+    ref = tr.predict_reference(st, time_s)
+    before = kernels.use_kernels(True)
+    try:
+        got = tr.predict(st, time_s)
+    finally:
+        kernels.use_kernels(before)
+    for f in ("x", "cov", "position_m", "velocity_mps", "uncertainty_m", "heading_rad"):
+        _close(getattr(got, f), getattr(ref, f), rtol=1e-13)
+    assert got.heading_rad[0] == st.heading_rad[0]
+    age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
+    reach = np.maximum((st.last_sigma_m + tr.speed_max_mps * age) / np.sqrt(2.0), 1.0)
+    assert np.isclose(ref.uncertainty_m, reach, rtol=1e-12).any()  # the cap was exercised

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.pipeline.response import ResponseModel, lag_error_for
 from gcs.threats import ThreatMap
 
@@ -164,7 +164,7 @@ class CaseGuidance:
         n = p.shape[0]
         wind = None
         if wind_mps is not None:
-            wind = np.nan_to_num(np.asarray(wind_mps, float).reshape(n, 2))
+            wind = nan_to_num(np.asarray(wind_mps, float).reshape(n, 2))
             if not wind.any():
                 wind = None
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)

@@ -57,13 +57,13 @@ class EstimateGate:
         ``predicted_height_sigma_m`` (N,) its height must be the prediction's within
         ``height_sigma`` of them plus ``height_m``."""
         have = np.isfinite(fix_m).all(axis=1) & np.isfinite(fix_sigma_m)
-        dist = row_norm(np.nan_to_num(fix_m[:, :2] - predicted_m[:, :2], nan=np.inf))
+        dist = row_norm(_nan_to_inf(fix_m[:, :2] - predicted_m[:, :2]))
         radius = self.gate_m + self.n_sigma * predicted_sigma_m
         ok = have & (dist <= radius) & (fix_sigma_m <= self.max_fix_sigma_m)
         if chi2 is not None:
             ok &= ~(np.asarray(chi2) > self.max_fix_chi2)
         if predicted_height_sigma_m is not None:
-            dz = np.abs(np.nan_to_num(fix_m[:, 2] - predicted_m[:, 2], nan=np.inf))
+            dz = np.abs(_nan_to_inf(fix_m[:, 2] - predicted_m[:, 2]))
             ok &= dz <= self.height_m + self.height_sigma * predicted_height_sigma_m
         return ok
 
@@ -77,3 +77,11 @@ class EstimateGate:
         """(N, 3) the tracks' positions where they count as estimates, NaN elsewhere."""
         ok = initiated & np.isfinite(sigma_m) & (sigma_m <= self.max_estimate_sigma_m)
         return np.where(ok[:, None], position_m, np.nan)
+
+
+_FMAX = float(np.finfo(np.float64).max)
+
+
+def _nan_to_inf(x: FloatArray) -> FloatArray:
+    """``np.nan_to_num(x, nan=np.inf)`` (NaN -> inf, +-inf -> +-max float), in fewer calls."""
+    return np.where(np.isnan(x), np.inf, np.minimum(np.maximum(x, -_FMAX), _FMAX))

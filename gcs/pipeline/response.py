@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from gcs.mission import Mission
 from gcs.pipeline import kernels
-from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.bearings import nan_to_num, wrap_pi
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -377,7 +377,7 @@ class ResponseLearner:
             v0 = np.where(have, state.last_speed_mps, 1.0)
             v_mean = np.maximum(0.5 * (v0 + np.where(have, v1, v0)), 1.0)
             # heading: the change over the step against the grid's predictions (S, G, G)
-            e_h = np.asarray(wrap_pi(np.nan_to_num(state.cmd_heading_rad) - psi0), float)
+            e_h = np.asarray(wrap_pi(nan_to_num(state.cmd_heading_rad) - psi0), float)
             use_h = have & np.isfinite(state.cmd_heading_rad)
             use_h &= np.abs(e_h) >= self.min_heading_error_rad
             if use_h.any():
@@ -404,7 +404,7 @@ class ResponseLearner:
                     )
                 n_h = n_h + use_h
             # speed: (S, G, G, G)
-            e_v = np.nan_to_num(state.cmd_speed_mps) - v0
+            e_v = nan_to_num(state.cmd_speed_mps) - v0
             use_v = have & np.isfinite(state.cmd_speed_mps)
             use_v &= np.abs(e_v) >= self.min_speed_error_mps
             if use_v.any():

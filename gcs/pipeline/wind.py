@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.pipeline.bearings import nan_to_num
 from gcs.types import FleetState
 
 FloatArray = NDArray[np.float64]
@@ -87,7 +88,7 @@ class WindEstimator:
         dt = np.where(np.isfinite(state.time_s), t - state.time_s, 0.0)
         gain = np.where(first, 1.0, -np.expm1(-np.maximum(dt, 0.0) / self.tau_s))
         old = np.where(np.isfinite(state.wind_mps), state.wind_mps, 0.0)
-        new = np.where(ok[:, None], old + gain[:, None] * (np.nan_to_num(raw) - old), 0.0)
+        new = np.where(ok[:, None], old + gain[:, None] * (nan_to_num(raw) - old), 0.0)
         wind = np.where(ok[:, None], new, state.wind_mps)
         times = np.where(ok, t, state.time_s)
         return WindState(times, wind)
