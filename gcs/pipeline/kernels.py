@@ -165,6 +165,7 @@ def lag_error_rows(
 @_jit
 def _sse_heading(
     sse: FloatArray,
+    rows: NDArray[np.intp],
     e: FloatArray,
     dt: FloatArray,
     v_mean: FloatArray,
@@ -176,20 +177,22 @@ def _sse_heading(
 ) -> FloatArray:
     """lam sse + ((lag(e, dt, tau_i, w_j, w_j) - obs) / sd)^2 over the (R, G, G) grid,
     w_j = a_lat_j / v_mean (the operations of the numpy update, per element)."""
-    n_r, n_i, n_j = sse.shape
-    out = np.empty_like(sse)
-    for r in range(n_r):
+    _, n_i, n_j = sse.shape
+    out = sse.copy()
+    for r in range(rows.size):
+        u = rows[r]
         for j in range(n_j):
             w = g_alat[j] / v_mean[r]
             for i in range(n_i):
                 x = (_lag1(e[r], dt[r], g_tau[i], w, w) - obs[r]) / sd[r]
-                out[r, i, j] = lam * sse[r, i, j] + x * x
+                out[u, i, j] = lam * sse[u, i, j] + x * x
     return out
 
 
 @_jit
 def _sse_speed(
     sse: FloatArray,
+    rows: NDArray[np.intp],
     e: FloatArray,
     dt: FloatArray,
     obs: FloatArray,
@@ -201,10 +204,11 @@ def _sse_speed(
     """lam sse + ((lag(e, dt, tau_i, a_j, a_k) - obs) / sd)^2 over the (R, G, G, G) grid. The
     lag reads a_j (up) for e >= 0 and a_k (down) otherwise, so each row's G^2 distinct
     predictions are computed once and spread over the other axis."""
-    n_r, n_i, n_j, n_k = sse.shape
-    out = np.empty_like(sse)
+    _, n_i, n_j, n_k = sse.shape
+    out = sse.copy()
     pred = np.empty((n_i, max(n_j, n_k)))
-    for r in range(n_r):
+    for r in range(rows.size):
+        u = rows[r]
         pos = e[r] >= 0.0
         n_m = n_j if pos else n_k
         for i in range(n_i):
@@ -216,12 +220,13 @@ def _sse_speed(
             for j in range(n_j):
                 for k in range(n_k):
                     x2 = pred[i, j] if pos else pred[i, k]
-                    out[r, i, j, k] = lam * sse[r, i, j, k] + x2
+                    out[u, i, j, k] = lam * sse[u, i, j, k] + x2
     return out
 
 
 def sse_heading(
     sse: FloatArray,
+    rows: NDArray[np.intp],
     e: FloatArray,
     dt: FloatArray,
     v_mean: FloatArray,
@@ -231,12 +236,14 @@ def sse_heading(
     g_alat: FloatArray,
     lam: float,
 ) -> FloatArray:
-    """The heading grid's SSE update (R, G, G) of ``ResponseLearner.update``, compiled."""
-    return _sse_heading(sse, e, dt, v_mean, obs, sd, g_tau, g_alat, float(lam))  # type: ignore[no-any-return]
+    """The heading grids' SSE (S, G, G) after ``ResponseLearner.update``'s update of the UAVs
+    ``rows`` (R,) (their samples (R,) in the other arguments), compiled: a new array."""
+    return _sse_heading(sse, rows, e, dt, v_mean, obs, sd, g_tau, g_alat, float(lam))  # type: ignore[no-any-return]
 
 
 def sse_speed(
     sse: FloatArray,
+    rows: NDArray[np.intp],
     e: FloatArray,
     dt: FloatArray,
     obs: FloatArray,
@@ -245,8 +252,9 @@ def sse_speed(
     g_acc: FloatArray,
     lam: float,
 ) -> FloatArray:
-    """The speed grid's SSE update (R, G, G, G) of ``ResponseLearner.update``, compiled."""
-    return _sse_speed(sse, e, dt, obs, sd, g_tau, g_acc, float(lam))  # type: ignore[no-any-return]
+    """The speed grids' SSE (S, G, G, G) after ``ResponseLearner.update``'s update of the UAVs
+    ``rows`` (R,), compiled: a new array."""
+    return _sse_speed(sse, rows, e, dt, obs, sd, g_tau, g_acc, float(lam))  # type: ignore[no-any-return]
 
 
 # ---- the tracker's iterated EKF (gcs.pipeline.tracker.BearingTracker._iekf) ------------------

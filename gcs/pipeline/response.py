@@ -383,14 +383,14 @@ class ResponseLearner:
             if use_h.any():
                 rows = np.flatnonzero(use_h)
                 d_obs = np.asarray(wrap_pi(psi1[rows] - psi0[rows]), float)
-                sse_h = sse_h.copy()
                 sd = self.heading_sd_rad + self.heading_sd_rel * np.abs(e_h[rows])
                 if kernels.enabled():
-                    sse_h[rows] = kernels.sse_heading(
-                        sse_h[rows], e_h[rows], dt_[rows], v_mean[rows], d_obs, sd,
+                    sse_h = kernels.sse_heading(
+                        sse_h, rows, e_h[rows], dt_[rows], v_mean[rows], d_obs, sd,
                         self._g_tau_h, self._g_alat, lam,
                     )  # fmt: skip
                 else:
+                    sse_h = sse_h.copy()
                     w = self._g_alat[None, None, :] / v_mean[rows, None, None]
                     pred = lag_change_reference(
                         e_h[rows, None, None],
@@ -411,13 +411,13 @@ class ResponseLearner:
                 rows = np.flatnonzero(use_v)
                 dv_obs = v1[rows] - v0[rows]
                 a = self._g_acc
-                sse_v = sse_v.copy()
                 sd_r = self.speed_sd_mps + self.speed_sd_rel * np.abs(e_v[rows])
                 if kernels.enabled():
-                    sse_v[rows] = kernels.sse_speed(
-                        sse_v[rows], e_v[rows], dt_[rows], dv_obs, sd_r, self._g_tau_v, a, lam
+                    sse_v = kernels.sse_speed(
+                        sse_v, rows, e_v[rows], dt_[rows], dv_obs, sd_r, self._g_tau_v, a, lam
                     )
                 else:
+                    sse_v = sse_v.copy()
                     pred_v = lag_change_reference(
                         e_v[rows, None, None, None],
                         dt_[rows, None, None, None],
