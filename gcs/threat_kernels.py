@@ -3,12 +3,16 @@
 :func:`clearance_bisection` is :meth:`gcs.threats.ThreatMap.hard_clearance_m`'s 40-step
 bisection, one loop per point instead of 40 rounds of numpy calls. Only +, -, * and / are
 involved, in numpy's order, so the result is bit-identical to the numpy code (which runs with
-``STANDOFF_KERNELS=numpy``, :mod:`gcs.kernel_config`).
+``STANDOFF_KERNELS=numpy``, :mod:`gcs.kernel_config`). :func:`segment_blocked` is
+:meth:`~gcs.threats.ThreatMap.segment_blocked`'s line-of-sight test, one loop over the
+(segment, hill) pairs.
 
 Frame: local ENU metres.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,3 +82,72 @@ def clearance_bisection(
         hi,
         int(iterations),
     )
+
+
+@jit
+def _blocked(
+    a: FloatArray,
+    b: FloatArray,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+) -> NDArray[np.bool_]:
+    n_k, n_m = a.shape[0], centre.shape[0]
+    out = np.zeros(n_k, np.bool_)
+    for k in range(n_k):
+        lo_x, hi_x = min(a[k, 0], b[k, 0]), max(a[k, 0], b[k, 0])
+        lo_y, hi_y = min(a[k, 1], b[k, 1]), max(a[k, 1], b[k, 1])
+        for m in range(n_m):
+            if not (box[0, m] >= lo_x and box[2, m] <= hi_x):
+                continue
+            if not (box[1, m] >= lo_y and box[3, m] <= hi_y):
+                continue
+            sx, sy = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1]
+            rx, ry = centre[m, 0] - a[k, 0], centre[m, 1] - a[k, 1]
+            len2 = sx * sx + sy * sy
+            t = (rx * sx + ry * sy) / max(len2, 1e-12)
+            t = min(max(t, 0.0), 1.0)
+            ex, ey = rx - t * sx, ry - t * sy
+            if not (ex * ex + ey * ey <= reach[m] * reach[m]):
+                continue
+            qa = 0.0
+            qb = 0.0
+            qc = 0.0
+            for i in range(3):
+                di = b[k, i] - a[k, i]
+                wi = a[k, i] - centre[m, i]
+                for j in range(3):
+                    dj = b[k, j] - a[k, j]
+                    wj = a[k, j] - centre[m, j]
+                    qa += di * shape_inv[m, i, j] * dj
+                    qb += di * shape_inv[m, i, j] * wj
+                    qc += wi * shape_inv[m, i, j] * wj
+            qc = qc - 1.0
+            disc = qb * qb - qa * qc
+            ok = disc >= 0.0
+            sq = math.sqrt(disc if ok else 0.0)
+            qa_safe = qa if qa > 0.0 else 1.0
+            t1 = (-qb - sq) / qa_safe
+            t2 = (-qb + sq) / qa_safe
+            if (ok and qa > 0.0 and t2 >= 0.0 and t1 <= 1.0) or qc <= 0.0:
+                out[k] = True
+                break
+    return out
+
+
+def segment_blocked(
+    a: FloatArray,
+    b: FloatArray,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+) -> NDArray[np.bool_]:
+    """:meth:`gcs.threats.ThreatMap.segment_blocked` of segments a -> b (K, 3) against the hills
+    (centres (M1, 3), P^-1 (M1, 3, 3), reach (M1,), box (4, M1)): the same tests in the same
+    order per (segment, hill) pair, stopping at a segment's first crossing. The quadratic's
+    sums run in a fixed order, so a crossing exactly at rounding level may differ from numpy's
+    einsum."""
+    c = np.ascontiguousarray
+    return _blocked(c(a, np.float64), c(b, np.float64), centre, shape_inv, reach, box)  # type: ignore[no-any-return]

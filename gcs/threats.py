@@ -230,6 +230,11 @@ class ThreatMap:
         if self.n_hard == 0:
             return np.zeros(shape, dtype=bool)
         a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
+        if kernel_config.enabled():  # the same tests compiled, pair by pair
+            reach, bounds = self._segment_box
+            return threat_kernels.segment_blocked(
+                a2, b2, self.hard_center_m, self.hard_shape_inv, reach, bounds
+            ).reshape(shape)
         out = np.zeros(a2.shape[0], dtype=bool)
         reach, (x_hi, y_hi, x_lo, y_lo) = self._segment_box
         # coarsest test first, on all (K, M1) pairs: the centre lies in the ground track's

@@ -198,3 +198,31 @@ def test_predict_kernel_matches_reference(time_s: float) -> None:
     age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
     reach = np.maximum((st.last_sigma_m + tr.speed_max_mps * age) / np.sqrt(2.0), 1.0)
     assert np.isclose(ref.uncertainty_m, reach, rtol=1e-12).any()  # the cap was exercised
+
+
+def test_segment_blocked_kernel_matches_reference() -> None:
+    """The compiled line-of-sight test gives numpy's answer on segments near and through the
+    hills (end points inside included)."""
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.threats import ThreatMap
+
+    root = Path(__file__).resolve().parent.parent
+    tm = ThreatMap.from_mission(load_mission(root / "missions" / "paper-4uav.yaml"))
+    rng = np.random.default_rng(7)
+    centre = tm.hard_center_m[rng.integers(0, tm.n_hard, 3000)]
+    a = centre + rng.normal(0.0, 2500.0, (3000, 3)) * np.array([1.0, 1.0, 0.1])
+    b = centre + rng.normal(0.0, 2500.0, (3000, 3)) * np.array([1.0, 1.0, 0.1])
+    a[:, 2] = np.abs(a[:, 2]) + 800.0  # sensors aloft, targets on the ground
+    b[:, 2] = 0.0
+    before = kernels.use_kernels(False)
+    try:
+        ref = tm.segment_blocked(a.reshape(30, 100, 3), b.reshape(30, 100, 3))
+        kernels.use_kernels(True)
+        got = tm.segment_blocked(a.reshape(30, 100, 3), b.reshape(30, 100, 3))
+    finally:
+        kernels.use_kernels(before)
+    assert got.shape == (30, 100)
+    assert np.array_equal(got, ref)
+    assert 0.05 < ref.mean() < 0.95  # both answers occur
