@@ -226,3 +226,43 @@ def test_segment_blocked_kernel_matches_reference() -> None:
     assert got.shape == (30, 100)
     assert np.array_equal(got, ref)
     assert 0.05 < ref.mean() < 0.95  # both answers occur
+
+
+def test_association_kernel_matches_reference() -> None:
+    """The association (costs through the compiled geometry) assigns every detection as the
+    numpy one does over a clutter-heavy closed loop, and expects the same detections."""
+    import math
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.pipeline.pipeline import Pipeline
+    from sim_vehicles.world import World
+
+    root = Path(__file__).resolve().parent.parent
+    mission = load_mission(root / "missions" / "hard-clutter.yaml", include_truth=True)
+    world = World(mission, seed=3, noise_sigma_rad=math.radians(1.0))
+    pipe = Pipeline(mission)
+    compared = 0
+    for _ in range(25):
+        inp = world.observe()
+        prior = pipe.prior(inp.time_s)
+        args = (inp.scans, prior.position_m, prior.uncertainty_m, pipe.r0_m, pipe.threats)
+        kw = {
+            "predicted_cov_m2": pipe.tracker.association_cov(prior),
+            "clutter_density": pipe.clutter_density,
+            "p_detect": pipe.p_detect,
+        }
+        results = []
+        for on in (False, True):
+            before = kernels.use_kernels(on)
+            try:
+                results.append(pipe.associator(*args, **kw))
+            finally:
+                kernels.use_kernels(before)
+        ref, got = results
+        np.testing.assert_array_equal(got.assigned_to, ref.assigned_to)
+        np.testing.assert_array_equal(got.bearings.mask, ref.bearings.mask)
+        _close(got.expected_detections, ref.expected_detections, rtol=1e-12)
+        compared += int(ref.detections.shape[0])
+        world.advance(pipe.step(inp).commands)
+    assert compared > 100

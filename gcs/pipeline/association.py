@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from gcs.pipeline import kernels
 from gcs.pipeline.anlse import AssociatedBearings
 from gcs.pipeline.bearings import row_norm, wrap_pi
 from gcs.threats import ThreatMap
@@ -231,6 +232,12 @@ class SequentialAssociator:
         # an exact (sigma 0) bearing still needs a finite variance in the likelihood
         sa = np.maximum(raw["sigma_az_rad"], _SIGMA_FLOOR_RAD)
         se = np.maximum(raw["sigma_el_rad"], _SIGMA_FLOOR_RAD)
+        if cov is not None and kernels.enabled():  # the geometry below, compiled
+            m2, gate, var_az, var_el, pd, gated = kernels.association_terms(
+                sensor, sid, start, az, el, sa, se, pred, cov, r0, pd_const, self.gate_sigma
+            )
+            return self._costs_rest(sensor, sid, pred, threats, lam, m2, gate, var_az, var_el,
+                                    pd, gated)  # fmt: skip
         s3 = sensor[:, None, :]  # (J, 1, 3)
         d = pred[None] - s3
         h_xy = np.hypot(d[..., 0], d[..., 1])
@@ -264,6 +271,26 @@ class SequentialAssociator:
         # whatever its Pd, so the line-of-sight test (the costly part at fleet scale) is run for
         # the others only, all sensors in one call
         gated = np.logical_or.reduceat(gate, start, axis=0)  # (J, N)
+        return self._costs_rest(
+            sensor, sid, pred, threats, lam, m2, gate, var_az, var_el, pd, gated
+        )
+
+    def _costs_rest(
+        self,
+        sensor: FloatArray,
+        sid: IntArray,
+        pred: FloatArray,
+        threats: ThreatMap,
+        lam: FloatArray | None,
+        m2: FloatArray,
+        gate: BoolArray,
+        var_az: FloatArray,
+        var_el: FloatArray,
+        pd: FloatArray,
+        gated: BoolArray,
+    ) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray]:
+        """:meth:`_costs` from the terrain masking on: Pd (J, N) before masking and the
+        (sensor, target) pairs some detection gates to (J, N) given."""
         jj, nn = np.nonzero(gated)
         hidden = np.zeros(gated.shape, bool)
         if jj.size:

@@ -506,3 +506,98 @@ def predict_rows(
         float(time_s), float(accel_psd), float(height_psd), float(speed_max),
         float(stopped_speed),
     )  # fmt: skip
+
+
+# ---- association's costs (gcs.pipeline.association.SequentialAssociator._costs) -------------
+@_jit
+def _association_terms(
+    sensor: FloatArray,
+    sid: NDArray[np.int64],
+    start: NDArray[np.int64],
+    az: FloatArray,
+    el: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray,
+    gate2: float,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The geometric part of ``_costs`` with a covariance: per detection d and target n the
+    squared Mahalanobis distance m2, its gate, the variances (var_az, var_el), and per sensor
+    j and target n eq. 12's Pd (or the sensor's constant, where finite) and whether any of the
+    sensor's detections gates to the target. Same operations, in numpy's order, per element."""
+    n_j, n_n, n_d = sensor.shape[0], pred.shape[0], az.size
+    az_hat = np.empty((n_j, n_n))
+    el_hat = np.empty((n_j, n_n))
+    ang_az2 = np.empty((n_j, n_n))
+    ang_el2 = np.empty((n_j, n_n))
+    pd = np.empty((n_j, n_n))
+    for j in range(n_j):
+        for n in range(n_n):
+            d0 = pred[n, 0] - sensor[j, 0]
+            d1 = pred[n, 1] - sensor[j, 1]
+            d2 = pred[n, 2] - sensor[j, 2]
+            h_xy = math.hypot(d0, d1)
+            az_hat[j, n] = math.atan2(d1, d0)
+            el_hat[j, n] = math.atan2(d2, h_xy)
+            horiz = max(h_xy, 1.0)
+            rng = max(math.sqrt(d0 * d0 + d1 * d1 + d2 * d2), 1.0)
+            c, s = d0 / horiz, d1 / horiz
+            pxx, pxy, pyy = cov[n, 0, 0], cov[n, 0, 1], cov[n, 1, 1]
+            across = s * s * pxx - 2 * s * c * pxy + c * c * pyy
+            along = c * c * pxx + 2 * s * c * pxy + s * s * pyy
+            ang_az2[j, n] = max(across, 0.0) / (horiz * horiz)
+            q = d2 / (rng * rng)
+            ang_el2[j, n] = max(along, 0.0) * (q * q)
+            pc = pd_const[j]
+            pd[j, n] = pc if math.isfinite(pc) else math.exp(-rng / r0[j])
+    m2 = np.empty((n_d, n_n))
+    gate = np.empty((n_d, n_n), np.bool_)
+    var_az = np.empty((n_d, n_n))
+    var_el = np.empty((n_d, n_n))
+    for i in range(n_d):
+        j = sid[i]
+        for n in range(n_n):
+            va = sa[i] * sa[i] + ang_az2[j, n]
+            ve = se[i] * se[i] + ang_el2[j, n]
+            ra = _wrap_pi(az[i] - az_hat[j, n])
+            re = el[i] - el_hat[j, n]
+            x = ra * ra / va + re * re / ve
+            m2[i, n] = x
+            gate[i, n] = x <= gate2
+            var_az[i, n] = va
+            var_el[i, n] = ve
+    gated = np.zeros((n_j, n_n), np.bool_)
+    for j in range(n_j):
+        stop = start[j + 1] if j + 1 < n_j else n_d
+        for i in range(start[j], stop):
+            for n in range(n_n):
+                if gate[i, n]:
+                    gated[j, n] = True
+    return m2, gate, var_az, var_el, pd, gated
+
+
+def association_terms(
+    sensor: FloatArray,
+    sid: NDArray[np.int64],
+    start: NDArray[np.int64],
+    az: FloatArray,
+    el: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray | None,
+    gate_sigma: float,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The compiled geometric part of the association's costs (:func:`_association_terms`)."""
+    c = np.ascontiguousarray
+    pc = np.full(sensor.shape[0], np.nan) if pd_const is None else c(pd_const, np.float64)
+    return _association_terms(  # type: ignore[no-any-return]
+        c(sensor, np.float64), c(sid, np.int64), c(start, np.int64), c(az, np.float64),
+        c(el, np.float64), c(sa, np.float64), c(se, np.float64), c(pred, np.float64),
+        c(cov, np.float64), c(r0, np.float64), pc, float(gate_sigma) ** 2,
+    )  # fmt: skip
