@@ -266,3 +266,26 @@ def test_association_kernel_matches_reference() -> None:
         compared += int(ref.detections.shape[0])
         world.advance(pipe.step(inp).commands)
     assert compared > 100
+
+
+def test_warm_up_compiles_every_signature_the_steps_use() -> None:
+    """After Pipeline() the closed loop adds no kernel specialisation: no step compiles."""
+    import math
+    from pathlib import Path
+
+    from gcs import threat_kernels
+    from gcs.mission_file import load_mission
+    from gcs.pipeline.pipeline import Pipeline
+    from gcs.tools.closed_loop import run_closed_loop
+
+    root = Path(__file__).resolve().parent.parent
+    mission = load_mission(root / "missions" / "paper-4uav.yaml", include_truth=True)
+    Pipeline(mission)
+    names = ("_lag_error_rows", "_sse_heading", "_sse_speed", "_iekf_rows", "_predict_rows",
+             "_association_terms")  # fmt: skip
+    dispatchers = [getattr(kernels, n) for n in names]
+    dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
+    before = [len(d.signatures) for d in dispatchers]
+    assert all(n >= 1 for n in before)  # warmed up
+    run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
+    assert [len(d.signatures) for d in dispatchers] == before

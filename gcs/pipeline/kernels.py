@@ -601,3 +601,36 @@ def association_terms(
         c(el, np.float64), c(sa, np.float64), c(se, np.float64), c(pred, np.float64),
         c(cov, np.float64), c(r0, np.float64), pc, float(gate_sigma) ** 2,
     )  # fmt: skip
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) every kernel now, once per process, on tiny
+    inputs of the types the stages pass: the first real step then runs at full speed (a
+    real-time loop must not pay a compilation in flight). A no-op with the kernels off."""
+    global _WARM
+    if _WARM or not enabled():
+        return
+    from gcs import threat_kernels
+
+    f1, f2, f3 = np.ones(1), np.ones((1, 1)), np.ones((1, 3))
+    rows = np.zeros(1, np.intp)
+    i64 = np.zeros(1, np.int64)
+    lag_change(f1, 1.0, f1, f1, f1)
+    frac = np.linspace(0.0, 1.0, 3)
+    frac.flags.writeable = False  # as response's cached fractions
+    lag_error_rows(f2, 1.0, f1, f1, f1, f1, frac)
+    sse_heading(np.zeros((1, 2, 2)), rows, f1, f1, f1, f1, f1, f1, f1, 0.9)
+    sse_speed(np.zeros((1, 2, 2, 2)), rows, f1, f1, f1, f1, f1, f1, 0.9)
+    cov = np.eye(5)[None] * 100.0
+    x5 = np.zeros((1, 5))
+    iekf_rows(x5, cov, x5, f3[:, None, :] * 1000.0, f2, f2, f2 * 0.01, f2 * 0.01,
+              np.ones((1, 1), np.bool_), 2, 0.5, 1e-6)  # fmt: skip
+    predict_rows(x5, cov, f1, f1, f1, f1, 2.0, 0.5, 0.5, 45.0, 2.0)
+    association_terms(f3 * 1000.0, i64, i64, f1, f1, f1, f1, np.zeros((1, 3)),
+                      np.eye(2)[None], f1 * 1000.0, f1, 5.0)  # fmt: skip
+    threat_kernels.clearance_bisection(f3, rows, f1, f1, f3, f3 * 100.0, f1 * -10.0, f1, 2)
+    threat_kernels.segment_blocked(f3, f3 * 2.0, f3 * 0.0, np.eye(3)[None], f1, np.ones((4, 1)))
+    _WARM = True
