@@ -38,6 +38,7 @@ def test_bench_quick_writes_all_keys(tmp_path: Path) -> None:
         assert set(c["stages"]) == stages
     four = res["cases"][0]
     assert four["replays"] == 5 and np.isfinite(four["step_ms_p99_replay_min"])
+    assert np.isfinite(four["step_ms_p99_replay_min_numpy"])  # the reference beside
     assert all(c["replays"] == 0 and c["step_ms_p99_replay_min"] is None for c in res["cases"][1:])
     assert "pipeline_pinned_cpu" in res["machine"]
     assert "armse_m" in res["ours"]

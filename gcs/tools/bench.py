@@ -13,7 +13,10 @@ Sections of the report (and of the JSON written with ``--json OUT``):
   (:func:`pinned_cpu`; ``--no-pin`` leaves them free), recorded as
   ``machine.pipeline_pinned_cpu``. At 4x2 the recorded inputs are also replayed 5 times
   through fresh pipelines, and each step's least time gives ``step_ms_p50_replay_min`` /
-  ``step_ms_p99_replay_min``: the pipeline's own cost, the machine's noise filtered out.
+  ``step_ms_p99_replay_min``: the pipeline's own cost, the machine's noise filtered out. Each
+  replay is also flown with the numpy reference code in place of the compiled kernels
+  (:mod:`gcs.pipeline.kernels`), alternating with the kernels' replays so both see the same
+  load: ``step_ms_p50_replay_min_numpy`` / ``step_ms_p99_replay_min_numpy``.
 - ``max_pairs``: what that bound costs: the scans of one 16x4 closed-loop run are replayed
   through pipelines with max_pairs None (all pairs), 10 and 3; ARMSE and ANLSE time of each on
   the identical measurements.
@@ -52,6 +55,7 @@ from typing import Any
 import numpy as np
 
 from gcs.mission import Mission
+from gcs.pipeline import kernels
 from gcs.pipeline.pipeline import STAGES, Pipeline
 from gcs.tools.scenarios import generated_mission
 from gcs.types import StepInput, StepOutput
@@ -200,14 +204,25 @@ def bench_case(
             n_sensors.append(float(np.mean(out.estimates.n_sensors)))
         world.advance(out.commands)
     best = np.full(len(inputs), np.inf)
+    best_ref = np.full(len(inputs), np.inf)
+    with_ref = replays and kernels.enabled()
     for _ in range(replays):
-        again = Pipeline(m)
-        for k, inp in enumerate(inputs):
-            best[k] = min(best[k], sum(again.step(inp).stage_ms.values()))
+        # each replay is flown twice, with the compiled kernels and with the numpy reference
+        # code they replace (gcs.pipeline.kernels), alternately: both see the same load
+        for on, into in ((True, best), (False, best_ref)) if with_ref else ((True, best),):
+            before = kernels.use_kernels(on)
+            try:
+                again = Pipeline(m)
+                for k, inp in enumerate(inputs):
+                    into[k] = min(into[k], sum(again.step(inp).stage_ms.values()))
+            finally:
+                kernels.use_kernels(before)
     replay = {
         "replays": replays,
         "step_ms_p50_replay_min": _pct(best[1:], 50) if replays else None,
         "step_ms_p99_replay_min": _pct(best[1:], 99) if replays else None,
+        "step_ms_p50_replay_min_numpy": _pct(best_ref[1:], 50) if with_ref else None,
+        "step_ms_p99_replay_min_numpy": _pct(best_ref[1:], 99) if with_ref else None,
     }
     return {
         "uavs": n_uavs,
@@ -645,6 +660,12 @@ def _print_report(result: dict[str, Any]) -> None:
                 f"p50 {c['step_ms_p50_replay_min']:.2f} ms, "
                 f"p99 {c['step_ms_p99_replay_min']:.2f} ms"
             )
+            if c.get("step_ms_p50_replay_min_numpy") is not None:
+                print(
+                    "    the same replays with the numpy reference in place of the compiled "
+                    f"kernels: p50 {c['step_ms_p50_replay_min_numpy']:.2f} ms, "
+                    f"p99 {c['step_ms_p99_replay_min_numpy']:.2f} ms"
+                )
     mp = result.get("max_pairs")
     if mp:
         print(f"\nANLSE pair bound on {mp['mission']} ({mp['steps']} steps, same scans)")
