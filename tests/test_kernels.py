@@ -289,3 +289,45 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
     assert [len(d.signatures) for d in dispatchers] == before
+
+
+@pytest.mark.parametrize("windy", [False, True])
+def test_learned_path_penetration_matches_reference(windy: bool) -> None:
+    """The safety check's paths under the learned response and their F, compiled, against
+    response_paths + grown_f_xy."""
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
+    from gcs.pipeline.response import ResponseModel
+    from gcs.threats import ThreatMap
+
+    root = Path(__file__).resolve().parent.parent
+    tm = ThreatMap.from_mission(load_mission(root / "missions" / "paper-4uav.yaml"))
+    rng = np.random.default_rng(11)
+    s, c = 5, 61
+    p = np.zeros((s, 3))
+    p[:, :2] = tm.hard_center_m[rng.integers(0, tm.n_hard, s), :2] + rng.normal(0, 900, (s, 2))
+    p[:, 2] = 1000.0
+    psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(20.0, 35.0, s)
+    delta = np.linspace(-0.6, 0.6, c)[None, :] * np.ones((s, 1))
+    err_h = rng.normal(0.0, 1.0, (s, c))
+    err_v = rng.normal(0.0, 3.0, s)
+    model = ResponseModel(
+        rng.uniform(0.5, 5.0, s), rng.uniform(2.0, 8.0, s), rng.uniform(1.0, 5.0, s),
+        rng.uniform(0.5, 2.0, s), rng.uniform(0.5, 2.0, s),
+    )  # fmt: skip
+    lim = UavLimits(*(np.full(s, x) for x in (15.0, 40.0, -2.0, 2.0, -0.3, 0.3)))
+    wind = rng.normal(0.0, 8.0, (s, 2)) if windy else None
+    g = CaseGuidance()
+    outs = []
+    for on in (False, True):
+        before = kernels.use_kernels(on)
+        try:
+            outs.append(g._path_penetration(p, psi, v, delta, lim, tm, (model, err_h, err_v), wind))
+        finally:
+            kernels.use_kernels(before)
+    ref, got = outs
+    assert ref is not None and got is not None
+    _close(got, ref, rtol=1e-9)
+    assert (ref >= 0.0).any() and (ref < 0.0).any()  # some paths enter a hill, some do not

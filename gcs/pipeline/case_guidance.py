@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.pipeline import kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.pipeline.response import ResponseModel, lag_error_for
 from gcs.threats import ThreatMap
@@ -390,6 +391,18 @@ class CaseGuidance:
         if learned is None:
             times = self._times_s
             xy = flown_paths(p[rows], psi[rows], v[rows], delta[rows], w_min, w_max, times)
+        elif kernels.enabled():  # the paths and their F in one compiled loop
+            model, err_h, err_v = learned
+            m = model.take(rows)
+            (c, s), axes = threats._hard_cos_sin_yaw, threats.hard_semi_axes_m
+            out[rows] = kernels.learned_penetration(
+                p[rows], psi[rows], v[rows], err_h[rows], err_v[rows],
+                (m.heading_tau_s, m.turn_rate_radps(v[rows]), m.speed_tau_s, m.accel_up_mps2,
+                 m.accel_down_mps2),
+                times, 2, None if wind is None else wind[rows],
+                (c[cols], s[cols], threats.hard_center_m[cols], axes[cols]), self.margin_m,
+            )  # fmt: skip
+            return out
         else:
             model, err_h, err_v = learned
             xy = response_paths(

@@ -631,6 +631,99 @@ def warm_up() -> None:
     predict_rows(x5, cov, f1, f1, f1, f1, 2.0, 0.5, 0.5, 45.0, 2.0)
     association_terms(f3 * 1000.0, i64, i64, f1, f1, f1, f1, np.zeros((1, 3)),
                       np.eye(2)[None], f1 * 1000.0, f1, 5.0)  # fmt: skip
+    learned_penetration(f3, f1, f1 * 20.0, f2, f1, (f1, f1, f1, f1, f1), np.array([0.5, 1.0]), 2,
+                        None, (f1, f1 * 0.0, f3, f3 * 100.0), 10.0)  # fmt: skip
     threat_kernels.clearance_bisection(f3, rows, f1, f1, f3, f3 * 100.0, f1 * -10.0, f1, 2)
     threat_kernels.segment_blocked(f3, f3 * 2.0, f3 * 0.0, np.eye(3)[None], f1, np.ones((4, 1)))
     _WARM = True
+
+
+# ---- the guidance's flown-path safety check under the learned response ----------------------
+@_jit
+def _learned_penetration(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    w: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """max over the path samples and the given hills of the margin-grown F (S, C), for paths
+    flown as :func:`gcs.pipeline.case_guidance.response_paths` flies them (midpoint rule,
+    running sums in order) and drifted by ``wind`` (S, 2) times the sample time."""
+    n_s, n_c = err_h.shape
+    n_m = centre.shape[0]
+    n_j = times.size * substeps
+    out = np.empty((n_s, n_c))
+    step = np.empty(n_j)
+    for s in range(n_s):
+        for j in range(n_j):
+            mid = (j + 0.5) * h
+            step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+        for c in range(n_c):
+            best = -np.inf
+            x, y = 0.0, 0.0
+            for j in range(n_j):
+                mid = (j + 0.5) * h
+                heading = psi[s] + _lag1(err_h[s, c], mid, tau_h[s], w[s], w[s])
+                x += step[j] * math.cos(heading)
+                y += step[j] * math.sin(heading)
+                if (j + 1) % substeps != 0:
+                    continue
+                t = times[j // substeps]
+                px = x + p[s, 0] + wind[s, 0] * t
+                py = y + p[s, 1] + wind[s, 1] * t
+                for m in range(n_m):
+                    dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
+                    u = cos_yaw[m] * dx + sin_yaw[m] * dy
+                    vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
+                    a0 = u / (axes[m, 0] + margin)
+                    a1 = vv / (axes[m, 1] + margin)
+                    a2 = dz / (axes[m, 2] + margin)
+                    f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                    if f > best or f != f:
+                        best = f
+            out[s, c] = best
+    return out
+
+
+def learned_penetration(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    times: FloatArray,
+    substeps: int,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    margin_m: float,
+) -> FloatArray:
+    """The learned-response branch of ``CaseGuidance._path_penetration`` compiled: (S, C) max F
+    of each candidate's path. ``model`` = (tau_h, w = turn-rate limit at v, tau_v, a_up, a_dn)
+    per UAV (S,); ``times`` (T,) equally spaced from their spacing; ``hills`` = (cos yaw, sin
+    yaw, centres (M, 3), semi-axes (M, 3)) of the hills looked at."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    tau_h, w, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    cy, sy, centre, axes = (c(x, np.float64) for x in hills)
+    return _learned_penetration(  # type: ignore[no-any-return]
+        c(p, np.float64), c(psi, np.float64), c(v, np.float64), c(err_h, np.float64),
+        c(err_v, np.float64), tau_h, w, tau_v, a_up, a_dn, c(times, np.float64),
+        float(times[0]) / substeps, int(substeps), wnd, cy, sy, centre, axes, float(margin_m),
+    )  # fmt: skip
