@@ -74,6 +74,11 @@ STAGES = (
 )
 
 
+# a generous horizontal sigma of the best ANLSE fixes (m; they are ~10-30 m here): a prior wider
+# than the tracker's guard ratio times this gets a fix computed as a guard
+_BEST_FIX_SIGMA_M = 50.0
+
+
 @dataclass
 class PipelineState:
     """What the pipeline carries from one step to the next (all it needs to resume)."""
@@ -331,8 +336,8 @@ class Pipeline:
         n = count.size
         wide = (st.track.status == TENTATIVE) | (prior.uncertainty_m > trk.lost_unc_m)
         # ANLSE fixes only where a track needs one: (re-)initiation, or the guard of a prior
-        # much wider than a fix could be (the best fixes here are ~10-30 m)
-        need = (count >= 2) & (wide | (prior.uncertainty_m > trk.guard_ratio * 50.0))
+        # much wider than a fix could be
+        need = (count >= 2) & (wide | (prior.uncertainty_m > trk.guard_ratio * _BEST_FIX_SIGMA_M))
         fix = np.full((n, 3), np.nan)
         fix_cov = np.full((n, 3, 3), np.nan)
         rows = np.nonzero(need)[0]
