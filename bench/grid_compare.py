@@ -4,7 +4,7 @@
 
 For every cell (noise, alpha) and every numeric table entry (per-target lists entry by entry)
 prints the largest difference, absolute and in units of the Monte Carlo standard error of the
-mean (std of the per-run values / sqrt(runs), from BEFORE.json.runs.jsonl, the grid's journal),
+mean (std of the per-run values / sqrt(runs), from BEFORE.runs.jsonl, the grid's journal),
 and the wall times. "identical" when every entry is equal. Exit 0 always (a report).
 """
 
@@ -40,7 +40,9 @@ def _flat(x: Any) -> list[Any]:
 def _runs(path: Path) -> dict[tuple[str, float, float], list[dict[str, Any]]]:
     """Per-run metrics of a grid's journal, by (kind, noise, alpha)."""
     out: dict[tuple[str, float, float], list[dict[str, Any]]] = defaultdict(list)
-    journal = Path(str(path) + ".runs.jsonl")
+    journal = path.with_suffix(".runs.jsonl")  # evaluate's journal beside OUT.json
+    if not journal.is_file():
+        journal = Path(str(path) + ".runs.jsonl")
     if not journal.is_file():
         return out
     for line in journal.read_text().splitlines():

@@ -30,7 +30,7 @@ report="$out/report.txt"
 run() {  # name, PYTHONPATH, extra args...
     local name="$1" path="$2"
     shift 2
-    rm -f "$out/$name.json" "$out/$name.json.runs.jsonl"
+    rm -f "$out/$name.json" "$out/$name.runs.jsonl"
     echo "== $name: $(uptime)" | tee -a "$report"
     local t0 t1
     t0=$(date +%s.%N)
