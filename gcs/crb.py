@@ -15,7 +15,9 @@ single-scan estimator such as ANLSE (eq. 18-21), not for a filtered track.
 The posterior (recursive) CRB (:func:`pcrb_for_log`, Tichavsky et al.'s recursion for a linear
 motion model with additive noise) is the yardstick for a filtered track: state
 x = [x, y, z, vx, vy], constant velocity with white acceleration (spectral density q per
-horizontal axis, the tracker's model) and the height a random walk,
+horizontal axis, the tracker's model) and the height the surface plus a Gauss-Markov offset
+(sd sigma_s, correlation time tau: F_zz = exp(-dt / tau), Q_zz = sigma_s^2 (1 - F_zz^2); the
+known surface is an affine term, which changes no information),
 
     J_k = (Q + F J_{k-1}^-1 F^T)^-1 + sum_{j detecting at k} H_j^T R_j^-1 H_j
 
@@ -186,8 +188,9 @@ def pcrb_for_log(
     sigma_el: ArrayLike,
     *,
     accel_psd: float = 0.5,
-    height_psd: float = 0.5,
-    initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 50.0),
+    surface_sigma_m: float = 10.0,
+    surface_tau_s: float = 300.0,
+    initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 10.0),
     initial_speed_sigma_mps: float = 20.0,
     median: bool = False,
 ) -> FloatArray:
@@ -218,7 +221,9 @@ def pcrb_for_log(
                 q[a, a] = accel_psd * dt**3 / 3.0
                 q[a, b] = q[b, a] = accel_psd * dt**2 / 2.0
                 q[b, b] = accel_psd * dt
-            q[2, 2] = height_psd * dt
+            decay = np.exp(-abs(dt) / surface_tau_s)
+            f[2, 2] = decay
+            q[2, 2] = surface_sigma_m**2 * (1.0 - decay * decay)
             info = np.asarray(np.linalg.inv(q + f @ np.linalg.inv(info) @ f.T), float)
         h = bearing_jacobian(log.uav_position_m[i][None, :, :], log.target_true_m[i])  # (N,S,2,3)
         use = np.swapaxes(log.detected[i], 0, 1) & np.all(np.isfinite(h), axis=(-2, -1))

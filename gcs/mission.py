@@ -173,7 +173,7 @@ class AlgorithmParams:
     eps_m: float = 1.0  # Gauss-Newton step tolerance (paper: 0.001 km)
     max_iterations: int = 200  # L_max
     rho_m: float = 2000.0  # divergence threshold on the last step (paper: 2.0 km)
-    window: int = 15  # L, estimates used by the quadratic fit
+    window: int = 15  # the paper's L (quadratic fit); unused since the recursive tracker
     k_v: float = 0.5  # K_V, eq. 42 speed gain in Case 4
     k_r: float = 0.05  # K_r, position gain in Case 4
     g_th_offset: float = 0.1  # G_TH(alpha) = alpha + offset

@@ -344,7 +344,7 @@ def test_code_cites_the_method_in_the_repo_not_outside() -> None:
     outside = [str(p.relative_to(ROOT)) for p in sources if "ALGORITHM.md" in p.read_text("utf-8")]
     assert outside == []
     citing = {p.name for p in sources if "docs/method.md" in p.read_text("utf-8")}
-    for stage in ("anlse.py", "prediction.py", "case_guidance.py", "dummy_targets.py"):
+    for stage in ("anlse.py", "tracker.py", "case_guidance.py", "dummy_targets.py"):
         assert stage in citing, stage
 
 

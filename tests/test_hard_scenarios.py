@@ -71,3 +71,24 @@ def test_clutter_and_weak_sensors_lose_no_target(name: str) -> None:
     assert (availability(log) > 0.8).all(), availability(log)  # measured 0.93-0.97
     med = error_percentiles_m(log)[:, 0]
     assert (med < 60.0).all(), med  # measured 9 / 9 m (clutter), 26 / 22 m (weak)
+
+
+def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
+    """hard-clutter, seed 100005 (evaluate's grid seed 1, run 2): a free-height fix from a
+    false and a true ray, nearly parallel, started target 2's track 1.8 km off and 360 m up
+    (sigma_z 8 m), and every later fix on the ground failed the height gate: target 2's median
+    error 795 m, availability 0.36, estimates 500 m+ off a third of the time, heights to 486 m,
+    one permanent loss. With the surface-height model and fixes refined on the surface
+    (tracker.py) it is held throughout: medians 15 / 11 m, availability 0.99 / 1.0, heights
+    within 20 m."""
+    m = load_mission(MISSIONS / "hard-clutter.yaml", include_truth=True)
+    log, _ = run_closed_loop(m, seed=100005, noise_sigma_rad=float(np.deg2rad(1.0)))
+    assert permanent_losses(log) == 0
+    assert hard_threat_incursions(log) == 0
+    avail = availability(log)
+    assert (avail > 0.9).all(), avail
+    med = error_percentiles_m(log)[:, 0]
+    assert (med < 20.0).all(), med
+    err = np.linalg.norm(log.target_estimate_m - log.target_true_m, axis=-1)
+    assert np.nanmax(np.abs(log.target_estimate_m[..., 2])) < 150.0  # heights stay near ground
+    assert np.nanmean(err[:, 1] > 500.0) < 0.02

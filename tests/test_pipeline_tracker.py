@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.pipeline.anlse import AssociatedBearings
+from gcs.pipeline.anlse import Anlse, AssociatedBearings
 from gcs.pipeline.association import SequentialAssociator
 from gcs.pipeline.bearings import bearing
 from gcs.pipeline.estimate_gate import EstimateGate
@@ -16,6 +16,7 @@ from gcs.pipeline.tracker import (
     TENTATIVE,
     BearingTracker,
     fix_consistency,
+    surface_fix,
 )
 from gcs.threats import ThreatMap
 from gcs.types import BearingScan
@@ -175,6 +176,91 @@ def test_fix_consistency_tells_one_point_from_crossing_false_rays() -> None:
         good.sigma_az_rad, good.sigma_el_rad, good.mask,
     )  # fmt: skip
     assert fix_consistency(bad, target[None])[0] > EstimateGate().max_fix_chi2
+
+
+def test_a_fix_of_nearly_parallel_rays_is_refined_onto_the_surface() -> None:
+    """Two sensors in line with a surface target (both look south along x = 0; the geometry of
+    missions/hard-clutter.yaml, seed 100005, t = 6 s). (1) The far sensor's true ray and a false
+    ray of the near one nearly meet 156 m up, 1.8 km from the target: the free-height fix sits
+    there and the old consistency check passed it; a track started there took that height with
+    a small sigma and then refused every fix on the ground. Refined on the surface, the fix is
+    on the ground (and, two 1-degree bearings being ambiguous in range here, still far: later
+    bearings must tell, which they can only with the right height). (2) True rays with
+    elevations 2 and 0.5 deg off: from a start far along the rays the refined fix lands within a
+    few hundred metres, on the ground, its covariance covering the truth."""
+    gate = EstimateGate()
+    sensors = np.array([[90.0, 5820.0, 500.0], [330.0, 16060.0, 1250.0]])
+    target = np.array([60.0, 3980.0, 0.0])
+    ghost = np.array([295.0, 5797.0, 156.0])
+    az_t, el_t = bearing(sensors[1:], target[None])
+    az_f, el_f = bearing(sensors[:1], ghost[None])
+    az_g = bearing(sensors[1:], ghost[None])[0]
+    # the far sensor's ray passes the ghost 1.1 sigma off in azimuth: the rays nearly meet
+    assert abs(az_g[0] - az_t[0]) < 1.2 * SIG
+    bad = AssociatedBearings(
+        sensors[None], np.array([[az_f[0], az_t[0]]]), np.array([[el_f[0], el_t[0]]]),
+        np.full((1, 2), SIG), np.full((1, 2), SIG), np.ones((1, 2), bool),
+    )  # fmt: skip
+    free = Anlse()(bad).position_m
+    assert free[0, 2] > 100.0 and np.linalg.norm(free[0, :2] - target[:2]) > 1000.0, free
+    assert fix_consistency(bad, free)[0] < gate.max_fix_chi2  # the old check let it through
+    p, _, chi = surface_fix(bad, free, np.zeros(1), 20.0)
+    assert abs(p[0, 2]) < 20.0, p  # measured 4 m
+
+    z = _bearings(sensors, target)
+    z = AssociatedBearings(
+        z.sensor_m, z.azimuth_rad, z.elevation_rad + np.deg2rad([[-2.0, -0.5]]),
+        z.sigma_az_rad, z.sigma_el_rad, z.mask,
+    )  # fmt: skip
+    for start in (Anlse()(z).position_m, ghost[None]):
+        p, cov, chi = surface_fix(z, start, np.zeros(1), 20.0)
+        err = np.linalg.norm(p[0, :2] - target[:2])
+        assert err < 400.0, (start, p)  # measured 223 m
+        assert abs(p[0, 2]) < 20.0
+        assert chi[0] < gate.max_fix_chi2
+        assert err < 3.0 * np.sqrt(cov[0, 0, 0] + cov[0, 1, 1])
+    # one bearing only: no fix
+    p, _, chi = surface_fix(_bearings(sensors[:1], target), target[None], np.zeros(1), 20.0)
+    assert np.isnan(p).all() and np.isnan(chi).all()
+
+
+def test_a_dragged_up_height_returns_to_the_surface_and_its_fixes_are_accepted() -> None:
+    """A track whose height bearings once dragged 350 m up (sigma 8 m): coasting, its height
+    decays towards the surface with the Gauss-Markov model, its sigma bounded by the surface's;
+    lost, its predicted height is the surface's, so the gate accepts a fix on the ground (the
+    random-walk height refused every one) and re-initiation starts from the surface."""
+    from dataclasses import replace
+
+    trk = BearingTracker()
+    gate = EstimateGate()
+    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    st, _ = trk.step(
+        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
+        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
+    )  # fmt: skip
+    cov = st.cov.copy()
+    cov[0, 2, 2] = 8.0**2
+    up = replace(st, x=np.array([[0.0, 0.0, 350.0, 0.0, 0.0]]), cov=cov)
+    # coasting 150 s: the offset decays by exp(-150 / tau), the sigma stays below the surface's
+    p = trk.predict(up, 150.0)
+    assert np.isclose(p.position_m[0, 2], 350.0 * np.exp(-150.0 / trk.surface_tau_s))
+    assert np.sqrt(p.cov[0, 2, 2]) <= trk.surface_sigma_m + 1e-9
+    # lost: the prediction's height is the surface's; a fix on the ground passes the gate
+    lost = replace(up, status=np.array([LOST]))
+    t = 60.0
+    pred = trk.predict(lost, t)
+    z_sig = np.sqrt(pred.cov[:, 2, 2])
+    assert pred.position_m[0, 2] == 0.0 and np.isclose(z_sig[0], trk.surface_sigma_m)
+    fix = np.array([[150.0, -80.0, 3.0]])
+    ok = gate.plausible(fix, np.array([30.0]), pred.position_m, pred.uncertainty_m, None, z_sig)
+    assert ok[0]
+    # the same fix against the dragged-up height (what the random-walk track kept): refused
+    assert not gate.plausible(fix, np.array([30.0]), up.x[:, :3], pred.uncertainty_m, None,
+                              np.array([8.0]))[0]  # fmt: skip
+    wide = replace(pred, uncertainty_m=np.array([1500.0]))  # lost: past lost_unc_m
+    st2, upd = trk.step(lost, wide, t, _bearings(np.zeros((0, 3)), np.zeros(3)), fix,
+                        np.diag([400.0, 400.0, 100.0])[None], ok)  # fmt: skip
+    assert upd[0] and abs(st2.x[0, 2] - 1.5) < 5.0, st2.x
 
 
 def test_gate_refuses_far_wide_inconsistent_or_off_height_fixes() -> None:

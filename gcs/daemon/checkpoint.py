@@ -9,7 +9,7 @@ never half of one). It is written before the daemon reports the step (``progress
   number of steps run, the last step's scan time (``last_step_usec``), the vehicle map (system id
   -> mission index, last custom mode) and the previous one-step prediction;
 * ``ps.*``: every field of the pipeline's :class:`~gcs.pipeline.pipeline.PipelineState`, the
-  :class:`~gcs.pipeline.prediction.TrackHistory` flattened as ``ps.history.<field>``;
+  :class:`~gcs.pipeline.tracker.TrackState` flattened as ``ps.track.<field>``;
 * ``log.*``: the daemon log's rows not yet in ``gcs_log.chunks`` (see :mod:`gcs.daemon.gcs_log`),
   so that the log and the checkpoint agree after ``kill -9``;
 * ``meta_json.extra``: what the daemon carries across restarts (the list of restarts).

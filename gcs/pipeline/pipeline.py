@@ -37,7 +37,7 @@ from gcs.pipeline.tracker import (
     BearingTracker,
     TrackPrediction,
     TrackState,
-    fix_consistency,
+    surface_fix,
     take_rows,
 )
 from gcs.pipeline.wind import WindEstimator, WindState
@@ -300,14 +300,18 @@ class Pipeline:
         fix = np.full((n, 3), np.nan)
         fix_cov = np.full((n, 3, 3), np.nan)
         rows = np.nonzero(need)[0]
+        chi = np.full(n, np.nan)
+        surface = st.track.surface_m
+        s_sig = trk.surface_sigma_m
         if rows.size:
-            res = self.estimator(take_rows(z, rows), prior.position_m[rows])
-            fix[rows], fix_cov[rows] = res.position_m, res.covariance_m2
+            zr = take_rows(z, rows)
+            res = self.estimator(zr, prior.position_m[rows])
+            # ANLSE's height is free: refine the fixes on the surface (surface targets)
+            fix[rows], fix_cov[rows], chi[rows] = surface_fix(
+                zr, res.position_m, surface[rows], s_sig
+            )
         fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
         z_sig = np.sqrt(np.abs(prior.cov[:, 2, 2]))
-        chi = np.full(n, np.nan)
-        if rows.size:
-            chi[rows] = fix_consistency(take_rows(z, rows), fix[rows])
         ok = self.gate.plausible(fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig)
         # re-acquisition: lost / tentative tracks without an accepted fix search the detections
         # no other track took for a consistent multi-sensor ray intersection in their gate
@@ -320,25 +324,16 @@ class Pipeline:
             has = z2.mask.sum(axis=1) >= 2
             if has.any():
                 sub = np.nonzero(has)[0]
-                res2 = self.estimator(take_rows(z2, sub), prior.position_m[again[sub]])
-                s2 = np.sqrt(
-                    np.abs(res2.covariance_m2[:, 0, 0]) + np.abs(res2.covariance_m2[:, 1, 1])
-                )
                 tg = again[sub]
+                z2s = take_rows(z2, sub)
+                res2 = self.estimator(z2s, prior.position_m[tg])
+                p2, c2, chi2 = surface_fix(z2s, res2.position_m, surface[tg], s_sig)
+                s2 = np.sqrt(np.abs(c2[:, 0, 0]) + np.abs(c2[:, 1, 1]))
                 ok2 = self.gate.plausible(
-                    res2.position_m,
-                    s2,
-                    prior.position_m[tg],
-                    prior.uncertainty_m[tg],
-                    fix_consistency(take_rows(z2, sub), res2.position_m),
-                    z_sig[tg],
+                    p2, s2, prior.position_m[tg], prior.uncertainty_m[tg], chi2, z_sig[tg]
                 )
                 tg = tg[ok2]
-                fix[tg], fix_cov[tg], fix_sig[tg] = (
-                    res2.position_m[ok2],
-                    res2.covariance_m2[ok2],
-                    s2[ok2],
-                )
+                fix[tg], fix_cov[tg], fix_sig[tg] = p2[ok2], c2[ok2], s2[ok2]
                 ok[tg] = True
                 count = count.copy()
                 count[tg] = z2.mask[sub[ok2]].sum(axis=1)

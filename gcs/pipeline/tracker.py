@@ -1,9 +1,22 @@
-"""Steps 2-3, recursive: one bearing-only track per target (replaces per-scan ANLSE + eq. 22-27).
+"""Steps 2-3, recursive: one bearing-only track per target (replaces per-scan ANLSE + eq. 22-27;
+docs/method.md, Departures, "A recursive bearing tracker").
 
 State per target n: x_n = [x, y, z, v_x, v_y] (local ENU m, m/s) with covariance P_n (5, 5).
 Motion: nearly constant velocity in the horizontal plane (white acceleration, spectral density
-``accel_psd``), the height a slow random walk (surface targets). Measurement: every bearing
-associated with the target this step, (theta, phi) of eq. 11 with the scan's own sigmas.
+``accel_psd``). Measurement: every bearing associated with the target this step, (theta, phi) of
+eq. 11 with the scan's own sigmas.
+
+Surface targets: the height is the surface (the height of the target's rough start position in
+the mission) plus an offset that is a first-order Gauss-Markov process, standard deviation
+``surface_sigma_m``, correlation time ``surface_tau_s``: z - s <- a (z - s) + w, a = exp(-dt /
+tau), var w = sigma_s^2 (1 - a^2). So the height never drifts off the surface by more than the
+terrain allows, a height the bearings once dragged away returns, and a lost track's height
+is the surface's again (:meth:`BearingTracker.predict`). Without it (a random-walk
+height) two nearly parallel bearings whose elevations disagree by a degree or two met at a point
+hundreds of metres up and kilometres along the rays from the target (missions/hard-clutter.yaml,
+seed 100005: a track 1.8 km off at z = 360 m, sigma_z 8 m), and every later fix near the truth,
+on the surface, failed the height gate. For the same reason fixes are refined on the surface
+(:func:`surface_fix`) before the estimate gate judges them.
 
 Update: an iterated EKF in information form, i.e. Gauss-Newton on the MAP cost
 
@@ -72,6 +85,7 @@ class TrackState:
     lost_since_s: FloatArray  # (N,) time the track went lost (NaN: not lost)
     time_s: FloatArray  # (N,) time the state refers to (NaN: mission start, not yet stepped)
     quality: FloatArray  # (N,) fading sum of (associated - expected) detections per step
+    surface_m: FloatArray  # (N,) surface height under each target (its rough start's), ENU m
 
     @property
     def horizontal_sigma_m(self) -> FloatArray:
@@ -96,9 +110,9 @@ class BearingTracker:
     """The recursive tracking stage; parameters in SI units."""
 
     accel_psd: float = 0.5  # q of the white-acceleration model, m^2/s^3 per horizontal axis
-    height_psd: float = 0.5  # random walk of the height, m^2/s
+    surface_sigma_m: float = 10.0  # sd of the height about the surface (Gauss-Markov offset)
+    surface_tau_s: float = 300.0  # correlation time of that offset
     initial_uncertainty_m: float = 2000.0  # per axis, of the mission's rough start positions
-    initial_height_sigma_m: float = 50.0  # of the start height (surface targets)
     initial_speed_sigma_mps: float = 20.0  # per axis, of a freshly initiated track's velocity
     min_fix_sigma_m: float = 10.0  # floor on the per-axis sigma a fix initiates with
     speed_max_mps: float = 45.0  # bound on a target's speed (reach and prediction)
@@ -132,7 +146,7 @@ class BearingTracker:
         cov = np.zeros((n, _NX, _NX))
         s0 = self.initial_uncertainty_m
         cov[:, 0, 0] = cov[:, 1, 1] = s0 * s0
-        cov[:, 2, 2] = self.initial_height_sigma_m**2
+        cov[:, 2, 2] = self.surface_sigma_m**2
         cov[:, 3, 3] = cov[:, 4, 4] = self.initial_speed_sigma_mps**2
         nan = np.full(n, np.nan)
         return TrackState(
@@ -145,13 +159,22 @@ class BearingTracker:
             nan.copy(),
             nan.copy(),
             np.zeros(n),
+            p[:, 2].copy(),
         )
 
     # ---- prediction ----------------------------------------------------------------------------
     def predict(self, st: TrackState, time_s: float) -> TrackPrediction:
         """The tracks at ``time_s``: constant velocity, covariance capped by the reach."""
         dt = np.where(np.isfinite(st.time_s), time_s - st.time_s, 0.0)
-        x, cov = self._propagate(st.x, st.cov, dt)
+        x, cov = self._propagate(st.x, st.cov, dt, st.surface_m)
+        # a lost track's height is as stale as its position: it is the surface again, so the
+        # gate judges re-acquiring fixes against the ground, not a height once dragged away
+        stale = st.status == LOST
+        if stale.any():
+            x[stale, 2] = st.surface_m[stale]
+            cov[stale, 2, :] = 0.0
+            cov[stale, :, 2] = 0.0
+            cov[stale, 2, 2] = self.surface_sigma_m**2
         # the reach: sigma_h <= (sigma_last + v_max age) / sqrt(2); never-updated tracks from t=0
         age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
         reach = (st.last_sigma_m + self.speed_max_mps * np.maximum(age, 0.0)) / np.sqrt(2.0)
@@ -192,20 +215,24 @@ class BearingTracker:
         return pred.cov[:, :2, :2] + np.eye(2) * self.maneuver_pos_sigma_m**2
 
     def _propagate(
-        self, x: FloatArray, cov: FloatArray, dt: FloatArray
+        self, x: FloatArray, cov: FloatArray, dt: FloatArray, surface_m: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        """CV transition F and white-acceleration Q over dt (N,) (discrete Wiener model)."""
+        """CV transition F and white-acceleration Q over dt (N,) (discrete Wiener model); the
+        height's offset from ``surface_m`` (N,) decays as a Gauss-Markov process."""
         x2 = x.copy()
         x2[:, 0:2] += x[:, 3:5] * dt[:, None]
+        decay = np.exp(-np.abs(dt) / self.surface_tau_s)
+        x2[:, 2] = surface_m + decay * (x[:, 2] - surface_m)
         f = np.broadcast_to(np.eye(_NX), (x.shape[0], _NX, _NX)).copy()
         f[:, 0, 3] = f[:, 1, 4] = dt
+        f[:, 2, 2] = decay
         q = np.zeros_like(cov)
         a = self.accel_psd
         for i, j in ((0, 3), (1, 4)):
             q[:, i, i] = a * dt**3 / 3.0
             q[:, i, j] = q[:, j, i] = a * dt**2 / 2.0
             q[:, j, j] = a * dt
-        q[:, 2, 2] = self.height_psd * np.abs(dt)
+        q[:, 2, 2] = self.surface_sigma_m**2 * (1.0 - decay * decay)
         cov2 = f @ cov @ f.transpose(0, 2, 1) + q
         return x2, 0.5 * (cov2 + cov2.transpose(0, 2, 1))
 
@@ -236,15 +263,17 @@ class BearingTracker:
         # (re-)initiation: a tentative or lost track takes the accepted fix as its position
         init = wide & fix_ok
         if init.any():
-            # a Kalman update of a prior that knows only the height (surface targets) and,
-            # for a lost track, its velocity, by the fix (3-D, its own covariance)
+            # a Kalman update of a prior that knows only the height (the surface: a lost
+            # track's own height is as stale as its position) and, for a lost track, its
+            # velocity, by the fix (3-D, its own covariance)
             k = int(init.sum())
             x0 = x[init].copy()
+            x0[:, 2] = st.surface_m[init]
             keep_v = (st.status[init] != TENTATIVE)[:, None]
             x0[:, 3:5] = np.where(keep_v, _bound_speed(x0[:, 3:5], self.speed_max_mps), 0.0)
             p0 = np.zeros((k, _NX, _NX))
             p0[:, 0, 0] = p0[:, 1, 1] = 1e10
-            p0[:, 2, 2] = np.maximum(cov[init, 2, 2], 1.0)
+            p0[:, 2, 2] = self.surface_sigma_m**2
             p0[:, 3, 3] = p0[:, 4, 4] = self.initial_speed_sigma_mps**2
             fc = np.nan_to_num(fix_cov_m2[init], nan=0.0) + np.eye(3) * self.min_fix_sigma_m**2
             s_inv = np.linalg.inv(p0[:, :3, :3] + fc)
@@ -327,6 +356,7 @@ class BearingTracker:
             lost_since,
             np.full(n, float(time_s)),
             quality,
+            st.surface_m,
         )
         return new, updated
 
@@ -376,6 +406,85 @@ def fix_consistency(z: AssociatedBearings, fix_m: FloatArray) -> FloatArray:
     dof = 2.0 * z.mask.sum(axis=1) - 3.0
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where((dof >= 1) & np.isfinite(fix_m).all(axis=1), chi / dof, np.nan)
+
+
+def surface_fix(
+    z: AssociatedBearings,
+    fix_m: FloatArray,
+    surface_m: FloatArray,
+    sigma_m: float,
+    iterations: int = 10,
+    tol_m: float = 0.5,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fixes (N, 3) refined on the surface: Gauss-Newton from ``fix_m`` on the MAP cost of the
+    bearings ``z`` (N, J) and the surface prior z ~ N(``surface_m`` (N,), ``sigma_m``^2).
+
+    ANLSE solves for a free height; two nearly parallel bearings whose elevations disagree by
+    a degree or two then meet hundreds of metres up and kilometres along the rays, with a small
+    linearised covariance. On the surface the elevations give the ranges and the fix moves
+    back to where the bearings meet the ground (or, for rays that cannot, its chi^2 says so).
+    Steps that raise the cost are halved (at most 4 times). Returns the points, their
+    covariance (N, 3, 3) (the information's inverse there) and the chi^2 per degree of
+    freedom of bearings and height together, over 2J - 2; NaN rows where ``fix_m`` is NaN or
+    J < 2.
+    """
+    n = fix_m.shape[0]
+    out_x = np.full((n, 3), np.nan)
+    out_c = np.full((n, 3, 3), np.nan)
+    out_chi = np.full(n, np.nan)
+    have = np.isfinite(fix_m).all(axis=1) & (z.mask.sum(axis=1) >= 2)
+    if not have.any():
+        return out_x, out_c, out_chi
+    rows = np.nonzero(have)[0]
+    zr = _take(z, rows)
+    w = np.where(zr.mask[..., None], bearing_weights(zr), 0.0)  # (R, J, 2)
+    meas = np.stack([zr.azimuth_rad, zr.elevation_rad], -1)
+    s = np.asarray(surface_m, float)[rows]
+    w_s = 1.0 / max(float(sigma_m), 1e-3) ** 2
+
+    def residuals(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        h, jac = _h_and_jac(zr.sensor_m, x[:, None, :])
+        r = meas - h
+        r[..., 0] = wrap_pi(r[..., 0])
+        r = np.where(zr.mask[..., None], r, 0.0)
+        jac = np.where(zr.mask[..., None, None], jac, 0.0)
+        chi = (r * r * w).sum(axis=(1, 2)) + w_s * (x[:, 2] - s) ** 2
+        return r, jac, chi
+
+    x = fix_m[rows].copy()
+    r, jac, chi = residuals(x)
+    info = np.zeros((rows.size, 3, 3))
+    for _ in range(iterations):
+        jw = jac * w[..., None]
+        info = np.einsum("rjai,rjak->rik", jw, jac)
+        info[:, 2, 2] += w_s
+        grad = np.einsum("rjai,rja->ri", jw, r)
+        grad[:, 2] += w_s * (s - x[:, 2])
+        dx = np.linalg.solve(info, grad[..., None])[..., 0]
+        step = np.ones(rows.size)
+        for _halving in range(5):
+            x_new = x + dx * step[:, None]
+            r_new, jac_new, chi_new = residuals(x_new)
+            worse = ~(chi_new <= chi)
+            if not worse.any():
+                break
+            step = np.where(worse, 0.5 * step, step)
+        keep = chi_new <= chi
+        x = np.where(keep[:, None], x_new, x)
+        r = np.where(keep[:, None, None], r_new, r)
+        jac = np.where(keep[:, None, None, None], jac_new, jac)
+        chi = np.where(keep, chi_new, chi)
+        if (row_norm(dx * step[:, None]) < tol_m).all():
+            break
+    jw = jac * w[..., None]
+    info = np.einsum("rjai,rjak->rik", jw, jac)
+    info[:, 2, 2] += w_s
+    cov = np.linalg.inv(info)
+    dof = 2.0 * zr.mask.sum(axis=1) - 2.0
+    out_x[rows] = x
+    out_c[rows] = 0.5 * (cov + cov.transpose(0, 2, 1))
+    out_chi[rows] = chi / dof
+    return out_x, out_c, out_chi
 
 
 def _h_and_jac(sensor_m: FloatArray, point_m: FloatArray) -> tuple[FloatArray, FloatArray]:
