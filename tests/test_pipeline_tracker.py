@@ -15,7 +15,6 @@ from gcs.pipeline.tracker import (
     LOST,
     TENTATIVE,
     BearingTracker,
-    fix_consistency,
     surface_fix,
 )
 from gcs.threats import ThreatMap
@@ -163,11 +162,11 @@ def test_quality_score_declares_a_track_lost_that_gets_nothing_it_expects() -> N
     assert st2.status[0] == COASTING
 
 
-def test_fix_consistency_tells_one_point_from_crossing_false_rays() -> None:
+def test_fix_chi2_tells_one_point_from_crossing_false_rays() -> None:
     sensors = np.array([[0.0, 0.0, 1000.0], [3000.0, 0.0, 800.0]])
     target = np.array([1500.0, 2000.0, 0.0])
     good = _bearings(sensors, target)
-    assert fix_consistency(good, target[None])[0] < 1e-6
+    assert surface_fix(good, target[None], np.zeros(1), 10.0)[2][0] < 1e-6
     # the second sensor's elevation from a point 300 m higher: the rays cross (azimuths agree)
     # but their elevations disagree on the height
     bad_el = bearing(sensors[1:], (target + [0, 0, 300.0])[None])[1]
@@ -175,7 +174,7 @@ def test_fix_consistency_tells_one_point_from_crossing_false_rays() -> None:
         good.sensor_m, good.azimuth_rad, np.array([[good.elevation_rad[0, 0], bad_el[0]]]),
         good.sigma_az_rad, good.sigma_el_rad, good.mask,
     )  # fmt: skip
-    assert fix_consistency(bad, target[None])[0] > EstimateGate().max_fix_chi2
+    assert surface_fix(bad, target[None], np.zeros(1), 10.0)[2][0] > EstimateGate().max_fix_chi2
 
 
 def test_a_fix_of_nearly_parallel_rays_is_refined_onto_the_surface() -> None:
@@ -203,7 +202,8 @@ def test_a_fix_of_nearly_parallel_rays_is_refined_onto_the_surface() -> None:
     )  # fmt: skip
     free = Anlse()(bad).position_m
     assert free[0, 2] > 100.0 and np.linalg.norm(free[0, :2] - target[:2]) > 1000.0, free
-    assert fix_consistency(bad, free)[0] < gate.max_fix_chi2  # the old check let it through
+    # the old check (free height: chi^2 of the bearings alone) let it through
+    assert surface_fix(bad, free, np.zeros(1), 1e6)[2][0] < gate.max_fix_chi2
     p, _, chi = surface_fix(bad, free, np.zeros(1), 20.0)
     assert abs(p[0, 2]) < 20.0, p  # measured 4 m
 

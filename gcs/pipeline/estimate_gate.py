@@ -52,7 +52,7 @@ class EstimateGate:
     ) -> BoolArray:
         """(N,) fixes (N, 3) inside the plausibility gate of the predictions (N, 3).
 
-        With ``chi2`` (N,) (:func:`gcs.pipeline.tracker.fix_consistency`; NaN: one bearing
+        With ``chi2`` (N,) (:func:`gcs.pipeline.tracker.surface_fix`'s; NaN: one bearing
         short of a check, accepted) the fix's bearings must agree; with
         ``predicted_height_sigma_m`` (N,) its height must be the prediction's within
         ``height_sigma`` of them plus ``height_m``."""

@@ -393,21 +393,6 @@ class BearingTracker:
         return xi, 0.5 * (cov + cov.transpose(0, 2, 1)), nis
 
 
-def fix_consistency(z: AssociatedBearings, fix_m: FloatArray) -> FloatArray:
-    """(N,) chi^2 per degree of freedom of the bearings ``z`` at their fix (N, 3): sum of the
-    squared normalised residuals over 2J - 3 (J >= 2; NaN where no fix or J < 2). About 1 for
-    bearings of one point; false detections that happen to cross give far more, mostly through
-    their elevations, which must agree on the height."""
-    w = bearing_weights(z)
-    h, _ = _h_and_jac(z.sensor_m, fix_m[:, None, :])
-    r = np.stack([z.azimuth_rad, z.elevation_rad], -1) - h
-    r[..., 0] = wrap_pi(r[..., 0])
-    chi = np.where(z.mask[..., None], r * r * w, 0.0).sum(axis=(1, 2))
-    dof = 2.0 * z.mask.sum(axis=1) - 3.0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where((dof >= 1) & np.isfinite(fix_m).all(axis=1), chi / dof, np.nan)
-
-
 def surface_fix(
     z: AssociatedBearings,
     fix_m: FloatArray,
