@@ -92,3 +92,17 @@ def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
     err = np.linalg.norm(log.target_estimate_m - log.target_true_m, axis=-1)
     assert np.nanmax(np.abs(log.target_estimate_m[..., 2])) < 150.0  # heights stay near ground
     assert np.nanmean(err[:, 1] > 500.0) < 0.02
+
+
+def test_weak_sensors_do_not_lose_a_turning_target_for_good() -> None:
+    """hard-weak at its own 2 deg, seed 100004: a waypoint turn under Pd 0.5 and clutter lost
+    target 2's track; its gate about the coast alone (the CV spread, a few hundred metres) ran
+    off the target: lost 654 s, a permanent loss, availability 0.20. The lost track's gate now
+    covers its whole reach disc: lost 249 s, then held again (measured availability 0.75)."""
+    m = load_mission(MISSIONS / "hard-weak.yaml", include_truth=True)
+    log, _ = run_closed_loop(m, seed=100004, noise_sigma_rad=float(np.deg2rad(2.0)))
+    assert permanent_losses(log) == 0
+    assert hard_threat_incursions(log) == 0
+    lost = track_lost_s(log)
+    assert (lost < 400.0).all(), lost
+    assert (availability(log) > 0.6).all(), availability(log)

@@ -263,6 +263,38 @@ def test_a_dragged_up_height_returns_to_the_surface_and_its_fixes_are_accepted()
     assert upd[0] and abs(st2.x[0, 2] - 1.5) < 5.0, st2.x
 
 
+def test_a_lost_tracks_gate_covers_its_reach_not_only_its_coast() -> None:
+    """A track last updated at the origin believing 40 m/s east; the target turned north there
+    (a waypoint turn under weak detection) and the track was lost. 200 s on, its mean has
+    coasted 8 km east and the target is 8 km north: still inside the reach disc about the last
+    update (45 m/s x 200 s), so the plausibility gate about the prediction must hold it (the
+    gate about the coast alone, its CV spread a few hundred metres, lost such targets for
+    good: missions/hard-weak.yaml, 2 deg, seed 100004)."""
+    from dataclasses import replace
+
+    trk = BearingTracker()
+    gate = EstimateGate()
+    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    st, _ = trk.step(
+        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
+        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
+    )  # fmt: skip
+    cov = np.diag([100.0, 100.0, 100.0, 4.0, 4.0])[None]  # a confident (wrong) velocity
+    st = replace(st, x=np.array([[0.0, 0.0, 0.0, 40.0, 0.0]]), cov=cov)
+    t = 200.0
+    truth = np.array([[0.0, 8000.0, 0.0]])
+    coasting = trk.predict(st, t)
+    r_coast = gate.radius_m(coasting.uncertainty_m)[0]
+    assert np.linalg.norm(truth[0, :2] - coasting.position_m[0, :2]) > r_coast  # the old gate
+    lost = trk.predict(replace(st, status=np.array([LOST])), t)
+    assert np.allclose(lost.position_m[0, :2], [8000.0, 0.0])  # the mean still coasts
+    ok = gate.plausible(truth, np.array([50.0]), lost.position_m, lost.uncertainty_m)
+    assert ok[0], (lost.uncertainty_m, gate.radius_m(lost.uncertainty_m))
+    # and the widening is what the reach and the coast say, not more
+    reach = (st.last_sigma_m[0] + trk.speed_max_mps * t) / np.sqrt(2.0)
+    assert np.isclose(lost.uncertainty_m[0], np.hypot(reach, 40.0 * t))
+
+
 def test_gate_refuses_far_wide_inconsistent_or_off_height_fixes() -> None:
     g = EstimateGate(gate_m=600.0, n_sigma=3.0, max_fix_sigma_m=400.0)
     pred = np.zeros((5, 3))

@@ -37,7 +37,10 @@ sigma exceeds ``single_max_m``.
 Uncertainty cap: the horizontal position covariance handed on is capped by what the target could
 have done since its last update, sigma <= (sigma_last + v_max * age) / sqrt(2) (the RMS radius
 of a disc of reach radius); uncapped white-noise growth is cubic in the age and gave ghost
-restarts 10-20 km away.
+restarts 10-20 km away. A lost track's spread is at least that disc's about its coasted mean,
+sigma^2 >= reach^2 + d^2 (d the distance coasted since the last update): its velocity may be why
+it was lost (a turn under weak detection), and a gate about the coast alone, its CV spread a few
+hundred metres, ran off the target for good (missions/hard-weak.yaml, 2 deg, seed 100004).
 
 Prediction (for guidance): p(k+1|k) = p + v dt, v bounded by ``speed_max_mps``; the heading is
 held while the predicted speed is below ``stopped_speed_mps``. A lost track's guidance point
@@ -179,6 +182,21 @@ class BearingTracker:
         age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
         reach = (st.last_sigma_m + self.speed_max_mps * np.maximum(age, 0.0)) / np.sqrt(2.0)
         cov = _cap_horizontal(cov, np.maximum(reach, 1.0))
+        # a lost track's mean coasts on at its last velocity, which may be why it was lost (a
+        # turn under weak detection): the target is somewhere in the reach disc about the last
+        # updated position, so the spread handed to association and the plausibility gate is
+        # at least that disc's about the coasted mean, sigma_h^2 >= reach^2 + d^2, d the
+        # coasted distance (a gate about the coast alone ran off the target for good)
+        lost = stale & np.isfinite(st.last_update_s)
+        if lost.any():
+            d = row_norm(_bound_speed(st.x[lost, 3:5], self.speed_max_mps)) * age[lost]
+            want = reach[lost] ** 2 + d**2
+            have = cov[lost, 0, 0] + cov[lost, 1, 1]
+            f = np.sqrt(np.maximum(want / np.maximum(have, 1e-9), 1.0))
+            c = cov[lost]
+            c[:, :2, :] *= f[:, None, None]
+            c[:, :, :2] *= f[:, None, None]
+            cov[lost] = c
         vel = np.zeros((x.shape[0], 3))
         vel[:, :2] = _bound_speed(x[:, 3:5], self.speed_max_mps)
         speed = np.hypot(vel[:, 0], vel[:, 1])
