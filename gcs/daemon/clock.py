@@ -57,6 +57,15 @@ RESET_CONFIRM = 3  # consecutive stamps on a new (earlier) clock that make a reb
 MAX_RATE = 1.0e4  # the clock rate (vehicle s per wall s) assumed at most, for the consensus
 
 
+@dataclass(frozen=True)
+class SyncChange:
+    """A vehicle's clock became unsynchronisable (``synced=False``) or synchronised again."""
+
+    sysid: int
+    synced: bool
+    why: str
+
+
 @dataclass
 class VehicleClock:
     """One vehicle's boot clock as the ground station hears it (all times in seconds)."""
@@ -389,6 +398,19 @@ class FleetClock:
             else:
                 log.info("system %d rebooted", sysid)
 
+    def restart_fresh(self, g: float) -> None:
+        """Forget the fleet clock (and a checkpoint's seed), keep the vehicles' readings: the
+        map is rebuilt from them as for a fleet heard for the first time at ground time ``g``."""
+        self.seed = {}
+        self.anchor = None
+        self.last_f = None
+        for c in self.clocks.values():
+            c.delta = None
+            c.rel.clear()
+        for c in self.clocks.values():
+            if c.newest_tau is not None:
+                self._update(c.sysid, g)
+
     def forget(self, sysid: int) -> None:
         """``sysid`` is lost: another vehicle carries the fleet clock if it did."""
         if self.anchor == sysid:
@@ -453,10 +475,11 @@ class FleetClock:
                 return tau > p + self.future_s
         return False
 
-    def unsynced(self, g: float) -> list[int]:
-        """Vehicles newly found unsynchronisable (checked once a second): stamped traffic for
-        ``sync_timeout_s`` and no estimate, or TIMESYNC readings that do not agree to
-        ``tol_s`` (``sync == "poor"``). Each is returned once until it is synchronised again."""
+    def sync_changes(self, g: float) -> list[SyncChange]:
+        """Vehicles whose synchronisation changed (checked once a second): newly found
+        unsynchronisable (stamped traffic for ``sync_timeout_s`` and no estimate, or TIMESYNC
+        readings that do not agree to ``tol_s``: ``sync == "poor"``), each said once, and, once
+        said, synchronised again."""
         if g < self._next_sync_check:
             return []
         self._next_sync_check = g + 1.0
@@ -468,9 +491,15 @@ class FleetClock:
             bad = c.delta is None or (rel is not None and rel[2] > self.tol_s)
             if bad and not c.warned:
                 c.warned = True
-                out.append(s)
-            elif not bad:
+                why = (
+                    "no clock estimate"
+                    if c.delta is None
+                    else f"TIMESYNC readings spread {rel[2] if rel else 0.0:.3f} s"
+                )
+                out.append(SyncChange(s, False, why))
+            elif not bad and c.warned:
                 c.warned = False
+                out.append(SyncChange(s, True, f"synchronised ({c.source})"))
         return out
 
     def status(self, g: float) -> dict[int, dict[str, Any]]:

@@ -1,5 +1,27 @@
 """The daemon's loop: MAVLink in, one :class:`~gcs.pipeline.pipeline.Pipeline` step per scan time,
-setpoints out. All the math is the pipeline's; this module only moves data.
+setpoints out. All the math is the pipeline's; this module only moves data between the parts,
+one job each, that pass typed values (never side channels):
+
+* :mod:`gcs.daemon.dispatch`: every decoded message taken or refused, the reason returned
+  (:class:`~gcs.daemon.dispatch.Dispatched`, from the registry's
+  :class:`~gcs.daemon.vehicles.Taken` and the gatherer's and assembler's refusals);
+* :mod:`gcs.daemon.vehicles`, :mod:`gcs.daemon.scans`, :mod:`gcs.daemon.clock`: the vehicles,
+  their scans gathered by scan time (a ready :class:`~gcs.daemon.scans.Bucket` says whether it
+  was complete), their clocks mapped onto one fleet clock;
+* :mod:`gcs.daemon.inputs`: one scan time's pipeline input and the step's setpoints
+  (:class:`~gcs.daemon.inputs.StepPlan`);
+* :mod:`gcs.daemon.modes` and :mod:`gcs.daemon.engage`: discovery and mode changes
+  (:class:`~gcs.daemon.modes.ModeAction`), and the engage state machine
+  (:class:`~gcs.daemon.engage.EngageOrder`);
+* :mod:`gcs.daemon.health`: the problems of links, clocks and steps
+  (:class:`~gcs.daemon.health.LinkChange`);
+* :mod:`gcs.daemon.gcs_log` and :mod:`gcs.daemon.resume`: the run log and the checkpoint;
+* :mod:`gcs.link.ground_clock`: the ground clock, injected (the replay runs the daemon on a
+  recorded flight's times).
+
+Ground time: the loop reads the ground clock once per turn (the link ticks it as data arrives)
+and decides everything of that turn on that one time; the tlog stamps every frame in and out
+with it (plus a fixed offset to UNIX time), so a replay of the tlog sees the same times.
 
 Steps run on the ground station's mission clock: every vehicle's own boot clock is mapped onto
 the fleet clock (:class:`gcs.daemon.clock.FleetClock`: TIMESYNC, broadcast every 0.25 s, and
@@ -10,6 +32,8 @@ vehicle interpolated to F_k in that vehicle's own clock, each scan's sensor posi
 vehicle's telemetry at the scan's own stamp, and the commands of the step
 go to every vehicle that is online and in GUIDED (the others are reported and not commanded, and
 are inactive for the pipeline). Wall-clock jitter and the speedup of an emulator change nothing.
+A vehicle's own TIMESYNC request (``tc1 = 0``) is answered by the MAVLink convention (``tc1`` =
+the ground time in ns, ``ts1`` echoed), to that vehicle, at most every 50 ms.
 
 Per step the daemon log (:class:`~gcs.daemon.gcs_log.GcsLog`: ``DIR/gcs_log.chunks`` appended
 in chunks by a writer thread while flying, ``DIR/gcs_log.npz`` when the daemon stops) records the
@@ -19,8 +43,8 @@ commands and the latency from the arrival of the scan's last report to the setpo
 
 Strangers: the link records routes only for the mission's system ids and sends the GCS heartbeat
 only to discovered vehicles (:mod:`gcs.link.connection`); a vehicle's mode changes are acted on
-(logged, setpoints resent) in a burst of :data:`MODE_EVENT_BURST`, then at most once per
-``mode_event_min_s`` wall seconds; the changes beyond are counted
+(logged, setpoints resent) in a burst of :data:`~gcs.daemon.modes.MODE_EVENT_BURST`, then at most
+once per ``mode_event_min_s`` wall seconds; the changes beyond are counted
 (``events["mode_changes_suppressed"]``) and the newest state acted on a period later. With
 signing, the outgoing timestamp is reserved in ``DIR/signing-timestamp.json``
 (:mod:`gcs.link.signing`).
@@ -38,7 +62,7 @@ allocator covers targets in mission order, K each, see :mod:`gcs.pipeline.alloca
 setpoints are cancelled; it rejoins with its next accepted report. ``counters()`` reports
 ``lost``, ``degraded`` and ``uncovered_targets``.
 
-Restart: with ``out_dir`` the daemon checkpoints after every step (:mod:`gcs.daemon.checkpoint`,
+Restart: with ``out_dir`` the daemon checkpoints after every step (:mod:`gcs.daemon.resume`,
 fsynced, before the ``progress`` line; it carries the log rows not yet on disk) and, started
 again with the same mission and folder, resumes from it: the pipeline's state, the last step's
 time (older reports are stale), the vehicle map and the log so far, every reported step kept.
@@ -51,7 +75,6 @@ from __future__ import annotations
 import logging
 import math
 import sys
-import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -59,26 +82,29 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from gcs.daemon.checkpoint import FILE_NAME as CHECKPOINT_NAME
-from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
+from gcs.daemon.dispatch import Dispatched, Dispatcher, src_system
+from gcs.daemon.engage import Engager
 from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
-from gcs.daemon.problems import STEP_LATE_S, UNKNOWN_QUIET_S, Problems
+from gcs.daemon.health import Health
+from gcs.daemon.inputs import InputBuilder, enu_z_to_relative_alt  # noqa: F401 - re-exported
+from gcs.daemon.modes import MODE_EVENT_BURST, ModeAction, ModeWatcher  # noqa: F401
+from gcs.daemon.problems import Problems
+from gcs.daemon.resume import CheckpointData, Resume
 from gcs.daemon.scans import Bucket, ScanGatherer
-from gcs.daemon.setpoints import Setpoint, SetpointSender
+from gcs.daemon.setpoints import SetpointSender
 from gcs.daemon.stdout_lines import listening_line, progress_line
-from gcs.daemon.vehicles import Event, VehicleRegistry, VehicleState
+from gcs.daemon.vehicles import VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
-from gcs.frames import LocalFrame, compass_to_paper, paper_to_compass_deg
+from gcs.frames import LocalFrame
 from gcs.link import Link, Signing, bound_address, open_link
-from gcs.link.autopilots import ARDUPILOT, cmd_engage, is_guided, mode_name
+from gcs.link.autopilots import cmd_engage, mode_name
 from gcs.link.codec import gcs_heartbeat
+from gcs.link.ground_clock import GroundClock, LiveClock
 from gcs.mission import Mission
 from gcs.pipeline.pipeline import Pipeline
-from gcs.types import BearingScan, FleetState, StepInput, StepOutput
+from gcs.types import StepInput, StepOutput
 
-FloatArray = NDArray[np.float64]
 MAVLinkMessage = Any
 
 log = logging.getLogger(__name__)
@@ -86,8 +112,8 @@ log = logging.getLogger(__name__)
 LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature")
 GCS_SYSID = 255
 SIGNING_STATE_NAME = "signing-timestamp.json"
-MODE_EVENT_BURST = 3  # mode changes of one vehicle acted on at once before the rate limit
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
+TIME_ANSWER_MIN_S = 0.05  # a vehicle's own TIMESYNC requests are answered at most this often
 
 
 @dataclass
@@ -122,19 +148,11 @@ def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
     return replace(mission, params=replace(mission.params, alpha=float(alpha)))
 
 
-def enu_z_to_relative_alt(
-    frame: LocalFrame, position_m: FloatArray, z_m: float, home_amsl_m: float | None = None
-) -> float:
-    """Height above the vehicle's home (m) of the point at ENU z ``z_m`` above ``position_m``'s
-    x, y: its AMSL altitude minus ``home_amsl_m`` (the vehicle's HOME_POSITION altitude, AMSL),
-    or minus the mission origin's altitude while no HOME_POSITION was heard."""
-    _, _, h = frame.to_geodetic(float(position_m[0]), float(position_m[1]), float(z_m))
-    home = frame.origin.alt_m if home_amsl_m is None else float(home_amsl_m)
-    return float(h) - home
-
-
 class Daemon:
-    """The ground-station daemon for one mission (see module docs); :meth:`run` until stopped."""
+    """The ground-station daemon for one mission (see module docs); :meth:`run` until stopped.
+
+    ``clock``: the ground clock (:mod:`gcs.link.ground_clock`; default the live one), injected
+    by the replay (:mod:`gcs.tools.replay`) to re-run a recorded flight on its recorded times."""
 
     def __init__(
         self,
@@ -142,10 +160,12 @@ class Daemon:
         config: DaemonConfig,
         link: Link | None = None,
         out: IO[str] | None = None,
+        clock: GroundClock | None = None,
     ) -> None:
         self.mission = mission
         self.cfg = config
         self.out = out if out is not None else sys.stdout
+        self.clock: GroundClock = LiveClock() if clock is None else clock
         self.out_dir = Path(config.out_dir) if config.out_dir else None
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -166,6 +186,10 @@ class Daemon:
         elif tlog is not None:
             link.write_tlog(tlog, max_bytes=config.tlog_max_bytes)
         self.link = link
+        # a real link ticks the ground clock as data arrives and stamps its tlog with it
+        self._link_ticks = isinstance(link, Link)
+        if self._link_ticks:
+            link.clock = self.clock
         # per-sender state only for the mission's systems; heartbeats only to discovered ones
         link.allowed_systems = frozenset(int(u.sysid) for u in mission.uavs)
         link.broadcast_filter = self._discovered
@@ -180,37 +204,46 @@ class Daemon:
         )
         self.pipeline = Pipeline(mission)
         self.log = GcsLog(mission, self.out_dir, chunk_rows=config.log_every_steps)
-        self.speed_min = np.array([u.speed_min_mps for u in mission.uavs], float)
-        self.speed_max = np.array([u.speed_max_mps for u in mission.uavs], float)
+        # what is wrong now, said once when it starts and once when it ends (gcs.daemon.problems)
+        self.problems = Problems(log)
+        self.health = Health(mission, self.registry, self.problems, config.scan_timeout_s)
+        self.modes = ModeWatcher(self.registry, self.problems, config.mode_event_min_s)
+        self.dispatcher = Dispatcher(self.registry, self.gatherer, self.setpoints)
+        self.engager = Engager()
+        self.inputs = InputBuilder(mission, self.registry, self.frame)
+        self.resume = None if self.out_dir is None else Resume(mission, self.out_dir)
         self._stop = False
         self._prev_pred = np.full((mission.n_targets, 3), np.nan)
-        self._engage_tries: dict[int, int] = {}
-        self._engage_last: dict[int, float] = {}
-        self._next_hb = 0.0
+        self._next_hb = -math.inf
+        self._t_last = 0.0
+        self._time_answered: dict[int, float] = {}  # sysid -> when its TIMESYNC was answered
         self.last_output: StepOutput | None = None
         # called after each step's setpoints left (so they add no latency), e.g. the status feed
         self.step_listeners: list[Callable[[StepInput, StepOutput], None]] = []
         self.close_hooks: list[Callable[[], None]] = []
         self.finished = False  # the duration was reached
-        self.wall_start = time.perf_counter()
-        self.received: Counter[str] = Counter()  # accepted messages by type
+        self.wall_start = self.clock.read()
         self.events: Counter[str] = Counter()  # lost, rejoined, resumed, step_error ...
-        self._online: dict[int, bool] = {}
-        self.restart: dict[str, Any] | None = None  # what resuming from a checkpoint did
-        self._resume_pending = False
-        self._restarts: list[dict[str, Any]] = []
-        # what is wrong now, said once when it starts and once when it ends (gcs.daemon.problems)
-        self.problems = Problems(log)
-        self.late_s = STEP_LATE_S
-        self._unknown_heard: dict[int, float] = {}  # unknown system id -> wall time last heard
-        self._handler_errors: set[str] = set()  # message types whose handler failed
         self.epoch_f: float | None = None  # fleet-clock time of mission time 0 (the first step)
-        self._mode_acted: dict[int, tuple[float, float]] = {}  # sysid -> (tokens, when)
-        self._mode_due: dict[int, float] = {}  # sysid -> when a suppressed change is acted on
-        if self.out_dir is not None and config.checkpoint:
+        if self.resume is not None and config.checkpoint:
             self._resume()
         if self.restart is None:
             self.log.start_fresh()
+
+    # ---- parts' state, as the daemon shows it -------------------------------------------------
+    @property
+    def received(self) -> Counter[str]:
+        """Accepted messages by type."""
+        return self.dispatcher.received
+
+    @property
+    def restart(self) -> dict[str, Any] | None:
+        """What resuming from a checkpoint did (None: started fresh)."""
+        return None if self.resume is None else self.resume.restart
+
+    @property
+    def late_s(self) -> float:
+        return self.health.late_s
 
     # ---- control -------------------------------------------------------------------------------
     def _autopilot_of(self, sysid: int) -> str | None:
@@ -231,34 +264,35 @@ class Daemon:
     def mission_time_s(self) -> float:
         """The daemon's mission time: the last step's time (0 before the first)."""
         t = self.log.rows["time_s"]  # the newest rows in memory (may be flushed to a chunk)
-        return float(t[-1]) if t else float(getattr(self, "_t_last", 0.0))
+        return float(t[-1]) if t else self._t_last
 
     # ---- loop ----------------------------------------------------------------------------------
     def run(self) -> int:
         host, port = bound_address(self.link) if self.link.is_udp_server else ("", 0)
         if self.link.is_udp_server:
             print(listening_line(host, port), file=self.out, flush=True)
-        self.wall_start = time.perf_counter()
+        self.wall_start = self.clock.read()
         linger_until: float | None = None
         try:
             while not self._stop:
-                now = time.perf_counter()
+                now = self.clock.read()
                 timeout = min(0.02, self.setpoints.next_due(now), max(0.0, self._next_hb - now))
                 self.poll_once(timeout)
                 if self.finished:
                     # give the last setpoints a moment to be acknowledged, then leave
                     if linger_until is None:
-                        linger_until = time.perf_counter() + 0.5
-                    if self.setpoints.pending() == 0 or time.perf_counter() >= linger_until:
+                        linger_until = self.clock.read() + 0.5
+                    if self.setpoints.pending() == 0 or self.clock.read() >= linger_until:
                         break
         finally:
             self.close()
         return 0
 
     def poll_once(self, timeout_s: float) -> None:
-        """One turn of the loop: receive, step what is ready, resend, heartbeat, engage."""
+        """One turn of the loop: receive, step what is ready, resend, heartbeat, engage, all at
+        the one ground time the link read when its data arrived."""
         msgs = self.link.recv(timeout_s)
-        now = time.perf_counter()
+        now = self.clock.now() if self._link_ticks else self.clock.tick()
         for msg in msgs:
             self.dispatch(msg, now)
         self.advance(now)
@@ -271,10 +305,62 @@ class Daemon:
             self.dispatch(msg, now)
         return len(msgs)
 
+    def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
+        """Take or refuse one decoded message; returns the reason it was refused (None: taken).
+        See :mod:`gcs.daemon.dispatch`; the daemon acts on what it returns."""
+        d = self.dispatcher.dispatch(msg, now)
+        self._act_on(msg, d, now)
+        return d.reason
+
+    def _act_on(self, msg: MAVLinkMessage, d: Dispatched, now: float) -> None:
+        if d.reason == "unknown_system":
+            sysid = src_system(msg)
+            if sysid is not None:
+                self.health.unknown_system(sysid, now, self.mission_time_s())
+        if d.event is not None:
+            self._apply(self.modes.on_event(d.event, now, self.mission_time_s()), now)
+        if d.time_request is not None:
+            self._answer_time(int(msg.get_srcSystem()), d.time_request, now)
+
+    def _apply(self, actions: list[ModeAction], now: float) -> None:
+        for a in actions:
+            if a.kind == "heartbeat":
+                self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
+            elif a.kind == "cancel":
+                self.setpoints.cancel(a.sysid)
+            elif a.kind == "resend":
+                self.setpoints.resend_last(a.sysid, now)
+            else:
+                self.events["mode_changes_suppressed"] += 1
+
+    def _answer_time(self, sysid: int, ts1: int, now: float) -> None:
+        """Answer a vehicle's own TIMESYNC request (``tc1 = 0``) by the MAVLink convention:
+        ``tc1`` = the ground station's time (ns, the ground clock), ``ts1`` echoed; to that
+        vehicle only, at most once per :data:`TIME_ANSWER_MIN_S`."""
+        if now - self._time_answered.get(sysid, -math.inf) < TIME_ANSWER_MIN_S:
+            self.events["timesync_requests_unanswered"] += 1
+            return
+        self._time_answered[sysid] = now
+        reply = mav.MAVLink_timesync_message(int(round(now * 1e9)), int(ts1))
+        send_to = getattr(self.link, "send_to", None)
+        if send_to is not None:
+            send_to(reply, sysid)
+        else:
+            self.link.send(reply)
+        self.events["timesync_answered"] += 1
+
     def advance(self, now: float) -> None:
-        """Everything of a loop turn after receiving: lost vehicles, steps, resends, heartbeat."""
-        self._check_links(now)
-        if self._resume_pending:
+        """Everything of a loop turn after receiving, at ground time ``now``: lost vehicles,
+        steps, resends, TIMESYNC, heartbeat, engage."""
+        t_s = self.mission_time_s()
+        flying = not (self.finished or self._stop)
+        for ch in self.health.check_links(now, t_s, flying):
+            if ch.online:
+                self.events["rejoined"] += 1
+            else:
+                self.events["lost"] += 1
+                self.setpoints.cancel(ch.sysid)
+        if self.resume is not None and self.resume.pending:
             self._check_resume(now)
         self.gatherer.poll(now)
         while not self.finished:
@@ -282,7 +368,7 @@ class Daemon:
             if bucket is None:
                 break
             try:
-                self.step(bucket)
+                self.step(bucket, now)
             except Exception as exc:  # one bad step must not ground the fleet
                 self.events["step_error"] += 1
                 self.info(
@@ -291,93 +377,38 @@ class Daemon:
                     exc=True,
                     t_s=float(bucket.time_s),
                 )
-                self.problems.raise_(
-                    "step_failed",
-                    None,
-                    f"step at t={bucket.time_s:.1f} s failed: {exc!r}",
-                    float(bucket.time_s),
-                )
-            now = time.perf_counter()
-        if self._mode_due:
-            self._mode_catch_up(now)
+                self.health.step_failed(float(bucket.time_s), exc)
+        if self.modes.pending():
+            self._apply(self.modes.catch_up(now), now)
         self.setpoints.poll(now)
         clock = self.registry.clock
         if self.registry.by_sysid:
             ts1 = clock.request(now)
             if ts1 is not None:
                 self.link.send(mav.MAVLink_timesync_message(0, ts1))
-        for sysid in clock.unsynced(now):
-            v = self.registry.by_sysid.get(sysid)
-            why = (
-                f"no consistent clock estimate after {clock.sync_timeout_s:.0f} s "
-                f"(status {clock.status(now).get(sysid)})"
-            )
+        for sc in clock.sync_changes(now):
+            v = self.registry.by_sysid.get(sc.sysid)
+            why = sc.why
+            if not sc.synced:
+                why = (
+                    f"no consistent clock estimate after {clock.sync_timeout_s:.0f} s "
+                    f"(status {clock.status(now).get(sc.sysid)})"
+                )
             if v is not None:  # the clock_unsynced problem, said once (gcs.daemon.problems)
-                self.clock_sync(v, False, why)
-            else:
-                log.warning("system %d cannot be synchronised: %s", sysid, why)
+                self.clock_sync(v, sc.synced, why)
+            elif not sc.synced:
+                log.warning("system %d cannot be synchronised: %s", sc.sysid, why)
         if now >= self._next_hb:
             self.link.send(gcs_heartbeat())
             self._next_hb = now + self.cfg.heartbeat_s
         if self.cfg.engage:
-            self._engage(now)
-
-    def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
-        """Take or refuse one decoded message; returns the reason it was refused (None: taken).
-
-        Every call counts exactly once: in ``received[type]``, in ``rejected[reason]``, or (a
-        mission vehicle heard before its HEARTBEAT) in the registry's ``ignored[reason]``.
-        """
-        reg = self.registry
-        reg.last_rejected = None
-        try:
-            reason = self._dispatch(msg, now)
-        except Exception as exc:  # a message must never stop the daemon
-            kind = str(msg.get_type())
-            first = kind not in self._handler_errors  # said once per type, then at debug
-            self._handler_errors.add(kind)
-            self.info(
-                f"message {kind} refused: {exc!r}"
-                + (" (further ones at debug level, counted as handler_error)" if first else ""),
-                logging.WARNING if first else logging.DEBUG,
-                exc=log.isEnabledFor(logging.DEBUG),
-                sysid=_src_system(msg),
-            )
-            reason = "handler_error"
-        if reason is not None:
-            if reason == "undiscovered":  # ordinary traffic heard before its HEARTBEAT
-                reg.ignore(reason)
-            else:
-                reg.reject(reason)
-        elif reg.last_rejected is not None:
-            reason = reg.last_rejected
-        if reason == "unknown_system":
-            self._unknown_system(msg, now)
-        if reason is not None:
-            return reason
-        self.received[str(msg.get_type())] += 1
-        return None
-
-    def _dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
-        t = msg.get_type()
-        sysid = int(msg.get_srcSystem())
-        if t == "BEARING_REPORT":
-            if sysid not in self.registry.by_sysid:
-                return "unknown_system" if sysid not in self.registry.expected else "undiscovered"
-            reason = self.gatherer.add(msg, now)
-            if reason is None:
-                v = self.registry.by_sysid[sysid]
-                v.last_heard_wall = now
-            return reason
-        if t == "COMMAND_ACK":
-            if sysid not in self.registry.by_sysid:
-                return "unknown_system" if sysid not in self.registry.expected else "undiscovered"
-            self.setpoints.on_ack(msg)
-            return None
-        ev = self.registry.handle(msg, now)
-        if ev is not None:
-            self._event(ev, now)
-        return None
+            for o in self.engager.orders(list(self.registry.by_sysid.values()), now):
+                self.info(
+                    f"engaging {o.name} (system {o.sysid}, {o.autopilot}): DO_SET_MODE {o.mode}",
+                    sysid=o.sysid,
+                    uav=o.name,
+                )
+                self.link.send(cmd_engage(o.autopilot, o.sysid, 1))
 
     def rejections(self) -> dict[str, int]:
         """Every refused input by reason: the link's frame checks and the daemon's own."""
@@ -386,251 +417,32 @@ class Daemon:
             out[k] = out.get(k, 0) + int(v)
         return out
 
-    def _unknown_system(self, msg: MAVLinkMessage, now: float) -> None:
-        sysid = _src_system(msg)
-        if sysid is None:
-            return
-        first = sysid not in self._unknown_heard
-        self._unknown_heard[sysid] = now
-        if first or not self.problems.is_open("unknown_system", f"system {sysid}"):
-            self.problems.raise_(
-                "unknown_system",
-                f"system {sysid}",
-                f"unknown system {sysid} is talking (not in the mission): its frames are refused",
-                self.mission_time_s(),
-                sysid=sysid,
-            )
-
-    def _check_links(self, now: float) -> None:
-        t_s = self.mission_time_s()
-        for sysid, heard in list(self._unknown_heard.items()):
-            if now - heard > UNKNOWN_QUIET_S:
-                del self._unknown_heard[sysid]
-                self.problems.clear("unknown_system", f"system {sysid}", t_s, "silent since")
-        if self.finished or self._stop:
-            return  # the mission is flown: vehicles going quiet now are not lost
-        for v in self.registry.by_sysid.values():
-            online = v.online(now, self.registry.lost_after_s)
-            was = self._online.get(v.sysid)
-            self._online[v.sysid] = online
-            if was is None or was == online:
-                continue
-            if online:
-                self.events["rejoined"] += 1
-                self.info(
-                    f"{v.name} (system {v.sysid}) heard again: rejoins the allocation",
-                    sysid=v.sysid,
-                    uav=v.name,
-                    t_s=t_s,
-                )
-                self.problems.clear("vehicle_lost", v.name, t_s, "heard again", sysid=v.sysid)
-            else:
-                self.events["lost"] += 1
-                self.setpoints.cancel(v.sysid)
-                self.problems.raise_(
-                    "vehicle_lost",
-                    v.name,
-                    f"{v.name} (system {v.sysid}) silent for {self.registry.lost_after_s:g} s: "
-                    "lost, allocation re-runs without it",
-                    t_s,
-                    sysid=v.sysid,
-                    uav=v.name,
-                )
-
-    def _event(self, ev: Event, now: float) -> None:
-        v = ev.vehicle
-        mode = _mode_name(v.custom_mode, v.autopilot)
-        t_s = self.mission_time_s()
-        ids: dict[str, Any] = {"sysid": v.sysid, "uav": v.name}
-        if ev.kind == "discovered":
-            self.link.send(gcs_heartbeat())  # let it know a GCS is there straight away
-            ap = v.autopilot or "unknown autopilot"
-            self.info(
-                f"discovered system {v.sysid} as {v.name} ({ap}, mode {mode})", t_s=t_s, **ids
-            )
-            if not v.guided:
-                self.problems.raise_(
-                    "not_guided",
-                    v.name,
-                    f"{v.name} (system {v.sysid}) is in {mode}, not GUIDED: not commanded",
-                    t_s,
-                    **ids,
-                )
-            return
-        if not v.guided:
-            self.setpoints.cancel(v.sysid)  # never command a vehicle out of GUIDED (sends nothing)
-        if not self._mode_token(v.sysid, now):
-            # a vehicle toggling modes (or someone forging its heartbeats): act once per period
-            self.events["mode_changes_suppressed"] += 1
-            self._mode_due.setdefault(v.sysid, now + self.cfg.mode_event_min_s)
-            return
-        old = _mode_name(ev.old_mode, v.autopilot)
-        if v.guided:
-            self.info(
-                f"{v.name} (system {v.sysid}) back in GUIDED from {old}: resending", t_s=t_s, **ids
-            )
-            self.problems.clear("not_guided", v.name, t_s, "back in GUIDED", **ids)
-            self.setpoints.resend_last(v.sysid, now)
-        elif is_guided(v.autopilot, ev.old_mode):
-            self.problems.raise_(
-                "not_guided",
-                v.name,
-                f"{v.name} (system {v.sysid}) left GUIDED for {mode}: not commanded",
-                t_s,
-                **ids,
-            )
-            self.setpoints.cancel(v.sysid)
-        else:
-            self.info(f"{v.name} (system {v.sysid}) mode {old} -> {mode}", t_s=t_s, **ids)
-
     def clock_sync(self, v: VehicleState, synced: bool, why: str = "") -> None:
-        """Hook for the per-vehicle clock synchronisation (see gcs.daemon.problems,
-        ``clock_unsynced``): call it whenever vehicle ``v``'s clock mapping onto the mission
-        clock is lost (``synced=False``, ``why`` says how) or found again (``synced=True``);
-        the problem is said once when it starts and once when it ends."""
-        t_s = self.mission_time_s()
-        if synced:
-            self.problems.clear("clock_unsynced", v.name, t_s, why, sysid=v.sysid, uav=v.name)
-            return
-        msg = f"{v.name} (system {v.sysid}): clock cannot be synchronised" + (
-            f" ({why})" if why else ""
-        )
-        self.problems.raise_("clock_unsynced", v.name, msg, t_s, sysid=v.sysid, uav=v.name)
-
-    def _mode_token(self, sysid: int, now: float) -> bool:
-        """Token bucket per vehicle: a burst of MODE_EVENT_BURST mode changes is acted on at
-        once (an operator switching out and back), then one per ``mode_event_min_s``."""
-        period = max(self.cfg.mode_event_min_s, 1e-9)
-        tokens, last = self._mode_acted.get(sysid, (float(MODE_EVENT_BURST), now))
-        tokens = min(float(MODE_EVENT_BURST), tokens + (now - last) / period)
-        if tokens < 1.0:
-            self._mode_acted[sysid] = (tokens, now)
-            return False
-        self._mode_acted[sysid] = (tokens - 1.0, now)
-        return True
-
-    def _mode_catch_up(self, now: float) -> None:
-        """Act on the newest mode of vehicles whose changes were suppressed, once due."""
-        for sysid, due in list(self._mode_due.items()):
-            if now < due:
-                continue
-            del self._mode_due[sysid]
-            v = self.registry.by_sysid.get(sysid)
-            if v is None:
-                continue
-            if v.guided:
-                self.info(f"{v.name} (system {sysid}) in GUIDED after mode changes: resending")
-                self.setpoints.resend_last(sysid, now)
-            else:
-                mode = _mode_name(v.custom_mode, v.autopilot)
-                self.info(f"{v.name} (system {sysid}) in {mode}: not commanded")
-
-    def _engage(self, now: float) -> None:
-        for v in self.registry.by_sysid.values():
-            if v.sysid in self._engage_tries and v.guided:
-                self._engage_tries[v.sysid] = 10**9  # engaged once; the operator decides after
-            tries = self._engage_tries.get(v.sysid, 0)
-            if v.guided and tries == 0:
-                self._engage_tries[v.sysid] = 10**9
-                continue
-            if tries >= 10 or now - self._engage_last.get(v.sysid, -math.inf) < 1.0:
-                continue
-            self._engage_tries[v.sysid] = tries + 1
-            self._engage_last[v.sysid] = now
-            ap = v.autopilot or ARDUPILOT
-            target = "GUIDED_COURSE" if ap != ARDUPILOT else "GUIDED"
-            self.info(
-                f"engaging {v.name} (system {v.sysid}, {ap}): DO_SET_MODE {target}",
-                sysid=v.sysid,
-                uav=v.name,
-            )
-            self.link.send(cmd_engage(ap, v.sysid, 1))
+        """Vehicle ``v``'s clock mapping onto the mission clock was lost (``synced=False``,
+        ``why`` says how) or found again (``synced=True``): the ``clock_unsynced`` problem
+        (:meth:`gcs.daemon.health.Health.clock_sync`), said once when it starts and once when it
+        ends."""
+        self.health.clock_sync(v, synced, why, self.mission_time_s())
 
     # ---- one step ------------------------------------------------------------------------------
-    def build_input(self, bucket: Bucket, now: float) -> tuple[StepInput, list[int]]:
-        """The pipeline input of one scan time, and the indices of the UAVs to command."""
-        m = self.mission
-        clock = self.registry.clock
+    def step(self, bucket: Bucket, now: float | None = None) -> StepOutput:
+        """Run the pipeline on ``bucket`` at ground time ``now`` (default: the clock's turn),
+        send its setpoints, log, checkpoint."""
+        now = self.clock.now() if now is None else now
         if self.epoch_f is None:
             self.epoch_f = bucket.time_s
-        t = bucket.time_s - self.epoch_f
-        s = m.n_uavs
-        pos = np.full((s, 3), np.nan)
-        hdg = np.full(s, np.nan)
-        spd = np.full(s, np.nan)
-        vg = np.full((s, 2), np.nan)  # ground velocity and reported wind (gcs.pipeline.wind)
-        wind = np.full((s, 2), np.nan)
-        active = np.zeros(s, dtype=bool)
-        commanded: list[int] = []
-        for v in self.registry.online(now):
-            tau = clock.to_vehicle(v.sysid, bucket.time_s)
-            st = None if tau is None else v.state_at(tau)
-            if st is None:
-                continue
-            pos[v.index] = st.position_m
-            hdg[v.index] = st.heading_rad
-            spd[v.index] = st.speed_mps
-            if st.ground_velocity_mps is not None:
-                vg[v.index] = st.ground_velocity_mps
-            if v.wind_mps is not None:
-                wind[v.index] = v.wind_mps
-            if v.guided:
-                active[v.index] = True
-                commanded.append(v.index)
-        scans: list[BearingScan] = []
-        for idx in sorted(bucket.scans):
-            sc = bucket.scans[idx]
-            sensor = self.registry.by_index(idx)
-            st = None if sensor is None else sensor.state_at(sc.time_usec * 1e-6)
-            if st is None:
-                self.gatherer.counters["scan_without_position"] += 1
-                continue
-            f_scan = bucket.fleet_time_s.get(idx, bucket.time_s)
-            scans.append(
-                BearingScan(
-                    uav_index=idx,
-                    time_s=f_scan - self.epoch_f,
-                    sensor_position_m=st.position_m.copy(),
-                    azimuth_rad=np.asarray(compass_to_paper(sc.azimuth_compass_rad), float),
-                    elevation_rad=sc.elevation_rad.copy(),
-                    sigma_az_rad=sc.azimuth_std_rad.copy(),
-                    sigma_el_rad=sc.elevation_std_rad.copy(),
-                )
-            )
-        fleet = FleetState(t, pos, hdg, spd, active, vg, wind)
-        return StepInput(time_s=t, fleet=fleet, scans=tuple(scans)), commanded
-
-    def step(self, bucket: Bucket) -> StepOutput:
-        now = time.perf_counter()
-        inp, commanded = self.build_input(bucket, now)
-        t0 = time.perf_counter()
+        plan = self.inputs.build(bucket, now, self.epoch_f)
+        if plan.scans_without_position:
+            self.gatherer.counters["scan_without_position"] += plan.scans_without_position
+        inp = plan.input
+        t0 = self.clock.read()
         out = self.pipeline.step(inp)
-        t1 = time.perf_counter()
+        t1 = self.clock.read()
+        for sysid, sp in self.inputs.setpoints(plan, out):
+            self.setpoints.send(sysid, sp, now)
+        sent = self.clock.read()
+        complete = bucket.complete
         cmd = out.commands
-        for i in commanded:
-            h, v, z = float(cmd.heading_rad[i]), float(cmd.speed_mps[i]), float(cmd.altitude_m[i])
-            if not (math.isfinite(h) and math.isfinite(v) and math.isfinite(z)):
-                continue
-            sysid = int(self.mission.uavs[i].sysid)
-            veh = self.registry.by_sysid.get(sysid)
-            home = None if veh is None else veh.home_amsl_m
-            rel = enu_z_to_relative_alt(self.frame, inp.fleet.position_m[i], z, home)
-            course = None if cmd.course_rad is None else float(cmd.course_rad[i])
-            if course is not None and math.isfinite(course):
-                h = course  # the course over ground the guidance planned (wind-aware)
-            sp = Setpoint(
-                heading_deg=float(paper_to_compass_deg(h)),
-                airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
-                altitude_rel_m=rel,
-                # above the vehicle's own home (HOME_POSITION), else the mission origin
-                altitude_amsl_m=rel + (self.frame.origin.alt_m if home is None else home),
-                course=course is not None and math.isfinite(course),
-            )
-            self.setpoints.send(sysid, sp, t1)
-        sent = time.perf_counter()
-        complete = all(sc.complete for sc in bucket.scans.values()) and self.gatherer._complete(
-            bucket, now
-        )
         self.log.append(
             time_s=inp.time_s,
             fleet_position_m=inp.fleet.position_m,
@@ -668,14 +480,8 @@ class Daemon:
             except Exception as exc:  # a listener never stops the flight
                 self.gatherer.counters["listener_errors"] += 1
                 self.info(f"step listener failed: {exc!r}", logging.ERROR, exc=True, t_s=inp.time_s)
-        if self._resume_pending:
-            self._resume_pending = False
-            if self.restart is not None:
-                self.restart["first_step_s"] = inp.time_s
-                self.info(
-                    f"resumed: first step at t={inp.time_s:.1f} s "
-                    f"(checkpoint t={self.restart['checkpoint_s']:.1f} s)"
-                )
+        if self.resume is not None and self.resume.pending:
+            self.resume.first_step(inp.time_s)
         if self.out_dir is not None and self.cfg.checkpoint:
             self.write_checkpoint()
         if self.cfg.progress:  # after the checkpoint: a step reported is a step kept
@@ -687,57 +493,17 @@ class Daemon:
         return out
 
     def _step_problems(self, t_s: float, complete: bool, latency_s: float, out: StepOutput) -> None:
-        """The problems one step shows: incomplete, late, coverage (and the end of a failure)."""
+        """The problems one step shows (:meth:`gcs.daemon.health.Health.step`)."""
         self._t_last = float(t_s)
-        pr = self.problems
-        pr.clear("step_failed", None, t_s, "the next step succeeded")
-        pr.streak(
-            "step_incomplete",
-            not complete,
-            f"step at t={t_s:.1f} s ran without every scan (scan timeout "
-            f"{self.cfg.scan_timeout_s:g} s)",
-            t_s,
-        )
-        pr.streak(
-            "step_late",
-            latency_s > self.late_s,
-            f"step at t={t_s:.1f} s: setpoints left {latency_s:.2f} s after its last report "
-            f"(over {self.late_s:g} s)",
-            t_s,
-        )
-        m = self.mission
-        a = np.asarray(out.assignment)
-        counts = np.bincount(a[a >= 0], minlength=m.n_targets)
-        k = int(m.params.coverage_k)
-        uncovered: dict[str | None, str] = {}
-        degraded: dict[str | None, str] = {}
-        for i, tgt in enumerate(m.targets):
-            c = int(counts[i])
-            if c == 0:
-                uncovered[tgt.name] = f"target {tgt.name} has no UAV following it (K={k})"
-            elif c < k:
-                degraded[tgt.name] = f"target {tgt.name} followed by {c} of K={k} UAVs"
-        pr.sync("target_uncovered", uncovered, t_s)
-        pr.sync("coverage_degraded", degraded, t_s)
+        self.health.step(t_s, complete, latency_s, out)
 
     # ---- output --------------------------------------------------------------------------------
     def coverage(self) -> tuple[list[str], list[str]]:
         """(lost vehicle names, names of the targets the last step left without K followers)."""
-        reg = self.registry
-        now = time.perf_counter()
-        lost = [v.name for v in reg.by_sysid.values() if not v.online(now, reg.lost_after_s)]
-        uncovered: list[str] = []
-        out = self.last_output
-        if out is not None:
-            a = np.asarray(out.assignment)
-            n = self.mission.n_targets
-            counts = np.bincount(a[a >= 0], minlength=n)
-            k = self.mission.params.coverage_k
-            uncovered = [self.mission.targets[i].name for i in range(n) if counts[i] < k]
-        return lost, uncovered
+        return self.health.coverage(self.clock.read(), self.last_output)
 
     def counters(self) -> dict[str, Any]:
-        now = time.perf_counter()
+        now = self.clock.read()
         lost, uncovered = self.coverage()
         return {
             "link": dict(self.link.counters),
@@ -751,11 +517,11 @@ class Daemon:
             "assembler": dict(self.gatherer.assembler.counters),
             "setpoints": dict(self.setpoints.counters),
             "steps": len(self.log),
-            "wall_s": time.perf_counter() - self.wall_start,
+            "wall_s": now - self.wall_start,
             "lost": lost,
             "degraded": bool(uncovered),
             "uncovered_targets": uncovered,
-            "restarts": list(self._restarts) + ([self.restart] if self.restart else []),
+            "restarts": [] if self.resume is None else self.resume.all_restarts(),
             "vehicles": {
                 str(v.sysid): {
                     "uav": v.name,
@@ -792,134 +558,79 @@ class Daemon:
         }
         self.log.finish()
 
-    # ---- checkpoint / restart ------------------------------------------------------------------
+    # ---- checkpoint / restart (gcs.daemon.resume) ---------------------------------------------
     def write_checkpoint(self) -> None:
-        assert self.out_dir is not None
-        if self.gatherer.last_step_s is None or self.epoch_f is None:
+        assert self.resume is not None
+        last, epoch = self.gatherer.last_step_s, self.epoch_f
+        if last is None or epoch is None:
             return
-        last = int(round((self.gatherer.last_step_s - self.epoch_f) * 1e6))  # mission time
-        clock = {
-            "epoch_f": self.epoch_f,
-            "deltas": {str(k): c.delta for k, c in self.registry.clock.clocks.items()},
-        }
-        try:
-            save_checkpoint(
-                self.out_dir / CHECKPOINT_NAME,
-                self.mission,
-                len(self.log),
-                last,
-                {v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
-                self._prev_pred,
-                self.pipeline.state,
-                clock=clock,
+        ok = self.resume.save(
+            CheckpointData(
+                steps=len(self.log),
+                last_step_s=last - epoch,  # mission time
+                epoch_f=epoch,
+                deltas={k: c.delta for k, c in self.registry.clock.clocks.items()},
+                modes={v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
+                prev_pred=self._prev_pred,
+                state=self.pipeline.state,
                 log_rows=self.log.pending_arrays(),
-                extra={"restarts": list(self._restarts) + ([self.restart] if self.restart else [])},
             )
-        except OSError as exc:
+        )
+        if not ok:
             self.events["checkpoint_error"] += 1
-            self.info(f"checkpoint not written: {exc!r}", logging.WARNING)
 
     def _resume(self) -> None:
-        """Pick the mission up from DIR/checkpoint.npz (and DIR/gcs_log.npz) if they fit."""
-        assert self.out_dir is not None
-        ck = load_checkpoint(self.out_dir / CHECKPOINT_NAME, self.mission, self.pipeline.state)
-        if ck is None:
-            if (self.out_dir / CHECKPOINT_NAME).exists():
-                self.info("checkpoint does not fit this mission: starting from fresh reports")
+        """Pick the mission up from DIR/checkpoint.npz (and the daemon log) if they fit."""
+        assert self.resume is not None
+        r = self.resume.load(self.pipeline.state)
+        if r is None:
             return
-        self.pipeline.state = ck.state
-        t_ck = ck.last_step_usec * 1e-6  # mission time of the last step
-        ckc = ck.clock or {}
-        self.epoch_f = float(ckc.get("epoch_f", 0.0))
-        self.gatherer.last_step_s = self.epoch_f + t_ck
-        deltas = ckc.get("deltas")
-        if deltas is None:  # a checkpoint without a clock map: its times were the vehicles'
-            deltas = {str(int(u.sysid)): 0.0 for u in self.mission.uavs}
-        self.registry.clock.seed = {
-            int(k): float(d) for k, d in dict(deltas).items() if d is not None
-        }
-        self._prev_pred = ck.prev_pred
-        for sysid, mode in ck.vehicles.items():
+        self.pipeline.state = r.state
+        self.epoch_f = r.epoch_f
+        self.gatherer.last_step_s = r.last_step_f
+        self.registry.clock.seed = dict(r.deltas)
+        self._prev_pred = r.prev_pred
+        for sysid, mode in r.modes.items():
             idx = self.registry.expected.get(sysid)
             if idx is None:
                 continue
             v = VehicleState(sysid, idx, self.mission.uavs[idx].name, custom_mode=mode)
             self.registry.by_sysid[sysid] = v
         try:
-            self.log.restore(t_ck, ck.log_rows)
+            self.log.restore(r.t_s, r.log_rows)
         except Exception as exc:  # an unreadable log is not a reason to stay on the ground
             self.info(f"previous gcs log not restored: {exc!r}")
             self.log.start_fresh()
-        self._restarts = [r for r in ck.extra.get("restarts", []) if isinstance(r, dict)]
-        self.restart = {"checkpoint_s": t_ck, "steps": ck.steps, "first_step_s": None}
-        self._resume_pending = True
         self.events["resumed"] += 1
-        self.info(f"resuming from checkpoint: step {ck.steps}, t={t_ck:.1f} s")
-
-    def _restore_log(self, t_ck: float) -> None:
-        assert self.out_dir is not None
-        path = self.out_dir / "gcs_log.npz"
-        if not path.is_file():
-            return
-        try:
-            arrays, meta = load_gcs_log(path)
-            t = np.asarray(arrays["time_s"], float)
-            keep = int(np.sum(t <= t_ck + 1e-6))
-            rows = {k: list(np.asarray(arrays[k])[:keep]) for k in GcsLog.KEYS}
-        except Exception as exc:  # an unreadable log is not a reason to stay on the ground
-            self.info(f"previous gcs_log.npz not restored: {exc!r}", logging.WARNING, exc=True)
-            return
-        self.log.rows = rows
-        self._restarts = list(dict(meta.get("counters") or {}).get("restarts") or [])
 
     def _check_resume(self, now: float) -> None:
         """Drop the checkpoint if the vehicles' clock is older than it (the fleet restarted)."""
-        if self.restart is None:
+        assert self.resume is not None
+        if self.resume.restart is None:
             return
         f = self.registry.fleet_clock_s(now)
         if f is None or self.epoch_f is None:
             return
-        ref = f - self.epoch_f  # mission time of the vehicles' clocks as mapped
-        if self.restart.get("first_heard_s") is None:
-            self.restart["first_heard_s"] = ref  # the vehicles' clock when first heard again
-        t_ck = float(self.restart["checkpoint_s"])
-        if ref >= t_ck - self.mission.params.dt_s:
+        if not self.resume.check(f - self.epoch_f):
             return
-        self.info(
-            f"vehicles' clock t={ref:.1f} s is older than the checkpoint (t={t_ck:.1f} s): "
-            "rebuilding from fresh reports",
-            logging.WARNING,
-        )
         self.events["checkpoint_dropped"] += 1
         self.pipeline = Pipeline(self.mission)
         self.gatherer.last_step_s = None
         self.gatherer.buckets.clear()
         self.epoch_f = None
-        clock = self.registry.clock
-        clock.seed = {}
-        clock.anchor = None
-        clock.last_f = None
-        for c in clock.clocks.values():
-            c.delta = None
-            c.rel.clear()
-        for c in clock.clocks.values():
-            if c.newest_tau is not None:
-                clock._update(c.sysid, now)
+        self.registry.clock.restart_fresh(now)
         self._prev_pred = np.full((self.mission.n_targets, 3), np.nan)
         self.log.drain()
         self.log = GcsLog(self.mission, self.out_dir, chunk_rows=self.cfg.log_every_steps)
         self.log.start_fresh()
-        self.restart = None
-        self._resume_pending = False
 
     def close(self) -> None:
         try:
             if self.out_dir is None:
                 self.log.drain()
             self.save()
-            if self.finished and self.out_dir is not None:
-                # the mission is flown: nothing to resume
-                (self.out_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
+            if self.finished and self.resume is not None:
+                self.resume.finished()  # the mission is flown: nothing to resume
         finally:
             self.link.close()
             for hook in self.close_hooks:
@@ -927,13 +638,6 @@ class Daemon:
                     hook()
                 except Exception as exc:
                     self.info(f"close hook failed: {exc!r}", logging.ERROR, exc=True)
-
-
-def _src_system(msg: MAVLinkMessage) -> int | None:
-    try:
-        return int(msg.get_srcSystem())
-    except Exception:
-        return None
 
 
 def _mode_name(mode: int | None, autopilot: str | None = None) -> str:

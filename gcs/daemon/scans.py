@@ -35,6 +35,14 @@ from gcs.link.codec import AssembledScan, ScanAssembler
 
 MAVLinkMessage = Any
 
+# the assembler's refusals (gcs.link.codec.Offered) as the daemon counts them
+ASSEMBLER_REASONS = {
+    "duplicate": "duplicate",
+    "late": "stale",
+    "inconsistent": "invalid_value",
+    "bad_index": "invalid_value",
+}
+
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
 
@@ -48,6 +56,13 @@ class Bucket:
     last_rx: float  # wall time of the report that completed its newest scan
     scans: dict[int, AssembledScan] = field(default_factory=dict)  # by mission UAV index
     fleet_time_s: dict[int, float] = field(default_factory=dict)  # each scan's mapped time
+    # set by ScanGatherer.ready: every vehicle the step waited for had delivered its scan
+    covered: bool = False
+
+    @property
+    def complete(self) -> bool:
+        """Covered, and every scan whole (no partial scan let out by the assembler)."""
+        return self.covered and all(sc.complete for sc in self.scans.values())
 
     @property
     def time_usec(self) -> int:
@@ -120,18 +135,10 @@ class ScanGatherer:
         reason = self.check(msg, now)
         if reason is not None:
             return reason
-        a = self.assembler.counters
-        before = (a["duplicate"], a["late"], a["inconsistent"], a["bad_index"])
-        for scan in self.assembler.add(msg, now):
+        offered = self.assembler.offer(msg, now)
+        for scan in offered.scans:
             self._file(scan, now)
-        after = (a["duplicate"], a["late"], a["inconsistent"], a["bad_index"])
-        if after[0] > before[0]:
-            return "duplicate"
-        if after[1] > before[1]:
-            return "stale"
-        if after[2] > before[2] or after[3] > before[3]:
-            return "invalid_value"
-        return None
+        return None if offered.refused is None else ASSEMBLER_REASONS[offered.refused]
 
     def poll(self, now: float) -> None:
         """Let timed-out partial scans out of the assembler."""
@@ -178,19 +185,22 @@ class ScanGatherer:
             need |= set(range(self.registry.mission.n_uavs))
         return need
 
-    def _complete(self, b: Bucket, now: float) -> bool:
+    def covers(self, b: Bucket, now: float) -> bool:
+        """Every vehicle a step waits for now (:meth:`expected`) has its scan in ``b``."""
         return self.expected(now).issubset(b.scans)
 
     def ready(self, now: float) -> Bucket | None:
-        """Pop the oldest bucket that may be stepped now (None: wait)."""
+        """Pop the oldest bucket that may be stepped now (None: wait); its ``covered`` says
+        whether it held the scan of every vehicle waited for."""
         if not self.buckets:
             return None
         keys = sorted(self.buckets, key=lambda k: self.buckets[k].time_s)
         oldest = self.buckets[keys[0]]
+        covered = self.covers(oldest, now)
         go = (
-            self._complete(oldest, now)
+            covered
             or now - oldest.first_rx >= self.timeout_s
-            or any(self._complete(self.buckets[k], now) for k in keys[1:])
+            or any(self.covers(self.buckets[k], now) for k in keys[1:])
         )
         if not go:
             return None
@@ -199,7 +209,8 @@ class ScanGatherer:
             vals = sorted(oldest.fleet_time_s.values())
             mid = len(vals) // 2
             oldest.time_s = vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
-        if not self._complete(oldest, now):
+        oldest.covered = covered
+        if not covered:
             self.counters["incomplete_step"] += 1
         self.last_step_s = oldest.time_s
         # buckets that now fall within the closed step's tolerance are late

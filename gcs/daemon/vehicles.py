@@ -51,7 +51,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -168,6 +168,22 @@ class Event:
     old_mode: int | None = None
 
 
+@dataclass(frozen=True)
+class Taken:
+    """What :meth:`VehicleRegistry.handle` did with one message (``verdict=True``).
+
+    ``refused``: why it was dropped (None: taken; counted in ``rejected``, or in ``ignored``
+    for ``undiscovered``); ``event``: a discovery or mode change; ``time_request``: the ``ts1``
+    (ns) of the vehicle's own TIMESYNC request (``tc1 = 0``), for the caller to answer."""
+
+    event: Event | None = None
+    refused: str | None = None
+    time_request: int | None = None
+
+
+TAKEN = Taken()
+
+
 class VehicleRegistry:
     """Discovered vehicles of one mission, keyed by system id."""
 
@@ -191,20 +207,19 @@ class VehicleRegistry:
         self.rejected: Counter[str] = Counter()
         self.ignored: Counter[str] = Counter()  # dropped, but not bad input (undiscovered)
         self.events: Counter[str] = Counter()
-        self.last_rejected: str | None = None
         self.first_discovery_wall: float | None = None
         self.clock = FleetClock(dt, future_s=self.future_s, reorder_s=self.reorder_s)
         self.reset_listeners: list[Callable[[int], None]] = []  # called with a rebooted sysid
 
-    def reject(self, reason: str) -> None:
-        """Count one refused message (``last_rejected`` says why, for the caller)."""
+    def reject(self, reason: str) -> Taken:
+        """Count one refused message; returns the verdict that says why."""
         self.rejected[reason] += 1
-        self.last_rejected = reason
+        return Taken(refused=reason)
 
-    def ignore(self, reason: str) -> None:
-        """Count one dropped message that is not bad input (``last_rejected`` says why)."""
+    def ignore(self, reason: str) -> Taken:
+        """Count one dropped message that is not bad input; returns the verdict."""
         self.ignored[reason] += 1
-        self.last_rejected = reason
+        return Taken(refused=reason)
 
     def by_index(self, index: int) -> VehicleState | None:
         sysid = int(self.mission.uavs[index].sysid)
@@ -213,21 +228,33 @@ class VehicleRegistry:
     def online(self, now_wall: float) -> list[VehicleState]:
         return [v for v in self.by_sysid.values() if v.online(now_wall, self.lost_after_s)]
 
-    def handle(self, msg: MAVLinkMessage, now_wall: float) -> Event | None:
-        """Update from one received message; returns a discovery / mode-change event."""
+    @overload
+    def handle(self, msg: MAVLinkMessage, now_wall: float) -> Event | None: ...
+
+    @overload
+    def handle(self, msg: MAVLinkMessage, now_wall: float, verdict: Literal[True]) -> Taken: ...
+
+    def handle(
+        self, msg: MAVLinkMessage, now_wall: float, verdict: bool = False
+    ) -> Event | Taken | None:
+        """Update from one received message; returns a discovery / mode-change event, or with
+        ``verdict`` the whole :class:`Taken` (why it was refused, what to answer)."""
+        taken = self._take(msg, now_wall)
+        return taken if verdict else taken.event
+
+    def _take(self, msg: MAVLinkMessage, now_wall: float) -> Taken:
         sysid = int(msg.get_srcSystem())
         mtype = msg.get_type()
         v = self.by_sysid.get(sysid)
         if mtype == "HEARTBEAT":
             if int(msg.type) == mav.MAV_TYPE_GCS:
-                return None  # another ground station: not a vehicle
+                return TAKEN  # another ground station: not a vehicle
             if int(msg.get_srcComponent()) != AUTOPILOT_COMPONENT:
                 if v is not None:
                     v.last_heard_wall = now_wall
-                return None  # companion components (the bearing sensor) do not make a vehicle
+                return TAKEN  # companion components (the bearing sensor) do not make a vehicle
             if sysid not in self.expected:
-                self.reject("unknown_system")
-                return None
+                return self.reject("unknown_system")
             event: Event | None = None
             if v is None:
                 idx = self.expected[sysid]
@@ -244,24 +271,25 @@ class VehicleRegistry:
             v.last_heard_wall = now_wall
             if event is None and old != v.custom_mode:
                 event = Event("mode", v, old)
-            return event
+            return TAKEN if event is None else Taken(event)
         if v is None:
             if sysid not in self.expected:
-                self.reject("unknown_system")
-            else:
-                self.ignore("undiscovered")
-            return None
+                return self.reject("unknown_system")
+            return self.ignore("undiscovered")
         if mtype == "GLOBAL_POSITION_INT":
-            if self._position(v, msg, now_wall):
-                v.last_heard_wall = now_wall
+            why = self._position(v, msg, now_wall)
+            if why is not None:
+                return self.reject(why)
+            v.last_heard_wall = now_wall
         elif mtype == "TIMESYNC":
-            if int(msg.tc1) != 0:  # a reply to our request (tc1 = 0 is the vehicle asking)
-                r = self.clock.on_timesync(sysid, int(msg.tc1), int(msg.ts1), now_wall)
-                if r == "reset":
-                    self._clock_reset(v)
-                elif r is not None:
-                    self.reject(r)
-                    return None
+            if int(msg.tc1) == 0:  # the vehicle asking for our time: the caller answers
+                v.last_heard_wall = now_wall
+                return Taken(time_request=int(msg.ts1))
+            r = self.clock.on_timesync(sysid, int(msg.tc1), int(msg.ts1), now_wall)
+            if r == "reset":
+                self._clock_reset(v)
+            elif r is not None:
+                return self.reject(r)
             v.last_heard_wall = now_wall
         elif mtype == "SYSTEM_TIME":
             self.clock.clock(sysid).system_time = True
@@ -269,35 +297,31 @@ class VehicleRegistry:
             if r == "reset":
                 self._clock_reset(v)
             elif r is not None:
-                self.reject(r)
-                return None
+                return self.reject(r)
             v.last_heard_wall = now_wall
         elif mtype == "HOME_POSITION":
             lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
             if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -1000 <= alt <= 50000):
-                self.reject("invalid_value")
-                return None
+                return self.reject("invalid_value")
             v.home_amsl_m = float(alt)
             v.home_enu_m = np.array(self.frame.to_enu(lat, lon, alt), float)
             v.last_heard_wall = now_wall
         elif mtype == "VFR_HUD":
             a = float(msg.airspeed)
             if not (math.isfinite(a) and a >= 0.0):
-                self.reject("invalid_value")
-                return None
+                return self.reject("invalid_value")
             v.airspeed_mps = a
             v.last_heard_wall = now_wall
         elif mtype == "WIND":
             frm, spd = float(msg.direction), float(msg.speed)
             if not (math.isfinite(frm) and math.isfinite(spd) and 0.0 <= spd < 100.0):
-                self.reject("invalid_value")
-                return None
+                return self.reject("invalid_value")
             a = math.radians(frm)  # where it blows FROM (compass) -> ENU vector it moves to
             v.wind_mps = (-spd * math.sin(a), -spd * math.cos(a))
             v.last_heard_wall = now_wall
         else:
             v.last_heard_wall = now_wall
-        return None
+        return TAKEN
 
     def fleet_clock_s(self, now_wall: float) -> float | None:
         """The fleet clock's consensus now (None: no synchronised vehicle heard lately)."""
@@ -316,8 +340,8 @@ class VehicleRegistry:
         for listener in self.reset_listeners:
             listener(sysid)
 
-    def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> bool:
-        """Add one GLOBAL_POSITION_INT sample; False (and counted) when it is refused."""
+    def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> str | None:
+        """Add one GLOBAL_POSITION_INT sample; returns why it is refused (None: taken)."""
         g = decode_global_position_int(msg)
         if not (
             -90.0 <= g.lat_deg <= 90.0
@@ -325,13 +349,11 @@ class VehicleRegistry:
             and -1000.0 <= g.alt_m <= 50000.0
             and (math.isnan(g.hdg_deg) or 0.0 <= g.hdg_deg < 360.0)
         ):
-            self.reject("invalid_value")
-            return False
+            return "invalid_value"
         x, y, z = self.frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
         pos = np.array([x, y, z], dtype=float)
         if not np.all(np.isfinite(pos)) or math.hypot(x, y) > MAX_RANGE_M:
-            self.reject("invalid_value")
-            return False
+            return "invalid_value"
         if math.isfinite(g.hdg_deg):
             psi = float(compass_deg_to_paper(g.hdg_deg))
         else:
@@ -341,13 +363,11 @@ class VehicleRegistry:
         if v.samples:
             newest = v.samples[-1].time_s
             if t == newest:
-                self.reject("duplicate")
-                return False
+                return "duplicate"
             if newest - REORDER_INSERT_S <= t < newest and any(
                 abs(x.time_s - t) <= 1e-4 for x in v.samples
             ):
-                self.reject("duplicate")  # the same sample again, reordered on the link
-                return False
+                return "duplicate"  # the same sample again, reordered on the link
             if newest - REORDER_INSERT_S <= t < newest:
                 # reordered on the link by less than REORDER_INSERT_S: put it in its place
                 sample = Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps))
@@ -355,18 +375,16 @@ class VehicleRegistry:
                 v.samples.clear()
                 v.samples.extend(samples)
                 self.events["reordered"] += 1
-                return True
+                return None
             if newest - self.reorder_s <= t < newest:
-                self.reject("stale")
-                return False
+                return "stale"
         r = self.clock.observe(v.sysid, t, now_wall)
         if r == "reset":  # the vehicle's clock went back by more than reorder_s (reboot)
             self._clock_reset(v)
         elif r is not None:
-            self.reject(r)
-            return False
+            return r
         v.samples.append(Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps)))
-        return True
+        return None
 
 
 def _time(s: Sample) -> float:

@@ -180,6 +180,17 @@ def _seq_age(ref: int, s: int) -> int:
     return ((ref - s + half) % _UINT32) - half
 
 
+@dataclass(frozen=True)
+class Offered:
+    """What one BEARING_REPORT did in the :class:`ScanAssembler`: the scans it completed or
+    evicted, and why it was refused (None: taken): ``duplicate``, ``late`` (its scan already
+    went out), ``inconsistent`` (count or time differ from the scan's first report) or
+    ``bad_index``."""
+
+    scans: list[AssembledScan]
+    refused: str | None
+
+
 class ScanAssembler:
     """Collect BEARING_REPORTs per source (system id, component id) and scan_seq.
 
@@ -211,10 +222,14 @@ class ScanAssembler:
 
         Messages of other types are ignored (returns []).
         """
+        return self.offer(msg, now_s).scans
+
+    def offer(self, msg: MAVLinkMessage, now_s: float) -> Offered:
+        """:meth:`add`, also saying why the report was not taken (:class:`Offered`)."""
         if msg.get_msgId() != mav_d.MAVLINK_MSG_ID_BEARING_REPORT:
-            return []
+            return Offered([], None)
         src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
-        return self.add_detection(
+        return self.offer_detection(
             src,
             int(msg.scan_seq),
             int(msg.time_usec),
@@ -239,41 +254,52 @@ class ScanAssembler:
         row: tuple[float, float, float, float],
         now_s: float,
     ) -> list[AssembledScan]:
+        return self.offer_detection(src, seq, time_usec, index, count, row, now_s).scans
+
+    def offer_detection(
+        self,
+        src: tuple[int, int],
+        seq: int,
+        time_usec: int,
+        index: int,
+        count: int,
+        row: tuple[float, float, float, float],
+        now_s: float,
+    ) -> Offered:
+        """:meth:`add_detection`, also returning why the detection was refused."""
         out = self.poll(now_s)
+
+        def refused(reason: str) -> Offered:
+            self.counters[reason] += 1
+            return Offered(out, reason)
+
         done = self._done.setdefault(src, OrderedDict())
         if seq in done:
-            key = "duplicate" if (count == 0 or index in done[seq]) else "late"
-            self.counters[key] += 1
-            return out
+            return refused("duplicate" if (count == 0 or index in done[seq]) else "late")
         opened = self._open.setdefault(src, OrderedDict())
         pend = opened.get(seq)
         if pend is None:
             if count > 0 and index >= count:
-                self.counters["bad_index"] += 1
-                return out
+                return refused("bad_index")
             # too many open scans of this source: the oldest ones go out partial; a scan
             # older than all the open ones that would itself be evicted is late
             while len(opened) >= self.max_open:
                 oldest = max(opened, key=lambda s: _seq_age(seq, s))
                 if _seq_age(seq, oldest) < 0:
-                    self.counters["late"] += 1
-                    return out
+                    return refused("late")
                 out.append(self._emit(src, oldest))
             pend = _Pending(time_usec, count, now_s, {})
             opened[seq] = pend
         else:
             if count != pend.count or time_usec != pend.time_usec:
-                self.counters["inconsistent"] += 1
-                return out
+                return refused("inconsistent")
             if index in pend.rows:
-                self.counters["duplicate"] += 1
-                return out
+                return refused("duplicate")
         if count == 0:
             out.append(self._emit(src, seq))
-            return out
+            return Offered(out, None)
         if index >= count:
-            self.counters["bad_index"] += 1
-            return out
+            return refused("bad_index")
         if not all(math.isfinite(v) for v in row):
             self.counters["non_finite"] += 1
             pend.rows[index] = (math.nan, math.nan, math.nan, math.nan)
@@ -281,7 +307,7 @@ class ScanAssembler:
             pend.rows[index] = row
         if len(pend.rows) == count:
             out.append(self._emit(src, seq))
-        return out
+        return Offered(out, None)
 
     def poll(self, now_s: float) -> list[AssembledScan]:
         """Emit (partial) every scan open for longer than ``timeout_s``."""

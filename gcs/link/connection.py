@@ -89,6 +89,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
 from gcs.link.foreign import is_public, unknown_msg_id  # noqa: E402
+from gcs.link.ground_clock import GroundClock  # noqa: E402
 from gcs.link.ports import claim_udp_port, keep_udp_port  # noqa: E402
 from gcs.link.signing import ChallengeLimiter, SigningMAVLink, TimestampStore  # noqa: E402
 
@@ -190,8 +191,9 @@ def _classify_bad(reason: str) -> str:
     return "malformed"
 
 
-def _tlog_stamp() -> bytes:
-    return struct.pack(">Q", int(time.time() * 1.0e6) & ~3)
+def _tlog_stamp(clock: GroundClock | None = None) -> bytes:
+    us = int(time.time() * 1.0e6) if clock is None else clock.stamp_us()
+    return struct.pack(">Q", us & ~3)
 
 
 class Link:
@@ -223,6 +225,9 @@ class Link:
         self.tlog_keep = 10
         self._challenges = ChallengeLimiter()
         self._closed = False
+        # the ground clock (gcs.link.ground_clock): ticked by recv() once the socket is ready,
+        # its held time stamps the tlog (None: each frame stamped with the wall clock)
+        self.clock: GroundClock | None = None
 
     # -- identity -------------------------------------------------------------------------
     @property
@@ -263,7 +268,7 @@ class Link:
     def _log(self, frame: bytes) -> None:
         if self._tlog is None:
             return
-        rec = _tlog_stamp() + frame
+        rec = _tlog_stamp(self.clock) + frame
         if (
             self.tlog_max_bytes is not None
             and self._tlog_bytes > 0
@@ -427,7 +432,8 @@ class Link:
             return
         if not self._challenges.allow(addr, time.monotonic()):
             return
-        msg = dialect.MAVLink_timesync_message(0, time.time_ns())
+        ts1 = time.time_ns() if self.clock is None else int(round(self.clock.now() * 1e9))
+        msg = dialect.MAVLink_timesync_message(0, ts1)
         self.mav.stamp_outgoing()
         buf = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
@@ -453,14 +459,17 @@ class Link:
         out: list[MAVLinkMessage] = []
         if self._closed:
             return out
+        ready: list[Any] = [True]
         if timeout_s > 0.0:
             try:
                 ready, _, _ = select.select([self.fileno()], [], [], timeout_s)
             except (OSError, ValueError):
                 self.counters["io_error"] += 1
-                return out
-            if not ready:
-                return out
+                ready = []
+        if self.clock is not None:
+            self.clock.tick()  # one ground time for the whole batch and this turn's sends
+        if not ready:
+            return out
         for _ in range(_MAX_READS_PER_RECV):
             got = self._read_once(out)
             if not got:
@@ -501,6 +510,11 @@ class Link:
         """Pack ``msg`` with this link's source ids and send it; False if it could not go out."""
         return self._send_with(self.mav, msg)
 
+    def send_to(self, msg: MAVLinkMessage, target_system: int) -> bool:
+        """Send ``msg`` (a message without target fields, e.g. a TIMESYNC answer) to system
+        ``target_system`` only, as a message addressed to it would go."""
+        return self._send_with(self.mav, msg, int(target_system))
+
     def send_as(self, msg: MAVLinkMessage, source_system: int, source_component: int) -> bool:
         """Send ``msg`` as if from (``source_system``, ``source_component``) on this socket.
 
@@ -516,7 +530,7 @@ class Link:
             self._packers[key] = packer
         return self._send_with(packer, msg)
 
-    def _send_with(self, packer: Any, msg: MAVLinkMessage) -> bool:
+    def _send_with(self, packer: Any, msg: MAVLinkMessage, target: int | None = None) -> bool:
         if self._closed:
             return False
         if self.mav.signing.sign_outgoing and self.mav.signing.secret_key is not None:
@@ -527,7 +541,7 @@ class Link:
         packer.total_bytes_sent += len(buf)
         ok = self._write(
             buf,
-            int(getattr(msg, "target_system", 0) or 0),
+            int(getattr(msg, "target_system", 0) or 0) if target is None else target,
             int(getattr(msg, "target_component", 0) or 0),
         )
         if ok:

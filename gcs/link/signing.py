@@ -58,7 +58,6 @@ from gcs.dialect import mavlink as dialect
 
 log = logging.getLogger(__name__)
 
-_SIGNED_FLAG = 0x01  # MAVLINK_IFLAG_SIGNED in incompat_flags
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01 00:00:00 UTC
 TICKS_PER_S = 100_000  # signing timestamps count 10 us
 NEW_STREAM_SLACK_TICKS = 60 * TICKS_PER_S  # a new stream may start 60 s in the past (spec)

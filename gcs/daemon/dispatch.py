@@ -1,0 +1,105 @@
+"""Dispatch: every decoded message taken or refused, with the reason returned, never stored.
+
+:meth:`Dispatcher.dispatch` routes one message (BEARING_REPORT to the
+:class:`~gcs.daemon.scans.ScanGatherer`, COMMAND_ACK to the
+:class:`~gcs.daemon.setpoints.SetpointSender`, the rest to the
+:class:`~gcs.daemon.vehicles.VehicleRegistry`) and returns a :class:`Dispatched`: the reason it
+was refused (None: taken), the discovery or mode change it caused and the TIMESYNC request
+(``ts1``) to answer. Every message counts exactly once: in ``received[type]``, in the registry's
+``rejected[reason]``, or (a mission vehicle heard before its HEARTBEAT: ``undiscovered``) in
+its ``ignored[reason]``. A handler that raises never stops the daemon: the message is refused as
+``handler_error``, said at warning level once per message type and at debug level after.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from gcs.daemon.scans import ScanGatherer
+from gcs.daemon.setpoints import SetpointSender
+from gcs.daemon.vehicles import TAKEN, Event, Taken, VehicleRegistry
+
+log = logging.getLogger(__name__)
+
+MAVLinkMessage = Any
+
+
+@dataclass(frozen=True)
+class Dispatched:
+    """What one message did (see module docs)."""
+
+    reason: str | None = None  # why it was refused (None: taken)
+    event: Event | None = None
+    time_request: int | None = None  # ts1 (ns) of the vehicle's own TIMESYNC request
+    ack: tuple[int, int] | None = None  # (command, result) of a COMMAND_ACK
+
+
+def src_system(msg: MAVLinkMessage) -> int | None:
+    try:
+        return int(msg.get_srcSystem())
+    except Exception:
+        return None
+
+
+class Dispatcher:
+    """Routes messages to the registry, the scan gatherer and the setpoint sender."""
+
+    def __init__(
+        self, registry: VehicleRegistry, gatherer: ScanGatherer, setpoints: SetpointSender
+    ) -> None:
+        self.registry = registry
+        self.gatherer = gatherer
+        self.setpoints = setpoints
+        self.received: Counter[str] = Counter()  # accepted messages by type
+        self._handler_errors: set[str] = set()  # message types whose handler failed
+
+    def dispatch(self, msg: MAVLinkMessage, now: float) -> Dispatched:
+        """Take or refuse ``msg`` received at ground time ``now``."""
+        try:
+            d = self._route(msg, now)
+        except Exception as exc:  # a message must never stop the daemon
+            kind = str(msg.get_type())
+            first = kind not in self._handler_errors  # said once per type, then at debug
+            self._handler_errors.add(kind)
+            log.log(
+                logging.WARNING if first else logging.DEBUG,
+                "message %s refused: %r%s",
+                kind,
+                exc,
+                " (further ones at debug level, counted as handler_error)" if first else "",
+                extra={"sysid": src_system(msg)},
+                exc_info=log.isEnabledFor(logging.DEBUG),
+            )
+            self.registry.reject("handler_error")
+            return Dispatched("handler_error")
+        if d.reason is None:
+            self.received[str(msg.get_type())] += 1
+        return d
+
+    def _route(self, msg: MAVLinkMessage, now: float) -> Dispatched:
+        t = msg.get_type()
+        sysid = int(msg.get_srcSystem())
+        reg = self.registry
+        if t in ("BEARING_REPORT", "COMMAND_ACK"):
+            if sysid not in reg.by_sysid:
+                if sysid not in reg.expected:
+                    return Dispatched(reg.reject("unknown_system").refused)
+                return Dispatched(reg.ignore("undiscovered").refused)
+            if t == "COMMAND_ACK":
+                self.setpoints.on_ack(msg)
+                return Dispatched(ack=(int(msg.command), int(msg.result)))
+            reason = self.gatherer.add(msg, now)
+            if reason is not None:
+                return Dispatched(reg.reject(reason).refused)
+            reg.by_sysid[sysid].last_heard_wall = now
+            return Dispatched()
+        taken: Taken = reg.handle(msg, now, True)
+        if taken is TAKEN:
+            return Dispatched()
+        return Dispatched(taken.refused, taken.event, taken.time_request)
+
+
+__all__ = ["Dispatched", "Dispatcher", "src_system"]
