@@ -406,3 +406,79 @@ def test_duration_counts_mission_time_not_the_autopilots_uptime(mission: Mission
     assert d.finished
     t = np.asarray(d.log.rows["time_s"])
     assert t[0] == 0.0 and t[-1] == pytest.approx(30.0, abs=0.05) and len(t) == 11
+
+
+def test_clock_unsynced_problem_ends_when_the_clock_syncs_again(
+    mission: Mission, caplog: pytest.LogCaptureFixture
+) -> None:
+    """uav3's TIMESYNC answers are seconds apart for 10 s, then good again: clock_unsynced opens
+    once (warning) and, once the good readings are the most of the window, closes once (info);
+    it used to stay open for ever."""
+    import logging
+
+    f = Fleet(mission, [0.0, 5.0, 3600.0, 7200.0])
+    orig = f.tau
+    broken = {"on": True}
+
+    def tau(i: int, t: float | None = None) -> float:
+        bad = broken["on"] and i == 2 and t is not None
+        return orig(i, t) + (float(f.rng.uniform(-2.0, 2.0)) if bad else 0.0)
+
+    f.tau = tau  # type: ignore[method-assign]
+    with caplog.at_level(logging.INFO, logger="gcs.daemon.runner"):
+        f.run(10.0)
+        assert f.daemon.problems.subjects("clock_unsynced") == ["uav3"]
+        broken["on"] = False
+        f.run(30.0)
+    assert f.daemon.problems.subjects("clock_unsynced") == []
+    said = [
+        (r.levelname, r.getMessage())
+        for r in caplog.records
+        if getattr(r, "code", None) == "clock_unsynced"
+    ]
+    assert [lv for lv, _ in said] == ["WARNING", "INFO"], said
+    assert "synchronised" in said[1][1] and "uav3" in said[1][1]
+    assert f.daemon.clock_status(f.g)["uav3"]["sync"] == "good"
+
+
+def test_a_vehicles_own_timesync_request_is_answered(mission: Mission) -> None:
+    """A vehicle asking for the ground station's time (TIMESYNC tc1 = 0, ts1 = its clock) gets
+    the MAVLink answer: tc1 = the ground time in ns, ts1 echoed, to that vehicle only; a burst
+    is answered at most every 50 ms, and a system the mission does not know gets nothing."""
+    from gcs.daemon.runner import TIME_ANSWER_MIN_S
+    from gcs.link.ground_clock import ReplayClock
+    from gcs.tools.replay import RecordingLink
+
+    clock = ReplayClock(unix_offset_us=0)
+    link = RecordingLink()
+    targets: list[int | None] = []
+    orig = link.send_to
+
+    def send_to(msg: Any, target_system: int) -> bool:
+        targets.append(target_system)
+        return orig(msg, target_system)
+
+    link.send_to = send_to  # type: ignore[method-assign]
+    d = Daemon(mission, DaemonConfig(mavlink_url="test"), link, clock=clock)  # type: ignore[arg-type]
+    now = clock.set_stamp(123_456_000)
+    d.dispatch(parsed(heartbeat(), 2, 1), now)
+
+    def answers() -> list[Any]:
+        return [m for m in link.sent if m.get_type() == "TIMESYNC" and int(m.tc1) != 0]
+
+    ts1 = 987_654_321_000
+    assert d.dispatch(parsed(mav.MAVLink_timesync_message(0, ts1), 2, 1), now) is None
+    (a,) = answers()
+    assert int(a.ts1) == ts1 and int(a.tc1) == 123_456_000_000 and targets == [2]
+    # a burst: the next request 10 ms later is not answered, one 50 ms later is
+    now2 = clock.set_stamp(123_466_000)
+    d.dispatch(parsed(mav.MAVLink_timesync_message(0, ts1 + 1), 2, 1), now2)
+    assert len(answers()) == 1 and d.events["timesync_requests_unanswered"] == 1
+    now3 = clock.set_stamp(123_456_000 + int(TIME_ANSWER_MIN_S * 1e6))
+    d.dispatch(parsed(mav.MAVLink_timesync_message(0, ts1 + 2), 2, 1), now3)
+    assert [int(m.ts1) for m in answers()] == [ts1, ts1 + 2]
+    # a stranger asking is refused, not answered; the request is no clock reading of ours
+    assert d.dispatch(parsed(mav.MAVLink_timesync_message(0, ts1), 77, 1), now3) == (
+        "unknown_system"
+    )
+    assert len(answers()) == 2 and d.registry.rejected.get("stale", 0) == 0

@@ -146,18 +146,41 @@ def test_replay_reproduces_the_recorded_setpoints(demo_dir: Path, mission: Missi
     assert f"replayed {steps} steps" in p.stdout and "heading  difference: max" in p.stdout
 
 
-@pytest.mark.xfail(
-    reason="since the merge of the clock model (gcs/daemon/clock.py) a replay no longer "
-    "reproduces every recorded setpoint: the fleet clock depends on more than the tlog's "
-    "stamps (open: feed the replay the clock's ground time)",
-    strict=False,
-)
 def test_replay_reproduces_the_recorded_setpoints_exactly(demo_dir: Path, mission: Mission) -> None:
+    """The tlog holds the ground time of every turn of the recorded daemon (the stamps, offset
+    by what its TIMESYNC requests carry): the replayed daemon, on those times, sends every
+    recorded setpoint bit for bit, and none that was not recorded."""
     from gcs.tools.replay import replay
 
     same = replay(demo_dir / "flight.tlog", mission).summary(1e-3)
+    assert same["ground_time"] == "exact"
+    assert same["recorded_only"] == 0 and same["replayed_only"] == 0
     for kind in ("heading_deg", "speed_mps", "altitude_m"):
-        assert same[kind]["over_tol"] == 0 and same[kind]["max_abs"] == 0.0
+        assert same[kind]["n"] > 0
+        assert same[kind]["over_tol"] == 0 and same[kind]["max_abs"] == 0.0, (kind, same[kind])
+
+
+def test_replay_on_per_frame_wall_stamps_is_not_exact(
+    demo_dir: Path, mission: Mission, tmp_path: Path
+) -> None:
+    """The same flight re-stamped as tlogs were before the ground clock (each frame with its own
+    arrival time, a few ms apart, not its turn's ground time): the replay cannot know the
+    recorded daemon's turns and times, and its setpoints differ (the exact test above can fail)."""
+    import struct
+
+    from gcs.tools.replay import replay, tlog_records
+
+    rng = np.random.default_rng(1)
+    out = bytearray()
+    for stamp, msg in tlog_records(demo_dir / "flight.tlog"):
+        jitter = 4 * int(rng.integers(0, 500))  # 0-2 ms later, on the tlog's 4 us grid
+        out += struct.pack(">Q", stamp + jitter) + bytes(msg.get_msgbuf())
+    restamped = tmp_path / "per-frame.tlog"
+    restamped.write_bytes(bytes(out))
+    s = replay(restamped, mission).summary(1e-3)
+    assert s["ground_time"] == "approximate"
+    worst = max(s[k]["max_abs"] or 0.0 for k in ("heading_deg", "speed_mps", "altitude_m"))
+    assert worst > 0.0, s
 
 
 def test_run_exits_0_when_the_missions_duration_is_flown(tmp_path: Path) -> None:

@@ -2,23 +2,31 @@
 
     standoff-gcs replay run1/flight.tlog --mission missions/paper-4uav.yaml
 
-The tlog (written by ``standoff-gcs run``: every frame in and out, each with its wall-clock
-stamp) is read in order. Frames from the vehicles go through a fresh :class:`Daemon` exactly as
-they did live (:meth:`Daemon.dispatch`, then :meth:`Daemon.advance` at the frame's recorded wall
-time, so scan timeouts and lost links fall where they fell), on a link that sends nothing
-(:class:`RecordingLink` keeps what the replayed daemon would have sent). The frames the recorded
-daemon sent (system ``--gcs-sysid``, default 255) are its setpoints: each guided command
+The tlog (written by ``standoff-gcs run``: every frame in and out, each stamped with the ground
+time of the daemon's loop turn that heard or sent it, :mod:`gcs.link.ground_clock`) is read in
+order and grouped by stamp: one group is one turn of the recorded daemon. A fresh
+:class:`~gcs.daemon.runner.Daemon` runs on a :class:`~gcs.link.ground_clock.ReplayClock` set to
+each group's ground time: the group's frames from the vehicles go through
+:meth:`Daemon.dispatch`, then :meth:`Daemon.advance` runs, exactly as the turn ran live, on a link
+that sends nothing (:class:`RecordingLink` keeps what the replayed daemon would have sent). The
+offset between the tlog's stamps (UNIX time) and the ground time is read from the recorded
+daemon's own TIMESYNC requests, which carry the ground time in ``ts1``
+(:func:`gcs.link.ground_clock.offset_from_request`); the fleet clock, the scan timeouts and the
+lost links then fall where they fell. The frames the recorded daemon sent (system
+``--gcs-sysid``, default 255) are its setpoints: each guided command
 (MAV_CMD_GUIDED_CHANGE_HEADING / _SPEED / _ALTITUDE) is paired with the replayed daemon's command
-of the same step, vehicle and kind (the step being the latest the replay had run when the
-recorded command left; resends are not counted twice).
+of the same step, vehicle and kind (the step being the latest the replay had run after the turn;
+resends are not counted twice).
 
 Printed: steps replayed and recorded, setpoints compared, and the heading (deg, wrapped), speed
 (m/s) and altitude (m) differences: max and mean absolute, and how many differ by more than
-``--tol`` (1e-3 of the unit). The same pipeline code as the daemon runs; a difference points
-at a version change or at state the tlog does not hold (a run that resumed from a checkpoint,
-and, since the clock model of :mod:`gcs.daemon.clock`, the fleet clock's ground time: replays
-no longer match every setpoint exactly, an open item). ``--json`` prints the summary
-as JSON. Exit 0 (also when the setpoints differ: the summary says how), 2 on bad input.
+``--tol`` (1e-3 of the unit). The same pipeline code as the daemon runs, so a recorded flight is
+reproduced exactly; a difference points at a version change or at state the tlog does not hold:
+a run that resumed from a checkpoint, a turn of the recorded daemon that heard and said nothing
+(e.g. a scan timeout that let a step run with no vehicle to command), or a tlog written before
+the ground clock (``ground_time`` in the summary is then ``approximate``: its stamps were wall
+times of each frame). ``--json`` prints the summary as JSON. Exit 0 (also when the setpoints
+differ: the summary says how), 2 on bad input.
 """
 
 from __future__ import annotations
@@ -29,12 +37,14 @@ import logging
 from collections import Counter, defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from itertools import groupby
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gcs.dialect import mavlink as mav
+from gcs.link.ground_clock import ReplayClock, offset_from_request
 from gcs.mission import Mission
 
 log = logging.getLogger(__name__)
@@ -78,6 +88,9 @@ class RecordingLink:
         self.counters["tx_frames"] += 1
         return True
 
+    def send_to(self, msg: Any, target_system: int) -> bool:
+        return self.send(msg)
+
     def recv(self, timeout_s: float = 0.0) -> list[Any]:
         return []
 
@@ -93,6 +106,12 @@ class RecordingLink:
 
 def tlog_messages(path: str | Path) -> Iterator[tuple[float, Any]]:
     """(wall time s, message) of every frame of a tlog, in order."""
+    for stamp_us, msg in tlog_records(path):
+        yield stamp_us * 1e-6, msg
+
+
+def tlog_records(path: str | Path) -> Iterator[tuple[int, Any]]:
+    """(tlog stamp in UNIX microseconds, message) of every frame of a tlog, in order."""
     from gcs.link import open_tlog
 
     conn = open_tlog(path)
@@ -103,9 +122,25 @@ def tlog_messages(path: str | Path) -> Iterator[tuple[float, Any]]:
                 break
             if msg.get_type() == "BAD_DATA":
                 continue
-            yield float(getattr(msg, "_timestamp", 0.0)), msg
+            # pymavlink gives stamp * 1e-6; the stamp is an integer of microseconds
+            yield int(round(float(getattr(msg, "_timestamp", 0.0)) * 1e6)), msg
     finally:
         conn.close()
+
+
+def ground_offset(records: list[tuple[int, Any]], gcs_sysid: int = 255) -> tuple[int, bool]:
+    """(tlog stamp minus ground time in us, exact) from the recorded daemon's TIMESYNC requests
+    (``tc1 = 0``, ``ts1`` = its ground time in ns). Exact when they all agree (a tlog written
+    with the ground clock); else the most common one, or 0 when none was sent."""
+    offsets = Counter(
+        offset_from_request(stamp, int(m.ts1))
+        for stamp, m in records
+        if int(m.get_srcSystem()) == gcs_sysid and m.get_type() == "TIMESYNC" and int(m.tc1) == 0
+    )
+    if not offsets:
+        return 0, False
+    best, n = offsets.most_common(1)[0]
+    return best, n == sum(offsets.values())
 
 
 @dataclass
@@ -116,9 +151,11 @@ class ReplayResult:
     recorded_only: int = 0  # recorded setpoints with no replayed one (same step, vehicle, kind)
     replayed_only: int = 0
     diffs: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    exact_times: bool = True  # the recorded ground times were all known (see module docs)
 
     def summary(self, tol: float) -> dict[str, Any]:
         out: dict[str, Any] = {
+            "ground_time": "exact" if self.exact_times else "approximate",
             "steps_replayed": self.steps_replayed,
             "steps_recorded": self.steps_recorded,
             "setpoints_compared": self.compared,
@@ -148,34 +185,45 @@ def replay(
     """Re-run the daemon on ``tlog`` and pair its setpoints with the recorded ones."""
     from gcs.daemon.runner import Daemon, DaemonConfig
 
+    records = list(tlog_records(tlog))
+    offset, exact = ground_offset(records, gcs_sysid)
+    if not exact:
+        log.warning(
+            "%s: the recorded ground times are not all known (a tlog written before the ground "
+            "clock): the replay is approximate",
+            tlog,
+        )
+    clock = ReplayClock(offset)
     link = RecordingLink()
     cfg = DaemonConfig(mavlink_url="replay", scan_timeout_s=scan_timeout_s, checkpoint=False)
-    daemon = Daemon(mission, cfg, link=link)  # type: ignore[arg-type]
-    res = ReplayResult()
+    daemon = Daemon(mission, cfg, link=link, clock=clock)  # type: ignore[arg-type]
+    res = ReplayResult(exact_times=exact)
     # (step, sysid, kind) -> value, the first command of each in the step
     replayed: dict[tuple[int, int, str], float] = {}
     recorded: dict[tuple[int, int, str], float] = {}
     rec_steps: set[int] = set()
     n_sent = 0
-    for wall, msg in tlog_messages(tlog):
-        src = int(msg.get_srcSystem())
+    for stamp, group in groupby(records, key=lambda r: r[0]):
+        turn = [m for _, m in group]
+        now = clock.set_stamp(stamp)
+        for msg in turn:
+            if int(msg.get_srcSystem()) != gcs_sysid:
+                daemon.dispatch(msg, now)
+        daemon.advance(now)
         step = len(daemon.log) - 1
-        if src == gcs_sysid:
-            cv = command_value(msg)
-            if cv is not None and step >= 0:
-                key = (step, cv[0], cv[1])
-                recorded.setdefault(key, cv[2])
+        if step < 0:
+            n_sent = len(link.sent)
+            continue
+        for msg in turn:
+            cv = command_value(msg) if int(msg.get_srcSystem()) == gcs_sysid else None
+            if cv is not None:
+                recorded.setdefault((step, cv[0], cv[1]), cv[2])
                 rec_steps.add(step)
-            daemon.advance(wall)
-        else:
-            daemon.dispatch(msg, wall)
-            daemon.advance(wall)
-        step_now = len(daemon.log) - 1
         for m in link.sent[n_sent:]:
             cv = command_value(m)
-            if cv is not None and step_now >= 0:
+            if cv is not None:
                 # as it would have gone on the wire (MAVLink floats are float32)
-                replayed.setdefault((step_now, cv[0], cv[1]), float(np.float32(cv[2])))
+                replayed.setdefault((step, cv[0], cv[1]), float(np.float32(cv[2])))
         n_sent = len(link.sent)
     res.steps_replayed = len(daemon.log)
     res.steps_recorded = len(rec_steps)
@@ -226,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"replayed {s['steps_replayed']} steps ({s['steps_recorded']} with recorded setpoints); "
         f"{s['setpoints_compared']} setpoints compared, {s['recorded_only']} recorded only, "
-        f"{s['replayed_only']} replayed only"
+        f"{s['replayed_only']} replayed only (ground time {s['ground_time']})"
     )
     units = {"heading_deg": "deg", "speed_mps": "m/s", "altitude_m": "m"}
     for kind, unit in units.items():
@@ -241,4 +289,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["RecordingLink", "ReplayResult", "command_value", "register", "replay", "run"]
+__all__ = [
+    "RecordingLink",
+    "ReplayResult",
+    "command_value",
+    "ground_offset",
+    "register",
+    "replay",
+    "run",
+    "tlog_records",
+]
