@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import gcs_link, udp_port, wait_for
 
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import mavlink as mav
-from gcs.link import bound_address, open_link
 from gcs.link.autopilots import (
     PLANE_MODE_GUIDED,
     PX4_MODE_GUIDED_COURSE,
@@ -176,13 +176,13 @@ def _with_autopilots(mission: Mission, kinds: list[str]) -> Mission:
 
 
 def fly(full: Mission, kinds: list[str], duration: float, start_mode: str | None) -> Any:
-    probe = open_link("udpin:127.0.0.1:0", 255, 190)
-    port = bound_address(probe)[1]
-    probe.close()
+    link = gcs_link()  # a port from the OS, the bound socket handed to the daemon
+    port = udp_port(link)
     gcs_m = load_mission(MISSION, include_truth=False)
     daemon = Daemon(
         gcs_m,
-        DaemonConfig(mavlink_url=f"udpin:127.0.0.1:{port}", duration_s=duration, engage=True),
+        DaemonConfig(mavlink_url="udpin", duration_s=duration, engage=True),
+        link,
     )
     fleet = EmulatedFleet(
         _with_autopilots(full, kinds),
@@ -190,13 +190,24 @@ def fly(full: Mission, kinds: list[str], duration: float, start_mode: str | None
             gcs_url=f"udpout:127.0.0.1:{port}", duration_s=duration, speedup=0, lockstep=True
         ),
     )
+    td = threading.Thread(target=daemon.run, daemon=True)
+    tf = threading.Thread(target=fleet.run, daemon=True)
+    td.start()
     if start_mode == "loiter":  # every vehicle starts outside its guided mode: engage must work
         for v in fleet.vehicles:
             loiter = 12 if v.autopilot.name == "ardupilot" else px4_custom_mode(4, 3)
             v.autopilot.set_mode(loiter)
-    td = threading.Thread(target=daemon.run, daemon=True)
-    tf = threading.Thread(target=fleet.run, daemon=True)
-    td.start()
+        # Lockstep holds only guided vehicles, so a fleet all in LOITER flies unheld, as fast as
+        # the CPU goes: the daemon's discovery and DO_SET_MODE then raced the whole flight (the
+        # old one-in-five failure). The vehicles are announced and the daemon's engaging waited
+        # for here, on the condition, before the clock runs.
+        fleet._send_heartbeats()
+
+        def engaged() -> bool:
+            fleet.pump(0.01)
+            return all(v.autopilot.guided for v in fleet.vehicles)
+
+        wait_for(engaged, 20.0, "the daemon to engage every vehicle (DO_SET_MODE)")
     tf.start()
     try:
         tf.join(60.0)
@@ -211,7 +222,6 @@ def fly(full: Mission, kinds: list[str], duration: float, start_mode: str | None
     return daemon, fleet
 
 
-@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 @pytest.mark.parametrize(
     "kinds",
     [["px4"] * 4, ["ardupilot", "px4", "ardupilot", "px4"]],

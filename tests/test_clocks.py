@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import frame_from, heartbeat
 
 from gcs.daemon.clock import FleetClock
 from gcs.daemon.runner import Daemon, DaemonConfig, enu_z_to_relative_alt
 from gcs.daemon.vehicles import VehicleRegistry
-from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame
 from gcs.link import encode_bearing_scan, open_link
@@ -36,21 +36,7 @@ def mission() -> Mission:
 
 
 def parsed(msg: Any, sysid: int, compid: int) -> Any:
-    buf = msg.pack(MAVLink(None, srcSystem=sysid, srcComponent=compid))
-    got = MAVLink(None).parse_buffer(buf)
-    assert got
-    return got[0]
-
-
-def heartbeat() -> Any:
-    return mav.MAVLink_heartbeat_message(
-        mav.MAV_TYPE_FIXED_WING,
-        mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        15,
-        mav.MAV_STATE_ACTIVE,
-        3,
-    )
+    return frame_from(msg, sysid, compid)
 
 
 class Fleet:

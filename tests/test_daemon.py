@@ -13,17 +13,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import frame_from, gpi, heartbeat  # noqa: F401 - shared helpers, re-exported
 
 from gcs.daemon.runner import Daemon, DaemonConfig, enu_z_to_relative_alt, load_gcs_log
 from gcs.daemon.scans import ScanGatherer
 from gcs.daemon.setpoints import Setpoint, SetpointSender
 from gcs.daemon.stdout_lines import Listening, parse_line
 from gcs.daemon.vehicles import VehicleRegistry
-from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame
 from gcs.link import Link, bound_address, encode_bearing_scan, open_link
-from gcs.link.codec import encode_enu_state
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 
@@ -34,29 +33,6 @@ MISSION = ROOT / "missions" / "paper-4uav.yaml"
 @pytest.fixture(scope="module")
 def mission() -> Mission:
     return load_mission(MISSION, include_truth=False)
-
-
-def frame_from(msg: Any, sysid: int, compid: int) -> Any:
-    """``msg`` as received from (sysid, compid): packed and parsed back."""
-    buf = msg.pack(MAVLink(None, srcSystem=sysid, srcComponent=compid))
-    got = MAVLink(None).parse_buffer(buf)
-    assert got
-    return got[0]
-
-
-def heartbeat(custom_mode: int = 15, mav_type: int = mav.MAV_TYPE_FIXED_WING) -> Any:
-    return mav.MAVLink_heartbeat_message(
-        mav_type,
-        mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        custom_mode,
-        mav.MAV_STATE_ACTIVE,
-        3,
-    )
-
-
-def gpi(frame: LocalFrame, t_s: float, enu: Any, psi: float, speed: float) -> Any:
-    return encode_enu_state(frame, int(round(t_s * 1e3)), enu, psi, speed)
 
 
 # ---- registry ------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support import wait_for
+from support import frame_from, gpi, heartbeat, wait_for
 
 from gcs.cli import main as gcs_main
 from gcs.daemon.runner import Daemon, DaemonConfig
@@ -29,7 +29,6 @@ from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame
 from gcs.link import bound_address, encode_bearing_scan, open_link
-from gcs.link.codec import encode_enu_state
 from gcs.link.signing import KeyFileError, parse_signing_key, read_signing_key
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -58,19 +57,7 @@ def pack(msg: Any, sysid: int, compid: int, key: bytes | None = None) -> bytes:
 
 
 def parsed(msg: Any, sysid: int, compid: int) -> Any:
-    got = MAVLink(None).parse_buffer(pack(msg, sysid, compid))
-    assert got
-    return got[0]
-
-
-def heartbeat(mode: int = 15) -> Any:
-    return mav.MAVLink_heartbeat_message(
-        mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, mode, 4, 3
-    )
-
-
-def gpi(frame: LocalFrame, t_s: float, enu: Any, psi: float = 0.0, speed: float = 30.0) -> Any:
-    return encode_enu_state(frame, int(round(t_s * 1e3)), enu, psi, speed)
+    return frame_from(msg, sysid, compid)
 
 
 def bearing(t_s: float, seq: int, index: int = 0, count: int = 1, **kw: float) -> Any:
@@ -196,7 +183,7 @@ def test_signed_fleet_refuses_strangers_and_the_forged_timestamp(mission: Missio
         t_now = daemon.log.rows["time_s"][-1]
         fakes = [
             pack(heartbeat(), 9, 1),
-            pack(heartbeat(mode=12), 1, 1),  # would take uav1 out of GUIDED
+            pack(heartbeat(12), 1, 1),  # would take uav1 out of GUIDED
             pack(gpi(fr, t_now + 1.0, far), 1, 1),
             pack(bearing(t_now + 3.0, 999), 1, 191),
             pack(bearing(t_now + 3.0, 999), 7, 191),

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,6 +17,7 @@ import pytest
 
 from gcs.daemon.checkpoint import load_checkpoint, mission_fingerprint, save_checkpoint
 from gcs.daemon.runner import Daemon, DaemonConfig, load_gcs_log
+from gcs.daemon.stdout_lines import Listening, parse_line
 from gcs.link import open_link
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -33,14 +33,6 @@ OTHER = ROOT / "missions" / "paper-5uav.yaml"
 @pytest.fixture(scope="module")
 def mission() -> Mission:
     return load_mission(MISSION, include_truth=False)
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
 
 
 def _asd(
@@ -120,28 +112,37 @@ def test_checkpoint_older_than_the_fleet_clock_is_dropped(tmp_path: Path, missio
     b.daemon.link.close()
 
 
-@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
-    port = _free_udp_port()
+    """kill -9 at mission time 60 s, the same command again: it resumes from the checkpoint and
+    commands within 3 steps of hearing the fleet again. The emulator runs in lockstep (as SITL
+    does): while the killed daemon's contact lasts it holds each step for its setpoints (up to
+    1 s of wall time), so the restarted daemon's Python start-up costs seconds of wall time, not
+    tens of seconds of mission flown blind at 20x (the old one-in-five failure: a wall-time race
+    between that start-up and the emulator)."""
     out = tmp_path / "gcs"
     dur = 180.0
-    gcs_argv = [
-        sys.executable, "-m", "gcs.cli", "run", "--mission", str(MISSION),
-        "--mavlink", f"udpin:127.0.0.1:{port}", "--out", str(out), "--duration", f"{dur}",
-        "--progress",
-    ]  # fmt: skip
-    sim_argv = [
-        sys.executable, "-m", "sim_vehicles.cli", "--mission", str(MISSION),
-        "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20", "--duration", f"{dur}",
-        "--truth-log", str(tmp_path / "truth.npz"), "--quiet", "--seed", "2",
-    ]  # fmt: skip
+
+    def gcs_argv(port: int) -> list[str]:
+        return [
+            sys.executable, "-m", "gcs.cli", "run", "--mission", str(MISSION),
+            "--mavlink", f"udpin:127.0.0.1:{port}", "--out", str(out), "--duration", f"{dur}",
+            "--progress",
+        ]  # fmt: skip
+
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     log1 = open(tmp_path / "daemon1.log", "w")  # noqa: SIM115
-    d1 = subprocess.Popen(gcs_argv, stdout=subprocess.PIPE, stderr=log1, text=True, env=env)
+    d1 = subprocess.Popen(gcs_argv(0), stdout=subprocess.PIPE, stderr=log1, text=True, env=env)
     procs: list[subprocess.Popen[Any]] = [d1]
     try:
         assert d1.stdout is not None
-        assert d1.stdout.readline().startswith("listening")
+        said = parse_line(d1.stdout.readline().strip())
+        assert isinstance(said, Listening), said
+        port = said.port  # from the OS; the restarted daemon takes the same one
+        sim_argv = [
+            sys.executable, "-m", "sim_vehicles.cli", "--mission", str(MISSION),
+            "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20", "--duration", f"{dur}",
+            "--truth-log", str(tmp_path / "truth.npz"), "--quiet", "--seed", "2", "--lockstep",
+        ]  # fmt: skip
         sim = subprocess.Popen(sim_argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
         procs.append(sim)
         t_kill = 0.0
@@ -155,7 +156,7 @@ def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
         assert (out / "checkpoint.npz").exists()
         time.sleep(0.5)
         log2 = open(tmp_path / "daemon2.log", "w")  # noqa: SIM115
-        d2 = subprocess.Popen(gcs_argv, stdout=subprocess.DEVNULL, stderr=log2, env=env)
+        d2 = subprocess.Popen(gcs_argv(port), stdout=subprocess.DEVNULL, stderr=log2, env=env)
         procs.append(d2)
         assert sim.wait(60) == 0
         assert d2.wait(20) == 0

@@ -14,12 +14,13 @@ import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from support import wait_for
 
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import mavlink as mav
@@ -442,11 +443,16 @@ class Flight:
         while not self._stop.is_set():
             self.daemon.poll_once(0.01)
 
-    def fly(self, seconds: float) -> None:
+    def fly(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
+        """Fly ``seconds`` of wall time or, with ``until``, until it holds (``seconds`` is then
+        the deadline, and not reaching it fails)."""
         threads = [_start(self._daemon_loop), _start(self.so.run)]
         try:
             with Sky(self.planes):
-                time.sleep(seconds)
+                if until is None:
+                    time.sleep(seconds)
+                else:
+                    wait_for(until, seconds, "the flight's condition", step_s=0.05)
         finally:
             self.so.stop()
             self._stop.set()
@@ -554,13 +560,16 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
 
 
-@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_sensors_only_run_is_scored_against_its_truth_log(
     flight_factory: Any, tmp_path: Path
 ) -> None:
     """Two autopilots an hour apart: the daemon steps with both scans, its log and the
     sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
-    truth log started at 0 and the daemon's log at the autopilots' boot time)."""
+    truth log started at 0 and the daemon's log at the autopilots' boot time).
+
+    The flight lasts until the tracker has confirmed a track (an estimate in the log) after at
+    least 5 steps, not a fixed 8 s of wall time: on a loaded machine 8 s sometimes held too few
+    steps for a confirmation (the old one-in-five failure)."""
     from gcs.tools.scoring import score_run
 
     f = flight_factory(
@@ -569,7 +578,13 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
         out_dir=tmp_path,
         boot_offsets_ms={2: 3_600_000},
     )
-    f.fly(8.0)  # long enough for the tracker to confirm its tracks and give estimates
+
+    def estimated() -> bool:
+        rows = f.daemon.log.rows
+        est = list(rows["estimate_m"])
+        return len(f.daemon.log) >= 5 and any(np.isfinite(np.asarray(e)).all(-1).any() for e in est)
+
+    f.fly(40.0, until=estimated)
     n = np.asarray(f.daemon.log.rows["n_scans"])
     assert len(n) >= 5 and (n[1:] == 2).all(), n
     row = score_run(tmp_path)  # the mission path the daemon recorded

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from support import frame_from
 
-from gcs.dialect import MAVLink
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame
 from gcs.link import bound_address, open_link
@@ -156,8 +156,7 @@ def test_sliced_world_sees_the_same_gusts(mission: Mission) -> None:
 
 
 def _parse(msg: Any) -> Any:
-    buf = msg.pack(MAVLink(None, srcSystem=1, srcComponent=1))
-    return MAVLink(None).parse_buffer(buf)[0]
+    return frame_from(msg, 1, 1)
 
 
 def test_telemetry_in_wind_is_what_an_autopilot_reports(mission: Mission) -> None:
