@@ -11,11 +11,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import wait_for
+from support import gcs_link, udp_port, wait_for
 
 from gcs.daemon.feed import daemon_health
 from gcs.daemon.runner import Daemon, DaemonConfig
-from gcs.link import bound_address, open_link
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
 from gcs.types import StepInput, StepOutput
@@ -52,13 +51,11 @@ class Flight:
     """Daemon and emulator in threads of this process, over loopback UDP."""
 
     def __init__(self, full: Mission, duration: float, fleet_kw: Any, daemon_kw: Any) -> None:
-        probe = open_link("udpin:127.0.0.1:0", 255, 190)
-        port = bound_address(probe)[1]
-        probe.close()
+        link = gcs_link()  # a port from the OS, the bound socket handed to the daemon
+        port = udp_port(link)
         gcs_m = load_mission(MISSION, include_truth=False)
         self.daemon = Daemon(
-            gcs_m,
-            DaemonConfig(mavlink_url=f"udpin:127.0.0.1:{port}", duration_s=duration, **daemon_kw),
+            gcs_m, DaemonConfig(mavlink_url="udpin", duration_s=duration, **daemon_kw), link
         )
         self.fleet = EmulatedFleet(
             full,
@@ -147,11 +144,10 @@ def test_failed_vehicle_is_lost_coverage_degrades_and_it_rejoins(full: Mission) 
 
 def test_fleet_loiters_while_the_gcs_is_silent_and_resumes(full: Mission) -> None:
     """End to end: the daemon stops polling (a frozen GCS) for longer than the failsafe time."""
-    probe = open_link("udpin:127.0.0.1:0", 255, 190)
-    port = bound_address(probe)[1]
-    probe.close()
+    link = gcs_link()
+    port = udp_port(link)
     gcs_m = load_mission(MISSION, include_truth=False)
-    daemon = Daemon(gcs_m, DaemonConfig(mavlink_url=f"udpin:127.0.0.1:{port}", heartbeat_s=0.2))
+    daemon = Daemon(gcs_m, DaemonConfig(mavlink_url="udpin", heartbeat_s=0.2), link)
     fleet = EmulatedFleet(
         full,
         FleetConfig(

@@ -19,7 +19,7 @@ is flown writes to ``--out``:
 The emulator runs in lockstep by default (its clock holds at each step until the setpoints of
 that step arrived, as SITL lockstep does), so the run matches the offline evaluation with the
 same seed; ``--free-run`` lets the clock run on at ``--speedup`` whatever the daemon does.
-Ctrl-C stops both children.
+Ctrl-C (exit 130) or SIGTERM (exit 143) stops both children.
 """
 
 from __future__ import annotations
@@ -55,6 +55,15 @@ class DemoError(RuntimeError):
 
 
 # ---- children ------------------------------------------------------------------------------------
+class DemoTerminated(Exception):
+    """The demo was sent SIGTERM: its children are stopped on the way out (exit 143)."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the children are being stopped
+    raise DemoTerminated()
+
+
 class Child:
     """A child process with its output in a log file (and, optionally, stdout in a thread)."""
 
@@ -482,6 +491,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.loss < 1.0:
         log.error("standoff-gcs demo: --loss must be in [0, 1)")
         return 2
+    # SIGTERM (a service manager, `kill`, a test harness) stops the children as Ctrl-C does;
+    # the default action would end the demo at once and leave both children running
+    prev = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         summary = run_demo(
             args.mission,
@@ -522,5 +534,10 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         log.warning("standoff-gcs demo: interrupted; children stopped")
         return 130
+    except DemoTerminated:
+        log.warning("standoff-gcs demo: terminated (SIGTERM); children stopped")
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, prev)
     print_summary(summary, sys.stdout)
     return 0
