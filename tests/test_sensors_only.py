@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import wait_for
+from support import udp_port, wait_for
 
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, bound_address, open_link
+from gcs.link import Link, open_link
 from gcs.link.codec import PLANE_MODE_GUIDED
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -197,10 +197,6 @@ class Sky:
             p.close()
 
 
-def _port(link: Link) -> int:
-    return bound_address(link)[1]
-
-
 def _start(target: Any) -> threading.Thread:
     th = threading.Thread(target=target, daemon=True)
     th.start()
@@ -216,14 +212,14 @@ def test_bearing_reports_from_each_vehicles_sensor_match_the_geometry(
     so = SensorsOnly(
         mission,
         ["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"],
-        f"udpout:127.0.0.1:{_port(gcs)}",
+        f"udpout:127.0.0.1:{udp_port(gcs)}",
         seed=3,
         noise_sigma_rad=0.0,
         duration_s=15.0,
         truth_log=str(truth),
         request_after_s=0.2,
     )
-    ep_a, ep_b = (f"udpout:127.0.0.1:{_port(ep)}" for ep in so.endpoints)
+    ep_a, ep_b = (f"udpout:127.0.0.1:{udp_port(ep)}" for ep in so.endpoints)
     planes = [
         FakePlane(mission, 1, [ep_a]),
         FakePlane(mission, 3, [ep_b], mode=MODE_AUTO),
@@ -341,7 +337,7 @@ def test_vehicles_without_sensors_only_exits_2() -> None:
 def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) -> None:
     gcs = open_link("udpin:127.0.0.1:0", 255, 190)
     probe = open_link("udpin:127.0.0.1:0", 255, 190)  # reserve a free port for the endpoint
-    ep_port = _port(probe)
+    ep_port = udp_port(probe)
     probe.close()
     truth = tmp_path / "truth.npz"
     proc = subprocess.Popen(
@@ -352,7 +348,7 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
             "--mission",
             str(MISSION),
             "--gcs",
-            f"udpout:127.0.0.1:{_port(gcs)}",
+            f"udpout:127.0.0.1:{udp_port(gcs)}",
             "--sensors-only",
             "--vehicles",
             f"udpin:127.0.0.1:{ep_port}",
@@ -414,7 +410,7 @@ class Flight:
             ),
             link,
         )
-        port = _port(link)
+        port = udp_port(link)
         truth = None if out_dir is None else out_dir / "truth.npz"
         self.so = SensorsOnly(
             mission,
@@ -424,7 +420,7 @@ class Flight:
             duration_s=60.0,
             truth_log=truth,
         )
-        ep = f"udpout:127.0.0.1:{_port(self.so.endpoints[0])}"
+        ep = f"udpout:127.0.0.1:{udp_port(self.so.endpoints[0])}"
         offs = boot_offsets_ms or {}
         self.planes = [
             FakePlane(
@@ -529,13 +525,13 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     so = SensorsOnly(
         mission,
         ["udpin:127.0.0.1:0"],
-        f"udpout:127.0.0.1:{_port(gcs)}",
+        f"udpout:127.0.0.1:{udp_port(gcs)}",
         seed=3,
         noise_sigma_rad=0.0,
         duration_s=6.0,
         truth_log=str(truth),
     )
-    ep = f"udpout:127.0.0.1:{_port(so.endpoints[0])}"
+    ep = f"udpout:127.0.0.1:{udp_port(so.endpoints[0])}"
     planes = [FakePlane(mission, 1, [ep]), FakePlane(mission, 2, [ep], boot_offset_ms=3_600_000)]
     try:
         th = _start(so.run)
