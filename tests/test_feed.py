@@ -172,7 +172,8 @@ for k, v in a.get("overrides", {}).items():
 """
 
 # Subscribes to the mission's feed and stops once every expected key was received for one step
-# (and, with "until_time", once the health of that step time arrived), or at its deadline.
+# (and, with "until_time", once the health of that step time arrived; with "after_time", for a
+# step at or after that time), or at its deadline.
 COLLECT = (
     _OPEN
     + """
@@ -194,8 +195,9 @@ while not done and time.monotonic() < deadline:
     key, p = str(s.key_expr), json.loads(s.payload.to_bytes())
     latest[key] = p
     by_time.setdefault(p.get("time_s"), set()).add(key)
-    until = a.get("until_time")
+    until, after = a.get("until_time"), a.get("after_time")
     done = any(set(a["expect"]) <= keys and (until is None or t == until)
+               and (after is None or (t is not None and t >= after))
                for t, keys in by_time.items())
 peers = [str(z) for z in session.info.peers_zid()]
 session.close()

@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 from test_feed import COLLECT, LATE, MISSION_FILE, ROOT, Child, expected_keys, feed_endpoint
 
 from gcs.feed.schema import Topics
@@ -25,8 +24,12 @@ def _peer_joining(endpoint: str) -> dict[str, object]:
     }
 
 
-@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) -> None:
+    """Every topic of a step reaches a separate process, and a late joiner gets the snapshot
+    and the liveliness token. The step judged is one at t >= 15 s, not the first: the start-up
+    step may run before every vehicle's clock is mapped or its scan arrived (the scan timeout),
+    leaving a UAV inactive (case 0) there; judging it was the likely cause of the old
+    one-in-five failure."""
     mission = load_mission(MISSION_FILE)
     tp = Topics.for_mission(mission.name)
     endpoint = feed_endpoint()
@@ -40,7 +43,8 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
         {
             "key": f"{tp.root}/**",
             "expect": expected_keys(mission),
-            "max_wait_s": 60,
+            "after_time": 15.0,  # past the start-up step (see the docstring)
+            "max_wait_s": 90,
             "overrides": _peer_joining(endpoint),
         },
     )
@@ -66,7 +70,7 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
                 "overrides": _peer_joining(endpoint),
             },
         )
-        got = sub.result(timeout_s=90)
+        got = sub.result(timeout_s=120)
         snap = late.result(timeout_s=60)
         out, _ = demo.communicate(timeout=120)
     finally:
@@ -79,8 +83,11 @@ def test_demo_feed_reaches_a_separate_process_and_a_late_joiner(tmp_path: Path) 
     assert got["done"], f"topics missing: {set(expected_keys(mission)) - set(got['latest'])}"
     for u in mission.uavs:
         state = got["latest"][tp.uav_state(u.name)]
-        assert state["schema"] == 1 and state["link"] == "ok" and state["case"] in (1, 2, 3, 4)
+        assert state["time_s"] >= 15.0, state
+        assert state["schema"] == 1 and state["link"] == "ok" and state["case"] in (1, 2, 3, 4), (
+            state
+        )
     health = got["latest"][tp.health]
-    assert health["vehicles_online"] == mission.n_uavs
+    assert health["vehicles_online"] == mission.n_uavs, health
     assert snap["snapshot"] is not None and snap["snapshot"]["mission"]["name"] == mission.name
     assert snap["alive"] == [tp.alive]
