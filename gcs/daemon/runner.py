@@ -15,7 +15,9 @@ one job each, that pass typed values (never side channels):
   (:class:`~gcs.daemon.engage.EngageOrder`);
 * :mod:`gcs.daemon.health`: the problems of links, clocks and steps
   (:class:`~gcs.daemon.health.LinkChange`);
-* :mod:`gcs.daemon.gcs_log` and :mod:`gcs.daemon.resume`: the run log and the checkpoint;
+* :mod:`gcs.daemon.run_log` and :mod:`gcs.daemon.gcs_log`: each step's row and the run log;
+  :mod:`gcs.daemon.resume`: the checkpoint;
+* :mod:`gcs.daemon.time_answers`: answers to a vehicle's own TIMESYNC requests;
 * :mod:`gcs.link.ground_clock`: the ground clock, injected (the replay runs the daemon on a
   recorded flight's times).
 
@@ -81,8 +83,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
 from gcs.daemon.dispatch import Dispatched, Dispatcher, src_system
 from gcs.daemon.engage import Engager
 from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
@@ -91,9 +91,11 @@ from gcs.daemon.inputs import InputBuilder, enu_z_to_relative_alt  # noqa: F401 
 from gcs.daemon.modes import MODE_EVENT_BURST, ModeAction, ModeWatcher  # noqa: F401
 from gcs.daemon.problems import Problems
 from gcs.daemon.resume import CheckpointData, Resume
+from gcs.daemon.run_log import StepRecorder, StepTiming
 from gcs.daemon.scans import Bucket, ScanGatherer
 from gcs.daemon.setpoints import SetpointSender
 from gcs.daemon.stdout_lines import listening_line, progress_line
+from gcs.daemon.time_answers import TIME_ANSWER_MIN_S, TimeAnswers  # noqa: F401 - re-exported
 from gcs.daemon.vehicles import VehicleRegistry, VehicleState
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame
@@ -113,7 +115,6 @@ LINK_REJECTS = ("malformed", "bad_crc", "unknown_id", "unsigned", "bad_signature
 GCS_SYSID = 255
 SIGNING_STATE_NAME = "signing-timestamp.json"
 GCS_COMPID = int(mav.MAV_COMP_ID_MISSIONPLANNER)
-TIME_ANSWER_MIN_S = 0.05  # a vehicle's own TIMESYNC requests are answered at most this often
 
 
 @dataclass
@@ -213,10 +214,10 @@ class Daemon:
         self.inputs = InputBuilder(mission, self.registry, self.frame)
         self.resume = None if self.out_dir is None else Resume(mission, self.out_dir)
         self._stop = False
-        self._prev_pred = np.full((mission.n_targets, 3), np.nan)
+        self.recorder = StepRecorder(mission)
+        self.time_answers = TimeAnswers()
         self._next_hb = -math.inf
         self._t_last = 0.0
-        self._time_answered: dict[int, float] = {}  # sysid -> when its TIMESYNC was answered
         self.last_output: StepOutput | None = None
         # called after each step's setpoints left (so they add no latency), e.g. the status feed
         self.step_listeners: list[Callable[[StepInput, StepOutput], None]] = []
@@ -334,14 +335,12 @@ class Daemon:
                 self.events["mode_changes_suppressed"] += 1
 
     def _answer_time(self, sysid: int, ts1: int, now: float) -> None:
-        """Answer a vehicle's own TIMESYNC request (``tc1 = 0``) by the MAVLink convention:
-        ``tc1`` = the ground station's time (ns, the ground clock), ``ts1`` echoed; to that
-        vehicle only, at most once per :data:`TIME_ANSWER_MIN_S`."""
-        if now - self._time_answered.get(sysid, -math.inf) < TIME_ANSWER_MIN_S:
+        """Answer a vehicle's own TIMESYNC request (:mod:`gcs.daemon.time_answers`), to that
+        vehicle only."""
+        reply = self.time_answers.answer(sysid, ts1, now)
+        if reply is None:
             self.events["timesync_requests_unanswered"] += 1
             return
-        self._time_answered[sysid] = now
-        reply = mav.MAVLink_timesync_message(int(round(now * 1e9)), int(ts1))
         send_to = getattr(self.link, "send_to", None)
         if send_to is not None:
             send_to(reply, sysid)
@@ -440,40 +439,10 @@ class Daemon:
         t1 = self.clock.read()
         for sysid, sp in self.inputs.setpoints(plan, out):
             self.setpoints.send(sysid, sp, now)
-        sent = self.clock.read()
-        complete = bucket.complete
-        cmd = out.commands
-        self.log.append(
-            time_s=inp.time_s,
-            fleet_position_m=inp.fleet.position_m,
-            fleet_heading_rad=inp.fleet.heading_rad,
-            fleet_speed_mps=inp.fleet.speed_mps,
-            active=inp.fleet.active,
-            estimate_m=out.estimates.position_m,
-            predicted_m=self._prev_pred,
-            assignment=out.assignment,
-            case=out.commands.case,
-            n_sensors=out.estimates.n_sensors,
-            n_scans=len(inp.scans),
-            complete=complete,
-            cmd_heading_rad=cmd.heading_rad,
-            cmd_speed_mps=cmd.speed_mps,
-            cmd_altitude_m=cmd.altitude_m,
-            latency_s=sent - bucket.last_rx,
-            pipeline_ms=(t1 - t0) * 1e3,
-            wait_s=bucket.last_rx - bucket.first_rx,
-            wall_s=sent - self.wall_start,
-            fleet_clock_s=bucket.time_s,
-            scan_clock_s=np.array(
-                [
-                    bucket.scans[i].time_usec * 1e-6 if i in bucket.scans else np.nan
-                    for i in range(self.mission.n_uavs)
-                ]
-            ),
-        )
-        self._prev_pred = np.asarray(out.estimates.predicted_position_m, float).copy()
+        timing = StepTiming(t0, t1, self.clock.read(), self.wall_start)
+        latency = self.recorder.record(self.log, bucket, plan, out, timing)
         self.last_output = out
-        self._step_problems(inp.time_s, bool(complete), sent - bucket.last_rx, out)
+        self._step_problems(inp.time_s, bucket.complete, latency, out)
         for listener in self.step_listeners:
             try:
                 listener(inp, out)
@@ -571,7 +540,7 @@ class Daemon:
                 epoch_f=epoch,
                 deltas={k: c.delta for k, c in self.registry.clock.clocks.items()},
                 modes={v.sysid: v.custom_mode for v in self.registry.by_sysid.values()},
-                prev_pred=self._prev_pred,
+                prev_pred=self.recorder.prev_pred,
                 state=self.pipeline.state,
                 log_rows=self.log.pending_arrays(),
             )
@@ -589,7 +558,7 @@ class Daemon:
         self.epoch_f = r.epoch_f
         self.gatherer.last_step_s = r.last_step_f
         self.registry.clock.seed = dict(r.deltas)
-        self._prev_pred = r.prev_pred
+        self.recorder.prev_pred = r.prev_pred
         for sysid, mode in r.modes.items():
             idx = self.registry.expected.get(sysid)
             if idx is None:
@@ -619,7 +588,7 @@ class Daemon:
         self.gatherer.buckets.clear()
         self.epoch_f = None
         self.registry.clock.restart_fresh(now)
-        self._prev_pred = np.full((self.mission.n_targets, 3), np.nan)
+        self.recorder.reset()
         self.log.drain()
         self.log = GcsLog(self.mission, self.out_dir, chunk_rows=self.cfg.log_every_steps)
         self.log.start_fresh()
