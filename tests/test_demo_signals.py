@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 from support import wait_for
 
@@ -75,3 +76,29 @@ def test_sigterm_stops_the_demo_and_its_children(tmp_path: Path) -> None:
         for p in kids:  # never leave them behind, even when the test fails
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
+
+
+def test_sigterm_while_a_child_starts_is_raised_once_it_is_listed(monkeypatch: Any) -> None:
+    """The window the end-to-end test above once hit: SIGTERM between a child's fork and its
+    entry in the list of children to stop left it running. The gate defers the signal to just
+    after the child is listed."""
+    import pytest
+
+    from gcs.tools import demo as demo_mod
+
+    gate = demo_mod._TermGate()
+
+    class FakeChild:
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            gate.handler(signal.SIGTERM, None)  # SIGTERM arrives while it starts
+
+    children: list[Any] = []
+    prev = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(demo_mod, "Child", FakeChild)
+    try:
+        with pytest.raises(demo_mod.DemoTerminated, match="SIGTERM"):
+            gate.start(children, "x")
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+    assert len(children) == 1 and isinstance(children[0], FakeChild)
+    assert not gate.holding and not gate.pending

@@ -439,16 +439,33 @@ class Flight:
         while not self._stop.is_set():
             self.daemon.poll_once(0.01)
 
-    def fly(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
+    def synced(self) -> bool:
+        """The daemon has every plane's clock mapped onto the fleet clock."""
+        clock = self.daemon.registry.clock
+        return all(clock.delta(p.sysid) is not None for p in self.planes)
+
+    def fly(
+        self, seconds: float, until: Callable[[], bool] | None = None, sync_first: bool = False
+    ) -> bool:
         """Fly ``seconds`` of wall time or, with ``until``, until it holds (``seconds`` is then
-        the deadline, and not reaching it fails)."""
-        threads = [_start(self._daemon_loop), _start(self.so.run)]
+        the deadline); returns whether ``until`` held. With ``sync_first`` the sensors start
+        scanning only once the daemon has mapped every plane's clock (so the first step has
+        every scan)."""
+        threads = [_start(self._daemon_loop)]
+        if not sync_first:
+            threads.append(_start(self.so.run))
+        held = until is None
         try:
             with Sky(self.planes):
+                if sync_first:
+                    wait_for(self.synced, 20.0, "the daemon to map both planes' clocks")
+                    threads.append(_start(self.so.run))
+                end = time.monotonic() + seconds
+                while time.monotonic() < end and not held:
+                    time.sleep(0.05)
+                    held = until is not None and until()
                 if until is None:
-                    time.sleep(seconds)
-                else:
-                    wait_for(until, seconds, "the flight's condition", step_s=0.05)
+                    time.sleep(max(0.0, end - time.monotonic()))
         finally:
             self.so.stop()
             self._stop.set()
@@ -457,6 +474,7 @@ class Flight:
             self.so.close()
             self.daemon.save()
             self.daemon.link.close()
+        return held
 
 
 @pytest.fixture()
@@ -563,9 +581,12 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
     sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
     truth log started at 0 and the daemon's log at the autopilots' boot time).
 
-    The flight lasts until the tracker has confirmed a track (an estimate in the log) after at
-    least 5 steps, not a fixed 8 s of wall time: on a loaded machine 8 s sometimes held too few
-    steps for a confirmation (the old one-in-five failure)."""
+    The sensors start once the daemon has mapped both planes' clocks, and the flight lasts until
+    the tracker has an estimate (after at least 5 steps). The old one-in-five failure: the
+    sensors started with the planes, and when the plane an hour ahead had its first scan in
+    before its clock was mapped, that scan was refused, the first step ran on one scan, and in
+    this 60 s flight the tracker then never confirmed a track (in good runs it does at t = 51 s;
+    seen the same at c94d78b: first step on 1 scan -> no estimate in 21 steps)."""
     from gcs.tools.scoring import score_run
 
     f = flight_factory(
@@ -580,7 +601,13 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
         est = list(rows["estimate_m"])
         return len(f.daemon.log) >= 5 and any(np.isfinite(np.asarray(e)).all(-1).any() for e in est)
 
-    f.fly(40.0, until=estimated)
+    held = f.fly(40.0, until=estimated, sync_first=True)
+    rows = f.daemon.log.rows
+    seen = [
+        (round(float(t), 1), int(k), bool(np.isfinite(np.asarray(e)).all(-1).any()))
+        for t, k, e in zip(rows["time_s"], rows["n_scans"], rows["estimate_m"], strict=True)
+    ]
+    assert held, f"no estimate after 5 steps within 40 s: (t, scans, estimated) {seen}"
     n = np.asarray(f.daemon.log.rows["n_scans"])
     assert len(n) >= 5 and (n[1:] == 2).all(), n
     row = score_run(tmp_path)  # the mission path the daemon recorded

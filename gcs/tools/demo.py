@@ -59,9 +59,36 @@ class DemoTerminated(Exception):
     """The demo was sent SIGTERM: its children are stopped on the way out (exit 143)."""
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the children are being stopped
-    raise DemoTerminated()
+class _TermGate:
+    """SIGTERM raises :class:`DemoTerminated`, but never between a child's start and its entry
+    in the list of children to stop (it is then raised once the child is listed)."""
+
+    def __init__(self) -> None:
+        self.holding = False
+        self.pending = False
+
+    def handler(self, signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the children are being stopped
+        if self.holding:
+            self.pending = True
+            return
+        raise DemoTerminated("SIGTERM")
+
+    def start(self, children: list[Child], *args: Any, **kwargs: Any) -> Child:
+        """A new :class:`Child`, listed in ``children`` before SIGTERM can interrupt."""
+        self.holding = True
+        try:
+            child = Child(*args, **kwargs)
+            children.append(child)
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise DemoTerminated("SIGTERM")
+        return child
+
+
+_TERM = _TermGate()
 
 
 class Child:
@@ -231,8 +258,9 @@ def run_demo(
     children: list[Child] = []
     t_start = time.monotonic()
     try:
-        daemon = Child("daemon (standoff-gcs run)", gcs_argv, d / "daemon.log", read_stdout=True)
-        children.append(daemon)
+        daemon = _TERM.start(
+            children, "daemon (standoff-gcs run)", gcs_argv, d / "daemon.log", read_stdout=True
+        )
         while daemon.listening is None:
             if not daemon.alive():
                 raise _fail(daemon, "exited before listening")
@@ -275,8 +303,9 @@ def run_demo(
             if val is not None:
                 sim_argv += [opt, str(val)]
         sim_argv += list(sim_args)
-        sim = Child("emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False)
-        children.append(sim)
+        sim = _TERM.start(
+            children, "emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False
+        )
         _wait(daemon, sim, dur, t_start, wall_budget, show_progress, out)
         # the daemon stops by itself after the last step; give it a moment to write its log
         try:
@@ -493,7 +522,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     # SIGTERM (a service manager, `kill`, a test harness) stops the children as Ctrl-C does;
     # the default action would end the demo at once and leave both children running
-    prev = signal.signal(signal.SIGTERM, _on_sigterm)
+    prev = signal.signal(signal.SIGTERM, _TERM.handler)
     try:
         summary = run_demo(
             args.mission,
