@@ -52,17 +52,8 @@ def test_sigterm_stops_the_demo_and_its_children(tmp_path: Path) -> None:
     )
     kids: list[int] = []
     try:
-        # both children started and the daemon listening
+        # both children started (the emulator starts once the daemon listens)
         kids = wait_for(lambda: (k := _children(demo.pid)) and len(k) == 2 and k, 60.0, "2 kids")
-        wait_for(
-            lambda: (
-                "listening" in (tmp_path / "demo" / "daemon.log").read_text(errors="replace")
-                if (tmp_path / "demo" / "daemon.log").exists()
-                else False
-            ),
-            60.0,
-            "the daemon listening",
-        )
         demo.send_signal(signal.SIGTERM)
         out, _ = demo.communicate(timeout=30)
         assert demo.returncode == 143, out[-2000:]
