@@ -18,7 +18,11 @@ PX4 (fixed-wing, ``MAV_AUTOPILOT_PX4``)
     i.e. ``custom_mode = main_mode << 16 | sub_mode << 24``. Guided mode: *Guided Course*
     (PX4-Autopilot pull request 27156, "feat(navigator): add course hold mode"), an AUTO sub mode:
     main mode AUTO (4), sub mode AUTO_GUIDED_COURSE (19, after the eight EXTERNAL1..8 sub modes
-    11..18), entered with MAV_CMD_DO_SET_MODE (param1 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2
+    11..18; QGroundControl pull request 14902 re-synced its copy of PX4 v1.18's
+    ``px4_custom_mode.h`` to exactly these values; MAVROS lists it as the AUTO sub mode
+    "AUTO.GUIDED_COURSE";
+    inside PX4 the mode is ``vehicle_status_s::NAVIGATION_STATE_GUIDED_COURSE``, nav state 7),
+    entered with MAV_CMD_DO_SET_MODE (param1 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2
     the main mode, param3 the sub mode). In that mode PX4 takes (PX4 guide, "Guided Course Mode
     (Fixed-Wing)"):
 
