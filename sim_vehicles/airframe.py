@@ -281,12 +281,23 @@ class ArduPlaneAirframe:
         )
 
 
+ARDUPLANE_ENVELOPE = ArduPlaneParams(guided_p=50000.0, roll_tau_s=0.05, tecs_time_const_s=0.05)
+"""ArduPlane's envelope with near-ideal loops: the same roll limit and TECS rate limits as
+:class:`ArduPlaneParams` (so the same turn rate g tan(45 deg) / V and the same energy-rate
+limits on the airspeed), but a heading loop ten times as stiff, a 0.05 s roll lag and a 0.05 s
+TECS lag. What no ground station can beat on an ArduPlane with the default limits: a measuring
+tool (``make_airframe("arduplane-envelope", ...)``), not an ``--airframe`` choice."""
+
+
 def make_airframe(name: str, uavs: tuple[UavSpec, ...], substep_s: float = 0.05) -> Airframe:
-    """The airframe called ``name`` (one of :data:`AIRFRAMES`) for ``uavs``; ValueError else."""
+    """The airframe called ``name`` (one of :data:`AIRFRAMES`, or ``arduplane-envelope``:
+    :data:`ARDUPLANE_ENVELOPE`) for ``uavs``; ValueError else."""
     if name == "kinematic":
         return FleetKinematics(uavs, substep_s=substep_s)
     if name == "arduplane":
         return ArduPlaneAirframe(uavs, substep_s=substep_s)
+    if name == "arduplane-envelope":
+        return ArduPlaneAirframe(uavs, substep_s=substep_s, params=ARDUPLANE_ENVELOPE)
     if name == "jsbsim":
         from sim_vehicles.jsbsim_airframe import JsbsimAirframe
 

@@ -260,14 +260,16 @@ class CaseGuidance:
             v4 = np.hypot(v_des * u_c[:, 0] - wind[:, 0], v_des * u_c[:, 1] - wind[:, 1])
             v_des = np.where(~slow & ~far, v4, v_des)
         if response is not None:
-            # turn planning with the learned deceleration: never be faster than what can still
-            # be shed before reaching the dummy's neighbourhood (v^2 <= w^2 + 2 a_dn (r - r_TH))
-            brake = np.sqrt(
-                w_speed**2
-                + 2.0
-                * self.brake_fraction
-                * response.accel_down_mps2
-                * np.maximum(r_s - self.r_th_m, 0.0)
+            # speed planning with the learned deceleration: never close on the dummy faster than
+            # the learned slow-down can still shed before reaching it (_braking_speed)
+            w_los = np.where(
+                has_dummy & (r_s > 0.0),
+                (dummy_vel_mps[:, 0] * dq[:, 0] + dummy_vel_mps[:, 1] * dq[:, 1])
+                / np.maximum(r_s, 1e-9),
+                0.0,
+            )
+            brake = _braking_speed(
+                w_speed, w_los, self.brake_fraction * response.brake_accel_mps2, r_s
             )
             if wind is not None:  # the bound is on ground speed toward the dummy
                 brake = np.hypot(brake * u_c[:, 0] - wind[:, 0], brake * u_c[:, 1] - wind[:, 1])
@@ -502,6 +504,23 @@ def _speed_commands(
         np.maximum(cap, 0.0),
     )
     return np.asarray(np.clip(v + e, limits.speed_min_mps, limits.speed_max_mps) - v)
+
+
+def _braking_speed(
+    w_speed: FloatArray, w_los: FloatArray, a_dn: FloatArray, r_s: FloatArray
+) -> FloatArray:
+    """The fastest airspeed (S,) from which a UAV decelerating at ``a_dn`` (m/s^2, > 0) still
+    slows to the dummy's speed ``w_speed`` (m/s) before it has closed the distance ``r_s`` (m)
+    to a dummy moving at ``w_los`` (m/s) along the line of sight, away from the UAV.
+
+    Slowing from w + x to w takes T = x / a; the UAV, heading at the dummy, closes meanwhile
+    T ((w + x / 2) - w_los) = x (x + 2 b) / (2 a) with b = w - w_los >= 0; that stays within r_s
+    for x <= -b + sqrt(b^2 + 2 a r_s). A dummy running straight away (b = 0) allows
+    x = sqrt(2 a r_s), one crossing the line of sight (b = w) v^2 <= w^2 + 2 a r_s.
+    """
+    b = np.maximum(w_speed - w_los, 0.0)
+    x = np.sqrt(b * b + 2.0 * a_dn * np.maximum(r_s, 0.0)) - b
+    return np.asarray(w_speed + x, float)
 
 
 def response_paths(

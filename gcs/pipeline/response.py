@@ -137,6 +137,9 @@ class ResponseModel:
     speed_tau_s: FloatArray
     accel_up_mps2: FloatArray
     accel_down_mps2: FloatArray  # > 0
+    # the deceleration the speed plan counts on (m/s^2, > 0): the least one the telemetry does
+    # not rule out (ResponseLearner.brake_chi2), at most accel_down_mps2
+    brake_accel_mps2: FloatArray
 
     def take(self, rows: NDArray[np.intp]) -> ResponseModel:
         """The model of the UAVs ``rows`` only."""
@@ -146,6 +149,7 @@ class ResponseModel:
             self.speed_tau_s[rows],
             self.accel_up_mps2[rows],
             self.accel_down_mps2[rows],
+            self.brake_accel_mps2[rows],
         )
 
     def turn_rate_radps(self, speed_mps: FloatArray) -> FloatArray:
@@ -208,6 +212,9 @@ class ResponseLearner:
     lateral_accel_bounds_mps2: tuple[float, float] = (0.5, 40.0)
     speed_tau_bounds_s: tuple[float, float] = (0.005, 60.0)
     accel_bounds_mps2: tuple[float, float] = (0.05, 10.0)
+    # the speed plan's deceleration: the least a_dn whose fit (SSE + prior, minimised over the
+    # other speed parameters) is within brake_chi2 of the best (0: the best fit itself)
+    brake_chi2: float = 4.0
     # the grids (G,) and the prior's penalty on them, derived once
     _g_tau_h: FloatArray = field(init=False, repr=False, compare=False)
     _g_alat: FloatArray = field(init=False, repr=False, compare=False)
@@ -285,14 +292,23 @@ class ResponseLearner:
         zh, zv = self._penalty
         ih = np.argmin((state.sse_h + zh).reshape(n, -1), axis=1)
         it, ia = np.unravel_index(ih, state.sse_h.shape[1:])
-        iv = np.argmin((state.sse_v + zv).reshape(n, -1), axis=1)
+        cost_v = state.sse_v + zv
+        iv = np.argmin(cost_v.reshape(n, -1), axis=1)
         jt, ju, jd = np.unravel_index(iv, state.sse_v.shape[1:])
+        a_dn = self._g_acc[jd]
+        brake = a_dn
+        if self.brake_chi2 > 0.0:
+            # per a_dn grid value, the best fit over (tau_v, a_up); the least a_dn within chi2
+            prof = cost_v.min(axis=(1, 2))  # (S, G)
+            ok = prof <= prof.min(axis=1, keepdims=True) + self.brake_chi2
+            brake = np.minimum(self._g_acc[np.argmax(ok, axis=1)], a_dn)
         return ResponseModel(
             self._g_tau_h[it],
             self._g_alat[ia],
             self._g_tau_v[jt],
             self._g_acc[ju],
-            self._g_acc[jd],
+            a_dn,
+            brake,
         )
 
     def sent(
