@@ -13,13 +13,25 @@ from gcs.daemon.checkpoint import load_checkpoint, save_checkpoint
 from gcs.link.codec import GRAVITY_MSS
 from gcs.metrics import RunLog, min_hard_clearance_m
 from gcs.mission import HardThreat
-from gcs.pipeline.case_guidance import flown_paths, response_paths
+from gcs.pipeline.case_guidance import (
+    CaseGuidance,
+    UavLimits,
+    _braking_speed,
+    flown_paths,
+    response_paths,
+)
 from gcs.pipeline.pipeline import Pipeline
-from gcs.pipeline.response import ResponseLearner, lag_change, lag_error_for
+from gcs.pipeline.response import ResponseLearner, ResponseModel, lag_change, lag_error_for
 from gcs.threats import ThreatMap
 from gcs.tools.closed_loop import run_closed_loop
 from gcs.tools.scenarios import uav_spec
-from sim_vehicles.airframe import AIRFRAMES, ArduPlaneAirframe, ArduPlaneParams, make_airframe
+from sim_vehicles.airframe import (
+    AIRFRAMES,
+    ARDUPLANE_ENVELOPE,
+    ArduPlaneAirframe,
+    ArduPlaneParams,
+    make_airframe,
+)
 from sim_vehicles.kinematics import FleetKinematics
 from sim_vehicles.world import World
 from tests.test_world import four_uav_mission
@@ -66,6 +78,26 @@ def test_arduplane_turns_bank_limited_and_trails_a_steady_turn() -> None:
     assert rate[0] < 7 * DEG  # arduplane (6.1 deg/s): trails the command by ~12 deg per scan
 
 
+def test_arduplane_envelope_keeps_the_limits_and_drops_the_lags() -> None:
+    """The envelope airframe turns at the same roll limit and slows at the same TECS rate, but
+    settles on a heading where ArduPlane's P loop still trails it."""
+    env = ArduPlaneAirframe(_uavs(1), params=ARDUPLANE_ENVELOPE)
+    ap = ArduPlaneAirframe(_uavs(1))
+    assert ARDUPLANE_ENVELOPE.bank_limit_rad == ArduPlaneParams().bank_limit_rad
+    for a in (env, ap):
+        a.set_commands(math.pi / 2, 20.0, math.nan)
+        a.step(3.0)
+    assert float(env.roll_rad[0]) == pytest.approx(math.radians(45.0), abs=1e-6)
+    # TECS's 0.5 g TECS_SINK_MIN / V bounds both; the lag-free one follows it exactly
+    bound = 3.0 * 0.5 * GRAVITY_MSS * 2.0 / 29.0
+    assert 30.0 - float(env.speed_mps[0]) == pytest.approx(bound, rel=0.05)
+    assert 30.0 - float(ap.speed_mps[0]) < 30.0 - float(env.speed_mps[0])
+    for a in (env, ap):
+        a.step(3.0)  # 6 s after the command: at the roll limit 90 deg take ~4.5 s
+    err = [abs(math.pi / 2 - float(a.heading_rad[0])) for a in (env, ap)]
+    assert err[0] < math.radians(0.1) < math.radians(10.0) < err[1]
+
+
 def test_arduplane_heading_integrator_resets_at_each_command() -> None:
     a = ArduPlaneAirframe(_uavs(1), params=ArduPlaneParams(guided_i=500.0, guided_imax=1000.0))
     a.set_commands(0.5, math.nan, math.nan)
@@ -97,6 +129,8 @@ def test_make_airframe_and_world() -> None:
     assert isinstance(make_airframe("kinematic", _uavs(2)), FleetKinematics)
     with pytest.raises(ValueError, match="kinematic, arduplane, jsbsim"):
         make_airframe("x-plane", _uavs(2))
+    env = make_airframe("arduplane-envelope", _uavs(2))
+    assert isinstance(env, ArduPlaneAirframe) and env.params == ARDUPLANE_ENVELOPE
     m = four_uav_mission()
     w = World(m, seed=1, airframe="arduplane")
     assert isinstance(w.kinematics, ArduPlaneAirframe)
@@ -168,6 +202,79 @@ def test_learner_converges_to_the_arduplane_response() -> None:
         off.model(_excite(ArduPlaneAirframe(_uavs(n)), off, 20)).heading_tau_s,
         prior.heading_tau_s,
     )
+
+
+def test_learner_plans_braking_with_the_least_deceleration_not_ruled_out() -> None:
+    n = 3
+    learner = _prior(n)
+    prior = learner.model(learner.start())
+    # nothing learned yet: 2 prior sd (log) below the mission's 3 m/s^2, not the 3 m/s^2 itself
+    assert np.all(prior.brake_accel_mps2 < 0.2 * prior.accel_down_mps2)
+    np.testing.assert_allclose(prior.brake_accel_mps2, 3.0 * math.exp(-2.0), rtol=0.35)
+    a = ArduPlaneAirframe(_uavs(n))
+    st = _excite(a, learner, 60)
+    model = learner.model(st)
+    dn = 0.5 * GRAVITY_MSS * 2.0 / 30.0  # TECS at the 25..35 m/s flown
+    assert np.all(model.brake_accel_mps2 <= model.accel_down_mps2)
+    assert np.all(np.abs(np.log(model.brake_accel_mps2 / dn)) < math.log(1.5))
+    # a long quiet spell (small commands): the estimate drifts back towards the prior as the
+    # slow-downs are forgotten, the plan's deceleration does not
+    for k in range(80):
+        st = learner.update(st, 180.0 + 3.0 * k, a.heading_rad, a.speed_mps, np.ones(n, bool))
+        hc, vc = a.heading_rad + 0.05, a.speed_mps + (0.3 if k % 2 else -0.3)
+        a.set_commands(hc, vc, math.nan)
+        st = learner.sent(st, hc, vc)
+        a.step(3.0)
+    quiet = learner.model(st)
+    assert np.all(quiet.brake_accel_mps2 < 1.2 * dn)
+    # the kinematic airframe shows its 3 m/s^2 when commanded hard: the plan may count on it
+    k_model = learner.model(_excite(FleetKinematics(_uavs(n)), learner, 60))
+    assert np.all(k_model.brake_accel_mps2 > 1.5)
+
+
+def test_braking_speed_sheds_the_excess_exactly_over_the_distance() -> None:
+    """From the bound, decelerating at a until the dummy's speed w closes exactly r_s on a dummy
+    receding at w_los along the line of sight (integrated here step by step)."""
+    a, r = 0.27, 950.0
+    for w, w_los in ((40.0, 40.0), (20.0, 20.0), (20.0, 0.0), (30.0, 15.0), (0.0, 0.0)):
+        v0 = float(
+            _braking_speed(np.array([w]), np.array([w_los]), np.array([a]), np.array([r]))[0]
+        )
+        h, v, closed = 1e-3, v0, 0.0
+        while v > w:
+            closed += (v - 0.5 * a * h - w_los) * h
+            v -= a * h
+        assert closed == pytest.approx(r, rel=2e-3)
+    # the two limits: straight away (w + sqrt(2 a r)) and across (sqrt(w^2 + 2 a r))
+    b = _braking_speed(np.array([40.0, 40.0]), np.array([40.0, 0.0]), np.full(2, a), np.full(2, r))
+    np.testing.assert_allclose(b, [40.0 + math.sqrt(2 * a * r), math.sqrt(40.0**2 + 2 * a * r)])
+
+
+def test_speed_plan_chases_a_receding_dummy_and_brakes_for_a_crossing_one() -> None:
+    """ArduPlane's slow-down (0.27 m/s^2) 950 m from the dummy: a dummy running away at 40 m/s
+    is chased at the fastest airspeed reachable in dt (the old v^2 <= w^2 + 2 a (r - r_TH)
+    allowed 44.2 m/s), one running away at 20 m/s at 20 + sqrt(2 a r), one crossing the line of
+    sight at 20 m/s makes the UAV slow down as fast as it can."""
+    one = np.ones(1)
+    limits = UavLimits(20.0 * one, 50.0 * one, -3.0 * one, 3.0 * one, -0.35 * one, 0.35 * one)
+    model = ResponseModel(
+        3.0 * one, GRAVITY_MSS * one, 0.01 * one, 0.62 * one, 0.27 * one, 0.27 * one
+    )
+    none = ThreatMap.build((), ())
+    g = CaseGuidance()
+    p, v = np.array([[0.0, 0.0, 500.0]]), np.array([43.0])
+    q = np.array([[950.0, 0.0]])
+
+    def planned(vel: list[float]) -> float:
+        out = g(p, np.zeros(1), v, limits, q, np.array([vel]), none, response=model)
+        assert out.case[0] == 3
+        return float(out.speed_mps[0])
+
+    fastest = 43.0 + float(model.speed_change(np.array([7.0]), 3.0)[0])
+    assert planned([40.0, 0.0, 0.0]) == pytest.approx(fastest, abs=0.05)
+    assert planned([20.0, 0.0, 0.0]) == pytest.approx(20.0 + math.sqrt(2 * 0.27 * 950.0), abs=0.05)
+    slowest = 43.0 + float(model.speed_change(np.array([-23.0]), 3.0)[0])
+    assert planned([0.0, 20.0, 0.0]) == pytest.approx(slowest, abs=0.05)
 
 
 def test_look_ahead_with_the_learned_response_predicts_the_flown_path() -> None:

@@ -27,8 +27,10 @@ candidate grid spans the heading changes it really reaches in dt under the large
 (``max_command_rad`` ahead), the 90-degree look-ahead turns at its learned rate limit, V_V is
 the speed it really reaches in dt, each candidate (a heading to have at t + dt) is commanded as
 the heading error that gets there in dt under the learned lag (turn planning), the speed is kept
-below what the learned deceleration can still shed before the dummy point (v^2 <= w^2 + 2 a_dn
-(r_s - r_TH)), and the safety check flies the command under the learned model
+below what the learned deceleration can still shed before the UAV closes on the dummy point
+(:func:`_braking_speed`: the closing speed against a dummy receding at w_los, with the least
+deceleration the telemetry does not rule out, ``ResponseModel.brake_accel_mps2``; Cases 3 and
+4), and the safety check flies the command under the learned model
 (:func:`response_paths`) over a horizon long enough for the learned response to turn 90 degrees
 away (tau_h + (pi/2) / w, at least ``horizon_s``, at most ``max_horizon_s``). Without it the
 mission's limits are trusted as written above.
