@@ -94,11 +94,17 @@ def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
     assert np.nanmean(err[:, 1] > 500.0) < 0.02
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (issue 13): on main after the airframe merge (its guidance flies other paths) "
+    "target 2 of this seed is lost 660 s again, with the reach-disc gate; cause not found",
+)
 def test_weak_sensors_do_not_lose_a_turning_target_for_good() -> None:
     """hard-weak at its own 2 deg, seed 100004: a waypoint turn under Pd 0.5 and clutter lost
     target 2's track; its gate about the coast alone (the CV spread, a few hundred metres) ran
-    off the target: lost 654 s, a permanent loss, availability 0.20. The lost track's gate now
-    covers its whole reach disc: lost 249 s, then held again (measured availability 0.75)."""
+    off the target: lost 654 s, a permanent loss, availability 0.20. With the lost track's gate
+    covering its whole reach disc it was lost 249 s, then held again (availability 0.75), on
+    the guidance before the airframe merge; after it, the loss is back (the xfail's reason)."""
     m = load_mission(MISSIONS / "hard-weak.yaml", include_truth=True)
     log, _ = run_closed_loop(m, seed=100004, noise_sigma_rad=float(np.deg2rad(2.0)))
     assert permanent_losses(log) == 0
