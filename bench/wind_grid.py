@@ -7,8 +7,13 @@ over runs), ASD (m), AASD (rad), TTLR, hard-threat incursions (total, and the mo
 steps above G_TH (total), and the wind estimate's RMS error (m/s, mean over runs). Still air is
 flown once (awareness changes nothing there: the estimate is zero).
 
-    python bench/wind_grid.py --mission missions/paper-4uav.yaml --runs 20 --workers 2 \\
-        --speeds 5,10,15 --from 0,90,180,270 --json wind_grid.json
+``--json OUT`` journals every finished run to ``OUT.runs.jsonl`` (one line per run, keyed by
+its cell, seed and settings) and writes the cell table to ``OUT`` at the end; ``--resume`` reads
+the journal and flies only the runs not in it, so an interrupted grid goes on where it stopped.
+``--wind-aware on|off|both`` picks the guidance cells (default both).
+
+    nice -n 10 python bench/wind_grid.py --mission missions/paper-4uav.yaml --runs 20 \\
+        --workers 1 --speeds 5,10,15 --from 0,90,180,270 --json wind_grid.json --resume
 """
 
 from __future__ import annotations
@@ -16,7 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
+import os
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -45,6 +51,44 @@ def _one(
     return run_metrics(log, sigma, sigma)
 
 
+Job = tuple[str, float, float, bool, float, float, int, bool, float, str | None]
+
+
+def job_key(job: Job) -> str:
+    """The journal key of one run: every setting that changes its result."""
+    path, speed, frm, aware, alpha, sigma, seed, true, gust, guidance = job
+    still = speed == 0.0
+    return json.dumps(
+        [
+            os.path.basename(path),
+            speed,
+            0.0 if still else frm,
+            True if still else aware,
+            alpha,
+            round(sigma, 12),
+            seed,
+            true,
+            gust,
+            guidance,
+        ]
+    )
+
+
+def read_journal(path: str) -> dict[str, dict[str, Any]]:
+    """Finished runs of a journal (a torn last line, from an interrupted write, is skipped)."""
+    done: dict[str, dict[str, Any]] = {}
+    if not os.path.exists(path):
+        return done
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            done[rec["key"]] = rec["metrics"]
+    return done
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--mission", default="missions/paper-4uav.yaml")
@@ -58,26 +102,44 @@ def main() -> None:
     ap.add_argument("--gust-mps", type=float, default=0.0, help="gust sigma (tau 10 s; 0: none)")
     ap.add_argument("--guidance", default=None, help="paper | ring (default: the mission's)")
     ap.add_argument("--no-still", action="store_true", help="skip the still-air cell")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--wind-aware", choices=("on", "off", "both"), default="both")
+    ap.add_argument(
+        "--json", default=None, help="cell table OUT, runs journalled to OUT.runs.jsonl"
+    )
+    ap.add_argument("--resume", action="store_true", help="skip the runs in the journal")
     a = ap.parse_args()
     sigma = math.radians(a.noise_deg)
     cells: list[tuple[float, float, bool]] = [] if a.no_still else [(0.0, 0.0, True)]
-    for aware in (True, False):
+    awareness = {"on": (True,), "off": (False,), "both": (True, False)}[a.wind_aware]
+    for aware in awareness:
         for s in (float(x) for x in a.speeds.split(",")):
             for f in (float(x) for x in a.frm.split(",")):
                 cells.append((s, f, aware))
-    jobs = [
+    jobs: list[Job] = [
         (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true, a.gust_mps, a.guidance)
         for (s, f, aw) in cells
         for true in (False, True)
         for r in range(a.runs)
     ]
+    journal = f"{a.json}.runs.jsonl" if a.json else None
+    done = read_journal(journal) if (journal and a.resume) else {}
     pool = ProcessPoolExecutor(a.workers)
-    futures = [pool.submit(_one, job) for job in jobs]  # in order: cells finish one by one
+    # in order: cells finish one by one; journalled runs are not flown again
+    futures: list[Future[dict[str, Any]]] = []
+    for job in jobs:
+        key = job_key(job)
+        if key in done:
+            fut: Future[dict[str, Any]] = Future()
+            fut.set_result(done[key])
+        else:
+            fut = pool.submit(_one, job)
+            if journal is not None:
+                fut.add_done_callback(_journal_writer(journal, key))
+        futures.append(fut)
     out: list[dict[str, Any]] = []
     hdr = (
         f"{'wind':>5} {'from':>5} {'aware':>5} {'PTTR':>6} {'sd':>6} {'ASD m':>7} {'AASD':>6} "
-        f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8}"
+        f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8} {'clear m':>7}"
     )
     gusts = f", gusts {a.gust_mps:g} m/s (tau 10 s)" if a.gust_mps > 0 else ""
     print(
@@ -99,6 +161,7 @@ def main() -> None:
             pttr_runs=pttrs.tolist(),
             incursions_max_per_run=max(inc),
             true_incursions=sum(int(r["hard_threat_incursions"]) for r in true),
+            least_clearance_m=min(_finite(r.get("min_hard_clearance_m")) for r in est + true),
         )
         out.append(dict(jsonable(row)))
         err = row["wind_error_rms_mps"]
@@ -108,13 +171,41 @@ def main() -> None:
             f"{(sd if sd is not None else float('nan')):6.3f} {row['asd_m']:7.1f} "
             f"{row['aasd_rad']:6.3f} {row['ttlr']:6.3f} {row['hard_threat_incursions']:4d} "
             f"{max(inc):7d} {row['steps_above_gth']:6d} "
-            f"{(err if err is not None else float('nan')):8.3f}",
+            f"{(err if err is not None else float('nan')):8.3f} {row['least_clearance_m']:7.1f}",
             flush=True,
         )
     pool.shutdown()
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump({"mission": a.mission, "runs": a.runs, "rows": out}, fh, indent=1)
+
+
+def _finite(x: Any) -> float:
+    return float(x) if x is not None else math.inf
+
+
+def _plain(x: Any) -> Any:
+    """Numpy values made plain, NaN kept (Python's json writes and reads it back as NaN), so a
+    journalled run aggregates as the fresh one did."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray | list | tuple):
+        return [_plain(v) for v in (x.tolist() if isinstance(x, np.ndarray) else x)]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def _journal_writer(path: str, key: str) -> Any:
+    """A done-callback appending the run's metrics to the journal (one JSON line)."""
+
+    def write(fut: Future[dict[str, Any]]) -> None:
+        if fut.cancelled() or fut.exception() is not None:
+            return
+        with open(path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps({"key": key, "metrics": _plain(fut.result())}) + "\n")
+
+    return write
 
 
 if __name__ == "__main__":
