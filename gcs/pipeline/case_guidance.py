@@ -39,7 +39,9 @@ V (cos psi, sin psi) + w. Every desired direction of Table 1 (psi_c to the dummy
 psi_a, the blend) is then a course over ground chi and is commanded as the heading that makes
 good that course, psi = chi - asin(w_perp / V) with w_perp the crosswind (the drift correction);
 Case 4's speed law runs on ground speeds (the UAV's |V u_psi + w| against the dummy's) and its
-result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound;
+result is turned back into the airspeed that flies it, |V_g u_chi - w|; the braking bound is
+taken on the closing ground speed, w_par + sqrt(2 a_dn (r_s - r_TH))
+(:func:`gcs.pipeline.wind.closing_speed_cap`), and flown as an airspeed the same way;
 the 90-degree look-ahead points and the safety check's paths drift by w t.
 
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
@@ -54,6 +56,7 @@ from numpy.typing import NDArray
 
 from gcs.pipeline.bearings import wrap_pi
 from gcs.pipeline.response import ResponseModel, lag_error_for
+from gcs.pipeline.wind import closing_speed_cap
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -269,7 +272,9 @@ class CaseGuidance:
                 * response.accel_down_mps2
                 * np.maximum(r_s - self.r_th_m, 0.0)
             )
-            if wind is not None:  # the bound is on ground speed toward the dummy
+            if wind is not None:  # on the closing ground speed toward the dummy, as airspeed
+                decel = self.brake_fraction * response.accel_down_mps2
+                brake = closing_speed_cap(dummy_vel_mps, u_c, r_s - self.r_th_m, decel)
                 brake = np.hypot(brake * u_c[:, 0] - wind[:, 0], brake * u_c[:, 1] - wind[:, 1])
             v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed

@@ -13,6 +13,10 @@ still air when no UAV has one.
 
 Used by :class:`gcs.pipeline.pipeline.Pipeline` (``algorithm.wind_aware``) and read by the health
 feed; the estimate's error against the emulator's truth is a metric of ``evaluate``.
+
+:func:`closing_speed_cap` is the wind-aware guidance's speed plan on the approach to a moving dummy
+point (:mod:`gcs.pipeline.case_guidance`, with a learned response): in wind it is planned on the
+closing speed over the ground, the dummy's own motion included.
 """
 
 from __future__ import annotations
@@ -91,3 +95,27 @@ class WindEstimator:
         wind = np.where(ok[:, None], new, state.wind_mps)
         times = np.where(ok, t, state.time_s)
         return WindState(times, wind)
+
+
+def closing_speed_cap(
+    dummy_vel_mps: FloatArray, course: FloatArray, gap_m: FloatArray, decel_mps2: FloatArray
+) -> FloatArray:
+    """(S,) the fastest ground speed (m/s) along the unit ``course`` (S, 2) to a dummy point that
+    moves at ``dummy_vel_mps`` (S, 2+) over the ground from which a UAV decelerating at
+    ``decel_mps2`` (S,) still slows to the dummy's own speed along the course before it has
+    closed ``gap_m`` (S,; the distance left to the dummy's neighbourhood, clipped at 0):
+    w_par + sqrt(2 a gap), w_par = w . u_chi (never below 0).
+
+    Why: with the dummy moving, the deceleration from v to w_par closes only the relative
+    distance (v - w_par)^2 / (2 a); the still-air bound v^2 <= w^2 + 2 a gap counts the UAV's
+    whole travel and holds a UAV that follows a fast dummy about r_TH behind it. In still air
+    that costs little, as a UAV that loses ground regains it at V_max - w; into a headwind the
+    margin V_max - |w_head| - w is nearly gone, so the lag stays (paper-4uav, 10 m/s: see README
+    "Wind"). Rows without a dummy (NaN velocity) get the bound of a standing one.
+    """
+    w = np.nan_to_num(np.asarray(dummy_vel_mps, float)[:, :2])
+    u = np.asarray(course, float)
+    w_par = w[:, 0] * u[:, 0] + w[:, 1] * u[:, 1]
+    room = np.sqrt(2.0 * np.asarray(decel_mps2, float) * np.maximum(gap_m, 0.0))
+    out: FloatArray = np.maximum(w_par + room, 0.0)
+    return out
