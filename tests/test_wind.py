@@ -450,3 +450,92 @@ def test_ring_guidance_flies_its_ground_velocity_as_an_air_velocity() -> None:
     h1, s1, _ = ring._command(*args, replace(inp, wind_mps=np.tile(w, (n, 1))))
     np.testing.assert_allclose(h1, math.atan2(8.0, 35.0), atol=1e-9)
     np.testing.assert_allclose(s1, min(math.hypot(35.0, 8.0), 35.0 + 3.0 * 3.0), atol=1e-9)
+
+
+def test_closing_speed_cap_counts_the_dummys_own_motion() -> None:
+    from gcs.pipeline.wind import closing_speed_cap
+
+    u = np.array([[1.0, 0.0]] * 4)  # the course to the dummy: east
+    dummy = np.array([[30.0, 0.0], [0.0, 0.0], [0.0, 25.0], [-30.0, 0.0]])
+    cap = closing_speed_cap(dummy, u, np.array([50.0, 50.0, 50.0, 50.0]), np.full(4, 3.0))
+    room = math.sqrt(2.0 * 3.0 * 50.0)
+    # moving away along the course: its speed plus the room to brake in the gap; a standing
+    # dummy (or one crossing the course) gets the still-air bound sqrt(2 a gap); one coming
+    # towards the UAV leaves nothing (the speed floor does the rest)
+    np.testing.assert_allclose(cap, [30.0 + room, room, room, 0.0], atol=1e-12)
+    # a gap already closed: match the dummy's speed along the course
+    one = closing_speed_cap(dummy[:1], u[:1], np.array([-20.0]), np.array([3.0]))
+    np.testing.assert_allclose(one, [30.0], atol=1e-12)
+
+
+def _learned_args() -> tuple[Any, ...]:
+    """One UAV at 40 m/s 350 m behind a dummy that runs east at 25 m/s (Case 3, 50 m from the
+    dummy's neighbourhood), with the learned response of the mission's prior (no threats)."""
+    from gcs.pipeline.case_guidance import UavLimits
+    from gcs.pipeline.response import ResponseLearner
+
+    m = _no_threats()
+    learner = ResponseLearner.from_mission(m)
+    model = learner.model(learner.start()).take(np.array([0]))
+    lim = UavLimits(
+        np.array([20.0]),
+        np.array([50.0]),
+        np.array([-3.0]),
+        np.array([3.0]),
+        np.radians([-20.0]),
+        np.radians([20.0]),
+    )
+    return (
+        np.array([[0.0, 0.0, 800.0]]),
+        np.array([0.0]),
+        np.array([40.0]),
+        lim,
+        np.array([[350.0, 0.0]]),
+        np.array([[25.0, 0.0, 0.0]]),
+        ThreatMap.from_mission(m),
+        None,
+        model,
+    )
+
+
+def test_wind_aware_braking_plans_on_the_closing_speed() -> None:
+    g = CaseGuidance(dt_s=3.0, alpha=1.0, g_th=1.1, r_th_m=300.0, k_v=0.5, k_r=0.05)
+    args = _learned_args()
+    a_dn = float(args[-1].accel_down_mps2[0])
+    room = math.sqrt(2.0 * a_dn * 50.0)
+    # still air keeps the learned-response bound v^2 <= w^2 + 2 a gap (as far as the speed can
+    # fall in one step)
+    still = g(*args)
+    v_lo = 40.0 + float(args[-1].speed_change(np.array([-20.0]), 3.0)[0])
+    assert still.speed_mps[0] == pytest.approx(max(math.sqrt(25.0**2 + room**2), v_lo), abs=0.3)
+    # into a 5 m/s headwind the plan is on the closing ground speed: the dummy's 25 m/s plus the
+    # room to brake, flown as an airspeed 5 m/s faster (the still-air form would give 35.4)
+    windy = g(*args, wind_mps=np.array([[-5.0, 0.0]]))
+    assert windy.speed_mps[0] == pytest.approx(25.0 + room + 5.0, abs=0.3)
+    assert windy.speed_mps[0] > math.sqrt(25.0**2 + room**2) + 5.0 + 5.0
+
+
+def test_zero_estimated_wind_is_a_noop_in_the_guidance() -> None:
+    g = CaseGuidance(dt_s=3.0, alpha=1.0, g_th=1.1, r_th_m=300.0, k_v=0.5, k_r=0.05)
+    args = _learned_args()
+    a, b = g(*args), g(*args, wind_mps=np.zeros((1, 2)))
+    for f in ("heading_rad", "speed_mps", "case", "unsafe"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+def test_wind_awareness_in_still_air_flies_the_same_mission(mission: Mission) -> None:
+    # the whole closed loop in still air: wind-aware guidance (zero estimate) against none
+    from gcs.tools.closed_loop import run_closed_loop
+
+    logs = [
+        run_closed_loop(with_wind(mission, 0.0, 0.0, aware), 3, steps=60)[0]
+        for aware in (True, False)
+    ]
+    for f in ("uav_position_m", "uav_heading_rad", "uav_speed_mps", "case", "assignment"):
+        np.testing.assert_array_equal(getattr(logs[0], f), getattr(logs[1], f))
+    # (and the same pair in wind does differ: the comparison can fail)
+    windy = [
+        run_closed_loop(with_wind(mission, 10.0, 90.0, aware), 3, steps=20)[0]
+        for aware in (True, False)
+    ]
+    assert not np.array_equal(windy[0].uav_position_m, windy[1].uav_position_m)
