@@ -11,13 +11,24 @@ Autopilot (per UAV, at the FDM's 60 Hz; angles in JSBSim's convention: bank posi
 down, compass heading):
 
 * heading: turn rate omega = clip(wrap(psi_c - psi) / tau, +-omega_max) (tau = the mission's
-  ``heading_tau_s``, at least 3 s; omega_max its turn-rate limit), flown as the coordinated
-  bank phi_c = atan(V omega / g) within ``bank_limit_deg``, by a PD loop on the ailerons;
-* speed and height, TECS-like: the throttle follows the specific total-energy error
-  g (z_c - z) + (V_c^2 - V^2) / 2 (PI, with the energy rate as damping), the pitch demand the
-  energy-balance error g (z_c - z) - (V_c^2 - V^2) / 2 (within ``pitch_limit_deg`` of the trim
-  pitch), flown by a PD loop on the elevator; both with integrators (the trim is that of the
-  start speed).
+  ``heading_tau_s``, at least 2 s; omega_max its turn-rate limit), flown as the coordinated
+  bank phi_c = atan(V omega / g) within ``bank_limit_deg``; the bank error sets a roll-rate
+  demand (within ``roll_rate_max_degps``) that the ailerons fly, with a slow trim integrator
+  that runs only within 6 deg of the demand (so the roll-in does not wind it up and overshoot
+  the bank limit: the c172p's propeller rolls it left at full power);
+* turn coordination: the rudder flies the body yaw rate of a level coordinated turn,
+  r = g sin(phi) cos(theta) / V, and damps the sideslip beta (with an integrator), so the
+  heading the autopilot reports stays on the air track (the wind triangle needs that);
+* speed and height, TECS: the height error asks for a climb rate (``HEIGHT_GAIN``, within the
+  mission's ``climb_rate_max_mps``), the speed error for an acceleration (``SPEED_GAIN``, within
+  ``accel_max_mps2``); the throttle flies the specific total-energy rate g z' + V V' (feed-
+  forward by the c172p's specific power per throttle, plus PI on the rate error) and the pitch
+  the energy-balance rate g z' - V V' (feed-forward / (g V), plus PI, within
+  ``pitch_limit_deg`` of the trim pitch, pulled up by the bank's load factor), flown by a PD
+  loop on the elevator. V' is the airspeed's rate, filtered over ``VDOT_TAU_S``.
+
+Measured (``tests/test_jsbsim_airframe.py``, 40 m/s): a 90-degree turn in about 9 s peaking at
+about 46.5 deg of bank (limit 45), sideslip within 2.5 deg, height within 10 m.
 
 Wind: the FDM flies in still air and the world carries it with the air mass
 (:meth:`sim_vehicles.world.World._fly`): for a uniform wind that is the same motion, since the
@@ -45,6 +56,11 @@ ENVELOPE_MPS = AIRFRAME_SPEED_ENVELOPES_MPS["jsbsim"]
 
 FT = 0.3048
 G = 9.80665
+ROLL_GAIN = 3.0  # roll-rate demand per bank error (1/s)
+HEIGHT_GAIN = 0.15  # climb-rate demand per height error (1/s)
+SPEED_GAIN = 0.25  # acceleration demand per speed error (1/s)
+VDOT_TAU_S = 0.3  # filter of the airspeed rate the TECS loops damp with (s)
+THRUST_POWER = 60.0  # specific power per unit of throttle about the trim (m^2/s^3), c172p
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -61,6 +77,8 @@ class JsbsimAirframe:
         fdm_rate_hz: float = 60.0,
         bank_limit_deg: float = 45.0,
         pitch_limit_deg: float = 15.0,
+        roll_rate_max_degps: float = 30.0,
+        accel_max_mps2: float = 1.5,
     ) -> None:
         import jsbsim  # the optional dependency (pyproject extra "jsbsim")
 
@@ -69,6 +87,8 @@ class JsbsimAirframe:
         self.fdm_dt = 1.0 / float(fdm_rate_hz)
         self.bank_limit = math.radians(bank_limit_deg)
         self.pitch_limit = math.radians(pitch_limit_deg)
+        self.roll_rate_max = math.radians(roll_rate_max_degps)
+        self.accel_max_mps2 = float(accel_max_mps2)
 
         def col(attr: str) -> FloatArray:
             return np.array([float(getattr(u, attr)) for u in uavs], dtype=float)
@@ -78,7 +98,8 @@ class JsbsimAirframe:
         self.turn_max_radps = np.minimum(
             np.abs(col("turn_rate_min_radps")), col("turn_rate_max_radps")
         )
-        self.heading_tau_s = np.maximum(col("heading_tau_s"), 3.0)
+        self.heading_tau_s = np.maximum(col("heading_tau_s"), 2.0)
+        self.climb_max_mps = float(np.min(col("climb_rate_max_mps")))
         self.position_m: FloatArray = np.array([u.position_m for u in uavs], float).reshape(
             self.n, 3
         )
@@ -99,6 +120,9 @@ class JsbsimAirframe:
         self.trim_throttle = np.array([f["fcs/throttle-cmd-norm"] for f in self.fdms])
         self.energy_i = np.zeros(self.n)  # integrators of the energy and the balance loops
         self.balance_i = np.zeros(self.n)
+        self.roll_i = np.zeros(self.n)  # integrators of the roll-rate and sideslip loops
+        self.yaw_i = np.zeros(self.n)
+        self._vdot = np.zeros(self.n)  # airspeed rate, filtered (m/s^2)
         self.heading_rad: FloatArray = np.zeros(self.n)
         self.speed_mps: FloatArray = np.zeros(self.n)
         self._vel = np.zeros((self.n, 3))
@@ -147,6 +171,13 @@ class JsbsimAirframe:
         for i, f in enumerate(self.fdms):
             v = max(float(self.speed_mps[i]), 10.0)
             w_max = float(self.turn_max_radps[i])
+            phi, theta = float(f["attitude/phi-rad"]), float(f["attitude/theta-rad"])
+            p, q, r = (
+                f["velocities/p-rad_sec"],
+                f["velocities/q-rad_sec"],
+                f["velocities/r-rad_sec"],
+            )
+            # ---- lateral: heading -> turn rate -> coordinated bank -> roll rate -> ailerons
             if self.loitering[i]:
                 omega = 0.8 * w_max
             else:
@@ -154,28 +185,41 @@ class JsbsimAirframe:
                 omega = _clip(err / float(self.heading_tau_s[i]), -w_max, w_max)
             # paper psi' > 0 is a left turn: a negative (left-wing-down) JSBSim bank
             phi_c = _clip(-math.atan(v * omega / G), -self.bank_limit, self.bank_limit)
-            phi, p = f["attitude/phi-rad"], f["velocities/p-rad_sec"]
-            f["fcs/aileron-cmd-norm"] = _clip(4.0 * (phi_c - phi) - 0.5 * p, -1.0, 1.0)
-            # TECS-like: throttle on the total energy, pitch on the balance
+            p_c = _clip(ROLL_GAIN * (phi_c - phi), -self.roll_rate_max, self.roll_rate_max)
+            if abs(phi_c - phi) < 0.1:  # the trim integrator, within 6 deg of the demand only
+                self.roll_i[i] = _clip(self.roll_i[i] + 0.5 * (phi_c - phi) * h, -0.3, 0.3)
+            f["fcs/aileron-cmd-norm"] = _clip(2.0 * (p_c - p) + self.roll_i[i], -1.0, 1.0)
+            # rudder: turn coordination (body yaw rate of a level coordinated turn, g sin(phi) /
+            # V) and a sideslip damper; positive rudder command yaws the c172p's nose left
+            beta = float(f["aero/beta-rad"])
+            r_c = G * math.sin(phi) * math.cos(theta) / v
+            self.yaw_i[i] = _clip(self.yaw_i[i] + 2.0 * beta * h, -0.3, 0.3)
+            f["fcs/rudder-cmd-norm"] = _clip(
+                -1.5 * (r_c - r) - 3.0 * beta - self.yaw_i[i], -1.0, 1.0
+            )
+            # ---- longitudinal, TECS: the throttle flies the total energy rate, the pitch the
+            # balance between height and speed; demands from the height and speed errors
             v_c = float(self.cmd_speed_mps[i])
             dz = float(self.cmd_altitude_m[i] - self.position_m[i, 2])
             zdot = float(self._vel[i, 2])
-            vdot = float(f["accelerations/udot-ft_sec2"]) * FT
-            e_pot, e_kin = G * dz, 0.5 * (v_c * v_c - v * v)
-            e_rate = G * zdot + v * vdot
-            self.energy_i[i] = _clip(self.energy_i[i] + 4e-4 * (e_pot + e_kin) * h, -0.5, 0.5)
-            thr = self.trim_throttle[i] + 2e-3 * (e_pot + e_kin) - 0.02 * e_rate + self.energy_i[i]
-            f["fcs/throttle-cmd-norm"] = _clip(thr, 0.0, 1.0)
-            b_rate = G * zdot - v * vdot
+            vdot = float(self._vdot[i])
+            zdot_d = _clip(HEIGHT_GAIN * dz, -self.climb_max_mps, self.climb_max_mps)
+            vdot_d = _clip(SPEED_GAIN * (v_c - v), -self.accel_max_mps2, self.accel_max_mps2)
+            ste_d, ste = G * zdot_d + v * vdot_d, G * zdot + v * vdot  # specific power, m^2/s^3
+            seb_d, seb = G * zdot_d - v * vdot_d, G * zdot - v * vdot
+            self.energy_i[i] = _clip(self.energy_i[i] + 2e-3 * (ste_d - ste) * h, -0.6, 0.6)
+            thr = self.trim_throttle[i] + ste_d / THRUST_POWER + 6e-3 * (ste_d - ste)
+            f["fcs/throttle-cmd-norm"] = _clip(thr + self.energy_i[i], 0.0, 1.0)
             lim = self.pitch_limit
-            self.balance_i[i] = _clip(self.balance_i[i] + 1e-4 * (e_pot - e_kin) * h, -lim, lim)
+            gv = G * v
+            self.balance_i[i] = _clip(self.balance_i[i] + 0.4 * (seb_d - seb) / gv * h, -lim, lim)
             theta_c = self.trim_theta[i] + _clip(
-                5e-4 * (e_pot - e_kin) - 4e-3 * b_rate + self.balance_i[i], -lim, lim
+                seb_d / gv + 1.0 * (seb_d - seb) / gv + self.balance_i[i], -lim, lim
             )
-            theta_c /= max(math.cos(phi), 0.5)
-            theta, q = f["attitude/theta-rad"], f["velocities/q-rad_sec"]
+            # in a bank the lift must carry the weight: pull up by the load factor's share
+            theta_c += (1.0 / max(math.cos(phi), 0.5) - 1.0) * 0.2
             # positive elevator is nose down
-            f["fcs/elevator-cmd-norm"] = _clip(-5.0 * (theta_c - theta) + 1.0 * q, -1.0, 1.0)
+            f["fcs/elevator-cmd-norm"] = _clip(-4.0 * (theta_c - theta) + 1.5 * q, -1.0, 1.0)
 
     def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:
         """Advance by ``dt_s`` in equal substeps (None: of at most ``substep_s``), the FDM at its
@@ -193,10 +237,12 @@ class JsbsimAirframe:
             psi0, v0 = self.heading_rad.copy(), self.speed_mps.copy()
             for _ in range(k):
                 self._control(hk)
-                v_before = self._vel.copy()
+                v_before, s_before = self._vel.copy(), self.speed_mps.copy()
                 for f in self.fdms:
                     f.run()
                 self._read()
+                a = min(1.0, hk / VDOT_TAU_S)
+                self._vdot += a * ((self.speed_mps - s_before) / hk - self._vdot)
                 d = 0.5 * (v_before + self._vel) * hk
                 self.position_m = self.position_m + d
                 self.distance_flown_m = self.distance_flown_m + np.linalg.norm(d, axis=1)

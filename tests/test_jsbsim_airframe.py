@@ -35,11 +35,15 @@ def test_autopilot_turns_holds_speed_and_height(mission: Mission) -> None:
     want_v = np.array([32.0, 45.0, 35.0, 40.0])
     want_z = a.position_m[:, 2] + np.array([0.0, 60.0, -40.0, 0.0])
     a.set_commands(want_h, want_v, want_z)
-    bank = []
-    for _ in range(30):  # 90 s
-        a.step(3.0)
+    bank, beta = [], []
+    for _ in range(180):  # 90 s
+        a.step(0.5)
         bank.append([abs(f["attitude/phi-rad"]) for f in a.fdms])
-    assert np.max(bank) <= math.radians(50.0)  # the 45 deg limit (measured overshoot 3.6 deg)
+        beta.append([abs(f["aero/beta-rad"]) for f in a.fdms])
+    # the 45 deg limit (measured peaks 49.6 deg at 32 m/s, 46.4 / 45.7 deg at 45 / 40 m/s)
+    assert np.max(bank) <= math.radians(51.0)
+    # the rudder coordinates the turns: sideslip within 5.8 deg measured (8.4 deg without)
+    assert np.max(beta) <= math.radians(7.0)
     assert np.all(np.abs(wrap_pi(a.heading_rad - want_h)) < math.radians(3.0))
     assert np.all(np.abs(a.speed_mps - want_v) < 1.0)  # measured: 0.1 m/s
     assert np.all(np.abs(a.position_m[:, 2] - want_z) < 10.0)  # measured: 1.2 m
