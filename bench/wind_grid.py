@@ -10,7 +10,8 @@ flown once (awareness changes nothing there: the estimate is zero).
 ``--json OUT`` journals every finished run to ``OUT.runs.jsonl`` (one line per run, keyed by
 its cell, seed and settings) and writes the cell table to ``OUT`` at the end; ``--resume`` reads
 the journal and flies only the runs not in it, so an interrupted grid goes on where it stopped.
-``--wind-aware on|off|both`` picks the guidance cells (default both).
+``--report`` flies nothing and prints the table of the journalled runs (a cell still being flown
+shows how many runs it has). ``--wind-aware on|off|both`` picks the guidance cells (default both).
 
     nice -n 10 python bench/wind_grid.py --mission missions/paper-4uav.yaml --runs 20 \\
         --workers 1 --speeds 5,10,15 --from 0,90,180,270 --json wind_grid.json --resume
@@ -107,7 +108,15 @@ def main() -> None:
         "--json", default=None, help="cell table OUT, runs journalled to OUT.runs.jsonl"
     )
     ap.add_argument("--resume", action="store_true", help="skip the runs in the journal")
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="fly nothing: print the table of the journalled runs (a cell short of --runs "
+        "shows the runs it has)",
+    )
     a = ap.parse_args()
+    if a.report and not a.json:
+        ap.error("--report needs --json OUT (its journal OUT.runs.jsonl)")
     sigma = math.radians(a.noise_deg)
     cells: list[tuple[float, float, bool]] = [] if a.no_still else [(0.0, 0.0, True)]
     awareness = {"on": (True,), "off": (False,), "both": (True, False)}[a.wind_aware]
@@ -122,8 +131,10 @@ def main() -> None:
         for r in range(a.runs)
     ]
     journal = f"{a.json}.runs.jsonl" if a.json else None
-    done = read_journal(journal) if (journal and a.resume) else {}
-    pool = ProcessPoolExecutor(a.workers)
+    done = read_journal(journal) if (journal and (a.resume or a.report)) else {}
+    if a.report:
+        jobs = [j for j in jobs if job_key(j) in done]
+    pool = ProcessPoolExecutor(1 if a.report else a.workers)
     # in order: cells finish one by one; journalled runs are not flown again
     futures: list[Future[dict[str, Any]]] = []
     for job in jobs:
@@ -140,16 +151,41 @@ def main() -> None:
     hdr = (
         f"{'wind':>5} {'from':>5} {'aware':>5} {'PTTR':>6} {'sd':>6} {'ASD m':>7} {'AASD':>6} "
         f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8} {'clear m':>7}"
+        f"{'  runs' if a.report else ''}"
     )
     gusts = f", gusts {a.gust_mps:g} m/s (tau 10 s)" if a.gust_mps > 0 else ""
     print(
         f"{a.mission}: {a.runs} runs per cell, sigma {a.noise_deg:g} deg, alpha {a.alpha:g}{gusts}"
     )
     print(hdr)
-    for i, (s, f, aw) in enumerate(cells):
-        base = i * 2 * a.runs
-        res = [f.result() for f in futures[base : base + 2 * a.runs]]
-        est, true = res[: a.runs], res[a.runs :]
+    by_job = dict(zip((job_key(j) for j in jobs), futures, strict=True))
+    for s, f, aw in cells:
+        # the cell's runs with both the estimated and the true-trajectory run (all of them
+        # unless --report shows a cell still being flown)
+        pairs = []
+        for r in range(a.runs):
+            ke, kt = (
+                job_key(
+                    (
+                        a.mission,
+                        s,
+                        f,
+                        aw,
+                        a.alpha,
+                        sigma,
+                        run_seed(a.seed, r),
+                        t,
+                        a.gust_mps,
+                        a.guidance,
+                    )
+                )
+                for t in (False, True)
+            )
+            if ke in by_job and kt in by_job:
+                pairs.append((by_job[ke].result(), by_job[kt].result()))
+        if not pairs:
+            continue
+        est, true = [p[0] for p in pairs], [p[1] for p in pairs]
         row = aggregate(est, true, noise_deg=a.noise_deg, alpha=a.alpha)
         pttrs = np.array([float(r["pttr"]) for r in est])
         inc = [int(r["hard_threat_incursions"]) for r in est + true]
@@ -171,11 +207,12 @@ def main() -> None:
             f"{(sd if sd is not None else float('nan')):6.3f} {row['asd_m']:7.1f} "
             f"{row['aasd_rad']:6.3f} {row['ttlr']:6.3f} {row['hard_threat_incursions']:4d} "
             f"{max(inc):7d} {row['steps_above_gth']:6d} "
-            f"{(err if err is not None else float('nan')):8.3f} {row['least_clearance_m']:7.1f}",
+            f"{(err if err is not None else float('nan')):8.3f} {row['least_clearance_m']:7.1f}"
+            f"{f'{len(est):6d}' if a.report else ''}",
             flush=True,
         )
     pool.shutdown()
-    if a.json:
+    if a.json and not a.report:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump({"mission": a.mission, "runs": a.runs, "rows": out}, fh, indent=1)
 
