@@ -32,6 +32,8 @@ class FleetState:
     # (S, 2) ENU wind the autopilot reports (ArduPilot WIND, where the air moves to); NaN rows
     # for vehicles that send none; None: no vehicle does
     reported_wind_mps: FloatArray | None = None
+    # (S,) climb rate, m/s up (GLOBAL_POSITION_INT vz), None where not known
+    climb_rate_mps: FloatArray | None = None
 
 
 @dataclass(frozen=True)

@@ -70,6 +70,8 @@ def _clip(x: float, lo: float, hi: float) -> float:
 class JsbsimAirframe:
     """S JSBSim aircraft behind the autopilot of the module docstring (the Airframe protocol)."""
 
+    true_airspeed = True  # speed_mps is the true 3-D airspeed (climbs are not in V's heading)
+
     def __init__(
         self,
         uavs: tuple[UavSpec, ...],

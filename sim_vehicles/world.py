@@ -165,6 +165,13 @@ class World:
             speed_mps=k.speed_mps.copy(),
             active=np.ones(k.n, dtype=bool),
             ground_velocity_mps=self.uav_ground_velocity_mps,
+            # the climb rate where the airframe's speed is the true (3-D) airspeed, as VFR_HUD's
+            # is (JSBSim); the kinematic model's V is horizontal whatever it climbs
+            climb_rate_mps=(
+                np.asarray(k.climb_rate_mps, float).copy()
+                if getattr(k, "true_airspeed", False)
+                else None
+            ),
         )
 
     def truth_now(self) -> TruthOverride:

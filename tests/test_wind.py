@@ -539,3 +539,47 @@ def test_wind_awareness_in_still_air_flies_the_same_mission(mission: Mission) ->
         for aware in (True, False)
     ]
     assert not np.array_equal(windy[0].uav_position_m, windy[1].uav_position_m)
+
+
+def test_wind_estimate_uses_the_horizontal_airspeed_in_a_climb() -> None:
+    est = WindEstimator(1)
+    w = np.array([3.0, -4.0])
+    v_true, vz = 40.0, 8.0  # a steep climb: VFR_HUD's airspeed is the 3-D one
+    v_h = math.sqrt(v_true**2 - vz**2)
+    vg = np.array([[v_h, 0.0]]) + w  # heading east
+    climbing = FleetState(
+        time_s=0.0,
+        position_m=np.zeros((1, 3)),
+        heading_rad=np.zeros(1),
+        speed_mps=np.array([v_true]),
+        active=np.ones(1, bool),
+        ground_velocity_mps=vg,
+        climb_rate_mps=np.array([vz]),
+    )
+    st = est.update(est.start(), climbing, np.ones(1, bool))
+    np.testing.assert_allclose(st.estimate()[0], w, atol=1e-12)
+    # without the climb rate the airspeed is taken as horizontal: 0.8 m/s of false headwind
+    from dataclasses import replace
+
+    blind = est.update(est.start(), replace(climbing, climb_rate_mps=None), np.ones(1, bool))
+    assert abs(blind.estimate()[0, 0] - w[0] + (v_true - v_h)) < 1e-9
+
+
+def test_wind_estimate_holds_through_turns() -> None:
+    # a triangle sample in a turn is off (the nose is not on the air track): it weighs little
+    est = WindEstimator(2, tau_s=3.0)
+    w = np.array([0.0, 10.0])
+    va = [40.0, 40.0]
+    psi0 = [0.0, 0.0]
+    vg0 = np.stack([np.multiply(va, np.cos(psi0)), np.multiply(va, np.sin(psi0))], -1) + w
+    st = est.update(est.start(), _fleet(0.0, psi0, va, vg0), np.ones(2, bool))
+    # 3 s later both report a 3 m/s error; UAV 0 flew straight, UAV 1 turned 45 deg (15 deg/s)
+    psi1 = [0.0, math.radians(45.0)]
+    vg1 = np.stack([np.multiply(va, np.cos(psi1)), np.multiply(va, np.sin(psi1))], -1) + w + 3.0
+    st = est.update(st, _fleet(3.0, psi1, va, vg1), np.ones(2, bool))
+    moved = np.hypot(*(st.estimate() - w).T)
+    gain = 1.0 - math.exp(-1.0)
+    assert moved[0] == pytest.approx(gain * 3.0 * math.sqrt(2.0), rel=1e-9)  # full weight
+    rate = math.radians(15.0) / est.turn_ref_radps
+    assert moved[1] == pytest.approx(gain * 3.0 * math.sqrt(2.0) / (1.0 + rate**2), rel=1e-9)
+    assert moved[1] < 0.05 * moved[0]
