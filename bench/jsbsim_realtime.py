@@ -1,8 +1,10 @@
 """How many JSBSim UAVs (``--airframe jsbsim``) one core flies in real time.
 
 Steps S aircraft of the paper's fleet (copies of its four UAVs) through ``--seconds`` of
-simulated time at the emulator's substep and prints the wall time and the real-time factor per
-UAV count; the UAVs one core keeps in real time is S x factor at the largest S measured.
+simulated time at the emulator's substep and prints, per UAV count, the wall time and the
+process's CPU time with the real-time factor of each; the UAVs one core keeps in real time is
+S x (simulated / CPU seconds) at the largest S measured. On a shared machine the wall time says
+how loaded it is; the CPU time is the cost.
 
     python bench/jsbsim_realtime.py --counts 4,16,64 --seconds 30
 """
@@ -30,14 +32,15 @@ def main() -> None:
         )
         af = JsbsimAirframe(uavs)
         af.set_commands(af.heading_rad + 1.0, 40.0, af.position_m[:, 2] + 50.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(int(a.seconds / 3.0)):
             af.step(3.0)
-        wall = time.perf_counter() - t0
-        factor = a.seconds / wall
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         print(
-            f"{n:4d} UAVs: {wall:6.2f} s wall for {a.seconds:g} s simulated, "
-            f"x{factor:6.1f} real time -> {n * factor:7.0f} UAVs in real time on one core"
+            f"{n:4d} UAVs: {a.seconds:g} s simulated in {wall:6.2f} s wall "
+            f"(x{a.seconds / wall:6.1f}), {cpu:6.2f} s CPU (x{a.seconds / cpu:6.1f}) -> "
+            f"{n * a.seconds / cpu:6.0f} UAVs in real time on one core",
+            flush=True,
         )
 
 
