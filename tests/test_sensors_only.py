@@ -14,17 +14,18 @@ import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from support import udp_port, wait_for
 
 from gcs.daemon.runner import Daemon, DaemonConfig
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, paper_to_compass, paper_to_compass_deg, wrap_pi
-from gcs.link import Link, bound_address, open_link
+from gcs.link import Link, open_link
 from gcs.link.codec import PLANE_MODE_GUIDED
 from gcs.mission import Mission
 from gcs.mission_file import load_mission
@@ -196,10 +197,6 @@ class Sky:
             p.close()
 
 
-def _port(link: Link) -> int:
-    return bound_address(link)[1]
-
-
 def _start(target: Any) -> threading.Thread:
     th = threading.Thread(target=target, daemon=True)
     th.start()
@@ -215,14 +212,14 @@ def test_bearing_reports_from_each_vehicles_sensor_match_the_geometry(
     so = SensorsOnly(
         mission,
         ["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"],
-        f"udpout:127.0.0.1:{_port(gcs)}",
+        f"udpout:127.0.0.1:{udp_port(gcs)}",
         seed=3,
         noise_sigma_rad=0.0,
         duration_s=15.0,
         truth_log=str(truth),
         request_after_s=0.2,
     )
-    ep_a, ep_b = (f"udpout:127.0.0.1:{_port(ep)}" for ep in so.endpoints)
+    ep_a, ep_b = (f"udpout:127.0.0.1:{udp_port(ep)}" for ep in so.endpoints)
     planes = [
         FakePlane(mission, 1, [ep_a]),
         FakePlane(mission, 3, [ep_b], mode=MODE_AUTO),
@@ -340,7 +337,7 @@ def test_vehicles_without_sensors_only_exits_2() -> None:
 def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) -> None:
     gcs = open_link("udpin:127.0.0.1:0", 255, 190)
     probe = open_link("udpin:127.0.0.1:0", 255, 190)  # reserve a free port for the endpoint
-    ep_port = _port(probe)
+    ep_port = udp_port(probe)
     probe.close()
     truth = tmp_path / "truth.npz"
     proc = subprocess.Popen(
@@ -351,7 +348,7 @@ def test_cli_sensors_only_serves_a_stand_in(mission: Mission, tmp_path: Path) ->
             "--mission",
             str(MISSION),
             "--gcs",
-            f"udpout:127.0.0.1:{_port(gcs)}",
+            f"udpout:127.0.0.1:{udp_port(gcs)}",
             "--sensors-only",
             "--vehicles",
             f"udpin:127.0.0.1:{ep_port}",
@@ -413,7 +410,7 @@ class Flight:
             ),
             link,
         )
-        port = _port(link)
+        port = udp_port(link)
         truth = None if out_dir is None else out_dir / "truth.npz"
         self.so = SensorsOnly(
             mission,
@@ -423,7 +420,7 @@ class Flight:
             duration_s=60.0,
             truth_log=truth,
         )
-        ep = f"udpout:127.0.0.1:{_port(self.so.endpoints[0])}"
+        ep = f"udpout:127.0.0.1:{udp_port(self.so.endpoints[0])}"
         offs = boot_offsets_ms or {}
         self.planes = [
             FakePlane(
@@ -442,11 +439,33 @@ class Flight:
         while not self._stop.is_set():
             self.daemon.poll_once(0.01)
 
-    def fly(self, seconds: float) -> None:
-        threads = [_start(self._daemon_loop), _start(self.so.run)]
+    def synced(self) -> bool:
+        """The daemon has every plane's clock mapped onto the fleet clock."""
+        clock = self.daemon.registry.clock
+        return all(clock.delta(p.sysid) is not None for p in self.planes)
+
+    def fly(
+        self, seconds: float, until: Callable[[], bool] | None = None, sync_first: bool = False
+    ) -> bool:
+        """Fly ``seconds`` of wall time or, with ``until``, until it holds (``seconds`` is then
+        the deadline); returns whether ``until`` held. With ``sync_first`` the sensors start
+        scanning only once the daemon has mapped every plane's clock (so the first step has
+        every scan)."""
+        threads = [_start(self._daemon_loop)]
+        if not sync_first:
+            threads.append(_start(self.so.run))
+        held = until is None
         try:
             with Sky(self.planes):
-                time.sleep(seconds)
+                if sync_first:
+                    wait_for(self.synced, 20.0, "the daemon to map both planes' clocks")
+                    threads.append(_start(self.so.run))
+                end = time.monotonic() + seconds
+                while time.monotonic() < end and not held:
+                    time.sleep(0.05)
+                    held = until is not None and until()
+                if until is None:
+                    time.sleep(max(0.0, end - time.monotonic()))
         finally:
             self.so.stop()
             self._stop.set()
@@ -455,6 +474,7 @@ class Flight:
             self.so.close()
             self.daemon.save()
             self.daemon.link.close()
+        return held
 
 
 @pytest.fixture()
@@ -523,13 +543,13 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     so = SensorsOnly(
         mission,
         ["udpin:127.0.0.1:0"],
-        f"udpout:127.0.0.1:{_port(gcs)}",
+        f"udpout:127.0.0.1:{udp_port(gcs)}",
         seed=3,
         noise_sigma_rad=0.0,
         duration_s=6.0,
         truth_log=str(truth),
     )
-    ep = f"udpout:127.0.0.1:{_port(so.endpoints[0])}"
+    ep = f"udpout:127.0.0.1:{udp_port(so.endpoints[0])}"
     planes = [FakePlane(mission, 1, [ep]), FakePlane(mission, 2, [ep], boot_offset_ms=3_600_000)]
     try:
         th = _start(so.run)
@@ -554,13 +574,19 @@ def test_independent_boot_clocks_scan_at_the_same_instant(mission: Mission, tmp_
     np.testing.assert_allclose((x - x0)[:, 1], (x - x0)[:, 0], atol=30.0 * 0.03)
 
 
-@pytest.mark.flaky(reruns=1)  # real-time over loopback: failed about 1 in 5 runs (see note)
 def test_sensors_only_run_is_scored_against_its_truth_log(
     flight_factory: Any, tmp_path: Path
 ) -> None:
     """Two autopilots an hour apart: the daemon steps with both scans, its log and the
     sensors-only truth log share the scans' stamps, and score_run scores the folder (main: the
-    truth log started at 0 and the daemon's log at the autopilots' boot time)."""
+    truth log started at 0 and the daemon's log at the autopilots' boot time).
+
+    The sensors start once the daemon has mapped both planes' clocks, and the flight lasts until
+    the tracker has an estimate (after at least 5 steps). The old one-in-five failure: the
+    sensors started with the planes, and when the plane an hour ahead had its first scan in
+    before its clock was mapped, that scan was refused, the first step ran on one scan, and in
+    this 60 s flight the tracker then never confirmed a track (in good runs it does at t = 51 s;
+    seen the same at c94d78b: first step on 1 scan -> no estimate in 21 steps)."""
     from gcs.tools.scoring import score_run
 
     f = flight_factory(
@@ -569,7 +595,19 @@ def test_sensors_only_run_is_scored_against_its_truth_log(
         out_dir=tmp_path,
         boot_offsets_ms={2: 3_600_000},
     )
-    f.fly(8.0)  # long enough for the tracker to confirm its tracks and give estimates
+
+    def estimated() -> bool:
+        rows = f.daemon.log.rows
+        est = list(rows["estimate_m"])
+        return len(f.daemon.log) >= 5 and any(np.isfinite(np.asarray(e)).all(-1).any() for e in est)
+
+    held = f.fly(40.0, until=estimated, sync_first=True)
+    rows = f.daemon.log.rows
+    seen = [
+        (round(float(t), 1), int(k), bool(np.isfinite(np.asarray(e)).all(-1).any()))
+        for t, k, e in zip(rows["time_s"], rows["n_scans"], rows["estimate_m"], strict=True)
+    ]
+    assert held, f"no estimate after 5 steps within 40 s: (t, scans, estimated) {seen}"
     n = np.asarray(f.daemon.log.rows["n_scans"])
     assert len(n) >= 5 and (n[1:] == 2).all(), n
     row = score_run(tmp_path)  # the mission path the daemon recorded
