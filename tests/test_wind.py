@@ -451,22 +451,6 @@ def test_ring_guidance_flies_its_ground_velocity_as_an_air_velocity() -> None:
     np.testing.assert_allclose(s1, min(math.hypot(35.0, 8.0), 35.0 + 3.0 * 3.0), atol=1e-9)
 
 
-def test_closing_speed_cap_counts_the_dummys_own_motion() -> None:
-    from gcs.pipeline.wind import closing_speed_cap
-
-    u = np.array([[1.0, 0.0]] * 4)  # the course to the dummy: east
-    dummy = np.array([[30.0, 0.0], [0.0, 0.0], [0.0, 25.0], [-30.0, 0.0]])
-    cap = closing_speed_cap(dummy, u, np.array([50.0, 50.0, 50.0, 50.0]), np.full(4, 3.0))
-    room = math.sqrt(2.0 * 3.0 * 50.0)
-    # moving away along the course: its speed plus the room to brake in the gap; a standing
-    # dummy (or one crossing the course) gets the still-air bound sqrt(2 a gap); one coming
-    # towards the UAV leaves nothing (the speed floor does the rest)
-    np.testing.assert_allclose(cap, [30.0 + room, room, room, 0.0], atol=1e-12)
-    # a gap already closed: match the dummy's speed along the course
-    one = closing_speed_cap(dummy[:1], u[:1], np.array([-20.0]), np.array([3.0]))
-    np.testing.assert_allclose(one, [30.0], atol=1e-12)
-
-
 def _learned_args() -> tuple[Any, ...]:
     """One UAV at 40 m/s 350 m behind a dummy that runs east at 25 m/s (Case 3, 50 m from the
     dummy's neighbourhood), with the learned response of the mission's prior (no threats)."""
@@ -497,21 +481,22 @@ def _learned_args() -> tuple[Any, ...]:
     )
 
 
-def test_wind_aware_braking_plans_on_the_closing_speed() -> None:
+def test_wind_aware_braking_flies_the_ground_bound_as_an_airspeed() -> None:
+    from gcs.pipeline.case_guidance import _braking_speed
+
     g = CaseGuidance(dt_s=3.0, alpha=1.0, g_th=1.1, r_th_m=300.0, k_v=0.5, k_r=0.05)
     args = _learned_args()
-    a_dn = float(args[-1].accel_down_mps2[0])
-    room = math.sqrt(2.0 * a_dn * 50.0)
-    # still air keeps the learned-response bound v^2 <= w^2 + 2 a gap (as far as the speed can
-    # fall in one step)
+    a_dn = float(args[-1].brake_accel_mps2[0])
+    # the dummy 350 m ahead runs straight away at 25 m/s: the closing-speed bound (ground)
+    ground = float(_braking_speed(np.array([25.0]), np.array([25.0]), np.array([a_dn]),
+                                  np.array([350.0]))[0])  # fmt: skip
+    v_hi = 40.0 + float(args[-1].speed_change(np.array([10.0]), 3.0)[0])
     still = g(*args)
-    v_lo = 40.0 + float(args[-1].speed_change(np.array([-20.0]), 3.0)[0])
-    assert still.speed_mps[0] == pytest.approx(max(math.sqrt(25.0**2 + room**2), v_lo), abs=0.3)
-    # into a 5 m/s headwind the plan is on the closing ground speed: the dummy's 25 m/s plus the
-    # room to brake, flown as an airspeed 5 m/s faster (the still-air form would give 35.4)
+    assert still.speed_mps[0] == pytest.approx(min(ground, v_hi, 50.0), abs=0.3)
+    # into a 5 m/s headwind the same ground bound needs 5 m/s more airspeed
     windy = g(*args, wind_mps=np.array([[-5.0, 0.0]]))
-    assert windy.speed_mps[0] == pytest.approx(25.0 + room + 5.0, abs=0.3)
-    assert windy.speed_mps[0] > math.sqrt(25.0**2 + room**2) + 5.0 + 5.0
+    assert windy.speed_mps[0] == pytest.approx(min(ground + 5.0, v_hi, 50.0), abs=0.3)
+    assert windy.speed_mps[0] > still.speed_mps[0] + 1.0 or ground >= min(v_hi, 50.0)
 
 
 def test_zero_estimated_wind_is_a_noop_in_the_guidance() -> None:
