@@ -449,3 +449,121 @@ def test_ring_guidance_flies_its_ground_velocity_as_an_air_velocity() -> None:
     h1, s1, _ = ring._command(*args, replace(inp, wind_mps=np.tile(w, (n, 1))))
     np.testing.assert_allclose(h1, math.atan2(8.0, 35.0), atol=1e-9)
     np.testing.assert_allclose(s1, min(math.hypot(35.0, 8.0), 35.0 + 3.0 * 3.0), atol=1e-9)
+
+
+def _learned_args() -> tuple[Any, ...]:
+    """One UAV at 40 m/s 350 m behind a dummy that runs east at 25 m/s (Case 3, 50 m from the
+    dummy's neighbourhood), with the learned response of the mission's prior (no threats)."""
+    from gcs.pipeline.case_guidance import UavLimits
+    from gcs.pipeline.response import ResponseLearner
+
+    m = _no_threats()
+    learner = ResponseLearner.from_mission(m)
+    model = learner.model(learner.start()).take(np.array([0]))
+    lim = UavLimits(
+        np.array([20.0]),
+        np.array([50.0]),
+        np.array([-3.0]),
+        np.array([3.0]),
+        np.radians([-20.0]),
+        np.radians([20.0]),
+    )
+    return (
+        np.array([[0.0, 0.0, 800.0]]),
+        np.array([0.0]),
+        np.array([40.0]),
+        lim,
+        np.array([[350.0, 0.0]]),
+        np.array([[25.0, 0.0, 0.0]]),
+        ThreatMap.from_mission(m),
+        None,
+        model,
+    )
+
+
+def test_wind_aware_braking_flies_the_ground_bound_as_an_airspeed() -> None:
+    from gcs.pipeline.case_guidance import _braking_speed
+
+    g = CaseGuidance(dt_s=3.0, alpha=1.0, g_th=1.1, r_th_m=300.0, k_v=0.5, k_r=0.05)
+    args = _learned_args()
+    a_dn = float(args[-1].brake_accel_mps2[0])
+    # the dummy 350 m ahead runs straight away at 25 m/s: the closing-speed bound (ground)
+    ground = float(_braking_speed(np.array([25.0]), np.array([25.0]), np.array([a_dn]),
+                                  np.array([350.0]))[0])  # fmt: skip
+    v_hi = 40.0 + float(args[-1].speed_change(np.array([10.0]), 3.0)[0])
+    still = g(*args)
+    assert still.speed_mps[0] == pytest.approx(min(ground, v_hi, 50.0), abs=0.3)
+    # into a 5 m/s headwind the same ground bound needs 5 m/s more airspeed
+    windy = g(*args, wind_mps=np.array([[-5.0, 0.0]]))
+    assert windy.speed_mps[0] == pytest.approx(min(ground + 5.0, v_hi, 50.0), abs=0.3)
+    assert windy.speed_mps[0] > still.speed_mps[0] + 1.0 or ground >= min(v_hi, 50.0)
+
+
+def test_zero_estimated_wind_is_a_noop_in_the_guidance() -> None:
+    g = CaseGuidance(dt_s=3.0, alpha=1.0, g_th=1.1, r_th_m=300.0, k_v=0.5, k_r=0.05)
+    args = _learned_args()
+    a, b = g(*args), g(*args, wind_mps=np.zeros((1, 2)))
+    for f in ("heading_rad", "speed_mps", "case", "unsafe"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+def test_wind_awareness_in_still_air_flies_the_same_mission(mission: Mission) -> None:
+    # the whole closed loop in still air: wind-aware guidance (zero estimate) against none
+    from gcs.tools.closed_loop import run_closed_loop
+
+    logs = [
+        run_closed_loop(with_wind(mission, 0.0, 0.0, aware), 3, steps=60)[0]
+        for aware in (True, False)
+    ]
+    for f in ("uav_position_m", "uav_heading_rad", "uav_speed_mps", "case", "assignment"):
+        np.testing.assert_array_equal(getattr(logs[0], f), getattr(logs[1], f))
+    # (and the same pair in wind does differ: the comparison can fail)
+    windy = [
+        run_closed_loop(with_wind(mission, 10.0, 90.0, aware), 3, steps=20)[0]
+        for aware in (True, False)
+    ]
+    assert not np.array_equal(windy[0].uav_position_m, windy[1].uav_position_m)
+
+
+def test_wind_estimate_uses_the_horizontal_airspeed_in_a_climb() -> None:
+    est = WindEstimator(1)
+    w = np.array([3.0, -4.0])
+    v_true, vz = 40.0, 8.0  # a steep climb: VFR_HUD's airspeed is the 3-D one
+    v_h = math.sqrt(v_true**2 - vz**2)
+    vg = np.array([[v_h, 0.0]]) + w  # heading east
+    climbing = FleetState(
+        time_s=0.0,
+        position_m=np.zeros((1, 3)),
+        heading_rad=np.zeros(1),
+        speed_mps=np.array([v_true]),
+        active=np.ones(1, bool),
+        ground_velocity_mps=vg,
+        climb_rate_mps=np.array([vz]),
+    )
+    st = est.update(est.start(), climbing, np.ones(1, bool))
+    np.testing.assert_allclose(st.estimate()[0], w, atol=1e-12)
+    # without the climb rate the airspeed is taken as horizontal: 0.8 m/s of false headwind
+    from dataclasses import replace
+
+    blind = est.update(est.start(), replace(climbing, climb_rate_mps=None), np.ones(1, bool))
+    assert abs(blind.estimate()[0, 0] - w[0] + (v_true - v_h)) < 1e-9
+
+
+def test_wind_estimate_holds_through_turns() -> None:
+    # a triangle sample in a turn is off (the nose is not on the air track): it weighs little
+    est = WindEstimator(2, tau_s=3.0)
+    w = np.array([0.0, 10.0])
+    va = [40.0, 40.0]
+    psi0 = [0.0, 0.0]
+    vg0 = np.stack([np.multiply(va, np.cos(psi0)), np.multiply(va, np.sin(psi0))], -1) + w
+    st = est.update(est.start(), _fleet(0.0, psi0, va, vg0), np.ones(2, bool))
+    # 3 s later both report a 3 m/s error; UAV 0 flew straight, UAV 1 turned 45 deg (15 deg/s)
+    psi1 = [0.0, math.radians(45.0)]
+    vg1 = np.stack([np.multiply(va, np.cos(psi1)), np.multiply(va, np.sin(psi1))], -1) + w + 3.0
+    st = est.update(st, _fleet(3.0, psi1, va, vg1), np.ones(2, bool))
+    moved = np.hypot(*(st.estimate() - w).T)
+    gain = 1.0 - math.exp(-1.0)
+    assert moved[0] == pytest.approx(gain * 3.0 * math.sqrt(2.0), rel=1e-9)  # full weight
+    rate = math.radians(15.0) / est.turn_ref_radps
+    assert moved[1] == pytest.approx(gain * 3.0 * math.sqrt(2.0) / (1.0 + rate**2), rel=1e-9)
+    assert moved[1] < 0.05 * moved[0]

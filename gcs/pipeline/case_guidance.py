@@ -41,7 +41,8 @@ V (cos psi, sin psi) + w. Every desired direction of Table 1 (psi_c to the dummy
 psi_a, the blend) is then a course over ground chi and is commanded as the heading that makes
 good that course, psi = chi - asin(w_perp / V) with w_perp the crosswind (the drift correction);
 Case 4's speed law runs on ground speeds (the UAV's |V u_psi + w| against the dummy's) and its
-result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound;
+result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound
+(:func:`_braking_speed`: closing speeds over the ground, the dummy's ground velocity);
 the 90-degree look-ahead points and the safety check's paths drift by w t.
 
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
@@ -273,7 +274,7 @@ class CaseGuidance:
             brake = _braking_speed(
                 w_speed, w_los, self.brake_fraction * response.brake_accel_mps2, r_s
             )
-            if wind is not None:  # the bound is on ground speed toward the dummy
+            if wind is not None:  # the bound is on ground speed toward the dummy: as airspeed
                 brake = np.hypot(brake * u_c[:, 0] - wind[:, 0], brake * u_c[:, 1] - wind[:, 1])
             v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
