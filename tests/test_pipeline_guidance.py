@@ -310,3 +310,26 @@ def test_inactive_uavs_get_nan_and_case_0() -> None:
     all_on = g(*args)
     assert out.heading_rad[0] == all_on.heading_rad[0]
     assert out.speed_mps[2] == pytest.approx(30.0)  # no task: holds speed
+
+
+def test_safe_heading_pieces_shared_with_the_ring() -> None:
+    """keep_safe: admissible and clear, else any clear heading, else the least penetrating;
+    closest_admissible: the admissible candidate nearest the desired heading, or the desired
+    heading itself where it is reachable and its neighbour admissible."""
+    from gcs.pipeline.case_guidance import _TurnGrid, closest_admissible, keep_safe
+
+    adm = np.array([[True, True, False], [True, False, False], [True, True, True]])
+    pen = np.array([[0.5, -1.0, -1.0], [0.2, -0.5, 0.3], [0.4, 0.1, 0.1]])
+    choice, unsafe = keep_safe(adm, pen)
+    np.testing.assert_array_equal(
+        choice, [[False, True, False], [False, True, False], [False, True, True]]
+    )
+    np.testing.assert_array_equal(unsafe, [False, False, True])
+    delta = np.tile(np.array([-0.2, 0.0, 0.2]), (2, 1))
+    grid = _TurnGrid(delta, np.full(2, -0.2), np.full(2, 0.2), np.full(2, 0.2), delta, delta)
+    psi = np.array([1.0, 1.0])
+    cand = psi[:, None] + delta
+    adm2 = np.array([[True, True, True], [True, False, False]])
+    heading, change = closest_admissible(psi, cand, delta, adm2, np.array([1.15, 1.15]), grid)
+    np.testing.assert_allclose(heading, [1.15, 0.8])  # exact where reachable; else nearest
+    np.testing.assert_allclose(change, [0.15, -0.2])

@@ -171,15 +171,10 @@ class CaseGuidance:
         dt = self.dt_s
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
+        grid, v_lo, v_hi = self.reachable(v, limits, response)
         if response is None:
-            grid = limits.turn_grid(dt, self._frac)
-            v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
-            v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
             dv_min, dv_max = limits.accel_min_mps2 * dt, limits.accel_max_mps2 * dt
         else:
-            grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
-            v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
-            v_hi = v + response.speed_change(limits.speed_max_mps - v, dt)
             dv_min, dv_max = v_lo - v, v_hi - v
         delta = grid.delta_rad  # (S, C)
         cand = wrap_pi(psi[:, None] + delta)
@@ -277,46 +272,16 @@ class CaseGuidance:
 
         unsafe = np.zeros(n, bool)
         pen = None
-        err_h = None
-        if response is not None:  # turn planning: the command that reaches each candidate
-            err_h = _heading_commands(response, v, delta, dt, self.max_command_rad)
         if self.safety_filter and threats.n_hard:
-            if response is None:
-                pen = self._path_penetration(
-                    p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
-                )
-            else:
-                assert err_h is not None
-                cmd_v = v + _speed_commands(response, v, speed, dt, limits)
-                pen = self._path_penetration(
-                    p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v), wind
-                )
+            pen = self.hard_penetration(p, psi, v, speed, delta, limits, threats, response, wind)
         if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
-            safe = pen < 0.0
-            choice = admissible & safe
-            none_adm = ~np.any(choice, axis=1)
-            choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
-            unsafe = ~np.any(safe, axis=1)
-            least = pen == pen.min(axis=1, keepdims=True)
-            choice = np.where(unsafe[:, None], least, choice)
-            admissible = choice
+            admissible, unsafe = keep_safe(admissible, pen)
             case = np.where(unsafe, 1, case)
             speed = np.where(unsafe, v_lo, speed)
 
-        err = np.abs(wrap_pi(cand - desired[:, None]))
-        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
-        heading = cand[np.arange(n), idx]
-        # use the exact desired heading when it is reachable and its neighbourhood is admissible
-        d_des = wrap_pi(desired - psi)
-        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
-        exact &= err[np.arange(n), idx] <= grid.spacing_rad
-        heading = np.where(exact, wrap_pi(desired), heading)
+        heading, change = closest_admissible(psi, cand, delta, admissible, desired, grid)
         if response is not None:  # command what reaches the chosen heading in dt
-            assert err_h is not None
-            change = np.where(exact, d_des, delta[np.arange(n), idx])
-            e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
-            heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
-            speed = v + _speed_commands(response, v, speed, dt, limits)
+            heading, speed = self.learned_command(psi, v, change, speed, limits, response)
 
         if not act.all():
             heading = np.where(act, heading, np.nan)
@@ -324,6 +289,105 @@ class CaseGuidance:
             case = np.where(act, case, 0)
             unsafe = unsafe & act
         return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
+
+    # ---- the safe-heading filter's pieces, shared with the ring guidance ------------------
+    def reachable(
+        self, v: FloatArray, limits: UavLimits, response: ResponseModel | None
+    ) -> tuple[_TurnGrid, FloatArray, FloatArray]:
+        """The candidate grid over the headings reachable in dt (eq. 39) and the speeds reachable
+        in dt, V_V = [v_lo, v_hi] (eq. 40), from the mission's limits or (``response``) the
+        learned response."""
+        dt = self.dt_s
+        if response is None:
+            grid = limits.turn_grid(dt, self._frac)
+            v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
+            v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
+        else:
+            grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
+            v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
+            v_hi = v + response.speed_change(limits.speed_max_mps - v, dt)
+        return grid, v_lo, v_hi
+
+    def hard_penetration(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        threats: ThreatMap,
+        response: ResponseModel | None,
+        wind: FloatArray | None,
+    ) -> FloatArray | None:
+        """The safety check (the product change): max margin-grown F over each candidate's
+        flown-forward path (S, C) when heading changes ``delta`` (S, C) are flown at the wanted
+        ``speed`` (S,); under the learned ``response``, the commands that reach them are flown
+        (turn planning, :func:`response_paths`). None when no UAV is near a hill."""
+        if response is None:
+            return self._path_penetration(
+                p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
+            )
+        err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
+        cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
+        return self._path_penetration(
+            p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v), wind
+        )
+
+    def candidate_paths(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel | None,
+        wind: FloatArray | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Every candidate's flown-forward path (S, C, T, 2) and its times (T,), as the safety
+        check flies it (:meth:`hard_penetration`): full-rate turn then straight at
+        max(v, ``speed``) over ``horizon_s``, or under the learned ``response`` over the horizon
+        it needs to turn away; drifting with ``wind`` (S, 2)."""
+        if response is None:
+            times = self._times_s
+            xy = flown_paths(
+                p, psi, np.maximum(v, speed), delta, limits.turn_rate_min_radps,
+                limits.turn_rate_max_radps, times,
+            )  # fmt: skip
+        else:
+            times = self._learned_times(response, v)
+            err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
+            cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
+            xy = response_paths(p, psi, v, err_h, cmd_v - v, response, times)
+        if wind is not None:
+            xy = xy + wind[:, None, None, :] * times[None, None, :, None]
+        return xy, times
+
+    def _learned_times(self, model: ResponseModel, v: FloatArray) -> FloatArray:
+        """Path samples over the horizon the learned response needs to turn 90 degrees away
+        (tau_h + (pi/2) / w, within [``horizon_s``, ``max_horizon_s``])."""
+        need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
+        horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
+        if horizon > self.horizon_s:
+            return np.arange(self.sample_s, horizon + 1e-9, self.sample_s)
+        return self._times_s
+
+    def learned_command(
+        self,
+        psi: FloatArray,
+        v: FloatArray,
+        change: FloatArray,
+        speed: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Turn planning: the heading and speed commands (S,) that, under the learned response,
+        change the heading by ``change`` (S,) and reach airspeed ``speed`` (S,) in dt."""
+        dt = self.dt_s
+        e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
+        heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
+        return heading, v + _speed_commands(response, v, speed, dt, limits)
 
     @staticmethod
     def _escape_heading(p: FloatArray, threats: ThreatMap, which: NDArray[np.intp]) -> FloatArray:
@@ -407,6 +471,43 @@ class CaseGuidance:
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
         return out
+
+
+def keep_safe(admissible: BoolArray, pen: FloatArray) -> tuple[BoolArray, BoolArray]:
+    """The safety filter on an admissible set (S, C): the admissible headings whose flown path
+    stays clear (``pen`` < 0, :meth:`CaseGuidance.hard_penetration`), else any clear heading
+    (it beats the set), else (``unsafe``, (S,)) those that penetrate least."""
+    safe = pen < 0.0
+    choice = admissible & safe
+    none_adm = ~np.any(choice, axis=1)
+    choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
+    unsafe = ~np.any(safe, axis=1)
+    least = pen == pen.min(axis=1, keepdims=True)
+    choice = np.where(unsafe[:, None], least, choice)
+    return choice, unsafe
+
+
+def closest_admissible(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: BoolArray,
+    desired: FloatArray,
+    grid: _TurnGrid,
+) -> tuple[FloatArray, FloatArray]:
+    """The admissible candidate (S, C) closest to the desired heading (S,), or the desired
+    heading itself where it is reachable and its neighbourhood admissible; returns the heading
+    (S,) and the heading change it means (S,)."""
+    n = psi.shape[0]
+    err = np.abs(wrap_pi(cand - desired[:, None]))
+    idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
+    heading = cand[np.arange(n), idx]
+    d_des = wrap_pi(desired - psi)
+    exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
+    exact &= err[np.arange(n), idx] <= grid.spacing_rad
+    heading = np.where(exact, wrap_pi(desired), heading)
+    change = np.where(exact, d_des, delta[np.arange(n), idx])
+    return heading, change
 
 
 def flown_paths(
