@@ -277,3 +277,28 @@ def test_route_goes_round_a_hill_on_the_side_clear_of_soft_threats() -> None:
         ctx2, start, np.array([[-1000.0, 0.0]]), np.array([500.0]), np.array([[2000.0, 0.0]])
     )
     np.testing.assert_array_equal(d3, [[2000.0, 0.0]])
+
+
+def test_ring_plans_its_safety_with_the_learned_response() -> None:
+    """Two followers of a 12 m/s target that drives past a hill, on the ArduPlane airframe (a
+    bank-limited, lagging turn the mission's constants do not describe): with the learned
+    response the ring's look-ahead and turn planning keep them at least 80 m (of the 100 m
+    margin) clear of the hill; trusting the mission's constants, they brush it."""
+    from gcs.pipeline.response import ResponseLearner
+
+    hill = HardThreat("hill", (2500.0, -600.0, 0.0), (400.0, 400.0, 2000.0))
+    m = small_mission(
+        "ring", [(-3000.0, 0.0, 500.0), (-3000.0, 800.0, 750.0)], [(0.0, 0.0)],
+        target_speed_mps=12.0, hard=(hill,),
+    )  # fmt: skip
+
+    def clearance(learn: bool) -> float:
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, learn))
+        log, _ = run_closed_loop(
+            m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=150, airframe="arduplane",
+            pipeline=pipe,
+        )  # fmt: skip
+        return float(np.nanmin(log.hard_clearance_m))
+
+    assert clearance(True) >= 80.0
+    assert clearance(False) < 50.0

@@ -44,13 +44,14 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.pipeline.bearings import wrap_pi
-from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, flown_paths
+from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
 from gcs.threats import ThreatMap
 
@@ -137,6 +138,7 @@ class RingGuidance:
         v_des = np.full((n_uav, 2), np.nan)  # desired velocity of each follower
         slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
         err_m = np.zeros(n_uav)  # distance to its slot at mid-step
+        slot_speed = np.zeros(n_uav)  # its slot's speed (m/s)
         pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
         wind = _wind_of(inp, n_uav)
         if wind is not None:
@@ -154,10 +156,10 @@ class RingGuidance:
                 uav = fol[start[group][:, None] + np.arange(k)]  # (G, K)
                 self._plan_group(
                     group, uav, k, p, v, pm, tgt_p, tgt_m, tgt_w, inp.threats, lim, memory,
-                    v_des, slot_end, err_m,
+                    v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
-        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp)
+        heading, speed, case = self._command(p, psi, v, v_des, err_m, slot_speed, task, act, inp)
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
 
     # ---- formation: phase, rotation, slots ------------------------------------------------
@@ -178,6 +180,7 @@ class RingGuidance:
         v_des: FloatArray,
         slot_end: FloatArray,
         err_m: FloatArray,
+        slot_speed: FloatArray,
     ) -> None:
         """Plan the G targets ``group`` that have ``k`` followers each (``uav`` (G, K)); writes
         the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory."""
@@ -263,6 +266,7 @@ class RingGuidance:
             [np.cos(th_end), np.sin(th_end)], -1
         )
         err_m[uav] = np.hypot(e[..., 0], e[..., 1])
+        slot_speed[uav] = np.hypot(ff[..., 0], ff[..., 1])
         _ = v
 
     def _route_lead(
@@ -470,13 +474,18 @@ class RingGuidance:
         v: FloatArray,
         v_des: FloatArray,
         err_m: FloatArray,
+        slot_speed: FloatArray,
         task: BoolArray,
         act: BoolArray,
         inp: GuidanceInput,
     ) -> tuple[FloatArray, FloatArray, IntArray]:
+        """Heading and speed commands through the safety filters (module docstring, step 5).
+        The reachable headings and speeds, the hard-threat check, the flown paths the soft and
+        separation filters look at, and the commands are the paper guidance's own
+        (:class:`CaseGuidance`: under the learned response where the pipeline has one)."""
         lim = inp.limits
         threats = inp.threats
-        dt = self.dt_s
+        response = inp.response
         n = p.shape[0]
         wind = _wind_of(inp, n)
         if wind is not None:  # the ground velocity wanted, flown as an air velocity
@@ -485,34 +494,31 @@ class RingGuidance:
         desired = np.where(np.isfinite(desired), desired, psi)
         want = np.where(task, np.hypot(v_des[:, 0], v_des[:, 1]), v)
         want = np.where(np.isfinite(want), want, v)
-        v_lo = np.maximum(v + lim.accel_min_mps2 * dt, lim.speed_min_mps)
-        v_hi = np.minimum(v + lim.accel_max_mps2 * dt, lim.speed_max_mps)
+        filt = self._filter
+        grid, v_lo, v_hi = filt.reachable(v, lim, response)
+        if response is not None:
+            # turn planning with the learned deceleration: never faster than what can still be
+            # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s)
+            brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
+            want = np.where(task & np.isfinite(brake), np.minimum(want, brake), want)
         speed = np.minimum(np.maximum(want, v_lo), v_hi)
         case = np.where(err_m > self.r_th_m, 3, 4)
 
-        grid = lim.turn_grid(dt, self._frac)
         delta = grid.delta_rad
         cand = wrap_pi(psi[:, None] + delta)
         admissible: BoolArray = np.ones(cand.shape, bool)
-        v_fly = np.maximum(v, speed)
-        filt = self._filter
         pen = (
-            filt._path_penetration(p, psi, v_fly, delta, lim, threats, wind=wind)
+            filt.hard_penetration(p, psi, v, speed, delta, lim, threats, response, wind)
             if threats.n_hard
             else None
         )
-        xy: FloatArray | None = None
+        flown: tuple[FloatArray, FloatArray] | None = None
 
-        def paths() -> FloatArray:
-            nonlocal xy
-            if xy is None:
-                xy = flown_paths(
-                    p, psi, v_fly, delta, lim.turn_rate_min_radps, lim.turn_rate_max_radps,
-                    filt._times_s,
-                )  # fmt: skip
-                if wind is not None:
-                    xy = xy + wind[:, None, None, :] * filt._times_s[None, None, :, None]
-            return xy
+        def paths() -> tuple[FloatArray, FloatArray]:
+            nonlocal flown
+            if flown is None:
+                flown = filt.candidate_paths(p, psi, v, speed, delta, lim, response, wind)
+            return flown
 
         moved = np.zeros(n, bool)
 
@@ -527,22 +533,17 @@ class RingGuidance:
 
         unsafe: BoolArray = np.zeros(n, bool)
         if pen is not None:
-            safe = pen < 0.0
-            unsafe = ~np.any(safe, axis=1)
-            least = pen == pen.min(axis=1, keepdims=True)
-            admissible = np.where(unsafe[:, None], least, safe)
+            admissible, unsafe = keep_safe(admissible, pen)
         if threats.soft_intensity.size:
             g_now = threats.soft_g(p[:, :2])
             # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
             look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
             if look.size:
-                pts = flown_paths(
-                    p[look], psi[look], v_fly[look], delta[look],
-                    lim.turn_rate_min_radps[look], lim.turn_rate_max_radps[look], filt._times_s,
-                )  # fmt: skip
+                xy, times = paths()
+                reach = float(np.maximum(v, speed).max()) * (float(times[-1]) + 0.5) + 1.0
                 if wind is not None:
-                    pts = pts + wind[look][:, None, None, :] * filt._times_s[None, None, :, None]
-                g_peak = _soft_peak(threats, pts, p[look, :2], float(v_fly.max()) * 6.5 + 1.0)
+                    reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
+                g_peak = _soft_peak(threats, xy[look], p[look, :2], reach)
                 # below G_TH, or (none is) the least peak among the hard-safe headings
                 g_adm = np.where(admissible[look], g_peak, np.inf)
                 least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
@@ -554,20 +555,16 @@ class RingGuidance:
                 tier = np.where(below[:, None], g_peak < self.g_th, least)
                 ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
                 narrow(ok)
-        sep_ok = self._separation_mask(p, psi, v, v_fly, act, paths)
+        sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
         if sep_ok is not None:
             narrow(sep_ok)
         case = np.where(moved, 2, case)
         case = np.where(unsafe, 1, case)
         speed = np.where(unsafe, v_lo, speed)
 
-        err = np.abs(wrap_pi(cand - desired[:, None]))
-        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
-        heading = cand[np.arange(n), idx]
-        d_des = wrap_pi(desired - psi)
-        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
-        exact &= err[np.arange(n), idx] <= grid.spacing_rad
-        heading = np.where(exact, wrap_pi(desired), heading)
+        heading, change = closest_admissible(psi, cand, delta, admissible, desired, grid)
+        if response is not None:  # command what reaches the chosen heading in dt
+            heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
         heading = np.where(act, heading, np.nan)
         speed = np.where(act, speed, np.nan)
         case = np.where(act, case, 0)
@@ -580,20 +577,25 @@ class RingGuidance:
         v: FloatArray,
         v_fly: FloatArray,
         act: BoolArray,
-        paths: object,
+        paths: Callable[[], tuple[FloatArray, FloatArray]],
     ) -> BoolArray | None:
         """(S, C) headings that keep every UAV at least ``h_sep_m`` from the others that are not
         ``v_sep_m`` apart vertically (each other UAV flown straight on), or do not close in on one
-        already nearer; None when no pair can meet within the horizon."""
+        already nearer; None when no pair can meet within the horizon (the longest the flown
+        paths may have, ``max_horizon_s``)."""
         n = p.shape[0]
         if n < 2 or self.h_sep_m <= 0.0:
             return None
         filt = self._filter
-        t = filt._times_s
         i, j = np.triu_indices(n, 1)
         both = act[i] & act[j] & (np.abs(p[i, 2] - p[j, 2]) < self.v_sep_m)
         d0 = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
-        both &= d0 <= self.h_sep_m + (v_fly[i] + v_fly[j]) * t[-1] + 1.0
+        t_max = max(filt.horizon_s, filt.max_horizon_s)
+        both &= d0 <= self.h_sep_m + (v_fly[i] + v_fly[j]) * t_max + 1.0
+        if not both.any():
+            return None
+        xy, t = paths()
+        both &= d0 <= self.h_sep_m + (v_fly[i] + v_fly[j]) * float(t[-1]) + 1.0
         if not both.any():
             return None
         i, j, d0 = i[both], j[both], d0[both]
@@ -606,8 +608,6 @@ class RingGuidance:
         first = np.searchsorted(ii, ii, side="left")
         keep = np.arange(ii.size) - first < self.max_neighbours
         ii, jj, dd = ii[keep], jj[keep], dd[keep]
-        assert callable(paths)
-        xy: FloatArray = paths()
         straight = (
             p[jj, None, :2]
             + (v[jj, None] * t[None, :])[..., None]
