@@ -330,6 +330,10 @@ def test_safe_heading_pieces_shared_with_the_ring() -> None:
     psi = np.array([1.0, 1.0])
     cand = psi[:, None] + delta
     adm2 = np.array([[True, True, True], [True, False, False]])
-    heading, change = closest_admissible(psi, cand, delta, adm2, np.array([1.15, 1.15]), grid)
+    heading, change, idx, exact = closest_admissible(
+        psi, cand, delta, adm2, np.array([1.15, 1.15]), grid
+    )
     np.testing.assert_allclose(heading, [1.15, 0.8])  # exact where reachable; else nearest
     np.testing.assert_allclose(change, [0.15, -0.2])
+    np.testing.assert_array_equal(idx, [2, 0])
+    np.testing.assert_array_equal(exact, [True, False])

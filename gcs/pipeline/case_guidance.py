@@ -279,7 +279,7 @@ class CaseGuidance:
             case = np.where(unsafe, 1, case)
             speed = np.where(unsafe, v_lo, speed)
 
-        heading, change = closest_admissible(psi, cand, delta, admissible, desired, grid)
+        heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
         if response is not None:  # command what reaches the chosen heading in dt
             heading, speed = self.learned_command(psi, v, change, speed, limits, response)
 
@@ -319,20 +319,36 @@ class CaseGuidance:
         threats: ThreatMap,
         response: ResponseModel | None,
         wind: FloatArray | None,
+        plan: tuple[FloatArray, FloatArray] | None = None,
     ) -> FloatArray | None:
         """The safety check (the product change): max margin-grown F over each candidate's
         flown-forward path (S, C) when heading changes ``delta`` (S, C) are flown at the wanted
         ``speed`` (S,); under the learned ``response``, the commands that reach them are flown
-        (turn planning, :func:`response_paths`). None when no UAV is near a hill."""
+        (turn planning, :func:`response_paths`; ``plan``: those commands, :meth:`commands`, if
+        already known). None when no UAV is near a hill."""
         if response is None:
             return self._path_penetration(
                 p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
             )
+        err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
+        return self._path_penetration(
+            p, psi, v, delta, limits, threats, (response, err_h, err_v), wind
+        )
+
+    def commands(
+        self,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Turn planning under the learned response: the heading command errors (S, C) that
+        change the heading by ``delta`` (S, C) in dt, and the speed command errors (S,) that
+        reach ``speed`` (S,) in dt."""
         err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
         cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
-        return self._path_penetration(
-            p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v), wind
-        )
+        return err_h, cmd_v - v
 
     def candidate_paths(
         self,
@@ -344,34 +360,40 @@ class CaseGuidance:
         limits: UavLimits,
         response: ResponseModel | None,
         wind: FloatArray | None,
+        plan: tuple[FloatArray, FloatArray] | None = None,
+        sample_s: float | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """Every candidate's flown-forward path (S, C, T, 2) and its times (T,), as the safety
         check flies it (:meth:`hard_penetration`): full-rate turn then straight at
         max(v, ``speed``) over ``horizon_s``, or under the learned ``response`` over the horizon
-        it needs to turn away; drifting with ``wind`` (S, 2)."""
+        it needs to turn away (``plan``: the commands, :meth:`commands`, if already known);
+        drifting with ``wind`` (S, 2); sampled every ``sample_s`` (default ``self.sample_s``)."""
         if response is None:
             times = self._times_s
+            if sample_s is not None:
+                times = np.arange(sample_s, self.horizon_s + 1e-9, sample_s)
             xy = flown_paths(
                 p, psi, np.maximum(v, speed), delta, limits.turn_rate_min_radps,
                 limits.turn_rate_max_radps, times,
             )  # fmt: skip
         else:
-            times = self._learned_times(response, v)
-            err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
-            cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
-            xy = response_paths(p, psi, v, err_h, cmd_v - v, response, times)
+            times = self._learned_times(response, v, sample_s)
+            err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
+            xy = response_paths(p, psi, v, err_h, err_v, response, times)
         if wind is not None:
             xy = xy + wind[:, None, None, :] * times[None, None, :, None]
         return xy, times
 
-    def _learned_times(self, model: ResponseModel, v: FloatArray) -> FloatArray:
-        """Path samples over the horizon the learned response needs to turn 90 degrees away
-        (tau_h + (pi/2) / w, within [``horizon_s``, ``max_horizon_s``])."""
+    def _learned_times(
+        self, model: ResponseModel, v: FloatArray, sample_s: float | None = None
+    ) -> FloatArray:
+        """Path samples (every ``sample_s``, default ``self.sample_s``) over the horizon the
+        learned response needs to turn 90 degrees away (tau_h + (pi/2) / w, within
+        [``horizon_s``, ``max_horizon_s``])."""
         need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
         horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
-        if horizon > self.horizon_s:
-            return np.arange(self.sample_s, horizon + 1e-9, self.sample_s)
-        return self._times_s
+        step = self.sample_s if sample_s is None else sample_s
+        return np.arange(step, horizon + 1e-9, step)
 
     def learned_command(
         self,
@@ -494,10 +516,11 @@ def closest_admissible(
     admissible: BoolArray,
     desired: FloatArray,
     grid: _TurnGrid,
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, IntArray, BoolArray]:
     """The admissible candidate (S, C) closest to the desired heading (S,), or the desired
     heading itself where it is reachable and its neighbourhood admissible; returns the heading
-    (S,) and the heading change it means (S,)."""
+    (S,), the heading change it means (S,), the candidate's index (S,) and where the desired
+    heading itself was taken (S,)."""
     n = psi.shape[0]
     err = np.abs(wrap_pi(cand - desired[:, None]))
     idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
@@ -507,7 +530,7 @@ def closest_admissible(
     exact &= err[np.arange(n), idx] <= grid.spacing_rad
     heading = np.where(exact, wrap_pi(desired), heading)
     change = np.where(exact, d_des, delta[np.arange(n), idx])
-    return heading, change
+    return heading, change, idx, exact
 
 
 def flown_paths(

@@ -78,6 +78,7 @@ class _Ctx:
     v_max: FloatArray
     slot_ang: FloatArray  # (G, K) slot angle offsets (slot * dpsi)
     threats: ThreatMap
+    hill_gap_m: FloatArray | None = None  # (G, M1) target to grown hill edge (centre - reach)
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,7 @@ class RingGuidance:
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     memory_width: int = 3
+    path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
     _shifts: FloatArray = field(init=False, repr=False, compare=False)
     _frac: FloatArray = field(init=False, repr=False, compare=False)
@@ -215,7 +217,8 @@ class RingGuidance:
         rates = np.linspace(-rate_max, rate_max, self.n_rates)
         sh = self._shifts
         w0 = np.nan_to_num(prev_w)  # (G,)
-        ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats)
+        gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
+        ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats, gap)
         hazard = self._hazard(ctx)
         if not hazard:  # nothing to avoid near any of these targets: no shift to look for
             sh = sh[:1]
@@ -366,10 +369,18 @@ class RingGuidance:
 
     def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
         """(G, M1) the hills whose grown ellipse comes within ``reach`` of each target."""
-        threats = ctx.threats
+        gap = ctx.hill_gap_m
+        if gap is None:
+            gap = self._hill_gap(ctx.tgt_m, ctx.threats)
+        out: BoolArray = gap <= reach
+        return out
+
+    def _hill_gap(self, tgt_m: FloatArray, threats: ThreatMap) -> FloatArray:
+        """(G, M1) horizontal distance from each target to each hill's centre less the hill's
+        grown reach (a lower bound of the distance to its grown ellipse)."""
         grown = threats.hard_reach_m + self.margin_m
-        dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
-        out: BoolArray = np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]
+        dc = threats.hard_center_m[None, :, :2] - tgt_m[:, None, :]
+        out: FloatArray = np.hypot(dc[..., 0], dc[..., 1]) - grown[None, :]
         return out
 
     def _hard_hits(
@@ -399,11 +410,8 @@ class RingGuidance:
         threats = ctx.threats
         speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
         reach = self.standoff_m + speed_w * self.lookahead_s[-1] + 1.0
-        if threats.n_hard:
-            grown = threats.hard_reach_m + self.margin_m
-            dc = threats.hard_center_m[None, :, :2] - ctx.tgt_m[:, None, :]
-            if np.any(np.hypot(dc[..., 0], dc[..., 1]) <= reach + grown[None, :]):
-                return True
+        if threats.n_hard and np.any(self._near_hills(ctx, reach)):
+            return True
         if threats.soft_intensity.size:
             dc = threats.soft_center_m[None, :, :] - ctx.tgt_m[:, None, :]
             gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - reach, 0.0)
@@ -441,7 +449,7 @@ class RingGuidance:
             near = self._near_hills(ctx, reach)
             if near.any():
                 hard = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, C, T, K)
-                score += 1000.0 * np.einsum("gctk,t->gc", hard, wt)
+                score += 1000.0 * (hard.sum(axis=3) @ wt)
             if near.any() and los:  # lines of sight now (tau = 0)
                 a3 = np.empty((n_g, n_c, k, 3))
                 a3[..., :2] = pts[:, :, 0]
@@ -455,7 +463,7 @@ class RingGuidance:
             cen = np.repeat(ctx.tgt_m, k, axis=0)
             soft = threats.soft_at_least(flat, self.g_th, cen, reach + 1.0)
             soft = np.moveaxis(soft.reshape(n_c, tau.size, n_g, k), 2, 0)
-            score += 300.0 * np.einsum("gctk,t->gc", soft, wt)
+            score += 300.0 * (soft.sum(axis=3) @ wt)
         # ring speed inside the limits: |w + omega R t_hat|
         om = rate[:, :, None, None] * r
         spd = np.hypot(ctx.tgt_w[:, 0, None, None, None] - om * sin_t,
@@ -463,7 +471,7 @@ class RingGuidance:
         lo = (ctx.v_min + self.speed_margin_mps)[:, None, None, :]
         hi = (ctx.v_max - self.speed_margin_mps)[:, None, None, :]
         viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
-        score += 10.0 * np.einsum("gctk,t->gc", viol, wt)
+        score += 10.0 * (viol.sum(axis=3) @ wt)
         return score
 
     # ---- heading and speed, through the safety filters -------------------------------------
@@ -507,8 +515,15 @@ class RingGuidance:
         delta = grid.delta_rad
         cand = wrap_pi(psi[:, None] + delta)
         admissible: BoolArray = np.ones(cand.shape, bool)
+        # the commands that reach each candidate (and, last column, the desired heading), once
+        # for every check below and the command itself
+        plan = None
+        if response is not None:
+            d_des = wrap_pi(desired - psi)[:, None]
+            err_x, err_v = filt.commands(v, speed, np.hstack([delta, d_des]), lim, response)
+            plan = (err_x[:, :-1], err_v)
         pen = (
-            filt.hard_penetration(p, psi, v, speed, delta, lim, threats, response, wind)
+            filt.hard_penetration(p, psi, v, speed, delta, lim, threats, response, wind, plan)
             if threats.n_hard
             else None
         )
@@ -517,7 +532,9 @@ class RingGuidance:
         def paths() -> tuple[FloatArray, FloatArray]:
             nonlocal flown
             if flown is None:
-                flown = filt.candidate_paths(p, psi, v, speed, delta, lim, response, wind)
+                flown = filt.candidate_paths(
+                    p, psi, v, speed, delta, lim, response, wind, plan, self.path_sample_s
+                )
             return flown
 
         moved = np.zeros(n, bool)
@@ -562,9 +579,17 @@ class RingGuidance:
         case = np.where(unsafe, 1, case)
         speed = np.where(unsafe, v_lo, speed)
 
-        heading, change = closest_admissible(psi, cand, delta, admissible, desired, grid)
+        heading, change, idx, exact = closest_admissible(
+            psi, cand, delta, admissible, desired, grid
+        )
         if response is not None:  # command what reaches the chosen heading in dt
-            heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
+            if unsafe.any():
+                heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
+            else:  # the commands of the plan: the chosen candidate's, or the desired heading's
+                rows = np.arange(n)
+                e_cmd = np.where(exact, err_x[:, -1], err_x[rows, idx])
+                heading = np.asarray(wrap_pi(psi + e_cmd), float)
+                speed = v + err_v
         heading = np.where(act, heading, np.nan)
         speed = np.where(act, speed, np.nan)
         case = np.where(act, case, 0)
