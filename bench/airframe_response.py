@@ -6,7 +6,7 @@ only: no true-trajectory reference runs) ``--runs`` times per configuration with
 the runs), ASD (m), hard-threat incursions (total), the least hard-threat clearance (m, minimum
 over runs; ``ThreatMap.hard_clearance_m``, the margin sense) and the steps above G_TH (total).
 
-    python bench/airframe_response.py --mission missions/paper-4uav.yaml --runs 10
+    python bench/airframe_response.py --mission missions/paper-4uav.yaml --runs 10 [--guidance ring]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import math
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -28,9 +29,11 @@ from gcs.tools.evaluate import run_seed
 CONFIGS = (("kinematic", True), ("arduplane", True), ("arduplane", False), ("kinematic", False))
 
 
-def _one(args: tuple[str, str, bool, int, float]) -> dict[str, Any]:
-    path, airframe, learn, seed, sigma = args
+def _one(args: tuple[str, str, bool, int, float, str | None]) -> dict[str, Any]:
+    path, airframe, learn, seed, sigma, guidance = args
     m = load_mission(path, include_truth=True)
+    if guidance is not None:
+        m = replace(m, params=replace(m.params, guidance=guidance))
     pipe = Pipeline(m, response=ResponseLearner.from_mission(m, learn))
     log, _ = run_closed_loop(m, seed, noise_sigma_rad=sigma, airframe=airframe, pipeline=pipe)
     return run_metrics(log, sigma, sigma)
@@ -43,16 +46,23 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--noise-deg", type=float, default=1.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--guidance", choices=("paper", "ring"), default=None, help="override algorithm.guidance"
+    )
     a = ap.parse_args()
     sigma = math.radians(a.noise_deg)
     jobs = [
-        (a.mission, af, learn, run_seed(a.seed, r), sigma)
+        (a.mission, af, learn, run_seed(a.seed, r), sigma, a.guidance)
         for af, learn in CONFIGS
         for r in range(a.runs)
     ]
     with ProcessPoolExecutor(a.workers) as pool:
         rows = list(pool.map(_one, jobs))
-    print(f"{a.mission}: {a.runs} runs per configuration, sigma {a.noise_deg:g} deg, seed {a.seed}")
+    guid = a.guidance or "the mission's"
+    print(
+        f"{a.mission}: {a.runs} runs per configuration, sigma {a.noise_deg:g} deg, seed {a.seed}, "
+        f"{guid} guidance"
+    )
     print("airframe   learning  PTTR mean (sd)   ASD (m)  incursions  least clear (m)  >G_TH")
     for i, (af, learn) in enumerate(CONFIGS):
         part = rows[i * a.runs : (i + 1) * a.runs]
