@@ -106,3 +106,12 @@ def test_frame_counter_counts_mavlink2_frames() -> None:
     counts: dict[int, int] = {}
     assert _count_frames(hb + gpi, counts) == 2
     assert counts == {0: 1, 33: 1}
+
+
+def test_bench_case_flies_the_guidance_asked_for() -> None:
+    from gcs.tools.bench import bench_case
+
+    ring = bench_case(4, 2, 3, 10, guidance="ring")
+    paper = bench_case(4, 2, 3, 10)
+    assert ring["guidance"] == "ring" and paper["guidance"] == "paper"
+    assert ring["steps"] == paper["steps"] == 3

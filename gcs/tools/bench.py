@@ -80,6 +80,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-pairs", type=int, default=10, help="ANLSE pair bound of the cases")
     p.add_argument("--no-peers", action="store_true", help="skip the Stone Soup comparison")
     p.add_argument(
+        "--guidance",
+        choices=("paper", "ring"),
+        default=None,
+        help="guidance of the pipeline cases (default: the missions' algorithm.guidance)",
+    )
+    p.add_argument(
         "--no-pin",
         action="store_true",
         help="leave the pipeline timings free to migrate between CPUs (default: pinned to one)",
@@ -160,7 +166,12 @@ def _pct(x: list[float] | np.ndarray, q: float) -> float:
 
 # ---- pipeline cases ---------------------------------------------------------------------------
 def bench_case(
-    n_uavs: int, n_targets: int, steps: int, max_pairs: int | None, replays: int = 0
+    n_uavs: int,
+    n_targets: int,
+    steps: int,
+    max_pairs: int | None,
+    replays: int = 0,
+    guidance: str | None = None,
 ) -> dict[str, Any]:
     """Time ``steps`` closed-loop pipeline steps (after one warm-up) of a generated mission;
     no more than the mission has (its duration over dt, the warm-up included).
@@ -173,6 +184,8 @@ def bench_case(
 
     m = generated_mission(n_uavs, n_targets, seed=0)
     m = replace(m, params=replace(m.params, max_pairs=max_pairs))
+    if guidance is not None:  # ``paper`` or ``ring`` in place of the mission's
+        m = replace(m, params=replace(m.params, guidance=guidance))
     steps = min(steps, int(m.params.duration_s / m.params.dt_s) - 1)
     world = World(m, seed=1, noise_sigma_rad=np.deg2rad(1.0))
     pipe = Pipeline(m)
@@ -212,6 +225,7 @@ def bench_case(
     return {
         "uavs": n_uavs,
         "targets": n_targets,
+        "guidance": m.params.guidance,
         "hard_threats": len(m.hard_threats),
         "soft_threats": len(m.soft_threats),
         "steps": len(step_ms),
@@ -738,7 +752,8 @@ def run(args: argparse.Namespace) -> int:
     steps = QUICK_STEPS if args.quick else FULL_STEPS
     with pinned_cpu(not args.no_pin) as cpu:
         cases = [
-            bench_case(s, n, steps[s], args.max_pairs, replays=REPLAYS.get(s, 0)) for s, n in CASES
+            bench_case(s, n, steps[s], args.max_pairs, REPLAYS.get(s, 0), args.guidance)
+            for s, n in CASES
         ]
         max_pairs = bench_max_pairs(6 if args.quick else 120)
         clutter = bench_clutter(6 if args.quick else 200)
