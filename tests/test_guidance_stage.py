@@ -302,3 +302,13 @@ def test_ring_plans_its_safety_with_the_learned_response() -> None:
 
     assert clearance(True) >= 80.0
     assert clearance(False) < 50.0
+
+
+def test_ring_rides_no_soft_threat_contour_above_g_th() -> None:
+    """paper-4uav, 1 deg, the seed on which a follower rode an air defence's G_TH contour at
+    50 m/s (the flown path a hair above the modelled one: 6 steps at G = 1.1001): with the
+    0.01 margin under G_TH, no step is above it."""
+    m = load_mission(PAPER, include_truth=True)
+    m = replace(m, params=replace(m.params, guidance="ring"))
+    log, _ = run_closed_loop(m, 100011, noise_sigma_rad=math.radians(1.0), steps=300)
+    assert steps_above_gth(log) == 0

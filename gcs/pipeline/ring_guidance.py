@@ -100,6 +100,7 @@ class RingGuidance:
     speed_margin_mps: float = 2.0  # ring speed kept this far inside the speed limits
     max_neighbours: int = 4  # separation is checked against this many nearest UAVs
     soft_buffer: float = 0.05  # headings whose path stays this far below G_TH are preferred
+    soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     memory_width: int = 3
@@ -565,11 +566,13 @@ class RingGuidance:
                 g_adm = np.where(admissible[look], g_peak, np.inf)
                 least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
                 ok = np.ones(cand.shape, bool)
-                # tiers: clear of G_TH by the buffer, then below G_TH, then the least peak
+                # tiers: clear of G_TH by the buffer, then below G_TH (by the margin the flown
+                # path may differ from the model's), then the least peak
                 g_buf = self.g_th - self.soft_buffer
                 clear: BoolArray = np.any(g_adm < g_buf, axis=1)
-                below: BoolArray = np.any(g_adm < self.g_th, axis=1)
-                tier = np.where(below[:, None], g_peak < self.g_th, least)
+                g_top = self.g_th - self.soft_margin
+                below: BoolArray = np.any(g_adm < g_top, axis=1)
+                tier = np.where(below[:, None], g_peak < g_top, least)
                 ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
                 narrow(ok)
         sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
