@@ -19,7 +19,7 @@ is flown writes to ``--out``:
 The emulator runs in lockstep by default (its clock holds at each step until the setpoints of
 that step arrived, as SITL lockstep does), so the run matches the offline evaluation with the
 same seed; ``--free-run`` lets the clock run on at ``--speedup`` whatever the daemon does.
-Ctrl-C stops both children.
+Ctrl-C (exit 130) or SIGTERM (exit 143) stops both children.
 """
 
 from __future__ import annotations
@@ -55,6 +55,42 @@ class DemoError(RuntimeError):
 
 
 # ---- children ------------------------------------------------------------------------------------
+class DemoTerminated(Exception):
+    """The demo was sent SIGTERM: its children are stopped on the way out (exit 143)."""
+
+
+class _TermGate:
+    """SIGTERM raises :class:`DemoTerminated`, but never between a child's start and its entry
+    in the list of children to stop (it is then raised once the child is listed)."""
+
+    def __init__(self) -> None:
+        self.holding = False
+        self.pending = False
+
+    def handler(self, signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the children are being stopped
+        if self.holding:
+            self.pending = True
+            return
+        raise DemoTerminated("SIGTERM")
+
+    def start(self, children: list[Child], *args: Any, **kwargs: Any) -> Child:
+        """A new :class:`Child`, listed in ``children`` before SIGTERM can interrupt."""
+        self.holding = True
+        try:
+            child = Child(*args, **kwargs)
+            children.append(child)
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise DemoTerminated("SIGTERM")
+        return child
+
+
+_TERM = _TermGate()
+
+
 class Child:
     """A child process with its output in a log file (and, optionally, stdout in a thread)."""
 
@@ -222,8 +258,9 @@ def run_demo(
     children: list[Child] = []
     t_start = time.monotonic()
     try:
-        daemon = Child("daemon (standoff-gcs run)", gcs_argv, d / "daemon.log", read_stdout=True)
-        children.append(daemon)
+        daemon = _TERM.start(
+            children, "daemon (standoff-gcs run)", gcs_argv, d / "daemon.log", read_stdout=True
+        )
         while daemon.listening is None:
             if not daemon.alive():
                 raise _fail(daemon, "exited before listening")
@@ -266,8 +303,9 @@ def run_demo(
             if val is not None:
                 sim_argv += [opt, str(val)]
         sim_argv += list(sim_args)
-        sim = Child("emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False)
-        children.append(sim)
+        sim = _TERM.start(
+            children, "emulator (standoff-sim)", sim_argv, d / "sim.log", read_stdout=False
+        )
         _wait(daemon, sim, dur, t_start, wall_budget, show_progress, out)
         # the daemon stops by itself after the last step; give it a moment to write its log
         try:
@@ -482,6 +520,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.loss < 1.0:
         log.error("standoff-gcs demo: --loss must be in [0, 1)")
         return 2
+    # SIGTERM (a service manager, `kill`, a test harness) stops the children as Ctrl-C does;
+    # the default action would end the demo at once and leave both children running
+    prev = signal.signal(signal.SIGTERM, _TERM.handler)
     try:
         summary = run_demo(
             args.mission,
@@ -522,5 +563,10 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         log.warning("standoff-gcs demo: interrupted; children stopped")
         return 130
+    except DemoTerminated:
+        log.warning("standoff-gcs demo: terminated (SIGTERM); children stopped")
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, prev)
     print_summary(summary, sys.stdout)
     return 0
