@@ -162,7 +162,7 @@ class RingGuidance:
                     v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
-        heading, speed, case = self._command(p, psi, v, v_des, err_m, slot_speed, task, act, inp)
+        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp, slot_speed)
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
 
     # ---- formation: phase, rotation, slots ------------------------------------------------
@@ -483,15 +483,16 @@ class RingGuidance:
         v: FloatArray,
         v_des: FloatArray,
         err_m: FloatArray,
-        slot_speed: FloatArray,
         task: BoolArray,
         act: BoolArray,
         inp: GuidanceInput,
+        slot_speed: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, IntArray]:
         """Heading and speed commands through the safety filters (module docstring, step 5).
         The reachable headings and speeds, the hard-threat check, the flown paths the soft and
         separation filters look at, and the commands are the paper guidance's own
-        (:class:`CaseGuidance`: under the learned response where the pipeline has one)."""
+        (:class:`CaseGuidance`: under the learned response where the pipeline has one);
+        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking)."""
         lim = inp.limits
         threats = inp.threats
         response = inp.response
@@ -505,7 +506,7 @@ class RingGuidance:
         want = np.where(np.isfinite(want), want, v)
         filt = self._filter
         grid, v_lo, v_hi = filt.reachable(v, lim, response)
-        if response is not None:
+        if response is not None and slot_speed is not None:
             # turn planning with the learned deceleration: never faster than what can still be
             # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s)
             brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
