@@ -509,7 +509,7 @@ class RingGuidance:
         if response is not None and slot_speed is not None:
             # turn planning with the learned deceleration: never faster than what can still be
             # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s)
-            brake = np.sqrt(slot_speed**2 + 2.0 * response.brake_accel_mps2 * err_m)
+            brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
             want = np.where(task & np.isfinite(brake), np.minimum(want, brake), want)
         speed = np.minimum(np.maximum(want, v_lo), v_hi)
         case = np.where(err_m > self.r_th_m, 3, 4)
