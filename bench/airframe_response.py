@@ -13,7 +13,7 @@ only: no true-trajectory reference runs) ``--runs`` times per configuration with
 the runs), ASD (m), hard-threat incursions (total), the least hard-threat clearance (m, minimum
 over runs; ``ThreatMap.hard_clearance_m``, the margin sense) and the steps above G_TH (total).
 
-    python bench/airframe_response.py --mission missions/paper-4uav.yaml --runs 10
+    python bench/airframe_response.py --mission missions/paper-4uav.yaml --runs 10 [--guidance ring]
 
 ``--configs arduplane:on,kinematic:on`` flies only those; ``--json OUT`` keeps every finished
 run in OUT (JSON lines) and ``--resume`` flies only the runs missing there.
@@ -26,6 +26,7 @@ import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -58,9 +59,11 @@ def _configs(text: str | None) -> tuple[tuple[str, bool], ...]:
     return tuple(out)
 
 
-def _one(args: tuple[str, str, bool, int, float]) -> dict[str, Any]:
-    path, airframe, learn, seed, sigma = args
+def _one(args: tuple[str, str, bool, int, float, str | None]) -> dict[str, Any]:
+    path, airframe, learn, seed, sigma, guidance = args
     m = load_mission(path, include_truth=True)
+    if guidance is not None:
+        m = replace(m, params=replace(m.params, guidance=guidance))
     pipe = Pipeline(m, response=ResponseLearner.from_mission(m, learn))
     log, _ = run_closed_loop(m, seed, noise_sigma_rad=sigma, airframe=airframe, pipeline=pipe)
     return run_metrics(log, sigma, sigma)
@@ -76,11 +79,14 @@ def main() -> None:
     ap.add_argument("--configs", default=None, help="AIRFRAME:on|off,... (default: all five)")
     ap.add_argument("--json", default=None, metavar="OUT", help="keep finished runs here")
     ap.add_argument("--resume", action="store_true", help="with --json: fly only missing runs")
+    ap.add_argument(
+        "--guidance", choices=("paper", "ring"), default=None, help="override algorithm.guidance"
+    )
     a = ap.parse_args()
     sigma = math.radians(a.noise_deg)
     configs = _configs(a.configs)
     jobs = [
-        (a.mission, af, learn, run_seed(a.seed, r), sigma)
+        (a.mission, af, learn, run_seed(a.seed, r), sigma, a.guidance)
         for af, learn in configs
         for r in range(a.runs)
     ]
@@ -93,8 +99,9 @@ def main() -> None:
     elif a.json:
         open(a.json, "w").close()
 
-    def key(job: tuple[str, str, bool, int, float]) -> str:
-        return f"{job[0]}|{job[1]}|{job[2]}|{job[3]}|{job[4]:.9g}"
+    def key(job: tuple[str, str, bool, int, float, str | None]) -> str:
+        base = f"{job[0]}|{job[1]}|{job[2]}|{job[3]}|{job[4]:.9g}"
+        return base if job[5] is None else f"{base}|{job[5]}"
 
     todo = [j for j in jobs if key(j) not in done]
     with ProcessPoolExecutor(a.workers) as pool:
@@ -104,7 +111,11 @@ def main() -> None:
                 with open(a.json, "a") as f:
                     f.write(json.dumps({"key": key(job), "metrics": jsonable(row)}) + "\n")
     rows = [done[key(j)] for j in jobs]
-    print(f"{a.mission}: {a.runs} runs per configuration, sigma {a.noise_deg:g} deg, seed {a.seed}")
+    guid = a.guidance or "the mission's"
+    print(
+        f"{a.mission}: {a.runs} runs per configuration, sigma {a.noise_deg:g} deg, seed {a.seed}, "
+        f"{guid} guidance"
+    )
     print(
         "airframe            learning  PTTR mean (sd)   ASD mean (sd) m  incursions"
         "  least clear (m)  >G_TH"
