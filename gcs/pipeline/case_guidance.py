@@ -27,8 +27,10 @@ candidate grid spans the heading changes it really reaches in dt under the large
 (``max_command_rad`` ahead), the 90-degree look-ahead turns at its learned rate limit, V_V is
 the speed it really reaches in dt, each candidate (a heading to have at t + dt) is commanded as
 the heading error that gets there in dt under the learned lag (turn planning), the speed is kept
-below what the learned deceleration can still shed before the dummy point (v^2 <= w^2 + 2 a_dn
-(r_s - r_TH)), and the safety check flies the command under the learned model
+below what the learned deceleration can still shed before the UAV closes on the dummy point
+(:func:`_braking_speed`: the closing speed against a dummy receding at w_los, with the least
+deceleration the telemetry does not rule out, ``ResponseModel.brake_accel_mps2``; Cases 3 and
+4), and the safety check flies the command under the learned model
 (:func:`response_paths`) over a horizon long enough for the learned response to turn 90 degrees
 away (tau_h + (pi/2) / w, at least ``horizon_s``, at most ``max_horizon_s``). Without it the
 mission's limits are trusted as written above.
@@ -39,7 +41,8 @@ V (cos psi, sin psi) + w. Every desired direction of Table 1 (psi_c to the dummy
 psi_a, the blend) is then a course over ground chi and is commanded as the heading that makes
 good that course, psi = chi - asin(w_perp / V) with w_perp the crosswind (the drift correction);
 Case 4's speed law runs on ground speeds (the UAV's |V u_psi + w| against the dummy's) and its
-result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound;
+result is turned back into the airspeed that flies it, |V_g u_chi - w|, as is the braking bound
+(:func:`_braking_speed`: closing speeds over the ground, the dummy's ground velocity);
 the 90-degree look-ahead points and the safety check's paths drift by w t.
 
 Frame: local ENU metres; headings psi counter-clockwise from +x (rad); speeds m/s.
@@ -172,15 +175,10 @@ class CaseGuidance:
         dt = self.dt_s
 
         # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
+        grid, v_lo, v_hi = self.reachable(v, limits, response)
         if response is None:
-            grid = limits.turn_grid(dt, self._frac)
-            v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
-            v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
             dv_min, dv_max = limits.accel_min_mps2 * dt, limits.accel_max_mps2 * dt
         else:
-            grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
-            v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
-            v_hi = v + response.speed_change(limits.speed_max_mps - v, dt)
             dv_min, dv_max = v_lo - v, v_hi - v
         delta = grid.delta_rad  # (S, C)
         cand = wrap_pi(psi[:, None] + delta)
@@ -261,16 +259,18 @@ class CaseGuidance:
             v4 = np.hypot(v_des * u_c[:, 0] - wind[:, 0], v_des * u_c[:, 1] - wind[:, 1])
             v_des = np.where(~slow & ~far, v4, v_des)
         if response is not None:
-            # turn planning with the learned deceleration: never be faster than what can still
-            # be shed before reaching the dummy's neighbourhood (v^2 <= w^2 + 2 a_dn (r - r_TH))
-            brake = np.sqrt(
-                w_speed**2
-                + 2.0
-                * self.brake_fraction
-                * response.accel_down_mps2
-                * np.maximum(r_s - self.r_th_m, 0.0)
+            # speed planning with the learned deceleration: never close on the dummy faster than
+            # the learned slow-down can still shed before reaching it (_braking_speed)
+            w_los = np.where(
+                has_dummy & (r_s > 0.0),
+                (dummy_vel_mps[:, 0] * dq[:, 0] + dummy_vel_mps[:, 1] * dq[:, 1])
+                / np.maximum(r_s, 1e-9),
+                0.0,
             )
-            if wind is not None:  # the bound is on ground speed toward the dummy
+            brake = _braking_speed(
+                w_speed, w_los, self.brake_fraction * response.brake_accel_mps2, r_s
+            )
+            if wind is not None:  # the bound is on ground speed toward the dummy: as airspeed
                 brake = np.hypot(brake * u_c[:, 0] - wind[:, 0], brake * u_c[:, 1] - wind[:, 1])
             v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
@@ -278,46 +278,16 @@ class CaseGuidance:
 
         unsafe = np.zeros(n, bool)
         pen = None
-        err_h = None
-        if response is not None:  # turn planning: the command that reaches each candidate
-            err_h = _heading_commands(response, v, delta, dt, self.max_command_rad)
         if self.safety_filter and threats.n_hard:
-            if response is None:
-                pen = self._path_penetration(
-                    p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
-                )
-            else:
-                assert err_h is not None
-                cmd_v = v + _speed_commands(response, v, speed, dt, limits)
-                pen = self._path_penetration(
-                    p, psi, v, delta, limits, threats, (response, err_h, cmd_v - v), wind
-                )
+            pen = self.hard_penetration(p, psi, v, speed, delta, limits, threats, response, wind)
         if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
-            safe = pen < 0.0
-            choice = admissible & safe
-            none_adm = ~np.any(choice, axis=1)
-            choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
-            unsafe = ~np.any(safe, axis=1)
-            least = pen == pen.min(axis=1, keepdims=True)
-            choice = np.where(unsafe[:, None], least, choice)
-            admissible = choice
+            admissible, unsafe = keep_safe(admissible, pen)
             case = np.where(unsafe, 1, case)
             speed = np.where(unsafe, v_lo, speed)
 
-        err = np.abs(wrap_pi(cand - desired[:, None]))
-        idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
-        heading = cand[np.arange(n), idx]
-        # use the exact desired heading when it is reachable and its neighbourhood is admissible
-        d_des = wrap_pi(desired - psi)
-        exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
-        exact &= err[np.arange(n), idx] <= grid.spacing_rad
-        heading = np.where(exact, wrap_pi(desired), heading)
+        heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
         if response is not None:  # command what reaches the chosen heading in dt
-            assert err_h is not None
-            change = np.where(exact, d_des, delta[np.arange(n), idx])
-            e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
-            heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
-            speed = v + _speed_commands(response, v, speed, dt, limits)
+            heading, speed = self.learned_command(psi, v, change, speed, limits, response)
 
         if not act.all():
             heading = np.where(act, heading, np.nan)
@@ -325,6 +295,127 @@ class CaseGuidance:
             case = np.where(act, case, 0)
             unsafe = unsafe & act
         return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
+
+    # ---- the safe-heading filter's pieces, shared with the ring guidance ------------------
+    def reachable(
+        self, v: FloatArray, limits: UavLimits, response: ResponseModel | None
+    ) -> tuple[_TurnGrid, FloatArray, FloatArray]:
+        """The candidate grid over the headings reachable in dt (eq. 39) and the speeds reachable
+        in dt, V_V = [v_lo, v_hi] (eq. 40), from the mission's limits or (``response``) the
+        learned response."""
+        dt = self.dt_s
+        if response is None:
+            grid = limits.turn_grid(dt, self._frac)
+            v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
+            v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
+        else:
+            grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
+            v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
+            v_hi = v + response.speed_change(limits.speed_max_mps - v, dt)
+        return grid, v_lo, v_hi
+
+    def hard_penetration(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        threats: ThreatMap,
+        response: ResponseModel | None,
+        wind: FloatArray | None,
+        plan: tuple[FloatArray, FloatArray] | None = None,
+    ) -> FloatArray | None:
+        """The safety check (the product change): max margin-grown F over each candidate's
+        flown-forward path (S, C) when heading changes ``delta`` (S, C) are flown at the wanted
+        ``speed`` (S,); under the learned ``response``, the commands that reach them are flown
+        (turn planning, :func:`response_paths`; ``plan``: those commands, :meth:`commands`, if
+        already known). None when no UAV is near a hill."""
+        if response is None:
+            return self._path_penetration(
+                p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
+            )
+        err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
+        return self._path_penetration(
+            p, psi, v, delta, limits, threats, (response, err_h, err_v), wind
+        )
+
+    def commands(
+        self,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Turn planning under the learned response: the heading command errors (S, C) that
+        change the heading by ``delta`` (S, C) in dt, and the speed command errors (S,) that
+        reach ``speed`` (S,) in dt."""
+        err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
+        cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
+        return err_h, cmd_v - v
+
+    def candidate_paths(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        speed: FloatArray,
+        delta: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel | None,
+        wind: FloatArray | None,
+        plan: tuple[FloatArray, FloatArray] | None = None,
+        sample_s: float | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Every candidate's flown-forward path (S, C, T, 2) and its times (T,), as the safety
+        check flies it (:meth:`hard_penetration`): full-rate turn then straight at
+        max(v, ``speed``) over ``horizon_s``, or under the learned ``response`` over the horizon
+        it needs to turn away (``plan``: the commands, :meth:`commands`, if already known);
+        drifting with ``wind`` (S, 2); sampled every ``sample_s`` (default ``self.sample_s``)."""
+        if response is None:
+            times = self._times_s
+            if sample_s is not None:
+                times = np.arange(sample_s, self.horizon_s + 1e-9, sample_s)
+            xy = flown_paths(
+                p, psi, np.maximum(v, speed), delta, limits.turn_rate_min_radps,
+                limits.turn_rate_max_radps, times,
+            )  # fmt: skip
+        else:
+            times = self._learned_times(response, v, sample_s)
+            err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
+            xy = response_paths(p, psi, v, err_h, err_v, response, times)
+        if wind is not None:
+            xy = xy + wind[:, None, None, :] * times[None, None, :, None]
+        return xy, times
+
+    def _learned_times(
+        self, model: ResponseModel, v: FloatArray, sample_s: float | None = None
+    ) -> FloatArray:
+        """Path samples (every ``sample_s``, default ``self.sample_s``) over the horizon the
+        learned response needs to turn 90 degrees away (tau_h + (pi/2) / w, within
+        [``horizon_s``, ``max_horizon_s``])."""
+        need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
+        horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
+        step = self.sample_s if sample_s is None else sample_s
+        return np.arange(step, horizon + 1e-9, step)
+
+    def learned_command(
+        self,
+        psi: FloatArray,
+        v: FloatArray,
+        change: FloatArray,
+        speed: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Turn planning: the heading and speed commands (S,) that, under the learned response,
+        change the heading by ``change`` (S,) and reach airspeed ``speed`` (S,) in dt."""
+        dt = self.dt_s
+        e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
+        heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
+        return heading, v + _speed_commands(response, v, speed, dt, limits)
 
     @staticmethod
     def _escape_heading(p: FloatArray, threats: ThreatMap, which: NDArray[np.intp]) -> FloatArray:
@@ -422,6 +513,44 @@ class CaseGuidance:
         return out
 
 
+def keep_safe(admissible: BoolArray, pen: FloatArray) -> tuple[BoolArray, BoolArray]:
+    """The safety filter on an admissible set (S, C): the admissible headings whose flown path
+    stays clear (``pen`` < 0, :meth:`CaseGuidance.hard_penetration`), else any clear heading
+    (it beats the set), else (``unsafe``, (S,)) those that penetrate least."""
+    safe = pen < 0.0
+    choice = admissible & safe
+    none_adm = ~np.any(choice, axis=1)
+    choice = np.where(none_adm[:, None], safe, choice)  # any safe heading beats the set
+    unsafe = ~np.any(safe, axis=1)
+    least = pen == pen.min(axis=1, keepdims=True)
+    choice = np.where(unsafe[:, None], least, choice)
+    return choice, unsafe
+
+
+def closest_admissible(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: BoolArray,
+    desired: FloatArray,
+    grid: _TurnGrid,
+) -> tuple[FloatArray, FloatArray, IntArray, BoolArray]:
+    """The admissible candidate (S, C) closest to the desired heading (S,), or the desired
+    heading itself where it is reachable and its neighbourhood admissible; returns the heading
+    (S,), the heading change it means (S,), the candidate's index (S,) and where the desired
+    heading itself was taken (S,)."""
+    n = psi.shape[0]
+    err = np.abs(wrap_pi(cand - desired[:, None]))
+    idx = np.argmin(np.where(admissible, err, np.inf), axis=1)
+    heading = cand[np.arange(n), idx]
+    d_des = wrap_pi(desired - psi)
+    exact = (d_des >= grid.lo_rad) & (d_des <= grid.hi_rad)
+    exact &= err[np.arange(n), idx] <= grid.spacing_rad
+    heading = np.where(exact, wrap_pi(desired), heading)
+    change = np.where(exact, d_des, delta[np.arange(n), idx])
+    return heading, change, idx, exact
+
+
 def flown_paths(
     p: FloatArray,
     psi: FloatArray,
@@ -515,6 +644,23 @@ def _speed_commands(
         np.maximum(cap, 0.0),
     )
     return np.asarray(np.clip(v + e, limits.speed_min_mps, limits.speed_max_mps) - v)
+
+
+def _braking_speed(
+    w_speed: FloatArray, w_los: FloatArray, a_dn: FloatArray, r_s: FloatArray
+) -> FloatArray:
+    """The fastest airspeed (S,) from which a UAV decelerating at ``a_dn`` (m/s^2, > 0) still
+    slows to the dummy's speed ``w_speed`` (m/s) before it has closed the distance ``r_s`` (m)
+    to a dummy moving at ``w_los`` (m/s) along the line of sight, away from the UAV.
+
+    Slowing from w + x to w takes T = x / a; the UAV, heading at the dummy, closes meanwhile
+    T ((w + x / 2) - w_los) = x (x + 2 b) / (2 a) with b = w - w_los >= 0; that stays within r_s
+    for x <= -b + sqrt(b^2 + 2 a r_s). A dummy running straight away (b = 0) allows
+    x = sqrt(2 a r_s), one crossing the line of sight (b = w) v^2 <= w^2 + 2 a r_s.
+    """
+    b = np.maximum(w_speed - w_los, 0.0)
+    x = np.sqrt(b * b + 2.0 * a_dn * np.maximum(r_s, 0.0)) - b
+    return np.asarray(w_speed + x, float)
 
 
 def response_paths(
