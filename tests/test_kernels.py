@@ -160,46 +160,6 @@ def test_iekf_kernel_matches_reference() -> None:
     assert np.abs(ref[0][:, :2] - tgt[:, :2]).max() < 300.0  # it did converge near the targets
 
 
-@pytest.mark.parametrize("time_s", [13.0, 400.0])
-def test_predict_kernel_matches_reference(time_s: float) -> None:
-    """The compiled track prediction (propagation, reach cap, bounded speed, held heading)
-    against the numpy one; never-stepped and never-updated tracks included."""
-    from gcs.pipeline.tracker import BearingTracker, TrackState
-
-    rng = np.random.default_rng(0)
-    n = 6
-    a = rng.normal(size=(n, 5, 5))
-    cov = a @ a.transpose(0, 2, 1) * 100.0
-    cov[3:] *= 1e5  # wider than the reach: capped
-    x = rng.normal(0.0, 1000.0, (n, 5))
-    x[:, 3:] = rng.normal(0.0, 30.0, (n, 2))
-    x[0, 3:] = 0.1  # slow: heading held
-    st = TrackState(
-        x,
-        cov,
-        np.zeros(n, np.int64),
-        np.array([0.0, 1.0, np.nan, 3.0, 4.0, 5.0]),
-        np.full(n, 50.0),
-        rng.normal(size=n),
-        np.full(n, np.nan),
-        np.array([10.0, 10.0, np.nan, 9.0, 10.0, 10.0]),
-        np.zeros(n),
-    )
-    tr = BearingTracker()
-    ref = tr.predict_reference(st, time_s)
-    before = kernels.use_kernels(True)
-    try:
-        got = tr.predict(st, time_s)
-    finally:
-        kernels.use_kernels(before)
-    for f in ("x", "cov", "position_m", "velocity_mps", "uncertainty_m", "heading_rad"):
-        _close(getattr(got, f), getattr(ref, f), rtol=1e-13)
-    assert got.heading_rad[0] == st.heading_rad[0]
-    age = np.where(np.isfinite(st.last_update_s), time_s - st.last_update_s, time_s)
-    reach = np.maximum((st.last_sigma_m + tr.speed_max_mps * age) / np.sqrt(2.0), 1.0)
-    assert np.isclose(ref.uncertainty_m, reach, rtol=1e-12).any()  # the cap was exercised
-
-
 def test_segment_blocked_kernel_matches_reference() -> None:
     """The compiled line-of-sight test gives numpy's answer on segments near and through the
     hills (end points inside included)."""
@@ -281,7 +241,7 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     root = Path(__file__).resolve().parent.parent
     mission = load_mission(root / "missions" / "paper-4uav.yaml", include_truth=True)
     Pipeline(mission)
-    names = ("_lag_error_rows", "_sse_heading", "_sse_speed", "_iekf_rows", "_predict_rows",
+    names = ("_lag_error_rows", "_sse_heading", "_sse_speed", "_iekf_rows",
              "_association_terms")  # fmt: skip
     dispatchers = [getattr(kernels, n) for n in names]
     dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
@@ -315,7 +275,7 @@ def test_learned_path_penetration_matches_reference(windy: bool) -> None:
     err_v = rng.normal(0.0, 3.0, s)
     model = ResponseModel(
         rng.uniform(0.5, 5.0, s), rng.uniform(2.0, 8.0, s), rng.uniform(1.0, 5.0, s),
-        rng.uniform(0.5, 2.0, s), rng.uniform(0.5, 2.0, s),
+        rng.uniform(0.5, 2.0, s), rng.uniform(0.5, 2.0, s), rng.uniform(0.5, 2.0, s),
     )  # fmt: skip
     lim = UavLimits(*(np.full(s, x) for x in (15.0, 40.0, -2.0, 2.0, -0.3, 0.3)))
     wind = rng.normal(0.0, 8.0, (s, 2)) if windy else None

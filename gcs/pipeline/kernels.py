@@ -396,118 +396,6 @@ def iekf_rows(
     )  # fmt: skip
 
 
-# ---- the tracker's prediction (gcs.pipeline.tracker.BearingTracker.predict) ------------------
-@_jit
-def _predict_rows(
-    x: FloatArray,
-    cov: FloatArray,
-    state_time: FloatArray,
-    last_update: FloatArray,
-    last_sigma: FloatArray,
-    held_heading: FloatArray,
-    time_s: float,
-    accel_psd: float,
-    height_psd: float,
-    speed_max: float,
-    stopped_speed: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """``predict_reference``'s arithmetic per track: CV propagation with the discrete Wiener
-    Q, the reach cap on the horizontal block, the bounded velocity and the held heading.
-    Returns x (N, 5), P (N, 5, 5), velocity (N, 3), sigma (N,), heading (N,)."""
-    n, nx = x.shape
-    x2 = x.copy()
-    c2 = np.empty_like(cov)
-    vel = np.zeros((n, 3))
-    unc = np.empty(n)
-    heading = np.empty(n)
-    fp = np.empty((nx, nx))
-    sig_cap = np.empty(n)
-    any_cap = False
-    for r in range(n):
-        dt = time_s - state_time[r] if math.isfinite(state_time[r]) else 0.0
-        x2[r, 0] += x[r, 3] * dt
-        x2[r, 1] += x[r, 4] * dt
-        # F P (F: identity with dt at (0, 3) and (1, 4)), then (F P) F^T
-        for i in range(nx):
-            for k in range(nx):
-                fp[i, k] = cov[r, i, k]
-        for k in range(nx):
-            fp[0, k] = cov[r, 0, k] + dt * cov[r, 3, k]
-            fp[1, k] = cov[r, 1, k] + dt * cov[r, 4, k]
-        for i in range(nx):
-            for k in range(nx):
-                c2[r, i, k] = fp[i, k]
-            c2[r, i, 0] = fp[i, 0] + fp[i, 3] * dt
-            c2[r, i, 1] = fp[i, 1] + fp[i, 4] * dt
-        dt2 = dt * dt
-        q3 = accel_psd * math.pow(dt, 3.0) / 3.0
-        q2 = accel_psd * dt2 / 2.0
-        q1 = accel_psd * dt
-        for i, j in ((0, 3), (1, 4)):
-            c2[r, i, i] += q3
-            c2[r, i, j] += q2
-            c2[r, j, i] += q2
-            c2[r, j, j] += q1
-        c2[r, 2, 2] += height_psd * abs(dt)
-        for i in range(nx):
-            for k in range(i + 1, nx):
-                s = 0.5 * (c2[r, i, k] + c2[r, k, i])
-                c2[r, i, k] = s
-                c2[r, k, i] = s
-            c2[r, i, i] = 0.5 * (c2[r, i, i] + c2[r, i, i])
-        # the reach: sigma_h <= (sigma_last + v_max age) / sqrt(2)
-        age = time_s - last_update[r] if math.isfinite(last_update[r]) else time_s
-        reach = (last_sigma[r] + speed_max * max(age, 0.0)) / math.sqrt(2.0)
-        cap = max(reach, 1.0)
-        sig = math.sqrt(abs(c2[r, 0, 0]) + abs(c2[r, 1, 1]))
-        s = min(1.0, cap / max(sig, 1e-9))
-        sig_cap[r] = s
-        if not s >= 1.0:
-            any_cap = True
-    if any_cap:  # _cap_horizontal: (P_ij d_i) d_j, d = (s, s, 1, 1, 1)
-        for r in range(n):
-            s = sig_cap[r]
-            for i in range(nx):
-                di = s if i < 2 else 1.0
-                for k in range(nx):
-                    dk = s if k < 2 else 1.0
-                    c2[r, i, k] = c2[r, i, k] * di * dk
-    for r in range(n):
-        vx, vy = x2[r, 3], x2[r, 4]
-        sp = math.sqrt(vx * vx + vy * vy)
-        f = speed_max / max(sp, 1e-12) if sp > speed_max else 1.0
-        vel[r, 0] = vx * f
-        vel[r, 1] = vy * f
-        speed = math.hypot(vel[r, 0], vel[r, 1])
-        heading[r] = math.atan2(vel[r, 1], vel[r, 0]) if speed >= stopped_speed else held_heading[r]
-        unc[r] = math.sqrt(abs(c2[r, 0, 0]) + abs(c2[r, 1, 1]))
-    return x2, c2, vel, unc, heading
-
-
-def predict_rows(
-    x: FloatArray,
-    cov: FloatArray,
-    state_time: FloatArray,
-    last_update: FloatArray,
-    last_sigma: FloatArray,
-    held_heading: FloatArray,
-    time_s: float,
-    accel_psd: float,
-    height_psd: float,
-    speed_max: float,
-    stopped_speed: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """:meth:`gcs.pipeline.tracker.BearingTracker.predict_reference` compiled (see
-    :func:`_predict_rows`)."""
-    c = np.ascontiguousarray
-    return _predict_rows(  # type: ignore[no-any-return]
-        c(x, np.float64), c(cov, np.float64), c(state_time, np.float64),
-        c(last_update, np.float64), c(last_sigma, np.float64), c(held_heading, np.float64),
-        float(time_s), float(accel_psd), float(height_psd), float(speed_max),
-        float(stopped_speed),
-    )  # fmt: skip
-
-
 # ---- association's costs (gcs.pipeline.association.SequentialAssociator._costs) -------------
 @_jit
 def _association_terms(
@@ -628,7 +516,6 @@ def warm_up() -> None:
     x5 = np.zeros((1, 5))
     iekf_rows(x5, cov, x5, f3[:, None, :] * 1000.0, f2, f2, f2 * 0.01, f2 * 0.01,
               np.ones((1, 1), np.bool_), 2, 0.5, 1e-6)  # fmt: skip
-    predict_rows(x5, cov, f1, f1, f1, f1, 2.0, 0.5, 0.5, 45.0, 2.0)
     association_terms(f3 * 1000.0, i64, i64, f1, f1, f1, f1, np.zeros((1, 3)),
                       np.eye(2)[None], f1 * 1000.0, f1, 5.0)  # fmt: skip
     learned_penetration(f3, f1, f1 * 20.0, f2, f1, (f1, f1, f1, f1, f1), np.array([0.5, 1.0]), 2,

@@ -68,6 +68,7 @@ class TrackingStage(Protocol):
 
     lost_unc_m: float  # horizontal sigma past which a track is lost
     guard_ratio: float  # prior sigma / fix sigma above which a fix is computed as a guard
+    surface_sigma_m: float  # sd of a surface target's height about the surface
 
     def start(self, initial_m: FloatArray) -> TrackState: ...
 

@@ -168,16 +168,9 @@ class BearingTracker:
 
     # ---- prediction ----------------------------------------------------------------------------
     def predict(self, st: TrackState, time_s: float) -> TrackPrediction:
-        """The tracks at ``time_s``: constant velocity, covariance capped by the reach.
-        Compiled (:func:`gcs.pipeline.kernels.predict_rows`) where enabled, else
-        :meth:`predict_reference`."""
-        if kernels.enabled():
-            x, cov, vel, unc, heading = kernels.predict_rows(
-                st.x, st.cov, st.time_s, st.last_update_s, st.last_sigma_m, st.heading_rad,
-                time_s, self.accel_psd, self.height_psd, self.speed_max_mps,
-                self.stopped_speed_mps,
-            )  # fmt: skip
-            return TrackPrediction(x, cov, x[:, :3].copy(), vel, unc, heading)
+        """The tracks at ``time_s``: constant velocity, covariance capped by the reach (numpy:
+        the compiled kernel of the older motion model was dropped when the surface height
+        model arrived)."""
         return self.predict_reference(st, time_s)
 
     def predict_reference(self, st: TrackState, time_s: float) -> TrackPrediction:
