@@ -149,5 +149,8 @@ def segment_blocked(
     order per (segment, hill) pair, stopping at a segment's first crossing. The quadratic's
     sums run in a fixed order, so a crossing exactly at rounding level may differ from numpy's
     einsum."""
-    c = np.ascontiguousarray
-    return _blocked(c(a, np.float64), c(b, np.float64), centre, shape_inv, reach, box)  # type: ignore[no-any-return]
+    # C-contiguous and writeable: numba compiles one specialisation per (layout, read-only) type,
+    # so a read-only segment array (a broadcast view, a frozen cache) would compile a second one
+    # in flight; a copy is made only where the array is not already so
+    a, b = (np.require(x, np.float64, ("C", "W")) for x in (a, b))
+    return _blocked(a, b, centre, shape_inv, reach, box)  # type: ignore[no-any-return]

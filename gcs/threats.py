@@ -47,7 +47,23 @@ class ThreatMap:
             si = np.array([s.intensity for s in soft], dtype=float)
         else:
             sc, sq, si = np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros(0)
-        return cls(hc, hp, ha, hy, sc, sq, si)
+        tm = cls(hc, hp, ha, hy, sc, sq, si)
+        tm.warm_up()
+        return tm
+
+    def warm_up(self) -> None:
+        """Run both compiled kernels once on this map's own arrays, so that neither the ground
+        station nor the emulator compiles (up to a second or more on a fresh install) in the
+        middle of a real-time loop: a sensor's first scans used to stall their process that
+        long. The calls go through the public methods, so the kernels see exactly the argument
+        types (dtype, layout) the loops will pass; a specialisation for tiny stand-in arrays
+        would not be the one they use. Milliseconds once compiled; a no-op with the kernels off
+        or without hills."""
+        if not kernel_config.enabled() or not self.n_hard:
+            return
+        a = self.hard_center_m[:1] - 1.0
+        self.segment_blocked(a, a + 2.0)
+        self.hard_clearance_m(self.hard_center_m[:1], 10.0)
 
     @classmethod
     def from_mission(cls, mission: Mission) -> ThreatMap:

@@ -228,6 +228,31 @@ def test_association_kernel_matches_reference() -> None:
     assert compared > 100
 
 
+def test_a_built_threat_map_is_warm_for_read_only_segments() -> None:
+    """Building a map compiles its kernels, and segments of any layout (read-only, broadcast,
+    strided) reuse that one specialisation: the sensors-only emulator's read-only arrays used to
+    compile a second one in flight, stalling its first scans past their clock estimates."""
+    from pathlib import Path
+
+    from gcs import threat_kernels
+    from gcs.mission_file import load_mission
+    from gcs.threats import ThreatMap
+
+    root = Path(__file__).resolve().parent.parent
+    tm = ThreatMap.from_mission(load_mission(root / "missions" / "paper-4uav.yaml"))
+    before = len(threat_kernels._blocked.signatures)
+    assert before >= 1  # warmed by the build
+    a = tm.hard_center_m[:3] + np.array([-3000.0, 0.0, 900.0])
+    b = tm.hard_center_m[:3] + np.array([3000.0, 0.0, 0.0])
+    a.flags.writeable = False
+    b.flags.writeable = False
+    got = tm.segment_blocked(a, b)
+    tm.segment_blocked(a[0], b)  # broadcast
+    tm.segment_blocked(np.repeat(a, 2, axis=0)[::2], b)  # strided
+    assert len(threat_kernels._blocked.signatures) == before
+    assert got.any()  # through the hills: the kernel ran and found them
+
+
 def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     """After Pipeline() the closed loop adds no kernel specialisation: no step compiles."""
     import math
