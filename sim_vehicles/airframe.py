@@ -30,7 +30,12 @@ from numpy.typing import ArrayLike, NDArray
 from gcs.frames import wrap_pi
 from gcs.link.codec import DEFAULT_HEADING_ACCEL_MSS, GRAVITY_MSS
 from gcs.mission import UavSpec
-from sim_vehicles.kinematics import FleetKinematics, apply_guided_targets
+from sim_vehicles.kinematics import (
+    FleetKinematics,
+    apply_guided_targets,
+    start_guided_targets,
+    with_loiter,
+)
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -174,10 +179,9 @@ class ArduPlaneAirframe:
         self.accel_mps2: FloatArray = np.zeros(self.n)
         self.climb_rate_mps: FloatArray = np.zeros(self.n)
         self.time_s = 0.0
-        self.cmd_heading_rad: FloatArray = self.heading_rad.copy()
-        self.cmd_speed_mps: FloatArray = self.speed_mps.copy()
-        self.cmd_altitude_m: FloatArray = self.position_m[:, 2].copy()
-        self.loitering: BoolArray = np.zeros(self.n, dtype=bool)
+        self.cmd_heading_rad, self.cmd_speed_mps, self.cmd_altitude_m, self.loitering = (
+            start_guided_targets(self.heading_rad, self.speed_mps, self.position_m)
+        )
 
     # ---- commands ------------------------------------------------------------------------------
     def set_commands(
@@ -198,7 +202,7 @@ class ArduPlaneAirframe:
 
     def loiter(self, mask: ArrayLike) -> None:
         """Masked UAVs circle left (WP_LOITER_RAD, within the roll limit) until a heading."""
-        self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
+        self.loitering = with_loiter(self.loitering, mask)
 
     # ---- integration ---------------------------------------------------------------------------
     def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:

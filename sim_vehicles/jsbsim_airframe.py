@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcs.frames import wrap_pi
 from gcs.mission import AIRFRAME_SPEED_ENVELOPES_MPS, UavSpec
-from sim_vehicles.kinematics import apply_guided_targets
+from sim_vehicles.kinematics import apply_guided_targets, start_guided_targets, with_loiter
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -129,12 +129,13 @@ class JsbsimAirframe:
         self.speed_mps: FloatArray = np.zeros(self.n)
         self._vel = np.zeros((self.n, 3))
         self._read()
-        self.cmd_heading_rad: FloatArray = self.heading_rad.copy()
-        self.cmd_speed_mps: FloatArray = np.clip(
-            col("speed_mps"), self.speed_min_mps, self.speed_max_mps
+        self.cmd_heading_rad, self.cmd_speed_mps, self.cmd_altitude_m, self.loitering = (
+            start_guided_targets(
+                self.heading_rad,
+                np.clip(col("speed_mps"), self.speed_min_mps, self.speed_max_mps),
+                self.position_m,
+            )
         )
-        self.cmd_altitude_m: FloatArray = self.position_m[:, 2].copy()
-        self.loitering: BoolArray = np.zeros(self.n, bool)
         self.distance_flown_m: FloatArray = np.zeros(self.n)
         self.turn_rate_radps: FloatArray = np.zeros(self.n)
         self.accel_mps2: FloatArray = np.zeros(self.n)
@@ -166,7 +167,7 @@ class JsbsimAirframe:
 
     def loiter(self, mask: ArrayLike) -> None:
         """Masked UAVs circle left at 0.8 of the turn-rate limit until a heading target."""
-        self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, bool), (self.n,))
+        self.loitering = with_loiter(self.loitering, mask)
 
     # ---- the autopilot and the FDM -------------------------------------------------------------
     def _control(self, h: float) -> None:

@@ -75,10 +75,9 @@ class FleetKinematics:
         self.time_s = 0.0
 
         # autopilot targets: hold the start state until commanded
-        self.cmd_heading_rad: FloatArray = self.heading_rad.copy()
-        self.cmd_speed_mps: FloatArray = self.speed_mps.copy()
-        self.cmd_altitude_m: FloatArray = self.position_m[:, 2].copy()
-        self.loitering: BoolArray = np.zeros(self.n, dtype=bool)
+        self.cmd_heading_rad, self.cmd_speed_mps, self.cmd_altitude_m, self.loitering = (
+            start_guided_targets(self.heading_rad, self.speed_mps, self.position_m)
+        )
 
     # ---- commands ------------------------------------------------------------------------------
     def set_commands(
@@ -102,7 +101,7 @@ class FleetKinematics:
         and altitude, so the circle (radius V / rate) passes through the loiter-entry point,
         until a finite heading command arrives through :meth:`set_commands`.
         """
-        self.loitering = self.loitering | np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
+        self.loitering = with_loiter(self.loitering, mask)
 
     # ---- integration ---------------------------------------------------------------------------
     def step(self, dt_s: float, substeps: int | None = None) -> FloatArray:
@@ -234,6 +233,26 @@ def _lag_increments(
     e_free = e0 - n_sat * rate  # the error when the limit stops binding
     decay = np.power(1.0 - k, np.maximum(j - n_sat, 0.0))
     return np.where(j < n_sat, rate, k * e_free * decay)
+
+
+def start_guided_targets(
+    heading_rad: FloatArray, speed_mps: FloatArray, position_m: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+    """An airframe's GUIDED targets before any command: hold the start heading (paper psi rad),
+    speed (m/s) and ENU altitude (m) of each UAV (S,), none loitering. Shared by every airframe;
+    :func:`apply_guided_targets` then merges commands into them."""
+    return (
+        heading_rad.copy(),
+        speed_mps.copy(),
+        position_m[:, 2].copy(),
+        np.zeros(heading_rad.shape[0], dtype=bool),
+    )
+
+
+def with_loiter(loitering: BoolArray, mask: ArrayLike) -> BoolArray:
+    """``loitering`` (S,) with the masked UAVs added: they circle until a finite heading command
+    (:func:`apply_guided_targets` ends a loiter)."""
+    return loitering | np.broadcast_to(np.asarray(mask, dtype=bool), loitering.shape)
 
 
 def apply_guided_targets(
