@@ -12,6 +12,14 @@ its cell, seed and settings) and writes the cell table to ``OUT`` at the end; ``
 the journal and flies only the runs not in it, so an interrupted grid goes on where it stopped.
 ``--report`` flies nothing and prints the table of the journalled runs (a cell still being flown
 shows how many runs it has). ``--wind-aware on|off|both`` picks the guidance cells (default both).
+Each journal line carries the commit it was flown on (``git describe --always --dirty``), and
+``--report`` prints each cell's commits.
+
+``--true-runs K`` flies only the first K runs' true-trajectory reference (default: all): without
+gusts a true-trajectory run does not depend on its seed (no bearing noise; the seed draws only
+sensor noise, detections and scan order, none of which the truth-fed pipeline sees), so K = 2
+shows that (both runs alike) and halves the grid's cost; TTLR then takes the ratio of the mean
+estimated total to the mean true total as before.
 
     nice -n 10 python bench/wind_grid.py --mission missions/paper-4uav.yaml --runs 20 \\
         --workers 1 --speeds 5,10,15 --from 0,90,180,270 --json wind_grid.json --resume
@@ -23,6 +31,7 @@ import argparse
 import json
 import math
 import os
+import subprocess
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
@@ -109,6 +118,13 @@ def main() -> None:
     )
     ap.add_argument("--resume", action="store_true", help="skip the runs in the journal")
     ap.add_argument(
+        "--true-runs",
+        type=int,
+        default=None,
+        help="true-trajectory reference runs per cell (default: --runs; seed-independent "
+        "without gusts)",
+    )
+    ap.add_argument(
         "--report",
         action="store_true",
         help="fly nothing: print the table of the journalled runs (a cell short of --runs "
@@ -124,14 +140,18 @@ def main() -> None:
         for s in (float(x) for x in a.speeds.split(",")):
             for f in (float(x) for x in a.frm.split(",")):
                 cells.append((s, f, aware))
+    n_true = a.runs if a.true_runs is None else max(1, min(a.true_runs, a.runs))
     jobs: list[Job] = [
         (a.mission, s, f, aw, a.alpha, sigma, run_seed(a.seed, r), true, a.gust_mps, a.guidance)
         for (s, f, aw) in cells
         for true in (False, True)
-        for r in range(a.runs)
+        for r in range(n_true if true else a.runs)
     ]
+    commit = _commit()
     journal = f"{a.json}.runs.jsonl" if a.json else None
     done = read_journal(journal) if (journal and (a.resume or a.report)) else {}
+    # the commit of each journalled run (runs flown now: this commit)
+    commits = read_commits(journal) if (journal and (a.resume or a.report)) else {}
     if a.report:
         jobs = [j for j in jobs if job_key(j) in done]
     pool = ProcessPoolExecutor(1 if a.report else a.workers)
@@ -145,13 +165,13 @@ def main() -> None:
         else:
             fut = pool.submit(_one, job)
             if journal is not None:
-                fut.add_done_callback(_journal_writer(journal, key))
+                fut.add_done_callback(_journal_writer(journal, key, commit))
         futures.append(fut)
     out: list[dict[str, Any]] = []
     hdr = (
         f"{'wind':>5} {'from':>5} {'aware':>5} {'PTTR':>6} {'sd':>6} {'ASD m':>7} {'AASD':>6} "
         f"{'TTLR':>6} {'inc':>4} {'max/run':>7} {'>G_TH':>6} {'wind err':>8} {'clear m':>7}"
-        f"{'  runs' if a.report else ''}"
+        f"{'  runs  commits' if a.report else ''}"
     )
     gusts = f", gusts {a.gust_mps:g} m/s (tau 10 s)" if a.gust_mps > 0 else ""
     print(
@@ -162,7 +182,8 @@ def main() -> None:
     for s, f, aw in cells:
         # the cell's runs with both the estimated and the true-trajectory run (all of them
         # unless --report shows a cell still being flown)
-        pairs = []
+        est, true = [], []
+        cell_keys: list[str] = []
         for r in range(a.runs):
             ke, kt = (
                 job_key(
@@ -181,12 +202,16 @@ def main() -> None:
                 )
                 for t in (False, True)
             )
-            if ke in by_job and kt in by_job:
-                pairs.append((by_job[ke].result(), by_job[kt].result()))
-        if not pairs:
+            if ke in by_job:
+                est.append(by_job[ke].result())
+                cell_keys.append(ke)
+            if kt in by_job:
+                true.append(by_job[kt].result())
+                cell_keys.append(kt)
+        if not est or not true:
             continue
-        est, true = [p[0] for p in pairs], [p[1] for p in pairs]
         row = aggregate(est, true, noise_deg=a.noise_deg, alpha=a.alpha)
+        cell_commits = ",".join(sorted({commits.get(k, commit) for k in cell_keys}))
         pttrs = np.array([float(r["pttr"]) for r in est])
         inc = [int(r["hard_threat_incursions"]) for r in est + true]
         row.update(
@@ -197,6 +222,9 @@ def main() -> None:
             pttr_runs=pttrs.tolist(),
             incursions_max_per_run=max(inc),
             true_incursions=sum(int(r["hard_threat_incursions"]) for r in true),
+            true_runs=len(true),
+            true_pttr_runs=[float(r["pttr"]) for r in true],
+            commits=cell_commits,
             least_clearance_m=min(_finite(r.get("min_hard_clearance_m")) for r in est + true),
         )
         out.append(dict(jsonable(row)))
@@ -208,7 +236,7 @@ def main() -> None:
             f"{row['aasd_rad']:6.3f} {row['ttlr']:6.3f} {row['hard_threat_incursions']:4d} "
             f"{max(inc):7d} {row['steps_above_gth']:6d} "
             f"{(err if err is not None else float('nan')):8.3f} {row['least_clearance_m']:7.1f}"
-            f"{f'{len(est):6d}' if a.report else ''}",
+            f"{f'{len(est):6d}  {cell_commits}' if a.report else ''}",
             flush=True,
         )
     pool.shutdown()
@@ -233,14 +261,46 @@ def _plain(x: Any) -> Any:
     return x
 
 
-def _journal_writer(path: str, key: str) -> Any:
+def _commit() -> str:
+    """The code's commit (``git describe --always --dirty``; "?" outside a git checkout)."""
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return out.stdout.strip() or "?"
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
+def read_commits(path: str) -> dict[str, str]:
+    """The commit each journalled run was flown on ("?" for lines from before commits)."""
+    out: dict[str, str] = {}
+    if not os.path.exists(path):
+        return out
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            out[rec["key"]] = str(rec.get("commit", "?"))
+    return out
+
+
+def _journal_writer(path: str, key: str, commit: str) -> Any:
     """A done-callback appending the run's metrics to the journal (one JSON line)."""
 
     def write(fut: Future[dict[str, Any]]) -> None:
         if fut.cancelled() or fut.exception() is not None:
             return
+        rec = {"key": key, "commit": commit, "metrics": _plain(fut.result())}
         with open(path, "a", encoding="utf-8") as fh:
-            fh.write(json.dumps({"key": key, "metrics": _plain(fut.result())}) + "\n")
+            fh.write(json.dumps(rec) + "\n")
 
     return write
 
