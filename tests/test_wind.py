@@ -220,6 +220,47 @@ def test_daemon_registry_keeps_ground_velocity_and_wind(mission: Mission) -> Non
     assert reg.rejected["invalid_value"] == 1
 
 
+def test_daemon_passes_the_climb_rate_to_the_wind_estimate(mission: Mission) -> None:
+    # GLOBAL_POSITION_INT vz reaches the pipeline's FleetState, so the wind estimate takes the
+    # horizontal airspeed in a climb (VFR_HUD's airspeed is the 3-D one)
+    from gcs.daemon.inputs import InputBuilder
+    from gcs.daemon.scans import Bucket
+    from gcs.daemon.vehicles import VehicleRegistry
+
+    reg = VehicleRegistry(mission)
+    fr = LocalFrame(mission.origin)
+    hb = mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_FIXED_WING,
+        mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        15,
+        mav.MAV_STATE_ACTIVE,
+        3,
+    )
+    w = np.array([3.0, -4.0])
+    v_true, vz = 40.0, 8.0
+    v_h = math.sqrt(v_true**2 - vz**2)
+    vg = (v_h + w[0], w[1])  # heading east in the wind
+    reg.handle(_parse(hb), 0.0)
+    reg.handle(_parse(mav.MAVLink_vfr_hud_message(v_true, 39.0, 90, 50, 600.0, vz)), 0.0)
+    for t in (10.0, 11.0):
+        enu = (1000.0 + vg[0] * (t - 10), 6000.0 + vg[1] * (t - 10), 500.0 + vz * (t - 10))
+        msg = encode_enu_state(fr, int(t * 1e3), enu, 0.0, 40.0, vz, vg)
+        reg.handle(_parse(msg), 0.0)
+    s = reg.by_sysid[1].state_at(10.5)
+    assert s is not None and s.climb_rate_mps == pytest.approx(vz, abs=0.011)
+    delta = reg.clock.delta(1)
+    assert delta is not None
+    plan = InputBuilder(mission, reg, fr).build(Bucket(10.5 - delta, 0.0, 0.0), 0.0, 0.0)
+    fleet = plan.input.fleet
+    assert fleet.climb_rate_mps is not None
+    assert fleet.climb_rate_mps[0] == pytest.approx(vz, abs=0.011)
+    assert np.all(np.isnan(fleet.climb_rate_mps[1:]))  # the UAVs not heard
+    est = WindEstimator(mission.n_uavs)
+    st = est.update(est.start(), fleet, np.isfinite(fleet.speed_mps))
+    np.testing.assert_allclose(st.wind_mps[0], w, atol=0.05)  # (cm/s telemetry)
+
+
 # ---- the estimate --------------------------------------------------------------------------------
 def _fleet(t: float, psi: Any, va: Any, vg: Any, reported: Any = None) -> FleetState:
     n = len(psi)

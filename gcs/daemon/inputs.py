@@ -72,6 +72,7 @@ class InputBuilder:
         spd = np.full(s, np.nan)
         vg = np.full((s, 2), np.nan)  # ground velocity and reported wind (gcs.pipeline.wind)
         wind = np.full((s, 2), np.nan)
+        climb = np.full(s, np.nan)  # GLOBAL_POSITION_INT vz (up): the wind's horizontal airspeed
         active = np.zeros(s, dtype=bool)
         commanded: list[int] = []
         for v in self.registry.online(now):
@@ -84,6 +85,8 @@ class InputBuilder:
             spd[v.index] = st.speed_mps
             if st.ground_velocity_mps is not None:
                 vg[v.index] = st.ground_velocity_mps
+            if st.climb_rate_mps is not None:
+                climb[v.index] = st.climb_rate_mps
             if v.wind_mps is not None:
                 wind[v.index] = v.wind_mps
             if v.guided:
@@ -110,7 +113,9 @@ class InputBuilder:
                     sigma_el_rad=sc.elevation_std_rad.copy(),
                 )
             )
-        fleet = FleetState(t, pos, hdg, spd, active, vg, wind)
+        fleet = FleetState(
+            t, pos, hdg, spd, active, vg, wind, climb if np.isfinite(climb).any() else None
+        )
         return StepPlan(StepInput(time_s=t, fleet=fleet, scans=tuple(scans)), commanded, missing)
 
     def setpoints(self, plan: StepPlan, out: StepOutput) -> list[tuple[int, Setpoint]]:

@@ -81,6 +81,13 @@ class Sample:
     heading_rad: float  # paper psi
     speed_mps: float
     ground_velocity_mps: tuple[float, float] | None = None  # ENU (vx/vy of GLOBAL_POSITION_INT)
+    climb_rate_mps: float | None = None  # m/s up (-vz of GLOBAL_POSITION_INT), for the wind
+
+
+def _lerp_climb(a: Sample, b: Sample, f: float) -> float | None:
+    if a.climb_rate_mps is None or b.climb_rate_mps is None:
+        return a.climb_rate_mps if a.climb_rate_mps is not None else b.climb_rate_mps
+    return a.climb_rate_mps + f * (b.climb_rate_mps - a.climb_rate_mps)
 
 
 def _lerp_velocity(a: Sample, b: Sample, f: float) -> tuple[float, float] | None:
@@ -131,7 +138,7 @@ class VehicleState:
             vg = newest.ground_velocity_mps
             gx, gy = (v * math.cos(psi), v * math.sin(psi)) if vg is None else vg
             p = newest.position_m + np.array([gx * dt, gy * dt, 0.0])
-            return Sample(t_s, p, psi, v, vg)
+            return Sample(t_s, p, psi, v, vg, newest.climb_rate_mps)
         prev = None
         nxt = newest
         for s in reversed(self.samples):
@@ -148,7 +155,7 @@ class VehicleState:
             v, psi, vg = nxt.speed_mps, nxt.heading_rad, nxt.ground_velocity_mps
             gx, gy = (v * math.cos(psi), v * math.sin(psi)) if vg is None else vg
             p = nxt.position_m + np.array([gx * dt, gy * dt, 0.0])
-            return Sample(t_s, p, psi, v, vg)
+            return Sample(t_s, p, psi, v, vg, nxt.climb_rate_mps)
         if prev.time_s == t_s:
             return prev
         f = (t_s - prev.time_s) / (nxt.time_s - prev.time_s)
@@ -156,7 +163,7 @@ class VehicleState:
             prev.position_m, prev.heading_rad, prev.speed_mps,
             nxt.position_m, nxt.heading_rad, nxt.speed_mps, f,
         )  # fmt: skip
-        return Sample(t_s, p, psi, v, _lerp_velocity(prev, nxt, f))
+        return Sample(t_s, p, psi, v, _lerp_velocity(prev, nxt, f), _lerp_climb(prev, nxt, f))
 
 
 @dataclass(frozen=True)
@@ -359,6 +366,7 @@ class VehicleRegistry:
         else:
             psi = math.atan2(g.vn_mps, g.ve_mps)
         speed = v.airspeed_mps if v.airspeed_mps is not None else math.hypot(g.vn_mps, g.ve_mps)
+        climb = -g.vd_mps  # GLOBAL_POSITION_INT vz is positive down
         t = g.time_boot_ms * 1e-3
         if v.samples:
             newest = v.samples[-1].time_s
@@ -370,7 +378,7 @@ class VehicleRegistry:
                 return "duplicate"  # the same sample again, reordered on the link
             if newest - REORDER_INSERT_S <= t < newest:
                 # reordered on the link by less than REORDER_INSERT_S: put it in its place
-                sample = Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps))
+                sample = Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps), climb)
                 samples = sorted([*v.samples, sample], key=_time)
                 v.samples.clear()
                 v.samples.extend(samples)
@@ -383,7 +391,7 @@ class VehicleRegistry:
             self._clock_reset(v)
         elif r is not None:
             return r
-        v.samples.append(Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps)))
+        v.samples.append(Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps), climb))
         return None
 
 
