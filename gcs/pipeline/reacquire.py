@@ -77,7 +77,7 @@ class RayReacquirer:
         sen, az = det[idx, :3], det[idx, 3]
         az_hat, _ = bearing(sen, pred[None, :])
         h = np.maximum(np.hypot(pred[0] - sen[:, 0], pred[1] - sen[:, 1]), 1.0)
-        half = np.arcsin(np.minimum(1.0, radius / h)) + self.n_sigma * det[idx, 5]
+        half = _window_rad(radius, h, self.n_sigma * det[idx, 5])
         off = np.abs(wrap_pi(az - az_hat))
         keep = off <= half
         idx, off = idx[keep], off[keep]
@@ -123,3 +123,18 @@ class RayReacquirer:
             return np.zeros(0, np.int64)
         js = best_j[b][best_j[b] >= 0]
         return np.asarray(idx[np.sort(js)], np.int64)
+
+
+def _window_rad(radius_m: float, horizontal_m: FloatArray, noise_rad: FloatArray) -> FloatArray:
+    """Half-width (rad) of the azimuth window about the prediction's bearing from each sensor
+    that a ray of a target inside the gate disc (``radius_m`` about the prediction, at
+    horizontal distance ``horizontal_m`` from the sensor) can fall in, widened by
+    ``noise_rad``. A sensor inside the disc (radius >= distance) can see the target in any
+    direction: the window is then the whole circle (pi). arcsin(min(1, radius / distance))
+    alone stopped at 90 degrees there, and a lost target behind its followers, who fly about
+    its (coasted) prediction, had every ray thrown out (missions/hard-weak.yaml, 2 deg, seed
+    100004: rays 85-105 m from the truth refused for 35 s, then the target was 10 km away).
+    """
+    inside = radius_m >= horizontal_m
+    ratio = np.minimum(1.0, radius_m / np.maximum(horizontal_m, 1e-9))
+    return np.where(inside, np.pi, np.arcsin(ratio) + noise_rad)
