@@ -10,7 +10,10 @@ target also having the dummy "missed" measurement z_s0. Costs are negative log-l
 
 with r the (wrapped) azimuth/elevation residual, C the sensor noise plus the prediction's
 position uncertainty seen as angle, and Pd_sn = exp(-r_sn / r0) (eq. 12) or the sensor's constant
-``p_detect``, small where the threat map's terrain hides the predicted target. lambda_s is the
+``p_detect``, small where the threat map's terrain hides the predicted target, and scaled by the
+probability that the target is inside the sensor's field of regard (:func:`in_regard_probability`:
+its range within ``max_range_m``, its elevation within the sensor's band, given the prediction's
+uncertainty; a sensor cannot be expected to see beyond its reach). lambda_s is the
 sensor's clutter density (false detections per rad^2 of azimuth x elevation over its field of
 regard): a detection left to no target is clutter, cost 0, so the detection cost is the negative
 log likelihood *ratio* target vs clutter (a likelihood-ratio GNN). Without ``clutter_density``
@@ -34,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
+from scipy.special import ndtr
 
 from gcs.pipeline import kernels
 from gcs.pipeline.anlse import AssociatedBearings
@@ -85,13 +89,16 @@ class SequentialAssociator:
         predicted_cov_m2: FloatArray | None = None,
         clutter_density: FloatArray | None = None,
         p_detect: FloatArray | None = None,
+        field_of_regard: FloatArray | None = None,
     ) -> AssociationResult:
         """Associate each scan's detections with the N predicted targets (N, 3).
 
         ``predicted_cov_m2`` (N, 2, 2), the horizontal covariance of the predictions, replaces
         the isotropic ``predicted_unc_m`` where given (its component across and along each line
         of sight becomes the azimuth and elevation spread). ``clutter_density`` (S,) per UAV,
-        rad^-2; ``p_detect`` (S,) a constant detection probability per UAV (NaN: eq. 12).
+        rad^-2; ``p_detect`` (S,) a constant detection probability per UAV (NaN: eq. 12);
+        ``field_of_regard`` (S, 3) per UAV [max range m (inf: none), lowest, highest elevation
+        rad] (None: the whole sphere at any range).
 
         All sensors' cost matrices are built in one batched pass over the stacked detections
         (:meth:`_costs`); only the 2-D assignments themselves run sensor by sensor, and only for
@@ -168,6 +175,7 @@ class SequentialAssociator:
         r0 = np.asarray(r0_m, float)[uav_index]
         lam = None if clutter_density is None else np.asarray(clutter_density, float)[uav_index]
         pdc = None if p_detect is None else np.asarray(p_detect, float)[uav_index]
+        regard = None if field_of_regard is None else np.asarray(field_of_regard, float)[uav_index]
         cost_det, gate, miss, expected = self._costs(
             sensor,
             sid,
@@ -180,6 +188,7 @@ class SequentialAssociator:
             predicted_cov_m2,
             lam,
             pdc,
+            regard,
         )
 
         # ---- the assignments: forced ones in one pass, the others by linear_sum_assignment
@@ -220,6 +229,7 @@ class SequentialAssociator:
         cov: FloatArray | None = None,
         lam: FloatArray | None = None,
         pd_const: FloatArray | None = None,
+        regard: FloatArray | None = None,
     ) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray]:
         """Every sensor's costs at once: detections (D, N), their gate (D, N), misses (J, N), and
         the expected detection count of each target (N,), sum of Pd over these sensors.
@@ -236,6 +246,8 @@ class SequentialAssociator:
             m2, gate, var_az, var_el, pd, gated = kernels.association_terms(
                 sensor, sid, start, az, el, sa, se, pred, cov, r0, pd_const, self.gate_sigma
             )
+            if regard is not None:
+                pd = pd * in_regard_probability(sensor, pred, unc, regard)
             return self._costs_rest(sensor, sid, pred, threats, lam, m2, gate, var_az, var_el,
                                     pd, gated)  # fmt: skip
         s3 = sensor[:, None, :]  # (J, 1, 3)
@@ -266,6 +278,8 @@ class SequentialAssociator:
         pd = np.exp(-rng / r0[:, None])  # eq. 12, (J, N)
         if pd_const is not None:
             pd = np.where(np.isfinite(pd_const)[:, None], pd_const[:, None], pd)
+        if regard is not None:
+            pd = pd * in_regard_probability(sensor, pred, unc, regard)
         # terrain masking only matters for (sensor, target) pairs some detection of the sensor
         # could be assigned to: a target with every detection outside the gate takes its miss
         # whatever its Pd, so the line-of-sight test (the costly part at fleet scale) is run for
@@ -378,3 +392,32 @@ class SequentialAssociator:
             n_unassoc,
             dropped,
         )
+
+
+def in_regard_probability(
+    sensor_m: FloatArray, pred_m: FloatArray, unc_m: FloatArray, regard: FloatArray
+) -> FloatArray:
+    """(J, N) probability that target n is inside sensor j's field of regard, given its
+    prediction ``pred_m`` (N, 3) with horizontal 1-sigma ``unc_m`` (N,): the product of
+    Phi((R - r) / sigma) for the range r against the sensor's maximum range R and the same
+    normal margins for the elevation against the band (``regard`` (J, 3): [R m (inf: none),
+    lowest, highest elevation rad]), sigma the prediction's spread seen along the range
+    (floored at 1 m) and as elevation (sigma |dz| / r^2, floored at 1e-4 rad).
+
+    Without it a sensor beyond its reach still counted as a 0.5 chance of detection under a
+    constant ``p_detect``: on missions/hard-weak.yaml (2 of 4 sensors beyond their 15 km) the
+    expected count was twice what could come, the track quality score fell by about 1 per
+    step and declared held tracks lost every few steps.
+    """
+    d = pred_m[None, :, :] - sensor_m[:, None, :]  # (J, N, 3)
+    h = np.hypot(d[..., 0], d[..., 1])
+    r = np.sqrt(h * h + d[..., 2] ** 2)
+    sig = np.maximum(np.asarray(unc_m, float)[None, :], 1.0)
+    r_max = regard[:, 0:1]
+    p = np.where(np.isfinite(r_max), ndtr((r_max - r) / sig), 1.0)
+    el = np.arctan2(d[..., 2], h)
+    s_el = np.maximum(sig * np.abs(d[..., 2]) / np.maximum(r * r, 1.0), 1e-4)
+    lo, hi = regard[:, 1:2], regard[:, 2:3]
+    p_lo = np.where(lo > -np.pi / 2, ndtr((el - lo) / s_el), 1.0)
+    p_hi = np.where(hi < np.pi / 2, ndtr((hi - el) / s_el), 1.0)
+    return np.asarray(p * p_lo * p_hi, float)

@@ -173,6 +173,10 @@ class Pipeline:
             [max(x.false_alarms_per_scan, 0.1) / x.for_area_rad2 for x in u]
         )
         self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
+        # (S, 3) each sensor's field of regard: [max range m, lowest, highest elevation rad]
+        self.field_of_regard = np.array(
+            [[x.max_range_m, x.for_el_min_rad, x.for_el_max_rad] for x in u], float
+        ).reshape(-1, 3)
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
         self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
@@ -327,6 +331,7 @@ class Pipeline:
             predicted_cov_m2=trk.association_cov(prior),
             clutter_density=self.clutter_density,
             p_detect=self.p_detect,
+            field_of_regard=self.field_of_regard,
         )
         for k, v in assoc.dropped.items():
             dropped[k] = dropped.get(k, 0) + v

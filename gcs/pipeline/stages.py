@@ -52,6 +52,7 @@ class AssociationStage(Protocol):
         predicted_cov_m2: FloatArray | None = None,
         clutter_density: FloatArray | None = None,
         p_detect: FloatArray | None = None,
+        field_of_regard: FloatArray | None = None,
     ) -> AssociationResult: ...
 
 
