@@ -94,21 +94,22 @@ def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
     assert np.nanmean(err[:, 1] > 500.0) < 0.02
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 13): on main after the airframe merge (its guidance flies other paths) "
-    "target 2 of this seed is lost 660 s again, with the reach-disc gate; cause not found",
-)
 def test_weak_sensors_do_not_lose_a_turning_target_for_good() -> None:
-    """hard-weak at its own 2 deg, seed 100004: a waypoint turn under Pd 0.5 and clutter lost
-    target 2's track; its gate about the coast alone (the CV spread, a few hundred metres) ran
-    off the target: lost 654 s, a permanent loss, availability 0.20. With the lost track's gate
-    covering its whole reach disc it was lost 249 s, then held again (availability 0.75), on
-    the guidance before the airframe merge; after it, the loss is back (the xfail's reason)."""
+    """hard-weak at its own 2 deg, seed 100004: target 2 was lost 660 s for good (availability
+    0.22). Its track started 1.5 km off on a ghost fix (a near sensor's false ray across two
+    far, nearly parallel true rays), took 40-45 m/s along the lines of sight when bearings pulled
+    it back, and its followers, flying about its coasted prediction, had the target behind
+    them: re-acquisition's azimuth window (arcsin(R / h), at most 90 degrees) threw out their
+    true rays at 264-294 s (fixes 58-104 m from the truth), and by 585 s the target was 10 km
+    away, its two rays 2 degrees apart. Fixed by the whole-circle window for a sensor inside
+    the gate disc (reacquire.py), the field of regard in Pd (association.py: 2 of the 4 sensors
+    were beyond their 15 km and counted as a 0.5 chance each) and two-fix initiation
+    (initiation.py); measured lost 9 / 99 s, availability 0.99 / 0.86, medians 24 / 22 m."""
     m = load_mission(MISSIONS / "hard-weak.yaml", include_truth=True)
     log, _ = run_closed_loop(m, seed=100004, noise_sigma_rad=float(np.deg2rad(2.0)))
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
     lost = track_lost_s(log)
-    assert (lost < 400.0).all(), lost
-    assert (availability(log) > 0.6).all(), availability(log)
+    assert (lost < 250.0).all(), lost  # measured 9 / 99 s
+    assert (availability(log) > 0.7).all(), availability(log)  # measured 0.99 / 0.86
+    assert (error_percentiles_m(log)[:, 0] < 60.0).all()  # measured 24 / 22 m

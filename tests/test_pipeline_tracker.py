@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gcs.pipeline.anlse import Anlse, AssociatedBearings
-from gcs.pipeline.association import SequentialAssociator
+from gcs.pipeline.association import SequentialAssociator, in_regard_probability
 from gcs.pipeline.bearings import bearing
 from gcs.pipeline.estimate_gate import EstimateGate
 from gcs.pipeline.reacquire import RayReacquirer
@@ -44,6 +44,20 @@ def _nofix(n: int = 1):
     return np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n, bool)
 
 
+def _started(trk: BearingTracker, at: np.ndarray, sigma2_m2: float = 100.0):
+    """A track started at ``at`` (3,) at t = 0 by two agreeing fixes (a tentative track starts
+    only when a second fix confirms the first, :mod:`gcs.pipeline.initiation`)."""
+    st = trk.start(at[None])
+    none = _bearings(np.zeros((0, 3)), np.zeros(3))
+    for _ in range(2):
+        st, upd = trk.step(
+            st, trk.predict(st, 0.0), 0.0, none, at[None], np.eye(3)[None] * sigma2_m2,
+            np.array([True]),
+        )  # fmt: skip
+    assert upd[0] and st.status[0] == CONFIRMED
+    return st
+
+
 def test_track_initiates_from_a_fix_and_then_follows_one_bearing_per_step() -> None:
     """A constant-velocity target: initiated by a fix, then one bearing per step (alternating
     sensors) keeps the track within tens of metres, velocity included."""
@@ -54,7 +68,8 @@ def test_track_initiates_from_a_fix_and_then_follows_one_bearing_per_step() -> N
     sensors = np.array([[0.0, -800.0, 800.0], [800.0, 0.0, 1000.0]])
     v = np.array([4.0, 2.0, 0.0])
     p0 = np.array([1000.0, 1000.0, 0.0])
-    # initiation: the fix from the first scan's two bearings
+    # initiation: the fix from the first scan's two bearings is only a candidate; the next
+    # scan's fix, within the target's reach of it, starts the track there
     fix = p0 + np.array([15.0, -10.0, 0.0])
     pred = trk.predict(st, 0.0)
     st, upd = trk.step(
@@ -66,10 +81,23 @@ def test_track_initiates_from_a_fix_and_then_follows_one_bearing_per_step() -> N
         np.eye(3)[None] * 400.0,
         np.array([True]),
     )
+    assert not upd[0] and st.status[0] == TENTATIVE
+    assert np.allclose(st.candidate_m[0], fix)
+    fix = p0 + v * 3.0 + np.array([-10.0, 12.0, 0.0])
+    st, upd = trk.step(
+        st,
+        trk.predict(st, 3.0),
+        3.0,
+        _bearings(sensors, p0 + v * 3.0, rng),
+        fix[None],
+        np.eye(3)[None] * 400.0,
+        np.array([True]),
+    )
     assert upd[0] and st.status[0] == CONFIRMED
     assert np.linalg.norm(st.x[0, :2] - fix[:2]) < 1.0
+    assert np.isnan(st.candidate_m).all()
     errs = []
-    for k in range(1, 60):
+    for k in range(2, 60):
         t = 3.0 * k
         p = p0 + v * t
         pred = trk.predict(st, t)
@@ -106,12 +134,7 @@ def test_iekf_beats_a_single_linearisation_from_a_wide_prior_with_the_guard() ->
 def test_uncertainty_is_capped_by_the_reach_and_a_far_track_is_lost_and_gives_no_estimate() -> None:
     trk = BearingTracker()
     gate = EstimateGate()
-    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
-    pred = trk.predict(st, 0.0)
-    st, _ = trk.step(
-        st, pred, 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)), np.zeros((1, 3)),
-        np.eye(3)[None] * 100.0, np.array([True]),
-    )  # fmt: skip
+    st = _started(trk, np.zeros(3))
     sig0 = st.horizontal_sigma_m[0]
     for t in (30.0, 300.0, 900.0):
         p = trk.predict(st, t)
@@ -133,11 +156,7 @@ def test_uncertainty_is_capped_by_the_reach_and_a_far_track_is_lost_and_gives_no
 
 def test_quality_score_declares_a_track_lost_that_gets_nothing_it_expects() -> None:
     trk = BearingTracker()
-    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
-    st, _ = trk.step(
-        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
-        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
-    )  # fmt: skip
+    st = _started(trk, np.zeros(3))
     empty = AssociatedBearings(
         np.zeros((1, 0, 3)), np.zeros((1, 0)), np.zeros((1, 0)), np.ones((1, 0)),
         np.ones((1, 0)), np.zeros((1, 0), bool),
@@ -150,11 +169,7 @@ def test_quality_score_declares_a_track_lost_that_gets_nothing_it_expects() -> N
     # three sensors expected to see it, none did: lost within two steps
     assert LOST in statuses[:2], statuses
     # with nothing expected (hidden), the same silence only coasts
-    st2 = trk.start(np.array([[0.0, 0.0, 0.0]]))
-    st2, _ = trk.step(
-        st2, trk.predict(st2, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
-        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
-    )  # fmt: skip
+    st2 = _started(trk, np.zeros(3))
     for k in range(1, 6):
         st2, _ = trk.step(
             st2, trk.predict(st2, 3.0 * k), 3.0 * k, empty, *_nofix(), np.array([0.05])
@@ -233,11 +248,7 @@ def test_a_dragged_up_height_returns_to_the_surface_and_its_fixes_are_accepted()
 
     trk = BearingTracker()
     gate = EstimateGate()
-    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
-    st, _ = trk.step(
-        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
-        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
-    )  # fmt: skip
+    st = _started(trk, np.zeros(3))
     cov = st.cov.copy()
     cov[0, 2, 2] = 8.0**2
     up = replace(st, x=np.array([[0.0, 0.0, 350.0, 0.0, 0.0]]), cov=cov)
@@ -274,11 +285,7 @@ def test_a_lost_tracks_gate_covers_its_reach_not_only_its_coast() -> None:
 
     trk = BearingTracker()
     gate = EstimateGate()
-    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
-    st, _ = trk.step(
-        st, trk.predict(st, 0.0), 0.0, _bearings(np.zeros((0, 3)), np.zeros(3)),
-        np.zeros((1, 3)), np.eye(3)[None] * 100.0, np.array([True]),
-    )  # fmt: skip
+    st = _started(trk, np.zeros(3))
     cov = np.diag([100.0, 100.0, 100.0, 4.0, 4.0])[None]  # a confident (wrong) velocity
     st = replace(st, x=np.array([[0.0, 0.0, 0.0, 40.0, 0.0]]), cov=cov)
     t = 200.0
@@ -327,6 +334,73 @@ def test_reacquirer_finds_the_consistent_rays_among_false_ones() -> None:
     assert z.mask.sum() == 3
 
 
+def test_reacquirer_keeps_rays_of_a_target_behind_sensors_inside_the_gate() -> None:
+    """missions/hard-weak.yaml, 2 deg, seed 100004: a lost track's followers fly about its
+    coasted prediction, inside its (reach) gate disc, and the target is behind them. The
+    azimuth window arcsin(min(1, R / h)) stopped at 90 degrees about the bearing to the
+    prediction, so both followers' true rays (fixes 58-104 m from the truth) were thrown out at
+    264, 273 and 294 s, and by 585 s the target was 10 km away, its two rays 2 degrees apart.
+    A sensor inside the disc can see the target in any direction: the window is the circle."""
+    sensors = np.array([[500.0, 0.0, 500.0], [900.0, 400.0, 750.0]])
+    pred = np.array([[0.0, 0.0, 0.0]])
+    target = np.array([3000.0, -300.0, 0.0])  # east of the sensors, the prediction west
+    rows = []
+    for j, sen in enumerate(sensors):
+        az, el = bearing(sen[None], target[None])
+        rows.append([*sen, az[0] + 0.5 * SIG, el[0] - 0.5 * SIG, 2 * SIG, 2 * SIG, j])
+        # the bearing to the prediction is ~180 deg from the target's: outside the old window
+        az_p = bearing(sen[None], pred)[0][0]
+        assert abs(np.angle(np.exp(1j * (az[0] - az_p)))) > np.pi / 2 + 6 * SIG
+    det = np.array(rows)
+    z, used = RayReacquirer()(
+        det, np.ones(2, bool), np.array([0]), pred, np.array([5000.0])
+    )  # fmt: skip
+    assert sorted(used[0][used[0] >= 0].tolist()) == [0, 1]
+    fix = Anlse()(z).position_m
+    assert np.linalg.norm(fix[0, :2] - target[:2]) < 150.0, fix
+
+
+def test_a_tentative_track_starts_on_two_agreeing_fixes_not_on_one_ghost() -> None:
+    """A tentative track's first fix is a candidate: a second fix within the target's reach of
+    it (n sigma of both, plus v_max dt) starts the track; a fix elsewhere (a ghost of clutter
+    and nearly parallel rays, missions/hard-weak.yaml seed 100005: 2.8 km off, sigma 96 m)
+    replaces the candidate and starts nothing; a candidate older than the window is replaced.
+    A lost track is re-acquired by its first accepted fix (under Pd 0.5 its fixes are rare)."""
+    from dataclasses import replace
+
+    trk = BearingTracker()
+    none = _bearings(np.zeros((0, 3)), np.zeros(3))
+    c = np.eye(3)[None] * 100.0**2
+    ok = np.array([True])
+    st = trk.start(np.array([[0.0, 0.0, 0.0]]))
+    ghost = np.array([[2800.0, 500.0, 0.0]])
+    st, upd = trk.step(st, trk.predict(st, 3.0), 3.0, none, ghost, c, ok)
+    assert not upd[0] and st.status[0] == TENTATIVE
+    true_fix = np.array([[30.0, -20.0, 0.0]])
+    st, upd = trk.step(st, trk.predict(st, 6.0), 6.0, none, true_fix, c, ok)
+    assert not upd[0] and st.status[0] == TENTATIVE  # 2.8 km from the ghost: no agreement
+    assert np.allclose(st.candidate_m, true_fix)
+    nxt = true_fix + np.array([[60.0, 40.0, 0.0]])  # 3 s on, within the reach
+    st1, upd = trk.step(st, trk.predict(st, 9.0), 9.0, none, nxt, c, ok)
+    assert upd[0] and st1.status[0] == CONFIRMED
+    assert np.linalg.norm(st1.x[0, :2] - nxt[0, :2]) < 1.0
+    # the same fix after the window: a new candidate only
+    late = 6.0 + trk.initiation_window_s + 3.0
+    st2, upd = trk.step(st, trk.predict(st, late), late, none, nxt, c, ok)
+    assert not upd[0] and st2.status[0] == TENTATIVE and st2.candidate_time_s[0] == late
+    # one fix starts a track with initiation_fixes=1 (the behaviour before)
+    one = BearingTracker(initiation_fixes=1)
+    s1 = one.start(np.array([[0.0, 0.0, 0.0]]))
+    s1, upd = one.step(s1, one.predict(s1, 3.0), 3.0, none, ghost, c, ok)
+    assert upd[0] and s1.status[0] == CONFIRMED
+    # a lost track: re-acquired by its first accepted fix
+    lost = replace(st1, status=np.array([LOST]))
+    wide = replace(trk.predict(lost, 60.0), uncertainty_m=np.array([1500.0]))
+    fix = np.array([[900.0, 700.0, 0.0]])
+    st3, upd = trk.step(lost, wide, 60.0, none, fix, c, ok)
+    assert upd[0] and st3.status[0] == CONFIRMED
+
+
 def _scan(i: int, sensor: np.ndarray, points: list[np.ndarray], extra_az: float = 0.0):
     az, el = bearing(sensor[None], np.array(points))
     return BearingScan(
@@ -349,3 +423,37 @@ def test_clutter_density_decides_between_a_weak_detection_and_a_miss() -> None:
     assert rare.bearings.count[0] == 1 and rare.assigned_to.tolist() == [0]
     assert dense.bearings.count[0] == 0 and dense.assigned_to.tolist() == [-1]
     assert rare.expected_detections[0] > 0.9
+
+
+def test_a_sensor_beyond_its_reach_is_not_expected_to_detect() -> None:
+    """Two sensors with a constant Pd 0.5 and a 15 km field of regard, one 5 km from the
+    prediction, one 20 km: only the near one counts towards the expected detections (the
+    quality score compares); without the field of regard both did (missions/hard-weak.yaml:
+    2 of 4 sensors beyond 15 km, 2 expected where at most 1 could come, held tracks declared
+    lost every few steps). A prediction straddling the edge counts by the chance it is
+    inside."""
+    tm = ThreatMap.build((), ())
+    target = np.array([0.0, 0.0, 0.0])
+    near, far = np.array([5000.0, 0.0, 1000.0]), np.array([0.0, 20000.0, 1000.0])
+    scans = (_scan(0, near, [target]), _scan(1, far, [target]))
+    scans = (scans[0], BearingScan(1, 0.0, far, *[np.array([0.3])] * 2,
+                                   np.array([SIG]), np.array([SIG])))  # fmt: skip
+    assoc = SequentialAssociator()
+    args = (scans, target[None], np.array([50.0]), np.array([70e3, 70e3]), tm)
+    kw = dict(clutter_density=np.array([0.1, 0.1]), p_detect=np.array([0.5, 0.5]))
+    regard = np.array([[15e3, -np.pi / 2, np.pi / 2]] * 2)
+    without = assoc(*args, **kw)
+    with_for = assoc(*args, **kw, field_of_regard=regard)
+    assert np.isclose(without.expected_detections[0], 1.0)
+    assert np.isclose(with_for.expected_detections[0], 0.5, atol=2e-3)  # Pd floor 1e-3
+    assert with_for.bearings.count[0] == 1  # the near sensor's detection is still taken
+    # at the edge (prediction 15 km from the sensor, sigma 2 km): half a chance
+    edge = np.array([0.0, 20000.0 - np.sqrt(15e3**2 - 1000.0**2), 0.0])
+    p = in_regard_probability(far[None], edge[None], np.array([2000.0]), regard[:1])
+    assert np.isclose(p[0, 0], 0.5, atol=0.01), p
+    # an elevation band: a target above a downward-looking sensor's band is not expected
+    band = np.array([[np.inf, -np.pi / 2, 0.0]])
+    below = in_regard_probability(near[None], target[None], np.array([50.0]), band)
+    above = in_regard_probability(near[None], (target + [0, 0, 3000.0])[None],
+                                  np.array([50.0]), band)  # fmt: skip
+    assert below[0, 0] > 0.99 and above[0, 0] < 0.01

@@ -30,9 +30,11 @@ horizontal sigma exceeds ``guard_ratio`` times the ANLSE fix's, the iteration st
 Track status (``STATUS``): tentative (no fix yet: only the mission's rough start), confirmed
 (updated this step), coasting (not updated, uncertainty below ``lost_unc_m``) and lost (above).
 A tentative or lost track is (re-)initiated only by an ANLSE fix accepted by the estimate gate
-(:mod:`gcs.pipeline.estimate_gate`); a tentative or lost track is never updated from a single
-bearing (a wide prior and one ray converge anywhere along it), nor is a track whose prior
-sigma exceeds ``single_max_m``.
+(:mod:`gcs.pipeline.estimate_gate`); a tentative track only once a second accepted fix within
+the target's reach confirms the first (:mod:`gcs.pipeline.initiation`: a lone fix in clutter is
+often a tight-looking ghost), a lost one by its first (its fixes are rare and each counts). A
+tentative or lost track is never updated from a single bearing (a wide prior and one ray
+converge anywhere along it), nor is a track whose prior sigma exceeds ``single_max_m``.
 
 Uncertainty cap: the horizontal position covariance handed on is capped by what the target could
 have done since its last update, sigma <= (sigma_last + v_max * age) / sqrt(2) (the RMS radius
@@ -64,6 +66,7 @@ from numpy.typing import NDArray
 from gcs.pipeline import kernels
 from gcs.pipeline.anlse import _SIGMA_FLOOR_RAD, AssociatedBearings, bearing_weights
 from gcs.pipeline.bearings import bearing_jacobian, row_norm, wrap_pi
+from gcs.pipeline.initiation import FixConfirmation
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +93,11 @@ class TrackState:
     time_s: FloatArray  # (N,) time the state refers to (NaN: mission start, not yet stepped)
     quality: FloatArray  # (N,) fading sum of (associated - expected) detections per step
     surface_m: FloatArray  # (N,) surface height under each target (its rough start's), ENU m
+    # a wide track's candidate start: its last accepted fix not yet confirmed by a second one
+    # (:mod:`gcs.pipeline.initiation`); NaN: none
+    candidate_m: FloatArray  # (N, 3)
+    candidate_cov_m2: FloatArray  # (N, 3, 3)
+    candidate_time_s: FloatArray  # (N,)
 
     @property
     def horizontal_sigma_m(self) -> FloatArray:
@@ -139,6 +147,10 @@ class BearingTracker:
     maneuver_nis: float = 3.0
     maneuver_pos_sigma_m: float = 40.0
     maneuver_vel_sigma_mps: float = 15.0
+    # (re-)initiation: a wide track starts when this many accepted fixes agree within the
+    # window (gcs.pipeline.initiation; 1: its first accepted fix starts it)
+    initiation_fixes: int = 2
+    initiation_window_s: float = 15.0
 
     # ---- state ---------------------------------------------------------------------------------
     def start(self, initial_m: FloatArray) -> TrackState:
@@ -164,6 +176,9 @@ class BearingTracker:
             nan.copy(),
             np.zeros(n),
             p[:, 2].copy(),
+            np.full((n, 3), np.nan),
+            np.full((n, 3, 3), np.nan),
+            nan.copy(),
         )
 
     # ---- prediction ----------------------------------------------------------------------------
@@ -285,8 +300,24 @@ class BearingTracker:
         cov = pred.cov.copy()
         count = z.mask.sum(axis=1) if z.mask.size else np.zeros(n, np.int64)
         wide = (st.status == TENTATIVE) | (pred.uncertainty_m > self.lost_unc_m)
-        # (re-)initiation: a tentative or lost track takes the accepted fix as its position
-        init = wide & fix_ok
+        # initiation: a tentative track takes the accepted fix as its position once a second
+        # accepted fix confirms the first (a lone fix in clutter is often a ghost); a lost track
+        # is re-acquired by its first accepted fix (its fixes are rare, and each one counts)
+        tentative = st.status == TENTATIVE
+        first, cand_m, cand_cov, cand_t = FixConfirmation(
+            self.initiation_fixes, self.initiation_window_s
+        )(
+            tentative,
+            fix_ok,
+            fix_m,
+            fix_cov_m2,
+            time_s,
+            st.candidate_m,
+            st.candidate_cov_m2,
+            st.candidate_time_s,
+            self.speed_max_mps,
+        )
+        init = first | (wide & ~tentative & fix_ok)
         if init.any():
             # a Kalman update of a prior that knows only the height (the surface: a lost
             # track's own height is as stale as its position) and, for a lost track, its
@@ -382,6 +413,9 @@ class BearingTracker:
             np.full(n, float(time_s)),
             quality,
             st.surface_m,
+            cand_m,
+            cand_cov,
+            cand_t,
         )
         return new, updated
 
