@@ -173,10 +173,15 @@ class Pipeline:
             [max(x.false_alarms_per_scan, 0.1) / x.for_area_rad2 for x in u]
         )
         self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
-        # (S, 3) each sensor's field of regard: [max range m, lowest, highest elevation rad]
-        self.field_of_regard = np.array(
+        # (S, 3) each sensor's field of regard: [max range m, lowest, highest elevation rad];
+        # None where every sensor sees the whole sphere at any range (nothing to scale)
+        regard = np.array(
             [[x.max_range_m, x.for_el_min_rad, x.for_el_max_rad] for x in u], float
         ).reshape(-1, 3)
+        whole = (
+            ~np.isfinite(regard[:, 0]) & (regard[:, 1] <= -np.pi / 2) & (regard[:, 2] >= np.pi / 2)
+        )
+        self.field_of_regard: FloatArray | None = None if whole.all() else regard
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
         self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
