@@ -52,7 +52,7 @@ def test_long_occlusion_is_re_acquired() -> None:
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
     lost = track_lost_s(log)
-    assert lost[1] < 300.0, lost  # hidden 291 s; measured 147 s
+    assert lost[1] < 300.0, lost  # hidden 291 s; measured 138 s
     # after it reappears, the target is held again within a minute
     back = np.nonzero(hidden)[0].max() + 1
     err = np.linalg.norm(log.target_estimate_m[:, 1] - log.target_true_m[:, 1], axis=-1)
@@ -68,9 +68,9 @@ def test_clutter_and_weak_sensors_lose_no_target(name: str) -> None:
     m, log = _fly(name)
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
-    assert (availability(log) > 0.8).all(), availability(log)  # measured 0.93-0.97
+    assert (availability(log) > 0.8).all(), availability(log)  # measured 0.97-0.99
     med = error_percentiles_m(log)[:, 0]
-    assert (med < 60.0).all(), med  # measured 9 / 9 m (clutter), 26 / 22 m (weak)
+    assert (med < 60.0).all(), med  # measured 9.5 / 8.6 m (clutter), 25 / 23 m (weak)
 
 
 def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
