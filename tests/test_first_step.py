@@ -99,8 +99,9 @@ def test_first_step_on_one_scan_confirms_at_the_same_step() -> None:
 
 def test_steps_with_one_sensor_missing_before_initiation_change_nothing_later() -> None:
     """UAV 2 unheard for the first three steps (t = 0, 3, 6 s; seed 0): one plane's steps start
-    nothing, the track is confirmed at the first step with both (t = 9 s; with both from the
-    start: t = 0), and 39 s on both flights hold it at the same place within tens of metres."""
+    nothing, the track is confirmed at the second step with both (t = 12 s; with both from the
+    start: t = 3; a tentative track's first fix is only a candidate, gcs.pipeline.initiation),
+    and 36 s on both flights hold it at the same place within tens of metres."""
     m = load_mission(MISSION, include_truth=True)
     steps = 17
     both, t_both = _fly(m, steps)
@@ -108,8 +109,9 @@ def test_steps_with_one_sensor_missing_before_initiation_change_nothing_later() 
     conf_both = _first_confirmed(both, t_both)
     assert conf_both[1] is not None, conf_both
     join = t_late[3]
+    dt = m.params.dt_s  # the first fix with both is a candidate, the next confirms it
     assert _first_confirmed(late, t_late) == [
-        None if c is None else max(c, join) for c in conf_both
+        None if c is None else max(c, join + dt) for c in conf_both
     ]
     np.testing.assert_array_equal(late[-1].status, both[-1].status)
     d = np.linalg.norm(late[-1].x[:, :2] - both[-1].x[:, :2], axis=1)
