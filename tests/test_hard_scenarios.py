@@ -104,12 +104,12 @@ def test_weak_sensors_do_not_lose_a_turning_target_for_good() -> None:
     away, its two rays 2 degrees apart. Fixed by the whole-circle window for a sensor inside
     the gate disc (reacquire.py), the field of regard in Pd (association.py: 2 of the 4 sensors
     were beyond their 15 km and counted as a 0.5 chance each) and two-fix initiation
-    (initiation.py); measured lost 9 / 99 s, availability 0.99 / 0.86, medians 24 / 22 m."""
+    (initiation.py); measured lost 6 / 69 s, availability 0.99 / 0.90, medians 24 / 23 m."""
     m = load_mission(MISSIONS / "hard-weak.yaml", include_truth=True)
     log, _ = run_closed_loop(m, seed=100004, noise_sigma_rad=float(np.deg2rad(2.0)))
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
     lost = track_lost_s(log)
-    assert (lost < 250.0).all(), lost  # measured 9 / 99 s
-    assert (availability(log) > 0.7).all(), availability(log)  # measured 0.99 / 0.86
-    assert (error_percentiles_m(log)[:, 0] < 60.0).all()  # measured 24 / 22 m
+    assert (lost < 250.0).all(), lost  # measured 6 / 69 s
+    assert (availability(log) > 0.7).all(), availability(log)  # measured 0.99 / 0.90
+    assert (error_percentiles_m(log)[:, 0] < 60.0).all()  # measured 24 / 23 m
