@@ -52,7 +52,7 @@ def test_long_occlusion_is_re_acquired() -> None:
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
     lost = track_lost_s(log)
-    assert lost[1] < 300.0, lost  # hidden 291 s; measured 147 s
+    assert lost[1] < 300.0, lost  # hidden 291 s; measured 138 s
     # after it reappears, the target is held again within a minute
     back = np.nonzero(hidden)[0].max() + 1
     err = np.linalg.norm(log.target_estimate_m[:, 1] - log.target_true_m[:, 1], axis=-1)
@@ -68,9 +68,9 @@ def test_clutter_and_weak_sensors_lose_no_target(name: str) -> None:
     m, log = _fly(name)
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
-    assert (availability(log) > 0.8).all(), availability(log)  # measured 0.93-0.97
+    assert (availability(log) > 0.8).all(), availability(log)  # measured 0.97-0.99
     med = error_percentiles_m(log)[:, 0]
-    assert (med < 60.0).all(), med  # measured 9 / 9 m (clutter), 26 / 22 m (weak)
+    assert (med < 60.0).all(), med  # measured 9.5 / 8.6 m (clutter), 25 / 23 m (weak)
 
 
 def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
@@ -94,21 +94,22 @@ def test_dense_downward_clutter_does_not_corrupt_a_track_height() -> None:
     assert np.nanmean(err[:, 1] > 500.0) < 0.02
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 13): on main after the airframe merge (its guidance flies other paths) "
-    "target 2 of this seed is lost 660 s again, with the reach-disc gate; cause not found",
-)
 def test_weak_sensors_do_not_lose_a_turning_target_for_good() -> None:
-    """hard-weak at its own 2 deg, seed 100004: a waypoint turn under Pd 0.5 and clutter lost
-    target 2's track; its gate about the coast alone (the CV spread, a few hundred metres) ran
-    off the target: lost 654 s, a permanent loss, availability 0.20. With the lost track's gate
-    covering its whole reach disc it was lost 249 s, then held again (availability 0.75), on
-    the guidance before the airframe merge; after it, the loss is back (the xfail's reason)."""
+    """hard-weak at its own 2 deg, seed 100004: target 2 was lost 660 s for good (availability
+    0.22). Its track started 1.5 km off on a ghost fix (a near sensor's false ray across two
+    far, nearly parallel true rays), took 40-45 m/s along the lines of sight when bearings pulled
+    it back, and its followers, flying about its coasted prediction, had the target behind
+    them: re-acquisition's azimuth window (arcsin(R / h), at most 90 degrees) threw out their
+    true rays at 264-294 s (fixes 58-104 m from the truth), and by 585 s the target was 10 km
+    away, its two rays 2 degrees apart. Fixed by the whole-circle window for a sensor inside
+    the gate disc (reacquire.py), the field of regard in Pd (association.py: 2 of the 4 sensors
+    were beyond their 15 km and counted as a 0.5 chance each) and two-fix initiation
+    (initiation.py); measured lost 6 / 69 s, availability 0.99 / 0.90, medians 24 / 23 m."""
     m = load_mission(MISSIONS / "hard-weak.yaml", include_truth=True)
     log, _ = run_closed_loop(m, seed=100004, noise_sigma_rad=float(np.deg2rad(2.0)))
     assert permanent_losses(log) == 0
     assert hard_threat_incursions(log) == 0
     lost = track_lost_s(log)
-    assert (lost < 400.0).all(), lost
-    assert (availability(log) > 0.6).all(), availability(log)
+    assert (lost < 250.0).all(), lost  # measured 6 / 69 s
+    assert (availability(log) > 0.7).all(), availability(log)  # measured 0.99 / 0.90
+    assert (error_percentiles_m(log)[:, 0] < 60.0).all()  # measured 24 / 23 m
