@@ -122,6 +122,30 @@ class ThreatMap:
         return np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)
 
     @cached_property
+    def guidance_hills(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(cos yaw (M1,), sin yaw (M1,), centres (M1, 3), semi-axes (M1, 3), horizontal
+        sections at the centre height (M1, 2, 2)) as contiguous float64 arrays, the hills as
+        the guidance's compiled kernels take them (fixed per map)."""
+        (c, s), section = self._hard_cos_sin_yaw, self._base_section_m2
+        arrays = (c, s, self.hard_center_m, self.hard_semi_axes_m, section)
+        a = tuple(np.ascontiguousarray(x, np.float64) for x in arrays)
+        return a[0], a[1], a[2], a[3], a[4]
+
+    @cached_property
+    def guidance_soft(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(centres (M2, 2), Q^-1 (M2, 2, 2), the coefficients of dx^2, dx dy, dy^2 in
+        -1/2 d^T Q^-1 d (M2, 3), intensities (M2,)), contiguous float64: the soft threats as the
+        guidance's compiled kernels take them (fixed per map)."""
+        quad = np.stack(self._soft_quadratic, axis=-1) if self.soft_intensity.size else None
+        c = np.ascontiguousarray
+        return (
+            c(self.soft_center_m, np.float64).reshape(-1, 2),
+            c(self.soft_cov_inv, np.float64).reshape(-1, 2, 2),
+            np.zeros((0, 3)) if quad is None else c(quad, np.float64),
+            c(self.soft_intensity, np.float64),
+        )
+
+    @cached_property
     def _base_section_m2(self) -> FloatArray:
         """(M1, 2, 2) R diag(a^2, b^2) R^T: each hill's horizontal ellipse at its centre height."""
         c, s = np.cos(self.hard_yaw_rad), np.sin(self.hard_yaw_rad)

@@ -55,9 +55,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline import kernels
+from gcs.pipeline import guidance_kernels, kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
-from gcs.pipeline.response import ResponseModel, lag_error_for
+from gcs.pipeline.response import ResponseModel, _fractions, lag_error_for
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -181,6 +181,54 @@ class CaseGuidance:
         else:
             dv_min, dv_max = v_lo - v, v_hi - v
         delta = grid.delta_rad  # (S, C)
+        # eq. 44-48: the candidates, V_a, psi_a, psi_min and whether a soft threat triggers
+        cand, in_va, psi_a, psi_min, soft_trig = self._look_ahead(p, psi, v, grid, threats, wind)
+        # eq. 41-43, 49-50 and Table 1: the case, desired heading, admissible set and speed
+        case, desired, admissible, speed = self._table1(
+            p, psi, v, (v_lo, v_hi, dv_min, dv_max), cand, in_va, psi_a, psi_min, soft_trig,
+            dummy_m, dummy_vel_mps, wind, response,
+        )  # fmt: skip
+
+        unsafe = np.zeros(n, bool)
+        pen = None
+        if self.safety_filter and threats.n_hard:
+            pen = self.hard_penetration(p, psi, v, speed, delta, limits, threats, response, wind)
+        if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
+            admissible, unsafe = keep_safe(admissible, pen)
+            case = np.where(unsafe, 1, case)
+            speed = np.where(unsafe, v_lo, speed)
+
+        heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
+        if response is not None:  # command what reaches the chosen heading in dt
+            heading, speed = self.learned_command(psi, v, change, speed, limits, response)
+
+        if not act.all():
+            heading = np.where(act, heading, np.nan)
+            speed = np.where(act, speed, np.nan)
+            case = np.where(act, case, 0)
+            unsafe = unsafe & act
+        return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
+
+    def _look_ahead(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        grid: _TurnGrid,
+        threats: ThreatMap,
+        wind: FloatArray | None,
+    ) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray, BoolArray]:
+        """eq. 44-48 of S UAVs: the candidate headings (S, C), V_a (eq. 46) as a mask over them
+        (S, C), psi_a (S,) (the escape from the threat entered deepest; only Case 1 reads it),
+        psi_min (S,) (eq. 47) and whether a look-ahead point is in a soft threat at G >= G_TH
+        (S,). Compiled (:func:`gcs.pipeline.guidance_kernels.look_ahead`) where enabled."""
+        n = p.shape[0]
+        delta = grid.delta_rad  # (S, C)
+        if kernels.enabled():
+            return guidance_kernels.look_ahead(
+                p, psi, v, delta, grid.look_rates_radps, grid.look_time_s, wind,
+                threats.guidance_hills, self.margin_m, threats.guidance_soft, self.g_th,
+            )  # fmt: skip
         cand = wrap_pi(psi[:, None] + delta)
 
         # eq. 44-45: the end points of a 90-degree turn at full rate, left and right
@@ -213,6 +261,36 @@ class CaseGuidance:
             if threats.soft_intensity.size
             else np.zeros(n, bool)
         )
+        return cand, in_va, psi_a, psi_min, soft_trig
+
+    def _table1(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        cand: FloatArray,
+        in_va: BoolArray,
+        psi_a: FloatArray,
+        psi_min: FloatArray,
+        soft_trig: BoolArray,
+        dummy_m: FloatArray,
+        dummy_vel_mps: FloatArray,
+        wind: FloatArray | None,
+        response: ResponseModel | None,
+    ) -> tuple[IntArray, FloatArray, BoolArray, FloatArray]:
+        """eq. 41-43, 49-50 and Table 1 of S UAVs: the case (S,), the desired heading (S,), the
+        admissible candidates (S, C) and the speed within V_V (S,); ``bounds`` = (v_lo, v_hi,
+        dv_min, dv_max) (S,) each. Compiled (:func:`gcs.pipeline.guidance_kernels.table1`)
+        where enabled."""
+        v_lo, v_hi, dv_min, dv_max = bounds
+        dt = self.dt_s
+        if kernels.enabled():
+            brake = None if response is None else self.brake_fraction * response.brake_accel_mps2
+            return guidance_kernels.table1(
+                p, psi, v, bounds, cand, in_va, psi_a, psi_min, soft_trig, dummy_m,
+                dummy_vel_mps, wind, brake, (self.alpha, self.r_th_m, self.k_v, self.k_r, dt),
+            )  # fmt: skip
         cahr = in_va  # eq. 49 (the grid already spans V_psi)
         tahr = cahr  # eq. 50: V_min restricts only where a soft threat triggers
         if soft_trig.any():
@@ -275,26 +353,7 @@ class CaseGuidance:
             v_des = np.where(has_dummy & ~slow, np.minimum(v_des, brake), v_des)
         v_des = np.where(has_dummy | slow, v_des, v)  # no task: hold speed
         speed = np.minimum(np.maximum(v_des, v_lo), v_hi)  # np.clip without its wrapper
-
-        unsafe = np.zeros(n, bool)
-        pen = None
-        if self.safety_filter and threats.n_hard:
-            pen = self.hard_penetration(p, psi, v, speed, delta, limits, threats, response, wind)
-        if pen is not None:  # some UAV is near a hill (otherwise every path is clear)
-            admissible, unsafe = keep_safe(admissible, pen)
-            case = np.where(unsafe, 1, case)
-            speed = np.where(unsafe, v_lo, speed)
-
-        heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
-        if response is not None:  # command what reaches the chosen heading in dt
-            heading, speed = self.learned_command(psi, v, change, speed, limits, response)
-
-        if not act.all():
-            heading = np.where(act, heading, np.nan)
-            speed = np.where(act, speed, np.nan)
-            case = np.where(act, case, 0)
-            unsafe = unsafe & act
-        return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
+        return case, desired, admissible, speed
 
     # ---- the safe-heading filter's pieces, shared with the ring guidance ------------------
     def reachable(
@@ -308,6 +367,15 @@ class CaseGuidance:
             grid = limits.turn_grid(dt, self._frac)
             v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
             v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
+        elif kernels.enabled():  # the same in one compiled loop (guidance_kernels.learned_reach)
+            r = response
+            model = (r.heading_tau_s, r.lateral_accel_mps2, r.speed_tau_s, r.accel_up_mps2,
+                     r.accel_down_mps2)  # fmt: skip
+            delta, lo, hi, spacing, rates, look_t, v_lo, v_hi = guidance_kernels.learned_reach(
+                v, model, limits.speed_min_mps, limits.speed_max_mps, dt, self.max_command_rad,
+                self._frac,
+            )  # fmt: skip
+            grid = _TurnGrid(delta, lo, hi, spacing, rates, look_t)
         else:
             grid = _learned_grid(response, v, dt, self._frac, self.max_command_rad)
             v_lo = v + response.speed_change(limits.speed_min_mps - v, dt)
@@ -336,6 +404,8 @@ class CaseGuidance:
             return self._path_penetration(
                 p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
             )
+        if plan is None and not self._near_hills(p, v, threats, response, wind)[0].any():
+            return None  # no UAV near a hill: every path is clear (no command to plan)
         err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
         return self._path_penetration(
             p, psi, v, delta, limits, threats, (response, err_h, err_v), wind
@@ -352,6 +422,9 @@ class CaseGuidance:
         """Turn planning under the learned response: the heading command errors (S, C) that
         change the heading by ``delta`` (S, C) in dt, and the speed command errors (S,) that
         reach ``speed`` (S,) in dt."""
+        if kernels.enabled():  # both look-ups in one compiled call
+            err_h, d_v = self._compiled_commands(v, speed, delta, limits, response)
+            return err_h, (v + d_v) - v
         err_h = _heading_commands(response, v, delta, self.dt_s, self.max_command_rad)
         cmd_v = v + _speed_commands(response, v, speed, self.dt_s, limits)
         return err_h, cmd_v - v
@@ -413,9 +486,30 @@ class CaseGuidance:
         """Turn planning: the heading and speed commands (S,) that, under the learned response,
         change the heading by ``change`` (S,) and reach airspeed ``speed`` (S,) in dt."""
         dt = self.dt_s
+        if kernels.enabled():  # both look-ups in one compiled call
+            e_cmd, d_v = self._compiled_commands(v, speed, change[:, None], limits, response)
+            return np.asarray(wrap_pi(psi + e_cmd[:, 0]), float), v + d_v
         e_cmd = _heading_commands(response, v, change[:, None], dt, self.max_command_rad)
         heading = np.asarray(wrap_pi(psi + e_cmd[:, 0]), float)
         return heading, v + _speed_commands(response, v, speed, dt, limits)
+
+    def _compiled_commands(
+        self,
+        v: FloatArray,
+        speed: FloatArray,
+        change: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+    ) -> tuple[FloatArray, FloatArray]:
+        """_heading_commands (S, C) and _speed_commands (S,) compiled
+        (:func:`gcs.pipeline.guidance_kernels.commands`)."""
+        r = response
+        model = (r.heading_tau_s, r.lateral_accel_mps2, r.speed_tau_s, r.accel_up_mps2,
+                 r.accel_down_mps2)  # fmt: skip
+        return guidance_kernels.commands(
+            v, speed, change, model, limits.speed_min_mps, limits.speed_max_mps, self.dt_s,
+            self.max_command_rad, _fractions(513),
+        )  # fmt: skip
 
     @staticmethod
     def _escape_heading(p: FloatArray, threats: ThreatMap, which: NDArray[np.intp]) -> FloatArray:
@@ -430,6 +524,29 @@ class CaseGuidance:
         adj_y = shape[..., 0, 0] * d[..., 1] - shape[..., 0, 1] * d[..., 0]
         psi_a = np.arctan2(adj_y, adj_x)
         return np.where(valid, psi_a, np.arctan2(d[..., 1], d[..., 0]))
+
+    def _near_hills(
+        self,
+        p: FloatArray,
+        v: FloatArray,
+        threats: ThreatMap,
+        model: ResponseModel | None,
+        wind: FloatArray | None,
+    ) -> tuple[BoolArray, float]:
+        """Which hills (S, M1) each UAV's flown-forward paths can reach (horizontally, grown by
+        the margin) and the paths' horizon (s): ``horizon_s``, or under the learned ``model``
+        as long as it needs to turn away."""
+        horizon = self.horizon_s
+        if model is not None:  # look as far as the learned response needs to turn away
+            need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
+            horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
+        reach = v * horizon + 1.0  # (S,) no sample lies farther than this from p
+        if wind is not None:  # ... drifting with the wind ((S, 2), m/s) for the horizon
+            reach = reach + np.hypot(wind[:, 0], wind[:, 1]) * horizon
+        grown = threats.hard_reach_m + self.margin_m  # (M1,)
+        dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
+        near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
+        return near, horizon
 
     def _path_penetration(
         self,
@@ -459,17 +576,7 @@ class CaseGuidance:
         and the rest are evaluated against the union of the threats near any of them. Values
         >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
-        horizon = self.horizon_s
-        if learned is not None:  # look as far as the learned response needs to turn away
-            model = learned[0]
-            need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)
-            horizon = float(np.clip(need.max(), self.horizon_s, self.max_horizon_s))
-        reach = v * horizon + 1.0  # (S,) no sample lies farther than this from p
-        if wind is not None:  # ... drifting with the wind ((S, 2), m/s) for the horizon
-            reach = reach + np.hypot(wind[:, 0], wind[:, 1]) * horizon
-        grown = threats.hard_reach_m + self.margin_m  # (M1,)
-        dxy = p[:, None, :2] - threats.hard_center_m[None, :, :2]
-        near = np.hypot(dxy[..., 0], dxy[..., 1]) <= reach[:, None] + grown[None, :]  # (S, M1)
+        near, horizon = self._near_hills(p, v, threats, None if learned is None else learned[0], wind)
         rows = np.nonzero(np.any(near, axis=1))[0]
         if rows.size == 0:
             return None
@@ -517,6 +624,8 @@ def keep_safe(admissible: BoolArray, pen: FloatArray) -> tuple[BoolArray, BoolAr
     """The safety filter on an admissible set (S, C): the admissible headings whose flown path
     stays clear (``pen`` < 0, :meth:`CaseGuidance.hard_penetration`), else any clear heading
     (it beats the set), else (``unsafe``, (S,)) those that penetrate least."""
+    if kernels.enabled():
+        return guidance_kernels.keep_safe(admissible, pen)
     safe = pen < 0.0
     choice = admissible & safe
     none_adm = ~np.any(choice, axis=1)
@@ -539,6 +648,10 @@ def closest_admissible(
     heading itself where it is reachable and its neighbourhood admissible; returns the heading
     (S,), the heading change it means (S,), the candidate's index (S,) and where the desired
     heading itself was taken (S,)."""
+    if kernels.enabled():
+        return guidance_kernels.closest_admissible(
+            psi, cand, delta, admissible, desired, grid.lo_rad, grid.hi_rad, grid.spacing_rad
+        )
     n = psi.shape[0]
     err = np.abs(wrap_pi(cand - desired[:, None]))
     idx = np.argmin(np.where(admissible, err, np.inf), axis=1)

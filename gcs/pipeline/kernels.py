@@ -502,7 +502,9 @@ def warm_up() -> None:
     if _WARM or not enabled():
         return
     from gcs import threat_kernels
+    from gcs.pipeline import guidance_kernels
 
+    guidance_kernels.warm_up()  # the guidance side's kernels
     f1, f2, f3 = np.ones(1), np.ones((1, 1)), np.ones((1, 3))
     rows = np.zeros(1, np.intp)
     i64 = np.zeros(1, np.int64)
@@ -510,8 +512,9 @@ def warm_up() -> None:
     frac = np.linspace(0.0, 1.0, 3)
     frac.flags.writeable = False  # as response's cached fractions
     lag_error_rows(f2, 1.0, f1, f1, f1, f1, frac)
-    sse_heading(np.zeros((1, 2, 2)), rows, f1, f1, f1, f1, f1, f1, f1, 0.9)
-    sse_speed(np.zeros((1, 2, 2, 2)), rows, f1, f1, f1, f1, f1, f1, 0.9)
+    g2 = np.ones(2)  # grids as long as the SSE arrays' axes (no read past their ends)
+    sse_heading(np.zeros((1, 2, 2)), rows, f1, f1, f1, f1, f1, g2, g2, 0.9)
+    sse_speed(np.zeros((1, 2, 2, 2)), rows, f1, f1, f1, f1, g2, g2, 0.9)
     cov = np.eye(5)[None] * 100.0
     x5 = np.zeros((1, 5))
     iekf_rows(x5, cov, x5, f3[:, None, :] * 1000.0, f2, f2, f2 * 0.01, f2 * 0.01,

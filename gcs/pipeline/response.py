@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import kernels
+from gcs.pipeline import guidance_kernels, kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 
 FloatArray = NDArray[np.float64]
@@ -336,6 +336,13 @@ class ResponseLearner:
         """The response model of the current estimate (the grid's least-squares point)."""
         n = state.sse_h.shape[0]
         zh, zv = self._penalty
+        if kernels.enabled():  # the same minima in one compiled pass (bit-identical)
+            grids = (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc)
+            return ResponseModel(
+                *guidance_kernels.response_model(
+                    state.sse_h, zh, state.sse_v, zv, grids, self.brake_chi2
+                )
+            )
         ih = np.argmin((state.sse_h + zh).reshape(n, -1), axis=1)
         it, ia = np.unravel_index(ih, state.sse_h.shape[1:])
         cost_v = state.sse_v + zv

@@ -1,0 +1,789 @@
+"""Compiled kernels (numba) for the guidance side of a step, the numpy code kept as reference.
+
+At a few UAVs the guidance stages (:mod:`gcs.pipeline.case_guidance`,
+:mod:`gcs.pipeline.response`'s model, :mod:`gcs.pipeline.dummy_targets`) are bound by the
+overhead of some hundred numpy calls on arrays of 4-61 elements per step, not by arithmetic.
+Each kernel below replaces the body of one numpy block, element by element, with the same
+operations in the same order; the numpy code stays where it was and runs instead with
+``STANDOFF_KERNELS=numpy`` (:mod:`gcs.kernel_config`). tests/test_guidance_kernels.py compares
+each kernel with its reference.
+
+Agreement: +, -, *, /, comparisons and sqrt are IEEE-exact in both, so a kernel made only of
+them is bit-identical (``keep_safe``, ``closest_admissible``, the response model's grid
+minimum). sin, cos, exp, arctan2, arcsin and hypot are the C library's here and numpy's own
+SIMD versions there, which differ in the last bit now and then; sums over the soft threats run
+in order (numpy's pairwise summation is the same order up to 8 threats).
+
+:func:`warm_up` compiles (or loads from the disk cache) every kernel on the argument types the
+stages pass, once per process (``Pipeline()`` calls it), so that no step compiles.
+
+Frame and units: as the calling stages (local ENU metres, radians counter-clockwise from +x,
+seconds, m/s).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs import kernel_config
+from gcs.pipeline.kernels import _lag1, _lag_error_rows, _wrap_pi
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+_jit = kernel_config.jit
+enabled = kernel_config.enabled
+
+
+@_jit
+def _nmin(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a < b else b
+
+
+@_jit
+def _nmax(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a > b else b
+
+
+@_jit
+def _pairwise_sum(a: FloatArray, n: int) -> float:
+    """0.0 + a[0] + ... + a[n - 1] in numpy's pairwise order (np.add.reduce over a contiguous
+    axis) for n <= 128; beyond, the 128-term blocks' sums in order (numpy splits in halves:
+    the last bits may differ there). Not recursive: numba's disk cache of a self-recursive
+    function crashed a later process."""
+    total = 0.0
+    for start in range(0, n, 128):
+        m = min(n - start, 128)
+        if m < 8:
+            res = 0.0
+            for i in range(m):
+                res += a[start + i]
+        else:
+            r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+            r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+            i = 8
+            while i < m - (m % 8):
+                r0 += a[start + i]
+                r1 += a[start + i + 1]
+                r2 += a[start + i + 2]
+                r3 += a[start + i + 3]
+                r4 += a[start + i + 4]
+                r5 += a[start + i + 5]
+                r6 += a[start + i + 6]
+                r7 += a[start + i + 7]
+                i += 8
+            res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+            while i < m:
+                res += a[start + i]
+                i += 1
+        total += res
+    return total
+
+
+# ---- case guidance: the reachable set under the learned response (CaseGuidance.reachable) -----
+@_jit
+def _learned_reach(
+    v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray
+]:
+    n, n_c = v.size, frac.size
+    delta = np.empty((n, n_c))
+    lo = np.empty(n)
+    hi = np.empty(n)
+    spacing = np.empty(n)
+    rates = np.empty((n, 2))
+    look_t = np.empty(n)
+    v_lo = np.empty(n)
+    v_hi = np.empty(n)
+    for s in range(n):
+        w = a_lat[s] / _nmax(v[s], 1.0)
+        h = _lag1(cap, dt, tau_h[s], w, w)
+        lo[s], hi[s] = -h, h
+        span = h - (-h)
+        for c in range(n_c):
+            delta[s, c] = -h + frac[c] * span
+        spacing[s] = span / (n_c - 1)
+        rates[s, 0], rates[s, 1] = w, -w
+        look_t[s] = math.pi / (2 * w)
+        v_lo[s] = v[s] + _lag1(v_min[s] - v[s], dt, tau_v[s], a_up[s], a_dn[s])
+        v_hi[s] = v[s] + _lag1(v_max[s] - v[s], dt, tau_v[s], a_up[s], a_dn[s])
+    return delta, lo, hi, spacing, rates, look_t, v_lo, v_hi
+
+
+def learned_reach(
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, ...]:
+    """``_learned_grid`` and the speed bounds of ``CaseGuidance.reachable`` under the learned
+    response ``model`` = (tau_h, a_lat, tau_v, a_up, a_dn) (S,) each: the candidate changes
+    (S, C), their bounds lo, hi (S,), spacing (S,), the look-ahead rates (S, 2) and time (S,),
+    and V_V = [v_lo, v_hi] (S,)."""
+    c = np.ascontiguousarray
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    return _learned_reach(  # type: ignore[no-any-return]
+        c(v, np.float64), tau_h, a_lat, tau_v, a_up, a_dn, c(v_min, np.float64),
+        c(v_max, np.float64), float(dt), float(cap), c(frac, np.float64),
+    )  # fmt: skip
+
+
+# ---- case guidance: eq. 44-48, the look-ahead points and what they trigger --------------------
+@_jit
+def _look_ahead(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    delta: FloatArray,
+    rates: FloatArray,
+    look_t: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    section: FloatArray,
+    margin: float,
+    soft_centre: FloatArray,
+    soft_cov_inv: FloatArray,
+    soft_quad: FloatArray,
+    soft_lam: FloatArray,
+    g_th: float,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_]]:
+    n, n_c = delta.shape
+    n_m, n_q = centre.shape[0], soft_lam.size
+    cand = np.empty((n, n_c))
+    for s in range(n):
+        for c in range(n_c):
+            cand[s, c] = _wrap_pi(psi[s] + delta[s, c])
+    # eq. 44-45: the end points of the 90-degree turns (S, 2, 2)
+    look = np.empty((n, 2, 2))
+    for s in range(n):
+        s0, c0 = math.sin(psi[s]), math.cos(psi[s])
+        for k in range(2):
+            w = rates[s, k]
+            v_w = v[s] / w
+            t_k = w * look_t[s]
+            look[s, k, 0] = p[s, 0] + v_w * (math.sin(psi[s] + t_k) - s0)
+            look[s, k, 1] = p[s, 1] + v_w * (c0 - math.cos(psi[s] + t_k))
+            if windy:
+                look[s, k, 0] += wind[s, 0] * look_t[s]
+                look[s, k, 1] += wind[s, 1] * look_t[s]
+    # eq. 46: the hard threats a look-ahead point enters (grown by the margin)
+    trig = np.zeros((n, n_m), np.bool_)
+    f_max = np.empty((n, n_m))
+    hit = np.zeros(n_m, np.bool_)
+    for s in range(n):
+        for m in range(n_m):
+            best = -np.inf
+            any_in = False
+            for k in range(2):
+                dx = look[s, k, 0] - centre[m, 0]
+                dy = look[s, k, 1] - centre[m, 1]
+                dz = p[s, 2] - centre[m, 2]
+                u = cos_yaw[m] * dx + sin_yaw[m] * dy
+                vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
+                a0 = u / (axes[m, 0] + margin)
+                a1 = vv / (axes[m, 1] + margin)
+                a2 = dz / (axes[m, 2] + margin)
+                f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                if f >= 0.0:
+                    any_in = True
+                if f > best or f != f:
+                    best = f
+            trig[s, m] = any_in
+            f_max[s, m] = best
+            if any_in:
+                hit[m] = True
+    in_va = np.ones((n, n_c), np.bool_)
+    psi_a = psi.copy()
+    first = -1
+    for m in range(n_m):
+        if hit[m]:
+            first = m
+            break
+    if first >= 0:
+        for s in range(n):
+            worst_f = -np.inf
+            worst_m = first
+            for m in range(n_m):
+                if not hit[m]:
+                    continue
+                # psi_a (eq. 54-57) of this UAV away from hill m
+                dx = p[s, 0] - centre[m, 0]
+                dy = p[s, 1] - centre[m, 1]
+                dz = (p[s, 2] - centre[m, 2]) / axes[m, 2]
+                scale = 1.0 - dz * dz
+                if scale > 0.0:
+                    s00 = section[m, 0, 0] * scale
+                    s01 = section[m, 0, 1] * scale
+                    s11 = section[m, 1, 1] * scale
+                    esc = math.atan2(s00 * dy - s01 * dx, s11 * dx - s01 * dy)
+                else:
+                    esc = math.atan2(dy, dx)
+                if trig[s, m]:
+                    for c in range(n_c):
+                        if not abs(_wrap_pi(cand[s, c] - esc)) <= math.pi / 2:
+                            in_va[s, c] = False
+                    x = f_max[s, m]
+                    if (x > worst_f or x != x) and worst_f == worst_f:  # np.argmax's rule
+                        worst_f = x
+                        worst_m = m
+                if m == worst_m:
+                    psi_a[s] = esc
+    # eq. 47-48: the soft threat's gradient at the UAV and whether a look-ahead point is in it
+    psi_min = np.empty(n)
+    soft_trig = np.zeros(n, np.bool_)
+    terms = np.empty(n_q)
+    for s in range(n):
+        gx, gy = 0.0, 0.0
+        for q in range(n_q):
+            d0 = p[s, 0] - soft_centre[q, 0]
+            d1 = p[s, 1] - soft_centre[q, 1]
+            q0 = soft_cov_inv[q, 0, 0] * d0 + soft_cov_inv[q, 0, 1] * d1
+            q1 = soft_cov_inv[q, 1, 0] * d0 + soft_cov_inv[q, 1, 1] * d1
+            g = soft_lam[q] * math.exp(-0.5 * (d0 * q0 + d1 * q1))
+            gx += g * q0
+            gy += g * q1
+        psi_min[s] = math.atan2(-(-gy), -(-gx))
+        if n_q:
+            for k in range(2):
+                for q in range(n_q):
+                    dx = look[s, k, 0] - soft_centre[q, 0]
+                    dy = look[s, k, 1] - soft_centre[q, 1]
+                    e = soft_quad[q, 0] * dx * dx + soft_quad[q, 1] * dx * dy
+                    e += soft_quad[q, 2] * dy * dy
+                    terms[q] = soft_lam[q] * math.exp(e)
+                if _pairwise_sum(terms, n_q) >= g_th:
+                    soft_trig[s] = True
+    return cand, in_va, psi_a, psi_min, soft_trig
+
+
+def look_ahead(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    delta: FloatArray,
+    rates: FloatArray,
+    look_t: FloatArray,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    margin_m: float,
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    g_th: float,
+) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray, BoolArray]:
+    """The part of ``CaseGuidance.__call__`` from the candidates to eq. 48: the candidate
+    headings (S, C), V_a (eq. 46) as a mask over them (S, C), psi_a (S,) (eq. 54-57, of the
+    threat entered deepest), psi_min (S,) (eq. 47) and whether a look-ahead point (eq. 44-45,
+    drifted by ``wind``) is in the soft threats at G >= ``g_th`` (S,). ``hills`` = (cos yaw,
+    sin yaw, centres (M1, 3), semi-axes (M1, 3), horizontal sections at the centre height
+    (M1, 2, 2)); ``soft`` = (centres (M2, 2), Q^-1 (M2, 2, 2), the -1/2 d^T Q^-1 d
+    coefficients (M2, 3), intensities (M2,))."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    cy, sy, centre, axes, section = (c(x, np.float64) for x in hills)
+    sc, sq, quad, lam = (c(x, np.float64) for x in soft)
+    return _look_ahead(  # type: ignore[no-any-return]
+        c(p, np.float64), c(psi, np.float64), c(v, np.float64), c(delta, np.float64),
+        c(rates, np.float64), c(look_t, np.float64), wnd, wind is not None, cy, sy, centre,
+        axes, section, float(margin_m), sc, sq, quad, lam, float(g_th),
+    )  # fmt: skip
+
+
+# ---- case guidance: eq. 41-43 and Table 1 --------------------------------------------------
+@_jit
+def _table1(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    v_lo: FloatArray,
+    v_hi: FloatArray,
+    dv_min: FloatArray,
+    dv_max: FloatArray,
+    cand: FloatArray,
+    cahr: NDArray[np.bool_],
+    psi_a: FloatArray,
+    psi_min: FloatArray,
+    soft_trig: NDArray[np.bool_],
+    dummy: FloatArray,
+    dummy_vel: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    brake_accel: FloatArray,
+    learned: bool,
+    alpha: float,
+    r_th: float,
+    k_v: float,
+    k_r: float,
+    dt: float,
+) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.bool_], FloatArray]:
+    n, n_c = cand.shape
+    beta = 1.0 - alpha
+    case = np.empty(n, np.int64)
+    desired = np.empty(n)
+    admissible = np.empty((n, n_c), np.bool_)
+    speed = np.empty(n)
+    for s in range(n):
+        tahr_any = False
+        cahr_any = False
+        for c in range(n_c):
+            ok = cahr[s, c]
+            if ok:
+                cahr_any = True
+                if soft_trig[s]:
+                    ok = abs(_wrap_pi(cand[s, c] - psi_min[s])) <= math.pi / 2
+                if ok:
+                    tahr_any = True
+        has = True
+        for i in range(dummy.shape[1]):
+            if not math.isfinite(dummy[s, i]):
+                has = False
+        dq0 = dummy[s, 0] - p[s, 0] if has else 0.0
+        dq1 = dummy[s, 1] - p[s, 1] if has else 0.0
+        r_s = math.hypot(dq0, dq1)
+        psi_c = math.atan2(dq1, dq0) if has else psi[s]
+        w_speed = math.hypot(dummy_vel[s, 0], dummy_vel[s, 1]) if has else v[s]
+        if windy:
+            v_g = math.hypot(
+                v[s] * math.cos(psi[s]) + wind[s, 0], v[s] * math.sin(psi[s]) + wind[s, 1]
+            )
+        else:
+            v_g = v[s]
+        d_v = w_speed - v_g
+        case1 = not cahr_any
+        case2 = not tahr_any
+        far = r_s > r_th
+        if case1:
+            case[s], des = 1, psi_a[s]
+        elif case2:
+            case[s], des = 2, psi_min[s]
+        elif far:
+            case[s], des = 3, psi_c
+        else:
+            case[s] = 4
+            des = math.atan2(
+                alpha * math.sin(psi_c) + beta * math.sin(psi_min[s]),
+                alpha * math.cos(psi_c) + beta * math.cos(psi_min[s]),
+            )
+        for c in range(n_c):
+            if case1:
+                admissible[s, c] = True
+            elif case2 or not soft_trig[s]:
+                admissible[s, c] = cahr[s, c]
+            else:
+                admissible[s, c] = cahr[s, c] and (
+                    abs(_wrap_pi(cand[s, c] - psi_min[s])) <= math.pi / 2
+                )
+        slow = case1 or case2
+        if slow:
+            v_des = v[s] + dv_min[s]
+        elif far:
+            v_des = v[s] + dv_max[s]
+        else:
+            v_des = v_g + k_v * d_v + k_r * r_s / dt
+        uc0, uc1 = math.cos(psi_c), math.sin(psi_c)
+        if windy:
+            # the desired direction is a course: the heading that makes it good (_crab)
+            w_perp = -wind[s, 0] * math.sin(des) + wind[s, 1] * math.cos(des)
+            ratio = _nmin(_nmax(w_perp / _nmax(v[s], 1.0), -1.0), 1.0)
+            des = _wrap_pi(des - math.asin(ratio))
+            if not slow and not far:
+                v_des = math.hypot(v_des * uc0 - wind[s, 0], v_des * uc1 - wind[s, 1])
+        if learned:
+            if has and r_s > 0.0:
+                w_los = (dummy_vel[s, 0] * dq0 + dummy_vel[s, 1] * dq1) / _nmax(r_s, 1e-9)
+            else:
+                w_los = 0.0
+            b = _nmax(w_speed - w_los, 0.0)
+            x = math.sqrt(b * b + 2.0 * brake_accel[s] * _nmax(r_s, 0.0)) - b
+            brake = w_speed + x
+            if windy:
+                brake = math.hypot(brake * uc0 - wind[s, 0], brake * uc1 - wind[s, 1])
+            if has and not slow:
+                v_des = _nmin(v_des, brake)
+        if not (has or slow):
+            v_des = v[s]
+        desired[s] = des
+        speed[s] = _nmin(_nmax(v_des, v_lo[s]), v_hi[s])
+    return case, desired, admissible, speed
+
+
+def table1(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    cand: FloatArray,
+    cahr: BoolArray,
+    psi_a: FloatArray,
+    psi_min: FloatArray,
+    soft_trig: BoolArray,
+    dummy_m: FloatArray,
+    dummy_vel_mps: FloatArray,
+    wind: FloatArray | None,
+    brake_mps2: FloatArray | None,
+    gains: tuple[float, float, float, float, float],
+) -> tuple[IntArray, FloatArray, BoolArray, FloatArray]:
+    """The part of ``CaseGuidance.__call__`` from eq. 41 to the speeds clipped to V_V: Table 1's
+    case (S,), desired heading (S,) (drift-corrected in ``wind``), admissible set (S, C) and
+    speed (S,). ``bounds`` = (v_lo, v_hi, dv_min, dv_max) (S,) each; ``brake_mps2`` (S,) the
+    deceleration the speed plan counts on (learned response; None: no braking bound);
+    ``gains`` = (alpha, r_TH, K_V, K_r, dt)."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    brake = np.zeros(n) if brake_mps2 is None else c(brake_mps2, np.float64)
+    v_lo, v_hi, dv_min, dv_max = (c(x, np.float64) for x in bounds)
+    alpha, r_th, k_v, k_r, dt = (float(x) for x in gains)
+    return _table1(  # type: ignore[no-any-return]
+        c(p, np.float64), c(psi, np.float64), c(v, np.float64), v_lo, v_hi, dv_min, dv_max,
+        c(cand, np.float64), c(cahr, np.bool_), c(psi_a, np.float64), c(psi_min, np.float64),
+        c(soft_trig, np.bool_), c(dummy_m, np.float64), c(dummy_vel_mps, np.float64), wnd,
+        wind is not None, brake, brake_mps2 is not None, alpha, r_th, k_v, k_r, dt,
+    )  # fmt: skip
+
+
+# ---- the safety filter and the choice (case_guidance.keep_safe, closest_admissible) ----------
+@_jit
+def _keep_safe(
+    admissible: NDArray[np.bool_], pen: FloatArray
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    n, n_c = pen.shape
+    choice = np.empty((n, n_c), np.bool_)
+    unsafe = np.empty(n, np.bool_)
+    for s in range(n):
+        any_safe = False
+        any_choice = False
+        low = np.inf
+        for c in range(n_c):
+            x = pen[s, c]
+            if x < 0.0:
+                any_safe = True
+                if admissible[s, c]:
+                    any_choice = True
+            if x < low or x != x:
+                if low == low:  # np.min: the first NaN wins
+                    low = x
+        unsafe[s] = not any_safe
+        for c in range(n_c):
+            if not any_safe:
+                choice[s, c] = pen[s, c] == low
+            elif any_choice:
+                choice[s, c] = admissible[s, c] and pen[s, c] < 0.0
+            else:
+                choice[s, c] = pen[s, c] < 0.0
+    return choice, unsafe
+
+
+def keep_safe(admissible: BoolArray, pen: FloatArray) -> tuple[BoolArray, BoolArray]:
+    """:func:`gcs.pipeline.case_guidance.keep_safe` compiled (bit-identical)."""
+    c = np.ascontiguousarray
+    return _keep_safe(c(admissible, np.bool_), c(pen, np.float64))  # type: ignore[no-any-return]
+
+
+@_jit
+def _closest(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: NDArray[np.bool_],
+    desired: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    spacing: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+    n, n_c = cand.shape
+    heading = np.empty(n)
+    change = np.empty(n)
+    idx = np.empty(n, np.int64)
+    exact = np.empty(n, np.bool_)
+    for s in range(n):
+        best = np.inf
+        i_best = 0
+        e_best = 0.0
+        first = True
+        for c in range(n_c):
+            e = abs(_wrap_pi(cand[s, c] - desired[s]))
+            x = e if admissible[s, c] else np.inf
+            if first:
+                best, i_best, e_best, first = x, c, e, False
+                if x != x:
+                    break
+            elif x < best or x != x:  # np.argmin: the least, or the first NaN
+                best, i_best, e_best = x, c, e
+                if x != x:
+                    break
+        d_des = _wrap_pi(desired[s] - psi[s])
+        ex = (d_des >= lo[s]) and (d_des <= hi[s]) and (e_best <= spacing[s])
+        idx[s] = i_best
+        exact[s] = ex
+        heading[s] = _wrap_pi(desired[s]) if ex else cand[s, i_best]
+        change[s] = d_des if ex else delta[s, i_best]
+    return heading, change, idx, exact
+
+
+def closest_admissible(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: BoolArray,
+    desired: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    spacing: FloatArray,
+) -> tuple[FloatArray, FloatArray, IntArray, BoolArray]:
+    """:func:`gcs.pipeline.case_guidance.closest_admissible` compiled (the grid's lo, hi and
+    spacing (S,) passed apart)."""
+    c = np.ascontiguousarray
+    return _closest(  # type: ignore[no-any-return]
+        c(psi, np.float64), c(cand, np.float64), c(delta, np.float64), c(admissible, np.bool_),
+        c(desired, np.float64), c(lo, np.float64), c(hi, np.float64), c(spacing, np.float64),
+    )  # fmt: skip
+
+
+# ---- the learned response's model (ResponseLearner.model) -----------------------------------
+@_jit
+def _argmin_flat(a: FloatArray, b: FloatArray) -> int:
+    """np.argmin of a + b (flat, same shape): the first least, or the first NaN."""
+    best = np.inf
+    k_best = 0
+    for k in range(a.size):
+        x = a[k] + b[k]
+        if x != x:
+            return k
+        if x < best:
+            best, k_best = x, k
+    return k_best
+
+
+@_jit
+def _response_model(
+    sse_h: FloatArray,
+    zh: FloatArray,
+    sse_v: FloatArray,
+    zv: FloatArray,
+    chi2: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Per UAV: the flat argmin of sse_h + zh, of sse_v + zv, and the least a_dn index whose
+    profile (min over tau_v, a_up) is within chi2 of the least (-1: chi2 <= 0); np.argmin's
+    and np.min's rules (the first least, the first NaN)."""
+    n = sse_h.shape[0]
+    n_d = sse_v.shape[3]
+    n_td = sse_v.shape[1] * sse_v.shape[2]
+    ih = np.empty(n, np.int64)
+    iv = np.empty(n, np.int64)
+    ib = np.full(n, -1, np.int64)
+    prof = np.empty(n_d)
+    nan_d = np.empty(n_d, np.bool_)
+    first = np.empty(n_d, np.int64)
+    for s in range(n):
+        ih[s] = _argmin_flat(sse_h[s].ravel(), zh[s].ravel())
+        a = sse_v[s].ravel()
+        b = zv[s].ravel()
+        # the profile over a_dn (the last axis): elementwise minima over the other two axes,
+        # a loop the compiler vectorises; NaN noted apart (np.min propagates it)
+        for d in range(n_d):
+            prof[d] = np.inf
+            nan_d[d] = False
+            first[d] = 0
+        for r in range(n_td):
+            o = r * n_d
+            for d in range(n_d):
+                x = a[o + d] + b[o + d]
+                less = x < prof[d]
+                prof[d] = x if less else prof[d]
+                first[d] = r if less else first[d]
+                nan_d[d] |= x != x
+        low = np.inf
+        any_nan = False
+        for d in range(n_d):
+            if nan_d[d]:
+                prof[d] = np.nan
+                any_nan = True
+            elif prof[d] < low:
+                low = prof[d]
+        if any_nan:
+            iv[s] = _argmin_flat(a, b)
+            low = np.nan
+        else:  # the first flat entry equal to the least (r-major: least r, then least d)
+            k_best = 0 if low == np.inf else a.size
+            for d in range(n_d):
+                k = first[d] * n_d + d
+                if prof[d] == low and k < k_best:
+                    k_best = k
+            iv[s] = k_best
+        if chi2 > 0.0:
+            top = low + chi2
+            ib[s] = 0  # np.argmax of all False
+            for d in range(n_d):
+                if prof[d] <= top:
+                    ib[s] = d
+                    break
+    return ih, iv, ib
+
+
+@_jit
+def _response_values(
+    sse_h: FloatArray,
+    zh: FloatArray,
+    sse_v: FloatArray,
+    zv: FloatArray,
+    g_tau_h: FloatArray,
+    g_alat: FloatArray,
+    g_tau_v: FloatArray,
+    g_acc: FloatArray,
+    chi2: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    ih, iv, ib = _response_model(sse_h, zh, sse_v, zv, chi2)
+    n = ih.size
+    n_a = sse_h.shape[2]
+    n_u, n_d = sse_v.shape[2], sse_v.shape[3]
+    tau_h, a_lat, tau_v = np.empty(n), np.empty(n), np.empty(n)
+    a_up, a_dn, brake = np.empty(n), np.empty(n), np.empty(n)
+    for s in range(n):
+        tau_h[s] = g_tau_h[ih[s] // n_a]
+        a_lat[s] = g_alat[ih[s] % n_a]
+        tau_v[s] = g_tau_v[iv[s] // (n_u * n_d)]
+        a_up[s] = g_acc[(iv[s] // n_d) % n_u]
+        a_dn[s] = g_acc[iv[s] % n_d]
+        brake[s] = a_dn[s] if ib[s] < 0 else _nmin(g_acc[ib[s]], a_dn[s])
+    return tau_h, a_lat, tau_v, a_up, a_dn, brake
+
+
+def response_model(
+    sse_h: FloatArray,
+    zh: FloatArray,
+    sse_v: FloatArray,
+    zv: FloatArray,
+    grids: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    brake_chi2: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:meth:`gcs.pipeline.response.ResponseLearner.model` compiled (bit-identical): the
+    grids' least-squares point (tau_h, a_lat, tau_v, a_up, a_dn) and the braking deceleration,
+    (S,) each; ``grids`` = (tau_h, a_lat, tau_v, acceleration) grid values."""
+    c = np.ascontiguousarray
+    g_th, g_al, g_tv, g_acc = (c(x, np.float64) for x in grids)
+    return _response_values(  # type: ignore[no-any-return]
+        c(sse_h, np.float64), c(zh, np.float64), c(sse_v, np.float64), c(zv, np.float64),
+        g_th, g_al, g_tv, g_acc, float(brake_chi2),
+    )  # fmt: skip
+
+
+# ---- turn planning under the learned response (CaseGuidance.commands, learned_command) -------
+@_jit
+def _commands(
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    n = v.size
+    w = np.empty(n)
+    caps = np.full(n, cap)
+    dv = np.empty((n, 1))
+    cap_v = np.empty(n)
+    for s in range(n):
+        w[s] = a_lat[s] / _nmax(v[s], 1.0)
+        d = speed[s] - v[s]
+        dv[s, 0] = d
+        cap_v[s] = _nmax(v_max[s] - v[s] if d >= 0.0 else v[s] - v_min[s], 0.0)
+    err_h = _lag_error_rows(change, dt, tau_h, w, w, caps, frac)
+    e = _lag_error_rows(dv, dt, tau_v, a_up, a_dn, cap_v, frac)
+    out_v = np.empty(n)
+    for s in range(n):
+        out_v[s] = _nmin(_nmax(v[s] + e[s, 0], v_min[s]), v_max[s]) - v[s]
+    return err_h, out_v
+
+
+def commands(
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """``case_guidance._heading_commands`` and ``_speed_commands`` in one compiled call: the
+    heading errors (S, C) whose learned response changes the heading by ``change`` (S, C) in
+    dt (at most ``cap``), and the speed change (S,) to command so that the airspeed is
+    ``speed`` (S,) after dt; ``model`` = (tau_h, a_lat, tau_v, a_up, a_dn) (S,) each, ``frac``
+    the inverse table's fractions (as :func:`gcs.pipeline.response.lag_error_for`'s)."""
+    c = np.ascontiguousarray
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    return _commands(  # type: ignore[no-any-return]
+        c(v, np.float64), c(speed, np.float64), c(change, np.float64), tau_h, a_lat, tau_v,
+        a_up, a_dn, c(v_min, np.float64), c(v_max, np.float64), float(dt), float(cap), frac,
+    )  # fmt: skip
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) every kernel of this module now, once per process,
+    on tiny inputs of the types the stages pass (C-contiguous, writeable float64 / bool / int64
+    arrays; the inverse table's fractions read-only, as response's cache keeps them), so that
+    no step compiles. A no-op with the kernels off."""
+    global _WARM
+    if _WARM or not enabled():
+        return
+    from gcs.pipeline.response import _fractions
+
+    f1, f2, f3 = np.ones(1), np.ones((1, 2)), np.ones((1, 3))
+    b2 = np.ones((1, 2), np.bool_)
+    model = (f1, f1, f1, f1, f1)
+    frac = np.linspace(0.0, 1.0, 2)
+    learned_reach(f1 * 20.0, model, f1, f1 * 30.0, 3.0, 2.0, frac)
+    hills = (f1, f1 * 0.0, f3, f3 * 100.0, np.ones((1, 2, 2)))
+    soft = (f2, np.ones((1, 2, 2)), f3 * -1e-6, f1)
+    for wind in (None, f2):
+        look_ahead(f3, f1, f1 * 20.0, f2, f2, f1, wind, hills, 10.0, soft, 1.1)
+        for brake in (None, f1):
+            table1(f3, f1, f1 * 20.0, (f1, f1, f1, f1), f2, b2, f1, f1, b2.any(axis=1), f2,
+                   f3, wind, brake, (1.0, 300.0, 0.5, 0.05, 3.0))  # fmt: skip
+    keep_safe(b2, f2)
+    closest_admissible(f1, f2, f2, b2, f1, f1, f1, f1)
+    response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
+                   np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
+    commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    _WARM = True
