@@ -9,11 +9,15 @@ Dask worker included) inherits the choice. :func:`use_kernels` switches at run t
 
 from __future__ import annotations
 
+import logging
 import os
+import tempfile
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -41,12 +45,69 @@ def use_kernels(on: bool) -> bool:
     return before
 
 
+def _fallback_cache_dir() -> str | None:
+    """A writable directory for numba's disk cache when neither the installed package's
+    ``__pycache__`` nor the user's cache directory is writable (a read-only install and home,
+    e.g. ``docker run --read-only`` with a tmpfs /tmp): the system's temporary directory, per
+    user; None if that is not writable either."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    path = os.path.join(tempfile.gettempdir(), f"standoff-numba-{uid}")
+    try:
+        os.makedirs(path, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError:
+        return None
+    return path
+
+
+CACHE_FALLBACK: str | None = None  # where the cache went instead ("off": not cached), if moved
+
+
+def _cached(make: Callable[[bool], Any], name: str) -> Any:
+    """``make(cache=True)``; where numba finds no writable place for its disk cache (it raises
+    "no locator available" when the function is decorated, which would make the import fail),
+    the cache moves to :func:`_fallback_cache_dir` (NUMBA_CACHE_DIR's setting, for this and
+    every later kernel), or, without one, the kernels compile in every process (once, at
+    warm-up) uncached. Logged once."""
+    global CACHE_FALLBACK
+    try:
+        return make(True)
+    except RuntimeError as exc:
+        if "no locator available" not in str(exc):
+            raise
+    if CACHE_FALLBACK is None:
+        where = _fallback_cache_dir()
+        CACHE_FALLBACK = where or "off"
+        if where is not None:
+            _numba.config.CACHE_DIR = where
+        log.warning(
+            "numba cannot write its disk cache next to the installed package nor in the user's "
+            "cache directory (%s): kernels cached in %s",
+            name,
+            where or "no directory (compiled in every process, at warm-up)",
+        )
+    if CACHE_FALLBACK != "off":
+        try:
+            return make(True)
+        except RuntimeError as exc:  # pragma: no cover - the directory was checked writable
+            if "no locator available" not in str(exc):
+                raise
+    return make(False)
+
+
 def jit(f: F) -> F:
     """numba.njit with numpy's floating-point error model (inf/NaN, no exceptions), its machine
-    code cached on disk (a new process loads it in milliseconds)."""
+    code cached on disk (a new process loads it in milliseconds; see :func:`_cached` where no
+    cache directory is writable)."""
     if _numba is None:  # pragma: no cover
         return f
-    return cast(F, _numba.njit(cache=True, error_model="numpy", nogil=True)(f))
+    return cast(
+        F,
+        _cached(
+            lambda cache: _numba.njit(cache=cache, error_model="numpy", nogil=True)(f),
+            f.__qualname__,
+        ),
+    )
 
 
 def vectorize(signature: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -56,6 +117,9 @@ def vectorize(signature: str) -> Callable[[Callable[..., Any]], Callable[..., An
     def wrap(f: Callable[..., Any]) -> Callable[..., Any]:
         if _numba is None:  # pragma: no cover
             return np.vectorize(f, otypes=[np.float64])
-        return cast(Callable[..., Any], _numba.vectorize([signature], cache=True)(f))
+        return cast(
+            Callable[..., Any],
+            _cached(lambda cache: _numba.vectorize([signature], cache=cache)(f), f.__qualname__),
+        )
 
     return wrap

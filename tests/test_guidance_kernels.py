@@ -151,8 +151,9 @@ def test_table1(threats: ThreatMap, seed: int, windy: bool, learned: bool) -> No
     trig[1], trig[3] = False, True
     bounds = (v - 5.0, v + 5.0, np.full(S, -6.0), np.full(S, 6.0))
     psi_a, psi_min = rng.uniform(-np.pi, np.pi, S), rng.uniform(-np.pi, np.pi, S)
+    wind, model = st["wind"] if windy else None, st["model"] if learned else None
     args = (st["p"], st["psi"], v, bounds, cand, in_va, psi_a, psi_min, trig, st["dummy"],
-            st["dummy_vel"], st["wind"] if windy else None, st["model"] if learned else None)  # fmt: skip
+            st["dummy_vel"], wind, model)  # fmt: skip
     ref, got = _both(lambda: g._table1(*args))
     _same(ref[0], got[0])  # the case
     _same(ref[1], got[1], 1e-12)  # the desired heading
@@ -233,9 +234,11 @@ def test_case_guidance_matches_reference(
     active = np.ones(S, bool)
     active[-1] = False
 
+    model, wind = st["model"] if learned else None, st["wind"] if windy else None
+
     def run() -> cg.GuidanceResult:
         return g(st["p"], st["psi"], st["v"], st["lim"], st["dummy"], st["dummy_vel"], threats,
-                 active, st["model"] if learned else None, st["wind"] if windy else None)  # fmt: skip
+                 active, model, wind)  # fmt: skip
 
     ref, got = _both(run)
     _same(ref.case, got.case)
@@ -258,3 +261,54 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
     assert [len(d.signatures) for d in dispatchers] == before
+
+
+# ---- numba's disk cache in a read-only install ------------------------------------------------
+def test_kernels_import_and_cache_where_no_cache_directory_is_writable(tmp_path: Path) -> None:
+    """Where numba finds no writable cache location (as in a read-only install with a read-only
+    home: simulated by allowing only NUMBA_CACHE_DIR's locator, pointed at an unwritable path),
+    the import does not fail: the cache moves to the temporary directory, and is written."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator",
+               NUMBA_CACHE_DIR="/proc/standoff-no-cache", TMPDIR=str(tmp_path))  # fmt: skip
+    code = (
+        "import numpy as np\n"
+        "from gcs import kernel_config\n"
+        "from gcs.pipeline import kernels\n"
+        "print(kernel_config.CACHE_FALLBACK)\n"
+        "print(float(kernels.lag_change(np.ones(1), 1.0, np.ones(1), np.ones(1), np.ones(1))[0]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=600, check=False)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    where, value = out.stdout.split()
+    assert where == str(tmp_path / f"standoff-numba-{os.getuid()}")
+    assert abs(float(value) - (1.0 - math.exp(-1.0))) < 1e-12
+    assert any(p.suffix == ".nbc" for p in Path(where).rglob("*"))  # the machine code was kept
+    assert "cannot write its disk cache" in out.stderr  # and the move was logged
+
+
+def test_kernels_compile_uncached_without_any_writable_directory(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from gcs import kernel_config
+
+    monkeypatch.setattr(kernel_config, "CACHE_FALLBACK", None)
+    monkeypatch.setattr(kernel_config, "_fallback_cache_dir", lambda: None)
+    asked: list[bool] = []
+
+    def make(cache: bool) -> str:
+        asked.append(cache)
+        if cache:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x'")
+        return "compiled"
+
+    assert kernel_config._cached(make, "f") == "compiled"
+    assert asked == [True, False] and kernel_config.CACHE_FALLBACK == "off"
+    with pytest.raises(RuntimeError, match="something else"):  # other errors are not hidden
+        kernel_config._cached(
+            lambda cache: (_ for _ in ()).throw(RuntimeError("something else")), "g"
+        )

@@ -576,7 +576,9 @@ class CaseGuidance:
         and the rest are evaluated against the union of the threats near any of them. Values
         >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
-        near, horizon = self._near_hills(p, v, threats, None if learned is None else learned[0], wind)
+        near, horizon = self._near_hills(
+            p, v, threats, None if learned is None else learned[0], wind
+        )
         rows = np.nonzero(np.any(near, axis=1))[0]
         if rows.size == 0:
             return None

@@ -272,7 +272,8 @@ def _look_ahead(
             g = soft_lam[q] * math.exp(-0.5 * (d0 * q0 + d1 * q1))
             gx += g * q0
             gy += g * q1
-        psi_min[s] = math.atan2(-(-gy), -(-gx))
+        grad_x, grad_y = -gx, -gy  # soft_grad: minus the sum (a zero sum gives -0.0)
+        psi_min[s] = math.atan2(-grad_y, -grad_x)
         if n_q:
             for k in range(2):
                 for q in range(n_q):
@@ -771,6 +772,7 @@ def warm_up() -> None:
 
     f1, f2, f3 = np.ones(1), np.ones((1, 2)), np.ones((1, 3))
     b2 = np.ones((1, 2), np.bool_)
+    b1 = np.ones(1, np.bool_)
     model = (f1, f1, f1, f1, f1)
     frac = np.linspace(0.0, 1.0, 2)
     learned_reach(f1 * 20.0, model, f1, f1 * 30.0, 3.0, 2.0, frac)
@@ -779,7 +781,7 @@ def warm_up() -> None:
     for wind in (None, f2):
         look_ahead(f3, f1, f1 * 20.0, f2, f2, f1, wind, hills, 10.0, soft, 1.1)
         for brake in (None, f1):
-            table1(f3, f1, f1 * 20.0, (f1, f1, f1, f1), f2, b2, f1, f1, b2.any(axis=1), f2,
+            table1(f3, f1, f1 * 20.0, (f1, f1, f1, f1), f2, b2, f1, f1, b1, f2,
                    f3, wind, brake, (1.0, 300.0, 0.5, 0.05, 3.0))  # fmt: skip
     keep_safe(b2, f2)
     closest_admissible(f1, f2, f2, b2, f1, f1, f1, f1)
