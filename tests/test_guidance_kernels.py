@@ -255,7 +255,7 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     mission = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
-             "_response_values", "_commands")  # fmt: skip
+             "_response_values", "_commands", "_dummy_plan")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
@@ -312,3 +312,57 @@ def test_kernels_compile_uncached_without_any_writable_directory(
         kernel_config._cached(
             lambda cache: (_ for _ in ()).throw(RuntimeError("something else")), "g"
         )
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_dummy_targets_match_reference(threats: ThreatMap, seed: int) -> None:
+    """Formation points, velocities and turns of 1-3 (and, through the numpy code, 4) followers
+    per target around paper-4uav's hills and air defences, some formations turned before."""
+    from gcs.pipeline.dummy_targets import DummyTargetPlanner
+
+    rng = np.random.default_rng(seed)
+    n_tgt = 4
+    target = np.zeros((n_tgt, 3))
+    target[:, :2] = tm_pick(threats, rng, n_tgt) + rng.normal(0.0, 400.0, (n_tgt, 2))
+    vel = rng.normal(0.0, 5.0, (n_tgt, 3))
+    heading = rng.uniform(-np.pi, np.pi, n_tgt)
+    sizes = [1, 2, 3, 4 if seed % 3 == 0 else 0]
+    assign = np.concatenate([np.full(k, n) for n, k in enumerate(sizes)]).astype(np.int64)
+    assign = np.concatenate([assign, [-1, n_tgt]])  # one idle UAV, one beyond the targets
+    rng.shuffle(assign)
+    uav = np.zeros((assign.size, 3))
+    uav[:, :2] = rng.normal(0.0, 3000.0, (assign.size, 2)) + target[0, :2]
+    uav[:, 2] = rng.uniform(300.0, 1200.0, assign.size)
+    prev = np.where(rng.random(n_tgt) < 0.4, np.deg2rad(rng.choice([-30.0, 20.0, 90.0])), 0.0)
+    for planner in (DummyTargetPlanner(g_th=0.6), DummyTargetPlanner(threat_margin_m=0.0),
+                    DummyTargetPlanner(avoid_threats=False)):  # fmt: skip
+        ref, got = _both(lambda p=planner: p(uav, assign, target, vel, heading, threats, prev))
+        _same(ref.position_m, got.position_m, 1e-12)
+        _same(ref.velocity_mps, got.velocity_mps)
+        _same(ref.offset_rad, got.offset_rad)
+
+
+def tm_pick(tm: ThreatMap, rng: np.random.Generator, n: int) -> np.ndarray:
+    """n points at hills or air defences, at random."""
+    hills = tm.hard_center_m[rng.integers(0, tm.n_hard, n), :2]
+    soft = tm.soft_center_m[rng.integers(0, tm.soft_intensity.size, n)]
+    return np.where(rng.random((n, 1)) < 0.5, hills, soft)
+
+
+def test_dummy_targets_cases_turn_formations(threats: ThreatMap) -> None:
+    """The cases above exercise the turn search: some formations turn, some stay."""
+    from gcs.pipeline.dummy_targets import DummyTargetPlanner
+
+    turned = stayed = 0
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        target = np.zeros((4, 3))
+        target[:, :2] = tm_pick(threats, rng, 4) + rng.normal(0.0, 400.0, (4, 2))
+        assign = np.array([0, 1, 1, 2, 2, 2, 3], np.int64)
+        uav = np.zeros((7, 3))
+        uav[:, 2] = 500.0
+        out = DummyTargetPlanner(g_th=0.6)(uav, assign, target, np.zeros((4, 3)), np.zeros(4),
+                                           threats, np.zeros(4))  # fmt: skip
+        turned += int((out.offset_rad != 0.0).sum())
+        stayed += int((out.offset_rad == 0.0).sum())
+    assert turned > 0 and stayed > 0

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from gcs.pipeline import guidance_kernels, kernels
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -77,6 +78,21 @@ class DummyTargetPlanner:
         to targets predicted at ``target_m`` (N, 2+) moving at ``target_vel_mps`` (N, 3) with
         heading ``target_heading_rad`` (N,); ``prev_offset_rad`` (N,) is the last step's turn."""
         n_uav, n_tgt = uav_m.shape[0], target_m.shape[0]
+        if kernels.enabled():  # target by target in one compiled loop, where it applies
+            prev_k = np.zeros(n_tgt) if prev_offset_rad is None else prev_offset_rad
+            (c, s, centre, axes, _), (sc, _, quad, lam) = (
+                threats.guidance_hills,
+                threats.guidance_soft,
+            )
+            params = (self.avoid_threats, self.standoff_m, self.psi0_rad, self.threat_margin_m,
+                      self.g_th)  # fmt: skip
+            pos, vel, turn, done = guidance_kernels.dummy_plan(
+                uav_m, np.asarray(assignment), target_m, target_vel_mps, target_heading_rad,
+                prev_k, params, (centre, c, s, axes, threats.hard_reach_m), (sc, quad, lam),
+                _OFFSETS,
+            )  # fmt: skip
+            if done:
+                return DummyTargets(pos, vel, turn)
         pos = np.full((n_uav, 2), np.nan)
         vel = np.full((n_uav, 3), np.nan)
         prev = np.zeros(n_tgt) if prev_offset_rad is None else np.asarray(prev_offset_rad, float)

@@ -757,6 +757,209 @@ def commands(
     )  # fmt: skip
 
 
+# ---- dummy targets (DummyTargetPlanner.__call__, eq. 32-34 and the formation turn) -----------
+@_jit
+def _point_flags(
+    px: float,
+    py: float,
+    z: float,
+    near: NDArray[np.bool_],
+    centre: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    axes: FloatArray,
+    margin: float,
+    soft_centre: FloatArray,
+    soft_quad: FloatArray,
+    soft_lam: FloatArray,
+    g_th: float,
+    terms: FloatArray,
+) -> int:
+    """DummyTargetPlanner._blocked's flags of one point: 1 inside a near hill grown by the
+    margin (at height z), 2 in the soft threats at G >= G_TH."""
+    flag = 0
+    for m in range(centre.shape[0]):
+        if not near[m]:
+            continue
+        dx, dy, dz = px - centre[m, 0], py - centre[m, 1], z - centre[m, 2]
+        u = cos_yaw[m] * dx + sin_yaw[m] * dy
+        vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
+        a0 = u / (axes[m, 0] + margin)
+        a1 = vv / (axes[m, 1] + margin)
+        a2 = dz / (axes[m, 2] + margin)
+        if 1.0 - a0 * a0 - a1 * a1 - a2 * a2 >= 0.0:
+            flag = 1
+            break
+    n_q = soft_lam.size
+    for q in range(n_q):
+        dx = px - soft_centre[q, 0]
+        dy = py - soft_centre[q, 1]
+        e = soft_quad[q, 0] * dx * dx + soft_quad[q, 1] * dx * dy
+        e += soft_quad[q, 2] * dy * dy
+        terms[q] = soft_lam[q] * math.exp(e)
+    if _pairwise_sum(terms, n_q) >= g_th:
+        flag += 2
+    return flag
+
+
+@_jit
+def _dummy_plan(
+    uav: FloatArray,
+    assignment: NDArray[np.int64],
+    target: FloatArray,
+    target_vel: FloatArray,
+    target_heading: FloatArray,
+    prev: FloatArray,
+    avoid: bool,
+    standoff: float,
+    psi0: float,
+    margin: float,
+    g_th: float,
+    centre: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    axes: FloatArray,
+    reach: FloatArray,
+    soft_centre: FloatArray,
+    soft_quad: FloatArray,
+    soft_lam: FloatArray,
+    turns: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
+    n_uav, n_tgt = uav.shape[0], target.shape[0]
+    n_m = centre.shape[0]
+    pos = np.full((n_uav, 2), np.nan)
+    vel = np.full((n_uav, 3), np.nan)
+    offsets = prev.copy()
+    count = np.zeros(n_tgt, np.int64)
+    for s in range(n_uav):
+        a = assignment[s]
+        if a >= 0 and a < n_tgt:
+            count[a] += 1
+    for n in range(n_tgt):
+        if count[n] > 3 or (avoid and n_m > 0 and margin == 0.0):
+            return pos, vel, offsets, False  # the numpy code (scipy's assignment; eq. 1 itself)
+    members = np.empty(3, np.int64)
+    base = np.empty(3)
+    pts = np.empty((3, 2))
+    near = np.zeros(n_m, np.bool_)
+    terms = np.empty(soft_lam.size)
+    two_pi = 2.0 * np.pi
+    for n in range(n_tgt):
+        k = count[n]
+        if k == 0:
+            continue
+        j = 0
+        z = np.inf
+        for s in range(n_uav):
+            if assignment[s] == n:
+                members[j] = s
+                j += 1
+                if uav[s, 2] < z or uav[s, 2] != uav[s, 2]:
+                    z = uav[s, 2] if z == z else z
+        dpsi = np.pi / 2.0 if k == 2 else two_pi / max(k, 1)
+        for i in range(k):
+            base[i] = target_heading[n] + psi0 + dpsi * i  # eq. 32
+        off = 0.0
+        if avoid:
+            for m in range(n_m):
+                if margin != 0.0:
+                    dcx = centre[m, 0] - target[n, 0]
+                    dcy = centre[m, 1] - target[n, 1]
+                    near[m] = math.hypot(dcx, dcy) <= standoff + (reach[m] + margin) + 1.0
+                else:
+                    near[m] = False
+            turned = abs(prev[n]) >= 1e-9
+            bad0 = 0
+            for i in range(k):
+                px = math.cos(base[i]) * standoff + target[n, 0]
+                py = math.sin(base[i]) * standoff + target[n, 1]
+                bad0 |= _point_flags(px, py, z, near, centre, cos_yaw, sin_yaw, axes, margin,
+                                     soft_centre, soft_quad, soft_lam, g_th, terms)  # fmt: skip
+            if bad0 != 0 or turned:
+                best_score = np.inf
+                for c in range(turns.size):
+                    bad = 0
+                    for i in range(k):
+                        ang = base[i] + turns[c]
+                        px = math.cos(ang) * standoff + target[n, 0]
+                        py = math.sin(ang) * standoff + target[n, 1]
+                        bad |= _point_flags(px, py, z, near, centre, cos_yaw, sin_yaw, axes,
+                                            margin, soft_centre, soft_quad, soft_lam, g_th,
+                                            terms)  # fmt: skip
+                    x = turns[c] - prev[n]
+                    change = abs(math.atan2(math.sin(x), math.cos(x)))
+                    score = 4.0 * ((bad & 1) > 0) + 2.0 * ((bad & 2) > 0)
+                    score = score + abs(turns[c]) / two_pi + change / (4.0 * np.pi)
+                    if score < best_score:
+                        best_score, off = score, turns[c]
+        offsets[n] = off
+        for i in range(k):
+            ang = base[i] + off
+            pts[i, 0] = math.cos(ang) * standoff + target[n, 0]
+            pts[i, 1] = math.sin(ang) * standoff + target[n, 1]
+        # which follower takes which point: the least total distance (first such permutation)
+        if k == 1:
+            pos[members[0], 0], pos[members[0], 1] = pts[0, 0], pts[0, 1]
+        else:
+            best_total = np.inf
+            p0, p1, p2 = 0, 1, 2
+            for a0 in range(k):
+                for a1 in range(k):
+                    if a1 == a0:
+                        continue
+                    for a2 in range(k if k == 3 else 1):
+                        if k == 3 and (a2 == a0 or a2 == a1):
+                            continue
+                        u0, u1 = members[0], members[1]
+                        t = 0.0 + math.hypot(uav[u0, 0] - pts[a0, 0], uav[u0, 1] - pts[a0, 1])
+                        t += math.hypot(uav[u1, 0] - pts[a1, 0], uav[u1, 1] - pts[a1, 1])
+                        if k == 3:
+                            u2 = members[2]
+                            t += math.hypot(uav[u2, 0] - pts[a2, 0], uav[u2, 1] - pts[a2, 1])
+                        if t < best_total:
+                            best_total, p0, p1, p2 = t, a0, a1, a2
+            chosen = (p0, p1, p2)
+            for i in range(k):
+                pos[members[i], 0] = pts[chosen[i], 0]
+                pos[members[i], 1] = pts[chosen[i], 1]
+        for i in range(k):
+            for d in range(3):
+                vel[members[i], d] = target_vel[n, d]  # eq. 33
+    return pos, vel, offsets, True
+
+
+def dummy_plan(
+    uav_m: FloatArray,
+    assignment: IntArray,
+    target_m: FloatArray,
+    target_vel_mps: FloatArray,
+    target_heading_rad: FloatArray,
+    prev_offset_rad: FloatArray,
+    params: tuple[bool, float, float, float, float],
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray],
+    turns: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
+    """:class:`gcs.pipeline.dummy_targets.DummyTargetPlanner`'s points, velocities and formation
+    turns compiled, target by target: ``params`` = (avoid_threats, R_sf, psi_0, margin, G_TH),
+    ``hills`` = (centres (M1, 3), cos yaw, sin yaw, semi-axes (M1, 3), reach (M1,)), ``soft`` =
+    (centres (M2, 2), the -1/2 d^T Q^-1 d coefficients (M2, 3), intensities (M2,)), ``turns``
+    the candidate turns in order. The last value is False (nothing computed) where the numpy
+    code must run: a target with more than three followers (scipy's assignment) or hills
+    checked without a margin (eq. 1 itself)."""
+    c = np.ascontiguousarray
+    avoid, standoff, psi0, margin, g_th = params
+    centre, cy, sy, axes, reach = (c(x, np.float64) for x in hills)
+    sc, quad, lam = (c(x, np.float64) for x in soft)
+    return _dummy_plan(  # type: ignore[no-any-return]
+        c(uav_m, np.float64), c(assignment, np.int64), c(target_m, np.float64),
+        c(target_vel_mps, np.float64), c(target_heading_rad, np.float64),
+        c(prev_offset_rad, np.float64), bool(avoid), float(standoff), float(psi0),
+        float(margin), float(g_th), centre, cy, sy, axes, reach, sc, quad, lam,
+        c(turns, np.float64),
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -788,4 +991,6 @@ def warm_up() -> None:
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
                    np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    dummy_plan(f3, np.zeros(1, np.int64), f3, f3, f1, f1 * 0.0, (True, 500.0, 2.0, 100.0, 1.1),
+               (f3, f1, f1 * 0.0, f3 * 100.0, f1 * 100.0), (f2, f3 * -1e-6, f1), f2[0])  # fmt: skip
     _WARM = True
