@@ -255,7 +255,7 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     mission = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
-             "_response_values", "_commands", "_dummy_plan")  # fmt: skip
+             "_response_values", "_commands", "_dummy_plan", "_response_update")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
@@ -366,3 +366,41 @@ def test_dummy_targets_cases_turn_formations(threats: ThreatMap) -> None:
         turned += int((out.offset_rad != 0.0).sum())
         stayed += int((out.offset_rad == 0.0).sum())
     assert turned > 0 and stayed > 0
+
+
+@pytest.mark.parametrize("learn", [True, False])
+def test_response_update_state_matches_reference(learn: bool) -> None:
+    """Every field of the learned state after steps with invalid UAVs, missing commands, a
+    telemetry gap and commands too small to learn from."""
+    n = 5
+    learner = ResponseLearner(*(np.full(n, x) for x in (2.0, 6.0, 3.0, 1.0, 1.5)), learn=learn)
+
+    def fly() -> list[Any]:
+        rng = np.random.default_rng(9)
+        st = learner.start()
+        psi, v = np.zeros(n), np.full(n, 25.0)
+        out = []
+        for k in range(10):
+            valid = np.ones(n, bool)
+            valid[1] = k % 3 != 0
+            t = 3.0 * k + (20.0 if k == 6 else 0.0)  # a gap past max_gap_s
+            heading = psi.copy()
+            heading[2] = np.nan if k == 4 else heading[2]
+            st = learner.update(st, t, heading, v, valid)
+            out.append(st)
+            cmd_h, cmd_v = psi + rng.normal(0, 0.6, n), v + rng.normal(0, 3.0, n)
+            cmd_h[3], cmd_v[3] = np.nan, np.nan  # no command sent
+            cmd_h[4] = psi[4] + 1e-4  # below min_heading_error_rad
+            st = learner.sent(st, cmd_h, cmd_v)
+            psi, v = psi + 0.5 * (cmd_h - psi), v + 0.4 * (cmd_v - v)
+            psi[3], v[3] = 0.1 * k, 25.0
+        return out
+
+    ref, got = _both(fly)
+    for a, b in zip(ref, got, strict=True):
+        for name in ("sse_h", "sse_v"):
+            _same(getattr(a, name), getattr(b, name), 1e-12)
+        for name in ("last_time_s", "last_heading_rad", "last_speed_mps", "cmd_heading_rad",
+                     "cmd_speed_mps", "samples_h", "samples_v"):  # fmt: skip
+            _same(getattr(a, name), getattr(b, name))
+    assert (ref[-1].samples_h > 0).any() == learn

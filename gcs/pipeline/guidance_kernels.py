@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.kernels import _lag1, _lag_error_rows, _wrap_pi
+from gcs.pipeline.kernels import _lag1, _lag_error_rows, _sse_heading, _sse_speed, _wrap_pi
 
 log = logging.getLogger(__name__)
 
@@ -960,6 +960,142 @@ def dummy_plan(
     )  # fmt: skip
 
 
+# ---- the learned response's update (ResponseLearner.update) ----------------------------------
+_FMAX = float(np.finfo(np.float64).max)
+
+
+@_jit
+def _nan_to_num(x: float) -> float:
+    """bearings.nan_to_num of one value (NaN -> 0, +-inf -> +-max float)."""
+    if x != x:
+        return 0.0
+    return min(max(x, -_FMAX), _FMAX)
+
+
+@_jit
+def _response_update(
+    sse_h: FloatArray,
+    sse_v: FloatArray,
+    last_t: FloatArray,
+    last_h: FloatArray,
+    last_v: FloatArray,
+    cmd_h: FloatArray,
+    cmd_v: FloatArray,
+    n_h: FloatArray,
+    n_v: FloatArray,
+    time_s: float,
+    psi1: FloatArray,
+    v1: FloatArray,
+    valid: NDArray[np.bool_],
+    learn: bool,
+    lam: float,
+    max_gap: float,
+    sd_h: tuple[float, float, float],
+    sd_v: tuple[float, float, float],
+    g_tau_h: FloatArray,
+    g_alat: FloatArray,
+    g_tau_v: FloatArray,
+    g_acc: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    n = psi1.size
+    ok = np.empty(n, np.bool_)
+    have = np.empty(n, np.bool_)
+    any_have = False
+    for s in range(n):
+        ok[s] = valid[s] and math.isfinite(psi1[s]) and math.isfinite(v1[s])
+        dt = time_s - last_t[s]
+        h = ok[s] and math.isfinite(dt) and dt > 1e-3 and dt <= max_gap
+        h = h and math.isfinite(last_h[s]) and math.isfinite(last_v[s])
+        have[s] = h
+        any_have = any_have or h
+    out_h, out_v = sse_h, sse_v
+    new_nh, new_nv = n_h.copy(), n_v.copy()
+    if learn and any_have:
+        dt_ = np.empty(n)
+        psi0 = np.empty(n)
+        v0 = np.empty(n)
+        v_mean = np.empty(n)
+        for s in range(n):
+            dt_[s] = time_s - last_t[s] if have[s] else 1.0
+            psi0[s] = last_h[s] if have[s] else 0.0
+            v0[s] = last_v[s] if have[s] else 1.0
+            v_mean[s] = _nmax(0.5 * (v0[s] + (v1[s] if have[s] else v0[s])), 1.0)
+        # heading: the change over the step against the grid's predictions
+        rows = np.empty(n, np.intp)
+        e_r, dt_r, vm_r, obs_r, sd_r = (
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+            np.empty(n),
+        )
+        r = 0
+        for s in range(n):
+            e = _wrap_pi(_nan_to_num(cmd_h[s]) - psi0[s])
+            if have[s] and math.isfinite(cmd_h[s]) and abs(e) >= sd_h[2]:
+                rows[r], e_r[r], dt_r[r], vm_r[r] = s, e, dt_[s], v_mean[s]
+                obs_r[r] = _wrap_pi(psi1[s] - psi0[s])
+                sd_r[r] = sd_h[0] + sd_h[1] * abs(e)
+                new_nh[s] += 1.0
+                r += 1
+        if r:
+            out_h = _sse_heading(sse_h, rows[:r], e_r[:r], dt_r[:r], vm_r[:r], obs_r[:r],
+                                 sd_r[:r], g_tau_h, g_alat, lam)  # fmt: skip
+        # speed
+        r = 0
+        for s in range(n):
+            e = _nan_to_num(cmd_v[s]) - v0[s]
+            if have[s] and math.isfinite(cmd_v[s]) and abs(e) >= sd_v[2]:
+                rows[r], e_r[r], dt_r[r] = s, e, dt_[s]
+                obs_r[r] = v1[s] - v0[s]
+                sd_r[r] = sd_v[0] + sd_v[1] * abs(e)
+                new_nv[s] += 1.0
+                r += 1
+        if r:
+            out_v = _sse_speed(sse_v, rows[:r], e_r[:r], dt_r[:r], obs_r[:r], sd_r[:r], g_tau_v,
+                               g_acc, lam)  # fmt: skip
+    t_out = np.empty(n)
+    h_out = np.empty(n)
+    v_out = np.empty(n)
+    for s in range(n):
+        t_out[s] = time_s if ok[s] else np.nan
+        h_out[s] = psi1[s] if ok[s] else np.nan
+        v_out[s] = v1[s] if ok[s] else np.nan
+    return out_h, out_v, new_nh, new_nv, t_out, h_out, v_out
+
+
+def response_update(
+    state: tuple[FloatArray, ...],
+    time_s: float,
+    heading_rad: FloatArray,
+    speed_mps: FloatArray,
+    valid: BoolArray,
+    learn: bool,
+    forgetting: float,
+    max_gap_s: float,
+    sd_h: tuple[float, float, float],
+    sd_v: tuple[float, float, float],
+    grids: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+) -> tuple[FloatArray, ...]:
+    """:meth:`gcs.pipeline.response.ResponseLearner.update` compiled: ``state`` = (sse_h,
+    sse_v, last time, heading, speed, commanded heading, speed, heading samples, speed samples);
+    ``sd_h`` / ``sd_v`` = (absolute sd, relative sd, least command error); returns the new
+    (sse_h, sse_v, heading samples, speed samples, last time, heading, speed). The SSE grids are
+    new arrays where they learned, the given ones otherwise."""
+    c = np.ascontiguousarray
+    st = tuple(c(x, np.float64) for x in state)
+    return _response_update(  # type: ignore[no-any-return]
+        st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7], st[8], float(time_s),
+        c(heading_rad, np.float64), c(speed_mps, np.float64), c(valid, np.bool_), bool(learn),
+        float(forgetting), float(max_gap_s), _floats3(sd_h), _floats3(sd_v),
+        *(c(g, np.float64) for g in grids),
+    )  # fmt: skip
+
+
+def _floats3(x: tuple[float, float, float]) -> tuple[float, float, float]:
+    return float(x[0]), float(x[1]), float(x[2])
+
+
 _WARM = False
 
 
@@ -991,6 +1127,12 @@ def warm_up() -> None:
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
                    np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    nan = f1 * np.nan
+    for learn in (True, False):
+        state = (np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)), f1 * 0.0, f1, f1 * 20.0, f1 * 2.0,
+                 f1 * 25.0, f1 * 0.0, f1 * 0.0)  # fmt: skip
+        response_update(state, 1.0, nan, nan, b1, learn, 0.97, 10.0, (0.01, 0.1, 0.01),
+                        (0.1, 0.1, 0.2), (frac, frac, frac, frac))  # fmt: skip
     dummy_plan(f3, np.zeros(1, np.int64), f3, f3, f1, f1 * 0.0, (True, 500.0, 2.0, 100.0, 1.1),
                (f3, f1, f1 * 0.0, f3 * 100.0, f1 * 100.0), (f2, f3 * -1e-6, f1), f2[0])  # fmt: skip
     _WARM = True

@@ -385,6 +385,23 @@ class ResponseLearner:
     ) -> ResponseState:
         """Learn from the telemetry at ``time_s`` (UAVs where ``valid``) against the last sample
         and the commands sent after it; the new telemetry becomes the last sample."""
+        if kernels.enabled():  # the whole update in one compiled call
+            st = state
+            sse_h, sse_v, n_h, n_v, t1, h1, s1 = guidance_kernels.response_update(
+                (st.sse_h, st.sse_v, st.last_time_s, st.last_heading_rad, st.last_speed_mps,
+                 st.cmd_heading_rad, st.cmd_speed_mps, st.samples_h, st.samples_v),
+                time_s, heading_rad, speed_mps, valid, self.learn, self.forgetting,
+                self.max_gap_s,
+                (self.heading_sd_rad, self.heading_sd_rel, self.min_heading_error_rad),
+                (self.speed_sd_mps, self.speed_sd_rel, self.min_speed_error_mps),
+                (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc),
+            )  # fmt: skip
+            nan = np.full(t1.shape, np.nan)
+            return replace(
+                state, sse_h=sse_h, sse_v=sse_v, last_time_s=t1, last_heading_rad=h1,
+                last_speed_mps=s1, cmd_heading_rad=nan, cmd_speed_mps=nan.copy(), samples_h=n_h,
+                samples_v=n_v,
+            )  # fmt: skip
         psi1 = np.asarray(heading_rad, float)
         v1 = np.asarray(speed_mps, float)
         ok = np.asarray(valid, bool) & np.isfinite(psi1) & np.isfinite(v1)
