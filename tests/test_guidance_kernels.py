@@ -255,7 +255,8 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     mission = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
-             "_response_values", "_commands", "_dummy_plan", "_response_update")  # fmt: skip
+             "_response_values", "_commands", "_dummy_plan", "_response_update",
+             "_near_hills")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
@@ -404,3 +405,27 @@ def test_response_update_state_matches_reference(learn: bool) -> None:
                      "cmd_speed_mps", "samples_h", "samples_v"):  # fmt: skip
             _same(getattr(a, name), getattr(b, name))
     assert (ref[-1].samples_h > 0).any() == learn
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("windy", [False, True])
+@pytest.mark.parametrize("learned", [False, True])
+def test_near_hills(threats: ThreatMap, seed: int, windy: bool, learned: bool) -> None:
+    st = _state(threats, seed)
+    g = CaseGuidance()
+    model, wind = st["model"] if learned else None, st["wind"] if windy else None
+    ref, got = _both(lambda: g._near_hills(st["p"], st["v"], threats, model, wind))
+    _same(ref, got)
+    assert ref[0].any() and not ref[0].all()
+
+
+def test_wrap_is_wrap_pi_bit_for_bit() -> None:
+    from gcs.pipeline.bearings import wrap_pi
+
+    rng = np.random.default_rng(2)
+    x = np.concatenate([rng.uniform(-20.0, 20.0, 4000), rng.uniform(-4.0, 4.0, 4000)])
+    x = np.concatenate([x, [np.pi, -np.pi, 0.0, -0.0, 2 * np.pi, -2 * np.pi, 1e300,
+                            np.nextafter(np.pi, 0.0), np.nextafter(-np.pi, 0.0)]])  # fmt: skip
+    got = np.array([guidance_kernels._wrap(float(a)) for a in x])
+    ref = wrap_pi(x)
+    assert np.array_equal(got, ref) and np.array_equal(np.signbit(got), np.signbit(ref))

@@ -536,6 +536,12 @@ class CaseGuidance:
         """Which hills (S, M1) each UAV's flown-forward paths can reach (horizontally, grown by
         the margin) and the paths' horizon (s): ``horizon_s``, or under the learned ``model``
         as long as it needs to turn away."""
+        if kernels.enabled():  # the same tests compiled (guidance_kernels.near_hills)
+            return guidance_kernels.near_hills(
+                p, v, None if model is None else (model.heading_tau_s, model.lateral_accel_mps2),
+                wind, (threats.hard_center_m, threats.hard_reach_m), self.margin_m,
+                (self.horizon_s, self.max_horizon_s),
+            )  # fmt: skip
         horizon = self.horizon_s
         if model is not None:  # look as far as the learned response needs to turn away
             need = model.heading_tau_s + 0.5 * np.pi / model.turn_rate_radps(v)

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.kernels import _lag1, _lag_error_rows, _sse_heading, _sse_speed, _wrap_pi
+from gcs.pipeline.kernels import _lag1, _lag_error_rows, _sse_heading, _sse_speed
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,17 @@ BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 _jit = kernel_config.jit
 enabled = kernel_config.enabled
+
+
+@_jit
+def _wrap(a: float) -> float:
+    """bearings.wrap_pi of one angle, pi - mod(pi - a, 2 pi) (kernels._wrap_pi), the float
+    modulo skipped where pi - a already lies in [0, 2 pi) (it returns its argument there:
+    the same bits, a tenth of the time)."""
+    x = math.pi - a
+    if x >= 0.0 and x < 2.0 * math.pi:
+        return math.pi - x
+    return math.pi - (x % (2.0 * math.pi))
 
 
 @_jit
@@ -182,7 +193,7 @@ def _look_ahead(
     cand = np.empty((n, n_c))
     for s in range(n):
         for c in range(n_c):
-            cand[s, c] = _wrap_pi(psi[s] + delta[s, c])
+            cand[s, c] = _wrap(psi[s] + delta[s, c])
     # eq. 44-45: the end points of the 90-degree turns (S, 2, 2)
     look = np.empty((n, 2, 2))
     for s in range(n):
@@ -250,7 +261,7 @@ def _look_ahead(
                     esc = math.atan2(dy, dx)
                 if trig[s, m]:
                     for c in range(n_c):
-                        if not abs(_wrap_pi(cand[s, c] - esc)) <= math.pi / 2:
+                        if not abs(_wrap(cand[s, c] - esc)) <= math.pi / 2:
                             in_va[s, c] = False
                     x = f_max[s, m]
                     if (x > worst_f or x != x) and worst_f == worst_f:  # np.argmax's rule
@@ -360,7 +371,7 @@ def _table1(
             if ok:
                 cahr_any = True
                 if soft_trig[s]:
-                    ok = abs(_wrap_pi(cand[s, c] - psi_min[s])) <= math.pi / 2
+                    ok = abs(_wrap(cand[s, c] - psi_min[s])) <= math.pi / 2
                 if ok:
                     tahr_any = True
         has = True
@@ -401,7 +412,7 @@ def _table1(
                 admissible[s, c] = cahr[s, c]
             else:
                 admissible[s, c] = cahr[s, c] and (
-                    abs(_wrap_pi(cand[s, c] - psi_min[s])) <= math.pi / 2
+                    abs(_wrap(cand[s, c] - psi_min[s])) <= math.pi / 2
                 )
         slow = case1 or case2
         if slow:
@@ -415,7 +426,7 @@ def _table1(
             # the desired direction is a course: the heading that makes it good (_crab)
             w_perp = -wind[s, 0] * math.sin(des) + wind[s, 1] * math.cos(des)
             ratio = _nmin(_nmax(w_perp / _nmax(v[s], 1.0), -1.0), 1.0)
-            des = _wrap_pi(des - math.asin(ratio))
+            des = _wrap(des - math.asin(ratio))
             if not slow and not far:
                 v_des = math.hypot(v_des * uc0 - wind[s, 0], v_des * uc1 - wind[s, 1])
         if learned:
@@ -532,7 +543,7 @@ def _closest(
         e_best = 0.0
         first = True
         for c in range(n_c):
-            e = abs(_wrap_pi(cand[s, c] - desired[s]))
+            e = abs(_wrap(cand[s, c] - desired[s]))
             x = e if admissible[s, c] else np.inf
             if first:
                 best, i_best, e_best, first = x, c, e, False
@@ -542,11 +553,11 @@ def _closest(
                 best, i_best, e_best = x, c, e
                 if x != x:
                     break
-        d_des = _wrap_pi(desired[s] - psi[s])
+        d_des = _wrap(desired[s] - psi[s])
         ex = (d_des >= lo[s]) and (d_des <= hi[s]) and (e_best <= spacing[s])
         idx[s] = i_best
         exact[s] = ex
-        heading[s] = _wrap_pi(desired[s]) if ex else cand[s, i_best]
+        heading[s] = _wrap(desired[s]) if ex else cand[s, i_best]
         change[s] = d_des if ex else delta[s, i_best]
     return heading, change, idx, exact
 
@@ -755,6 +766,67 @@ def commands(
         c(v, np.float64), c(speed, np.float64), c(change, np.float64), tau_h, a_lat, tau_v,
         a_up, a_dn, c(v_min, np.float64), c(v_max, np.float64), float(dt), float(cap), frac,
     )  # fmt: skip
+
+
+# ---- which hills the safety check's paths can reach (CaseGuidance._near_hills) --------------
+@_jit
+def _near_hills(
+    p: FloatArray,
+    v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    learned: bool,
+    wind: FloatArray,
+    windy: bool,
+    centre: FloatArray,
+    reach_m: FloatArray,
+    margin: float,
+    horizon_s: float,
+    max_horizon_s: float,
+) -> tuple[NDArray[np.bool_], float]:
+    n, n_m = p.shape[0], centre.shape[0]
+    horizon = horizon_s
+    if learned:
+        top = -np.inf
+        for s in range(n):
+            need = tau_h[s] + 0.5 * np.pi / (a_lat[s] / _nmax(v[s], 1.0))
+            if (need > top or need != need) and top == top:
+                top = need
+        horizon = _nmin(_nmax(top, horizon_s), max_horizon_s)
+    near = np.empty((n, n_m), np.bool_)
+    for s in range(n):
+        reach = v[s] * horizon + 1.0
+        if windy:
+            reach = reach + math.hypot(wind[s, 0], wind[s, 1]) * horizon
+        for m in range(n_m):
+            d = math.hypot(p[s, 0] - centre[m, 0], p[s, 1] - centre[m, 1])
+            near[s, m] = d <= reach + (reach_m[m] + margin)
+    return near, horizon
+
+
+def near_hills(
+    p: FloatArray,
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray] | None,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray],
+    margin_m: float,
+    horizons: tuple[float, float],
+) -> tuple[BoolArray, float]:
+    """``CaseGuidance._near_hills`` compiled: which hills (S, M1) the flown paths can reach
+    and their horizon (s); ``model`` = (tau_h, a_lat) (S,) of the learned response (None: the
+    fixed horizon), ``hills`` = (centres (M1, 3), reach (M1,)), ``horizons`` = (horizon_s,
+    max_horizon_s)."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    tau_h, a_lat = (np.zeros(n), np.zeros(n)) if model is None else model
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    near, horizon = _near_hills(
+        c(p, np.float64), c(v, np.float64), c(tau_h, np.float64), c(a_lat, np.float64),
+        model is not None, wnd, wind is not None, c(hills[0], np.float64),
+        c(hills[1], np.float64), float(margin_m), float(horizons[0]), float(horizons[1]),
+    )  # fmt: skip
+    return near, float(horizon)
 
 
 # ---- dummy targets (DummyTargetPlanner.__call__, eq. 32-34 and the formation turn) -----------
@@ -1031,10 +1103,10 @@ def _response_update(
         )
         r = 0
         for s in range(n):
-            e = _wrap_pi(_nan_to_num(cmd_h[s]) - psi0[s])
+            e = _wrap(_nan_to_num(cmd_h[s]) - psi0[s])
             if have[s] and math.isfinite(cmd_h[s]) and abs(e) >= sd_h[2]:
                 rows[r], e_r[r], dt_r[r], vm_r[r] = s, e, dt_[s], v_mean[s]
-                obs_r[r] = _wrap_pi(psi1[s] - psi0[s])
+                obs_r[r] = _wrap(psi1[s] - psi0[s])
                 sd_r[r] = sd_h[0] + sd_h[1] * abs(e)
                 new_nh[s] += 1.0
                 r += 1
@@ -1127,6 +1199,9 @@ def warm_up() -> None:
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
                    np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    for model_ in (None, (f1, f1)):
+        for wind in (None, f2):
+            near_hills(f3, f1 * 20.0, model_, wind, (f3, f1), 100.0, (6.0, 20.0))
     nan = f1 * np.nan
     for learn in (True, False):
         state = (np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)), f1 * 0.0, f1, f1 * 20.0, f1 * 2.0,
