@@ -256,7 +256,7 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
              "_response_values", "_commands", "_dummy_plan", "_response_update",
-             "_near_hills")  # fmt: skip
+             "_near_hills", "_allocation_costs", "_allocation_result")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
@@ -429,3 +429,19 @@ def test_wrap_is_wrap_pi_bit_for_bit() -> None:
     got = np.array([guidance_kernels._wrap(float(a)) for a in x])
     ref = wrap_pi(x)
     assert np.array_equal(got, ref) and np.array_equal(np.signbit(got), np.signbit(ref))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_allocation_matches_reference(seed: int) -> None:
+    """K-coverage with free UAVs, inactive UAVs and degraded coverage (fewer UAVs than N K)."""
+    from gcs.pipeline.allocation import KCoverageAllocator
+
+    rng = np.random.default_rng(seed)
+    n_uav, n_tgt, k = int(rng.integers(1, 13)), int(rng.integers(1, 5)), int(rng.integers(1, 4))
+    uav = rng.normal(0.0, 2000.0, (n_uav, 3))
+    tgt = rng.normal(0.0, 2000.0, (n_tgt, 3))
+    active = rng.random(n_uav) < 0.8
+    ref, got = _both(lambda: KCoverageAllocator(coverage_k=k)(uav, tgt, active))
+    _same(ref.target, got.target)
+    _same(ref.covered, got.covered)
+    assert ref.cost_m == got.cost_m

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from gcs.pipeline import guidance_kernels, kernels
 from gcs.pipeline.bearings import row_norm
 
 FloatArray = NDArray[np.float64]
@@ -51,20 +52,25 @@ class KCoverageAllocator:
         """Allocate UAVs at ``uav_m`` (S, 2+) to targets predicted at ``target_m`` (N, 2+)."""
         n_uav, n_tgt = uav_m.shape[0], target_m.shape[0]
         act = np.ones(n_uav, bool) if active is None else np.asarray(active, bool)
+        k = self.coverage_k
+        if kernels.enabled() and n_tgt:  # the numpy work around scipy's solver, compiled
+            n_use = int(np.count_nonzero(act))
+            if n_use:
+                n_cover = n_tgt if n_use >= n_tgt * k else self._degraded(n_use, n_tgt)
+                idx, d, cost = guidance_kernels.allocation_costs(uav_m, target_m, act, k, n_cover)
+                assigned = linear_sum_assignment(cost)
+                target, covered, total = guidance_kernels.allocation_result(
+                    idx, d, cost, assigned, n_cover, k, n_uav
+                )
+                return Allocation(target, covered, total)
         out = np.full(n_uav, -1, np.int64)
         idx = np.nonzero(act)[0]
-        k = self.coverage_k
         if n_tgt == 0 or idx.size == 0:
             return Allocation(out, np.zeros(n_tgt, bool), 0.0)
         d = row_norm(uav_m[idx, None, :2] - target_m[None, :, :2])  # (S', N)
         n_cover = n_tgt
         if idx.size < n_tgt * k:
-            if not self.allow_degraded:
-                raise AllocationInfeasible(
-                    f"K-coverage infeasible: {idx.size} usable UAVs cannot give {n_tgt} targets "
-                    f"{k} followers each (needs S >= N*K = {n_tgt * k})"
-                )
-            n_cover = idx.size // k  # targets 0..n_cover-1 get K followers, in mission order
+            n_cover = self._degraded(idx.size, n_tgt)
         cols = np.repeat(np.arange(n_cover), k)  # K slot columns per covered target
         n_free = idx.size - cols.size
         cover_d = d[:, :n_cover] if n_cover > 0 else d
@@ -78,3 +84,14 @@ class KCoverageAllocator:
         out[idx] = tgt
         covered = np.bincount(tgt, minlength=n_tgt) >= k
         return Allocation(out, covered, float(cost[rows, chosen].sum()))
+
+    def _degraded(self, n_use: int, n_tgt: int) -> int:
+        """How many targets (in mission order) ``n_use`` < N K usable UAVs cover, K each;
+        :class:`AllocationInfeasible` where degraded coverage is not allowed."""
+        k = self.coverage_k
+        if not self.allow_degraded:
+            raise AllocationInfeasible(
+                f"K-coverage infeasible: {n_use} usable UAVs cannot give {n_tgt} targets "
+                f"{k} followers each (needs S >= N*K = {n_tgt * k})"
+            )
+        return n_use // k  # targets 0..n_cover-1 get K followers, in mission order

@@ -829,6 +829,113 @@ def near_hills(
     return near, float(horizon)
 
 
+# ---- K-coverage allocation (KCoverageAllocator.__call__) around scipy's assignment ------------
+@_jit
+def _allocation_costs(
+    uav: FloatArray, target: FloatArray, act: NDArray[np.bool_], k: int, n_cover: int
+) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
+    n_idx = 0
+    for s in range(act.size):
+        if act[s]:
+            n_idx += 1
+    idx = np.empty(n_idx, np.int64)
+    j = 0
+    for s in range(act.size):
+        if act[s]:
+            idx[j] = s
+            j += 1
+    n_tgt = target.shape[0]
+    d = np.empty((n_idx, n_tgt))
+    for r in range(n_idx):
+        for n in range(n_tgt):
+            dx = uav[idx[r], 0] - target[n, 0]
+            dy = uav[idx[r], 1] - target[n, 1]
+            d[r, n] = math.sqrt(dx * dx + dy * dy)  # bearings.row_norm
+    n_cols = n_cover * k
+    n_look = n_cover if n_cover > 0 else n_tgt  # the covered targets (all, if none is)
+    cost = np.empty((n_idx, n_idx))
+    for r in range(n_idx):
+        free = np.inf
+        for n in range(n_look):  # np.min: NaN propagating
+            x = d[r, n]
+            if (x < free or x != x) and free == free:
+                free = x
+        for c in range(n_idx):
+            cost[r, c] = d[r, c // k] if c < n_cols else free
+    return idx, d, cost
+
+
+@_jit
+def _allocation_result(
+    idx: NDArray[np.int64],
+    d: FloatArray,
+    cost: FloatArray,
+    rows: NDArray[np.int64],
+    chosen: NDArray[np.int64],
+    n_cover: int,
+    k: int,
+    n_uav: int,
+) -> tuple[NDArray[np.int64], NDArray[np.bool_], float]:
+    n_tgt = d.shape[1]
+    n_cols = n_cover * k
+    n_look = n_cover if n_cover > 0 else n_tgt
+    out = np.full(n_uav, -1, np.int64)
+    count = np.zeros(n_tgt, np.int64)
+    picked = np.empty(rows.size)
+    for i in range(rows.size):
+        r, c = rows[i], chosen[i]
+        picked[i] = cost[r, c]
+        if c < n_cols:
+            t = c // k
+        else:  # a free column: the nearest covered target (np.argmin)
+            t = 0
+            best = np.inf
+            for n in range(n_look):
+                x = d[r, n]
+                if x != x:
+                    t = n
+                    break
+                if x < best:
+                    best, t = x, n
+        out[idx[r]] = t
+        count[t] += 1
+    covered = np.empty(n_tgt, np.bool_)
+    for n in range(n_tgt):
+        covered[n] = count[n] >= k
+    return out, covered, _pairwise_sum(picked, picked.size)
+
+
+def allocation_costs(
+    uav_m: FloatArray, target_m: FloatArray, active: BoolArray, k: int, n_cover: int
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """The usable UAVs (S',), their horizontal distances to the targets (S', N) and the
+    assignment's cost matrix (S', S') of ``KCoverageAllocator`` (K slot columns for each of the
+    first ``n_cover`` targets, then free columns at each UAV's least distance to them)."""
+    c = np.ascontiguousarray
+    return _allocation_costs(  # type: ignore[no-any-return]
+        c(uav_m, np.float64), c(target_m, np.float64), c(active, np.bool_), int(k), int(n_cover)
+    )
+
+
+def allocation_result(
+    idx: IntArray,
+    d: FloatArray,
+    cost: FloatArray,
+    assigned: tuple[IntArray, IntArray],
+    n_cover: int,
+    k: int,
+    n_uav: int,
+) -> tuple[IntArray, BoolArray, float]:
+    """``KCoverageAllocator``'s target per UAV (S,), coverage (N,) and total cost from scipy's
+    assignment ``assigned`` = (rows, columns) of :func:`allocation_costs`' matrix."""
+    c = np.ascontiguousarray
+    out, covered, total = _allocation_result(
+        idx, d, cost, c(assigned[0], np.int64), c(assigned[1], np.int64), int(n_cover), int(k),
+        int(n_uav),
+    )  # fmt: skip
+    return out, covered, float(total)
+
+
 # ---- dummy targets (DummyTargetPlanner.__call__, eq. 32-34 and the formation turn) -----------
 @_jit
 def _point_flags(
@@ -1199,6 +1306,9 @@ def warm_up() -> None:
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
                    np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    i1 = np.zeros(1, np.int64)
+    idx, d, cost = allocation_costs(f3, f3, b1, 1, 1)
+    allocation_result(idx, d, cost, (i1, i1), 1, 1, 1)
     for model_ in (None, (f1, f1)):
         for wind in (None, f2):
             near_hills(f3, f1 * 20.0, model_, wind, (f3, f1), 100.0, (6.0, 20.0))
