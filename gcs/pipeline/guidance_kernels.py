@@ -1286,8 +1286,6 @@ def warm_up() -> None:
     global _WARM
     if _WARM or not enabled():
         return
-    from gcs.pipeline.response import _fractions
-
     f1, f2, f3 = np.ones(1), np.ones((1, 2)), np.ones((1, 3))
     b2 = np.ones((1, 2), np.bool_)
     b1 = np.ones(1, np.bool_)
@@ -1305,7 +1303,9 @@ def warm_up() -> None:
     closest_admissible(f1, f2, f2, b2, f1, f1, f1, f1)
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
                    np.zeros((1, 2, 2, 2)), (frac, frac, frac, frac), 4.0)  # fmt: skip
-    commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, _fractions(3))
+    table = np.linspace(0.0, 1.0, 3)
+    table.flags.writeable = False  # read-only, as response's cached table fractions
+    commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, table)
     i1 = np.zeros(1, np.int64)
     idx, d, cost = allocation_costs(f3, f3, b1, 1, 1)
     allocation_result(idx, d, cost, (i1, i1), 1, 1, 1)

@@ -502,9 +502,7 @@ def warm_up() -> None:
     if _WARM or not enabled():
         return
     from gcs import threat_kernels
-    from gcs.pipeline import guidance_kernels
 
-    guidance_kernels.warm_up()  # the guidance side's kernels
     f1, f2, f3 = np.ones(1), np.ones((1, 1)), np.ones((1, 3))
     rows = np.zeros(1, np.intp)
     i64 = np.zeros(1, np.int64)
