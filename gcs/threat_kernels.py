@@ -136,6 +136,12 @@ def _blocked(
     return out
 
 
+def _plain(x: FloatArray) -> bool:
+    """``x`` is float64, C-contiguous and writeable (np.require's test, without its cost)."""
+    f = x.flags
+    return bool(x.dtype == np.float64 and f.c_contiguous and f.writeable)
+
+
 def segment_blocked(
     a: FloatArray,
     b: FloatArray,
@@ -152,5 +158,5 @@ def segment_blocked(
     # C-contiguous and writeable: numba compiles one specialisation per (layout, read-only) type,
     # so a read-only segment array (a broadcast view, a frozen cache) would compile a second one
     # in flight; a copy is made only where the array is not already so
-    a, b = (np.require(x, np.float64, ("C", "W")) for x in (a, b))
+    a, b = (x if _plain(x) else np.array(x, np.float64, order="C") for x in (a, b))
     return _blocked(a, b, centre, shape_inv, reach, box)  # type: ignore[no-any-return]

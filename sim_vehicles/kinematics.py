@@ -23,7 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.frames import wrap_pi
+from gcs.kernel_config import enabled as kernels_enabled
 from gcs.mission import UavSpec
+from sim_vehicles import world_kernels
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -120,6 +122,8 @@ class FleetKinematics:
             return np.empty((0, self.n, 3))
         n_sub = max(1, math.ceil(dt_s / self.substep_s - 1e-9)) if substeps is None else substeps
         h = dt_s / n_sub
+        if kernels_enabled():  # the same arithmetic compiled (sim_vehicles.world_kernels)
+            return self._step_compiled(dt_s, h, n_sub)
         k_psi = -np.expm1(-h / self.heading_tau_s)
         k_v = -np.expm1(-h / self.speed_tau_s)
         k_z = -np.expm1(-h * self.altitude_gain_per_s)
@@ -154,6 +158,40 @@ class FleetKinematics:
         self.climb_rate_mps = dz[-1] / h
         self.time_s += dt_s
         return path
+
+    def _step_compiled(self, dt_s: float, h: float, n_sub: int) -> FloatArray:
+        """:meth:`step`'s closed form in one compiled loop (:func:`world_kernels.fleet_step`)."""
+        path, hdg, spd, dist, turn, accel, climb = world_kernels.fleet_step(
+            self.position_m,
+            self.heading_rad,
+            self.speed_mps,
+            self.distance_flown_m,
+            (self.cmd_heading_rad, self.cmd_speed_mps, self.cmd_altitude_m, self.loitering),
+            self._kernel_limits,
+            h,
+            n_sub,
+        )
+        self.position_m = path[-1].copy()
+        self.heading_rad, self.speed_mps, self.distance_flown_m = hdg, spd, dist
+        self.turn_rate_radps, self.accel_mps2, self.climb_rate_mps = turn, accel, climb
+        self.time_s += dt_s
+        return path
+
+    @property
+    def _kernel_limits(self) -> tuple[FloatArray, ...]:
+        return (
+            self.loiter_rate_radps,
+            self.heading_tau_s,
+            self.speed_tau_s,
+            self.altitude_gain_per_s,
+            self.turn_rate_min_radps,
+            self.turn_rate_max_radps,
+            self.accel_min_mps2,
+            self.accel_max_mps2,
+            self.speed_min_mps,
+            self.speed_max_mps,
+            self.climb_rate_max_mps,
+        )
 
     def step_reference(self, dt_s: float, substeps: int | None = None) -> None:
         """The substep-by-substep integration :meth:`step` solves in closed form (the reference
@@ -269,10 +307,10 @@ def apply_guided_targets(
     airframe (kinematic, arduplane, jsbsim)."""
     n = ap.n
     m = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    m = np.broadcast_to(m, (n,))
-    hdg = np.broadcast_to(np.asarray(heading_rad, dtype=float), (n,))
-    spd = np.broadcast_to(np.asarray(speed_mps, dtype=float), (n,))
-    alt = np.broadcast_to(np.asarray(altitude_m, dtype=float), (n,))
+    m = _as_n(m, n)
+    hdg = _as_n(np.asarray(heading_rad, dtype=float), n)
+    spd = _as_n(np.asarray(speed_mps, dtype=float), n)
+    alt = _as_n(np.asarray(altitude_m, dtype=float), n)
     use_h = m & np.isfinite(hdg)
     use_v = m & np.isfinite(spd)
     use_z = m & np.isfinite(alt)
@@ -285,3 +323,8 @@ def apply_guided_targets(
     ap.cmd_altitude_m = np.where(use_z, alt, ap.cmd_altitude_m)
     ap.loitering = ap.loitering & ~use_h
     return use_h
+
+
+def _as_n(x: NDArray[Any], n: int) -> NDArray[Any]:
+    """``np.broadcast_to(x, (n,))``, without its cost where x is already (n,)."""
+    return x if x.shape == (n,) else np.broadcast_to(x, (n,))

@@ -24,9 +24,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.frames import wrap_pi
+from gcs.kernel_config import enabled as kernels_enabled
 from gcs.mission import Mission
 from gcs.threats import ThreatMap
 from gcs.types import BearingScan
+from sim_vehicles import world_kernels
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -80,6 +82,16 @@ class BearingSensorModel:
         self.for_el_min_rad: FloatArray = np.array([x.for_el_min_rad for x in u], float)
         self.for_el_max_rad: FloatArray = np.array([x.for_el_max_rad for x in u], float)
         self.max_range_m: FloatArray = np.array([x.max_range_m for x in u], float)
+
+    @property
+    def _kernel_sensor(self) -> tuple[FloatArray, ...]:
+        return (
+            self.r0_m,
+            self.p_detect,
+            self.for_el_min_rad,
+            self.for_el_max_rad,
+            self.max_range_m,
+        )
 
     def detection_probability(self, uav_pos: ArrayLike, target_pos: ArrayLike) -> FloatArray:
         """(S, N) probability exp(-r / r0) (eq. 12), r the 3-D range, or the sensor's constant
@@ -137,28 +149,36 @@ class BearingSensorModel:
         u_det = self._detect_rng.random((s, n))
         keys = self._shuffle_rng.random((s, n))
 
-        az0, el0 = bearing(u, p)
-        az = np.asarray(wrap_pi(az0 + sa[:, None] * z_az), dtype=float)  # eq. 11, mu_s
-        el = el0 + se[:, None] * z_el  # eq. 11, nu_s
-        detected = u_det < self.detection_probability(u, p)  # eq. 12
+        if kernels_enabled():  # the same arithmetic compiled (sim_vehicles.world_kernels)
+            az, el, pd = world_kernels.scan_terms(u, p, sa, se, z_az, z_el, self._kernel_sensor)
+            ends = np.empty((2, s, n, 3))  # each (sensor, target) segment, C-contiguous
+            ends[0] = u[:, None, :]
+            ends[1] = p[None, :, :]
+            blocked = self.threat_map.segment_blocked(ends[0], ends[1])
+            detected = u_det < np.where(blocked, 0.0, pd)  # eq. 12
+        else:
+            az0, el0 = bearing(u, p)
+            az = np.asarray(wrap_pi(az0 + sa[:, None] * z_az), dtype=float)  # eq. 11, mu_s
+            el = el0 + se[:, None] * z_el  # eq. 11, nu_s
+            detected = u_det < self.detection_probability(u, p)  # eq. 12
 
         order = np.argsort(np.where(detected, keys, np.inf), axis=1)  # detected first, shuffled
         counts = detected.sum(axis=1)
-        az_sorted = np.take_along_axis(az, order, axis=1)
-        el_sorted = np.take_along_axis(el, order, axis=1)
+        rows = np.arange(s)[:, None]
+        az_sorted = az[rows, order]  # (fresh arrays: the scans below hold views of them)
+        el_sorted = el[rows, order]
         if (self.false_alarms_per_scan > 0).any():
             return self._with_clutter(time_s, u, az_sorted, el_sorted, counts, sa, se), detected
+        sig = np.empty((2, s, n))  # each scan's sigmas, one row per sensor
+        sig[0] = sa[:, None]
+        sig[1] = se[:, None]
+        pos = u.copy()
+        t = float(time_s)
         scans = tuple(
             BearingScan(
-                uav_index=i,
-                time_s=float(time_s),
-                sensor_position_m=u[i].copy(),
-                azimuth_rad=az_sorted[i, : counts[i]].copy(),
-                elevation_rad=el_sorted[i, : counts[i]].copy(),
-                sigma_az_rad=np.full(int(counts[i]), float(sa[i])),
-                sigma_el_rad=np.full(int(counts[i]), float(se[i])),
-            )
-            for i in range(s)
+                i, t, pos[i], az_sorted[i, :c], el_sorted[i, :c], sig[0, i, :c], sig[1, i, :c]
+            )  # fmt: skip
+            for i, c in enumerate(counts.tolist())
         )
         return scans, detected
 

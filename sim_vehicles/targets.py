@@ -18,8 +18,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.kernel_config import enabled as kernels_enabled
 from gcs.mission import TargetTruth
 from gcs.types import TruthOverride
+from sim_vehicles import world_kernels
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -79,6 +81,22 @@ class TargetMotion:
         self.path_length_m: FloatArray = self._cum[:, -1].copy()  # (N,)
         self.loop: BoolArray = np.array([tr.loop for tr in truth], dtype=bool)
         self.altitude_m: FloatArray = np.array([tr.altitude_m for tr in truth], dtype=float)
+        self._tables = tuple(
+            np.ascontiguousarray(a)
+            for a in (
+                self._times,
+                self._speeds,
+                self._slope,
+                self._s_knot,
+                self.path_length_m,
+                self.loop,
+                self._seg_len,
+                self._cum,
+                self._verts,
+                self._seg_dir,
+                self.altitude_m,
+            )
+        )
 
     # ---- speed profile -------------------------------------------------------------------------
     def _knot(self, t: float) -> tuple[IntArray, FloatArray]:
@@ -140,6 +158,12 @@ class TargetMotion:
         return hit[0].copy(), hit[1].copy()
 
     def _state(self, t: float) -> tuple[FloatArray, FloatArray]:
+        if kernels_enabled():  # the same arithmetic compiled (sim_vehicles.world_kernels)
+            return world_kernels.target_state(t, self._tables)
+        return self._state_reference(t)
+
+    def _state_reference(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_state` in numpy (the reference the kernel is tested against)."""
         point, tangent, ended = self._on_path(self.arc_length(t))
         speed = np.where(ended, 0.0, self.profile_speed(t)) if t >= 0.0 else np.zeros(self.n)
         pos = np.column_stack([point, self.altitude_m])

@@ -63,7 +63,9 @@ class WindField:
     def velocity(self, time_s: float) -> FloatArray:
         """(S, 2) ENU wind (m/s) at each UAV at ``time_s`` (not before the last call's time)."""
         if not self.gusty:
-            return np.broadcast_to(self.steady_mps, (self.n, 2)).copy()
+            out = np.empty((self.n, 2))
+            out[:] = self.steady_mps
+            return out
         idx = max(self._index, int(math.floor(time_s / self.grid_s + 1e-9)))
         return self.steady_mps + self._gust_at(idx)
 

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from gcs.mission import Mission, WindSpec
 from gcs.threats import ThreatMap
 from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
+from sim_vehicles import world_kernels
 from sim_vehicles.airframe import Airframe, make_airframe
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
@@ -88,6 +89,7 @@ class World:
         )
         self.last_detected: BoolArray = np.zeros((s, mission.n_targets), dtype=bool)
         self._observed: StepInput | None = None  # scan of the current step, drawn once
+        world_kernels.warm_up()  # compiled once per process, before the first step
 
     # ---- clock and truth -----------------------------------------------------------------------
     @property
