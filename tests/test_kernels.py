@@ -260,6 +260,7 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
 
     from gcs import threat_kernels
     from gcs.mission_file import load_mission
+    from gcs.pipeline import fusion_kernels
     from gcs.pipeline.pipeline import Pipeline
     from gcs.tools.closed_loop import run_closed_loop
 
@@ -270,6 +271,7 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
              "_association_terms")  # fmt: skip
     dispatchers = [getattr(kernels, n) for n in names]
     dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
+    dispatchers += [fusion_kernels._track_predict]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
@@ -316,3 +318,33 @@ def test_learned_path_penetration_matches_reference(windy: bool) -> None:
     assert ref is not None and got is not None
     _close(got, ref, rtol=1e-9)
     assert (ref >= 0.0).any() and (ref < 0.0).any()  # some paths enter a hill, some do not
+
+
+def test_track_predict_kernel_matches_reference() -> None:
+    """Tracks of every status, updated or never, stamped or not, with wide and tight
+    covariances (the reach cap binding or not) and fast and slow velocities: the compiled
+    prediction and predict_reference agree to rounding."""
+    from gcs.pipeline.tracker import BearingTracker, TrackState
+
+    rng = np.random.default_rng(5)
+    tracker = BearingTracker()
+    capped = 0
+    for _ in range(60):
+        n = 7
+        a = rng.normal(size=(n, 5, 5))
+        cov = a @ a.transpose(0, 2, 1) * rng.choice([1.0, 1e2, 1e5, 1e7])
+        x = rng.normal(0.0, 1000.0, (n, 5))
+        x[:, 3:] = rng.normal(0.0, 40.0, (n, 2))
+        x[0, 3:] = 0.5  # below the stopped speed: heading held
+        stamp = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(0.0, 10.0, n))
+        last = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(0.0, 10.0, n))
+        st = TrackState(x, cov, rng.integers(0, 4, n), last, rng.uniform(10.0, 3000.0, n),
+                        rng.normal(size=n), np.full(n, np.nan), stamp, np.zeros(n),
+                        rng.normal(0.0, 50.0, n))  # fmt: skip
+        t = float(rng.uniform(10.0, 500.0))
+        ref = tracker.predict_reference(st, t)
+        got = tracker.predict(st, t)
+        for f in ("x", "cov", "position_m", "velocity_mps", "uncertainty_m", "heading_rad"):
+            _close(getattr(got, f), getattr(ref, f), rtol=1e-12)
+        capped += int((ref.uncertainty_m < np.sqrt(cov[:, 0, 0] + cov[:, 1, 1]) * 0.999).sum())
+    assert capped > 0  # the reach cap was exercised

@@ -61,7 +61,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline import kernels
+from gcs.pipeline import fusion_kernels, kernels
 from gcs.pipeline.anlse import _SIGMA_FLOOR_RAD, AssociatedBearings, bearing_weights
 from gcs.pipeline.bearings import bearing_jacobian, row_norm, wrap_pi
 
@@ -168,10 +168,22 @@ class BearingTracker:
 
     # ---- prediction ----------------------------------------------------------------------------
     def predict(self, st: TrackState, time_s: float) -> TrackPrediction:
-        """The tracks at ``time_s``: constant velocity, covariance capped by the reach (numpy:
-        the compiled kernel of the older motion model was dropped when the surface height
-        model arrived)."""
+        """The tracks at ``time_s``: constant velocity, covariance capped by the reach.
+        Compiled (:func:`gcs.pipeline.fusion_kernels.track_predict`) where enabled, else
+        :meth:`predict_reference`."""
+        if kernels.enabled():
+            return TrackPrediction(
+                *fusion_kernels.track_predict(
+                    st.x, st.cov, st.status, st.last_update_s, st.last_sigma_m, st.heading_rad,
+                    st.time_s, st.surface_m, time_s, self._predict_params,
+                )
+            )  # fmt: skip
         return self.predict_reference(st, time_s)
+
+    @property
+    def _predict_params(self) -> tuple[float, float, float, float, float, int]:
+        return (self.accel_psd, self.surface_sigma_m, self.surface_tau_s, self.speed_max_mps,
+                self.stopped_speed_mps, LOST)  # fmt: skip
 
     def predict_reference(self, st: TrackState, time_s: float) -> TrackPrediction:
         """:meth:`predict` in numpy (the reference the kernel is tested against)."""
