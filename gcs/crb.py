@@ -162,6 +162,13 @@ def crb_for_log(
     estimate, which are the steps with >= 2 associated detections). ``sigma_az`` / ``sigma_el``
     (rad) are scalars or per UAV (S,).
     """
+    return _rms_or_median(*_crb_per_step(log, sigma_az, sigma_el, horizontal), median)
+
+
+def _crb_per_step(
+    log: RunGeometry, sigma_az: ArrayLike, sigma_el: ArrayLike, horizontal: bool
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`crb_for_log`'s per-step bounds (K, N) and the steps (K, N) it averages over."""
     pos = np.asarray(log.uav_position_m, float)  # (K, S, 3)
     k, s, n = log.detected.shape
     sensors = np.broadcast_to(pos[:, None, :, :], (k, n, s, 3))
@@ -171,7 +178,12 @@ def crb_for_log(
     )  # (K, N)
     # like for like with ARMSE: only the steps at which the pipeline produced an estimate
     estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)  # (K, N)
-    have = np.isfinite(b) & estimated
+    return b, np.isfinite(b) & estimated
+
+
+def _rms_or_median(b: FloatArray, have: NDArray[np.bool_], median: bool) -> FloatArray:
+    """Per target (column) RMS, or median, of the bounds ``b`` (K, N) over the steps ``have``."""
+    n = b.shape[1]
     if median:
         return np.array(
             [np.median(b[have[:, j], j]) if have[:, j].any() else np.nan for j in range(n)]
@@ -180,6 +192,22 @@ def crb_for_log(
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.sqrt((np.where(have, b, 0.0) ** 2).sum(axis=0) / cnt)
     return np.where(cnt > 0, out, np.nan)
+
+
+def bounds_for_log(
+    log: RunGeometry, sigma_az: ArrayLike, sigma_el: ArrayLike
+) -> dict[str, FloatArray]:
+    """``crb_m``, ``crb_median_m``, ``pcrb_m`` and ``pcrb_median_m`` of a run at once: the
+    values of :func:`crb_for_log` and :func:`pcrb_for_log` (RMS and median), each bound's
+    per-step recursion run once instead of twice (the evaluator's per-run metrics)."""
+    crb = _crb_per_step(log, sigma_az, sigma_el, False)
+    pcrb = _pcrb_per_step(log, sigma_az, sigma_el)
+    return {
+        "crb_m": _rms_or_median(*crb, False),
+        "crb_median_m": _rms_or_median(*crb, True),
+        "pcrb_m": _rms_or_median(*pcrb, False),
+        "pcrb_median_m": _rms_or_median(*pcrb, True),
+    }
 
 
 def pcrb_for_log(
@@ -201,6 +229,24 @@ def pcrb_for_log(
     produced an estimate (as :func:`gcs.metrics.armse_m`). Defaults are the tracker's model
     (:class:`gcs.pipeline.tracker.BearingTracker`). NaN where no step had an estimate.
     """
+    bound, have = _pcrb_per_step(
+        log, sigma_az, sigma_el, accel_psd, surface_sigma_m, surface_tau_s, initial_sigma_m,
+        initial_speed_sigma_mps,
+    )  # fmt: skip
+    return _rms_or_median(bound, have, median)
+
+
+def _pcrb_per_step(
+    log: RunGeometry,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    accel_psd: float = 0.5,
+    surface_sigma_m: float = 10.0,
+    surface_tau_s: float = 300.0,
+    initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 10.0),
+    initial_speed_sigma_mps: float = 20.0,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`pcrb_for_log`'s per-step bounds (K, N) and the steps (K, N) it averages over."""
     k, s, n = log.detected.shape
     t = np.asarray(log.time_s, float)
     sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
@@ -232,12 +278,4 @@ def pcrb_for_log(
         cov = np.linalg.inv(info)
         bound[i] = np.sqrt(np.clip(np.trace(cov[:, :3, :3], axis1=1, axis2=2), 0.0, None))
     estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)
-    have = np.isfinite(bound) & estimated
-    if median:
-        return np.array(
-            [np.median(bound[have[:, j], j]) if have[:, j].any() else np.nan for j in range(n)]
-        )
-    cnt = have.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.sqrt((np.where(have, bound, 0.0) ** 2).sum(axis=0) / cnt)
-    return np.where(cnt > 0, out, np.nan)
+    return bound, np.isfinite(bound) & estimated

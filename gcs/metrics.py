@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.crb import crb_for_log, pcrb_for_log
+from gcs.crb import bounds_for_log
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -366,7 +366,11 @@ def aasd_rad(log: RunLog) -> float:
     (S_n(k) >= 2); AASD = mean over the targets for which AASD_n exists. Ideal 0; NaN if no
     target ever had two followers.
     """
-    per = aasd_per_target_rad(log)
+    return _aasd_of(aasd_per_target_rad(log))
+
+
+def _aasd_of(per: FloatArray) -> float:
+    """AASD (rad) from the per-target AASD_n: their mean where they exist."""
     return float(np.nanmean(per)) if np.any(np.isfinite(per)) else math.nan
 
 
@@ -555,14 +559,15 @@ def run_metrics(
     pcrb_median_m (:func:`gcs.crb.pcrb_for_log`).
     """
     pct = error_percentiles_m(log)
+    aasd_per = aasd_per_target_rad(log)  # (aasd_rad's too: computed once)
     row: dict[str, Any] = {
         "armse_m": armse_m(log),
         "error_median_m": pct[:, 0],
         "error_p95_m": pct[:, 1],
         "prediction_rmse_m": prediction_rmse_m(log),
         "asd_m": asd_m(log),
-        "aasd_rad": aasd_rad(log),
-        "aasd_per_target_rad": aasd_per_target_rad(log),
+        "aasd_rad": _aasd_of(aasd_per),
+        "aasd_per_target_rad": aasd_per,
         "aasd_on_station_rad": aasd_on_station_rad(log),
         "standoff_error_m": standoff_error_m(log),
         "pttr": pttr(log),
@@ -584,10 +589,9 @@ def run_metrics(
     row["permanent_losses"] = permanent_losses(log)
     row["identity_swaps"] = identity_swaps(log)
     if sigma_az_rad is not None and sigma_el_rad is not None:
-        row["crb_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad)
-        row["crb_median_m"] = crb_for_log(log, sigma_az_rad, sigma_el_rad, median=True)
-        row["pcrb_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad)
-        row["pcrb_median_m"] = pcrb_for_log(log, sigma_az_rad, sigma_el_rad, median=True)
+        # crb_m, crb_median_m, pcrb_m, pcrb_median_m: crb_for_log / pcrb_for_log, each
+        # bound's recursion run once for both its RMS and its median
+        row.update(bounds_for_log(log, sigma_az_rad, sigma_el_rad))
     return {k: jsonable(v) for k, v in row.items()}
 
 
