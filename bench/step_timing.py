@@ -4,8 +4,10 @@ one case, in a minute or two instead of the whole bench), as JSON on stdout.
     python bench/step_timing.py LABEL [--no-loop]
 
 Runs :func:`gcs.tools.bench.bench_case` on the generated 4x2 mission (the whole 1300 s mission,
-5 noise-filtered replays, pinned to one CPU) and :func:`gcs.tools.bench.bench_loop` on 4x2
-only. Run it with ``PYTHONPATH`` set to another tree (e.g. a ``git archive`` of an older
+5 noise-filtered replays, pinned to one CPU; each replay also with the numpy reference in place
+of the compiled kernels), :func:`gcs.tools.bench.bench_throughput` (evaluate's closed-loop runs
+per second on that one CPU: 2 whole paper-4uav runs) and :func:`gcs.tools.bench.bench_loop` on
+4x2 only. Run it with ``PYTHONPATH`` set to another tree (e.g. a ``git archive`` of an older
 revision) to time that tree with the same script; bench/grid_timing.sh does so.
 """
 
@@ -22,6 +24,8 @@ def main(label: str, loop: bool) -> None:
     out: dict[str, object] = {"label": label, "load_avg_start": os.getloadavg()}
     with bench.pinned_cpu(True):
         case = bench.bench_case(4, 2, 433, 10, replays=5)
+        if hasattr(bench, "bench_throughput"):  # (older trees lack it)
+            out["throughput"] = bench.bench_throughput(2, None)
     out["case"] = {k: v for k, v in case.items() if k != "stages_p99"}
     if loop:
         bench.LOOP_CASES = ((4, 2, 20.0, 240.0),)  # type: ignore[assignment]

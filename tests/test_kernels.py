@@ -271,7 +271,8 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
              "_association_terms")  # fmt: skip
     dispatchers = [getattr(kernels, n) for n in names]
     dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
-    dispatchers += [fusion_kernels._track_predict]
+    dispatchers += [fusion_kernels._track_predict, fusion_kernels._association_costs,
+                    fusion_kernels._forced, fusion_kernels._pack]  # fmt: skip
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
@@ -348,3 +349,86 @@ def test_track_predict_kernel_matches_reference() -> None:
             _close(getattr(got, f), getattr(ref, f), rtol=1e-12)
         capped += int((ref.uncertainty_m < np.sqrt(cov[:, 0, 0] + cov[:, 1, 1]) * 0.999).sum())
     assert capped > 0  # the reach cap was exercised
+
+
+def test_association_forced_and_pack_kernels_match_reference() -> None:
+    """Random gates (detections gating to 0, 1 or 2 targets, costs tied with a miss), random
+    sensor layouts: the compiled forced-assignment test and the J-tuple scatter give the numpy
+    code's results exactly."""
+    from gcs.pipeline.association import _FORBIDDEN, SequentialAssociator
+
+    rng = np.random.default_rng(9)
+    n_forced = 0
+    for _ in range(300):
+        n_j, n_n = int(rng.integers(1, 5)), int(rng.integers(1, 5))
+        per = rng.integers(1, 4, n_j)
+        start = np.concatenate([[0], np.cumsum(per)[:-1]]).astype(np.int64)
+        sid = np.repeat(np.arange(n_j), per).astype(np.int64)
+        gate = rng.random((sid.size, n_n)) < 0.35
+        cost = np.where(gate, rng.normal(0.0, 3.0, gate.shape).round(1), _FORBIDDEN)
+        miss = rng.normal(0.0, 3.0, (n_j, n_n)).round(1)
+        miss[sid[:1], :] = np.where(gate[:1], cost[:1], miss[sid[:1], :])  # ties
+        args = (cost, gate, miss, sid, start)
+        before = kernels.use_kernels(False)
+        try:
+            ref = SequentialAssociator._forced(*args)
+        finally:
+            kernels.use_kernels(before)
+        got = SequentialAssociator._forced(*args)
+        for a, b in zip(ref, got, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+        n_forced += int(ref[0].sum())
+        # the scatter of the pairs made, as __call__ hands them over (scan order)
+        tgt, det = ref[2], ref[1]
+        rows = rng.normal(size=(sid.size, 8))
+        out_ref, mask_ref = SequentialAssociator._pack_reference(n_n, tgt, det, rows)
+        from gcs.pipeline import fusion_kernels
+
+        out, mask = fusion_kernels.association_pack(n_n, tgt, det, rows)
+        assert np.array_equal(out, out_ref) and np.array_equal(mask, mask_ref)
+    assert 0 < n_forced
+
+
+@pytest.mark.parametrize("false_alarms", [0.0, 3.0])
+def test_association_kernels_match_reference_in_closed_loop(false_alarms: float) -> None:
+    """The associator with its kernels (geometry, costs, forced assignments, scatter) and with
+    the numpy reference, on the scans of a closed loop among hills, clean and cluttered: the same
+    assignments and J-tuples, the expected detection counts to rounding."""
+    import math
+    from dataclasses import replace
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.pipeline.pipeline import Pipeline
+    from sim_vehicles.world import World
+
+    root = Path(__file__).resolve().parent.parent
+    m = load_mission(root / "missions" / "paper-4uav.yaml", include_truth=True)
+    m = replace(m, uavs=tuple(replace(u, false_alarms_per_scan=false_alarms) for u in m.uavs))
+    world, pipe = World(m, seed=2, noise_sigma_rad=math.radians(1.0)), Pipeline(m)
+    n_det = 0
+    for _ in range(60):
+        inp = world.observe()
+        prior = pipe.tracker.predict(pipe.state.track, inp.time_s)
+        args = (inp.scans, prior.position_m, prior.uncertainty_m, pipe.r0_m, pipe.threats)
+        kw = {
+            "predicted_cov_m2": pipe.tracker.association_cov(prior),
+            "clutter_density": pipe.clutter_density,
+            "p_detect": pipe.p_detect,
+        }
+        before = kernels.use_kernels(False)
+        try:
+            ref = pipe.associator(*args, **kw)
+        finally:
+            kernels.use_kernels(before)
+        got = pipe.associator(*args, **kw)
+        assert np.array_equal(ref.assigned_to, got.assigned_to)
+        assert np.array_equal(ref.sensor_index, got.sensor_index)
+        assert np.array_equal(ref.detections, got.detections)
+        assert (ref.n_unassociated, ref.dropped) == (got.n_unassociated, got.dropped)
+        for f in ("sensor_m", "azimuth_rad", "elevation_rad", "sigma_az_rad", "mask"):
+            assert np.array_equal(getattr(ref.bearings, f), getattr(got.bearings, f))
+        _close(got.expected_detections, ref.expected_detections, rtol=1e-12)
+        n_det += ref.n_detections
+        world.advance(pipe.step(inp).commands)
+    assert n_det > 60

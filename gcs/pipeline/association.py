@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from gcs.pipeline import kernels
+from gcs.pipeline import fusion_kernels, kernels
 from gcs.pipeline.anlse import AssociatedBearings
 from gcs.pipeline.bearings import row_norm, wrap_pi
 from gcs.threats import ThreatMap
@@ -291,6 +291,14 @@ class SequentialAssociator:
     ) -> tuple[FloatArray, BoolArray, FloatArray, FloatArray]:
         """:meth:`_costs` from the terrain masking on: Pd (J, N) before masking and the
         (sensor, target) pairs some detection gates to (J, N) given."""
+        if kernels.enabled():  # one line-of-sight call for every pair, the rest compiled
+            jj, nn = np.divmod(np.arange(gated.size), gated.shape[1])
+            hidden = threats.segment_blocked(sensor[jj], pred[nn]).reshape(gated.shape)
+            cost_k, miss_k, expected_k = fusion_kernels.association_costs(
+                m2, gate, var_az, var_el, pd, hidden, sid, lam,
+                (self.masked_pd, self.min_pd, self.max_pd), _FORBIDDEN,
+            )  # fmt: skip
+            return cost_k, gate, miss_k, expected_k
         jj, nn = np.nonzero(gated)
         hidden = np.zeros(gated.shape, bool)
         if jj.size:
@@ -322,6 +330,8 @@ class SequentialAssociator:
         solver's choice would decide: such a sensor is left to the solver.
         Returns ``forced`` (J,) and the detection rows / targets of the pairs made by them.
         """
+        if kernels.enabled():
+            return fusion_kernels.association_forced(cost_det, gate, miss, sid, start, _FORBIDDEN)
         per_det = gate.sum(axis=1)  # (D,) targets each detection gates to
         per_tgt = np.add.reduceat(gate.astype(np.int64), start, axis=0)  # (J, N)
         single = per_det == 1
@@ -353,6 +363,28 @@ class SequentialAssociator:
         order), ``tgt`` gives each one's target; J is the most sensors any target got. All
         fields are scattered at once into one (N, J, 8) array, of which the result holds views.
         """
+        if kernels.enabled():
+            out, mask = fusion_kernels.association_pack(n_tgt, tgt, det, rows)
+        else:
+            out, mask = SequentialAssociator._pack_reference(n_tgt, tgt, det, rows)
+        return AssociationResult(
+            AssociatedBearings(
+                out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
+            ),
+            out[..., 7].astype(np.int64),
+            rows,
+            assigned,
+            expected,
+            n_det,
+            n_unassoc,
+            dropped,
+        )
+
+    @staticmethod
+    def _pack_reference(
+        n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
+    ) -> tuple[FloatArray, BoolArray]:
+        """:meth:`_pack`'s scatter in numpy (the reference the kernel is tested against)."""
         counts = np.bincount(tgt, minlength=n_tgt) if n_tgt else np.zeros(0, np.int64)
         j_max = int(counts.max()) if n_tgt else 0
         out = np.zeros((n_tgt, j_max, 8))
@@ -366,15 +398,4 @@ class SequentialAssociator:
             col[by_tgt] = np.arange(tgt.size) - (np.cumsum(counts) - counts)[tgt[by_tgt]]
             out[tgt, col] = rows[det]
             mask[tgt, col] = True
-        return AssociationResult(
-            AssociatedBearings(
-                out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
-            ),
-            out[..., 7].astype(np.int64),
-            rows,
-            assigned,
-            expected,
-            n_det,
-            n_unassoc,
-            dropped,
-        )
+        return out, mask

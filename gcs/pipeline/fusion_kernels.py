@@ -182,8 +182,206 @@ def track_predict(
     )  # fmt: skip
 
 
+# ---- association (gcs.pipeline.association.SequentialAssociator) -----------------------------
+@jit
+def _association_costs(
+    m2: FloatArray,
+    gate: NDArray[np.bool_],
+    var_az: FloatArray,
+    var_el: FloatArray,
+    pd: FloatArray,
+    hidden: NDArray[np.bool_],
+    sid: IntArray,
+    log_lam: FloatArray,
+    masked_pd: float,
+    min_pd: float,
+    max_pd: float,
+    forbidden: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    n_j, n_n = pd.shape
+    n_d = m2.shape[0]
+    pdc = np.empty((n_j, n_n))
+    log_pd = np.empty((n_j, n_n))
+    miss = np.empty((n_j, n_n))
+    expected = np.zeros(n_n)
+    two_pi2 = (2.0 * math.pi) ** 2
+    for j in range(n_j):
+        for n in range(n_n):
+            x = masked_pd if hidden[j, n] else pd[j, n]
+            x = min(max(x, min_pd), max_pd)  # np.clip
+            pdc[j, n] = x
+            log_pd[j, n] = math.log(x)
+            miss[j, n] = -math.log1p(-x)
+    for n in range(n_n):  # pd.sum(axis=0), row after row
+        acc = pdc[0, n] if n_j else 0.0
+        for j in range(1, n_j):
+            acc += pdc[j, n]
+        expected[n] = acc
+    cost = np.empty((n_d, n_n))
+    for d in range(n_d):
+        j = sid[d]
+        for n in range(n_n):
+            if gate[d, n]:
+                c = 0.5 * m2[d, n] + 0.5 * math.log(two_pi2 * var_az[d, n] * var_el[d, n])
+                c = c - log_pd[j, n]
+                if log_lam.size:
+                    c = c + log_lam[j]
+                cost[d, n] = c
+            else:
+                cost[d, n] = forbidden
+    return cost, miss, expected
+
+
+def association_costs(
+    m2: FloatArray,
+    gate: NDArray[np.bool_],
+    var_az: FloatArray,
+    var_el: FloatArray,
+    pd: FloatArray,
+    hidden: NDArray[np.bool_],
+    sid: IntArray,
+    lam: FloatArray | None,
+    pd_limits: tuple[float, float, float],
+    forbidden: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The tail of ``SequentialAssociator._costs_rest`` compiled: from the squared Mahalanobis
+    distances and variances (D, N), the gate (D, N), eq. 12's Pd and the terrain masking (J, N)
+    and each detection's sensor ``sid`` (D,): the detection costs (D, N) (``forbidden`` outside
+    the gate), the miss costs (J, N) and the expected detections (N,). ``pd_limits`` = (Pd
+    where masked, floor, ceiling); ``lam`` the sensors' clutter densities (J,) or None."""
+    log_lam = np.zeros(0) if lam is None else np.log(np.asarray(lam, np.float64))
+    kernel: Any = _association_costs
+    return kernel(  # type: ignore[no-any-return]
+        _f64(m2), _bool(gate), _f64(var_az), _f64(var_el), _f64(pd), _bool(hidden),
+        _i64(sid), log_lam, float(pd_limits[0]), float(pd_limits[1]), float(pd_limits[2]),
+        float(forbidden),
+    )  # fmt: skip
+
+
+@jit
+def _forced(
+    cost: FloatArray,
+    gate: NDArray[np.bool_],
+    miss: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    forbidden: float,
+) -> tuple[NDArray[np.bool_], IntArray, IntArray]:
+    n_d, n_n = gate.shape
+    n_j = start.size
+    per_det = np.zeros(n_d, np.int64)
+    first = np.zeros(n_d, np.int64)  # np.argmax: the first gated target (0: none)
+    for d in range(n_d):
+        for n in range(n_n - 1, -1, -1):
+            if gate[d, n]:
+                per_det[d] += 1
+                first[d] = n
+    forced = np.zeros(n_j, np.bool_)
+    for j in range(n_j):
+        stop = start[j + 1] if j + 1 < n_j else n_d
+        ok = True
+        for d in range(start[j], stop):
+            n = first[d]
+            tie = per_det[d] == 1 and cost[d, n] == miss[sid[d], n]
+            if per_det[d] > 1 or tie:
+                ok = False
+                break
+        if ok:
+            for n in range(n_n):
+                k = 0
+                for d in range(start[j], stop):
+                    if gate[d, n]:
+                        k += 1
+                if k > 1:
+                    ok = False
+                    break
+        forced[j] = ok
+    take_d = np.empty(n_d, np.int64)
+    take_n = np.empty(n_d, np.int64)
+    m = 0
+    for d in range(n_d):
+        n = first[d]
+        c = cost[d, n]
+        if per_det[d] == 1 and forced[sid[d]] and c < miss[sid[d], n] and c < forbidden:
+            take_d[m] = d
+            take_n[m] = n
+            m += 1
+    return forced, take_d[:m].copy(), take_n[:m].copy()
+
+
+def association_forced(
+    cost: FloatArray,
+    gate: NDArray[np.bool_],
+    miss: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    forbidden: float,
+) -> tuple[NDArray[np.bool_], IntArray, IntArray]:
+    """``SequentialAssociator._forced`` compiled (every sensor owns >= 1 detection, rows
+    ``start[j]`` on): the forced sensors (J,) and the (detection, target) pairs they make."""
+    kernel: Any = _forced
+    return kernel(  # type: ignore[no-any-return]
+        _f64(cost), _bool(gate), _f64(miss), _i64(sid), _i64(start), float(forbidden)
+    )
+
+
+@jit
+def _pack(
+    n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    counts = np.zeros(n_tgt, np.int64)
+    for k in range(tgt.size):
+        counts[tgt[k]] += 1
+    j_max = 0
+    for n in range(n_tgt):
+        j_max = max(j_max, counts[n])
+    out = np.zeros((n_tgt, j_max, 8))
+    out[..., 5:7] = 1.0  # padding sigmas
+    out[..., 7] = -1.0  # padding: no UAV
+    mask = np.zeros((n_tgt, j_max), np.bool_)
+    col = np.zeros(n_tgt, np.int64)
+    for k in range(tgt.size):
+        t = tgt[k]
+        c = col[t]
+        for f in range(8):
+            out[t, c, f] = rows[det[k], f]
+        mask[t, c] = True
+        col[t] = c + 1
+    return out, mask
+
+
+def association_pack(
+    n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``SequentialAssociator._pack``'s scatter compiled: the (N, J, 8) padded J-tuples and
+    their mask (N, J), each target's entries in the order of the pairs given."""
+    kernel: Any = _pack
+    return kernel(int(n_tgt), _i64(tgt), _i64(det), _f64(rows))  # type: ignore[no-any-return]
+
+
+def _bool(a: Any) -> NDArray[np.bool_]:
+    if isinstance(a, np.ndarray) and a.dtype == np.bool_:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
+    return np.array(a, np.bool_, order="C")
+
+
+def _i64(a: Any) -> IntArray:
+    if isinstance(a, np.ndarray) and a.dtype == np.int64:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
+    return np.array(a, np.int64, order="C")
+
+
 def warm_up() -> None:
     """Compile (or load from the disk cache) the kernels on tiny inputs of the callers' types."""
     f1 = np.ones(1)
     track_predict(np.zeros((1, 5)), np.eye(5)[None], np.zeros(1, np.int64), f1, f1, f1, f1, f1,
                   2.0, (0.5, 10.0, 300.0, 45.0, 2.0, 3))  # fmt: skip
+    f2, b2, i1 = np.ones((1, 1)), np.ones((1, 1), np.bool_), np.zeros(1, np.int64)
+    for lam in (None, f1):
+        association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
+    association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
+    association_pack(1, i1, i1, np.ones((1, 8)))
