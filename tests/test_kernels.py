@@ -272,7 +272,8 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     dispatchers = [getattr(kernels, n) for n in names]
     dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
     dispatchers += [fusion_kernels._track_predict, fusion_kernels._association_costs,
-                    fusion_kernels._forced, fusion_kernels._pack]  # fmt: skip
+                    fusion_kernels._forced, fusion_kernels._pack,
+                    fusion_kernels._wind_update]  # fmt: skip
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
@@ -432,3 +433,42 @@ def test_association_kernels_match_reference_in_closed_loop(false_alarms: float)
         n_det += ref.n_detections
         world.advance(pipe.step(inp).commands)
     assert n_det > 60
+
+
+@pytest.mark.parametrize("telemetry", ["triangle", "climb", "reported", "none"])
+def test_wind_update_kernel_matches_reference(telemetry: str) -> None:
+    """Several steps of the wind filter, first samples, turns, inactive UAVs, NaN and broken
+    telemetry, with and without climb rates and the autopilot's own reports: the compiled
+    update and update_reference agree to rounding, NaN for NaN."""
+    from gcs.pipeline.wind import WindEstimator
+    from gcs.types import FleetState
+
+    rng = np.random.default_rng(len(telemetry))
+    est = WindEstimator(6)
+    ref = got = est.start()
+    for k in range(12):
+        psi = rng.uniform(-np.pi, np.pi, 6)
+        psi[0] = 0.3 + 0.01 * k  # nearly straight
+        spd = rng.uniform(15.0, 40.0, 6)
+        gv = rng.normal(0.0, 30.0, (6, 2))
+        gv[1, 0] = np.nan if k % 3 == 0 else gv[1, 0]
+        gv[2] = 500.0  # beyond max_wind: refused
+        rep = None
+        if telemetry == "reported":
+            rep = np.where(rng.random((6, 1)) < 0.5, rng.normal(0.0, 5.0, (6, 2)), np.nan)
+        fleet = FleetState(
+            float(3 * k), np.zeros((6, 3)), psi, spd, rng.random(6) < 0.8,
+            None if telemetry == "none" else gv, rep,
+            rng.normal(0.0, 3.0, 6) if telemetry == "climb" else None,
+        )  # fmt: skip
+        active = np.asarray(fleet.active)
+        before = kernels.use_kernels(False)
+        try:
+            ref = est.update(ref, fleet, active)
+        finally:
+            kernels.use_kernels(before)
+        got = est.update(got, fleet, active)
+        for f in ("time_s", "wind_mps", "heading_rad"):
+            _close(getattr(got, f), getattr(ref, f), rtol=1e-12)
+    if telemetry != "none":
+        assert np.isfinite(ref.wind_mps).any()

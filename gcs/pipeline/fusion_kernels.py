@@ -359,6 +359,103 @@ def association_pack(
     return kernel(int(n_tgt), _i64(tgt), _i64(det), _f64(rows))  # type: ignore[no-any-return]
 
 
+# ---- the wind estimator (gcs.pipeline.wind.WindEstimator.update) ------------------------------
+@jit
+def _wind_update(
+    t: float,
+    psi: FloatArray,
+    speed: FloatArray,
+    ground: FloatArray,
+    climb: FloatArray,
+    reported: FloatArray,
+    active: NDArray[np.bool_],
+    w_time: FloatArray,
+    w_wind: FloatArray,
+    w_heading: FloatArray,
+    tau: float,
+    max_wind: float,
+    turn_ref: float,
+    flags: NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """flags = (ground velocity given, climb rate given, reported wind given, previous
+    headings given); arrays not given are placeholders of the right shape."""
+    n = psi.size
+    times = np.empty(n)
+    wind = np.empty((n, 2))
+    heading = np.empty(n)
+    fmax = np.finfo(np.float64).max
+    for s in range(n):
+        # WindEstimator.raw
+        r0, r1 = math.nan, math.nan
+        if flags[0]:
+            va = speed[s]
+            if flags[1]:
+                vz = climb[s]
+                vz = 0.0 if vz != vz else min(max(vz, -fmax), fmax)  # np.nan_to_num
+                va = math.sqrt(max(va * va - vz * vz, 0.0))
+            r0 = ground[s, 0] - va * math.cos(psi[s])
+            r1 = ground[s, 1] - va * math.sin(psi[s])
+        rep_ok = flags[2] and math.isfinite(reported[s, 0]) and math.isfinite(reported[s, 1])
+        if rep_ok:
+            r0, r1 = reported[s, 0], reported[s, 1]
+        ok = active[s] and math.isfinite(r0) and math.isfinite(r1)
+        ok = ok and math.hypot(r0, r1) <= max_wind
+        stamped = math.isfinite(w_time[s])
+        first = ok and not stamped
+        dt = t - w_time[s] if stamped else 0.0
+        gain = 1.0 if first else -math.expm1(-max(dt, 0.0) / tau)
+        if flags[3] and not first:
+            x = psi[s] - w_heading[s]
+            d_psi = abs(math.atan2(math.sin(x), math.cos(x)))  # |angle(exp(1j x))|
+            rate = d_psi / max(dt, 1e-9) if (math.isfinite(d_psi) and dt > 0.0) else 0.0
+            q = rate / turn_ref
+            straight = 1.0 / (1.0 + q * q)
+            if rep_ok:
+                straight = 1.0
+            gain = gain * straight
+        if ok:
+            for a in range(2):
+                old = w_wind[s, a] if math.isfinite(w_wind[s, a]) else 0.0
+                raw = r0 if a == 0 else r1
+                wind[s, a] = old + gain * (raw - old)
+            times[s] = t
+        else:
+            wind[s, 0], wind[s, 1] = w_wind[s, 0], w_wind[s, 1]
+            times[s] = w_time[s]
+        heading[s] = psi[s] if (active[s] and math.isfinite(psi[s])) else w_heading[s]
+    return times, wind, heading
+
+
+def wind_update(
+    t: float,
+    psi: FloatArray,
+    speed: FloatArray,
+    ground: FloatArray | None,
+    climb: FloatArray | None,
+    reported: FloatArray | None,
+    active: NDArray[np.bool_],
+    state: tuple[FloatArray, FloatArray, FloatArray | None],
+    params: tuple[float, float, float],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:meth:`gcs.pipeline.wind.WindEstimator.update` compiled: the new (times (S,), winds
+    (S, 2), headings (S,)) from the fleet's heading, airspeed, ground velocity, climb rate and
+    reported wind (None: not in the telemetry), the active mask and the previous state (time,
+    wind, heading: None for a state from before turn weighting). ``params`` = (tau_s,
+    max_wind_mps, turn_ref_radps)."""
+    n = int(np.shape(psi)[0])
+    z1, z2 = np.zeros(n), np.zeros((n, 2))
+    prev = state[2]
+    flags = np.array([ground is not None, climb is not None, reported is not None,
+                      prev is not None])  # fmt: skip
+    kernel: Any = _wind_update
+    return kernel(  # type: ignore[no-any-return]
+        float(t), _f64(psi), _f64(speed), z2 if ground is None else _f64(ground),
+        z1 if climb is None else _f64(climb), z2 if reported is None else _f64(reported),
+        _bool(active), _f64(state[0]), _f64(state[1]), z1 if prev is None else _f64(prev),
+        float(params[0]), float(params[1]), float(params[2]), flags,
+    )  # fmt: skip
+
+
 def _bool(a: Any) -> NDArray[np.bool_]:
     if isinstance(a, np.ndarray) and a.dtype == np.bool_:
         fl = a.flags
@@ -385,3 +482,6 @@ def warm_up() -> None:
         association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
     association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
     association_pack(1, i1, i1, np.ones((1, 8)))
+    b1 = np.ones(1, np.bool_)
+    wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
+                (3.0, 60.0, 0.035))  # fmt: skip

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.pipeline import fusion_kernels, kernels
 from gcs.pipeline.bearings import nan_to_num
 from gcs.types import FleetState
 
@@ -94,7 +95,21 @@ class WindEstimator:
         return out
 
     def update(self, state: WindState, fleet: FleetState, active: BoolArray) -> WindState:
-        """Fold one step's telemetry into the filter (inactive UAVs keep their estimate)."""
+        """Fold one step's telemetry into the filter (inactive UAVs keep their estimate).
+        Compiled (:func:`gcs.pipeline.fusion_kernels.wind_update`) where enabled, else
+        :meth:`update_reference`."""
+        if kernels.enabled():
+            times, wind, heading = fusion_kernels.wind_update(
+                fleet.time_s, fleet.heading_rad, fleet.speed_mps, fleet.ground_velocity_mps,
+                fleet.climb_rate_mps, fleet.reported_wind_mps, active,
+                (state.time_s, state.wind_mps, getattr(state, "heading_rad", None)),
+                (self.tau_s, self.max_wind_mps, self.turn_ref_radps),
+            )  # fmt: skip
+            return WindState(times, wind, heading)
+        return self.update_reference(state, fleet, active)
+
+    def update_reference(self, state: WindState, fleet: FleetState, active: BoolArray) -> WindState:
+        """:meth:`update` in numpy (the reference the kernel is tested against)."""
         t = float(fleet.time_s)
         raw = self.raw(fleet)
         ok = np.asarray(active, bool) & np.isfinite(raw).all(axis=1)
