@@ -326,7 +326,9 @@ def test_track_predict_kernel_matches_reference() -> None:
     """Tracks of every status, updated or never, stamped or not, with wide and tight
     covariances (the reach cap binding or not) and fast and slow velocities: the compiled
     prediction and predict_reference agree to rounding."""
-    from gcs.pipeline.tracker import BearingTracker, TrackState
+    from dataclasses import replace
+
+    from gcs.pipeline.tracker import BearingTracker
 
     rng = np.random.default_rng(5)
     tracker = BearingTracker()
@@ -340,9 +342,11 @@ def test_track_predict_kernel_matches_reference() -> None:
         x[0, 3:] = 0.5  # below the stopped speed: heading held
         stamp = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(0.0, 10.0, n))
         last = np.where(rng.random(n) < 0.3, np.nan, rng.uniform(0.0, 10.0, n))
-        st = TrackState(x, cov, rng.integers(0, 4, n), last, rng.uniform(10.0, 3000.0, n),
-                        rng.normal(size=n), np.full(n, np.nan), stamp, np.zeros(n),
-                        rng.normal(0.0, 50.0, n))  # fmt: skip
+        st = replace(  # (from start(): whatever fields a TrackState gains, they are set)
+            tracker.start(x[:, :3]), x=x, cov=cov, status=rng.integers(0, 4, n),
+            last_update_s=last, last_sigma_m=rng.uniform(10.0, 3000.0, n),
+            heading_rad=rng.normal(size=n), time_s=stamp, surface_m=rng.normal(0.0, 50.0, n),
+        )  # fmt: skip
         t = float(rng.uniform(10.0, 500.0))
         ref = tracker.predict_reference(st, t)
         got = tracker.predict(st, t)
