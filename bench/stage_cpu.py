@@ -1,120 +1,97 @@
-"""CPU time (``time.thread_time``) per pipeline stage and step, compiled kernels against the numpy
-reference in the same process, on recorded closed-loop inputs, as JSON on stdout.
+"""CPU time per step of each pipeline stage and of the emulator's world, in closed loop.
 
-    python bench/stage_cpu.py [--case 4x2|large-12uav|paper-4uav] [--replays R] [--profile N]
+    python bench/stage_cpu.py [MISSION] [REPEATS]     (defaults: missions/paper-4uav.yaml 3)
 
-A closed loop of the case is flown once (world and pipeline, 1 deg noise) and its step inputs
-kept; they are then replayed ``R`` times (default 3) through fresh pipelines, alternately with
-the kernels on and off (so both see the same load). The pipeline's own step timer
-(:class:`gcs.pipeline.stages.StepTimer`, and the guidance stage's planning split) is read with
-the thread's CPU clock instead of the wall clock, so time the process spent waiting for a core
-on a shared machine is not counted. Per stage: the mean over steps of the least CPU ms over the
-replays; per step: p50 / p99 of the least over the replays. ``--profile N`` adds the N
-functions of largest cumulative time (cProfile, one kernel replay).
-
-4x2 is :func:`gcs.tools.scenarios.generated_mission` (4, 2) with max_pairs 10 as in
-``standoff-gcs bench`` (433 steps); large-12uav and paper-4uav are the mission files (seed 0).
+Flies REPEATS whole runs of MISSION (sigma 1 deg, seeds 0..REPEATS-1) through
+:func:`gcs.tools.closed_loop.run_closed_loop`, with the main stage and world methods wrapped to
+add up their ``time.thread_time`` (CPU of this thread: other processes' load does not count,
+though their cache traffic does), and prints for each the least over the runs, in ms per step.
+Each wrapper costs about a microsecond, so the totals are slightly inflated. Run it with
+``PYTHONPATH`` set to another tree (a ``git archive`` of an older revision, run from outside the
+repository) to time that tree with the same script.
 """
 
 from __future__ import annotations
 
-import argparse
-import cProfile
-import io
-import json
+import functools
+import importlib
 import math
 import os
-import pstats
+import sys
 import time
-import types
-from dataclasses import replace
-from pathlib import Path
+from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
-import numpy as np
+TIMED = (
+    ("gcs.pipeline.pipeline", "Pipeline.step"),
+    ("gcs.pipeline.pipeline", "Pipeline._fuse"),
+    ("gcs.pipeline.association", "SequentialAssociator.__call__"),
+    ("gcs.pipeline.tracker", "BearingTracker.predict"),
+    ("gcs.pipeline.tracker", "BearingTracker.step"),
+    ("gcs.pipeline.anlse", "Anlse.__call__"),
+    ("gcs.pipeline.estimate_gate", "EstimateGate.plausible"),
+    ("gcs.pipeline.allocation", "KCoverageAllocator.__call__"),
+    ("gcs.pipeline.response", "ResponseLearner.update"),
+    ("gcs.pipeline.response", "ResponseLearner.model"),
+    ("gcs.pipeline.wind", "WindEstimator.update"),
+    ("gcs.pipeline.guidance_stage", "PaperGuidance.__call__"),
+    ("sim_vehicles.world", "World.observe"),
+    ("sim_vehicles.sensor", "BearingSensorModel.scan"),
+    ("sim_vehicles.targets", "TargetMotion.position"),
+    ("sim_vehicles.world", "World.advance"),
+    ("sim_vehicles.kinematics", "FleetKinematics.step"),
+    ("gcs.tools.closed_loop", "run_closed_loop"),
+)
 
-from gcs.mission import Mission
-from gcs.mission_file import load_mission
-from gcs.pipeline import guidance_stage, kernels, stages
-from gcs.pipeline.pipeline import STAGES, Pipeline
-from gcs.tools.scenarios import generated_mission
-from gcs.types import StepInput
-from sim_vehicles.world import World
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _mission(case: str) -> tuple[Mission, int]:
-    if case == "4x2":
-        m = generated_mission(4, 2, seed=0)
-        m = replace(m, params=replace(m.params, max_pairs=10))
-        return m, 1
-    return load_mission(ROOT / "missions" / f"{case}.yaml", include_truth=True), 0
-
-
-def _record(m: Mission, seed: int) -> list[StepInput]:
-    world = World(m, seed=seed, noise_sigma_rad=math.radians(1.0))
-    pipe = Pipeline(m)
-    steps = int(round(m.params.duration_s / m.params.dt_s))
-    out = []
-    for _ in range(steps):
-        inp = world.observe()
-        out.append(inp)
-        world.advance(pipe.step(inp).commands)
-    return out
+_cpu: dict[str, float] = defaultdict(float)
 
 
-def _replay(m: Mission, inputs: list[StepInput]) -> np.ndarray:
-    """(K, stages) CPU ms of each step's stages."""
-    pipe = Pipeline(m)
-    ms = np.zeros((len(inputs), len(STAGES)))
-    for k, inp in enumerate(inputs):
-        st = pipe.step(inp).stage_ms
-        ms[k] = [st.get(s, 0.0) for s in STAGES]
-    return ms
+def _wrap(module: str, qual: str) -> None:
+    owner: Any = importlib.import_module(module)
+    *path, name = qual.split(".")
+    for part in path:
+        owner = getattr(owner, part)
+    f: Callable[..., Any] = getattr(owner, name)
+
+    @functools.wraps(f)
+    def timed(*a: Any, **k: Any) -> Any:
+        t0 = time.thread_time()
+        try:
+            return f(*a, **k)
+        finally:
+            _cpu[qual] += time.thread_time() - t0
+
+    setattr(owner, name, timed)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--case", default="4x2")
-    ap.add_argument("--replays", type=int, default=3)
-    ap.add_argument("--profile", type=int, default=0)
-    args = ap.parse_args()
-    m, seed = _mission(args.case)
-    inputs = _record(m, seed)
-    cpu = types.SimpleNamespace(perf_counter=time.thread_time)
-    stages.time = cpu  # type: ignore[assignment]
-    guidance_stage.time = cpu  # type: ignore[assignment]
-    out: dict[str, Any] = {"case": args.case, "steps": len(inputs), "load_avg": os.getloadavg()}
-    modes = (True, False) if kernels.enabled() else (False,)
-    best = {on: np.full((len(inputs), len(STAGES)), np.inf) for on in modes}
-    for _ in range(args.replays):
-        for on in modes:
-            before = kernels.use_kernels(on)
-            try:
-                best[on] = np.minimum(best[on], _replay(m, inputs))
-            finally:
-                kernels.use_kernels(before)
-    for on in modes:
-        b = best[on][1:]  # step 0 (first-step set-up) left out
-        step = b.sum(axis=1)
-        out["kernels" if on else "numpy"] = {
-            "step_cpu_ms_p50": float(np.percentile(step, 50)),
-            "step_cpu_ms_p99": float(np.percentile(step, 99)),
-            "step_cpu_ms_mean": float(step.mean()),
-            "stages_cpu_ms_mean": {s: float(b[:, i].mean()) for i, s in enumerate(STAGES)},
-        }
-    if args.profile:
-        prof = cProfile.Profile()
-        prof.enable()
-        _replay(m, inputs)
-        prof.disable()
-        buf = io.StringIO()
-        pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(args.profile)
-        out["profile"] = buf.getvalue().splitlines()
-    out["load_avg_end"] = os.getloadavg()
-    print(json.dumps(out, indent=1))
+def main(mission_path: str, repeats: int) -> None:
+    for module, qual in TIMED:
+        _wrap(module, qual)
+    import gcs.tools.closed_loop as cl
+    from gcs.mission_file import load_mission
+
+    m = load_mission(mission_path, include_truth=True)
+    sigma = math.radians(1.0)
+    cl.run_closed_loop(m, 0, noise_sigma_rad=sigma, steps=10)  # warm-up
+    best: dict[str, float] = {}
+    n_steps = 0
+    for seed in range(repeats):
+        _cpu.clear()
+        log, _ = cl.run_closed_loop(m, seed, noise_sigma_rad=sigma)
+        n_steps = len(log.time_s)
+        for q, v in _cpu.items():
+            best[q] = min(best.get(q, math.inf), v)
+    print(f"{m.name}: {n_steps} steps, least of {repeats} runs, load {os.getloadavg()}")
+    print("CPU ms per step (thread_time)")
+    for _, q in TIMED:
+        if q in best:
+            print(f"  {q:36s} {1e3 * best[q] / n_steps:7.3f}")
+    print(f"  whole run (run_closed_loop): {best['run_closed_loop']:.3f} s")
 
 
 if __name__ == "__main__":
-    main()
+    main(
+        sys.argv[1] if len(sys.argv) > 1 else "missions/paper-4uav.yaml",
+        int(sys.argv[2]) if len(sys.argv) > 2 else 3,
+    )
