@@ -155,6 +155,22 @@ def test_ring_orbits_a_stopped_target() -> None:
     assert standoff_error_m(log) < standoff_error_m(paper)
 
 
+def test_ring_approaches_an_orbit_straight() -> None:
+    """A follower 4 km from a stopped target, whose ring turns (an orbit, omega R about 25 m/s):
+    the rotation is fed forward only near the slot, so the follower flies straight in and comes
+    within 1.8 R_sf about as soon as straight flight at v_max allows (3.1 km at 50 m/s after the
+    climb from its 30 m/s start: 66 s; with the rotation fed forward all the way, 75 s)."""
+    m = small_mission("ring", [(-4000.0, 0.0, 500.0)], [(0.0, 0.0)])
+    pipe = Pipeline(m)
+    log, _ = run_closed_loop(
+        m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=40, pipeline=pipe
+    )
+    assert abs(pipe.state.guidance_memory[0, 1]) > 0.02  # the ring turns (rad/s)
+    d = np.hypot(*(log.uav_position_m[:, 0, :2] - log.target_true_m[:, 0, :2]).T)
+    first = float(log.time_s[np.argmax(d <= 900.0)])
+    assert d.min() <= 900.0 and first <= (4000.0 - 900.0) / 50.0 + 6.0, first
+
+
 def test_ring_keeps_its_orbit_out_of_a_soft_threat() -> None:
     """An air defence covers an arc of the stopped target's ring above G_TH: the ring guidance's
     orbit (checked as flown) never reaches G_TH, while the paper's slots do."""

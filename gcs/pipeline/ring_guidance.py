@@ -93,6 +93,7 @@ class RingGuidance:
     h_sep_m: float = 150.0  # horizontal separation kept between UAVs ...
     v_sep_m: float = 100.0  # ... unless at least this far apart vertically
     time_constant_s: float = 8.0  # position error (m) -> velocity correction (m/s)
+    approach_far_m: float = 2000.0  # the ring's rotation is fed forward within this of the slot
     lookahead_s: tuple[float, ...] = (0.0, 12.0, 24.0, 40.0, 60.0)
     lookahead_weight: tuple[float, ...] = (1.0, 0.8, 0.6, 0.45, 0.3)
     shift_step_deg: float = 20.0  # grid of phase shifts
@@ -249,8 +250,17 @@ class RingGuidance:
         ct, st = np.cos(th), np.sin(th)
         slot_mid = tgt_m[group][:, None, :] + r * np.stack([ct, st], -1)
         om = omega[:, None]
-        ff = tgt_w[group][:, None, :] + np.stack([-om * r * st, om * r * ct], -1)  # (G, K, 2)
         e = slot_mid - pm[uav]
+        # the ring's rotation is fed forward only near the slot (in full within r_TH, fading to
+        # none at approach_far_m): far away, a slot turning at omega R (up to 33 m/s about a slow
+        # target) took most of the speed and flew the follower round the target, not to it.
+        # 2 km, not 1: measured on paper-4uav / large-12uav noise 0, 1 km gave PTTR .921 / .904,
+        # AASD .213 / .173 and a step above G_TH in test_ring_keeps_its_orbit_out_of_a_soft_
+        # threat; 2 km .918 / .903, AASD .197 / .165, none
+        e_n = np.hypot(e[..., 0], e[..., 1])
+        fade = np.clip((self.approach_far_m - e_n) / (self.approach_far_m - self.r_th_m), 0, 1)
+        om_ff = om * fade
+        ff = tgt_w[group][:, None, :] + np.stack([-om_ff * r * st, om_ff * r * ct], -1)
         corr = e / self.time_constant_s
         v_cap = v_max
         ff_n = np.hypot(ff[..., 0], ff[..., 1])
@@ -507,8 +517,13 @@ class RingGuidance:
         filt = self._filter
         grid, v_lo, v_hi = filt.reachable(v, lim, response)
         if response is not None and slot_speed is not None:
-            # turn planning with the learned deceleration: never faster than what can still be
-            # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s)
+            # speed planning with the learned deceleration: never faster than what can still be
+            # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s). The best fit a_dn,
+            # not the least one the telemetry does not rule out (brake_accel_mps2, which the
+            # paper guidance's hill braking uses): the slot is no hazard (the safety filters
+            # below are), and the pessimistic value, e^-2 of the prior until the UAV has braked,
+            # held every approach at 30-45 m/s (paper-4uav noise 0 PTTR 0.921 -> 0.906; arduplane
+            # sigma 1 deg, runs 0-1, 0.902 -> 0.869)
             brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
             want = np.where(task & np.isfinite(brake), np.minimum(want, brake), want)
         speed = np.minimum(np.maximum(want, v_lo), v_hi)
