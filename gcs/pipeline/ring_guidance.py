@@ -21,7 +21,8 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
-   total under the maximum speed.
+   total under the maximum speed. The rotation term is fed forward in full within r_TH of the
+   slot, fading to none at ``approach_far_m``: a far follower flies to its slot, not round it.
 5. Safety, by the paper guidance's own filter (:class:`CaseGuidance`'s flown-path check): every
    reachable heading is flown forward; those entering a grown hill are removed, then those whose
    path reaches G >= G_TH, then those that bring two UAVs within ``h_sep_m`` horizontally unless
