@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import kernels
+from gcs.pipeline import guidance_kernels, kernels
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
@@ -173,6 +173,15 @@ class Pipeline:
             [max(x.false_alarms_per_scan, 0.1) / x.for_area_rad2 for x in u]
         )
         self.p_detect = np.array([np.nan if x.p_detect is None else x.p_detect for x in u])
+        # (S, 3) each sensor's field of regard: [max range m, lowest, highest elevation rad];
+        # None where every sensor sees the whole sphere at any range (nothing to scale)
+        regard = np.array(
+            [[x.max_range_m, x.for_el_min_rad, x.for_el_max_rad] for x in u], float
+        ).reshape(-1, 3)
+        whole = (
+            ~np.isfinite(regard[:, 0]) & (regard[:, 1] <= -np.pi / 2) & (regard[:, 2] >= np.pi / 2)
+        )
+        self.field_of_regard: FloatArray | None = None if whole.all() else regard
         self.altitude_m = np.array([x.position_m[2] for x in u])
         initial = np.array([t.initial_position_m for t in mission.targets], float).reshape(-1, 3)
         self.stage = stage or make_guidance_stage(mission, self.planner, self.guidance)
@@ -184,6 +193,7 @@ class Pipeline:
         )
         self.search_rate_radps = np.deg2rad(3.0)  # formation turn about a lost target's region
         kernels.warm_up()  # compiled kernels loaded before the first step, once per process
+        guidance_kernels.warm_up()  # (the guidance side's)
 
     def prior(self, time_s: float) -> TrackPrediction:
         """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against."""
@@ -327,6 +337,7 @@ class Pipeline:
             predicted_cov_m2=trk.association_cov(prior),
             clutter_density=self.clutter_density,
             p_detect=self.p_detect,
+            field_of_regard=self.field_of_regard,
         )
         for k, v in assoc.dropped.items():
             dropped[k] = dropped.get(k, 0) + v

@@ -1,0 +1,487 @@
+"""Compiled kernels (numba) for the fusion side of a step, numpy kept as the reference.
+
+:func:`track_predict` is :meth:`gcs.pipeline.tracker.BearingTracker.predict_reference` (the CV
+propagation with the surface height's Gauss-Markov decay, the reach cap and a lost track's
+spread) as one loop over the tracks: at a few targets the numpy version is some 70 calls on
+(N, 5, 5) arrays, twice a step. Same operations in numpy's order, except that the 5x5 products
+F P F^T are summed in a fixed order where numpy's matmul calls BLAS, so the result agrees to
+rounding, not bit for bit (tests/test_kernels.py).
+
+The numpy code runs instead with ``STANDOFF_KERNELS=numpy`` (:mod:`gcs.kernel_config`).
+
+Frame and units: as :mod:`gcs.pipeline.tracker` (local ENU metres, seconds).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.kernel_config import jit
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_NX = 5
+
+
+@jit
+def _bound_scale(vx: float, vy: float, vmax: float) -> float:
+    """tracker._bound_speed's factor: vmax / |v| where |v| > vmax, else 1."""
+    sp = math.sqrt(vx * vx + vy * vy)
+    return vmax / max(sp, 1e-12) if sp > vmax else 1.0
+
+
+@jit
+def _track_predict(
+    x: FloatArray,
+    cov: FloatArray,
+    status: IntArray,
+    last_update: FloatArray,
+    last_sigma: FloatArray,
+    heading: FloatArray,
+    state_time: FloatArray,
+    surface: FloatArray,
+    time_s: float,
+    accel_psd: float,
+    surface_sigma: float,
+    surface_tau: float,
+    speed_max: float,
+    stopped_speed: float,
+    lost_status: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    n = x.shape[0]
+    xo = np.empty((n, _NX))
+    co = np.empty((n, _NX, _NX))
+    pos = np.empty((n, 3))
+    vel = np.zeros((n, 3))
+    unc = np.empty(n)
+    hdg = np.empty(n)
+    f = np.zeros((_NX, _NX))
+    q = np.zeros((_NX, _NX))
+    fp = np.empty((_NX, _NX))
+    c2 = np.empty((_NX, _NX))
+    s2 = surface_sigma * surface_sigma
+    for r in range(n):
+        dt = time_s - state_time[r] if math.isfinite(state_time[r]) else 0.0
+        # _propagate: x and P through F, plus Q
+        for i in range(_NX):
+            xo[r, i] = x[r, i]
+        xo[r, 0] += x[r, 3] * dt
+        xo[r, 1] += x[r, 4] * dt
+        decay = math.exp(-abs(dt) / surface_tau)
+        xo[r, 2] = surface[r] + decay * (x[r, 2] - surface[r])
+        for i in range(_NX):
+            for j in range(_NX):
+                f[i, j] = 1.0 if i == j else 0.0
+                q[i, j] = 0.0
+        f[0, 3] = dt
+        f[1, 4] = dt
+        f[2, 2] = decay
+        for i, j in ((0, 3), (1, 4)):
+            q[i, i] = accel_psd * dt**3.0 / 3.0
+            q[i, j] = accel_psd * dt**2 / 2.0
+            q[j, i] = q[i, j]
+            q[j, j] = accel_psd * dt
+        q[2, 2] = s2 * (1.0 - decay * decay)
+        for i in range(_NX):
+            for j in range(_NX):
+                acc = 0.0
+                for k in range(_NX):
+                    acc += f[i, k] * cov[r, k, j]
+                fp[i, j] = acc
+        for i in range(_NX):
+            for j in range(_NX):
+                acc = 0.0
+                for k in range(_NX):
+                    acc += fp[i, k] * f[j, k]
+                c2[i, j] = acc + q[i, j]
+        for i in range(_NX):
+            for j in range(_NX):
+                co[r, i, j] = 0.5 * (c2[i, j] + c2[j, i])
+        # a lost track's height is the surface again
+        stale = status[r] == lost_status
+        if stale:
+            xo[r, 2] = surface[r]
+            for i in range(_NX):
+                co[r, 2, i] = 0.0
+                co[r, i, 2] = 0.0
+            co[r, 2, 2] = s2
+        # the reach cap on the horizontal block
+        updated = math.isfinite(last_update[r])
+        age = time_s - last_update[r] if updated else time_s
+        reach = (last_sigma[r] + speed_max * max(age, 0.0)) / math.sqrt(2.0)
+        cap = max(reach, 1.0)
+        sig = math.sqrt(abs(co[r, 0, 0]) + abs(co[r, 1, 1]))
+        s = min(1.0, cap / max(sig, 1e-9))
+        if s < 1.0:
+            for i in range(_NX):
+                for j in range(_NX):
+                    di = s if i < 2 else 1.0
+                    dj = s if j < 2 else 1.0
+                    co[r, i, j] = co[r, i, j] * di * dj
+        # a lost track's spread covers the reach disc about its last update
+        if stale and updated:
+            b = _bound_scale(x[r, 3], x[r, 4], speed_max)
+            v0, v1 = x[r, 3] * b, x[r, 4] * b
+            d = math.sqrt(v0 * v0 + v1 * v1) * age
+            want = reach**2 + d**2
+            have = co[r, 0, 0] + co[r, 1, 1]
+            g = math.sqrt(max(want / max(have, 1e-9), 1.0))
+            for i in range(2):
+                for j in range(_NX):
+                    co[r, i, j] *= g
+            for i in range(_NX):
+                for j in range(2):
+                    co[r, i, j] *= g
+        b = _bound_scale(xo[r, 3], xo[r, 4], speed_max)
+        vel[r, 0] = xo[r, 3] * b
+        vel[r, 1] = xo[r, 4] * b
+        speed = math.hypot(vel[r, 0], vel[r, 1])
+        hdg[r] = math.atan2(vel[r, 1], vel[r, 0]) if speed >= stopped_speed else heading[r]
+        unc[r] = math.sqrt(abs(co[r, 0, 0]) + abs(co[r, 1, 1]))
+        for i in range(3):
+            pos[r, i] = xo[r, i]
+    return xo, co, pos, vel, unc, hdg
+
+
+def _f64(a: Any) -> FloatArray:
+    """C-contiguous writeable float64 (a copy only where needed: one numba specialisation)."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
+    return np.array(a, np.float64, order="C")
+
+
+def track_predict(
+    x: FloatArray,
+    cov: FloatArray,
+    status: IntArray,
+    last_update_s: FloatArray,
+    last_sigma_m: FloatArray,
+    heading_rad: FloatArray,
+    state_time_s: FloatArray,
+    surface_m: FloatArray,
+    time_s: float,
+    params: tuple[float, float, float, float, float, int],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The tracks (N,) propagated to ``time_s``: x (N, 5), P (N, 5, 5), position and velocity
+    (N, 3), horizontal sigma and heading (N,), as ``predict_reference``. ``params`` =
+    (accel_psd, surface_sigma_m, surface_tau_s, speed_max_mps, stopped_speed_mps, LOST)."""
+    c = _f64
+    st = np.array(status, np.int64)  # (a fresh C-contiguous copy)
+    kernel: Any = _track_predict
+    return kernel(  # type: ignore[no-any-return]
+        c(x), c(cov), st, c(last_update_s), c(last_sigma_m), c(heading_rad), c(state_time_s),
+        c(surface_m), float(time_s), float(params[0]), float(params[1]), float(params[2]),
+        float(params[3]), float(params[4]), int(params[5]),
+    )  # fmt: skip
+
+
+# ---- association (gcs.pipeline.association.SequentialAssociator) -----------------------------
+@jit
+def _association_costs(
+    m2: FloatArray,
+    gate: NDArray[np.bool_],
+    var_az: FloatArray,
+    var_el: FloatArray,
+    pd: FloatArray,
+    hidden: NDArray[np.bool_],
+    sid: IntArray,
+    log_lam: FloatArray,
+    masked_pd: float,
+    min_pd: float,
+    max_pd: float,
+    forbidden: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    n_j, n_n = pd.shape
+    n_d = m2.shape[0]
+    pdc = np.empty((n_j, n_n))
+    log_pd = np.empty((n_j, n_n))
+    miss = np.empty((n_j, n_n))
+    expected = np.zeros(n_n)
+    two_pi2 = (2.0 * math.pi) ** 2
+    for j in range(n_j):
+        for n in range(n_n):
+            x = masked_pd if hidden[j, n] else pd[j, n]
+            x = min(max(x, min_pd), max_pd)  # np.clip
+            pdc[j, n] = x
+            log_pd[j, n] = math.log(x)
+            miss[j, n] = -math.log1p(-x)
+    for n in range(n_n):  # pd.sum(axis=0), row after row
+        acc = pdc[0, n] if n_j else 0.0
+        for j in range(1, n_j):
+            acc += pdc[j, n]
+        expected[n] = acc
+    cost = np.empty((n_d, n_n))
+    for d in range(n_d):
+        j = sid[d]
+        for n in range(n_n):
+            if gate[d, n]:
+                c = 0.5 * m2[d, n] + 0.5 * math.log(two_pi2 * var_az[d, n] * var_el[d, n])
+                c = c - log_pd[j, n]
+                if log_lam.size:
+                    c = c + log_lam[j]
+                cost[d, n] = c
+            else:
+                cost[d, n] = forbidden
+    return cost, miss, expected
+
+
+def association_costs(
+    m2: FloatArray,
+    gate: NDArray[np.bool_],
+    var_az: FloatArray,
+    var_el: FloatArray,
+    pd: FloatArray,
+    hidden: NDArray[np.bool_],
+    sid: IntArray,
+    lam: FloatArray | None,
+    pd_limits: tuple[float, float, float],
+    forbidden: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The tail of ``SequentialAssociator._costs_rest`` compiled: from the squared Mahalanobis
+    distances and variances (D, N), the gate (D, N), eq. 12's Pd and the terrain masking (J, N)
+    and each detection's sensor ``sid`` (D,): the detection costs (D, N) (``forbidden`` outside
+    the gate), the miss costs (J, N) and the expected detections (N,). ``pd_limits`` = (Pd
+    where masked, floor, ceiling); ``lam`` the sensors' clutter densities (J,) or None."""
+    log_lam = np.zeros(0) if lam is None else np.log(np.asarray(lam, np.float64))
+    kernel: Any = _association_costs
+    return kernel(  # type: ignore[no-any-return]
+        _f64(m2), _bool(gate), _f64(var_az), _f64(var_el), _f64(pd), _bool(hidden),
+        _i64(sid), log_lam, float(pd_limits[0]), float(pd_limits[1]), float(pd_limits[2]),
+        float(forbidden),
+    )  # fmt: skip
+
+
+@jit
+def _forced(
+    cost: FloatArray,
+    gate: NDArray[np.bool_],
+    miss: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    forbidden: float,
+) -> tuple[NDArray[np.bool_], IntArray, IntArray]:
+    n_d, n_n = gate.shape
+    n_j = start.size
+    per_det = np.zeros(n_d, np.int64)
+    first = np.zeros(n_d, np.int64)  # np.argmax: the first gated target (0: none)
+    for d in range(n_d):
+        for n in range(n_n - 1, -1, -1):
+            if gate[d, n]:
+                per_det[d] += 1
+                first[d] = n
+    forced = np.zeros(n_j, np.bool_)
+    for j in range(n_j):
+        stop = start[j + 1] if j + 1 < n_j else n_d
+        ok = True
+        for d in range(start[j], stop):
+            n = first[d]
+            tie = per_det[d] == 1 and cost[d, n] == miss[sid[d], n]
+            if per_det[d] > 1 or tie:
+                ok = False
+                break
+        if ok:
+            for n in range(n_n):
+                k = 0
+                for d in range(start[j], stop):
+                    if gate[d, n]:
+                        k += 1
+                if k > 1:
+                    ok = False
+                    break
+        forced[j] = ok
+    take_d = np.empty(n_d, np.int64)
+    take_n = np.empty(n_d, np.int64)
+    m = 0
+    for d in range(n_d):
+        n = first[d]
+        c = cost[d, n]
+        if per_det[d] == 1 and forced[sid[d]] and c < miss[sid[d], n] and c < forbidden:
+            take_d[m] = d
+            take_n[m] = n
+            m += 1
+    return forced, take_d[:m].copy(), take_n[:m].copy()
+
+
+def association_forced(
+    cost: FloatArray,
+    gate: NDArray[np.bool_],
+    miss: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    forbidden: float,
+) -> tuple[NDArray[np.bool_], IntArray, IntArray]:
+    """``SequentialAssociator._forced`` compiled (every sensor owns >= 1 detection, rows
+    ``start[j]`` on): the forced sensors (J,) and the (detection, target) pairs they make."""
+    kernel: Any = _forced
+    return kernel(  # type: ignore[no-any-return]
+        _f64(cost), _bool(gate), _f64(miss), _i64(sid), _i64(start), float(forbidden)
+    )
+
+
+@jit
+def _pack(
+    n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    counts = np.zeros(n_tgt, np.int64)
+    for k in range(tgt.size):
+        counts[tgt[k]] += 1
+    j_max = 0
+    for n in range(n_tgt):
+        j_max = max(j_max, counts[n])
+    out = np.zeros((n_tgt, j_max, 8))
+    out[..., 5:7] = 1.0  # padding sigmas
+    out[..., 7] = -1.0  # padding: no UAV
+    mask = np.zeros((n_tgt, j_max), np.bool_)
+    col = np.zeros(n_tgt, np.int64)
+    for k in range(tgt.size):
+        t = tgt[k]
+        c = col[t]
+        for f in range(8):
+            out[t, c, f] = rows[det[k], f]
+        mask[t, c] = True
+        col[t] = c + 1
+    return out, mask
+
+
+def association_pack(
+    n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``SequentialAssociator._pack``'s scatter compiled: the (N, J, 8) padded J-tuples and
+    their mask (N, J), each target's entries in the order of the pairs given."""
+    kernel: Any = _pack
+    return kernel(int(n_tgt), _i64(tgt), _i64(det), _f64(rows))  # type: ignore[no-any-return]
+
+
+# ---- the wind estimator (gcs.pipeline.wind.WindEstimator.update) ------------------------------
+@jit
+def _wind_update(
+    t: float,
+    psi: FloatArray,
+    speed: FloatArray,
+    ground: FloatArray,
+    climb: FloatArray,
+    reported: FloatArray,
+    active: NDArray[np.bool_],
+    w_time: FloatArray,
+    w_wind: FloatArray,
+    w_heading: FloatArray,
+    tau: float,
+    max_wind: float,
+    turn_ref: float,
+    flags: NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """flags = (ground velocity given, climb rate given, reported wind given, previous
+    headings given); arrays not given are placeholders of the right shape."""
+    n = psi.size
+    times = np.empty(n)
+    wind = np.empty((n, 2))
+    heading = np.empty(n)
+    fmax = np.finfo(np.float64).max
+    for s in range(n):
+        # WindEstimator.raw
+        r0, r1 = math.nan, math.nan
+        if flags[0]:
+            va = speed[s]
+            if flags[1]:
+                vz = climb[s]
+                vz = 0.0 if vz != vz else min(max(vz, -fmax), fmax)  # np.nan_to_num
+                va = math.sqrt(max(va * va - vz * vz, 0.0))
+            r0 = ground[s, 0] - va * math.cos(psi[s])
+            r1 = ground[s, 1] - va * math.sin(psi[s])
+        rep_ok = flags[2] and math.isfinite(reported[s, 0]) and math.isfinite(reported[s, 1])
+        if rep_ok:
+            r0, r1 = reported[s, 0], reported[s, 1]
+        ok = active[s] and math.isfinite(r0) and math.isfinite(r1)
+        ok = ok and math.hypot(r0, r1) <= max_wind
+        stamped = math.isfinite(w_time[s])
+        first = ok and not stamped
+        dt = t - w_time[s] if stamped else 0.0
+        gain = 1.0 if first else -math.expm1(-max(dt, 0.0) / tau)
+        if flags[3] and not first:
+            x = psi[s] - w_heading[s]
+            d_psi = abs(math.atan2(math.sin(x), math.cos(x)))  # |angle(exp(1j x))|
+            rate = d_psi / max(dt, 1e-9) if (math.isfinite(d_psi) and dt > 0.0) else 0.0
+            q = rate / turn_ref
+            straight = 1.0 / (1.0 + q * q)
+            if rep_ok:
+                straight = 1.0
+            gain = gain * straight
+        if ok:
+            for a in range(2):
+                old = w_wind[s, a] if math.isfinite(w_wind[s, a]) else 0.0
+                raw = r0 if a == 0 else r1
+                wind[s, a] = old + gain * (raw - old)
+            times[s] = t
+        else:
+            wind[s, 0], wind[s, 1] = w_wind[s, 0], w_wind[s, 1]
+            times[s] = w_time[s]
+        heading[s] = psi[s] if (active[s] and math.isfinite(psi[s])) else w_heading[s]
+    return times, wind, heading
+
+
+def wind_update(
+    t: float,
+    psi: FloatArray,
+    speed: FloatArray,
+    ground: FloatArray | None,
+    climb: FloatArray | None,
+    reported: FloatArray | None,
+    active: NDArray[np.bool_],
+    state: tuple[FloatArray, FloatArray, FloatArray | None],
+    params: tuple[float, float, float],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:meth:`gcs.pipeline.wind.WindEstimator.update` compiled: the new (times (S,), winds
+    (S, 2), headings (S,)) from the fleet's heading, airspeed, ground velocity, climb rate and
+    reported wind (None: not in the telemetry), the active mask and the previous state (time,
+    wind, heading: None for a state from before turn weighting). ``params`` = (tau_s,
+    max_wind_mps, turn_ref_radps)."""
+    n = int(np.shape(psi)[0])
+    z1, z2 = np.zeros(n), np.zeros((n, 2))
+    prev = state[2]
+    flags = np.array([ground is not None, climb is not None, reported is not None,
+                      prev is not None])  # fmt: skip
+    kernel: Any = _wind_update
+    return kernel(  # type: ignore[no-any-return]
+        float(t), _f64(psi), _f64(speed), z2 if ground is None else _f64(ground),
+        z1 if climb is None else _f64(climb), z2 if reported is None else _f64(reported),
+        _bool(active), _f64(state[0]), _f64(state[1]), z1 if prev is None else _f64(prev),
+        float(params[0]), float(params[1]), float(params[2]), flags,
+    )  # fmt: skip
+
+
+def _bool(a: Any) -> NDArray[np.bool_]:
+    if isinstance(a, np.ndarray) and a.dtype == np.bool_:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
+    return np.array(a, np.bool_, order="C")
+
+
+def _i64(a: Any) -> IntArray:
+    if isinstance(a, np.ndarray) and a.dtype == np.int64:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
+    return np.array(a, np.int64, order="C")
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) the kernels on tiny inputs of the callers' types."""
+    f1 = np.ones(1)
+    track_predict(np.zeros((1, 5)), np.eye(5)[None], np.zeros(1, np.int64), f1, f1, f1, f1, f1,
+                  2.0, (0.5, 10.0, 300.0, 45.0, 2.0, 3))  # fmt: skip
+    f2, b2, i1 = np.ones((1, 1)), np.ones((1, 1), np.bool_), np.zeros(1, np.int64)
+    for lam in (None, f1):
+        association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
+    association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
+    association_pack(1, i1, i1, np.ones((1, 8)))
+    b1 = np.ones(1, np.bool_)
+    wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
+                (3.0, 60.0, 0.035))  # fmt: skip
