@@ -5,7 +5,9 @@
 For every cell (noise, alpha) and every numeric table entry (per-target lists entry by entry)
 prints the largest difference, absolute and in units of the Monte Carlo standard error of the
 mean (std of the per-run values / sqrt(runs), from BEFORE.runs.jsonl, the grid's journal),
-and the wall times. "identical" when every entry is equal. Exit 0 always (a report).
+and the wall times. Entries whose runs do not vary (a true-trajectory cell: every run the same,
+SE at rounding level) are reported apart, as a relative difference. "identical" when every
+entry is equal. Exit 0 always (a report).
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def main(before: str, after: str) -> None:
     runs = _runs(Path(before))
     print(f"wall: {before} {a['wall_s']:.1f} s, {after} {b['wall_s']:.1f} s")
     worst_se = (0.0, "")
+    worst_det = (0.0, "")  # cells whose runs do not vary (true trajectories): relative difference
     worst_abs: dict[str, tuple[float, str]] = {}
     n_diff = 0
     for ra, rb in zip(a["rows"], b["rows"], strict=True):
@@ -94,7 +97,13 @@ def main(before: str, after: str) -> None:
                 d = abs(float(x) - float(y))
                 if d > worst_abs.get(key, (0.0, ""))[0]:
                     worst_abs[key] = (d, cell)
-                if i < len(se) and se[i] > 0 and d / se[i] > worst_se[0]:
+                if i >= len(se) or not se[i] > 0:
+                    continue
+                if se[i] <= 1e-9 * max(1.0, abs(float(x))):  # runs identical: no Monte Carlo noise
+                    rel = d / max(abs(float(x)), 1e-300)
+                    if rel > worst_det[0]:
+                        worst_det = (rel, f"{key}[{i}] at {cell}: {x} -> {y}")
+                elif d / se[i] > worst_se[0]:
                     worst_se = (d / se[i], f"{key}[{i}] at {cell}: {x} -> {y} (SE {se[i]:.3g})")
     if n_diff == 0:
         print("identical: every cell's every entry is equal")
@@ -103,6 +112,11 @@ def main(before: str, after: str) -> None:
     for key, (d, cell) in sorted(worst_abs.items()):
         print(f"  {key:28s} {d:.3g} ({cell})")
     print(f"largest difference in Monte Carlo standard errors: {worst_se[0]:.3g} SE, {worst_se[1]}")
+    if worst_det[1]:
+        print(
+            "largest relative difference where the runs do not vary (SE ~ 0): "
+            f"{worst_det[0]:.3g}, {worst_det[1]}"
+        )
 
 
 if __name__ == "__main__":
