@@ -163,23 +163,23 @@ def test_live_map_in_headless_chromium(tmp_path: Path) -> None:
                 f"start (page clock); {seen_s * 1000:.0f} ms seen by the test"
             )
 
-            # they move as the feed moves: two reads at different mission times
+            # they move as the feed moves: a later read in which every linked UAV has left the
+            # position of the first (under load one step's pose may lag a step behind the
+            # clock, so the wait is on the condition, not on the next step alone)
             t1 = float(first["time"])
-            second = _until(
-                "a later step drawn",
-                lambda: (
-                    r
-                    if float((r := json.loads(browser.evaluate(READ))).get("time") or 0.0) > t1
-                    else None
-                ),
-                30,
-            )
             a = {n: (x, y) for n, x, y, link, _ in first["pos"] if link == "ok"}
-            b = {n: (x, y) for n, x, y, link, _ in second["pos"] if link == "ok"}
-            both = set(a) & set(b)
-            assert len(both) >= mission.n_uavs - 1, (first, second)  # all but uav3, maybe
-            for n in both:
-                assert a[n] != b[n], f"{n} did not move between t={t1} and {second['time']}"
+
+            def moved() -> dict[str, Any] | None:
+                r = json.loads(browser.evaluate(READ))
+                if float(r.get("time") or 0.0) <= t1:
+                    return None
+                b = {n: (x, y) for n, x, y, link, _ in r["pos"] if link == "ok"}
+                both = set(a) & set(b)
+                ok = len(both) >= mission.n_uavs - 1 and all(a[n] != b[n] for n in both)
+                return r if ok else None  # all but uav3, maybe
+
+            second = _until(f"every linked UAV moved after t={t1}", moved, 30)
+            assert float(second["time"]) > t1
 
             # a picture with trails, uav3 lost for a while (or at the mission time
             # STANDOFF_WEB_SCREENSHOT_T, for the docs)
