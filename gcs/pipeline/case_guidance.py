@@ -368,12 +368,9 @@ class CaseGuidance:
             v_lo = np.maximum(v + limits.accel_min_mps2 * dt, limits.speed_min_mps)
             v_hi = np.minimum(v + limits.accel_max_mps2 * dt, limits.speed_max_mps)
         elif kernels.enabled():  # the same in one compiled loop (guidance_kernels.learned_reach)
-            r = response
-            model = (r.heading_tau_s, r.lateral_accel_mps2, r.speed_tau_s, r.accel_up_mps2,
-                     r.accel_down_mps2)  # fmt: skip
             delta, lo, hi, spacing, rates, look_t, v_lo, v_hi = guidance_kernels.learned_reach(
-                v, model, limits.speed_min_mps, limits.speed_max_mps, dt, self.max_command_rad,
-                self._frac,
+                v, _model_arrays(response), limits.speed_min_mps, limits.speed_max_mps, dt,
+                self.max_command_rad, self._frac,
             )  # fmt: skip
             grid = _TurnGrid(delta, lo, hi, spacing, rates, look_t)
         else:
@@ -404,11 +401,12 @@ class CaseGuidance:
             return self._path_penetration(
                 p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
             )
-        if plan is None and not self._near_hills(p, v, threats, response, wind)[0].any():
+        near = self._near_hills(p, v, threats, response, wind)
+        if not near[0].any():
             return None  # no UAV near a hill: every path is clear (no command to plan)
         err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
         return self._path_penetration(
-            p, psi, v, delta, limits, threats, (response, err_h, err_v), wind
+            p, psi, v, delta, limits, threats, (response, err_h, err_v), wind, near
         )
 
     def commands(
@@ -503,12 +501,9 @@ class CaseGuidance:
     ) -> tuple[FloatArray, FloatArray]:
         """_heading_commands (S, C) and _speed_commands (S,) compiled
         (:func:`gcs.pipeline.guidance_kernels.commands`)."""
-        r = response
-        model = (r.heading_tau_s, r.lateral_accel_mps2, r.speed_tau_s, r.accel_up_mps2,
-                 r.accel_down_mps2)  # fmt: skip
         return guidance_kernels.commands(
-            v, speed, change, model, limits.speed_min_mps, limits.speed_max_mps, self.dt_s,
-            self.max_command_rad, _fractions(513),
+            v, speed, change, _model_arrays(response), limits.speed_min_mps,
+            limits.speed_max_mps, self.dt_s, self.max_command_rad, _fractions(513),
         )  # fmt: skip
 
     @staticmethod
@@ -564,11 +559,13 @@ class CaseGuidance:
         threats: ThreatMap,
         learned: tuple[ResponseModel, FloatArray, FloatArray] | None = None,
         wind: FloatArray | None = None,
+        near_known: tuple[BoolArray, float] | None = None,
     ) -> FloatArray | None:
         """Max over the flown-forward path of the margin-grown F, per candidate (S, C).
 
         ``learned`` = (response, heading command errors (S, C), speed command errors (S,)): the
-        paths are then flown under the learned response (:func:`response_paths`).
+        paths are then flown under the learned response (:func:`response_paths`). ``near_known``:
+        :meth:`_near_hills` of the same UAVs and model, if already known.
 
         None when no UAV is near any hill: every path is then clear.
 
@@ -582,7 +579,7 @@ class CaseGuidance:
         and the rest are evaluated against the union of the threats near any of them. Values
         >= 0 are unchanged by the pruning; values < 0 stay < 0.
         """
-        near, horizon = self._near_hills(
+        near, horizon = near_known or self._near_hills(
             p, v, threats, None if learned is None else learned[0], wind
         )
         rows = np.nonzero(np.any(near, axis=1))[0]
@@ -626,6 +623,15 @@ class CaseGuidance:
         f = threats.grown_f_xy(xy, p[rows, 2, None, None], self.margin_m, cols)  # (S', C, T, M1')
         out[rows] = f.max(axis=(2, 3))
         return out
+
+
+def _model_arrays(
+    r: ResponseModel,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The learned response as the guidance kernels take it: heading lag (s), lateral
+    acceleration (m/s^2), speed lag (s), acceleration and deceleration limits (m/s^2), (S,) each."""
+    return (r.heading_tau_s, r.lateral_accel_mps2, r.speed_tau_s, r.accel_up_mps2,
+            r.accel_down_mps2)  # fmt: skip
 
 
 def keep_safe(admissible: BoolArray, pen: FloatArray) -> tuple[BoolArray, BoolArray]:

@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -195,6 +196,11 @@ class BearingTracker:
             )  # fmt: skip
         return self.predict_reference(st, time_s)
 
+    @cached_property
+    def _confirmation(self) -> FixConfirmation:
+        """The initiation rule of this tracker's parameters (built once, used every step)."""
+        return FixConfirmation(self.initiation_fixes, self.initiation_window_s)
+
     @property
     def _predict_params(self) -> tuple[float, float, float, float, float, int]:
         return (self.accel_psd, self.surface_sigma_m, self.surface_tau_s, self.speed_max_mps,
@@ -316,9 +322,7 @@ class BearingTracker:
         # accepted fix confirms the first (a lone fix in clutter is often a ghost); a lost track
         # is re-acquired by its first accepted fix (its fixes are rare, and each one counts)
         tentative = st.status == TENTATIVE
-        first, cand_m, cand_cov, cand_t = FixConfirmation(
-            self.initiation_fixes, self.initiation_window_s
-        )(
+        first, cand_m, cand_cov, cand_t = self._confirmation(
             tentative,
             fix_ok,
             fix_m,
