@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.pipeline import ring_kernels
 from gcs.pipeline.bearings import wrap_pi
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
@@ -401,6 +402,8 @@ class RingGuidance:
         """Inside a hill grown by the margin, (G, ..., K), for points ``pts`` (G, ..., K, 2) of
         each target's followers at their heights ``z_f`` (G, K); only the (target, hill) pairs
         of ``near`` (G, M1) are evaluated (exact: the others are too far to be entered)."""
+        if ring_kernels.enabled():  # the same tests compiled (ring_kernels.hard_hits)
+            return ring_kernels.hard_hits(pts, z_f, near, threats.guidance_hills[:4], self.margin_m)
         gi, mi = np.nonzero(near)  # pairs, grouped by target
         sub = np.moveaxis(pts[gi], 0, -2)  # (..., K, P, 2)
         z = z_f[gi].T  # (K, P)
@@ -442,6 +445,8 @@ class RingGuidance:
         r = self.standoff_m
         tau = np.asarray(self.lookahead_s, float)
         wt = np.asarray(self.lookahead_weight, float)
+        if ring_kernels.enabled():  # the same scores compiled (ring_kernels.score)
+            return self._score_compiled(ctx, phase, rate, los, tau, wt)
         n_g, n_c = phase.shape
         k = ctx.slot_ang.shape[1]
         # theta (G, C, T, K)
@@ -485,6 +490,31 @@ class RingGuidance:
         viol = np.maximum(lo - spd, 0.0) + np.maximum(spd - hi, 0.0)
         score += 10.0 * (viol.sum(axis=3) @ wt)
         return score
+
+    def _score_compiled(
+        self,
+        ctx: _Ctx,
+        phase: FloatArray,
+        rate: FloatArray,
+        los: bool,
+        tau: FloatArray,
+        wt: FloatArray,
+    ) -> FloatArray:
+        """:meth:`_score` by :func:`gcs.pipeline.ring_kernels.score` (the same costs)."""
+        threats = ctx.threats
+        near = None
+        if threats.n_hard:
+            speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+            near = self._near_hills(ctx, self.standoff_m + speed_w * float(tau[-1]) + 1.0)
+            if not near.any():
+                near = None
+        s_centre, _, s_quad, s_lam = threats.guidance_soft
+        return ring_kernels.score(
+            ctx.tgt_m, ctx.tgt_w, ctx.z_f, ctx.v_min, ctx.v_max, ctx.slot_ang, phase, rate, tau,
+            wt, self.standoff_m, near, los, threats.guidance_hills[:4], self.margin_m,
+            (threats.hard_shape_inv, *threats._segment_box), (s_centre, s_quad, s_lam),
+            self.g_th, self.speed_margin_mps,
+        )  # fmt: skip
 
     # ---- heading and speed, through the safety filters -------------------------------------
     def _command(
@@ -681,6 +711,9 @@ def _soft_peak(
     that stay within ``radius`` of ``centre`` (S, 2). Threats that cannot add more than 1e-8
     anywhere within the radius (by the bound of :meth:`ThreatMap.soft_at_least`) are left out
     of each UAV's sum."""
+    if ring_kernels.enabled():  # the same sums compiled (ring_kernels.soft_peak)
+        soft = (threats.guidance_soft[0], threats.guidance_soft[1], threats.guidance_soft[3])
+        return ring_kernels.soft_peak(pts, centre, radius, (*soft, threats.soft_sigma_max_m))
     dc = threats.soft_center_m[None, :, :] - centre[:, None, :]
     gap = np.maximum(np.hypot(dc[..., 0], dc[..., 1]) - radius, 0.0)  # (S, M2)
     top = threats.soft_intensity * np.exp(-0.5 * (gap / threats.soft_sigma_max_m) ** 2)
