@@ -193,25 +193,11 @@ class RingGuidance:
         r = self.standoff_m
         dt = self.dt_s
         n_g = group.size
-        rel = pm[uav] - tgt_m[group][:, None, :]
-        beta = np.arctan2(rel[..., 1], rel[..., 0])  # (G, K)
-        order = np.argsort(beta, axis=1)
-        uav = np.take_along_axis(uav, order, axis=1)
-        beta = np.take_along_axis(beta, order, axis=1)
         dpsi = ring_spacing(k)
         prev_phi, prev_w = memory[group, 0], memory[group, 1]
         phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
-        # label cycle c: follower of rank i takes slot (i - c) mod K; the best circular fit,
-        # continuity with the last phase breaking ties (K > 2 fits equally for every c)
-        cyc = (np.arange(k)[None, :] - np.arange(k)[:, None]) % k  # (c, K)
-        z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
-        fit = np.abs(z) + np.where(
-            has_prev[:, None], 0.05 * np.cos(np.angle(z) - phi_pred[:, None]), 0.0
-        )
-        c_best = np.argmax(fit, axis=1)
-        phase0 = np.angle(z[np.arange(n_g), c_best])  # (G,)
-        slot = cyc[c_best]  # (G, K)
+        uav, phase0, c_best, slot = self._phase_fit(pm[uav], tgt_m[group], uav, prev_phi, prev_w, k)
         slot_ang = slot * dpsi  # (G, K)
 
         # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
@@ -248,11 +234,85 @@ class RingGuidance:
         memory[group, 0], memory[group, 1], memory[group, 2] = phi, omega, c_best
 
         # slots at mid-step, their velocity (feed-forward) and the correction
+        pm_f = pm[uav]
+        vd, ff, end, err, spd = self._slots(
+            phi, omega, slot_ang, tgt_m[group], tgt_p[group], tgt_w[group], pm_f, v_max
+        )
+        if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
+            vd = self._route_lead(ctx, phi, omega, pm_f, ff, vd)
+        v_des[uav] = vd
+        slot_end[uav] = end
+        err_m[uav] = err
+        slot_speed[uav] = spd
+        _ = v
+
+    def _phase_fit(
+        self,
+        pm_f: FloatArray,
+        tgt_g: FloatArray,
+        uav: IntArray,
+        prev_phi: FloatArray,
+        prev_w: FloatArray,
+        k: int,
+    ) -> tuple[IntArray, FloatArray, IntArray, IntArray]:
+        """Followers ``uav`` (G, K) at mid-step ``pm_f`` (G, K, 2) ordered around their
+        targets ``tgt_g`` (G, 2) by bearing; the label cycle c (follower of rank i takes slot
+        (i - c) mod K) of the best circular fit, continuity with the last phase ``prev_phi``
+        turned at ``prev_w`` (G,) breaking ties (K > 2 fits equally for every c), and the
+        formation's phase. Returns (ordered uav (G, K), phase0 (G,), c (G,), slot (G, K)).
+        The sort and the circular means compiled (:func:`gcs.pipeline.ring_kernels.phase_sums`)
+        where enabled."""
+        dt = self.dt_s
+        dpsi = ring_spacing(k)
+        n_g = uav.shape[0]
+        rel = pm_f - tgt_g[:, None, :]
+        beta = np.arctan2(rel[..., 1], rel[..., 0])  # (G, K)
+        cyc = (np.arange(k)[None, :] - np.arange(k)[:, None]) % k  # (c, K)
+        if ring_kernels.enabled():  # the sort and the means compiled (ring_kernels.phase_sums)
+            uav, beta, z = ring_kernels.phase_sums(beta, uav, dpsi)
+        else:
+            order = np.argsort(beta, axis=1)
+            uav = np.take_along_axis(uav, order, axis=1)
+            beta = np.take_along_axis(beta, order, axis=1)
+            z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
+        phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
+        has_prev = np.isfinite(phi_pred)
+        fit = np.abs(z) + np.where(
+            has_prev[:, None], 0.05 * np.cos(np.angle(z) - phi_pred[:, None]), 0.0
+        )
+        c_best = np.argmax(fit, axis=1)
+        phase0 = np.angle(z[np.arange(n_g), c_best])  # (G,)
+        return uav, phase0, c_best, cyc[c_best]
+
+    def _slots(
+        self,
+        phi: FloatArray,
+        omega: FloatArray,
+        slot_ang: FloatArray,
+        tgt_g: FloatArray,
+        tgt_p_g: FloatArray,
+        tgt_w_g: FloatArray,
+        pm_f: FloatArray,
+        v_max: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The slots of the formation (phase ``phi``, rotation ``omega`` (G,), offsets
+        ``slot_ang`` (G, K)) about the targets at mid-step ``tgt_g`` (G, 2) (at t: ``tgt_p_g``)
+        moving at ``tgt_w_g``, for followers at mid-step ``pm_f`` (G, K, 2) with top speeds
+        ``v_max`` (G, K): (desired velocities (G, K, 2): slot velocity plus the correction;
+        slot velocities (G, K, 2); slots at t + dt (G, K, 2); distances to the slots at
+        mid-step (G, K); the slots' speeds (G, K)). Compiled
+        (:func:`gcs.pipeline.ring_kernels.slots`) where enabled."""
+        r = self.standoff_m
+        if ring_kernels.enabled():
+            return ring_kernels.slots(
+                phi, omega, slot_ang, tgt_g, tgt_p_g, tgt_w_g, pm_f, v_max, r, self.dt_s,
+                self.approach_far_m, self.r_th_m, self.time_constant_s,
+            )  # fmt: skip
         th = phi[:, None] + slot_ang  # (G, K)
         ct, st = np.cos(th), np.sin(th)
-        slot_mid = tgt_m[group][:, None, :] + r * np.stack([ct, st], -1)
+        slot_mid = tgt_g[:, None, :] + r * np.stack([ct, st], -1)
         om = omega[:, None]
-        e = slot_mid - pm[uav]
+        e = slot_mid - pm_f
         # the ring's rotation is fed forward only near the slot (in full within r_TH, fading to
         # none at approach_far_m): far away, a slot turning at omega R (up to 33 m/s about a slow
         # target) took most of the speed and flew the follower round the target, not to it.
@@ -262,7 +322,7 @@ class RingGuidance:
         e_n = np.hypot(e[..., 0], e[..., 1])
         fade = np.clip((self.approach_far_m - e_n) / (self.approach_far_m - self.r_th_m), 0, 1)
         om_ff = om * fade
-        ff = tgt_w[group][:, None, :] + np.stack([-om_ff * r * st, om_ff * r * ct], -1)
+        ff = tgt_w_g[:, None, :] + np.stack([-om_ff * r * st, om_ff * r * ct], -1)
         corr = e / self.time_constant_s
         v_cap = v_max
         ff_n = np.hypot(ff[..., 0], ff[..., 1])
@@ -274,16 +334,9 @@ class RingGuidance:
         s_max = np.where(cc > 1e-12, (-b + np.sqrt(disc)) / np.maximum(cc, 1e-12), 1.0)
         s = np.clip(s_max, 0.0, 1.0)
         vd = ff + s[..., None] * corr
-        if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
-            vd = self._route_lead(ctx, phi, omega, pm[uav], ff, vd)
-        v_des[uav] = vd
-        th_end = th + om * 0.5 * dt
-        slot_end[uav] = tgt_p[group][:, None, :] + r * np.stack(
-            [np.cos(th_end), np.sin(th_end)], -1
-        )
-        err_m[uav] = np.hypot(e[..., 0], e[..., 1])
-        slot_speed[uav] = np.hypot(ff[..., 0], ff[..., 1])
-        _ = v
+        th_end = th + om * 0.5 * self.dt_s
+        end = tgt_p_g[:, None, :] + r * np.stack([np.cos(th_end), np.sin(th_end)], -1)
+        return vd, ff, end, e_n, np.hypot(ff[..., 0], ff[..., 1])
 
     def _route_lead(
         self,
@@ -303,26 +356,37 @@ class RingGuidance:
         ``ff`` / ``vd`` (G, K, 2) slot and desired velocities; returns the new ``vd``."""
         r = self.standoff_m
         tau = np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0)  # (T,)
-        theta = (phi[:, None] + omega[:, None] * tau[None, :])[:, :, None] + ctx.slot_ang[:, None]
-        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]  # (G, T, 2)
-        pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
-        threats = ctx.threats
         reach = r + float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1]))) * tau[-1] + 1.0
         near = self._near_hills(ctx, reach)
         if not near.any():
             return vd
-        inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
-        soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
-        first_in = np.argmax(inside, axis=1)  # (G, K)
-        after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
-        has_exit = after.any(axis=1)
-        lead = soon & has_exit
-        if not lead.any():
-            return vd
-        j_e = np.argmax(after, axis=1)  # (G, K) first free sample after the block
-        gi, ki = np.nonzero(lead)
-        goal = pts[gi, j_e[gi, ki], ki]  # (L, 2)
-        t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
+        if ring_kernels.enabled():  # the same tests compiled (ring_kernels.route_exits)
+            lead, goal_gk, t_gk = ring_kernels.route_exits(
+                phi, omega, ctx.slot_ang, ctx.tgt_m, ctx.tgt_w, ctx.z_f, near, tau,
+                self.route_block_s, r, ctx.threats.guidance_hills[:4], self.margin_m,
+            )  # fmt: skip
+            if not lead.any():
+                return vd
+            gi, ki = np.nonzero(lead)
+            goal, t_e = goal_gk[gi, ki], np.maximum(t_gk[gi, ki], self.dt_s)
+        else:
+            theta = (phi[:, None] + omega[:, None] * tau[None, :])[:, :, None] + ctx.slot_ang[
+                :, None
+            ]
+            centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]
+            pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
+            inside = self._hard_hits(pts, ctx.z_f, near, ctx.threats)  # (G, T, K)
+            soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
+            first_in = np.argmax(inside, axis=1)  # (G, K)
+            after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
+            has_exit = after.any(axis=1)
+            lead = soon & has_exit
+            if not lead.any():
+                return vd
+            j_e = np.argmax(after, axis=1)  # (G, K) first free sample after the block
+            gi, ki = np.nonzero(lead)
+            goal = pts[gi, j_e[gi, ki], ki]  # (L, 2)
+            t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
         d = goal - pm[gi, ki]
         dist = np.hypot(d[:, 0], d[:, 1])
         d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
@@ -580,15 +644,30 @@ class RingGuidance:
         def paths() -> tuple[FloatArray, FloatArray]:
             nonlocal flown
             if flown is None:
-                flown = filt.candidate_paths(
-                    p, psi, v, speed, delta, lim, response, wind, plan, self.path_sample_s
-                )
+                if response is not None and plan is not None and ring_kernels.enabled():
+                    # candidate_paths' learned-response paths, compiled
+                    times = filt._learned_times(response, v, self.path_sample_s)
+                    model = (
+                        response.heading_tau_s, response.lateral_accel_mps2,
+                        response.speed_tau_s, response.accel_up_mps2, response.accel_down_mps2,
+                    )  # fmt: skip
+                    xy = ring_kernels.response_paths(p, psi, v, plan[0], plan[1], model, times)
+                    if wind is not None:
+                        xy = xy + wind[:, None, None, :] * times[None, None, :, None]
+                    flown = (xy, times)
+                else:
+                    flown = filt.candidate_paths(
+                        p, psi, v, speed, delta, lim, response, wind, plan, self.path_sample_s
+                    )
             return flown
 
         moved = np.zeros(n, bool)
 
         def narrow(mask: BoolArray) -> None:
             nonlocal admissible
+            if ring_kernels.enabled():  # the same compiled (ring_kernels.narrow)
+                admissible = ring_kernels.narrow(admissible, mask, cand, desired, moved)
+                return
             new: BoolArray = admissible & mask
             keep: BoolArray = np.any(new, axis=1)
             before = np.argmin(np.where(admissible, np.abs(wrap_pi(cand - desired[:, None])), 9), 1)
@@ -609,19 +688,7 @@ class RingGuidance:
                 if wind is not None:
                     reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
                 g_peak = _soft_peak(threats, xy[look], p[look, :2], reach)
-                # below G_TH, or (none is) the least peak among the hard-safe headings
-                g_adm = np.where(admissible[look], g_peak, np.inf)
-                least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
-                ok = np.ones(cand.shape, bool)
-                # tiers: clear of G_TH by the buffer, then below G_TH (by the margin the flown
-                # path may differ from the model's), then the least peak
-                g_buf = self.g_th - self.soft_buffer
-                clear: BoolArray = np.any(g_adm < g_buf, axis=1)
-                g_top = self.g_th - self.soft_margin
-                below: BoolArray = np.any(g_adm < g_top, axis=1)
-                tier = np.where(below[:, None], g_peak < g_top, least)
-                ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
-                narrow(ok)
+                narrow(self._soft_ok(admissible, look, g_peak))
         sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
         if sep_ok is not None:
             narrow(sep_ok)
@@ -645,6 +712,26 @@ class RingGuidance:
         case = np.where(act, case, 0)
         return heading, speed, case.astype(np.int64)
 
+    def _soft_ok(self, admissible: BoolArray, look: IntArray, g_peak: FloatArray) -> BoolArray:
+        """(S, C) the headings the soft-threat filter keeps, for the UAVs ``look`` (L,) whose
+        flown paths peak at ``g_peak`` (L, C) (True for the others): below G_TH, or (none is)
+        the least peak among the hard-safe ``admissible`` (S, C) headings, in tiers: clear of
+        G_TH by the buffer, then below G_TH (by the margin the flown path may differ from the
+        model's), then the least peak. Compiled (:func:`gcs.pipeline.ring_kernels.soft_tiers`)
+        where enabled."""
+        g_buf = self.g_th - self.soft_buffer
+        g_top = self.g_th - self.soft_margin
+        if ring_kernels.enabled():
+            return ring_kernels.soft_tiers(admissible, look, g_peak, g_buf, g_top)
+        g_adm = np.where(admissible[look], g_peak, np.inf)
+        least = g_adm <= g_adm.min(axis=1, keepdims=True) + 1e-3
+        ok = np.ones(admissible.shape, bool)
+        clear: BoolArray = np.any(g_adm < g_buf, axis=1)
+        below: BoolArray = np.any(g_adm < g_top, axis=1)
+        tier = np.where(below[:, None], g_peak < g_top, least)
+        ok[look] = np.where(clear[:, None], g_peak < g_buf, tier)
+        return ok
+
     def _separation_mask(
         self,
         p: FloatArray,
@@ -662,6 +749,16 @@ class RingGuidance:
         if n < 2 or self.h_sep_m <= 0.0:
             return None
         filt = self._filter
+        if ring_kernels.enabled():  # the same tests compiled (ring_kernels.separation)
+            t_max = max(filt.horizon_s, filt.max_horizon_s)
+            args = (self.h_sep_m, self.v_sep_m, t_max, self.max_neighbours)
+            none = np.zeros((n, 0, 0, 2))
+            if ring_kernels.separation(p, psi, v, v_fly, act, none, np.zeros(0), *args)[1]:
+                xy, t = paths()
+                mask, stage = ring_kernels.separation(p, psi, v, v_fly, act, xy, t, *args)
+                if stage == 2:
+                    return mask
+            return None
         i, j = np.triu_indices(n, 1)
         both = act[i] & act[j] & (np.abs(p[i, 2] - p[j, 2]) < self.v_sep_m)
         d0 = np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])

@@ -31,7 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.guidance_kernels import _pairwise_sum
+from gcs.pipeline.guidance_kernels import _pairwise_sum, _wrap
+from gcs.pipeline.kernels import _lag1
 
 log = logging.getLogger(__name__)
 
@@ -393,6 +394,460 @@ def soft_peak(
     return _soft_peak(_c(pts), _c(centre), float(radius), *soft)  # type: ignore[no-any-return]
 
 
+# ---- RingGuidance._plan_group: the formation's phase fit ------------------------------------
+@_jit
+def _phase_sums(
+    beta: FloatArray, uav: NDArray[np.int64], dpsi: float
+) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.complex128]]:
+    n_g, k = uav.shape
+    uav_o = np.empty((n_g, k), np.int64)
+    beta_o = np.empty((n_g, k))
+    z = np.empty((n_g, k), np.complex128)
+    idx = np.empty(k, np.int64)
+    inv = 1.0 / (k + 0.0 * 0.0)  # numpy's complex division by (K + 0j): Smith's scale
+    for g in range(n_g):
+        for i in range(k):
+            idx[i] = i
+        for i in range(1, k):  # insertion sort (numpy's for so few: stable)
+            j = i
+            while j > 0 and beta[g, idx[j]] < beta[g, idx[j - 1]]:
+                idx[j], idx[j - 1] = idx[j - 1], idx[j]
+                j -= 1
+        for i in range(k):
+            uav_o[g, i] = uav[g, idx[i]]
+            beta_o[g, i] = beta[g, idx[i]]
+        for c in range(k):
+            re = 0.0
+            im = 0.0
+            for i in range(k):
+                a = beta_o[g, i] - ((i - c) % k) * dpsi
+                re += math.cos(a)
+                im += math.sin(a)
+            z[g, c] = complex((re + im * 0.0) * inv, (im - re * 0.0) * inv)
+    return uav_o, beta_o, z
+
+
+def phase_sums(
+    beta: FloatArray, uav: NDArray[np.int64], dpsi: float
+) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.complex128]]:
+    """RingGuidance._phase_fit's sorting and circular means compiled: the followers ``uav``
+    (G, K) and their bearings ``beta`` (G, K) ordered by bearing, and z (G, c) = the mean over
+    the ranks i of exp(1j (beta_i - ((i - c) mod K) dpsi)) for each label cycle c (numpy's
+    complex mean: the same cos, sin, sums and Smith division)."""
+    return _phase_sums(  # type: ignore[no-any-return]
+        _c(beta), np.ascontiguousarray(uav, np.int64), float(dpsi)
+    )
+
+
+# ---- RingGuidance._plan_group: slots, feed-forward and correction ---------------------------
+@_jit
+def _slots(
+    phi: FloatArray,
+    omega: FloatArray,
+    slot_ang: FloatArray,
+    tgt_m: FloatArray,
+    tgt_p: FloatArray,
+    tgt_w: FloatArray,
+    pm_f: FloatArray,
+    v_max: FloatArray,
+    r: float,
+    dt: float,
+    far: float,
+    r_th: float,
+    tc: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    n_g, k = slot_ang.shape
+    vd = np.empty((n_g, k, 2))
+    ff_o = np.empty((n_g, k, 2))
+    end = np.empty((n_g, k, 2))
+    err = np.empty((n_g, k))
+    spd = np.empty((n_g, k))
+    for g in range(n_g):
+        om = omega[g]
+        for i in range(k):
+            th = phi[g] + slot_ang[g, i]
+            ct, st = math.cos(th), math.sin(th)
+            ex = (tgt_m[g, 0] + r * ct) - pm_f[g, i, 0]
+            ey = (tgt_m[g, 1] + r * st) - pm_f[g, i, 1]
+            e_n = math.hypot(ex, ey)
+            fade = min(max((far - e_n) / (far - r_th), 0.0), 1.0)
+            om_ff = om * fade
+            f0 = tgt_w[g, 0] + -om_ff * r * st
+            f1 = tgt_w[g, 1] + om_ff * r * ct
+            c0, c1 = ex / tc, ey / tc
+            cap = v_max[g, i]
+            ff_n = math.hypot(f0, f1)
+            scale = min(1.0, cap / max(ff_n, 1e-9))
+            f0, f1 = f0 * scale, f1 * scale
+            b = f0 * c0 + f1 * c1
+            cc = c0 * c0 + c1 * c1
+            ffn2 = f0 * f0 + f1 * f1
+            disc = max(b * b - cc * (ffn2 - cap * cap), 0.0)
+            s_max = (-b + math.sqrt(disc)) / max(cc, 1e-12) if cc > 1e-12 else 1.0
+            sc = min(max(s_max, 0.0), 1.0)
+            vd[g, i, 0] = f0 + sc * c0
+            vd[g, i, 1] = f1 + sc * c1
+            ff_o[g, i, 0], ff_o[g, i, 1] = f0, f1
+            th_end = th + om * 0.5 * dt
+            end[g, i, 0] = tgt_p[g, 0] + r * math.cos(th_end)
+            end[g, i, 1] = tgt_p[g, 1] + r * math.sin(th_end)
+            err[g, i] = e_n
+            spd[g, i] = math.hypot(f0, f1)
+    return vd, ff_o, end, err, spd
+
+
+def slots(
+    phi: FloatArray,
+    omega: FloatArray,
+    slot_ang: FloatArray,
+    tgt_m: FloatArray,
+    tgt_p: FloatArray,
+    tgt_w: FloatArray,
+    pm_f: FloatArray,
+    v_max: FloatArray,
+    r: float,
+    dt: float,
+    far: float,
+    r_th: float,
+    tc: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """RingGuidance._plan_group's slot block compiled: for the formation (phase ``phi``,
+    rotation ``omega`` (G,), slot offsets ``slot_ang`` (G, K)) about targets at mid-step
+    ``tgt_m``, at t ``tgt_p`` moving at ``tgt_w`` (G, 2), followers at mid-step ``pm_f``
+    (G, K, 2) with top speeds ``v_max`` (G, K): (desired velocities (G, K, 2), slot
+    velocities (G, K, 2), slots at t + dt (G, K, 2), distances to the slots at mid-step
+    (G, K), the slots' speeds (G, K)). ``far`` / ``r_th``: the rotation's feed-forward fades
+    from full at r_TH to none at ``far``; ``tc`` the time constant of the correction."""
+    return _slots(  # type: ignore[no-any-return]
+        _c(phi), _c(omega), _c(slot_ang), _c(tgt_m), _c(tgt_p), _c(tgt_w), _c(pm_f), _c(v_max),
+        float(r), float(dt), float(far), float(r_th), float(tc),
+    )  # fmt: skip
+
+
+# ---- RingGuidance._route_lead: where each slot enters and leaves a hill ---------------------
+@_jit
+def _route_exits(
+    phi: FloatArray,
+    omega: FloatArray,
+    slot_ang: FloatArray,
+    tgt_m: FloatArray,
+    tgt_w: FloatArray,
+    z_f: FloatArray,
+    near: BoolArray,
+    tau: FloatArray,
+    block_s: float,
+    r: float,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> tuple[BoolArray, FloatArray, FloatArray]:
+    n_g, k = slot_ang.shape
+    n_t, n_m = tau.size, near.shape[1]
+    lead = np.zeros((n_g, k), np.bool_)
+    goal = np.zeros((n_g, k, 2))
+    t_exit = np.zeros((n_g, k))
+    for g in range(n_g):
+        for i in range(k):
+            soon = False
+            entered = False
+            for t in range(n_t):
+                th = (phi[g] + omega[g] * tau[t]) + slot_ang[g, i]
+                px = (tgt_m[g, 0] + tau[t] * tgt_w[g, 0]) + r * math.cos(th)
+                py = (tgt_m[g, 1] + tau[t] * tgt_w[g, 1]) + r * math.sin(th)
+                inside = False
+                for m in range(n_m):
+                    if near[g, m] and _grown_inside(px, py, z_f[g, i], m, cos_yaw, sin_yaw,
+                                                    centre, axes, margin):  # fmt: skip
+                        inside = True
+                        break
+                if inside:
+                    if tau[t] <= block_s:
+                        soon = True
+                    entered = True
+                elif entered:  # the first free sample after the first blocked one
+                    if soon:
+                        lead[g, i] = True
+                        goal[g, i, 0], goal[g, i, 1] = px, py
+                        t_exit[g, i] = tau[t]
+                    break
+                elif tau[t] > block_s:
+                    break  # not blocked soon: no lead
+    return lead, goal, t_exit
+
+
+def route_exits(
+    phi: FloatArray,
+    omega: FloatArray,
+    slot_ang: FloatArray,
+    tgt_m: FloatArray,
+    tgt_w: FloatArray,
+    z_f: FloatArray,
+    near: BoolArray,
+    tau: FloatArray,
+    block_s: float,
+    r: float,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    margin: float,
+) -> tuple[BoolArray, FloatArray, FloatArray]:
+    """RingGuidance._route_lead's hill test compiled: each slot of the formation (``phi``,
+    ``omega`` (G,), ``slot_ang`` (G, K)) flown along the targets' predicted paths at the times
+    ``tau`` (T,); (lead (G, K): inside a hill grown by ``margin`` (at the follower's height,
+    ``near`` (G, M1) pairs only) at some tau <= ``block_s`` and out again later; the slot's
+    position at its first free sample after it first entered (G, K, 2); that sample's time
+    (G, K)). Entries where lead is False are 0."""
+    return _route_exits(  # type: ignore[no-any-return]
+        _c(phi), _c(omega), _c(slot_ang), _c(tgt_m), _c(tgt_w), _c(z_f), _cb(near), _c(tau),
+        float(block_s), float(r), *hills, float(margin),
+    )  # fmt: skip
+
+
+# ---- case_guidance.response_paths (the ring's flown-forward candidate paths) ----------------
+@_jit
+def _response_paths(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    t0: float,
+    n_t: int,
+    substeps: int,
+) -> FloatArray:
+    n_s, n_c = err_h.shape
+    h = t0 / substeps
+    n_j = n_t * substeps
+    out = np.empty((n_s, n_c, n_t, 2))
+    step = np.empty(n_j)
+    for s in range(n_s):
+        w = a_lat[s] / max(v[s], 1.0)
+        for j in range(n_j):
+            mid = (j + 0.5) * h
+            step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+        for c in range(n_c):
+            x = 0.0
+            y = 0.0
+            for j in range(n_j):
+                mid = (j + 0.5) * h
+                hd = psi[s] + _lag1(err_h[s, c], mid, tau_h[s], w, w)
+                x += step[j] * math.cos(hd)
+                y += step[j] * math.sin(hd)
+                if j % substeps == substeps - 1:
+                    out[s, c, j // substeps, 0] = x + p[s, 0]
+                    out[s, c, j // substeps, 1] = y + p[s, 1]
+    return out
+
+
+def response_paths(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    t: FloatArray,
+    substeps: int = 2,
+) -> FloatArray:
+    """:func:`gcs.pipeline.case_guidance.response_paths` compiled: horizontal positions
+    (S, C, T, 2) at times ``t`` (T,) (equally spaced from t[0]) of UAVs at ``p`` (S, 2+)
+    heading ``psi`` at speed ``v`` (S,) holding the heading commands psi + ``err_h`` (S, C) and
+    speed commands v + ``err_v`` (S,), responding as ``model`` = (heading tau, lateral
+    acceleration, speed tau, acceleration up, down) (S,) each says; midpoint rule on
+    ``substeps`` sub-intervals per sample."""
+    p2 = np.ascontiguousarray(np.asarray(p, np.float64)[:, :2])
+    return _response_paths(  # type: ignore[no-any-return]
+        p2, _c(psi), _c(v), _c(err_h), _c(err_v), *(_c(x) for x in model), float(t[0]),
+        int(t.size), int(substeps),
+    )  # fmt: skip
+
+
+# ---- RingGuidance._separation_mask ---------------------------------------------------------
+@_jit
+def _separation(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    v_fly: FloatArray,
+    act: BoolArray,
+    xy: FloatArray,
+    t: FloatArray,
+    h_sep: float,
+    v_sep: float,
+    t_max: float,
+    max_nb: int,
+) -> tuple[BoolArray, int]:
+    n = p.shape[0]
+    n_c, n_t = xy.shape[1], xy.shape[2]
+    out = np.ones((n, n_c), np.bool_)
+    # the pairs that may meet: 0 none within the longest horizon, 1 some but none within the
+    # paths' own, 2 some (then the mask below)
+    stage = 0
+    t_last = t[n_t - 1] if n_t else 0.0
+    n_pair = 0
+    pi = np.empty(n * (n - 1), np.int64)
+    pj = np.empty(n * (n - 1), np.int64)
+    pd = np.empty(n * (n - 1))
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not (act[i] and act[j] and abs(p[i, 2] - p[j, 2]) < v_sep):
+                continue
+            d0 = math.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+            if not d0 <= h_sep + (v_fly[i] + v_fly[j]) * t_max + 1.0:
+                continue
+            stage = max(stage, 1)
+            if n_t == 0 or not d0 <= h_sep + (v_fly[i] + v_fly[j]) * t_last + 1.0:
+                continue
+            stage = 2
+            pi[n_pair], pj[n_pair], pd[n_pair] = i, j, d0
+            n_pair += 1
+    if stage < 2:
+        return out, stage
+    # each UAV against its nearest few (by distance, ties in the reference's order: the pairs
+    # where it is the first, then those where it is the second)
+    cand = np.empty(2 * n_pair, np.int64)
+    cd = np.empty(2 * n_pair)
+    for u in range(n):
+        m = 0
+        for q in range(n_pair):
+            if pi[q] == u:
+                cand[m], cd[m] = pj[q], pd[q]
+                m += 1
+        for q in range(n_pair):
+            if pj[q] == u:
+                cand[m], cd[m] = pi[q], pd[q]
+                m += 1
+        for a in range(1, m):  # stable insertion sort by distance
+            b = a
+            while b > 0 and cd[b] < cd[b - 1]:
+                cand[b], cand[b - 1] = cand[b - 1], cand[b]
+                cd[b], cd[b - 1] = cd[b - 1], cd[b]
+                b -= 1
+        for q in range(min(m, max_nb)):
+            o = cand[q]
+            co, so = math.cos(psi[o]), math.sin(psi[o])
+            for c in range(n_c):
+                dmin = np.inf
+                for k in range(n_t):
+                    sx = p[o, 0] + v[o] * t[k] * co
+                    sy = p[o, 1] + v[o] * t[k] * so
+                    d = math.hypot(xy[u, c, k, 0] - sx, xy[u, c, k, 1] - sy)
+                    if d < dmin or d != d:
+                        dmin = d
+                if dmin < h_sep and dmin < cd[q]:
+                    out[u, c] = False
+    return out, stage
+
+
+def separation(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    v_fly: FloatArray,
+    act: BoolArray,
+    xy: FloatArray,
+    t: FloatArray,
+    h_sep: float,
+    v_sep: float,
+    t_max: float,
+    max_nb: int,
+) -> tuple[BoolArray, int]:
+    """RingGuidance._separation_mask compiled, on the flown paths ``xy`` (S, C, T, 2) at times
+    ``t`` (T,): (the (S, C) mask, how far the pair tests went: 0 no pair within the longest
+    horizon ``t_max``, 1 none within the paths' own, 2 the mask holds). With no path samples
+    (T = 0) only the first test: 1 where some pair may meet within ``t_max``."""
+    return _separation(  # type: ignore[no-any-return]
+        _c(p), _c(psi), _c(v), _c(v_fly), _cb(act), _c(xy), _c(t), float(h_sep), float(v_sep),
+        float(t_max), int(max_nb),
+    )  # fmt: skip
+
+
+# ---- RingGuidance._command: the soft-threat tiers and the narrowing of the admissible set ---
+@_jit
+def _soft_tiers(
+    admissible: BoolArray, look: NDArray[np.int64], g_peak: FloatArray, g_buf: float, g_top: float
+) -> BoolArray:
+    n, n_c = admissible.shape
+    ok = np.ones((n, n_c), np.bool_)
+    g_adm = np.empty(n_c)
+    for li in range(look.size):
+        s = look[li]
+        least = np.inf
+        clear = False
+        below = False
+        for j in range(n_c):
+            g_adm[j] = g_peak[li, j] if admissible[s, j] else np.inf
+            if g_adm[j] < least or g_adm[j] != g_adm[j]:
+                least = g_adm[j]
+            clear = clear or g_adm[j] < g_buf
+            below = below or g_adm[j] < g_top
+        for j in range(n_c):
+            if clear:
+                ok[s, j] = g_peak[li, j] < g_buf
+            elif below:
+                ok[s, j] = g_peak[li, j] < g_top
+            else:
+                ok[s, j] = g_adm[j] <= least + 1e-3
+    return ok
+
+
+def soft_tiers(
+    admissible: BoolArray, look: NDArray[np.int64], g_peak: FloatArray, g_buf: float, g_top: float
+) -> BoolArray:
+    """RingGuidance._command's soft-threat mask compiled: for the UAVs ``look`` (L,), whose
+    paths peak at ``g_peak`` (L, C): the headings clear of G_TH by the buffer (peak below
+    ``g_buf``) where an admissible one is, else those below ``g_top`` where an admissible one
+    is, else those whose peak is within 1e-3 of the least admissible one; (S, C), True for the
+    other UAVs."""
+    return _soft_tiers(  # type: ignore[no-any-return]
+        _cb(admissible), np.ascontiguousarray(look, np.int64), _c(g_peak), float(g_buf),
+        float(g_top),
+    )  # fmt: skip
+
+
+@_jit
+def _narrow(
+    admissible: BoolArray, mask: BoolArray, cand: FloatArray, desired: FloatArray, moved: BoolArray
+) -> BoolArray:
+    n, n_c = admissible.shape
+    out = admissible.copy()
+    for s in range(n):
+        keep = False
+        for j in range(n_c):
+            if admissible[s, j] and mask[s, j]:
+                keep = True
+                break
+        if not keep:
+            continue
+        best = 0.0
+        bi = 0
+        for j in range(n_c):
+            val = abs(_wrap(cand[s, j] - desired[s])) if admissible[s, j] else 9.0
+            if j == 0 or val < best:
+                best, bi = val, j
+        if not mask[s, bi]:
+            moved[s] = True
+        for j in range(n_c):
+            out[s, j] = admissible[s, j] and mask[s, j]
+    return out
+
+
+def narrow(
+    admissible: BoolArray, mask: BoolArray, cand: FloatArray, desired: FloatArray, moved: BoolArray
+) -> BoolArray:
+    """RingGuidance._command's ``narrow`` compiled: the admissible headings (S, C) that also
+    pass ``mask`` (S, C), for each UAV where any does (else unchanged); ``moved`` (S,) set in
+    place where the admissible heading nearest the ``desired`` one (S,) (candidates ``cand``
+    (S, C)) is lost."""
+    assert moved.dtype == np.bool_ and moved.flags.c_contiguous and moved.flags.writeable
+    return _narrow(_cb(admissible), _cb(mask), _c(cand), _c(desired), moved)  # type: ignore[no-any-return]
+
+
 _WARM = False
 
 
@@ -414,4 +869,15 @@ def warm_up() -> None:
                   500.0, nr, los, hills, 100.0, segments, soft, 1.1, 2.0)  # fmt: skip
     hard_hits(np.ones((1, 2, 1, 2)), f2[:, :1], near, hills, 100.0)
     soft_peak(np.ones((1, 2, 3, 2)), f2, 100.0, (f2, np.ones((1, 2, 2)), f1, f1 * 100.0))
+    i2 = np.zeros((1, 2), np.int64)
+    phase_sums(f2, i2, 1.5)
+    slots(f1, f1, f2, f2, f2, f2, np.ones((1, 2, 2)), f2 * 30.0, 500.0, 3.0, 2000.0, 300.0, 8.0)
+    route_exits(f1, f1, f2, f2, f2, f2, near, f1, 45.0, 500.0, hills, 100.0)
+    model = (f1, f1, f1, f1, f1)
+    response_paths(f3, f1, f1 * 20.0, f2, f1, model, np.arange(1.0, 3.0))
+    separation(np.ones((2, 3)), f2[0], f2[0], f2[0], np.ones(2, np.bool_), np.ones((2, 1, 2, 2)),
+               np.arange(1.0, 3.0), 150.0, 100.0, 20.0, 4)  # fmt: skip
+    b2 = np.ones((1, 2), np.bool_)
+    soft_tiers(b2, np.zeros(1, np.int64), f2, 1.0, 1.1)
+    narrow(b2, b2, f2, f1, np.zeros(1, np.bool_))
     _WARM = True
