@@ -222,8 +222,11 @@ def _score(
                                 n_hard += 1
                                 break
                         if los and t == 0:
-                            if _segment_blocked(px, py, z_f[g, kk], tgt_m[g, 0], tgt_m[g, 1],
-                                                0.0, h_centre, shape_inv, seg_reach, seg_box):  # fmt: skip
+                            a_z = z_f[g, kk]
+                            b_x, b_y = tgt_m[g, 0], tgt_m[g, 1]
+                            if _segment_blocked(
+                                px, py, a_z, b_x, b_y, 0.0, h_centre, shape_inv, seg_reach, seg_box
+                            ):
                                 blocked += 1
                     if use_soft:
                         if _soft_g(px, py, s_centre, s_quad, s_lam, terms) >= g_th:
