@@ -1,14 +1,15 @@
 """Record closed-loop references and check a tree against them (the kernels' acceptance test).
 
-    STANDOFF_KERNELS=numpy python bench/closed_loop_reference.py record REF.npz
-    python bench/closed_loop_reference.py check REF.npz
+    STANDOFF_KERNELS=numpy python bench/closed_loop_reference.py record REF.npz [--guidance G]
+    python bench/closed_loop_reference.py check REF.npz [--guidance G]
 
 Flies paper-4uav seeds 0-2 (sigma 1 deg), paper-4uav seed 0 with the true trajectories and
 large-12uav seed 0 (sigma 1 deg) in closed loop, whole missions. ``record`` keeps every RunLog
 array (REF.npz) and the runs' metrics (REF.npz.json); ``check`` flies them again and prints,
 per run, how many arrays differ and the largest relative difference of any metric (0:
 bit-identical). Recorded with the numpy reference (``STANDOFF_KERNELS=numpy``) it is what the
-compiled kernels are checked against.
+compiled kernels are checked against. ``--guidance paper|ring`` flies every mission with that
+guidance law (default: each mission's own ``algorithm.guidance``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +35,13 @@ CASES = [("paper-4uav", s, 1.0, False) for s in (0, 1, 2)] + [
 ]
 
 
-def fly() -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def fly(guidance: str | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     arrays: dict[str, np.ndarray] = {}
     metrics: dict[str, Any] = {}
     for name, seed, deg, truth in CASES:
         m = load_mission(ROOT / "missions" / f"{name}.yaml", include_truth=True)
+        if guidance is not None:
+            m = replace(m, params=replace(m.params, guidance=guidance))
         sigma = math.radians(deg)
         t0 = time.perf_counter()
         log, timings = run_closed_loop(m, seed, noise_sigma_rad=sigma, true_trajectories=truth)
@@ -89,8 +92,8 @@ def check(path: str, arrays: dict[str, np.ndarray], metrics: dict[str, Any]) -> 
         )
 
 
-def main(mode: str, path: str) -> None:
-    arrays, metrics = fly()
+def main(mode: str, path: str, guidance: str | None = None) -> None:
+    arrays, metrics = fly(guidance)
     if mode == "record":
         np.savez_compressed(path, **arrays)
         Path(path + ".json").write_text(json.dumps(metrics, indent=1))
@@ -99,4 +102,5 @@ def main(mode: str, path: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    g = sys.argv[sys.argv.index("--guidance") + 1] if "--guidance" in sys.argv else None
+    main(sys.argv[1], sys.argv[2], g)

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.pipeline import ring_kernels
-from gcs.pipeline.bearings import wrap_pi
+from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
 from gcs.threats import ThreatMap
@@ -111,6 +111,9 @@ class RingGuidance:
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
     _shifts: FloatArray = field(init=False, repr=False, compare=False)
     _frac: FloatArray = field(init=False, repr=False, compare=False)
+    _rates: dict[float, FloatArray] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
@@ -135,7 +138,7 @@ class RingGuidance:
         if memory.shape != (n_tgt, self.memory_width):
             memory = np.full((n_tgt, self.memory_width), np.nan)
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
-        tgt_w = np.nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
+        tgt_w = nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
         tgt_ok = np.isfinite(tgt_p).all(axis=1)
         a = np.asarray(inp.assignment)
         task = act & (a >= 0) & (a < n_tgt)
@@ -195,7 +198,7 @@ class RingGuidance:
         n_g = group.size
         dpsi = ring_spacing(k)
         prev_phi, prev_w = memory[group, 0], memory[group, 1]
-        phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
+        phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
         uav, phase0, c_best, slot = self._phase_fit(pm[uav], tgt_m[group], uav, prev_phi, prev_w, k)
         slot_ang = slot * dpsi  # (G, K)
@@ -204,9 +207,11 @@ class RingGuidance:
         v_min = lim.speed_min_mps[uav]  # (G, K)
         v_max = lim.speed_max_mps[uav]
         rate_max = float(np.max(lim.speed_max_mps)) / r
-        rates = np.linspace(-rate_max, rate_max, self.n_rates)
+        rates = self._rates.get(rate_max)
+        if rates is None:  # (the fleet's top speed is fixed: once per mission)
+            rates = self._rates.setdefault(rate_max, np.linspace(-rate_max, rate_max, self.n_rates))
         sh = self._shifts
-        w0 = np.nan_to_num(prev_w)  # (G,)
+        w0 = nan_to_num(prev_w)  # (G,)
         gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
         ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats, gap)
         hazard = self._hazard(ctx)
@@ -218,7 +223,7 @@ class RingGuidance:
         )
         score += 3.0 * np.abs(sh)[None, :]
         cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
-        score += np.where(has_prev[:, None], 2.0 * np.nan_to_num(cont), 0.0)
+        score += np.where(has_prev[:, None], 2.0 * nan_to_num(cont), 0.0)
         phi = wrap_pi(phase0 + sh[np.argmin(score, axis=1)])
         w_speed = np.hypot(tgt_w[group, 0], tgt_w[group, 1])[:, None]
         fast = (w_speed >= v_min + self.speed_margin_mps + 1.0) & (w_speed <= v_max - 5.0)
@@ -275,7 +280,7 @@ class RingGuidance:
             uav = np.take_along_axis(uav, order, axis=1)
             beta = np.take_along_axis(beta, order, axis=1)
             z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
-        phi_pred = prev_phi + np.nan_to_num(prev_w) * dt
+        phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
         fit = np.abs(z) + np.where(
             has_prev[:, None], 0.05 * np.cos(np.angle(z) - phi_pred[:, None]), 0.0
@@ -573,10 +578,11 @@ class RingGuidance:
             if not near.any():
                 near = None
         s_centre, _, s_quad, s_lam = threats.guidance_soft
+        soft = (s_centre, s_quad, s_lam, threats.soft_sigma_max_m)
         return ring_kernels.score(
             ctx.tgt_m, ctx.tgt_w, ctx.z_f, ctx.v_min, ctx.v_max, ctx.slot_ang, phase, rate, tau,
             wt, self.standoff_m, near, los, threats.guidance_hills[:4], self.margin_m,
-            (threats.hard_shape_inv, *threats._segment_box), (s_centre, s_quad, s_lam),
+            (threats.hard_shape_inv, *threats._segment_box), soft,
             self.g_th, self.speed_margin_mps,
         )  # fmt: skip
 
@@ -640,25 +646,36 @@ class RingGuidance:
             else None
         )
         flown: tuple[FloatArray, FloatArray] | None = None
+        flown_rows: BoolArray = np.zeros(n, bool)  # (compiled: the rows flown so far)
 
-        def paths() -> tuple[FloatArray, FloatArray]:
+        def paths(rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
+            """The candidates' flown paths (S, C, T, 2) and times (T,); compiled, only the
+            rows ``rows`` (None: all) are sure to be set."""
             nonlocal flown
-            if flown is None:
-                if response is not None and plan is not None and ring_kernels.enabled():
-                    # candidate_paths' learned-response paths, compiled
+            if response is not None and plan is not None and ring_kernels.enabled():
+                # candidate_paths' learned-response paths, compiled, the rows needed only
+                if flown is None:
                     times = filt._learned_times(response, v, self.path_sample_s)
+                    flown = (np.empty(cand.shape + (times.size, 2)), times)
+                xy, times = flown
+                need = np.arange(n) if rows is None else np.asarray(rows, np.int64)
+                need = need[~flown_rows[need]]
+                if need.size:
                     model = (
                         response.heading_tau_s, response.lateral_accel_mps2,
                         response.speed_tau_s, response.accel_up_mps2, response.accel_down_mps2,
                     )  # fmt: skip
-                    xy = ring_kernels.response_paths(p, psi, v, plan[0], plan[1], model, times)
-                    if wind is not None:
-                        xy = xy + wind[:, None, None, :] * times[None, None, :, None]
-                    flown = (xy, times)
-                else:
-                    flown = filt.candidate_paths(
-                        p, psi, v, speed, delta, lim, response, wind, plan, self.path_sample_s
+                    ring_kernels.response_paths(
+                        p, psi, v, plan[0], plan[1], model, times, rows=need, out=xy
                     )
+                    if wind is not None:
+                        xy[need] += wind[need, None, None, :] * times[None, None, :, None]
+                    flown_rows[need] = True
+                return flown
+            if flown is None:
+                flown = filt.candidate_paths(
+                    p, psi, v, speed, delta, lim, response, wind, plan, self.path_sample_s
+                )
             return flown
 
         moved = np.zeros(n, bool)
@@ -683,7 +700,7 @@ class RingGuidance:
             # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
             look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
             if look.size:
-                xy, times = paths()
+                xy, times = paths(look)
                 reach = float(np.maximum(v, speed).max()) * (float(times[-1]) + 0.5) + 1.0
                 if wind is not None:
                     reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
@@ -739,7 +756,7 @@ class RingGuidance:
         v: FloatArray,
         v_fly: FloatArray,
         act: BoolArray,
-        paths: Callable[[], tuple[FloatArray, FloatArray]],
+        paths: Callable[..., tuple[FloatArray, FloatArray]],
     ) -> BoolArray | None:
         """(S, C) headings that keep every UAV at least ``h_sep_m`` from the others that are not
         ``v_sep_m`` apart vertically (each other UAV flown straight on), or do not close in on one
@@ -752,9 +769,9 @@ class RingGuidance:
         if ring_kernels.enabled():  # the same tests compiled (ring_kernels.separation)
             t_max = max(filt.horizon_s, filt.max_horizon_s)
             args = (self.h_sep_m, self.v_sep_m, t_max, self.max_neighbours)
-            none = np.zeros((n, 0, 0, 2))
-            if ring_kernels.separation(p, psi, v, v_fly, act, none, np.zeros(0), *args)[1]:
-                xy, t = paths()
+            rows = ring_kernels.separation_rows(p, v_fly, act, self.h_sep_m, self.v_sep_m, t_max)
+            if rows.any():
+                xy, t = paths(np.flatnonzero(rows))
                 mask, stage = ring_kernels.separation(p, psi, v, v_fly, act, xy, t, *args)
                 if stage == 2:
                     return mask
@@ -797,7 +814,7 @@ def _wind_of(inp: GuidanceInput, n: int) -> FloatArray | None:
     """(S, 2) the input's wind (NaN as 0), or None in still air."""
     if inp.wind_mps is None:
         return None
-    w = np.nan_to_num(np.asarray(inp.wind_mps, float).reshape(n, 2))
+    w = nan_to_num(np.asarray(inp.wind_mps, float).reshape(n, 2))
     return w if w.any() else None
 
 

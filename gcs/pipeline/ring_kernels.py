@@ -184,17 +184,41 @@ def _score(
     s_centre: FloatArray,
     s_quad: FloatArray,
     s_lam: FloatArray,
+    s_sigma: FloatArray,
     g_th: float,
     speed_margin: float,
 ) -> FloatArray:
     n_g, n_c = phase.shape
     n_t, k = tau.size, slot_ang.shape[1]
     n_m = near.shape[1]
-    use_soft = s_lam.size > 0
-    terms = np.empty(max(s_lam.size, 1))
+    n_q = s_lam.size
+    use_soft = n_q > 0
+    terms = np.empty(max(n_q, 1))
+    kept = np.empty(n_q, np.int64)
     out = np.zeros((n_g, n_c))
+    # every point lies within the reach of its target: soft threats that cannot add 1e-8 there
+    # are left out of the sum, their bound kept (ThreatMap.soft_at_least's test; the same
+    # decisions as the full sum)
+    speed_w = 0.0
+    for g in range(n_g):
+        speed_w = max(speed_w, math.hypot(tgt_w[g, 0], tgt_w[g, 1]))
+    radius = r + speed_w * tau[n_t - 1] + 1.0 + 1.0
     for g in range(n_g):
         w0, w1 = tgt_w[g, 0], tgt_w[g, 1]
+        n_kept = 0
+        slack = 0.0
+        for q in range(n_q):
+            gap = max(math.hypot(s_centre[q, 0] - tgt_m[g, 0], s_centre[q, 1] - tgt_m[g, 1])
+                      - radius, 0.0)  # fmt: skip
+            a = gap / s_sigma[q]
+            bound = s_lam[q] * math.exp(-0.5 * (a * a))
+            if bound > 1e-8:
+                kept[n_kept] = q
+                n_kept += 1
+            else:
+                slack += bound
+        s_c, s_qd, s_lm = s_centre[kept[:n_kept]], s_quad[kept[:n_kept]], s_lam[kept[:n_kept]]
+        full = n_kept == n_q
         for c in range(n_c):
             hard_t = 0.0
             soft_t = 0.0
@@ -228,8 +252,17 @@ def _score(
                                 px, py, a_z, b_x, b_y, 0.0, h_centre, shape_inv, seg_reach, seg_box
                             ):
                                 blocked += 1
-                    if use_soft:
-                        if _soft_g(px, py, s_centre, s_quad, s_lam, terms) >= g_th:
+                    if use_soft and (n_kept or slack >= g_th - 1e-9):
+                        part = _soft_g(px, py, s_c, s_qd, s_lm, terms) if n_kept else 0.0
+                        if full:
+                            hit = part >= g_th
+                        elif part >= g_th + 1e-9:
+                            hit = True
+                        elif part + slack >= g_th - 1e-9:  # too close to call: the full sum
+                            hit = _soft_g(px, py, s_centre, s_quad, s_lam, terms) >= g_th
+                        else:
+                            hit = False
+                        if hit:
                             n_soft += 1
                     spd = math.hypot(w0 - om * st, w1 + om * ct)
                     lo = v_min[g, kk] + speed_margin
@@ -267,7 +300,7 @@ def score(
     hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
     margin: float,
     segments: tuple[FloatArray, FloatArray, FloatArray],
-    soft: tuple[FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
     g_th: float,
     speed_margin: float,
 ) -> FloatArray:
@@ -279,7 +312,9 @@ def score(
     near any target); ``los`` whether lines of sight count; ``hills`` = (cos yaw, sin yaw,
     centres (M1, 3), semi-axes (M1, 3)) grown by ``margin``; ``segments`` = (P^-1 (M1, 3, 3),
     reach (M1,), box (4, M1)) of ThreatMap.segment_blocked; ``soft`` = (centres (M2, 2),
-    -1/2 Q^-1 coefficients (M2, 3), intensities (M2,))."""
+    -1/2 Q^-1 coefficients (M2, 3), intensities (M2,), largest standard deviations (M2,)):
+    threats that cannot reach 1e-8 within the look-ahead's reach of a target are summed only
+    where the decision is too close to call without them (the full sum's decisions)."""
     use_hard = near is not None
     nr = _cb(near) if near is not None else np.zeros((phase.shape[0], 0), np.bool_)
     return _score(  # type: ignore[no-any-return]
@@ -609,6 +644,8 @@ def route_exits(
 # ---- case_guidance.response_paths (the ring's flown-forward candidate paths) ----------------
 @_jit
 def _response_paths(
+    out: FloatArray,
+    rows: NDArray[np.int64],
     p: FloatArray,
     psi: FloatArray,
     v: FloatArray,
@@ -623,12 +660,11 @@ def _response_paths(
     n_t: int,
     substeps: int,
 ) -> FloatArray:
-    n_s, n_c = err_h.shape
+    n_c = err_h.shape[1]
     h = t0 / substeps
     n_j = n_t * substeps
-    out = np.empty((n_s, n_c, n_t, 2))
     step = np.empty(n_j)
-    for s in range(n_s):
+    for s in rows:
         w = a_lat[s] / max(v[s], 1.0)
         for j in range(n_j):
             mid = (j + 0.5) * h
@@ -644,7 +680,6 @@ def _response_paths(
                 if j % substeps == substeps - 1:
                     out[s, c, j // substeps, 0] = x + p[s, 0]
                     out[s, c, j // substeps, 1] = y + p[s, 1]
-    return out
 
 
 def response_paths(
@@ -656,18 +691,53 @@ def response_paths(
     model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     t: FloatArray,
     substeps: int = 2,
+    rows: NDArray[np.int64] | None = None,
+    out: FloatArray | None = None,
 ) -> FloatArray:
     """:func:`gcs.pipeline.case_guidance.response_paths` compiled: horizontal positions
     (S, C, T, 2) at times ``t`` (T,) (equally spaced from t[0]) of UAVs at ``p`` (S, 2+)
     heading ``psi`` at speed ``v`` (S,) holding the heading commands psi + ``err_h`` (S, C) and
     speed commands v + ``err_v`` (S,), responding as ``model`` = (heading tau, lateral
     acceleration, speed tau, acceleration up, down) (S,) each says; midpoint rule on
-    ``substeps`` sub-intervals per sample."""
+    ``substeps`` sub-intervals per sample. Only the UAVs ``rows`` (None: all) are flown, into
+    ``out`` (S, C, T, 2) (None: a new array, the other rows left unset); returns ``out``."""
+    n_s, n_c = err_h.shape
+    if out is None:
+        out = np.empty((n_s, n_c, t.size, 2))
+    r = np.arange(n_s) if rows is None else np.ascontiguousarray(rows, np.int64)
     p2 = np.ascontiguousarray(np.asarray(p, np.float64)[:, :2])
-    return _response_paths(  # type: ignore[no-any-return]
-        p2, _c(psi), _c(v), _c(err_h), _c(err_v), *(_c(x) for x in model), float(t[0]),
-        int(t.size), int(substeps),
+    _response_paths(
+        out, r, p2, _c(psi), _c(v), _c(err_h), _c(err_v), *(_c(x) for x in model),
+        float(t[0]), int(t.size), int(substeps),
     )  # fmt: skip
+    return out
+
+
+@_jit
+def _separation_rows(
+    p: FloatArray, v_fly: FloatArray, act: BoolArray, h_sep: float, v_sep: float, t_max: float
+) -> BoolArray:
+    n = p.shape[0]
+    out = np.zeros(n, np.bool_)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not (act[i] and act[j] and abs(p[i, 2] - p[j, 2]) < v_sep):
+                continue
+            d0 = math.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1])
+            if d0 <= h_sep + (v_fly[i] + v_fly[j]) * t_max + 1.0:
+                out[i] = True
+                out[j] = True
+    return out
+
+
+def separation_rows(
+    p: FloatArray, v_fly: FloatArray, act: BoolArray, h_sep: float, v_sep: float, t_max: float
+) -> BoolArray:
+    """(S,) the UAVs of some pair :func:`separation` may find meeting within ``t_max`` (its
+    first test): the only rows of the flown paths it reads."""
+    return _separation_rows(  # type: ignore[no-any-return]
+        _c(p), _c(v_fly), _cb(act), float(h_sep), float(v_sep), float(t_max)
+    )
 
 
 # ---- RingGuidance._separation_mask ---------------------------------------------------------
@@ -864,7 +934,7 @@ def warm_up() -> None:
     f1, f2, f3 = np.ones(1), np.ones((1, 2)), np.ones((1, 3))
     hills = (f1, f1 * 0.0, f3, f3 * 100.0)
     segments = (np.ones((1, 3, 3)), f1 * 100.0, np.ones((4, 1)))
-    soft = (f2, f3 * -1e-6, f1)
+    soft = (f2, f3 * -1e-6, f1, f1 * 100.0)
     near = np.ones((1, 1), np.bool_)
     for nr in (near, None):
         for los in (True, False):
@@ -878,6 +948,7 @@ def warm_up() -> None:
     route_exits(f1, f1, f2, f2, f2, f2, near, f1, 45.0, 500.0, hills, 100.0)
     model = (f1, f1, f1, f1, f1)
     response_paths(f3, f1, f1 * 20.0, f2, f1, model, np.arange(1.0, 3.0))
+    separation_rows(np.ones((2, 3)), f2[0], np.ones(2, np.bool_), 150.0, 100.0, 20.0)
     separation(np.ones((2, 3)), f2[0], f2[0], f2[0], np.ones(2, np.bool_), np.ones((2, 1, 2, 2)),
                np.arange(1.0, 3.0), 150.0, 100.0, 20.0, 4)  # fmt: skip
     b2 = np.ones((1, 2), np.bool_)
