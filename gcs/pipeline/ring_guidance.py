@@ -47,6 +47,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -201,7 +202,7 @@ class RingGuidance:
         phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
         uav, phase0, c_best, slot = self._phase_fit(pm[uav], tgt_m[group], uav, prev_phi, prev_w, k)
-        slot_ang = slot * dpsi  # (G, K)
+        slot_ang = cast(FloatArray, slot * dpsi)  # (G, K)
 
         # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
         v_min = lim.speed_min_mps[uav]  # (G, K)

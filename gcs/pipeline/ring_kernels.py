@@ -83,7 +83,7 @@ def _grown_inside(
     a0 = u / (axes[m, 0] + margin)
     a1 = v / (axes[m, 1] + margin)
     a2 = dz / (axes[m, 2] + margin)
-    return 1.0 - a0 * a0 - a1 * a1 - a2 * a2 >= 0.0
+    return bool(1.0 - a0 * a0 - a1 * a1 - a2 * a2 >= 0.0)
 
 
 @_jit
@@ -659,7 +659,7 @@ def _response_paths(
     t0: float,
     n_t: int,
     substeps: int,
-) -> FloatArray:
+) -> None:
     n_c = err_h.shape[1]
     h = t0 / substeps
     n_j = n_t * substeps
@@ -706,8 +706,9 @@ def response_paths(
         out = np.empty((n_s, n_c, t.size, 2))
     r = np.arange(n_s) if rows is None else np.ascontiguousarray(rows, np.int64)
     p2 = np.ascontiguousarray(np.asarray(p, np.float64)[:, :2])
+    tau_h, a_lat, tau_v, a_up, a_dn = (_c(x) for x in model)
     _response_paths(
-        out, r, p2, _c(psi), _c(v), _c(err_h), _c(err_v), *(_c(x) for x in model),
+        out, r, p2, _c(psi), _c(v), _c(err_h), _c(err_v), tau_h, a_lat, tau_v, a_up, a_dn,
         float(t[0]), int(t.size), int(substeps),
     )  # fmt: skip
     return out
