@@ -851,8 +851,9 @@ class _LazyPlan:
         """(heading errors (R, C'), speed errors (R,)) of the heading changes ``change``
         (R, C') of the UAVs ``rows`` (CaseGuidance.commands, compiled)."""
         f, v = self.filt, self.v[rows]
+        tau_h, a_lat, tau_v, a_up, a_dn = (m[rows] for m in self.model)
         err_h, d_v = guidance_kernels.commands(
-            v, self.speed[rows], change, tuple(m[rows] for m in self.model),
+            v, self.speed[rows], change, (tau_h, a_lat, tau_v, a_up, a_dn),
             self.lim.speed_min_mps[rows], self.lim.speed_max_mps[rows], f.dt_s,
             f.max_command_rad, _fractions(513),
         )  # fmt: skip
