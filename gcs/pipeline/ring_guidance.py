@@ -124,6 +124,7 @@ class RingGuidance:
         shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
         object.__setattr__(self, "_shifts", shifts)
         object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
+        ring_kernels.warm_up()  # compiled (or loaded) now, once per process: no step compiles
 
     # ---- the stage ------------------------------------------------------------------------
     def __call__(self, inp: GuidanceInput) -> GuidanceOutput:

@@ -442,6 +442,8 @@ def _phase_sums(
     beta_o = np.empty((n_g, k))
     z = np.empty((n_g, k), np.complex128)
     idx = np.empty(k, np.int64)
+    xr = np.empty(k)
+    xi = np.empty(k)
     inv = 1.0 / (k + 0.0 * 0.0)  # numpy's complex division by (K + 0j): Smith's scale
     for g in range(n_g):
         for i in range(k):
@@ -455,14 +457,47 @@ def _phase_sums(
             uav_o[g, i] = uav[g, idx[i]]
             beta_o[g, i] = beta[g, idx[i]]
         for c in range(k):
-            re = 0.0
-            im = 0.0
             for i in range(k):
                 a = beta_o[g, i] - ((i - c) % k) * dpsi
-                re += math.cos(a)
-                im += math.sin(a)
+                xr[i] = math.cos(a)
+                xi[i] = math.sin(a)
+            re, im = _complex_sum(xr, xi, k)
             z[g, c] = complex((re + im * 0.0) * inv, (im - re * 0.0) * inv)
     return uav_o, beta_o, z
+
+
+@_jit
+def _complex_sum(xr: FloatArray, xi: FloatArray, k: int) -> tuple[float, float]:
+    """The sum of k complex numbers (xr + 1j xi) in numpy's pairwise order (its reduction
+    over a contiguous axis: sequential below 4 terms, else 4 interleaved accumulators, for
+    k <= 64; beyond, numpy splits in halves: the last bits may differ there)."""
+    if k < 4:
+        re = -0.0
+        im = -0.0
+        for i in range(k):
+            re += xr[i]
+            im += xi[i]
+        return re, im
+    r0, r1, r2, r3 = xr[0], xr[1], xr[2], xr[3]
+    i0, i1, i2, i3 = xi[0], xi[1], xi[2], xi[3]
+    j = 4
+    while j < k - (k % 4):
+        r0 += xr[j]
+        r1 += xr[j + 1]
+        r2 += xr[j + 2]
+        r3 += xr[j + 3]
+        i0 += xi[j]
+        i1 += xi[j + 1]
+        i2 += xi[j + 2]
+        i3 += xi[j + 3]
+        j += 4
+    re = (r0 + r1) + (r2 + r3)
+    im = (i0 + i1) + (i2 + i3)
+    while j < k:
+        re += xr[j]
+        im += xi[j]
+        j += 1
+    return re, im
 
 
 def phase_sums(

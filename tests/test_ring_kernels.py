@@ -1,0 +1,324 @@
+"""The ring guidance's compiled kernels (gcs.pipeline.ring_kernels) against the numpy reference
+they replace: each piece on random formations about targets near paper-4uav's hills and air
+defences, the whole stage on the inputs of closed-loop runs (still air, wind, no learned
+response), and that building the stage warms every kernel up."""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs import kernel_config
+from gcs.mission_file import load_mission
+from gcs.pipeline import case_guidance as cg
+from gcs.pipeline import ring_guidance as rg
+from gcs.pipeline import ring_kernels
+from gcs.pipeline.guidance_stage import GuidanceInput
+from gcs.pipeline.pipeline import Pipeline
+from gcs.pipeline.response import ResponseLearner, ResponseModel
+from gcs.pipeline.ring_guidance import RingGuidance, _Ctx
+from gcs.threats import ThreatMap
+from gcs.tools.closed_loop import run_closed_loop
+
+pytestmark = pytest.mark.skipif(not kernel_config.enabled(), reason="STANDOFF_KERNELS=numpy")
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _both(f: Callable[[], Any]) -> tuple[Any, Any]:
+    """f() with the numpy reference, then with the kernels."""
+    out = []
+    for on in (False, True):
+        before = kernel_config.use_kernels(on)
+        try:
+            out.append(f())
+        finally:
+            kernel_config.use_kernels(before)
+    return out[0], out[1]
+
+
+def _same(ref: Any, got: Any, rtol: float = 0.0) -> None:
+    """Equal structure; floats within rtol (0: bit-identical), NaN where NaN."""
+    if isinstance(ref, tuple):
+        assert isinstance(got, tuple) and len(ref) == len(got)
+        for a, b in zip(ref, got, strict=True):
+            _same(a, b, rtol)
+        return
+    if ref is None:
+        assert got is None
+        return
+    a, b = np.asarray(ref), np.asarray(got)
+    assert a.shape == b.shape
+    if a.dtype.kind in "fc":
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        if rtol == 0.0:
+            assert np.array_equal(a, b, equal_nan=True)
+        else:
+            np.testing.assert_allclose(b, a, rtol=rtol, atol=1e-9)
+    else:
+        assert np.array_equal(a, b)
+
+
+@pytest.fixture(scope="module")
+def threats() -> ThreatMap:
+    return ThreatMap.from_mission(load_mission(ROOT / "missions" / "paper-4uav.yaml"))
+
+
+def _ctx(tm: ThreatMap, seed: int, k: int, g: int = 5) -> tuple[_Ctx, np.random.Generator]:
+    """G targets near hills and air defences (some fast, some stopped), K followers each at
+    the hills' heights."""
+    rng = np.random.default_rng(seed)
+    near_hill = tm.hard_center_m[rng.integers(0, tm.n_hard, g), :2]
+    near_soft = tm.soft_center_m[rng.integers(0, tm.soft_intensity.size, g)]
+    tgt = np.where(rng.random((g, 1)) < 0.5, near_hill, near_soft) + rng.normal(0, 1500, (g, 2))
+    w = rng.normal(0.0, 15.0, (g, 2))
+    w[0] = 0.0  # a stopped target
+    z = rng.uniform(200.0, 1500.0, (g, k))
+    v_min, v_max = np.full((g, k), 20.0), np.full((g, k), 50.0)
+    slot_ang = np.sort(rng.uniform(-np.pi, np.pi, (g, k)), axis=1)
+    rgd = RingGuidance()
+    gap = rgd._hill_gap(tgt, tm)
+    return _Ctx(tgt, w, z, v_min, v_max, slot_ang, tm, gap), rng
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("los", [True, False])
+def test_score(threats: ThreatMap, seed: int, k: int, los: bool) -> None:
+    """Hill, line-of-sight, soft-threat and ring-speed costs of random candidates: the same
+    scores (the soft threats' exp may differ in the last bit: within 1e-12)."""
+    ctx, rng = _ctx(threats, seed, k)
+    phase = rng.uniform(-np.pi, np.pi, (5, 17))
+    rate = rng.uniform(-0.1, 0.1, (5, 17))
+    rgd = RingGuidance(g_th=0.6)
+    near, got = _both(lambda: rgd._score(ctx, phase, rate, los))
+    assert (near >= 1000.0).any() and (near < 1000.0).any()  # some hit a hill, some do not
+    _same(near, got, 1e-12)
+    # without hills or air defences nearby only the ring speed counts: never more
+    far = replace(ctx, tgt_m=ctx.tgt_m + 1e6, hill_gap_m=None)
+    ref, got = _both(lambda: rgd._score(far, phase, rate, los))
+    assert (ref <= near + 1e-9).all() and (ref < near).any()
+    _same(ref, got, 1e-12)
+
+
+def test_score_soft_threats_out_of_reach_make_the_same_decisions() -> None:
+    """Many air defences, most far from the targets: the kernel leaves those out of the sum
+    by soft_at_least's bound; the decisions (the scores) are the full sum's."""
+    rng = np.random.default_rng(3)
+    n = 40
+    tm = ThreatMap(
+        np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0),
+        rng.uniform(-30_000, 30_000, (n, 2)), np.tile(np.eye(2) / 1500.0**2, (n, 1, 1)),
+        rng.uniform(0.5, 1.5, n),
+    )  # fmt: skip
+    tgt = tm.soft_center_m[:6] + rng.normal(0, 1500, (6, 2))
+    w = np.tile([30.0, 0.0], (6, 1))  # inside the speed limits: only soft threats cost
+    ctx = _Ctx(tgt, w, np.full((6, 2), 500.0), np.full((6, 2), 20.0),
+               np.full((6, 2), 50.0), np.array([[0.0, np.pi / 2]] * 6), tm)  # fmt: skip
+    phase = rng.uniform(-np.pi, np.pi, (6, 19))
+    rate = np.zeros((6, 19))
+    ref, got = _both(lambda: RingGuidance(g_th=0.8)._score(ctx, phase, rate))
+    assert (ref >= 300.0).any() and (ref < 300.0).any()
+    _same(ref, got, 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hard_hits_and_route_lead(threats: ThreatMap, seed: int) -> None:
+    """The route look-ahead's hill test and the detour it starts: the same velocities."""
+    ctx, rng = _ctx(threats, seed, 2)
+    rgd = RingGuidance()
+    pts = ctx.tgt_m[:, None, None, :] + rng.normal(0, 700, (5, 9, 2, 2))
+    near = rgd._near_hills(ctx, 5000.0)
+    ref, got = _both(lambda: rgd._hard_hits(pts, ctx.z_f, near, threats))
+    assert ref.any() and not ref.all()
+    _same(ref, got)
+    phi = rng.uniform(-np.pi, np.pi, 5)
+    omega = rng.uniform(-0.05, 0.05, 5)
+    pm = ctx.tgt_m[:, None, :] + rng.normal(0, 1500, (5, 2, 2))
+    ff = rng.normal(0, 10, (5, 2, 2))
+    vd = rng.normal(0, 20, (5, 2, 2))
+    leads = 0
+    for shift in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+        ref, got = _both(lambda s=shift: rgd._route_lead(ctx, phi + s, omega, pm, ff, vd))
+        _same(ref, got, 1e-12)
+        leads += int((ref != vd).any())
+    assert leads  # some formation was led round a hill
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_phase_fit_and_slots_are_bit_identical(threats: ThreatMap, seed: int, k: int) -> None:
+    ctx, rng = _ctx(threats, seed, k)
+    rgd = RingGuidance()
+    pm = ctx.tgt_m[:, None, :] + rng.normal(0, 800, (5, k, 2))
+    uav = rng.permutation(5 * k).reshape(5, k).astype(np.int64)
+    prev_phi = rng.uniform(-np.pi, np.pi, 5)
+    prev_phi[1] = np.nan  # a target without memory
+    prev_w = rng.uniform(-0.05, 0.05, 5)
+    ref, got = _both(lambda: rgd._phase_fit(pm, ctx.tgt_m, uav, prev_phi, prev_w, k))
+    _same(ref, got)
+    omega = rng.uniform(-0.06, 0.06, 5)
+    tgt_p = ctx.tgt_m + 1.5 * ctx.tgt_w
+    args = (prev_phi[[0, 0, 2, 3, 4]], omega, ctx.slot_ang, ctx.tgt_m, tgt_p, ctx.tgt_w, pm,
+            ctx.v_max)  # fmt: skip
+    ref, got = _both(lambda: rgd._slots(*args))
+    _same(ref, got)
+
+
+def _learned(s: int, rng: np.random.Generator) -> ResponseModel:
+    u = rng.uniform
+    return ResponseModel(u(0.5, 5.0, s), u(2.0, 8.0, s), u(1.0, 5.0, s), u(0.5, 2.0, s),
+                         u(0.5, 2.0, s), u(0.3, 2.0, s))  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_flown_paths_soft_peak_and_separation(threats: ThreatMap, seed: int) -> None:
+    """The candidates' paths under a learned response, their soft-threat peak and the
+    separation mask between UAVs flying close together."""
+    rng = np.random.default_rng(seed)
+    s, c = 6, 31
+    p = np.zeros((s, 3))
+    p[:, :2] = threats.soft_center_m[rng.integers(0, threats.soft_intensity.size)]
+    p[:, :2] += rng.normal(0, 120, (s, 2))
+    p[:, 2] = 500.0 + 30.0 * rng.random(s)
+    p[-1, 2] = 900.0  # vertically separated from the others
+    psi = rng.uniform(-np.pi, np.pi, s)
+    # UAV 1 head-on 400 m ahead of UAV 0, at its height
+    p[1] = p[0] + [400.0 * np.cos(psi[0]), 400.0 * np.sin(psi[0]), 0.0]
+    psi[1] = psi[0] + np.pi
+    v = rng.uniform(18.0, 35.0, s)
+    model = _learned(s, rng)
+    delta = np.linspace(-0.6, 0.6, c)[None, :].repeat(s, 0)
+    err_h = delta * 1.3
+    err_v = rng.normal(0, 3, s)
+    t = np.arange(1.0, 15.0 + 1e-9, 1.0)
+    ref = cg.response_paths(p, psi, v, err_h, err_v, model, t)
+    arrays = (model.heading_tau_s, model.lateral_accel_mps2, model.speed_tau_s,
+              model.accel_up_mps2, model.accel_down_mps2)  # fmt: skip
+    got = ring_kernels.response_paths(p, psi, v, err_h, err_v, arrays, t)
+    _same(ref, got, 1e-12)
+    rows = np.array([1, 4])
+    part = ring_kernels.response_paths(p, psi, v, err_h, err_v, arrays, t, rows=rows)
+    _same(ref[rows], part[rows], 1e-12)
+
+    look = np.arange(s)
+    r_, g_ = _both(lambda: rg._soft_peak(threats, ref, p[:, :2], 50.0 * 16.0 + 1.0))
+    assert r_.max() > 0.1
+    _same(r_, g_, 1e-12)
+
+    rgd = RingGuidance()
+    adm = rng.random((s, c)) < 0.7
+    adm[0] = False
+    peak = r_ * rng.uniform(0.5, 2.0, r_.shape)
+    r_, g_ = _both(lambda: rgd._soft_ok(adm, look, peak))
+    assert not r_.all()
+    _same(r_, g_)
+
+    act = np.ones(s, bool)
+    act[2] = False
+    both = _both(lambda: rgd._separation_mask(p, psi, v, v, act, lambda rows=None: (ref, t)))
+    assert both[0] is not None and not both[0].all()
+    _same(both[0], both[1])
+    far = p.copy()
+    far[:, 0] += np.arange(s) * 1e5  # no pair can meet
+    assert _both(lambda: rgd._separation_mask(far, psi, v, v, act, lambda rows=None: (ref, t))) \
+        == (None, None)  # fmt: skip
+
+
+def test_narrow_is_bit_identical() -> None:
+    rng = np.random.default_rng(5)
+    s, c = 7, 41
+    adm = rng.random((s, c)) < 0.6
+    mask = rng.random((s, c)) < 0.5
+    mask[0] = False  # nothing left: the row keeps its set
+    cand = rng.uniform(-np.pi, np.pi, (s, c))
+    desired = rng.uniform(-4.0, 4.0, s)
+    moved = [np.zeros(s, bool), np.zeros(s, bool)]
+    out = []
+    for on in (False, True):
+        before = kernel_config.use_kernels(on)
+        try:
+            if on:
+                out.append(ring_kernels.narrow(adm, mask, cand, desired, moved[1]))
+            else:  # the stage's numpy narrowing
+                new = adm & mask
+                keep = new.any(axis=1)
+                err = np.abs(rg.wrap_pi(cand - desired[:, None]))
+                before_i = np.argmin(np.where(adm, err, 9), 1)
+                moved[0][~mask[np.arange(s), before_i] & keep] = True
+                out.append(np.where(keep[:, None], new, adm))
+        finally:
+            kernel_config.use_kernels(before)
+    _same(out[0], out[1])
+    _same(moved[0], moved[1])
+    assert moved[0].any() and not moved[0][0]
+
+
+def _recorded(name: str, steps: int) -> list[tuple[RingGuidance, GuidanceInput]]:
+    """The ring stage and its input at every step of a closed-loop run (sigma 1 deg, seed 1)."""
+    m = load_mission(ROOT / "missions" / f"{name}.yaml", include_truth=True)
+    m = replace(m, params=replace(m.params, guidance="ring"))
+    out: list[tuple[RingGuidance, GuidanceInput]] = []
+    original = RingGuidance.__call__
+
+    def record(self: RingGuidance, inp: GuidanceInput) -> Any:
+        out.append((self, copy.deepcopy(inp)))
+        return original(self, inp)
+
+    RingGuidance.__call__ = record  # type: ignore[method-assign]
+    try:
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        run_closed_loop(m, 1, noise_sigma_rad=math.radians(1.0), steps=steps, pipeline=pipe)
+    finally:
+        RingGuidance.__call__ = original  # type: ignore[method-assign]
+    return out
+
+
+@pytest.fixture(scope="module")
+def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
+    return _recorded("paper-4uav", 160)
+
+
+@pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response"])
+def test_ring_stage_matches_reference(
+    recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
+) -> None:
+    """Every step of a closed-loop run (hills, air defences, orbits, waypoint turns) through the
+    whole ring stage: the numpy reference's commands, slots and memory."""
+    rng = np.random.default_rng(0)
+    cases = set()
+    for stage, inp in recorded:
+        if variant == "wind":
+            inp = replace(inp, wind_mps=rng.normal(0.0, 8.0, (inp.position_m.shape[0], 2)))
+        elif variant == "no learned response":
+            inp = replace(inp, response=None)
+        ref, got = _both(lambda i=inp, st=stage: st(i))
+        _same(ref.case, got.case)
+        _same(ref.memory, got.memory, 1e-12)
+        _same(ref.dummy_m, got.dummy_m, 1e-12)
+        _same(ref.heading_rad, got.heading_rad, 1e-12)
+        _same(ref.speed_mps, got.speed_mps, 1e-12)
+        cases |= set(ref.case.tolist())
+    assert {2, 3, 4} <= cases  # approaching, on station, and moved by a filter
+
+
+def test_building_the_stage_warms_the_ring_kernels_up() -> None:
+    """After Pipeline() for a ring mission the closed loop adds no specialisation of a kernel."""
+    m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    m = replace(m, params=replace(m.params, guidance="ring"))
+    Pipeline(m)
+    names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
+             "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
+             "_narrow")  # fmt: skip
+    dispatchers = [getattr(ring_kernels, n) for n in names]
+    before = [len(d.signatures) for d in dispatchers]
+    assert all(n >= 1 for n in before)
+    run_closed_loop(m, 0, noise_sigma_rad=math.radians(1.0), steps=60)
+    assert [len(d.signatures) for d in dispatchers] == before
