@@ -17,7 +17,9 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
    60 s ahead along the route lets followers move to the free side of a hill before the target
    reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
-   step's phase, slow rotation and keeping the rotation's sense are preferred. A target slower
+   step's phase, slow rotation and keeping the rotation's sense are preferred; a shift also
+   costs the time its followers need to fly it (arc R_sf |delta| at the speed they have beside
+   the target's), so a fast target's formation does not swing round it for a far sample. A target slower
    than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
@@ -105,6 +107,7 @@ class RingGuidance:
     soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
+    shift_time_weight: float = 40.0  # cost per second a phase shift takes to fly (0: off)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -230,6 +233,8 @@ class RingGuidance:
             ctx, phase0[:, None] + shift_c, np.broadcast_to(w0[:, None], shift_c.shape)
         )
         score += 3.0 * np.abs(sh)[None, :]
+        if self.shift_time_weight > 0.0:
+            score += self._shift_time_cost(ctx, sh)
         cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
         score += np.where(has_prev[:, None], 2.0 * np.nan_to_num(cont), 0.0)
         phi = wrap_pi(phase0 + sh[np.argmin(score, axis=1)])
@@ -283,6 +288,17 @@ class RingGuidance:
         err_m[uav] = np.hypot(e[..., 0], e[..., 1])
         slot_speed[uav] = np.hypot(ff[..., 0], ff[..., 1])
         _ = v
+
+    def _shift_time_cost(self, ctx: _Ctx, sh: FloatArray) -> FloatArray:
+        """(G, C) cost of moving the formation by the phase shifts ``sh`` (C,) rad: the time
+        (s) its followers need to fly the arc R_sf |sh| at the speed they have to spare beside
+        the target's (v_max - |w|, at least 5 m/s), times ``shift_time_weight``. Around a fast
+        target a large shift takes a minute or more, during which the followers are off their
+        slots, so it must avoid more than a far look-ahead hit to be worth it."""
+        spare = np.min(ctx.v_max, axis=1) - np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])
+        t = self.standoff_m * np.abs(sh)[None, :] / np.maximum(spare, 5.0)[:, None]
+        out: FloatArray = self.shift_time_weight * t
+        return out
 
     def _route_lead(
         self,
