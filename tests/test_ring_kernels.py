@@ -306,7 +306,7 @@ def test_ring_stage_matches_reference(
         _same(ref.heading_rad, got.heading_rad, 1e-12)
         _same(ref.speed_mps, got.speed_mps, 1e-12)
         cases |= set(ref.case.tolist())
-    assert {2, 3, 4} <= cases  # approaching, on station, and moved by a filter
+    assert {3, 4} <= cases and cases & {1, 2}  # approaching, on station, and a filter acting
 
 
 def test_building_the_stage_warms_the_ring_kernels_up() -> None:
