@@ -144,27 +144,33 @@ class RingGuidance:
         if memory.shape != (n_tgt, self.memory_width):
             memory = np.full((n_tgt, self.memory_width), np.nan)
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
-        tgt_w = nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
-        tgt_ok = np.isfinite(tgt_p).all(axis=1)
         a = np.asarray(inp.assignment)
-        task = act & (a >= 0) & (a < n_tgt)
-        task[task] &= tgt_ok[a[task]]
+        wind = _wind_of(inp, n_uav)
+        if ring_kernels.enabled():  # the same set-up compiled (ring_kernels.mid_step)
+            pm, tgt_m, tgt_w, task, fol, s_n, start = ring_kernels.mid_step(
+                p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
+                wind, dt,
+            )  # fmt: skip
+        else:
+            tgt_w = nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
+            tgt_ok = np.isfinite(tgt_p).all(axis=1)
+            task = act & (a >= 0) & (a < n_tgt)
+            task[task] &= tgt_ok[a[task]]
+            pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
+            if wind is not None:
+                pm = pm + 0.5 * dt * wind
+            tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
+            fol = np.nonzero(task)[0]
+            if fol.size:
+                fol = fol[np.argsort(a[fol], kind="stable")]
+                s_n = np.bincount(a[fol], minlength=n_tgt)
+                start = np.cumsum(s_n) - s_n
 
         v_des = np.full((n_uav, 2), np.nan)  # desired velocity of each follower
         slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
         err_m = np.zeros(n_uav)  # distance to its slot at mid-step
         slot_speed = np.zeros(n_uav)  # its slot's speed (m/s)
-        pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
-        wind = _wind_of(inp, n_uav)
-        if wind is not None:
-            pm = pm + 0.5 * dt * wind
-        tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
-        fol = np.nonzero(task)[0]
         if fol.size:
-            fol = fol[np.argsort(a[fol], kind="stable")]
-            tgt_f = a[fol]
-            s_n = np.bincount(tgt_f, minlength=n_tgt)
-            start = np.cumsum(s_n) - s_n
             tgts = np.nonzero(s_n)[0]
             for k in sorted(set(s_n[tgts].tolist())):
                 group = tgts[s_n[tgts] == k]
@@ -630,38 +636,49 @@ class RingGuidance:
         wind = _wind_of(inp, n)
         if wind is not None:  # the ground velocity wanted, flown as an air velocity
             v_des = v_des - wind
-        desired = np.where(task, np.arctan2(v_des[:, 1], v_des[:, 0]), psi)
-        desired = np.where(np.isfinite(desired), desired, psi)
-        want = np.where(task, np.hypot(v_des[:, 0], v_des[:, 1]), v)
-        want = np.where(np.isfinite(want), want, v)
         filt = self._filter
         grid, v_lo, v_hi = filt.reachable(v, lim, response)
-        if response is not None and slot_speed is not None:
-            # speed planning with the learned deceleration: never faster than what can still be
-            # shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s). The best fit a_dn,
-            # not the least one the telemetry does not rule out (brake_accel_mps2, which the
-            # paper guidance's hill braking uses): the slot is no hazard (the safety filters
-            # below are), and the pessimistic value, e^-2 of the prior until the UAV has braked,
-            # held every approach at 30-45 m/s (paper-4uav noise 0 PTTR 0.921 -> 0.906; arduplane
-            # sigma 1 deg, runs 0-1, 0.902 -> 0.869)
-            brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
-            want = np.where(task & np.isfinite(brake), np.minimum(want, brake), want)
-        speed = np.minimum(np.maximum(want, v_lo), v_hi)
-        case = np.where(err_m > self.r_th_m, 3, 4)
-
         delta = grid.delta_rad
-        cand = wrap_pi(psi[:, None] + delta)
+        if ring_kernels.enabled():  # the set-up below compiled (ring_kernels.wants)
+            braking = None
+            if response is not None and slot_speed is not None:
+                braking = (slot_speed, response.accel_down_mps2)
+            desired, speed, case, cand, change = ring_kernels.wants(
+                task, np.arctan2(v_des[:, 1], v_des[:, 0]), v_des, psi, v, v_lo, v_hi, braking,
+                err_m, self.r_th_m, delta,
+            )  # fmt: skip
+        else:
+            desired = np.where(task, np.arctan2(v_des[:, 1], v_des[:, 0]), psi)
+            desired = np.where(np.isfinite(desired), desired, psi)
+            want = np.where(task, np.hypot(v_des[:, 0], v_des[:, 1]), v)
+            want = np.where(np.isfinite(want), want, v)
+            if response is not None and slot_speed is not None:
+                # speed planning with the learned deceleration: never faster than what can
+                # still be shed before the slot (v^2 <= |slot velocity|^2 + 2 a_dn r_s). The
+                # best fit a_dn, not the least one the telemetry does not rule out
+                # (brake_accel_mps2, which the paper guidance's hill braking uses): the slot is
+                # no hazard (the safety filters below are), and the pessimistic value, e^-2 of
+                # the prior until the UAV has braked, held every approach at 30-45 m/s
+                # (paper-4uav noise 0 PTTR 0.921 -> 0.906; arduplane sigma 1 deg, runs 0-1,
+                # 0.902 -> 0.869)
+                brake = np.sqrt(slot_speed**2 + 2.0 * response.accel_down_mps2 * err_m)
+                want = np.where(task & np.isfinite(brake), np.minimum(want, brake), want)
+            speed = np.minimum(np.maximum(want, v_lo), v_hi)
+            case = np.where(err_m > self.r_th_m, 3, 4)
+            cand = wrap_pi(psi[:, None] + delta)
+            # the heading changes planned: the candidates' and (last column) the desired one's
+            change = np.hstack([delta, wrap_pi(desired - psi)[:, None]])
+
         admissible: BoolArray = np.ones(cand.shape, bool)
         # the commands that reach each candidate (and, last column, the desired heading), once
         # for every check below and the command itself
         plan = None
         lazy: _LazyPlan | None = None  # compiled: planned per UAV, as the checks need them
         if response is not None:
-            d_des = wrap_pi(desired - psi)[:, None]
             if ring_kernels.enabled():
-                lazy = _LazyPlan(filt, v, speed, np.hstack([delta, d_des]), lim, response)
+                lazy = _LazyPlan(filt, v, speed, change, lim, response)
             else:
-                err_x, err_v = filt.commands(v, speed, np.hstack([delta, d_des]), lim, response)
+                err_x, err_v = filt.commands(v, speed, change, lim, response)
                 plan = (err_x[:, :-1], err_v)
         pen = None
         if threats.n_hard:

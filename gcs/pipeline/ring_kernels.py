@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.guidance_kernels import _pairwise_sum, _wrap
+from gcs.pipeline.guidance_kernels import _nmax, _nmin, _pairwise_sum, _wrap
 from gcs.pipeline.kernels import _lag1
 
 log = logging.getLogger(__name__)
@@ -957,6 +957,167 @@ def narrow(
     return _narrow(_cb(admissible), _cb(mask), _c(cand), _c(desired), moved)  # type: ignore[no-any-return]
 
 
+# ---- RingGuidance.__call__: geometry at mid-step and the followers by target ----------------
+_FMAX = float(np.finfo(np.float64).max)
+
+
+@_jit
+def _mid_step(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
+    tgt_p: FloatArray,
+    tgt_v: FloatArray,
+    wind: FloatArray,
+    has_wind: bool,
+    dt: float,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, BoolArray, NDArray[np.int64], NDArray[np.int64],
+    NDArray[np.int64],
+]:  # fmt: skip
+    n, n_t = p.shape[0], tgt_p.shape[0]
+    h = 0.5 * dt
+    pm = np.empty((n, 2))
+    for s in range(n):
+        step = h * v[s]
+        pm[s, 0] = p[s, 0] + step * math.cos(psi[s])
+        pm[s, 1] = p[s, 1] + step * math.sin(psi[s])
+        if has_wind:
+            pm[s, 0] = pm[s, 0] + h * wind[s, 0]
+            pm[s, 1] = pm[s, 1] + h * wind[s, 1]
+    tgt_w = np.empty((n_t, 2))
+    tgt_m = np.empty((n_t, 2))
+    ok = np.empty(n_t, np.bool_)
+    for t in range(n_t):
+        for j in range(2):
+            w = tgt_v[t, j]
+            if w != w:
+                w = 0.0
+            elif w > _FMAX:
+                w = _FMAX
+            elif w < -_FMAX:
+                w = -_FMAX
+            tgt_w[t, j] = w
+            tgt_m[t, j] = tgt_p[t, j] - h * w
+        ok[t] = math.isfinite(tgt_p[t, 0]) and math.isfinite(tgt_p[t, 1])
+    task = np.zeros(n, np.bool_)
+    s_n = np.zeros(n_t, np.int64)
+    for s in range(n):
+        a = assignment[s]
+        task[s] = act[s] and a >= 0 and a < n_t and ok[a]
+        if task[s]:
+            s_n[a] += 1
+    start = np.empty(n_t, np.int64)
+    total = 0
+    for t in range(n_t):
+        start[t] = total
+        total += s_n[t]
+    fol = np.empty(total, np.int64)
+    fill = start.copy()
+    for s in range(n):  # by target, in UAV order within one (a stable sort)
+        if task[s]:
+            fol[fill[assignment[s]]] = s
+            fill[assignment[s]] += 1
+    return pm, tgt_m, tgt_w, task, fol, s_n, start
+
+
+def mid_step(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
+    tgt_p: FloatArray,
+    tgt_v: FloatArray,
+    wind: FloatArray | None,
+    dt: float,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, BoolArray, NDArray[np.int64], NDArray[np.int64],
+    NDArray[np.int64],
+]:  # fmt: skip
+    """RingGuidance.__call__'s set-up compiled: (UAVs at mid-step (S, 2), flown straight half a
+    step and drifting with ``wind`` (S, 2; None: still air), targets at mid-step (N, 2), their
+    velocities (N, 2; NaN as 0), which UAVs follow a target with a position (S,), the
+    followers ordered by target (F,), each target's follower count (N,) and its first place in
+    that order (N,))."""
+    w = np.zeros((0, 2)) if wind is None else _c(wind)
+    return _mid_step(  # type: ignore[no-any-return]
+        _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64),
+        _c(tgt_p), _c(tgt_v), w, wind is not None, float(dt),
+    )  # fmt: skip
+
+
+# ---- RingGuidance._command: desired heading, wanted speed, case, candidates -----------------
+@_jit
+def _wants(
+    task: BoolArray,
+    ang: FloatArray,
+    v_des: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    v_lo: FloatArray,
+    v_hi: FloatArray,
+    brake_on: bool,
+    slot_speed: FloatArray,
+    a_dn: FloatArray,
+    err_m: FloatArray,
+    r_th: float,
+    delta: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], FloatArray, FloatArray]:
+    n, n_c = delta.shape
+    desired = np.empty(n)
+    speed = np.empty(n)
+    case = np.empty(n, np.int64)
+    cand = np.empty((n, n_c))
+    change = np.empty((n, n_c + 1))
+    for s in range(n):
+        d = ang[s] if task[s] else psi[s]
+        desired[s] = d if math.isfinite(d) else psi[s]
+        want = math.hypot(v_des[s, 0], v_des[s, 1]) if task[s] else v[s]
+        if not math.isfinite(want):
+            want = v[s]
+        if brake_on:
+            brake = math.sqrt(slot_speed[s] * slot_speed[s] + 2.0 * a_dn[s] * err_m[s])
+            if task[s] and math.isfinite(brake):
+                want = _nmin(want, brake)
+        speed[s] = _nmin(_nmax(want, v_lo[s]), v_hi[s])
+        case[s] = 3 if err_m[s] > r_th else 4
+        for c in range(n_c):
+            cand[s, c] = _wrap(psi[s] + delta[s, c])
+            change[s, c] = delta[s, c]
+        change[s, n_c] = _wrap(desired[s] - psi[s])
+    return desired, speed, case, cand, change
+
+
+def wants(
+    task: BoolArray,
+    ang: FloatArray,
+    v_des: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    v_lo: FloatArray,
+    v_hi: FloatArray,
+    brake: tuple[FloatArray, FloatArray] | None,
+    err_m: FloatArray,
+    r_th: float,
+    delta: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], FloatArray, FloatArray]:
+    """RingGuidance._command's set-up compiled: (desired headings (S,): the desired velocity's
+    direction ``ang`` (np.arctan2 of ``v_des`` (S, 2)) for UAVs with a task, else the heading;
+    speeds (S,): |v_des| within the reachable [v_lo, v_hi] (S,), at most the learned braking
+    speed where ``brake`` = (slot speeds, deceleration) (S,) each; cases (S,) 3 beyond r_TH of
+    the slot, else 4; the candidate headings (S, C) psi + ``delta`` wrapped; the heading changes
+    (S, C + 1) the commands are planned for: ``delta`` and the desired heading's)."""
+    on = brake is not None
+    ss, a_dn = brake if brake is not None else (v, v)
+    return _wants(  # type: ignore[no-any-return]
+        _cb(task), _c(ang), _c(v_des), _c(psi), _c(v), _c(v_lo), _c(v_hi), on, _c(ss),
+        _c(a_dn), _c(err_m), float(r_th), _c(delta),
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -968,6 +1129,7 @@ def warm_up() -> None:
     if _WARM or not enabled():
         return
     f1, f2, f3 = np.ones(1), np.ones((1, 2)), np.ones((1, 3))
+    b1 = np.ones(1, np.bool_)
     hills = (f1, f1 * 0.0, f3, f3 * 100.0)
     segments = (np.ones((1, 3, 3)), f1 * 100.0, np.ones((4, 1)))
     soft = (f2, f3 * -1e-6, f1, f1 * 100.0)
@@ -990,4 +1152,8 @@ def warm_up() -> None:
     b2 = np.ones((1, 2), np.bool_)
     soft_tiers(b2, np.zeros(1, np.int64), f2, 1.0, 1.1)
     narrow(b2, b2, f2, f1, np.zeros(1, np.bool_))
+    for wind in (None, f2):
+        mid_step(f3, f1, f1, b1, np.zeros(1, np.int64), f2, f3, wind, 3.0)
+    for brake in (None, (f1, f1)):
+        wants(b1, f1, f2, f1, f1, f1, f1, brake, f1, 300.0, f2)
     _WARM = True
