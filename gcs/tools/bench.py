@@ -393,16 +393,19 @@ SIM_WARMUP_S = 1.5
 _TELEMETRY_HZ = 4.0  # the emulator's telemetry rate (one slice of 0.25 s)
 
 
-def bench_throughput(runs: int, steps: int | None) -> dict[str, Any]:
+def bench_throughput(runs: int, steps: int | None, guidance: str | None = None) -> dict[str, Any]:
     """evaluate's throughput on one core: ``runs`` closed-loop runs of paper-4uav (sigma 1 deg)
     flown one after another in this process, as one evaluate worker flies them; how much of a
-    run is the pipeline and how much the emulated world (sensors, targets, kinematics)."""
+    run is the pipeline and how much the emulated world (sensors, targets, kinematics).
+    ``guidance`` (``paper`` / ``ring``) in place of the mission's own."""
     import math
 
     from gcs.mission_file import load_mission
     from gcs.tools.closed_loop import run_closed_loop
 
     mission = load_mission(_ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    if guidance is not None:
+        mission = replace(mission, params=replace(mission.params, guidance=guidance))
     walls: list[float] = []
     pipeline_s = 0.0
     n_steps = 0
