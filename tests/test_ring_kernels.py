@@ -153,6 +153,25 @@ def test_hard_hits_and_route_lead(threats: ThreatMap, seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(4))
+def test_around(threats: ThreatMap, seed: int) -> None:
+    """The way round the first hill in the way: the same directions (the hill's extent across
+    the line is a matmul in numpy: within 1e-12), straight where no hill is in the way."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    hill = threats.hard_center_m[rng.integers(0, threats.n_hard, n), :2]
+    start = hill + rng.normal(0, 2500, (n, 2))
+    goal = 2.0 * hill - start + rng.normal(0, 300, (n, 2))  # through the hill, mostly
+    goal[:5] = start[:5] + 50.0  # short hops, clear of the hills
+    z = rng.uniform(100.0, 900.0, n)
+    d = goal - start
+    ctx, _ = _ctx(threats, seed, 2)
+    ref, got = _both(lambda: RingGuidance()._around(ctx, start, goal, z, d))
+    changed = (ref != d).any(axis=1)
+    assert changed.any() and not changed.all()
+    _same(ref, got, 1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("k", [1, 2, 3, 4])
 def test_phase_fit_and_slots_are_bit_identical(threats: ThreatMap, seed: int, k: int) -> None:
     ctx, rng = _ctx(threats, seed, k)
@@ -316,7 +335,7 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     Pipeline(m)
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
-             "_narrow")  # fmt: skip
+             "_narrow", "_mid_step", "_wants", "_around")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)

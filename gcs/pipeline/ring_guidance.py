@@ -437,6 +437,13 @@ class RingGuidance:
         clear of hills and below G_TH less the buffer (so the side is chosen for the route,
         not left to the step's heading filter)."""
         threats = ctx.threats
+        if ring_kernels.enabled():  # the same tests compiled (ring_kernels.around)
+            s_centre, _, s_quad, s_lam = threats.guidance_soft
+            return ring_kernels.around(
+                start, goal, z, d, threats.guidance_hills,
+                (threats.hard_shape_inv, *threats._segment_box), self.margin_m,
+                (s_centre, s_quad, s_lam), self.g_th - self.soft_buffer,
+            )  # fmt: skip
         a3 = np.column_stack([start, z])
         b3 = np.column_stack([goal, z])
         blocked = threats.segment_blocked(a3, b3)

@@ -1118,6 +1118,100 @@ def wants(
     )  # fmt: skip
 
 
+# ---- RingGuidance._around: the way round the first hill in the way -------------------------
+@_jit
+def _around(
+    start: FloatArray,
+    goal: FloatArray,
+    z: FloatArray,
+    d: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    section: FloatArray,
+    shape_inv: FloatArray,
+    seg_reach: FloatArray,
+    seg_box: FloatArray,
+    margin: float,
+    s_centre: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    soft_thr: float,
+) -> FloatArray:
+    n_l, n_m = start.shape[0], centre.shape[0]
+    out = d.copy()
+    terms = np.empty(max(s_lam.size, 1))
+    for i in range(n_l):
+        sx, sy, zi = start[i, 0], start[i, 1], z[i]
+        if not _segment_blocked(sx, sy, zi, goal[i, 0], goal[i, 1], zi, centre, shape_inv,
+                                seg_reach, seg_box):  # fmt: skip
+            continue
+        g0, g1 = goal[i, 0] - sx, goal[i, 1] - sy
+        ss = max(g0 * g0 + g1 * g1, 1e-9)
+        m_best = -1
+        t_best = np.inf
+        for m in range(n_m):
+            dz = (zi - centre[m, 2]) / axes[m, 2]
+            if not 1.0 - dz * dz > 0.0:
+                continue
+            t = ((centre[m, 0] - sx) * g0 + (centre[m, 1] - sy) * g1) / ss
+            t = min(max(t, 0.0), 1.0)
+            if _grown_inside(sx + t * g0, sy + t * g1, zi, m, cos_yaw, sin_yaw, centre, axes,
+                             margin) and t < t_best:  # fmt: skip
+                m_best, t_best = m, t
+        if m_best < 0:
+            continue
+        m = m_best
+        dz = (zi - centre[m, 2]) / axes[m, 2]
+        scale = 1.0 - dz * dz
+        norm = max(math.hypot(g0, g1), 1e-9)
+        n0, n1 = -g1 / norm, g0 / norm
+        v0 = n0 * (section[m, 0, 0] * scale) + n1 * (section[m, 1, 0] * scale)
+        v1 = n0 * (section[m, 0, 1] * scale) + n1 * (section[m, 1, 1] * scale)
+        reach = math.sqrt(max(v0 * n0 + v1 * n1, 0.0)) + margin + 200.0
+        best_x, best_y, best_cost = 0.0, 0.0, np.inf
+        for side in (1.0, -1.0):
+            vx = centre[m, 0] + side * reach * n0
+            vy = centre[m, 1] + side * reach * n1
+            cost = math.hypot(vx - sx, vy - sy) + math.hypot(goal[i, 0] - vx, goal[i, 1] - vy)
+            for q in range(n_m):
+                if _grown_inside(vx, vy, zi, q, cos_yaw, sin_yaw, centre, axes, margin):
+                    cost += 1e5
+                    break
+            if s_lam.size and _soft_g(vx, vy, s_centre, s_quad, s_lam, terms) >= soft_thr:
+                cost += 1e4
+            if cost < best_cost:
+                best_x, best_y, best_cost = vx, vy, cost
+        out[i, 0] = best_x - sx
+        out[i, 1] = best_y - sy
+    return out
+
+
+def around(
+    start: FloatArray,
+    goal: FloatArray,
+    z: FloatArray,
+    d: FloatArray,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    segments: tuple[FloatArray, FloatArray, FloatArray],
+    margin: float,
+    soft: tuple[FloatArray, FloatArray, FloatArray],
+    soft_thr: float,
+) -> FloatArray:
+    """RingGuidance._around compiled: the directions (L, 2) from ``start`` to ``goal`` (L, 2)
+    at heights ``z`` (L,): ``d`` where the segment crosses no hill, else towards the better of
+    the two points beside the first hill (grown by ``margin``) in the way. ``hills`` = (cos
+    yaw, sin yaw, centres, semi-axes, sections at the centre height (M1, 2, 2)); ``segments``
+    as :func:`score`'s; ``soft`` = (centres, -1/2 Q^-1 coefficients, intensities): a point at
+    G >= ``soft_thr`` costs 1e4 m, one inside a hill 1e5 m. The hill's extent across the line
+    is summed in order (numpy's matmul, BLAS, may fuse multiply-adds: last-bit differences)."""
+    return _around(  # type: ignore[no-any-return]
+        _c(start), _c(goal), _c(z), _c(d), *hills, *segments, float(margin), *soft,
+        float(soft_thr),
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -1156,4 +1250,5 @@ def warm_up() -> None:
         mid_step(f3, f1, f1, b1, np.zeros(1, np.int64), f2, f3, wind, 3.0)
     for brake in (None, (f1, f1)):
         wants(b1, f1, f2, f1, f1, f1, f1, brake, f1, 300.0, f2)
+    around(f2, f2 + 1.0, f1, f2, (*hills, np.ones((1, 2, 2))), segments, 100.0, soft[:3], 1.0)
     _WARM = True
