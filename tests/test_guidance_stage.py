@@ -333,26 +333,25 @@ def test_ring_rides_no_soft_threat_contour_above_g_th() -> None:
 
 
 def test_ring_does_not_swing_its_formation_past_a_hill_beside_the_road() -> None:
-    """A 40 m/s target drives past a hill whose grown edge the ring just touches: a phase shift
-    costs the time its followers need to fly it (``shift_time_weight``), so the formation keeps
-    its spacing and radius instead of swinging round the target whenever a far look-ahead sample
-    touches the hill (measured: AASD 0.004 rad and mean |d - R_sf| 1 m, against 0.071 rad and
-    9 m with the cost off)."""
+    """A 40 m/s target drives past a hill whose grown edge the ring just touches: with a phase
+    shift costing the time its followers need to fly it (``shift_time_weight`` 40, an option,
+    off by default), the formation keeps its spacing and radius instead of swinging round the
+    target whenever a far look-ahead sample touches the hill (measured: AASD 0.004 rad and mean
+    |d - R_sf| 1 m, against 0.071 rad and 9 m with the cost off)."""
     hill = HardThreat("hill", (6000.0, 900.0, 0.0), (900.0, 900.0, 2000.0))
     m = small_mission(
         "ring", [(-500.0, 0.0, 500.0), (0.0, 500.0, 750.0)], [(0.0, 0.0)],
         target_speed_mps=40.0, hard=(hill,),
     )  # fmt: skip
     runs = {}
-    for w in (None, 0.0):
+    for w in (40.0, 0.0):
         pipe = Pipeline(m)
-        assert isinstance(pipe.stage, RingGuidance) and pipe.stage.shift_time_weight > 0.0
-        if w is not None:
-            pipe.stage = replace(pipe.stage, shift_time_weight=w)
+        assert isinstance(pipe.stage, RingGuidance)
+        pipe.stage = replace(pipe.stage, shift_time_weight=w)
         runs[w], _ = run_closed_loop(
             m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=120, pipeline=pipe
         )
-    assert aasd_rad(runs[None]) < 0.02, aasd_rad(runs[None])
-    assert standoff_error_m(runs[None]) < 4.0, standoff_error_m(runs[None])
-    assert aasd_rad(runs[0.0]) > 2.0 * aasd_rad(runs[None]) + 0.02
-    assert hard_threat_incursions(runs[None]) == 0
+    assert aasd_rad(runs[40.0]) < 0.02, aasd_rad(runs[40.0])
+    assert standoff_error_m(runs[40.0]) < 4.0, standoff_error_m(runs[40.0])
+    assert aasd_rad(runs[0.0]) > 2.0 * aasd_rad(runs[40.0]) + 0.02
+    assert hard_threat_incursions(runs[40.0]) == 0

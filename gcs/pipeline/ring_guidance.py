@@ -17,10 +17,14 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
    60 s ahead along the route lets followers move to the free side of a hill before the target
    reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
-   step's phase, slow rotation and keeping the rotation's sense are preferred; a shift also
-   costs the time its followers need to fly it (arc R_sf |delta| at the speed they have beside
-   the target's), so a fast target's formation does not swing round it for a far sample. A target slower
-   than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
+   step's phase, slow rotation and keeping the rotation's sense are preferred. Optionally
+   (``shift_time_weight`` > 0, off by default) a shift also costs the time its followers need
+   to fly it (arc R_sf |delta| at the speed they have beside the target's), so a fast target's
+   formation does not swing round it for a far sample: measured, 40 per s lowers AASD (paper-4uav
+   10 runs at 1 deg: -0.022 and -0.036 rad at alpha 1 and 0.8) but costs PTTR in 10 m/s of wind
+   from 180 deg (4 runs at 1 deg 0.887 -> 0.868; noise 0 0.897 -> 0.858: a follower held off
+   its orbiting slot by the soft filter flies away for 150 s where the free formation moved).
+   A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
@@ -107,7 +111,7 @@ class RingGuidance:
     soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
-    shift_time_weight: float = 40.0  # cost per second a phase shift takes to fly (0: off)
+    shift_time_weight: float = 0.0  # cost per second a phase shift takes to fly (0: off)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
