@@ -77,6 +77,11 @@ def _grown_inside(
     c, s = cos_yaw[m], sin_yaw[m]
     dx = x - centre[m, 0]
     dy = y - centre[m, 1]
+    # a point farther horizontally than the larger grown semi-axis is outside (F < 0 there: u^2
+    # + v^2 = dx^2 + dy^2; the slack covers rounding): no divisions for the far hills
+    reach = max(axes[m, 0], axes[m, 1]) + margin
+    if dx * dx + dy * dy > reach * reach * (1.0 + 1e-9) + 1e-6:
+        return False
     dz = z - centre[m, 2]
     u = c * dx + s * dy
     v = -s * dx + c * dy
@@ -194,37 +199,38 @@ def _score(
     n_q = s_lam.size
     use_soft = n_q > 0
     terms = np.empty(max(n_q, 1))
-    kept = np.empty(n_q, np.int64)
+    kept = np.empty((n_t, max(n_q, 1)), np.int64)
+    n_kept = np.zeros(n_t, np.int64)
+    slack = np.zeros(n_t)
+    ct_k = np.empty(k)
+    st_k = np.empty(k)
     out = np.zeros((n_g, n_c))
-    # every point lies within the reach of its target: soft threats that cannot add 1e-8 there
-    # are left out of the sum, their bound kept (ThreatMap.soft_at_least's test; the same
-    # decisions as the full sum)
-    speed_w = 0.0
-    for g in range(n_g):
-        speed_w = max(speed_w, math.hypot(tgt_w[g, 0], tgt_w[g, 1]))
-    radius = r + speed_w * tau[n_t - 1] + 1.0 + 1.0
     for g in range(n_g):
         w0, w1 = tgt_w[g, 0], tgt_w[g, 1]
-        n_kept = 0
-        slack = 0.0
-        for q in range(n_q):
-            gap = max(math.hypot(s_centre[q, 0] - tgt_m[g, 0], s_centre[q, 1] - tgt_m[g, 1])
-                      - radius, 0.0)  # fmt: skip
-            a = gap / s_sigma[q]
-            bound = s_lam[q] * math.exp(-0.5 * (a * a))
-            if bound > 1e-8:
-                kept[n_kept] = q
-                n_kept += 1
-            else:
-                slack += bound
-        s_c, s_qd, s_lm = s_centre[kept[:n_kept]], s_quad[kept[:n_kept]], s_lam[kept[:n_kept]]
-        full = n_kept == n_q
+        # every point of sample t lies R_sf from the target's predicted position: soft threats
+        # that cannot add 1e-8 within R_sf + 2 m of it are left out of the sum, their bound kept
+        # (ThreatMap.soft_at_least's test; the same decisions as the full sum)
+        for t in range(n_t):
+            cx = tgt_m[g, 0] + tau[t] * w0
+            cy = tgt_m[g, 1] + tau[t] * w1
+            n_kept[t] = 0
+            slack[t] = 0.0
+            for q in range(n_q):
+                gap = max(math.hypot(s_centre[q, 0] - cx, s_centre[q, 1] - cy) - (r + 2.0), 0.0)
+                a = gap / s_sigma[q]
+                bound = s_lam[q] * math.exp(-0.5 * (a * a))
+                if bound > 1e-8:
+                    kept[t, n_kept[t]] = q
+                    n_kept[t] += 1
+                else:
+                    slack[t] += bound
         for c in range(n_c):
             hard_t = 0.0
             soft_t = 0.0
             viol_t = 0.0
             blocked = 0
             om = rate[g, c] * r
+            still = rate[g, c] == 0.0  # the same angles at every sample
             for t in range(n_t):
                 cx = tgt_m[g, 0] + tau[t] * w0
                 cy = tgt_m[g, 1] + tau[t] * w1
@@ -232,9 +238,12 @@ def _score(
                 n_hard = 0
                 n_soft = 0
                 viol = 0.0
+                nk = n_kept[t]
                 for kk in range(k):
-                    th = base + slot_ang[g, kk]
-                    ct, st = math.cos(th), math.sin(th)
+                    if t == 0 or not still:
+                        th = base + slot_ang[g, kk]
+                        ct_k[kk], st_k[kk] = math.cos(th), math.sin(th)
+                    ct, st = ct_k[kk], st_k[kk]
                     px = cx + r * ct
                     py = cy + r * st
                     if use_hard:
@@ -252,13 +261,22 @@ def _score(
                                 px, py, a_z, b_x, b_y, 0.0, h_centre, shape_inv, seg_reach, seg_box
                             ):
                                 blocked += 1
-                    if use_soft and (n_kept or slack >= g_th - 1e-9):
-                        part = _soft_g(px, py, s_c, s_qd, s_lm, terms) if n_kept else 0.0
-                        if full:
+                    if use_soft and (nk or slack[t] >= g_th - 1e-9):
+                        part = 0.0
+                        if nk:
+                            for j in range(nk):
+                                q = kept[t, j]
+                                dx = px - s_centre[q, 0]
+                                dy = py - s_centre[q, 1]
+                                e = s_quad[q, 0] * dx * dx + s_quad[q, 1] * dx * dy
+                                e += s_quad[q, 2] * dy * dy
+                                terms[j] = s_lam[q] * math.exp(e)
+                            part = _pairwise_sum(terms, nk)
+                        if nk == n_q:
                             hit = part >= g_th
                         elif part >= g_th + 1e-9:
                             hit = True
-                        elif part + slack >= g_th - 1e-9:  # too close to call: the full sum
+                        elif part + slack[t] >= g_th - 1e-9:  # too close to call: the full sum
                             hit = _soft_g(px, py, s_centre, s_quad, s_lam, terms) >= g_th
                         else:
                             hit = False
