@@ -42,8 +42,8 @@ run() {  # name, PYTHONPATH, extra args...
         "(load after: $(cut -d' ' -f1-3 /proc/loadavg))" | tee -a "$report"
 }
 run before "$out/before-tree"
-run after "$repo"
-run local "$repo" --scheduler local
+run after "$repo" --guidance paper   # the paper's guidance (Table 3; the before tree's default)
+run local "$repo" --scheduler local --guidance paper
 {
     echo "== after vs before"
     "$py" "$repo/bench/grid_compare.py" "$out/before.json" "$out/after.json"

@@ -192,10 +192,13 @@ class AlgorithmParams:
     association_gate_sigma: float = 5.0  # chi-style gate on a detection's angular residual
     lost_after_s: float = 5.0  # a vehicle silent this long is marked lost (daemon)
     wind_aware: bool = True  # estimate the wind and fly the guidance through it (gcs.pipeline.wind)
-    # steps 5-6: "paper" (eq. 32-34 + Table 1, with the learned response) or "ring"
-    # (ring_guidance). Paper by default: the ring does not fly its look-ahead through the learned
-    # response yet, and on the arduplane airframe it entered hills (docs/method.md)
-    guidance: str = "paper"
+    # steps 5-6: "ring" (ring_guidance) or "paper" (eq. 32-34 + Table 1, with the learned
+    # response; reproduces Table 3). Ring by default: 50 runs on paper-4uav and large-12uav, noise
+    # 0 and 1 deg, alpha 1 and 0.8, it beats the paper's in every cell (PTTR +0.010 to +0.049,
+    # mean |d - R_sf| -19 to -147 m, AASD -0.03 to -0.15, 0 steps above G_TH against up to 5.7
+    # per run, 0 incursions; README "What differs from the paper"), keeps 0 incursions and 97 m
+    # clearance on the arduplane airframe, and meets the 10 m/s wind goal the paper's misses
+    guidance: str = "ring"
     horizontal_separation_m: float = 150.0  # kept between UAVs (ring guidance) ...
     vertical_separation_m: float = 100.0  # ... unless at least this far apart in altitude
 

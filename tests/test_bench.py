@@ -114,6 +114,8 @@ def test_bench_case_flies_the_guidance_asked_for() -> None:
     from gcs.tools.bench import bench_case
 
     ring = bench_case(4, 2, 3, 10, guidance="ring")
-    paper = bench_case(4, 2, 3, 10)
+    paper = bench_case(4, 2, 3, 10, guidance="paper")
+    default = bench_case(4, 2, 3, 10)  # the mission's own: the ring, the default
     assert ring["guidance"] == "ring" and paper["guidance"] == "paper"
-    assert ring["steps"] == paper["steps"] == 3
+    assert default["guidance"] == "ring"
+    assert ring["steps"] == paper["steps"] == default["steps"] == 3

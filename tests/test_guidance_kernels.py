@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -253,6 +254,8 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     from gcs.tools.closed_loop import run_closed_loop
 
     mission = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    # the paper guidance, whose stages these kernels are (the ring's: test_ring_kernels.py)
+    mission = replace(mission, params=replace(mission.params, guidance="paper"))
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
              "_response_values", "_commands", "_dummy_plan", "_response_update",

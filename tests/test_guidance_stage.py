@@ -124,7 +124,7 @@ def test_mission_key_selects_the_stage(tmp_path: Path) -> None:
     ring = tmp_path / "ring.yaml"
     ring.write_text(text.replace("  lost_after_s: 5.0", "  lost_after_s: 5.0\n  guidance: ring"))
     assert isinstance(Pipeline(load_mission(ring)).stage, RingGuidance)
-    assert isinstance(Pipeline(load_mission(PAPER)).stage, PaperGuidance)  # the default
+    assert isinstance(Pipeline(load_mission(PAPER)).stage, RingGuidance)  # the default
     paper = tmp_path / "paper.yaml"
     paper.write_text(text.replace("  lost_after_s: 5.0", "  lost_after_s: 5.0\n  guidance: paper"))
     assert isinstance(Pipeline(load_mission(paper)).stage, PaperGuidance)
