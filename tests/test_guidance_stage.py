@@ -355,3 +355,48 @@ def test_ring_does_not_swing_its_formation_past_a_hill_beside_the_road() -> None
     assert standoff_error_m(runs[40.0]) < 4.0, standoff_error_m(runs[40.0])
     assert aasd_rad(runs[0.0]) > 2.0 * aasd_rad(runs[40.0]) + 0.02
     assert hard_threat_incursions(runs[40.0]) == 0
+
+
+def test_hill_contour_planner_goes_round_the_shorter_side_and_hugs_the_contour() -> None:
+    """The crossing planner (``hill_contour``, off by default): a hill across the line to the
+    goal is passed on the shorter side (start and goal 200 m north of its centre: north), on the
+    other side when an air defence covers that one, with the way's length (tangent legs + the
+    grown contour's arc, a little over the straight 6 km); a follower already on the contour
+    steers along it (the tangent, not into or away from the hill) to a point outside the grown
+    hill; with nothing in the way, straight on."""
+    from gcs.pipeline.ring_guidance import _Ctx
+
+    hill = HardThreat("hill", (0.0, 0.0, 0.0), (600.0, 600.0, 2000.0))
+    m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(3000.0, 0.0)], hard=(hill,))
+    threats = ThreatMap.from_mission(m)
+    stage = RingGuidance(hill_contour=True)
+    ctx = _Ctx(
+        np.zeros((1, 2)), np.zeros((1, 2)), np.full((1, 1), 500.0), np.full((1, 1), 20.0),
+        np.full((1, 1), 50.0), np.zeros((1, 1)), threats,
+    )  # fmt: skip
+    z = np.array([500.0])
+
+    def plan(s: tuple[float, float], g: tuple[float, float], c: _Ctx = ctx) -> tuple:
+        a, b = np.array([s]), np.array([g])
+        d, length = stage._contour_around(c, a, b, z, b - a)
+        return a[0], d[0], float(length[0])
+
+    _, d, length = plan((-3000.0, 200.0), (3000.0, 200.0))
+    assert d[1] > 300.0  # north, round the shorter side
+    assert 6000.0 < length < 6300.0
+    _, d, _ = plan((-3000.0, -200.0), (3000.0, -200.0))
+    assert d[1] < -300.0
+    sam = SoftThreat("sam", (0.0, 1300.0), np.diag([400.0**2, 400.0**2]), 3.0)
+    m_sam = small_mission(
+        "ring", [(-3000.0, 0.0, 500.0)], [(3000.0, 0.0)], soft=(sam,), hard=(hill,)
+    )
+    ctx_sam = replace(ctx, threats=ThreatMap.from_mission(m_sam))
+    _, d, _ = plan((-3000.0, 200.0), (3000.0, 200.0), ctx_sam)
+    assert d[1] < -300.0  # the longer side, clear of G_TH
+    # on the contour south of the hill, the goal north-east: along the tangent, eastwards
+    a, d, _ = plan((0.0, -740.0), (500.0, 3000.0))
+    assert d[0] > 100.0 and abs(d[1]) < 0.5 * d[0]
+    assert not threats.inside_hard(np.r_[a + d, 500.0], stage.margin_m)
+    _, d, length = plan((-3000.0, 0.0), (-1000.0, 0.0))
+    np.testing.assert_array_equal(d, [2000.0, 0.0])
+    assert length == pytest.approx(2000.0)

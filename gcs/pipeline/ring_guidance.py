@@ -112,6 +112,9 @@ class RingGuidance:
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     shift_time_weight: float = 0.0  # cost per second a phase shift takes to fly (0: off)
+    hill_contour: bool = False  # detour along the grown hill's contour, side by path length
+    contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
+    contour_samples: int = 72  # points of that contour
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -331,6 +334,9 @@ class RingGuidance:
         if not near.any():
             return vd
         inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
+        if self.hill_contour:  # the target's own crossing (at each follower's height) leads too
+            c_k = np.broadcast_to(centre[:, :, None, :], pts.shape)
+            inside = inside | self._hard_hits(c_k, ctx.z_f, near, threats)
         soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
         first_in = np.argmax(inside, axis=1)  # (G, K)
         after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
@@ -344,7 +350,12 @@ class RingGuidance:
         t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
         d = goal - pm[gi, ki]
         dist = np.hypot(d[:, 0], d[:, 1])
-        d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
+        if self.hill_contour:
+            # (flying the way's own length in the time left, path_m / t_e, instead of the 1.25
+            # allowance: paper-4uav noise 0 PTTR .918 -> .903 at alpha 0.8, so not used)
+            d, _path_m = self._contour_around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
+        else:
+            d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
         need = np.maximum(1.25 * dist / t_e, np.hypot(ff[gi, ki, 0], ff[gi, ki, 1]))
         need = np.minimum(need, ctx.v_max[gi, ki])
         out = vd.copy()
@@ -398,6 +409,94 @@ class RingGuidance:
             assert best is not None
             out[i] = best - start[i]
         return out
+
+    def _contour_around(
+        self, ctx: _Ctx, start: FloatArray, goal: FloatArray, z: FloatArray, d: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`_around`'s contract, as a crossing planner (``hill_contour``): where the first
+        hill in the way blocks ``start`` -> ``goal`` (L, 2) at heights ``z`` (L,), its section
+        at the follower's height grown by the margin and ``contour_pad_m`` is sampled as a
+        convex polygon; each side's shortest way round is tangent leg + contour arc + tangent
+        leg (a contour point is visible from a point on the outer side of its tangent line),
+        a side whose arc meets G >= G_TH less the buffer or another grown hill costing 1e4 m;
+        the follower flies to the tangent point of the shorter side, and once there (within
+        150 m) along the contour, two samples ahead, so it hugs the hill round to the exit
+        point instead of re-choosing its side every step. ``d`` (L, 2): the straight
+        directions, kept where nothing is in the way. Also returns each way's length (L,) m:
+        the chosen side's, or the straight distance."""
+        threats = ctx.threats
+        length = np.hypot(d[:, 0], d[:, 1])
+        blocked = threats.segment_blocked(np.column_stack([start, z]), np.column_stack([goal, z]))
+        if not blocked.any():
+            return d, length
+        out = d.copy()
+        n_s = self.contour_samples
+        ang = np.linspace(0.0, 2.0 * np.pi, n_s, endpoint=False)
+        cu, su = np.cos(ang), np.sin(ang)
+        c_all = threats.hard_center_m
+        for i in np.flatnonzero(blocked):  # few followers detour at once
+            seg = goal[i] - start[i]
+            _, valid = threats.section_shape(np.asarray(z[i]))
+            c = c_all[:, :2]
+            t = np.clip(((c - start[i]) @ seg) / max(float(seg @ seg), 1e-9), 0.0, 1.0)
+            closest = start[i] + t[:, None] * seg
+            f = threats.grown_f_xy(closest, np.full(len(c), z[i]), self.margin_m)
+            hit = np.flatnonzero(valid & (np.diagonal(f) >= 0.0))
+            if hit.size == 0:
+                continue
+            m = hit[np.argmin(t[hit])]
+            dz = (z[i] - c_all[m, 2]) / threats.hard_semi_axes_m[m, 2]
+            scale = np.sqrt(max(1.0 - dz * dz, 0.0))
+            grow = self.margin_m + self.contour_pad_m
+            ax = threats.hard_semi_axes_m[m, 0] * scale + grow
+            by = threats.hard_semi_axes_m[m, 1] * scale + grow
+            cy, sy = np.cos(threats.hard_yaw_rad[m]), np.sin(threats.hard_yaw_rad[m])
+            lx, ly = ax * cu, by * su  # ellipse in the hill's frame, counter-clockwise
+            pts = c[m] + np.column_stack([cy * lx - sy * ly, sy * lx + cy * ly])  # (N, 2)
+            nx, ny = cu / ax, su / by  # outward normals (hill frame)
+            nrm = np.column_stack([cy * nx - sy * ny, sy * nx + cy * ny])
+            seg_len = np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)  # j -> j+1
+            cum = np.r_[0.0, np.cumsum(seg_len)]
+            perim = float(cum[-1])
+            nrm /= np.hypot(nrm[:, 0], nrm[:, 1])[:, None]
+            # a follower already hugging the contour may sit up to the pad inside it
+            vis_s = ((start[i] - pts) * nrm).sum(1) >= -self.contour_pad_m
+            vis_g = ((goal[i] - pts) * nrm).sum(1) >= 0.0
+            leg_s = np.hypot(*(pts - start[i]).T)
+            leg_g = np.hypot(*(pts - goal[i]).T)
+            # points on the contour the follower must not ride: other hills, soft threats
+            bad = np.zeros(n_s, bool)
+            if threats.soft_intensity.size:
+                bad |= threats.soft_g(pts) >= self.g_th - self.soft_buffer
+            if threats.n_hard > 1:
+                others = np.delete(np.arange(threats.n_hard), m)
+                fo = threats.grown_f_xy(pts, np.asarray(z[i]), self.margin_m)[:, others]
+                bad |= np.any(fo >= 0.0, axis=1)
+            jj, kk = np.meshgrid(np.arange(n_s), np.arange(n_s), indexing="ij")
+            ccw = (cum[kk] - cum[jj]) % perim  # (N, N) arc j -> k counter-clockwise (m)
+            # bad samples on the counter-clockwise arc j, j+1, ..., k
+            bc = np.r_[0, np.cumsum(bad)]
+            nb_ccw = np.where(kk >= jj, bc[kk + 1] - bc[jj], bc[-1] - bc[jj] + bc[kk + 1])
+            ok = vis_s[:, None] & vis_g[None, :]
+            base = leg_s[:, None] + leg_g[None, :]
+            best_pt, best_cost, best_len = None, np.inf, 0.0
+            for side in (1, -1):
+                arc, nb = (ccw, nb_ccw) if side > 0 else (ccw.T, nb_ccw.T)
+                cost = np.where(ok, base + arc + 1e4 * (nb > 0), np.inf)
+                j = int(np.argmin(cost))
+                jb, kb = divmod(j, n_s)
+                if float(cost.flat[j]) < best_cost:
+                    best_cost = float(cost.flat[j])
+                    best_len = float(base.flat[j] + arc.flat[j])
+                    on_it = leg_s[jb] < 150.0 and jb != kb
+                    best_pt = pts[(jb + 2 * side) % n_s] if on_it else pts[jb]
+            if best_pt is None:  # no visible pair (start inside the grown contour): keep _around
+                out[i] = self._around(ctx, start[i : i + 1], goal[i : i + 1], z[i : i + 1],
+                                      d[i : i + 1])[0]  # fmt: skip
+                continue
+            out[i] = best_pt - start[i]
+            length[i] = best_len
+        return out, length
 
     def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
         """(G, M1) the hills whose grown ellipse comes within ``reach`` of each target."""
