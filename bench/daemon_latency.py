@@ -1,22 +1,29 @@
-"""Benchmark: the daemon's latency and the frame rate it sustains, over real loopback UDP.
+"""Benchmark: the daemon's report-to-setpoint latency, phase by phase, over real loopback UDP.
 
-Runs ``standoff-gcs demo`` (daemon and emulator as two processes) at a few speedups and reads the
-daemon's own per-step record (``gcs_log.npz``):
+Two modes:
 
-* latency: from the arrival of a scan's last BEARING_REPORT (the daemon's receive time) to the
-  moment the step's last setpoint left the socket, p50 and p99 over the steps; the pipeline's
-  share (``pipeline_ms``) is shown apart;
-* frames per second: (frames received + frames sent by the daemon) / the wall time of the flight
-  (first to last step, scaled by K / (K - 1)).
-  With ``--speedup 0`` the emulator runs in lockstep as fast as the daemon lets it, so that row is
-  the rate the daemon sustains when it is the bottleneck.
+* default (``--case 4x2``): :func:`gcs.tools.bench.bench_loop` on the generated 4x2 mission
+  (``standoff-gcs bench``'s loop case: daemon and emulator as two processes, lockstep, the
+  daemon pinned to the last CPU) for ``--duration`` mission seconds at ``--speedup``; prints
+  p50/p99 of the latency and, per phase (:mod:`gcs.daemon.phases`: wait, read, dispatch,
+  ready, build, pipeline, send), the wall and the loop thread's CPU ms. The CPU figures hold on
+  a loaded machine; the wall p99 does not (the load average is printed before and after).
+  ``--json OUT`` keeps the figures.
+* ``--mission M --speedups 50 200 0``: the older table (latency and frames per second at a few
+  speedups of ``standoff-gcs demo`` on a mission file).
 
-    .venv/bin/python bench/daemon_latency.py [--mission M] [--duration 300] [--speedups 50 200 0]
+Report-to-setpoint is defined in :mod:`gcs.daemon.phases`: from the loop turn that received the
+step's last report to the step's last setpoint leaving the socket.
+
+    .venv/bin/python bench/daemon_latency.py [--duration 1200] [--speedup 20] [--json OUT]
+    .venv/bin/python bench/daemon_latency.py --mission M [--duration 300] [--speedups 50 200 0]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -26,18 +33,38 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import gcs.tools.bench as bench  # noqa: E402
+from gcs.daemon.phases import format_phases  # noqa: E402
 from gcs.daemon.runner import load_gcs_log  # noqa: E402
 from gcs.tools.demo import run_demo  # noqa: E402
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--mission", default=str(ROOT / "missions" / "paper-4uav.yaml"))
-    ap.add_argument("--duration", type=float, default=300.0, help="mission seconds per run")
-    ap.add_argument("--speedups", type=float, nargs="+", default=[50.0, 200.0, 0.0])
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--noise-deg", type=float, default=1.0)
-    args = ap.parse_args()
+def loop_case(args: argparse.Namespace) -> int:
+    n_uavs, n_targets = (int(x) for x in args.case.split("x"))
+    bench.LOOP_CASES = ((n_uavs, n_targets, args.speedup, args.duration),)  # type: ignore[assignment]
+    if hasattr(bench, "LOOP_PIN_EMULATOR"):
+        bench.LOOP_PIN_EMULATOR = not args.emulator_anywhere
+    load0 = os.getloadavg()
+    res = bench.bench_loop(args.max_pairs, pin=not args.no_pin)[args.case]
+    load1 = os.getloadavg()
+    res["load_avg_start"], res["load_avg_end"] = load0, load1
+    if "not_measured" in res:
+        print(res["not_measured"])
+        return 1
+    print(
+        f"{args.case}, {res['steps']} steps, speedup {args.speedup:g}, load "
+        f"{load0[0]:.1f} -> {load1[0]:.1f}: report-to-setpoint p50 {res['latency_ms_p50']:.3f} "
+        f"ms, p99 {res['latency_ms_p99']:.3f} ms (pipeline p50 {res['pipeline_ms_p50']:.3f}, "
+        f"p99 {res['pipeline_ms_p99']:.3f}); incomplete steps {res['incomplete_steps']}"
+    )
+    if res.get("phases"):
+        print(format_phases(res["phases"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1, default=float) + "\n")
+    return 0
+
+
+def speedup_table(args: argparse.Namespace) -> int:
     rows = []
     for speedup in args.speedups:
         with tempfile.TemporaryDirectory() as tmp:
@@ -89,6 +116,31 @@ def main() -> int:
     for r in rows:
         print(" | ".join(f"{v:>11}" if isinstance(v, str | int) else f"{v:>11.1f}" for v in r))
     return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--case", default="4x2", help="generated mission UAVSxTARGETS (default 4x2)")
+    ap.add_argument("--duration", type=float, default=None, help="mission seconds (1200 / 300)")
+    ap.add_argument("--speedup", type=float, default=20.0, help="the loop case's speedup")
+    ap.add_argument("--max-pairs", type=int, default=10)
+    ap.add_argument("--no-pin", action="store_true", help="do not pin the daemon to a CPU")
+    ap.add_argument(
+        "--emulator-anywhere",
+        action="store_true",
+        help="let the emulator share the daemon's CPU (before: it was not kept off it)",
+    )
+    ap.add_argument("--json", default=None, help="write the loop case's figures here")
+    ap.add_argument("--mission", default=None, help="the speedup table on this mission file")
+    ap.add_argument("--speedups", type=float, nargs="+", default=[50.0, 200.0, 0.0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--noise-deg", type=float, default=1.0)
+    args = ap.parse_args()
+    if args.mission is not None:
+        args.duration = 300.0 if args.duration is None else args.duration
+        return speedup_table(args)
+    args.duration = 1200.0 if args.duration is None else args.duration
+    return loop_case(args)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -68,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="hold the clock at each step until the GCS's setpoints arrived (like SITL lockstep)",
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds per step")
+    p.add_argument(
+        "--cpus",
+        default=None,
+        metavar="LIST",
+        help="run on these CPUs only (comma-separated; the loop bench keeps the emulator off "
+        "the daemon's CPU, as vehicles are other machines)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--airframe",
@@ -134,6 +142,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"standoff-sim: {exc}", file=sys.stderr)
         return 2
+    if args.cpus is not None:
+        try:
+            os.sched_setaffinity(0, {int(c) for c in str(args.cpus).split(",")})
+        except (AttributeError, ValueError, OSError) as exc:
+            log.error("standoff-sim: --cpus %s: %s", args.cpus, exc)
+            return 2
     if args.sensors_only:
         from sim_vehicles.sensors_only import run_from_args
 

@@ -184,6 +184,17 @@ class VehicleClock:
         return est, slope, spread
 
 
+def median(vals: list[float]) -> float:
+    """``float(np.median(vals))`` of a short list, without numpy's per-call cost (called for
+    every stamped message; the same value: the middle one, or the two middle ones' sum / 2)."""
+    if any(v != v for v in vals):
+        return math.nan  # as numpy: a NaN makes the median NaN
+    s = sorted(vals)
+    n = len(s)
+    mid = n // 2
+    return float(s[mid]) if n % 2 else float((s[mid - 1] + s[mid]) / 2.0)
+
+
 FRESH_S = 2.0  # a vehicle stamped within this (ground s) counts for the consensus first
 CLUSTER_S = 0.03  # TIMESYNC offsets within this of one another agree (s)
 DRIFT_SPAN_S = 5.0  # ground seconds of rounds needed before a drift is fitted
@@ -456,7 +467,7 @@ class FleetClock:
             vals = fresh  # vehicles heard lately: a silent one's extrapolation is a guess
         if not vals:
             return None
-        f = float(np.median(vals))
+        f = median(vals)
         self.last_f, self.last_f_g = f, g
         return f
 

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs.daemon.phases import PHASES
 from gcs.mission import Mission
 
 log = logging.getLogger(__name__)
@@ -62,7 +63,11 @@ KEYS = (
     "wall_s",
     "fleet_clock_s",  # the step's time on the fleet clock (s)
     "scan_clock_s",  # (S,) each UAV's scan stamp in its own clock (s; NaN: no scan)
+    "phase_ms",  # (P,) the latency's phases, wall ms (gcs.daemon.phases.PHASES; NaN: unknown)
+    "phase_cpu_ms",  # (P,) the same phases' CPU time of the loop thread, ms
 )
+# keys a log written before they existed lacks: filled with NaN rows of this width when read
+_LATER_KEYS = {"phase_ms": len(PHASES), "phase_cpu_ms": len(PHASES)}
 CHUNKS_NAME = "gcs_log.chunks"
 NPZ_NAME = "gcs_log.npz"
 _MAGIC = b"GLC1"
@@ -86,6 +91,8 @@ def empty_arrays(mission: Mission) -> dict[str, np.ndarray]:
         "wait_s": (0,),
         "wall_s": (0,),
         "fleet_clock_s": (0,),
+        "phase_ms": (0, len(PHASES)),
+        "phase_cpu_ms": (0, len(PHASES)),
     }
     return {k: np.zeros(shapes.get(k, (0, s))) for k in KEYS}
 
@@ -145,10 +152,22 @@ def _scan(path: str | os.PathLike[str]) -> tuple[list[_Span], int]:
     return spans, end
 
 
+def with_later_keys(rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``rows`` (a chunk or a checkpoint's rows) with the keys added since it was written
+    (:data:`_LATER_KEYS`) as NaN."""
+    if "time_s" not in rows:
+        return rows
+    n = len(np.asarray(rows["time_s"]))
+    for k, width in _LATER_KEYS.items():
+        if k not in rows:
+            rows[k] = np.full((n, width), np.nan)
+    return rows
+
+
 def _decode(fh: Any, span: _Span) -> dict[str, np.ndarray]:
     fh.seek(span.body_at)
     with np.load(io.BytesIO(fh.read(span.n)), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+        return with_later_keys({k: z[k] for k in z.files})
 
 
 def read_chunks(path: str | os.PathLike[str], mission: Mission) -> dict[str, np.ndarray]:
@@ -231,6 +250,9 @@ class GcsLog:
 
     # ---- rows ----------------------------------------------------------------------------------
     def append(self, **row: Any) -> None:
+        for k, width in _LATER_KEYS.items():  # (optional: NaN when not given)
+            if k not in row:
+                row[k] = np.full(width, np.nan)
         for k in KEYS:
             self.rows[k].append(row[k])
             if self._writer is not None:
@@ -328,6 +350,7 @@ class GcsLog:
         kept = _concat([*tail, *append], self.mission)
         last = float(kept["time_s"][-1]) if len(kept["time_s"]) else -np.inf
         if checkpoint_rows is not None and len(checkpoint_rows.get("time_s", ())):
+            checkpoint_rows = with_later_keys(dict(checkpoint_rows))
             ct = np.asarray(checkpoint_rows["time_s"], float)
             newer = (ct > last + 1e-6) & (ct <= t_ck_s + 1e-6)
             if newer.any():

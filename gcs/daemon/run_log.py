@@ -15,6 +15,7 @@ import numpy as np
 
 from gcs.daemon.gcs_log import GcsLog
 from gcs.daemon.inputs import StepPlan
+from gcs.daemon.phases import PHASES
 from gcs.daemon.scans import Bucket
 from gcs.mission import Mission
 from gcs.types import StepOutput
@@ -23,12 +24,15 @@ from gcs.types import StepOutput
 @dataclass(frozen=True)
 class StepTiming:
     """Ground times (s) of one step: pipeline start and end, setpoints sent, and the loop's
-    start (for ``wall_s``)."""
+    start (for ``wall_s``); the latency's phases, wall and CPU ms (:mod:`gcs.daemon.phases`;
+    None: not measured, logged as NaN)."""
 
     pipeline_start: float
     pipeline_end: float
     sent: float
     loop_start: float
+    phase_ms: np.ndarray | None = None
+    phase_cpu_ms: np.ndarray | None = None
 
 
 class StepRecorder:
@@ -69,6 +73,8 @@ class StepRecorder:
             wait_s=bucket.last_rx - bucket.first_rx,
             wall_s=timing.sent - timing.loop_start,
             fleet_clock_s=bucket.time_s,
+            phase_ms=_phase_row(timing.phase_ms),
+            phase_cpu_ms=_phase_row(timing.phase_cpu_ms),
             scan_clock_s=np.array(
                 [
                     bucket.scans[i].time_usec * 1e-6 if i in bucket.scans else np.nan
@@ -78,6 +84,10 @@ class StepRecorder:
         )
         self.prev_pred = np.asarray(out.estimates.predicted_position_m, float).copy()
         return latency
+
+
+def _phase_row(row: np.ndarray | None) -> np.ndarray:
+    return np.full(len(PHASES), np.nan) if row is None else np.asarray(row, float)
 
 
 __all__ = ["StepRecorder", "StepTiming"]

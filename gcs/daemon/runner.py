@@ -89,6 +89,7 @@ from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
 from gcs.daemon.health import Health
 from gcs.daemon.inputs import InputBuilder, enu_z_to_relative_alt  # noqa: F401 - re-exported
 from gcs.daemon.modes import MODE_EVENT_BURST, ModeAction, ModeWatcher  # noqa: F401
+from gcs.daemon.phases import PhaseClock
 from gcs.daemon.problems import Problems
 from gcs.daemon.resume import CheckpointData, Resume
 from gcs.daemon.run_log import StepRecorder, StepTiming
@@ -215,6 +216,7 @@ class Daemon:
         self.resume = None if self.out_dir is None else Resume(mission, self.out_dir)
         self._stop = False
         self.recorder = StepRecorder(mission)
+        self.phases = PhaseClock()  # the latency's phases (gcs.daemon.phases)
         self.time_answers = TimeAnswers()
         self._next_hb = -math.inf
         self._t_last = 0.0
@@ -292,11 +294,18 @@ class Daemon:
     def poll_once(self, timeout_s: float) -> None:
         """One turn of the loop: receive, step what is ready, resend, heartbeat, engage, all at
         the one ground time the link read when its data arrived."""
+        ph = self.phases
+        ph.turn_start()
         msgs = self.link.recv(timeout_s)
         now = self.clock.now() if self._link_ticks else self.clock.tick()
+        ph.read_done(now, self.clock.read())
         for msg in msgs:
             self.dispatch(msg, now)
-        self.advance(now)
+        ph.dispatch_done(self.clock.read())
+        try:
+            self.advance(now)
+        finally:
+            ph.reset_turn()
 
     def receive(self, data: bytes, now: float, addr: tuple[str, int] | None = None) -> int:
         """Feed raw bytes (one datagram) through the link's parser and :meth:`dispatch`;
@@ -428,6 +437,8 @@ class Daemon:
         """Run the pipeline on ``bucket`` at ground time ``now`` (default: the clock's turn),
         send its setpoints, log, checkpoint."""
         now = self.clock.now() if now is None else now
+        ph = self.phases
+        ph.step_begin(self.clock.read())  # end of "ready"
         if self.epoch_f is None:
             self.epoch_f = bucket.time_s
         plan = self.inputs.build(bucket, now, self.epoch_f)
@@ -435,11 +446,16 @@ class Daemon:
             self.gatherer.counters["scan_without_position"] += plan.scans_without_position
         inp = plan.input
         t0 = self.clock.read()
+        ph.step_mark(t0)  # end of "build"
         out = self.pipeline.step(inp)
         t1 = self.clock.read()
+        ph.step_mark(t1)
         for sysid, sp in self.inputs.setpoints(plan, out):
             self.setpoints.send(sysid, sp, now)
-        timing = StepTiming(t0, t1, self.clock.read(), self.wall_start)
+        sent = self.clock.read()
+        ph.step_mark(sent)
+        wall_ms, cpu_ms = ph.row(bucket.last_rx)
+        timing = StepTiming(t0, t1, sent, self.wall_start, wall_ms, cpu_ms)
         latency = self.recorder.record(self.log, bucket, plan, out, timing)
         self.last_output = out
         self._step_problems(inp.time_s, bucket.complete, latency, out)

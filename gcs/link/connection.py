@@ -217,6 +217,8 @@ class Link:
         # broadcasts only to systems this accepts (None: every route); the daemon: discovered
         self.broadcast_filter: Callable[[int], bool] | None = None
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+        # datagrams: whole v2 frames decoded without parse_char (the same result, see feed)
+        self.fast_datagrams = True
         self._packers: dict[tuple[int, int], Any] = {}
         self._tlog: IO[bytes] | None = None
         self._tlog_path: Path | None = None
@@ -317,6 +319,10 @@ class Link:
         """
         out: list[MAVLinkMessage] = []
         pending = bytes(data)
+        if self.is_udp and self.fast_datagrams and not self.mav.buf and self.mav.callback is None:
+            pending = self._whole_frames(pending, addr, out)
+            if not pending:
+                return out
         while True:
             self._parse_into(pending, addr, out)
             if not self.is_udp:
@@ -328,6 +334,38 @@ class Link:
             pending = left[1:]
             if not pending:
                 return out
+
+    def _whole_frames(
+        self, data: bytes, addr: tuple[str, int] | None, out: list[MAVLinkMessage]
+    ) -> bytes:
+        """Decode the whole MAVLink 2 frames at the start of datagram ``data`` straight through
+        the codec's ``decode`` (CRC, signature and all, as ``parse_char`` would decode them,
+        without its byte-buffer bookkeeping); returns the bytes from the first one that is not
+        a whole v2 frame with known flags on (for ``parse_char``: v1 frames, junk, a truncated
+        frame)."""
+        mav = self.mav
+        i, n = 0, len(data)
+        while n - i >= 12 and data[i] == 0xFD:  # a v2 frame is at least 12 bytes
+            incompat = data[i + 2]
+            if incompat & ~dialect.MAVLINK_IFLAG_SIGNED:
+                break  # parse_char reports the bad flags
+            end = i + data[i + 1] + 12 + (13 if incompat & dialect.MAVLINK_IFLAG_SIGNED else 0)
+            if end > n:
+                break
+            mbuf = bytearray(data[i:end])
+            i = end
+            mav.total_bytes_received += len(mbuf)
+            try:
+                msg = mav.decode(mbuf)
+            except dialect.MAVError as reason:
+                msg = dialect.MAVLink_bad_data(mbuf, reason.message)
+                mav.total_receive_errors += 1
+            except Exception:  # as _parse_into: never let a frame kill us
+                self.counters["malformed"] += 1
+                return b""
+            mav.total_packets_received += 1
+            self._accept(msg, addr, out)
+        return data[i:]
 
     def _parse_into(
         self, data: bytes, addr: tuple[str, int] | None, out: list[MAVLinkMessage]
@@ -515,6 +553,57 @@ class Link:
         ``target_system`` only, as a message addressed to it would go."""
         return self._send_with(self.mav, msg, int(target_system))
 
+    def send_batch(self, msgs: list[MAVLinkMessage]) -> list[bool]:
+        """Send ``msgs`` (each addressed to a system, e.g. one vehicle's setpoint commands) as
+        :meth:`send` would, each packed in turn (its own sequence number, signature and tlog
+        record), but the frames for one address go out in one datagram, in order (MAVLink over
+        UDP is a byte stream cut into datagrams: a receiver parses every frame of one). Returns
+        whether each went out. On a link that is not a listening UDP socket: :meth:`send`."""
+        if not self.is_udp_server:
+            return [self.send(m) for m in msgs]
+        ok = [False] * len(msgs)
+        if self._closed:
+            return ok
+        by_addr: dict[Address, list[tuple[int, bytes]]] = {}
+        for i, msg in enumerate(msgs):
+            buf = self._pack(self.mav, msg)
+            target = int(getattr(msg, "target_system", 0) or 0)
+            addr = self._address(target, int(getattr(msg, "target_component", 0) or 0))
+            if addr is None:
+                self.counters["no_route"] += 1
+                continue
+            by_addr.setdefault(addr, []).append((i, buf))
+        for addr, frames in by_addr.items():
+            try:
+                self.conn.port.sendto(b"".join(b for _, b in frames), addr)
+            except OSError:
+                self.counters["io_error"] += 1
+                continue
+            for i, buf in frames:
+                ok[i] = True
+                self.counters["tx_frames"] += 1
+                self._log(buf)
+        return ok
+
+    def _pack(self, packer: Any, msg: MAVLinkMessage) -> bytes:
+        """``msg`` as a frame from ``packer``'s ids (signed on a signing link); the packer's
+        sequence number moves on."""
+        if self.mav.signing.sign_outgoing and self.mav.signing.secret_key is not None:
+            self.mav.stamp_outgoing()  # follows the wall clock (shared by every packer)
+        buf = bytes(msg.pack(packer))
+        packer.seq = (packer.seq + 1) % 256
+        packer.total_packets_sent += 1
+        packer.total_bytes_sent += len(buf)
+        return buf
+
+    def _address(self, target_system: int, target_component: int) -> Address | None:
+        """Where a frame for (``target_system``, ``target_component``) goes on a listening
+        socket (see the module docs; None: the system never spoke)."""
+        addr = self.component_peers.get((target_system, target_component))
+        if addr is None or target_component == 0:
+            addr = self.peers.get(target_system)
+        return addr
+
     def send_as(self, msg: MAVLinkMessage, source_system: int, source_component: int) -> bool:
         """Send ``msg`` as if from (``source_system``, ``source_component``) on this socket.
 
@@ -533,12 +622,7 @@ class Link:
     def _send_with(self, packer: Any, msg: MAVLinkMessage, target: int | None = None) -> bool:
         if self._closed:
             return False
-        if self.mav.signing.sign_outgoing and self.mav.signing.secret_key is not None:
-            self.mav.stamp_outgoing()  # follows the wall clock (shared by every packer)
-        buf = bytes(msg.pack(packer))
-        packer.seq = (packer.seq + 1) % 256
-        packer.total_packets_sent += 1
-        packer.total_bytes_sent += len(buf)
+        buf = self._pack(packer, msg)
         ok = self._write(
             buf,
             int(getattr(msg, "target_system", 0) or 0) if target is None else target,
@@ -553,9 +637,7 @@ class Link:
         try:
             if self.is_udp_server:
                 if target_system != 0:
-                    addr = self.component_peers.get((target_system, target_component))
-                    if addr is None or target_component == 0:
-                        addr = self.peers.get(target_system)
+                    addr = self._address(target_system, target_component)
                     if addr is None:
                         self.counters["no_route"] += 1
                         return False

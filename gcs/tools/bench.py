@@ -386,6 +386,7 @@ def bench_peers(steps: int | None, with_peers: bool) -> tuple[dict[str, Any], di
     return ours, peers
 
 
+LOOP_PIN_EMULATOR = True  # bench_loop: the emulator on the CPUs the daemon does not use
 LOOP_CASES = ((4, 2, 20.0, 240.0), (64, 16, 5.0, 90.0))  # UAVs, targets, speedup, mission s
 SIM_FLEETS = (64, 128, 240)  # UAVs (targets: a quarter); MAVLink system ids stop at 255
 SIM_WINDOW_S = 6.0  # wall seconds counted per fleet, after SIM_WARMUP_S
@@ -446,6 +447,7 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
     import io
     import tempfile
 
+    from gcs.daemon.phases import phase_summary
     from gcs.daemon.runner import load_gcs_log
     from gcs.tools.demo import run_demo
     from gcs.tools.scenarios import write_mission_yaml
@@ -472,6 +474,12 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
                     show_progress=False,
                     out=io.StringIO(),
                     gcs_args=("--cpu", str(daemon_cpu)) if daemon_cpu is not None else (),
+                    # the vehicles are other machines: the emulator keeps off the daemon's CPU
+                    sim_args=(
+                        ("--cpus", ",".join(str(c) for c in cpus if c != daemon_cpu))
+                        if daemon_cpu is not None and LOOP_PIN_EMULATOR
+                        else ()
+                    ),
                 )
                 gcs, meta = load_gcs_log(Path(tmp) / "run" / "gcs_log.npz")
             except Exception as exc:  # a failed child is reported, the bench goes on
@@ -504,6 +512,8 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
             "mission_s": duration,
             "max_pairs": max_pairs,
             "daemon_cpu": daemon_cpu,
+            # wall and CPU ms per phase of the latency (gcs.daemon.phases)
+            "phases": phase_summary(gcs, start),
         }
     return loop
 
