@@ -211,3 +211,32 @@ def test_live_steps_send_before_listeners_and_log_their_phases() -> None:
     np.testing.assert_allclose(wall.sum(axis=1), lat, atol=1e-3)
     cpu = np.asarray(rows["phase_cpu_ms"], float)
     assert (cpu[:, 1:] >= 0.0).all() and (cpu[:, PHASES.index("pipeline")] > 0.0).all()
+
+
+def test_timesync_estimate_is_the_reference_one() -> None:
+    """VehicleClock._relative (the median round trip taken once per call, not per row) gives
+    what the estimate is defined as: late replies dropped, the densest cluster, a line once it
+    spans DRIFT_SPAN_S, the spread about it."""
+    from gcs.daemon.clock import CLUSTER_S, DRIFT_SPAN_S, WINDOW, VehicleClock
+
+    def reference(rel: list) -> tuple[float, float, float]:
+        rtt = np.array([r[2] for r in rel])
+        rows = [r for r in rel if r[2] <= 2.0 * float(np.median(rtt)) + 1e-9]
+        x, y = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+        x_now = float(max(r[0] for r in rel))
+        best = int(np.argmax(np.sum(np.abs(y[:, None] - y[None, :]) <= CLUSTER_S, axis=1)))
+        keep = np.abs(y - y[best]) <= CLUSTER_S
+        est, slope = float(np.mean(y[keep])), 0.0
+        if keep.sum() >= 6 and float(np.ptp(x[keep])) >= DRIFT_SPAN_S:
+            sl, icpt = np.polyfit(x[keep] - x_now, y[keep], 1)
+            if abs(sl) <= 0.02:
+                est, slope = float(icpt), float(sl)
+        return est, slope, float(np.median(np.abs(y - (est + slope * (x - x_now)))))
+
+    rng = np.random.default_rng(12)
+    for n in (1, 2, 5, 20, WINDOW):
+        c = VehicleClock(2)
+        for k in range(n):
+            late = rng.random() < 0.1
+            c.rel.append((k * 0.25, 0.01 + 2e-5 * k + rng.normal(0, 2e-3), 0.002 + late * 0.05))
+        assert c._relative() == reference(list(c.rel))

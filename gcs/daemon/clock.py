@@ -166,7 +166,8 @@ class VehicleClock:
         if not rel:
             return None
         rtt = np.array([r[2] for r in rel])
-        rows = [r for r in rel if r[2] <= 2.0 * float(np.median(rtt)) + 1e-9]
+        late = 2.0 * float(np.median(rtt)) + 1e-9  # once, not once per row
+        rows = [r for r in rel if r[2] <= late]
         x = np.array([r[0] for r in rows])
         y = np.array([r[1] for r in rows])
         x_now = float(max(r[0] for r in rel))
