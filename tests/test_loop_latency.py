@@ -74,7 +74,25 @@ def _datagrams(rng: random.Random, frames: list[bytes]) -> list[bytes]:
 
 
 def _digest(msgs: list) -> list[tuple]:
-    return [(m.get_type(), bytes(m.get_msgbuf()), m.get_seq(), m.get_srcSystem()) for m in msgs]
+    """Everything of a decoded message: fields, header, buffers, CRC, signature state."""
+    out = []
+    for m in msgs:
+        h = m.get_header()
+        out.append(
+            (
+                m.get_type(),
+                m.to_dict(),
+                bytes(m.get_msgbuf()),
+                bytes(m.get_payload()),
+                m.get_crc(),
+                m._signed,
+                m._link_id,
+                (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem),
+                h.srcComponent,
+                m.get_fieldnames(),
+            )
+        )
+    return out
 
 
 @pytest.mark.parametrize("signed", [False, True])
