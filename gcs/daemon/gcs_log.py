@@ -65,9 +65,14 @@ KEYS = (
     "scan_clock_s",  # (S,) each UAV's scan stamp in its own clock (s; NaN: no scan)
     "phase_ms",  # (P,) the latency's phases, wall ms (gcs.daemon.phases.PHASES; NaN: unknown)
     "phase_cpu_ms",  # (P,) the same phases' CPU time of the loop thread, ms
+    "turn_msgs",  # messages the step's turn read and dispatched (NaN: not run in a turn)
 )
 # keys a log written before they existed lacks: filled with NaN rows of this width when read
-_LATER_KEYS = {"phase_ms": len(PHASES), "phase_cpu_ms": len(PHASES)}
+_LATER_KEYS: dict[str, tuple[int, ...]] = {
+    "phase_ms": (len(PHASES),),
+    "phase_cpu_ms": (len(PHASES),),
+    "turn_msgs": (),
+}
 CHUNKS_NAME = "gcs_log.chunks"
 NPZ_NAME = "gcs_log.npz"
 _MAGIC = b"GLC1"
@@ -93,6 +98,7 @@ def empty_arrays(mission: Mission) -> dict[str, np.ndarray]:
         "fleet_clock_s": (0,),
         "phase_ms": (0, len(PHASES)),
         "phase_cpu_ms": (0, len(PHASES)),
+        "turn_msgs": (0,),
     }
     return {k: np.zeros(shapes.get(k, (0, s))) for k in KEYS}
 
@@ -158,9 +164,9 @@ def with_later_keys(rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     if "time_s" not in rows:
         return rows
     n = len(np.asarray(rows["time_s"]))
-    for k, width in _LATER_KEYS.items():
+    for k, shape in _LATER_KEYS.items():
         if k not in rows:
-            rows[k] = np.full((n, width), np.nan)
+            rows[k] = np.full((n, *shape), np.nan)
     return rows
 
 
@@ -250,9 +256,9 @@ class GcsLog:
 
     # ---- rows ----------------------------------------------------------------------------------
     def append(self, **row: Any) -> None:
-        for k, width in _LATER_KEYS.items():  # (optional: NaN when not given)
+        for k, shape in _LATER_KEYS.items():  # (optional: NaN when not given)
             if k not in row:
-                row[k] = np.full(width, np.nan)
+                row[k] = np.full(shape, np.nan) if shape else np.nan
         for k in KEYS:
             self.rows[k].append(row[k])
             if self._writer is not None:

@@ -51,12 +51,14 @@ class PhaseClock:
         self.turn_c = _NAN  # CPU before the turn's recv (select's wait costs no CPU)
         self.read_g = self.read_c = _NAN
         self.dispatch_g = self.dispatch_c = _NAN
+        self.turn_msgs = _NAN  # messages the turn read
 
     def turn_start(self) -> None:
         self.turn_c = time.thread_time()
 
-    def read_done(self, tick_g: float, g: float) -> None:
+    def read_done(self, tick_g: float, g: float, n_msgs: int = 0) -> None:
         self.turn_g = tick_g
+        self.turn_msgs = float(n_msgs)
         self.read_g, self.read_c = g, time.thread_time()
 
     def dispatch_done(self, g: float) -> None:
@@ -109,6 +111,7 @@ def phase_summary(gcs_log: dict[str, np.ndarray], first: int = 0) -> dict[str, d
     out: dict[str, dict[str, float]] = {}
     cols = [*((name, wall[:, i], cpu[:, i]) for i, name in enumerate(PHASES))]
     cols.append(("total", wall.sum(axis=1), cpu[:, 1:].sum(axis=1)))
+    msgs = np.asarray(gcs_log.get("turn_msgs", np.full(len(wall), np.nan)), float)[first:]
     for name, w, c in cols:
         w, c = w[np.isfinite(w)], c[np.isfinite(c)]
         row: dict[str, float] = {"steps": float(w.size)}
@@ -118,6 +121,15 @@ def phase_summary(gcs_log: dict[str, np.ndarray], first: int = 0) -> dict[str, d
                 row[f"{tag}_p99"] = float(np.percentile(x, 99))
                 row[f"{tag}_mean"] = float(x.mean())
         out[name] = row
+    ok = np.isfinite(msgs) & (msgs > 0)
+    if ok.any():  # the turn's message count, and read and dispatch per message (us CPU)
+        i_r, i_d = PHASES.index("read"), PHASES.index("dispatch")
+        out["per_msg"] = {
+            "steps": float(ok.sum()),
+            "msgs_p50": float(np.percentile(msgs[ok], 50)),
+            "read_us_cpu_p50": float(np.nanpercentile(cpu[ok, i_r] / msgs[ok], 50) * 1e3),
+            "dispatch_us_cpu_p50": float(np.nanpercentile(cpu[ok, i_d] / msgs[ok], 50) * 1e3),
+        }
     return out
 
 
@@ -126,8 +138,16 @@ def format_phases(summary: dict[str, dict[str, float]]) -> str:
     head = f"{'phase':>9} | {'wall p50':>8} | {'wall p99':>8} | {'cpu p50':>8} | {'cpu p99':>8}"
     lines = [head]
     for name, r in summary.items():
+        if name == "per_msg":
+            continue
         cells = [r.get(k, math.nan) for k in ("wall_p50", "wall_p99", "cpu_p50", "cpu_p99")]
         lines.append(f"{name:>9} | " + " | ".join(f"{v:8.3f}" for v in cells))
+    pm = summary.get("per_msg")
+    if pm:
+        lines.append(
+            f"step's turn: {pm['msgs_p50']:.0f} messages p50; CPU per message p50: read "
+            f"{pm['read_us_cpu_p50']:.1f} us, dispatch {pm['dispatch_us_cpu_p50']:.1f} us"
+        )
     return "\n".join(lines)
 
 

@@ -33,6 +33,7 @@ class StepTiming:
     loop_start: float
     phase_ms: np.ndarray | None = None
     phase_cpu_ms: np.ndarray | None = None
+    turn_msgs: float = float("nan")  # messages the step's turn read
 
 
 class StepRecorder:
@@ -75,6 +76,7 @@ class StepRecorder:
             fleet_clock_s=bucket.time_s,
             phase_ms=_phase_row(timing.phase_ms),
             phase_cpu_ms=_phase_row(timing.phase_cpu_ms),
+            turn_msgs=float(timing.turn_msgs),
             scan_clock_s=np.array(
                 [
                     bucket.scans[i].time_usec * 1e-6 if i in bucket.scans else np.nan

@@ -40,7 +40,8 @@ the ground time in ns, ``ts1`` echoed), to that vehicle, at most every 50 ms.
 Per step the daemon log (:class:`~gcs.daemon.gcs_log.GcsLog`: ``DIR/gcs_log.chunks`` appended
 in chunks by a writer thread while flying, ``DIR/gcs_log.npz`` when the daemon stops) records the
 time, the fleet as seen, the estimates, the one-step predictions, the assignment, the cases, the
-commands and the latency from the arrival of the scan's last report to the setpoints leaving.
+commands and the latency from the arrival of the scan's last report to the setpoints leaving,
+cut into its phases, wall and CPU (:mod:`gcs.daemon.phases`).
 ``DIR/flight.tlog`` is rotated by size (``tlog_max_bytes``).
 
 Strangers: the link records routes only for the mission's system ids and sends the GCS heartbeat
@@ -298,7 +299,7 @@ class Daemon:
         ph.turn_start()
         msgs = self.link.recv(timeout_s)
         now = self.clock.now() if self._link_ticks else self.clock.tick()
-        ph.read_done(now, self.clock.read())
+        ph.read_done(now, self.clock.read(), len(msgs))
         for msg in msgs:
             self.dispatch(msg, now)
         ph.dispatch_done(self.clock.read())
@@ -455,7 +456,7 @@ class Daemon:
         sent = self.clock.read()
         ph.step_mark(sent)
         wall_ms, cpu_ms = ph.row(bucket.last_rx)
-        timing = StepTiming(t0, t1, sent, self.wall_start, wall_ms, cpu_ms)
+        timing = StepTiming(t0, t1, sent, self.wall_start, wall_ms, cpu_ms, ph.turn_msgs)
         latency = self.recorder.record(self.log, bucket, plan, out, timing)
         self.last_output = out
         self._step_problems(inp.time_s, bucket.complete, latency, out)

@@ -10,6 +10,9 @@ most ``max_tries`` sends. ACCEPTED settles it; FAILED, DENIED and UNSUPPORTED se
 refused (counted by result, not resent: FAILED means "not in GUIDED" and is handled by resending
 after the mode change); IN_PROGRESS / TEMPORARILY_REJECTED keep it outstanding.
 
+A vehicle's three commands leave in one datagram (:meth:`gcs.link.Link.send_batch`: one
+``sendto``, each frame with its own sequence number and signature; resends go one by one).
+
 ArduPlane builders come from :mod:`gcs.link.codec` (heading param3 = the lateral acceleration
 limit, not 0; altitude param3 = 0, ArduPilot issue 33846).
 """

@@ -361,6 +361,9 @@ class Link:
         :attr:`counters` and not returned. For datagram links a frame cannot span datagrams, so
         a partial frame left at the end is counted as malformed and the parser resynchronises
         on the byte after its start marker (frames after a bogus marker are not lost).
+        The whole MAVLink 2 frames at a datagram's start are decoded without ``parse_char``
+        (:meth:`_whole_frames`; :attr:`fast_datagrams` False: all through it), the same
+        messages and counters.
         """
         out: list[MAVLinkMessage] = []
         pending = bytes(data)
