@@ -227,6 +227,7 @@ def test_live_steps_send_before_listeners_and_log_their_phases() -> None:
     lat = np.asarray(rows["latency_s"], float) * 1e3
     assert np.isfinite(wall).all()
     np.testing.assert_allclose(wall.sum(axis=1), lat, atol=1e-3)
+    assert (np.asarray(rows["turn_msgs"], float) >= 1).all()  # the turn read the last report
     cpu = np.asarray(rows["phase_cpu_ms"], float)
     assert (cpu[:, 1:] >= 0.0).all() and (cpu[:, PHASES.index("pipeline")] > 0.0).all()
 
