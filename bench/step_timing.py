@@ -7,8 +7,10 @@ Runs :func:`gcs.tools.bench.bench_case` on the generated 4x2 mission (the whole 
 5 noise-filtered replays, pinned to one CPU; each replay also with the numpy reference in place
 of the compiled kernels), :func:`gcs.tools.bench.bench_throughput` (evaluate's closed-loop runs
 per second on that one CPU: 2 whole paper-4uav runs) and :func:`gcs.tools.bench.bench_loop` on
-4x2 only. Run it with ``PYTHONPATH`` set to another tree (e.g. a ``git archive`` of an older
-revision) to time that tree with the same script; bench/grid_timing.sh does so.
+4x2 only (1200 mission s, 401 steps; ``phases``: wall and CPU per phase of the latency,
+:mod:`gcs.daemon.phases`). Run it with ``PYTHONPATH`` set to another tree (e.g. a
+``git archive`` of an older revision) to time that tree with the same script;
+bench/grid_timing.sh does so.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ def main(label: str, loop: bool) -> None:
             out["throughput"] = bench.bench_throughput(2, None)
     out["case"] = {k: v for k, v in case.items() if k != "stages_p99"}
     if loop:
-        bench.LOOP_CASES = ((4, 2, 20.0, 240.0),)  # type: ignore[assignment]
+        # 1200 mission s: 401 steps (a p99 of 81 steps is its second-largest); per phase too
+        bench.LOOP_CASES = ((4, 2, 20.0, 1200.0),)  # type: ignore[assignment]
         out["loop"] = bench.bench_loop(10, pin=True)
     out["load_avg_end"] = os.getloadavg()
     print(json.dumps(out, indent=1, default=float))
