@@ -16,6 +16,9 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs import kernel_config
+from gcs.pipeline import anlse_kernels
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
@@ -69,7 +72,22 @@ class Anlse:
 
         ``prior_m`` (N, 3), the predicted positions, is used only with ``max_pairs``: it picks
         which sensors' pairs are triangulated at all (see :meth:`_bounded_pairs`).
+
+        Compiled (:func:`gcs.pipeline.anlse_kernels.anlse`, the same steps in one loop) where
+        the kernels are enabled, else :meth:`reference`.
         """
+        n_targets, j_max = z.mask.shape
+        if kernel_config.enabled() and j_max >= 2 and n_targets > 0:
+            est, cov, runs, conv, iters = anlse_kernels.anlse(
+                z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad, z.sigma_el_rad,
+                z.mask, prior_m, self.max_pairs, self.eps_m, self.max_iterations, self.rho_m,
+                _SIGMA_FLOOR_RAD,
+            )  # fmt: skip
+            return AnlseResult(est, cov, runs, conv, iters)
+        return self.reference(z, prior_m)
+
+    def reference(self, z: AssociatedBearings, prior_m: FloatArray | None = None) -> AnlseResult:
+        """:meth:`__call__` in numpy (the reference the kernel is tested against)."""
         n_targets, j_max = z.mask.shape
         if j_max < 2 or n_targets == 0:
             return AnlseResult(

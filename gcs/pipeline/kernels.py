@@ -502,9 +502,10 @@ def warm_up() -> None:
     if _WARM or not enabled():
         return
     from gcs import threat_kernels
-    from gcs.pipeline import fusion_kernels
+    from gcs.pipeline import anlse_kernels, fusion_kernels
 
     fusion_kernels.warm_up()
+    anlse_kernels.warm_up()
 
     f1, f2, f3 = np.ones(1), np.ones((1, 1)), np.ones((1, 3))
     rows = np.zeros(1, np.intp)

@@ -64,7 +64,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline import fusion_kernels, kernels
+from gcs.pipeline import anlse_kernels, fusion_kernels, kernels
 from gcs.pipeline.anlse import _SIGMA_FLOOR_RAD, AssociatedBearings, bearing_weights
 from gcs.pipeline.bearings import bearing_jacobian, row_norm, wrap_pi
 from gcs.pipeline.initiation import FixConfirmation
@@ -500,6 +500,23 @@ def surface_fix(
     freedom of bearings and height together, over 2J - 2; NaN rows where ``fix_m`` is NaN or
     J < 2.
     """
+    if kernels.enabled():  # compiled: gcs.pipeline.anlse_kernels.surface_fix
+        return anlse_kernels.surface_fix(
+            z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad, z.sigma_el_rad, z.mask,
+            fix_m, surface_m, sigma_m, iterations, tol_m, _SIGMA_FLOOR_RAD,
+        )  # fmt: skip
+    return surface_fix_reference(z, fix_m, surface_m, sigma_m, iterations, tol_m)
+
+
+def surface_fix_reference(
+    z: AssociatedBearings,
+    fix_m: FloatArray,
+    surface_m: FloatArray,
+    sigma_m: float,
+    iterations: int = 10,
+    tol_m: float = 0.5,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`surface_fix` in numpy (the reference the kernel is tested against)."""
     n = fix_m.shape[0]
     out_x = np.full((n, 3), np.nan)
     out_c = np.full((n, 3, 3), np.nan)
