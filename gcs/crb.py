@@ -32,6 +32,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs import kernel_config, metrics_kernels
 from gcs.pipeline.bearings import bearing_jacobian as pipeline_bearing_jacobian
 
 FloatArray = NDArray[np.float64]
@@ -246,7 +247,40 @@ def _pcrb_per_step(
     initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 10.0),
     initial_speed_sigma_mps: float = 20.0,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """:func:`pcrb_for_log`'s per-step bounds (K, N) and the steps (K, N) it averages over."""
+    """:func:`pcrb_for_log`'s per-step bounds (K, N) and the steps (K, N) it averages over;
+    the recursion compiled (:func:`gcs.metrics_kernels.pcrb_bounds`) where the kernels are
+    enabled, else :func:`_pcrb_per_step_reference`."""
+    if not kernel_config.enabled():
+        return _pcrb_per_step_reference(
+            log, sigma_az, sigma_el, accel_psd, surface_sigma_m, surface_tau_s, initial_sigma_m,
+            initial_speed_sigma_mps,
+        )  # fmt: skip
+    k, s, n = log.detected.shape
+    sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
+    se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
+    with np.errstate(divide="ignore"):
+        w = np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
+    d0 = np.array([*initial_sigma_m, initial_speed_sigma_mps, initial_speed_sigma_mps])
+    bound = metrics_kernels.pcrb_bounds(
+        np.asarray(log.time_s, float).reshape(k), np.asarray(log.uav_position_m, float),
+        np.asarray(log.target_true_m, float), np.asarray(log.detected, bool), w, d0,
+        accel_psd, surface_sigma_m, surface_tau_s,
+    )  # fmt: skip
+    estimated = np.all(np.isfinite(np.asarray(log.target_estimate_m, float)), axis=-1)
+    return bound, np.isfinite(bound) & estimated
+
+
+def _pcrb_per_step_reference(
+    log: RunGeometry,
+    sigma_az: ArrayLike,
+    sigma_el: ArrayLike,
+    accel_psd: float = 0.5,
+    surface_sigma_m: float = 10.0,
+    surface_tau_s: float = 300.0,
+    initial_sigma_m: tuple[float, float, float] = (2000.0, 2000.0, 10.0),
+    initial_speed_sigma_mps: float = 20.0,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`_pcrb_per_step` in numpy (the reference the kernel is tested against)."""
     k, s, n = log.detected.shape
     t = np.asarray(log.time_s, float)
     sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs import kernel_config, metrics_kernels
 from gcs.crb import bounds_for_log
 
 FloatArray = NDArray[np.float64]
@@ -339,6 +340,38 @@ def aasd_deviation_rad(azimuths_rad: Sequence[float] | FloatArray) -> float:
 
 def aasd_per_target_rad(log: RunLog) -> FloatArray:
     """AASD_n (rad) of each target, shape (N,); see :func:`aasd_rad`. NaN: never >= 2 followers."""
+    steps = _aasd_steps(log)
+    if steps is None:
+        return aasd_per_target_rad_reference(log)
+    dev = steps[0]
+    out = np.full(log.n_targets, np.nan)
+    for n in range(log.n_targets):
+        devs = dev[:, n][np.isfinite(dev[:, n])]
+        if devs.size:
+            out[n] = float(np.mean(devs))
+    return out
+
+
+def _aasd_steps(log: RunLog) -> tuple[FloatArray, NDArray[np.bool_]] | None:
+    """The AASD deviation of every step and target (K, N) and whether all the target's
+    followers were on station, compiled (:func:`gcs.metrics_kernels.aasd_steps`, the same
+    numbers bit for bit); None where the kernels are off or cannot match numpy exactly (the
+    callers then run their numpy reference). The azimuths are numpy's, as the reference's."""
+    if not kernel_config.enabled() or log.n_steps == 0 or log.n_targets == 0:
+        return None
+    assign = np.asarray(log.assignment, np.int64)  # (K, S)
+    tgt = np.asarray(log.target_true_m, float)
+    k_idx = np.arange(log.n_steps)[:, None]
+    own = tgt[k_idx, np.clip(assign, 0, log.n_targets - 1), :2]  # (K, S, 2) each UAV's target
+    d = np.asarray(log.uav_position_m, float)[:, :, :2] - own
+    az = np.arctan2(d[..., 1], d[..., 0])
+    far = np.hypot(d[..., 0], d[..., 1]) > PTTR_FACTOR * log.standoff_m
+    dev, station, exact = metrics_kernels.aasd_steps(assign, az, far, log.n_targets)
+    return (dev, station) if exact else None
+
+
+def aasd_per_target_rad_reference(log: RunLog) -> FloatArray:
+    """:func:`aasd_per_target_rad` in numpy, step by step (the reference of the kernel)."""
     out = np.full(log.n_targets, np.nan)
     for n in range(log.n_targets):
         devs = []
@@ -391,6 +424,20 @@ def aasd_on_station_rad(log: RunLog) -> float:
     """AASD (rad) as :func:`aasd_rad` but only over the steps at which every follower of the
     target is on station (within 1.8 R_sf of it, the PTTR test): the formation's quality once it
     has formed, without the approach and the catching up. NaN where no such step exists."""
+    steps = _aasd_steps(log)
+    if steps is None:
+        return aasd_on_station_rad_reference(log)
+    dev, station = steps
+    per = []
+    for n in range(log.n_targets):
+        devs = dev[:, n][np.isfinite(dev[:, n]) & station[:, n]]
+        if devs.size:
+            per.append(float(np.mean(devs)))
+    return float(np.mean(per)) if per else math.nan
+
+
+def aasd_on_station_rad_reference(log: RunLog) -> float:
+    """:func:`aasd_on_station_rad` in numpy, step by step (the reference of the kernel)."""
     lim = PTTR_FACTOR * log.standoff_m
     per = []
     for n in range(log.n_targets):
