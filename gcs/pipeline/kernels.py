@@ -63,17 +63,26 @@ def _lag1(e: float, t: float, tau: float, up: float, down: float) -> float:
     return e  # NaN
 
 
-@kernel_config.vectorize("float64(float64, float64, float64, float64, float64)")
-def _lag_ufunc(e: float, t: float, tau: float, up: float, down: float) -> float:
-    return _lag1(e, t, tau, up, down)
+@_jit
+def _lag_flat(
+    e: FloatArray, t: FloatArray, tau: FloatArray, up: FloatArray, down: FloatArray, out: FloatArray
+) -> None:
+    for i in range(out.size):
+        out[i] = _lag1(e[i], t[i], tau[i], up[i], down[i])
 
 
 def lag_change(
     error: FloatArray, t_s: FloatArray | float, tau_s: FloatArray, up: FloatArray, down: FloatArray
 ) -> FloatArray:
-    """:func:`gcs.pipeline.response.lag_change_reference` compiled, as a ufunc (arguments
-    broadcast as numpy's)."""
-    return np.asarray(_lag_ufunc(error, t_s, tau_s, up, down), np.float64)
+    """:func:`gcs.pipeline.response.lag_change_reference` compiled, the arguments broadcast as
+    numpy's. (A loop over the broadcast arrays, not a numba ufunc: numba compiled the ufunc in
+    every process, 0.5 s of each evaluate and worker start, where a jitted loop loads from
+    the disk cache.)"""
+    args = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (error, t_s, tau_s, up, down)))
+    out = np.empty(args[0].shape)
+    flat = [np.array(a, np.float64, order="C").reshape(-1) for a in args]  # (writeable)
+    _lag_flat(*flat, out.reshape(-1))
+    return out
 
 
 @_jit
