@@ -541,6 +541,18 @@ def warm_up() -> None:
 
 # ---- the guidance's flown-path safety check under the learned response ----------------------
 @_jit
+def _sincos_small(f: float) -> tuple[float, float]:
+    """(sin f, cos f) for |f| <= 0.3 by their Taylor series to f^13 / f^14 (truncation below
+    1e-19): a few multiplications where the C library's sin and cos cost ~20 ns each."""
+    f2 = f * f
+    s = 1.0 - f2 / 110.0 * (1.0 - f2 / 156.0)
+    s = 1.0 - f2 / 6.0 * (1.0 - f2 / 20.0 * (1.0 - f2 / 42.0 * (1.0 - f2 / 72.0 * s)))
+    c = 1.0 - f2 / 90.0 * (1.0 - f2 / 132.0 * (1.0 - f2 / 182.0))
+    c = 1.0 - f2 / 2.0 * (1.0 - f2 / 12.0 * (1.0 - f2 / 30.0 * (1.0 - f2 / 56.0 * c)))
+    return f * s, c
+
+
+@_jit
 def _learned_penetration(
     p: FloatArray,
     psi: FloatArray,
@@ -564,24 +576,67 @@ def _learned_penetration(
 ) -> FloatArray:
     """max over the path samples and the given hills of the margin-grown F (S, C), for paths
     flown as :func:`gcs.pipeline.case_guidance.response_paths` flies them (midpoint rule,
-    running sums in order) and drifted by ``wind`` (S, 2) times the sample time."""
+    running sums in order) and drifted by ``wind`` (S, 2) times the sample time.
+
+    The heading lag (:func:`_lag1` with up = down = w) is a ramp at rate w until t_sat, then
+    an exponential decay of what is left, e_s exp(-(t - t_sat) / tau). Its sines and cosines
+    are taken without one sin and cos per sample (they were most of the cost near a hill):
+    on the ramp the heading turns by the same angle every substep (a rotation), in the decay
+    it is (psi + a) -+ e_s E_j with E_j geometric (exp(-h / tau) a substep), whose small
+    angles' sin and cos are their series (:func:`_sincos_small`). Agrees with the numpy
+    reference to rounding (1e-14 in F; tests/test_kernels.py)."""
     n_s, n_c = err_h.shape
     n_m = centre.shape[0]
     n_j = times.size * substeps
     out = np.empty((n_s, n_c))
     step = np.empty(n_j)
     for s in range(n_s):
+        tau, rate = tau_h[s], w[s]
+        q = math.exp(-h / tau)
         for j in range(n_j):
             mid = (j + 0.5) * h
             step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
         for c in range(n_c):
+            e = err_h[s, c]
+            a = abs(e)
+            knee = rate * tau
+            e_s = knee if knee < a else a  # _lag1's constants of this candidate
+            t_sat = (a - e_s) / rate
+            sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+            if e != e or not (tau > 0.0) or not (rate > 0.0):
+                sgn = np.nan  # (NaN in, NaN out, as _lag1)
+            # the ramp: heading psi + sgn w t
+            ch = math.cos(psi[s] + sgn * rate * 0.5 * h)
+            sh = math.sin(psi[s] + sgn * rate * 0.5 * h)
+            cd, sd = math.cos(sgn * rate * h), math.sin(sgn * rate * h)
+            # the decay: heading hh - sgn e_s E, hh = psi + sgn a
+            hh = psi[s] + sgn * a
+            c_h, s_h = math.cos(hh), math.sin(hh)
+            ramp = True
+            left = 0.0
             best = -np.inf
             x, y = 0.0, 0.0
             for j in range(n_j):
                 mid = (j + 0.5) * h
-                heading = psi[s] + _lag1(err_h[s, c], mid, tau_h[s], w[s], w[s])
-                x += step[j] * math.cos(heading)
-                y += step[j] * math.sin(heading)
+                if ramp and mid <= t_sat:
+                    if j > 0:
+                        ch, sh = ch * cd - sh * sd, sh * cd + ch * sd
+                    cj, sj = ch, sh
+                else:
+                    if ramp:
+                        ramp = False
+                        left = e_s * math.exp(-(mid - t_sat) / tau)
+                    else:
+                        left = left * q
+                    f = sgn * left
+                    if abs(f) <= 0.3:
+                        sf, cf = _sincos_small(f)
+                    else:
+                        sf, cf = math.sin(f), math.cos(f)
+                    cj = c_h * cf + s_h * sf
+                    sj = s_h * cf - c_h * sf
+                x += step[j] * cj
+                y += step[j] * sj
                 if (j + 1) % substeps != 0:
                     continue
                 t = times[j // substeps]
