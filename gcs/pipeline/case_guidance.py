@@ -402,9 +402,24 @@ class CaseGuidance:
                 p, psi, np.maximum(v, speed), delta, limits, threats, wind=wind
             )
         near = self._near_hills(p, v, threats, response, wind)
-        if not near[0].any():
+        close = near[0].any(axis=1)
+        if not close.any():
             return None  # no UAV near a hill: every path is clear (no command to plan)
-        err_h, err_v = plan or self.commands(v, speed, delta, limits, response)
+        if plan is not None:
+            err_h, err_v = plan
+        elif close.all():
+            err_h, err_v = self.commands(v, speed, delta, limits, response)
+        else:  # plan only the UAVs near a hill (each UAV's commands are its own)
+            rows = np.nonzero(close)[0]
+            err_h, err_v = np.zeros(delta.shape), np.zeros(v.shape)
+            lim = UavLimits(
+                *(x[rows] for x in (limits.speed_min_mps, limits.speed_max_mps,
+                  limits.accel_min_mps2, limits.accel_max_mps2, limits.turn_rate_min_radps,
+                  limits.turn_rate_max_radps))
+            )  # fmt: skip
+            err_h[rows], err_v[rows] = self.commands(
+                v[rows], speed[rows], delta[rows], lim, response.take(rows)
+            )
         return self._path_penetration(
             p, psi, v, delta, limits, threats, (response, err_h, err_v), wind, near
         )
