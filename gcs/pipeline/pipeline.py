@@ -364,13 +364,20 @@ class Pipeline:
             )
         fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
         z_sig = np.sqrt(np.abs(prior.cov[:, 2, 2]))
-        ok = self.gate.plausible(fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig)
+        if rows.size:
+            ok = self.gate.plausible(
+                fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig
+            )
+        else:  # no fix to gate (the gate passes no NaN fix): most steps
+            ok = np.zeros(n, bool)
         # re-acquisition: lost / tentative tracks without an accepted fix search the detections
         # no other track took for a consistent multi-sensor ray intersection in their gate
         again = np.nonzero(wide & ~ok)[0]
         if again.size and assoc.detections.shape[0] >= 2:
             taken = assoc.assigned_to
-            free = (taken < 0) | np.isin(taken, again)
+            mark = np.zeros(n, bool)
+            mark[again] = True
+            free = (taken < 0) | mark[taken]  # np.isin(taken, again), without its sort
             radius = self.gate.radius_m(prior.uncertainty_m)
             z2, _ = self.reacquirer(assoc.detections, free, again, prior.position_m, radius)
             has = z2.mask.sum(axis=1) >= 2
