@@ -260,7 +260,7 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
 
     from gcs import threat_kernels
     from gcs.mission_file import load_mission
-    from gcs.pipeline import fusion_kernels
+    from gcs.pipeline import anlse_kernels, fusion_kernels
     from gcs.pipeline.pipeline import Pipeline
     from gcs.tools.closed_loop import run_closed_loop
 
@@ -274,6 +274,7 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     dispatchers += [fusion_kernels._track_predict, fusion_kernels._association_costs,
                     fusion_kernels._forced, fusion_kernels._pack,
                     fusion_kernels._wind_update]  # fmt: skip
+    dispatchers += [anlse_kernels._anlse, anlse_kernels._surface_fix, kernels._learned_penetration]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=40)
