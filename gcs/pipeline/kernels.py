@@ -80,8 +80,8 @@ def lag_change(
     the disk cache.)"""
     args = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (error, t_s, tau_s, up, down)))
     out = np.empty(args[0].shape)
-    flat = [np.array(a, np.float64, order="C").reshape(-1) for a in args]  # (writeable)
-    _lag_flat(*flat, out.reshape(-1))
+    e, t, tau, u, d = (np.array(a, np.float64, order="C").reshape(-1) for a in args)  # writeable
+    _lag_flat(e, t, tau, u, d, out.reshape(-1))
     return out
 
 
