@@ -123,7 +123,7 @@ def test_surface_fix_kernel_matches_reference(sigma_deg: float) -> None:
     # further sub-micrometre steps whose acceptance (cost not raised) is decided by rounding:
     # the points agree to a few micrometres, their covariances to 1e-8 relative (measured
     # 1.1e-5 m on a 4 deg fix whose cost is flat, 2.3e-9), not to the last bit; on the recorded
-    # closed-loop fixes (4x2, paper-4uav, large-12uav) all three agreed within 1e-13
+    # closed-loop fixes (4x2, paper-4uav, large-12uav) all three agreed within 3e-13
     tol = (dict(atol=1e-4, rtol=1e-8), dict(rtol=1e-7, atol=1e-9), dict(rtol=1e-8, atol=1e-12))
     for a, b, t in zip(got, ref, tol, strict=True):
         assert np.array_equal(np.isnan(a), np.isnan(b))
