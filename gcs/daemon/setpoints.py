@@ -10,6 +10,9 @@ most ``max_tries`` sends. ACCEPTED settles it; FAILED, DENIED and UNSUPPORTED se
 refused (counted by result, not resent: FAILED means "not in GUIDED" and is handled by resending
 after the mode change); IN_PROGRESS / TEMPORARILY_REJECTED keep it outstanding.
 
+A vehicle's three commands leave in one datagram (:meth:`gcs.link.Link.send_batch`: one
+``sendto``, each frame with its own sequence number and signature; resends go one by one).
+
 ArduPlane builders come from :mod:`gcs.link.codec` (heading param3 = the lateral acceleration
 limit, not 0; altitude param3 = 0, ArduPilot issue 33846).
 """
@@ -95,8 +98,14 @@ class SetpointSender:
         )
         for cmd, msg in msgs:
             self.outstanding[(sysid, cmd)] = Outstanding(msg, now, now, 1)
-            self._write(msg)
             self.counters["sent"] += 1
+        send_batch = getattr(self.link, "send_batch", None)
+        if send_batch is None:
+            for _, msg in msgs:
+                self._write(msg)
+            return
+        # the vehicle's commands in one datagram (gcs.link.Link.send_batch)
+        self.counters["send_failed"] += sum(1 for ok in send_batch([m for _, m in msgs]) if not ok)
 
     def resend_last(self, sysid: int, now: float) -> bool:
         """Send ``sysid``'s last setpoint again (after a mode change back to GUIDED)."""
