@@ -25,6 +25,11 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    from 180 deg (4 runs at 1 deg 0.887 -> 0.868; noise 0 0.897 -> 0.858: a follower held off
    its orbiting slot by the soft filter flies away for 150 s where the free formation moved).
    A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
+   A follower whose slot runs into a hill heads for the slot's exit point, round the first hill
+   in the way (:meth:`RingGuidance._around`); optionally (``hill_contour``, off by default) by
+   the shorter side of the hill's grown contour, along it (:meth:`RingGuidance._contour_around`),
+   the target's own crossing leading too: measured, it does not win (paper-4uav 10 runs at
+   1 deg: PTTR -0.006 / -0.003, AASD +0.024 / +0.011 rad at alpha 1 / 0.8).
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
@@ -115,6 +120,7 @@ class RingGuidance:
     hill_contour: bool = False  # detour along the grown hill's contour, side by path length
     contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
     contour_samples: int = 72  # points of that contour
+    contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -334,7 +340,7 @@ class RingGuidance:
         if not near.any():
             return vd
         inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
-        if self.hill_contour:  # the target's own crossing (at each follower's height) leads too
+        if self.hill_contour and self.contour_target_lead:  # the target's crossing leads too
             c_k = np.broadcast_to(centre[:, :, None, :], pts.shape)
             inside = inside | self._hard_hits(c_k, ctx.z_f, near, threats)
         soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
