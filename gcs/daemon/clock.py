@@ -166,7 +166,8 @@ class VehicleClock:
         if not rel:
             return None
         rtt = np.array([r[2] for r in rel])
-        rows = [r for r in rel if r[2] <= 2.0 * float(np.median(rtt)) + 1e-9]
+        late = 2.0 * float(np.median(rtt)) + 1e-9  # once, not once per row
+        rows = [r for r in rel if r[2] <= late]
         x = np.array([r[0] for r in rows])
         y = np.array([r[1] for r in rows])
         x_now = float(max(r[0] for r in rel))
@@ -182,6 +183,17 @@ class VehicleClock:
         # quality: median distance of all (timely) readings from the estimate
         spread = float(np.median(np.abs(y - (est + slope * (x - x_now)))))
         return est, slope, spread
+
+
+def median(vals: list[float]) -> float:
+    """``float(np.median(vals))`` of a short list, without numpy's per-call cost (called for
+    every stamped message; the same value: the middle one, or the two middle ones' sum / 2)."""
+    if any(v != v for v in vals):
+        return math.nan  # as numpy: a NaN makes the median NaN
+    s = sorted(vals)
+    n = len(s)
+    mid = n // 2
+    return float(s[mid]) if n % 2 else float((s[mid - 1] + s[mid]) / 2.0)
 
 
 FRESH_S = 2.0  # a vehicle stamped within this (ground s) counts for the consensus first
@@ -456,7 +468,7 @@ class FleetClock:
             vals = fresh  # vehicles heard lately: a silent one's extrapolation is a guess
         if not vals:
             return None
-        f = float(np.median(vals))
+        f = median(vals)
         self.last_f, self.last_f_g = f, g
         return f
 
