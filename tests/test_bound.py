@@ -9,10 +9,25 @@ import numpy as np
 import pytest
 
 from gcs.cli import main
-from gcs.metrics import RunLog, aasd_rad, pttr, standoff_error_m
-from gcs.mission import HardThreat
+from gcs.metrics import (
+    PTTR_FACTOR,
+    RunLog,
+    aasd_rad,
+    min_hard_clearance_m,
+    pttr,
+    standoff_error_m,
+)
+from gcs.mission import HardThreat, Mission
 from gcs.mission_file import load_mission
-from gcs.tools.bound import compute_bound
+from gcs.threats import ThreatMap
+from gcs.tools.bound import (
+    _free_cells,
+    _Grid,
+    _reach_rects,
+    compute_bound,
+    path_clearance_m,
+    witness,
+)
 from gcs.tools.closed_loop import run_closed_loop
 from tests.test_guidance_stage import small_mission
 
@@ -24,17 +39,88 @@ def _still_run(mission, steps: int) -> RunLog:  # type: ignore[no-untyped-def]
     return log
 
 
-def test_bound_of_a_straight_approach_lies_between_exact_and_relaxed_speed() -> None:
+def test_bound_of_a_straight_approach_is_exact() -> None:
     """One UAV 3 km from a stopped target, 40 steps: flying straight at 50 m/s it is within
-    1.8 R_sf = 900 m after (3000 - 900) / 150 = 14 steps, so PTTR <= 26 / 40 is the exact best
-    (and the bound may not be below it); the relaxation (reach 150 + 2 h per step, score
-    relaxed by h) can at most claim (3000 - 900 - 71) / 291 -> 7 steps."""
+    1.8 R_sf = 900 m after (3000 - 900) / 150 = 14 steps, so 26 / 40 is the exact best (the
+    witness path finds it, and the bound may not be below it). The reach from the start (c)
+    makes the bound exact; without it the grid's slack accumulates over the approach (the
+    one-step programme claims 29 / 40)."""
     m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(0.0, 0.0)])
     log = _still_run(m, 40)
     b = compute_bound(m, log, 100.0)
-    assert 26 / 40 - 1e-9 <= b.pttr <= 34 / 40 + 1e-9, b.pttr
+    plain = compute_bound(m, log, 100.0, fine_m=100.0, use_start=False)
+    assert b.pttr == pytest.approx(26 / 40)
+    assert plain.pttr >= 28 / 40  # the accumulated slack: what (c) removes
+    assert witness(m, log, 50.0).pttr == pytest.approx(26 / 40)
     assert pttr(log) <= b.pttr + 1e-9
     assert standoff_error_m(log) >= b.standoff_error_m - 1e-9
+    assert b.standoff_error_m > plain.standoff_error_m
+
+
+def _detour(guidance: str) -> Mission:
+    """A 40 m/s target driving under a knoll (1.2 km, hill section 1.2 km + margin at the
+    UAV's height, wider than 1.8 R_sf): its follower must go round and catch up."""
+    hill = HardThreat("knoll", (3000.0, 0.0, 0.0), (1200.0, 1200.0, 2000.0))
+    return small_mission(
+        guidance, [(-600.0, 300.0, 500.0)], [(0.0, 0.0)], target_speed_mps=40.0, hard=(hill,)
+    )
+
+
+def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> None:
+    """Both guidance laws and the witness path (a real path: checked here) score no better
+    than the bound; the fine window (d) and the start reach (c) each tighten it, and it is
+    within 7 of 90 steps of the witness (the plain programme was 10 away)."""
+    logs = [_still_run(_detour(g), 90) for g in ("ring", "paper")]
+    m = _detour("ring")
+    b = compute_bound(m, logs[0], 100.0)
+    coarse = compute_bound(m, logs[0], 100.0, fine_m=100.0)
+    plain = compute_bound(m, logs[0], 100.0, fine_m=100.0, use_start=False)
+    for log in logs:
+        assert min_hard_clearance_m(log) >= b.margin_m  # the bound's premise holds
+        assert pttr(log) <= b.pttr + 1e-9
+        assert standoff_error_m(log) >= b.standoff_error_m - 1e-9
+    w = witness(m, logs[0], 25.0, trace=True)
+    assert w.paths_m is not None
+    step = np.hypot(*np.diff(w.paths_m[:, 0], axis=0).T)
+    assert step.max() <= m.uavs[0].speed_max_mps * m.params.dt_s + 1e-6
+    assert path_clearance_m(m, w.paths_m, b.margin_m) < 0.0  # outside every grown hill
+    d = np.hypot(*(w.paths_m[:, 0] - logs[0].target_true_m[:, 0, :2]).T)
+    assert np.mean(d <= PTTR_FACTOR * m.params.standoff_m) == pytest.approx(w.pttr)
+    assert w.pttr <= b.pttr + 1e-9
+    assert b.pttr < coarse.pttr < plain.pttr
+    assert b.pttr - w.pttr <= 7 / 90 + 1e-9 < plain.pttr - w.pttr
+
+
+def test_reach_rectangles_are_the_squares_within_reach() -> None:
+    """(a): the union of the rectangles is exactly the offsets whose squares lie within rho
+    cells (brute force), and a superset when corners are merged."""
+    for rho in (0.0, 0.7, 1.5, 3.0, 6.0, 7.3, 24.0):
+        r = int(rho) + 3
+        ii, jj = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+        want = np.hypot(np.maximum(abs(ii) - 1, 0), np.maximum(abs(jj) - 1, 0)) <= rho + 1e-9
+        for cap, exact in ((100, True), (3, False)):
+            got = np.zeros_like(want)
+            for a, b in _reach_rects(rho, cap):
+                got |= (abs(ii) <= a) & (abs(jj) <= b)
+            assert (got >= want).all()
+            if exact:
+                assert (got == want).all(), rho
+
+
+def test_free_cells_hold_every_point_outside_the_hills() -> None:
+    """(c): a cell is forbidden only when every point of it is inside a grown hill (random
+    points: a point outside lies in a free cell), and cells deep inside are forbidden."""
+    hill = HardThreat("h", (0.0, 0.0, 0.0), (900.0, 400.0, 1000.0), yaw_rad=0.6)
+    m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(0.0, 0.0)], hard=(hill,))
+    tm = ThreatMap.from_mission(m)
+    grid = _Grid(-1500.0 + 50.0 * np.arange(61), -1500.0 + 50.0 * np.arange(61), 50.0)
+    free = _free_cells(tm, grid, 500.0, 90.0)
+    pts = np.random.default_rng(3).uniform(-1400.0, 1400.0, (20000, 2))
+    out = tm.grown_f_xy(pts, np.asarray(500.0), 90.0)[:, 0] <= 0.0
+    i = np.floor((pts[:, 0] + 1525.0) / 50.0).astype(int)
+    j = np.floor((pts[:, 1] + 1525.0) / 50.0).astype(int)
+    assert free[i[out], j[out]].all()
+    assert not free[30, 30] and (~free).sum() > 100
 
 
 def test_a_hill_in_the_way_lowers_the_bound() -> None:
@@ -47,19 +133,29 @@ def test_a_hill_in_the_way_lowers_the_bound() -> None:
     assert b1.standoff_error_m > b0.standoff_error_m
 
 
-@pytest.mark.parametrize("guidance", ["paper", "ring"])
-def test_closed_loop_never_beats_the_bound(guidance: str) -> None:
-    """paper-4uav, its first 60 steps with true states: every metric on its side of the bound."""
+@pytest.mark.parametrize(
+    ("guidance", "noise_deg", "seed"), [("paper", 0.0, 1), ("ring", 0.0, 1), ("ring", 1.0, 2)]
+)
+def test_closed_loop_never_beats_the_bound(guidance: str, noise_deg: float, seed: int) -> None:
+    """paper-4uav, the whole mission (200 m grid, 50 m about the targets, to be quick): every
+    metric of the closed loop on its side of the bound with its own allocation, the premise
+    (hill clearance) held, and the witness path no better than the bound either."""
     from dataclasses import replace
 
     m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
     m = replace(m, params=replace(m.params, guidance=guidance))
-    log = _still_run(m, 60)
-    b = compute_bound(m, log, 100.0)
+    log, _ = run_closed_loop(
+        m, seed, noise_sigma_rad=np.radians(noise_deg), true_trajectories=noise_deg == 0.0
+    )
+    b = compute_bound(m, log, 200.0)
+    assert b.fine_m == 50.0
+    assert min_hard_clearance_m(log) >= b.margin_m
     assert pttr(log) <= b.pttr + 1e-9
     assert standoff_error_m(log) >= b.standoff_error_m - 1e-9
     assert aasd_rad(log) >= b.aasd_rad - 1e-9
     assert 0.0 < b.pttr < 1.0 and b.standoff_error_m > 0.0
+    if noise_deg == 0.0 and guidance == "ring":
+        assert witness(m, log, 100.0).pttr <= b.pttr + 1e-9
 
 
 def test_bound_cli_writes_json(tmp_path: Path) -> None:
