@@ -171,7 +171,10 @@ def test_bound_cli_writes_json(tmp_path: Path) -> None:
     got = json.loads(out.read_text())
     assert got["steps"] == 20 and 0.0 <= got["pttr"] <= 1.0
     assert np.isfinite(got["standoff_error_m"])
+    assert got["fine_m"] == 25.0 and got["margin_m"] == pytest.approx(90.0)
     assert main(["bound", "--mission", str(mpath), "--cell-m", "0"]) == 2
+    assert main(["bound", "--mission", str(mpath), "--margin-m", "-5"]) == 2
+    assert main(["bound", "--mission", str(mpath), "--fine-m", "nan"]) == 2
 
 
 def test_evaluate_prints_the_distance_to_the_bound(capsys: pytest.CaptureFixture[str]) -> None:

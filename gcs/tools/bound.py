@@ -30,7 +30,7 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     R_k is still a bound. Without (c) the grid's slack of about one cell per step accumulated
     from the start: a 100 m grid flew the approach at up to 97 m/s instead of 50.
 (d) two grids: a fine grid (``fine_m``, default a quarter of ``cell_m``) over a window
-    (+-``window_m``, default 3 km) about the allocated target at each step, the coarse grid
+    (+-``window_m``, default 2 km) about the allocated target at each step, the coarse grid
     elsewhere. The fine W_k follows (a)-(c) with W_k+1 taken from the fine window of step k+1
     where it has one and from the coarse cell holding the fine one elsewhere (a coarse cell's
     bound holds for every point of it); a coarse cell inside the window takes the least of its
@@ -88,7 +88,7 @@ BoolArray = NDArray[np.bool_]
 
 _BINS = 360
 DEFAULT_FINE = 4  # fine cells per coarse cell (side) in the window about the target
-DEFAULT_WINDOW_M = 3000.0  # the fine window's half-width
+DEFAULT_WINDOW_M = 2000.0  # the fine window's half-width
 MARGIN_SHARE = 0.9  # the hills grown by this share of the mission's margin (module docstring)
 
 
@@ -480,6 +480,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--run-log", default=None, help="RunLog (.npz) whose allocation to use")
     p.add_argument("--alpha", type=float, default=None, help="alpha of the true-states run")
     p.add_argument("--seed", type=int, default=1, help="seed of the true-states run (default 1)")
+    p.add_argument(
+        "--guidance",
+        choices=("paper", "ring"),
+        default=None,
+        help="guidance of the true-states run (default: the mission's)",
+    )
     p.add_argument("--cell-m", type=float, default=100.0, help="grid cell (default 100 m)")
     p.add_argument(
         "--fine-m",
@@ -489,7 +495,10 @@ def register(subparsers: Any) -> None:
         "--cell-m or more: none)",
     )
     p.add_argument(
-        "--window-m", type=float, default=DEFAULT_WINDOW_M, help="fine window half-width (3000)"
+        "--window-m",
+        type=float,
+        default=DEFAULT_WINDOW_M,
+        help="fine window half-width (default 2000 m)",
     )
     p.add_argument(
         "--margin-m",
@@ -522,6 +531,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.alpha is not None:
         mission = with_alpha(mission, args.alpha)
+    if args.guidance is not None:
+        from dataclasses import replace
+
+        mission = replace(mission, params=replace(mission.params, guidance=args.guidance))
     if args.run_log is not None:
         try:
             runlog = RunLog.load(args.run_log)
