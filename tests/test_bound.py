@@ -52,6 +52,8 @@ def test_bound_of_a_straight_approach_is_exact() -> None:
     assert b.pttr == pytest.approx(26 / 40)
     assert plain.pttr >= 28 / 40  # the accumulated slack: what (c) removes
     assert witness(m, log, 50.0).pttr == pytest.approx(26 / 40)
+    with pytest.raises(ValueError, match="cell_m"):
+        witness(m, log, 200.0)  # a cell wider than a step: no path could move
     assert pttr(log) <= b.pttr + 1e-9
     assert standoff_error_m(log) >= b.standoff_error_m - 1e-9
     assert b.standoff_error_m > plain.standoff_error_m

@@ -614,6 +614,8 @@ def witness(
     paths = np.zeros((k_steps, mission.n_uavs, 2)) if trace else None
     for s, u in enumerate(mission.uavs):
         step_m = u.speed_max_mps * dt
+        if cell_m > step_m:
+            raise ValueError(f"witness: cell_m {cell_m:g} m, expected at most v_max dt {step_m:g}")
         x0 = np.asarray(u.position_m[:2], float)
         z = np.asarray(u.position_m[2], float)
         if threats.n_hard:
