@@ -10,7 +10,7 @@ per second on that one CPU: 2 whole paper-4uav runs) and :func:`gcs.tools.bench.
 4x2 only (1200 mission s, 401 steps; ``phases``: wall and CPU per phase of the latency,
 :mod:`gcs.daemon.phases`). Run it with ``PYTHONPATH`` set to another tree (e.g. a
 ``git archive`` of an older revision) to time that tree with the same script;
-bench/grid_timing.sh does so. ``--guidance`` flies the step and throughput cases with that
+bench/grid_timing.sh does so. ``--guidance`` flies the step, throughput and loop cases with that
 guidance law instead of the missions' own (in trees that take the option).
 """
 
@@ -39,7 +39,8 @@ def main(label: str, loop: bool, guidance: str | None = None) -> None:
     if loop:
         # 1200 mission s: 401 steps (a p99 of 81 steps is its second-largest); per phase too
         bench.LOOP_CASES = ((4, 2, 20.0, 1200.0),)  # type: ignore[assignment]
-        out["loop"] = bench.bench_loop(10, pin=True)
+        takes_g = "guidance" in inspect.signature(bench.bench_loop).parameters
+        out["loop"] = bench.bench_loop(10, pin=True, **(g if takes_g else {}))
     out["load_avg_end"] = os.getloadavg()
     print(json.dumps(out, indent=1, default=float))
 

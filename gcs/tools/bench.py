@@ -430,7 +430,9 @@ def bench_throughput(runs: int, steps: int | None, guidance: str | None = None) 
     }
 
 
-def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
+def bench_loop(
+    max_pairs: int | None = 10, pin: bool = True, guidance: str | None = None
+) -> dict[str, Any]:
     """Report-to-setpoint latency of the daemon over loopback MAVLink (``standoff-gcs demo``).
 
     For each of :data:`LOOP_CASES` a generated mission is written as a mission file
@@ -446,6 +448,8 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
     the loopback socket, so the gatherer waited for its timeout) is kept in p50/p99 and also
     counted, with the p50/p99 of the complete steps alone beside it. With ``pin`` and two or
     more CPUs the daemon runs on the last one (``standoff-gcs run --cpu``; ``daemon_cpu``).
+    ``guidance`` (``paper`` / ``ring``) is written into the file's ``algorithm.guidance`` in
+    place of the default.
     """
     import io
     import tempfile
@@ -464,6 +468,8 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
         with tempfile.TemporaryDirectory(prefix="standoff-bench-loop-") as tmp:
             m = generated_mission(n_uavs, n_targets, seed=0)
             m = replace(m, params=replace(m.params, max_pairs=max_pairs))
+            if guidance is not None:
+                m = replace(m, params=replace(m.params, guidance=guidance))
             path = write_mission_yaml(m, Path(tmp) / f"{key}.yaml")
             try:
                 run_demo(
@@ -515,6 +521,7 @@ def bench_loop(max_pairs: int | None = 10, pin: bool = True) -> dict[str, Any]:
             "mission_s": duration,
             "max_pairs": max_pairs,
             "daemon_cpu": daemon_cpu,
+            "guidance": m.params.guidance,
             # wall and CPU ms per phase of the latency (gcs.daemon.phases)
             "phases": phase_summary(gcs, start),
         }
