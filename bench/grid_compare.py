@@ -79,6 +79,7 @@ def main(before: str, after: str) -> None:
     worst_se = (0.0, "")
     worst_det = (0.0, "")  # cells whose runs do not vary (true trajectories): relative difference
     worst_abs: dict[str, tuple[float, str]] = {}
+    worst_se_of: dict[str, tuple[float, str]] = {}  # per entry, in standard errors
     n_diff = 0
     for ra, rb in zip(a["rows"], b["rows"], strict=True):
         cell = f"noise {ra['noise_deg']} alpha {ra['alpha']}"
@@ -103,14 +104,20 @@ def main(before: str, after: str) -> None:
                     rel = d / max(abs(float(x)), 1e-300)
                     if rel > worst_det[0]:
                         worst_det = (rel, f"{key}[{i}] at {cell}: {x} -> {y}")
-                elif d / se[i] > worst_se[0]:
-                    worst_se = (d / se[i], f"{key}[{i}] at {cell}: {x} -> {y} (SE {se[i]:.3g})")
+                else:
+                    if d / se[i] > worst_se_of.get(key, (0.0, ""))[0]:
+                        worst_se_of[key] = (d / se[i], cell)
+                    if d / se[i] > worst_se[0]:
+                        worst_se = (d / se[i], f"{key}[{i}] at {cell}: {x} -> {y} (SE {se[i]:.3g})")
     if n_diff == 0:
         print("identical: every cell's every entry is equal")
         return
     print(f"{n_diff} entries differ; largest absolute difference per entry:")
     for key, (d, cell) in sorted(worst_abs.items()):
         print(f"  {key:28s} {d:.3g} ({cell})")
+    print("largest difference in Monte Carlo standard errors per entry:")
+    for key, (z, cell) in sorted(worst_se_of.items()):
+        print(f"  {key:28s} {z:.3g} SE ({cell})")
     print(f"largest difference in Monte Carlo standard errors: {worst_se[0]:.3g} SE, {worst_se[1]}")
     if worst_det[1]:
         print(
