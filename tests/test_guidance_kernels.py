@@ -5,7 +5,6 @@ the whole case guidance, the response model, and that Pipeline() warms every ker
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from gcs.pipeline import guidance_kernels, kernels
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits
 from gcs.pipeline.response import ResponseLearner, ResponseModel
 from gcs.threats import ThreatMap
+from tests.kernel_compare import both, same
 
 pytestmark = pytest.mark.skipif(not kernels.enabled(), reason="STANDOFF_KERNELS=numpy")
 
@@ -26,35 +26,12 @@ ROOT = Path(__file__).resolve().parent.parent
 S, C = 6, 61
 
 
-def _both(f: Callable[[], Any]) -> tuple[Any, Any]:
-    """f() with the numpy reference, then with the kernels."""
-    out = []
-    for on in (False, True):
-        before = kernels.use_kernels(on)
-        try:
-            out.append(f())
-        finally:
-            kernels.use_kernels(before)
-    return out[0], out[1]
+_both = both
 
 
 def _same(ref: Any, got: Any, rtol: float = 0.0) -> None:
-    """Equal structure; floats within rtol (0: bit-identical), NaN where NaN."""
-    if isinstance(ref, tuple):
-        assert isinstance(got, tuple) and len(ref) == len(got)
-        for a, b in zip(ref, got, strict=True):
-            _same(a, b, rtol)
-        return
-    a, b = np.asarray(ref), np.asarray(got)
-    assert a.shape == b.shape
-    if a.dtype.kind == "f":
-        assert np.array_equal(np.isnan(a), np.isnan(b))
-        if rtol == 0.0:
-            assert np.array_equal(a, b, equal_nan=True)
-        else:
-            np.testing.assert_allclose(b, a, rtol=rtol, atol=1e-12)
-    else:
-        assert np.array_equal(a, b)
+    """Equal structure; floats within rtol (0: bit-identical, else atol 1e-12), NaN where NaN."""
+    same(ref, got, rtol, atol=1e-12)
 
 
 @pytest.fixture(scope="module")

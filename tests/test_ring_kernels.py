@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -26,44 +25,19 @@ from gcs.pipeline.response import ResponseLearner, ResponseModel
 from gcs.pipeline.ring_guidance import RingGuidance, _Ctx
 from gcs.threats import ThreatMap
 from gcs.tools.closed_loop import run_closed_loop
+from tests.kernel_compare import both, same
 
 pytestmark = pytest.mark.skipif(not kernel_config.enabled(), reason="STANDOFF_KERNELS=numpy")
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _both(f: Callable[[], Any]) -> tuple[Any, Any]:
-    """f() with the numpy reference, then with the kernels."""
-    out = []
-    for on in (False, True):
-        before = kernel_config.use_kernels(on)
-        try:
-            out.append(f())
-        finally:
-            kernel_config.use_kernels(before)
-    return out[0], out[1]
+_both = both
 
 
 def _same(ref: Any, got: Any, rtol: float = 0.0) -> None:
-    """Equal structure; floats within rtol (0: bit-identical), NaN where NaN."""
-    if isinstance(ref, tuple):
-        assert isinstance(got, tuple) and len(ref) == len(got)
-        for a, b in zip(ref, got, strict=True):
-            _same(a, b, rtol)
-        return
-    if ref is None:
-        assert got is None
-        return
-    a, b = np.asarray(ref), np.asarray(got)
-    assert a.shape == b.shape
-    if a.dtype.kind in "fc":
-        assert np.array_equal(np.isnan(a), np.isnan(b))
-        if rtol == 0.0:
-            assert np.array_equal(a, b, equal_nan=True)
-        else:
-            np.testing.assert_allclose(b, a, rtol=rtol, atol=1e-9)
-    else:
-        assert np.array_equal(a, b)
+    """Equal structure; floats within rtol (0: bit-identical, else atol 1e-9), NaN where NaN."""
+    same(ref, got, rtol, atol=1e-9)
 
 
 @pytest.fixture(scope="module")
