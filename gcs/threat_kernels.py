@@ -85,6 +85,63 @@ def clearance_bisection(
 
 
 @jit
+def segment_hits(
+    ax: float,
+    ay: float,
+    az: float,
+    bx: float,
+    by: float,
+    bz: float,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+) -> bool:
+    """One segment a -> b against the hills (as :func:`segment_blocked`, in its order): the
+    bounding boxes, the horizontal reach of the closest point, then the ellipsoid's quadratic
+    along the segment; True at the first crossing. Callable from other kernels."""
+    a = (ax, ay, az)
+    b = (bx, by, bz)
+    lo_x, hi_x = min(ax, bx), max(ax, bx)
+    lo_y, hi_y = min(ay, by), max(ay, by)
+    for m in range(centre.shape[0]):
+        if not (box[0, m] >= lo_x and box[2, m] <= hi_x):
+            continue
+        if not (box[1, m] >= lo_y and box[3, m] <= hi_y):
+            continue
+        sx, sy = bx - ax, by - ay
+        rx, ry = centre[m, 0] - ax, centre[m, 1] - ay
+        len2 = sx * sx + sy * sy
+        t = (rx * sx + ry * sy) / max(len2, 1e-12)
+        t = min(max(t, 0.0), 1.0)
+        ex, ey = rx - t * sx, ry - t * sy
+        if not (ex * ex + ey * ey <= reach[m] * reach[m]):
+            continue
+        qa = 0.0
+        qb = 0.0
+        qc = 0.0
+        for i in range(3):
+            di = b[i] - a[i]
+            wi = a[i] - centre[m, i]
+            for j in range(3):
+                dj = b[j] - a[j]
+                wj = a[j] - centre[m, j]
+                qa += di * shape_inv[m, i, j] * dj
+                qb += di * shape_inv[m, i, j] * wj
+                qc += wi * shape_inv[m, i, j] * wj
+        qc = qc - 1.0
+        disc = qb * qb - qa * qc
+        ok = disc >= 0.0
+        sq = math.sqrt(disc if ok else 0.0)
+        qa_safe = qa if qa > 0.0 else 1.0
+        t1 = (-qb - sq) / qa_safe
+        t2 = (-qb + sq) / qa_safe
+        if (ok and qa > 0.0 and t2 >= 0.0 and t1 <= 1.0) or qc <= 0.0:
+            return True
+    return False
+
+
+@jit
 def _blocked(
     a: FloatArray,
     b: FloatArray,
@@ -93,46 +150,11 @@ def _blocked(
     reach: FloatArray,
     box: FloatArray,
 ) -> NDArray[np.bool_]:
-    n_k, n_m = a.shape[0], centre.shape[0]
-    out = np.zeros(n_k, np.bool_)
-    for k in range(n_k):
-        lo_x, hi_x = min(a[k, 0], b[k, 0]), max(a[k, 0], b[k, 0])
-        lo_y, hi_y = min(a[k, 1], b[k, 1]), max(a[k, 1], b[k, 1])
-        for m in range(n_m):
-            if not (box[0, m] >= lo_x and box[2, m] <= hi_x):
-                continue
-            if not (box[1, m] >= lo_y and box[3, m] <= hi_y):
-                continue
-            sx, sy = b[k, 0] - a[k, 0], b[k, 1] - a[k, 1]
-            rx, ry = centre[m, 0] - a[k, 0], centre[m, 1] - a[k, 1]
-            len2 = sx * sx + sy * sy
-            t = (rx * sx + ry * sy) / max(len2, 1e-12)
-            t = min(max(t, 0.0), 1.0)
-            ex, ey = rx - t * sx, ry - t * sy
-            if not (ex * ex + ey * ey <= reach[m] * reach[m]):
-                continue
-            qa = 0.0
-            qb = 0.0
-            qc = 0.0
-            for i in range(3):
-                di = b[k, i] - a[k, i]
-                wi = a[k, i] - centre[m, i]
-                for j in range(3):
-                    dj = b[k, j] - a[k, j]
-                    wj = a[k, j] - centre[m, j]
-                    qa += di * shape_inv[m, i, j] * dj
-                    qb += di * shape_inv[m, i, j] * wj
-                    qc += wi * shape_inv[m, i, j] * wj
-            qc = qc - 1.0
-            disc = qb * qb - qa * qc
-            ok = disc >= 0.0
-            sq = math.sqrt(disc if ok else 0.0)
-            qa_safe = qa if qa > 0.0 else 1.0
-            t1 = (-qb - sq) / qa_safe
-            t2 = (-qb + sq) / qa_safe
-            if (ok and qa > 0.0 and t2 >= 0.0 and t1 <= 1.0) or qc <= 0.0:
-                out[k] = True
-                break
+    out = np.zeros(a.shape[0], np.bool_)
+    for k in range(a.shape[0]):
+        out[k] = segment_hits(
+            a[k, 0], a[k, 1], a[k, 2], b[k, 0], b[k, 1], b[k, 2], centre, shape_inv, reach, box
+        )
     return out
 
 

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from gcs import kernel_config
 from gcs.pipeline.guidance_kernels import _nmax, _nmin, _pairwise_sum, _wrap
 from gcs.pipeline.kernels import _lag1
+from gcs.threat_kernels import segment_hits
 
 log = logging.getLogger(__name__)
 
@@ -89,62 +90,6 @@ def _grown_inside(
     a1 = v / (axes[m, 1] + margin)
     a2 = dz / (axes[m, 2] + margin)
     return bool(1.0 - a0 * a0 - a1 * a1 - a2 * a2 >= 0.0)
-
-
-@_jit
-def _segment_blocked(
-    ax: float,
-    ay: float,
-    az: float,
-    bx: float,
-    by: float,
-    bz: float,
-    centre: FloatArray,
-    shape_inv: FloatArray,
-    reach: FloatArray,
-    box: FloatArray,
-) -> bool:
-    """ThreatMap.segment_blocked of one segment a -> b (threat_kernels._blocked's tests in its
-    order)."""
-    a = (ax, ay, az)
-    b = (bx, by, bz)
-    lo_x, hi_x = min(ax, bx), max(ax, bx)
-    lo_y, hi_y = min(ay, by), max(ay, by)
-    for m in range(centre.shape[0]):
-        if not (box[0, m] >= lo_x and box[2, m] <= hi_x):
-            continue
-        if not (box[1, m] >= lo_y and box[3, m] <= hi_y):
-            continue
-        sx, sy = bx - ax, by - ay
-        rx, ry = centre[m, 0] - ax, centre[m, 1] - ay
-        len2 = sx * sx + sy * sy
-        t = (rx * sx + ry * sy) / max(len2, 1e-12)
-        t = min(max(t, 0.0), 1.0)
-        ex, ey = rx - t * sx, ry - t * sy
-        if not (ex * ex + ey * ey <= reach[m] * reach[m]):
-            continue
-        qa = 0.0
-        qb = 0.0
-        qc = 0.0
-        for i in range(3):
-            di = b[i] - a[i]
-            wi = a[i] - centre[m, i]
-            for j in range(3):
-                dj = b[j] - a[j]
-                wj = a[j] - centre[m, j]
-                qa += di * shape_inv[m, i, j] * dj
-                qb += di * shape_inv[m, i, j] * wj
-                qc += wi * shape_inv[m, i, j] * wj
-        qc = qc - 1.0
-        disc = qb * qb - qa * qc
-        ok = disc >= 0.0
-        sq = math.sqrt(disc if ok else 0.0)
-        qa_safe = qa if qa > 0.0 else 1.0
-        t1 = (-qb - sq) / qa_safe
-        t2 = (-qb + sq) / qa_safe
-        if (ok and qa > 0.0 and t2 >= 0.0 and t1 <= 1.0) or qc <= 0.0:
-            return True
-    return False
 
 
 @_jit
@@ -257,7 +202,7 @@ def _score(
                         if los and t == 0:
                             a_z = z_f[g, kk]
                             b_x, b_y = tgt_m[g, 0], tgt_m[g, 1]
-                            if _segment_blocked(
+                            if segment_hits(
                                 px, py, a_z, b_x, b_y, 0.0, h_centre, shape_inv, seg_reach, seg_box
                             ):
                                 blocked += 1
@@ -1162,7 +1107,7 @@ def _around(
     terms = np.empty(max(s_lam.size, 1))
     for i in range(n_l):
         sx, sy, zi = start[i, 0], start[i, 1], z[i]
-        if not _segment_blocked(sx, sy, zi, goal[i, 0], goal[i, 1], zi, centre, shape_inv,
+        if not segment_hits(sx, sy, zi, goal[i, 0], goal[i, 1], zi, centre, shape_inv,
                                 seg_reach, seg_box):  # fmt: skip
             continue
         g0, g1 = goal[i, 0] - sx, goal[i, 1] - sy
