@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.kernel_config import jit
+from gcs.pipeline.kernels import bearing_jacobian_row
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -396,16 +397,7 @@ def _surface_terms(
             a0 = meas_az[t, j] - math.atan2(dy, dx)
             r[j, 0] = math.pi - ((math.pi - a0) % (2.0 * math.pi))  # bearings.wrap_pi
             r[j, 1] = meas_el[t, j] - math.atan2(dz, hor)
-            h2 = max(dx * dx + dy * dy, 1e-12)
-            h = math.sqrt(h2)
-            r2 = h2 + dz * dz
-            hr2 = h * r2
-            jac[j, 0, 0] = -dy / h2
-            jac[j, 0, 1] = dx / h2
-            jac[j, 0, 2] = 0.0
-            jac[j, 1, 0] = -dx * dz / hr2
-            jac[j, 1, 1] = -dy * dz / hr2
-            jac[j, 1, 2] = h / r2
+            bearing_jacobian_row(dx, dy, dz, jac, j)
         for a in range(2):
             chi += r[j, a] * r[j, a] * w[t, j, a]
     d = x2 - surface

@@ -36,6 +36,23 @@ use_kernels = kernel_config.use_kernels
 _jit = kernel_config.jit
 
 
+@_jit
+def bearing_jacobian_row(dx: float, dy: float, dz: float, jac: FloatArray, j: int) -> None:
+    """Row j of bearings.bearing_jacobian, d(azimuth, elevation)/d(target) (2, 3), written into
+    jac (J, 2, 3) for the offset (dx, dy, dz) = target - sensor (m; horizontal range floored at
+    1e-6 m); the same operations as the numpy code. Callable from other kernels."""
+    h2 = max(dx * dx + dy * dy, 1e-12)
+    h = math.sqrt(h2)
+    r2 = h2 + dz * dz
+    hr2 = h * r2
+    jac[j, 0, 0] = -dy / h2
+    jac[j, 0, 1] = dx / h2
+    jac[j, 0, 2] = 0.0
+    jac[j, 1, 0] = -dx * dz / hr2
+    jac[j, 1, 1] = -dy * dz / hr2
+    jac[j, 1, 2] = h / r2
+
+
 # ---- the first-order lag with a rate limit (gcs.pipeline.response) -----------------------------
 @_jit
 def _lag1(e: float, t: float, tau: float, up: float, down: float) -> float:
@@ -317,16 +334,7 @@ def _iekf_rows(
                 dy = xi[r, 1] - sensor[r, j, 1]
                 dz = xi[r, 2] - sensor[r, j, 2]
                 hor = math.hypot(dx, dy)
-                h2 = max(dx * dx + dy * dy, 1e-12)
-                hh = math.sqrt(h2)
-                r2 = h2 + dz * dz
-                hr2 = hh * r2
-                jac[j, 0, 0] = -dy / h2
-                jac[j, 0, 1] = dx / h2
-                jac[j, 0, 2] = 0.0
-                jac[j, 1, 0] = -dx * dz / hr2
-                jac[j, 1, 1] = -dy * dz / hr2
-                jac[j, 1, 2] = hh / r2
+                bearing_jacobian_row(dx, dy, dz, jac, j)
                 if mask[r, j]:
                     res[j, 0] = _wrap_pi(az[r, j] - math.atan2(dy, dx))
                     res[j, 1] = el[r, j] - math.atan2(dz, hor)
