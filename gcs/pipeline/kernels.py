@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
+from gcs.pipeline.anlse_kernels import bearing_jacobian_row
 
 log = logging.getLogger(__name__)
 
@@ -34,23 +35,6 @@ FloatArray = NDArray[np.float64]
 enabled = kernel_config.enabled
 use_kernels = kernel_config.use_kernels
 _jit = kernel_config.jit
-
-
-@_jit
-def bearing_jacobian_row(dx: float, dy: float, dz: float, jac: FloatArray, j: int) -> None:
-    """Row j of bearings.bearing_jacobian, d(azimuth, elevation)/d(target) (2, 3), written into
-    jac (J, 2, 3) for the offset (dx, dy, dz) = target - sensor (m; horizontal range floored at
-    1e-6 m); the same operations as the numpy code. Callable from other kernels."""
-    h2 = max(dx * dx + dy * dy, 1e-12)
-    h = math.sqrt(h2)
-    r2 = h2 + dz * dz
-    hr2 = h * r2
-    jac[j, 0, 0] = -dy / h2
-    jac[j, 0, 1] = dx / h2
-    jac[j, 0, 2] = 0.0
-    jac[j, 1, 0] = -dx * dz / hr2
-    jac[j, 1, 1] = -dy * dz / hr2
-    jac[j, 1, 2] = h / r2
 
 
 # ---- the first-order lag with a rate limit (gcs.pipeline.response) -----------------------------
