@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -40,23 +41,97 @@ def _still_run(mission, steps: int) -> RunLog:  # type: ignore[no-untyped-def]
 
 
 def test_bound_of_a_straight_approach_is_exact() -> None:
-    """One UAV 3 km from a stopped target, 40 steps: flying straight at 50 m/s it is within
-    1.8 R_sf = 900 m after (3000 - 900) / 150 = 14 steps, so 26 / 40 is the exact best (the
-    witness path finds it, and the bound may not be below it). The reach from the start (c)
-    makes the bound exact; without it the grid's slack accumulates over the approach (the
-    one-step programme claims 29 / 40)."""
+    """One UAV 3 km from a stopped target, heading at it at 30 m/s, 40 steps: accelerating at 3
+    m/s^2 to 50 m/s it has flown 50 t - 66.7 m after t = 6.7 s, so it is within 1.8 R_sf = 900
+    m after 45 s (15 steps): 25 / 40 is the exact best, and the bound with the start state (c)
+    finds it (the witness path too). Without the start speed (v_max at once) it is 26 / 40;
+    without the start reach at all the grid's slack accumulates over the approach (the one-step
+    programme claims 29 / 40)."""
     m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(0.0, 0.0)])
     log = _still_run(m, 40)
     b = compute_bound(m, log, 100.0)
+    nodyn = compute_bound(m, log, 100.0, dynamics=False)
     plain = compute_bound(m, log, 100.0, fine_m=100.0, use_start=False)
-    assert b.pttr == pytest.approx(26 / 40)
+    assert b.pttr == pytest.approx(25 / 40)
+    assert nodyn.pttr == pytest.approx(26 / 40)
     assert plain.pttr >= 28 / 40  # the accumulated slack: what (c) removes
-    assert witness(m, log, 50.0).pttr == pytest.approx(26 / 40)
+    assert witness(m, log, 50.0).pttr == pytest.approx(25 / 40)
+    assert witness(m, log, 50.0, dynamics=False).pttr == pytest.approx(26 / 40)
     with pytest.raises(ValueError, match="cell_m"):
         witness(m, log, 200.0)  # a cell wider than a step: no path could move
     assert pttr(log) <= b.pttr + 1e-9
     assert standoff_error_m(log) >= b.standoff_error_m - 1e-9
-    assert b.standoff_error_m > plain.standoff_error_m
+    assert b.standoff_error_m > nodyn.standoff_error_m > plain.standoff_error_m
+
+
+def test_start_reach_holds_every_flyable_path() -> None:
+    """(c) with the start state: 300 random paths of the kinematic model (turn rate and
+    acceleration drawn within the limits every 0.5 s, speed clipped to its range, integrated
+    at 10 ms, a steady wind on top) are inside the start reach at every step, and flying
+    straight on at full acceleration reaches its far edge (it is tight)."""
+    from gcs.tools.bound import _start_reach
+
+    m = small_mission("ring", [(0.0, 0.0, 500.0)], [(5000.0, 0.0)])
+    u = m.uavs[0]
+    wind = np.array([4.0, -3.0])
+    dt, k_steps = 3.0, 12
+    sr = _start_reach(u, wind, 0.0, dt, k_steps, True)
+    rng = np.random.default_rng(7)
+    n, h = 300, 0.01
+    psi = np.full(n, u.heading_rad)
+    v = np.full(n, u.speed_mps)
+    x = np.zeros((n, 2))
+    pts = np.zeros((k_steps, n, 2))
+    per, hold = int(round(dt / h)), int(round(0.5 / h))
+    for i in range(per * (k_steps - 1)):
+        if i % hold == 0:
+            w = rng.uniform(u.turn_rate_min_radps, u.turn_rate_max_radps, n)
+            w[: n // 3] = u.turn_rate_max_radps * rng.choice([-1.0, 1.0], n // 3)
+            acc = rng.uniform(u.accel_min_mps2, u.accel_max_mps2, n)
+            acc[: n // 4] = u.accel_max_mps2
+        if i % per == 0:
+            pts[i // per] = x
+        v = np.clip(v + acc * h, u.speed_min_mps, u.speed_max_mps)
+        psi = psi + w * h
+        x = x + h * (v[:, None] * np.stack([np.cos(psi), np.sin(psi)], -1) + wind)
+    pts[-1] = x
+    for k in range(k_steps):
+        for p in pts[k]:
+            one = _Grid(np.array([p[0]]), np.array([p[1]]), 0.0)
+            assert sr.ok(one, k)[0, 0], (k, p)
+    straight = sr.x0 + wind * (k_steps - 1) * dt
+    far = sr.dist[k_steps - 1]
+    go = np.array([math.cos(u.heading_rad), math.sin(u.heading_rad)])
+    edge = _Grid(np.array([straight[0] + (far - 1.0) * go[0]]), np.array([straight[1]]), 0.0)
+    assert sr.ok(edge, k_steps - 1)[0, 0]
+    back = _Grid(np.array([straight[0] - 0.9 * far * go[0]]), np.array([straight[1]]), 0.0)
+    assert not sr.ok(back, k_steps - 1)[0, 0]  # behind the start heading: not in 33 s
+
+
+def test_segments_between_safe_points_miss_the_hills() -> None:
+    """The witness's hill test: 20000 random segments of at most a step between points it
+    calls safe never enter the grown hill (sampled every metre), and it calls safe points only
+    a few metres outside the grown hill (not half a step)."""
+    from gcs.tools.bound import _segment_safe
+
+    hill = HardThreat("h", (0.0, 0.0, 0.0), (900.0, 400.0, 1000.0), yaw_rad=0.6)
+    m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(0.0, 0.0)], hard=(hill,))
+    tm = ThreatMap.from_mission(m)
+    z, margin, seg = np.asarray(500.0), 90.0, 150.0
+    rng = np.random.default_rng(5)
+    a = rng.uniform(-1500.0, 1500.0, (200000, 2))
+    ang = rng.uniform(0.0, 2 * np.pi, a.shape[0])
+    length = seg * np.sqrt(rng.uniform(0.0, 1.0, a.shape[0]))
+    b = a + length[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+    keep = _segment_safe(tm, a, z, margin, seg) & _segment_safe(tm, b, z, margin, seg)
+    a, b = a[keep][:20000], b[keep][:20000]
+    near = tm.grown_f_xy(a, z, margin + 60.0)[:, 0] >= 0.0  # the segments that could touch
+    assert near.sum() > 300
+    tt = np.linspace(0.0, 1.0, 151)[:, None, None]
+    f = tm.grown_f_xy(a[None] + tt * (b - a)[None], z, margin)[..., 0]
+    assert (f < 0.0).all()
+    ring = tm.grown_f_xy(a, z, margin + 8.0)[:, 0] >= 0.0  # within 8 m of the grown hill
+    assert ring.any()
 
 
 def _detour(guidance: str) -> Mission:
@@ -71,7 +146,8 @@ def _detour(guidance: str) -> Mission:
 def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> None:
     """Both guidance laws and the witness path (a real path: checked here) score no better
     than the bound; the fine window (d) and the start reach (c) each tighten it, and it is
-    within 7 of 90 steps of the witness (the plain programme was 10 away)."""
+    within 3 of 90 steps of the witness (the plain programme is 6 away; before the witness's
+    exact hill test it was 7 and 10)."""
     logs = [_still_run(_detour(g), 90) for g in ("ring", "paper")]
     m = _detour("ring")
     b = compute_bound(m, logs[0], 100.0)
@@ -90,7 +166,7 @@ def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> Non
     assert np.mean(d <= PTTR_FACTOR * m.params.standoff_m) == pytest.approx(w.pttr)
     assert w.pttr <= b.pttr + 1e-9
     assert b.pttr < coarse.pttr < plain.pttr
-    assert b.pttr - w.pttr <= 7 / 90 + 1e-9 < plain.pttr - w.pttr
+    assert b.pttr - w.pttr <= 3 / 90 + 1e-9 < plain.pttr - w.pttr
 
 
 def test_reach_rectangles_are_the_squares_within_reach() -> None:

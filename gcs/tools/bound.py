@@ -89,6 +89,7 @@ BoolArray = NDArray[np.bool_]
 _BINS = 360
 DEFAULT_FINE = 4  # fine cells per coarse cell (side) in the window about the target
 DEFAULT_WINDOW_M = 2000.0  # the fine window's half-width
+DEFAULT_BLOCK = 1  # steps per block of (f)
 MARGIN_SHARE = 0.9  # the hills grown by this share of the mission's margin (module docstring)
 
 
@@ -105,6 +106,7 @@ class Bound:
     per_uav_pttr: FloatArray  # (S,)
     fine_m: float = math.nan  # the fine cell (= cell_m: none)
     margin_m: float = math.nan  # the hills' growth
+    block: int = 1  # steps per block of (f)
 
     def as_dict(self) -> dict[str, Any]:
         return dict(
@@ -119,6 +121,7 @@ class Bound:
                     "per_uav_pttr": self.per_uav_pttr,
                     "fine_m": self.fine_m,
                     "margin_m": self.margin_m,
+                    "block": self.block,
                 }
             )
         )
@@ -217,24 +220,84 @@ def _free_cells(threats: ThreatMap, grid: _Grid, z: float, margin_m: float) -> B
     return free
 
 
-def _forward_reach(
-    grid: _Grid, free: BoolArray, x0: FloatArray, step_m: float, k_steps: int, use_start: bool
-) -> list[BoolArray]:
-    """Cells a real path from x0 can be in at each step k (a superset; module docstring, (c)):
-    free, within k step_m of x0 (``use_start``) and within one step of the set before. The list
-    ends (its last set holds for every later step) once the sets stop changing."""
-    dmin0, _ = grid.square_dist(x0)
-    reach = [dmin0 <= 0.0]
-    far = float(np.hypot(np.ptp(grid.xs) + grid.g, np.ptp(grid.ys) + grid.g))
-    rects = _reach_rects(step_m / grid.g)
-    for k in range(1, k_steps):
-        cur = free & _grow_max(reach[-1].view(np.uint8), rects, 0.0).astype(bool)
-        if use_start:
-            cur &= dmin0 <= k * step_m + 1e-6
-        if np.array_equal(cur, reach[-1]) and (not use_start or k * step_m >= far):
-            break
-        reach.append(cur)
-    return reach
+@dataclass(frozen=True)
+class _StartReach:
+    """(c) with the start state: where x_k can be (module docstring). ``dist[k]``: the farthest
+    x_k can be from the drifted start x0 + w t_k; ``h[k, d]``: the most of (x_k - x0 - w t_k)
+    . u_d for the directions ``u[d]`` (steps k < h.shape[0]); ``dt`` the step (s)."""
+
+    x0: FloatArray  # (2,) start, ENU m
+    wind: FloatArray  # (2,) steady wind, m/s
+    dt: float
+    dist: FloatArray  # (K,)
+    h: FloatArray  # (KH, D)
+    u: FloatArray  # (D, 2)
+
+    def ok(self, grid: _Grid, k: int, sl: tuple[slice, slice] | None = None) -> BoolArray:
+        """Cells of ``grid`` whose closed squares may hold x_k (all constraints at once)."""
+        c = self.x0 + self.wind * (k * self.dt)
+        dmin, _ = grid.square_dist(c)
+        ok: BoolArray = dmin <= self.dist[k] + 1e-6
+        if k < self.h.shape[0] and ok.any():
+            ii, jj = np.nonzero(ok)  # only the cells inside the disc
+            i0, i1, j0, j1 = ii.min(), ii.max() + 1, jj.min(), jj.max() + 1
+            dx = (grid.xs[i0:i1] - c[0])[:, None]
+            dy = (grid.ys[j0:j1] - c[1])[None, :]
+            half = 0.5 * grid.g
+            box = ok[i0:i1, j0:j1]
+            for d in range(self.u.shape[0]):
+                ux, uy = self.u[d]
+                # the square's least (p - c) . u: its centre's less half a side per axis
+                box &= dx * ux + dy * uy - half * (abs(ux) + abs(uy)) <= self.h[k, d] + 1e-6
+        return ok
+
+
+def _start_reach(
+    u: Any,
+    wind_mps: FloatArray,
+    extra_mps: float,
+    dt: float,
+    k_steps: int,
+    dynamics: bool,
+    heading_s: float = 120.0,
+    n_dir: int = 72,
+    sub_s: float = 0.01,
+) -> _StartReach:
+    """The start reach of (c) for UAV ``u`` (a :class:`~gcs.mission.UavSpec`). Air-relative
+    velocity v (cos psi, sin psi) with psi within omega t of the start heading psi_0 (omega the
+    larger turn-rate limit) and v between max(v_min, v_0 + a_min t) and min(v_max, v_0 + a_max
+    t); the ground moves by the steady wind w on top, and by at most ``extra_mps`` (gusts) in
+    any direction. For a direction u at angle phi from psi_0, v . u <= f(t) = the most of v
+    cos(max(|phi| - omega t, 0)) over the speeds; f does not decrease in t, so the right-hand
+    sums of f over ``sub_s`` bound its integral. With ``dynamics`` off: v_max from the start,
+    any heading (the plain disc)."""
+    n = int(math.ceil(k_steps * dt / sub_s))
+    tau = sub_s * np.arange(1, n + 1)
+    if dynamics:
+        v_hi = np.minimum(u.speed_max_mps, u.speed_mps + u.accel_max_mps2 * tau)
+        v_lo = np.maximum(u.speed_min_mps, u.speed_mps + u.accel_min_mps2 * tau)
+    else:
+        v_hi = np.full(n, float(u.speed_max_mps))
+        v_lo = np.zeros(n)
+    per = int(round(dt / sub_s))
+    at = np.minimum(per * np.arange(k_steps), n)  # sums up to t_k
+    cum = np.concatenate([[0.0], np.cumsum(v_hi * sub_s)])
+    t_k = dt * np.arange(k_steps)
+    dist = cum[at] + extra_mps * t_k
+    kh = min(k_steps, int(heading_s / dt) + 1) if dynamics else 0
+    omega = max(abs(u.turn_rate_min_radps), abs(u.turn_rate_max_radps))
+    phi = 2.0 * np.pi * np.arange(n_dir) / n_dir
+    rel = np.abs((phi + np.pi) % (2.0 * np.pi) - np.pi)  # |phi| from the heading, [0, pi]
+    h = np.zeros((kh, n_dir))
+    if kh:
+        m = per * (kh - 1)
+        cosv = np.cos(np.maximum(rel[None, :] - omega * tau[:m, None], 0.0))
+        f = np.where(cosv >= 0.0, v_hi[:m, None] * cosv, v_lo[:m, None] * cosv)
+        cf = np.concatenate([np.zeros((1, n_dir)), np.cumsum(f * sub_s, axis=0)])
+        h = cf[per * np.arange(kh)] + extra_mps * t_k[:kh, None]
+    ang = u.heading_rad + phi
+    dirs = np.stack([np.cos(ang), np.sin(ang)], -1)
+    return _StartReach(np.asarray(u.position_m[:2], float), wind_mps, dt, dist, h, dirs)
 
 
 def _scores(sub: _Grid, t: FloatArray, r_sf: float) -> FloatArray:
@@ -245,6 +308,60 @@ def _scores(sub: _Grid, t: FloatArray, r_sf: float) -> FloatArray:
     return np.stack([(dmin <= PTTR_FACTOR * r_sf).astype(float), -c_err, -np.maximum(dmin, r_sf)])
 
 
+def _forward_reach(
+    grid: _Grid,
+    free: BoolArray,
+    x0: FloatArray,
+    start: _StartReach | None,
+    step_m: float,
+    k_steps: int,
+) -> list[BoolArray]:
+    """Cells a real path from x0 can be in at each step k (a superset; module docstring, (c)):
+    free, within the start reach (``start``; None: not used) and within one step of the set
+    before. The list ends (its last set holds for every later step) once the sets stop
+    changing and the start reach holds the whole grid from then on."""
+    dmin0, _ = grid.square_dist(x0)
+    reach = [dmin0 <= 0.0]
+    far = float(np.hypot(np.ptp(grid.xs) + grid.g, np.ptp(grid.ys) + grid.g))
+    rects = _reach_rects(step_m / grid.g)
+    for k in range(1, k_steps):
+        cur = free & _grow_max(reach[-1].view(np.uint8), rects, 0.0).astype(bool)
+        settled = True
+        if start is not None:
+            cur &= start.ok(grid, k)
+            w = float(np.hypot(*start.wind))
+            # the drifted disc holds the whole grid now and later (it grows faster than it drifts)
+            grows = start.dist[-1] - start.dist[k] >= w * start.dt * (k_steps - 1 - k) - 1e-6
+            settled = k >= start.h.shape[0] and start.dist[k] - w * k * start.dt >= far and grows
+        if settled and np.array_equal(cur, reach[-1]):
+            break
+        reach.append(cur)
+    return reach
+
+
+def _blocks(k_steps: int, block: int) -> list[tuple[int, list[tuple[int, int, float]]]]:
+    """Anchors k = 0, m, 2m, ... (m = ``block``) and the steps each scores, as (step, offset
+    from the anchor, weight): the anchor itself with weight 1; a step r steps after an anchor
+    and m - r before the next one with weight (m - r) / m at the first and r / m at the second
+    (the least of two bounds is at most their weighted mean, module docstring (f)); the last
+    anchor takes every step after it with weight 1."""
+    m = max(int(block), 1)
+    anchors = list(range(0, k_steps, m))
+    members: list[list[tuple[int, int, float]]] = [[] for _ in anchors]
+    for kk in range(k_steps):
+        b, r = divmod(kk, m)
+        if r == 0 or b + 1 >= len(anchors):
+            members[b].append((kk, r, 1.0))
+        else:
+            members[b].append((kk, r, (m - r) / m))
+            members[b + 1].append((kk, r - m, r / m))
+    return list(zip(anchors, members, strict=True))
+
+
+def _pad(rects: list[tuple[int, int]]) -> int:
+    return max(max(ra, rb) for ra, rb in rects)
+
+
 def compute_bound(
     mission: Mission,
     run: RunLog,
@@ -253,14 +370,18 @@ def compute_bound(
     window_m: float = DEFAULT_WINDOW_M,
     use_start: bool = True,
     margin_m: float | None = None,
+    block: int = DEFAULT_BLOCK,
+    dynamics: bool = True,
 ) -> Bound:
     """The bound for ``mission`` with the allocation and true target positions of ``run``.
 
     ``cell_m``: the coarse grid; ``fine_m``: the fine grid about the allocated target (default
     ``cell_m`` / 4; ``cell_m`` or more: none), ``window_m`` its half-width; ``use_start``: keep
-    each step's cells within a straight-line reach of the start; ``margin_m``: the hills'
-    growth (default half the mission's threat margin). ``fine_m=cell_m, use_start=False`` is
-    the plain one-step programme of the coarse grid."""
+    each step's cells within the reach of the start (c); ``dynamics``: that reach with the start
+    speed, heading, acceleration and turn-rate limits (else v_max in any direction);
+    ``margin_m``: the hills' growth (default 0.9 of the mission's threat margin); ``block``:
+    steps per block of (f). ``fine_m=cell_m, use_start=False, block=1`` is the plain one-step
+    programme of the coarse grid."""
     p = mission.params
     dt = p.dt_s
     r_sf = p.standoff_m
@@ -269,23 +390,27 @@ def compute_bound(
     g = grid.g
     f = int(round(cell_m / (cell_m / DEFAULT_FINE if fine_m is None else fine_m)))
     fine = f >= 2
+    gf = cell_m / f
+    fgrid = grid
     if fine:
-        gf = cell_m / f
         lo = grid.xs[0] - 0.5 * g + 0.5 * gf, grid.ys[0] - 0.5 * g + 0.5 * gf
         fgrid = _Grid(
             lo[0] + gf * np.arange(f * grid.xs.size), lo[1] + gf * np.arange(f * grid.ys.size), gf
         )
-        half_c = int(math.ceil(window_m / g))  # window half-width, coarse cells
+    half_c = int(math.ceil(window_m / g))  # window half-width, coarse cells
     tgt = run.target_true_m[..., :2]  # (K, N, 2)
     k_steps = run.n_steps
     threats = ThreatMap.from_mission(mission)
     wind = mission.wind
-    v_extra = wind.speed_mps
+    v_gust = 0.0
     if wind.gusts is not None:
-        v_extra += 3.0 * math.sqrt(2.0) * wind.gusts.intensity_mps
+        v_gust = 3.0 * math.sqrt(2.0) * wind.gusts.intensity_mps
         log.warning("bound: gusts are unbounded; ground speed taken as v_max + wind + 3 sigma")
+    v_extra = wind.speed_mps + v_gust
+    wind_v = np.asarray(wind.velocity_mps, float)
     n_uav = mission.n_uavs
     nx, ny = grid.shape
+    blocks = _blocks(k_steps, block)
     pttr_s = np.zeros(n_uav)
     err_s = np.full(n_uav, np.nan)
     asd_s = np.full(n_uav, np.nan)
@@ -294,25 +419,34 @@ def compute_bound(
         step_m = (u.speed_max_mps + v_extra) * dt
         x0 = np.asarray(u.position_m[:2], float)
         z = float(u.position_m[2])
+        sr = _start_reach(u, wind_v, v_gust, dt, k_steps, dynamics) if use_start else None
         free = _free_cells(threats, grid, z, margin)
-        reach = _forward_reach(grid, free, x0, step_m, k_steps, use_start)
-        rects = _reach_rects(step_m / g)
+        reach = _forward_reach(grid, free, x0, sr, step_m, k_steps)
+
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
-        if fine:
-            free_f = _free_cells(threats, fgrid, z, margin)
-            rects_f = _reach_rects(step_m / gf)
-            pad = max(max(ra, rb) for ra, rb in rects_f)
-        w_c = np.zeros((3, nx, ny))  # W_{k+1} on the coarse grid
-        w_f: FloatArray | None = None  # W_{k+1} on the fine window box_f
+        free_f = _free_cells(threats, fgrid, z, margin) if fine else free
+        rects_b = _reach_rects(block * step_m / g)
+        rects_bf = _reach_rects(block * step_m / gf)
+        pad_b = _pad(rects_bf)
+
+        w_c: FloatArray | None = None  # W at the next anchor, coarse grid
+        w_f: FloatArray | None = None  # W at the next anchor, on the fine box box_f
         box_f = (0, 0, 0, 0)
         start_f = np.zeros(0, bool)
-        for k in range(k_steps - 1, -1, -1):
+        for k, members in reversed(blocks):
             fwd = reach[min(k, len(reach) - 1)]
-            last = k == k_steps - 1
-            own = _scores(grid, tgt[k, a[k]], r_sf) if valid[k] else np.zeros((3, nx, ny))
+            own = np.zeros((3, nx, ny))
+            for kk, j, wt in members:
+                if not valid[kk]:
+                    continue
+                sc = _scores(grid, tgt[kk, a[kk]], r_sf)
+                if j:  # (f): x_kk is within |j| steps of x_k
+                    sc[:, ~reach[min(kk, len(reach) - 1)]] = -np.inf
+                    sc = _grow_max(sc, _reach_rects(abs(j) * step_m / g), -np.inf)
+                own += wt * sc
             nxt_c = w_c
-            w_c = own if last else own + _grow_max(w_c, rects, -np.inf)
+            w_c = own if nxt_c is None else own + _grow_max(nxt_c, rects_b, -np.inf)
             new_f: FloatArray | None = None
             if fine and valid[k]:
                 # the fine window: coarse cells within half_c of the target, f x f fine each
@@ -321,11 +455,33 @@ def compute_bound(
                 c1 = np.minimum(ci.astype(int) + half_c + 1, (nx, ny))
                 i0, j0, i1, j1 = f * c0[0], f * c0[1], f * c1[0], f * c1[1]
                 sub = _Grid(fgrid.xs[i0:i1], fgrid.ys[j0:j1], gf)
-                own_f = _scores(sub, tgt[k, a[k]], r_sf)
-                if not last:
-                    # W_{k+1} on the box grown by the reach: fine where known, else coarse
-                    p0, q0 = max(i0 - pad, 0), max(j0 - pad, 0)
-                    p1, q1 = min(i1 + pad, f * nx), min(j1 + pad, f * ny)
+                own_f = np.zeros((3, i1 - i0, j1 - j0))
+                for kk, j, wt in members:
+                    if not valid[kk]:
+                        continue
+                    if not j:
+                        own_f += wt * _scores(sub, tgt[kk, a[kk]], r_sf)
+                        continue
+                    rj = _reach_rects(abs(j) * step_m / gf)
+                    pj = _pad(rj)
+                    p0, q0 = max(i0 - pj, 0), max(j0 - pj, 0)
+                    p1, q1 = min(i1 + pj, f * nx), min(j1 + pj, f * ny)
+                    big = _Grid(fgrid.xs[p0:p1], fgrid.ys[q0:q1], gf)
+                    sc = _scores(big, tgt[kk, a[kk]], r_sf)  # -inf where x_kk cannot be
+                    fk = reach[min(kk, len(reach) - 1)]
+                    ok = (
+                        free_f[p0:p1, q0:q1] & fk[np.arange(p0, p1) // f][:, np.arange(q0, q1) // f]
+                    )
+                    if sr is not None:
+                        ok &= sr.ok(big, kk)
+                    sc[:, ~ok] = -np.inf
+                    sc = _grow_max(sc, rj, -np.inf)
+                    own_f += wt * sc[:, i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
+                if nxt_c is not None:
+                    # W at the next anchor on the box grown by the reach: fine where known,
+                    # else coarse
+                    p0, q0 = max(i0 - pad_b, 0), max(j0 - pad_b, 0)
+                    p1, q1 = min(i1 + pad_b, f * nx), min(j1 + pad_b, f * ny)
                     ii, jj = np.arange(p0, p1) // f, np.arange(q0, q1) // f
                     nxt = nxt_c[:, ii][:, :, jj]
                     if w_f is not None:
@@ -336,11 +492,11 @@ def compute_bound(
                             nxt[:, u0 - p0 : u1 - p0, v0 - q0 : v1 - q0] = w_f[
                                 :, u0 - b0 : u1 - b0, v0 - d0 : v1 - d0
                             ]
-                    grown = _grow_max(nxt, rects_f, -np.inf)
+                    grown = _grow_max(nxt, rects_bf, -np.inf)
                     own_f = own_f + grown[:, i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
                 ok = free_f[i0:i1, j0:j1] & fwd[np.arange(i0, i1) // f][:, np.arange(j0, j1) // f]
-                if use_start:
-                    ok &= sub.square_dist(x0)[0] <= k * step_m + 1e-6
+                if sr is not None:
+                    ok &= sr.ok(sub, k)
                 own_f[:, ~ok] = -np.inf
                 new_f = own_f
                 # the coarse cells of the box: the most of their fine cells' bounds
@@ -352,6 +508,7 @@ def compute_bound(
                     start_f = sub.square_dist(x0)[0] <= 0.0
             w_f = new_f
             w_c[:, ~fwd] = -np.inf
+        assert w_c is not None
         start = reach[0]
         w0 = w_c[:, start].min(axis=1)
         if w_f is not None and start_f.any():
@@ -385,8 +542,9 @@ def compute_bound(
         cell_m=cell_m,
         steps=k_steps,
         per_uav_pttr=pttr_s,
-        fine_m=cell_m / f if fine else cell_m,
+        fine_m=gf if fine else cell_m,
         margin_m=margin,
+        block=block,
     )
 
 
@@ -593,11 +751,12 @@ def witness(
     cell_m: float = 50.0,
     margin_m: float | None = None,
     trace: bool = False,
+    dynamics: bool = True,
 ) -> Witness:
     """The best PTTR of real paths of a strict programme: from each UAV's start, then from cell
     centre to cell centre at most v_max dt apart (a straight segment flown at up to v_max), on
-    centres outside every hill grown by the bound's margin + v_max dt / 2 + a cell (so the
-    segments keep the margin; :func:`path_clearance_m` checks it), scored exactly at the
+    centres from which no segment of v_max dt can enter a hill grown by the bound's margin
+    (:func:`_segment_safe`; :func:`path_clearance_m` checks it), scored exactly at the
     centres. Minimum speed and turn limits are dropped as in the bound, so this is no bound of
     a following law; it is a real path the bound must not beat (the relaxed optimum lies
     between the two)."""
@@ -610,6 +769,7 @@ def witness(
     tgt = run.target_true_m[..., :2]
     k_steps = run.n_steps
     gx, gy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
+    far = float(np.hypot(np.ptp(grid.xs), np.ptp(grid.ys)))
     per = np.zeros(mission.n_uavs)
     paths = np.zeros((k_steps, mission.n_uavs, 2)) if trace else None
     for s, u in enumerate(mission.uavs):
@@ -618,12 +778,13 @@ def witness(
             raise ValueError(f"witness: cell_m {cell_m:g} m, expected at most v_max dt {step_m:g}")
         x0 = np.asarray(u.position_m[:2], float)
         z = np.asarray(u.position_m[2], float)
-        if threats.n_hard:
-            buf = margin + 0.5 * step_m + cell_m
-            f = threats.grown_f_xy(np.stack([gx, gy], -1), z, buf)
-            ok = ~(f >= 0.0).any(axis=-1)
-        else:
-            ok = np.ones(grid.shape, bool)
+        ok = _segment_safe(threats, np.stack([gx, gy], -1), z, margin, step_m)
+        if not _segment_safe(threats, x0, z, margin, step_m):
+            raise ValueError(f"witness: {u.name} starts within a step of a hill")
+        sr = _start_reach(u, np.zeros(2), 0.0, dt, k_steps, dynamics)
+        pts = _Grid(grid.xs, grid.ys, 0.0)  # the centres as points
+        # the bound's start reach (c) can exclude a centre at k < k_bind only
+        k_bind = max(sr.h.shape[0], int(np.searchsorted(sr.dist, far)))
         rects = [(a - 1, b - 1) for a, b in _reach_rects(step_m / cell_m)]  # centre distance
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
@@ -635,10 +796,12 @@ def witness(
             if valid[k]:
                 t = tgt[k, a[k]]
                 v = v + (np.hypot(gx - t[0], gy - t[1]) <= r_pttr)
-            v = np.where(ok, v, -np.inf)
+            v = np.where(ok & sr.ok(pts, k) if k < k_bind else ok, v, -np.inf)
             if trace:
                 hist.insert(0, v.astype(np.float32))
         first = (np.hypot(gx - x0[0], gy - x0[1]) <= step_m) & ok
+        if k_steps > 1:
+            first &= sr.ok(pts, 1)
         s0 = float(valid[0] and np.hypot(*(x0 - tgt[0, a[0]])) <= r_pttr)
         per[s] = (s0 + float(v[first].max())) / k_steps
         if paths is not None:
@@ -663,6 +826,28 @@ def witness(
                             best, bij = float(nxt[ii, jj]), (ii, jj)
                 i, j = bij
     return Witness(float(np.mean(per)), per, paths, cell_m)
+
+
+def _segment_safe(
+    threats: ThreatMap, xy: FloatArray, z: FloatArray, margin_m: float, seg_m: float
+) -> BoolArray:
+    """Points (..., 2) at height z from which every segment of at most ``seg_m`` to another
+    such point stays outside every hill grown by ``margin_m``. The hill's section at z is an
+    ellipse E (semi-axes A >= B, in the grown F: (u/a)^2 + (v/b)^2 < q, q = 1 - (dz/c)^2, a, b, c
+    the grown semi-axes); the map (u/A, v/B) takes E to the unit disc and shortens no segment
+    less than 1/B, and a segment from outside the disc of radius lambda to outside it that meets
+    the unit disc is at least 2 sqrt(lambda^2 - 1) long. So points with (u/A)^2 + (v/B)^2 >
+    lambda^2 = 1 + (seg / 2B)^2, i.e. F < -(seg / 2 min(a, b))^2 (q cancels), are safe."""
+    out = np.ones(xy.shape[:-1], bool)
+    if not threats.n_hard:
+        return out
+    f = threats.grown_f_xy(np.asarray(xy, float), np.asarray(z, float), margin_m)
+    ax = threats.hard_semi_axes_m + margin_m
+    q = 1.0 - ((np.asarray(z, float) - threats.hard_center_m[:, 2]) / ax[:, 2]) ** 2
+    need = (seg_m / (2.0 * np.minimum(ax[:, 0], ax[:, 1]))) ** 2
+    safe = (q <= 0.0) | (f < -need)
+    out &= safe.all(axis=-1)
+    return out
 
 
 def path_clearance_m(mission: Mission, paths_m: FloatArray, margin_m: float) -> float:
