@@ -90,6 +90,7 @@ _BINS = 360
 DEFAULT_FINE = 4  # fine cells per coarse cell (side) in the window about the target
 DEFAULT_WINDOW_M = 2000.0  # the fine window's half-width
 DEFAULT_BLOCK = 1  # steps per block of (f)
+DEFAULT_WITNESS_WINDOW_M = 3000.0  # the witness path keeps this near its target
 MARGIN_SHARE = 0.9  # the hills grown by this share of the mission's margin (module docstring)
 
 
@@ -748,82 +749,124 @@ class Witness:
 def witness(
     mission: Mission,
     run: RunLog,
-    cell_m: float = 50.0,
+    cell_m: float = 25.0,
     margin_m: float | None = None,
     trace: bool = False,
     dynamics: bool = True,
+    window_m: float | None = DEFAULT_WITNESS_WINDOW_M,
 ) -> Witness:
     """The best PTTR of real paths of a strict programme: from each UAV's start, then from cell
     centre to cell centre at most v_max dt apart (a straight segment flown at up to v_max), on
     centres from which no segment of v_max dt can enter a hill grown by the bound's margin
-    (:func:`_segment_safe`; :func:`path_clearance_m` checks it), scored exactly at the
-    centres. Minimum speed and turn limits are dropped as in the bound, so this is no bound of
-    a following law; it is a real path the bound must not beat (the relaxed optimum lies
-    between the two)."""
+    (:func:`_segment_safe`; :func:`path_clearance_m` checks it) and inside the bound's start
+    reach (c) (``dynamics`` as there), scored exactly at the centres. So the path is in the
+    bound's relaxed set and the bound must not be below it (the relaxed optimum lies between
+    the two); turn and speed limits after the start are dropped as in the bound, so it is no
+    bound of a following law. ``window_m``: the path keeps within this of its target (and,
+    until it can have arrived, of its start) on each axis; None: anywhere on the grid."""
     p = mission.params
     dt = p.dt_s
     r_pttr = PTTR_FACTOR * p.standoff_m
     margin = MARGIN_SHARE * p.threat_margin_m if margin_m is None else float(margin_m)
     grid = _grid(mission, run, cell_m, margin)
+    nx, ny = grid.shape
     threats = ThreatMap.from_mission(mission)
     tgt = run.target_true_m[..., :2]
     k_steps = run.n_steps
-    gx, gy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
     far = float(np.hypot(np.ptp(grid.xs), np.ptp(grid.ys)))
     per = np.zeros(mission.n_uavs)
     paths = np.zeros((k_steps, mission.n_uavs, 2)) if trace else None
+    org = np.array([grid.xs[0], grid.ys[0]])
     for s, u in enumerate(mission.uavs):
         step_m = u.speed_max_mps * dt
         if cell_m > step_m:
             raise ValueError(f"witness: cell_m {cell_m:g} m, expected at most v_max dt {step_m:g}")
         x0 = np.asarray(u.position_m[:2], float)
         z = np.asarray(u.position_m[2], float)
-        ok = _segment_safe(threats, np.stack([gx, gy], -1), z, margin, step_m)
+        ok = np.zeros(grid.shape, bool)
+        for i in range(0, nx, 256):  # in row chunks (memory)
+            xy = np.stack(np.meshgrid(grid.xs[i : i + 256], grid.ys, indexing="ij"), -1)
+            ok[i : i + 256] = _segment_safe(threats, xy, z, margin, step_m)
         if not _segment_safe(threats, x0, z, margin, step_m):
             raise ValueError(f"witness: {u.name} starts within a step of a hill")
         sr = _start_reach(u, np.zeros(2), 0.0, dt, k_steps, dynamics)
-        pts = _Grid(grid.xs, grid.ys, 0.0)  # the centres as points
         # the bound's start reach (c) can exclude a centre at k < k_bind only
         k_bind = max(sr.h.shape[0], int(np.searchsorted(sr.dist, far)))
         rects = [(a - 1, b - 1) for a, b in _reach_rects(step_m / cell_m)]  # centre distance
+        pad = max(max(ra, rb) for ra, rb in rects)
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
-        v = np.zeros(grid.shape)
-        hist: list[FloatArray] = []
+        boxes: list[tuple[int, int, int, int]] = []
+        last_t = x0
+        for k in range(k_steps):
+            if window_m is None:
+                boxes.append((0, nx, 0, ny))
+                continue
+            t = tgt[k, a[k]] if valid[k] else last_t
+            last_t = t
+            lo, hi = t - window_m, t + window_m
+            if sr.dist[k] < np.hypot(*(x0 - t)) - 0.5 * window_m:  # not yet arrived
+                lo, hi = np.minimum(lo, x0 - window_m), np.maximum(hi, x0 + window_m)
+            i0, j0 = np.clip(np.floor((lo - org) / cell_m).astype(int), 0, (nx, ny))
+            i1, j1 = np.clip(np.ceil((hi - org) / cell_m).astype(int) + 1, 0, (nx, ny))
+            boxes.append((int(i0), int(i1), int(j0), int(j1)))
+        v = np.zeros(0)
+        hist: list[FloatArray] = [np.zeros(0)] * k_steps
         for k in range(k_steps - 1, 0, -1):
+            i0, i1, j0, j1 = boxes[k]
+            sub = _Grid(grid.xs[i0:i1], grid.ys[j0:j1], 0.0)  # the centres as points
             if k < k_steps - 1:
-                v = _grow_max(v, rects, -np.inf)
+                b0, b1, d0, d1 = boxes[k + 1]
+                p0, p1 = max(i0 - pad, 0), min(i1 + pad, nx)
+                q0, q1 = max(j0 - pad, 0), min(j1 + pad, ny)
+                big = np.full((p1 - p0, q1 - q0), -np.inf)
+                u0, u1, v0, v1 = max(b0, p0), min(b1, p1), max(d0, q0), min(d1, q1)
+                if u0 < u1 and v0 < v1:
+                    big[u0 - p0 : u1 - p0, v0 - q0 : v1 - q0] = v[
+                        u0 - b0 : u1 - b0, v0 - d0 : v1 - d0
+                    ]
+                v = _grow_max(big, rects, -np.inf)[i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
+            else:
+                v = np.zeros((i1 - i0, j1 - j0))
             if valid[k]:
                 t = tgt[k, a[k]]
-                v = v + (np.hypot(gx - t[0], gy - t[1]) <= r_pttr)
-            v = np.where(ok & sr.ok(pts, k) if k < k_bind else ok, v, -np.inf)
+                d = np.hypot((sub.xs - t[0])[:, None], (sub.ys - t[1])[None, :])
+                v = v + (d <= r_pttr)
+            mask = ok[i0:i1, j0:j1]
+            if k < k_bind:
+                mask = mask & sr.ok(sub, k)
+            v = np.where(mask, v, -np.inf)
             if trace:
-                hist.insert(0, v.astype(np.float32))
-        first = (np.hypot(gx - x0[0], gy - x0[1]) <= step_m) & ok
-        if k_steps > 1:
-            first &= sr.ok(pts, 1)
+                hist[k] = v.astype(np.float32)
+        i0, i1, j0, j1 = boxes[1] if k_steps > 1 else boxes[0]
+        d0 = np.hypot((grid.xs[i0:i1] - x0[0])[:, None], (grid.ys[j0:j1] - x0[1])[None, :])
+        first = (d0 <= step_m) & np.isfinite(v) if k_steps > 1 else np.zeros(d0.shape, bool)
         s0 = float(valid[0] and np.hypot(*(x0 - tgt[0, a[0]])) <= r_pttr)
-        per[s] = (s0 + float(v[first].max())) / k_steps
+        best = float(v[first].max()) if first.any() else 0.0
+        per[s] = (s0 + best) / k_steps
         if paths is not None:
-            paths[0, s] = x0
-            cur = np.flatnonzero(np.where(first, v, -np.inf) == v[first].max())[0]
-            i, j = np.unravel_index(cur, grid.shape)
+            paths[:, s] = x0
+            if not first.any():
+                continue
+            cur = np.flatnonzero(np.where(first, v, -np.inf) == best)[0]
+            ci, cj = np.unravel_index(cur, first.shape)
+            i, j = int(ci) + i0, int(cj) + j0
             for k in range(1, k_steps):
                 paths[k, s] = (grid.xs[i], grid.ys[j])
                 if k == k_steps - 1:
                     break
-                nxt = hist[k]  # W_{k+1}
-                di = np.arange(-rects[-1][0] - 1, rects[-1][0] + 2)
-                best, bij = -np.inf, (i, j)
-                for ddi in di:
-                    for ddj in range(-rects[0][1] - 1, rects[0][1] + 2):
+                b0, b1, d0_, d1 = boxes[k + 1]
+                nxt = hist[k + 1]  # W_{k+1} on its box
+                bv, bij = -np.inf, (i, j)
+                for ddi in range(-pad, pad + 1):
+                    for ddj in range(-pad, pad + 1):
                         ii, jj = i + ddi, j + ddj
-                        if not (0 <= ii < grid.shape[0] and 0 <= jj < grid.shape[1]):
+                        if not (b0 <= ii < b1 and d0_ <= jj < d1):
                             continue
                         if math.hypot(ddi, ddj) * cell_m > step_m + 1e-9:
                             continue
-                        if nxt[ii, jj] > best:
-                            best, bij = float(nxt[ii, jj]), (ii, jj)
+                        if nxt[ii - b0, jj - d0_] > bv:
+                            bv, bij = float(nxt[ii - b0, jj - d0_]), (ii, jj)
                 i, j = bij
     return Witness(float(np.mean(per)), per, paths, cell_m)
 
