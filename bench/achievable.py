@@ -1,13 +1,15 @@
 """How far the bound is from a real path: the witness beside the bound and the run.
 
-    python bench/achievable.py --mission missions/paper-4uav.yaml [--cell-m 50] [--guidance ring]
+    python bench/achievable.py --mission missions/paper-4uav.yaml [--cell-m 25] [--guidance ring]
+        [--alpha 1] [--fine-m 25] [--no-dynamics] [--run-log RUN.npz]
 
-With the allocation of a true-states run of the given guidance, prints the run's PTTR, the
-PTTR of the best real path of the strict programme :func:`gcs.tools.bound.witness` (centre to
-centre at most v_max dt apart, hills grown by the bound's margin + half a step + a cell; no
-minimum speed or turn limit: a lower estimate of what the bound relaxes to, not of a following
-law) and the bound of ``standoff-gcs bound``. The relaxed optimum lies between the last two;
-their distance is the bound's remaining slack. Per-UAV figures and CPU seconds of each.
+With the allocation of a true-states run of the given guidance (or of ``--run-log``), prints
+the run's PTTR, the PTTR of the best real path of the strict programme
+:func:`gcs.tools.bound.witness` (centre to centre at most v_max dt apart, no segment into a
+hill grown by the bound's margin, inside the bound's start reach; no turn or speed limit after
+the start: a member of the set the bound relaxes to, not a following law's path) and the bound
+of ``standoff-gcs bound``. The relaxed optimum lies between the last two; their distance is the
+bound's remaining slack. Per-UAV steps lost (out of 1.8 R_sf) and CPU seconds of each.
 """
 
 from __future__ import annotations
@@ -16,39 +18,122 @@ import argparse
 import time
 from dataclasses import replace
 
-from gcs.metrics import pttr
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.metrics import PTTR_FACTOR, RunLog, pttr
+from gcs.mission import Mission
 from gcs.mission_file import load_mission
+from gcs.threats import ThreatMap
 from gcs.tools.bound import compute_bound, true_states_run, witness
+from gcs.tools.closed_loop import with_alpha
+
+FloatArray = NDArray[np.float64]
+
+
+def fly(mission: Mission, paths_m: FloatArray, sub_s: float = 0.1) -> tuple[FloatArray, FloatArray]:
+    """Fly each UAV's witness path with the mission's kinematic limits (speed, acceleration, turn
+    rate; from its start speed and heading; the autopilot's lags left out): each 3 s step holds
+    the constant (turn rate, acceleration) pair of a 41 x 9 grid over the limits that ends
+    nearest the path's next point, looking one more point ahead (half weight). Returns the flown
+    positions at the steps (K, S, 2) and, sampled every ``sub_s``, the whole track (T, S, 2).
+    Still air only (the missions measured here have none)."""
+    dt = mission.params.dt_s
+    k_steps, n_uav = paths_m.shape[:2]
+    n_sub = int(round(dt / sub_s))
+    out = np.zeros((k_steps, n_uav, 2))
+    track = np.zeros((k_steps * n_sub, n_uav, 2))
+    for s, u in enumerate(mission.uavs):
+        w = np.linspace(u.turn_rate_min_radps, u.turn_rate_max_radps, 41)
+        acc = np.linspace(u.accel_min_mps2, u.accel_max_mps2, 9)
+        ww, aa = (g.ravel() for g in np.meshgrid(w, acc, indexing="ij"))
+        x, psi, v = np.asarray(u.position_m[:2], float), u.heading_rad, u.speed_mps
+        out[0, s] = x
+        for k in range(1, k_steps):
+            # every candidate's state after each substep (exact enough at 0.1 s)
+            xs = np.repeat(x[None], ww.size, 0)
+            ps = np.full(ww.size, psi)
+            vs = np.full(ww.size, v)
+            seg = np.zeros((n_sub, ww.size, 2))
+            for i in range(n_sub):
+                vs = np.clip(vs + aa * sub_s, u.speed_min_mps, u.speed_max_mps)
+                ps = ps + ww * sub_s
+                xs = xs + sub_s * vs[:, None] * np.stack([np.cos(ps), np.sin(ps)], -1)
+                seg[i] = xs
+            cost = np.hypot(*(xs - paths_m[k, s]).T)
+            if k + 1 < k_steps:  # where holding on another step would end
+                ahead = xs + dt * vs[:, None] * np.stack([np.cos(ps), np.sin(ps)], -1)
+                cost = cost + 0.5 * np.hypot(*(ahead - paths_m[k + 1, s]).T)
+            b = int(np.argmin(cost))
+            x, psi, v = xs[b], float(ps[b]), float(vs[b])
+            out[k, s] = x
+            track[(k - 1) * n_sub : k * n_sub, s] = seg[:, b]
+        track[(k_steps - 1) * n_sub :, s] = x
+    return out, track
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", required=True)
-    ap.add_argument("--cell-m", type=float, default=50.0, help="the witness's cell (50 m)")
+    ap.add_argument("--cell-m", type=float, default=25.0, help="the witness's cell (25 m)")
     ap.add_argument("--bound-cell-m", type=float, default=100.0, help="the bound's (100 m)")
+    ap.add_argument("--fine-m", type=float, default=None, help="the bound's fine cell (25 m)")
     ap.add_argument("--guidance", default=None, help="paper or ring (default: the mission's)")
+    ap.add_argument("--alpha", type=float, default=None)
+    ap.add_argument("--run-log", default=None, help="a RunLog (.npz) instead of flying one")
+    ap.add_argument("--no-dynamics", action="store_true", help="start reach without (c)'s limits")
     args = ap.parse_args()
     m = load_mission(args.mission, include_truth=True)
     if args.guidance is not None:
         m = replace(m, params=replace(m.params, guidance=args.guidance))
-    log = true_states_run(m, 1)
+    if args.alpha is not None:
+        m = with_alpha(m, args.alpha)
+    log = RunLog.load(args.run_log) if args.run_log else true_states_run(m, 1)
+    dyn = not args.no_dynamics
     t = time.process_time()
-    w = witness(m, log, args.cell_m)
+    w = witness(m, log, args.cell_m, dynamics=dyn, trace=True)
     tw = time.process_time() - t
+    assert w.paths_m is not None
+    flown, track = fly(m, w.paths_m)
     t = time.process_time()
-    b = compute_bound(m, log, args.bound_cell_m)
+    b = compute_bound(m, log, args.bound_cell_m, fine_m=args.fine_m, dynamics=dyn)
     tb = time.process_time() - t
+    k = log.n_steps
+    tg = log.target_true_m[np.arange(k)[:, None], np.clip(log.assignment, 0, None), :2]
+    d = np.hypot(*(log.uav_position_m[..., :2] - tg).transpose(2, 0, 1))
+    r_in = PTTR_FACTOR * m.params.standoff_m
+    run_in = ((d <= r_in) & (log.assignment >= 0)).sum(axis=0)
+    fd = np.hypot(*(flown - tg).transpose(2, 0, 1))
+    fly_in = ((fd <= r_in) & (log.assignment >= 0)).sum(axis=0)
+    threats = ThreatMap.from_mission(m)
+    clear = min(
+        float(
+            np.min(
+                threats.hard_clearance_m(
+                    np.concatenate([track[:, s], np.full((track.shape[0], 1), u.position_m[2])], -1)
+                )
+            )
+        )
+        for s, u in enumerate(m.uavs)
+    )
 
-    def per(x: object) -> str:
-        return " ".join(f"{v:.4f}" for v in x)  # type: ignore[attr-defined]
+    def lost(x: object) -> str:
+        return " ".join(f"{k - v:.0f}" for v in x)  # type: ignore[attr-defined]
 
-    print(f"{m.name} ({m.params.guidance} allocation): run PTTR {pttr(log):.4f}")
+    print(f"{m.name} ({m.params.guidance} allocation, {k} steps): run PTTR {pttr(log):.4f}")
+    print(f"  run: steps lost per UAV {lost(run_in)}")
     print(
-        f"  witness ({args.cell_m:g} m): {w.pttr:.4f} (per UAV {per(w.per_uav_pttr)}), {tw:.1f} s"
+        f"  witness ({args.cell_m:g} m): {w.pttr:.4f} (lost {lost(w.per_uav_pttr * k)}), "
+        f"{tw:.1f} s CPU"
     )
     print(
-        f"  bound ({b.cell_m:g}/{b.fine_m:g} m): {b.pttr:.4f} (per UAV {per(b.per_uav_pttr)}), "
-        f"{tb:.1f} s"
+        f"  witness flown with the turn, speed and acceleration limits: "
+        f"{float(np.mean(fly_in)) / k:.4f} (lost {lost(fly_in)}), least hill clearance "
+        f"{clear:.1f} m (the bound's margin {b.margin_m:g} m)"
+    )
+    print(
+        f"  bound ({b.cell_m:g}/{b.fine_m:g} m, dynamics {'on' if dyn else 'off'}): {b.pttr:.4f} "
+        f"(lost {lost(b.per_uav_pttr * k)}), {tb:.1f} s CPU"
     )
 
 

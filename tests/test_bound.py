@@ -166,6 +166,11 @@ def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> Non
     assert np.mean(d <= PTTR_FACTOR * m.params.standoff_m) == pytest.approx(w.pttr)
     assert w.pttr <= b.pttr + 1e-9
     assert b.pttr < coarse.pttr < plain.pttr
+    blocked = compute_bound(m, logs[0], 100.0, block=3)  # (f): still a bound
+    for log in logs:
+        assert pttr(log) <= blocked.pttr + 1e-9
+        assert standoff_error_m(log) >= blocked.standoff_error_m - 1e-9
+    assert w.pttr <= blocked.pttr + 1e-9
     assert b.pttr - w.pttr <= 3 / 90 + 1e-9 < plain.pttr - w.pttr
 
 

@@ -7,9 +7,10 @@ with x_0 the UAV's start, |x_k+1 - x_k| <= v dt (v = v_max + the steady wind's s
 speed) and every x_k outside every hill grown by ``margin_m`` at the UAV's own (held) height.
 ``margin_m`` defaults to 0.9 of the mission's threat margin: the closed loop's hill filter holds
 the margin only to within its step (least clearance, true states: ring 96 m and paper 123 m of
-100 on paper-4uav; tests/test_bound.py checks the premise on every run it compares). Minimum
-speed, acceleration, turn rate and the autopilot's lags are dropped, and UAVs are bounded one
-by one (no separation), except AASD below.
+100 on paper-4uav; tests/test_bound.py checks the premise on every run it compares). The
+start state (speed, heading) with the acceleration and turn-rate limits bounds where x_k can be
+(c); after that minimum speed, acceleration, turn rate and the autopilot's lags are dropped, and
+UAVs are bounded one by one (no separation), except AASD below.
 
 Let U_k(x) be the best score-to-go of a real path at x at step k. W_k (per cell c) is a *bound*
 when W_k(c) >= U_k(x) for every x a real path can be at at step k and every cell whose closed
@@ -23,12 +24,23 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
 (b) scores: s_k(c) is the best over c's square: within 1.8 R_sf iff its nearest point is;
     |d - R_sf| no less than its least over the square (0 where the square spans the ring);
     max(d, R_sf) no less than max(d_min, R_sf).
-(c) reach from the start (does not accumulate): |x_k - x_0| <= k v dt, and x_k is outside the
+(c) reach from the start (does not accumulate): x_k is in the start reach S_k, outside the
     hills (a square wholly inside one grown hill -- its 4 corners inside; a hill's section at one
     height is an ellipse, convex -- holds no real point) and one step from x_k-1. So x_k's cells
-    are in R_k = free & {squares within k v dt of x_0} & reach(R_k-1), and W_k = -inf outside
-    R_k is still a bound. Without (c) the grid's slack of about one cell per step accumulated
-    from the start: a 100 m grid flew the approach at up to 97 m/s instead of 50.
+    are in R_k = free & {squares that meet S_k} & reach(R_k-1), and W_k = -inf outside R_k is
+    still a bound. S_k (:func:`_start_reach`): the UAV flies v (cos psi, sin psi) through the
+    air with psi(0) = psi_0, |psi'| <= omega (the larger turn-rate limit) and v between max(v_min,
+    v_0 + a_min t) and min(v_max, v_0 + a_max t) (v_0 the start airspeed), and the air moves by
+    the steady wind w (gusts: 3 sigma on top in any direction). So y = x_k - x_0 - w t_k is at
+    most D_k = int min(v_max, v_0 + a_max t) dt from 0, and for every direction u at angle phi
+    from psi_0, y . u <= int f dt with f(t) = the most of v cos(max(|phi| - omega t, 0)) over
+    those speeds (psi(t) is within omega t of psi_0, so cos(psi - phi) <= cos(max(|phi| -
+    omega t, 0))). f does not decrease (v_max's limit grows, the angle shrinks; where the cosine
+    is negative the least speed, which does not grow, is the most), so right-hand sums bound
+    the integrals. S_k is the disc D_k cut by 72 half-planes (kept for the first 120 s; the disc
+    after). A square meets a half-plane iff its least point along u does. Without (c) the
+    grid's slack of about one cell per step accumulated from the start: a 100 m grid flew the
+    approach at up to 97 m/s instead of 50.
 (d) two grids: a fine grid (``fine_m``, default a quarter of ``cell_m``) over a window
     (+-``window_m``, default 2 km) about the allocated target at each step, the coarse grid
     elsewhere. The fine W_k follows (a)-(c) with W_k+1 taken from the fine window of step k+1
@@ -41,6 +53,12 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     onto a box is 1-Lipschitz and the box's rim is outside the hills) that scores no worse
     (outside, every target is over 3 km away and the clamped point is nearer but still over
     3 km), so nothing is lost by leaving paths that leave the grid out (-inf outside).
+(f) blocks (``block`` m > 1; default 1, off: on paper-4uav and the knoll test it was looser,
+    0.9407 at m = 2 against 0.9401): W only at anchors k = 0, m, 2m, ..., moving m v dt between
+    them (the slack of one cell per block instead of per step), and a step k + r in between
+    scored from both anchors at once: its best score within r steps of x_k (resp. m - r of
+    x_k+m) among its own R cells is a bound from either side, so is their mean weighted
+    (m - r) / m and r / m, which is separable.
 
 Figures (definitions of :mod:`gcs.metrics`):
 
@@ -57,9 +75,10 @@ Figures (definitions of :mod:`gcs.metrics`):
   two followers the least spacing deviation over reachable pairs, for three or more 0.
 
 :func:`witness` flies the other side: the best real path of a strict programme (centre to
-centre at most v dt apart, hills grown further by half a step and a cell), a lower estimate
-of the relaxed optimum; the bound must not be below it (tests) and their distance is the
-bound's remaining slack. Vectorised numpy/scipy; paper-4uav takes under a minute on one core.
+centre at most v dt apart, no segment into a grown hill (:func:`_segment_safe`), inside S_k), a
+member of the relaxed set, so a lower estimate of the relaxed optimum; the bound must not be
+below it (tests) and their distance is the bound's remaining slack. Vectorised numpy/scipy;
+paper-4uav takes under a minute on one core.
 Frame: local ENU metres, seconds, radians.
 """
 
