@@ -19,57 +19,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from gcs.metrics import PTTR_FACTOR, RunLog, pttr
-from gcs.mission import Mission
 from gcs.mission_file import load_mission
-from gcs.threats import ThreatMap
 from gcs.tools.bound import compute_bound, true_states_run, witness
 from gcs.tools.closed_loop import with_alpha
-
-FloatArray = NDArray[np.float64]
-
-
-def fly(mission: Mission, paths_m: FloatArray, sub_s: float = 0.1) -> tuple[FloatArray, FloatArray]:
-    """Fly each UAV's witness path with the mission's kinematic limits (speed, acceleration, turn
-    rate; from its start speed and heading; the autopilot's lags left out): each 3 s step holds
-    the constant (turn rate, acceleration) pair of a 41 x 9 grid over the limits that ends
-    nearest the path's next point, looking one more point ahead (half weight). Returns the flown
-    positions at the steps (K, S, 2) and, sampled every ``sub_s``, the whole track (T, S, 2).
-    Still air only (the missions measured here have none)."""
-    dt = mission.params.dt_s
-    k_steps, n_uav = paths_m.shape[:2]
-    n_sub = int(round(dt / sub_s))
-    out = np.zeros((k_steps, n_uav, 2))
-    track = np.zeros((k_steps * n_sub, n_uav, 2))
-    for s, u in enumerate(mission.uavs):
-        w = np.linspace(u.turn_rate_min_radps, u.turn_rate_max_radps, 41)
-        acc = np.linspace(u.accel_min_mps2, u.accel_max_mps2, 9)
-        ww, aa = (g.ravel() for g in np.meshgrid(w, acc, indexing="ij"))
-        x, psi, v = np.asarray(u.position_m[:2], float), u.heading_rad, u.speed_mps
-        out[0, s] = x
-        for k in range(1, k_steps):
-            # every candidate's state after each substep (exact enough at 0.1 s)
-            xs = np.repeat(x[None], ww.size, 0)
-            ps = np.full(ww.size, psi)
-            vs = np.full(ww.size, v)
-            seg = np.zeros((n_sub, ww.size, 2))
-            for i in range(n_sub):
-                vs = np.clip(vs + aa * sub_s, u.speed_min_mps, u.speed_max_mps)
-                ps = ps + ww * sub_s
-                xs = xs + sub_s * vs[:, None] * np.stack([np.cos(ps), np.sin(ps)], -1)
-                seg[i] = xs
-            cost = np.hypot(*(xs - paths_m[k, s]).T)
-            if k + 1 < k_steps:  # where holding on another step would end
-                ahead = xs + dt * vs[:, None] * np.stack([np.cos(ps), np.sin(ps)], -1)
-                cost = cost + 0.5 * np.hypot(*(ahead - paths_m[k + 1, s]).T)
-            b = int(np.argmin(cost))
-            x, psi, v = xs[b], float(ps[b]), float(vs[b])
-            out[k, s] = x
-            track[(k - 1) * n_sub : k * n_sub, s] = seg[:, b]
-        track[(k_steps - 1) * n_sub :, s] = x
-    return out, track
 
 
 def main() -> None:
@@ -91,10 +45,8 @@ def main() -> None:
     log = RunLog.load(args.run_log) if args.run_log else true_states_run(m, 1)
     dyn = not args.no_dynamics
     t = time.process_time()
-    w = witness(m, log, args.cell_m, dynamics=dyn, trace=True)
+    w = witness(m, log, args.cell_m, dynamics=dyn)
     tw = time.process_time() - t
-    assert w.paths_m is not None
-    flown, track = fly(m, w.paths_m)
     t = time.process_time()
     b = compute_bound(m, log, args.bound_cell_m, fine_m=args.fine_m, dynamics=dyn)
     tb = time.process_time() - t
@@ -103,19 +55,6 @@ def main() -> None:
     d = np.hypot(*(log.uav_position_m[..., :2] - tg).transpose(2, 0, 1))
     r_in = PTTR_FACTOR * m.params.standoff_m
     run_in = ((d <= r_in) & (log.assignment >= 0)).sum(axis=0)
-    fd = np.hypot(*(flown - tg).transpose(2, 0, 1))
-    fly_in = ((fd <= r_in) & (log.assignment >= 0)).sum(axis=0)
-    threats = ThreatMap.from_mission(m)
-    clear = min(
-        float(
-            np.min(
-                threats.hard_clearance_m(
-                    np.concatenate([track[:, s], np.full((track.shape[0], 1), u.position_m[2])], -1)
-                )
-            )
-        )
-        for s, u in enumerate(m.uavs)
-    )
 
     def lost(x: object) -> str:
         return " ".join(f"{k - v:.0f}" for v in x)  # type: ignore[attr-defined]
@@ -125,11 +64,6 @@ def main() -> None:
     print(
         f"  witness ({args.cell_m:g} m): {w.pttr:.4f} (lost {lost(w.per_uav_pttr * k)}), "
         f"{tw:.1f} s CPU"
-    )
-    print(
-        f"  witness flown with the turn, speed and acceleration limits: "
-        f"{float(np.mean(fly_in)) / k:.4f} (lost {lost(fly_in)}), least hill clearance "
-        f"{clear:.1f} m (the bound's margin {b.margin_m:g} m)"
     )
     print(
         f"  bound ({b.cell_m:g}/{b.fine_m:g} m, dynamics {'on' if dyn else 'off'}): {b.pttr:.4f} "

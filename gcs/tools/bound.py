@@ -870,23 +870,24 @@ def witness(
             cur = np.flatnonzero(np.where(first, v, -np.inf) == best)[0]
             ci, cj = np.unravel_index(cur, first.shape)
             i, j = int(ci) + i0, int(cj) + j0
+            oi, oj = np.meshgrid(np.arange(-pad, pad + 1), np.arange(-pad, pad + 1), indexing="ij")
+            off = np.stack([oi.ravel(), oj.ravel()], -1)
+            off = off[np.hypot(off[:, 0], off[:, 1]) * cell_m <= step_m + 1e-9]
             for k in range(1, k_steps):
                 paths[k, s] = (grid.xs[i], grid.ys[j])
                 if k == k_steps - 1:
                     break
                 b0, b1, d0_, d1 = boxes[k + 1]
                 nxt = hist[k + 1]  # W_{k+1} on its box
-                bv, bij = -np.inf, (i, j)
-                for ddi in range(-pad, pad + 1):
-                    for ddj in range(-pad, pad + 1):
-                        ii, jj = i + ddi, j + ddj
-                        if not (b0 <= ii < b1 and d0_ <= jj < d1):
-                            continue
-                        if math.hypot(ddi, ddj) * cell_m > step_m + 1e-9:
-                            continue
-                        if nxt[ii - b0, jj - d0_] > bv:
-                            bv, bij = float(nxt[ii - b0, jj - d0_]), (ii, jj)
-                i, j = bij
+                ii, jj = i + off[:, 0], j + off[:, 1]
+                inb = (ii >= b0) & (ii < b1) & (jj >= d0_) & (jj < d1)
+                val = np.full(off.shape[0], -np.inf)
+                val[inb] = nxt[ii[inb] - b0, jj[inb] - d0_]
+                # among the best next centres the one nearest straight on (a smooth path)
+                vel = paths[k, s] - paths[k - 1, s]
+                turn = np.hypot(*(off * cell_m - vel).T)
+                pick = int(np.argmin(np.where(val == val.max(), turn, np.inf)))
+                i, j = int(ii[pick]), int(jj[pick])
     return Witness(float(np.mean(per)), per, paths, cell_m)
 
 
