@@ -255,6 +255,10 @@ def test_bound_cli_writes_json(tmp_path: Path) -> None:
     assert got["steps"] == 20 and 0.0 <= got["pttr"] <= 1.0
     assert np.isfinite(got["standoff_error_m"])
     assert got["fine_m"] == 25.0 and got["margin_m"] == pytest.approx(90.0)
+    out2 = tmp_path / "b2.json"
+    args = ["bound", "--mission", str(mpath), "--run-log", str(path), "--json", str(out2)]
+    assert main([*args, "--no-start-state"]) == 0
+    assert json.loads(out2.read_text())["pttr"] > got["pttr"]  # accelerating from 30 m/s costs
     assert main(["bound", "--mission", str(mpath), "--cell-m", "0"]) == 2
     assert main(["bound", "--mission", str(mpath), "--margin-m", "-5"]) == 2
     assert main(["bound", "--mission", str(mpath), "--fine-m", "nan"]) == 2

@@ -684,6 +684,12 @@ def register(subparsers: Any) -> None:
         default=None,
         help="hills grown by this (default 0.9 of the mission's threat margin)",
     )
+    p.add_argument(
+        "--no-start-state",
+        action="store_true",
+        help="start reach at v_max in any direction (drop the start speed, heading, "
+        "acceleration and turn-rate limits of (c); to see what they cost)",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the bound as JSON here")
     p.set_defaults(func=run)
 
@@ -734,6 +740,7 @@ def run(args: argparse.Namespace) -> int:
         fine_m=args.fine_m,
         window_m=args.window_m,
         margin_m=args.margin_m,
+        dynamics=not args.no_start_state,
     )
     print(format_bound(mission.name, b))
     if args.json is not None:
