@@ -38,7 +38,11 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     omega t, 0))). f does not decrease (v_max's limit grows, the angle shrinks; where the cosine
     is negative the least speed, which does not grow, is the most), so right-hand sums bound
     the integrals. S_k is the disc D_k cut by 72 half-planes (kept for the first 120 s; the disc
-    after). A square meets a half-plane iff its least point along u does. Without (c) the
+    after). Premise: the airframe keeps the mission's turn-rate and acceleration limits (the
+    kinematic and JSBSim airframes clip to them; the ArduPlane model's coordinated turn at its
+    45 deg bank, g / V, exceeds 20 deg/s below 28 m/s: it starts at 30 m/s and slows at
+    0.3 m/s^2, but ``dynamics=False`` / ``--no-start-state`` drops the premise). A square
+    meets a half-plane iff its least point along u does. Without (c) the
     grid's slack of about one cell per step accumulated from the start: a 100 m grid flew the
     approach at up to 97 m/s instead of 50.
 (d) two grids: a fine grid (``fine_m``, default a quarter of ``cell_m``) over a window
