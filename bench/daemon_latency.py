@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+if not os.environ.get("PYTHONPATH"):  # PYTHONPATH=TREE times another tree with this script
+    sys.path.insert(0, str(ROOT))
 
 import gcs.tools.bench as bench  # noqa: E402
 from gcs.daemon.phases import format_phases  # noqa: E402
@@ -45,7 +46,8 @@ def loop_case(args: argparse.Namespace) -> int:
     if hasattr(bench, "LOOP_PIN_EMULATOR"):
         bench.LOOP_PIN_EMULATOR = not args.emulator_anywhere
     load0 = os.getloadavg()
-    res = bench.bench_loop(args.max_pairs, pin=not args.no_pin)[args.case]
+    g = {} if args.guidance is None else {"guidance": args.guidance}
+    res = bench.bench_loop(args.max_pairs, pin=not args.no_pin, **g)[args.case]
     load1 = os.getloadavg()
     res["load_avg_start"], res["load_avg_end"] = load0, load1
     if "not_measured" in res:
@@ -130,6 +132,7 @@ def main() -> int:
         action="store_true",
         help="let the emulator share the daemon's CPU (before: it was not kept off it)",
     )
+    ap.add_argument("--guidance", choices=("paper", "ring"), default=None, help="guidance law")
     ap.add_argument("--json", default=None, help="write the loop case's figures here")
     ap.add_argument("--mission", default=None, help="the speedup table on this mission file")
     ap.add_argument("--speedups", type=float, nargs="+", default=[50.0, 200.0, 0.0])

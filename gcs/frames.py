@@ -207,6 +207,9 @@ class LocalFrame:
         )
         ox, oy, oz = geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m)
         self._ecef0: FloatArray = np.array([float(ox), float(oy), float(oz)])
+        # the same numbers as Python floats, for one point at a time (_scalar_to_enu)
+        self._r = tuple(tuple(float(v) for v in row) for row in self._rot)
+        self._o = (float(ox), float(oy), float(oz))
 
     @overload
     def to_enu(
@@ -220,6 +223,8 @@ class LocalFrame:
         self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike
     ) -> tuple[float | FloatArray, float | FloatArray, float | FloatArray]:
         """WGS-84 (deg, deg, m above the ellipsoid) -> local ENU (x, y, z) in metres."""
+        if type(lat_deg) is float and type(lon_deg) is float and type(alt_m) is float:
+            return self._scalar_to_enu(lat_deg, lon_deg, alt_m)
         ex, ey, ez = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
         d = np.stack(np.broadcast_arrays(ex, ey, ez), axis=-1) - self._ecef0
         enu = d @ self._rot.T
@@ -235,10 +240,49 @@ class LocalFrame:
         self, x: ArrayLike, y: ArrayLike, z: ArrayLike
     ) -> tuple[float | FloatArray, float | FloatArray, float | FloatArray]:
         """Local ENU (m) -> WGS-84 (lat deg, lon deg, alt m above the ellipsoid)."""
+        if type(x) is float and type(y) is float and type(z) is float:
+            return self._scalar_to_geodetic(x, y, z)
         enu = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x, y, z))), -1)
         ecef = enu @ self._rot + self._ecef0
         lat, lon, h = ecef_to_geodetic(ecef[..., 0], ecef[..., 1], ecef[..., 2])
         return _out(lat), _out(lon), _out(h)
+
+    # One point as Python floats: the same formulas as geodetic_to_ecef / ecef_to_geodetic and
+    # the same rotation, in the math module instead of ~40 numpy calls on 0-d arrays (a daemon
+    # converts every GLOBAL_POSITION_INT and every setpoint's altitude one at a time). They agree
+    # with the array path to a few ulp (tests/test_frames.py).
+    def _scalar_to_enu(
+        self, lat_deg: float, lon_deg: float, h: float
+    ) -> tuple[float, float, float]:
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        sl, cl = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl * sl)
+        ox, oy, oz = self._o
+        dx = (n + h) * cl * math.cos(lon) - ox
+        dy = (n + h) * cl * math.sin(lon) - oy
+        dz = (n * (1.0 - WGS84_E2) + h) * sl - oz
+        (a, b, c), (d, e, f), (g, i, j) = self._r
+        return a * dx + b * dy + c * dz, d * dx + e * dy + f * dz, g * dx + i * dy + j * dz
+
+    def _scalar_to_geodetic(
+        self, x: float, y: float, z: float, iterations: int = 4
+    ) -> tuple[float, float, float]:
+        (a, b, c), (d, e, f), (g, i, j) = self._r
+        ox, oy, oz = self._o
+        ex = x * a + y * d + z * g + ox
+        ey = x * b + y * e + z * i + oy
+        ez = x * c + y * f + z * j + oz
+        p = math.hypot(ex, ey)
+        lon = math.atan2(ey, ex)
+        beta = math.atan2(ez, (1.0 - WGS84_F) * p)
+        lat = beta
+        for _ in range(iterations):
+            sb, cb = math.sin(beta), math.cos(beta)
+            lat = math.atan2(ez + WGS84_EP2 * WGS84_B_M * sb**3, p - WGS84_E2 * WGS84_A_M * cb**3)
+            beta = math.atan2((1.0 - WGS84_F) * math.sin(lat), math.cos(lat))
+        sl = math.sin(lat)
+        hgt = p * math.cos(lat) + ez * sl - WGS84_A_M * math.sqrt(1.0 - WGS84_E2 * sl * sl)
+        return math.degrees(lat), math.degrees(lon), hgt
 
     def to_enu_array(self, lla: ArrayLike) -> FloatArray:
         """(..., 3) array of (lat deg, lon deg, alt m) -> (..., 3) ENU metres."""

@@ -214,3 +214,30 @@ def test_interpolate_state_linear_and_shorter_heading_arc() -> None:
     p, psi, v = interpolate_state(p0, 1.0, 20.0, p1, -1.0, 30.0, 1.0)
     np.testing.assert_allclose(p, p1)
     assert psi == pytest.approx(-1.0) and v == pytest.approx(30.0)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(-89.5, 89.5),
+    st.floats(-179.9, 179.9),
+    st.floats(-30000, 30000),
+    st.floats(-30000, 30000),
+    st.floats(-500, 8000),
+)
+def test_one_point_as_floats_is_the_array_path(
+    olat: float, olon: float, x: float, y: float, z: float
+) -> None:
+    """Python floats take the math-module path (issue 16: a daemon converts one point at a
+    time), arrays the numpy one: the same numbers to a few ulp, both ways."""
+    frame = LocalFrame(GeodeticOrigin(olat, olon, 300.0))
+    lat, lon, h = frame.to_geodetic(x, y, z)
+    assert all(type(v) is float for v in (lat, lon, h))
+    ref = [float(v) for v in frame.to_geodetic(np.array(x), np.array(y), np.array(z))]
+    assert lat == pytest.approx(ref[0], abs=1e-12)
+    assert lon == pytest.approx(ref[1], abs=1e-12)
+    assert h == pytest.approx(ref[2], abs=1e-8)  # ~1 ulp of the ECEF metres
+    enu = frame.to_enu(lat, lon, h)
+    assert all(type(v) is float for v in enu)
+    ref_enu = [float(v) for v in frame.to_enu(np.array(lat), np.array(lon), np.array(h))]
+    np.testing.assert_allclose(enu, ref_enu, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(enu, (x, y, z), rtol=0, atol=1e-6)

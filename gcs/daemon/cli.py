@@ -102,6 +102,22 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="pin the daemon to CPU N (a step that stays on one core keeps its caches warm)",
     )
+    p.add_argument(
+        "--gc",
+        choices=("idle", "auto"),
+        default=os.environ.get("STANDOFF_DAEMON_GC", "idle"),
+        help="garbage collection: after each step, off the report-to-setpoint path (idle, the "
+        "default; gcs.daemon.gc_policy), or Python's own (auto); env STANDOFF_DAEMON_GC",
+    )
+    p.add_argument(
+        "--turn-datagrams",
+        type=int,
+        default=int(os.environ.get("STANDOFF_DAEMON_TURN", "1")),
+        metavar="N",
+        help="datagrams read per loop turn (default 1: each one dispatched as it comes, so a "
+        "step waits only for its last report's datagram; 0: every one waiting); env "
+        "STANDOFF_DAEMON_TURN",
+    )
     p.set_defaults(func=run)
 
 
@@ -151,6 +167,8 @@ def run(args: argparse.Namespace) -> int:
         checkpoint=not args.no_checkpoint,
         mission_path=str(Path(args.mission).resolve()),
         tlog_max_bytes=int(args.tlog_max_mb * 1024 * 1024),
+        gc_policy=args.gc,
+        turn_datagrams=args.turn_datagrams if args.turn_datagrams > 0 else None,
     )
     try:
         daemon = Daemon(mission, cfg)

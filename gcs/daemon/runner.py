@@ -86,6 +86,7 @@ from typing import IO, Any
 
 from gcs.daemon.dispatch import Dispatched, Dispatcher, src_system
 from gcs.daemon.engage import Engager
+from gcs.daemon.gc_policy import IdleCollector
 from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
 from gcs.daemon.health import Health
 from gcs.daemon.inputs import InputBuilder, enu_z_to_relative_alt  # noqa: F401 - re-exported
@@ -143,6 +144,12 @@ class DaemonConfig:
     mission_path: str | None = None  # recorded in gcs_log's meta, for scoring the run later
     tlog_max_bytes: int | None = 100 * 1024 * 1024  # rotate DIR/flight.tlog at this size
     mode_event_min_s: float = 1.0  # act on one vehicle's mode changes at most this often
+    # "idle": collect garbage after each step, never on its critical path (gc.freeze after
+    # start-up, gc.disable in the loop; gcs.daemon.gc_policy); "auto": Python's own collector
+    gc_policy: str = "idle"
+    # datagrams read per loop turn (None: every one waiting). 1: each datagram is its own turn,
+    # dispatched as it comes, so a step's turn holds only its last report's datagram
+    turn_datagrams: int | None = 1
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -219,6 +226,10 @@ class Daemon:
         self.recorder = StepRecorder(mission)
         self.phases = PhaseClock()  # the latency's phases (gcs.daemon.phases)
         self.time_answers = TimeAnswers()
+        if config.gc_policy not in ("idle", "auto"):
+            raise ValueError(f"gc_policy: expected 'idle' or 'auto', got {config.gc_policy!r}")
+        self.collector = IdleCollector()  # started by run() with gc_policy "idle"
+        self._steps_in_turn = 0
         self._next_hb = -math.inf
         self._t_last = 0.0
         self.last_output: StepOutput | None = None
@@ -277,6 +288,8 @@ class Daemon:
             print(listening_line(host, port), file=self.out, flush=True)
         self.wall_start = self.clock.read()
         linger_until: float | None = None
+        if self.cfg.gc_policy == "idle":
+            self.collector.start()
         try:
             while not self._stop:
                 now = self.clock.read()
@@ -289,6 +302,7 @@ class Daemon:
                     if self.setpoints.pending() == 0 or self.clock.read() >= linger_until:
                         break
         finally:
+            self.collector.stop()
             self.close()
         return 0
 
@@ -297,16 +311,25 @@ class Daemon:
         the one ground time the link read when its data arrived."""
         ph = self.phases
         ph.turn_start()
-        msgs = self.link.recv(timeout_s)
+        if self._link_ticks and self.cfg.turn_datagrams is not None:
+            msgs = self.link.recv(timeout_s, max_reads=self.cfg.turn_datagrams)
+        else:
+            msgs = self.link.recv(timeout_s)
         now = self.clock.now() if self._link_ticks else self.clock.tick()
         ph.read_done(now, self.clock.read(), len(msgs))
         for msg in msgs:
             self.dispatch(msg, now)
         ph.dispatch_done(self.clock.read())
+        self._steps_in_turn = 0
         try:
             self.advance(now)
         finally:
             ph.reset_turn()
+        # garbage collected after the turn's steps went out (gcs.daemon.gc_policy)
+        if self._steps_in_turn:
+            self.collector.after_step(now)
+        else:
+            self.collector.idle(now)
 
     def receive(self, data: bytes, now: float, addr: tuple[str, int] | None = None) -> int:
         """Feed raw bytes (one datagram) through the link's parser and :meth:`dispatch`;
@@ -455,6 +478,7 @@ class Daemon:
             self.setpoints.send(sysid, sp, now)
         sent = self.clock.read()
         ph.step_mark(sent)
+        self._steps_in_turn += 1
         wall_ms, cpu_ms = ph.row(bucket.last_rx)
         timing = StepTiming(t0, t1, sent, self.wall_start, wall_ms, cpu_ms, ph.turn_msgs)
         latency = self.recorder.record(self.log, bucket, plan, out, timing)
@@ -519,6 +543,7 @@ class Daemon:
             },
             "problems": self.problems.active(),
             "clocks": self.clock_status(now),
+            "gc": {"policy": self.cfg.gc_policy, **self.collector.counters},
         }
 
     def clock_status(self, now: float) -> dict[str, dict[str, Any]]:

@@ -538,8 +538,9 @@ class Link:
         self.counters["tx_frames"] += 1
         self._log(buf)
 
-    def recv(self, timeout_s: float = 0.0) -> list[MAVLinkMessage]:
-        """Wait up to ``timeout_s`` for data, then read everything available and decode it.
+    def recv(self, timeout_s: float = 0.0, max_reads: int | None = None) -> list[MAVLinkMessage]:
+        """Wait up to ``timeout_s`` for data, then read everything available (at most
+        ``max_reads`` datagrams or stream chunks; None: all, up to a flood bound) and decode it.
 
         Returns the decoded messages (possibly empty); never raises on bad input or socket
         errors (counted).
@@ -558,7 +559,12 @@ class Link:
             self.clock.tick()  # one ground time for the whole batch and this turn's sends
         if not ready:
             return out
-        for _ in range(_MAX_READS_PER_RECV):
+        reads = (
+            _MAX_READS_PER_RECV
+            if max_reads is None
+            else max(1, min(max_reads, _MAX_READS_PER_RECV))
+        )
+        for _ in range(reads):
             got = self._read_once(out)
             if not got:
                 break
