@@ -106,13 +106,13 @@ def test_collector_runs_after_steps_and_idles_without_them() -> None:
     was = gc.isenabled()
     c = IdleCollector(gen1_every=3, gen2_every=5, idle_count=100, idle_s=1.0)
     c.after_step(0.0)  # inactive until started: nothing collected
-    assert not c.counters["gen0"]
+    assert not c.counters.get("gen0")
     c.start()
     try:
         assert not gc.isenabled() and gc.get_freeze_count() > 0
         for k in range(1, 11):
             c.after_step(float(k))
-        assert (c.counters["gen0"], c.counters["gen1"], c.counters["gen2"]) == (5, 3, 2)
+        assert tuple(c.counters.get(f"gen{g}") for g in range(3)) == (5, 3, 2)
         junk = [[i] for i in range(500)]  # allocations pile up between steps ...
         c.idle(10.5)  # ... within idle_s of the last step: left for the next step
         assert c.counters["gen0"] == 5

@@ -30,7 +30,6 @@ from __future__ import annotations
 import gc
 import logging
 import time
-from collections import Counter
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +53,7 @@ class IdleCollector:
         self.last_step = -float("inf")
         self.active = False
         self.steps = 0
-        self.counters: Counter[str] = Counter()  # collections by generation, ms spent
+        self.counters: dict[str, float] = {}  # collections by generation, ms spent
         self._was_enabled = True
 
     def start(self) -> None:
@@ -67,15 +66,16 @@ class IdleCollector:
         gc.freeze()
         gc.disable()
         self.active = True
-        self.counters["frozen_objects"] = gc.get_freeze_count()
-        self.counters["start_ms"] += (time.perf_counter() - t0) * 1e3
+        self.counters["frozen_objects"] = float(gc.get_freeze_count())
+        self.counters["start_ms"] = (time.perf_counter() - t0) * 1e3
         log.debug("gc: %d start-up objects frozen, automatic collection off", gc.get_freeze_count())
 
     def _collect(self, generation: int) -> None:
         t0 = time.perf_counter()
         gc.collect(generation)
-        self.counters[f"gen{generation}"] += 1
-        self.counters["ms"] += (time.perf_counter() - t0) * 1e3
+        key = f"gen{generation}"
+        self.counters[key] = self.counters.get(key, 0.0) + 1.0
+        self.counters["ms"] = self.counters.get("ms", 0.0) + (time.perf_counter() - t0) * 1e3
 
     def after_step(self, now: float) -> None:
         """A step is done at ground time ``now`` (s; its setpoints out): collect now, while the
@@ -99,7 +99,7 @@ class IdleCollector:
             return
         n = gc.get_count()[0]
         if n >= self.panic_count:
-            self.counters["panic"] += 1
+            self.counters["panic"] = self.counters.get("panic", 0.0) + 1.0
             self._collect(0)
         elif n >= self.idle_count and now - self.last_step >= self.idle_s:
             self._collect(0)
