@@ -85,6 +85,10 @@ def test_each_datagram_is_a_turn_and_the_step_runs_in_its_last_reports_turn(
         assert turns1 == [1] * sent, turns1
         assert int(d1.log.rows["turn_msgs"][0]) == 1
         assert d1.link.counters["rx_frames"] == sent
+        # the last report waited in the socket while the datagrams before it were handled:
+        # the kernel's receive stamp says how long (logged beside the latency, not in it)
+        q1 = float(d1.log.rows["rx_queue_ms"][0])
+        assert 0.0 < q1 < 1000.0
         # reading everything at once: the step's turn held every frame (the old turn)
         assert sum(turns_all) == sent_all == sent
         assert int(dall.log.rows["turn_msgs"][0]) == turns_all[-1]
@@ -100,6 +104,30 @@ def test_each_datagram_is_a_turn_and_the_step_runs_in_its_last_reports_turn(
     finally:
         _close(d1, v1)
         _close(dall, v2)
+
+
+def test_kernel_receive_stamps_are_on_the_ground_clock() -> None:
+    from gcs.link.ground_clock import LiveClock
+
+    link = gcs_link()
+    clock = LiveClock()
+    link.clock = clock
+    assert link.enable_rx_stamps()
+    v = open_link(f"udpout:127.0.0.1:{udp_port(link)}", 1, 1)
+    try:
+        before = clock.read()
+        v.send(heartbeat(15))
+        got: list = []
+        deadline = time.monotonic() + 5.0
+        while not got and time.monotonic() < deadline:
+            got = link.recv(0.05)
+        assert got, "no datagram within 5 s"
+        # sent after `before`, read before the turn's tick
+        assert before - 0.001 <= link.first_rx_kernel <= clock.now() + 0.001
+        assert link.recv(0.0) == [] and np.isnan(link.first_rx_kernel)  # nothing read: NaN
+    finally:
+        v.close()
+        link.close()
 
 
 def test_collector_runs_after_steps_and_idles_without_them() -> None:

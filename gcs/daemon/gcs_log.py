@@ -66,12 +66,14 @@ KEYS = (
     "phase_ms",  # (P,) the latency's phases, wall ms (gcs.daemon.phases.PHASES; NaN: unknown)
     "phase_cpu_ms",  # (P,) the same phases' CPU time of the loop thread, ms
     "turn_msgs",  # messages the step's turn read and dispatched (NaN: not run in a turn)
+    "rx_queue_ms",  # the step's turn's first datagram's wait in the socket, ms (NaN: unknown)
 )
 # keys a log written before they existed lacks: filled with NaN rows of this width when read
 _LATER_KEYS: dict[str, tuple[int, ...]] = {
     "phase_ms": (len(PHASES),),
     "phase_cpu_ms": (len(PHASES),),
     "turn_msgs": (),
+    "rx_queue_ms": (),
 }
 CHUNKS_NAME = "gcs_log.chunks"
 NPZ_NAME = "gcs_log.npz"
@@ -99,6 +101,7 @@ def empty_arrays(mission: Mission) -> dict[str, np.ndarray]:
         "phase_ms": (0, len(PHASES)),
         "phase_cpu_ms": (0, len(PHASES)),
         "turn_msgs": (0,),
+        "rx_queue_ms": (0,),
     }
     return {k: np.zeros(shapes.get(k, (0, s))) for k in KEYS}
 

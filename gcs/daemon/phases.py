@@ -4,7 +4,14 @@
 that received the step's last report (the turn's tick, read right after ``select`` said the
 socket was readable, :mod:`gcs.link.ground_clock`; the bucket's ``last_rx``) to the moment the
 step's last setpoint left the socket (``sendto`` returned). It does not count the time the
-datagram waited in the kernel before the daemon was woken.
+datagram waited in the kernel before the daemon read it: that is logged beside it
+(``rx_queue_ms``, :meth:`PhaseClock.queue_ms`, from the kernel's receive stamp of the turn's
+first datagram) and :func:`phase_summary` gives both and their sum (``from_arrival``).
+
+Each datagram is a loop turn of its own (:class:`~gcs.daemon.runner.DaemonConfig`
+``turn_datagrams``): the fleet's datagrams are parsed and dispatched as they come, so a step's
+turn holds only its last report's datagram and ``rx_queue_ms`` is exactly how long that one
+waited behind the others.
 
 It is cut into :data:`PHASES`, consecutive, so that they add up to the latency:
 
@@ -52,14 +59,28 @@ class PhaseClock:
         self.read_g = self.read_c = _NAN
         self.dispatch_g = self.dispatch_c = _NAN
         self.turn_msgs = _NAN  # messages the turn read
+        self.rx_kernel_g = _NAN  # the kernel's receive time of the turn's first datagram
 
     def turn_start(self) -> None:
         self.turn_c = time.thread_time()
 
-    def read_done(self, tick_g: float, g: float, n_msgs: int = 0) -> None:
+    def read_done(
+        self, tick_g: float, g: float, n_msgs: int = 0, rx_kernel_g: float = _NAN
+    ) -> None:
         self.turn_g = tick_g
         self.turn_msgs = float(n_msgs)
+        self.rx_kernel_g = rx_kernel_g
         self.read_g, self.read_c = g, time.thread_time()
+
+    def queue_ms(self, last_rx: float) -> float:
+        """How long (ms) the turn's first datagram had waited in the socket before the turn's
+        tick (kernel receive stamp, :meth:`gcs.link.Link.enable_rx_stamps`), for a step whose
+        last report this turn read (``last_rx``); NaN otherwise or without stamps. With one
+        datagram a turn it is the wait of the step's last report itself; with several, an upper
+        bound of it. It is not part of the latency (see the module docs) and is logged beside."""
+        if not (math.isfinite(self.rx_kernel_g) and self.turn_g == last_rx):
+            return _NAN
+        return max(0.0, self.turn_g - self.rx_kernel_g) * 1e3
 
     def dispatch_done(self, g: float) -> None:
         self.dispatch_g, self.dispatch_c = g, time.thread_time()
@@ -121,6 +142,17 @@ def phase_summary(gcs_log: dict[str, np.ndarray], first: int = 0) -> dict[str, d
                 row[f"{tag}_p99"] = float(np.percentile(x, 99))
                 row[f"{tag}_mean"] = float(x.mean())
         out[name] = row
+    if "rx_queue_ms" in gcs_log:  # the socket wait before the turn, and arrival to setpoint
+        q = np.asarray(gcs_log["rx_queue_ms"], float)[first:]
+        for name, x in (("rx_queue", q), ("from_arrival", q + wall.sum(axis=1))):
+            x = x[np.isfinite(x)]
+            if x.size:
+                out[name] = {
+                    "steps": float(x.size),
+                    "wall_p50": float(np.percentile(x, 50)),
+                    "wall_p99": float(np.percentile(x, 99)),
+                    "wall_mean": float(x.mean()),
+                }
     ok = np.isfinite(msgs) & (msgs > 0)
     if ok.any():  # the turn's message count, and read and dispatch per message (us CPU)
         i_r, i_d = PHASES.index("read"), PHASES.index("dispatch")

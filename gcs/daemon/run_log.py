@@ -34,6 +34,7 @@ class StepTiming:
     phase_ms: np.ndarray | None = None
     phase_cpu_ms: np.ndarray | None = None
     turn_msgs: float = float("nan")  # messages the step's turn read
+    rx_queue_ms: float = float("nan")  # its first datagram's wait in the socket (phases)
 
 
 class StepRecorder:
@@ -77,6 +78,7 @@ class StepRecorder:
             phase_ms=_phase_row(timing.phase_ms),
             phase_cpu_ms=_phase_row(timing.phase_cpu_ms),
             turn_msgs=float(timing.turn_msgs),
+            rx_queue_ms=float(timing.rx_queue_ms),
             scan_clock_s=np.array(
                 [
                     bucket.scans[i].time_usec * 1e-6 if i in bucket.scans else np.nan

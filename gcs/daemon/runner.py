@@ -81,6 +81,7 @@ import sys
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from math import nan
 from pathlib import Path
 from typing import IO, Any
 
@@ -200,6 +201,8 @@ class Daemon:
         self._link_ticks = isinstance(link, Link)
         if self._link_ticks:
             link.clock = self.clock
+            if link.is_udp_server:  # how long each turn's first datagram waited in the socket
+                link.enable_rx_stamps()
         # per-sender state only for the mission's systems; heartbeats only to discovered ones
         link.allowed_systems = frozenset(int(u.sysid) for u in mission.uavs)
         link.broadcast_filter = self._discovered
@@ -316,7 +319,7 @@ class Daemon:
         else:
             msgs = self.link.recv(timeout_s)
         now = self.clock.now() if self._link_ticks else self.clock.tick()
-        ph.read_done(now, self.clock.read(), len(msgs))
+        ph.read_done(now, self.clock.read(), len(msgs), getattr(self.link, "first_rx_kernel", nan))
         for msg in msgs:
             self.dispatch(msg, now)
         ph.dispatch_done(self.clock.read())
@@ -480,7 +483,16 @@ class Daemon:
         ph.step_mark(sent)
         self._steps_in_turn += 1
         wall_ms, cpu_ms = ph.row(bucket.last_rx)
-        timing = StepTiming(t0, t1, sent, self.wall_start, wall_ms, cpu_ms, ph.turn_msgs)
+        timing = StepTiming(
+            t0,
+            t1,
+            sent,
+            self.wall_start,
+            wall_ms,
+            cpu_ms,
+            ph.turn_msgs,
+            ph.queue_ms(bucket.last_rx),
+        )
         latency = self.recorder.record(self.log, bucket, plan, out, timing)
         self.last_output = out
         self._step_problems(inp.time_s, bucket.complete, latency, out)

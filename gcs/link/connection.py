@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import math
 import os
 import select
 import socket
@@ -107,6 +108,11 @@ _UDP_MAX = 65535
 UDP_RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024  # requested SO_RCVBUF of a udpin socket
 _TCP_CHUNK = 65536
 _MAX_READS_PER_RECV = 4096  # bound one recv() call under a flood
+# the kernel's receive time of each datagram (Linux SO_TIMESTAMPNS: a struct timespec of
+# CLOCK_REALTIME in the ancillary data), see Link.enable_rx_stamps
+SO_TIMESTAMPNS = int(getattr(socket, "SO_TIMESTAMPNS", 35))
+_TIMESPEC = struct.Struct("@qq")
+_ANC_BYTES = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
 
 COUNTER_NAMES = (
     "rx_frames",  # decoded messages returned by recv()
@@ -275,6 +281,10 @@ class Link:
         # the ground clock (gcs.link.ground_clock): ticked by recv() once the socket is ready,
         # its held time stamps the tlog (None: each frame stamped with the wall clock)
         self.clock: GroundClock | None = None
+        self._rx_stamps = False
+        # the kernel's receive time of the first datagram the last recv() read, on the ground
+        # clock's base (perf_counter s; NaN: none read, or no stamps), see enable_rx_stamps
+        self.first_rx_kernel = float("nan")
 
     # -- identity -------------------------------------------------------------------------
     @property
@@ -354,6 +364,32 @@ class Link:
             self._tlog_path = None
 
     # -- receive --------------------------------------------------------------------------
+    def enable_rx_stamps(self) -> bool:
+        """Have the kernel stamp each datagram's arrival (Linux ``SO_TIMESTAMPNS``) so that
+        :attr:`first_rx_kernel` says when the first datagram a :meth:`recv` read had arrived:
+        the time it waited in the socket before the loop read it. Returns whether it is on (a
+        listening UDP socket on a system that has it)."""
+        if not (self.is_udp and _ANC_BYTES and hasattr(self.conn.port, "recvmsg")):
+            return False
+        try:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        except OSError:
+            return False
+        self._rx_stamps = True
+        return True
+
+    def _recv_stamped(self) -> tuple[bytes, Any]:
+        """One datagram by ``recvmsg``; notes its kernel receive time (ground-clock base)."""
+        data, anc, _flags, addr = self.conn.port.recvmsg(_UDP_MAX, _ANC_BYTES)
+        if self.first_rx_kernel != self.first_rx_kernel:  # NaN: the first of this recv()
+            for level, kind, raw in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                    sec, ns = _TIMESPEC.unpack_from(raw)
+                    # CLOCK_REALTIME -> the ground clock's perf_counter, read together now
+                    off = time.time() - time.perf_counter()
+                    self.first_rx_kernel = sec + ns * 1e-9 - off
+        return data, addr
+
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> list[MAVLinkMessage]:
         """Parse ``data`` as one datagram (UDP) or stream chunk (TCP); never raises.
 
@@ -546,6 +582,7 @@ class Link:
         errors (counted).
         """
         out: list[MAVLinkMessage] = []
+        self.first_rx_kernel = math.nan
         if self._closed:
             return out
         ready: list[Any] = [True]
@@ -573,7 +610,10 @@ class Link:
     def _read_once(self, out: list[MAVLinkMessage]) -> bool:
         if self.is_udp:
             try:
-                data, addr = self.conn.port.recvfrom(_UDP_MAX)
+                if self._rx_stamps:
+                    data, addr = self._recv_stamped()
+                else:
+                    data, addr = self.conn.port.recvfrom(_UDP_MAX)
             except (BlockingIOError, InterruptedError):
                 return False
             except OSError as e:
