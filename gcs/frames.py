@@ -53,6 +53,9 @@ def wrap_pi(angle_rad: float) -> float: ...
 def wrap_pi(angle_rad: ArrayLike) -> float | FloatArray: ...
 def wrap_pi(angle_rad: ArrayLike) -> float | FloatArray:
     """Wrap radians into (-pi, pi]."""
+    if type(angle_rad) is float:  # one Python float: the same operations without numpy
+        r1 = math.pi - (math.pi - angle_rad) % _TWO_PI  # Python's % is np.mod for floats
+        return r1 + _TWO_PI if r1 <= -math.pi else r1
     a = np.asarray(angle_rad, dtype=float)
     r = math.pi - np.mod(math.pi - a, _TWO_PI)
     r = np.where(r <= -math.pi, r + _TWO_PI, r)  # np.mod may round up to exactly 2 pi
@@ -65,6 +68,9 @@ def wrap_2pi(angle_rad: float) -> float: ...
 def wrap_2pi(angle_rad: ArrayLike) -> float | FloatArray: ...
 def wrap_2pi(angle_rad: ArrayLike) -> float | FloatArray:
     """Wrap radians into [0, 2 pi)."""
+    if type(angle_rad) is float:
+        r1 = angle_rad % _TWO_PI
+        return r1 - _TWO_PI if r1 >= _TWO_PI else r1
     r = np.mod(np.asarray(angle_rad, dtype=float), _TWO_PI)
     return _out(np.where(r >= _TWO_PI, r - _TWO_PI, r))
 
@@ -75,6 +81,9 @@ def wrap_360(angle_deg: float) -> float: ...
 def wrap_360(angle_deg: ArrayLike) -> float | FloatArray: ...
 def wrap_360(angle_deg: ArrayLike) -> float | FloatArray:
     """Wrap degrees into [0, 360)."""
+    if type(angle_deg) is float:
+        r1 = angle_deg % 360.0
+        return r1 - 360.0 if r1 >= 360.0 else r1
     r = np.mod(np.asarray(angle_deg, dtype=float), 360.0)
     return _out(np.where(r >= 360.0, r - 360.0, r))
 
@@ -86,6 +95,8 @@ def compass_to_paper(compass_rad: float) -> float: ...
 def compass_to_paper(compass_rad: ArrayLike) -> float | FloatArray: ...
 def compass_to_paper(compass_rad: ArrayLike) -> float | FloatArray:
     """Compass heading (rad, clockwise from north) -> paper psi (rad, CCW from east, (-pi, pi])."""
+    if type(compass_rad) is float:
+        return wrap_pi(0.5 * math.pi - compass_rad)
     return wrap_pi(0.5 * math.pi - np.asarray(compass_rad, dtype=float))
 
 
@@ -95,6 +106,8 @@ def paper_to_compass(psi_rad: float) -> float: ...
 def paper_to_compass(psi_rad: ArrayLike) -> float | FloatArray: ...
 def paper_to_compass(psi_rad: ArrayLike) -> float | FloatArray:
     """Paper psi (rad, CCW from east) -> compass heading (rad, clockwise from north, [0, 2 pi))."""
+    if type(psi_rad) is float:
+        return wrap_2pi(0.5 * math.pi - psi_rad)
     return wrap_2pi(0.5 * math.pi - np.asarray(psi_rad, dtype=float))
 
 
@@ -104,6 +117,8 @@ def compass_deg_to_paper(compass_deg: float) -> float: ...
 def compass_deg_to_paper(compass_deg: ArrayLike) -> float | FloatArray: ...
 def compass_deg_to_paper(compass_deg: ArrayLike) -> float | FloatArray:
     """Compass heading in degrees -> paper psi in radians, (-pi, pi]."""
+    if type(compass_deg) is float:
+        return wrap_pi(math.radians(90.0 - compass_deg))  # np.deg2rad: the same product
     return wrap_pi(np.deg2rad(90.0 - np.asarray(compass_deg, dtype=float)))
 
 
@@ -113,6 +128,8 @@ def paper_to_compass_deg(psi_rad: float) -> float: ...
 def paper_to_compass_deg(psi_rad: ArrayLike) -> float | FloatArray: ...
 def paper_to_compass_deg(psi_rad: ArrayLike) -> float | FloatArray:
     """Paper psi in radians -> compass heading in degrees, [0, 360)."""
+    if type(psi_rad) is float:
+        return wrap_360(90.0 - math.degrees(psi_rad))  # np.rad2deg: the same product
     return wrap_360(90.0 - np.rad2deg(np.asarray(psi_rad, dtype=float)))
 
 

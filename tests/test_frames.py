@@ -241,3 +241,38 @@ def test_one_point_as_floats_is_the_array_path(
     ref_enu = [float(v) for v in frame.to_enu(np.array(lat), np.array(lon), np.array(h))]
     np.testing.assert_allclose(enu, ref_enu, rtol=0, atol=1e-9)
     np.testing.assert_allclose(enu, (x, y, z), rtol=0, atol=1e-6)
+
+
+_EDGES = [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi, 180.0, 360.0, -360.0, 1e300]
+_EDGES += [math.nan, math.inf, -math.inf, *(k * math.pi / 2 for k in range(-12, 13))]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "wrap_pi",
+        "wrap_2pi",
+        "wrap_360",
+        "compass_to_paper",
+        "paper_to_compass",
+        "compass_deg_to_paper",
+        "paper_to_compass_deg",
+    ],
+)
+def test_angle_of_one_python_float_is_the_numpy_one_bit_for_bit(name: str) -> None:
+    """A Python float skips numpy (issue 16: the daemon turns one heading at a time) with the
+    very same operations: equal to the 0-d array path bit for bit, signed zeros and NaN too."""
+    import warnings
+
+    import gcs.frames as frames
+
+    f = getattr(frames, name)
+    rng = np.random.default_rng(7)
+    vals = [*rng.normal(0.0, 10.0, 3000), *rng.normal(0.0, 1e6, 300), *_EDGES]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy on inf
+        for v in (float(x) for x in vals):
+            got, ref = f(v), float(f(np.array(v)))
+            assert type(got) is float
+            assert np.array_equal(np.array(got), np.array(ref), equal_nan=True), (v, got, ref)
+            assert math.copysign(1.0, got) == math.copysign(1.0, ref) or math.isnan(got)
