@@ -13,9 +13,19 @@ Two modes:
   speedups of ``standoff-gcs demo`` on a mission file).
 
 Report-to-setpoint is defined in :mod:`gcs.daemon.phases`: from the loop turn that received the
-step's last report to the step's last setpoint leaving the socket.
+step's last report to the step's last setpoint leaving the socket; the ``rx_queue`` row is how
+long that turn's first datagram had waited in the socket before (the kernel's receive stamp), and
+``from_arrival`` the two together (trees that log it).
+
+``--guidance paper|ring`` flies that guidance law; ``--turn-datagrams 0`` (one loop turn for
+every datagram waiting, as before issue 16's work) and ``--gc auto`` (Python's own garbage
+collector) fly the daemon without those changes (through its environment, ``STANDOFF_DAEMON_TURN``
+and ``STANDOFF_DAEMON_GC``). ``PYTHONPATH=TREE`` times another tree (e.g. a ``git archive`` of
+main) with this script: run it from outside both trees (``cd /tmp``) so the current folder does
+not shadow TREE.
 
     .venv/bin/python bench/daemon_latency.py [--duration 1200] [--speedup 20] [--json OUT]
+    cd /tmp && PYTHONPATH=TREE python REPO/bench/daemon_latency.py --guidance paper
     .venv/bin/python bench/daemon_latency.py --mission M [--duration 300] [--speedups 50 200 0]
 """
 
@@ -41,6 +51,10 @@ from gcs.tools.demo import run_demo  # noqa: E402
 
 
 def loop_case(args: argparse.Namespace) -> int:
+    if args.turn_datagrams is not None:  # the daemon child reads them (gcs.daemon.cli)
+        os.environ["STANDOFF_DAEMON_TURN"] = str(args.turn_datagrams)
+    if args.gc is not None:
+        os.environ["STANDOFF_DAEMON_GC"] = args.gc
     n_uavs, n_targets = (int(x) for x in args.case.split("x"))
     bench.LOOP_CASES = ((n_uavs, n_targets, args.speedup, args.duration),)  # type: ignore[assignment]
     if hasattr(bench, "LOOP_PIN_EMULATOR"):
@@ -133,6 +147,8 @@ def main() -> int:
         help="let the emulator share the daemon's CPU (before: it was not kept off it)",
     )
     ap.add_argument("--guidance", choices=("paper", "ring"), default=None, help="guidance law")
+    ap.add_argument("--turn-datagrams", type=int, default=None, help="daemon: datagrams a turn")
+    ap.add_argument("--gc", choices=("idle", "auto"), default=None, help="daemon: gc policy")
     ap.add_argument("--json", default=None, help="write the loop case's figures here")
     ap.add_argument("--mission", default=None, help="the speedup table on this mission file")
     ap.add_argument("--speedups", type=float, nargs="+", default=[50.0, 200.0, 0.0])
