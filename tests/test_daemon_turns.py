@@ -123,8 +123,8 @@ def test_kernel_receive_stamps_are_on_the_ground_clock() -> None:
             got = link.recv(0.05)
         assert got, "no datagram within 5 s"
         # sent after `before`, read before the turn's tick
-        assert before - 0.001 <= link.first_rx_kernel <= clock.now() + 0.001
-        assert link.recv(0.0) == [] and np.isnan(link.first_rx_kernel)  # nothing read: NaN
+        assert before - 0.001 <= link.last_rx_kernel <= clock.now() + 0.001
+        assert link.recv(0.0) == [] and np.isnan(link.last_rx_kernel)  # nothing read: NaN
     finally:
         v.close()
         link.close()

@@ -66,7 +66,7 @@ KEYS = (
     "phase_ms",  # (P,) the latency's phases, wall ms (gcs.daemon.phases.PHASES; NaN: unknown)
     "phase_cpu_ms",  # (P,) the same phases' CPU time of the loop thread, ms
     "turn_msgs",  # messages the step's turn read and dispatched (NaN: not run in a turn)
-    "rx_queue_ms",  # the step's turn's first datagram's wait in the socket, ms (NaN: unknown)
+    "rx_queue_ms",  # the step's turn's tick - its last datagram's kernel receipt, ms (NaN: unknown)
 )
 # keys a log written before they existed lacks: filled with NaN rows of this width when read
 _LATER_KEYS: dict[str, tuple[int, ...]] = {

@@ -6,7 +6,8 @@ socket was readable, :mod:`gcs.link.ground_clock`; the bucket's ``last_rx``) to 
 step's last setpoint left the socket (``sendto`` returned). It does not count the time the
 datagram waited in the kernel before the daemon read it: that is logged beside it
 (``rx_queue_ms``, :meth:`PhaseClock.queue_ms`, from the kernel's receive stamp of the turn's
-first datagram) and :func:`phase_summary` gives both and their sum (``from_arrival``).
+last datagram) and :func:`phase_summary` gives both and their sum (``from_arrival``: from the
+kernel's receipt of that datagram to the setpoints leaving).
 
 Each datagram is a loop turn of its own (:class:`~gcs.daemon.runner.DaemonConfig`
 ``turn_datagrams``): the fleet's datagrams are parsed and dispatched as they come, so a step's
@@ -59,7 +60,7 @@ class PhaseClock:
         self.read_g = self.read_c = _NAN
         self.dispatch_g = self.dispatch_c = _NAN
         self.turn_msgs = _NAN  # messages the turn read
-        self.rx_kernel_g = _NAN  # the kernel's receive time of the turn's first datagram
+        self.rx_kernel_g = _NAN  # the kernel's receive time of the turn's last datagram
 
     def turn_start(self) -> None:
         self.turn_c = time.thread_time()
@@ -73,14 +74,15 @@ class PhaseClock:
         self.read_g, self.read_c = g, time.thread_time()
 
     def queue_ms(self, last_rx: float) -> float:
-        """How long (ms) the turn's first datagram had waited in the socket before the turn's
-        tick (kernel receive stamp, :meth:`gcs.link.Link.enable_rx_stamps`), for a step whose
-        last report this turn read (``last_rx``); NaN otherwise or without stamps. With one
-        datagram a turn it is the wait of the step's last report itself; with several, an upper
-        bound of it. It is not part of the latency (see the module docs) and is logged beside."""
+        """The turn's tick minus the kernel's receive time of the last datagram it read (ms;
+        :meth:`gcs.link.Link.enable_rx_stamps`), for a step whose last report this turn read
+        (``last_rx``); NaN otherwise or without stamps. With one datagram a turn it is how long
+        the step's last report waited in the socket; a turn that read several (the emulator's
+        burst ends with its scans) can be negative: that datagram came while the turn read.
+        Latency plus this is arrival-to-setpoint. Not part of the latency (module docs)."""
         if not (math.isfinite(self.rx_kernel_g) and self.turn_g == last_rx):
             return _NAN
-        return max(0.0, self.turn_g - self.rx_kernel_g) * 1e3
+        return (self.turn_g - self.rx_kernel_g) * 1e3
 
     def dispatch_done(self, g: float) -> None:
         self.dispatch_g, self.dispatch_c = g, time.thread_time()

@@ -34,7 +34,7 @@ class StepTiming:
     phase_ms: np.ndarray | None = None
     phase_cpu_ms: np.ndarray | None = None
     turn_msgs: float = float("nan")  # messages the step's turn read
-    rx_queue_ms: float = float("nan")  # its first datagram's wait in the socket (phases)
+    rx_queue_ms: float = float("nan")  # its turn's tick - kernel receipt (gcs.daemon.phases)
 
 
 class StepRecorder:

@@ -201,7 +201,7 @@ class Daemon:
         self._link_ticks = isinstance(link, Link)
         if self._link_ticks:
             link.clock = self.clock
-            if link.is_udp_server:  # how long each turn's first datagram waited in the socket
+            if link.is_udp_server:  # when each turn's last datagram had arrived (kernel stamp)
                 link.enable_rx_stamps()
         # per-sender state only for the mission's systems; heartbeats only to discovered ones
         link.allowed_systems = frozenset(int(u.sysid) for u in mission.uavs)
@@ -319,7 +319,7 @@ class Daemon:
         else:
             msgs = self.link.recv(timeout_s)
         now = self.clock.now() if self._link_ticks else self.clock.tick()
-        ph.read_done(now, self.clock.read(), len(msgs), getattr(self.link, "first_rx_kernel", nan))
+        ph.read_done(now, self.clock.read(), len(msgs), getattr(self.link, "last_rx_kernel", nan))
         for msg in msgs:
             self.dispatch(msg, now)
         ph.dispatch_done(self.clock.read())

@@ -282,9 +282,9 @@ class Link:
         # its held time stamps the tlog (None: each frame stamped with the wall clock)
         self.clock: GroundClock | None = None
         self._rx_stamps = False
-        # the kernel's receive time of the first datagram the last recv() read, on the ground
+        # the kernel's receive time of the last datagram the last recv() read, on the ground
         # clock's base (perf_counter s; NaN: none read, or no stamps), see enable_rx_stamps
-        self.first_rx_kernel = float("nan")
+        self.last_rx_kernel = float("nan")
 
     # -- identity -------------------------------------------------------------------------
     @property
@@ -366,9 +366,9 @@ class Link:
     # -- receive --------------------------------------------------------------------------
     def enable_rx_stamps(self) -> bool:
         """Have the kernel stamp each datagram's arrival (Linux ``SO_TIMESTAMPNS``) so that
-        :attr:`first_rx_kernel` says when the first datagram a :meth:`recv` read had arrived:
-        the time it waited in the socket before the loop read it. Returns whether it is on (a
-        listening UDP socket on a system that has it)."""
+        :attr:`last_rx_kernel` says when the last datagram a :meth:`recv` read had arrived (with
+        one datagram a turn: that one; a fleet's burst ends with its scans). Returns whether it
+        is on (a listening UDP socket on a system that has it)."""
         if not (self.is_udp and _ANC_BYTES and hasattr(self.conn.port, "recvmsg")):
             return False
         try:
@@ -381,13 +381,12 @@ class Link:
     def _recv_stamped(self) -> tuple[bytes, Any]:
         """One datagram by ``recvmsg``; notes its kernel receive time (ground-clock base)."""
         data, anc, _flags, addr = self.conn.port.recvmsg(_UDP_MAX, _ANC_BYTES)
-        if self.first_rx_kernel != self.first_rx_kernel:  # NaN: the first of this recv()
-            for level, kind, raw in anc:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-                    sec, ns = _TIMESPEC.unpack_from(raw)
-                    # CLOCK_REALTIME -> the ground clock's perf_counter, read together now
-                    off = time.time() - time.perf_counter()
-                    self.first_rx_kernel = sec + ns * 1e-9 - off
+        for level, kind, raw in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+                sec, ns = _TIMESPEC.unpack_from(raw)
+                # CLOCK_REALTIME -> the ground clock's perf_counter, read together now
+                off = time.time() - time.perf_counter()
+                self.last_rx_kernel = sec + ns * 1e-9 - off
         return data, addr
 
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> list[MAVLinkMessage]:
@@ -582,7 +581,7 @@ class Link:
         errors (counted).
         """
         out: list[MAVLinkMessage] = []
-        self.first_rx_kernel = math.nan
+        self.last_rx_kernel = math.nan
         if self._closed:
             return out
         ready: list[Any] = [True]
