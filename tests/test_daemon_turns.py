@@ -1,7 +1,8 @@
-"""The daemon's loop turns and garbage collection (issue 16): each datagram is a turn of its
-own, so a step's turn holds only its last report's datagram, every datagram is read and a step
-runs in the turn of its last report (none delayed), and its commands are those of the one turn
-that read everything at once; the collector runs after steps, never inside one."""
+"""The daemon's loop turns and garbage collection (issue 16): with one datagram a turn a step's
+turn holds only its last report's datagram, every datagram is read and a step runs in the turn
+of its last report (none delayed), and its commands are those of the one turn that reads
+everything at once (the default); the kernel's receive stamps are on the ground clock; the
+collector runs after steps, never inside one."""
 
 from __future__ import annotations
 

@@ -112,11 +112,10 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--turn-datagrams",
         type=int,
-        default=int(os.environ.get("STANDOFF_DAEMON_TURN", "1")),
+        default=int(os.environ.get("STANDOFF_DAEMON_TURN", "0")),
         metavar="N",
-        help="datagrams read per loop turn (default 1: each one dispatched as it comes, so a "
-        "step waits only for its last report's datagram; 0: every one waiting); env "
-        "STANDOFF_DAEMON_TURN",
+        help="datagrams read per loop turn (default 0: every one waiting; 1: each its own turn, "
+        "a smaller latency but more work per datagram, see README); env STANDOFF_DAEMON_TURN",
     )
     p.set_defaults(func=run)
 

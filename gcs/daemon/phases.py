@@ -9,10 +9,11 @@ datagram waited in the kernel before the daemon read it: that is logged beside i
 last datagram) and :func:`phase_summary` gives both and their sum (``from_arrival``: from the
 kernel's receipt of that datagram to the setpoints leaving).
 
-Each datagram is a loop turn of its own (:class:`~gcs.daemon.runner.DaemonConfig`
-``turn_datagrams``): the fleet's datagrams are parsed and dispatched as they come, so a step's
-turn holds only its last report's datagram and ``rx_queue_ms`` is exactly how long that one
-waited behind the others.
+With one datagram a loop turn (:class:`~gcs.daemon.runner.DaemonConfig` ``turn_datagrams``
+1, not the default) a step's turn holds only its last report's datagram: the latency then no
+longer counts the burst's earlier datagrams, and ``rx_queue_ms`` is exactly how long the last
+report waited behind them (on a loaded machine longer than the one turn for all takes: the
+per-turn work costs more than it saves, measured by ``bench/daemon_latency.py``).
 
 It is cut into :data:`PHASES`, consecutive, so that they add up to the latency:
 

@@ -148,9 +148,11 @@ class DaemonConfig:
     # "idle": collect garbage after each step, never on its critical path (gc.freeze after
     # start-up, gc.disable in the loop; gcs.daemon.gc_policy); "auto": Python's own collector
     gc_policy: str = "idle"
-    # datagrams read per loop turn (None: every one waiting). 1: each datagram is its own turn,
-    # dispatched as it comes, so a step's turn holds only its last report's datagram
-    turn_datagrams: int | None = 1
+    # datagrams read per loop turn (None, the default: every one waiting). 1: each datagram is
+    # its own turn, so a step's turn holds only its last report's datagram: a smaller latency_s,
+    # but each turn's own work (select, marks, advance: ~25 us) makes a busy or loaded daemon
+    # fall behind the fleet's burst, and arrival-to-setpoint (latency + rx_queue_ms) grows
+    turn_datagrams: int | None = None
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
