@@ -258,4 +258,25 @@ def test_timesync_estimate_is_the_reference_one() -> None:
         for k in range(n):
             late = rng.random() < 0.1
             c.rel.append((k * 0.25, 0.01 + 2e-5 * k + rng.normal(0, 2e-3), 0.002 + late * 0.05))
-        assert c._relative() == reference(list(c.rel))
+        got, want = c._relative(), reference(list(c.rel))
+        # the line in closed form (clock.line_fit), not polyfit's SVD: to the rounding of y
+        assert got[0] == pytest.approx(want[0], rel=1e-14, abs=1e-16)
+        assert got[1] == pytest.approx(want[1], rel=0, abs=1e-15)
+        assert got[2] == pytest.approx(want[2], rel=1e-9, abs=1e-15)
+
+
+def test_line_fit_is_polyfits_line() -> None:
+    from gcs.daemon.clock import line_fit
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        n = int(rng.integers(6, 65))  # the daemon fits a line through 6 or more
+        x = np.sort(rng.uniform(-16.0, 0.0, n))
+        x[0], x[-1] = -16.0, 0.0
+        y = rng.normal(0.0, 1e4) + rng.normal(0.0, 1e-4) * x + rng.normal(0.0, 2e-3, n)
+        sl, icpt = line_fit(x, y)
+        ref_sl, ref_icpt = np.polyfit(x, y, 1)
+        # both to the rounding of y: the slope within 1e-15 |y| (measured 1.2e-16 |y|), the
+        # intercept within 1e-14 relative (measured 1.2e-15)
+        assert sl == pytest.approx(ref_sl, rel=0, abs=1e-15 * float(np.abs(y).max()))
+        assert icpt == pytest.approx(ref_icpt, rel=1e-14)

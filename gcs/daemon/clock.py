@@ -165,8 +165,7 @@ class VehicleClock:
         rel = list(self.rel)
         if not rel:
             return None
-        rtt = np.array([r[2] for r in rel])
-        late = 2.0 * float(np.median(rtt)) + 1e-9  # once, not once per row
+        late = 2.0 * median([r[2] for r in rel]) + 1e-9  # once, not once per row (np.median's)
         rows = [r for r in rel if r[2] <= late]
         x = np.array([r[0] for r in rows])
         y = np.array([r[1] for r in rows])
@@ -177,12 +176,23 @@ class VehicleClock:
         xk, yk = x[keep], y[keep]
         est, slope = float(np.mean(yk)), 0.0
         if yk.size >= 6 and float(np.ptp(xk)) >= DRIFT_SPAN_S:
-            sl, icpt = np.polyfit(xk - x_now, yk, 1)
+            sl, icpt = line_fit(xk - x_now, yk)
             if abs(sl) <= 0.02:  # per ground second: 1000 ppm of a clock run 20x (an emulator)
-                est, slope = float(icpt), float(sl)
+                est, slope = icpt, sl
         # quality: median distance of all (timely) readings from the estimate
-        spread = float(np.median(np.abs(y - (est + slope * (x - x_now)))))
+        spread = median(np.abs(y - (est + slope * (x - x_now))).tolist())
         return est, slope, spread
+
+
+def line_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept) of the least-squares line through (x, y), closed form about the mean
+    of x: ``np.polyfit(x, y, 1)``'s line without its SVD (within 1e-12 of it, relative;
+    tests/test_loop_latency.py). Needs two distinct x."""
+    xm = float(np.mean(x))
+    ym = float(np.mean(y))
+    dx = x - xm
+    sl = float(dx @ (y - ym)) / float(dx @ dx)
+    return sl, ym - sl * xm
 
 
 def median(vals: list[float]) -> float:
