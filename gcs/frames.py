@@ -53,6 +53,9 @@ def wrap_pi(angle_rad: float) -> float: ...
 def wrap_pi(angle_rad: ArrayLike) -> float | FloatArray: ...
 def wrap_pi(angle_rad: ArrayLike) -> float | FloatArray:
     """Wrap radians into (-pi, pi]."""
+    if type(angle_rad) is float:  # one Python float: the same operations without numpy
+        r1 = math.pi - (math.pi - angle_rad) % _TWO_PI  # Python's % is np.mod for floats
+        return r1 + _TWO_PI if r1 <= -math.pi else r1
     a = np.asarray(angle_rad, dtype=float)
     r = math.pi - np.mod(math.pi - a, _TWO_PI)
     r = np.where(r <= -math.pi, r + _TWO_PI, r)  # np.mod may round up to exactly 2 pi
@@ -65,6 +68,9 @@ def wrap_2pi(angle_rad: float) -> float: ...
 def wrap_2pi(angle_rad: ArrayLike) -> float | FloatArray: ...
 def wrap_2pi(angle_rad: ArrayLike) -> float | FloatArray:
     """Wrap radians into [0, 2 pi)."""
+    if type(angle_rad) is float:
+        r1 = angle_rad % _TWO_PI
+        return r1 - _TWO_PI if r1 >= _TWO_PI else r1
     r = np.mod(np.asarray(angle_rad, dtype=float), _TWO_PI)
     return _out(np.where(r >= _TWO_PI, r - _TWO_PI, r))
 
@@ -75,6 +81,9 @@ def wrap_360(angle_deg: float) -> float: ...
 def wrap_360(angle_deg: ArrayLike) -> float | FloatArray: ...
 def wrap_360(angle_deg: ArrayLike) -> float | FloatArray:
     """Wrap degrees into [0, 360)."""
+    if type(angle_deg) is float:
+        r1 = angle_deg % 360.0
+        return r1 - 360.0 if r1 >= 360.0 else r1
     r = np.mod(np.asarray(angle_deg, dtype=float), 360.0)
     return _out(np.where(r >= 360.0, r - 360.0, r))
 
@@ -86,6 +95,8 @@ def compass_to_paper(compass_rad: float) -> float: ...
 def compass_to_paper(compass_rad: ArrayLike) -> float | FloatArray: ...
 def compass_to_paper(compass_rad: ArrayLike) -> float | FloatArray:
     """Compass heading (rad, clockwise from north) -> paper psi (rad, CCW from east, (-pi, pi])."""
+    if type(compass_rad) is float:
+        return wrap_pi(0.5 * math.pi - compass_rad)
     return wrap_pi(0.5 * math.pi - np.asarray(compass_rad, dtype=float))
 
 
@@ -95,6 +106,8 @@ def paper_to_compass(psi_rad: float) -> float: ...
 def paper_to_compass(psi_rad: ArrayLike) -> float | FloatArray: ...
 def paper_to_compass(psi_rad: ArrayLike) -> float | FloatArray:
     """Paper psi (rad, CCW from east) -> compass heading (rad, clockwise from north, [0, 2 pi))."""
+    if type(psi_rad) is float:
+        return wrap_2pi(0.5 * math.pi - psi_rad)
     return wrap_2pi(0.5 * math.pi - np.asarray(psi_rad, dtype=float))
 
 
@@ -104,6 +117,8 @@ def compass_deg_to_paper(compass_deg: float) -> float: ...
 def compass_deg_to_paper(compass_deg: ArrayLike) -> float | FloatArray: ...
 def compass_deg_to_paper(compass_deg: ArrayLike) -> float | FloatArray:
     """Compass heading in degrees -> paper psi in radians, (-pi, pi]."""
+    if type(compass_deg) is float:
+        return wrap_pi(math.radians(90.0 - compass_deg))  # np.deg2rad: the same product
     return wrap_pi(np.deg2rad(90.0 - np.asarray(compass_deg, dtype=float)))
 
 
@@ -113,6 +128,8 @@ def paper_to_compass_deg(psi_rad: float) -> float: ...
 def paper_to_compass_deg(psi_rad: ArrayLike) -> float | FloatArray: ...
 def paper_to_compass_deg(psi_rad: ArrayLike) -> float | FloatArray:
     """Paper psi in radians -> compass heading in degrees, [0, 360)."""
+    if type(psi_rad) is float:
+        return wrap_360(90.0 - math.degrees(psi_rad))  # np.rad2deg: the same product
     return wrap_360(90.0 - np.rad2deg(np.asarray(psi_rad, dtype=float)))
 
 
@@ -207,6 +224,9 @@ class LocalFrame:
         )
         ox, oy, oz = geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m)
         self._ecef0: FloatArray = np.array([float(ox), float(oy), float(oz)])
+        # the same numbers as Python floats, for one point at a time (_scalar_to_enu)
+        self._r = tuple(tuple(float(v) for v in row) for row in self._rot)
+        self._o = (float(ox), float(oy), float(oz))
 
     @overload
     def to_enu(
@@ -220,6 +240,8 @@ class LocalFrame:
         self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike
     ) -> tuple[float | FloatArray, float | FloatArray, float | FloatArray]:
         """WGS-84 (deg, deg, m above the ellipsoid) -> local ENU (x, y, z) in metres."""
+        if type(lat_deg) is float and type(lon_deg) is float and type(alt_m) is float:
+            return self._scalar_to_enu(lat_deg, lon_deg, alt_m)
         ex, ey, ez = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
         d = np.stack(np.broadcast_arrays(ex, ey, ez), axis=-1) - self._ecef0
         enu = d @ self._rot.T
@@ -235,10 +257,49 @@ class LocalFrame:
         self, x: ArrayLike, y: ArrayLike, z: ArrayLike
     ) -> tuple[float | FloatArray, float | FloatArray, float | FloatArray]:
         """Local ENU (m) -> WGS-84 (lat deg, lon deg, alt m above the ellipsoid)."""
+        if type(x) is float and type(y) is float and type(z) is float:
+            return self._scalar_to_geodetic(x, y, z)
         enu = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x, y, z))), -1)
         ecef = enu @ self._rot + self._ecef0
         lat, lon, h = ecef_to_geodetic(ecef[..., 0], ecef[..., 1], ecef[..., 2])
         return _out(lat), _out(lon), _out(h)
+
+    # One point as Python floats: the same formulas as geodetic_to_ecef / ecef_to_geodetic and
+    # the same rotation, in the math module instead of ~40 numpy calls on 0-d arrays (a daemon
+    # converts every GLOBAL_POSITION_INT and every setpoint's altitude one at a time). They agree
+    # with the array path to a few ulp (tests/test_frames.py).
+    def _scalar_to_enu(
+        self, lat_deg: float, lon_deg: float, h: float
+    ) -> tuple[float, float, float]:
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        sl, cl = math.sin(lat), math.cos(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * sl * sl)
+        ox, oy, oz = self._o
+        dx = (n + h) * cl * math.cos(lon) - ox
+        dy = (n + h) * cl * math.sin(lon) - oy
+        dz = (n * (1.0 - WGS84_E2) + h) * sl - oz
+        (a, b, c), (d, e, f), (g, i, j) = self._r
+        return a * dx + b * dy + c * dz, d * dx + e * dy + f * dz, g * dx + i * dy + j * dz
+
+    def _scalar_to_geodetic(
+        self, x: float, y: float, z: float, iterations: int = 4
+    ) -> tuple[float, float, float]:
+        (a, b, c), (d, e, f), (g, i, j) = self._r
+        ox, oy, oz = self._o
+        ex = x * a + y * d + z * g + ox
+        ey = x * b + y * e + z * i + oy
+        ez = x * c + y * f + z * j + oz
+        p = math.hypot(ex, ey)
+        lon = math.atan2(ey, ex)
+        beta = math.atan2(ez, (1.0 - WGS84_F) * p)
+        lat = beta
+        for _ in range(iterations):
+            sb, cb = math.sin(beta), math.cos(beta)
+            lat = math.atan2(ez + WGS84_EP2 * WGS84_B_M * sb**3, p - WGS84_E2 * WGS84_A_M * cb**3)
+            beta = math.atan2((1.0 - WGS84_F) * math.sin(lat), math.cos(lat))
+        sl = math.sin(lat)
+        hgt = p * math.cos(lat) + ez * sl - WGS84_A_M * math.sqrt(1.0 - WGS84_E2 * sl * sl)
+        return math.degrees(lat), math.degrees(lon), hgt
 
     def to_enu_array(self, lla: ArrayLike) -> FloatArray:
         """(..., 3) array of (lat deg, lon deg, alt m) -> (..., 3) ENU metres."""

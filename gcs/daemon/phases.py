@@ -4,7 +4,16 @@
 that received the step's last report (the turn's tick, read right after ``select`` said the
 socket was readable, :mod:`gcs.link.ground_clock`; the bucket's ``last_rx``) to the moment the
 step's last setpoint left the socket (``sendto`` returned). It does not count the time the
-datagram waited in the kernel before the daemon was woken.
+datagram waited in the kernel before the daemon read it: that is logged beside it
+(``rx_queue_ms``, :meth:`PhaseClock.queue_ms`, from the kernel's receive stamp of the turn's
+last datagram) and :func:`phase_summary` gives both and their sum (``from_arrival``: from the
+kernel's receipt of that datagram to the setpoints leaving).
+
+With one datagram a loop turn (:class:`~gcs.daemon.runner.DaemonConfig` ``turn_datagrams``
+1, not the default) a step's turn holds only its last report's datagram: the latency then no
+longer counts the burst's earlier datagrams, and ``rx_queue_ms`` is exactly how long the last
+report waited behind them (on a loaded machine longer than the one turn for all takes: the
+per-turn work costs more than it saves, measured by ``bench/daemon_latency.py``).
 
 It is cut into :data:`PHASES`, consecutive, so that they add up to the latency:
 
@@ -52,14 +61,29 @@ class PhaseClock:
         self.read_g = self.read_c = _NAN
         self.dispatch_g = self.dispatch_c = _NAN
         self.turn_msgs = _NAN  # messages the turn read
+        self.rx_kernel_g = _NAN  # the kernel's receive time of the turn's last datagram
 
     def turn_start(self) -> None:
         self.turn_c = time.thread_time()
 
-    def read_done(self, tick_g: float, g: float, n_msgs: int = 0) -> None:
+    def read_done(
+        self, tick_g: float, g: float, n_msgs: int = 0, rx_kernel_g: float = _NAN
+    ) -> None:
         self.turn_g = tick_g
         self.turn_msgs = float(n_msgs)
+        self.rx_kernel_g = rx_kernel_g
         self.read_g, self.read_c = g, time.thread_time()
+
+    def queue_ms(self, last_rx: float) -> float:
+        """The turn's tick minus the kernel's receive time of the last datagram it read (ms;
+        :meth:`gcs.link.Link.enable_rx_stamps`), for a step whose last report this turn read
+        (``last_rx``); NaN otherwise or without stamps. With one datagram a turn it is how long
+        the step's last report waited in the socket; a turn that read several (the emulator's
+        burst ends with its scans) can be negative: that datagram came while the turn read.
+        Latency plus this is arrival-to-setpoint. Not part of the latency (module docs)."""
+        if not (math.isfinite(self.rx_kernel_g) and self.turn_g == last_rx):
+            return _NAN
+        return (self.turn_g - self.rx_kernel_g) * 1e3
 
     def dispatch_done(self, g: float) -> None:
         self.dispatch_g, self.dispatch_c = g, time.thread_time()
@@ -121,6 +145,17 @@ def phase_summary(gcs_log: dict[str, np.ndarray], first: int = 0) -> dict[str, d
                 row[f"{tag}_p99"] = float(np.percentile(x, 99))
                 row[f"{tag}_mean"] = float(x.mean())
         out[name] = row
+    if "rx_queue_ms" in gcs_log:  # the socket wait before the turn, and arrival to setpoint
+        q = np.asarray(gcs_log["rx_queue_ms"], float)[first:]
+        for name, x in (("rx_queue", q), ("from_arrival", q + wall.sum(axis=1))):
+            x = x[np.isfinite(x)]
+            if x.size:
+                out[name] = {
+                    "steps": float(x.size),
+                    "wall_p50": float(np.percentile(x, 50)),
+                    "wall_p99": float(np.percentile(x, 99)),
+                    "wall_mean": float(x.mean()),
+                }
     ok = np.isfinite(msgs) & (msgs > 0)
     if ok.any():  # the turn's message count, and read and dispatch per message (us CPU)
         i_r, i_d = PHASES.index("read"), PHASES.index("dispatch")
