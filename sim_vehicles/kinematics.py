@@ -311,6 +311,13 @@ def apply_guided_targets(
     hdg = _as_n(np.asarray(heading_rad, dtype=float), n)
     spd = _as_n(np.asarray(speed_mps, dtype=float), n)
     alt = _as_n(np.asarray(altitude_m, dtype=float), n)
+    if kernels_enabled():  # the same merge compiled (sim_vehicles.world_kernels)
+        old = (ap.cmd_heading_rad, ap.cmd_speed_mps, ap.cmd_altitude_m, ap.loitering)
+        h, v, z, loiter, use = world_kernels.guided_targets(
+            m, (hdg, spd, alt), old, ap.speed_min_mps, ap.speed_max_mps
+        )
+        ap.cmd_heading_rad, ap.cmd_speed_mps, ap.cmd_altitude_m, ap.loitering = h, v, z, loiter
+        return use
     use_h = m & np.isfinite(hdg)
     use_v = m & np.isfinite(spd)
     use_z = m & np.isfinite(alt)

@@ -149,13 +149,13 @@ class BearingSensorModel:
         u_det = self._detect_rng.random((s, n))
         keys = self._shuffle_rng.random((s, n))
 
-        if kernels_enabled():  # the same arithmetic compiled (sim_vehicles.world_kernels)
-            az, el, pd = world_kernels.scan_terms(u, p, sa, se, z_az, z_el, self._kernel_sensor)
-            ends = np.empty((2, s, n, 3))  # each (sensor, target) segment, C-contiguous
-            ends[0] = u[:, None, :]
-            ends[1] = p[None, :, :]
-            blocked = self.threat_map.segment_blocked(ends[0], ends[1])
-            detected = u_det < np.where(blocked, 0.0, pd)  # eq. 12
+        if kernels_enabled():  # the same arithmetic and order compiled (world_kernels.scan)
+            reach, box = self.threat_map._segment_box
+            hills = (self.threat_map.hard_center_m, self.threat_map.hard_shape_inv, reach, box)
+            az_sorted, el_sorted, counts, detected = world_kernels.scan(
+                u, p, sa, se, (z_az, z_el, u_det, keys), self._kernel_sensor, hills
+            )
+            return self._scans(time_s, u, az_sorted, el_sorted, counts, sa, se), detected
         else:
             az0, el0 = bearing(u, p)
             az = np.asarray(wrap_pi(az0 + sa[:, None] * z_az), dtype=float)  # eq. 11, mu_s
@@ -167,8 +167,22 @@ class BearingSensorModel:
         rows = np.arange(s)[:, None]
         az_sorted = az[rows, order]  # (fresh arrays: the scans below hold views of them)
         el_sorted = el[rows, order]
+        return self._scans(time_s, u, az_sorted, el_sorted, counts, sa, se), detected
+
+    def _scans(
+        self,
+        time_s: float,
+        u: FloatArray,
+        az_sorted: FloatArray,
+        el_sorted: FloatArray,
+        counts: NDArray[np.int64],
+        sa: FloatArray,
+        se: FloatArray,
+    ) -> tuple[BearingScan, ...]:
+        """The S scans from the ordered detections (the first ``counts[i]`` of row i)."""
         if (self.false_alarms_per_scan > 0).any():
-            return self._with_clutter(time_s, u, az_sorted, el_sorted, counts, sa, se), detected
+            return self._with_clutter(time_s, u, az_sorted, el_sorted, counts, sa, se)
+        s, n = az_sorted.shape
         sig = np.empty((2, s, n))  # each scan's sigmas, one row per sensor
         sig[0] = sa[:, None]
         sig[1] = se[:, None]
@@ -180,7 +194,7 @@ class BearingSensorModel:
             )  # fmt: skip
             for i, c in enumerate(counts.tolist())
         )
-        return scans, detected
+        return scans
 
     def _with_clutter(
         self,

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.kernel_config import enabled as kernels_enabled
 from gcs.mission import Mission, WindSpec
 from gcs.threats import ThreatMap
 from gcs.types import FleetState, GuidanceCommands, StepInput, TruthOverride
@@ -88,6 +89,13 @@ class World:
             self.kinematics.position_m
         )
         self.last_detected: BoolArray = np.zeros((s, mission.n_targets), dtype=bool)
+        tm = self.threat_map
+        c_yaw, s_yaw, centre, axes, _ = tm.guidance_hills
+        # the hills as world_kernels.path_checks takes them (fixed per map)
+        self._hills = (centre, np.ascontiguousarray(tm.hard_shape_inv, np.float64), c_yaw, s_yaw,
+                       axes)  # fmt: skip
+        # still air without gusts: the air mass carries nothing (World._fly skips its drift)
+        self._calm = not self.wind.gusty and not self.wind.steady_mps.any()
         self._observed: StepInput | None = None  # scan of the current step, drawn once
         world_kernels.warm_up()  # compiled once per process, before the first step
 
@@ -140,6 +148,8 @@ class World:
     @property
     def hard_incursion(self) -> BoolArray:
         """(S,) True where a UAV is inside a hard threat now (F_m >= 0, eq. 1)."""
+        if kernels_enabled() and self.threat_map.n_hard:
+            return world_kernels.inside_hard(self.kinematics.position_m, self._hills)
         return self.threat_map.inside_hard(self.kinematics.position_m)
 
     @property
@@ -160,13 +170,18 @@ class World:
     def fleet_state(self) -> FleetState:
         """Telemetry of all UAVs at the current time (all active)."""
         k = self.kinematics
+        # uav_ground_velocity_mps, the same operations without the vertical column
+        ground = np.empty((k.n, 2))
+        ground[:, 0] = k.speed_mps * np.cos(k.heading_rad)
+        ground[:, 1] = k.speed_mps * np.sin(k.heading_rad)
+        ground += self.wind_mps
         return FleetState(
             time_s=self.time_s,
             position_m=k.position_m.copy(),
             heading_rad=k.heading_rad.copy(),
             speed_mps=k.speed_mps.copy(),
             active=np.ones(k.n, dtype=bool),
-            ground_velocity_mps=self.uav_ground_velocity_mps,
+            ground_velocity_mps=ground,
             # the climb rate where the airframe's speed is the true (3-D) airspeed, as VFR_HUD's
             # is (JSBSim); the kinematic model's V is horizontal whatever it climbs
             climb_rate_mps=(
@@ -218,8 +233,13 @@ class World:
         per_check = max(1, math.ceil(self.dt_s / n_check / kin.substep_s - 1e-9))
         path = self._fly(self.dt_s, substeps=n_check * per_check)  # one closed-form step
         at_checks = path[per_check - 1 :: per_check]  # (n_check, S, 3)
-        self.incursion_during_step = np.asarray(self.threat_map.inside_hard(at_checks).any(axis=0))
-        self.clearance_during_step = self.threat_map.hard_clearance_m(at_checks).min(axis=0)
+        if kernels_enabled() and self.threat_map.n_hard:  # the same checks compiled
+            inside, clear = world_kernels.path_checks(at_checks, self._hills)
+            self.incursion_during_step, self.clearance_during_step = inside, clear
+        else:
+            tm = self.threat_map
+            self.incursion_during_step = np.asarray(tm.inside_hard(at_checks).any(axis=0))
+            self.clearance_during_step = tm.hard_clearance_m(at_checks).min(axis=0)
         self.step_index += 1
         self._observed = None
 
@@ -231,6 +251,9 @@ class World:
         path = kin.step(dt_s, substeps=substeps)
         n_sub = path.shape[0]
         if n_sub == 0:
+            return path
+        if self._calm:  # no drift to add (adding its zeros changes no position)
+            kin.position_m = path[-1].copy()
             return path
         drift = self.wind.drift(t0, dt_s / n_sub, n_sub)  # (n_sub, S, 2)
         path[:, :, :2] += drift

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from gcs.kernel_config import enabled as kernels_enabled
 from gcs.kernel_config import jit
+from gcs.threat_kernels import segment_hits
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -318,6 +319,256 @@ def scan_terms(
     )
 
 
+@jit
+def _hard_f(
+    x: float, y: float, z: float, m: int, centre: FloatArray, shape_inv: FloatArray
+) -> float:
+    """F_m(p) = 1 - (p - A)^T P^-1 (p - A) of hill m at one point (eq. 1; ThreatMap.hard_f)."""
+    d0 = x - centre[m, 0]
+    d1 = y - centre[m, 1]
+    d2 = z - centre[m, 2]
+    q = 0.0
+    for i in range(3):
+        di = d0 if i == 0 else (d1 if i == 1 else d2)
+        for j in range(3):
+            dj = d0 if j == 0 else (d1 if j == 1 else d2)
+            q += di * shape_inv[m, i, j] * dj
+    return 1.0 - q
+
+
+@jit
+def _clearance(
+    x: float,
+    y: float,
+    z: float,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    cap: float,
+    iterations: int,
+) -> float:
+    """ThreatMap.hard_clearance_m of one point: the hills within ``cap`` (grown F >= 0), each
+    bisected as threat_kernels' clearance bisection, the least of them (``cap`` if none)."""
+    best = cap
+    for m in range(centre.shape[0]):
+        c, s = cos_yaw[m], sin_yaw[m]
+        dx = x - centre[m, 0]
+        dy = y - centre[m, 1]
+        dz = z - centre[m, 2]
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        a0 = u / (axes[m, 0] + cap)
+        a1 = v / (axes[m, 1] + cap)
+        a2 = dz / (axes[m, 2] + cap)
+        if not (1.0 - a0 * a0 - a1 * a1 - a2 * a2 >= 0.0):
+            continue  # farther than cap from this hill
+        lo = -min(axes[m, 0], min(axes[m, 1], axes[m, 2])) + 1e-6
+        hi = cap
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            b0 = u / (axes[m, 0] + mid)
+            b1 = v / (axes[m, 1] + mid)
+            b2 = dz / (axes[m, 2] + mid)
+            if 1.0 - b0 * b0 - b1 * b1 - b2 * b2 >= 0.0:
+                hi = mid
+            else:
+                lo = mid
+        clear = 0.5 * (lo + hi)
+        if clear < best:
+            best = clear
+    return best
+
+
+@jit
+def _path_checks(
+    pts: FloatArray,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    axes: FloatArray,
+    cap: float,
+    iterations: int,
+) -> tuple[BoolArray, FloatArray]:
+    n_c, n_s = pts.shape[0], pts.shape[1]
+    inside = np.zeros(n_s, np.bool_)
+    clear = np.empty(n_s)
+    for s in range(n_s):
+        best = cap
+        for c in range(n_c):
+            x, y, z = pts[c, s, 0], pts[c, s, 1], pts[c, s, 2]
+            if not inside[s]:
+                for m in range(centre.shape[0]):
+                    if _hard_f(x, y, z, m, centre, shape_inv) >= 0.0:
+                        inside[s] = True
+                        break
+            d = _clearance(x, y, z, cos_yaw, sin_yaw, centre, axes, cap, iterations)
+            if d < best:
+                best = d
+        clear[s] = best
+    return inside, clear
+
+
+def path_checks(
+    pts: FloatArray, hills: tuple[FloatArray, ...], cap_m: float = 1000.0
+) -> tuple[BoolArray, FloatArray]:
+    """The world's hard-threat checks along a step's path, compiled: for points (C, S, 3)
+    (C checks of S UAVs) whether each UAV was inside a hill at some check (F >= 0, eq. 1;
+    ThreatMap.inside_hard) and its least clearance over the checks (ThreatMap.hard_clearance_m
+    with ``cap_m``, the same bisection, bit-identical), both (S,). ``hills`` = (centres (M1, 3),
+    P^-1 (M1, 3, 3), cos yaw, sin yaw (M1,), semi-axes (M1, 3)). F's quadratic is summed in a
+    fixed order, so a point at rounding level from a hill's surface may differ from einsum's."""
+    kernel: Any = _path_checks
+    return kernel(_f64(pts), *hills, float(cap_m), 40)  # type: ignore[no-any-return]
+
+
+@jit
+def _inside_any(pts: FloatArray, centre: FloatArray, shape_inv: FloatArray) -> BoolArray:
+    out = np.zeros(pts.shape[0], np.bool_)
+    for k in range(pts.shape[0]):
+        for m in range(centre.shape[0]):
+            if _hard_f(pts[k, 0], pts[k, 1], pts[k, 2], m, centre, shape_inv) >= 0.0:
+                out[k] = True
+                break
+    return out
+
+
+def inside_hard(pts: FloatArray, hills: tuple[FloatArray, ...]) -> BoolArray:
+    """ThreatMap.inside_hard of points (K, 3) compiled (``hills`` as :func:`path_checks`)."""
+    kernel: Any = _inside_any
+    return kernel(_f64(pts), hills[0], hills[1])  # type: ignore[no-any-return]
+
+
+@jit
+def _scan(
+    u: FloatArray,
+    p: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    z_az: FloatArray,
+    z_el: FloatArray,
+    u_det: FloatArray,
+    keys: FloatArray,
+    r0: FloatArray,
+    p_detect: FloatArray,
+    el_min: FloatArray,
+    el_max: FloatArray,
+    max_range: FloatArray,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], BoolArray]:
+    az, el, pd = _scan_terms(u, p, sa, se, z_az, z_el, r0, p_detect, el_min, el_max, max_range)
+    n_s, n_n = u.shape[0], p.shape[0]
+    detected = np.zeros((n_s, n_n), np.bool_)
+    az_s = np.empty((n_s, n_n))
+    el_s = np.empty((n_s, n_n))
+    counts = np.zeros(n_s, np.int64)
+    order = np.empty(n_n, np.int64)
+    for s in range(n_s):
+        c = 0
+        for n in range(n_n):
+            blocked = segment_hits(
+                u[s, 0], u[s, 1], u[s, 2], p[n, 0], p[n, 1], p[n, 2], centre, shape_inv,
+                reach, box,
+            )  # fmt: skip
+            if u_det[s, n] < (0.0 if blocked else pd[s, n]):  # eq. 12
+                detected[s, n] = True
+                # insertion by key: the detections in ascending key order (argsort's)
+                q = c
+                while q > 0 and keys[s, order[q - 1]] > keys[s, n]:
+                    order[q] = order[q - 1]
+                    q -= 1
+                order[q] = n
+                c += 1
+        counts[s] = c
+        q = c
+        for n in range(n_n):  # the rest (never read past counts) in index order
+            if not detected[s, n]:
+                order[q] = n
+                q += 1
+        for q in range(n_n):
+            az_s[s, q] = az[s, order[q]]
+            el_s[s, q] = el[s, order[q]]
+    return az_s, el_s, counts, detected
+
+
+def scan(
+    u: FloatArray,
+    p: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    draws: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    sensor: tuple[FloatArray, ...],
+    hills: tuple[FloatArray, ...],
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], BoolArray]:
+    """:meth:`sim_vehicles.sensor.BearingSensorModel.scan`'s detection and ordering compiled:
+    :func:`scan_terms`, the terrain masking (threat_kernels.segment_hits, the test
+    ThreatMap.segment_blocked runs), the detection draw of eq. 12 and the order of each scan
+    (detections first, by ascending shuffle key). ``draws`` = (z_az, z_el, detection uniforms,
+    shuffle keys) (S, N); ``hills`` = (centres, P^-1, reach, box) of segment_blocked. Returns the
+    ordered azimuths and elevations (S, N; the first ``counts[s]`` are sensor s's detections),
+    the counts (S,) and which target each sensor detected (S, N)."""
+    c = _f64
+    kernel: Any = _scan
+    return kernel(  # type: ignore[no-any-return]
+        c(u), c(p), c(sa), c(se), *(c(x) for x in draws), *(c(x) for x in sensor), *hills
+    )
+
+
+@jit
+def _guided_targets(
+    mask: BoolArray,
+    hdg: FloatArray,
+    spd: FloatArray,
+    alt: FloatArray,
+    cmd_h: FloatArray,
+    cmd_v: FloatArray,
+    cmd_z: FloatArray,
+    loitering: BoolArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray]:
+    n = hdg.shape[0]
+    out_h = cmd_h.copy()
+    out_v = cmd_v.copy()
+    out_z = cmd_z.copy()
+    out_l = loitering.copy()
+    use_h = np.zeros(n, np.bool_)
+    for s in range(n):
+        if mask[s] and math.isfinite(hdg[s]):
+            use_h[s] = True
+            out_h[s] = _wrap_pi(hdg[s])
+            out_l[s] = False
+        if mask[s] and math.isfinite(spd[s]):
+            out_v[s] = min(max(spd[s], v_min[s]), v_max[s])
+        if mask[s] and math.isfinite(alt[s]):
+            out_z[s] = alt[s]
+    return out_h, out_v, out_z, out_l, use_h
+
+
+def guided_targets(
+    mask: BoolArray,
+    cmd: tuple[FloatArray, FloatArray, FloatArray],
+    old: tuple[FloatArray, FloatArray, FloatArray, BoolArray],
+    v_min: FloatArray,
+    v_max: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray, BoolArray]:
+    """:func:`sim_vehicles.kinematics.apply_guided_targets`' merge compiled: the new heading,
+    speed and altitude targets, loiter flags and the mask of new headings, each (S,), from the
+    mask and commands (S,) and the old targets ``old`` = (heading, speed, altitude, loitering)."""
+    c = _f64
+    kernel: Any = _guided_targets
+    n = mask.shape[0]
+    return kernel(  # type: ignore[no-any-return]
+        np.array(mask, np.bool_), c(cmd[0]), c(cmd[1]), c(cmd[2]), c(old[0]), c(old[1]),
+        c(old[2]), np.array(old[3], np.bool_), c(np.broadcast_to(v_min, (n,))),
+        c(np.broadcast_to(v_max, (n,))),
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -336,4 +587,11 @@ def warm_up() -> None:
     f2 = np.ones((1, 2))
     target_state(1.0, (np.array([[0.0, 1.0]]), f2, f1[:, None], f2, f1, np.zeros(1, np.bool_),
                        f1[:, None], f2, np.zeros((1, 2, 2)), np.zeros((1, 1, 2)), f1))  # fmt: skip
+    hills = (np.zeros((1, 3)), np.zeros((1, 3, 3)), f1, f1, np.ones((1, 3)))
+    path_checks(np.zeros((1, 1, 3)), hills)
+    inside_hard(f3, hills)
+    seg = (np.zeros((1, 3)), np.zeros((1, 3, 3)), f1, np.zeros((4, 1)))
+    scan(f3, f3 + 1.0, f1, f1, (g2, g2, g2, g2), (f1, f1, f1, f1, f1), seg)
+    b1 = np.ones(1, np.bool_)
+    guided_targets(b1, (f1, f1, f1), (f1, f1, f1, b1), f1, f1)
     _WARM = True

@@ -55,6 +55,7 @@ SIM_ALLOWED_GCS = (
     "gcs.mission",
     "gcs.mission_file",
     "gcs.threats",
+    "gcs.threat_kernels",  # gcs.threats' compiled tests (the world's scan kernel calls them)
     "gcs.kernel_config",  # the one STANDOFF_KERNELS switch (sim_vehicles.world_kernels)
     "gcs.frames",
     "gcs.types",

@@ -15,7 +15,7 @@ from gcs.mission import Mission, TargetTruth
 from gcs.mission_file import load_mission
 from gcs.threats import ThreatMap
 from sim_vehicles import world_kernels
-from sim_vehicles.kinematics import FleetKinematics
+from sim_vehicles.kinematics import FleetKinematics, apply_guided_targets
 from sim_vehicles.sensor import BearingSensorModel
 from sim_vehicles.targets import TargetMotion
 
@@ -135,9 +135,61 @@ def test_world_warm_up_compiles_what_a_step_uses(mission: Mission) -> None:
     from sim_vehicles.world import World
 
     World(mission, seed=0)
-    kernels = (world_kernels._fleet_step, world_kernels._target_state, world_kernels._scan_terms)
+    kernels = (world_kernels._fleet_step, world_kernels._target_state, world_kernels._scan,
+               world_kernels._path_checks, world_kernels._inside_any,
+               world_kernels._guided_targets)  # fmt: skip
     before = [len(k.signatures) for k in kernels]
     assert all(n >= 1 for n in before)
     run_closed_loop(mission, 0, noise_sigma_rad=math.radians(1.0), steps=5)
     run_closed_loop(mission, 0, true_trajectories=True, noise_sigma_rad=0.0, steps=5)
     assert [len(k.signatures) for k in kernels] == before
+
+
+def _hills(tmap: ThreatMap) -> tuple[np.ndarray, ...]:
+    c, s, centre, axes, _ = tmap.guidance_hills
+    return (centre, np.ascontiguousarray(tmap.hard_shape_inv), c, s, axes)
+
+
+def test_path_checks_kernel_matches_the_threat_map(mission: Mission, kernels_on: None) -> None:
+    """Points round the mission's hills (inside, near and far; several checks per UAV): the
+    compiled incursion flags equal ThreatMap.inside_hard's and the least clearance is
+    ThreatMap.hard_clearance_m's bit for bit (its numpy bisection)."""
+    tmap = ThreatMap.from_mission(mission)
+    rng = np.random.default_rng(5)
+    centre, axes = tmap.hard_center_m, tmap.hard_semi_axes_m
+    n_in = n_near = 0
+    for _ in range(300):
+        hill = rng.integers(0, tmap.n_hard, (6, 4))
+        off = rng.normal(0.0, 1.0, (6, 4, 3)) * axes[hill] * rng.uniform(0.2, 2.5)
+        pts = centre[hill] + off
+        pts[..., 2] = np.abs(pts[..., 2])
+        ref_in = _numpy(lambda p=pts: tmap.inside_hard(p).any(axis=0))
+        ref_cl = _numpy(lambda p=pts: tmap.hard_clearance_m(p).min(axis=0))
+        got_in, got_cl = world_kernels.path_checks(pts, _hills(tmap))
+        assert np.array_equal(got_in, ref_in)
+        assert np.array_equal(got_cl, ref_cl)
+        now = world_kernels.inside_hard(pts[-1], _hills(tmap))
+        assert np.array_equal(now, _numpy(tmap.inside_hard, pts[-1]))
+        n_in += int(ref_in.sum())
+        n_near += int((ref_cl < 1000.0).sum())
+    assert 0 < n_in < 1200 and n_near > n_in  # both outcomes seen, clearances bisected
+
+
+def test_guided_targets_kernel_merges_as_numpy(mission: Mission, kernels_on: None) -> None:
+    """Random commands with NaN (kept) entries, masks and loiters: the compiled merge gives
+    numpy's targets, loiter flags and new-heading mask exactly."""
+    rng = np.random.default_rng(9)
+    ref, got = FleetKinematics(mission.uavs), FleetKinematics(mission.uavs)
+    for _ in range(200):
+        cmd = [rng.uniform(-9.0, 9.0, 4), rng.uniform(0.0, 90.0, 4), rng.uniform(0.0, 3e3, 4)]
+        for c in cmd:
+            c[rng.random(4) < 0.3] = np.nan
+        mask = None if rng.random() < 0.3 else rng.random(4) < 0.7
+        loiter = rng.random(4) < 0.3
+        ref.loiter(loiter)
+        got.loiter(loiter)
+        use_ref = _numpy(apply_guided_targets, ref, *cmd, mask)
+        use_got = apply_guided_targets(got, *cmd, mask)
+        assert np.array_equal(use_ref, use_got)
+        for f in ("cmd_heading_rad", "cmd_speed_mps", "cmd_altitude_m", "loitering"):
+            assert np.array_equal(getattr(ref, f), getattr(got, f)), f
