@@ -562,11 +562,21 @@ def guided_targets(
     c = _f64
     kernel: Any = _guided_targets
     n = mask.shape[0]
+    lo = v_min if np.shape(v_min) == (n,) else np.broadcast_to(v_min, (n,))
+    hi = v_max if np.shape(v_max) == (n,) else np.broadcast_to(v_max, (n,))
     return kernel(  # type: ignore[no-any-return]
-        np.array(mask, np.bool_), c(cmd[0]), c(cmd[1]), c(cmd[2]), c(old[0]), c(old[1]),
-        c(old[2]), np.array(old[3], np.bool_), c(np.broadcast_to(v_min, (n,))),
-        c(np.broadcast_to(v_max, (n,))),
+        _bools(mask), c(cmd[0]), c(cmd[1]), c(cmd[2]), c(old[0]), c(old[1]), c(old[2]),
+        _bools(old[3]), c(lo), c(hi),
     )  # fmt: skip
+
+
+def _bools(x: Any) -> BoolArray:
+    """``x`` as a C-contiguous, writeable bool array (a copy only where it is not one)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.bool_:
+        f = x.flags
+        if f.c_contiguous and f.writeable:
+            return x
+    return np.array(x, np.bool_, order="C")
 
 
 _WARM = False

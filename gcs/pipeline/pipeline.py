@@ -250,7 +250,14 @@ class Pipeline:
 
         alloc = self.allocator(pos, pred_pos, active)
         timer.lap("allocation")
-        pos0 = nan_to_num(pos)
+        if ok_uav.all():  # every value finite: nan_to_num would copy them unchanged
+            pos0 = pos.copy()
+            hdg0 = np.array(fleet.heading_rad, float)
+            spd0 = np.array(fleet.speed_mps, float)
+        else:
+            pos0 = nan_to_num(pos)
+            hdg0 = nan_to_num(fleet.heading_rad)
+            spd0 = nan_to_num(fleet.speed_mps)
         response = st.response if st.response is not None else self.response.start()
         response = self.response.update(response, t, fleet.heading_rad, fleet.speed_mps, active)
         model = self.response.model(response)
@@ -262,8 +269,8 @@ class Pipeline:
         g = self.stage(
             GuidanceInput(
                 pos0,
-                nan_to_num(fleet.heading_rad),
-                nan_to_num(fleet.speed_mps),
+                hdg0,
+                spd0,
                 self.limits,
                 active,
                 alloc.target,

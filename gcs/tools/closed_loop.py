@@ -66,9 +66,10 @@ def run_closed_loop(
         inp = world.observe(include_truth=true_trajectories)
         out = pipe.step(inp)
         time_s[k] = world.time_s
-        uav_p[k] = world.uav_position_m
-        uav_h[k] = world.uav_heading_rad
-        uav_v[k] = world.uav_speed_mps
+        kin = world.kinematics  # (read, not kept: the rows below are copies)
+        uav_p[k] = kin.position_m
+        uav_h[k] = kin.heading_rad
+        uav_v[k] = kin.speed_mps
         tgt_true[k] = world.target_position_m
         tgt_est[k] = out.estimates.position_m
         tgt_pred[k] = prev_pred

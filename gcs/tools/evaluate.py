@@ -254,7 +254,11 @@ def evaluate_grid(
     if journal is not None:
         book = RunJournal(journal, grid_fingerprint(mission, steps), resume)
         results = {t: book.done[task_key(t)] for t in tasks if task_key(t) in book.done}
-    todo = [t for t in tasks if t not in results]
+    # the longest runs first (estimated trajectories fly the whole pipeline, the true-trajectory
+    # runs skip fusion), so that the workers finish together; results are keyed by task, so
+    # the order changes no number
+    todo = [t for t in tasks if t not in results and t.kind == "est"]
+    todo += [t for t in tasks if t not in results and t.kind != "est"]
     t0 = time.perf_counter()
     if progress is not None:
         progress(len(results), total)
