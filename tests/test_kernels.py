@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -477,3 +479,75 @@ def test_wind_update_kernel_matches_reference(telemetry: str) -> None:
             _close(getattr(got, f), getattr(ref, f), rtol=1e-12)
     if telemetry != "none":
         assert np.isfinite(ref.wind_mps).any()
+
+
+@pytest.mark.parametrize("mission_name", ["paper-4uav", "hard-weak"])
+def test_tracker_update_tail_kernel_is_bit_identical(mission_name: str) -> None:
+    """BearingTracker.step with its compiled tail (speed bound, quality, lost declaration,
+    status) and with the numpy reference, on every step of closed loops (a clean one and one
+    with weak detection and clutter, where tracks are declared lost): the same new state,
+    bit for bit, and the same updated mask."""
+    import math
+    from dataclasses import fields
+    from pathlib import Path
+
+    from gcs.mission_file import load_mission
+    from gcs.pipeline import tracker as trk
+    from gcs.tools.closed_loop import run_closed_loop
+
+    root = Path(__file__).resolve().parent.parent
+    m = load_mission(root / "missions" / f"{mission_name}.yaml", include_truth=True)
+    calls: list[tuple[Any, ...]] = []
+    orig = trk.BearingTracker.step
+
+    def spy(self: Any, *a: Any, **k: Any) -> Any:
+        calls.append((self, a, k))
+        return orig(self, *a, **k)
+
+    trk.BearingTracker.step = spy  # type: ignore[method-assign]
+    try:
+        run_closed_loop(m, 100005, noise_sigma_rad=math.radians(2.0), steps=200)
+    finally:
+        trk.BearingTracker.step = orig  # type: ignore[method-assign]
+
+    def iekf_compiled(self: Any, xp: Any, pp: Any, x0: Any, z: Any) -> Any:
+        # the Gauss-Newton kernel on both sides (it agrees with numpy to rounding only; its own
+        # tests compare it), so that only the tail differs between the two runs
+        return kernels.iekf_rows(
+            xp, pp, x0, z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad,
+            z.sigma_el_rad, z.mask, self.iterations, self.step_tol_m, trk._SIGMA_FLOOR_RAD,
+        )  # fmt: skip
+
+    from gcs.pipeline import fusion_kernels
+
+    declared = [0]
+    tail = fusion_kernels.update_tail
+
+    def tail_spy(*a: Any) -> Any:
+        out = tail(*a)
+        declared[0] += int(out[-1].sum())
+        return out
+
+    statuses = set()
+    for self, a, k in calls:
+        before = kernels.use_kernels(False)
+        iekf = trk.BearingTracker._iekf
+        trk.BearingTracker._iekf = iekf_compiled  # type: ignore[method-assign]
+        try:
+            ref, ref_upd = orig(self, *a, **k)
+        finally:
+            trk.BearingTracker._iekf = iekf  # type: ignore[method-assign]
+            kernels.use_kernels(before)
+        fusion_kernels.update_tail = tail_spy  # type: ignore[assignment]
+        try:
+            got, got_upd = orig(self, *a, **k)
+        finally:
+            fusion_kernels.update_tail = tail  # type: ignore[assignment]
+        assert np.array_equal(ref_upd, got_upd)
+        for f in fields(ref):
+            assert np.array_equal(getattr(ref, f.name), getattr(got, f.name), equal_nan=True), f
+        statuses.update(int(s) for s in ref.status)
+    assert len(calls) == 200
+    assert {trk.CONFIRMED, trk.TENTATIVE} <= statuses
+    if mission_name == "hard-weak":  # the lost declaration's branch ran (2 tracks measured)
+        assert trk.COASTING in statuses and declared[0] >= 1

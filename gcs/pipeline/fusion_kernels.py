@@ -182,6 +182,108 @@ def track_predict(
     )  # fmt: skip
 
 
+# ---- the end of a tracker update (gcs.pipeline.tracker.BearingTracker.step) -----------------
+@jit
+def _update_tail(
+    x: FloatArray,
+    cov: FloatArray,
+    updated: NDArray[np.bool_],
+    init: NDArray[np.bool_],
+    count: IntArray,
+    status0: IntArray,
+    quality0: FloatArray,
+    last_t0: FloatArray,
+    last_sig0: FloatArray,
+    lost_since0: FloatArray,
+    expected: FloatArray,
+    has_expected: bool,
+    time_s: float,
+    speed_max: float,
+    fade: float,
+    quality_lost: float,
+    lost_unc: float,
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
+           IntArray, FloatArray, NDArray[np.bool_]]:  # fmt: skip
+    # the status codes are tracker's TENTATIVE, CONFIRMED, COASTING, LOST = 0, 1, 2, 3
+    n = x.shape[0]
+    upd = updated.copy()
+    bad = np.zeros(n, np.bool_)
+    quality = quality0.copy()
+    last_t = np.empty(n)
+    last_sig = np.empty(n)
+    status = np.empty(n, np.int64)
+    lost_since = np.empty(n)
+    for r in range(n):
+        b = _bound_scale(x[r, 3], x[r, 4], speed_max)
+        x[r, 3] = x[r, 3] * b
+        x[r, 4] = x[r, 4] * b
+        tentative = status0[r] == 0
+        if has_expected:
+            got = float(count[r]) if upd[r] and not init[r] else 0.0
+            if init[r] or tentative:
+                quality[r] = 0.0
+            else:
+                quality[r] = fade * quality0[r] + got - expected[r]
+            if quality[r] < quality_lost and not init[r] and not tentative:
+                # declared lost: widen past lost_unc so that only a fix restarts it
+                s_now = math.sqrt(abs(cov[r, 0, 0]) + abs(cov[r, 1, 1]))
+                f = max(1.0, 1.05 * lost_unc / max(s_now, 1e-9))
+                for i in range(2):
+                    for j in range(5):
+                        cov[r, i, j] *= f
+                for i in range(5):
+                    for j in range(2):
+                        cov[r, i, j] *= f
+                upd[r] = False
+                quality[r] = 0.0
+                bad[r] = True
+        sig = math.sqrt(abs(cov[r, 0, 0]) + abs(cov[r, 1, 1]))
+        last_t[r] = time_s if upd[r] else last_t0[r]
+        last_sig[r] = sig if upd[r] else last_sig0[r]
+        if upd[r]:
+            status[r] = 1  # CONFIRMED
+        elif tentative:
+            status[r] = 0
+        else:
+            status[r] = 3 if sig > lost_unc else 2  # LOST, COASTING
+        if status[r] == 3:
+            lost_since[r] = lost_since0[r] if status0[r] == 3 else time_s
+        else:
+            lost_since[r] = np.nan
+    return x, cov, upd, quality, last_t, last_sig, status, lost_since, bad
+
+
+def update_tail(
+    x: FloatArray,
+    cov: FloatArray,
+    flags: tuple[NDArray[np.bool_], NDArray[np.bool_], IntArray],
+    prev: tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    expected: FloatArray | None,
+    time_s: float,
+    params: tuple[float, float, float, float],
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
+           IntArray, FloatArray, NDArray[np.bool_]]:  # fmt: skip
+    """The end of :meth:`gcs.pipeline.tracker.BearingTracker.step` compiled (its numpy is the
+    reference): the speed bound, the quality score and a lost declaration, the sigma, the
+    time and sigma of the last update, the status and since when lost, the same operations
+    in the same order (bit-identical). ``x`` (N, 5) and ``cov`` (N, 5, 5) are updated in place
+    (the step's own copies) and returned; ``flags`` = (updated, initiated, bearings count) and
+    ``prev`` = (status, quality, last update time, last sigma, lost since) of the tracks (N,);
+    ``params`` = (speed_max, quality_fade, quality_lost, lost_unc_m). Returns (x, cov,
+    updated, quality, last update time, last sigma, status, lost since, declared lost)."""
+    c = _f64
+    n = x.shape[0]
+    has = expected is not None
+    exp_ = c(expected) if expected is not None else np.zeros(n)
+    kernel: Any = _update_tail
+    return kernel(  # type: ignore[no-any-return]
+        c(x), c(cov), np.array(flags[0], np.bool_), np.array(flags[1], np.bool_),
+        np.array(flags[2], np.int64), np.array(prev[0], np.int64), c(prev[1]), c(prev[2]),
+        c(prev[3]), c(prev[4]), exp_, has, float(time_s), float(params[0]), float(params[1]),
+        float(params[2]), float(params[3]),
+    )  # fmt: skip
+
+
 # ---- association (gcs.pipeline.association.SequentialAssociator) -----------------------------
 @jit
 def _association_costs(
@@ -485,3 +587,6 @@ def warm_up() -> None:
     b1 = np.ones(1, np.bool_)
     wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
                 (3.0, 60.0, 0.035))  # fmt: skip
+    for expected in (None, f1):
+        update_tail(np.zeros((1, 5)), np.eye(5)[None], (b1, b1, i1), (i1, f1, f1, f1, f1),
+                    expected, 1.0, (45.0, 0.9, -3.0, 500.0))  # fmt: skip

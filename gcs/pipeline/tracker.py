@@ -379,6 +379,19 @@ class BearingTracker:
             updated[rows[good]] = True
             if (~good).any():
                 log.debug("refused updates %s (NIS %s)", rows[~good], nis[~good])
+        if kernels.enabled():  # the rest compiled (bit-identical; the numpy below is its reference)
+            x, cov, updated, quality, last_t, last_sig, status, lost_since, bad = (
+                fusion_kernels.update_tail(
+                    x, cov, (updated, init, count),
+                    (st.status, st.quality, st.last_update_s, st.last_sigma_m, st.lost_since_s),
+                    expected, time_s,
+                    (self.speed_max_mps, self.quality_fade, self.quality_lost, self.lost_unc_m),
+                )
+            )  # fmt: skip
+            if bad.any():
+                log.debug("tracks %s declared lost (quality) at t=%.1f", np.nonzero(bad)[0], time_s)
+            return self._stepped(st, x, cov, updated, (quality, last_t, last_sig, status,
+                                 lost_since), pred, time_s, (cand_m, cand_cov, cand_t))  # fmt: skip
         x[:, 3:5] = _bound_speed(x[:, 3:5], self.speed_max_mps)
         quality = st.quality.copy()
         if expected is not None:
@@ -412,6 +425,25 @@ class BearingTracker:
         lost_since = np.where(
             status == LOST, np.where(st.status == LOST, st.lost_since_s, time_s), np.nan
         )
+        return self._stepped(st, x, cov, updated, (quality, last_t, last_sig, status, lost_since),
+                             pred, time_s, (cand_m, cand_cov, cand_t))  # fmt: skip
+
+    def _stepped(
+        self,
+        st: TrackState,
+        x: FloatArray,
+        cov: FloatArray,
+        updated: BoolArray,
+        book: tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray],
+        pred: TrackPrediction,
+        time_s: float,
+        cand: tuple[FloatArray, FloatArray, FloatArray],
+    ) -> tuple[TrackState, BoolArray]:
+        """:meth:`step`'s new state from its updated tracks: ``book`` = (quality, last update
+        time, last sigma, status, lost since), ``cand`` = the initiation candidates."""
+        quality, last_t, last_sig, status, lost_since = book
+        cand_m, cand_cov, cand_t = cand
+        n = x.shape[0]
         speed = np.hypot(x[:, 3], x[:, 4])
         heading = np.where(
             updated & (speed >= self.stopped_speed_mps),
