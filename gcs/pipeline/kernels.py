@@ -214,8 +214,14 @@ def _sse_speed(
     """lam sse + ((lag(e, dt, tau_i, a_j, a_k) - obs) / sd)^2 over the (R, G, G, G) grid. The
     lag reads a_j (up) for e >= 0 and a_k (down) otherwise, so each row's G^2 distinct
     predictions are computed once and spread over the other axis."""
-    _, n_i, n_j, n_k = sse.shape
-    out = sse.copy()
+    n_s, n_i, n_j, n_k = sse.shape
+    out = np.empty_like(sse)
+    learned = np.zeros(n_s, np.bool_)
+    for r in range(rows.size):
+        learned[rows[r]] = True
+    for u in range(n_s):  # the grids that learn nothing are copied, the others written once
+        if not learned[u]:
+            out[u] = sse[u]
     pred = np.empty((n_i, max(n_j, n_k)))
     for r in range(rows.size):
         u = rows[r]
@@ -226,11 +232,17 @@ def _sse_speed(
                 a = g_acc[m]
                 x = (_lag1(e[r], dt[r], g_tau[i], a, a) - obs[r]) / sd[r]
                 pred[i, m] = x * x
+        # (the branch on the sign hoisted out of the inner loops: same sums, element by element)
         for i in range(n_i):
-            for j in range(n_j):
-                for k in range(n_k):
-                    x2 = pred[i, j] if pos else pred[i, k]
-                    out[u, i, j, k] = lam * sse[u, i, j, k] + x2
+            if pos:
+                for j in range(n_j):
+                    x2 = pred[i, j]
+                    for k in range(n_k):
+                        out[u, i, j, k] = lam * sse[u, i, j, k] + x2
+            else:
+                for j in range(n_j):
+                    for k in range(n_k):
+                        out[u, i, j, k] = lam * sse[u, i, j, k] + pred[i, k]
     return out
 
 
