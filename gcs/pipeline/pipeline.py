@@ -369,13 +369,14 @@ class Pipeline:
             fix[rows], fix_cov[rows], chi[rows] = surface_fix(
                 zr, res.position_m, surface[rows], s_sig
             )
-        fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
         z_sig = np.sqrt(np.abs(prior.cov[:, 2, 2]))
         if rows.size:
+            fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
             ok = self.gate.plausible(
                 fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig
             )
         else:  # no fix to gate (the gate passes no NaN fix): most steps
+            fix_sig = np.full(n, np.nan)  # (the sigma of the NaN fixes)
             ok = np.zeros(n, bool)
         # re-acquisition: lost / tentative tracks without an accepted fix search the detections
         # no other track took for a consistent multi-sensor ray intersection in their gate
@@ -403,7 +404,9 @@ class Pipeline:
                 ok[tg] = True
                 count = count.copy()
                 count[tg] = z2.mask[sub[ok2]].sum(axis=1)
-        dropped["gated_estimate"] = int((np.isfinite(fix_sig) & ~ok).sum())
+        dropped["gated_estimate"] = (
+            int((np.isfinite(fix_sig) & ~ok).sum()) if rows.size or again.size else 0
+        )  # (no fix was made otherwise: every fix_sig NaN)
         timer.lap("anlse")
         track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok, assoc.expected_detections)
         sigma = track.horizontal_sigma_m

@@ -13,6 +13,7 @@ import numpy as np
 
 from gcs.metrics import RunLog
 from gcs.mission import Mission, WindSpec
+from gcs.pipeline.bearings import row_norm
 from gcs.pipeline.pipeline import Pipeline
 from sim_vehicles.world import World
 
@@ -80,7 +81,7 @@ def run_closed_loop(
         detected[k] = world.last_detected
         soft[k] = world.soft_threat
         if out.wind_mps is not None:
-            wind_err[k] = np.linalg.norm(out.wind_mps - world.wind_mps, axis=1)
+            wind_err[k] = row_norm(out.wind_mps - world.wind_mps)  # (np.linalg.norm's sums)
         for name, ms in out.stage_ms.items():
             timings.setdefault(name, []).append(ms)
         world.advance(out.commands)
