@@ -250,7 +250,14 @@ class Pipeline:
 
         alloc = self.allocator(pos, pred_pos, active)
         timer.lap("allocation")
-        pos0 = nan_to_num(pos)
+        if ok_uav.all():  # every value finite: nan_to_num would copy them unchanged
+            pos0 = pos.copy()
+            hdg0 = np.array(fleet.heading_rad, float)
+            spd0 = np.array(fleet.speed_mps, float)
+        else:
+            pos0 = nan_to_num(pos)
+            hdg0 = nan_to_num(fleet.heading_rad)
+            spd0 = nan_to_num(fleet.speed_mps)
         response = st.response if st.response is not None else self.response.start()
         response = self.response.update(response, t, fleet.heading_rad, fleet.speed_mps, active)
         model = self.response.model(response)
@@ -262,8 +269,8 @@ class Pipeline:
         g = self.stage(
             GuidanceInput(
                 pos0,
-                nan_to_num(fleet.heading_rad),
-                nan_to_num(fleet.speed_mps),
+                hdg0,
+                spd0,
                 self.limits,
                 active,
                 alloc.target,
@@ -362,13 +369,14 @@ class Pipeline:
             fix[rows], fix_cov[rows], chi[rows] = surface_fix(
                 zr, res.position_m, surface[rows], s_sig
             )
-        fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
         z_sig = np.sqrt(np.abs(prior.cov[:, 2, 2]))
         if rows.size:
+            fix_sig = np.sqrt(np.abs(fix_cov[:, 0, 0]) + np.abs(fix_cov[:, 1, 1]))
             ok = self.gate.plausible(
                 fix, fix_sig, prior.position_m, prior.uncertainty_m, chi, z_sig
             )
         else:  # no fix to gate (the gate passes no NaN fix): most steps
+            fix_sig = np.full(n, np.nan)  # (the sigma of the NaN fixes)
             ok = np.zeros(n, bool)
         # re-acquisition: lost / tentative tracks without an accepted fix search the detections
         # no other track took for a consistent multi-sensor ray intersection in their gate
@@ -396,7 +404,9 @@ class Pipeline:
                 ok[tg] = True
                 count = count.copy()
                 count[tg] = z2.mask[sub[ok2]].sum(axis=1)
-        dropped["gated_estimate"] = int((np.isfinite(fix_sig) & ~ok).sum())
+        dropped["gated_estimate"] = (
+            int((np.isfinite(fix_sig) & ~ok).sum()) if rows.size or again.size else 0
+        )  # (no fix was made otherwise: every fix_sig NaN)
         timer.lap("anlse")
         track, _ = trk.step(st.track, prior, t, z, fix, fix_cov, ok, assoc.expected_detections)
         sigma = track.horizontal_sigma_m

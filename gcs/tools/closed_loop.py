@@ -13,6 +13,7 @@ import numpy as np
 
 from gcs.metrics import RunLog
 from gcs.mission import Mission, WindSpec
+from gcs.pipeline.bearings import row_norm
 from gcs.pipeline.pipeline import Pipeline
 from sim_vehicles.world import World
 
@@ -66,9 +67,10 @@ def run_closed_loop(
         inp = world.observe(include_truth=true_trajectories)
         out = pipe.step(inp)
         time_s[k] = world.time_s
-        uav_p[k] = world.uav_position_m
-        uav_h[k] = world.uav_heading_rad
-        uav_v[k] = world.uav_speed_mps
+        kin = world.kinematics  # (read, not kept: the rows below are copies)
+        uav_p[k] = kin.position_m
+        uav_h[k] = kin.heading_rad
+        uav_v[k] = kin.speed_mps
         tgt_true[k] = world.target_position_m
         tgt_est[k] = out.estimates.position_m
         tgt_pred[k] = prev_pred
@@ -79,7 +81,7 @@ def run_closed_loop(
         detected[k] = world.last_detected
         soft[k] = world.soft_threat
         if out.wind_mps is not None:
-            wind_err[k] = np.linalg.norm(out.wind_mps - world.wind_mps, axis=1)
+            wind_err[k] = row_norm(out.wind_mps - world.wind_mps)  # (np.linalg.norm's sums)
         for name, ms in out.stage_ms.items():
             timings.setdefault(name, []).append(ms)
         world.advance(out.commands)
