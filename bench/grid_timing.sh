@@ -10,7 +10,10 @@
 # run through PYTHONPATH with this venv's packages; both run from $OUT so that neither tree is
 # picked up from the working directory. Load averages are printed beside each wall time: on a
 # shared machine compare only runs made back to back. GRID_EXTRA adds evaluate options (e.g.
-# "--steps 20" for a smoke test), NICE a niceness for the three runs.
+# "--steps 20" for a smoke test), BEFORE_EXTRA options for the before run only (e.g. "--guidance
+# paper" where the before tree's default is the ring), NICE a niceness for the three runs. Each
+# tree first flies one short untimed run, so that numba's compile cache of the freshly extracted
+# before tree is not counted in its wall time.
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 runs="${1:-50}"
@@ -41,7 +44,14 @@ run() {  # name, PYTHONPATH, extra args...
     echo "   $name wall $("$py" -c "print(round($t1 - $t0, 1))") s" \
         "(load after: $(cut -d' ' -f1-3 /proc/loadavg))" | tee -a "$report"
 }
-run before "$out/before-tree"
+warm() {  # PYTHONPATH: one short run, untimed (fills the tree's numba cache)
+    PYTHONPATH="$1" "$py" -m gcs.cli evaluate --mission "$repo/missions/paper-4uav.yaml" \
+        --runs 1 --noise-deg 0 --alpha 1 --steps 5 --workers 1 >/dev/null 2>&1 || true
+}
+warm "$out/before-tree"
+warm "$repo"
+# shellcheck disable=SC2086  # BEFORE_EXTRA is a list of options
+run before "$out/before-tree" ${BEFORE_EXTRA:-}
 run after "$repo" --guidance paper   # the paper's guidance (Table 3; the before tree's default)
 run local "$repo" --scheduler local --guidance paper
 {
