@@ -302,6 +302,54 @@ def test_ring_stage_matches_reference(
     assert {3, 4} <= cases and cases & {1, 2}  # approaching, on station, and a filter acting
 
 
+_ASSIGN = ([0, 0, 0, 1], [0, 1, 1, 2], [2, 0, 2, -1], [1, 1, 1, 1], [0, 2, 1, 0])
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_fused_planning_matches_reference_on_mixed_groups(
+    recorded: list[tuple[RingGuidance, GuidanceInput]], seed: int
+) -> None:
+    """The fused planning kernel (ring_kernels.plan: every target's formation in one call)
+    against the numpy _plan_group: groups of 1, 2, 3 and 4 followers in one step, targets near
+    hills and air defences (fast, slow, stopped), followers near and far from their slots,
+    with and without last step's phase and rotation, shift_time_weight on and off, wind or
+    still air: the same slots, memory and commands."""
+    rng = np.random.default_rng(seed)
+    stage, inp = recorded[int(rng.integers(20, len(recorded)))]
+    stage = replace(stage, shift_time_weight=40.0 if seed % 2 else 0.0)
+    tm = inp.threats
+    n_t = 3
+    spots = np.concatenate([tm.hard_center_m[:, :2], tm.soft_center_m])
+    tgt = spots[rng.integers(0, len(spots), n_t)] + rng.normal(0.0, 900.0, (n_t, 2))
+    vel = np.zeros((n_t, 3))
+    vel[:, :2] = rng.normal(0.0, 18.0, (n_t, 2))
+    vel[0] = 0.0  # a stopped target
+    a = np.array(_ASSIGN[seed % len(_ASSIGN)])
+    pos = inp.position_m.copy()
+    off = rng.uniform(200.0, 2500.0, 4)[:, None] * np.stack(
+        [np.cos(ang := rng.uniform(-np.pi, np.pi, 4)), np.sin(ang)], -1
+    )
+    pos[:, :2] = np.where((a >= 0)[:, None], tgt[np.maximum(a, 0)] + off, pos[:, :2])
+    memory = np.full((n_t, 3), np.nan)
+    if seed >= 3:
+        memory[:, 0] = rng.uniform(-np.pi, np.pi, n_t)
+        memory[:, 1] = rng.choice([0.0, 0.04, -0.06], n_t)
+        memory[:, 2] = 0.0
+    wind = rng.normal(0.0, 6.0, (4, 2)) if seed % 3 == 0 else None
+    case_in = replace(
+        inp, position_m=pos, assignment=a, target_position_m=np.column_stack([tgt, np.zeros(n_t)]),
+        target_velocity_mps=vel, target_heading_rad=np.arctan2(vel[:, 1], vel[:, 0]),
+        memory=memory, wind_mps=wind,
+    )  # fmt: skip
+    ref, got = _both(lambda: stage(case_in))
+    _same(ref.memory, got.memory, 1e-12)
+    _same(ref.dummy_m, got.dummy_m, 1e-12)
+    _same(ref.heading_rad, got.heading_rad, 1e-12)
+    _same(ref.speed_mps, got.speed_mps, 1e-12)
+    _same(ref.case, got.case)
+    assert np.isfinite(ref.memory[np.unique(a[a >= 0])]).all()
+
+
 def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     """After Pipeline() for a ring mission the closed loop adds no specialisation of a kernel."""
     m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
@@ -309,7 +357,7 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     Pipeline(m)
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
-             "_narrow", "_mid_step", "_wants", "_around")  # fmt: skip
+             "_narrow", "_mid_step", "_wants", "_around", "_plan")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)

@@ -132,6 +132,7 @@ class RingGuidance:
     _rates: dict[float, FloatArray] = field(
         init=False, repr=False, compare=False, default_factory=dict
     )
+    _plan_args: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
@@ -140,6 +141,18 @@ class RingGuidance:
         shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
         object.__setattr__(self, "_shifts", shifts)
         object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
+        # the fused planning kernel's fixed arguments (ring_kernels.plan): look-ahead grids and
+        # the scalar options, in its order
+        prm = (
+            self.standoff_m, self.dt_s, self.g_th, self.margin_m, self.speed_margin_mps,
+            self.shift_time_weight, self.route_block_s, self.approach_far_m, self.r_th_m,
+            self.time_constant_s, self.g_th - self.soft_buffer, float(self.route_lookahead_s > 0),
+        )  # fmt: skip
+        plan_args = (
+            np.asarray(self.lookahead_s, float), np.asarray(self.lookahead_weight, float),
+            np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0), np.asarray(prm, float),
+        )  # fmt: skip
+        object.__setattr__(self, "_plan_args", plan_args)
         ring_kernels.warm_up()  # compiled (or loaded) now, once per process: no step compiles
 
     # ---- the stage ------------------------------------------------------------------------
@@ -183,7 +196,21 @@ class RingGuidance:
         slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
         err_m = np.zeros(n_uav)  # distance to its slot at mid-step
         slot_speed = np.zeros(n_uav)  # its slot's speed (m/s)
-        if fol.size:
+        if fol.size and ring_kernels.enabled() and not self.hill_contour:
+            # every group's _plan_group in one compiled call (ring_kernels.plan; the contour
+            # detour, hill_contour, is numpy's only)
+            tau, wt, route_tau, prm = self._plan_args
+            th = inp.threats
+            s_centre, _, s_quad, s_lam = th.guidance_soft
+            ring_kernels.plan(
+                p, pm, tgt_p, tgt_m, tgt_w, fol, s_n, start, memory,
+                (lim.speed_min_mps, lim.speed_max_mps),
+                (self._shifts, self._rate_grid(lim), tau, wt, route_tau), prm,
+                th.guidance_hills, (th.hard_shape_inv, *th._segment_box),
+                (s_centre, s_quad, s_lam, th.soft_sigma_max_m),
+                (v_des, slot_end, err_m, slot_speed),
+            )  # fmt: skip
+        elif fol.size:
             tgts = np.nonzero(s_n)[0]
             for k in sorted(set(s_n[tgts].tolist())):
                 group = tgts[s_n[tgts] == k]
@@ -231,10 +258,7 @@ class RingGuidance:
         # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
         v_min = lim.speed_min_mps[uav]  # (G, K)
         v_max = lim.speed_max_mps[uav]
-        rate_max = float(np.max(lim.speed_max_mps)) / r
-        rates = self._rates.get(rate_max)
-        if rates is None:  # (the fleet's top speed is fixed: once per mission)
-            rates = self._rates.setdefault(rate_max, np.linspace(-rate_max, rate_max, self.n_rates))
+        rates = self._rate_grid(lim)
         sh = self._shifts
         w0 = nan_to_num(prev_w)  # (G,)
         gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
@@ -277,6 +301,15 @@ class RingGuidance:
         err_m[uav] = err
         slot_speed[uav] = spd
         _ = v
+
+    def _rate_grid(self, lim: UavLimits) -> FloatArray:
+        """The ring rotation rates (W,) rad/s: ``n_rates`` over [-rate_max, rate_max], rate_max
+        the fleet's top speed over R_sf (fixed per mission: made once)."""
+        rate_max = float(np.max(lim.speed_max_mps)) / self.standoff_m
+        rates = self._rates.get(rate_max)
+        if rates is None:
+            rates = self._rates.setdefault(rate_max, np.linspace(-rate_max, rate_max, self.n_rates))
+        return rates
 
     def _phase_fit(
         self,

@@ -1175,6 +1175,338 @@ def around(
     )  # fmt: skip
 
 
+# ---- RingGuidance.__call__'s formation planning, every group in one call ---------------------
+@_jit
+def _num(x: float) -> float:
+    """bearings.nan_to_num of one float (NaN -> 0, +-inf -> +-max float)."""
+    if x != x:
+        return 0.0
+    return min(max(x, -_FMAX), _FMAX)
+
+
+@_jit
+def _argmin_row(a: FloatArray, g: int) -> int:
+    """np.argmin(a[g]): the first least entry (the first NaN if any)."""
+    best = 0
+    for c in range(1, a.shape[1]):
+        x = a[g, c]
+        if x != x:
+            if a[g, best] == a[g, best]:
+                return c
+        elif x < a[g, best]:
+            best = c
+    return best
+
+
+@_jit
+def _plan(
+    p: FloatArray,
+    pm: FloatArray,
+    tgt_p: FloatArray,
+    tgt_m: FloatArray,
+    tgt_w: FloatArray,
+    fol: NDArray[np.int64],
+    s_n: NDArray[np.int64],
+    start: NDArray[np.int64],
+    memory: FloatArray,
+    v_min_all: FloatArray,
+    v_max_all: FloatArray,
+    shifts: FloatArray,
+    rates: FloatArray,
+    tau: FloatArray,
+    wt: FloatArray,
+    route_tau: FloatArray,
+    prm: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    h_centre: FloatArray,
+    h_axes: FloatArray,
+    section: FloatArray,
+    shape_inv: FloatArray,
+    seg_reach: FloatArray,
+    seg_box: FloatArray,
+    s_centre: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+    v_des: FloatArray,
+    slot_end: FloatArray,
+    err_m: FloatArray,
+    slot_speed: FloatArray,
+) -> None:
+    r, dt, g_th, margin = prm[0], prm[1], prm[2], prm[3]
+    speed_margin, shift_w, block_s, far = prm[4], prm[5], prm[6], prm[7]
+    r_th, tc, soft_thr = prm[8], prm[9], prm[10]
+    route_on = prm[11] > 0.0
+    n_tgt = tgt_p.shape[0]
+    n_m = h_centre.shape[0]
+    n_q = s_lam.size
+    n_t = tau.size
+    terms = np.empty(max(n_q, 1))
+    k_top = 0
+    for t in range(n_tgt):
+        k_top = max(k_top, s_n[t])
+    for k in range(1, k_top + 1):  # the groups of targets with k followers, k ascending
+        n_g = 0
+        for t in range(n_tgt):
+            if s_n[t] == k:
+                n_g += 1
+        if n_g == 0:
+            continue
+        group = np.empty(n_g, np.int64)
+        j = 0
+        for t in range(n_tgt):
+            if s_n[t] == k:
+                group[j] = t
+                j += 1
+        dpsi = math.pi / 2.0 if k == 2 else 2.0 * math.pi / max(k, 1)
+        uav = np.empty((n_g, k), np.int64)
+        beta = np.empty((n_g, k))
+        tg_m = np.empty((n_g, 2))
+        tg_w = np.empty((n_g, 2))
+        tg_p = np.empty((n_g, 2))
+        w0 = np.empty(n_g)
+        phi_pred = np.empty(n_g)
+        for gi in range(n_g):
+            t = group[gi]
+            tg_m[gi, 0], tg_m[gi, 1] = tgt_m[t, 0], tgt_m[t, 1]
+            tg_w[gi, 0], tg_w[gi, 1] = tgt_w[t, 0], tgt_w[t, 1]
+            tg_p[gi, 0], tg_p[gi, 1] = tgt_p[t, 0], tgt_p[t, 1]
+            w0[gi] = _num(memory[t, 1])
+            phi_pred[gi] = memory[t, 0] + w0[gi] * dt
+            for i in range(k):
+                u = fol[start[t] + i]
+                uav[gi, i] = u
+                beta[gi, i] = math.atan2(pm[u, 1] - tg_m[gi, 1], pm[u, 0] - tg_m[gi, 0])
+        # _phase_fit: the label cycle of the best circular fit and the formation's phase
+        uav_o, _beta_o, z = _phase_sums(beta, uav, dpsi)
+        phase0 = np.empty(n_g)
+        c_best = np.zeros(n_g, np.int64)
+        slot_ang = np.empty((n_g, k))
+        for gi in range(n_g):
+            has_prev = math.isfinite(phi_pred[gi])
+            best = -np.inf
+            for c in range(k):
+                zc = z[gi, c]
+                fit = abs(zc)
+                if has_prev:
+                    fit = fit + 0.05 * math.cos(math.atan2(zc.imag, zc.real) - phi_pred[gi])
+                else:
+                    fit = fit + 0.0
+                if fit > best or c == 0:
+                    best = fit
+                    c_best[gi] = c
+            zb = z[gi, c_best[gi]]
+            phase0[gi] = math.atan2(zb.imag, zb.real)
+            for i in range(k):
+                slot_ang[gi, i] = ((i - c_best[gi]) % k) * dpsi
+        v_min = np.empty((n_g, k))
+        v_max = np.empty((n_g, k))
+        z_f = np.empty((n_g, k))
+        pm_f = np.empty((n_g, k, 2))
+        for gi in range(n_g):
+            for i in range(k):
+                u = uav_o[gi, i]
+                v_min[gi, i] = v_min_all[u]
+                v_max[gi, i] = v_max_all[u]
+                z_f[gi, i] = p[u, 2]
+                pm_f[gi, i, 0], pm_f[gi, i, 1] = pm[u, 0], pm[u, 1]
+        # _hill_gap and _hazard
+        speed_w = -np.inf
+        for gi in range(n_g):
+            speed_w = _nmax(speed_w, math.hypot(tg_w[gi, 0], tg_w[gi, 1]))
+        reach = r + speed_w * tau[n_t - 1] + 1.0
+        gap = np.empty((n_g, n_m))
+        near = np.zeros((n_g, n_m), np.bool_)
+        any_near = False
+        for gi in range(n_g):
+            for m in range(n_m):
+                grown = max(h_axes[m, 0], h_axes[m, 1]) + margin
+                dcx = h_centre[m, 0] - tg_m[gi, 0]
+                dcy = h_centre[m, 1] - tg_m[gi, 1]
+                gap[gi, m] = math.hypot(dcx, dcy) - grown
+                near[gi, m] = gap[gi, m] <= reach
+                any_near = any_near or near[gi, m]
+        hazard = any_near
+        if not hazard and n_q:
+            for gi in range(n_g):
+                for q in range(n_q):
+                    dcx = s_centre[q, 0] - tg_m[gi, 0]
+                    dcy = s_centre[q, 1] - tg_m[gi, 1]
+                    a = _nmax(math.hypot(dcx, dcy) - reach, 0.0) / s_sigma[q]
+                    terms[q] = s_lam[q] * math.exp(-0.5 * (a * a))
+                if _pairwise_sum(terms, n_q) >= g_th:
+                    hazard = True
+                    break
+        # candidates: phase shifts at the last rate ...
+        n_sh = shifts.size if hazard else 1
+        phase = np.empty((n_g, n_sh))
+        rate = np.empty((n_g, n_sh))
+        for gi in range(n_g):
+            for c in range(n_sh):
+                phase[gi, c] = phase0[gi] + shifts[c]
+                rate[gi, c] = w0[gi]
+        sc = _score(
+            tg_m, tg_w, z_f, v_min, v_max, slot_ang, phase, rate, tau, wt, r, near, any_near,
+            True, cos_yaw, sin_yaw, h_centre, h_axes, margin, shape_inv, seg_reach, seg_box,
+            s_centre, s_quad, s_lam, s_sigma, g_th, speed_margin,
+        )  # fmt: skip
+        phi = np.empty(n_g)
+        for gi in range(n_g):
+            spare = np.inf
+            if shift_w > 0.0:
+                for i in range(k):
+                    spare = _nmin(spare, v_max[gi, i])
+                spare = spare - math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+            has_prev = math.isfinite(phi_pred[gi])
+            for c in range(n_sh):
+                sc[gi, c] += 3.0 * abs(shifts[c])
+                if shift_w > 0.0:
+                    sc[gi, c] += shift_w * (r * abs(shifts[c]) / _nmax(spare, 5.0))
+                if has_prev:
+                    cont = abs(_wrap(phase0[gi] + shifts[c] - phi_pred[gi]))
+                    sc[gi, c] += 2.0 * _num(cont)
+                else:
+                    sc[gi, c] += 0.0
+            phi[gi] = _wrap(phase0[gi] + shifts[_argmin_row(sc, gi)])
+        # ... then rotation rates at the best shift
+        fast = True
+        any_w0 = False
+        for gi in range(n_g):
+            ws = math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+            any_w0 = any_w0 or w0[gi] != 0.0
+            for i in range(k):
+                if not ((ws >= v_min[gi, i] + speed_margin + 1.0) and (ws <= v_max[gi, i] - 5.0)):
+                    fast = False
+        omega = np.zeros(n_g)
+        if hazard or not fast or any_w0:
+            n_r = rates.size
+            phase_r = np.empty((n_g, n_r))
+            rate_r = np.empty((n_g, n_r))
+            for gi in range(n_g):
+                for c in range(n_r):
+                    phase_r[gi, c] = phi[gi]
+                    rate_r[gi, c] = rates[c]
+            sc = _score(
+                tg_m, tg_w, z_f, v_min, v_max, slot_ang, phase_r, rate_r, tau, wt, r, near,
+                any_near, False, cos_yaw, sin_yaw, h_centre, h_axes, margin, shape_inv,
+                seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, g_th, speed_margin,
+            )  # fmt: skip
+            for gi in range(n_g):
+                sw = np.sign(w0[gi])
+                for c in range(n_r):
+                    sc[gi, c] += abs(rates[c]) * r / 10.0
+                    if np.sign(rates[c]) * sw < 0.0:  # reversing the rotation's sense
+                        sc[gi, c] += 3.0
+                    else:
+                        sc[gi, c] += 0.0
+                omega[gi] = rates[_argmin_row(sc, gi)]
+        for gi in range(n_g):
+            t = group[gi]
+            memory[t, 0], memory[t, 1], memory[t, 2] = phi[gi], omega[gi], c_best[gi]
+        # slots, feed-forward and correction
+        vd, ff, end, err, spd = _slots(
+            phi, omega, slot_ang, tg_m, tg_p, tg_w, pm_f, v_max, r, dt, far, r_th, tc
+        )
+        # _route_lead: the detour a hill on the route forces, started early
+        if hazard and n_m and route_on:
+            reach_r = r + speed_w * route_tau[route_tau.size - 1] + 1.0
+            near_r = np.zeros((n_g, n_m), np.bool_)
+            any_r = False
+            for gi in range(n_g):
+                for m in range(n_m):
+                    near_r[gi, m] = gap[gi, m] <= reach_r
+                    any_r = any_r or near_r[gi, m]
+            if any_r:
+                lead, goal, t_gk = _route_exits(
+                    phi, omega, slot_ang, tg_m, tg_w, z_f, near_r, route_tau, block_s, r,
+                    cos_yaw, sin_yaw, h_centre, h_axes, margin,
+                )  # fmt: skip
+                n_l = 0
+                for gi in range(n_g):
+                    for i in range(k):
+                        if lead[gi, i]:
+                            n_l += 1
+                if n_l:
+                    st = np.empty((n_l, 2))
+                    gl = np.empty((n_l, 2))
+                    zl = np.empty(n_l)
+                    dl = np.empty((n_l, 2))
+                    li = 0
+                    for gi in range(n_g):
+                        for i in range(k):
+                            if lead[gi, i]:
+                                st[li, 0], st[li, 1] = pm_f[gi, i, 0], pm_f[gi, i, 1]
+                                gl[li, 0], gl[li, 1] = goal[gi, i, 0], goal[gi, i, 1]
+                                zl[li] = z_f[gi, i]
+                                dl[li, 0] = gl[li, 0] - st[li, 0]
+                                dl[li, 1] = gl[li, 1] - st[li, 1]
+                                li += 1
+                    way = _around(
+                        st, gl, zl, dl, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
+                        seg_reach, seg_box, margin, s_centre, s_quad, s_lam, soft_thr,
+                    )  # fmt: skip
+                    li = 0
+                    for gi in range(n_g):
+                        for i in range(k):
+                            if lead[gi, i]:
+                                dist = math.hypot(dl[li, 0], dl[li, 1])
+                                t_e = _nmax(t_gk[gi, i], dt)
+                                need = _nmax(
+                                    1.25 * dist / t_e, math.hypot(ff[gi, i, 0], ff[gi, i, 1])
+                                )
+                                need = _nmin(need, v_max[gi, i])
+                                dn = _nmax(math.hypot(way[li, 0], way[li, 1]), 1e-9)
+                                vd[gi, i, 0] = way[li, 0] / dn * need
+                                vd[gi, i, 1] = way[li, 1] / dn * need
+                                li += 1
+        for gi in range(n_g):
+            for i in range(k):
+                u = uav_o[gi, i]
+                v_des[u, 0], v_des[u, 1] = vd[gi, i, 0], vd[gi, i, 1]
+                slot_end[u, 0], slot_end[u, 1] = end[gi, i, 0], end[gi, i, 1]
+                err_m[u] = err[gi, i]
+                slot_speed[u] = spd[gi, i]
+
+
+def plan(
+    p: FloatArray,
+    pm: FloatArray,
+    tgt_p: FloatArray,
+    tgt_m: FloatArray,
+    tgt_w: FloatArray,
+    fol: NDArray[np.int64],
+    s_n: NDArray[np.int64],
+    start: NDArray[np.int64],
+    memory: FloatArray,
+    speed_limits: tuple[FloatArray, FloatArray],
+    grids: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    prm: FloatArray,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    segments: tuple[FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    out: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+) -> None:
+    """RingGuidance.__call__'s formation planning compiled, every group of targets in one call
+    (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
+    _hazard, the phase-shift then rotation-rate candidates by :func:`_score`, the continuity,
+    shift, rate and sense costs, _slots, _route_lead by :func:`_route_exits` and
+    :func:`_around`), the same operations in the same order. ``p`` (S, 3) UAVs, ``pm`` (S, 2)
+    at mid-step; ``tgt_p`` / ``tgt_m`` / ``tgt_w`` (N, 2) targets at t + dt, at mid-step and
+    their velocities; ``fol``, ``s_n``, ``start`` as :func:`mid_step`'s; ``memory`` (N, 3)
+    updated in place; ``speed_limits`` (v_min, v_max) (S,); ``grids`` = (phase shifts, rotation
+    rates, look-ahead times, their weights, the route look-ahead's times); ``prm`` = (R_sf, dt,
+    G_TH, margin, speed margin, shift_time_weight, route_block_s, approach_far_m, r_TH,
+    time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0)); ``hills``
+    as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
+    coefficients, intensities, largest standard deviations); ``out`` = (v_des (S, 2),
+    slot_end (S, 2), err_m (S,), slot_speed (S,)) whose followers' rows are written."""
+    _plan(
+        _c(p), _c(pm), _c(tgt_p), _c(tgt_m), _c(tgt_w), fol, s_n, start, memory,
+        _c(speed_limits[0]), _c(speed_limits[1]), *grids, prm, *hills, *segments, *soft, *out,
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -1214,4 +1546,9 @@ def warm_up() -> None:
     for brake in (None, (f1, f1)):
         wants(b1, f1, f2, f1, f1, f1, f1, brake, f1, 300.0, f2)
     around(f2, f2 + 1.0, f1, f2, (*hills, np.ones((1, 2, 2))), segments, 100.0, soft[:3], 1.0)
+    grids = (f1 * 0.0, f1 * 0.0, f1, f1, f1)
+    i1 = np.zeros(1, np.int64)
+    outs = (f2.copy(), f2.copy(), f1.copy(), f1.copy())
+    plan(f3, f2, f2, f2, f2, i1, i1 + 1, i1, np.full((1, 3), np.nan), (f1, f1 + 10.0), grids,
+         np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft, outs)  # fmt: skip
     _WARM = True
