@@ -839,10 +839,13 @@ class RingGuidance:
                 pen = filt.hard_penetration(
                     p, psi, v, speed, delta, lim, threats, response, wind, plan
                 )
-            elif filt._near_hills(p, v, threats, response, wind)[0].any():  # (else: None)
-                pen = filt.hard_penetration(
-                    p, psi, v, speed, delta, lim, threats, response, wind, lazy.all()
-                )
+            else:  # hard_penetration's learned branch, planning only the UAVs near a hill
+                near = filt._near_hills(p, v, threats, response, wind)
+                close = np.flatnonzero(near[0].any(axis=1))
+                if close.size:  # (else: None, every path clear)
+                    lazy.rows(close)  # (the other rows' commands are not read)
+                    plan_c = (response, lazy.err_x[:, :-1], lazy.err_v)
+                    pen = filt._path_penetration(p, psi, v, delta, lim, threats, plan_c, wind, near)
         flown: tuple[FloatArray, FloatArray] | None = None
         flown_rows: BoolArray = np.zeros(n, bool)  # (compiled: the rows flown so far)
 
