@@ -63,7 +63,7 @@ from typing import cast
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline import guidance_kernels, ring_kernels
+from gcs.pipeline import ring_kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
@@ -826,10 +826,17 @@ class RingGuidance:
         # the commands that reach each candidate (and, last column, the desired heading), once
         # for every check below and the command itself
         plan = None
-        lazy: _LazyPlan | None = None  # compiled: planned per UAV, as the checks need them
+        lazy: ring_kernels.LazyPlan | None = None  # compiled: per UAV, as the checks need them
         if response is not None:
             if ring_kernels.enabled():
-                lazy = _LazyPlan(filt, v, speed, change, lim, response)
+                model = (
+                    response.heading_tau_s, response.lateral_accel_mps2, response.speed_tau_s,
+                    response.accel_up_mps2, response.accel_down_mps2,
+                )  # fmt: skip
+                lazy = ring_kernels.LazyPlan(
+                    v, speed, change, model, (lim.speed_min_mps, lim.speed_max_mps), filt.dt_s,
+                    filt.max_command_rad, _fractions(513),
+                )  # fmt: skip
             else:
                 err_x, err_v = filt.commands(v, speed, change, lim, response)
                 plan = (err_x[:, :-1], err_v)
@@ -844,10 +851,9 @@ class RingGuidance:
                 close = np.flatnonzero(near[0].any(axis=1))
                 if close.size:  # (else: None, every path clear)
                     lazy.rows(close)  # (the other rows' commands are not read)
-                    plan_c = (response, lazy.err_x[:, :-1], lazy.err_v)
+                    plan_c = (cast(ResponseModel, response), lazy.err_x[:, :-1], lazy.err_v)
                     pen = filt._path_penetration(p, psi, v, delta, lim, threats, plan_c, wind, near)
         flown: tuple[FloatArray, FloatArray] | None = None
-        flown_rows: BoolArray = np.zeros(n, bool)  # (compiled: the rows flown so far)
 
         def paths(rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
             """The candidates' flown paths (S, C, T, 2) and times (T,); compiled, only the
@@ -855,21 +861,13 @@ class RingGuidance:
             nonlocal flown
             if response is not None and lazy is not None:
                 # candidate_paths' learned-response paths, compiled, the rows needed only
+                # (planned first where not yet: ring_kernels.LazyPlan.paths)
                 if flown is None:
                     times = filt._learned_times(response, v, self.path_sample_s)
-                    flown = (np.empty(cand.shape + (times.size, 2)), times)
-                xy, times = flown
+                else:
+                    times = flown[1]
                 need = np.arange(n) if rows is None else np.asarray(rows, np.int64)
-                need = need[~flown_rows[need]]
-                if need.size:
-                    lazy.rows(need)
-                    ring_kernels.response_paths(
-                        p, psi, v, lazy.err_x[:, :-1], lazy.err_v, lazy.model, times, rows=need,
-                        out=xy,
-                    )  # fmt: skip
-                    if wind is not None:
-                        xy[need] += wind[need, None, None, :] * times[None, None, :, None]
-                    flown_rows[need] = True
+                flown = (lazy.paths(need, p, psi, times, wind), times)
                 return flown
             if flown is None:
                 flown = filt.candidate_paths(
@@ -919,9 +917,7 @@ class RingGuidance:
             if unsafe.any():
                 heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
             elif lazy is not None:  # the same, planned for the chosen headings where not yet
-                e_cmd, e_v = lazy.chosen(idx, exact, change)
-                heading = np.asarray(wrap_pi(psi + e_cmd), float)
-                speed = v + e_v
+                heading, speed = lazy.chosen(idx, exact, change, psi)
             else:  # the commands of the plan: the chosen candidate's, or the desired heading's
                 rows = np.arange(n)
                 e_cmd = np.where(exact, err_x[:, -1], err_x[rows, idx])
@@ -1011,70 +1007,6 @@ class RingGuidance:
         out = np.ones((n, xy.shape[1]), bool)
         np.logical_and.at(out, ii, ~bad)
         return out
-
-
-class _LazyPlan:
-    """The commands that reach each candidate heading change (S, C + 1; last column the
-    desired heading's) under the learned response, :meth:`CaseGuidance.commands`' compiled
-    kernel run only for the UAVs whose commands a check or the command needs: the kernel plans
-    each (UAV, candidate) on its own, so the values are the same as planning all at once."""
-
-    def __init__(
-        self,
-        filt: CaseGuidance,
-        v: FloatArray,
-        speed: FloatArray,
-        change: FloatArray,
-        lim: UavLimits,
-        response: ResponseModel,
-    ) -> None:
-        self.filt, self.v, self.speed, self.change, self.lim = filt, v, speed, change, lim
-        self.model = (
-            response.heading_tau_s, response.lateral_accel_mps2, response.speed_tau_s,
-            response.accel_up_mps2, response.accel_down_mps2,
-        )  # fmt: skip
-        self.err_x = np.empty(change.shape)
-        self.err_v = np.empty(v.shape)
-        self.done = np.zeros(v.shape, bool)
-
-    def _plan(self, rows: IntArray, change: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(heading errors (R, C'), speed errors (R,)) of the heading changes ``change``
-        (R, C') of the UAVs ``rows`` (CaseGuidance.commands, compiled)."""
-        f, v = self.filt, self.v[rows]
-        tau_h, a_lat, tau_v, a_up, a_dn = (m[rows] for m in self.model)
-        err_h, d_v = guidance_kernels.commands(
-            v, self.speed[rows], change, (tau_h, a_lat, tau_v, a_up, a_dn),
-            self.lim.speed_min_mps[rows], self.lim.speed_max_mps[rows], f.dt_s,
-            f.max_command_rad, _fractions(513),
-        )  # fmt: skip
-        return err_h, (v + d_v) - v
-
-    def rows(self, rows: IntArray) -> None:
-        """Plan every candidate of the UAVs ``rows`` not yet planned."""
-        need = rows[~self.done[rows]]
-        if need.size:
-            self.err_x[need], self.err_v[need] = self._plan(need, self.change[need])
-            self.done[need] = True
-
-    def all(self) -> tuple[FloatArray, FloatArray]:
-        """The whole plan: (heading errors of the candidates (S, C), speed errors (S,))."""
-        self.rows(np.arange(self.v.size))
-        return self.err_x[:, :-1], self.err_v
-
-    def chosen(
-        self, idx: IntArray, exact: BoolArray, change: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The heading and speed errors (S,) of the chosen headings (candidate ``idx``, or
-        the desired heading where ``exact``; ``change`` their heading changes (S,)): from the
-        plan where planned, else planned for that one heading."""
-        n = self.v.size
-        e_cmd = np.where(exact, self.err_x[:, -1], self.err_x[np.arange(n), idx])
-        e_v = self.err_v.copy()
-        rest = np.flatnonzero(~self.done)
-        if rest.size:
-            e_h, e_v[rest] = self._plan(rest, change[rest][:, None])
-            e_cmd[rest] = e_h[:, 0]
-        return e_cmd, e_v
 
 
 def _wind_of(inp: GuidanceInput, n: int) -> FloatArray | None:

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.guidance_kernels import _nmax, _nmin, _pairwise_sum, _wrap
+from gcs.pipeline.guidance_kernels import _commands, _nmax, _nmin, _pairwise_sum, _wrap
 from gcs.pipeline.kernels import _lag1
 from gcs.threat_kernels import segment_hits
 
@@ -1507,6 +1507,225 @@ def plan(
     )  # fmt: skip
 
 
+# ---- RingGuidance._command's learned-response plan, per UAV as the checks need it -----------
+@_jit
+def _plan_rows(
+    rows: NDArray[np.int64],
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> None:
+    n_new = 0
+    for s in rows:
+        if not done[s]:
+            n_new += 1
+    if n_new == 0:
+        return
+    idx = np.empty(n_new, np.int64)
+    j = 0
+    for s in rows:
+        if not done[s]:
+            idx[j] = s
+            j += 1
+    e_h, d_v = _commands(
+        v[idx], speed[idx], change[idx], tau_h[idx], a_lat[idx], tau_v[idx], a_up[idx],
+        a_dn[idx], v_min[idx], v_max[idx], dt, cap, frac,
+    )  # fmt: skip
+    for j in range(n_new):
+        s = idx[j]
+        err_x[s, :] = e_h[j, :]
+        err_v[s] = (v[s] + d_v[j]) - v[s]
+        done[s] = True
+
+
+@_jit
+def _fly_rows(
+    rows: NDArray[np.int64],
+    flown: BoolArray,
+    out: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+) -> None:
+    n_new = 0
+    for s in rows:
+        if not flown[s]:
+            n_new += 1
+    if n_new == 0:
+        return
+    idx = np.empty(n_new, np.int64)
+    j = 0
+    for s in rows:
+        if not flown[s]:
+            idx[j] = s
+            j += 1
+    n_c = out.shape[1]
+    err_h = np.ascontiguousarray(err_x[:, :n_c])
+    _response_paths(
+        out, idx, p, psi, v, err_h, err_v, tau_h, a_lat, tau_v, a_up, a_dn, times[0],
+        times.size, 2,
+    )  # fmt: skip
+    for s in idx:
+        flown[s] = True
+        if windy:  # the air mass carries the path: + w t
+            for c in range(n_c):
+                for t in range(times.size):
+                    out[s, c, t, 0] += wind[s, 0] * times[t]
+                    out[s, c, t, 1] += wind[s, 1] * times[t]
+
+
+@_jit
+def _chosen(
+    idx: NDArray[np.int64],
+    exact: BoolArray,
+    change: FloatArray,
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    n = v.size
+    n_c = err_x.shape[1] - 1
+    e_cmd = np.empty(n)
+    e_v = err_v.copy()
+    n_rest = 0
+    for s in range(n):
+        e_cmd[s] = err_x[s, n_c] if exact[s] else err_x[s, idx[s]]
+        if not done[s]:
+            n_rest += 1
+    if n_rest:
+        rest = np.empty(n_rest, np.int64)
+        j = 0
+        for s in range(n):
+            if not done[s]:
+                rest[j] = s
+                j += 1
+        ch = np.empty((n_rest, 1))
+        for j in range(n_rest):
+            ch[j, 0] = change[rest[j]]
+        e_h, d_v = _commands(
+            v[rest], speed[rest], ch, tau_h[rest], a_lat[rest], tau_v[rest], a_up[rest],
+            a_dn[rest], v_min[rest], v_max[rest], dt, cap, frac,
+        )  # fmt: skip
+        for j in range(n_rest):
+            s = rest[j]
+            e_cmd[s] = e_h[j, 0]
+            e_v[s] = (v[s] + d_v[j]) - v[s]
+    heading = np.empty(n)
+    cmd_v = np.empty(n)
+    for s in range(n):
+        heading[s] = _wrap(psi[s] + e_cmd[s])
+        cmd_v[s] = v[s] + e_v[s]
+    return heading, cmd_v
+
+
+class LazyPlan:
+    """The commands that reach each candidate heading change (S, C + 1; last column the
+    desired heading's) under the learned response (:meth:`CaseGuidance.commands`, compiled),
+    planned only for the UAVs a check or the command needs, and the candidates' flown paths
+    (:func:`response_paths`) likewise: each UAV is planned and flown on its own, so the values
+    are those of planning and flying all at once. ``model`` = (heading tau, lateral
+    acceleration, speed tau, acceleration up, down) (S,) each; ``frac`` the inverse table's
+    fractions."""
+
+    def __init__(
+        self,
+        v: FloatArray,
+        speed: FloatArray,
+        change: FloatArray,
+        model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        limits: tuple[FloatArray, FloatArray],
+        dt: float,
+        cap: float,
+        frac: FloatArray,
+    ) -> None:
+        self.v, self.speed, self.change = _c(v), _c(speed), _c(change)
+        self.model = (_c(model[0]), _c(model[1]), _c(model[2]), _c(model[3]), _c(model[4]))
+        self.limits = (_c(limits[0]), _c(limits[1]))
+        self.consts = (float(dt), float(cap), frac)
+        self.err_x = np.empty(change.shape)
+        self.err_v = np.empty(v.shape)
+        self.done = np.zeros(v.shape, np.bool_)
+        self.xy: FloatArray | None = None
+        self.flown = np.zeros(v.shape, np.bool_)
+
+    def rows(self, rows: NDArray[np.int64]) -> None:
+        """Plan every candidate of the UAVs ``rows`` not yet planned."""
+        dt, cap, frac = self.consts
+        _plan_rows(
+            rows, self.done, self.err_x, self.err_v, self.v, self.speed, self.change,
+            *self.model, *self.limits, dt, cap, frac,
+        )  # fmt: skip
+
+    def paths(
+        self,
+        rows: NDArray[np.int64],
+        p: FloatArray,
+        psi: FloatArray,
+        times: FloatArray,
+        wind: FloatArray | None,
+    ) -> FloatArray:
+        """The candidates' flown paths (S, C, T, 2) at ``times`` (T,; the same every call),
+        drifting with ``wind`` (S, 2; None: still air), of UAVs at ``p`` (S, 2) heading
+        ``psi`` (S,); only the rows ``rows`` are sure to be set (planned first where not)."""
+        if self.xy is None:
+            self.xy = np.empty((self.v.size, self.change.shape[1] - 1, times.size, 2))
+        self.rows(rows)
+        w = np.zeros((0, 2)) if wind is None else _c(wind)
+        _fly_rows(
+            rows, self.flown, self.xy, _c(p), _c(psi), self.v, self.err_x, self.err_v, *self.model,
+            _c(times), w, wind is not None,
+        )  # fmt: skip
+        return self.xy
+
+    def chosen(
+        self, idx: NDArray[np.int64], exact: BoolArray, change: FloatArray, psi: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The heading and speed commands (S,) of the chosen headings (candidate ``idx``, or
+        the desired heading where ``exact``; ``change`` their heading changes (S,)) from
+        headings ``psi``: from the plan where planned, else planned for that one heading."""
+        dt, cap, frac = self.consts
+        return _chosen(  # type: ignore[no-any-return]
+            np.ascontiguousarray(idx, np.int64), _cb(exact), _c(change), self.done, self.err_x,
+            self.err_v, _c(psi), self.v, self.speed, *self.model, *self.limits, dt, cap, frac,
+        )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -1551,4 +1770,14 @@ def warm_up() -> None:
     outs = (f2.copy(), f2.copy(), f1.copy(), f1.copy())
     plan(f3, f2, f2, f2, f2, i1, i1 + 1, i1, np.full((1, 3), np.nan), (f1, f1 + 10.0), grids,
          np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft, outs)  # fmt: skip
+    f5 = np.linspace(0.0, 1.0, 5)
+    f5.flags.writeable = False  # (as response._fractions': read-only)
+    ch = np.zeros((1, 3))
+    lazy = LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5)
+    lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), None)
+    lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), f2)
+    lazy.chosen(i1, b1, f1, f1)
+    LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5).chosen(
+        i1, b1, f1, f1
+    )
     _WARM = True
