@@ -892,7 +892,18 @@ class RingGuidance:
         unsafe: BoolArray = np.zeros(n, bool)
         if pen is not None:
             admissible, unsafe = keep_safe(admissible, pen)
-        if threats.soft_intensity.size:
+        if lazy is not None:  # the soft-threat and separation filters below, compiled
+            t_max = max(filt.horizon_s, filt.max_horizon_s)
+            prm = np.array([
+                self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin,
+                self.h_sep_m, self.v_sep_m, t_max, self.max_neighbours,
+            ])  # fmt: skip
+            admissible = lazy.filters(
+                p, psi, act, filt._learned_times(cast(ResponseModel, response), v,
+                self.path_sample_s), wind, admissible, cand, desired, moved,
+                (*threats.guidance_soft, threats.soft_sigma_max_m), prm,
+            )  # fmt: skip
+        elif threats.soft_intensity.size:
             g_now = threats.soft_g(p[:, :2])
             # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
             look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
@@ -903,9 +914,10 @@ class RingGuidance:
                     reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
                 g_peak = _soft_peak(threats, xy[look], p[look, :2], reach)
                 narrow(self._soft_ok(admissible, look, g_peak))
-        sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
-        if sep_ok is not None:
-            narrow(sep_ok)
+        if lazy is None:
+            sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
+            if sep_ok is not None:
+                narrow(sep_ok)
         case = np.where(moved, 2, case)
         case = np.where(unsafe, 1, case)
         speed = np.where(unsafe, v_lo, speed)

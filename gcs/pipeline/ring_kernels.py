@@ -1654,6 +1654,97 @@ def _chosen(
     return heading, cmd_v
 
 
+@_jit
+def _filters(
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    flown: BoolArray,
+    xy: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+    times: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    act: BoolArray,
+    wind: FloatArray,
+    windy: bool,
+    admissible: BoolArray,
+    cand: FloatArray,
+    desired: FloatArray,
+    moved: BoolArray,
+    s_centre: FloatArray,
+    s_cov_inv: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+    prm: FloatArray,
+) -> BoolArray:
+    g_th, g_buf, g_top = prm[0], prm[1], prm[2]
+    h_sep, v_sep, t_max, max_nb = prm[3], prm[4], prm[5], int(prm[6])
+    n = v.size
+    n_t = times.size
+    adm = admissible
+    # the soft-threat filter: the UAVs that could reach G_TH within the horizon
+    if s_lam.size:
+        terms = np.empty(s_lam.size)
+        n_look = 0
+        look = np.empty(n, np.int64)
+        for s in range(n):
+            if act[s] and _soft_g(p[s, 0], p[s, 1], s_centre, s_quad, s_lam, terms) >= 0.3 * g_th:
+                look[n_look] = s
+                n_look += 1
+        if n_look:
+            look = look[:n_look]
+            _plan_rows(look, done, err_x, err_v, v, speed, change, tau_h, a_lat, tau_v, a_up,
+                       a_dn, v_min, v_max, dt, cap, frac)  # fmt: skip
+            _fly_rows(look, flown, xy, p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                      times, wind, windy)  # fmt: skip
+            top = -np.inf
+            for s in range(n):
+                top = _nmax(top, _nmax(v[s], speed[s]))
+            reach = top * (times[n_t - 1] + 0.5) + 1.0
+            if windy:
+                w_top = -np.inf
+                for s in range(n):
+                    w_top = _nmax(w_top, math.hypot(wind[s, 0], wind[s, 1]))
+                reach += w_top * times[n_t - 1]
+            centre = np.empty((n_look, 2))
+            for j in range(n_look):
+                centre[j, 0], centre[j, 1] = p[look[j], 0], p[look[j], 1]
+            g_peak = _soft_peak(xy[look], centre, reach, s_centre, s_cov_inv, s_lam, s_sigma)
+            ok = _soft_tiers(adm, look, g_peak, g_buf, g_top)
+            adm = _narrow(adm, ok, cand, desired, moved)
+    # separation between UAVs
+    if n >= 2 and h_sep > 0.0:
+        v_fly = np.empty(n)
+        for s in range(n):
+            v_fly[s] = _nmax(v[s], speed[s])
+        rows = _separation_rows(p, v_fly, act, h_sep, v_sep, t_max)
+        need = np.flatnonzero(rows)
+        if need.size:
+            _plan_rows(need, done, err_x, err_v, v, speed, change, tau_h, a_lat, tau_v, a_up,
+                       a_dn, v_min, v_max, dt, cap, frac)  # fmt: skip
+            _fly_rows(need, flown, xy, p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                      times, wind, windy)  # fmt: skip
+            mask, stage = _separation(p, psi, v, v_fly, act, xy, times, h_sep, v_sep, t_max,
+                                      max_nb)  # fmt: skip
+            if stage == 2:
+                adm = _narrow(adm, mask, cand, desired, moved)
+    return adm
+
+
 class LazyPlan:
     """The commands that reach each candidate heading change (S, C + 1; last column the
     desired heading's) under the learned response (:meth:`CaseGuidance.commands`, compiled),
@@ -1712,6 +1803,38 @@ class LazyPlan:
             _c(times), w, wind is not None,
         )  # fmt: skip
         return self.xy
+
+    def filters(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        act: BoolArray,
+        times: FloatArray,
+        wind: FloatArray | None,
+        admissible: BoolArray,
+        cand: FloatArray,
+        desired: FloatArray,
+        moved: BoolArray,
+        soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        prm: FloatArray,
+    ) -> BoolArray:
+        """RingGuidance._command's soft-threat and separation filters compiled, on the
+        candidates' paths flown (:meth:`paths`) at ``times`` (T,) for the UAVs each needs:
+        the admissible headings (S, C) they leave of ``admissible``, ``moved`` (S,) set where
+        they took the heading nearest the ``desired`` one (:func:`narrow`). ``soft`` =
+        (centres (M2, 2), Q^-1 (M2, 2, 2), -1/2 Q^-1 coefficients (M2, 3), intensities (M2,),
+        largest standard deviations (M2,)); ``prm`` = (G_TH, G_TH less the buffer, G_TH less
+        the margin, h_sep, v_sep, the longest horizon, neighbours checked)."""
+        if self.xy is None:
+            self.xy = np.empty((self.v.size, self.change.shape[1] - 1, times.size, 2))
+        dt, cap, frac = self.consts
+        w = np.zeros((0, 2)) if wind is None else _c(wind)
+        return _filters(  # type: ignore[no-any-return]
+            self.done, self.err_x, self.err_v, self.flown, self.xy, self.v, self.speed,
+            self.change, *self.model, *self.limits, dt, cap, frac, _c(times), _c(p), _c(psi),
+            _cb(act), w, wind is not None, _cb(admissible), _c(cand), _c(desired), moved,
+            *soft, prm,
+        )  # fmt: skip
 
     def chosen(
         self, idx: NDArray[np.int64], exact: BoolArray, change: FloatArray, psi: FloatArray
@@ -1777,6 +1900,10 @@ def warm_up() -> None:
     lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), None)
     lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), f2)
     lazy.chosen(i1, b1, f1, f1)
+    soft5 = (f2, np.ones((1, 2, 2)), f3 * -1e-6, f1, f1 * 100.0)
+    for wind in (None, f2):
+        lazy.filters(f3, f1, b1, np.arange(1.0, 3.0), wind, np.ones((1, 2), np.bool_), f2, f1,
+                     np.zeros(1, np.bool_), soft5, np.ones(7))  # fmt: skip
     LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5).chosen(
         i1, b1, f1, f1
     )
