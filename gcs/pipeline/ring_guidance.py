@@ -141,16 +141,21 @@ class RingGuidance:
         shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
         object.__setattr__(self, "_shifts", shifts)
         object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
-        # the fused planning kernel's fixed arguments (ring_kernels.plan): look-ahead grids and
-        # the scalar options, in its order
+        # the fused kernels' fixed arguments (ring_kernels.plan: look-ahead grids and the scalar
+        # options, in its order; ring_kernels.LazyPlan.filters: its options)
         prm = (
             self.standoff_m, self.dt_s, self.g_th, self.margin_m, self.speed_margin_mps,
             self.shift_time_weight, self.route_block_s, self.approach_far_m, self.r_th_m,
             self.time_constant_s, self.g_th - self.soft_buffer, float(self.route_lookahead_s > 0),
         )  # fmt: skip
+        filters = (  # ring_kernels.LazyPlan.filters' options
+            self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin, self.h_sep_m,
+            self.v_sep_m, max(filt.horizon_s, filt.max_horizon_s), self.max_neighbours,
+        )  # fmt: skip
         plan_args = (
             np.asarray(self.lookahead_s, float), np.asarray(self.lookahead_weight, float),
             np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0), np.asarray(prm, float),
+            np.asarray(filters, float),
         )  # fmt: skip
         object.__setattr__(self, "_plan_args", plan_args)
         ring_kernels.warm_up()  # compiled (or loaded) now, once per process: no step compiles
@@ -199,7 +204,7 @@ class RingGuidance:
         if fol.size and ring_kernels.enabled() and not self.hill_contour:
             # every group's _plan_group in one compiled call (ring_kernels.plan; the contour
             # detour, hill_contour, is numpy's only)
-            tau, wt, route_tau, prm = self._plan_args
+            tau, wt, route_tau, prm, _ = self._plan_args
             th = inp.threats
             s_centre, _, s_quad, s_lam = th.guidance_soft
             ring_kernels.plan(
@@ -220,7 +225,9 @@ class RingGuidance:
                     v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
-        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp, slot_speed)
+        heading, speed, case = self._command(
+            p, psi, v, v_des, err_m, task, act, inp, slot_speed, wind
+        )
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
 
     # ---- formation: phase, rotation, slots ------------------------------------------------
@@ -776,17 +783,21 @@ class RingGuidance:
         act: BoolArray,
         inp: GuidanceInput,
         slot_speed: FloatArray | None = None,
+        wind: FloatArray | None | bool = False,
     ) -> tuple[FloatArray, FloatArray, IntArray]:
         """Heading and speed commands through the safety filters (module docstring, step 5).
         The reachable headings and speeds, the hard-threat check, the flown paths the soft and
         separation filters look at, and the commands are the paper guidance's own
         (:class:`CaseGuidance`: under the learned response where the pipeline has one);
-        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking)."""
+        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking);
+        ``wind`` the input's wind as :func:`_wind_of` gives it, if already known (False: not)."""
         lim = inp.limits
         threats = inp.threats
         response = inp.response
         n = p.shape[0]
-        wind = _wind_of(inp, n)
+        if wind is False:
+            wind = _wind_of(inp, n)
+        assert wind is not True
         if wind is not None:  # the ground velocity wanted, flown as an air velocity
             v_des = v_des - wind
         filt = self._filter
@@ -893,15 +904,10 @@ class RingGuidance:
         if pen is not None:
             admissible, unsafe = keep_safe(admissible, pen)
         if lazy is not None:  # the soft-threat and separation filters below, compiled
-            t_max = max(filt.horizon_s, filt.max_horizon_s)
-            prm = np.array([
-                self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin,
-                self.h_sep_m, self.v_sep_m, t_max, self.max_neighbours,
-            ])  # fmt: skip
             admissible = lazy.filters(
                 p, psi, act, filt._learned_times(cast(ResponseModel, response), v,
                 self.path_sample_s), wind, admissible, cand, desired, moved,
-                (*threats.guidance_soft, threats.soft_sigma_max_m), prm,
+                (*threats.guidance_soft, threats.soft_sigma_max_m), self._plan_args[4],
             )  # fmt: skip
         elif threats.soft_intensity.size:
             g_now = threats.soft_g(p[:, :2])
