@@ -177,6 +177,24 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
+        if ring_kernels.enabled() and not self.hill_contour:
+            # the set-up below and every group's _plan_group in one compiled call
+            # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
+            tau, wt, route_tau, prm, _ = self._plan_args
+            th = inp.threats
+            s_centre, _, s_quad, s_lam = th.guidance_soft
+            task, v_des, slot_end, err_m, slot_speed = ring_kernels.mid_plan(
+                p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
+                wind, memory, (lim.speed_min_mps, lim.speed_max_mps),
+                (self._shifts, self._rate_grid(lim), tau, wt, route_tau), prm,
+                th.guidance_hills, (th.hard_shape_inv, *th._segment_box),
+                (s_centre, s_quad, s_lam, th.soft_sigma_max_m),
+            )  # fmt: skip
+            t1 = time.perf_counter()
+            heading, speed, case = self._command(
+                p, psi, v, v_des, err_m, task, act, inp, slot_speed, wind
+            )
+            return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
         if ring_kernels.enabled():  # the same set-up compiled (ring_kernels.mid_step)
             pm, tgt_m, tgt_w, task, fol, s_n, start = ring_kernels.mid_step(
                 p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
@@ -201,21 +219,7 @@ class RingGuidance:
         slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
         err_m = np.zeros(n_uav)  # distance to its slot at mid-step
         slot_speed = np.zeros(n_uav)  # its slot's speed (m/s)
-        if fol.size and ring_kernels.enabled() and not self.hill_contour:
-            # every group's _plan_group in one compiled call (ring_kernels.plan; the contour
-            # detour, hill_contour, is numpy's only)
-            tau, wt, route_tau, prm, _ = self._plan_args
-            th = inp.threats
-            s_centre, _, s_quad, s_lam = th.guidance_soft
-            ring_kernels.plan(
-                p, pm, tgt_p, tgt_m, tgt_w, fol, s_n, start, memory,
-                (lim.speed_min_mps, lim.speed_max_mps),
-                (self._shifts, self._rate_grid(lim), tau, wt, route_tau), prm,
-                th.guidance_hills, (th.hard_shape_inv, *th._segment_box),
-                (s_centre, s_quad, s_lam, th.soft_sigma_max_m),
-                (v_des, slot_end, err_m, slot_speed),
-            )  # fmt: skip
-        elif fol.size:
+        if fol.size:
             tgts = np.nonzero(s_n)[0]
             for k in sorted(set(s_n[tgts].tolist())):
                 group = tgts[s_n[tgts] == k]

@@ -1469,15 +1469,64 @@ def _plan(
                 slot_speed[u] = spd[gi, i]
 
 
-def plan(
+@_jit
+def _mid_plan(
     p: FloatArray,
-    pm: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
     tgt_p: FloatArray,
-    tgt_m: FloatArray,
-    tgt_w: FloatArray,
-    fol: NDArray[np.int64],
-    s_n: NDArray[np.int64],
-    start: NDArray[np.int64],
+    tgt_v: FloatArray,
+    wind: FloatArray,
+    has_wind: bool,
+    memory: FloatArray,
+    v_min_all: FloatArray,
+    v_max_all: FloatArray,
+    shifts: FloatArray,
+    rates: FloatArray,
+    tau: FloatArray,
+    wt: FloatArray,
+    route_tau: FloatArray,
+    prm: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    h_centre: FloatArray,
+    h_axes: FloatArray,
+    section: FloatArray,
+    shape_inv: FloatArray,
+    seg_reach: FloatArray,
+    seg_box: FloatArray,
+    s_centre: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    pm, tgt_m, tgt_w, task, fol, s_n, start = _mid_step(
+        p, psi, v, act, assignment, tgt_p, tgt_v, wind, has_wind, prm[1]
+    )
+    n = p.shape[0]
+    v_des = np.full((n, 2), np.nan)
+    slot_end = np.full((n, 2), np.nan)
+    err_m = np.zeros(n)
+    slot_speed = np.zeros(n)
+    _plan(
+        p, pm, tgt_p, tgt_m, tgt_w, fol, s_n, start, memory, v_min_all, v_max_all, shifts, rates,
+        tau, wt, route_tau, prm, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
+        seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, v_des, slot_end, err_m, slot_speed,
+    )  # fmt: skip
+    return task, v_des, slot_end, err_m, slot_speed
+
+
+def mid_plan(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
+    tgt_p: FloatArray,
+    tgt_v: FloatArray,
+    wind: FloatArray | None,
     memory: FloatArray,
     speed_limits: tuple[FloatArray, FloatArray],
     grids: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
@@ -1485,25 +1534,26 @@ def plan(
     hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     segments: tuple[FloatArray, FloatArray, FloatArray],
     soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-    out: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-) -> None:
-    """RingGuidance.__call__'s formation planning compiled, every group of targets in one call
-    (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """RingGuidance.__call__ up to its commands compiled: :func:`mid_step`'s set-up (the
+    arguments up to ``wind`` as its), then the formation planning, every group of targets in one
+    call: (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
     _hazard, the phase-shift then rotation-rate candidates by :func:`_score`, the continuity,
     shift, rate and sense costs, _slots, _route_lead by :func:`_route_exits` and
-    :func:`_around`), the same operations in the same order. ``p`` (S, 3) UAVs, ``pm`` (S, 2)
-    at mid-step; ``tgt_p`` / ``tgt_m`` / ``tgt_w`` (N, 2) targets at t + dt, at mid-step and
-    their velocities; ``fol``, ``s_n``, ``start`` as :func:`mid_step`'s; ``memory`` (N, 3)
+    :func:`_around`), the same operations in the same order. ``memory`` (N, 3)
     updated in place; ``speed_limits`` (v_min, v_max) (S,); ``grids`` = (phase shifts, rotation
     rates, look-ahead times, their weights, the route look-ahead's times); ``prm`` = (R_sf, dt,
     G_TH, margin, speed margin, shift_time_weight, route_block_s, approach_far_m, r_TH,
     time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0)); ``hills``
     as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
-    coefficients, intensities, largest standard deviations); ``out`` = (v_des (S, 2),
-    slot_end (S, 2), err_m (S,), slot_speed (S,)) whose followers' rows are written."""
-    _plan(
-        _c(p), _c(pm), _c(tgt_p), _c(tgt_m), _c(tgt_w), fol, s_n, start, memory,
-        _c(speed_limits[0]), _c(speed_limits[1]), *grids, prm, *hills, *segments, *soft, *out,
+    coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
+    target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
+    distances to the slots at mid-step (S,), the slots' speeds (S,); NaN / 0 for the others)."""
+    w = np.zeros((0, 2)) if wind is None else _c(wind)
+    return _mid_plan(  # type: ignore[no-any-return]
+        _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64), _c(tgt_p),
+        _c(tgt_v), w, wind is not None, memory, _c(speed_limits[0]), _c(speed_limits[1]),
+        *grids, prm, *hills, *segments, *soft,
     )  # fmt: skip
 
 
@@ -1890,9 +1940,9 @@ def warm_up() -> None:
     around(f2, f2 + 1.0, f1, f2, (*hills, np.ones((1, 2, 2))), segments, 100.0, soft[:3], 1.0)
     grids = (f1 * 0.0, f1 * 0.0, f1, f1, f1)
     i1 = np.zeros(1, np.int64)
-    outs = (f2.copy(), f2.copy(), f1.copy(), f1.copy())
-    plan(f3, f2, f2, f2, f2, i1, i1 + 1, i1, np.full((1, 3), np.nan), (f1, f1 + 10.0), grids,
-         np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft, outs)  # fmt: skip
+    for wind in (None, f2):
+        mid_plan(f3, f1, f1, b1, i1, f2, f3, wind, np.full((1, 3), np.nan), (f1, f1 + 10.0),
+                 grids, np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft)  # fmt: skip
     f5 = np.linspace(0.0, 1.0, 5)
     f5.flags.writeable = False  # (as response._fractions': read-only)
     ch = np.zeros((1, 3))
