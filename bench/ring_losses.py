@@ -2,6 +2,7 @@
 
     python bench/ring_losses.py --mission missions/paper-4uav.yaml [--guidance ring]
         [--alpha 1] [--log OUT.npz] [--from-log OUT.npz] [--per-window]
+        [--ring-option NAME=VALUE ...]
 
 Each UAV-step with an allocated target is put in one phase, the first that applies:
 
@@ -20,7 +21,9 @@ the phase / all allocated UAV-steps, so the phases sum to the run's mean; per UA
 :func:`gcs.metrics.standoff_error_m` when every UAV is always allocated), the mean |d - R_sf| in
 the phase, and the AASD deviation there (per target-step, phase of the target's worst follower;
 share and mean as for |d - R_sf|). ``--per-window`` lists the runs of consecutive lossy steps
-(farther than 1.8 R_sf) per UAV with their phase.
+(farther than 1.8 R_sf) per UAV with their phase. ``--ring-option NAME=VALUE`` (repeatable) flies
+the ring with one of :class:`RingGuidance`'s options changed (a number, or true / false), so a
+variant's losses can be split on the same run without editing the defaults.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ import numpy as np
 
 from gcs.metrics import PTTR_FACTOR, RunLog, aasd_deviation_rad, run_metrics
 from gcs.mission_file import load_mission
+from gcs.pipeline.pipeline import Pipeline
+from gcs.pipeline.response import ResponseLearner
+from gcs.pipeline.ring_guidance import RingGuidance
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 
 PHASES = ("approach", "hill", "turn", "slow", "open")
@@ -156,6 +162,21 @@ def report(log: RunLog, mission: object, settle_m: float, per_window: bool) -> N
                 k = j
 
 
+def ring_options(items: list[str]) -> dict[str, float | bool]:
+    """``NAME=VALUE`` items as RingGuidance keyword arguments (numbers, or true / false)."""
+    out: dict[str, float | bool] = {}
+    names = set(RingGuidance.__dataclass_fields__)
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in names or name.startswith("_"):
+            raise SystemExit(
+                f"--ring-option: {item!r}: expected NAME=VALUE, NAME a RingGuidance option"
+            )
+        low = value.strip().lower()
+        out[name] = low == "true" if low in ("true", "false") else float(value)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--mission", required=True)
@@ -168,15 +189,26 @@ def main() -> None:
     ap.add_argument("--log", default=None, help="save the run's RunLog here (.npz)")
     ap.add_argument("--from-log", default=None, help="report on a saved RunLog instead")
     ap.add_argument("--per-window", action="store_true")
+    ap.add_argument("--ring-option", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     m = load_mission(args.mission, include_truth=True)
     m = with_alpha(replace(m, params=replace(m.params, guidance=args.guidance)), args.alpha)
+    # the evaluator's pipeline (learned response), the ring's options changed where asked
+    pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+    opts = ring_options(args.ring_option)
+    if opts:
+        if not isinstance(pipe.stage, RingGuidance):
+            raise SystemExit("--ring-option: the guidance is not the ring")
+        pipe.stage = replace(pipe.stage, **opts)  # type: ignore[arg-type]
     if args.from_log:
         log = RunLog.load(args.from_log)
     elif args.noise_deg is None:
-        log, _ = run_closed_loop(m, args.seed, noise_sigma_rad=0.0, true_trajectories=True)
+        log, _ = run_closed_loop(
+            m, args.seed, noise_sigma_rad=0.0, true_trajectories=True, pipeline=pipe
+        )
     else:
-        log, _ = run_closed_loop(m, args.seed, noise_sigma_rad=np.deg2rad(args.noise_deg))
+        sigma = np.deg2rad(args.noise_deg)
+        log, _ = run_closed_loop(m, args.seed, noise_sigma_rad=sigma, pipeline=pipe)
     if args.log:
         log.save(args.log)
     report(log, m, args.settle_m, args.per_window)
