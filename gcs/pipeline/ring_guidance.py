@@ -17,13 +17,13 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
    60 s ahead along the route lets followers move to the free side of a hill before the target
    reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
-   step's phase, slow rotation and keeping the rotation's sense are preferred. Optionally
-   (``shift_time_weight`` > 0, off by default) a shift also costs the time its followers need
-   to fly it (arc R_sf |delta| at the speed they have beside the target's), so a fast target's
-   formation does not swing round it for a far sample: measured, 40 per s lowers AASD (paper-4uav
-   10 runs at 1 deg: -0.022 and -0.036 rad at alpha 1 and 0.8) but costs PTTR in 10 m/s of wind
-   from 180 deg (4 runs at 1 deg 0.887 -> 0.868; noise 0 0.897 -> 0.858: a follower held off
-   its orbiting slot by the soft filter flies away for 150 s where the free formation moved).
+   step's phase, slow rotation and keeping the rotation's sense are preferred. About a target
+   at least as fast as its followers' minimum speed a shift also costs the time its followers
+   need to fly it (``shift_time_weight``, 40 per s of arc R_sf |delta| at the speed they have
+   beside the target's), so a fast target's formation does not swing round it whenever a far
+   sample touches a hill; about a slower (orbited) target the phase stays free (charged there
+   too, a follower held off its orbiting slot by the soft filter flew away for 150 s: paper-4uav
+   noise 0, 10 m/s wind from 180 deg, PTTR 0.858 against 0.896).
    A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
    A follower whose slot runs into a hill heads for the slot's exit point, round the first hill
    in the way (:meth:`RingGuidance._around`); optionally (``hill_contour``, off by default) by
@@ -38,7 +38,10 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    reachable heading is flown forward; those entering a grown hill are removed, then those whose
    path reaches G >= G_TH, then those that bring two UAVs within ``h_sep_m`` horizontally unless
    they are at least ``v_sep_m`` apart vertically; of what is left, the heading nearest the
-   desired one. Each filter gives way when it would leave nothing.
+   desired one. Each filter gives way when it would leave nothing. A follower of a slow target
+   that the soft filter holds more than ``soft_turn_slow_deg`` (60) off the heading it wants
+   slows to the least reachable speed, so its turn back fits below G_TH instead of riding the
+   threat's contour away at full speed.
 
 Wind (``GuidanceInput.wind_mps``, the pipeline's estimate; None: still air): the desired
 velocity of step 4 is a ground velocity, flown as the air velocity v_des - w (heading and
@@ -119,7 +122,8 @@ class RingGuidance:
     soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
-    shift_time_weight: float = 0.0  # cost per second a phase shift takes to fly (0: off)
+    shift_time_weight: float = 40.0  # cost per second a phase shift takes to fly (0: off)
+    soft_turn_slow_deg: float = 60.0  # held this far off its way by the soft filter: slow (0: off)
     hill_contour: bool = False  # detour along the grown hill's contour, side by path length
     contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
     contour_samples: int = 72  # points of that contour
@@ -193,7 +197,13 @@ class RingGuidance:
                     v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
-        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp, slot_speed)
+        slow_tgt = None  # followers of targets slower than their minimum speed (orbited)
+        if self.soft_turn_slow_deg > 0.0 and n_tgt:
+            w_f = np.where(task[:, None], tgt_w[np.where(task, a, 0)], np.inf)
+            slow_tgt = np.hypot(w_f[:, 0], w_f[:, 1]) < lim.speed_min_mps
+        heading, speed, case = self._command(
+            p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt
+        )
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
 
     # ---- formation: phase, rotation, slots ------------------------------------------------
@@ -376,9 +386,15 @@ class RingGuidance:
         the target's (v_max - |w|, at least 5 m/s), times ``shift_time_weight``. Around a fast
         target a large shift takes a minute or more, during which the followers are off their
         slots, so it must avoid more than a far look-ahead hit to be worth it."""
-        spare = np.min(ctx.v_max, axis=1) - np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])
+        w_n = np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])
+        spare = np.min(ctx.v_max, axis=1) - w_n
         t = self.standoff_m * np.abs(sh)[None, :] / np.maximum(spare, 5.0)[:, None]
-        out: FloatArray = self.shift_time_weight * t
+        # only about a target at least as fast as every follower's minimum speed: about a
+        # slower one the ring orbits and its phase must stay free to follow a follower the soft
+        # filter holds off its slot (measured, paper-4uav noise 0, 10 m/s wind from 180 deg:
+        # PTTR 0.858 charged there too, 0.896 not; still air 0.925 and 0.924)
+        fast = w_n >= np.max(ctx.v_min, axis=1)
+        out: FloatArray = self.shift_time_weight * t * fast[:, None]
         return out
 
     def _route_lead(
@@ -743,12 +759,15 @@ class RingGuidance:
         act: BoolArray,
         inp: GuidanceInput,
         slot_speed: FloatArray | None = None,
+        slow_target: BoolArray | None = None,
     ) -> tuple[FloatArray, FloatArray, IntArray]:
         """Heading and speed commands through the safety filters (module docstring, step 5).
         The reachable headings and speeds, the hard-threat check, the flown paths the soft and
         separation filters look at, and the commands are the paper guidance's own
         (:class:`CaseGuidance`: under the learned response where the pipeline has one);
-        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking)."""
+        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking);
+        ``slow_target`` (S,) the followers of targets slower than their minimum speed, the ones
+        ``soft_turn_slow_deg`` may slow (None: none)."""
         lim = inp.limits
         threats = inp.threats
         response = inp.response
@@ -869,6 +888,7 @@ class RingGuidance:
                     reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
                 g_peak = _soft_peak(threats, xy[look], p[look, :2], reach)
                 narrow(self._soft_ok(admissible, look, g_peak))
+        soft_moved = moved.copy()  # the soft filter moved these UAVs' headings
         sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
         if sep_ok is not None:
             narrow(sep_ok)
@@ -879,6 +899,16 @@ class RingGuidance:
         heading, change, idx, exact = closest_admissible(
             psi, cand, delta, admissible, desired, grid
         )
+        # a follower of a slow (orbited) target that the soft filter holds more than
+        # soft_turn_slow_deg off the heading it wants (flying along a threat's contour, its way
+        # back a turn the filter refuses at this speed) slows to the least reachable speed, so
+        # the turn back fits below G_TH: at 50 m/s one rode G_TH less the buffer for 150 s, 3 km
+        # from its stopped target. Not about a faster target: slowed there, a follower riding
+        # the contour round a threat to its slot fell behind (large-12uav alpha 0.8, 3.5 km)
+        slow = np.zeros(n, bool)
+        if self.soft_turn_slow_deg > 0.0 and slow_target is not None:
+            off = np.abs(wrap_pi(heading - desired))
+            slow = slow_target & soft_moved & ~unsafe & (off > np.deg2rad(self.soft_turn_slow_deg))
         if response is not None:  # command what reaches the chosen heading in dt
             if unsafe.any():
                 heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
@@ -891,6 +921,8 @@ class RingGuidance:
                 e_cmd = np.where(exact, err_x[:, -1], err_x[rows, idx])
                 heading = np.asarray(wrap_pi(psi + e_cmd), float)
                 speed = v + err_v
+        if slow.any():
+            speed = np.where(slow, np.minimum(speed, v_lo), speed)
         heading = np.where(act, heading, np.nan)
         speed = np.where(act, speed, np.nan)
         case = np.where(act, case, 0)
