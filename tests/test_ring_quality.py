@@ -27,27 +27,25 @@ def _ctx(speed_mps: float, k: int = 2) -> _Ctx:
     )  # fmt: skip
 
 
-def test_shift_time_cost_only_about_a_fast_target_whose_followers_are_on_their_slots() -> None:
-    """The shift-time cost (``shift_time_weight``) charges R_sf |delta| / (v_max - |w|) s per
-    unit weight about a target at least as fast as its followers' minimum speed whose
-    followers all sit within r_TH of their slots; nothing about a slower (orbited) target or
-    while a follower is off its slot (the soft filter holds it), so the phase stays free."""
-    stage = RingGuidance(shift_time_weight=40.0)
+def test_shift_time_cost_only_about_a_target_as_fast_as_its_followers_minimum_speed() -> None:
+    """The shift-time cost (``shift_time_weight``, 40 by default) charges R_sf |delta| /
+    (v_max - |w|) s per unit weight about a target at least as fast as its followers' minimum
+    speed, nothing about a slower (orbited) one, whose phase stays free to follow a follower
+    the soft filter holds off its slot."""
+    stage = RingGuidance()
+    assert stage.shift_time_weight == 40.0
     sh = np.deg2rad(np.array([0.0, 20.0, -40.0]))
-    fast = _ctx(30.0)
-    on = 500.0 * np.stack([np.cos(fast.slot_ang), np.sin(fast.slot_ang)], -1)  # (1, K, 2)
-    cost = stage._shift_time_cost(fast, sh, on, np.zeros(1))
-    want = 40.0 * 500.0 * np.abs(sh) / (50.0 - 30.0)
-    np.testing.assert_allclose(cost[0], want)
-    assert not stage._shift_time_cost(_ctx(10.0), sh, on, np.zeros(1)).any()  # orbited
-    off = on.copy()
-    off[0, 1] += np.array([0.0, -400.0])  # one follower 400 m (> r_TH) off its slot
-    assert not stage._shift_time_cost(fast, sh, off, np.zeros(1)).any()
-    # the fitted phase is where the slots are: followers on the slots of phase 0.3 are on
-    th = 0.3 + fast.slot_ang
-    on3 = 500.0 * np.stack([np.cos(th), np.sin(th)], -1)
-    assert stage._shift_time_cost(fast, sh, on3, np.array([0.3])).any()
-    assert not stage._shift_time_cost(fast, sh, on3, np.array([0.3 + np.pi])).any()
+    cost = stage._shift_time_cost(_ctx(30.0), sh)
+    np.testing.assert_allclose(cost[0], 40.0 * 500.0 * np.abs(sh) / (50.0 - 30.0))
+    np.testing.assert_allclose(
+        stage._shift_time_cost(_ctx(20.0), sh)[0], 40.0 * 500.0 * np.abs(sh) / 30.0
+    )
+    assert not stage._shift_time_cost(_ctx(19.9), sh).any()  # orbited: below v_min 20 m/s
+    assert not stage._shift_time_cost(_ctx(0.0), sh).any()
+    # the spare speed is floored at 5 m/s about a target near the followers' top speed
+    np.testing.assert_allclose(
+        stage._shift_time_cost(_ctx(48.0), sh)[0], 40.0 * 500.0 * np.abs(sh) / 5.0
+    )
 
 
 def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
