@@ -276,7 +276,9 @@ def _recorded(name: str, steps: int) -> list[tuple[RingGuidance, GuidanceInput]]
 
 @pytest.fixture(scope="module")
 def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
-    return _recorded("paper-4uav", 160)
+    # 235 steps: with the shift-time cost on (the default) the first step a filter moves a
+    # heading is 228 (sigma 1 deg, seed 1)
+    return _recorded("paper-4uav", 235)
 
 
 @pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response"])
