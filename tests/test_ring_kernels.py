@@ -276,7 +276,9 @@ def _recorded(name: str, steps: int) -> list[tuple[RingGuidance, GuidanceInput]]
 
 @pytest.fixture(scope="module")
 def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
-    return _recorded("paper-4uav", 160)
+    # 235 steps: with the shift-time cost on (the default) the first step a filter moves a
+    # heading is 228 (sigma 1 deg, seed 1)
+    return _recorded("paper-4uav", 235)
 
 
 @pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response"])
@@ -357,7 +359,7 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     Pipeline(m)
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
-             "_narrow", "_mid_step", "_wants", "_around", "_plan", "_plan_rows", "_fly_rows",
+             "_narrow", "_mid_step", "_wants", "_around", "_plan_rows", "_fly_rows",
              "_chosen", "_filters", "_mid_plan")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]

@@ -1354,15 +1354,20 @@ def _plan(
         phi = np.empty(n_g)
         for gi in range(n_g):
             spare = np.inf
-            if shift_w > 0.0:
+            fast_t = 0.0  # the shift-time cost only about a target at least as fast as every
+            if shift_w > 0.0:  # follower's minimum speed (_shift_time_cost)
+                w_n = math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+                v_lo_top = -np.inf
                 for i in range(k):
                     spare = _nmin(spare, v_max[gi, i])
-                spare = spare - math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+                    v_lo_top = _nmax(v_lo_top, v_min[gi, i])
+                spare = spare - w_n
+                fast_t = 1.0 if w_n >= v_lo_top else 0.0
             has_prev = math.isfinite(phi_pred[gi])
             for c in range(n_sh):
                 sc[gi, c] += 3.0 * abs(shifts[c])
                 if shift_w > 0.0:
-                    sc[gi, c] += shift_w * (r * abs(shifts[c]) / _nmax(spare, 5.0))
+                    sc[gi, c] += shift_w * (r * abs(shifts[c]) / _nmax(spare, 5.0)) * fast_t
                 if has_prev:
                     cont = abs(_wrap(phase0[gi] + shifts[c] - phi_pred[gi]))
                     sc[gi, c] += 2.0 * _num(cont)
@@ -1501,7 +1506,7 @@ def _mid_plan(
     s_quad: FloatArray,
     s_lam: FloatArray,
     s_sigma: FloatArray,
-) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     pm, tgt_m, tgt_w, task, fol, s_n, start = _mid_step(
         p, psi, v, act, assignment, tgt_p, tgt_v, wind, has_wind, prm[1]
     )
@@ -1515,7 +1520,7 @@ def _mid_plan(
         tau, wt, route_tau, prm, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
         seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, v_des, slot_end, err_m, slot_speed,
     )  # fmt: skip
-    return task, v_des, slot_end, err_m, slot_speed
+    return task, v_des, slot_end, err_m, slot_speed, tgt_w
 
 
 def mid_plan(
@@ -1534,7 +1539,7 @@ def mid_plan(
     hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     segments: tuple[FloatArray, FloatArray, FloatArray],
     soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """RingGuidance.__call__ up to its commands compiled: :func:`mid_step`'s set-up (the
     arguments up to ``wind`` as its), then the formation planning, every group of targets in one
     call: (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
@@ -1548,7 +1553,8 @@ def mid_plan(
     as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
     coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
     target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
-    distances to the slots at mid-step (S,), the slots' speeds (S,); NaN / 0 for the others)."""
+    distances to the slots at mid-step (S,), the slots' speeds (S,); NaN / 0 for the others;
+    the targets' velocities (N, 2), NaN as 0)."""
     w = np.zeros((0, 2)) if wind is None else _c(wind)
     return _mid_plan(  # type: ignore[no-any-return]
         _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64), _c(tgt_p),
@@ -1734,6 +1740,7 @@ def _filters(
     cand: FloatArray,
     desired: FloatArray,
     moved: BoolArray,
+    soft_moved: BoolArray,
     s_centre: FloatArray,
     s_cov_inv: FloatArray,
     s_quad: FloatArray,
@@ -1776,6 +1783,7 @@ def _filters(
             g_peak = _soft_peak(xy[look], centre, reach, s_centre, s_cov_inv, s_lam, s_sigma)
             ok = _soft_tiers(adm, look, g_peak, g_buf, g_top)
             adm = _narrow(adm, ok, cand, desired, moved)
+    soft_moved[:] = moved  # the soft filter moved these UAVs' headings
     # separation between UAVs
     if n >= 2 and h_sep > 0.0:
         v_fly = np.empty(n)
@@ -1864,14 +1872,15 @@ class LazyPlan:
         admissible: BoolArray,
         cand: FloatArray,
         desired: FloatArray,
-        moved: BoolArray,
+        moved: tuple[BoolArray, BoolArray],
         soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
         prm: FloatArray,
     ) -> BoolArray:
         """RingGuidance._command's soft-threat and separation filters compiled, on the
         candidates' paths flown (:meth:`paths`) at ``times`` (T,) for the UAVs each needs:
-        the admissible headings (S, C) they leave of ``admissible``, ``moved`` (S,) set where
-        they took the heading nearest the ``desired`` one (:func:`narrow`). ``soft`` =
+        the admissible headings (S, C) they leave of ``admissible``; ``moved`` = (S,) x2, set in
+        place where they took the heading nearest the ``desired`` one (:func:`narrow`), and
+        a copy of the first after the soft-threat filter (before the separation filter). ``soft`` =
         (centres (M2, 2), Q^-1 (M2, 2, 2), -1/2 Q^-1 coefficients (M2, 3), intensities (M2,),
         largest standard deviations (M2,)); ``prm`` = (G_TH, G_TH less the buffer, G_TH less
         the margin, h_sep, v_sep, the longest horizon, neighbours checked)."""
@@ -1882,7 +1891,7 @@ class LazyPlan:
         return _filters(  # type: ignore[no-any-return]
             self.done, self.err_x, self.err_v, self.flown, self.xy, self.v, self.speed,
             self.change, *self.model, *self.limits, dt, cap, frac, _c(times), _c(p), _c(psi),
-            _cb(act), w, wind is not None, _cb(admissible), _c(cand), _c(desired), moved,
+            _cb(act), w, wind is not None, _cb(admissible), _c(cand), _c(desired), *moved,
             *soft, prm,
         )  # fmt: skip
 
@@ -1953,7 +1962,7 @@ def warm_up() -> None:
     soft5 = (f2, np.ones((1, 2, 2)), f3 * -1e-6, f1, f1 * 100.0)
     for wind in (None, f2):
         lazy.filters(f3, f1, b1, np.arange(1.0, 3.0), wind, np.ones((1, 2), np.bool_), f2, f1,
-                     np.zeros(1, np.bool_), soft5, np.ones(7))  # fmt: skip
+                     (np.zeros(1, np.bool_), np.zeros(1, np.bool_)), soft5, np.ones(7))  # fmt: skip
     LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5).chosen(
         i1, b1, f1, f1
     )

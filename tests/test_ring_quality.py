@@ -1,0 +1,74 @@
+"""The ring's quality repairs: the shift-time cost's scope and the soft filter's turn-back."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gcs.mission_file import load_mission
+from gcs.pipeline.pipeline import Pipeline
+from gcs.pipeline.response import ResponseLearner
+from gcs.pipeline.ring_guidance import RingGuidance, _Ctx
+from gcs.threats import ThreatMap
+from gcs.tools.closed_loop import run_closed_loop, with_alpha
+
+PAPER = Path(__file__).resolve().parent.parent / "missions" / "paper-4uav.yaml"
+
+
+def _ctx(speed_mps: float, k: int = 2) -> _Ctx:
+    """One target at the origin moving along +x at ``speed_mps``, K followers 20-50 m/s."""
+    ang = np.arange(k) * (np.pi / 2.0 if k == 2 else 2.0 * np.pi / k)
+    return _Ctx(
+        tgt_m=np.zeros((1, 2)), tgt_w=np.array([[speed_mps, 0.0]]), z_f=np.full((1, k), 500.0),
+        v_min=np.full((1, k), 20.0), v_max=np.full((1, k), 50.0), slot_ang=ang[None, :],
+        threats=ThreatMap.build((), ()),
+    )  # fmt: skip
+
+
+def test_shift_time_cost_only_about_a_target_as_fast_as_its_followers_minimum_speed() -> None:
+    """The shift-time cost (``shift_time_weight``, 40 by default) charges R_sf |delta| /
+    (v_max - |w|) s per unit weight about a target at least as fast as its followers' minimum
+    speed, nothing about a slower (orbited) one, whose phase stays free to follow a follower
+    the soft filter holds off its slot."""
+    stage = RingGuidance()
+    assert stage.shift_time_weight == 40.0
+    sh = np.deg2rad(np.array([0.0, 20.0, -40.0]))
+    cost = stage._shift_time_cost(_ctx(30.0), sh)
+    np.testing.assert_allclose(cost[0], 40.0 * 500.0 * np.abs(sh) / (50.0 - 30.0))
+    np.testing.assert_allclose(
+        stage._shift_time_cost(_ctx(20.0), sh)[0], 40.0 * 500.0 * np.abs(sh) / 30.0
+    )
+    assert not stage._shift_time_cost(_ctx(19.9), sh).any()  # orbited: below v_min 20 m/s
+    assert not stage._shift_time_cost(_ctx(0.0), sh).any()
+    # the spare speed is floored at 5 m/s about a target near the followers' top speed
+    np.testing.assert_allclose(
+        stage._shift_time_cost(_ctx(48.0), sh)[0], 40.0 * 500.0 * np.abs(sh) / 5.0
+    )
+
+
+def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
+    """paper-4uav, true target states, alpha 0.8, shift_time_weight 40: target 2 stops 1.7 km
+    north of sam-5 (~700 s) and UAV 2 overshoots its slot towards the threat; the soft filter
+    then holds it on G_TH less the buffer at 50 m/s, every turn back refused at that speed, and
+    it rides the contour 3 km away for 150 s. With ``soft_turn_slow_deg`` it slows to the least
+    reachable speed where it is held more than that far off its way and turns back inside the
+    buffer (measured: at most 1068 m from the target over 600-820 s, against 3287 m)."""
+    m = with_alpha(load_mission(PAPER, include_truth=True), 0.8)
+    m = replace(m, params=replace(m.params, guidance="ring"))
+    far = {}
+    for slow in (60.0, 0.0):
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        assert isinstance(pipe.stage, RingGuidance)
+        pipe.stage = replace(pipe.stage, shift_time_weight=40.0, soft_turn_slow_deg=slow)
+        log, _ = run_closed_loop(
+            m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=275, pipeline=pipe
+        )
+        k = (log.time_s >= 600.0) & (log.time_s <= 820.0)
+        assert np.all(log.assignment[k, 1] == 1)
+        d = np.hypot(*(log.uav_position_m[k, 1, :2] - log.target_true_m[k, 1, :2]).T)
+        far[slow] = float(d.max())
+        assert np.all(log.soft_threat[k] < log.g_th)
+    assert far[60.0] < 1200.0, far
+    assert far[0.0] > 2500.0, far
