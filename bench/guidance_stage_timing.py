@@ -1,17 +1,22 @@
 """The guidance stage alone, ring against paper, at 4x2 (missions/paper-4uav.yaml, 1 deg, seed 1).
 
-    python bench/guidance_stage_timing.py [--guidance paper,ring] [--replays 15]
+    python bench/guidance_stage_timing.py [--guidance paper,ring] [--replays 15] [--dispatches]
 
 Flies one closed-loop run per guidance, records every step's ``GuidanceInput`` and replays each
 one ``--replays`` times through the same stage (a pure function of its input); each step's
 least time is the noise-filtered figure. Prints p50 / p99 / mean over the steps (ms).
+``--dispatches`` also replays the steps once counting the calls from Python into compiled
+(numba) kernels of the ``gcs`` modules, per step, by kernel (a kernel called from another is
+not counted: it is not a dispatch). Run with ``PYTHONPATH`` set to another tree to time it.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import copy
 import math
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -55,12 +60,65 @@ def stage_times(guidance: str, replays: int) -> tuple[int, np.ndarray]:
     return len(recorded), best[1:] * 1e3
 
 
+def dispatches(guidance: str) -> tuple[float, dict[str, float]]:
+    """(Python-to-kernel calls per step, the same by kernel) of the named guidance stage over
+    one recorded run: every numba dispatcher in a loaded ``gcs`` module is wrapped by a counter
+    for one replay (module attributes only: the stage calls its kernels through them)."""
+    from numba.core.registry import CPUDispatcher
+
+    cls: Any = ring_guidance.RingGuidance if guidance == "ring" else guidance_stage.PaperGuidance
+    recorded: list[tuple[Any, Any]] = []
+    original = cls.__call__
+
+    def record(self: Any, inp: Any) -> Any:
+        recorded.append((self, copy.deepcopy(inp)))
+        return original(self, inp)
+
+    m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
+    m = replace(m, params=replace(m.params, guidance=guidance))
+    cls.__call__ = record
+    try:
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        run_closed_loop(m, 1, noise_sigma_rad=math.radians(1.0), pipeline=pipe)
+    finally:
+        cls.__call__ = original
+    counts: collections.Counter[str] = collections.Counter()
+    wrapped: list[tuple[Any, str, Any]] = []
+
+    def counter(f: Any, key: str) -> Any:
+        def call(*a: Any, **k: Any) -> Any:
+            counts[key] += 1
+            return f(*a, **k)
+
+        return call
+
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("gcs") and mod is not None:
+            for attr, obj in list(vars(mod).items()):
+                if isinstance(obj, CPUDispatcher):
+                    wrapped.append((mod, attr, obj))
+                    setattr(mod, attr, counter(obj, f"{name}.{attr}"))
+    try:
+        for stage, inp in recorded:
+            stage(inp)
+    finally:
+        for mod, attr, obj in wrapped:
+            setattr(mod, attr, obj)
+    n = len(recorded)
+    return sum(counts.values()) / n, {k: v / n for k, v in counts.most_common()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--guidance", default="paper,ring")
     ap.add_argument("--replays", type=int, default=15)
+    ap.add_argument("--dispatches", action="store_true", help="count kernel calls per step")
     args = ap.parse_args()
     for g in args.guidance.split(","):
+        if args.dispatches:
+            per_step, by_kernel = dispatches(g)
+            parts = ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.2f}" for k, v in by_kernel.items())
+            print(f"{g} stage: {per_step:.2f} kernel dispatches per step ({parts})")
         n, ms = stage_times(g, args.replays)
         print(
             f"{g} stage, {n} steps, least of {args.replays}: p50 {np.percentile(ms, 50):.3f} ms, "
