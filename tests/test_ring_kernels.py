@@ -281,7 +281,7 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
     return _recorded("paper-4uav", 235)
 
 
-@pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response"])
+@pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response", "hill contour"])
 def test_ring_stage_matches_reference(
     recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
 ) -> None:
@@ -294,6 +294,8 @@ def test_ring_stage_matches_reference(
             inp = replace(inp, wind_mps=rng.normal(0.0, 8.0, (inp.position_m.shape[0], 2)))
         elif variant == "no learned response":
             inp = replace(inp, response=None)
+        elif variant == "hill contour":  # (the piecewise kernels: the fused planning is off)
+            stage = replace(stage, hill_contour=True)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)

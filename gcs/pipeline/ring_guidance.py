@@ -970,7 +970,7 @@ class RingGuidance:
         # from its stopped target. Not about a faster target: slowed there, a follower riding
         # the contour round a threat to its slot fell behind (large-12uav alpha 0.8, 3.5 km)
         slow = np.zeros(n, bool)
-        if self.soft_turn_slow_deg > 0.0 and slow_target is not None:
+        if self.soft_turn_slow_deg > 0.0 and slow_target is not None and soft_moved.any():
             off = np.abs(wrap_pi(heading - desired))
             slow = slow_target & soft_moved & ~unsafe & (off > np.deg2rad(self.soft_turn_slow_deg))
         if response is not None:  # command what reaches the chosen heading in dt
