@@ -187,7 +187,7 @@ class RingGuidance:
             tau, wt, route_tau, prm, _ = self._plan_args
             th = inp.threats
             s_centre, _, s_quad, s_lam = th.guidance_soft
-            task, v_des, slot_end, err_m, slot_speed, tgt_w = ring_kernels.mid_plan(
+            task, v_des, slot_end, err_m, slot_speed, slow = ring_kernels.mid_plan(
                 p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
                 wind, memory, (lim.speed_min_mps, lim.speed_max_mps),
                 (self._shifts, self._rate_grid(lim), tau, wt, route_tau), prm,
@@ -195,7 +195,7 @@ class RingGuidance:
                 (s_centre, s_quad, s_lam, th.soft_sigma_max_m),
             )  # fmt: skip
             t1 = time.perf_counter()
-            slow_tgt = self._slow_targets(task, a, tgt_w, lim, n_tgt)
+            slow_tgt = slow if self.soft_turn_slow_deg > 0.0 and n_tgt else None
             heading, speed, case = self._command(
                 p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt, wind
             )

@@ -1506,7 +1506,7 @@ def _mid_plan(
     s_quad: FloatArray,
     s_lam: FloatArray,
     s_sigma: FloatArray,
-) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     pm, tgt_m, tgt_w, task, fol, s_n, start = _mid_step(
         p, psi, v, act, assignment, tgt_p, tgt_v, wind, has_wind, prm[1]
     )
@@ -1520,7 +1520,12 @@ def _mid_plan(
         tau, wt, route_tau, prm, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
         seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, v_des, slot_end, err_m, slot_speed,
     )  # fmt: skip
-    return task, v_des, slot_end, err_m, slot_speed, tgt_w
+    slow_tgt = np.zeros(n, np.bool_)  # RingGuidance._slow_targets
+    for s in range(n):
+        if task[s]:
+            t = assignment[s]
+            slow_tgt[s] = math.hypot(tgt_w[t, 0], tgt_w[t, 1]) < v_min_all[s]
+    return task, v_des, slot_end, err_m, slot_speed, slow_tgt
 
 
 def mid_plan(
@@ -1539,7 +1544,7 @@ def mid_plan(
     hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     segments: tuple[FloatArray, FloatArray, FloatArray],
     soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     """RingGuidance.__call__ up to its commands compiled: :func:`mid_step`'s set-up (the
     arguments up to ``wind`` as its), then the formation planning, every group of targets in one
     call: (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
@@ -1554,7 +1559,7 @@ def mid_plan(
     coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
     target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
     distances to the slots at mid-step (S,), the slots' speeds (S,); NaN / 0 for the others;
-    the targets' velocities (N, 2), NaN as 0)."""
+    the followers of targets slower than their minimum speed (S,), RingGuidance._slow_targets)."""
     w = np.zeros((0, 2)) if wind is None else _c(wind)
     return _mid_plan(  # type: ignore[no-any-return]
         _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64), _c(tgt_p),
