@@ -2,7 +2,7 @@
 
     python bench/ring_losses.py --mission missions/paper-4uav.yaml [--guidance ring]
         [--alpha 1] [--log OUT.npz] [--from-log OUT.npz] [--per-window]
-        [--ring-option NAME=VALUE ...]
+        [--ring-option NAME=VALUE ...] [--wind-mps 10 --wind-from-deg 180]
 
 Each UAV-step with an allocated target is put in one phase, the first that applies:
 
@@ -23,7 +23,8 @@ the phase, and the AASD deviation there (per target-step, phase of the target's 
 share and mean as for |d - R_sf|). ``--per-window`` lists the runs of consecutive lossy steps
 (farther than 1.8 R_sf) per UAV with their phase. ``--ring-option NAME=VALUE`` (repeatable) flies
 the ring with one of :class:`RingGuidance`'s options changed (a number, or true / false), so a
-variant's losses can be split on the same run without editing the defaults.
+variant's losses can be split on the same run without editing the defaults. ``--wind-mps`` /
+``--wind-from-deg``: a steady wind, the guidance wind-aware (bench/wind_grid.py's cells).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs.metrics import PTTR_FACTOR, RunLog, aasd_deviation_rad, run_metrics
+from gcs.mission import with_wind
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner
@@ -190,9 +192,13 @@ def main() -> None:
     ap.add_argument("--from-log", default=None, help="report on a saved RunLog instead")
     ap.add_argument("--per-window", action="store_true")
     ap.add_argument("--ring-option", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--wind-mps", type=float, default=0.0, help="steady wind speed (m/s)")
+    ap.add_argument("--wind-from-deg", type=float, default=0.0, help="where it blows from")
     args = ap.parse_args()
     m = load_mission(args.mission, include_truth=True)
     m = with_alpha(replace(m, params=replace(m.params, guidance=args.guidance)), args.alpha)
+    if args.wind_mps > 0.0:
+        m = with_wind(m, args.wind_mps, args.wind_from_deg, True)
     # the evaluator's pipeline (learned response), the ring's options changed where asked
     pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
     opts = ring_options(args.ring_option)

@@ -1,4 +1,5 @@
-"""The ring's quality repairs: the shift-time cost's scope and the soft filter's turn-back."""
+"""The ring's quality repairs: the shift-time cost's scope, and a follower the soft filter holds
+off its way (slowing to turn back, going round the nearer side)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.metrics import steps_above_gth
+from gcs.mission import SoftThreat, with_wind
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner
@@ -54,14 +57,18 @@ def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
     then holds it on G_TH less the buffer at 50 m/s, every turn back refused at that speed, and
     it rides the contour 3 km away for 150 s. With ``soft_turn_slow_deg`` it slows to the least
     reachable speed where it is held more than that far off its way and turns back inside the
-    buffer (measured: at most 1068 m from the target over 600-820 s, against 3287 m)."""
+    buffer (measured: at most 1068 m from the target over 600-820 s, against 3287 m; both with
+    ``soft_escape_side`` off, which on its own brings the 3287 m to 1360 m and with the slowing
+    to 885 m)."""
     m = with_alpha(load_mission(PAPER, include_truth=True), 0.8)
     m = replace(m, params=replace(m.params, guidance="ring"))
     far = {}
     for slow in (60.0, 0.0):
         pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
         assert isinstance(pipe.stage, RingGuidance)
-        pipe.stage = replace(pipe.stage, shift_time_weight=40.0, soft_turn_slow_deg=slow)
+        pipe.stage = replace(
+            pipe.stage, shift_time_weight=40.0, soft_turn_slow_deg=slow, soft_escape_side=False
+        )
         log, _ = run_closed_loop(
             m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=275, pipeline=pipe
         )
@@ -72,3 +79,39 @@ def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
         assert np.all(log.soft_threat[k] < log.g_th)
     assert far[60.0] < 1200.0, far
     assert far[0.0] > 2500.0, far
+
+
+def test_escape_heading_goes_round_the_nearer_side_of_the_soft_threat() -> None:
+    """A UAV east of an air defence's centre whose desired heading (north) crosses it turns
+    east (the nearer way round); one west of it, west; the threat that weighs most at the UAV
+    is the one gone round."""
+    sam = SoftThreat("sam", (0.0, 0.0), np.diag([1.0e6, 1.0e6]), 1.5)
+    far = SoftThreat("far", (50000.0, 0.0), np.diag([1.0e6, 1.0e6]), 1.5)
+    threats = ThreatMap.build((), (sam, far))
+    p = np.array([[100.0, -1000.0], [-100.0, -1000.0], [100.0, 1000.0]])
+    desired = np.array([np.pi / 2.0, np.pi / 2.0, -np.pi / 2.0])
+    out = RingGuidance._escape_heading(threats, p, desired)
+    np.testing.assert_allclose(out, [0.0, np.pi, 0.0], atol=1e-12)
+
+
+def test_a_follower_blocked_by_an_air_defence_goes_round_its_nearer_side() -> None:
+    """paper-4uav, sigma 1 deg, 10 m/s wind from 180 deg (wind-aware), the run of seed 100007:
+    target 2 stops 1.7 km north of sam-5 and UAV 2, its way back across the threat, was held on
+    the threat's contour and turned the long way round it (to 2.7 km from its target for 300
+    s, PTTR 0.819). Sent round the nearer side (``soft_escape_side``, the default) it is back
+    within 1.8 R_sf sooner (measured: 0.883 over the whole run)."""
+    base = with_wind(load_mission(PAPER, include_truth=True), 10.0, 180.0, True)
+    m = replace(base, params=replace(base.params, guidance="ring"))
+    lost = {}
+    for esc in (True, False):
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        assert isinstance(pipe.stage, RingGuidance)
+        pipe.stage = replace(pipe.stage, soft_escape_side=esc)
+        log, _ = run_closed_loop(
+            m, 100007, noise_sigma_rad=np.deg2rad(1.0), steps=345, pipeline=pipe
+        )
+        k = (log.time_s >= 680.0) & (log.time_s <= 1030.0) & (log.assignment[:, 1] == 1)
+        d = np.hypot(*(log.uav_position_m[k, 1, :2] - log.target_true_m[k, 1, :2]).T)
+        lost[esc] = int(np.sum(d > 1.8 * 500.0))
+        assert steps_above_gth(log) == 0
+    assert lost[True] + 30 < lost[False], lost

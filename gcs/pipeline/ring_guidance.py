@@ -41,7 +41,9 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    desired one. Each filter gives way when it would leave nothing. A follower of a slow target
    that the soft filter holds more than ``soft_turn_slow_deg`` (60) off the heading it wants
    slows to the least reachable speed, so its turn back fits below G_TH instead of riding the
-   threat's contour away at full speed.
+   threat's contour away at full speed; and any UAV held that far off its way (60 deg) by the
+   soft filter takes the admissible heading nearest the way round the threat's nearer side
+   (``soft_escape_side``), not the one nearest the blocked heading, which may be the far side.
 
 Wind (``GuidanceInput.wind_mps``, the pipeline's estimate; None: still air): the desired
 velocity of step 4 is a ground velocity, flown as the air velocity v_des - w (heading and
@@ -124,6 +126,7 @@ class RingGuidance:
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
     shift_time_weight: float = 40.0  # cost per second a phase shift takes to fly (0: off)
     soft_turn_slow_deg: float = 60.0  # held this far off its way by the soft filter: slow (0: off)
+    soft_escape_side: bool = True  # held off its way by the soft filter: round the nearer side
     hill_contour: bool = False  # detour along the grown hill's contour, side by path length
     contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
     contour_samples: int = 72  # points of that contour
@@ -909,6 +912,19 @@ class RingGuidance:
         if self.soft_turn_slow_deg > 0.0 and slow_target is not None:
             off = np.abs(wrap_pi(heading - desired))
             slow = slow_target & soft_moved & ~unsafe & (off > np.deg2rad(self.soft_turn_slow_deg))
+        if self.soft_escape_side and threats.soft_intensity.size:
+            esc = soft_moved & ~unsafe & (np.abs(wrap_pi(heading - desired)) > np.pi / 3.0)
+            if esc.any():
+                rows = np.flatnonzero(esc)
+                new_des = desired.copy()
+                new_des[rows] = self._escape_heading(threats, p[rows, :2], desired[rows])
+                _, _, i2, _ = closest_admissible(psi, cand, delta, admissible, new_des, grid)
+                # the admissible candidate itself (the plan's last column is the blocked
+                # heading's, so never "exact" here)
+                heading = np.where(esc, cand[np.arange(n), i2], heading)
+                change = np.where(esc, delta[np.arange(n), i2], change)
+                idx = np.where(esc, i2, idx)
+                exact = exact & ~esc
         if response is not None:  # command what reaches the chosen heading in dt
             if unsafe.any():
                 heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
@@ -927,6 +943,23 @@ class RingGuidance:
         speed = np.where(act, speed, np.nan)
         case = np.where(act, case, 0)
         return heading, speed, case.astype(np.int64)
+
+    @staticmethod
+    def _escape_heading(threats: ThreatMap, p: FloatArray, desired: FloatArray) -> FloatArray:
+        """(L,) the way round the soft threat that weighs most at ``p`` (L, 2) for UAVs whose
+        ``desired`` headings (L,) it blocks: the desired direction turned 90 deg away from the
+        threat's centre, to the side of the line the centre is not on (the nearer way round),
+        instead of the admissible heading nearest the blocked one, which may lie on the far
+        side and ride the contour the long way round."""
+        d = p[:, None, :] - threats.soft_center_m[None, :, :]  # (L, M2, 2)
+        c_xx, c_xy, c_yy = threats._soft_quadratic
+        q = c_xx * d[..., 0] ** 2 + c_xy * d[..., 0] * d[..., 1] + c_yy * d[..., 1] ** 2
+        m = np.argmax(threats.soft_intensity * np.exp(q), axis=1)
+        to_c = threats.soft_center_m[m] - p  # (L, 2)
+        ux, uy = np.cos(desired), np.sin(desired)
+        left = ux * to_c[:, 1] - uy * to_c[:, 0] > 0.0  # the centre left of the line
+        out: FloatArray = wrap_pi(desired + np.where(left, -0.5, 0.5) * np.pi)
+        return out
 
     def _soft_ok(self, admissible: BoolArray, look: IntArray, g_peak: FloatArray) -> BoolArray:
         """(S, C) the headings the soft-threat filter keeps, for the UAVs ``look`` (L,) whose
