@@ -976,7 +976,7 @@ class RingGuidance:
         if self.soft_turn_slow_deg > 0.0 and slow_target is not None and soft_moved.any():
             off = np.abs(wrap_pi(heading - desired))
             slow = slow_target & soft_moved & ~unsafe & (off > np.deg2rad(self.soft_turn_slow_deg))
-        if self.soft_escape_side and threats.soft_intensity.size:
+        if self.soft_escape_side and threats.soft_intensity.size and soft_moved.any():
             esc = soft_moved & ~unsafe & (np.abs(wrap_pi(heading - desired)) > np.pi / 3.0)
             if esc.any():
                 rows = np.flatnonzero(esc)
