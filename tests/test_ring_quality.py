@@ -31,12 +31,12 @@ def _ctx(speed_mps: float, k: int = 2) -> _Ctx:
 
 
 def test_shift_time_cost_only_about_a_target_as_fast_as_its_followers_minimum_speed() -> None:
-    """The shift-time cost (``shift_time_weight``, 40 by default) charges R_sf |delta| /
+    """The shift-time cost (``shift_time_weight``, 20 by default; 40 here) charges R_sf |delta| /
     (v_max - |w|) s per unit weight about a target at least as fast as its followers' minimum
     speed, nothing about a slower (orbited) one, whose phase stays free to follow a follower
     the soft filter holds off its slot."""
-    stage = RingGuidance()
-    assert stage.shift_time_weight == 40.0
+    assert RingGuidance().shift_time_weight == 20.0
+    stage = RingGuidance(shift_time_weight=40.0)
     sh = np.deg2rad(np.array([0.0, 20.0, -40.0]))
     cost = stage._shift_time_cost(_ctx(30.0), sh)
     np.testing.assert_allclose(cost[0], 40.0 * 500.0 * np.abs(sh) / (50.0 - 30.0))

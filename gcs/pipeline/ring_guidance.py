@@ -19,11 +19,13 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
    step's phase, slow rotation and keeping the rotation's sense are preferred. About a target
    at least as fast as its followers' minimum speed a shift also costs the time its followers
-   need to fly it (``shift_time_weight``, 40 per s of arc R_sf |delta| at the speed they have
+   need to fly it (``shift_time_weight``, 20 per s of arc R_sf |delta| at the speed they have
    beside the target's), so a fast target's formation does not swing round it whenever a far
    sample touches a hill; about a slower (orbited) target the phase stays free (charged there
    too, a follower held off its orbiting slot by the soft filter flew away for 150 s: paper-4uav
-   noise 0, 10 m/s wind from 180 deg, PTTR 0.858 against 0.896).
+   noise 0, 10 m/s wind from 180 deg, PTTR 0.858 against 0.896). 20, not 40: at sigma 1 deg in
+   10 m/s wind from 90 deg (8 runs) 40 gave PTTR 0.874 (-5.1% against still air), 20 0.882
+   (-4.1%), 0 0.885; a swing a hill near the formation needs comes later the higher the weight.
    A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
    A follower whose slot runs into a hill heads for the slot's exit point, round the first hill
    in the way (:meth:`RingGuidance._around`); optionally (``hill_contour``, off by default) by
@@ -124,7 +126,7 @@ class RingGuidance:
     soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
-    shift_time_weight: float = 40.0  # cost per second a phase shift takes to fly (0: off)
+    shift_time_weight: float = 20.0  # cost per second a phase shift takes to fly (0: off)
     soft_turn_slow_deg: float = 60.0  # held this far off its way by the soft filter: slow (0: off)
     soft_escape_side: bool = True  # held off its way by the soft filter: round the nearer side
     hill_contour: bool = False  # detour along the grown hill's contour, side by path length
