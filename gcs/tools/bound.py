@@ -7,9 +7,10 @@ with x_0 the UAV's start, |x_k+1 - x_k| <= v dt (v = v_max + the steady wind's s
 speed) and every x_k outside every hill grown by ``margin_m`` at the UAV's own (held) height.
 ``margin_m`` defaults to 0.9 of the mission's threat margin: the closed loop's hill filter holds
 the margin only to within its step (least clearance, true states: ring 96 m and paper 123 m of
-100 on paper-4uav; tests/test_bound.py checks the premise on every run it compares). Minimum
-speed, acceleration, turn rate and the autopilot's lags are dropped, and UAVs are bounded one
-by one (no separation), except AASD below.
+100 on paper-4uav; tests/test_bound.py checks the premise on every run it compares). The
+start state (speed, heading) with the acceleration and turn-rate limits bounds where x_k can be
+(c); after that minimum speed, acceleration, turn rate and the autopilot's lags are dropped, and
+UAVs are bounded one by one (no separation), except AASD below.
 
 Let U_k(x) be the best score-to-go of a real path at x at step k. W_k (per cell c) is a *bound*
 when W_k(c) >= U_k(x) for every x a real path can be at at step k and every cell whose closed
@@ -23,12 +24,27 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
 (b) scores: s_k(c) is the best over c's square: within 1.8 R_sf iff its nearest point is;
     |d - R_sf| no less than its least over the square (0 where the square spans the ring);
     max(d, R_sf) no less than max(d_min, R_sf).
-(c) reach from the start (does not accumulate): |x_k - x_0| <= k v dt, and x_k is outside the
+(c) reach from the start (does not accumulate): x_k is in the start reach S_k, outside the
     hills (a square wholly inside one grown hill -- its 4 corners inside; a hill's section at one
     height is an ellipse, convex -- holds no real point) and one step from x_k-1. So x_k's cells
-    are in R_k = free & {squares within k v dt of x_0} & reach(R_k-1), and W_k = -inf outside
-    R_k is still a bound. Without (c) the grid's slack of about one cell per step accumulated
-    from the start: a 100 m grid flew the approach at up to 97 m/s instead of 50.
+    are in R_k = free & {squares that meet S_k} & reach(R_k-1), and W_k = -inf outside R_k is
+    still a bound. S_k (:func:`_start_reach`): the UAV flies v (cos psi, sin psi) through the
+    air with psi(0) = psi_0, |psi'| <= omega (the larger turn-rate limit) and v between max(v_min,
+    v_0 + a_min t) and min(v_max, v_0 + a_max t) (v_0 the start airspeed), and the air moves by
+    the steady wind w (gusts: 3 sigma on top in any direction). So y = x_k - x_0 - w t_k is at
+    most D_k = int min(v_max, v_0 + a_max t) dt from 0, and for every direction u at angle phi
+    from psi_0, y . u <= int f dt with f(t) = the most of v cos(max(|phi| - omega t, 0)) over
+    those speeds (psi(t) is within omega t of psi_0, so cos(psi - phi) <= cos(max(|phi| -
+    omega t, 0))). f does not decrease (v_max's limit grows, the angle shrinks; where the cosine
+    is negative the least speed, which does not grow, is the most), so right-hand sums bound
+    the integrals. S_k is the disc D_k cut by 72 half-planes (kept for the first 120 s; the disc
+    after). Premise: the airframe keeps the mission's turn-rate and acceleration limits (the
+    kinematic and JSBSim airframes clip to them; the ArduPlane model's coordinated turn at its
+    45 deg bank, g / V, exceeds 20 deg/s below 28 m/s: it starts at 30 m/s and slows at
+    0.3 m/s^2, but ``dynamics=False`` / ``--no-start-state`` drops the premise). A square
+    meets a half-plane iff its least point along u does. Without (c) the
+    grid's slack of about one cell per step accumulated from the start: a 100 m grid flew the
+    approach at up to 97 m/s instead of 50.
 (d) two grids: a fine grid (``fine_m``, default a quarter of ``cell_m``) over a window
     (+-``window_m``, default 2 km) about the allocated target at each step, the coarse grid
     elsewhere. The fine W_k follows (a)-(c) with W_k+1 taken from the fine window of step k+1
@@ -41,6 +57,12 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     onto a box is 1-Lipschitz and the box's rim is outside the hills) that scores no worse
     (outside, every target is over 3 km away and the clamped point is nearer but still over
     3 km), so nothing is lost by leaving paths that leave the grid out (-inf outside).
+(f) blocks (``block`` m > 1; default 1, off: on paper-4uav and the knoll test it was looser,
+    0.9407 at m = 2 against 0.9401): W only at anchors k = 0, m, 2m, ..., moving m v dt between
+    them (the slack of one cell per block instead of per step), and a step k + r in between
+    scored from both anchors at once: its best score within r steps of x_k (resp. m - r of
+    x_k+m) among its own R cells is a bound from either side, so is their mean weighted
+    (m - r) / m and r / m, which is separable.
 
 Figures (definitions of :mod:`gcs.metrics`):
 
@@ -57,9 +79,10 @@ Figures (definitions of :mod:`gcs.metrics`):
   two followers the least spacing deviation over reachable pairs, for three or more 0.
 
 :func:`witness` flies the other side: the best real path of a strict programme (centre to
-centre at most v dt apart, hills grown further by half a step and a cell), a lower estimate
-of the relaxed optimum; the bound must not be below it (tests) and their distance is the
-bound's remaining slack. Vectorised numpy/scipy; paper-4uav takes under a minute on one core.
+centre at most v dt apart, no segment into a grown hill (:func:`_segment_safe`), inside S_k), a
+member of the relaxed set, so a lower estimate of the relaxed optimum; the bound must not be
+below it (tests) and their distance is the bound's remaining slack. Vectorised numpy/scipy;
+paper-4uav takes under a minute on one core.
 Frame: local ENU metres, seconds, radians.
 """
 
@@ -89,6 +112,8 @@ BoolArray = NDArray[np.bool_]
 _BINS = 360
 DEFAULT_FINE = 4  # fine cells per coarse cell (side) in the window about the target
 DEFAULT_WINDOW_M = 2000.0  # the fine window's half-width
+DEFAULT_BLOCK = 1  # steps per block of (f)
+DEFAULT_WITNESS_WINDOW_M = 3000.0  # the witness path keeps this near its target
 MARGIN_SHARE = 0.9  # the hills grown by this share of the mission's margin (module docstring)
 
 
@@ -105,6 +130,7 @@ class Bound:
     per_uav_pttr: FloatArray  # (S,)
     fine_m: float = math.nan  # the fine cell (= cell_m: none)
     margin_m: float = math.nan  # the hills' growth
+    block: int = 1  # steps per block of (f)
 
     def as_dict(self) -> dict[str, Any]:
         return dict(
@@ -119,6 +145,7 @@ class Bound:
                     "per_uav_pttr": self.per_uav_pttr,
                     "fine_m": self.fine_m,
                     "margin_m": self.margin_m,
+                    "block": self.block,
                 }
             )
         )
@@ -217,24 +244,84 @@ def _free_cells(threats: ThreatMap, grid: _Grid, z: float, margin_m: float) -> B
     return free
 
 
-def _forward_reach(
-    grid: _Grid, free: BoolArray, x0: FloatArray, step_m: float, k_steps: int, use_start: bool
-) -> list[BoolArray]:
-    """Cells a real path from x0 can be in at each step k (a superset; module docstring, (c)):
-    free, within k step_m of x0 (``use_start``) and within one step of the set before. The list
-    ends (its last set holds for every later step) once the sets stop changing."""
-    dmin0, _ = grid.square_dist(x0)
-    reach = [dmin0 <= 0.0]
-    far = float(np.hypot(np.ptp(grid.xs) + grid.g, np.ptp(grid.ys) + grid.g))
-    rects = _reach_rects(step_m / grid.g)
-    for k in range(1, k_steps):
-        cur = free & _grow_max(reach[-1].view(np.uint8), rects, 0.0).astype(bool)
-        if use_start:
-            cur &= dmin0 <= k * step_m + 1e-6
-        if np.array_equal(cur, reach[-1]) and (not use_start or k * step_m >= far):
-            break
-        reach.append(cur)
-    return reach
+@dataclass(frozen=True)
+class _StartReach:
+    """(c) with the start state: where x_k can be (module docstring). ``dist[k]``: the farthest
+    x_k can be from the drifted start x0 + w t_k; ``h[k, d]``: the most of (x_k - x0 - w t_k)
+    . u_d for the directions ``u[d]`` (steps k < h.shape[0]); ``dt`` the step (s)."""
+
+    x0: FloatArray  # (2,) start, ENU m
+    wind: FloatArray  # (2,) steady wind, m/s
+    dt: float
+    dist: FloatArray  # (K,)
+    h: FloatArray  # (KH, D)
+    u: FloatArray  # (D, 2)
+
+    def ok(self, grid: _Grid, k: int, sl: tuple[slice, slice] | None = None) -> BoolArray:
+        """Cells of ``grid`` whose closed squares may hold x_k (all constraints at once)."""
+        c = self.x0 + self.wind * (k * self.dt)
+        dmin, _ = grid.square_dist(c)
+        ok: BoolArray = dmin <= self.dist[k] + 1e-6
+        if k < self.h.shape[0] and ok.any():
+            ii, jj = np.nonzero(ok)  # only the cells inside the disc
+            i0, i1, j0, j1 = ii.min(), ii.max() + 1, jj.min(), jj.max() + 1
+            dx = (grid.xs[i0:i1] - c[0])[:, None]
+            dy = (grid.ys[j0:j1] - c[1])[None, :]
+            half = 0.5 * grid.g
+            box = ok[i0:i1, j0:j1]
+            for d in range(self.u.shape[0]):
+                ux, uy = self.u[d]
+                # the square's least (p - c) . u: its centre's less half a side per axis
+                box &= dx * ux + dy * uy - half * (abs(ux) + abs(uy)) <= self.h[k, d] + 1e-6
+        return ok
+
+
+def _start_reach(
+    u: Any,
+    wind_mps: FloatArray,
+    extra_mps: float,
+    dt: float,
+    k_steps: int,
+    dynamics: bool,
+    heading_s: float = 120.0,
+    n_dir: int = 72,
+    sub_s: float = 0.01,
+) -> _StartReach:
+    """The start reach of (c) for UAV ``u`` (a :class:`~gcs.mission.UavSpec`). Air-relative
+    velocity v (cos psi, sin psi) with psi within omega t of the start heading psi_0 (omega the
+    larger turn-rate limit) and v between max(v_min, v_0 + a_min t) and min(v_max, v_0 + a_max
+    t); the ground moves by the steady wind w on top, and by at most ``extra_mps`` (gusts) in
+    any direction. For a direction u at angle phi from psi_0, v . u <= f(t) = the most of v
+    cos(max(|phi| - omega t, 0)) over the speeds; f does not decrease in t, so the right-hand
+    sums of f over ``sub_s`` bound its integral. With ``dynamics`` off: v_max from the start,
+    any heading (the plain disc)."""
+    n = int(math.ceil(k_steps * dt / sub_s))
+    tau = sub_s * np.arange(1, n + 1)
+    if dynamics:
+        v_hi = np.minimum(u.speed_max_mps, u.speed_mps + u.accel_max_mps2 * tau)
+        v_lo = np.maximum(u.speed_min_mps, u.speed_mps + u.accel_min_mps2 * tau)
+    else:
+        v_hi = np.full(n, float(u.speed_max_mps))
+        v_lo = np.zeros(n)
+    per = int(round(dt / sub_s))
+    at = np.minimum(per * np.arange(k_steps), n)  # sums up to t_k
+    cum = np.concatenate([[0.0], np.cumsum(v_hi * sub_s)])
+    t_k = dt * np.arange(k_steps)
+    dist = cum[at] + extra_mps * t_k
+    kh = min(k_steps, int(heading_s / dt) + 1) if dynamics else 0
+    omega = max(abs(u.turn_rate_min_radps), abs(u.turn_rate_max_radps))
+    phi = 2.0 * np.pi * np.arange(n_dir) / n_dir
+    rel = np.abs((phi + np.pi) % (2.0 * np.pi) - np.pi)  # |phi| from the heading, [0, pi]
+    h = np.zeros((kh, n_dir))
+    if kh:
+        m = per * (kh - 1)
+        cosv = np.cos(np.maximum(rel[None, :] - omega * tau[:m, None], 0.0))
+        f = np.where(cosv >= 0.0, v_hi[:m, None] * cosv, v_lo[:m, None] * cosv)
+        cf = np.concatenate([np.zeros((1, n_dir)), np.cumsum(f * sub_s, axis=0)])
+        h = cf[per * np.arange(kh)] + extra_mps * t_k[:kh, None]
+    ang = u.heading_rad + phi
+    dirs = np.stack([np.cos(ang), np.sin(ang)], -1)
+    return _StartReach(np.asarray(u.position_m[:2], float), wind_mps, dt, dist, h, dirs)
 
 
 def _scores(sub: _Grid, t: FloatArray, r_sf: float) -> FloatArray:
@@ -245,6 +332,60 @@ def _scores(sub: _Grid, t: FloatArray, r_sf: float) -> FloatArray:
     return np.stack([(dmin <= PTTR_FACTOR * r_sf).astype(float), -c_err, -np.maximum(dmin, r_sf)])
 
 
+def _forward_reach(
+    grid: _Grid,
+    free: BoolArray,
+    x0: FloatArray,
+    start: _StartReach | None,
+    step_m: float,
+    k_steps: int,
+) -> list[BoolArray]:
+    """Cells a real path from x0 can be in at each step k (a superset; module docstring, (c)):
+    free, within the start reach (``start``; None: not used) and within one step of the set
+    before. The list ends (its last set holds for every later step) once the sets stop
+    changing and the start reach holds the whole grid from then on."""
+    dmin0, _ = grid.square_dist(x0)
+    reach = [dmin0 <= 0.0]
+    far = float(np.hypot(np.ptp(grid.xs) + grid.g, np.ptp(grid.ys) + grid.g))
+    rects = _reach_rects(step_m / grid.g)
+    for k in range(1, k_steps):
+        cur = free & _grow_max(reach[-1].view(np.uint8), rects, 0.0).astype(bool)
+        settled = True
+        if start is not None:
+            cur &= start.ok(grid, k)
+            w = float(np.hypot(*start.wind))
+            # the drifted disc holds the whole grid now and later (it grows faster than it drifts)
+            grows = start.dist[-1] - start.dist[k] >= w * start.dt * (k_steps - 1 - k) - 1e-6
+            settled = k >= start.h.shape[0] and start.dist[k] - w * k * start.dt >= far and grows
+        if settled and np.array_equal(cur, reach[-1]):
+            break
+        reach.append(cur)
+    return reach
+
+
+def _blocks(k_steps: int, block: int) -> list[tuple[int, list[tuple[int, int, float]]]]:
+    """Anchors k = 0, m, 2m, ... (m = ``block``) and the steps each scores, as (step, offset
+    from the anchor, weight): the anchor itself with weight 1; a step r steps after an anchor
+    and m - r before the next one with weight (m - r) / m at the first and r / m at the second
+    (the least of two bounds is at most their weighted mean, module docstring (f)); the last
+    anchor takes every step after it with weight 1."""
+    m = max(int(block), 1)
+    anchors = list(range(0, k_steps, m))
+    members: list[list[tuple[int, int, float]]] = [[] for _ in anchors]
+    for kk in range(k_steps):
+        b, r = divmod(kk, m)
+        if r == 0 or b + 1 >= len(anchors):
+            members[b].append((kk, r, 1.0))
+        else:
+            members[b].append((kk, r, (m - r) / m))
+            members[b + 1].append((kk, r - m, r / m))
+    return list(zip(anchors, members, strict=True))
+
+
+def _pad(rects: list[tuple[int, int]]) -> int:
+    return max(max(ra, rb) for ra, rb in rects)
+
+
 def compute_bound(
     mission: Mission,
     run: RunLog,
@@ -253,14 +394,18 @@ def compute_bound(
     window_m: float = DEFAULT_WINDOW_M,
     use_start: bool = True,
     margin_m: float | None = None,
+    block: int = DEFAULT_BLOCK,
+    dynamics: bool = True,
 ) -> Bound:
     """The bound for ``mission`` with the allocation and true target positions of ``run``.
 
     ``cell_m``: the coarse grid; ``fine_m``: the fine grid about the allocated target (default
     ``cell_m`` / 4; ``cell_m`` or more: none), ``window_m`` its half-width; ``use_start``: keep
-    each step's cells within a straight-line reach of the start; ``margin_m``: the hills'
-    growth (default half the mission's threat margin). ``fine_m=cell_m, use_start=False`` is
-    the plain one-step programme of the coarse grid."""
+    each step's cells within the reach of the start (c); ``dynamics``: that reach with the start
+    speed, heading, acceleration and turn-rate limits (else v_max in any direction);
+    ``margin_m``: the hills' growth (default 0.9 of the mission's threat margin); ``block``:
+    steps per block of (f). ``fine_m=cell_m, use_start=False, block=1`` is the plain one-step
+    programme of the coarse grid."""
     p = mission.params
     dt = p.dt_s
     r_sf = p.standoff_m
@@ -269,23 +414,27 @@ def compute_bound(
     g = grid.g
     f = int(round(cell_m / (cell_m / DEFAULT_FINE if fine_m is None else fine_m)))
     fine = f >= 2
+    gf = cell_m / f
+    fgrid = grid
     if fine:
-        gf = cell_m / f
         lo = grid.xs[0] - 0.5 * g + 0.5 * gf, grid.ys[0] - 0.5 * g + 0.5 * gf
         fgrid = _Grid(
             lo[0] + gf * np.arange(f * grid.xs.size), lo[1] + gf * np.arange(f * grid.ys.size), gf
         )
-        half_c = int(math.ceil(window_m / g))  # window half-width, coarse cells
+    half_c = int(math.ceil(window_m / g))  # window half-width, coarse cells
     tgt = run.target_true_m[..., :2]  # (K, N, 2)
     k_steps = run.n_steps
     threats = ThreatMap.from_mission(mission)
     wind = mission.wind
-    v_extra = wind.speed_mps
+    v_gust = 0.0
     if wind.gusts is not None:
-        v_extra += 3.0 * math.sqrt(2.0) * wind.gusts.intensity_mps
+        v_gust = 3.0 * math.sqrt(2.0) * wind.gusts.intensity_mps
         log.warning("bound: gusts are unbounded; ground speed taken as v_max + wind + 3 sigma")
+    v_extra = wind.speed_mps + v_gust
+    wind_v = np.asarray(wind.velocity_mps, float)
     n_uav = mission.n_uavs
     nx, ny = grid.shape
+    blocks = _blocks(k_steps, block)
     pttr_s = np.zeros(n_uav)
     err_s = np.full(n_uav, np.nan)
     asd_s = np.full(n_uav, np.nan)
@@ -294,25 +443,34 @@ def compute_bound(
         step_m = (u.speed_max_mps + v_extra) * dt
         x0 = np.asarray(u.position_m[:2], float)
         z = float(u.position_m[2])
+        sr = _start_reach(u, wind_v, v_gust, dt, k_steps, dynamics) if use_start else None
         free = _free_cells(threats, grid, z, margin)
-        reach = _forward_reach(grid, free, x0, step_m, k_steps, use_start)
-        rects = _reach_rects(step_m / g)
+        reach = _forward_reach(grid, free, x0, sr, step_m, k_steps)
+
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
-        if fine:
-            free_f = _free_cells(threats, fgrid, z, margin)
-            rects_f = _reach_rects(step_m / gf)
-            pad = max(max(ra, rb) for ra, rb in rects_f)
-        w_c = np.zeros((3, nx, ny))  # W_{k+1} on the coarse grid
-        w_f: FloatArray | None = None  # W_{k+1} on the fine window box_f
+        free_f = _free_cells(threats, fgrid, z, margin) if fine else free
+        rects_b = _reach_rects(block * step_m / g)
+        rects_bf = _reach_rects(block * step_m / gf)
+        pad_b = _pad(rects_bf)
+
+        w_c: FloatArray | None = None  # W at the next anchor, coarse grid
+        w_f: FloatArray | None = None  # W at the next anchor, on the fine box box_f
         box_f = (0, 0, 0, 0)
         start_f = np.zeros(0, bool)
-        for k in range(k_steps - 1, -1, -1):
+        for k, members in reversed(blocks):
             fwd = reach[min(k, len(reach) - 1)]
-            last = k == k_steps - 1
-            own = _scores(grid, tgt[k, a[k]], r_sf) if valid[k] else np.zeros((3, nx, ny))
+            own = np.zeros((3, nx, ny))
+            for kk, j, wt in members:
+                if not valid[kk]:
+                    continue
+                sc = _scores(grid, tgt[kk, a[kk]], r_sf)
+                if j:  # (f): x_kk is within |j| steps of x_k
+                    sc[:, ~reach[min(kk, len(reach) - 1)]] = -np.inf
+                    sc = _grow_max(sc, _reach_rects(abs(j) * step_m / g), -np.inf)
+                own += wt * sc
             nxt_c = w_c
-            w_c = own if last else own + _grow_max(w_c, rects, -np.inf)
+            w_c = own if nxt_c is None else own + _grow_max(nxt_c, rects_b, -np.inf)
             new_f: FloatArray | None = None
             if fine and valid[k]:
                 # the fine window: coarse cells within half_c of the target, f x f fine each
@@ -321,11 +479,33 @@ def compute_bound(
                 c1 = np.minimum(ci.astype(int) + half_c + 1, (nx, ny))
                 i0, j0, i1, j1 = f * c0[0], f * c0[1], f * c1[0], f * c1[1]
                 sub = _Grid(fgrid.xs[i0:i1], fgrid.ys[j0:j1], gf)
-                own_f = _scores(sub, tgt[k, a[k]], r_sf)
-                if not last:
-                    # W_{k+1} on the box grown by the reach: fine where known, else coarse
-                    p0, q0 = max(i0 - pad, 0), max(j0 - pad, 0)
-                    p1, q1 = min(i1 + pad, f * nx), min(j1 + pad, f * ny)
+                own_f = np.zeros((3, i1 - i0, j1 - j0))
+                for kk, j, wt in members:
+                    if not valid[kk]:
+                        continue
+                    if not j:
+                        own_f += wt * _scores(sub, tgt[kk, a[kk]], r_sf)
+                        continue
+                    rj = _reach_rects(abs(j) * step_m / gf)
+                    pj = _pad(rj)
+                    p0, q0 = max(i0 - pj, 0), max(j0 - pj, 0)
+                    p1, q1 = min(i1 + pj, f * nx), min(j1 + pj, f * ny)
+                    big = _Grid(fgrid.xs[p0:p1], fgrid.ys[q0:q1], gf)
+                    sc = _scores(big, tgt[kk, a[kk]], r_sf)  # -inf where x_kk cannot be
+                    fk = reach[min(kk, len(reach) - 1)]
+                    ok = (
+                        free_f[p0:p1, q0:q1] & fk[np.arange(p0, p1) // f][:, np.arange(q0, q1) // f]
+                    )
+                    if sr is not None:
+                        ok &= sr.ok(big, kk)
+                    sc[:, ~ok] = -np.inf
+                    sc = _grow_max(sc, rj, -np.inf)
+                    own_f += wt * sc[:, i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
+                if nxt_c is not None:
+                    # W at the next anchor on the box grown by the reach: fine where known,
+                    # else coarse
+                    p0, q0 = max(i0 - pad_b, 0), max(j0 - pad_b, 0)
+                    p1, q1 = min(i1 + pad_b, f * nx), min(j1 + pad_b, f * ny)
                     ii, jj = np.arange(p0, p1) // f, np.arange(q0, q1) // f
                     nxt = nxt_c[:, ii][:, :, jj]
                     if w_f is not None:
@@ -336,11 +516,11 @@ def compute_bound(
                             nxt[:, u0 - p0 : u1 - p0, v0 - q0 : v1 - q0] = w_f[
                                 :, u0 - b0 : u1 - b0, v0 - d0 : v1 - d0
                             ]
-                    grown = _grow_max(nxt, rects_f, -np.inf)
+                    grown = _grow_max(nxt, rects_bf, -np.inf)
                     own_f = own_f + grown[:, i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
                 ok = free_f[i0:i1, j0:j1] & fwd[np.arange(i0, i1) // f][:, np.arange(j0, j1) // f]
-                if use_start:
-                    ok &= sub.square_dist(x0)[0] <= k * step_m + 1e-6
+                if sr is not None:
+                    ok &= sr.ok(sub, k)
                 own_f[:, ~ok] = -np.inf
                 new_f = own_f
                 # the coarse cells of the box: the most of their fine cells' bounds
@@ -352,6 +532,7 @@ def compute_bound(
                     start_f = sub.square_dist(x0)[0] <= 0.0
             w_f = new_f
             w_c[:, ~fwd] = -np.inf
+        assert w_c is not None
         start = reach[0]
         w0 = w_c[:, start].min(axis=1)
         if w_f is not None and start_f.any():
@@ -385,8 +566,9 @@ def compute_bound(
         cell_m=cell_m,
         steps=k_steps,
         per_uav_pttr=pttr_s,
-        fine_m=cell_m / f if fine else cell_m,
+        fine_m=gf if fine else cell_m,
         margin_m=margin,
+        block=block,
     )
 
 
@@ -506,6 +688,12 @@ def register(subparsers: Any) -> None:
         default=None,
         help="hills grown by this (default 0.9 of the mission's threat margin)",
     )
+    p.add_argument(
+        "--no-start-state",
+        action="store_true",
+        help="start reach at v_max in any direction (drop the start speed, heading, "
+        "acceleration and turn-rate limits of (c); to see what they cost)",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the bound as JSON here")
     p.set_defaults(func=run)
 
@@ -556,6 +744,7 @@ def run(args: argparse.Namespace) -> int:
         fine_m=args.fine_m,
         window_m=args.window_m,
         margin_m=args.margin_m,
+        dynamics=not args.no_start_state,
     )
     print(format_bound(mission.name, b))
     if args.json is not None:
@@ -590,79 +779,149 @@ class Witness:
 def witness(
     mission: Mission,
     run: RunLog,
-    cell_m: float = 50.0,
+    cell_m: float = 25.0,
     margin_m: float | None = None,
     trace: bool = False,
+    dynamics: bool = True,
+    window_m: float | None = DEFAULT_WITNESS_WINDOW_M,
 ) -> Witness:
     """The best PTTR of real paths of a strict programme: from each UAV's start, then from cell
     centre to cell centre at most v_max dt apart (a straight segment flown at up to v_max), on
-    centres outside every hill grown by the bound's margin + v_max dt / 2 + a cell (so the
-    segments keep the margin; :func:`path_clearance_m` checks it), scored exactly at the
-    centres. Minimum speed and turn limits are dropped as in the bound, so this is no bound of
-    a following law; it is a real path the bound must not beat (the relaxed optimum lies
-    between the two)."""
+    centres from which no segment of v_max dt can enter a hill grown by the bound's margin
+    (:func:`_segment_safe`; :func:`path_clearance_m` checks it) and inside the bound's start
+    reach (c) (``dynamics`` as there), scored exactly at the centres. So the path is in the
+    bound's relaxed set and the bound must not be below it (the relaxed optimum lies between
+    the two); turn and speed limits after the start are dropped as in the bound, so it is no
+    bound of a following law. ``window_m``: the path keeps within this of its target (and,
+    until it can have arrived, of its start) on each axis; None: anywhere on the grid."""
     p = mission.params
     dt = p.dt_s
     r_pttr = PTTR_FACTOR * p.standoff_m
     margin = MARGIN_SHARE * p.threat_margin_m if margin_m is None else float(margin_m)
     grid = _grid(mission, run, cell_m, margin)
+    nx, ny = grid.shape
     threats = ThreatMap.from_mission(mission)
     tgt = run.target_true_m[..., :2]
     k_steps = run.n_steps
-    gx, gy = np.meshgrid(grid.xs, grid.ys, indexing="ij")
+    far = float(np.hypot(np.ptp(grid.xs), np.ptp(grid.ys)))
     per = np.zeros(mission.n_uavs)
     paths = np.zeros((k_steps, mission.n_uavs, 2)) if trace else None
+    org = np.array([grid.xs[0], grid.ys[0]])
     for s, u in enumerate(mission.uavs):
         step_m = u.speed_max_mps * dt
         if cell_m > step_m:
             raise ValueError(f"witness: cell_m {cell_m:g} m, expected at most v_max dt {step_m:g}")
         x0 = np.asarray(u.position_m[:2], float)
         z = np.asarray(u.position_m[2], float)
-        if threats.n_hard:
-            buf = margin + 0.5 * step_m + cell_m
-            f = threats.grown_f_xy(np.stack([gx, gy], -1), z, buf)
-            ok = ~(f >= 0.0).any(axis=-1)
-        else:
-            ok = np.ones(grid.shape, bool)
+        ok = np.zeros(grid.shape, bool)
+        for i in range(0, nx, 256):  # in row chunks (memory)
+            xy = np.stack(np.meshgrid(grid.xs[i : i + 256], grid.ys, indexing="ij"), -1)
+            ok[i : i + 256] = _segment_safe(threats, xy, z, margin, step_m)
+        if not _segment_safe(threats, x0, z, margin, step_m):
+            raise ValueError(f"witness: {u.name} starts within a step of a hill")
+        sr = _start_reach(u, np.zeros(2), 0.0, dt, k_steps, dynamics)
+        # the bound's start reach (c) can exclude a centre at k < k_bind only
+        k_bind = max(sr.h.shape[0], int(np.searchsorted(sr.dist, far)))
         rects = [(a - 1, b - 1) for a, b in _reach_rects(step_m / cell_m)]  # centre distance
+        pad = max(max(ra, rb) for ra, rb in rects)
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
-        v = np.zeros(grid.shape)
-        hist: list[FloatArray] = []
+        boxes: list[tuple[int, int, int, int]] = []
+        last_t = x0
+        for k in range(k_steps):
+            if window_m is None:
+                boxes.append((0, nx, 0, ny))
+                continue
+            t = tgt[k, a[k]] if valid[k] else last_t
+            last_t = t
+            lo, hi = t - window_m, t + window_m
+            if sr.dist[k] < np.hypot(*(x0 - t)) - 0.5 * window_m:  # not yet arrived
+                lo, hi = np.minimum(lo, x0 - window_m), np.maximum(hi, x0 + window_m)
+            i0, j0 = np.clip(np.floor((lo - org) / cell_m).astype(int), 0, (nx, ny))
+            i1, j1 = np.clip(np.ceil((hi - org) / cell_m).astype(int) + 1, 0, (nx, ny))
+            boxes.append((int(i0), int(i1), int(j0), int(j1)))
+        v = np.zeros(0)
+        hist: list[FloatArray] = [np.zeros(0)] * k_steps
         for k in range(k_steps - 1, 0, -1):
+            i0, i1, j0, j1 = boxes[k]
+            sub = _Grid(grid.xs[i0:i1], grid.ys[j0:j1], 0.0)  # the centres as points
             if k < k_steps - 1:
-                v = _grow_max(v, rects, -np.inf)
+                b0, b1, d0, d1 = boxes[k + 1]
+                p0, p1 = max(i0 - pad, 0), min(i1 + pad, nx)
+                q0, q1 = max(j0 - pad, 0), min(j1 + pad, ny)
+                big = np.full((p1 - p0, q1 - q0), -np.inf)
+                u0, u1, v0, v1 = max(b0, p0), min(b1, p1), max(d0, q0), min(d1, q1)
+                if u0 < u1 and v0 < v1:
+                    big[u0 - p0 : u1 - p0, v0 - q0 : v1 - q0] = v[
+                        u0 - b0 : u1 - b0, v0 - d0 : v1 - d0
+                    ]
+                v = _grow_max(big, rects, -np.inf)[i0 - p0 : i1 - p0, j0 - q0 : j1 - q0]
+            else:
+                v = np.zeros((i1 - i0, j1 - j0))
             if valid[k]:
                 t = tgt[k, a[k]]
-                v = v + (np.hypot(gx - t[0], gy - t[1]) <= r_pttr)
-            v = np.where(ok, v, -np.inf)
+                d = np.hypot((sub.xs - t[0])[:, None], (sub.ys - t[1])[None, :])
+                v = v + (d <= r_pttr)
+            mask = ok[i0:i1, j0:j1]
+            if k < k_bind:
+                mask = mask & sr.ok(sub, k)
+            v = np.where(mask, v, -np.inf)
             if trace:
-                hist.insert(0, v.astype(np.float32))
-        first = (np.hypot(gx - x0[0], gy - x0[1]) <= step_m) & ok
+                hist[k] = v.astype(np.float32)
+        i0, i1, j0, j1 = boxes[1] if k_steps > 1 else boxes[0]
+        d0 = np.hypot((grid.xs[i0:i1] - x0[0])[:, None], (grid.ys[j0:j1] - x0[1])[None, :])
+        first = (d0 <= step_m) & np.isfinite(v) if k_steps > 1 else np.zeros(d0.shape, bool)
         s0 = float(valid[0] and np.hypot(*(x0 - tgt[0, a[0]])) <= r_pttr)
-        per[s] = (s0 + float(v[first].max())) / k_steps
+        best = float(v[first].max()) if first.any() else 0.0
+        per[s] = (s0 + best) / k_steps
         if paths is not None:
-            paths[0, s] = x0
-            cur = np.flatnonzero(np.where(first, v, -np.inf) == v[first].max())[0]
-            i, j = np.unravel_index(cur, grid.shape)
+            paths[:, s] = x0
+            if not first.any():
+                continue
+            cur = np.flatnonzero(np.where(first, v, -np.inf) == best)[0]
+            ci, cj = np.unravel_index(cur, first.shape)
+            i, j = int(ci) + i0, int(cj) + j0
+            oi, oj = np.meshgrid(np.arange(-pad, pad + 1), np.arange(-pad, pad + 1), indexing="ij")
+            off = np.stack([oi.ravel(), oj.ravel()], -1)
+            off = off[np.hypot(off[:, 0], off[:, 1]) * cell_m <= step_m + 1e-9]
             for k in range(1, k_steps):
                 paths[k, s] = (grid.xs[i], grid.ys[j])
                 if k == k_steps - 1:
                     break
-                nxt = hist[k]  # W_{k+1}
-                di = np.arange(-rects[-1][0] - 1, rects[-1][0] + 2)
-                best, bij = -np.inf, (i, j)
-                for ddi in di:
-                    for ddj in range(-rects[0][1] - 1, rects[0][1] + 2):
-                        ii, jj = i + ddi, j + ddj
-                        if not (0 <= ii < grid.shape[0] and 0 <= jj < grid.shape[1]):
-                            continue
-                        if math.hypot(ddi, ddj) * cell_m > step_m + 1e-9:
-                            continue
-                        if nxt[ii, jj] > best:
-                            best, bij = float(nxt[ii, jj]), (ii, jj)
-                i, j = bij
+                b0, b1, d0_, d1 = boxes[k + 1]
+                nxt = hist[k + 1]  # W_{k+1} on its box
+                ii, jj = i + off[:, 0], j + off[:, 1]
+                inb = (ii >= b0) & (ii < b1) & (jj >= d0_) & (jj < d1)
+                val = np.full(off.shape[0], -np.inf)
+                val[inb] = nxt[ii[inb] - b0, jj[inb] - d0_]
+                # among the best next centres the one nearest straight on (a smooth path)
+                vel = paths[k, s] - paths[k - 1, s]
+                turn = np.hypot(*(off * cell_m - vel).T)
+                pick = int(np.argmin(np.where(val == val.max(), turn, np.inf)))
+                i, j = int(ii[pick]), int(jj[pick])
     return Witness(float(np.mean(per)), per, paths, cell_m)
+
+
+def _segment_safe(
+    threats: ThreatMap, xy: FloatArray, z: FloatArray, margin_m: float, seg_m: float
+) -> BoolArray:
+    """Points (..., 2) at height z from which every segment of at most ``seg_m`` to another
+    such point stays outside every hill grown by ``margin_m``. The hill's section at z is an
+    ellipse E (semi-axes A >= B, in the grown F: (u/a)^2 + (v/b)^2 < q, q = 1 - (dz/c)^2, a, b, c
+    the grown semi-axes); the map (u/A, v/B) takes E to the unit disc and shortens no segment
+    less than 1/B, and a segment from outside the disc of radius lambda to outside it that meets
+    the unit disc is at least 2 sqrt(lambda^2 - 1) long. So points with (u/A)^2 + (v/B)^2 >
+    lambda^2 = 1 + (seg / 2B)^2, i.e. F < -(seg / 2 min(a, b))^2 (q cancels), are safe."""
+    out = np.ones(xy.shape[:-1], bool)
+    if not threats.n_hard:
+        return out
+    f = threats.grown_f_xy(np.asarray(xy, float), np.asarray(z, float), margin_m)
+    ax = threats.hard_semi_axes_m + margin_m
+    q = 1.0 - ((np.asarray(z, float) - threats.hard_center_m[:, 2]) / ax[:, 2]) ** 2
+    need = (seg_m / (2.0 * np.minimum(ax[:, 0], ax[:, 1]))) ** 2
+    safe = (q <= 0.0) | (f < -need)
+    out &= safe.all(axis=-1)
+    return out
 
 
 def path_clearance_m(mission: Mission, paths_m: FloatArray, margin_m: float) -> float:
