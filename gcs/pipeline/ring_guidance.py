@@ -17,13 +17,15 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    hills, and the ring speed |w + omega R t_hat| leaving the followers' speed limits. Looking
    60 s ahead along the route lets followers move to the free side of a hill before the target
    reaches it (the detour a hill forces, anticipated). Small shifts, continuity with the last
-   step's phase, slow rotation and keeping the rotation's sense are preferred. Optionally
-   (``shift_time_weight`` > 0, off by default) a shift also costs the time its followers need
-   to fly it (arc R_sf |delta| at the speed they have beside the target's), so a fast target's
-   formation does not swing round it for a far sample: measured, 40 per s lowers AASD (paper-4uav
-   10 runs at 1 deg: -0.022 and -0.036 rad at alpha 1 and 0.8) but costs PTTR in 10 m/s of wind
-   from 180 deg (4 runs at 1 deg 0.887 -> 0.868; noise 0 0.897 -> 0.858: a follower held off
-   its orbiting slot by the soft filter flies away for 150 s where the free formation moved).
+   step's phase, slow rotation and keeping the rotation's sense are preferred. About a target
+   at least as fast as its followers' minimum speed a shift also costs the time its followers
+   need to fly it (``shift_time_weight``, 20 per s of arc R_sf |delta| at the speed they have
+   beside the target's), so a fast target's formation does not swing round it whenever a far
+   sample touches a hill; about a slower (orbited) target the phase stays free (charged there
+   too, a follower held off its orbiting slot by the soft filter flew away for 150 s: paper-4uav
+   noise 0, 10 m/s wind from 180 deg, PTTR 0.858 against 0.896). 20, not 40: at sigma 1 deg in
+   10 m/s wind from 90 deg (8 runs) 40 gave PTTR 0.874 (-5.1% against still air), 20 0.882
+   (-4.1%), 0 0.885; a swing a hill near the formation needs comes later the higher the weight.
    A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
    A follower whose slot runs into a hill heads for the slot's exit point, round the first hill
    in the way (:meth:`RingGuidance._around`); optionally (``hill_contour``, off by default) by
@@ -38,7 +40,12 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    reachable heading is flown forward; those entering a grown hill are removed, then those whose
    path reaches G >= G_TH, then those that bring two UAVs within ``h_sep_m`` horizontally unless
    they are at least ``v_sep_m`` apart vertically; of what is left, the heading nearest the
-   desired one. Each filter gives way when it would leave nothing.
+   desired one. Each filter gives way when it would leave nothing. A follower of a slow target
+   that the soft filter holds more than ``soft_turn_slow_deg`` (60) off the heading it wants
+   slows to the least reachable speed, so its turn back fits below G_TH instead of riding the
+   threat's contour away at full speed; and any UAV held that far off its way (60 deg) by the
+   soft filter takes the admissible heading nearest the way round the threat's nearer side
+   (``soft_escape_side``), not the one nearest the blocked heading, which may be the far side.
 
 Wind (``GuidanceInput.wind_mps``, the pipeline's estimate; None: still air): the desired
 velocity of step 4 is a ground velocity, flown as the air velocity v_des - w (heading and
@@ -63,7 +70,7 @@ from typing import cast
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.pipeline import guidance_kernels, ring_kernels
+from gcs.pipeline import ring_kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
@@ -119,7 +126,9 @@ class RingGuidance:
     soft_margin: float = 0.01  # ... and this far below it is "below G_TH" (the model's error)
     route_lookahead_s: float = 120.0  # how far along the route a hill's exit is looked for
     route_block_s: float = 45.0  # a slot blocked this soon starts the detour (0: off)
-    shift_time_weight: float = 0.0  # cost per second a phase shift takes to fly (0: off)
+    shift_time_weight: float = 20.0  # cost per second a phase shift takes to fly (0: off)
+    soft_turn_slow_deg: float = 60.0  # held this far off its way by the soft filter: slow (0: off)
+    soft_escape_side: bool = True  # held off its way by the soft filter: round the nearer side
     hill_contour: bool = False  # detour along the grown hill's contour, side by path length
     contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
     contour_samples: int = 72  # points of that contour
@@ -132,6 +141,7 @@ class RingGuidance:
     _rates: dict[float, FloatArray] = field(
         init=False, repr=False, compare=False, default_factory=dict
     )
+    _plan_args: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
@@ -140,6 +150,23 @@ class RingGuidance:
         shifts = np.deg2rad(np.concatenate([[0.0], half, -half[half < 180.0 - 1e-9]]))
         object.__setattr__(self, "_shifts", shifts)
         object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, filt.n_candidates))
+        # the fused kernels' fixed arguments (ring_kernels.plan: look-ahead grids and the scalar
+        # options, in its order; ring_kernels.LazyPlan.filters: its options)
+        prm = (
+            self.standoff_m, self.dt_s, self.g_th, self.margin_m, self.speed_margin_mps,
+            self.shift_time_weight, self.route_block_s, self.approach_far_m, self.r_th_m,
+            self.time_constant_s, self.g_th - self.soft_buffer, float(self.route_lookahead_s > 0),
+        )  # fmt: skip
+        filters = (  # ring_kernels.LazyPlan.filters' options
+            self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin, self.h_sep_m,
+            self.v_sep_m, max(filt.horizon_s, filt.max_horizon_s), self.max_neighbours,
+        )  # fmt: skip
+        plan_args = (
+            np.asarray(self.lookahead_s, float), np.asarray(self.lookahead_weight, float),
+            np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0), np.asarray(prm, float),
+            np.asarray(filters, float),
+        )  # fmt: skip
+        object.__setattr__(self, "_plan_args", plan_args)
         ring_kernels.warm_up()  # compiled (or loaded) now, once per process: no step compiles
 
     # ---- the stage ------------------------------------------------------------------------
@@ -159,6 +186,25 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
+        if ring_kernels.enabled() and not self.hill_contour:
+            # the set-up below and every group's _plan_group in one compiled call
+            # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
+            tau, wt, route_tau, prm, _ = self._plan_args
+            th = inp.threats
+            s_centre, _, s_quad, s_lam = th.guidance_soft
+            task, v_des, slot_end, err_m, slot_speed, slow = ring_kernels.mid_plan(
+                p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
+                wind, memory, (lim.speed_min_mps, lim.speed_max_mps),
+                (self._shifts, self._rate_grid(lim), tau, wt, route_tau), prm,
+                th.guidance_hills, (th.hard_shape_inv, *th._segment_box),
+                (s_centre, s_quad, s_lam, th.soft_sigma_max_m),
+            )  # fmt: skip
+            t1 = time.perf_counter()
+            slow_tgt = slow if self.soft_turn_slow_deg > 0.0 and n_tgt else None
+            heading, speed, case = self._command(
+                p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt, wind
+            )
+            return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
         if ring_kernels.enabled():  # the same set-up compiled (ring_kernels.mid_step)
             pm, tgt_m, tgt_w, task, fol, s_n, start = ring_kernels.mid_step(
                 p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
@@ -193,8 +239,22 @@ class RingGuidance:
                     v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
-        heading, speed, case = self._command(p, psi, v, v_des, err_m, task, act, inp, slot_speed)
+        slow_tgt = self._slow_targets(task, a, tgt_w, lim, n_tgt)
+        heading, speed, case = self._command(
+            p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt, wind
+        )
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
+
+    def _slow_targets(
+        self, task: BoolArray, a: IntArray, tgt_w: FloatArray, lim: UavLimits, n_tgt: int
+    ) -> BoolArray | None:
+        """(S,) the followers of targets (velocities ``tgt_w`` (N, 2)) slower than their
+        minimum speed (orbited), the ones ``soft_turn_slow_deg`` may slow; None when off."""
+        if not (self.soft_turn_slow_deg > 0.0 and n_tgt):
+            return None
+        w_f = np.where(task[:, None], tgt_w[np.where(task, a, 0)], np.inf)
+        out: BoolArray = np.hypot(w_f[:, 0], w_f[:, 1]) < lim.speed_min_mps
+        return out
 
     # ---- formation: phase, rotation, slots ------------------------------------------------
     def _plan_group(
@@ -231,10 +291,7 @@ class RingGuidance:
         # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
         v_min = lim.speed_min_mps[uav]  # (G, K)
         v_max = lim.speed_max_mps[uav]
-        rate_max = float(np.max(lim.speed_max_mps)) / r
-        rates = self._rates.get(rate_max)
-        if rates is None:  # (the fleet's top speed is fixed: once per mission)
-            rates = self._rates.setdefault(rate_max, np.linspace(-rate_max, rate_max, self.n_rates))
+        rates = self._rate_grid(lim)
         sh = self._shifts
         w0 = nan_to_num(prev_w)  # (G,)
         gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
@@ -277,6 +334,15 @@ class RingGuidance:
         err_m[uav] = err
         slot_speed[uav] = spd
         _ = v
+
+    def _rate_grid(self, lim: UavLimits) -> FloatArray:
+        """The ring rotation rates (W,) rad/s: ``n_rates`` over [-rate_max, rate_max], rate_max
+        the fleet's top speed over R_sf (fixed per mission: made once)."""
+        rate_max = float(np.max(lim.speed_max_mps)) / self.standoff_m
+        rates = self._rates.get(rate_max)
+        if rates is None:
+            rates = self._rates.setdefault(rate_max, np.linspace(-rate_max, rate_max, self.n_rates))
+        return rates
 
     def _phase_fit(
         self,
@@ -376,9 +442,15 @@ class RingGuidance:
         the target's (v_max - |w|, at least 5 m/s), times ``shift_time_weight``. Around a fast
         target a large shift takes a minute or more, during which the followers are off their
         slots, so it must avoid more than a far look-ahead hit to be worth it."""
-        spare = np.min(ctx.v_max, axis=1) - np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])
+        w_n = np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])
+        spare = np.min(ctx.v_max, axis=1) - w_n
         t = self.standoff_m * np.abs(sh)[None, :] / np.maximum(spare, 5.0)[:, None]
-        out: FloatArray = self.shift_time_weight * t
+        # only about a target at least as fast as every follower's minimum speed: about a
+        # slower one the ring orbits and its phase must stay free to follow a follower the soft
+        # filter holds off its slot (measured, paper-4uav noise 0, 10 m/s wind from 180 deg:
+        # PTTR 0.858 charged there too, 0.896 not; still air 0.925 and 0.924)
+        fast = w_n >= np.max(ctx.v_min, axis=1)
+        out: FloatArray = self.shift_time_weight * t * fast[:, None]
         return out
 
     def _route_lead(
@@ -743,17 +815,24 @@ class RingGuidance:
         act: BoolArray,
         inp: GuidanceInput,
         slot_speed: FloatArray | None = None,
+        slow_target: BoolArray | None = None,
+        wind: FloatArray | None | bool = False,
     ) -> tuple[FloatArray, FloatArray, IntArray]:
         """Heading and speed commands through the safety filters (module docstring, step 5).
         The reachable headings and speeds, the hard-threat check, the flown paths the soft and
         separation filters look at, and the commands are the paper guidance's own
         (:class:`CaseGuidance`: under the learned response where the pipeline has one);
-        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking)."""
+        ``slot_speed`` (S,) the slots' speeds the learned braking plans for (None: no braking);
+        ``slow_target`` (S,) the followers of targets slower than their minimum speed, the ones
+        ``soft_turn_slow_deg`` may slow (None: none); ``wind`` the input's wind as
+        :func:`_wind_of` gives it, if already known (False: not)."""
         lim = inp.limits
         threats = inp.threats
         response = inp.response
         n = p.shape[0]
-        wind = _wind_of(inp, n)
+        if wind is False:
+            wind = _wind_of(inp, n)
+        assert wind is not True
         if wind is not None:  # the ground velocity wanted, flown as an air velocity
             v_des = v_des - wind
         filt = self._filter
@@ -793,10 +872,17 @@ class RingGuidance:
         # the commands that reach each candidate (and, last column, the desired heading), once
         # for every check below and the command itself
         plan = None
-        lazy: _LazyPlan | None = None  # compiled: planned per UAV, as the checks need them
+        lazy: ring_kernels.LazyPlan | None = None  # compiled: per UAV, as the checks need them
         if response is not None:
             if ring_kernels.enabled():
-                lazy = _LazyPlan(filt, v, speed, change, lim, response)
+                model = (
+                    response.heading_tau_s, response.lateral_accel_mps2, response.speed_tau_s,
+                    response.accel_up_mps2, response.accel_down_mps2,
+                )  # fmt: skip
+                lazy = ring_kernels.LazyPlan(
+                    v, speed, change, model, (lim.speed_min_mps, lim.speed_max_mps), filt.dt_s,
+                    filt.max_command_rad, _fractions(513),
+                )  # fmt: skip
             else:
                 err_x, err_v = filt.commands(v, speed, change, lim, response)
                 plan = (err_x[:, :-1], err_v)
@@ -806,12 +892,14 @@ class RingGuidance:
                 pen = filt.hard_penetration(
                     p, psi, v, speed, delta, lim, threats, response, wind, plan
                 )
-            elif filt._near_hills(p, v, threats, response, wind)[0].any():  # (else: None)
-                pen = filt.hard_penetration(
-                    p, psi, v, speed, delta, lim, threats, response, wind, lazy.all()
-                )
+            else:  # hard_penetration's learned branch, planning only the UAVs near a hill
+                near = filt._near_hills(p, v, threats, response, wind)
+                close = np.flatnonzero(near[0].any(axis=1))
+                if close.size:  # (else: None, every path clear)
+                    lazy.rows(close)  # (the other rows' commands are not read)
+                    plan_c = (cast(ResponseModel, response), lazy.err_x[:, :-1], lazy.err_v)
+                    pen = filt._path_penetration(p, psi, v, delta, lim, threats, plan_c, wind, near)
         flown: tuple[FloatArray, FloatArray] | None = None
-        flown_rows: BoolArray = np.zeros(n, bool)  # (compiled: the rows flown so far)
 
         def paths(rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:
             """The candidates' flown paths (S, C, T, 2) and times (T,); compiled, only the
@@ -819,21 +907,13 @@ class RingGuidance:
             nonlocal flown
             if response is not None and lazy is not None:
                 # candidate_paths' learned-response paths, compiled, the rows needed only
+                # (planned first where not yet: ring_kernels.LazyPlan.paths)
                 if flown is None:
                     times = filt._learned_times(response, v, self.path_sample_s)
-                    flown = (np.empty(cand.shape + (times.size, 2)), times)
-                xy, times = flown
+                else:
+                    times = flown[1]
                 need = np.arange(n) if rows is None else np.asarray(rows, np.int64)
-                need = need[~flown_rows[need]]
-                if need.size:
-                    lazy.rows(need)
-                    ring_kernels.response_paths(
-                        p, psi, v, lazy.err_x[:, :-1], lazy.err_v, lazy.model, times, rows=need,
-                        out=xy,
-                    )  # fmt: skip
-                    if wind is not None:
-                        xy[need] += wind[need, None, None, :] * times[None, None, :, None]
-                    flown_rows[need] = True
+                flown = (lazy.paths(need, p, psi, times, wind), times)
                 return flown
             if flown is None:
                 flown = filt.candidate_paths(
@@ -858,7 +938,14 @@ class RingGuidance:
         unsafe: BoolArray = np.zeros(n, bool)
         if pen is not None:
             admissible, unsafe = keep_safe(admissible, pen)
-        if threats.soft_intensity.size:
+        if lazy is not None:  # the soft-threat and separation filters below, compiled
+            soft_moved = np.zeros(n, bool)  # (set to moved after the soft filter)
+            admissible = lazy.filters(
+                p, psi, act, filt._learned_times(cast(ResponseModel, response), v,
+                self.path_sample_s), wind, admissible, cand, desired, (moved, soft_moved),
+                (*threats.guidance_soft, threats.soft_sigma_max_m), self._plan_args[4],
+            )  # fmt: skip
+        elif threats.soft_intensity.size:
             g_now = threats.soft_g(p[:, :2])
             # only UAVs that could reach G_TH within the horizon (G is smooth; cheap bound)
             look = np.nonzero(act & (g_now >= 0.3 * self.g_th))[0]
@@ -869,9 +956,11 @@ class RingGuidance:
                     reach += float(np.hypot(wind[:, 0], wind[:, 1]).max()) * float(times[-1])
                 g_peak = _soft_peak(threats, xy[look], p[look, :2], reach)
                 narrow(self._soft_ok(admissible, look, g_peak))
-        sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
-        if sep_ok is not None:
-            narrow(sep_ok)
+        if lazy is None:
+            soft_moved = moved.copy()  # the soft filter moved these UAVs' headings
+            sep_ok = self._separation_mask(p, psi, v, np.maximum(v, speed), act, paths)
+            if sep_ok is not None:
+                narrow(sep_ok)
         case = np.where(moved, 2, case)
         case = np.where(unsafe, 1, case)
         speed = np.where(unsafe, v_lo, speed)
@@ -879,22 +968,62 @@ class RingGuidance:
         heading, change, idx, exact = closest_admissible(
             psi, cand, delta, admissible, desired, grid
         )
+        # a follower of a slow (orbited) target that the soft filter holds more than
+        # soft_turn_slow_deg off the heading it wants (flying along a threat's contour, its way
+        # back a turn the filter refuses at this speed) slows to the least reachable speed, so
+        # the turn back fits below G_TH: at 50 m/s one rode G_TH less the buffer for 150 s, 3 km
+        # from its stopped target. Not about a faster target: slowed there, a follower riding
+        # the contour round a threat to its slot fell behind (large-12uav alpha 0.8, 3.5 km)
+        slow = np.zeros(n, bool)
+        if self.soft_turn_slow_deg > 0.0 and slow_target is not None and soft_moved.any():
+            off = np.abs(wrap_pi(heading - desired))
+            slow = slow_target & soft_moved & ~unsafe & (off > np.deg2rad(self.soft_turn_slow_deg))
+        if self.soft_escape_side and threats.soft_intensity.size and soft_moved.any():
+            esc = soft_moved & ~unsafe & (np.abs(wrap_pi(heading - desired)) > np.pi / 3.0)
+            if esc.any():
+                rows = np.flatnonzero(esc)
+                new_des = desired.copy()
+                new_des[rows] = self._escape_heading(threats, p[rows, :2], desired[rows])
+                _, _, i2, _ = closest_admissible(psi, cand, delta, admissible, new_des, grid)
+                # the admissible candidate itself (the plan's last column is the blocked
+                # heading's, so never "exact" here)
+                heading = np.where(esc, cand[np.arange(n), i2], heading)
+                change = np.where(esc, delta[np.arange(n), i2], change)
+                idx = np.where(esc, i2, idx)
+                exact = exact & ~esc
         if response is not None:  # command what reaches the chosen heading in dt
             if unsafe.any():
                 heading, speed = filt.learned_command(psi, v, change, speed, lim, response)
             elif lazy is not None:  # the same, planned for the chosen headings where not yet
-                e_cmd, e_v = lazy.chosen(idx, exact, change)
-                heading = np.asarray(wrap_pi(psi + e_cmd), float)
-                speed = v + e_v
+                heading, speed = lazy.chosen(idx, exact, change, psi)
             else:  # the commands of the plan: the chosen candidate's, or the desired heading's
                 rows = np.arange(n)
                 e_cmd = np.where(exact, err_x[:, -1], err_x[rows, idx])
                 heading = np.asarray(wrap_pi(psi + e_cmd), float)
                 speed = v + err_v
+        if slow.any():
+            speed = np.where(slow, np.minimum(speed, v_lo), speed)
         heading = np.where(act, heading, np.nan)
         speed = np.where(act, speed, np.nan)
         case = np.where(act, case, 0)
         return heading, speed, case.astype(np.int64)
+
+    @staticmethod
+    def _escape_heading(threats: ThreatMap, p: FloatArray, desired: FloatArray) -> FloatArray:
+        """(L,) the way round the soft threat that weighs most at ``p`` (L, 2) for UAVs whose
+        ``desired`` headings (L,) it blocks: the desired direction turned 90 deg away from the
+        threat's centre, to the side of the line the centre is not on (the nearer way round),
+        instead of the admissible heading nearest the blocked one, which may lie on the far
+        side and ride the contour the long way round."""
+        d = p[:, None, :] - threats.soft_center_m[None, :, :]  # (L, M2, 2)
+        c_xx, c_xy, c_yy = threats._soft_quadratic
+        q = c_xx * d[..., 0] ** 2 + c_xy * d[..., 0] * d[..., 1] + c_yy * d[..., 1] ** 2
+        m = np.argmax(threats.soft_intensity * np.exp(q), axis=1)
+        to_c = threats.soft_center_m[m] - p  # (L, 2)
+        ux, uy = np.cos(desired), np.sin(desired)
+        left = ux * to_c[:, 1] - uy * to_c[:, 0] > 0.0  # the centre left of the line
+        out: FloatArray = wrap_pi(desired + np.where(left, -0.5, 0.5) * np.pi)
+        return out
 
     def _soft_ok(self, admissible: BoolArray, look: IntArray, g_peak: FloatArray) -> BoolArray:
         """(S, C) the headings the soft-threat filter keeps, for the UAVs ``look`` (L,) whose
@@ -975,70 +1104,6 @@ class RingGuidance:
         out = np.ones((n, xy.shape[1]), bool)
         np.logical_and.at(out, ii, ~bad)
         return out
-
-
-class _LazyPlan:
-    """The commands that reach each candidate heading change (S, C + 1; last column the
-    desired heading's) under the learned response, :meth:`CaseGuidance.commands`' compiled
-    kernel run only for the UAVs whose commands a check or the command needs: the kernel plans
-    each (UAV, candidate) on its own, so the values are the same as planning all at once."""
-
-    def __init__(
-        self,
-        filt: CaseGuidance,
-        v: FloatArray,
-        speed: FloatArray,
-        change: FloatArray,
-        lim: UavLimits,
-        response: ResponseModel,
-    ) -> None:
-        self.filt, self.v, self.speed, self.change, self.lim = filt, v, speed, change, lim
-        self.model = (
-            response.heading_tau_s, response.lateral_accel_mps2, response.speed_tau_s,
-            response.accel_up_mps2, response.accel_down_mps2,
-        )  # fmt: skip
-        self.err_x = np.empty(change.shape)
-        self.err_v = np.empty(v.shape)
-        self.done = np.zeros(v.shape, bool)
-
-    def _plan(self, rows: IntArray, change: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(heading errors (R, C'), speed errors (R,)) of the heading changes ``change``
-        (R, C') of the UAVs ``rows`` (CaseGuidance.commands, compiled)."""
-        f, v = self.filt, self.v[rows]
-        tau_h, a_lat, tau_v, a_up, a_dn = (m[rows] for m in self.model)
-        err_h, d_v = guidance_kernels.commands(
-            v, self.speed[rows], change, (tau_h, a_lat, tau_v, a_up, a_dn),
-            self.lim.speed_min_mps[rows], self.lim.speed_max_mps[rows], f.dt_s,
-            f.max_command_rad, _fractions(513),
-        )  # fmt: skip
-        return err_h, (v + d_v) - v
-
-    def rows(self, rows: IntArray) -> None:
-        """Plan every candidate of the UAVs ``rows`` not yet planned."""
-        need = rows[~self.done[rows]]
-        if need.size:
-            self.err_x[need], self.err_v[need] = self._plan(need, self.change[need])
-            self.done[need] = True
-
-    def all(self) -> tuple[FloatArray, FloatArray]:
-        """The whole plan: (heading errors of the candidates (S, C), speed errors (S,))."""
-        self.rows(np.arange(self.v.size))
-        return self.err_x[:, :-1], self.err_v
-
-    def chosen(
-        self, idx: IntArray, exact: BoolArray, change: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The heading and speed errors (S,) of the chosen headings (candidate ``idx``, or
-        the desired heading where ``exact``; ``change`` their heading changes (S,)): from the
-        plan where planned, else planned for that one heading."""
-        n = self.v.size
-        e_cmd = np.where(exact, self.err_x[:, -1], self.err_x[np.arange(n), idx])
-        e_v = self.err_v.copy()
-        rest = np.flatnonzero(~self.done)
-        if rest.size:
-            e_h, e_v[rest] = self._plan(rest, change[rest][:, None])
-            e_cmd[rest] = e_h[:, 0]
-        return e_cmd, e_v
 
 
 def _wind_of(inp: GuidanceInput, n: int) -> FloatArray | None:

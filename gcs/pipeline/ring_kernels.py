@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.guidance_kernels import _nmax, _nmin, _pairwise_sum, _wrap
+from gcs.pipeline.guidance_kernels import _commands, _nmax, _nmin, _pairwise_sum, _wrap
 from gcs.pipeline.kernels import _lag1
 from gcs.threat_kernels import segment_hits
 
@@ -1175,6 +1175,744 @@ def around(
     )  # fmt: skip
 
 
+# ---- RingGuidance.__call__'s formation planning, every group in one call ---------------------
+@_jit
+def _num(x: float) -> float:
+    """bearings.nan_to_num of one float (NaN -> 0, +-inf -> +-max float)."""
+    if x != x:
+        return 0.0
+    return min(max(x, -_FMAX), _FMAX)
+
+
+@_jit
+def _argmin_row(a: FloatArray, g: int) -> int:
+    """np.argmin(a[g]): the first least entry (the first NaN if any)."""
+    best = 0
+    for c in range(1, a.shape[1]):
+        x = a[g, c]
+        if x != x:
+            if a[g, best] == a[g, best]:
+                return c
+        elif x < a[g, best]:
+            best = c
+    return best
+
+
+@_jit
+def _plan(
+    p: FloatArray,
+    pm: FloatArray,
+    tgt_p: FloatArray,
+    tgt_m: FloatArray,
+    tgt_w: FloatArray,
+    fol: NDArray[np.int64],
+    s_n: NDArray[np.int64],
+    start: NDArray[np.int64],
+    memory: FloatArray,
+    v_min_all: FloatArray,
+    v_max_all: FloatArray,
+    shifts: FloatArray,
+    rates: FloatArray,
+    tau: FloatArray,
+    wt: FloatArray,
+    route_tau: FloatArray,
+    prm: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    h_centre: FloatArray,
+    h_axes: FloatArray,
+    section: FloatArray,
+    shape_inv: FloatArray,
+    seg_reach: FloatArray,
+    seg_box: FloatArray,
+    s_centre: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+    v_des: FloatArray,
+    slot_end: FloatArray,
+    err_m: FloatArray,
+    slot_speed: FloatArray,
+) -> None:
+    r, dt, g_th, margin = prm[0], prm[1], prm[2], prm[3]
+    speed_margin, shift_w, block_s, far = prm[4], prm[5], prm[6], prm[7]
+    r_th, tc, soft_thr = prm[8], prm[9], prm[10]
+    route_on = prm[11] > 0.0
+    n_tgt = tgt_p.shape[0]
+    n_m = h_centre.shape[0]
+    n_q = s_lam.size
+    n_t = tau.size
+    terms = np.empty(max(n_q, 1))
+    k_top = 0
+    for t in range(n_tgt):
+        k_top = max(k_top, s_n[t])
+    for k in range(1, k_top + 1):  # the groups of targets with k followers, k ascending
+        n_g = 0
+        for t in range(n_tgt):
+            if s_n[t] == k:
+                n_g += 1
+        if n_g == 0:
+            continue
+        group = np.empty(n_g, np.int64)
+        j = 0
+        for t in range(n_tgt):
+            if s_n[t] == k:
+                group[j] = t
+                j += 1
+        dpsi = math.pi / 2.0 if k == 2 else 2.0 * math.pi / max(k, 1)
+        uav = np.empty((n_g, k), np.int64)
+        beta = np.empty((n_g, k))
+        tg_m = np.empty((n_g, 2))
+        tg_w = np.empty((n_g, 2))
+        tg_p = np.empty((n_g, 2))
+        w0 = np.empty(n_g)
+        phi_pred = np.empty(n_g)
+        for gi in range(n_g):
+            t = group[gi]
+            tg_m[gi, 0], tg_m[gi, 1] = tgt_m[t, 0], tgt_m[t, 1]
+            tg_w[gi, 0], tg_w[gi, 1] = tgt_w[t, 0], tgt_w[t, 1]
+            tg_p[gi, 0], tg_p[gi, 1] = tgt_p[t, 0], tgt_p[t, 1]
+            w0[gi] = _num(memory[t, 1])
+            phi_pred[gi] = memory[t, 0] + w0[gi] * dt
+            for i in range(k):
+                u = fol[start[t] + i]
+                uav[gi, i] = u
+                beta[gi, i] = math.atan2(pm[u, 1] - tg_m[gi, 1], pm[u, 0] - tg_m[gi, 0])
+        # _phase_fit: the label cycle of the best circular fit and the formation's phase
+        uav_o, _beta_o, z = _phase_sums(beta, uav, dpsi)
+        phase0 = np.empty(n_g)
+        c_best = np.zeros(n_g, np.int64)
+        slot_ang = np.empty((n_g, k))
+        for gi in range(n_g):
+            has_prev = math.isfinite(phi_pred[gi])
+            best = -np.inf
+            for c in range(k):
+                zc = z[gi, c]
+                fit = abs(zc)
+                if has_prev:
+                    fit = fit + 0.05 * math.cos(math.atan2(zc.imag, zc.real) - phi_pred[gi])
+                else:
+                    fit = fit + 0.0
+                if fit > best or c == 0:
+                    best = fit
+                    c_best[gi] = c
+            zb = z[gi, c_best[gi]]
+            phase0[gi] = math.atan2(zb.imag, zb.real)
+            for i in range(k):
+                slot_ang[gi, i] = ((i - c_best[gi]) % k) * dpsi
+        v_min = np.empty((n_g, k))
+        v_max = np.empty((n_g, k))
+        z_f = np.empty((n_g, k))
+        pm_f = np.empty((n_g, k, 2))
+        for gi in range(n_g):
+            for i in range(k):
+                u = uav_o[gi, i]
+                v_min[gi, i] = v_min_all[u]
+                v_max[gi, i] = v_max_all[u]
+                z_f[gi, i] = p[u, 2]
+                pm_f[gi, i, 0], pm_f[gi, i, 1] = pm[u, 0], pm[u, 1]
+        # _hill_gap and _hazard
+        speed_w = -np.inf
+        for gi in range(n_g):
+            speed_w = _nmax(speed_w, math.hypot(tg_w[gi, 0], tg_w[gi, 1]))
+        reach = r + speed_w * tau[n_t - 1] + 1.0
+        gap = np.empty((n_g, n_m))
+        near = np.zeros((n_g, n_m), np.bool_)
+        any_near = False
+        for gi in range(n_g):
+            for m in range(n_m):
+                grown = max(h_axes[m, 0], h_axes[m, 1]) + margin
+                dcx = h_centre[m, 0] - tg_m[gi, 0]
+                dcy = h_centre[m, 1] - tg_m[gi, 1]
+                gap[gi, m] = math.hypot(dcx, dcy) - grown
+                near[gi, m] = gap[gi, m] <= reach
+                any_near = any_near or near[gi, m]
+        hazard = any_near
+        if not hazard and n_q:
+            for gi in range(n_g):
+                for q in range(n_q):
+                    dcx = s_centre[q, 0] - tg_m[gi, 0]
+                    dcy = s_centre[q, 1] - tg_m[gi, 1]
+                    a = _nmax(math.hypot(dcx, dcy) - reach, 0.0) / s_sigma[q]
+                    terms[q] = s_lam[q] * math.exp(-0.5 * (a * a))
+                if _pairwise_sum(terms, n_q) >= g_th:
+                    hazard = True
+                    break
+        # candidates: phase shifts at the last rate ...
+        n_sh = shifts.size if hazard else 1
+        phase = np.empty((n_g, n_sh))
+        rate = np.empty((n_g, n_sh))
+        for gi in range(n_g):
+            for c in range(n_sh):
+                phase[gi, c] = phase0[gi] + shifts[c]
+                rate[gi, c] = w0[gi]
+        sc = _score(
+            tg_m, tg_w, z_f, v_min, v_max, slot_ang, phase, rate, tau, wt, r, near, any_near,
+            True, cos_yaw, sin_yaw, h_centre, h_axes, margin, shape_inv, seg_reach, seg_box,
+            s_centre, s_quad, s_lam, s_sigma, g_th, speed_margin,
+        )  # fmt: skip
+        phi = np.empty(n_g)
+        for gi in range(n_g):
+            spare = np.inf
+            fast_t = 0.0  # the shift-time cost only about a target at least as fast as every
+            if shift_w > 0.0:  # follower's minimum speed (_shift_time_cost)
+                w_n = math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+                v_lo_top = -np.inf
+                for i in range(k):
+                    spare = _nmin(spare, v_max[gi, i])
+                    v_lo_top = _nmax(v_lo_top, v_min[gi, i])
+                spare = spare - w_n
+                fast_t = 1.0 if w_n >= v_lo_top else 0.0
+            has_prev = math.isfinite(phi_pred[gi])
+            for c in range(n_sh):
+                sc[gi, c] += 3.0 * abs(shifts[c])
+                if shift_w > 0.0:
+                    sc[gi, c] += shift_w * (r * abs(shifts[c]) / _nmax(spare, 5.0)) * fast_t
+                if has_prev:
+                    cont = abs(_wrap(phase0[gi] + shifts[c] - phi_pred[gi]))
+                    sc[gi, c] += 2.0 * _num(cont)
+                else:
+                    sc[gi, c] += 0.0
+            phi[gi] = _wrap(phase0[gi] + shifts[_argmin_row(sc, gi)])
+        # ... then rotation rates at the best shift
+        fast = True
+        any_w0 = False
+        for gi in range(n_g):
+            ws = math.hypot(tg_w[gi, 0], tg_w[gi, 1])
+            any_w0 = any_w0 or w0[gi] != 0.0
+            for i in range(k):
+                if not ((ws >= v_min[gi, i] + speed_margin + 1.0) and (ws <= v_max[gi, i] - 5.0)):
+                    fast = False
+        omega = np.zeros(n_g)
+        if hazard or not fast or any_w0:
+            n_r = rates.size
+            phase_r = np.empty((n_g, n_r))
+            rate_r = np.empty((n_g, n_r))
+            for gi in range(n_g):
+                for c in range(n_r):
+                    phase_r[gi, c] = phi[gi]
+                    rate_r[gi, c] = rates[c]
+            sc = _score(
+                tg_m, tg_w, z_f, v_min, v_max, slot_ang, phase_r, rate_r, tau, wt, r, near,
+                any_near, False, cos_yaw, sin_yaw, h_centre, h_axes, margin, shape_inv,
+                seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, g_th, speed_margin,
+            )  # fmt: skip
+            for gi in range(n_g):
+                sw = np.sign(w0[gi])
+                for c in range(n_r):
+                    sc[gi, c] += abs(rates[c]) * r / 10.0
+                    if np.sign(rates[c]) * sw < 0.0:  # reversing the rotation's sense
+                        sc[gi, c] += 3.0
+                    else:
+                        sc[gi, c] += 0.0
+                omega[gi] = rates[_argmin_row(sc, gi)]
+        for gi in range(n_g):
+            t = group[gi]
+            memory[t, 0], memory[t, 1], memory[t, 2] = phi[gi], omega[gi], c_best[gi]
+        # slots, feed-forward and correction
+        vd, ff, end, err, spd = _slots(
+            phi, omega, slot_ang, tg_m, tg_p, tg_w, pm_f, v_max, r, dt, far, r_th, tc
+        )
+        # _route_lead: the detour a hill on the route forces, started early
+        if hazard and n_m and route_on:
+            reach_r = r + speed_w * route_tau[route_tau.size - 1] + 1.0
+            near_r = np.zeros((n_g, n_m), np.bool_)
+            any_r = False
+            for gi in range(n_g):
+                for m in range(n_m):
+                    near_r[gi, m] = gap[gi, m] <= reach_r
+                    any_r = any_r or near_r[gi, m]
+            if any_r:
+                lead, goal, t_gk = _route_exits(
+                    phi, omega, slot_ang, tg_m, tg_w, z_f, near_r, route_tau, block_s, r,
+                    cos_yaw, sin_yaw, h_centre, h_axes, margin,
+                )  # fmt: skip
+                n_l = 0
+                for gi in range(n_g):
+                    for i in range(k):
+                        if lead[gi, i]:
+                            n_l += 1
+                if n_l:
+                    st = np.empty((n_l, 2))
+                    gl = np.empty((n_l, 2))
+                    zl = np.empty(n_l)
+                    dl = np.empty((n_l, 2))
+                    li = 0
+                    for gi in range(n_g):
+                        for i in range(k):
+                            if lead[gi, i]:
+                                st[li, 0], st[li, 1] = pm_f[gi, i, 0], pm_f[gi, i, 1]
+                                gl[li, 0], gl[li, 1] = goal[gi, i, 0], goal[gi, i, 1]
+                                zl[li] = z_f[gi, i]
+                                dl[li, 0] = gl[li, 0] - st[li, 0]
+                                dl[li, 1] = gl[li, 1] - st[li, 1]
+                                li += 1
+                    way = _around(
+                        st, gl, zl, dl, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
+                        seg_reach, seg_box, margin, s_centre, s_quad, s_lam, soft_thr,
+                    )  # fmt: skip
+                    li = 0
+                    for gi in range(n_g):
+                        for i in range(k):
+                            if lead[gi, i]:
+                                dist = math.hypot(dl[li, 0], dl[li, 1])
+                                t_e = _nmax(t_gk[gi, i], dt)
+                                need = _nmax(
+                                    1.25 * dist / t_e, math.hypot(ff[gi, i, 0], ff[gi, i, 1])
+                                )
+                                need = _nmin(need, v_max[gi, i])
+                                dn = _nmax(math.hypot(way[li, 0], way[li, 1]), 1e-9)
+                                vd[gi, i, 0] = way[li, 0] / dn * need
+                                vd[gi, i, 1] = way[li, 1] / dn * need
+                                li += 1
+        for gi in range(n_g):
+            for i in range(k):
+                u = uav_o[gi, i]
+                v_des[u, 0], v_des[u, 1] = vd[gi, i, 0], vd[gi, i, 1]
+                slot_end[u, 0], slot_end[u, 1] = end[gi, i, 0], end[gi, i, 1]
+                err_m[u] = err[gi, i]
+                slot_speed[u] = spd[gi, i]
+
+
+@_jit
+def _mid_plan(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
+    tgt_p: FloatArray,
+    tgt_v: FloatArray,
+    wind: FloatArray,
+    has_wind: bool,
+    memory: FloatArray,
+    v_min_all: FloatArray,
+    v_max_all: FloatArray,
+    shifts: FloatArray,
+    rates: FloatArray,
+    tau: FloatArray,
+    wt: FloatArray,
+    route_tau: FloatArray,
+    prm: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    h_centre: FloatArray,
+    h_axes: FloatArray,
+    section: FloatArray,
+    shape_inv: FloatArray,
+    seg_reach: FloatArray,
+    seg_box: FloatArray,
+    s_centre: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    pm, tgt_m, tgt_w, task, fol, s_n, start = _mid_step(
+        p, psi, v, act, assignment, tgt_p, tgt_v, wind, has_wind, prm[1]
+    )
+    n = p.shape[0]
+    v_des = np.full((n, 2), np.nan)
+    slot_end = np.full((n, 2), np.nan)
+    err_m = np.zeros(n)
+    slot_speed = np.zeros(n)
+    _plan(
+        p, pm, tgt_p, tgt_m, tgt_w, fol, s_n, start, memory, v_min_all, v_max_all, shifts, rates,
+        tau, wt, route_tau, prm, cos_yaw, sin_yaw, h_centre, h_axes, section, shape_inv,
+        seg_reach, seg_box, s_centre, s_quad, s_lam, s_sigma, v_des, slot_end, err_m, slot_speed,
+    )  # fmt: skip
+    slow_tgt = np.zeros(n, np.bool_)  # RingGuidance._slow_targets
+    for s in range(n):
+        if task[s]:
+            t = assignment[s]
+            slow_tgt[s] = math.hypot(tgt_w[t, 0], tgt_w[t, 1]) < v_min_all[s]
+    return task, v_des, slot_end, err_m, slot_speed, slow_tgt
+
+
+def mid_plan(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    assignment: NDArray[np.int64],
+    tgt_p: FloatArray,
+    tgt_v: FloatArray,
+    wind: FloatArray | None,
+    memory: FloatArray,
+    speed_limits: tuple[FloatArray, FloatArray],
+    grids: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    prm: FloatArray,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    segments: tuple[FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    """RingGuidance.__call__ up to its commands compiled: :func:`mid_step`'s set-up (the
+    arguments up to ``wind`` as its), then the formation planning, every group of targets in one
+    call: (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
+    _hazard, the phase-shift then rotation-rate candidates by :func:`_score`, the continuity,
+    shift, rate and sense costs, _slots, _route_lead by :func:`_route_exits` and
+    :func:`_around`), the same operations in the same order. ``memory`` (N, 3)
+    updated in place; ``speed_limits`` (v_min, v_max) (S,); ``grids`` = (phase shifts, rotation
+    rates, look-ahead times, their weights, the route look-ahead's times); ``prm`` = (R_sf, dt,
+    G_TH, margin, speed margin, shift_time_weight, route_block_s, approach_far_m, r_TH,
+    time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0)); ``hills``
+    as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
+    coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
+    target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
+    distances to the slots at mid-step (S,), the slots' speeds (S,); NaN / 0 for the others;
+    the followers of targets slower than their minimum speed (S,), RingGuidance._slow_targets)."""
+    w = np.zeros((0, 2)) if wind is None else _c(wind)
+    return _mid_plan(  # type: ignore[no-any-return]
+        _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64), _c(tgt_p),
+        _c(tgt_v), w, wind is not None, memory, _c(speed_limits[0]), _c(speed_limits[1]),
+        *grids, prm, *hills, *segments, *soft,
+    )  # fmt: skip
+
+
+# ---- RingGuidance._command's learned-response plan, per UAV as the checks need it -----------
+@_jit
+def _plan_rows(
+    rows: NDArray[np.int64],
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> None:
+    n_new = 0
+    for s in rows:
+        if not done[s]:
+            n_new += 1
+    if n_new == 0:
+        return
+    idx = np.empty(n_new, np.int64)
+    j = 0
+    for s in rows:
+        if not done[s]:
+            idx[j] = s
+            j += 1
+    e_h, d_v = _commands(
+        v[idx], speed[idx], change[idx], tau_h[idx], a_lat[idx], tau_v[idx], a_up[idx],
+        a_dn[idx], v_min[idx], v_max[idx], dt, cap, frac,
+    )  # fmt: skip
+    for j in range(n_new):
+        s = idx[j]
+        err_x[s, :] = e_h[j, :]
+        err_v[s] = (v[s] + d_v[j]) - v[s]
+        done[s] = True
+
+
+@_jit
+def _fly_rows(
+    rows: NDArray[np.int64],
+    flown: BoolArray,
+    out: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+) -> None:
+    n_new = 0
+    for s in rows:
+        if not flown[s]:
+            n_new += 1
+    if n_new == 0:
+        return
+    idx = np.empty(n_new, np.int64)
+    j = 0
+    for s in rows:
+        if not flown[s]:
+            idx[j] = s
+            j += 1
+    n_c = out.shape[1]
+    err_h = np.ascontiguousarray(err_x[:, :n_c])
+    _response_paths(
+        out, idx, p, psi, v, err_h, err_v, tau_h, a_lat, tau_v, a_up, a_dn, times[0],
+        times.size, 2,
+    )  # fmt: skip
+    for s in idx:
+        flown[s] = True
+        if windy:  # the air mass carries the path: + w t
+            for c in range(n_c):
+                for t in range(times.size):
+                    out[s, c, t, 0] += wind[s, 0] * times[t]
+                    out[s, c, t, 1] += wind[s, 1] * times[t]
+
+
+@_jit
+def _chosen(
+    idx: NDArray[np.int64],
+    exact: BoolArray,
+    change: FloatArray,
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    n = v.size
+    n_c = err_x.shape[1] - 1
+    e_cmd = np.empty(n)
+    e_v = err_v.copy()
+    n_rest = 0
+    for s in range(n):
+        e_cmd[s] = err_x[s, n_c] if exact[s] else err_x[s, idx[s]]
+        if not done[s]:
+            n_rest += 1
+    if n_rest:
+        rest = np.empty(n_rest, np.int64)
+        j = 0
+        for s in range(n):
+            if not done[s]:
+                rest[j] = s
+                j += 1
+        ch = np.empty((n_rest, 1))
+        for j in range(n_rest):
+            ch[j, 0] = change[rest[j]]
+        e_h, d_v = _commands(
+            v[rest], speed[rest], ch, tau_h[rest], a_lat[rest], tau_v[rest], a_up[rest],
+            a_dn[rest], v_min[rest], v_max[rest], dt, cap, frac,
+        )  # fmt: skip
+        for j in range(n_rest):
+            s = rest[j]
+            e_cmd[s] = e_h[j, 0]
+            e_v[s] = (v[s] + d_v[j]) - v[s]
+    heading = np.empty(n)
+    cmd_v = np.empty(n)
+    for s in range(n):
+        heading[s] = _wrap(psi[s] + e_cmd[s])
+        cmd_v[s] = v[s] + e_v[s]
+    return heading, cmd_v
+
+
+@_jit
+def _filters(
+    done: BoolArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    flown: BoolArray,
+    xy: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    change: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+    times: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    act: BoolArray,
+    wind: FloatArray,
+    windy: bool,
+    admissible: BoolArray,
+    cand: FloatArray,
+    desired: FloatArray,
+    moved: BoolArray,
+    soft_moved: BoolArray,
+    s_centre: FloatArray,
+    s_cov_inv: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+    prm: FloatArray,
+) -> BoolArray:
+    g_th, g_buf, g_top = prm[0], prm[1], prm[2]
+    h_sep, v_sep, t_max, max_nb = prm[3], prm[4], prm[5], int(prm[6])
+    n = v.size
+    n_t = times.size
+    adm = admissible
+    # the soft-threat filter: the UAVs that could reach G_TH within the horizon
+    if s_lam.size:
+        terms = np.empty(s_lam.size)
+        n_look = 0
+        look = np.empty(n, np.int64)
+        for s in range(n):
+            if act[s] and _soft_g(p[s, 0], p[s, 1], s_centre, s_quad, s_lam, terms) >= 0.3 * g_th:
+                look[n_look] = s
+                n_look += 1
+        if n_look:
+            look = look[:n_look]
+            _plan_rows(look, done, err_x, err_v, v, speed, change, tau_h, a_lat, tau_v, a_up,
+                       a_dn, v_min, v_max, dt, cap, frac)  # fmt: skip
+            _fly_rows(look, flown, xy, p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                      times, wind, windy)  # fmt: skip
+            top = -np.inf
+            for s in range(n):
+                top = _nmax(top, _nmax(v[s], speed[s]))
+            reach = top * (times[n_t - 1] + 0.5) + 1.0
+            if windy:
+                w_top = -np.inf
+                for s in range(n):
+                    w_top = _nmax(w_top, math.hypot(wind[s, 0], wind[s, 1]))
+                reach += w_top * times[n_t - 1]
+            centre = np.empty((n_look, 2))
+            for j in range(n_look):
+                centre[j, 0], centre[j, 1] = p[look[j], 0], p[look[j], 1]
+            g_peak = _soft_peak(xy[look], centre, reach, s_centre, s_cov_inv, s_lam, s_sigma)
+            ok = _soft_tiers(adm, look, g_peak, g_buf, g_top)
+            adm = _narrow(adm, ok, cand, desired, moved)
+    soft_moved[:] = moved  # the soft filter moved these UAVs' headings
+    # separation between UAVs
+    if n >= 2 and h_sep > 0.0:
+        v_fly = np.empty(n)
+        for s in range(n):
+            v_fly[s] = _nmax(v[s], speed[s])
+        rows = _separation_rows(p, v_fly, act, h_sep, v_sep, t_max)
+        need = np.flatnonzero(rows)
+        if need.size:
+            _plan_rows(need, done, err_x, err_v, v, speed, change, tau_h, a_lat, tau_v, a_up,
+                       a_dn, v_min, v_max, dt, cap, frac)  # fmt: skip
+            _fly_rows(need, flown, xy, p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                      times, wind, windy)  # fmt: skip
+            mask, stage = _separation(p, psi, v, v_fly, act, xy, times, h_sep, v_sep, t_max,
+                                      max_nb)  # fmt: skip
+            if stage == 2:
+                adm = _narrow(adm, mask, cand, desired, moved)
+    return adm
+
+
+class LazyPlan:
+    """The commands that reach each candidate heading change (S, C + 1; last column the
+    desired heading's) under the learned response (:meth:`CaseGuidance.commands`, compiled),
+    planned only for the UAVs a check or the command needs, and the candidates' flown paths
+    (:func:`response_paths`) likewise: each UAV is planned and flown on its own, so the values
+    are those of planning and flying all at once. ``model`` = (heading tau, lateral
+    acceleration, speed tau, acceleration up, down) (S,) each; ``frac`` the inverse table's
+    fractions."""
+
+    def __init__(
+        self,
+        v: FloatArray,
+        speed: FloatArray,
+        change: FloatArray,
+        model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        limits: tuple[FloatArray, FloatArray],
+        dt: float,
+        cap: float,
+        frac: FloatArray,
+    ) -> None:
+        self.v, self.speed, self.change = _c(v), _c(speed), _c(change)
+        self.model = (_c(model[0]), _c(model[1]), _c(model[2]), _c(model[3]), _c(model[4]))
+        self.limits = (_c(limits[0]), _c(limits[1]))
+        self.consts = (float(dt), float(cap), frac)
+        self.err_x = np.empty(change.shape)
+        self.err_v = np.empty(v.shape)
+        self.done = np.zeros(v.shape, np.bool_)
+        self.xy: FloatArray | None = None
+        self.flown = np.zeros(v.shape, np.bool_)
+
+    def rows(self, rows: NDArray[np.int64]) -> None:
+        """Plan every candidate of the UAVs ``rows`` not yet planned."""
+        dt, cap, frac = self.consts
+        _plan_rows(
+            rows, self.done, self.err_x, self.err_v, self.v, self.speed, self.change,
+            *self.model, *self.limits, dt, cap, frac,
+        )  # fmt: skip
+
+    def paths(
+        self,
+        rows: NDArray[np.int64],
+        p: FloatArray,
+        psi: FloatArray,
+        times: FloatArray,
+        wind: FloatArray | None,
+    ) -> FloatArray:
+        """The candidates' flown paths (S, C, T, 2) at ``times`` (T,; the same every call),
+        drifting with ``wind`` (S, 2; None: still air), of UAVs at ``p`` (S, 2) heading
+        ``psi`` (S,); only the rows ``rows`` are sure to be set (planned first where not)."""
+        if self.xy is None:
+            self.xy = np.empty((self.v.size, self.change.shape[1] - 1, times.size, 2))
+        self.rows(rows)
+        w = np.zeros((0, 2)) if wind is None else _c(wind)
+        _fly_rows(
+            rows, self.flown, self.xy, _c(p), _c(psi), self.v, self.err_x, self.err_v, *self.model,
+            _c(times), w, wind is not None,
+        )  # fmt: skip
+        return self.xy
+
+    def filters(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        act: BoolArray,
+        times: FloatArray,
+        wind: FloatArray | None,
+        admissible: BoolArray,
+        cand: FloatArray,
+        desired: FloatArray,
+        moved: tuple[BoolArray, BoolArray],
+        soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        prm: FloatArray,
+    ) -> BoolArray:
+        """RingGuidance._command's soft-threat and separation filters compiled, on the
+        candidates' paths flown (:meth:`paths`) at ``times`` (T,) for the UAVs each needs:
+        the admissible headings (S, C) they leave of ``admissible``; ``moved`` = (S,) x2, set in
+        place where they took the heading nearest the ``desired`` one (:func:`narrow`), and
+        a copy of the first after the soft-threat filter (before the separation filter). ``soft`` =
+        (centres (M2, 2), Q^-1 (M2, 2, 2), -1/2 Q^-1 coefficients (M2, 3), intensities (M2,),
+        largest standard deviations (M2,)); ``prm`` = (G_TH, G_TH less the buffer, G_TH less
+        the margin, h_sep, v_sep, the longest horizon, neighbours checked)."""
+        if self.xy is None:
+            self.xy = np.empty((self.v.size, self.change.shape[1] - 1, times.size, 2))
+        dt, cap, frac = self.consts
+        w = np.zeros((0, 2)) if wind is None else _c(wind)
+        return _filters(  # type: ignore[no-any-return]
+            self.done, self.err_x, self.err_v, self.flown, self.xy, self.v, self.speed,
+            self.change, *self.model, *self.limits, dt, cap, frac, _c(times), _c(p), _c(psi),
+            _cb(act), w, wind is not None, _cb(admissible), _c(cand), _c(desired), *moved,
+            *soft, prm,
+        )  # fmt: skip
+
+    def chosen(
+        self, idx: NDArray[np.int64], exact: BoolArray, change: FloatArray, psi: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The heading and speed commands (S,) of the chosen headings (candidate ``idx``, or
+        the desired heading where ``exact``; ``change`` their heading changes (S,)) from
+        headings ``psi``: from the plan where planned, else planned for that one heading."""
+        dt, cap, frac = self.consts
+        return _chosen(  # type: ignore[no-any-return]
+            np.ascontiguousarray(idx, np.int64), _cb(exact), _c(change), self.done, self.err_x,
+            self.err_v, _c(psi), self.v, self.speed, *self.model, *self.limits, dt, cap, frac,
+        )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -1214,4 +1952,23 @@ def warm_up() -> None:
     for brake in (None, (f1, f1)):
         wants(b1, f1, f2, f1, f1, f1, f1, brake, f1, 300.0, f2)
     around(f2, f2 + 1.0, f1, f2, (*hills, np.ones((1, 2, 2))), segments, 100.0, soft[:3], 1.0)
+    grids = (f1 * 0.0, f1 * 0.0, f1, f1, f1)
+    i1 = np.zeros(1, np.int64)
+    for wind in (None, f2):
+        mid_plan(f3, f1, f1, b1, i1, f2, f3, wind, np.full((1, 3), np.nan), (f1, f1 + 10.0),
+                 grids, np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft)  # fmt: skip
+    f5 = np.linspace(0.0, 1.0, 5)
+    f5.flags.writeable = False  # (as response._fractions': read-only)
+    ch = np.zeros((1, 3))
+    lazy = LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5)
+    lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), None)
+    lazy.paths(i1, f3, f1, np.arange(1.0, 3.0), f2)
+    lazy.chosen(i1, b1, f1, f1)
+    soft5 = (f2, np.ones((1, 2, 2)), f3 * -1e-6, f1, f1 * 100.0)
+    for wind in (None, f2):
+        lazy.filters(f3, f1, b1, np.arange(1.0, 3.0), wind, np.ones((1, 2), np.bool_), f2, f1,
+                     (np.zeros(1, np.bool_), np.zeros(1, np.bool_)), soft5, np.ones(7))  # fmt: skip
+    LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5).chosen(
+        i1, b1, f1, f1
+    )
     _WARM = True
