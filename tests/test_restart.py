@@ -142,6 +142,11 @@ def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
             sys.executable, "-m", "sim_vehicles.cli", "--mission", str(MISSION),
             "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20", "--duration", f"{dur}",
             "--truth-log", str(tmp_path / "truth.npz"), "--quiet", "--seed", "2", "--lockstep",
+            # contact (and so the lockstep hold) lasts 20 s of wall time without a GCS, not 5:
+            # on a loaded machine the restarted daemon's start-up took over 5 s, the emulator
+            # then flew 69 s of mission at 20x before it was heard, the tracks had aged out
+            # and 12 steps had no command (three runs side by side failed so, all three)
+            "--gcs-timeout", "20",
         ]  # fmt: skip
         sim = subprocess.Popen(sim_argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
         procs.append(sim)
