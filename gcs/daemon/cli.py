@@ -105,9 +105,9 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--gc",
         choices=("idle", "auto"),
-        default=os.environ.get("STANDOFF_DAEMON_GC", "idle"),
-        help="garbage collection: after each step, off the report-to-setpoint path (idle, the "
-        "default; gcs.daemon.gc_policy), or Python's own (auto); env STANDOFF_DAEMON_GC",
+        default=os.environ.get("STANDOFF_DAEMON_GC", "auto"),
+        help="garbage collection: Python's own (auto, the default), or after each step, off the "
+        "report-to-setpoint path (idle; gcs.daemon.gc_policy); env STANDOFF_DAEMON_GC",
     )
     p.add_argument(
         "--turn-datagrams",

@@ -146,8 +146,9 @@ class DaemonConfig:
     tlog_max_bytes: int | None = 100 * 1024 * 1024  # rotate DIR/flight.tlog at this size
     mode_event_min_s: float = 1.0  # act on one vehicle's mode changes at most this often
     # "idle": collect garbage after each step, never on its critical path (gc.freeze after
-    # start-up, gc.disable in the loop; gcs.daemon.gc_policy); "auto": Python's own collector
-    gc_policy: str = "idle"
+    # start-up, gc.disable in the loop; gcs.daemon.gc_policy); "auto" (the default): Python's
+    # own collector, which measured as good or better on the quiet machine (README, loop)
+    gc_policy: str = "auto"
     # datagrams read per loop turn (None, the default: every one waiting). 1: each datagram is
     # its own turn, so a step's turn holds only its last report's datagram: a smaller latency_s,
     # but each turn's own work (select, marks, advance: ~25 us) makes a busy or loaded daemon
