@@ -157,7 +157,9 @@ def test_a_running_daemon_collects_only_after_its_steps(mission: Mission) -> Non
     """With gc_policy "idle" no automatic collection runs during the loop: every collection
     is one of the collector's, one per turn that stepped (or an idle one)."""
     link = gcs_link()
-    daemon = Daemon(mission, DaemonConfig(mavlink_url="udpin", checkpoint=False, gc_policy="idle"), link)
+    daemon = Daemon(
+        mission, DaemonConfig(mavlink_url="udpin", checkpoint=False, gc_policy="idle"), link
+    )
     seen: list[int] = []
 
     def cb(phase: str, info: dict[str, int]) -> None:
