@@ -33,8 +33,9 @@ from gcs.tools.closed_loop import run_closed_loop
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def stage_times(guidance: str, replays: int) -> tuple[int, np.ndarray]:
-    """(steps, least time of each step after the first, ms) of the named guidance stage."""
+def recorded_stage(guidance: str) -> list[tuple[Any, Any]]:
+    """(stage, input) of every call of the named guidance stage over one closed-loop run of
+    paper-4uav (1 deg, learned response), the inputs deep-copied for replay."""
     cls: Any = ring_guidance.RingGuidance if guidance == "ring" else guidance_stage.PaperGuidance
     recorded: list[tuple[Any, Any]] = []
     original = cls.__call__
@@ -51,6 +52,12 @@ def stage_times(guidance: str, replays: int) -> tuple[int, np.ndarray]:
         run_closed_loop(m, 1, noise_sigma_rad=math.radians(1.0), pipeline=pipe)
     finally:
         cls.__call__ = original
+    return recorded
+
+
+def stage_times(guidance: str, replays: int) -> tuple[int, np.ndarray]:
+    """(steps, least time of each step after the first, ms) of the named guidance stage."""
+    recorded = recorded_stage(guidance)
     best = np.full(len(recorded), np.inf)
     for _ in range(replays):
         for k, (stage, inp) in enumerate(recorded):
@@ -66,22 +73,7 @@ def dispatches(guidance: str) -> tuple[float, dict[str, float]]:
     for one replay (module attributes only: the stage calls its kernels through them)."""
     from numba.core.registry import CPUDispatcher
 
-    cls: Any = ring_guidance.RingGuidance if guidance == "ring" else guidance_stage.PaperGuidance
-    recorded: list[tuple[Any, Any]] = []
-    original = cls.__call__
-
-    def record(self: Any, inp: Any) -> Any:
-        recorded.append((self, copy.deepcopy(inp)))
-        return original(self, inp)
-
-    m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
-    m = replace(m, params=replace(m.params, guidance=guidance))
-    cls.__call__ = record
-    try:
-        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
-        run_closed_loop(m, 1, noise_sigma_rad=math.radians(1.0), pipeline=pipe)
-    finally:
-        cls.__call__ = original
+    recorded = recorded_stage(guidance)
     counts: collections.Counter[str] = collections.Counter()
     wrapped: list[tuple[Any, str, Any]] = []
 
