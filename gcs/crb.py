@@ -237,6 +237,15 @@ def pcrb_for_log(
     return _rms_or_median(bound, have, median)
 
 
+def _bearing_weights(sigma_az: ArrayLike, sigma_el: ArrayLike, s: int) -> FloatArray:
+    """(S, 2) information weights 1 / sigma^2 (rad^-2) of each sensor's azimuth and elevation
+    (a sigma below 1e-6 rad counts as 1e-6)."""
+    sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
+    se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
+    with np.errstate(divide="ignore"):
+        return np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
+
+
 def _pcrb_per_step(
     log: RunGeometry,
     sigma_az: ArrayLike,
@@ -256,10 +265,7 @@ def _pcrb_per_step(
             initial_speed_sigma_mps,
         )  # fmt: skip
     k, s, n = log.detected.shape
-    sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
-    se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
-    with np.errstate(divide="ignore"):
-        w = np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
+    w = _bearing_weights(sigma_az, sigma_el, s)
     d0 = np.array([*initial_sigma_m, initial_speed_sigma_mps, initial_speed_sigma_mps])
     bound = metrics_kernels.pcrb_bounds(
         np.asarray(log.time_s, float).reshape(k), np.asarray(log.uav_position_m, float),
@@ -283,10 +289,7 @@ def _pcrb_per_step_reference(
     """:func:`_pcrb_per_step` in numpy (the reference the kernel is tested against)."""
     k, s, n = log.detected.shape
     t = np.asarray(log.time_s, float)
-    sa = np.broadcast_to(np.asarray(sigma_az, float), (s,))
-    se = np.broadcast_to(np.asarray(sigma_el, float), (s,))
-    with np.errstate(divide="ignore"):
-        w = np.stack([1.0 / np.maximum(sa, 1e-6) ** 2, 1.0 / np.maximum(se, 1e-6) ** 2], -1)
+    w = _bearing_weights(sigma_az, sigma_el, s)
     info: FloatArray = np.zeros((n, 5, 5))
     d0 = np.array([*initial_sigma_m, initial_speed_sigma_mps, initial_speed_sigma_mps])
     info[:] = np.diag(1.0 / d0**2)
