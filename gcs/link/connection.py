@@ -282,6 +282,7 @@ class Link:
         # its held time stamps the tlog (None: each frame stamped with the wall clock)
         self.clock: GroundClock | None = None
         self._rx_stamps = False
+        self._realtime_offset = 0.0  # time.time() - perf_counter() at the last recv (s)
         # the kernel's receive time of the last datagram the last recv() read, on the ground
         # clock's base (perf_counter s; NaN: none read, or no stamps), see enable_rx_stamps
         self.last_rx_kernel = float("nan")
@@ -384,9 +385,8 @@ class Link:
         for level, kind, raw in anc:
             if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
                 sec, ns = _TIMESPEC.unpack_from(raw)
-                # CLOCK_REALTIME -> the ground clock's perf_counter, read together now
-                off = time.time() - time.perf_counter()
-                self.last_rx_kernel = sec + ns * 1e-9 - off
+                # CLOCK_REALTIME -> the ground clock's perf_counter (offset read once a recv)
+                self.last_rx_kernel = sec + ns * 1e-9 - self._realtime_offset
         return data, addr
 
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> list[MAVLinkMessage]:
@@ -582,6 +582,8 @@ class Link:
         """
         out: list[MAVLinkMessage] = []
         self.last_rx_kernel = math.nan
+        if self._rx_stamps:  # CLOCK_REALTIME minus perf_counter, read together once a call
+            self._realtime_offset = time.time() - time.perf_counter()
         if self._closed:
             return out
         ready: list[Any] = [True]
