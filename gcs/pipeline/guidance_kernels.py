@@ -606,7 +606,12 @@ def _response_model(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Per UAV: the flat argmin of sse_h + zh, of sse_v + zv, and the least a_dn index whose
     profile (min over tau_v, a_up) is within chi2 of the least (-1: chi2 <= 0); np.argmin's
-    and np.min's rules (the first least, the first NaN)."""
+    and np.min's rules (the first least, the first NaN).
+
+    One pass over the speed grid keeps only the profile (elementwise minima over the first
+    two axes) and whether a NaN was seen; the argmin is then the first flat entry equal to
+    the profile's least (the first r attaining each profile entry, r-major), found by a scan
+    that stops there; with a NaN, np.argmin's first NaN (or first least) as before."""
     n = sse_h.shape[0]
     n_d = sse_v.shape[3]
     n_td = sse_v.shape[1] * sse_v.shape[2]
@@ -614,44 +619,37 @@ def _response_model(
     iv = np.empty(n, np.int64)
     ib = np.full(n, -1, np.int64)
     prof = np.empty(n_d)
-    nan_d = np.empty(n_d, np.bool_)
-    first = np.empty(n_d, np.int64)
     for s in range(n):
         ih[s] = _argmin_flat(sse_h[s].ravel(), zh[s].ravel())
         a = sse_v[s].ravel()
         b = zv[s].ravel()
-        # the profile over a_dn (the last axis): elementwise minima over the other two axes,
-        # a loop the compiler vectorises; NaN noted apart (np.min propagates it)
         for d in range(n_d):
             prof[d] = np.inf
-            nan_d[d] = False
-            first[d] = 0
+        bad = False
         for r in range(n_td):
             o = r * n_d
             for d in range(n_d):
                 x = a[o + d] + b[o + d]
-                less = x < prof[d]
-                prof[d] = x if less else prof[d]
-                first[d] = r if less else first[d]
-                nan_d[d] |= x != x
-        low = np.inf
-        any_nan = False
-        for d in range(n_d):
-            if nan_d[d]:
-                prof[d] = np.nan
-                any_nan = True
-            elif prof[d] < low:
-                low = prof[d]
-        if any_nan:
+                p = prof[d]
+                prof[d] = x if x < p else p
+                bad |= x != x
+        if bad:  # np.min's NaN profile: the argmin is the first NaN, no a_dn within chi2
             iv[s] = _argmin_flat(a, b)
-            low = np.nan
-        else:  # the first flat entry equal to the least (r-major: least r, then least d)
-            k_best = 0 if low == np.inf else a.size
-            for d in range(n_d):
-                k = first[d] * n_d + d
-                if prof[d] == low and k < k_best:
+            if chi2 > 0.0:
+                ib[s] = 0  # np.argmax of all False
+            continue
+        low = np.inf
+        for d in range(n_d):
+            if prof[d] < low:
+                low = prof[d]
+        k_best = 0  # (every entry +inf: np.argmin's 0)
+        if low != np.inf:
+            k_best = a.size
+            for k in range(a.size):
+                if a[k] + b[k] == low:
                     k_best = k
-            iv[s] = k_best
+                    break
+        iv[s] = k_best
         if chi2 > 0.0:
             top = low + chi2
             ib[s] = 0  # np.argmax of all False
@@ -673,21 +671,21 @@ def _response_values(
     g_tau_v: FloatArray,
     g_acc: FloatArray,
     chi2: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> FloatArray:
     ih, iv, ib = _response_model(sse_h, zh, sse_v, zv, chi2)
     n = ih.size
     n_a = sse_h.shape[2]
     n_u, n_d = sse_v.shape[2], sse_v.shape[3]
-    tau_h, a_lat, tau_v = np.empty(n), np.empty(n), np.empty(n)
-    a_up, a_dn, brake = np.empty(n), np.empty(n), np.empty(n)
+    out = np.empty((6, n))  # rows: tau_h, a_lat, tau_v, a_up, a_dn, brake (one array boxed)
     for s in range(n):
-        tau_h[s] = g_tau_h[ih[s] // n_a]
-        a_lat[s] = g_alat[ih[s] % n_a]
-        tau_v[s] = g_tau_v[iv[s] // (n_u * n_d)]
-        a_up[s] = g_acc[(iv[s] // n_d) % n_u]
-        a_dn[s] = g_acc[iv[s] % n_d]
-        brake[s] = a_dn[s] if ib[s] < 0 else _nmin(g_acc[ib[s]], a_dn[s])
-    return tau_h, a_lat, tau_v, a_up, a_dn, brake
+        out[0, s] = g_tau_h[ih[s] // n_a]
+        out[1, s] = g_alat[ih[s] % n_a]
+        out[2, s] = g_tau_v[iv[s] // (n_u * n_d)]
+        out[3, s] = g_acc[(iv[s] // n_d) % n_u]
+        a_dn = g_acc[iv[s] % n_d]
+        out[4, s] = a_dn
+        out[5, s] = a_dn if ib[s] < 0 else _nmin(g_acc[ib[s]], a_dn)
+    return out
 
 
 def response_model(
@@ -703,10 +701,11 @@ def response_model(
     (S,) each; ``grids`` = (tau_h, a_lat, tau_v, acceleration) grid values."""
     c = np.ascontiguousarray
     g_th, g_al, g_tv, g_acc = (c(x, np.float64) for x in grids)
-    return _response_values(  # type: ignore[no-any-return]
+    out = _response_values(
         c(sse_h, np.float64), c(zh, np.float64), c(sse_v, np.float64), c(zv, np.float64),
         g_th, g_al, g_tv, g_acc, float(brake_chi2),
     )  # fmt: skip
+    return out[0], out[1], out[2], out[3], out[4], out[5]  # (views of its rows)
 
 
 # ---- turn planning under the learned response (CaseGuidance.commands, learned_command) -------

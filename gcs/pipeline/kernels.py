@@ -65,6 +65,34 @@ def _lag1(e: float, t: float, tau: float, up: float, down: float) -> float:
 
 
 @_jit
+def _lag1_ex(e: float, t: float, tau: float, up: float, down: float, ex: float) -> float:
+    """:func:`_lag1` given ``ex`` = math.exp(-t / tau): where the error needs no saturated
+    phase (t_sat = 0, so x = t) the exponential is that one, the same bits; the response
+    learner's grids share it along a row (one exp per tau, not per grid point)."""
+    if e != e or t != t:
+        return e + t
+    a = abs(e)
+    rate = up if e >= 0.0 else down
+    knee = rate * tau
+    e_s = knee if knee < a else a
+    t_sat = (a - e_s) / rate
+    if t <= t_sat:
+        d = rate * t
+    else:
+        x = t - t_sat
+        if x < 0.0:
+            x = 0.0
+        d = a - e_s * (ex if x == t else math.exp(-x / tau))
+    if e > 0.0:
+        return d
+    if e < 0.0:
+        return -d
+    if e == 0.0:
+        return 0.0 * d
+    return e
+
+
+@_jit
 def _lag_flat(
     e: FloatArray, t: FloatArray, tau: FloatArray, up: FloatArray, down: FloatArray, out: FloatArray
 ) -> None:
@@ -189,12 +217,16 @@ def _sse_heading(
     w_j = a_lat_j / v_mean (the operations of the numpy update, per element)."""
     _, n_i, n_j = sse.shape
     out = sse.copy()
+    ex = np.empty(n_i)  # exp(-dt / tau_i), shared by the row's unsaturated grid points
     for r in range(rows.size):
         u = rows[r]
+        t = dt[r]
+        for i in range(n_i):
+            ex[i] = math.exp(-t / g_tau[i])
         for j in range(n_j):
             w = g_alat[j] / v_mean[r]
             for i in range(n_i):
-                x = (_lag1(e[r], dt[r], g_tau[i], w, w) - obs[r]) / sd[r]
+                x = (_lag1_ex(e[r], t, g_tau[i], w, w, ex[i]) - obs[r]) / sd[r]
                 out[u, i, j] = lam * sse[u, i, j] + x * x
     return out
 
@@ -227,10 +259,12 @@ def _sse_speed(
         u = rows[r]
         pos = e[r] >= 0.0
         n_m = n_j if pos else n_k
+        t = dt[r]
         for i in range(n_i):
+            ex = math.exp(-t / g_tau[i])  # (shared by the unsaturated a grid points)
             for m in range(n_m):
                 a = g_acc[m]
-                x = (_lag1(e[r], dt[r], g_tau[i], a, a) - obs[r]) / sd[r]
+                x = (_lag1_ex(e[r], t, g_tau[i], a, a, ex) - obs[r]) / sd[r]
                 pred[i, m] = x * x
         # (the branch on the sign hoisted out of the inner loops: same sums, element by element)
         for i in range(n_i):
