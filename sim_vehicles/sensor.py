@@ -132,16 +132,8 @@ class BearingSensorModel:
         u = np.asarray(uav_pos, dtype=float).reshape(self.n_uavs, 3)
         p = np.asarray(target_pos, dtype=float).reshape(-1, 3)
         s, n = u.shape[0], p.shape[0]
-        sa = (
-            self.sigma_az_rad
-            if sigma_az is None
-            else np.broadcast_to(np.asarray(sigma_az, float), (s,))
-        )
-        se = (
-            self.sigma_el_rad
-            if sigma_el is None
-            else np.broadcast_to(np.asarray(sigma_el, float), (s,))
-        )
+        sa = self.sigma_az_rad if sigma_az is None else _per_uav(sigma_az, s)
+        se = self.sigma_el_rad if sigma_el is None else _per_uav(sigma_el, s)
 
         # fixed draws per scan, in a fixed order
         z_az = self._noise_rng.standard_normal((s, n))
@@ -230,3 +222,12 @@ class BearingSensorModel:
                 )
             )
         return tuple(out)
+
+
+def _per_uav(sigma: ArrayLike, s: int) -> FloatArray:
+    """``sigma`` broadcast to (s,) float64 (read-only where broadcast); an (s,) float64 array
+    is returned as it is (the world passes its own every step: np.broadcast_to's Python
+    wrapper is several microseconds)."""
+    if isinstance(sigma, np.ndarray) and sigma.shape == (s,) and sigma.dtype == np.float64:
+        return sigma
+    return np.broadcast_to(np.asarray(sigma, float), (s,))

@@ -176,23 +176,37 @@ class SequentialAssociator:
         lam = None if clutter_density is None else np.asarray(clutter_density, float)[uav_index]
         pdc = None if p_detect is None else np.asarray(p_detect, float)[uav_index]
         regard = None if field_of_regard is None else np.asarray(field_of_regard, float)[uav_index]
-        cost_det, gate, miss, expected = self._costs(
-            sensor,
-            sid,
-            off[:-1],
-            raw,
-            predicted_m,
-            predicted_unc_m,
-            r0,
-            threats,
-            predicted_cov_m2,
-            lam,
-            pdc,
-            regard,
-        )
-
-        # ---- the assignments: forced ones in one pass, the others by linear_sum_assignment
-        forced, take_det, take_tgt = self._forced(cost_det, gate, miss, sid, off[:-1])
+        if predicted_cov_m2 is not None and regard is None and kernels.enabled():
+            # _costs and _forced below as one compiled call (the same kernels, chained)
+            reach, box = threats._segment_box
+            cost_det, gate, miss, expected, forced, take_det, take_tgt = (
+                fusion_kernels.association_core(
+                    sensor, sid, off[:-1],
+                    (raw["azimuth_rad"], raw["elevation_rad"],
+                     np.maximum(raw["sigma_az_rad"], _SIGMA_FLOOR_RAD),
+                     np.maximum(raw["sigma_el_rad"], _SIGMA_FLOOR_RAD)),
+                    predicted_m, predicted_cov_m2, r0, pdc, self.gate_sigma,
+                    (threats.hard_center_m, threats.hard_shape_inv, reach, box), lam,
+                    (self.masked_pd, self.min_pd, self.max_pd), _FORBIDDEN,
+                )
+            )  # fmt: skip
+        else:
+            cost_det, gate, miss, expected = self._costs(
+                sensor,
+                sid,
+                off[:-1],
+                raw,
+                predicted_m,
+                predicted_unc_m,
+                r0,
+                threats,
+                predicted_cov_m2,
+                lam,
+                pdc,
+                regard,
+            )
+            # ---- the assignments: forced ones in one pass, the others by linear_sum_assignment
+            forced, take_det, take_tgt = self._forced(cost_det, gate, miss, sid, off[:-1])
         tgt_l: list[IntArray] = []
         det_l: list[IntArray] = []
         for j in np.nonzero(~forced)[0]:

@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.kernel_config import jit
+from gcs.pipeline.kernels import _association_terms
+from gcs.threat_kernels import segment_hits
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -428,6 +430,87 @@ def association_forced(
 
 
 @jit
+def _association_core(
+    sensor: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    az: FloatArray,
+    el: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray,
+    gate2: float,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+    log_lam: FloatArray,
+    masked_pd: float,
+    min_pd: float,
+    max_pd: float,
+    forbidden: float,
+) -> tuple[
+    FloatArray, NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_], IntArray, IntArray
+]:
+    m2, gate, var_az, var_el, pd, _ = _association_terms(
+        sensor, sid, start, az, el, sa, se, pred, cov, r0, pd_const, gate2
+    )
+    n_j, n_n = pd.shape
+    hidden = np.zeros((n_j, n_n), np.bool_)  # every (sensor, target) line of sight
+    for j in range(n_j):
+        for n in range(n_n):
+            hidden[j, n] = segment_hits(
+                sensor[j, 0], sensor[j, 1], sensor[j, 2], pred[n, 0], pred[n, 1], pred[n, 2],
+                centre, shape_inv, reach, box,
+            )  # fmt: skip
+    cost, miss, expected = _association_costs(
+        m2, gate, var_az, var_el, pd, hidden, sid, log_lam, masked_pd, min_pd, max_pd, forbidden
+    )
+    forced, take_det, take_tgt = _forced(cost, gate, miss, sid, start, forbidden)
+    return cost, gate, miss, expected, forced, take_det, take_tgt
+
+
+def association_core(
+    sensor: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    bearings: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray | None,
+    gate_sigma: float,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    lam: FloatArray | None,
+    pd_limits: tuple[float, float, float],
+    forbidden: float,
+) -> tuple[
+    FloatArray, NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_], IntArray, IntArray
+]:
+    """``SequentialAssociator._costs`` (with a covariance, no field of regard) and ``_forced``
+    in one compiled call, the same kernels chained (:func:`gcs.pipeline.kernels.
+    association_terms`, the line-of-sight test of every (sensor, target) pair as
+    :meth:`gcs.threats.ThreatMap.segment_blocked` makes it, :func:`association_costs`,
+    :func:`association_forced`): bit-identical. ``bearings`` = (azimuth, elevation, sigma_az,
+    sigma_el) (D,) each, the sigmas already floored; ``hills`` = (centres, P^-1, reach, box)
+    as ``segment_blocked`` takes them. Returns the detection costs (D, N), the gate (D, N),
+    the miss costs (J, N), the expected detections (N,), the forced sensors (J,) and the
+    (detection, target) pairs they make."""
+    az, el, sa, se = (_f64(x) for x in bearings)
+    pc = np.full(sensor.shape[0], np.nan) if pd_const is None else _f64(pd_const)
+    log_lam = np.zeros(0) if lam is None else np.log(np.asarray(lam, np.float64))
+    kernel: Any = _association_core
+    return kernel(  # type: ignore[no-any-return]
+        _f64(sensor), _i64(sid), _i64(start), az, el, sa, se, _f64(pred), _f64(cov), _f64(r0),
+        pc, float(gate_sigma) ** 2, *(_f64(x) for x in hills), log_lam, float(pd_limits[0]),
+        float(pd_limits[1]), float(pd_limits[2]), float(forbidden),
+    )  # fmt: skip
+
+
+@jit
 def _pack(
     n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -583,6 +666,12 @@ def warm_up() -> None:
     for lam in (None, f1):
         association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
     association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
+    hills = (np.zeros((1, 3)), np.eye(3)[None], f1, np.ones((4, 1)))
+    for lam in (None, f1):
+        for pdc in (None, f1):
+            association_core(np.zeros((1, 3)), i1, i1, (f1, f1 * 0.0, f1, f1), np.ones((1, 3)),
+                             np.eye(2)[None], f1, pdc, 5.0, hills, lam, (0.05, 1e-3, 0.999),
+                             1e9)  # fmt: skip
     association_pack(1, i1, i1, np.ones((1, 8)))
     b1 = np.ones(1, np.bool_)
     wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
