@@ -236,7 +236,8 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     Pipeline(mission)
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
              "_response_values", "_commands", "_dummy_plan", "_response_update",
-             "_near_hills", "_allocation_costs", "_allocation_result")  # fmt: skip
+             "_near_hills", "_allocation_costs", "_allocation_result",
+             "_learned_front")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up

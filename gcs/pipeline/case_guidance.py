@@ -174,20 +174,27 @@ class CaseGuidance:
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
 
-        # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
-        grid, v_lo, v_hi = self.reachable(v, limits, response)
-        if response is None:
-            dv_min, dv_max = limits.accel_min_mps2 * dt, limits.accel_max_mps2 * dt
+        if response is not None and kernels.enabled():  # the three steps below in one call
+            grid, v_lo, cand, case, desired, admissible, speed = self._learned_front(
+                p, psi, v, limits, response, dummy_m, dummy_vel_mps, threats, wind
+            )
         else:
-            dv_min, dv_max = v_lo - v, v_hi - v
+            # eq. 39: candidate headings spanning V_psi; eq. 40: V_V
+            grid, v_lo, v_hi = self.reachable(v, limits, response)
+            if response is None:
+                dv_min, dv_max = limits.accel_min_mps2 * dt, limits.accel_max_mps2 * dt
+            else:
+                dv_min, dv_max = v_lo - v, v_hi - v
+            # eq. 44-48: the candidates, V_a, psi_a, psi_min and whether a soft threat triggers
+            cand, in_va, psi_a, psi_min, soft_trig = self._look_ahead(
+                p, psi, v, grid, threats, wind
+            )
+            # eq. 41-43, 49-50 and Table 1: the case, desired heading, admissible set and speed
+            case, desired, admissible, speed = self._table1(
+                p, psi, v, (v_lo, v_hi, dv_min, dv_max), cand, in_va, psi_a, psi_min, soft_trig,
+                dummy_m, dummy_vel_mps, wind, response,
+            )  # fmt: skip
         delta = grid.delta_rad  # (S, C)
-        # eq. 44-48: the candidates, V_a, psi_a, psi_min and whether a soft threat triggers
-        cand, in_va, psi_a, psi_min, soft_trig = self._look_ahead(p, psi, v, grid, threats, wind)
-        # eq. 41-43, 49-50 and Table 1: the case, desired heading, admissible set and speed
-        case, desired, admissible, speed = self._table1(
-            p, psi, v, (v_lo, v_hi, dv_min, dv_max), cand, in_va, psi_a, psi_min, soft_trig,
-            dummy_m, dummy_vel_mps, wind, response,
-        )  # fmt: skip
 
         unsafe = np.zeros(n, bool)
         pen = None
@@ -208,6 +215,34 @@ class CaseGuidance:
             case = np.where(act, case, 0)
             unsafe = unsafe & act
         return GuidanceResult(heading, speed, case.astype(np.int64, copy=False), unsafe)
+
+    def _learned_front(
+        self,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        limits: UavLimits,
+        response: ResponseModel,
+        dummy_m: FloatArray,
+        dummy_vel_mps: FloatArray,
+        threats: ThreatMap,
+        wind: FloatArray | None,
+    ) -> tuple[_TurnGrid, FloatArray, FloatArray, IntArray, FloatArray, BoolArray, FloatArray]:
+        """:meth:`reachable`, :meth:`_look_ahead` and :meth:`_table1` under the learned
+        ``response`` as one compiled call (:func:`gcs.pipeline.guidance_kernels.learned_front`,
+        the same kernels chained): the grid, v_lo, the candidates and Table 1's case, desired
+        heading, admissible set and speed."""
+        delta, lo, hi, spacing, rates, look_t, v_lo, cand, case, desired, admissible, speed = (
+            guidance_kernels.learned_front(
+                v, _model_arrays(response), self.brake_fraction * response.brake_accel_mps2,
+                (limits.speed_min_mps, limits.speed_max_mps),
+                (self.dt_s, self.max_command_rad, self._frac), p, psi, wind,
+                threats.guidance_hills, self.margin_m, threats.guidance_soft, self.g_th, dummy_m,
+                dummy_vel_mps, (self.alpha, self.r_th_m, self.k_v, self.k_r),
+            )
+        )  # fmt: skip
+        grid = _TurnGrid(delta, lo, hi, spacing, rates, look_t)
+        return grid, v_lo, cand, case, desired, admissible, speed
 
     def _look_ahead(
         self,

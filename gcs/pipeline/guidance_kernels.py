@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -480,6 +481,103 @@ def table1(
         c(cand, np.float64), c(cahr, np.bool_), c(psi_a, np.float64), c(psi_min, np.float64),
         c(soft_trig, np.bool_), c(dummy_m, np.float64), c(dummy_vel_mps, np.float64), wnd,
         wind is not None, brake, brake_mps2 is not None, alpha, r_th, k_v, k_r, dt,
+    )  # fmt: skip
+
+
+# ---- the three above chained, under the learned response (CaseGuidance.__call__) ------------
+@_jit
+def _learned_front(
+    v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    brake: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    cy: FloatArray,
+    sy: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    section: FloatArray,
+    margin: float,
+    soft_centre: FloatArray,
+    soft_cov_inv: FloatArray,
+    soft_quad: FloatArray,
+    soft_lam: FloatArray,
+    g_th: float,
+    dummy: FloatArray,
+    dummy_vel: FloatArray,
+    alpha: float,
+    r_th: float,
+    k_v: float,
+    k_r: float,
+) -> tuple[NDArray[Any], ...]:
+    delta, lo, hi, spacing, rates, look_t, v_lo, v_hi = _learned_reach(
+        v, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt, cap, frac
+    )
+    cand, in_va, psi_a, psi_min, soft_trig = _look_ahead(
+        p, psi, v, delta, rates, look_t, wind, windy, cy, sy, centre, axes, section, margin,
+        soft_centre, soft_cov_inv, soft_quad, soft_lam, g_th,
+    )  # fmt: skip
+    n = v.size
+    dv_min = np.empty(n)
+    dv_max = np.empty(n)
+    for s in range(n):  # (v_lo - v, v_hi - v)
+        dv_min[s] = v_lo[s] - v[s]
+        dv_max[s] = v_hi[s] - v[s]
+    case, desired, admissible, speed = _table1(
+        p, psi, v, v_lo, v_hi, dv_min, dv_max, cand, in_va, psi_a, psi_min, soft_trig, dummy,
+        dummy_vel, wind, windy, brake, True, alpha, r_th, k_v, k_r, dt,
+    )  # fmt: skip
+    return delta, lo, hi, spacing, rates, look_t, v_lo, cand, case, desired, admissible, speed
+
+
+def learned_front(
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    brake_mps2: FloatArray,
+    v_bounds: tuple[FloatArray, FloatArray],
+    reach: tuple[float, float, FloatArray],
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    margin_m: float,
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    g_th: float,
+    dummy_m: FloatArray,
+    dummy_vel_mps: FloatArray,
+    gains: tuple[float, float, float, float],
+) -> tuple[NDArray[Any], ...]:
+    """:func:`learned_reach`, :func:`look_ahead` and :func:`table1` (with the learned
+    ``brake_mps2``) chained in one compiled call, the same kernels: bit-identical to the three
+    calls. ``v_bounds`` = (v_min, v_max) (S,); ``reach`` = (dt, heading command cap, grid
+    fractions); ``gains`` = (alpha, r_TH, K_V, K_r). Returns the grid (delta (S, C), lo, hi,
+    spacing (S,), look-ahead rates (S, 2), time (S,)), v_lo (S,), the candidates (S, C) and
+    Table 1's case, desired heading, admissible set and speed."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    cy, sy, centre, axes, section = (c(x, np.float64) for x in hills)
+    sc, sq, quad, lam = (c(x, np.float64) for x in soft)
+    dt, cap, frac = reach
+    alpha, r_th, k_v, k_r = (float(x) for x in gains)
+    return _learned_front(  # type: ignore[no-any-return]
+        c(v, np.float64), tau_h, a_lat, tau_v, a_up, a_dn, c(brake_mps2, np.float64),
+        c(v_bounds[0], np.float64), c(v_bounds[1], np.float64), float(dt), float(cap),
+        c(frac, np.float64), c(p, np.float64), c(psi, np.float64), wnd, wind is not None, cy,
+        sy, centre, axes, section, float(margin_m), sc, sq, quad, lam, float(g_th),
+        c(dummy_m, np.float64), c(dummy_vel_mps, np.float64), alpha, r_th, k_v, k_r,
     )  # fmt: skip
 
 
@@ -1298,6 +1396,8 @@ def warm_up() -> None:
         for brake in (None, f1):
             table1(f3, f1, f1 * 20.0, (f1, f1, f1, f1), f2, b2, f1, f1, b1, f2,
                    f3, wind, brake, (1.0, 300.0, 0.5, 0.05, 3.0))  # fmt: skip
+        learned_front(f1 * 20.0, model, f1, (f1 * 15.0, f1 * 30.0), (3.0, 2.0, frac), f3, f1,
+                      wind, hills, 10.0, soft, 1.1, f3, f3, (1.0, 300.0, 0.5, 0.05))  # fmt: skip
     keep_safe(b2, f2)
     closest_admissible(f1, f2, f2, b2, f1, f1, f1, f1)
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
