@@ -205,9 +205,17 @@ class CaseGuidance:
             case = np.where(unsafe, 1, case)
             speed = np.where(unsafe, v_lo, speed)
 
-        heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
-        if response is not None:  # command what reaches the chosen heading in dt
-            heading, speed = self.learned_command(psi, v, change, speed, limits, response)
+        if response is not None and kernels.enabled():  # the two steps below in one call
+            heading, speed = guidance_kernels.learned_back(
+                psi, cand, delta, admissible, desired,
+                (grid.lo_rad, grid.hi_rad, grid.spacing_rad), v, speed, _model_arrays(response),
+                (limits.speed_min_mps, limits.speed_max_mps), self.dt_s, self.max_command_rad,
+                _fractions(513),
+            )  # fmt: skip
+        else:
+            heading, change, _, _ = closest_admissible(psi, cand, delta, admissible, desired, grid)
+            if response is not None:  # command what reaches the chosen heading in dt
+                heading, speed = self.learned_command(psi, v, change, speed, limits, response)
 
         if not act.all():
             heading = np.where(act, heading, np.nan)

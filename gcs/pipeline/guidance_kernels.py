@@ -865,6 +865,75 @@ def commands(
     )  # fmt: skip
 
 
+# ---- the choice and its commands, under the learned response (CaseGuidance.__call__) -------
+@_jit
+def _learned_back(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: NDArray[np.bool_],
+    desired: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    spacing: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    n = psi.size
+    _, change, _, _ = _closest(psi, cand, delta, admissible, desired, lo, hi, spacing)
+    ch = np.empty((n, 1))
+    for s in range(n):
+        ch[s, 0] = change[s]
+    e_cmd, d_v = _commands(v, speed, ch, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt, cap,
+                           frac)  # fmt: skip
+    heading = np.empty(n)
+    out_v = np.empty(n)
+    for s in range(n):  # (wrap_pi(psi + e_cmd[:, 0]), v + d_v)
+        heading[s] = _wrap(psi[s] + e_cmd[s, 0])
+        out_v[s] = v[s] + d_v[s]
+    return heading, out_v
+
+
+def learned_back(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: BoolArray,
+    desired: FloatArray,
+    grid: tuple[FloatArray, FloatArray, FloatArray],
+    v: FloatArray,
+    speed: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_bounds: tuple[FloatArray, FloatArray],
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`closest_admissible` and the learned command of its heading change
+    (``CaseGuidance.learned_command``: :func:`commands` on the change, the heading wrapped)
+    in one compiled call, the same kernels chained: bit-identical. ``grid`` = (lo, hi,
+    spacing) (S,); returns the heading and speed commands (S,)."""
+    c = np.ascontiguousarray
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    lo, hi, spacing = (c(x, np.float64) for x in grid)
+    return _learned_back(  # type: ignore[no-any-return]
+        c(psi, np.float64), c(cand, np.float64), c(delta, np.float64), c(admissible, np.bool_),
+        c(desired, np.float64), lo, hi, spacing, c(v, np.float64), c(speed, np.float64), tau_h,
+        a_lat, tau_v, a_up, a_dn, c(v_bounds[0], np.float64), c(v_bounds[1], np.float64),
+        float(dt), float(cap), frac,
+    )  # fmt: skip
+
+
 # ---- which hills the safety check's paths can reach (CaseGuidance._near_hills) --------------
 @_jit
 def _near_hills(
@@ -1405,6 +1474,8 @@ def warm_up() -> None:
     table = np.linspace(0.0, 1.0, 3)
     table.flags.writeable = False  # read-only, as response's cached table fractions
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, table)
+    learned_back(f1, f2, f2, b2, f1, (f1, f1, f1), f1 * 20.0, f1 * 21.0, model,
+                 (f1, f1 * 30.0), 3.0, 2.0, table)  # fmt: skip
     i1 = np.zeros(1, np.int64)
     idx, d, cost = allocation_costs(f3, f3, b1, 1, 1)
     allocation_result(idx, d, cost, (i1, i1), 1, 1, 1)
