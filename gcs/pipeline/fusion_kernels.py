@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.kernel_config import jit
-from gcs.pipeline.kernels import _association_terms
+from gcs.pipeline.kernels import _association_terms, _iekf_rows
 from gcs.threat_kernels import segment_hits
 
 FloatArray = NDArray[np.float64]
@@ -510,6 +510,159 @@ def association_core(
     )  # fmt: skip
 
 
+# ---- the tracker's fusion of the bearings (gcs.pipeline.tracker.BearingTracker.step) ----------
+@jit
+def _take_rows(
+    rows: NDArray[np.intp],
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """tracker._take: the J-tuples of ``rows`` (copies)."""
+    n_r, n_j = rows.size, mask.shape[1]
+    s_r = np.empty((n_r, n_j, 3))
+    a_r, e_r = np.empty((n_r, n_j)), np.empty((n_r, n_j))
+    sa_r, se_r = np.empty((n_r, n_j)), np.empty((n_r, n_j))
+    m_r = np.empty((n_r, n_j), np.bool_)
+    for r in range(n_r):
+        i = rows[r]
+        for j in range(n_j):
+            for k in range(3):
+                s_r[r, j, k] = sensor[i, j, k]
+            a_r[r, j], e_r[r, j] = az[i, j], el[i, j]
+            sa_r[r, j], se_r[r, j] = sig_az[i, j], sig_el[i, j]
+            m_r[r, j] = mask[i, j]
+    return s_r, a_r, e_r, sa_r, se_r, m_r
+
+
+@jit
+def _fuse_rows(
+    x: FloatArray,
+    cov: FloatArray,
+    updated: NDArray[np.bool_],
+    fuse: NDArray[np.bool_],
+    fix_m: FloatArray,
+    fix_cov: FloatArray,
+    fix_ok: NDArray[np.bool_],
+    unc: FloatArray,
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+    q_man: FloatArray,
+    guard_ratio: float,
+    iterations: int,
+    step_tol: float,
+    sigma_floor: float,
+    maneuver_nis: float,
+    outlier_nis: float,
+) -> tuple[NDArray[np.intp], FloatArray]:
+    n, nx = x.shape
+    n_r = 0
+    for i in range(n):
+        if fuse[i]:
+            n_r += 1
+    rows = np.empty(n_r, np.intp)
+    r = 0
+    for i in range(n):
+        if fuse[i]:
+            rows[r] = i
+            r += 1
+    xp = np.empty((n_r, nx))
+    pp = np.empty((n_r, nx, nx))
+    x0 = np.empty((n_r, nx))
+    for r in range(n_r):
+        i = rows[r]
+        for a in range(nx):
+            xp[r, a] = x[i, a]
+            x0[r, a] = x[i, a]
+            for b in range(nx):
+                pp[r, a, b] = cov[i, a, b]
+        # guard: prior far wider than the fix -> start the iteration at the fix
+        fix_sig = math.sqrt(abs(fix_cov[i, 0, 0]) + abs(fix_cov[i, 1, 1]))
+        if fix_ok[i] and unc[i] > guard_ratio * fix_sig:
+            for a in range(3):
+                x0[r, a] = fix_m[i, a]
+    s_r, a_r, e_r, sa_r, se_r, m_r = _take_rows(rows, sensor, az, el, sig_az, sig_el, mask)
+    xs, cs, nis = _iekf_rows(
+        xp, pp, x0, s_r, a_r, e_r, sa_r, se_r, m_r, iterations, step_tol, sigma_floor
+    )
+    n_m = 0
+    for r in range(n_r):
+        if nis[r] > maneuver_nis:
+            n_m += 1
+    if n_m:  # redone from a prior widened by an unmodelled manoeuvre
+        man = np.empty(n_m, np.intp)
+        k = 0
+        for r in range(n_r):
+            if nis[r] > maneuver_nis:
+                man[k] = r
+                k += 1
+        xm_p = np.empty((n_m, nx))
+        wider = np.empty((n_m, nx, nx))
+        x0m = np.empty((n_m, nx))
+        for k in range(n_m):
+            r = man[k]
+            for a in range(nx):
+                xm_p[k, a] = xp[r, a]
+                x0m[k, a] = x0[r, a]
+                for b in range(nx):
+                    wider[k, a, b] = pp[r, a, b] + q_man[a, b]
+        zs, za, ze, zsa, zse, zm = _take_rows(man, s_r, a_r, e_r, sa_r, se_r, m_r)
+        xm, cm, nm = _iekf_rows(
+            xm_p, wider, x0m, zs, za, ze, zsa, zse, zm, iterations, step_tol, sigma_floor
+        )
+        for k in range(n_m):
+            r = man[k]
+            xs[r] = xm[k]
+            cs[r] = cm[k]
+            nis[r] = nm[k]
+    for r in range(n_r):
+        if nis[r] <= outlier_nis:
+            i = rows[r]
+            x[i] = xs[r]
+            cov[i] = cs[r]
+            updated[i] = True
+    return rows, nis
+
+
+def fuse_rows(
+    x: FloatArray,
+    cov: FloatArray,
+    updated: NDArray[np.bool_],
+    fuse: NDArray[np.bool_],
+    fix: tuple[FloatArray, FloatArray, NDArray[np.bool_]],
+    unc: FloatArray,
+    z: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]],
+    q_man: FloatArray,
+    params: tuple[float, int, float, float, float, float],
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """The fusion block of ``BearingTracker.step`` compiled, in place on ``x`` (N, 5), ``cov``
+    (N, 5, 5) and ``updated`` (N,): the tracks ``fuse`` (N,) start the IEKF at their prior or,
+    where the prior is ``guard_ratio`` times wider than the accepted fix, at the fix; those
+    whose NIS exceeds ``maneuver_nis`` are redone from the prior widened by ``q_man``; the
+    updates with NIS <= ``outlier_nis`` are taken. The same rows go through the same IEKF
+    kernel (:func:`gcs.pipeline.kernels.iekf_rows`) as the numpy glue passed them:
+    bit-identical. ``fix`` = (fixes (N, 3), their covariances (N, 3, 3), accepted (N,)); ``z``
+    the J-tuples (sensor, azimuth, elevation, sigmas, mask); ``params`` = (guard_ratio,
+    iterations, step_tol, sigma floor, maneuver_nis, outlier_nis). Returns the fused rows and
+    their NIS (for the log)."""
+    c = np.ascontiguousarray
+    guard_ratio, iterations, step_tol, floor, man_nis, out_nis = params
+    kernel: Any = _fuse_rows
+    return kernel(  # type: ignore[no-any-return]
+        x, cov, updated, _bool(fuse), _f64(fix[0]), _f64(fix[1]), _bool(fix[2]), _f64(unc),
+        c(z[0], np.float64), c(z[1], np.float64), c(z[2], np.float64), c(z[3], np.float64),
+        c(z[4], np.float64), c(z[5], np.bool_), _f64(q_man), float(guard_ratio), int(iterations),
+        float(step_tol), float(floor), float(man_nis), float(out_nis),
+    )  # fmt: skip
+
+
 @jit
 def _pack(
     n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
@@ -667,6 +820,13 @@ def warm_up() -> None:
         association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
     association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
     hills = (np.zeros((1, 3)), np.eye(3)[None], f1, np.ones((4, 1)))
+    zb = (np.zeros((1, 2, 3)), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2)),
+          np.ones((1, 2), np.bool_))  # fmt: skip
+    t1 = np.ones(1, np.bool_)
+    for nis in (9.0, -1.0):  # (the manoeuvre's second pass too)
+        fuse_rows(np.ones((1, 5)), np.eye(5)[None] * 1e4, np.zeros(1, np.bool_), t1,
+                  (np.ones((1, 3)), np.eye(3)[None], t1), f1 * 1e3, zb, np.eye(5),
+                  (3.0, 2, 0.5, 1e-4, nis, 9.0))  # fmt: skip
     for lam in (None, f1):
         for pdc in (None, f1):
             association_core(np.zeros((1, 3)), i1, i1, (f1, f1 * 0.0, f1, f1), np.ones((1, 3)),

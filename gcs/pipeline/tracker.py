@@ -359,7 +359,18 @@ class BearingTracker:
         # (wide) gate would drag it along the ray, step after step
         fuse = ~wide & ((count >= 2) | ((count == 1) & (pred.uncertainty_m <= self.single_max_m)))
         updated = init.copy()
-        if fuse.any():
+        if fuse.any() and kernels.enabled():  # the block below compiled, in place (same rows)
+            rows, nis = fusion_kernels.fuse_rows(
+                x, cov, updated, fuse, (fix_m, fix_cov_m2, fix_ok), pred.uncertainty_m,
+                (z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad, z.sigma_el_rad,
+                 z.mask), self._maneuver_q(),
+                (self.guard_ratio, self.iterations, self.step_tol_m, _SIGMA_FLOOR_RAD,
+                 self.maneuver_nis, self.outlier_nis),
+            )  # fmt: skip
+            bad_fit = ~(nis <= self.outlier_nis)
+            if bad_fit.any():
+                log.debug("refused updates %s (NIS %s)", rows[bad_fit], nis[bad_fit])
+        elif fuse.any():
             rows = np.nonzero(fuse)[0]
             # guard: prior far wider than the fix -> start the iteration at the fix
             fix_sig = np.sqrt(np.abs(fix_cov_m2[rows, 0, 0]) + np.abs(fix_cov_m2[rows, 1, 1]))
