@@ -133,7 +133,7 @@ class SequentialAssociator:
         az, el, sa, se = det_all.T
         good = np.isfinite(det_all).all(axis=1)
         good &= (sa >= 0) & (se >= 0) & (np.abs(el) <= np.pi / 2)
-        n_det = int(good.sum())
+        n_det = int(np.count_nonzero(good))
         dropped["malformed"] += good.size - n_det
         if n_det == 0 or n_tgt == 0:
             none = np.zeros(0, np.int64)

@@ -169,7 +169,7 @@ class CaseGuidance:
         wind = None
         if wind_mps is not None:
             wind = nan_to_num(np.asarray(wind_mps, float).reshape(n, 2))
-            if not wind.any():
+            if not np.count_nonzero(wind):  # (ndarray.any's wrapper costs ~1 us)
                 wind = None
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
@@ -217,7 +217,7 @@ class CaseGuidance:
             if response is not None:  # command what reaches the chosen heading in dt
                 heading, speed = self.learned_command(psi, v, change, speed, limits, response)
 
-        if not act.all():
+        if np.count_nonzero(act) != act.size:
             heading = np.where(act, heading, np.nan)
             speed = np.where(act, speed, np.nan)
             case = np.where(act, case, 0)
@@ -446,11 +446,11 @@ class CaseGuidance:
             )
         near = self._near_hills(p, v, threats, response, wind)
         close = near[0].any(axis=1)
-        if not close.any():
+        if not np.count_nonzero(close):
             return None  # no UAV near a hill: every path is clear (no command to plan)
         if plan is not None:
             err_h, err_v = plan
-        elif close.all():
+        elif np.count_nonzero(close) == close.size:
             err_h, err_v = self.commands(v, speed, delta, limits, response)
         else:  # plan only the UAVs near a hill (each UAV's commands are its own)
             rows = np.nonzero(close)[0]

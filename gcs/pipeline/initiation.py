@@ -69,7 +69,9 @@ class FixConfirmation:
         the tracks that start and for tracks that are no longer wide)."""
         offer = wide & fix_ok
         n = wide.shape[0]
-        if not wide.any():  # (most steps) nothing offered or kept: what the rules below give
+        if not np.count_nonzero(
+            wide
+        ):  # (most steps) nothing offered or kept: what the rules below give
             nan = np.full(n, np.nan)
             return offer, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), nan
         if self.fixes <= 1:

@@ -219,7 +219,7 @@ class Pipeline:
             & np.isfinite(fleet.heading_rad)
             & np.isfinite(fleet.speed_mps)
         )
-        dropped["malformed_telemetry"] = int((~ok_uav & fleet.active).sum())
+        dropped["malformed_telemetry"] = int(np.count_nonzero(~ok_uav & fleet.active))
         active = np.asarray(fleet.active, bool) & ok_uav
         n_tgt = self.mission.n_targets
 
@@ -250,7 +250,7 @@ class Pipeline:
 
         alloc = self.allocator(pos, pred_pos, active)
         timer.lap("allocation")
-        if ok_uav.all():  # every value finite: nan_to_num would copy them unchanged
+        if np.count_nonzero(ok_uav) == ok_uav.size:  # every value finite: nan_to_num would copy
             pos0 = pos.copy()
             hdg0 = np.array(fleet.heading_rad, float)
             spd0 = np.array(fleet.speed_mps, float)
@@ -284,7 +284,7 @@ class Pipeline:
             )
         )
         response = self.response.sent(response, g.heading_rad, g.speed_mps)
-        dropped["uncovered_targets"] = int((~alloc.covered).sum())
+        dropped["uncovered_targets"] = int(np.count_nonzero(~alloc.covered))
         estimates = TargetEstimates(
             position_m=est,
             n_sensors=np.asarray(n_sensors, np.int64),
@@ -421,7 +421,7 @@ class Pipeline:
         # a lost target: its followers sweep the formation round the reachable region's centre
         lost = track.status == LOST
         guide = heading.copy()
-        if lost.any():
+        if np.count_nonzero(lost):
             guide[lost] += self.search_rate_radps * (t - track.lost_since_s[lost])
         timer.lap("prediction")
         return track, est, unc, count.astype(np.int64), pos, vel, heading, guide

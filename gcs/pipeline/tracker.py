@@ -213,7 +213,7 @@ class BearingTracker:
         # a lost track's height is as stale as its position: it is the surface again, so the
         # gate judges re-acquiring fixes against the ground, not a height once dragged away
         stale = st.status == LOST
-        if stale.any():
+        if np.count_nonzero(stale):
             x[stale, 2] = st.surface_m[stale]
             cov[stale, 2, :] = 0.0
             cov[stale, :, 2] = 0.0
@@ -228,7 +228,7 @@ class BearingTracker:
         # at least that disc's about the coasted mean, sigma_h^2 >= reach^2 + d^2, d the
         # coasted distance (a gate about the coast alone ran off the target for good)
         lost = stale & np.isfinite(st.last_update_s)
-        if lost.any():
+        if np.count_nonzero(lost):
             d = row_norm(_bound_speed(st.x[lost, 3:5], self.speed_max_mps)) * age[lost]
             want = reach[lost] ** 2 + d**2
             have = cov[lost, 0, 0] + cov[lost, 1, 1]
@@ -252,7 +252,7 @@ class BearingTracker:
         pos = pred.position_m.copy()
         age = time_s - st.last_update_s
         hold = (st.status == LOST) & np.isfinite(age) & (age > self.coast_hold_s)
-        if hold.any():
+        if np.count_nonzero(hold):
             base = (
                 st.x[hold, :2]
                 - st.x[hold, 3:5] * (st.time_s[hold] - st.last_update_s[hold])[:, None]
@@ -334,7 +334,7 @@ class BearingTracker:
             self.speed_max_mps,
         )
         init = first | (wide & ~tentative & fix_ok)
-        if init.any():
+        if np.count_nonzero(init):
             # a Kalman update of a prior that knows only the height (the surface: a lost
             # track's own height is as stale as its position) and, for a lost track, its
             # velocity, by the fix (3-D, its own covariance)
@@ -359,7 +359,9 @@ class BearingTracker:
         # (wide) gate would drag it along the ray, step after step
         fuse = ~wide & ((count >= 2) | ((count == 1) & (pred.uncertainty_m <= self.single_max_m)))
         updated = init.copy()
-        if fuse.any() and kernels.enabled():  # the block below compiled, in place (same rows)
+        if (
+            np.count_nonzero(fuse) and kernels.enabled()
+        ):  # the block below compiled, in place (same rows)
             rows, nis = fusion_kernels.fuse_rows(
                 x, cov, updated, fuse, (fix_m, fix_cov_m2, fix_ok), pred.uncertainty_m,
                 (z.sensor_m, z.azimuth_rad, z.elevation_rad, z.sigma_az_rad, z.sigma_el_rad,
@@ -368,7 +370,7 @@ class BearingTracker:
                  self.maneuver_nis, self.outlier_nis),
             )  # fmt: skip
             bad_fit = ~(nis <= self.outlier_nis)
-            if bad_fit.any():
+            if np.count_nonzero(bad_fit):
                 log.debug("refused updates %s (NIS %s)", rows[bad_fit], nis[bad_fit])
         elif fuse.any():
             rows = np.nonzero(fuse)[0]

@@ -51,7 +51,9 @@ class WindState:
         """(S, 2) the wind to fly with: the UAV's own, else the fleet's mean, else zero."""
         w = self.wind_mps
         have: BoolArray = np.asarray(np.isfinite(w).all(axis=1), bool)
-        if have.all():  # every UAV its own (most steps): the rows np.where would copy
+        if (
+            np.count_nonzero(have) == have.size
+        ):  # every UAV its own (most steps): the rows np.where would copy
             return w.copy()
         if not have.any():
             return np.zeros_like(w)
