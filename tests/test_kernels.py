@@ -275,7 +275,8 @@ def test_warm_up_compiles_every_signature_the_steps_use() -> None:
     dispatchers += [threat_kernels._bisect, threat_kernels._blocked]
     dispatchers += [fusion_kernels._track_predict, fusion_kernels._association_costs,
                     fusion_kernels._forced, fusion_kernels._pack,
-                    fusion_kernels._wind_update]  # fmt: skip
+                    fusion_kernels._wind_update, fusion_kernels._association_core,
+                    fusion_kernels._fuse_rows]  # fmt: skip
     dispatchers += [anlse_kernels._anlse, anlse_kernels._surface_fix, kernels._learned_penetration]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up

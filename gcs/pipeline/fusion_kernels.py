@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs import kernel_config
 from gcs.kernel_config import jit
 from gcs.pipeline.kernels import _association_terms, _iekf_rows
 from gcs.threat_kernels import segment_hits
@@ -810,8 +811,15 @@ def _i64(a: Any) -> IntArray:
     return np.array(a, np.int64, order="C")
 
 
+_WARM = False
+
+
 def warm_up() -> None:
-    """Compile (or load from the disk cache) the kernels on tiny inputs of the callers' types."""
+    """Compile (or load from the disk cache) the kernels on tiny inputs of the callers' types,
+    once per process (a no-op with the kernels off)."""
+    global _WARM
+    if _WARM or not kernel_config.enabled():
+        return
     f1 = np.ones(1)
     track_predict(np.zeros((1, 5)), np.eye(5)[None], np.zeros(1, np.int64), f1, f1, f1, f1, f1,
                   2.0, (0.5, 10.0, 300.0, 45.0, 2.0, 3))  # fmt: skip
@@ -839,3 +847,4 @@ def warm_up() -> None:
     for expected in (None, f1):
         update_tail(np.zeros((1, 5)), np.eye(5)[None], (b1, b1, i1), (i1, f1, f1, f1, f1),
                     expected, 1.0, (45.0, 0.9, -3.0, 500.0))  # fmt: skip
+    _WARM = True

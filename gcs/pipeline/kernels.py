@@ -549,9 +549,9 @@ def warm_up() -> None:
     if _WARM or not enabled():
         return
     from gcs import threat_kernels
-    from gcs.pipeline import anlse_kernels, fusion_kernels
+    from gcs.pipeline import anlse_kernels
 
-    fusion_kernels.warm_up()
+    # (fusion_kernels, which chains kernels of this module, is warmed by the pipeline)
     anlse_kernels.warm_up()
 
     f1, f2, f3 = np.ones(1), np.ones((1, 1)), np.ones((1, 3))

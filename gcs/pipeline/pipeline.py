@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import guidance_kernels, kernels
+from gcs.pipeline import fusion_kernels, guidance_kernels, kernels
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
@@ -193,6 +193,7 @@ class Pipeline:
         )
         self.search_rate_radps = np.deg2rad(3.0)  # formation turn about a lost target's region
         kernels.warm_up()  # compiled kernels loaded before the first step, once per process
+        fusion_kernels.warm_up()  # (the fusion side's, which chains some of the above)
         guidance_kernels.warm_up()  # (the guidance side's)
 
     def prior(self, time_s: float) -> TrackPrediction:
