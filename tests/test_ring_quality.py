@@ -1,5 +1,6 @@
-"""The ring's quality repairs: the shift-time cost's scope, and a follower the soft filter holds
-off its way (slowing to turn back, going round the nearer side)."""
+"""The ring's quality repairs: the shift-time cost's scope, a follower the soft filter holds off
+its way (slowing to turn back, going round the nearer side), and the turn rate the ring plans
+with capped at the mission's limit (a slow turn near a hill)."""
 
 from __future__ import annotations
 
@@ -11,13 +12,15 @@ import numpy as np
 from gcs.metrics import steps_above_gth
 from gcs.mission import SoftThreat, with_wind
 from gcs.mission_file import load_mission
+from gcs.pipeline.case_guidance import UavLimits
 from gcs.pipeline.pipeline import Pipeline
-from gcs.pipeline.response import ResponseLearner
-from gcs.pipeline.ring_guidance import RingGuidance, _Ctx
+from gcs.pipeline.response import ResponseLearner, ResponseModel
+from gcs.pipeline.ring_guidance import RingGuidance, _Ctx, capped_turn_rate
 from gcs.threats import ThreatMap
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 
 PAPER = Path(__file__).resolve().parent.parent / "missions" / "paper-4uav.yaml"
+LARGE = PAPER.parent / "large-12uav.yaml"
 
 
 def _ctx(speed_mps: float, k: int = 2) -> _Ctx:
@@ -59,7 +62,8 @@ def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
     reachable speed where it is held more than that far off its way and turns back inside the
     buffer (measured: at most 1068 m from the target over 600-820 s, against 3287 m; both with
     ``soft_escape_side`` off, which on its own brings the 3287 m to 1360 m and with the slowing
-    to 885 m)."""
+    to 885 m). With the turn rate capped (``turn_rate_cap``, the default, off here) this run
+    does not ride the contour at all (at most 639 m either way)."""
     m = with_alpha(load_mission(PAPER, include_truth=True), 0.8)
     m = replace(m, params=replace(m.params, guidance="ring"))
     far = {}
@@ -67,8 +71,9 @@ def test_a_follower_held_on_a_soft_threat_contour_slows_to_turn_back() -> None:
         pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
         assert isinstance(pipe.stage, RingGuidance)
         pipe.stage = replace(
-            pipe.stage, shift_time_weight=40.0, soft_turn_slow_deg=slow, soft_escape_side=False
-        )
+            pipe.stage, shift_time_weight=40.0, soft_turn_slow_deg=slow, soft_escape_side=False,
+            turn_rate_cap=False,
+        )  # fmt: skip
         log, _ = run_closed_loop(
             m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=275, pipeline=pipe
         )
@@ -99,14 +104,15 @@ def test_a_follower_blocked_by_an_air_defence_goes_round_its_nearer_side() -> No
     target 2 stops 1.7 km north of sam-5 and UAV 2, its way back across the threat, was held on
     the threat's contour and turned the long way round it (to 2.7 km from its target for 300
     s, PTTR 0.819). Sent round the nearer side (``soft_escape_side``, the default) it is back
-    within 1.8 R_sf sooner (measured: 0.883 over the whole run)."""
+    within 1.8 R_sf sooner (measured: 0.883 over the whole run). With the turn rate capped
+    (``turn_rate_cap``, the default, off here) neither way loses a step there."""
     base = with_wind(load_mission(PAPER, include_truth=True), 10.0, 180.0, True)
     m = replace(base, params=replace(base.params, guidance="ring"))
     lost = {}
     for esc in (True, False):
         pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
         assert isinstance(pipe.stage, RingGuidance)
-        pipe.stage = replace(pipe.stage, soft_escape_side=esc)
+        pipe.stage = replace(pipe.stage, soft_escape_side=esc, turn_rate_cap=False)
         log, _ = run_closed_loop(
             m, 100007, noise_sigma_rad=np.deg2rad(1.0), steps=345, pipeline=pipe
         )
@@ -115,3 +121,44 @@ def test_a_follower_blocked_by_an_air_defence_goes_round_its_nearer_side() -> No
         lost[esc] = int(np.sum(d > 1.8 * 500.0))
         assert steps_above_gth(log) == 0
     assert lost[True] + 30 < lost[False], lost
+
+
+def test_the_turn_rate_the_ring_plans_with_is_capped_at_the_missions_limit() -> None:
+    """``capped_turn_rate``: a_lat cut to w_lim V at the speed now (w_lim the smaller magnitude
+    of the two turn-rate limits), unchanged where a_lat / V is already below w_lim."""
+    n = 4
+    w = np.deg2rad(20.0)
+    lim = UavLimits(*(np.full(n, x) for x in (20.0, 50.0, -3.0, 3.0, -w, w)))
+    lim = replace(lim, turn_rate_min_radps=np.array([-w, -2 * w, -w, -w]))  # the smaller: w
+    resp = ResponseModel(*(np.full(n, x) for x in (0.5, 12.75, 0.01, 3.0, 3.0, 3.0)))
+    v = np.array([20.0, 23.0, 40.0, 50.0])
+    out = capped_turn_rate(resp, lim, v)
+    np.testing.assert_allclose(out.lateral_accel_mps2, np.minimum(12.75, w * v))
+    assert out.lateral_accel_mps2[0] < 12.75 and out.lateral_accel_mps2[-1] == 12.75
+    np.testing.assert_allclose(out.turn_rate_radps(v)[:2], w)
+    np.testing.assert_array_equal(out.heading_tau_s, resp.heading_tau_s)
+    np.testing.assert_array_equal(out.brake_accel_mps2, resp.brake_accel_mps2)
+
+
+def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_capped() -> None:
+    """large-12uav, sigma 1 deg, alpha 0.8, the run of seed 100009: UAV 6 slowed to 23 m/s
+    600 m from hill-07 and was sent into a 115 deg left turn the hard-threat check had passed
+    under the learned a_lat / V (32 deg/s there); flown at the 20 deg/s limit the turn was wider
+    and came to 76 m of the hill's 100 m margin (the bound's premise is 90 m). With the turn
+    rate capped (``turn_rate_cap``, the default) the same run keeps 96.8 m (whole run)."""
+    m = load_mission(LARGE, include_truth=True)
+    m = with_alpha(replace(m, params=replace(m.params, guidance="ring")), 0.8)
+    assert RingGuidance().turn_rate_cap
+    least = {}
+    for cap in (True, False):
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        assert isinstance(pipe.stage, RingGuidance)
+        pipe.stage = replace(pipe.stage, turn_rate_cap=cap)
+        log, _ = run_closed_loop(
+            m, 100009, noise_sigma_rad=np.deg2rad(1.0), steps=375, pipeline=pipe
+        )
+        assert log.hard_clearance_m is not None
+        least[cap] = float(log.hard_clearance_m[340:].min())
+        assert log.hard_incursion.sum() == 0
+    assert least[False] < 80.0, least
+    assert least[True] >= 90.0, least

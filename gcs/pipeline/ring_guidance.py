@@ -46,6 +46,9 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    threat's contour away at full speed; and any UAV held that far off its way (60 deg) by the
    soft filter takes the admissible heading nearest the way round the threat's nearer side
    (``soft_escape_side``), not the one nearest the blocked heading, which may be the far side.
+   The learned response these checks fly is the pipeline's with its turn rate a_lat / V capped
+   at the mission's turn-rate limit (``turn_rate_cap``, :func:`capped_turn_rate`): slowed near
+   a hill, a UAV otherwise passed a turn it could not fly that tight.
 
 Wind (``GuidanceInput.wind_mps``, the pipeline's estimate; None: still air): the desired
 velocity of step 4 is a ground velocity, flown as the air velocity v_des - w (heading and
@@ -64,7 +67,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
@@ -82,6 +85,21 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+
+
+def capped_turn_rate(response: ResponseModel, lim: UavLimits, v: FloatArray) -> ResponseModel:
+    """``response`` with each UAV's lateral acceleration a_lat (m/s^2) cut to w_lim V at its
+    airspeed now ``v`` (S,) m/s, w_lim the smaller magnitude of the mission's turn-rate limits
+    (rad/s): the learned model turns at a_lat / V, which at low speed exceeds the rate the
+    autopilot keeps to (large-12uav: a_lat 12.8 m/s^2 learned at ~37 m/s is 32 deg/s at
+    23 m/s against the 20 deg/s limit, so a path the hard-threat check passed turned wider
+    and came 24 m inside the 100 m margin, sigma 1 deg alpha 0.8 seed 100009). Cut at the
+    speed now, a path that accelerates through its turn is predicted to turn no faster than
+    it can."""
+    w_lim = np.minimum(np.abs(lim.turn_rate_min_radps), np.abs(lim.turn_rate_max_radps))
+    cap = w_lim * np.maximum(np.asarray(v, float), 1.0)
+    a_lat = np.minimum(response.lateral_accel_mps2, cap)
+    return replace(response, lateral_accel_mps2=a_lat)
 
 
 def ring_spacing(k: int) -> float:
@@ -133,6 +151,7 @@ class RingGuidance:
     contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
     contour_samples: int = 72  # points of that contour
     contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
+    turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -829,6 +848,8 @@ class RingGuidance:
         lim = inp.limits
         threats = inp.threats
         response = inp.response
+        if response is not None and self.turn_rate_cap:
+            response = capped_turn_rate(response, lim, v)
         n = p.shape[0]
         if wind is False:
             wind = _wind_of(inp, n)
