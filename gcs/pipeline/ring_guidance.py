@@ -67,7 +67,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
@@ -96,10 +96,13 @@ def capped_turn_rate(response: ResponseModel, lim: UavLimits, v: FloatArray) -> 
     and came 24 m inside the 100 m margin, sigma 1 deg alpha 0.8 seed 100009). Cut at the
     speed now, a path that accelerates through its turn is predicted to turn no faster than
     it can."""
-    w_lim = np.minimum(np.abs(lim.turn_rate_min_radps), np.abs(lim.turn_rate_max_radps))
-    cap = w_lim * np.maximum(np.asarray(v, float), 1.0)
-    a_lat = np.minimum(response.lateral_accel_mps2, cap)
-    return replace(response, lateral_accel_mps2=a_lat)
+    w_lim = np.minimum(-lim.turn_rate_min_radps, lim.turn_rate_max_radps)
+    a_lat = np.minimum(response.lateral_accel_mps2, w_lim * np.maximum(v, 1.0))
+    r = response
+    return ResponseModel(
+        r.heading_tau_s, a_lat, r.speed_tau_s, r.accel_up_mps2, r.accel_down_mps2,
+        r.brake_accel_mps2,
+    )  # fmt: skip
 
 
 def ring_spacing(k: int) -> float:
