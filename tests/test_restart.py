@@ -4,6 +4,7 @@ UAVs stay with their targets."""
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
@@ -112,6 +113,120 @@ def test_checkpoint_older_than_the_fleet_clock_is_dropped(tmp_path: Path, missio
     b.daemon.link.close()
 
 
+def _feed_step(b: Any) -> None:
+    """One step's heartbeats, telemetry and scans of every UAV at ``b.t`` into the bench's
+    daemon, with no loop turn after them (a backlog: the next ``advance`` finds them all)."""
+    from support import gpi, heartbeat
+
+    from gcs.dialect import mavlink as mav
+    from gcs.link import encode_bearing_scan
+
+    for i, u in enumerate(b.mission.uavs):
+        p = np.asarray(u.position_m, float) + [30.0 * b.t, 0.0, 0.0]
+        assert b.feed(heartbeat(), u.sysid) is None
+        assert b.feed(gpi(b.frame, b.t, p), u.sysid) is None
+        for m in encode_bearing_scan(
+            mav, int(round(b.t * 1e6)), b.seq, [0.3 + i], [-0.05], [0.02], [0.02]
+        ):
+            assert b.feed(m, u.sysid, 191) is None
+    b.seq += 1
+    b.t += b.mission.params.dt_s
+
+
+def _bench(mission: Mission, out_dir: Path | None = None, **cfg: Any) -> Any:
+    from test_hostile_link import Bench
+
+    b = Bench(mission)
+    b.daemon.link.close()
+    link = open_link("udpin:127.0.0.1:0", 255, 190)
+    conf = DaemonConfig(
+        mavlink_url="udpin",
+        scan_timeout_s=0.05,
+        future_s=60.0,
+        out_dir=None if out_dir is None else str(out_dir),
+        **cfg,
+    )
+    b.daemon = Daemon(mission, conf, link)
+    return b
+
+
+@pytest.mark.parametrize("backlog_steps", [2, None], ids=["skipped", "stepped_through"])
+def test_a_backlog_read_in_one_turn_steps_only_its_newest_steps(
+    mission: Mission, backlog_steps: int | None, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Six steps' reports read in one turn: the three newest are stepped (backlog_steps 2: the
+    newest and the two before it), the three older are skipped, counted and said at WARNING;
+    two in one turn (a late bucket and the next) are both stepped. ``None``: every one stepped
+    (the daemon before this: 6 steps in one turn, each replaced by the next at once)."""
+    b = _bench(mission, backlog_steps=backlog_steps)
+    try:
+        dt = mission.params.dt_s
+        for _ in range(3):
+            assert b.fly_step() == 1
+        for _ in range(2):  # two steps in one turn: nothing skipped
+            _feed_step(b)
+        n = len(b.daemon.log)
+        b.daemon.advance(b.wall)
+        assert len(b.daemon.log) == n + 2
+        assert b.daemon.events["stale_steps_skipped"] == 0
+        t_first = b.t
+        for _ in range(6):
+            _feed_step(b)
+        n = len(b.daemon.log)
+        with caplog.at_level(logging.WARNING, logger="gcs.daemon.runner"):
+            b.daemon.advance(b.wall)
+        t = np.asarray(b.daemon.log.rows["time_s"])
+        if backlog_steps is None:
+            assert len(b.daemon.log) == n + 6
+            assert b.daemon.events["stale_steps_skipped"] == 0
+            return
+        assert len(b.daemon.log) == n + 3
+        assert b.daemon.events["stale_steps_skipped"] == 3
+        np.testing.assert_allclose(t[-3:], t_first + dt * np.arange(3, 6), atol=1e-3)
+        said = [r for r in caplog.records if "stale steps" in r.getMessage()]
+        assert len(said) == 1 and said[0].levelno == logging.WARNING
+        assert said[0].getMessage().startswith("skipped 3 stale steps"), said[0].getMessage()
+        # the fleet is commanded from the newest step on, as ever
+        assert b.fly_step() == 1
+    finally:
+        b.daemon.link.close()
+
+
+def test_restart_hears_the_fleet_at_its_first_report_and_skips_the_backlog(
+    tmp_path: Path, mission: Mission
+) -> None:
+    """A restarted daemon that finds seven steps' reports waiting (the fleet flew on while it
+    started): ``first_heard_s`` is the mission time of the first of them (not the newest
+    report's, which made the restart look commanded within a step of hearing), the four older
+    are skipped (``skipped_steps``), the first step is the third newest."""
+    dt = mission.params.dt_s
+    b = _bench(mission, tmp_path)
+    for _ in range(4):
+        assert b.fly_step() == 1
+    t_ck = float(b.daemon.log.rows["time_s"][-1])
+    b.daemon.close()  # the checkpoint of the last step stays (the mission is not flown)
+    b2 = _bench(mission, tmp_path)
+    b2.t, b2.seq = b.t + 5 * dt, b.seq + 5  # flown unheard while the daemon was down
+    b2.daemon, b = b2.daemon, b2
+    try:
+        assert b.daemon.restart is not None
+        assert b.daemon.restart["checkpoint_s"] == pytest.approx(t_ck, abs=1e-5)
+        t_first = b.t
+        for _ in range(7):
+            _feed_step(b)
+        b.daemon.advance(b.wall)
+        r = b.daemon.restart
+        assert r is not None
+        assert r["first_heard_s"] == pytest.approx(t_first, abs=1e-3), r
+        assert r["skipped_steps"] == 4, r
+        assert r["first_step_s"] == pytest.approx(t_first + 4 * dt, abs=1e-3), r
+        assert len(b.daemon.log) == 4 + 3
+        # commanded within 3 steps of hearing, the skipped backlog apart
+        assert r["first_step_s"] - r["first_heard_s"] - r["skipped_steps"] * dt <= 3 * dt, r
+    finally:
+        b.daemon.close()
+
+
 def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
     """kill -9 at mission time 60 s, the same command again: it resumes from the checkpoint and
     commands within 3 steps of hearing the fleet again. The emulator runs in lockstep (as SITL
@@ -177,8 +292,11 @@ def test_kill_9_and_restart_resumes_within_3_steps(tmp_path: Path) -> None:
     assert len(restarts) == 1
     r = restarts[0]
     assert abs(r["checkpoint_s"] - t_kill) <= 3.0
-    # commanded again within 3 steps of the vehicles' clock when the daemon heard them again
-    assert r["first_step_s"] - r["first_heard_s"] <= 3 * 3.0 + 1e-6, r
+    # commanded again within 3 steps of the vehicles' clock when the daemon first heard them
+    # again (their first report: a backlog the restart found in the socket is older than its
+    # newest report), the stale backlog it skipped apart (Daemon._ready_buckets)
+    assert r["first_heard_s"] <= r["first_step_s"], r
+    assert r["first_step_s"] - r["first_heard_s"] - 3.0 * r["skipped_steps"] <= 3 * 3.0 + 1e-6, r
     t = np.asarray(arrays["time_s"])
     assert np.all(np.diff(t) > 0)  # one log, in time order, across the restart
     assert t[-1] == pytest.approx(dur, abs=0.05)  # mission clock: the mapped fleet clock

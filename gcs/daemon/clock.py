@@ -78,6 +78,7 @@ class VehicleClock:
     newest_tau: float | None = None
     newest_g: float = -math.inf
     first_g: float | None = None
+    first_tau: float | None = None  # the first stamp taken (its own clock, s): when first heard
     back: list[tuple[float, float]] = field(default_factory=list)  # reboot candidates (tau, g)
     delta: float | None = None  # tau - F
     source: str | None = None  # "timesync" | "arrival"
@@ -93,6 +94,7 @@ class VehicleClock:
         self.ts.clear()
         self.newest_tau = None
         self.newest_g = -math.inf
+        self.first_tau = None
         self._rate_cache = None
         self._rel_cache = None
         self.back = []
@@ -286,6 +288,8 @@ class FleetClock:
         if not accept:
             return None
         c.arrivals.append((g, tau))
+        if c.first_tau is None:
+            c.first_tau = tau
         if c.newest_tau is None or tau > c.newest_tau:
             c.newest_tau, c.newest_g = tau, g
         self._update(sysid, g)
@@ -452,6 +456,18 @@ class FleetClock:
         """Fleet time of ``sysid``'s clock reading ``tau`` (None: not synchronised)."""
         d = self.delta(sysid)
         return None if d is None else tau - d
+
+    def first_heard(self, sysids: set[int] | None = None) -> float | None:
+        """Fleet time of the earliest stamp taken from the vehicles ``sysids`` (None: all)
+        that are synchronised now (None: none is): when the daemon first heard the fleet, as
+        the fleet's own clock dated it (a backlog read in one turn: its oldest report, not the
+        consensus after it)."""
+        vals = [
+            c.first_tau - c.delta
+            for s, c in self.clocks.items()
+            if (sysids is None or s in sysids) and c.first_tau is not None and c.delta is not None
+        ]
+        return min(vals) if vals else None
 
     def to_vehicle(self, sysid: int, f: float) -> float | None:
         """``sysid``'s clock reading at fleet time ``f`` (None: not synchronised)."""

@@ -85,7 +85,12 @@ class Resume:
         if deltas is None:  # a checkpoint without a clock map: its times were the vehicles'
             deltas = {str(int(u.sysid)): 0.0 for u in self.mission.uavs}
         self.restarts = [r for r in ck.extra.get("restarts", []) if isinstance(r, dict)]
-        self.restart = {"checkpoint_s": t_ck, "steps": ck.steps, "first_step_s": None}
+        self.restart = {
+            "checkpoint_s": t_ck,
+            "steps": ck.steps,
+            "first_step_s": None,
+            "skipped_steps": 0,  # stale backlog skipped before the first step (Daemon.advance)
+        }
         self.pending = True
         log.info("resuming from checkpoint: step %d, t=%.1f s", ck.steps, t_ck)
         return Resumed(
@@ -99,13 +104,18 @@ class Resume:
             log_rows=ck.log_rows,
         )
 
-    def check(self, mission_now_s: float) -> bool:
+    def check(self, mission_now_s: float, heard_s: float | None = None) -> bool:
         """True when the vehicles' clock (mission time ``mission_now_s`` as mapped) is older
-        than the checkpoint: the fleet restarted, the checkpoint is to be dropped."""
+        than the checkpoint: the fleet restarted, the checkpoint is to be dropped.
+        ``heard_s``: the mission time of the first report heard since the restart (default
+        ``mission_now_s``), kept as ``first_heard_s`` the first time."""
         if self.restart is None:
             return False
         if self.restart.get("first_heard_s") is None:
-            self.restart["first_heard_s"] = mission_now_s  # the vehicles' clock when heard again
+            # the vehicles' clock when heard again: the first report's, not the newest one's
+            # (a backlog read in one turn is older than the consensus after it)
+            heard = mission_now_s if heard_s is None else min(heard_s, mission_now_s)
+            self.restart["first_heard_s"] = heard
         t_ck = float(self.restart["checkpoint_s"])
         if mission_now_s >= t_ck - self.mission.params.dt_s:
             return False
@@ -118,6 +128,11 @@ class Resume:
         self.restart = None
         self.pending = False
         return True
+
+    def skipped(self, n: int) -> None:
+        """``n`` stale buckets were skipped before the first step after resuming."""
+        if self.restart is not None and self.pending:
+            self.restart["skipped_steps"] = int(self.restart.get("skipped_steps", 0)) + int(n)
 
     def first_step(self, t_s: float) -> None:
         """The first step after resuming ran at mission time ``t_s``."""

@@ -154,6 +154,9 @@ class DaemonConfig:
     # but each turn's own work (select, marks, advance: ~25 us) makes a busy or loaded daemon
     # fall behind the fleet's burst, and arrival-to-setpoint (latency + rx_queue_ms) grows
     turn_datagrams: int | None = None
+    # of the buckets ready in one turn, those more than this many steps older than the newest
+    # are a stale backlog, skipped (Daemon._ready_buckets; None: step every one)
+    backlog_steps: int | None = 2
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -401,9 +404,8 @@ class Daemon:
         if self.resume is not None and self.resume.pending:
             self._check_resume(now)
         self.gatherer.poll(now)
-        while not self.finished:
-            bucket = self.gatherer.ready(now)
-            if bucket is None:
+        for bucket in self._ready_buckets(now):
+            if self.finished:
                 break
             try:
                 self.step(bucket, now)
@@ -447,6 +449,40 @@ class Daemon:
                     uav=o.name,
                 )
                 self.link.send(cmd_engage(o.autopilot, o.sysid, 1))
+
+    def _ready_buckets(self, now: float) -> list[Bucket]:
+        """The buckets to step this turn, oldest first: every one the gatherer lets out now,
+        less the **stale backlog**, the ones more than ``backlog_steps`` steps (dt each) older
+        than the newest of them. Those pile up only when the daemon read many steps' reports in
+        one turn (a restart that found the socket full, a stalled loop): stepping them would
+        send setpoints the next step of the same turn replaces at once, on stale data. They are
+        counted (``events["stale_steps_skipped"]``) and said at WARNING with how many; the
+        newest steps go on at once. In steady flight a turn lets out one bucket, or an
+        incomplete one and the next (a lost datagram): both are stepped, nothing is lost."""
+        got: list[Bucket] = []
+        while (b := self.gatherer.ready(now)) is not None:
+            got.append(b)
+        n_max = self.cfg.backlog_steps
+        if n_max is None or len(got) <= n_max + 1:
+            return got
+        keep_from = got[-1].time_s - n_max * self.mission.params.dt_s - self.gatherer.tol_s
+        stale = [b for b in got if b.time_s < keep_from]
+        if not stale:
+            return got
+        epoch = stale[0].time_s if self.epoch_f is None else self.epoch_f
+        self.events["stale_steps_skipped"] += len(stale)
+        if self.resume is not None and self.resume.pending:
+            self.resume.skipped(len(stale))
+        log.warning(
+            "skipped %d stale steps (t=%.1f..%.1f s) of a backlog read in one turn: stepping "
+            "the newest (t=%.1f s)",
+            len(stale),
+            stale[0].time_s - epoch,
+            stale[-1].time_s - epoch,
+            got[-1].time_s - epoch,
+            extra={"t_s": float(got[-1].time_s - epoch), "skipped": len(stale)},
+        )
+        return got[len(stale) :]
 
     def rejections(self) -> dict[str, int]:
         """Every refused input by reason: the link's frame checks and the daemon's own."""
@@ -637,7 +673,8 @@ class Daemon:
         f = self.registry.fleet_clock_s(now)
         if f is None or self.epoch_f is None:
             return
-        if not self.resume.check(f - self.epoch_f):
+        heard = self.registry.clock.first_heard({v.sysid for v in self.registry.online(now)})
+        if not self.resume.check(f - self.epoch_f, None if heard is None else heard - self.epoch_f):
             return
         self.events["checkpoint_dropped"] += 1
         self.pipeline = Pipeline(self.mission)
