@@ -90,6 +90,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
 from gcs.link.foreign import is_public, unknown_msg_id  # noqa: E402
+from gcs.link.frame_pack import pack_frame  # noqa: E402
 from gcs.link.ground_clock import GroundClock  # noqa: E402
 from gcs.link.ports import claim_udp_port, keep_udp_port  # noqa: E402
 from gcs.link.signing import ChallengeLimiter, SigningMAVLink, TimestampStore  # noqa: E402
@@ -687,7 +688,9 @@ class Link:
         sequence number moves on."""
         if self.mav.signing.sign_outgoing and self.mav.signing.secret_key is not None:
             self.mav.stamp_outgoing()  # follows the wall clock (shared by every packer)
-        buf = bytes(msg.pack(packer))
+        buf = pack_frame(msg, packer)  # the same bytes, without pymavlink's objects
+        if buf is None:
+            buf = bytes(msg.pack(packer))
         packer.seq = (packer.seq + 1) % 256
         packer.total_packets_sent += 1
         packer.total_bytes_sent += len(buf)
