@@ -21,6 +21,7 @@ from typing import Any
 from gcs.daemon.scans import ScanGatherer
 from gcs.daemon.setpoints import SetpointSender
 from gcs.daemon.vehicles import TAKEN, Event, Taken, VehicleRegistry
+from gcs.dialect import mavlink as mav
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +36,30 @@ class Dispatched:
     event: Event | None = None
     time_request: int | None = None  # ts1 (ns) of the vehicle's own TIMESYNC request
     ack: tuple[int, int] | None = None  # (command, result) of a COMMAND_ACK
+
+
+# telemetry the daemon only counts as "heard" (gcs.daemon.vehicles: no state a step reads)
+STATUS_ONLY = frozenset({"ATTITUDE", "SYS_STATUS", "EXTENDED_SYS_STATE"})
+_SENSOR_HEARTBEAT_COMPONENTS = frozenset(range(2, 256))  # not the autopilot (component 1)
+
+
+def after_step(msg: MAVLinkMessage) -> bool:
+    """Whether ``msg`` may wait until the steps of its loop turn have run: nothing a step reads
+    changes with it. A TIMESYNC reply (``tc1`` != 0: the clock fit, ~250 us, moves the clock map
+    by microseconds; this turn's step keeps the map it had), the status-only telemetry
+    (:data:`STATUS_ONLY`) and a HEARTBEAT of a component that is not the autopilot (the bearing
+    sensor's). Not: the vehicles' own TIMESYNC requests (answered at once, their round trip
+    counts), the autopilot's HEARTBEAT (its mode decides who is commanded), COMMAND_ACKs,
+    telemetry, scans."""
+    t = msg.get_type()
+    if t == "TIMESYNC":
+        return int(msg.tc1) != 0
+    if t == "HEARTBEAT":
+        return (
+            int(msg.get_srcComponent()) in _SENSOR_HEARTBEAT_COMPONENTS
+            and int(msg.type) != mav.MAV_TYPE_GCS
+        )
+    return t in STATUS_ONLY
 
 
 def src_system(msg: MAVLinkMessage) -> int | None:
@@ -102,4 +127,4 @@ class Dispatcher:
         return Dispatched(taken.refused, taken.event, taken.time_request)
 
 
-__all__ = ["Dispatched", "Dispatcher", "src_system"]
+__all__ = ["STATUS_ONLY", "Dispatched", "Dispatcher", "after_step", "src_system"]

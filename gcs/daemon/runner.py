@@ -85,7 +85,7 @@ from math import nan
 from pathlib import Path
 from typing import IO, Any
 
-from gcs.daemon.dispatch import Dispatched, Dispatcher, src_system
+from gcs.daemon.dispatch import Dispatched, Dispatcher, after_step, src_system
 from gcs.daemon.engage import Engager
 from gcs.daemon.gc_policy import IdleCollector
 from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
@@ -157,6 +157,9 @@ class DaemonConfig:
     # of the buckets ready in one turn, those more than this many steps older than the newest
     # are a stale backlog, skipped (Daemon._ready_buckets; None: step every one)
     backlog_steps: int | None = 2
+    # a loop turn's TIMESYNC replies and status-only telemetry are dispatched after the turn's
+    # steps (Daemon.dispatch, in_turn; gcs.daemon.dispatch.after_step), not before them
+    defer_bookkeeping: bool = True
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -239,6 +242,8 @@ class Daemon:
             raise ValueError(f"gc_policy: expected 'idle' or 'auto', got {config.gc_policy!r}")
         self.collector = IdleCollector()  # started by run() with gc_policy "idle"
         self._steps_in_turn = 0
+        # a turn's messages no step reads, dispatched after its steps (Daemon.dispatch)
+        self._deferred: list[tuple[MAVLinkMessage, float]] = []
         self._next_hb = -math.inf
         self._t_last = 0.0
         self.last_output: StepOutput | None = None
@@ -327,13 +332,14 @@ class Daemon:
         now = self.clock.now() if self._link_ticks else self.clock.tick()
         ph.read_done(now, self.clock.read(), len(msgs), getattr(self.link, "last_rx_kernel", nan))
         for msg in msgs:
-            self.dispatch(msg, now)
+            self.dispatch(msg, now, in_turn=True)
         ph.dispatch_done(self.clock.read())
         self._steps_in_turn = 0
         try:
             self.advance(now)
         finally:
             ph.reset_turn()
+            self.dispatch_deferred()
         # garbage collected after the turn's steps went out (gcs.daemon.gc_policy)
         if self._steps_in_turn:
             self.collector.after_step(now)
@@ -348,12 +354,34 @@ class Daemon:
             self.dispatch(msg, now)
         return len(msgs)
 
-    def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
+    def dispatch(self, msg: MAVLinkMessage, now: float, in_turn: bool = False) -> str | None:
         """Take or refuse one decoded message; returns the reason it was refused (None: taken).
-        See :mod:`gcs.daemon.dispatch`; the daemon acts on what it returns."""
+        See :mod:`gcs.daemon.dispatch`; the daemon acts on what it returns.
+
+        ``in_turn`` (a loop turn's messages, :meth:`poll_once` and the replay): a message no
+        step reads (:func:`gcs.daemon.dispatch.after_step`: a TIMESYNC reply, whose clock fit
+        costs ~250 us, and the status-only telemetry) is queued and dispatched by
+        :meth:`dispatch_deferred` at the end of the turn, after its steps' setpoints left, at
+        the same ground time ``now`` (returns None for it). Its sender counts as heard at once,
+        but for a TIMESYNC reply (heard when the clock takes it, at the turn's end)."""
+        if in_turn and self.cfg.defer_bookkeeping and after_step(msg):
+            if msg.get_type() != "TIMESYNC":  # a reply counts as heard once it is taken
+                v = self.registry.by_sysid.get(int(msg.get_srcSystem()))
+                if v is not None:
+                    v.last_heard_wall = now
+            self._deferred.append((msg, now))
+            return None
         d = self.dispatcher.dispatch(msg, now)
         self._act_on(msg, d, now)
         return d.reason
+
+    def dispatch_deferred(self) -> int:
+        """Dispatch the messages :meth:`dispatch` queued (``in_turn``), in their order, each at
+        its own turn's ground time; returns how many."""
+        queued, self._deferred = self._deferred, []
+        for msg, now in queued:
+            self._act_on(msg, self.dispatcher.dispatch(msg, now), now)
+        return len(queued)
 
     def _act_on(self, msg: MAVLinkMessage, d: Dispatched, now: float) -> None:
         if d.reason == "unknown_system":

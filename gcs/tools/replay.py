@@ -208,8 +208,9 @@ def replay(
         now = clock.set_stamp(stamp)
         for msg in turn:
             if int(msg.get_srcSystem()) != gcs_sysid:
-                daemon.dispatch(msg, now)
+                daemon.dispatch(msg, now, in_turn=True)  # as the loop turn did
         daemon.advance(now)
+        daemon.dispatch_deferred()
         step = len(daemon.log) - 1
         if step < 0:
             n_sent = len(link.sent)
