@@ -11,7 +11,8 @@ steps); each step turn's time is the **minimum over the repeats** (what the mach
 added is filtered out), from the turn's first frame to the end of its ``advance`` (the steps'
 setpoints sent): the part of report-to-setpoint the daemon's own code decides (no socket wait,
 no ``recvmsg``). Printed: p50 / p99 / max of those, and of ``feed``, ``dispatch``, ``advance``,
-and of each turn's last step's ``build``, ``pipeline``, ``send`` (:mod:`gcs.daemon.phases`), over
+and of each turn's last step's ``build``, ``pipeline``, ``send`` (:mod:`gcs.daemon.phases`, the
+thread's CPU time: the replay's ground clock stands still within a turn), over
 the step turns after the first ``--skip`` (start-up: the first steps set up the tracks).
 Python's garbage collector falls on the same turns in every replay (the same allocations), so
 the minimum does not filter it: ``--no-gc`` times with it off (collected between replays).
@@ -83,8 +84,9 @@ def replay_once(mission: Any, turns: list[tuple[int, list[bytes]]], offset: int)
             t3 = time.perf_counter()
             if deferred:
                 d.dispatch_deferred()
-            if len(d.log) > n:  # the last step's build / pipeline / send (gcs.daemon.phases)
-                ph = np.asarray(d.log.rows["phase_ms"][-1], float) * 1e-3
+            if len(d.log) > n:  # the last step's build / pipeline / send, thread CPU (the
+                # replay's ground clock stands still within a turn: its wall phases are 0)
+                ph = np.asarray(d.log.rows["phase_cpu_ms"][-1], float) * 1e-3
                 rows.append((t3 - t0, t1 - t0, t2 - t1, t3 - t2, ph[4], ph[5], ph[6]))
             try:
                 while True:
