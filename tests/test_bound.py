@@ -279,3 +279,105 @@ def test_evaluate_prints_the_distance_to_the_bound(capsys: pytest.CaptureFixture
     assert row["bound_gap"]["pttr"] >= -1e-9
     assert row["bound_gap"]["standoff_error_m"] >= -1e-9
     assert row["bound_gap"]["aasd_rad"] >= -1e-9
+
+
+# ---- (g): the heading-augmented bound and the flyable witness ---------------------------------
+
+
+def test_heading_reach_holds_every_flyable_path() -> None:
+    """(g): 300 random paths of the kinematic model (airspeed in [v_min, v_max], turn rate and
+    acceleration drawn within the limits every 0.5 s, a third at full turn rate, a quarter at
+    v_min, a steady wind on top), integrated at 10 ms: every step's move from (cell, heading
+    bin) to (cell, bin) is one the relaxation allows; and it is a real restriction: no hovering
+    in a cell, no reversal in one step, no step longer than v_max dt + the cells."""
+    from gcs.tools.bound_heading import heading_model, step_allowed
+
+    deg = math.pi / 180.0
+    g, dt, v_lo, v_hi, om = 25.0, 3.0, 20.0, 50.0, 20.0 * deg
+    wind = (4.0, -3.0)
+    hm = heading_model(g, dt, v_lo, v_hi, om, 24, wind)
+    rng = np.random.default_rng(11)
+    n, h, k_steps = 300, 0.01, 12
+    psi = rng.uniform(-np.pi, np.pi, n)
+    v = rng.uniform(v_lo, v_hi, n)
+    x = rng.uniform(-g, g, (n, 2))
+    per, hold = int(round(dt / h)), int(round(0.5 / h))
+    pts, heads = [x.copy()], [psi.copy()]
+    for i in range(per * k_steps):
+        if i % hold == 0:
+            w = rng.uniform(-om, om, n)
+            w[: n // 3] = om * rng.choice([-1.0, 1.0], n // 3)
+            acc = rng.uniform(-3.0, 3.0, n)
+            acc[n // 3 : n // 3 + n // 4] = -3.0  # down to v_min and held there
+        v = np.clip(v + acc * h, v_lo, v_hi)
+        psi = psi + w * h
+        x = x + h * (v[:, None] * np.stack([np.cos(psi), np.sin(psi)], -1) + wind)
+        if (i + 1) % per == 0:
+            pts.append(x.copy())
+            heads.append(psi.copy())
+    cells = [np.floor(p / g + 0.5).astype(int) for p in pts]
+    bins = [np.array([hm.bin_of(float(a)) for a in b]) for b in heads]
+    checked = 0
+    for k in range(k_steps):
+        for s in range(n):
+            di, dj = cells[k + 1][s] - cells[k][s]
+            assert step_allowed(hm, int(bins[k][s]), int(bins[k + 1][s]), int(di), int(dj)), (k, s)
+            checked += 1
+    assert checked == n * k_steps
+    still = heading_model(g, dt, v_lo, v_hi, om, 24)
+    assert not step_allowed(still, 0, 0, 0, 0)  # v_min: no hovering
+    assert not step_allowed(still, 0, 12, 0, 0) and not step_allowed(still, 0, 12, -4, 0)
+    assert not step_allowed(still, 0, 0, -3, 0)  # no step backwards
+    assert step_allowed(still, 0, 0, 6, 0) and not step_allowed(still, 0, 0, 8, 0)
+
+
+def _orbit(guidance: str) -> Mission:
+    """A stopped target, R_sf 30 m (1.8 R_sf = 54 m), one UAV 150 m west of it heading east at
+    20 m/s with turn rate 5 deg/s and acceleration 0.3 m/s^2 (its least turn radius, 229 m,
+    is over four times the PTTR radius)."""
+    from dataclasses import replace
+
+    m = small_mission(guidance, [(-150.0, 0.0, 500.0)], [(0.0, 0.0)], standoff_m=30.0)
+    deg = math.pi / 180.0
+    u = replace(
+        m.uavs[0],
+        speed_mps=20.0,
+        turn_rate_min_radps=-5.0 * deg,
+        turn_rate_max_radps=5.0 * deg,
+        accel_min_mps2=-0.3,
+        accel_max_mps2=0.3,
+    )
+    return replace(m, uavs=(u,))
+
+
+def test_turn_limit_binds_about_a_stopped_target() -> None:
+    """A case where the turn limit provably binds: with r = 54 m, f(t) = |x - T|^2 has f'' =
+    2 (|x'|^2 + (x - T) . x'') >= 2 (v^2 - r (|v'| + v omega)) >= 579 m^2/s^2 while the UAV is
+    within r (v >= 20 m/s, |v'| <= 0.3, omega = 5 deg/s; the bracket grows with v), so f,
+    convex there, spans at least 579 T^2 / 8 over T seconds inside: no flyable path stays in
+    for more than 6.4 s (3 steps) at a time. The disc bound (a) counts 95 of 100 steps in (the
+    start reach (c) alone costs 5); the heading bound (g) (72 bins, a 400 m window: measured
+    37) is far below it; both laws' runs (1 and 10) and the flyable witness (checked flyable
+    here: speeds, turn rates and accelerations within the limits) are at or under it."""
+    from gcs.tools.bound_flyable import flyable_witness
+
+    k_steps = 100
+    logs = [_still_run(_orbit(g), k_steps) for g in ("ring", "paper")]
+    m = _orbit("ring")
+    disc = compute_bound(m, logs[0], 50.0, fine_m=12.5, window_m=400.0)
+    head = compute_bound(m, logs[0], 50.0, fine_m=12.5, window_m=400.0, heading_bins=72)
+    assert disc.pttr == pytest.approx(0.95)
+    assert head.pttr <= 0.45 and head.heading_bins == 72
+    for log in logs:
+        assert pttr(log) <= head.pttr + 1e-9
+    fw = flyable_witness(m, logs[0], 12.5)
+    assert fw.clear  # no hills: nothing to hit
+    assert 0.0 < fw.pttr <= head.pttr + 1e-9
+    u = m.uavs[0]
+    dt = m.params.dt_s
+    assert fw.speeds_mps.min() >= u.speed_min_mps - 1e-9
+    assert fw.speeds_mps.max() <= u.speed_max_mps + 1e-9
+    assert np.abs(np.diff(fw.headings_rad, axis=0)).max() <= u.turn_rate_max_radps * dt + 1e-9
+    assert np.abs(np.diff(fw.speeds_mps, axis=0)).max() <= u.accel_max_mps2 * dt + 1e-9
+    step = np.hypot(*np.diff(fw.paths_m[:, 0], axis=0).T)
+    assert step.min() >= u.speed_min_mps * dt * math.cos(u.turn_rate_max_radps * dt / 2) - 1e-6

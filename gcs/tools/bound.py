@@ -131,6 +131,7 @@ class Bound:
     fine_m: float = math.nan  # the fine cell (= cell_m: none)
     margin_m: float = math.nan  # the hills' growth
     block: int = 1  # steps per block of (f)
+    heading_bins: int = 0  # (g): heading bins (0: off)
 
     def as_dict(self) -> dict[str, Any]:
         return dict(
@@ -146,6 +147,7 @@ class Bound:
                     "fine_m": self.fine_m,
                     "margin_m": self.margin_m,
                     "block": self.block,
+                    "heading_bins": self.heading_bins,
                 }
             )
         )
@@ -396,6 +398,8 @@ def compute_bound(
     margin_m: float | None = None,
     block: int = DEFAULT_BLOCK,
     dynamics: bool = True,
+    heading_bins: int = 0,
+    heading_window_m: float | None = None,
 ) -> Bound:
     """The bound for ``mission`` with the allocation and true target positions of ``run``.
 
@@ -405,7 +409,10 @@ def compute_bound(
     speed, heading, acceleration and turn-rate limits (else v_max in any direction);
     ``margin_m``: the hills' growth (default 0.9 of the mission's threat margin); ``block``:
     steps per block of (f). ``fine_m=cell_m, use_start=False, block=1`` is the plain one-step
-    programme of the coarse grid."""
+    programme of the coarse grid. ``heading_bins`` > 0: the heading-augmented PTTR bound (g) in
+    the fine window with that many heading bins (:mod:`gcs.tools.bound_heading`; needs the fine
+    grid and ``block`` 1), over the fine cells within ``heading_window_m`` of the target on
+    each axis (default the whole fine window; elsewhere the plain fine bound, any heading)."""
     p = mission.params
     dt = p.dt_s
     r_sf = p.standoff_m
@@ -435,6 +442,8 @@ def compute_bound(
     n_uav = mission.n_uavs
     nx, ny = grid.shape
     blocks = _blocks(k_steps, block)
+    if heading_bins and (not fine or block != 1):
+        raise ValueError("compute_bound: heading_bins needs the fine grid and block 1")
     pttr_s = np.zeros(n_uav)
     err_s = np.full(n_uav, np.nan)
     asd_s = np.full(n_uav, np.nan)
@@ -453,6 +462,23 @@ def compute_bound(
         rects_b = _reach_rects(block * step_m / g)
         rects_bf = _reach_rects(block * step_m / gf)
         pad_b = _pad(rects_bf)
+        hm = None
+        if heading_bins:
+            from gcs.tools.bound_heading import heading_model
+
+            omega = max(abs(u.turn_rate_min_radps), abs(u.turn_rate_max_radps))
+            hm = heading_model(
+                gf,
+                dt,
+                u.speed_min_mps,
+                u.speed_max_mps,
+                omega,
+                heading_bins,
+                (float(wind_v[0]), float(wind_v[1])),
+                v_gust,
+            )
+        v_h: FloatArray | None = None  # the heading bound (g) at the next anchor, on box_f
+        start_h = math.inf
 
         w_c: FloatArray | None = None  # W at the next anchor, coarse grid
         w_f: FloatArray | None = None  # W at the next anchor, on the fine box box_f
@@ -522,6 +548,22 @@ def compute_bound(
                 if sr is not None:
                     ok &= sr.ok(sub, k)
                 own_f[:, ~ok] = -np.inf
+                if hm is not None:
+                    v_h = _heading_tighten(
+                        hm,
+                        own_f,
+                        v_h if w_f is not None else None,
+                        box_f,
+                        nxt_c,
+                        (i0, i1, j0, j1),
+                        f,
+                        _scores(sub, tgt[k, a[k]], r_sf)[0],
+                        _near(sub, tgt[k, a[k]], heading_window_m),
+                    )
+                    if k == 0:
+                        sf = sub.square_dist(x0)[0] <= 0.0
+                        if sf.any():
+                            start_h = float(v_h[sf, hm.bin_of(u.heading_rad)].min())
                 new_f = own_f
                 # the coarse cells of the box: the most of their fine cells' bounds
                 blk = own_f.reshape(3, c1[0] - c0[0], f, c1[1] - c0[1], f).max(axis=(2, 4))
@@ -531,6 +573,8 @@ def compute_bound(
                 if k == 0:
                     start_f = sub.square_dist(x0)[0] <= 0.0
             w_f = new_f
+            if new_f is None:
+                v_h = None
             w_c[:, ~fwd] = -np.inf
         assert w_c is not None
         start = reach[0]
@@ -538,7 +582,7 @@ def compute_bound(
         if w_f is not None and start_f.any():
             w0 = np.minimum(w0, w_f[:, start_f].min(axis=1))
         cnt = int(valid.sum())
-        pttr_s[s] = float(w0[0]) / k_steps
+        pttr_s[s] = min(float(w0[0]), start_h) / k_steps
         if cnt:
             err_s[s] = -float(w0[1]) / cnt
             asd_s[s] = -float(w0[2]) / cnt
@@ -569,7 +613,65 @@ def compute_bound(
         fine_m=gf if fine else cell_m,
         margin_m=margin,
         block=block,
+        heading_bins=heading_bins,
     )
+
+
+def _heading_tighten(
+    hm: Any,
+    own_f: FloatArray,
+    v_next: FloatArray | None,
+    box_next: tuple[int, int, int, int],
+    w_c_next: FloatArray | None,
+    box: tuple[int, int, int, int],
+    f: int,
+    score: FloatArray,
+    near: BoolArray,
+) -> FloatArray:
+    """(g) at one step on the fine box ``box``: V_k(c, b) = ``score`` + the heading step of
+    V_k+1 (``v_next`` on ``box_next``, the coarse ``w_c_next`` elsewhere, any heading), capped
+    by the plain fine bound ``own_f[0]``, which is then lowered to the most over bins (in
+    place); only at the cells ``near`` the target that the plain bound does not rule out (the
+    rest: the plain bound, any heading). Returns V_k (P, Q, bins). :mod:`gcs.tools.bound_heading`
+    proves it."""
+    from gcs.tools.bound_heading import heading_step
+
+    i0, i1, j0, j1 = box
+    cap = own_f[0][:, :, None]
+    if w_c_next is None:  # the last step: the score alone
+        v = np.minimum(np.repeat(score[:, :, None], hm.n_bins, axis=2), cap)
+    else:
+        pad = hm.pad
+        nfx, nfy = f * w_c_next.shape[1], f * w_c_next.shape[2]
+        p0, q0, p1, q1 = i0 - pad, j0 - pad, i1 + pad, j1 + pad
+        big = np.full((p1 - p0, q1 - q0), -np.inf)
+        a0, b0_, a1, b1_ = max(p0, 0), max(q0, 0), min(p1, nfx), min(q1, nfy)
+        big[a0 - p0 : a1 - p0, b0_ - q0 : b1_ - q0] = w_c_next[0][np.arange(a0, a1) // f][
+            :, np.arange(b0_, b1_) // f
+        ]
+        nxt = np.repeat(big[:, :, None], hm.n_bins, axis=2)
+        if v_next is not None:
+            c0, c1, d0, d1 = box_next
+            u0, u1, w0, w1 = max(c0, p0), min(c1, p1), max(d0, q0), min(d1, q1)
+            if u0 < u1 and w0 < w1:
+                nxt[u0 - p0 : u1 - p0, w0 - q0 : w1 - q0] = v_next[
+                    u0 - c0 : u1 - c0, w0 - d0 : w1 - d0
+                ]
+        active = near & np.isfinite(own_f[0])
+        step: FloatArray = heading_step(hm, nxt, active)
+        v = np.minimum(score[:, :, None] + step, cap)
+    own_f[0] = v.max(axis=2)
+    return v
+
+
+def _near(sub: _Grid, t: FloatArray, within_m: float | None) -> BoolArray:
+    """Cells of ``sub`` whose centres are within ``within_m`` of t on both axes (None: all)."""
+    if within_m is None:
+        return np.ones(sub.shape, bool)
+    out: BoolArray = (np.abs(sub.xs - t[0]) <= within_m)[:, None] & (
+        np.abs(sub.ys - t[1]) <= within_m
+    )[None, :]
+    return out
 
 
 def _azimuths(dx: FloatArray, dy: FloatArray, h: float) -> BoolArray:
@@ -694,6 +796,20 @@ def register(subparsers: Any) -> None:
         help="start reach at v_max in any direction (drop the start speed, heading, "
         "acceleration and turn-rate limits of (c); to see what they cost)",
     )
+    p.add_argument(
+        "--heading-bins",
+        type=int,
+        default=0,
+        help="the heading-augmented PTTR bound (g): turn rate and minimum speed after the start "
+        "in the fine window, with this many heading bins (e.g. 24; default 0: off, it costs "
+        "minutes of CPU a mission)",
+    )
+    p.add_argument(
+        "--heading-window-m",
+        type=float,
+        default=None,
+        help="(g) only within this of the target on each axis (default: the fine window)",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the bound as JSON here")
     p.set_defaults(func=run)
 
@@ -707,11 +823,18 @@ def run(args: argparse.Namespace) -> int:
         ("--fine-m", args.fine_m, 0.0),
         ("--window-m", args.window_m, 0.0),
         ("--margin-m", args.margin_m, -1.0),
+        ("--heading-window-m", args.heading_window_m, 0.0),
     ):
         if val is not None and not (math.isfinite(val) and val > least):
             want = ">= 0" if least < 0 else "> 0"
             print(f"standoff-gcs bound: {key}: {val:g}, expected {want}", file=sys.stderr)
             return 2
+    if args.heading_bins < 0 or args.heading_bins == 1 or args.heading_bins > 720:
+        print(
+            f"standoff-gcs bound: --heading-bins: {args.heading_bins}, expected 0 or 2..720",
+            file=sys.stderr,
+        )
+        return 2
     try:
         mission = load_mission(args.mission, include_truth=True)
     except MissionError as exc:
@@ -745,6 +868,8 @@ def run(args: argparse.Namespace) -> int:
         window_m=args.window_m,
         margin_m=args.margin_m,
         dynamics=not args.no_start_state,
+        heading_bins=args.heading_bins,
+        heading_window_m=args.heading_window_m,
     )
     print(format_bound(mission.name, b))
     if args.json is not None:
@@ -760,6 +885,11 @@ def format_bound(name: str, b: Bound) -> str:
         f"targets), hills + {b.margin_m:g} m: PTTR <= {b.pttr:.3f}, "
         f"mean |d - R_sf| >= {b.standoff_error_m:.0f} m, ASD floor {b.asd_floor_m:.0f} m, "
         f"AASD >= {b.aasd_rad:.3f} rad"
+        + (
+            f" (PTTR with turn and speed limits, {b.heading_bins} heading bins)"
+            if b.heading_bins
+            else ""
+        )
     )
 
 
@@ -774,6 +904,10 @@ class Witness:
     per_uav_pttr: FloatArray  # (S,)
     paths_m: FloatArray | None  # (K, S, 2) the paths (with ``trace``), else None
     cell_m: float
+    # with ``trace``: per UAV, per step k >= 1, the score-to-go on the cell centres of boxes[k]
+    values: list[list[FloatArray]] | None = None
+    boxes: list[list[tuple[int, int, int, int]]] | None = None
+    origin_m: FloatArray | None = None  # the centre of cell (0, 0)
 
 
 def witness(
@@ -807,6 +941,8 @@ def witness(
     per = np.zeros(mission.n_uavs)
     paths = np.zeros((k_steps, mission.n_uavs, 2)) if trace else None
     org = np.array([grid.xs[0], grid.ys[0]])
+    all_hist: list[list[FloatArray]] = []
+    all_boxes: list[list[tuple[int, int, int, int]]] = []
     for s, u in enumerate(mission.uavs):
         step_m = u.speed_max_mps * dt
         if cell_m > step_m:
@@ -875,6 +1011,8 @@ def witness(
         best = float(v[first].max()) if first.any() else 0.0
         per[s] = (s0 + best) / k_steps
         if paths is not None:
+            all_hist.append(hist)
+            all_boxes.append(boxes)
             paths[:, s] = x0
             if not first.any():
                 continue
@@ -899,7 +1037,9 @@ def witness(
                 turn = np.hypot(*(off * cell_m - vel).T)
                 pick = int(np.argmin(np.where(val == val.max(), turn, np.inf)))
                 i, j = int(ii[pick]), int(jj[pick])
-    return Witness(float(np.mean(per)), per, paths, cell_m)
+    if not trace:
+        return Witness(float(np.mean(per)), per, paths, cell_m)
+    return Witness(float(np.mean(per)), per, paths, cell_m, all_hist, all_boxes, org)
 
 
 def _segment_safe(

@@ -1,0 +1,180 @@
+"""A turn- and speed-feasible witness: a real flyable path under the bound (the other side of
+the interval [witness, bound] for the airframe's own limits).
+
+:func:`gcs.tools.bound.witness` finds the best path of a strict programme with no turn or speed
+limit after the start (it can reverse at once, hover). Here each UAV *flies*, with the kinematic
+model of the mission's limits integrated every ``sub_s`` (airspeed in [v_min, v_max] changed at
+no more than the acceleration limits, heading changed at no more than the turn-rate limits,
+ground velocity v e(psi) + the steady wind), one of a set of motion primitives per step (a
+constant turn rate among ``n_turn`` across the limits and an acceleration among {a_min, 0,
+a_max}, held for dt). The primitive is chosen by the witness programme's score-to-go (cell
+centres, no start reach) at the end of a ``depth``-step look-ahead, ties to the witness path;
+one whose sub-steps come within ``buffer_m`` of a hill grown by the bound's margin is not
+flown (the flown path's clearance is measured on every sub-step: :attr:`FlyableWitness.clear`).
+So the path is flyable by construction and scored exactly at the steps: a lower estimate of the
+flyable optimum, which lies in [this, the heading bound (g)]. Frame: ENU metres, seconds,
+radians.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.metrics import PTTR_FACTOR, RunLog
+from gcs.mission import Mission
+from gcs.threats import ThreatMap
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FlyableWitness:
+    """Flown paths (see the module docstring)."""
+
+    pttr: float  # mean over UAVs of the flown paths' PTTR
+    per_uav_pttr: FloatArray  # (S,)
+    paths_m: FloatArray  # (K, S, 2) positions at the steps
+    clearance_f: float  # the most of the grown hills' F over every sub-step (< 0: clear)
+    speeds_mps: FloatArray  # (K, S) airspeed at the steps
+    headings_rad: FloatArray  # (K, S) heading at the steps (unwrapped)
+    sub_s: float  # the integration step
+
+    @property
+    def clear(self) -> bool:
+        return self.clearance_f < 0.0
+
+
+def flown_pttr(mission: Mission, run: RunLog, paths_m: FloatArray) -> FloatArray:
+    """Per-UAV PTTR (S,) of paths at the steps (K, S, 2) against the run's allocation."""
+    r = PTTR_FACTOR * mission.params.standoff_m
+    k = run.n_steps
+    a = run.assignment
+    valid = (a >= 0) & (a < run.n_targets)
+    tg = run.target_true_m[np.arange(k)[:, None], np.clip(a, 0, run.n_targets - 1), :2]
+    d = np.hypot(*(paths_m - tg).transpose(2, 0, 1))
+    out: FloatArray = ((d <= r) & valid).sum(axis=0) / k
+    return out
+
+
+def _fly(
+    x: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    w: FloatArray,
+    acc: FloatArray,
+    lim: tuple[float, float],
+    wind: FloatArray,
+    per: int,
+    h: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fly states (x (..., 2), psi, v) with turn rate w and acceleration acc held for ``per``
+    sub-steps of h s, speed clipped to ``lim``: the end states and the sub-step points
+    (..., per, 2)."""
+    pts = np.empty((*psi.shape, per, 2))
+    for i in range(per):
+        v = np.clip(v + acc * h, lim[0], lim[1])
+        psi = psi + w * h
+        x = x + h * (v[..., None] * np.stack([np.cos(psi), np.sin(psi)], -1) + wind)
+        pts[..., i, :] = x
+    return x, psi, v, pts
+
+
+def flyable_witness(
+    mission: Mission,
+    run: RunLog,
+    cell_m: float = 25.0,
+    margin_m: float | None = None,
+    depth: int = 2,
+    n_turn: int = 9,
+    buffer_m: float = 5.0,
+    sub_s: float = 0.1,
+) -> FlyableWitness:
+    """The flown paths of the module docstring for every UAV of ``mission`` with the allocation
+    of ``run``; ``margin_m`` the hills' growth (default the bound's)."""
+    from gcs.tools.bound import MARGIN_SHARE, witness
+
+    p = mission.params
+    dt = p.dt_s
+    margin = MARGIN_SHARE * p.threat_margin_m if margin_m is None else float(margin_m)
+    wit = witness(mission, run, cell_m, margin_m=margin, trace=True, dynamics=False)
+    assert wit.paths_m is not None and wit.values is not None and wit.boxes is not None
+    assert wit.origin_m is not None
+    org = wit.origin_m
+    threats = ThreatMap.from_mission(mission)
+    wind = np.asarray(mission.wind.velocity_mps, float)[:2]
+    per = max(int(round(dt / sub_s)), 1)
+    h = dt / per
+    k_steps = run.n_steps
+    r_in = PTTR_FACTOR * p.standoff_m
+    a = run.assignment
+    valid = (a >= 0) & (a < run.n_targets)
+    tg = run.target_true_m[np.arange(k_steps)[:, None], np.clip(a, 0, run.n_targets - 1), :2]
+    paths = np.zeros((k_steps, mission.n_uavs, 2))
+    speeds = np.zeros((k_steps, mission.n_uavs))
+    heads = np.zeros((k_steps, mission.n_uavs))
+    worst = -math.inf
+    for s, u in enumerate(mission.uavs):
+        w_p = np.repeat(np.linspace(u.turn_rate_min_radps, u.turn_rate_max_radps, n_turn), 3)
+        a_p = np.tile([u.accel_min_mps2, 0.0, u.accel_max_mps2], n_turn)
+        lim = (u.speed_min_mps, u.speed_max_mps)
+        z = np.asarray(u.position_m[2], float)
+        vals, boxes = wit.values[s], wit.boxes[s]
+
+        def value(k: int, e: FloatArray, vals: list[FloatArray] = vals, boxes: list = boxes) -> Any:
+            """The witness's score-to-go at step k of the cells holding points e (..., 2)."""
+            i0, i1, j0, j1 = boxes[k]
+            ij = np.rint((e - org) / cell_m).astype(np.intp)
+            ii, jj = ij[..., 0] - i0, ij[..., 1] - j0
+            inb = (ii >= 0) & (ii < i1 - i0) & (jj >= 0) & (jj < j1 - j0)
+            out = np.full(e.shape[:-1], -1e9)
+            out[inb] = vals[k][ii[inb], jj[inb]]
+            return np.where(np.isfinite(out), out, -1e9)
+
+        x = np.asarray(u.position_m[:2], float)
+        psi, v = np.asarray(u.heading_rad, float), np.asarray(np.clip(u.speed_mps, *lim), float)
+        paths[0, s], speeds[0, s], heads[0, s] = x, v, psi
+        for k in range(k_steps - 1):
+            e1, p1, v1, pts = _fly(
+                x, np.full(w_p.size, psi), np.full(w_p.size, v), w_p, a_p, lim, wind, per, h
+            )
+            score = value(k + 1, e1) - 1e-6 * np.hypot(*(e1 - wit.paths_m[k + 1, s]).T)
+            if depth >= 2 and k + 2 < k_steps:
+                e2, _, _, _ = _fly(
+                    e1[:, None],
+                    p1[:, None] + 0.0 * w_p,
+                    v1[:, None] + 0.0 * w_p,
+                    w_p[None],
+                    a_p[None],
+                    lim,
+                    wind,
+                    per,
+                    h,
+                )
+                inside = valid[k + 1, s] & (np.hypot(*(e1 - tg[k + 1, s]).T) <= r_in)
+                score = (
+                    inside
+                    + value(k + 2, e2).max(axis=1)
+                    - 1e-6 * np.hypot(*(e1 - wit.paths_m[k + 1, s]).T)
+                )
+            clear = np.full(w_p.size, -math.inf)
+            if threats.n_hard:
+                f = threats.grown_f_xy(pts, z, margin + buffer_m)  # (P, per, hills)
+                clear = f.max(axis=(1, 2))
+            safe = clear < 0.0
+            pick = (
+                int(np.argmax(np.where(safe, score, -np.inf)))
+                if safe.any()
+                else int(np.argmin(clear))
+            )
+            if threats.n_hard:
+                g = threats.grown_f_xy(pts[pick], z, margin)
+                worst = max(worst, float(g.max()))
+            x, psi, v = e1[pick], p1[pick], v1[pick]
+            paths[k + 1, s], speeds[k + 1, s], heads[k + 1, s] = x, v, psi
+    per_uav = flown_pttr(mission, run, paths)
+    return FlyableWitness(float(per_uav.mean()), per_uav, paths, worst, speeds, heads, h)
