@@ -172,6 +172,17 @@ def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> Non
         assert standoff_error_m(log) >= blocked.standoff_error_m - 1e-9
     assert w.pttr <= blocked.pttr + 1e-9
     assert b.pttr - w.pttr <= 3 / 90 + 1e-9 < plain.pttr - w.pttr
+    # (g) and the flyable witness: the runs and a flown path under the heading bound, which is
+    # no looser than the disc bound
+    from gcs.tools.bound_flyable import flyable_witness
+
+    head = compute_bound(m, logs[0], 100.0, heading_bins=24)
+    for log in logs:
+        assert pttr(log) <= head.pttr + 1e-9
+    assert head.pttr <= b.pttr + 1e-9
+    fw = flyable_witness(m, logs[0], 25.0)
+    assert fw.clear and fw.pttr <= head.pttr + 1e-9
+    assert fw.pttr >= max(pttr(log) for log in logs) - 2 / 90  # near the laws' real paths
 
 
 def test_reach_rectangles_are_the_squares_within_reach() -> None:
@@ -239,6 +250,8 @@ def test_closed_loop_never_beats_the_bound(guidance: str, noise_deg: float, seed
     assert 0.0 < b.pttr < 1.0 and b.standoff_error_m > 0.0
     if noise_deg == 0.0 and guidance == "ring":
         assert witness(m, log, 100.0).pttr <= b.pttr + 1e-9
+        head = compute_bound(m, log, 200.0, heading_bins=24)  # (g): still a bound
+        assert pttr(log) <= head.pttr + 1e-9 <= b.pttr + 2e-9
 
 
 def test_bound_cli_writes_json(tmp_path: Path) -> None:

@@ -63,6 +63,12 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     scored from both anchors at once: its best score within r steps of x_k (resp. m - r of
     x_k+m) among its own R cells is a bound from either side, so is their mean weighted
     (m - r) / m and r / m, which is separable.
+(g) heading (``heading_bins`` > 0; off by default, minutes of CPU): in the fine window the PTTR
+    part of W is refined over (cell, heading bin) with the turn-rate limit and the minimum
+    airspeed kept after the start (a reach annulus sector per step, widened by the bin and the
+    cell), capped by the plain fine W and fed back into the coarse cells; proof in
+    :mod:`gcs.tools.bound_heading`. Same premise as (c). :mod:`gcs.tools.bound_flyable` flies
+    the matching witness (a path with the minimum speed and turn rate kept).
 
 Figures (definitions of :mod:`gcs.metrics`):
 
@@ -644,7 +650,7 @@ def _heading_tighten(
         pad = hm.pad
         nfx, nfy = f * w_c_next.shape[1], f * w_c_next.shape[2]
         p0, q0, p1, q1 = i0 - pad, j0 - pad, i1 + pad, j1 + pad
-        big = np.full((p1 - p0, q1 - q0), -np.inf)
+        big = np.full((p1 - p0, q1 - q0), np.inf)  # beyond the grid: no bound (capped below)
         a0, b0_, a1, b1_ = max(p0, 0), max(q0, 0), min(p1, nfx), min(q1, nfy)
         big[a0 - p0 : a1 - p0, b0_ - q0 : b1_ - q0] = w_c_next[0][np.arange(a0, a1) // f][
             :, np.arange(b0_, b1_) // f
