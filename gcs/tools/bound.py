@@ -569,7 +569,7 @@ def compute_bound(
                     if k == 0:
                         sf = sub.square_dist(x0)[0] <= 0.0
                         if sf.any():
-                            start_h = float(v_h[sf, hm.bin_of(u.heading_rad)].min())
+                            start_h = float(v_h[hm.bin_of(u.heading_rad)][sf].min())
                 new_f = own_f
                 # the coarse cells of the box: the most of their fine cells' bounds
                 blk = own_f.reshape(3, c1[0] - c0[0], f, c1[1] - c0[1], f).max(axis=(2, 4))
@@ -638,14 +638,14 @@ def _heading_tighten(
     V_k+1 (``v_next`` on ``box_next``, the coarse ``w_c_next`` elsewhere, any heading), capped
     by the plain fine bound ``own_f[0]``, which is then lowered to the most over bins (in
     place); only at the cells ``near`` the target that the plain bound does not rule out (the
-    rest: the plain bound, any heading). Returns V_k (P, Q, bins). :mod:`gcs.tools.bound_heading`
+    rest: the plain bound, any heading). Returns V_k (bins, P, Q). :mod:`gcs.tools.bound_heading`
     proves it."""
     from gcs.tools.bound_heading import heading_step
 
     i0, i1, j0, j1 = box
-    cap = own_f[0][:, :, None]
+    cap = own_f[0][None]
     if w_c_next is None:  # the last step: the score alone
-        v = np.minimum(np.repeat(score[:, :, None], hm.n_bins, axis=2), cap)
+        v = np.minimum(np.repeat(score[None], hm.n_bins, axis=0), cap)
     else:
         pad = hm.pad
         nfx, nfy = f * w_c_next.shape[1], f * w_c_next.shape[2]
@@ -655,18 +655,18 @@ def _heading_tighten(
         big[a0 - p0 : a1 - p0, b0_ - q0 : b1_ - q0] = w_c_next[0][np.arange(a0, a1) // f][
             :, np.arange(b0_, b1_) // f
         ]
-        nxt = np.repeat(big[:, :, None], hm.n_bins, axis=2)
+        nxt = np.repeat(big[None], hm.n_bins, axis=0)
         if v_next is not None:
             c0, c1, d0, d1 = box_next
             u0, u1, w0, w1 = max(c0, p0), min(c1, p1), max(d0, q0), min(d1, q1)
             if u0 < u1 and w0 < w1:
-                nxt[u0 - p0 : u1 - p0, w0 - q0 : w1 - q0] = v_next[
-                    u0 - c0 : u1 - c0, w0 - d0 : w1 - d0
+                nxt[:, u0 - p0 : u1 - p0, w0 - q0 : w1 - q0] = v_next[
+                    :, u0 - c0 : u1 - c0, w0 - d0 : w1 - d0
                 ]
         active = near & np.isfinite(own_f[0])
         step: FloatArray = heading_step(hm, nxt, active)
-        v = np.minimum(score[:, :, None] + step, cap)
-    own_f[0] = v.max(axis=2)
+        v = np.minimum(score[None] + step, cap)
+    own_f[0] = v.max(axis=0)
     return v
 
 

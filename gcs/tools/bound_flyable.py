@@ -8,7 +8,8 @@ no more than the acceleration limits, heading changed at no more than the turn-r
 ground velocity v e(psi) + the steady wind), one of a set of motion primitives per step (a
 constant turn rate among ``n_turn`` across the limits and an acceleration among {a_min, 0,
 a_max}, held for dt). The primitive is chosen by the witness programme's score-to-go (cell
-centres, no start reach) at the end of a ``depth``-step look-ahead, ties to the witness path;
+centres, no start reach) at the end of a ``depth``-step look-ahead, ties to the nearer of the
+target's standoff ring;
 one whose sub-steps come within ``buffer_m`` of a hill grown by the bound's margin is not
 flown (the flown path's clearance is measured on every sub-step: :attr:`FlyableWitness.clear`).
 So the path is flyable by construction and scored exactly at the steps: a lower estimate of the
@@ -142,9 +143,18 @@ def flyable_witness(
             e1, p1, v1, pts = _fly(
                 x, np.full(w_p.size, psi), np.full(w_p.size, v), w_p, a_p, lim, wind, per, h
             )
-            score = value(k + 1, e1) - 1e-6 * np.hypot(*(e1 - wit.paths_m[k + 1, s]).T)
-            if depth >= 2 and k + 2 < k_steps:
-                e2, _, _, _ = _fly(
+            # ties (the score-to-go counts steps) to the nearer of the target's ring
+            tie = 1e-6 * np.maximum(np.hypot(*(e1 - tg[k + 1, s]).T) - p.standoff_m, 0.0)
+            safe = np.ones(w_p.size, bool)
+            clear = np.full(w_p.size, -math.inf)
+            if threats.n_hard:
+                clear = threats.grown_f_xy(pts, z, margin + buffer_m).max(axis=(1, 2))
+                safe = clear < 0.0
+            score = value(k + 1, e1) - tie
+            if k + 2 < k_steps:
+                # the next step's primitives from each end: a safe way on (a look-ahead, its
+                # hills checked every 0.5 s), and with depth 2 the best score-to-go after it
+                e2, _, _, pts2 = _fly(
                     e1[:, None],
                     p1[:, None] + 0.0 * w_p,
                     v1[:, None] + 0.0 * w_p,
@@ -155,17 +165,17 @@ def flyable_witness(
                     per,
                     h,
                 )
-                inside = valid[k + 1, s] & (np.hypot(*(e1 - tg[k + 1, s]).T) <= r_in)
-                score = (
-                    inside
-                    + value(k + 2, e2).max(axis=1)
-                    - 1e-6 * np.hypot(*(e1 - wit.paths_m[k + 1, s]).T)
-                )
-            clear = np.full(w_p.size, -math.inf)
-            if threats.n_hard:
-                f = threats.grown_f_xy(pts, z, margin + buffer_m)  # (P, per, hills)
-                clear = f.max(axis=(1, 2))
-            safe = clear < 0.0
+                safe2 = np.ones((w_p.size, w_p.size), bool)
+                if threats.n_hard:
+                    every = max(per // 5, 1)
+                    f2 = threats.grown_f_xy(pts2[:, :, every - 1 :: every], z, margin + buffer_m)
+                    safe2 = f2.max(axis=(2, 3)) < 0.0
+                if depth >= 2:
+                    inside = valid[k + 1, s] & (np.hypot(*(e1 - tg[k + 1, s]).T) <= r_in)
+                    v2 = np.where(safe2, value(k + 2, e2), -1e9).max(axis=1)
+                    score = inside + v2 - tie
+                if (safe & safe2.any(axis=1)).any():
+                    safe = safe & safe2.any(axis=1)
             pick = (
                 int(np.argmax(np.where(safe, score, -np.inf)))
                 if safe.any()

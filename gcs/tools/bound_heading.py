@@ -171,19 +171,13 @@ def step_allowed(model: HeadingModel, b0: int, b1: int, di: int, dj: int) -> boo
     return False
 
 
-@jit
-def _bin_max(v: FloatArray, n_near: int, out: FloatArray) -> None:  # pragma: no cover - numba
-    """out[..., b] = max of v[..., b'] over the bins b' within n_near of b (circular)."""
-    p, q, nb = v.shape
-    for i in range(p):
-        for j in range(q):
-            for b in range(nb):
-                best = -np.inf
-                for s in range(-n_near, n_near + 1):
-                    x = v[i, j, (b + s) % nb]
-                    if x > best:
-                        best = x
-                out[i, j, b] = best
+def _bin_max(v: FloatArray, n_near: int) -> FloatArray:
+    """The most of v[b'] (bins on axis 0) over the bins b' within n_near of b (circular)."""
+    out = v.copy()
+    for s in range(1, n_near + 1):
+        np.maximum(out, np.roll(v, s, axis=0), out=out)
+        np.maximum(out, np.roll(v, -s, axis=0), out=out)
+    return out
 
 
 @jit
@@ -192,37 +186,40 @@ def _offset_max(
     offsets: IntArray,
     starts: IntArray,
     pad: int,
-    active: BoolArray,
+    rows: IntArray,
     out: FloatArray,
 ) -> None:  # pragma: no cover - numba
-    """out[i, j, b] = max over o in O(b) of bm[i + pad + o_i, j + pad + o_j, b]; bm is the box
-    grown by ``pad`` cells a side, -inf beyond it; +inf (no bound) where not ``active``."""
-    ni, nj, nb = out.shape
-    for i in range(ni):
-        for j in range(nj):
-            if not active[i, j]:
-                for b in range(nb):
-                    out[i, j, b] = np.inf
-                continue
-            for b in range(nb):
-                best = -np.inf
-                for r in range(starts[b], starts[b + 1]):
-                    x = bm[i + pad + offsets[r, 0], j + pad + offsets[r, 1], b]
-                    if x > best:
-                        best = x
-                out[i, j, b] = best
+    """out[b, i, j] = max over o in O(b) of bm[b, i + pad + o_i, j + pad + o_j] (bm: the box
+    grown by ``pad`` cells a side) for j in [rows[i, 0], rows[i, 1]) (the active span of row
+    i); the rest of ``out`` is left as it is. The inner loop runs along j (contiguous)."""
+    nb = out.shape[0]
+    ni = out.shape[1]
+    for b in range(nb):
+        for r in range(starts[b], starts[b + 1]):
+            oi = offsets[r, 0] + pad
+            oj = offsets[r, 1] + pad
+            for i in range(ni):
+                j0, j1 = rows[i, 0], rows[i, 1]
+                src = bm[b, i + oi]
+                dst = out[b, i]
+                for j in range(j0, j1):
+                    x = src[j + oj]
+                    if x > dst[j]:
+                        dst[j] = x
 
 
 def heading_step(model: HeadingModel, nxt: FloatArray, active: BoolArray) -> FloatArray:
-    """max over bm in N(b0), o in O(bm), b1 in N(bm) of ``nxt``[c + o, b1] for every cell c of
-    the box and bin b0: ``nxt`` (P + 2 pad, Q + 2 pad, n_bins) is V_k+1 on the box grown by the
-    model's pad; returns (P, Q, n_bins), +inf at the cells not ``active`` (P, Q) (skipped)."""
-    nxt = np.ascontiguousarray(nxt, np.float64)
-    tmp = np.empty_like(nxt)
-    _bin_max(nxt, model.n_near, tmp)
-    p, q = nxt.shape[0] - 2 * model.pad, nxt.shape[1] - 2 * model.pad
-    a = np.empty((p, q, model.n_bins))
-    _offset_max(tmp, model.offsets, model.starts, model.pad, np.ascontiguousarray(active), a)
-    out = np.empty_like(a)
-    _bin_max(a, model.n_near, out)
+    """max over bm in N(b0), o in O(bm), b1 in N(bm) of ``nxt``[b1, c + o] for every cell c of
+    the box and bin b0: ``nxt`` (n_bins, P + 2 pad, Q + 2 pad) is V_k+1 on the box grown by the
+    model's pad; returns (n_bins, P, Q), +inf at the cells not ``active`` (P, Q)."""
+    tmp = np.ascontiguousarray(_bin_max(nxt, model.n_near))
+    p, q = nxt.shape[1] - 2 * model.pad, nxt.shape[2] - 2 * model.pad
+    rows = np.zeros((p, 2), np.intp)
+    any_r = active.any(axis=1)
+    rows[any_r, 0] = np.argmax(active[any_r], axis=1)
+    rows[any_r, 1] = q - np.argmax(active[any_r, ::-1], axis=1)
+    a = np.full((model.n_bins, p, q), -np.inf)
+    _offset_max(tmp, model.offsets, model.starts, model.pad, rows, a)
+    out = _bin_max(a, model.n_near)
+    out[:, ~active] = np.inf
     return out
