@@ -279,10 +279,12 @@ def test_bound_cli_writes_json(tmp_path: Path) -> None:
     assert main(["bound", "--mission", str(mpath), "--heading-window-m", "0"]) == 2
     out3 = tmp_path / "b3.json"
     args3 = ["bound", "--mission", str(mpath), "--run-log", str(path), "--json", str(out3)]
-    assert main([*args3, "--heading-bins", "12", "--heading-window-m", "1500"]) == 0
+    assert main([*args3, "--heading-bins", "12", "--heading-window-m", "1500", "--flyable"]) == 0
     got3 = json.loads(out3.read_text())
     assert got3["heading_bins"] == 12 and got["heading_bins"] == 0
     assert got3["pttr"] <= got["pttr"] + 1e-9
+    assert got3["flyable_clear"] and 0.0 < got3["flyable_pttr"] <= got3["pttr"] + 1e-9
+    assert "flyable_pttr" not in got
 
 
 def test_evaluate_prints_the_distance_to_the_bound(capsys: pytest.CaptureFixture[str]) -> None:

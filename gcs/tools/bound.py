@@ -816,6 +816,12 @@ def register(subparsers: Any) -> None:
         default=None,
         help="(g) only within this of the target on each axis (default: the fine window)",
     )
+    p.add_argument(
+        "--flyable",
+        action="store_true",
+        help="also fly the flyable witness (a real path with the minimum speed and turn rate: "
+        "the other side of the interval; gcs/tools/bound_flyable.py)",
+    )
     p.add_argument("--json", default=None, metavar="OUT", help="write the bound as JSON here")
     p.set_defaults(func=run)
 
@@ -878,9 +884,18 @@ def run(args: argparse.Namespace) -> int:
         heading_window_m=args.heading_window_m,
     )
     print(format_bound(mission.name, b))
+    out = b.as_dict()
+    if args.flyable:
+        from gcs.tools.bound_flyable import flyable_witness
+
+        fw = flyable_witness(mission, runlog, margin_m=args.margin_m)
+        clear = "clear of" if fw.clear else "NOT clear of"
+        print(f"  a flyable path reaches PTTR {fw.pttr:.3f} ({clear} the grown hills)")
+        out["flyable_pttr"] = fw.pttr
+        out["flyable_clear"] = fw.clear
     if args.json is not None:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(b.as_dict(), fh, indent=2, allow_nan=False)
+            json.dump(out, fh, indent=2, allow_nan=False)
             fh.write("\n")
     return 0
 
