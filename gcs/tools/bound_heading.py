@@ -16,11 +16,11 @@ omega, omega the larger turn-rate limit; the steady wind w and gusts of at most 
   |theta_bm - theta_b0| <= w_b / 2 + omega dt / 2 + w_b / 2: so bm is among N(b0) = the bins
   within omega dt / 2 + w_b of b0 (centre to centre), the end heading's bin b1 among N(bm), and
   a is in the sector S(bm) of half-angle beta = omega dt / 2 + w_b / 2 about theta_bm with r_in
-  <= |a| <= v_max dt (the turn allowance widened by the bin, as the brief asks).
+  <= |a| <= v_max dt (the turn allowance widened by the bin).
 * **Cells.** The ground step d = a + w dt + (gusts, |.| <= v_gust dt, inside a square of that
   half-side); with x in cell c and x' in cell c' (squares of side g) the centres' offset o = c'
   - c lies in d + [-g, g]^2. So o is in O(bm) = the offsets whose square (o - w dt) + [-h, h]^2
-  (h = g + v_gust dt) meets S(bm): tested exactly (:func:`_offsets`: the square clipped by the
+  (h = g + v_gust dt) meets S(bm): tested exactly (:func:`_meets`: the square clipped by the
   cone's two half-planes is a convex polygon; it meets the annulus iff its farthest vertex is
   at least r_in and its nearest point at most v_max dt).
 
@@ -30,9 +30,11 @@ maxima in turn (bins, offsets per bin, bins: :func:`heading_step`). Outside the 
 V_k+1 is the plain bound W_k+1 of the coarse cell (any heading: a bound), and V_k is also capped
 by the plain fine bound W_k(c) (the least of two bounds is a bound); the coarse cells of the
 window take the most of their fine cells' max over bins, so the tightening reaches the start.
-At step 0 the heading is the start heading's bin. PTTR only (the score's first part); |d -
-R_sf|, ASD and AASD stay the plain bound's. Frame: ENU metres, seconds, radians (math angle of
-ENU, as :class:`~gcs.mission.UavSpec` ``heading_rad``).
+Cells beyond ``heading_window_m`` of the target, and beyond the grid, take the plain bound (any
+heading), which holds for every heading. At step 0 the heading is the start heading's bin.
+PTTR only (the score's first part); |d - R_sf|, ASD and AASD stay the plain bound's. Frame:
+ENU metres, seconds, radians (math angle of ENU, as :class:`~gcs.mission.UavSpec`
+``heading_rad``).
 """
 
 from __future__ import annotations
