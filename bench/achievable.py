@@ -11,7 +11,7 @@ hill grown by the bound's margin, inside the bound's start reach; no turn or spe
 the start: a member of the set the bound relaxes to, not a following law's path) and the bound
 of ``standoff-gcs bound``. The relaxed optimum lies between the last two; their distance is the
 bound's remaining slack. With the airframe's own limits (minimum speed, turn rate) the flyable
-witness (:func:`gcs.tools.bound_flyable.flyable_witness`, a path flown with them, checked clear
+witness (:func:`gcs.tools.bound.flyable_witness`, a path flown with them, checked clear
 of the grown hills) and the heading bound (g) (``--heading-bins``) bracket the flyable optimum.
 Per-UAV steps lost (out of 1.8 R_sf) and CPU seconds of each.
 """
@@ -26,8 +26,7 @@ import numpy as np
 
 from gcs.metrics import PTTR_FACTOR, RunLog, pttr
 from gcs.mission_file import load_mission
-from gcs.tools.bound import compute_bound, true_states_run, witness
-from gcs.tools.bound_flyable import flyable_witness
+from gcs.tools.bound import compute_bound, flyable_witness, true_states_run, witness
 from gcs.tools.closed_loop import with_alpha
 
 

@@ -174,7 +174,7 @@ def test_a_detour_bound_lies_between_real_paths_and_the_plain_programme() -> Non
     assert b.pttr - w.pttr <= 3 / 90 + 1e-9 < plain.pttr - w.pttr
     # (g) and the flyable witness: the runs and a flown path under the heading bound, which is
     # no looser than the disc bound
-    from gcs.tools.bound_flyable import flyable_witness
+    from gcs.tools.bound import flyable_witness
 
     head = compute_bound(m, logs[0], 100.0, heading_bins=24)
     for log in logs:
@@ -382,7 +382,7 @@ def test_turn_limit_binds_about_a_stopped_target() -> None:
     start reach (c) alone costs 5); the heading bound (g) (72 bins, a 400 m window: measured
     37) is far below it; both laws' runs (1 and 10) and the flyable witness (checked flyable
     here: speeds, turn rates and accelerations within the limits) are at or under it."""
-    from gcs.tools.bound_flyable import flyable_witness
+    from gcs.tools.bound import flyable_witness
 
     k_steps = 100
     logs = [_still_run(_orbit(g), k_steps) for g in ("ring", "paper")]

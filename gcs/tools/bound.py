@@ -886,8 +886,6 @@ def run(args: argparse.Namespace) -> int:
     print(format_bound(mission.name, b))
     out = b.as_dict()
     if args.flyable:
-        from gcs.tools.bound_flyable import flyable_witness
-
         fw = flyable_witness(mission, runlog, margin_m=args.margin_m)
         clear = "clear of" if fw.clear else "NOT clear of"
         print(f"  a flyable path reaches PTTR {fw.pttr:.3f} ({clear} the grown hills)")
@@ -1100,3 +1098,22 @@ def path_clearance_m(mission: Mission, paths_m: FloatArray, margin_m: float) -> 
         f = threats.grown_f_xy(pts, np.asarray(u.position_m[2], float), margin_m)
         worst = max(worst, float(f.max()))
     return worst
+
+
+def flyable_witness(
+    mission: Mission,
+    run: RunLog,
+    cell_m: float = 25.0,
+    margin_m: float | None = None,
+    **fly: Any,
+) -> Any:
+    """The flyable witness (:func:`gcs.tools.bound_flyable.fly_witness`, a
+    :class:`~gcs.tools.bound_flyable.FlyableWitness`): each UAV flown with the mission's limits,
+    guided by :func:`witness`'s score-to-go on ``cell_m`` cells (no start reach: the flight
+    keeps the start state itself), hills grown by ``margin_m`` (default the bound's); ``fly``
+    goes to :func:`~gcs.tools.bound_flyable.fly_witness` (depth, n_turn, buffer_m, sub_s)."""
+    from gcs.tools.bound_flyable import fly_witness
+
+    margin = MARGIN_SHARE * mission.params.threat_margin_m if margin_m is None else float(margin_m)
+    wit = witness(mission, run, cell_m, margin_m=margin, trace=True, dynamics=False)
+    return fly_witness(mission, run, wit, margin, **fly)

@@ -85,24 +85,24 @@ def _fly(
     return x, psi, v, pts
 
 
-def flyable_witness(
+def fly_witness(
     mission: Mission,
     run: RunLog,
-    cell_m: float = 25.0,
-    margin_m: float | None = None,
+    wit: Any,
+    margin_m: float,
     depth: int = 2,
     n_turn: int = 9,
     buffer_m: float = 5.0,
     sub_s: float = 0.1,
 ) -> FlyableWitness:
     """The flown paths of the module docstring for every UAV of ``mission`` with the allocation
-    of ``run``; ``margin_m`` the hills' growth (default the bound's)."""
-    from gcs.tools.bound import MARGIN_SHARE, witness
-
+    of ``run``, guided by ``wit`` (a :class:`gcs.tools.bound.Witness` traced on cells of
+    ``wit.cell_m``, with its values); ``margin_m`` the hills' growth. Called by
+    :func:`gcs.tools.bound.flyable_witness`, which makes the witness."""
     p = mission.params
     dt = p.dt_s
-    margin = MARGIN_SHARE * p.threat_margin_m if margin_m is None else float(margin_m)
-    wit = witness(mission, run, cell_m, margin_m=margin, trace=True, dynamics=False)
+    margin = float(margin_m)
+    cell_m = float(wit.cell_m)
     assert wit.paths_m is not None and wit.values is not None and wit.boxes is not None
     assert wit.origin_m is not None
     org = wit.origin_m
