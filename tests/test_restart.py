@@ -182,7 +182,10 @@ def test_a_backlog_read_in_one_turn_steps_only_its_newest_steps(
             return
         assert len(b.daemon.log) == n + 3
         assert b.daemon.events["stale_steps_skipped"] == 3
-        np.testing.assert_allclose(t[-3:], t_first + dt * np.arange(3, 6), atol=1e-3)
+        # mission times map the vehicles' clocks through the daemon's receive clock (the bench
+        # answers no TIMESYNC), so they carry the load's few ms of jitter: 50 ms still tells
+        # steps 3 s apart
+        np.testing.assert_allclose(t[-3:], t_first + dt * np.arange(3, 6), atol=0.05)
         said = [r for r in caplog.records if "stale steps" in r.getMessage()]
         assert len(said) == 1 and said[0].levelno == logging.WARNING
         assert said[0].getMessage().startswith("skipped 3 stale steps"), said[0].getMessage()
@@ -217,9 +220,10 @@ def test_restart_hears_the_fleet_at_its_first_report_and_skips_the_backlog(
         b.daemon.advance(b.wall)
         r = b.daemon.restart
         assert r is not None
-        assert r["first_heard_s"] == pytest.approx(t_first, abs=1e-3), r
+        # mapped through the receive clock (no TIMESYNC here): a few ms of load jitter
+        assert r["first_heard_s"] == pytest.approx(t_first, abs=0.05), r
         assert r["skipped_steps"] == 4, r
-        assert r["first_step_s"] == pytest.approx(t_first + 4 * dt, abs=1e-3), r
+        assert r["first_step_s"] == pytest.approx(t_first + 4 * dt, abs=0.05), r
         assert len(b.daemon.log) == 4 + 3
         # commanded within 3 steps of hearing, the skipped backlog apart
         assert r["first_step_s"] - r["first_heard_s"] - r["skipped_steps"] * dt <= 3 * dt, r
