@@ -362,9 +362,59 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
              "_narrow", "_mid_step", "_wants", "_around", "_plan_rows", "_fly_rows",
-             "_chosen", "_filters", "_mid_plan")  # fmt: skip
+             "_chosen", "_filters", "_mid_plan", "_command", "_hard_pen", "_arange")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)
     run_closed_loop(m, 0, noise_sigma_rad=math.radians(1.0), steps=60)
     assert [len(d.signatures) for d in dispatchers] == before
+
+
+@pytest.mark.parametrize("variant", ["as flown", "wind", "in a hill", "by air defences"])
+def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
+    recorded: list[tuple[RingGuidance, GuidanceInput]],
+    variant: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """ring_kernels.command (RingGuidance._command under the learned response in one call)
+    against the piecewise kernels it fuses (reachable, wants, the hard-threat check, the soft
+    and separation filters, the choice, the escape side and the commands), every output bit
+    for bit: the recorded steps as flown, in wind, with a UAV inside a grown hill (no safe
+    heading: case 1) and with the UAVs put beside the air defences (the soft filter moving
+    headings, the escape side taken)."""
+    rng = np.random.default_rng(1)
+    escapes = []
+    escape = RingGuidance._escape_heading
+
+    def counted(*a: Any) -> Any:
+        escapes.append(1)
+        return escape(*a)
+
+    monkeypatch.setattr(RingGuidance, "_escape_heading", staticmethod(counted))
+    cases: set[int] = set()
+    for stage, inp in recorded[::2]:
+        tm = inp.threats
+        pos = inp.position_m.copy()
+        if variant == "wind":
+            inp = replace(inp, wind_mps=rng.normal(0.0, 8.0, (pos.shape[0], 2)))
+        elif variant == "in a hill":
+            pos[0] = tm.hard_center_m[rng.integers(tm.n_hard)] + rng.normal(0.0, 50.0, 3)
+        elif variant == "by air defences":
+            spot = tm.soft_center_m[rng.integers(0, tm.soft_intensity.size, pos.shape[0])]
+            ang = rng.uniform(-np.pi, np.pi, pos.shape[0])
+            pos[:, :2] = spot + rng.uniform(1500.0, 5000.0, (pos.shape[0], 1)) * np.column_stack(
+                [np.cos(ang), np.sin(ang)]
+            )
+        inp = replace(inp, position_m=pos)
+        out = []
+        for fused in (False, True):
+            monkeypatch.setattr(ring_kernels, "FUSED_COMMAND", fused)
+            out.append(stage(inp))
+        ref, got = out
+        for name in ("heading_rad", "speed_mps", "case", "dummy_m", "memory"):
+            _same(getattr(ref, name), getattr(got, name))
+        cases |= set(ref.case.tolist())
+    if variant == "in a hill":
+        assert 1 in cases
+    if variant == "by air defences":
+        assert 2 in cases and escapes

@@ -72,7 +72,13 @@ from numpy.typing import NDArray
 
 from gcs.pipeline import ring_kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
-from gcs.pipeline.case_guidance import CaseGuidance, UavLimits, closest_admissible, keep_safe
+from gcs.pipeline.case_guidance import (
+    CaseGuidance,
+    UavLimits,
+    _model_arrays,
+    closest_admissible,
+    keep_safe,
+)  # fmt: skip
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
 from gcs.pipeline.response import ResponseModel, _fractions
 from gcs.threats import ThreatMap
@@ -142,6 +148,7 @@ class RingGuidance:
         init=False, repr=False, compare=False, default_factory=dict
     )
     _plan_args: tuple[FloatArray, ...] = field(init=False, repr=False, compare=False)
+    _command_prm: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
@@ -167,6 +174,12 @@ class RingGuidance:
             np.asarray(filters, float),
         )  # fmt: skip
         object.__setattr__(self, "_plan_args", plan_args)
+        command_prm = (  # ring_kernels.command's options
+            self.dt_s, filt.max_command_rad, self.r_th_m, self.margin_m, filt.horizon_s,
+            filt.max_horizon_s, filt.sample_s, self.path_sample_s,
+            float(np.deg2rad(self.soft_turn_slow_deg)), float(self.soft_escape_side),
+        )  # fmt: skip
+        object.__setattr__(self, "_command_prm", np.asarray(command_prm, float))
         ring_kernels.warm_up()  # compiled (or loaded) now, once per process: no step compiles
 
     # ---- the stage ------------------------------------------------------------------------
@@ -836,6 +849,16 @@ class RingGuidance:
         if wind is not None:  # the ground velocity wanted, flown as an air velocity
             v_des = v_des - wind
         filt = self._filter
+        if response is not None and ring_kernels.enabled() and ring_kernels.FUSED_COMMAND:
+            # everything below in one compiled call (ring_kernels.command)
+            return ring_kernels.command(
+                p, psi, v, act, task, v_des, err_m,
+                slot_speed, _model_arrays(response),
+                (lim.speed_min_mps, lim.speed_max_mps), (filt._frac, _fractions(513)), wind,
+                (*threats.guidance_hills[:4], threats.hard_reach_m),
+                (*threats.guidance_soft, threats.soft_sigma_max_m), self._plan_args[4],
+                slow_target if self.soft_turn_slow_deg > 0.0 else None, self._command_prm,
+            )  # fmt: skip
         grid, v_lo, v_hi = filt.reachable(v, lim, response)
         delta = grid.delta_rad
         if ring_kernels.enabled():  # the set-up below compiled (ring_kernels.wants)

@@ -31,8 +31,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.guidance_kernels import _commands, _nmax, _nmin, _pairwise_sum, _wrap
-from gcs.pipeline.kernels import _lag1
+from gcs.pipeline.guidance_kernels import (
+    _closest,
+    _commands,
+    _keep_safe,
+    _learned_reach,
+    _near_hills,
+    _nmax,
+    _nmin,
+    _pairwise_sum,
+    _wrap,
+)  # fmt: skip
+from gcs.pipeline.kernels import _lag1, _learned_penetration
 from gcs.threat_kernels import segment_hits
 
 log = logging.getLogger(__name__)
@@ -41,6 +51,9 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 _jit = kernel_config.jit
 enabled = kernel_config.enabled
+# RingGuidance._command under a learned response in one call (:func:`command`); False: the
+# piecewise kernels (the tests compare the two)
+FUSED_COMMAND = True
 
 
 def _c(x: FloatArray) -> FloatArray:
@@ -1913,6 +1926,298 @@ class LazyPlan:
         )  # fmt: skip
 
 
+# ---- RingGuidance._command under the learned response: the whole of it in one call ---------
+@_jit
+def _arange(start: float, stop: float, step: float) -> FloatArray:
+    """np.arange(start, stop, step) with numpy's own values: ceil((stop - start) / step)
+    samples, the second start + step, the i-th start + i ((start + step) - start)."""
+    n = int(math.ceil((stop - start) / step))
+    out = np.empty(max(n, 0))
+    if n > 0:
+        out[0] = start
+    if n > 1:
+        out[1] = start + step
+        d = out[1] - start
+        for i in range(2, n):
+            out[i] = start + i * d
+    return out
+
+
+@_jit
+def _hard_pen(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    wind: FloatArray,
+    near: BoolArray,
+    times: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """CaseGuidance._path_penetration's learned branch (kernels.learned_penetration) on the
+    UAVs near a hill (rows of ``near`` (S, M1) with any), against the hills near any of them;
+    -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path."""
+    n, n_m = near.shape
+    n_c = err_x.shape[1] - 1
+    out = np.full((n, n_c), -1.0)
+    rows = np.empty(n, np.int64)
+    n_r = 0
+    for s in range(n):
+        for m in range(n_m):
+            if near[s, m]:
+                rows[n_r] = s
+                n_r += 1
+                break
+    if n_r == 0:
+        return out
+    cols = np.empty(n_m, np.int64)
+    n_k = 0
+    for m in range(n_m):
+        for j in range(n_r):
+            if near[rows[j], m]:
+                cols[n_k] = m
+                n_k += 1
+                break
+    rows, cols = rows[:n_r], cols[:n_k]
+    err_h = np.empty((n_r, n_c))
+    w = np.empty(n_r)
+    wnd = np.zeros((n_r, 2))
+    for j in range(n_r):
+        s = rows[j]
+        err_h[j, :] = err_x[s, :n_c]
+        w[j] = a_lat[s] / _nmax(v[s], 1.0)  # ResponseModel.turn_rate_radps
+        if wind.shape[0]:
+            wnd[j, 0], wnd[j, 1] = wind[s, 0], wind[s, 1]
+    pen = _learned_penetration(
+        p[rows], psi[rows], v[rows], err_h, err_v[rows], tau_h[rows], w, tau_v[rows],
+        a_up[rows], a_dn[rows], times, times[0] / 2, 2, wnd, cos_yaw[cols], sin_yaw[cols],
+        centre[cols], axes[cols], margin,
+    )  # fmt: skip
+    for j in range(n_r):
+        out[rows[j], :] = pen[j, :]
+    return out
+
+
+@_jit
+def _command(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    task: BoolArray,
+    ang: FloatArray,
+    v_des: FloatArray,
+    err_m: FloatArray,
+    brake_on: bool,
+    slot_speed: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    frac: FloatArray,
+    frac_inv: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    h_centre: FloatArray,
+    h_axes: FloatArray,
+    h_reach: FloatArray,
+    s_centre: FloatArray,
+    s_cov_inv: FloatArray,
+    s_quad: FloatArray,
+    s_lam: FloatArray,
+    s_sigma: FloatArray,
+    f_prm: FloatArray,
+    slow_on: bool,
+    slow_target: BoolArray,
+    prm: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    dt, cap, r_th, margin = prm[0], prm[1], prm[2], prm[3]
+    horizon_s, max_horizon_s, sample_s, path_s = prm[4], prm[5], prm[6], prm[7]
+    slow_rad, escape_on = prm[8], prm[9] > 0.0
+    n = v.size
+    # CaseGuidance.reachable (guidance_kernels.learned_reach) and the ring's wants
+    delta, lo, hi, spacing, _, _, v_lo, v_hi = _learned_reach(
+        v, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt, cap, frac
+    )
+    desired, speed, case, cand, change = _wants(
+        task, ang, v_des, psi, v, v_lo, v_hi, brake_on, slot_speed, a_dn, err_m, r_th, delta
+    )
+    n_c = cand.shape[1]
+    # the learned plan (LazyPlan's state), per UAV as the checks need it
+    err_x = np.empty((n, n_c + 1))
+    err_v = np.empty(n)
+    done = np.zeros(n, np.bool_)
+    flown = np.zeros(n, np.bool_)
+    admissible = np.ones((n, n_c), np.bool_)
+    unsafe = np.zeros(n, np.bool_)
+    # the hard-threat check on the UAVs near a hill (CaseGuidance._near_hills' horizon is
+    # the learned times' too: the same formula of the same speeds)
+    near, horizon = _near_hills(
+        p, v, tau_h, a_lat, True, wind, windy, h_centre, h_reach, margin, horizon_s,
+        max_horizon_s,
+    )  # fmt: skip
+    if h_centre.shape[0]:
+        close = np.empty(n, np.int64)
+        n_close = 0
+        for s in range(n):
+            for m in range(near.shape[1]):
+                if near[s, m]:
+                    close[n_close] = s
+                    n_close += 1
+                    break
+        if n_close:
+            _plan_rows(close[:n_close], done, err_x, err_v, v, speed, change, tau_h, a_lat,
+                       tau_v, a_up, a_dn, v_min, v_max, dt, cap, frac_inv)  # fmt: skip
+            t_pen = _arange(sample_s, horizon + 1e-9, sample_s)
+            pen = _hard_pen(p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                            wind if windy else np.zeros((0, 2)), near, t_pen, cos_yaw, sin_yaw,
+                            h_centre, h_axes, margin)  # fmt: skip
+            admissible, unsafe = _keep_safe(admissible, pen)
+    # the soft-threat and separation filters on the flown paths (LazyPlan.filters)
+    times = _arange(path_s, horizon + 1e-9, path_s)
+    xy = np.empty((n, n_c, times.size, 2))
+    moved = np.zeros(n, np.bool_)
+    soft_moved = np.zeros(n, np.bool_)
+    admissible = _filters(
+        done, err_x, err_v, flown, xy, v, speed, change, tau_h, a_lat, tau_v, a_up, a_dn,
+        v_min, v_max, dt, cap, frac_inv, times, p, psi, act, wind, windy, admissible, cand,
+        desired, moved, soft_moved, s_centre, s_cov_inv, s_quad, s_lam, s_sigma, f_prm,
+    )  # fmt: skip
+    any_unsafe = False
+    any_soft = False
+    for s in range(n):
+        if moved[s]:
+            case[s] = 2
+        if unsafe[s]:
+            case[s] = 1
+            speed[s] = v_lo[s]
+            any_unsafe = True
+        any_soft = any_soft or soft_moved[s]
+    heading, change_c, idx, exact = _closest(psi, cand, delta, admissible, desired, lo, hi,
+                                             spacing)  # fmt: skip
+    slow = np.zeros(n, np.bool_)
+    if slow_on and any_soft:
+        for s in range(n):
+            off = abs(_wrap(heading[s] - desired[s]))
+            slow[s] = slow_target[s] and soft_moved[s] and not unsafe[s] and off > slow_rad
+    if escape_on and s_lam.size and any_soft:
+        # RingGuidance._escape_heading: round the soft threat weighing most, its nearer side
+        new_des = desired.copy()
+        esc = np.zeros(n, np.bool_)
+        n_esc = 0
+        for s in range(n):
+            off = abs(_wrap(heading[s] - desired[s]))
+            esc[s] = soft_moved[s] and not unsafe[s] and off > math.pi / 3.0
+            if not esc[s]:
+                continue
+            n_esc += 1
+            m_top, g_top = 0, -np.inf
+            for m in range(s_lam.size):
+                dx, dy = p[s, 0] - s_centre[m, 0], p[s, 1] - s_centre[m, 1]
+                q = s_quad[m, 0] * (dx * dx) + s_quad[m, 1] * dx * dy + s_quad[m, 2] * (dy * dy)
+                g = s_lam[m] * math.exp(q)
+                if g > g_top or g != g:  # np.argmax: the first largest, or the first NaN
+                    if g_top == g_top:
+                        m_top, g_top = m, g
+            to_x, to_y = s_centre[m_top, 0] - p[s, 0], s_centre[m_top, 1] - p[s, 1]
+            left = math.cos(desired[s]) * to_y - math.sin(desired[s]) * to_x > 0.0
+            new_des[s] = _wrap(desired[s] + (-0.5 if left else 0.5) * math.pi)
+        if n_esc:
+            _, _, i2, _ = _closest(psi, cand, delta, admissible, new_des, lo, hi, spacing)
+            for s in range(n):
+                if esc[s]:
+                    heading[s] = cand[s, i2[s]]
+                    change_c[s] = delta[s, i2[s]]
+                    idx[s] = i2[s]
+                    exact[s] = False
+    # the commands that reach the chosen headings in dt
+    if any_unsafe:  # CaseGuidance.learned_command
+        ch = np.empty((n, 1))
+        for s in range(n):
+            ch[s, 0] = change_c[s]
+        e_cmd, d_v = _commands(v, speed, ch, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt,
+                               cap, frac_inv)  # fmt: skip
+        cmd_v = np.empty(n)
+        for s in range(n):
+            heading[s] = _wrap(psi[s] + e_cmd[s, 0])
+            cmd_v[s] = v[s] + d_v[s]
+    else:  # LazyPlan.chosen
+        heading, cmd_v = _chosen(
+            idx, exact, change_c, done, err_x, err_v, psi, v, speed, tau_h, a_lat, tau_v, a_up,
+            a_dn, v_min, v_max, dt, cap, frac_inv,
+        )  # fmt: skip
+    for s in range(n):
+        if slow[s]:
+            cmd_v[s] = _nmin(cmd_v[s], v_lo[s])
+        if not act[s]:
+            heading[s], cmd_v[s], case[s] = np.nan, np.nan, 0
+    return heading, cmd_v, case
+
+
+def command(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    act: BoolArray,
+    task: BoolArray,
+    v_des: FloatArray,
+    err_m: FloatArray,
+    braking: FloatArray | None,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    limits: tuple[FloatArray, FloatArray],
+    fractions: tuple[FloatArray, FloatArray],
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    filter_prm: FloatArray,
+    slow_target: BoolArray | None,
+    prm: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """RingGuidance._command under a learned response compiled, its numpy and piecewise
+    kernel path's operations in their order: CaseGuidance.reachable, :func:`wants`, the
+    hard-threat check on the UAVs near a hill (CaseGuidance._near_hills,
+    :meth:`LazyPlan.rows`, _path_penetration's learned branch, keep_safe),
+    :meth:`LazyPlan.filters`, closest_admissible, the soft filter's slowing and escape side,
+    the commands (CaseGuidance.learned_command where a UAV is unsafe, else
+    :meth:`LazyPlan.chosen`). ``v_des`` (S, 2) the desired air velocities; ``braking`` the
+    slots' speeds (S,) (None: no braking); ``model`` = (heading tau, lateral acceleration,
+    speed tau, acceleration up, down) (S,) each; ``limits`` (v_min, v_max) (S,);
+    ``fractions`` = (the candidate grid's (C,), the inverse table's); ``hills`` = (cos yaw,
+    sin yaw, centres (M1, 3), semi-axes (M1, 3), reach (M1,)); ``soft`` as
+    :meth:`LazyPlan.filters`' and ``filter_prm`` its ``prm``; ``slow_target`` (S,) the
+    followers ``soft_turn_slow_deg`` may slow (None: none); ``prm`` = (dt, max command,
+    r_TH, margin, horizon_s, max_horizon_s, the check's sampling, the filters' sampling,
+    soft_turn_slow_deg in rad, soft_escape_side (1 / 0)). Returns heading and speed
+    commands (S,; NaN inactive) and the cases (S,)."""
+    n = v.size
+    ang = np.arctan2(v_des[:, 1], v_des[:, 0])  # (numpy's, as the numpy path's)
+    w = np.zeros((n, 2)) if wind is None else _c(wind)
+    tau_h, a_lat, tau_v, a_up, a_dn = (_c(x) for x in model)
+    brake = w[:, 0].copy() if braking is None else _c(braking)
+    slow = np.zeros(n, np.bool_) if slow_target is None else _cb(slow_target)
+    return _command(  # type: ignore[no-any-return]
+        _c(p), _c(psi), _c(v), _cb(act), _cb(task), ang, _c(v_des), _c(err_m),
+        braking is not None, brake, tau_h, a_lat, tau_v, a_up, a_dn, _c(limits[0]),
+        _c(limits[1]), *fractions, w, wind is not None, *hills, *soft, filter_prm,
+        slow_target is not None, slow, prm,
+    )  # fmt: skip
+
+
 _WARM = False
 
 
@@ -1971,4 +2276,12 @@ def warm_up() -> None:
     LazyPlan(f1 * 25.0, f1 * 25.0, ch, model, (f1 * 20.0, f1 * 50.0), 3.0, 0.5, f5).chosen(
         i1, b1, f1, f1
     )
+    f61 = np.linspace(0.0, 1.0, 5)  # (as CaseGuidance._frac: writeable)
+    prm = np.array([3.0, 2.0, 300.0, 100.0, 6.0, 20.0, 0.5, 1.0, 1.0, 1.0])
+    hills5 = (*hills, f1 * 100.0)
+    for wind in (None, f2):
+        for brk in (None, f1):
+            for slow in (None, b1):
+                command(f3, f1, f1 * 25.0, b1, b1, f2, f1, brk, model, (f1 * 20.0, f1 * 50.0),
+                        (f61, f5), wind, hills5, soft5, np.ones(7), slow, prm)  # fmt: skip
     _WARM = True
