@@ -42,7 +42,7 @@ from gcs.pipeline.guidance_kernels import (
     _pairwise_sum,
     _wrap,
 )  # fmt: skip
-from gcs.pipeline.kernels import _lag1, _learned_penetration
+from gcs.pipeline.kernels import _lag1, _sincos_small
 from gcs.threat_kernels import segment_hits
 
 log = logging.getLogger(__name__)
@@ -1944,6 +1944,145 @@ def _arange(start: float, stop: float, step: float) -> FloatArray:
 
 
 @_jit
+def _pen_row(
+    s: int,
+    early: bool,
+    out: FloatArray,
+    step: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    w: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> bool:
+    """Row ``s`` of :func:`gcs.pipeline.kernels._learned_penetration` into ``out``, its
+    operations in its order; ``early``: each candidate's path flown only until it first meets
+    F >= 0 (or NaN), the value then that F. Returns whether any candidate stays clear."""
+    n_c = err_h.shape[1]
+    n_m = centre.shape[0]
+    n_j = times.size * substeps
+    clear = False
+    tau, rate = tau_h[s], w[s]
+    q = math.exp(-h / tau)
+    for j in range(n_j):
+        mid = (j + 0.5) * h
+        step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+    for c in range(n_c):
+        e = err_h[s, c]
+        a = abs(e)
+        knee = rate * tau
+        e_s = knee if knee < a else a  # _lag1's constants of this candidate
+        t_sat = (a - e_s) / rate
+        sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+        if e != e or not (tau > 0.0) or not (rate > 0.0):
+            sgn = np.nan  # (NaN in, NaN out, as _lag1)
+        # the ramp: heading psi + sgn w t
+        ch = math.cos(psi[s] + sgn * rate * 0.5 * h)
+        sh = math.sin(psi[s] + sgn * rate * 0.5 * h)
+        cd, sd = math.cos(sgn * rate * h), math.sin(sgn * rate * h)
+        # the decay: heading hh - sgn e_s E, hh = psi + sgn a
+        hh = psi[s] + sgn * a
+        c_h, s_h = math.cos(hh), math.sin(hh)
+        ramp = True
+        left = 0.0
+        best = -np.inf
+        x, y = 0.0, 0.0
+        for j in range(n_j):
+            mid = (j + 0.5) * h
+            if ramp and mid <= t_sat:
+                if j > 0:
+                    ch, sh = ch * cd - sh * sd, sh * cd + ch * sd
+                cj, sj = ch, sh
+            else:
+                if ramp:
+                    ramp = False
+                    left = e_s * math.exp(-(mid - t_sat) / tau)
+                else:
+                    left = left * q
+                f = sgn * left
+                if abs(f) <= 0.3:
+                    sf, cf = _sincos_small(f)
+                else:
+                    sf, cf = math.sin(f), math.cos(f)
+                cj = c_h * cf + s_h * sf
+                sj = s_h * cf - c_h * sf
+            x += step[j] * cj
+            y += step[j] * sj
+            if (j + 1) % substeps != 0:
+                continue
+            t = times[j // substeps]
+            px = x + p[s, 0] + wind[s, 0] * t
+            py = y + p[s, 1] + wind[s, 1] * t
+            for m in range(n_m):
+                dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
+                u = cos_yaw[m] * dx + sin_yaw[m] * dy
+                vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
+                a0 = u / (axes[m, 0] + margin)
+                a1 = vv / (axes[m, 1] + margin)
+                a2 = dz / (axes[m, 2] + margin)
+                f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                if f > best or f != f:
+                    best = f
+            if early and not (best < 0.0):
+                break  # this path meets a hill: not clear, whatever the rest of it does
+        out[s, c] = best
+        clear = clear or best < 0.0
+    return clear
+
+
+@_jit
+def _penetration_signs(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    w: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """:func:`gcs.pipeline.kernels._learned_penetration` (S, C) as far as keep_safe reads it:
+    the same values of the clear candidates (< 0) and of every candidate of a UAV with none
+    clear (keep_safe takes the least there), and for the others of a UAV with a clear one a
+    value >= 0 (or NaN) as soon as their path meets a hill (the rest of it not flown: keep_safe
+    reads only its sign there). The same choice, at a fraction of the paths near a hill."""
+    n_s, n_c = err_h.shape
+    out = np.empty((n_s, n_c))
+    step = np.empty(times.size * substeps)
+    for s in range(n_s):
+        args = (out, step, p, psi, v, err_h, err_v, tau_h, w, tau_v, a_up, a_dn, times, h)
+        if not _pen_row(s, True, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin):
+            # no clear candidate: keep_safe's least penetration needs every value in full
+            _pen_row(s, False, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin)
+    return out
+
+
+@_jit
 def _hard_pen(
     p: FloatArray,
     psi: FloatArray,
@@ -1998,7 +2137,7 @@ def _hard_pen(
         w[j] = a_lat[s] / _nmax(v[s], 1.0)  # ResponseModel.turn_rate_radps
         if wind.shape[0]:
             wnd[j, 0], wnd[j, 1] = wind[s, 0], wind[s, 1]
-    pen = _learned_penetration(
+    pen = _penetration_signs(
         p[rows], psi[rows], v[rows], err_h, err_v[rows], tau_h[rows], w, tau_v[rows],
         a_up[rows], a_dn[rows], times, times[0] / 2, 2, wnd, cos_yaw[cols], sin_yaw[cols],
         centre[cols], axes[cols], margin,
