@@ -418,3 +418,48 @@ def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
         assert 1 in cases
     if variant == "by air defences":
         assert 2 in cases and escapes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) -> None:
+    """ring_kernels._penetration_signs (paths flown only until they meet a hill where their
+    UAV has a clear candidate) against kernels.learned_penetration (every path in full): the
+    same sign everywhere, the same values of the clear candidates and of every candidate of a
+    UAV with none clear (keep_safe's least penetration), so keep_safe chooses the same; with
+    UAVs inside hills, beside them and clear of them."""
+    from gcs.pipeline import kernels
+
+    tm = threats
+    rng = np.random.default_rng(seed)
+    s, c = 24, 61
+    p = np.zeros((s, 3))
+    k = rng.integers(0, tm.n_hard, s)
+    ang = rng.uniform(-np.pi, np.pi, s)  # beside the grown hill, 50-400 m out, at its height
+    out = tm.hard_reach_m[k] + 100.0 + rng.uniform(50.0, 400.0, s)
+    p[:, :2] = tm.hard_center_m[k, :2] + out[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    p[:, 2] = tm.hard_center_m[k, 2] + rng.normal(0.0, 100.0, s)
+    p[0] = tm.hard_center_m[k[0]]  # inside a hill: no clear candidate
+    psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(20.0, 35.0, s)
+    err_h = np.sort(rng.normal(0.0, 1.0, (s, c)), axis=1)
+    err_v = rng.normal(0.0, 3.0, s)
+    model = tuple(rng.uniform(lo, hi, s) for lo, hi in ((0.5, 5.0), (0.1, 0.4), (1.0, 5.0),
+                                                        (0.5, 2.0), (0.5, 2.0)))  # fmt: skip
+    wind = rng.normal(0.0, 8.0, (s, 2)) if seed % 2 else np.zeros((s, 2))
+    times = np.arange(0.5, 12.0 + 1e-9, 0.5)
+    hills = (*tm.guidance_hills[:2], tm.hard_center_m, tm.hard_semi_axes_m)
+    full = kernels.learned_penetration(p, psi, v, err_h, err_v, model, times, 2, wind, hills,
+                                       100.0)  # fmt: skip
+    got = ring_kernels._penetration_signs(
+        p, psi, v, err_h, err_v, *model, times, times[0] / 2, 2, wind, *hills, 100.0
+    )
+    assert np.array_equal(full < 0.0, got < 0.0)
+    unsafe = ~(full < 0.0).any(axis=1)
+    assert unsafe[0] and not unsafe.all()
+    assert ((full >= 0.0) & ~unsafe[:, None]).any()  # a path cut short
+    exact = (full < 0.0) | unsafe[:, None]
+    assert np.array_equal(full[exact], got[exact])
+    ref, got_safe = (
+        cg.keep_safe(np.ones((s, c), bool), full),
+        cg.keep_safe(np.ones((s, c), bool), got),
+    )
+    _same(ref, got_safe)
