@@ -463,3 +463,30 @@ def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) ->
         cg.keep_safe(np.ones((s, c), bool), got),
     )
     _same(ref, got_safe)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_turning_paths_match_the_reference_paths(seed: int) -> None:
+    """ring_kernels._turning_paths (the filters' flown paths with the heading's sines and
+    cosines by rotation and series) against case_guidance.response_paths (a sin and cos a
+    substep): the same positions to 1e-12 relative, on turns that end on the lag's ramp, in
+    its decay, no turn and turns wider than the table; only the rows asked for are flown."""
+    rng = np.random.default_rng(seed)
+    s, c = 6, 41
+    p = np.zeros((s, 3))
+    p[:, :2] = rng.normal(0.0, 3000.0, (s, 2))
+    psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(18.0, 45.0, s)
+    model = _learned(s, rng)
+    err_h = np.linspace(-2.5, 2.5, c)[None, :] * rng.uniform(0.05, 1.0, (s, 1))
+    err_h[0, c // 2] = 0.0
+    err_v = rng.normal(0.0, 4.0, s)
+    t = np.arange(1.0, 20.0 + 1e-9, 1.0)
+    ref = cg.response_paths(p, psi, v, err_h, err_v, model, t)
+    arrays = (model.heading_tau_s, model.lateral_accel_mps2, model.speed_tau_s,
+              model.accel_up_mps2, model.accel_down_mps2)  # fmt: skip
+    got = np.full(ref.shape, np.nan)
+    rows = np.array([0, 2, 3, 5])
+    err_x = np.hstack([err_h, np.zeros((s, 1))])  # (the plan's last column: not flown)
+    ring_kernels._turning_paths(got, rows, p, psi, v, err_x, err_v, *arrays, 1.0, t.size, 2)
+    _same(ref[rows], got[rows], 1e-12)
+    assert np.isnan(got[[1, 4]]).all()

@@ -1626,6 +1626,83 @@ def _plan_rows(
 
 
 @_jit
+def _turning_paths(
+    out: FloatArray,
+    rows: NDArray[np.int64],
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    t0: float,
+    n_t: int,
+    substeps: int,
+) -> None:
+    """:func:`_response_paths` (the first ``out.shape[1]`` columns of ``err_h``) with the
+    heading's sines and cosines taken as :func:`gcs.pipeline.kernels._learned_penetration`
+    takes them: on the lag's ramp the heading turns by the same angle every substep (a
+    rotation), in its decay it is (psi + a) -+ e_s E_j with E_j geometric, whose small angles'
+    sin and cos are their series; one exp and a few sines a path instead of an exp, a sin and
+    a cos a substep. The same positions to rounding (1e-14 relative; tests/test_ring_kernels.py)."""
+    n_c = out.shape[1]
+    h = t0 / substeps
+    n_j = n_t * substeps
+    step = np.empty(n_j)
+    for s in rows:
+        tau, rate = tau_h[s], a_lat[s] / max(v[s], 1.0)
+        q = math.exp(-h / tau)
+        for j in range(n_j):
+            mid = (j + 0.5) * h
+            step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+        for c in range(n_c):
+            e = err_h[s, c]
+            a = abs(e)
+            knee = rate * tau
+            e_s = knee if knee < a else a  # _lag1's constants of this candidate
+            t_sat = (a - e_s) / rate
+            sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+            if e != e or not (tau > 0.0) or not (rate > 0.0):
+                sgn = np.nan  # (NaN in, NaN out, as _lag1)
+            ch = math.cos(psi[s] + sgn * rate * 0.5 * h)  # the ramp: psi + sgn w t
+            sh = math.sin(psi[s] + sgn * rate * 0.5 * h)
+            cd, sd = math.cos(sgn * rate * h), math.sin(sgn * rate * h)
+            hh = psi[s] + sgn * a  # the decay: hh - sgn e_s E
+            c_h, s_h = math.cos(hh), math.sin(hh)
+            ramp = True
+            left = 0.0
+            x, y = 0.0, 0.0
+            for j in range(n_j):
+                mid = (j + 0.5) * h
+                if ramp and mid <= t_sat:
+                    if j > 0:
+                        ch, sh = ch * cd - sh * sd, sh * cd + ch * sd
+                    cj, sj = ch, sh
+                else:
+                    if ramp:
+                        ramp = False
+                        left = e_s * math.exp(-(mid - t_sat) / tau)
+                    else:
+                        left = left * q
+                    f = sgn * left
+                    if abs(f) <= 0.3:
+                        sf, cf = _sincos_small(f)
+                    else:
+                        sf, cf = math.sin(f), math.cos(f)
+                    cj = c_h * cf + s_h * sf
+                    sj = s_h * cf - c_h * sf
+                x += step[j] * cj
+                y += step[j] * sj
+                if j % substeps == substeps - 1:
+                    out[s, c, j // substeps, 0] = x + p[s, 0]
+                    out[s, c, j // substeps, 1] = y + p[s, 1]
+
+
+@_jit
 def _fly_rows(
     rows: NDArray[np.int64],
     flown: BoolArray,
@@ -1657,11 +1734,8 @@ def _fly_rows(
             idx[j] = s
             j += 1
     n_c = out.shape[1]
-    err_h = np.ascontiguousarray(err_x[:, :n_c])
-    _response_paths(
-        out, idx, p, psi, v, err_h, err_v, tau_h, a_lat, tau_v, a_up, a_dn, times[0],
-        times.size, 2,
-    )  # fmt: skip
+    _turning_paths(out, idx, p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn, times[0],
+                   times.size, 2)  # fmt: skip
     for s in idx:
         flown[s] = True
         if windy:  # the air mass carries the path: + w t
