@@ -423,10 +423,11 @@ def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
 @pytest.mark.parametrize("seed", range(4))
 def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) -> None:
     """ring_kernels._penetration_signs (paths flown only until they meet a hill where their
-    UAV has a clear candidate) against kernels.learned_penetration (every path in full): the
-    same sign everywhere, the same values of the clear candidates and of every candidate of a
-    UAV with none clear (keep_safe's least penetration), so keep_safe chooses the same; with
-    UAVs inside hills, beside them and clear of them."""
+    UAV has a clear candidate, a hill's F skipped while the path stays well clear of it)
+    against kernels.learned_penetration (every path in full): the same sign everywhere, the
+    same values of every candidate of a UAV with none clear (keep_safe's least penetration),
+    so keep_safe chooses the same; with UAVs inside hills, beside them (at their height, above
+    and below the grown hill) and clear of them."""
     from gcs.pipeline import kernels
 
     tm = threats
@@ -438,6 +439,7 @@ def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) ->
     out = tm.hard_reach_m[k] + 100.0 + rng.uniform(50.0, 400.0, s)
     p[:, :2] = tm.hard_center_m[k, :2] + out[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
     p[:, 2] = tm.hard_center_m[k, 2] + rng.normal(0.0, 100.0, s)
+    p[-3:, 2] += np.array([-1.0, 1.0, 1.0]) * (tm.hard_semi_axes_m[k[-3:], 2] + 150.0)
     p[0] = tm.hard_center_m[k[0]]  # inside a hill: no clear candidate
     psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(20.0, 35.0, s)
     err_h = np.sort(rng.normal(0.0, 1.0, (s, c)), axis=1)
@@ -456,8 +458,8 @@ def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) ->
     unsafe = ~(full < 0.0).any(axis=1)
     assert unsafe[0] and not unsafe.all()
     assert ((full >= 0.0) & ~unsafe[:, None]).any()  # a path cut short
-    exact = (full < 0.0) | unsafe[:, None]
-    assert np.array_equal(full[exact], got[exact])
+    assert np.array_equal(full[unsafe], got[unsafe])
+    assert (got[~unsafe] != full[~unsafe]).any()  # (values read only for their sign there)
     ref, got_safe = (
         cg.keep_safe(np.ones((s, c), bool), full),
         cg.keep_safe(np.ones((s, c), bool), got),

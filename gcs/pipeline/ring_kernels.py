@@ -2018,6 +2018,28 @@ def _arange(start: float, stop: float, step: float) -> FloatArray:
 
 
 @_jit
+def _sincos_fast(f: float) -> tuple[float, float]:
+    """gcs.pipeline.kernels._sincos_small (|f| <= 0.3) with its divisions by constants as
+    multiplications by their reciprocals: within a few ulp of it, in a fraction of the time
+    (its thirteen chained divisions were a third of a flown path's cost)."""
+    f2 = f * f
+    s = 1.0 - f2 * (1.0 / 110.0) * (1.0 - f2 * (1.0 / 156.0))
+    s = 1.0 - f2 * (1.0 / 6.0) * (
+        1.0 - f2 * (1.0 / 20.0) * (1.0 - f2 * (1.0 / 42.0) * (1.0 - f2 * (1.0 / 72.0) * s))
+    )
+    c = 1.0 - f2 * (1.0 / 90.0) * (1.0 - f2 * (1.0 / 132.0) * (1.0 - f2 * (1.0 / 182.0)))
+    c = 1.0 - f2 * (1.0 / 2.0) * (
+        1.0 - f2 * (1.0 / 12.0) * (1.0 - f2 * (1.0 / 30.0) * (1.0 - f2 * (1.0 / 56.0) * c))
+    )
+    return f * s, c
+
+
+# |F| at or below this in the hard check's fast pass: the candidate decided again with the
+# exact arithmetic (the fast paths' F are within ~1e-14 of the exact ones')
+_F_BAND = 1e-9
+
+
+@_jit
 def _pen_row(
     s: int,
     early: bool,
@@ -2045,7 +2067,13 @@ def _pen_row(
 ) -> bool:
     """Row ``s`` of :func:`gcs.pipeline.kernels._learned_penetration` into ``out``, its
     operations in its order; ``early``: each candidate's path flown only until it first meets
-    F >= 0 (or NaN), the value then that F. Returns whether any candidate stays clear."""
+    F >= 0 (or NaN), the value then that F, and a hill's F not evaluated again while the path
+    (at most its run: the lengths of its steps and the wind's drift) stays within half the
+    distance by which the last evaluated sample cleared the hill's grown section at the UAV's
+    height (F < 0 there by a margin far above rounding: a clear path's value is then the
+    largest F evaluated, < 0), first with the decay's sines and cosines by
+    :func:`_sincos_fast`, then, where a sample's |F| <= _F_BAND leaves it undecided, again with
+    the exact ones. Returns whether any candidate stays clear."""
     n_c = err_h.shape[1]
     n_m = centre.shape[0]
     n_j = times.size * substeps
@@ -2055,64 +2083,91 @@ def _pen_row(
     for j in range(n_j):
         mid = (j + 0.5) * h
         step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+    w_run = math.hypot(wind[s, 0], wind[s, 1]) * h  # the wind's drift a substep, at most
+    next_eval = np.empty(n_m)  # (early) the run at which each hill's F is evaluated again
     for c in range(n_c):
-        e = err_h[s, c]
-        a = abs(e)
-        knee = rate * tau
-        e_s = knee if knee < a else a  # _lag1's constants of this candidate
-        t_sat = (a - e_s) / rate
-        sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-        if e != e or not (tau > 0.0) or not (rate > 0.0):
-            sgn = np.nan  # (NaN in, NaN out, as _lag1)
-        # the ramp: heading psi + sgn w t
-        ch = math.cos(psi[s] + sgn * rate * 0.5 * h)
-        sh = math.sin(psi[s] + sgn * rate * 0.5 * h)
-        cd, sd = math.cos(sgn * rate * h), math.sin(sgn * rate * h)
-        # the decay: heading hh - sgn e_s E, hh = psi + sgn a
-        hh = psi[s] + sgn * a
-        c_h, s_h = math.cos(hh), math.sin(hh)
-        ramp = True
-        left = 0.0
-        best = -np.inf
-        x, y = 0.0, 0.0
-        for j in range(n_j):
-            mid = (j + 0.5) * h
-            if ramp and mid <= t_sat:
-                if j > 0:
-                    ch, sh = ch * cd - sh * sd, sh * cd + ch * sd
-                cj, sj = ch, sh
-            else:
-                if ramp:
-                    ramp = False
-                    left = e_s * math.exp(-(mid - t_sat) / tau)
+        for attempt in range(2):  # early: the fast pass, then (undecided) the exact
+            fast = early and attempt == 0
+            undecided = False
+            next_eval[:] = 0.0
+            run = 0.0
+            e = err_h[s, c]
+            a = abs(e)
+            knee = rate * tau
+            e_s = knee if knee < a else a  # _lag1's constants of this candidate
+            t_sat = (a - e_s) / rate
+            sgn = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+            if e != e or not (tau > 0.0) or not (rate > 0.0):
+                sgn = np.nan  # (NaN in, NaN out, as _lag1)
+            # the ramp: heading psi + sgn w t
+            ch = math.cos(psi[s] + sgn * rate * 0.5 * h)
+            sh = math.sin(psi[s] + sgn * rate * 0.5 * h)
+            cd, sd = math.cos(sgn * rate * h), math.sin(sgn * rate * h)
+            # the decay: heading hh - sgn e_s E, hh = psi + sgn a
+            hh = psi[s] + sgn * a
+            c_h, s_h = math.cos(hh), math.sin(hh)
+            ramp = True
+            left = 0.0
+            best = -np.inf
+            x, y = 0.0, 0.0
+            for j in range(n_j):
+                mid = (j + 0.5) * h
+                if ramp and mid <= t_sat:
+                    if j > 0:
+                        ch, sh = ch * cd - sh * sd, sh * cd + ch * sd
+                    cj, sj = ch, sh
                 else:
-                    left = left * q
-                f = sgn * left
-                if abs(f) <= 0.3:
-                    sf, cf = _sincos_small(f)
-                else:
-                    sf, cf = math.sin(f), math.cos(f)
-                cj = c_h * cf + s_h * sf
-                sj = s_h * cf - c_h * sf
-            x += step[j] * cj
-            y += step[j] * sj
-            if (j + 1) % substeps != 0:
-                continue
-            t = times[j // substeps]
-            px = x + p[s, 0] + wind[s, 0] * t
-            py = y + p[s, 1] + wind[s, 1] * t
-            for m in range(n_m):
-                dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
-                u = cos_yaw[m] * dx + sin_yaw[m] * dy
-                vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
-                a0 = u / (axes[m, 0] + margin)
-                a1 = vv / (axes[m, 1] + margin)
-                a2 = dz / (axes[m, 2] + margin)
-                f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
-                if f > best or f != f:
-                    best = f
-            if early and not (best < 0.0):
-                break  # this path meets a hill: not clear, whatever the rest of it does
+                    if ramp:
+                        ramp = False
+                        left = e_s * math.exp(-(mid - t_sat) / tau)
+                    else:
+                        left = left * q
+                    f = sgn * left
+                    if abs(f) <= 0.3:
+                        sf, cf = _sincos_fast(f) if fast else _sincos_small(f)
+                    else:
+                        sf, cf = math.sin(f), math.cos(f)
+                    cj = c_h * cf + s_h * sf
+                    sj = s_h * cf - c_h * sf
+                x += step[j] * cj
+                y += step[j] * sj
+                run += abs(step[j]) * (1.0 + 1e-9) + w_run
+                if (j + 1) % substeps != 0:
+                    continue
+                t = times[j // substeps]
+                px = x + p[s, 0] + wind[s, 0] * t
+                py = y + p[s, 1] + wind[s, 1] * t
+                for m in range(n_m):
+                    if early and run < next_eval[m]:
+                        continue  # still well clear of this hill
+                    dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
+                    u = cos_yaw[m] * dx + sin_yaw[m] * dy
+                    vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
+                    a0 = u / (axes[m, 0] + margin)
+                    a1 = vv / (axes[m, 1] + margin)
+                    a2 = dz / (axes[m, 2] + margin)
+                    f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                    if fast and abs(f) <= _F_BAND:
+                        undecided = True  # too near the hill's edge for the fast path to tell
+                        break
+                    if f > best or f != f:
+                        best = f
+                    if early and f < 0.0:
+                        # the section at this height: normalised radius r; the sample at rho > r
+                        # lies at least (rho - r) min(a, b) metres outside it
+                        r2 = 1.0 - a2 * a2
+                        if r2 < 0.0:
+                            next_eval[m] = np.inf  # above or below the grown hill: never in it
+                        else:
+                            rho = math.sqrt(a0 * a0 + a1 * a1)
+                            gap = 0.5 * (rho - math.sqrt(r2))
+                            if gap * (2.0 * math.sqrt(r2) + gap) > 1e-9 * (1.0 + rho * rho):
+                                near_ax = _nmin(axes[m, 0], axes[m, 1]) + margin
+                                next_eval[m] = run + gap * near_ax
+                if undecided or (early and not (best < 0.0)):
+                    break  # this path meets a hill: not clear, whatever the rest of it does
+            if not undecided:
+                break
         out[s, c] = best
         clear = clear or best < 0.0
     return clear
