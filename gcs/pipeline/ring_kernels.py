@@ -1647,7 +1647,7 @@ def _turning_paths(
     heading's sines and cosines taken as :func:`gcs.pipeline.kernels._learned_penetration`
     takes them: on the lag's ramp the heading turns by the same angle every substep (a
     rotation), in its decay it is (psi + a) -+ e_s E_j with E_j geometric, whose small angles'
-    sin and cos are their series; one exp and a few sines a path instead of an exp, a sin and
+    sin and cos are their series (:func:`_sincos_fast`); one exp and a few sines a path instead of an exp, a sin and
     a cos a substep. The same positions to rounding (1e-14 relative; tests/test_ring_kernels.py)."""
     n_c = out.shape[1]
     h = t0 / substeps
@@ -1690,7 +1690,7 @@ def _turning_paths(
                         left = left * q
                     f = sgn * left
                     if abs(f) <= 0.3:
-                        sf, cf = _sincos_small(f)
+                        sf, cf = _sincos_fast(f)
                     else:
                         sf, cf = math.sin(f), math.cos(f)
                     cj = c_h * cf + s_h * sf
