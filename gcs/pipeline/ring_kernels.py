@@ -1647,8 +1647,9 @@ def _turning_paths(
     heading's sines and cosines taken as :func:`gcs.pipeline.kernels._learned_penetration`
     takes them: on the lag's ramp the heading turns by the same angle every substep (a
     rotation), in its decay it is (psi + a) -+ e_s E_j with E_j geometric, whose small angles'
-    sin and cos are their series (:func:`_sincos_fast`); one exp and a few sines a path instead of an exp, a sin and
-    a cos a substep. The same positions to rounding (1e-14 relative; tests/test_ring_kernels.py)."""
+    sin and cos are their series (:func:`_sincos_fast`); one exp and a few sines a path instead
+    of an exp, a sin and a cos a substep. The same positions to rounding (1e-12 relative;
+    tests/test_ring_kernels.py)."""
     n_c = out.shape[1]
     h = t0 / substeps
     n_j = n_t * substeps
@@ -2234,7 +2235,8 @@ def _hard_pen(
 ) -> FloatArray:
     """CaseGuidance._path_penetration's learned branch (kernels.learned_penetration) on the
     UAVs near a hill (rows of ``near`` (S, M1) with any), against the hills near any of them;
-    -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path."""
+    -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path, as
+    far as keep_safe reads it (:func:`_penetration_signs`)."""
     n, n_m = near.shape
     n_c = err_x.shape[1] - 1
     out = np.full((n, n_c), -1.0)
