@@ -1,13 +1,16 @@
 """The guidance stage alone, ring against paper, at 4x2 (missions/paper-4uav.yaml, 1 deg, seed 1).
 
     python bench/guidance_stage_timing.py [--guidance paper,ring] [--replays 15] [--dispatches]
+        [--slow]
 
 Flies one closed-loop run per guidance, records every step's ``GuidanceInput`` and replays each
 one ``--replays`` times through the same stage (a pure function of its input); each step's
 least time is the noise-filtered figure. Prints p50 / p99 / mean over the steps (ms).
 ``--dispatches`` also replays the steps once counting the calls from Python into compiled
 (numba) kernels of the ``gcs`` modules, per step, by kernel (a kernel called from another is
-not counted: it is not a dispatch). Run with ``PYTHONPATH`` set to another tree to time it.
+not counted: it is not a dispatch). ``--slow``: over the slowest tenth of the steps, the mean
+least time in each kernel and in the Python around them (the p99 tail, by where it goes).
+Run with ``PYTHONPATH`` set to another tree to time it.
 """
 
 from __future__ import annotations
@@ -100,13 +103,71 @@ def dispatches(guidance: str) -> tuple[float, dict[str, float]]:
     return sum(counts.values()) / n, {k: v / n for k, v in counts.most_common()}
 
 
+def slow_steps(guidance: str, replays: int, share: float = 0.1) -> tuple[int, dict[str, float]]:
+    """Where the slowest steps' time goes: every numba dispatcher of the ``gcs`` modules
+    timed (as :func:`dispatches` counts them), each step replayed ``replays`` times, each
+    step's least total and least time in each kernel; over the slowest ``share`` of the steps
+    (by that least total), the mean ms in each kernel and in the Python around them (the
+    total less the kernels; the timers' own cost, ~0.2 us a call, included there)."""
+    from numba.core.registry import CPUDispatcher
+
+    recorded = recorded_stage(guidance)
+    spent: collections.Counter[str] = collections.Counter()
+    wrapped: list[tuple[Any, str, Any]] = []
+
+    def timer(f: Any, key: str) -> Any:
+        def call(*a: Any, **k: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        return call
+
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("gcs") and mod is not None:
+            for attr, obj in list(vars(mod).items()):
+                if isinstance(obj, CPUDispatcher):
+                    wrapped.append((mod, attr, obj))
+                    setattr(mod, attr, timer(obj, attr))
+    n = len(recorded)
+    total = np.full(n, np.inf)
+    parts: dict[str, np.ndarray] = collections.defaultdict(lambda: np.full(n, np.inf))
+    try:
+        for _ in range(replays):
+            for k, (stage, inp) in enumerate(recorded):
+                spent.clear()
+                t0 = time.perf_counter()
+                stage(inp)
+                total[k] = min(total[k], time.perf_counter() - t0)
+                for key in set(spent) | set(parts):
+                    parts[key][k] = min(parts[key][k], spent.get(key, 0.0))
+    finally:
+        for mod, attr, obj in wrapped:
+            setattr(mod, attr, obj)
+    order = np.argsort(total[1:])[::-1] + 1
+    slow = order[: max(1, int(round(share * (n - 1))))]
+    out = {k: float(v[slow].mean() * 1e3) for k, v in parts.items() if v[slow].mean() > 0}
+    out = dict(sorted(out.items(), key=lambda kv: -kv[1]))
+    out["python (the rest)"] = float(total[slow].mean() * 1e3) - sum(out.values())
+    return slow.size, {"total": float(total[slow].mean() * 1e3), **out}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--guidance", default="paper,ring")
     ap.add_argument("--replays", type=int, default=15)
     ap.add_argument("--dispatches", action="store_true", help="count kernel calls per step")
+    ap.add_argument(
+        "--slow", action="store_true", help="the slowest tenth of the steps: ms by kernel"
+    )
     args = ap.parse_args()
     for g in args.guidance.split(","):
+        if args.slow:
+            n_slow, by = slow_steps(g, args.replays)
+            parts = ", ".join(f"{k} {v:.3f}" for k, v in by.items())
+            print(f"{g} stage, slowest {n_slow} steps (least of {args.replays}), mean ms: {parts}")
         if args.dispatches:
             per_step, by_kernel = dispatches(g)
             parts = ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.2f}" for k, v in by_kernel.items())
