@@ -85,7 +85,7 @@ from math import nan
 from pathlib import Path
 from typing import IO, Any
 
-from gcs.daemon.dispatch import Dispatched, Dispatcher, src_system
+from gcs.daemon.dispatch import Dispatched, Dispatcher, after_step, src_system
 from gcs.daemon.engage import Engager
 from gcs.daemon.gc_policy import IdleCollector
 from gcs.daemon.gcs_log import GcsLog, load_gcs_log  # noqa: F401 - re-exported
@@ -154,6 +154,12 @@ class DaemonConfig:
     # but each turn's own work (select, marks, advance: ~25 us) makes a busy or loaded daemon
     # fall behind the fleet's burst, and arrival-to-setpoint (latency + rx_queue_ms) grows
     turn_datagrams: int | None = None
+    # of the buckets ready in one turn, those more than this many steps older than the newest
+    # are a stale backlog, skipped (Daemon._ready_buckets; None: step every one)
+    backlog_steps: int | None = 2
+    # a loop turn's TIMESYNC replies and status-only telemetry are dispatched after the turn's
+    # steps (Daemon.dispatch, in_turn; gcs.daemon.dispatch.after_step), not before them
+    defer_bookkeeping: bool = True
 
 
 def mission_with_alpha(mission: Mission, alpha: float | None) -> Mission:
@@ -236,6 +242,8 @@ class Daemon:
             raise ValueError(f"gc_policy: expected 'idle' or 'auto', got {config.gc_policy!r}")
         self.collector = IdleCollector()  # started by run() with gc_policy "idle"
         self._steps_in_turn = 0
+        # a turn's messages no step reads, dispatched after its steps (Daemon.dispatch)
+        self._deferred: list[tuple[MAVLinkMessage, float]] = []
         self._next_hb = -math.inf
         self._t_last = 0.0
         self.last_output: StepOutput | None = None
@@ -324,13 +332,14 @@ class Daemon:
         now = self.clock.now() if self._link_ticks else self.clock.tick()
         ph.read_done(now, self.clock.read(), len(msgs), getattr(self.link, "last_rx_kernel", nan))
         for msg in msgs:
-            self.dispatch(msg, now)
+            self.dispatch(msg, now, in_turn=True)
         ph.dispatch_done(self.clock.read())
         self._steps_in_turn = 0
         try:
             self.advance(now)
         finally:
             ph.reset_turn()
+            self.dispatch_deferred()
         # garbage collected after the turn's steps went out (gcs.daemon.gc_policy)
         if self._steps_in_turn:
             self.collector.after_step(now)
@@ -345,12 +354,34 @@ class Daemon:
             self.dispatch(msg, now)
         return len(msgs)
 
-    def dispatch(self, msg: MAVLinkMessage, now: float) -> str | None:
+    def dispatch(self, msg: MAVLinkMessage, now: float, in_turn: bool = False) -> str | None:
         """Take or refuse one decoded message; returns the reason it was refused (None: taken).
-        See :mod:`gcs.daemon.dispatch`; the daemon acts on what it returns."""
+        See :mod:`gcs.daemon.dispatch`; the daemon acts on what it returns.
+
+        ``in_turn`` (a loop turn's messages, :meth:`poll_once` and the replay): a message no
+        step reads (:func:`gcs.daemon.dispatch.after_step`: a TIMESYNC reply, whose clock fit
+        costs ~250 us, and the status-only telemetry) is queued and dispatched by
+        :meth:`dispatch_deferred` at the end of the turn, after its steps' setpoints left, at
+        the same ground time ``now`` (returns None for it). Its sender counts as heard at once,
+        but for a TIMESYNC reply (heard when the clock takes it, at the turn's end)."""
+        if in_turn and self.cfg.defer_bookkeeping and after_step(msg):
+            if msg.get_type() != "TIMESYNC":  # a reply counts as heard once it is taken
+                v = self.registry.by_sysid.get(int(msg.get_srcSystem()))
+                if v is not None:
+                    v.last_heard_wall = now
+            self._deferred.append((msg, now))
+            return None
         d = self.dispatcher.dispatch(msg, now)
         self._act_on(msg, d, now)
         return d.reason
+
+    def dispatch_deferred(self) -> int:
+        """Dispatch the messages :meth:`dispatch` queued (``in_turn``), in their order, each at
+        its own turn's ground time; returns how many."""
+        queued, self._deferred = self._deferred, []
+        for msg, now in queued:
+            self._act_on(msg, self.dispatcher.dispatch(msg, now), now)
+        return len(queued)
 
     def _act_on(self, msg: MAVLinkMessage, d: Dispatched, now: float) -> None:
         if d.reason == "unknown_system":
@@ -401,9 +432,8 @@ class Daemon:
         if self.resume is not None and self.resume.pending:
             self._check_resume(now)
         self.gatherer.poll(now)
-        while not self.finished:
-            bucket = self.gatherer.ready(now)
-            if bucket is None:
+        for bucket in self._ready_buckets(now):
+            if self.finished:
                 break
             try:
                 self.step(bucket, now)
@@ -447,6 +477,40 @@ class Daemon:
                     uav=o.name,
                 )
                 self.link.send(cmd_engage(o.autopilot, o.sysid, 1))
+
+    def _ready_buckets(self, now: float) -> list[Bucket]:
+        """The buckets to step this turn, oldest first: every one the gatherer lets out now,
+        less the **stale backlog**, the ones more than ``backlog_steps`` steps (dt each) older
+        than the newest of them. Those pile up only when the daemon read many steps' reports in
+        one turn (a restart that found the socket full, a stalled loop): stepping them would
+        send setpoints the next step of the same turn replaces at once, on stale data. They are
+        counted (``events["stale_steps_skipped"]``) and said at WARNING with how many; the
+        newest steps go on at once. In steady flight a turn lets out one bucket, or an
+        incomplete one and the next (a lost datagram): both are stepped, nothing is lost."""
+        got: list[Bucket] = []
+        while (b := self.gatherer.ready(now)) is not None:
+            got.append(b)
+        n_max = self.cfg.backlog_steps
+        if n_max is None or len(got) <= n_max + 1:
+            return got
+        keep_from = got[-1].time_s - n_max * self.mission.params.dt_s - self.gatherer.tol_s
+        stale = [b for b in got if b.time_s < keep_from]
+        if not stale:
+            return got
+        epoch = stale[0].time_s if self.epoch_f is None else self.epoch_f
+        self.events["stale_steps_skipped"] += len(stale)
+        if self.resume is not None and self.resume.pending:
+            self.resume.skipped(len(stale))
+        log.warning(
+            "skipped %d stale steps (t=%.1f..%.1f s) of a backlog read in one turn: stepping "
+            "the newest (t=%.1f s)",
+            len(stale),
+            stale[0].time_s - epoch,
+            stale[-1].time_s - epoch,
+            got[-1].time_s - epoch,
+            extra={"t_s": float(got[-1].time_s - epoch), "skipped": len(stale)},
+        )
+        return got[len(stale) :]
 
     def rejections(self) -> dict[str, int]:
         """Every refused input by reason: the link's frame checks and the daemon's own."""
@@ -637,7 +701,8 @@ class Daemon:
         f = self.registry.fleet_clock_s(now)
         if f is None or self.epoch_f is None:
             return
-        if not self.resume.check(f - self.epoch_f):
+        heard = self.registry.clock.first_heard({v.sysid for v in self.registry.online(now)})
+        if not self.resume.check(f - self.epoch_f, None if heard is None else heard - self.epoch_f):
             return
         self.events["checkpoint_dropped"] += 1
         self.pipeline = Pipeline(self.mission)
