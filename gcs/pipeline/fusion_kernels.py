@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.kernel_config import jit
+from gcs.pipeline.kernels import _association_terms, _iekf_rows
+from gcs.threat_kernels import segment_hits
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -428,6 +430,240 @@ def association_forced(
 
 
 @jit
+def _association_core(
+    sensor: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    az: FloatArray,
+    el: FloatArray,
+    sa: FloatArray,
+    se: FloatArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray,
+    gate2: float,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+    log_lam: FloatArray,
+    masked_pd: float,
+    min_pd: float,
+    max_pd: float,
+    forbidden: float,
+) -> tuple[
+    FloatArray, NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_], IntArray, IntArray
+]:
+    m2, gate, var_az, var_el, pd, _ = _association_terms(
+        sensor, sid, start, az, el, sa, se, pred, cov, r0, pd_const, gate2
+    )
+    n_j, n_n = pd.shape
+    hidden = np.zeros((n_j, n_n), np.bool_)  # every (sensor, target) line of sight
+    for j in range(n_j):
+        for n in range(n_n):
+            hidden[j, n] = segment_hits(
+                sensor[j, 0], sensor[j, 1], sensor[j, 2], pred[n, 0], pred[n, 1], pred[n, 2],
+                centre, shape_inv, reach, box,
+            )  # fmt: skip
+    cost, miss, expected = _association_costs(
+        m2, gate, var_az, var_el, pd, hidden, sid, log_lam, masked_pd, min_pd, max_pd, forbidden
+    )
+    forced, take_det, take_tgt = _forced(cost, gate, miss, sid, start, forbidden)
+    return cost, gate, miss, expected, forced, take_det, take_tgt
+
+
+def association_core(
+    sensor: FloatArray,
+    sid: IntArray,
+    start: IntArray,
+    bearings: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    pred: FloatArray,
+    cov: FloatArray,
+    r0: FloatArray,
+    pd_const: FloatArray | None,
+    gate_sigma: float,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    lam: FloatArray | None,
+    pd_limits: tuple[float, float, float],
+    forbidden: float,
+) -> tuple[
+    FloatArray, NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_], IntArray, IntArray
+]:
+    """``SequentialAssociator._costs`` (with a covariance, no field of regard) and ``_forced``
+    in one compiled call, the same kernels chained (:func:`gcs.pipeline.kernels.
+    association_terms`, the line-of-sight test of every (sensor, target) pair as
+    :meth:`gcs.threats.ThreatMap.segment_blocked` makes it, :func:`association_costs`,
+    :func:`association_forced`): bit-identical. ``bearings`` = (azimuth, elevation, sigma_az,
+    sigma_el) (D,) each, the sigmas already floored; ``hills`` = (centres, P^-1, reach, box)
+    as ``segment_blocked`` takes them. Returns the detection costs (D, N), the gate (D, N),
+    the miss costs (J, N), the expected detections (N,), the forced sensors (J,) and the
+    (detection, target) pairs they make."""
+    az, el, sa, se = (_f64(x) for x in bearings)
+    pc = np.full(sensor.shape[0], np.nan) if pd_const is None else _f64(pd_const)
+    log_lam = np.zeros(0) if lam is None else np.log(np.asarray(lam, np.float64))
+    kernel: Any = _association_core
+    return kernel(  # type: ignore[no-any-return]
+        _f64(sensor), _i64(sid), _i64(start), az, el, sa, se, _f64(pred), _f64(cov), _f64(r0),
+        pc, float(gate_sigma) ** 2, *(_f64(x) for x in hills), log_lam, float(pd_limits[0]),
+        float(pd_limits[1]), float(pd_limits[2]), float(forbidden),
+    )  # fmt: skip
+
+
+# ---- the tracker's fusion of the bearings (gcs.pipeline.tracker.BearingTracker.step) ----------
+@jit
+def _take_rows(
+    rows: NDArray[np.intp],
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """tracker._take: the J-tuples of ``rows`` (copies)."""
+    n_r, n_j = rows.size, mask.shape[1]
+    s_r = np.empty((n_r, n_j, 3))
+    a_r, e_r = np.empty((n_r, n_j)), np.empty((n_r, n_j))
+    sa_r, se_r = np.empty((n_r, n_j)), np.empty((n_r, n_j))
+    m_r = np.empty((n_r, n_j), np.bool_)
+    for r in range(n_r):
+        i = rows[r]
+        for j in range(n_j):
+            for k in range(3):
+                s_r[r, j, k] = sensor[i, j, k]
+            a_r[r, j], e_r[r, j] = az[i, j], el[i, j]
+            sa_r[r, j], se_r[r, j] = sig_az[i, j], sig_el[i, j]
+            m_r[r, j] = mask[i, j]
+    return s_r, a_r, e_r, sa_r, se_r, m_r
+
+
+@jit
+def _fuse_rows(
+    x: FloatArray,
+    cov: FloatArray,
+    updated: NDArray[np.bool_],
+    fuse: NDArray[np.bool_],
+    fix_m: FloatArray,
+    fix_cov: FloatArray,
+    fix_ok: NDArray[np.bool_],
+    unc: FloatArray,
+    sensor: FloatArray,
+    az: FloatArray,
+    el: FloatArray,
+    sig_az: FloatArray,
+    sig_el: FloatArray,
+    mask: NDArray[np.bool_],
+    q_man: FloatArray,
+    guard_ratio: float,
+    iterations: int,
+    step_tol: float,
+    sigma_floor: float,
+    maneuver_nis: float,
+    outlier_nis: float,
+) -> tuple[NDArray[np.intp], FloatArray]:
+    n, nx = x.shape
+    n_r = 0
+    for i in range(n):
+        if fuse[i]:
+            n_r += 1
+    rows = np.empty(n_r, np.intp)
+    r = 0
+    for i in range(n):
+        if fuse[i]:
+            rows[r] = i
+            r += 1
+    xp = np.empty((n_r, nx))
+    pp = np.empty((n_r, nx, nx))
+    x0 = np.empty((n_r, nx))
+    for r in range(n_r):
+        i = rows[r]
+        for a in range(nx):
+            xp[r, a] = x[i, a]
+            x0[r, a] = x[i, a]
+            for b in range(nx):
+                pp[r, a, b] = cov[i, a, b]
+        # guard: prior far wider than the fix -> start the iteration at the fix
+        fix_sig = math.sqrt(abs(fix_cov[i, 0, 0]) + abs(fix_cov[i, 1, 1]))
+        if fix_ok[i] and unc[i] > guard_ratio * fix_sig:
+            for a in range(3):
+                x0[r, a] = fix_m[i, a]
+    s_r, a_r, e_r, sa_r, se_r, m_r = _take_rows(rows, sensor, az, el, sig_az, sig_el, mask)
+    xs, cs, nis = _iekf_rows(
+        xp, pp, x0, s_r, a_r, e_r, sa_r, se_r, m_r, iterations, step_tol, sigma_floor
+    )
+    n_m = 0
+    for r in range(n_r):
+        if nis[r] > maneuver_nis:
+            n_m += 1
+    if n_m:  # redone from a prior widened by an unmodelled manoeuvre
+        man = np.empty(n_m, np.intp)
+        k = 0
+        for r in range(n_r):
+            if nis[r] > maneuver_nis:
+                man[k] = r
+                k += 1
+        xm_p = np.empty((n_m, nx))
+        wider = np.empty((n_m, nx, nx))
+        x0m = np.empty((n_m, nx))
+        for k in range(n_m):
+            r = man[k]
+            for a in range(nx):
+                xm_p[k, a] = xp[r, a]
+                x0m[k, a] = x0[r, a]
+                for b in range(nx):
+                    wider[k, a, b] = pp[r, a, b] + q_man[a, b]
+        zs, za, ze, zsa, zse, zm = _take_rows(man, s_r, a_r, e_r, sa_r, se_r, m_r)
+        xm, cm, nm = _iekf_rows(
+            xm_p, wider, x0m, zs, za, ze, zsa, zse, zm, iterations, step_tol, sigma_floor
+        )
+        for k in range(n_m):
+            r = man[k]
+            xs[r] = xm[k]
+            cs[r] = cm[k]
+            nis[r] = nm[k]
+    for r in range(n_r):
+        if nis[r] <= outlier_nis:
+            i = rows[r]
+            x[i] = xs[r]
+            cov[i] = cs[r]
+            updated[i] = True
+    return rows, nis
+
+
+def fuse_rows(
+    x: FloatArray,
+    cov: FloatArray,
+    updated: NDArray[np.bool_],
+    fuse: NDArray[np.bool_],
+    fix: tuple[FloatArray, FloatArray, NDArray[np.bool_]],
+    unc: FloatArray,
+    z: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]],
+    q_man: FloatArray,
+    params: tuple[float, int, float, float, float, float],
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """The fusion block of ``BearingTracker.step`` compiled, in place on ``x`` (N, 5), ``cov``
+    (N, 5, 5) and ``updated`` (N,): the tracks ``fuse`` (N,) start the IEKF at their prior or,
+    where the prior is ``guard_ratio`` times wider than the accepted fix, at the fix; those
+    whose NIS exceeds ``maneuver_nis`` are redone from the prior widened by ``q_man``; the
+    updates with NIS <= ``outlier_nis`` are taken. The same rows go through the same IEKF
+    kernel (:func:`gcs.pipeline.kernels.iekf_rows`) as the numpy glue passed them:
+    bit-identical. ``fix`` = (fixes (N, 3), their covariances (N, 3, 3), accepted (N,)); ``z``
+    the J-tuples (sensor, azimuth, elevation, sigmas, mask); ``params`` = (guard_ratio,
+    iterations, step_tol, sigma floor, maneuver_nis, outlier_nis). Returns the fused rows and
+    their NIS (for the log)."""
+    c = np.ascontiguousarray
+    guard_ratio, iterations, step_tol, floor, man_nis, out_nis = params
+    kernel: Any = _fuse_rows
+    return kernel(  # type: ignore[no-any-return]
+        x, cov, updated, _bool(fuse), _f64(fix[0]), _f64(fix[1]), _bool(fix[2]), _f64(unc),
+        c(z[0], np.float64), c(z[1], np.float64), c(z[2], np.float64), c(z[3], np.float64),
+        c(z[4], np.float64), c(z[5], np.bool_), _f64(q_man), float(guard_ratio), int(iterations),
+        float(step_tol), float(floor), float(man_nis), float(out_nis),
+    )  # fmt: skip
+
+
+@jit
 def _pack(
     n_tgt: int, tgt: IntArray, det: IntArray, rows: FloatArray
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -583,6 +819,19 @@ def warm_up() -> None:
     for lam in (None, f1):
         association_costs(f2, b2, f2, f2, f2 * 0.5, b2, i1, lam, (0.05, 1e-3, 0.999), 1e9)
     association_forced(f2, b2, f2 * 2.0, i1, i1, 1e9)
+    hills = (np.zeros((1, 3)), np.eye(3)[None], f1, np.ones((4, 1)))
+    zb = (np.zeros((1, 2, 3)), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2)),
+          np.ones((1, 2), np.bool_))  # fmt: skip
+    t1 = np.ones(1, np.bool_)
+    for nis in (9.0, -1.0):  # (the manoeuvre's second pass too)
+        fuse_rows(np.ones((1, 5)), np.eye(5)[None] * 1e4, np.zeros(1, np.bool_), t1,
+                  (np.ones((1, 3)), np.eye(3)[None], t1), f1 * 1e3, zb, np.eye(5),
+                  (3.0, 2, 0.5, 1e-4, nis, 9.0))  # fmt: skip
+    for lam in (None, f1):
+        for pdc in (None, f1):
+            association_core(np.zeros((1, 3)), i1, i1, (f1, f1 * 0.0, f1, f1), np.ones((1, 3)),
+                             np.eye(2)[None], f1, pdc, 5.0, hills, lam, (0.05, 1e-3, 0.999),
+                             1e9)  # fmt: skip
     association_pack(1, i1, i1, np.ones((1, 8)))
     b1 = np.ones(1, np.bool_)
     wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
