@@ -362,9 +362,133 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
              "_narrow", "_mid_step", "_wants", "_around", "_plan_rows", "_fly_rows",
-             "_chosen", "_filters", "_mid_plan")  # fmt: skip
+             "_chosen", "_filters", "_mid_plan", "_command")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)
     run_closed_loop(m, 0, noise_sigma_rad=math.radians(1.0), steps=60)
     assert [len(d.signatures) for d in dispatchers] == before
+
+
+@pytest.mark.parametrize("variant", ["as flown", "wind", "in a hill", "by air defences"])
+def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
+    recorded: list[tuple[RingGuidance, GuidanceInput]],
+    variant: str,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """ring_kernels.command (RingGuidance._command under the learned response in one call)
+    against the piecewise kernels it fuses (reachable, wants, the hard-threat check, the soft
+    and separation filters, the choice, the escape side and the commands), every output bit
+    for bit: the recorded steps as flown, in wind, with a UAV inside a grown hill (no safe
+    heading: case 1) and with the UAVs put beside the air defences (the soft filter moving
+    headings, the escape side taken)."""
+    rng = np.random.default_rng(1)
+    escapes = []
+    escape = RingGuidance._escape_heading
+
+    def counted(*a: Any) -> Any:
+        escapes.append(1)
+        return escape(*a)
+
+    monkeypatch.setattr(RingGuidance, "_escape_heading", staticmethod(counted))
+    cases: set[int] = set()
+    for stage, inp in recorded[::2]:
+        tm = inp.threats
+        pos = inp.position_m.copy()
+        if variant == "wind":
+            inp = replace(inp, wind_mps=rng.normal(0.0, 8.0, (pos.shape[0], 2)))
+        elif variant == "in a hill":
+            pos[0] = tm.hard_center_m[rng.integers(tm.n_hard)] + rng.normal(0.0, 50.0, 3)
+        elif variant == "by air defences":
+            spot = tm.soft_center_m[rng.integers(0, tm.soft_intensity.size, pos.shape[0])]
+            ang = rng.uniform(-np.pi, np.pi, pos.shape[0])
+            pos[:, :2] = spot + rng.uniform(1500.0, 5000.0, (pos.shape[0], 1)) * np.column_stack(
+                [np.cos(ang), np.sin(ang)]
+            )
+        inp = replace(inp, position_m=pos)
+        out = []
+        for fused in (False, True):
+            monkeypatch.setattr(ring_kernels, "FUSED_COMMAND", fused)
+            out.append(stage(inp))
+        ref, got = out
+        for name in ("heading_rad", "speed_mps", "case", "dummy_m", "memory"):
+            _same(getattr(ref, name), getattr(got, name))
+        cases |= set(ref.case.tolist())
+    if variant == "in a hill":
+        assert 1 in cases
+    if variant == "by air defences":
+        assert 2 in cases and escapes
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) -> None:
+    """ring_kernels._penetration_signs (paths flown only until they meet a hill where their
+    UAV has a clear candidate, a hill's F skipped while the path stays well clear of it)
+    against kernels.learned_penetration (every path in full): the same sign everywhere, the
+    same values of every candidate of a UAV with none clear (keep_safe's least penetration),
+    so keep_safe chooses the same; with UAVs inside hills, beside them (at their height, above
+    and below the grown hill) and clear of them."""
+    from gcs.pipeline import kernels
+
+    tm = threats
+    rng = np.random.default_rng(seed)
+    s, c = 24, 61
+    p = np.zeros((s, 3))
+    k = rng.integers(0, tm.n_hard, s)
+    ang = rng.uniform(-np.pi, np.pi, s)  # beside the grown hill, 50-400 m out, at its height
+    out = tm.hard_reach_m[k] + 100.0 + rng.uniform(50.0, 400.0, s)
+    p[:, :2] = tm.hard_center_m[k, :2] + out[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    p[:, 2] = tm.hard_center_m[k, 2] + rng.normal(0.0, 100.0, s)
+    p[-3:, 2] += np.array([-1.0, 1.0, 1.0]) * (tm.hard_semi_axes_m[k[-3:], 2] + 150.0)
+    p[0] = tm.hard_center_m[k[0]]  # inside a hill: no clear candidate
+    psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(20.0, 35.0, s)
+    err_h = np.sort(rng.normal(0.0, 1.0, (s, c)), axis=1)
+    err_v = rng.normal(0.0, 3.0, s)
+    model = tuple(rng.uniform(lo, hi, s) for lo, hi in ((0.5, 5.0), (0.1, 0.4), (1.0, 5.0),
+                                                        (0.5, 2.0), (0.5, 2.0)))  # fmt: skip
+    wind = rng.normal(0.0, 8.0, (s, 2)) if seed % 2 else np.zeros((s, 2))
+    times = np.arange(0.5, 12.0 + 1e-9, 0.5)
+    hills = (*tm.guidance_hills[:2], tm.hard_center_m, tm.hard_semi_axes_m)
+    full = kernels.learned_penetration(p, psi, v, err_h, err_v, model, times, 2, wind, hills,
+                                       100.0)  # fmt: skip
+    got = ring_kernels._penetration_signs(
+        p, psi, v, err_h, err_v, *model, times, times[0] / 2, 2, wind, *hills, 100.0
+    )
+    assert np.array_equal(full < 0.0, got < 0.0)
+    unsafe = ~(full < 0.0).any(axis=1)
+    assert unsafe[0] and not unsafe.all()
+    assert ((full >= 0.0) & ~unsafe[:, None]).any()  # a path cut short
+    assert np.array_equal(full[unsafe], got[unsafe])
+    assert (got[~unsafe] != full[~unsafe]).any()  # (values read only for their sign there)
+    ref, got_safe = (
+        cg.keep_safe(np.ones((s, c), bool), full),
+        cg.keep_safe(np.ones((s, c), bool), got),
+    )
+    _same(ref, got_safe)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_turning_paths_match_the_reference_paths(seed: int) -> None:
+    """ring_kernels._turning_paths (the filters' flown paths with the heading's sines and
+    cosines by rotation and series) against case_guidance.response_paths (a sin and cos a
+    substep): the same positions to 1e-12 relative, on turns that end on the lag's ramp, in
+    its decay, no turn and turns wider than the table; only the rows asked for are flown."""
+    rng = np.random.default_rng(seed)
+    s, c = 6, 41
+    p = np.zeros((s, 3))
+    p[:, :2] = rng.normal(0.0, 3000.0, (s, 2))
+    psi, v = rng.uniform(-np.pi, np.pi, s), rng.uniform(18.0, 45.0, s)
+    model = _learned(s, rng)
+    err_h = np.linspace(-2.5, 2.5, c)[None, :] * rng.uniform(0.05, 1.0, (s, 1))
+    err_h[0, c // 2] = 0.0
+    err_v = rng.normal(0.0, 4.0, s)
+    t = np.arange(1.0, 20.0 + 1e-9, 1.0)
+    ref = cg.response_paths(p, psi, v, err_h, err_v, model, t)
+    arrays = (model.heading_tau_s, model.lateral_accel_mps2, model.speed_tau_s,
+              model.accel_up_mps2, model.accel_down_mps2)  # fmt: skip
+    got = np.full(ref.shape, np.nan)
+    rows = np.array([0, 2, 3, 5])
+    err_x = np.hstack([err_h, np.zeros((s, 1))])  # (the plan's last column: not flown)
+    ring_kernels._turning_paths(got, rows, p, psi, v, err_x, err_v, *arrays, 1.0, t.size, 2)
+    _same(ref[rows], got[rows], 1e-12)
+    assert np.isnan(got[[1, 4]]).all()
