@@ -89,6 +89,7 @@ os.environ["MAVLINK20"] = "1"  # must precede the mavutil import: see the module
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.dialect import mavlink as dialect  # noqa: E402
+from gcs.link.fast_decode import decode_v2  # noqa: E402
 from gcs.link.foreign import is_public, unknown_msg_id  # noqa: E402
 from gcs.link.frame_pack import pack_frame  # noqa: E402
 from gcs.link.ground_clock import GroundClock  # noqa: E402
@@ -185,51 +186,6 @@ def _reset_parser(mav: Any) -> bytes:
     mav.buf_index = 0
     mav.expected_length = dialect.HEADER_LEN_V1 + 2
     return left
-
-
-# message id -> (class, CRC extra, payload struct) of the messages _decode takes (no arrays, no
-# char fields), None for the others (decoded by the codec)
-_PLAIN: dict[int, tuple[Any, int, struct.Struct] | None] = {}
-
-
-def _plain(msg_id: int) -> tuple[Any, int, struct.Struct] | None:
-    if msg_id in _PLAIN:
-        return _PLAIN[msg_id]
-    cls: Any = dialect.mavlink_map.get(msg_id)
-    spec = None
-    if cls is not None:
-        fmt = cls.unpacker.format
-        if sum(cls.lengths) == len(cls.lengths) and "s" not in fmt and "c" not in fmt:
-            spec = (cls, int(cls.crc_extra), cls.unpacker)
-    _PLAIN[msg_id] = spec
-    return spec
-
-
-def _decode(mbuf: bytearray) -> MAVLinkMessage | None:
-    """An unsigned MAVLink 2 frame of a message without arrays or strings decoded as the codec's
-    ``decode`` would decode it, in fewer steps (None: leave it to the codec, which also words
-    every refusal: unknown id, CRC, length)."""
-    mlen, msg_id = mbuf[1], mbuf[7] | mbuf[8] << 8 | mbuf[9] << 16
-    spec = _plain(msg_id)
-    if spec is None or dialect.MAVLINK_IGNORE_CRC or dialect.mcrf4xx is None:
-        return None
-    if mlen != len(mbuf) - 12:
-        return None
-    cls, crc_extra, unpacker = spec
-    crc = mbuf[-2] | mbuf[-1] << 8
-    if crc != dialect.mcrf4xx(bytes(mbuf[1:-2]) + bytes((crc_extra,)), 0xFFFF):
-        return None
-    payload = bytes(mbuf[10:-2])
-    if len(payload) < unpacker.size:
-        payload += bytes(unpacker.size - len(payload))  # trailing zeros are trimmed on the wire
-    t = unpacker.unpack(payload[: unpacker.size])
-    m = cls(*[t[o] for o in cls.orders])
-    m._signed = False
-    m._msgbuf = mbuf
-    m._payload = mbuf[6:-2]
-    m._crc = crc
-    m._header = dialect.MAVLink_header(msg_id, mbuf[2], mbuf[3], mlen, mbuf[4], mbuf[5], mbuf[6])
-    return m
 
 
 def _classify_bad(reason: str) -> str:
@@ -436,13 +392,13 @@ class Link:
             end = i + data[i + 1] + 12 + (13 if incompat & dialect.MAVLINK_IFLAG_SIGNED else 0)
             if end > n:
                 break
-            mbuf = bytearray(data[i:end])
+            mbuf = bytearray(data) if i == 0 and end == n else bytearray(data[i:end])
             i = end
             mav.total_bytes_received += len(mbuf)
             try:
-                msg = None if incompat or mav.signing.secret_key is not None else _decode(mbuf)
+                msg = decode_v2(mav, mbuf)  # struct straight into the message (fast_decode)
                 if msg is None:
-                    msg = mav.decode(mbuf)
+                    msg = mav.decode(mbuf)  # the codec: unknown ids, refusals, the rare cases
             except dialect.MAVError as reason:
                 msg = dialect.MAVLink_bad_data(mbuf, reason.message)
                 mav.total_receive_errors += 1
