@@ -358,7 +358,7 @@ class Link:
         messages and counters.
         """
         out: list[MAVLinkMessage] = []
-        pending = bytes(data)
+        pending = data if type(data) is bytes else bytes(data)
         if self.is_udp and self.fast_datagrams and not self.mav.buf and self.mav.callback is None:
             pending = self._whole_frames(pending, addr, out)
             if not pending:
@@ -399,6 +399,16 @@ class Link:
                 msg = decode_v2(mav, mbuf)  # struct straight into the message (fast_decode)
                 if msg is None:
                     msg = mav.decode(mbuf)  # the codec: unknown ids, refusals, the rare cases
+                else:  # a good frame of a known id: _accept's last steps
+                    mav.total_packets_received += 1
+                    if self._tlog is not None:
+                        self._log(bytes(mbuf))
+                    if addr is not None:
+                        hdr = msg._header
+                        self._route(hdr.srcSystem, hdr.srcComponent, addr)
+                    self.counters["rx_frames"] += 1
+                    out.append(msg)
+                    continue
             except dialect.MAVError as reason:
                 msg = dialect.MAVLink_bad_data(mbuf, reason.message)
                 mav.total_receive_errors += 1
@@ -443,7 +453,8 @@ class Link:
             real = unknown_msg_id(str(msg.get_type()))
             self.counters["ignored" if real is not None and is_public(real) else "unknown_id"] += 1
             return
-        self._log(bytes(msg.get_msgbuf()))
+        if self._tlog is not None:
+            self._log(bytes(msg.get_msgbuf()))
         if addr is not None:
             self._route(int(msg.get_srcSystem()), int(msg.get_srcComponent()), addr)
         self.counters["rx_frames"] += 1
@@ -455,6 +466,14 @@ class Link:
             return
         now = time.monotonic()
         key = (sysid, compid)
+        if self.component_peers.get(key) == addr:  # a known route again: what changes of it
+            self.component_peers.move_to_end(key)
+            self._route_heard[key] = now
+            if compid == _AUTOPILOT_COMPID or _AUTOPILOT_COMPID not in self._components[sysid]:
+                self.peers[sysid] = addr
+            if now >= self._next_expiry:
+                self.expire_routes(now)
+            return
         comps = self._components.setdefault(sysid, {})
         if key in self.component_peers:
             self.component_peers.move_to_end(key)

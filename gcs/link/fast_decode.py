@@ -5,13 +5,14 @@ from a datagram at its start marker, length from its header) decoded exactly as 
 ``decode`` (pymavlink's generated ``MAVLink.decode`` and :class:`gcs.link.signing.SigningMAVLink`)
 would decode it, but without its per-frame Python work: the header is one ``struct`` unpack, the
 CRC one ``fastcrc`` call over the frame with the message's CRC extra, the payload one ``unpack``
-of the message's own struct, and the message object is filled in one dict (``__dict__``) built
-from a per-class template instead of running the generated ``__init__`` (one attribute store per
-field). The object is the same class with the same attributes (fields, ``_header``,
-``_msgbuf``, ``_payload``, ``_crc``, ``_signed``, ``_link_id``; a message with arrays or strings
-is still made by its ``__init__``, which decodes the text): ``tests/test_link_fast_decode.py``
-checks every message of the dialect, with random field values, signed and unsigned, against the
-codec's ``decode``.
+of the message's own struct, and the message object is filled by a function generated once per
+class from the dialect's field names (one attribute store each, in the generated ``__init__``'s
+order, instead of the codec's reordering lists and two ``__init__`` calls). The object is the
+same class with the same attributes in the same order (fields, ``_header``, ``_msgbuf``,
+``_payload``, ``_crc``, ``_signed``, ``_link_id``; a message with arrays or strings is still made
+by its ``__init__``, which decodes the text): ``tests/test_link_fast_decode.py`` checks every
+message of the dialect, with random field values, signed and unsigned, against the codec's
+``decode``.
 
 It returns None, touching nothing, wherever the codec must speak: a message id the dialect does
 not know (``MAVLink_unknown``), a bad CRC (the codec words the refusal), an unsigned frame on a
@@ -39,12 +40,28 @@ _new = object.__new__
 _Header = dialect.MAVLink_header
 
 
-class _Spec:
-    """How one message class is decoded: its CRC extra (as a byte), payload struct, the names
-    the struct's values go to (wire order; ``None``: arrays or strings, built as the codec
-    builds them) and the attributes every instance starts with."""
+_FRAME_ATTRS = {  # what the codec's decode sets on every message, as source text
+    "_header": "h",
+    "_payload": "mbuf[6 : end - 2]",
+    "_msgbuf": "mbuf",
+    "_crc": "crc",
+    "_signed": "sig_ok",
+    "_link_id": "mbuf[-13] if sig_ok else None",
+}
 
-    __slots__ = ("base", "cls", "crc_extra", "names", "plan", "size", "unpacker")
+
+class _Spec:
+    """How one message class is decoded: its CRC extra (as a byte), payload struct and
+    :attr:`build`, the function that makes the message of the struct's values ``t``.
+
+    For a message without arrays or strings :attr:`build` is generated from the class: one
+    attribute store per attribute, in the order the generated ``__init__`` stores them (the
+    fields from ``t`` by their wire position, the rest from an instance made once with a zero
+    payload, the frame's own from the frame), which is what makes it fast (an instance's
+    attributes laid out as the class's others are). A message with arrays or strings is made
+    by its ``__init__`` (it decodes the text) from the values the codec would pass it."""
+
+    __slots__ = ("build", "cls", "crc_extra", "plan", "size", "unpacker")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -55,23 +72,37 @@ class _Spec:
         fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
         lengths = list(cls.lengths)
         plain = sum(lengths) == len(lengths) and "s" not in fmt and "c" not in fmt
-        self.names: tuple[str, ...] | None = tuple(cls.ordered_fieldnames) if plain else None
         # the codec's array branch: field i (in declaration order) is wire field orders[i],
         # at value index tip = sum of the lengths before it, L values long
         self.plan = tuple(
-            (name, sum(lengths[:order]), lengths[order])
-            for name, order in zip(cls.fieldnames, cls.orders, strict=True)
+            (sum(lengths[:order]), lengths[order])
+            for order in cls.orders  # (zip with cls.fieldnames: declaration order)
         )
-        # the attributes the generated __init__ sets, in its order (one instance made with
-        # the struct's zero payload: the template every decoded one starts from; a decoded
-        # frame's values overwrite the fields' in place, so the order stays the codec's)
         zero = cls.unpacker.unpack(bytes(self.size))
-        self.base = dict(vars(cls(*self._values(zero))))
+        proto = vars(cls(*self._values(zero)))
+        wire = {name: i for i, name in enumerate(cls.ordered_fieldnames)}
+        ns: dict[str, Any] = {"new": _new, "cls": cls, "values": self._values}
+        if plain:
+            lines = ["    m = new(cls)"]
+            for i, (k, v) in enumerate(proto.items()):
+                if k in _FRAME_ATTRS:
+                    lines.append(f"    m.{k} = {_FRAME_ATTRS[k]}")
+                elif k in wire:
+                    lines.append(f"    m.{k} = t[{wire[k]}]")
+                else:  # the class's constants (_fieldnames, _type, ...)
+                    ns[f"c{i}"] = v
+                    lines.append(f"    m.{k} = c{i}")
+        else:
+            lines = ["    m = cls(*values(t))"]
+            lines += [f"    m.{k} = {src}" for k, src in _FRAME_ATTRS.items()]
+        code = "def build(t, mbuf, end, crc, h, sig_ok):\n" + "\n".join(lines) + "\n    return m\n"
+        exec(code, ns)  # noqa: S102 - source made above from the dialect's own field names
+        self.build = ns["build"]
 
     def _values(self, t: tuple[Any, ...]) -> list[Any]:
         """The field values in declaration order, as the codec builds them from ``t``."""
         out: list[Any] = []
-        for _name, tip, n in self.plan:
+        for tip, n in self.plan:
             v = t[tip]
             if n != 1 and not isinstance(v, bytes):
                 v = list(t[tip : tip + n])
@@ -79,16 +110,6 @@ class _Spec:
                 v = v.rstrip(b"\x00")
             out.append(v)
         return out
-
-    def make(self, t: tuple[Any, ...]) -> Any:
-        """The message of payload values ``t``, its frame attributes still to be set."""
-        if self.names is None:  # arrays or strings: the generated __init__ (it decodes text)
-            return self.cls(*self._values(t))
-        d = self.base.copy()
-        d.update(zip(self.names, t, strict=True))
-        m = _new(self.cls)
-        m.__dict__ = d
-        return m
 
 
 _SPECS: dict[int, _Spec | None] = {}
@@ -152,26 +173,15 @@ def decode_v2(mav: Any, mbuf: bytearray) -> MAVLinkMessage | None:
         t = s.unpacker.unpack_from(mbuf, 10)
     else:  # trailing zeros are trimmed on the wire
         t = s.unpacker.unpack(bytes(mbuf[10 : 10 + mlen]) + bytes(s.size - mlen))
-    m = s.make(t)
-    d = m.__dict__
-    d["_signed"] = sig_ok
-    if sig_ok:
-        d["_link_id"] = mbuf[-13]
-    d["_msgbuf"] = mbuf
-    d["_payload"] = mbuf[6 : end - 2]
-    d["_crc"] = crc
     h = _new(_Header)
-    h.__dict__ = {
-        "mlen": mlen,
-        "seq": seq,
-        "srcSystem": sysid,
-        "srcComponent": compid,
-        "msgId": msg_id,
-        "incompat_flags": incompat,
-        "compat_flags": compat,
-    }
-    d["_header"] = h
-    return m
+    h.mlen = mlen
+    h.seq = seq
+    h.srcSystem = sysid
+    h.srcComponent = compid
+    h.msgId = msg_id
+    h.incompat_flags = incompat
+    h.compat_flags = compat
+    return s.build(t, mbuf, end, crc, h, sig_ok)
 
 
 __all__ = ["decode_v2", "spec"]
