@@ -485,11 +485,15 @@ class FleetClock:
         for s, c in self.clocks.items():
             if online is not None and s not in online:
                 continue
-            p = self._predicted(c, g)
-            if p is not None and c.delta is not None:
-                vals.append(p - c.delta)
+            tau = c.newest_tau
+            if tau is None:
+                continue
+            p = tau + c.rate() * max(0.0, g - c.newest_g)  # _predicted, inline (every message)
+            d = c.delta
+            if d is not None:
+                vals.append(p - d)
                 if g - c.newest_g <= FRESH_S:
-                    fresh.append(p - c.delta)
+                    fresh.append(p - d)
         if fresh:
             vals = fresh  # vehicles heard lately: a silent one's extrapolation is a guess
         if not vals:

@@ -38,6 +38,19 @@ class Dispatched:
     ack: tuple[int, int] | None = None  # (command, result) of a COMMAND_ACK
 
 
+_TAKEN = Dispatched()  # taken, nothing to act on: one shared verdict (frozen), not one a message
+_REFUSED: dict[str, Dispatched] = {}  # reason -> its shared verdict
+
+
+def _refused(reason: str | None) -> Dispatched:
+    if reason is None:
+        return _TAKEN
+    d = _REFUSED.get(reason)
+    if d is None:
+        d = _REFUSED[reason] = Dispatched(reason)
+    return d
+
+
 # telemetry the daemon only counts as "heard" (gcs.daemon.vehicles: no state a step reads)
 STATUS_ONLY = frozenset({"ATTITUDE", "SYS_STATUS", "EXTENDED_SYS_STATE"})
 _SENSOR_HEARTBEAT_COMPONENTS = frozenset(range(2, 256))  # not the autopilot (component 1)
@@ -99,31 +112,34 @@ class Dispatcher:
                 exc_info=log.isEnabledFor(logging.DEBUG),
             )
             self.registry.reject("handler_error")
-            return Dispatched("handler_error")
+            return _refused("handler_error")
         if d.reason is None:
-            self.received[str(msg.get_type())] += 1
+            t = msg.get_type()
+            self.received[t if type(t) is str else str(t)] += 1
         return d
 
     def _route(self, msg: MAVLinkMessage, now: float) -> Dispatched:
         t = msg.get_type()
         sysid = int(msg.get_srcSystem())
         reg = self.registry
-        if t in ("BEARING_REPORT", "COMMAND_ACK"):
+        if t == "BEARING_REPORT" or t == "COMMAND_ACK":
             if sysid not in reg.by_sysid:
                 if sysid not in reg.expected:
-                    return Dispatched(reg.reject("unknown_system").refused)
-                return Dispatched(reg.ignore("undiscovered").refused)
+                    return _refused(reg.reject("unknown_system").refused)
+                return _refused(reg.ignore("undiscovered").refused)
             if t == "COMMAND_ACK":
                 self.setpoints.on_ack(msg)
                 return Dispatched(ack=(int(msg.command), int(msg.result)))
             reason = self.gatherer.add(msg, now)
             if reason is not None:
-                return Dispatched(reg.reject(reason).refused)
+                return _refused(reg.reject(reason).refused)
             reg.by_sysid[sysid].last_heard_wall = now
-            return Dispatched()
+            return _TAKEN
         taken: Taken = reg.handle(msg, now, True)
         if taken is TAKEN:
-            return Dispatched()
+            return _TAKEN
+        if taken.event is None and taken.time_request is None:
+            return _refused(taken.refused)
         return Dispatched(taken.refused, taken.event, taken.time_request)
 
 

@@ -358,9 +358,11 @@ class VehicleRegistry:
         ):
             return "invalid_value"
         x, y, z = self.frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
-        pos = np.array([x, y, z], dtype=float)
-        if not np.all(np.isfinite(pos)) or math.hypot(x, y) > MAX_RANGE_M:
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return "invalid_value"  # (np.isfinite's verdict on the three, without its ~5 us)
+        if math.hypot(x, y) > MAX_RANGE_M:
             return "invalid_value"
+        pos = np.array([x, y, z], dtype=float)
         if math.isfinite(g.hdg_deg):
             psi = float(compass_deg_to_paper(g.hdg_deg))
         else:
