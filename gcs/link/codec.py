@@ -273,10 +273,14 @@ class ScanAssembler:
             self.counters[reason] += 1
             return Offered(out, reason)
 
-        done = self._done.setdefault(src, OrderedDict())
+        done = self._done.get(src)  # (not setdefault: it would make a dict every report)
+        if done is None:
+            done = self._done[src] = OrderedDict()
         if seq in done:
             return refused("duplicate" if (count == 0 or index in done[seq]) else "late")
-        opened = self._open.setdefault(src, OrderedDict())
+        opened = self._open.get(src)
+        if opened is None:
+            opened = self._open[src] = OrderedDict()
         pend = opened.get(seq)
         if pend is None:
             if count > 0 and index >= count:
