@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -483,6 +484,103 @@ def table1(
     )  # fmt: skip
 
 
+# ---- the three above chained, under the learned response (CaseGuidance.__call__) ------------
+@_jit
+def _learned_front(
+    v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    brake: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    cy: FloatArray,
+    sy: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    section: FloatArray,
+    margin: float,
+    soft_centre: FloatArray,
+    soft_cov_inv: FloatArray,
+    soft_quad: FloatArray,
+    soft_lam: FloatArray,
+    g_th: float,
+    dummy: FloatArray,
+    dummy_vel: FloatArray,
+    alpha: float,
+    r_th: float,
+    k_v: float,
+    k_r: float,
+) -> tuple[NDArray[Any], ...]:
+    delta, lo, hi, spacing, rates, look_t, v_lo, v_hi = _learned_reach(
+        v, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt, cap, frac
+    )
+    cand, in_va, psi_a, psi_min, soft_trig = _look_ahead(
+        p, psi, v, delta, rates, look_t, wind, windy, cy, sy, centre, axes, section, margin,
+        soft_centre, soft_cov_inv, soft_quad, soft_lam, g_th,
+    )  # fmt: skip
+    n = v.size
+    dv_min = np.empty(n)
+    dv_max = np.empty(n)
+    for s in range(n):  # (v_lo - v, v_hi - v)
+        dv_min[s] = v_lo[s] - v[s]
+        dv_max[s] = v_hi[s] - v[s]
+    case, desired, admissible, speed = _table1(
+        p, psi, v, v_lo, v_hi, dv_min, dv_max, cand, in_va, psi_a, psi_min, soft_trig, dummy,
+        dummy_vel, wind, windy, brake, True, alpha, r_th, k_v, k_r, dt,
+    )  # fmt: skip
+    return delta, lo, hi, spacing, rates, look_t, v_lo, cand, case, desired, admissible, speed
+
+
+def learned_front(
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    brake_mps2: FloatArray,
+    v_bounds: tuple[FloatArray, FloatArray],
+    reach: tuple[float, float, FloatArray],
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    margin_m: float,
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    g_th: float,
+    dummy_m: FloatArray,
+    dummy_vel_mps: FloatArray,
+    gains: tuple[float, float, float, float],
+) -> tuple[NDArray[Any], ...]:
+    """:func:`learned_reach`, :func:`look_ahead` and :func:`table1` (with the learned
+    ``brake_mps2``) chained in one compiled call, the same kernels: bit-identical to the three
+    calls. ``v_bounds`` = (v_min, v_max) (S,); ``reach`` = (dt, heading command cap, grid
+    fractions); ``gains`` = (alpha, r_TH, K_V, K_r). Returns the grid (delta (S, C), lo, hi,
+    spacing (S,), look-ahead rates (S, 2), time (S,)), v_lo (S,), the candidates (S, C) and
+    Table 1's case, desired heading, admissible set and speed."""
+    c = np.ascontiguousarray
+    n = p.shape[0]
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    wnd = np.zeros((n, 2)) if wind is None else c(wind, np.float64)
+    cy, sy, centre, axes, section = (c(x, np.float64) for x in hills)
+    sc, sq, quad, lam = (c(x, np.float64) for x in soft)
+    dt, cap, frac = reach
+    alpha, r_th, k_v, k_r = (float(x) for x in gains)
+    return _learned_front(  # type: ignore[no-any-return]
+        c(v, np.float64), tau_h, a_lat, tau_v, a_up, a_dn, c(brake_mps2, np.float64),
+        c(v_bounds[0], np.float64), c(v_bounds[1], np.float64), float(dt), float(cap),
+        c(frac, np.float64), c(p, np.float64), c(psi, np.float64), wnd, wind is not None, cy,
+        sy, centre, axes, section, float(margin_m), sc, sq, quad, lam, float(g_th),
+        c(dummy_m, np.float64), c(dummy_vel_mps, np.float64), alpha, r_th, k_v, k_r,
+    )  # fmt: skip
+
+
 # ---- the safety filter and the choice (case_guidance.keep_safe, closest_admissible) ----------
 @_jit
 def _keep_safe(
@@ -606,7 +704,12 @@ def _response_model(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Per UAV: the flat argmin of sse_h + zh, of sse_v + zv, and the least a_dn index whose
     profile (min over tau_v, a_up) is within chi2 of the least (-1: chi2 <= 0); np.argmin's
-    and np.min's rules (the first least, the first NaN)."""
+    and np.min's rules (the first least, the first NaN).
+
+    One pass over the speed grid keeps only the profile (elementwise minima over the first
+    two axes) and whether a NaN was seen; the argmin is then the first flat entry equal to
+    the profile's least (the first r attaining each profile entry, r-major), found by a scan
+    that stops there; with a NaN, np.argmin's first NaN (or first least) as before."""
     n = sse_h.shape[0]
     n_d = sse_v.shape[3]
     n_td = sse_v.shape[1] * sse_v.shape[2]
@@ -614,44 +717,37 @@ def _response_model(
     iv = np.empty(n, np.int64)
     ib = np.full(n, -1, np.int64)
     prof = np.empty(n_d)
-    nan_d = np.empty(n_d, np.bool_)
-    first = np.empty(n_d, np.int64)
     for s in range(n):
         ih[s] = _argmin_flat(sse_h[s].ravel(), zh[s].ravel())
         a = sse_v[s].ravel()
         b = zv[s].ravel()
-        # the profile over a_dn (the last axis): elementwise minima over the other two axes,
-        # a loop the compiler vectorises; NaN noted apart (np.min propagates it)
         for d in range(n_d):
             prof[d] = np.inf
-            nan_d[d] = False
-            first[d] = 0
+        bad = False
         for r in range(n_td):
             o = r * n_d
             for d in range(n_d):
                 x = a[o + d] + b[o + d]
-                less = x < prof[d]
-                prof[d] = x if less else prof[d]
-                first[d] = r if less else first[d]
-                nan_d[d] |= x != x
-        low = np.inf
-        any_nan = False
-        for d in range(n_d):
-            if nan_d[d]:
-                prof[d] = np.nan
-                any_nan = True
-            elif prof[d] < low:
-                low = prof[d]
-        if any_nan:
+                p = prof[d]
+                prof[d] = x if x < p else p
+                bad |= x != x
+        if bad:  # np.min's NaN profile: the argmin is the first NaN, no a_dn within chi2
             iv[s] = _argmin_flat(a, b)
-            low = np.nan
-        else:  # the first flat entry equal to the least (r-major: least r, then least d)
-            k_best = 0 if low == np.inf else a.size
-            for d in range(n_d):
-                k = first[d] * n_d + d
-                if prof[d] == low and k < k_best:
+            if chi2 > 0.0:
+                ib[s] = 0  # np.argmax of all False
+            continue
+        low = np.inf
+        for d in range(n_d):
+            if prof[d] < low:
+                low = prof[d]
+        k_best = 0  # (every entry +inf: np.argmin's 0)
+        if low != np.inf:
+            k_best = a.size
+            for k in range(a.size):
+                if a[k] + b[k] == low:
                     k_best = k
-            iv[s] = k_best
+                    break
+        iv[s] = k_best
         if chi2 > 0.0:
             top = low + chi2
             ib[s] = 0  # np.argmax of all False
@@ -673,21 +769,21 @@ def _response_values(
     g_tau_v: FloatArray,
     g_acc: FloatArray,
     chi2: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> FloatArray:
     ih, iv, ib = _response_model(sse_h, zh, sse_v, zv, chi2)
     n = ih.size
     n_a = sse_h.shape[2]
     n_u, n_d = sse_v.shape[2], sse_v.shape[3]
-    tau_h, a_lat, tau_v = np.empty(n), np.empty(n), np.empty(n)
-    a_up, a_dn, brake = np.empty(n), np.empty(n), np.empty(n)
+    out = np.empty((6, n))  # rows: tau_h, a_lat, tau_v, a_up, a_dn, brake (one array boxed)
     for s in range(n):
-        tau_h[s] = g_tau_h[ih[s] // n_a]
-        a_lat[s] = g_alat[ih[s] % n_a]
-        tau_v[s] = g_tau_v[iv[s] // (n_u * n_d)]
-        a_up[s] = g_acc[(iv[s] // n_d) % n_u]
-        a_dn[s] = g_acc[iv[s] % n_d]
-        brake[s] = a_dn[s] if ib[s] < 0 else _nmin(g_acc[ib[s]], a_dn[s])
-    return tau_h, a_lat, tau_v, a_up, a_dn, brake
+        out[0, s] = g_tau_h[ih[s] // n_a]
+        out[1, s] = g_alat[ih[s] % n_a]
+        out[2, s] = g_tau_v[iv[s] // (n_u * n_d)]
+        out[3, s] = g_acc[(iv[s] // n_d) % n_u]
+        a_dn = g_acc[iv[s] % n_d]
+        out[4, s] = a_dn
+        out[5, s] = a_dn if ib[s] < 0 else _nmin(g_acc[ib[s]], a_dn)
+    return out
 
 
 def response_model(
@@ -703,10 +799,11 @@ def response_model(
     (S,) each; ``grids`` = (tau_h, a_lat, tau_v, acceleration) grid values."""
     c = np.ascontiguousarray
     g_th, g_al, g_tv, g_acc = (c(x, np.float64) for x in grids)
-    return _response_values(  # type: ignore[no-any-return]
+    out = _response_values(
         c(sse_h, np.float64), c(zh, np.float64), c(sse_v, np.float64), c(zv, np.float64),
         g_th, g_al, g_tv, g_acc, float(brake_chi2),
     )  # fmt: skip
+    return out[0], out[1], out[2], out[3], out[4], out[5]  # (views of its rows)
 
 
 # ---- turn planning under the learned response (CaseGuidance.commands, learned_command) -------
@@ -765,6 +862,75 @@ def commands(
     return _commands(  # type: ignore[no-any-return]
         c(v, np.float64), c(speed, np.float64), c(change, np.float64), tau_h, a_lat, tau_v,
         a_up, a_dn, c(v_min, np.float64), c(v_max, np.float64), float(dt), float(cap), frac,
+    )  # fmt: skip
+
+
+# ---- the choice and its commands, under the learned response (CaseGuidance.__call__) -------
+@_jit
+def _learned_back(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: NDArray[np.bool_],
+    desired: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    spacing: FloatArray,
+    v: FloatArray,
+    speed: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    v_min: FloatArray,
+    v_max: FloatArray,
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    n = psi.size
+    _, change, _, _ = _closest(psi, cand, delta, admissible, desired, lo, hi, spacing)
+    ch = np.empty((n, 1))
+    for s in range(n):
+        ch[s, 0] = change[s]
+    e_cmd, d_v = _commands(v, speed, ch, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt, cap,
+                           frac)  # fmt: skip
+    heading = np.empty(n)
+    out_v = np.empty(n)
+    for s in range(n):  # (wrap_pi(psi + e_cmd[:, 0]), v + d_v)
+        heading[s] = _wrap(psi[s] + e_cmd[s, 0])
+        out_v[s] = v[s] + d_v[s]
+    return heading, out_v
+
+
+def learned_back(
+    psi: FloatArray,
+    cand: FloatArray,
+    delta: FloatArray,
+    admissible: BoolArray,
+    desired: FloatArray,
+    grid: tuple[FloatArray, FloatArray, FloatArray],
+    v: FloatArray,
+    speed: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_bounds: tuple[FloatArray, FloatArray],
+    dt: float,
+    cap: float,
+    frac: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`closest_admissible` and the learned command of its heading change
+    (``CaseGuidance.learned_command``: :func:`commands` on the change, the heading wrapped)
+    in one compiled call, the same kernels chained: bit-identical. ``grid`` = (lo, hi,
+    spacing) (S,); returns the heading and speed commands (S,)."""
+    c = np.ascontiguousarray
+    tau_h, a_lat, tau_v, a_up, a_dn = (c(x, np.float64) for x in model)
+    lo, hi, spacing = (c(x, np.float64) for x in grid)
+    return _learned_back(  # type: ignore[no-any-return]
+        c(psi, np.float64), c(cand, np.float64), c(delta, np.float64), c(admissible, np.bool_),
+        c(desired, np.float64), lo, hi, spacing, c(v, np.float64), c(speed, np.float64), tau_h,
+        a_lat, tau_v, a_up, a_dn, c(v_bounds[0], np.float64), c(v_bounds[1], np.float64),
+        float(dt), float(cap), frac,
     )  # fmt: skip
 
 
@@ -1299,6 +1465,8 @@ def warm_up() -> None:
         for brake in (None, f1):
             table1(f3, f1, f1 * 20.0, (f1, f1, f1, f1), f2, b2, f1, f1, b1, f2,
                    f3, wind, brake, (1.0, 300.0, 0.5, 0.05, 3.0))  # fmt: skip
+        learned_front(f1 * 20.0, model, f1, (f1 * 15.0, f1 * 30.0), (3.0, 2.0, frac), f3, f1,
+                      wind, hills, 10.0, soft, 1.1, f3, f3, (1.0, 300.0, 0.5, 0.05))  # fmt: skip
     keep_safe(b2, f2)
     closest_admissible(f1, f2, f2, b2, f1, f1, f1, f1)
     response_model(np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2, 2, 2)),
@@ -1306,6 +1474,8 @@ def warm_up() -> None:
     table = np.linspace(0.0, 1.0, 3)
     table.flags.writeable = False  # read-only, as response's cached table fractions
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, table)
+    learned_back(f1, f2, f2, b2, f1, (f1, f1, f1), f1 * 20.0, f1 * 21.0, model,
+                 (f1, f1 * 30.0), 3.0, 2.0, table)  # fmt: skip
     i1 = np.zeros(1, np.int64)
     idx, d, cost = allocation_costs(f3, f3, b1, 1, 1)
     allocation_result(idx, d, cost, (i1, i1), 1, 1, 1)
