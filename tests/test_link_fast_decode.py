@@ -18,7 +18,6 @@ from gcs.link.signing import SigningMAVLink, wall_timestamp
 
 KEY = bytes(range(32))
 IDS = sorted(dialect.mavlink_map)
-START = wall_timestamp()  # the twin codecs' start (10 us ticks since 2015)
 
 
 def _frame(
@@ -85,13 +84,14 @@ def _assert_same(fast: Any, ref: Any) -> None:
     assert str(fast) == str(ref) or "nan" in str(ref)  # (NaN != NaN inside __eq__/str compare)
 
 
-def _codec(signing: bool) -> SigningMAVLink:
+def _codec(signing: bool, start: int = 0) -> SigningMAVLink:
+    """A codec as the link makes it; signing: started at ``start`` (10 us ticks since 2015)."""
     mav = SigningMAVLink(None, srcSystem=255, srcComponent=190)
     if signing:
         mav.signing.secret_key = KEY
         mav.signing.link_id = 0
-        mav.signing.timestamp = START
-        mav.start_timestamp = START
+        mav.signing.timestamp = start
+        mav.start_timestamp = start
     return mav
 
 
@@ -161,11 +161,12 @@ def test_bad_crc_and_unknown_ids_are_left_to_the_codec() -> None:
 @pytest.mark.parametrize("allow_unsigned", [False, True])
 def test_every_message_signed_with_forged_replayed_and_stale_frames(allow_unsigned: bool) -> None:
     rng = np.random.default_rng(18 + allow_unsigned)
-    fast, ref = _codec(True), _codec(True)
+    start = wall_timestamp()  # now: a new stream must be within a minute of the wall clock
+    fast, ref = _codec(True, start), _codec(True, start)
     if allow_unsigned:
         for mav in (fast, ref):
             mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id % 2 == 0
-    ts = {1: START + 100, 2: START + 100}
+    ts = {1: start + 100, 2: start + 100}
     kinds: dict[str, int] = {}
     for msg_id in IDS:
         cls = dialect.mavlink_map[msg_id]
@@ -185,7 +186,7 @@ def test_every_message_signed_with_forged_replayed_and_stale_frames(allow_unsign
                 frame = _signed(frame, 0, ts[sysid] + 1, key=bytes(32))
             elif r < 0.87:
                 kind = "stale"  # a new stream (link id 3) older than our start
-                frame = _signed(frame, 3, START - 10**8)
+                frame = _signed(frame, 3, start - 10**8)
             elif r < 0.94:
                 kind = "bad_crc"
                 ts[sysid] += 1
