@@ -563,17 +563,9 @@ def _fuse_rows(
     maneuver_nis: float,
     outlier_nis: float,
 ) -> tuple[NDArray[np.intp], FloatArray]:
-    n, nx = x.shape
-    n_r = 0
-    for i in range(n):
-        if fuse[i]:
-            n_r += 1
-    rows = np.empty(n_r, np.intp)
-    r = 0
-    for i in range(n):
-        if fuse[i]:
-            rows[r] = i
-            r += 1
+    nx = x.shape[1]
+    rows = np.flatnonzero(fuse)
+    n_r = rows.size
     xp = np.empty((n_r, nx))
     pp = np.empty((n_r, nx, nx))
     x0 = np.empty((n_r, nx))
@@ -593,17 +585,9 @@ def _fuse_rows(
     xs, cs, nis = _iekf_rows(
         xp, pp, x0, s_r, a_r, e_r, sa_r, se_r, m_r, iterations, step_tol, sigma_floor
     )
-    n_m = 0
-    for r in range(n_r):
-        if nis[r] > maneuver_nis:
-            n_m += 1
+    man = np.flatnonzero(nis > maneuver_nis)
+    n_m = man.size
     if n_m:  # redone from a prior widened by an unmodelled manoeuvre
-        man = np.empty(n_m, np.intp)
-        k = 0
-        for r in range(n_r):
-            if nis[r] > maneuver_nis:
-                man[k] = r
-                k += 1
         xm_p = np.empty((n_m, nx))
         wider = np.empty((n_m, nx, nx))
         x0m = np.empty((n_m, nx))
