@@ -162,3 +162,61 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
         assert log.hard_incursion.sum() == 0
     assert least[False] < 80.0, least
     assert least[True] >= 90.0, least
+
+
+def _hill_ctx(speed_mps: float, hill_x_m: float) -> _Ctx:
+    """:func:`_ctx` (K = 2, followers at 500 m) with a 600 m hill 2 km high centred at
+    (``hill_x_m``, 0) on the target's line."""
+    from gcs.mission import HardThreat
+
+    hill = HardThreat("hill", (hill_x_m, 0.0, 0.0), (600.0, 600.0, 2000.0))
+    return replace(_ctx(speed_mps), threats=ThreatMap.build((hill,), ()))
+
+
+def test_the_route_hill_test_sees_a_fast_targets_route_into_a_hill_only() -> None:
+    """``_route_meets_hill`` (the route-level options' trigger): a 40 m/s target whose route runs
+    into a hill 3.5 km ahead (its edge at 500 m 2.8 km; route_lookahead_s = 120 s: 4.8 km) is flagged; not with the
+    hill 6 km ahead, nor behind it, nor about a target slower than the followers' minimum speed
+    (orbited), nor with the look-ahead cut to 60 s (2.4 km)."""
+    stage = RingGuidance(route_ahead_m=200.0)
+    assert stage._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [True]
+    assert stage._route_meets_hill(_hill_ctx(40.0, 6000.0)).tolist() == [False]
+    assert stage._route_meets_hill(_hill_ctx(40.0, -3000.0)).tolist() == [False]
+    assert stage._route_meets_hill(_hill_ctx(15.0, 1000.0)).tolist() == [False]
+    short = RingGuidance(route_ahead_m=200.0, route_lookahead_s=60.0)
+    assert short._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [False]
+
+
+def test_route_shaped_slots_move_along_the_route_and_equal_the_ring_when_off() -> None:
+    """``_shaped_slots``: with no target flagged, exactly :meth:`RingGuidance._slots` (kernels on
+    or off); flagged, every slot at t + dt moved ``route_ahead_m`` along the target's velocity,
+    and ``route_stretch_m`` further for a slot ahead of the target only (one behind stays)."""
+    from gcs import kernel_config
+
+    rng = np.random.default_rng(3)
+    g_n = 3
+    phi = np.array([0.3, 2.0, -1.0])  # slot 0 ahead of target 0 / 2 (+x), behind target 1
+    args = (
+        phi, rng.uniform(-0.05, 0.05, g_n), np.tile([0.0, np.pi / 2.0], (g_n, 1)),
+        rng.normal(0.0, 1000.0, (g_n, 2)), rng.normal(0.0, 1000.0, (g_n, 2)),
+        np.array([[40.0, 0.0], [40.0, 0.0], [0.0, 30.0]]), rng.normal(0.0, 1500.0, (g_n, 2, 2)),
+        np.full((g_n, 2), 50.0),
+    )  # fmt: skip
+    off = np.zeros(g_n, bool)
+    stage = RingGuidance(route_ahead_m=100.0, route_stretch_m=200.0)
+    for kernels in (True, False):
+        old = kernel_config.use_kernels(kernels)
+        try:
+            for a, b in zip(stage._slots(*args), stage._shaped_slots(off, *args), strict=True):
+                np.testing.assert_array_equal(a, b)
+        finally:
+            kernel_config.use_kernels(old)
+    on = np.array([True, True, False])
+    end0 = stage._slots(*args)[2]
+    end1 = stage._shaped_slots(on, *args)[2]
+    th = phi[:, None] + np.array([0.0, np.pi / 2.0])[None, :]
+    e_w = args[5] / np.hypot(args[5][:, 0], args[5][:, 1])[:, None]
+    ahead = np.cos(th) * e_w[:, :1] + np.sin(th) * e_w[:, 1:] > 0.0
+    want = np.where(on[:, None, None], (100.0 + 200.0 * ahead)[..., None] * e_w[:, None, :], 0.0)
+    np.testing.assert_allclose(end1 - end0, want, atol=1e-9)
+    assert ahead[0, 0] and not ahead[1, 0]  # both kinds of slot are in the test

@@ -67,7 +67,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
@@ -161,6 +161,12 @@ class RingGuidance:
     contour_samples: int = 72  # points of that contour
     contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
+    route_ahead_m: float = 0.0  # ring centred this far ahead of a fast target whose route meets
+    # a hill within route_lookahead_s (0: off; numpy's path only, like hill_contour)
+    route_bunch_deg: float = 0.0  # spacing of the followers of a target whose route meets a
+    # hill within route_lookahead_s (0: off, the ring's spacing; numpy's path only)
+    route_stretch_m: float = 0.0  # ... each slot moved this far along the route, forward for a
+    # slot ahead of the target, back for one behind (the ring stretched; 0: off; numpy's only)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -221,7 +227,7 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if ring_kernels.enabled() and not self.hill_contour:
+        if ring_kernels.enabled() and not self.hill_contour and not self._route_shaping:
             # the set-up below and every group's _plan_group in one compiled call
             # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
             tau, wt, route_tau, prm, _ = self._plan_args
@@ -332,6 +338,14 @@ class RingGuidance:
         gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
         ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats, gap)
         hazard = self._hazard(ctx)
+        bunch = np.zeros(n_g, bool)
+        if hazard and threats.n_hard and self.route_bunch_deg > 0.0 and k > 1:
+            bunch = self._route_meets_hill(ctx)
+            if bunch.any():  # the followers of a target crossing a hill pass on one side
+                slot_ang = np.where(
+                    bunch[:, None], slot * np.deg2rad(self.route_bunch_deg), slot_ang
+                )
+                ctx = replace(ctx, slot_ang=slot_ang)
         if not hazard:  # nothing to avoid near any of these targets: no shift to look for
             sh = sh[:1]
         shift_c = np.broadcast_to(sh[None, :], (n_g, sh.size))
@@ -359,9 +373,18 @@ class RingGuidance:
 
         # slots at mid-step, their velocity (feed-forward) and the correction
         pm_f = pm[uav]
-        vd, ff, end, err, spd = self._slots(
-            phi, omega, slot_ang, tgt_m[group], tgt_p[group], tgt_w[group], pm_f, v_max
-        )
+        c_m, c_p = tgt_m[group], tgt_p[group]
+        on = np.zeros(n_g, bool)
+        if hazard and threats.n_hard and self._route_shaping:
+            on = self._route_meets_hill(ctx)
+        if on.any():
+            vd, ff, end, err, spd = self._shaped_slots(
+                on, phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max
+            )
+        else:
+            vd, ff, end, err, spd = self._slots(
+                phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max
+            )
         if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
             vd = self._route_lead(ctx, phi, omega, pm_f, ff, vd)
         v_des[uav] = vd
@@ -487,6 +510,71 @@ class RingGuidance:
         fast = w_n >= np.max(ctx.v_min, axis=1)
         out: FloatArray = self.shift_time_weight * t * fast[:, None]
         return out
+
+    @property
+    def _route_shaping(self) -> bool:
+        return self.route_ahead_m > 0.0 or self.route_stretch_m > 0.0 or self.route_bunch_deg > 0.0
+
+    def _route_meets_hill(self, ctx: _Ctx) -> BoolArray:
+        """(G,) the targets at least as fast as their followers' minimum speed whose own
+        predicted path (constant velocity, every 6 s up to ``route_lookahead_s``) enters a hill
+        grown by the margin at any follower's height (``route_ahead_m``, ``route_stretch_m``)."""
+        n_g = ctx.tgt_m.shape[0]
+        w = ctx.tgt_w
+        w_n = np.hypot(w[:, 0], w[:, 1])
+        fast = w_n >= np.max(ctx.v_min, axis=1)
+        if not fast.any():
+            return fast
+        tau = np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0)
+        near = self._near_hills(ctx, float(np.max(w_n)) * tau[-1] + 1.0)
+        if not near.any():
+            return np.zeros(n_g, bool)
+        k = ctx.z_f.shape[1]
+        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * w[:, None, :]  # (G, T, 2)
+        pts = np.ascontiguousarray(np.broadcast_to(centre[:, :, None, :], (n_g, tau.size, k, 2)))
+        meets = self._hard_hits(pts, ctx.z_f, near, ctx.threats)
+        out: BoolArray = fast & meets.any(axis=(1, 2))
+        return out
+
+    def _shaped_slots(
+        self,
+        on: BoolArray,
+        phi: FloatArray,
+        omega: FloatArray,
+        slot_ang: FloatArray,
+        tgt_g: FloatArray,
+        tgt_p_g: FloatArray,
+        tgt_w_g: FloatArray,
+        pm_f: FloatArray,
+        v_max: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`_slots` with the slots of the targets ``on`` (G,) moved along the target's
+        velocity: all by ``route_ahead_m`` (the ring centred ahead of the target), and each by
+        ``route_stretch_m`` forward when it is ahead of the target, back when behind (the ring
+        stretched along the route). A follower gains on a fast target at no more than
+        v_max - |w| (10 m/s: 50 m/s UAVs, a 40 m/s target) but falls back fast, so the detour
+        round a hill on the route costs the least tracking time from a slot near the front or
+        the back of the PTTR disc, not from one beside the target (paper-4uav after 1100 s:
+        the flyable witness keeps its followers within 900 m 4-6 steps longer than the ring).
+        R_sf + route_ahead_m + route_stretch_m <= 1.8 R_sf keeps every slot inside that disc.
+        Each slot is computed as its own one-follower formation (the same arithmetic)."""
+        n_g, k = slot_ang.shape
+        th = phi[:, None] + slot_ang  # (G, K)
+        w_n = np.hypot(tgt_w_g[:, 0], tgt_w_g[:, 1])
+        e_w = tgt_w_g / np.maximum(w_n, 1e-9)[:, None]  # (G, 2)
+        along = np.cos(th) * e_w[:, 0, None] + np.sin(th) * e_w[:, 1, None]  # (G, K)
+        shift = self.route_ahead_m + self.route_stretch_m * (along > 0.0)
+        off = np.where(on[:, None, None], shift[..., None] * e_w[:, None, :], 0.0)  # (G, K, 2)
+        rep = np.repeat
+        vd, ff, end, err, spd = self._slots(
+            th.reshape(-1), rep(omega, k), np.zeros((n_g * k, 1)),
+            (tgt_g[:, None, :] + off).reshape(-1, 2), (tgt_p_g[:, None, :] + off).reshape(-1, 2),
+            rep(tgt_w_g, k, axis=0), pm_f.reshape(-1, 1, 2), v_max.reshape(-1, 1),
+        )  # fmt: skip
+        return (
+            vd.reshape(n_g, k, 2), ff.reshape(n_g, k, 2), end.reshape(n_g, k, 2),
+            err.reshape(n_g, k), spd.reshape(n_g, k),
+        )  # fmt: skip
 
     def _route_lead(
         self,
