@@ -175,15 +175,15 @@ def _hill_ctx(speed_mps: float, hill_x_m: float) -> _Ctx:
 
 def test_the_route_hill_test_sees_a_fast_targets_route_into_a_hill_only() -> None:
     """``_route_meets_hill`` (the route-level options' trigger): a 40 m/s target whose route runs
-    into a hill 3.5 km ahead (its edge at 500 m 2.8 km; route_lookahead_s = 120 s: 4.8 km) is flagged; not with the
-    hill 6 km ahead, nor behind it, nor about a target slower than the followers' minimum speed
-    (orbited), nor with the look-ahead cut to 60 s (2.4 km)."""
+    into a hill 3.5 km ahead (its edge at 500 m height 2.8 km away; route_shape_lookahead_s =
+    120 s: 4.8 km) is flagged; not with the hill 6 km ahead, nor behind it, nor about a target
+    slower than the followers' minimum speed (orbited), nor with the look-ahead cut to 60 s."""
     stage = RingGuidance(route_ahead_m=200.0)
     assert stage._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [True]
     assert stage._route_meets_hill(_hill_ctx(40.0, 6000.0)).tolist() == [False]
     assert stage._route_meets_hill(_hill_ctx(40.0, -3000.0)).tolist() == [False]
     assert stage._route_meets_hill(_hill_ctx(15.0, 1000.0)).tolist() == [False]
-    short = RingGuidance(route_ahead_m=200.0, route_lookahead_s=60.0)
+    short = RingGuidance(route_ahead_m=200.0, route_shape_lookahead_s=60.0)
     assert short._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [False]
 
 

@@ -163,6 +163,7 @@ class RingGuidance:
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
     route_ahead_m: float = 0.0  # ring centred this far ahead of a fast target whose route meets
     # a hill within route_lookahead_s (0: off; numpy's path only, like hill_contour)
+    route_shape_lookahead_s: float = 120.0  # how far the three route_* options look ahead
     route_bunch_deg: float = 0.0  # spacing of the followers of a target whose route meets a
     # hill within route_lookahead_s (0: off, the ring's spacing; numpy's path only)
     route_stretch_m: float = 0.0  # ... each slot moved this far along the route, forward for a
@@ -517,15 +518,16 @@ class RingGuidance:
 
     def _route_meets_hill(self, ctx: _Ctx) -> BoolArray:
         """(G,) the targets at least as fast as their followers' minimum speed whose own
-        predicted path (constant velocity, every 6 s up to ``route_lookahead_s``) enters a hill
-        grown by the margin at any follower's height (``route_ahead_m``, ``route_stretch_m``)."""
+        predicted path (constant velocity, every 6 s up to ``route_shape_lookahead_s``) enters a
+        hill grown by the margin at any follower's height: the trigger of ``route_ahead_m``,
+        ``route_stretch_m`` and ``route_bunch_deg``."""
         n_g = ctx.tgt_m.shape[0]
         w = ctx.tgt_w
         w_n = np.hypot(w[:, 0], w[:, 1])
-        fast = w_n >= np.max(ctx.v_min, axis=1)
+        fast: BoolArray = w_n >= np.max(ctx.v_min, axis=1)
         if not fast.any():
             return fast
-        tau = np.arange(0.0, self.route_lookahead_s + 1e-9, 6.0)
+        tau = np.arange(0.0, self.route_shape_lookahead_s + 1e-9, 6.0)
         near = self._near_hills(ctx, float(np.max(w_n)) * tau[-1] + 1.0)
         if not near.any():
             return np.zeros(n_g, bool)
