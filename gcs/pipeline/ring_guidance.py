@@ -32,6 +32,10 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    the shorter side of the hill's grown contour, along it (:meth:`RingGuidance._contour_around`),
    the target's own crossing leading too: measured, it does not win (paper-4uav 10 runs at
    1 deg: PTTR -0.006 / -0.003, AASD +0.024 / +0.011 rad at alpha 1 / 0.8).
+   Three more route-level options, off by default (numpy's path only, measured in README.md:
+   none a structural win), act while a fast target's own predicted path meets a hill:
+   ``route_ahead_m`` (the ring centred ahead of it), ``route_stretch_m`` (slots ahead of it
+   moved forward) and ``route_bunch_deg`` (its followers' spacing, so they pass on one side).
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
