@@ -220,3 +220,24 @@ def test_route_shaped_slots_move_along_the_route_and_equal_the_ring_when_off() -
     want = np.where(on[:, None, None], (100.0 + 200.0 * ahead)[..., None] * e_w[:, None, :], 0.0)
     np.testing.assert_allclose(end1 - end0, want, atol=1e-9)
     assert ahead[0, 0] and not ahead[1, 0]  # both kinds of slot are in the test
+
+
+def test_a_far_follower_aims_at_the_rings_point_on_its_own_bearing() -> None:
+    """``approach_direct_m``: a follower farther than that from its target gets the ring's point
+    on its own bearing as its slot (it flies straight in), a near one keeps its formation slot."""
+    stage = RingGuidance(approach_direct_m=1500.0)
+    tgt = np.zeros((1, 2))
+    w = np.array([[10.0, 0.0]])
+    pm_f = np.array([[[0.0, 4000.0], [600.0, 0.0]]])  # follower 0 far north, follower 1 near
+    beta = np.arctan2(pm_f[..., 1], pm_f[..., 0])
+    far = (np.array([[True, False]]), beta)
+    args = (
+        np.array([np.pi]), np.zeros(1), np.array([[0.0, np.pi / 2.0]]), tgt, tgt, w, pm_f,
+        np.full((1, 2), 50.0),
+    )  # fmt: skip
+    end0 = stage._slots(*args)[2]
+    vd, _, end, _, _ = stage._shaped_slots(np.zeros(1, bool), *args, far)
+    np.testing.assert_allclose(end[0, 0], [0.0, 500.0], atol=1e-9)  # its own bearing, north
+    np.testing.assert_allclose(end0[0, 0], [-500.0, 0.0], atol=1e-9)  # the formation slot: west
+    np.testing.assert_array_equal(end[0, 1], end0[0, 1])
+    assert vd[0, 0, 1] < -0.9 * np.hypot(*vd[0, 0])  # straight in, southwards

@@ -167,6 +167,8 @@ class RingGuidance:
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
     route_ahead_m: float = 0.0  # ring centred this far ahead of a fast target whose route meets
     # a hill within route_lookahead_s (0: off; numpy's path only, like hill_contour)
+    approach_direct_m: float = 0.0  # a follower farther than this from its target aims at the
+    # ring's point on its own bearing, not its slot (0: off; numpy's path only)
     route_shape_lookahead_s: float = 120.0  # how far the three route_* options look ahead
     route_bunch_deg: float = 0.0  # spacing of the followers of a target whose route meets a
     # hill within route_lookahead_s (0: off, the ring's spacing; numpy's path only)
@@ -382,9 +384,15 @@ class RingGuidance:
         on = np.zeros(n_g, bool)
         if hazard and threats.n_hard and self._route_shaping:
             on = self._route_meets_hill(ctx)
-        if on.any():
+        far: tuple[BoolArray, FloatArray] | None = None
+        if self.approach_direct_m > 0.0:  # a far follower: the ring's point on its own bearing
+            rel = pm_f - c_m[:, None, :]
+            is_far = np.hypot(rel[..., 0], rel[..., 1]) > self.approach_direct_m
+            if is_far.any():
+                far = (is_far, np.arctan2(rel[..., 1], rel[..., 0]))
+        if on.any() or far is not None:
             vd, ff, end, err, spd = self._shaped_slots(
-                on, phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max
+                on, phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max, far
             )
         else:
             vd, ff, end, err, spd = self._slots(
@@ -518,7 +526,8 @@ class RingGuidance:
 
     @property
     def _route_shaping(self) -> bool:
-        return self.route_ahead_m > 0.0 or self.route_stretch_m > 0.0 or self.route_bunch_deg > 0.0
+        r_opts = (self.route_ahead_m, self.route_stretch_m, self.route_bunch_deg)
+        return max(r_opts) > 0.0 or self.approach_direct_m > 0.0
 
     def _route_meets_hill(self, ctx: _Ctx) -> BoolArray:
         """(G,) the targets at least as fast as their followers' minimum speed whose own
@@ -553,6 +562,7 @@ class RingGuidance:
         tgt_w_g: FloatArray,
         pm_f: FloatArray,
         v_max: FloatArray,
+        far: tuple[BoolArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
         """:meth:`_slots` with the slots of the targets ``on`` (G,) moved along the target's
         velocity: all by ``route_ahead_m`` (the ring centred ahead of the target), and each by
@@ -563,9 +573,14 @@ class RingGuidance:
         the back of the PTTR disc, not from one beside the target (paper-4uav after 1100 s:
         the flyable witness keeps its followers within 900 m 4-6 steps longer than the ring).
         R_sf + route_ahead_m + route_stretch_m <= 1.8 R_sf keeps every slot inside that disc.
+        ``far`` (mask (G, K), bearings (G, K) rad; ``approach_direct_m``): those followers'
+        slots put on their own bearing from the target (the nearest point of the ring, so a
+        far follower flies straight in rather than round to its formation slot).
         Each slot is computed as its own one-follower formation (the same arithmetic)."""
         n_g, k = slot_ang.shape
         th = phi[:, None] + slot_ang  # (G, K)
+        if far is not None:
+            th = np.where(far[0], far[1], th)
         w_n = np.hypot(tgt_w_g[:, 0], tgt_w_g[:, 1])
         e_w = tgt_w_g / np.maximum(w_n, 1e-9)[:, None]  # (G, 2)
         along = np.cos(th) * e_w[:, 0, None] + np.sin(th) * e_w[:, 1, None]  # (G, K)
