@@ -164,12 +164,12 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
     assert least[True] >= 90.0, least
 
 
-def _hill_ctx(speed_mps: float, hill_x_m: float) -> _Ctx:
-    """:func:`_ctx` (K = 2, followers at 500 m) with a 600 m hill 2 km high centred at
-    (``hill_x_m``, 0) on the target's line."""
+def _hill_ctx(speed_mps: float, hill_x_m: float, radius_m: float = 600.0) -> _Ctx:
+    """:func:`_ctx` (K = 2, followers at 500 m) with a hill of ``radius_m`` 2 km high centred
+    at (``hill_x_m``, 0) on the target's line."""
     from gcs.mission import HardThreat
 
-    hill = HardThreat("hill", (hill_x_m, 0.0, 0.0), (600.0, 600.0, 2000.0))
+    hill = HardThreat("hill", (hill_x_m, 0.0, 0.0), (radius_m, radius_m, 2000.0))
     return replace(_ctx(speed_mps), threats=ThreatMap.build((hill,), ()))
 
 
@@ -241,3 +241,15 @@ def test_a_far_follower_aims_at_the_rings_point_on_its_own_bearing() -> None:
     np.testing.assert_allclose(end0[0, 0], [-500.0, 0.0], atol=1e-9)  # the formation slot: west
     np.testing.assert_array_equal(end[0, 1], end0[0, 1])
     assert vd[0, 0, 1] < -0.9 * np.hypot(*vd[0, 0])  # straight in, southwards
+
+
+def test_route_wide_hills_limits_the_trigger_to_a_hill_wider_than_the_ring() -> None:
+    """``route_wide_hills``: the route options act only where the route's side tracks at R_sf
+    (500 m left and right) meet the hill too: a 600 m hill (grown by 100 m, 680 m wide at the
+    followers' 500 m) on the route does; a 300 m one (about 390 m there) does not, though the
+    route itself meets it."""
+    wide = RingGuidance(route_bunch_deg=50.0, route_wide_hills=True)
+    plain = RingGuidance(route_bunch_deg=50.0)
+    assert wide._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [True]
+    assert plain._route_meets_hill(_hill_ctx(40.0, 3500.0, 300.0)).tolist() == [True]
+    assert wide._route_meets_hill(_hill_ctx(40.0, 3500.0, 300.0)).tolist() == [False]

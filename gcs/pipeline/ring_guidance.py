@@ -169,6 +169,8 @@ class RingGuidance:
     # a hill within route_lookahead_s (0: off; numpy's path only, like hill_contour)
     approach_direct_m: float = 0.0  # a follower farther than this from its target aims at the
     # ring's point on its own bearing, not its slot (0: off; numpy's path only)
+    route_wide_hills: bool = False  # the route options only for a hill wider than the ring:
+    # the route's side tracks at R_sf meet it too (both sides blocked at the same sample)
     route_shape_lookahead_s: float = 120.0  # how far the three route_* options look ahead
     route_bunch_deg: float = 0.0  # spacing of the followers of a target whose route meets a
     # hill within route_lookahead_s (0: off, the ring's spacing; numpy's path only)
@@ -548,6 +550,12 @@ class RingGuidance:
         centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * w[:, None, :]  # (G, T, 2)
         pts = np.ascontiguousarray(np.broadcast_to(centre[:, :, None, :], (n_g, tau.size, k, 2)))
         meets = self._hard_hits(pts, ctx.z_f, near, ctx.threats)
+        if self.route_wide_hills:  # ... and the route's side tracks at R_sf (left, right) too
+            e_w = w / np.maximum(w_n, 1e-9)[:, None]
+            side = self.standoff_m * np.stack([-e_w[:, 1], e_w[:, 0]], -1)  # (G, 2) left
+            for sgn in (1.0, -1.0):
+                trk = np.ascontiguousarray(pts + sgn * side[:, None, None, :])
+                meets &= self._hard_hits(trk, ctx.z_f, near, ctx.threats)
         out: BoolArray = fast & meets.any(axis=(1, 2))
         return out
 
