@@ -281,7 +281,9 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
     return _recorded("paper-4uav", 235)
 
 
-@pytest.mark.parametrize("variant", ["as flown", "wind", "no learned response", "hill contour"])
+@pytest.mark.parametrize(
+    "variant", ["as flown", "wind", "no learned response", "hill contour", "fast turn off"]
+)
 def test_ring_stage_matches_reference(
     recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
 ) -> None:
@@ -296,6 +298,8 @@ def test_ring_stage_matches_reference(
             inp = replace(inp, response=None)
         elif variant == "hill contour":  # (the piecewise kernels: the fused planning is off)
             stage = replace(stage, hill_contour=True)
+        elif variant == "fast turn off":
+            stage = replace(stage, fast_turn_check=False)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)
@@ -362,7 +366,7 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
              "_narrow", "_mid_step", "_wants", "_around", "_plan_rows", "_fly_rows",
-             "_chosen", "_filters", "_mid_plan", "_command")  # fmt: skip
+             "_chosen", "_filters", "_mid_plan", "_command", "_either_turn")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)
@@ -370,7 +374,9 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     assert [len(d.signatures) for d in dispatchers] == before
 
 
-@pytest.mark.parametrize("variant", ["as flown", "wind", "in a hill", "by air defences"])
+@pytest.mark.parametrize(
+    "variant", ["as flown", "wind", "in a hill", "by air defences", "fast turn off"]
+)
 def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
     recorded: list[tuple[RingGuidance, GuidanceInput]],
     variant: str,
@@ -405,6 +411,8 @@ def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
             pos[:, :2] = spot + rng.uniform(1500.0, 5000.0, (pos.shape[0], 1)) * np.column_stack(
                 [np.cos(ang), np.sin(ang)]
             )
+        elif variant == "fast turn off":
+            stage = replace(stage, fast_turn_check=False)
         inp = replace(inp, position_m=pos)
         out = []
         for fused in (False, True):
@@ -492,3 +500,25 @@ def test_turning_paths_match_the_reference_paths(seed: int) -> None:
     ring_kernels._turning_paths(got, rows, p, psi, v, err_x, err_v, *arrays, 1.0, t.size, 2)
     _same(ref[rows], got[rows], 1e-12)
     assert np.isnan(got[[1, 4]]).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_either_turn_is_the_larger_penetration_where_that_leaves_a_clear_heading(
+    seed: int,
+) -> None:
+    """ring_kernels.either_turn against RingGuidance._either_turn's numpy combination: per UAV
+    the larger of the two penetrations where some candidate stays clear under both, else the
+    learned model's own (the check gives way); rows of each kind are drawn."""
+    rng = np.random.default_rng(seed)
+    pen = rng.normal(0.0, 1.0, (40, 9))
+    pen_f = pen + rng.uniform(0.0, 1.5, pen.shape)  # the fast turn: never clearer here
+    pen_f[::5] = pen[::5] - 1.0  # ... except on some rows
+    pen[1] = np.abs(pen[1])  # no clear heading at all
+    pen[2, 3], pen_f[2] = -0.5, np.abs(pen_f[2])  # clear under the learned turn only
+    pen[3, 4], pen_f[3, 4] = -0.5, -0.1  # one heading clear under both
+    got = ring_kernels.either_turn(pen, pen_f)
+    both = np.maximum(pen, pen_f)
+    clear = (both < 0.0).any(axis=1)
+    assert not clear[1] and not clear[2] and clear[3]
+    np.testing.assert_array_equal(got, np.where(clear[:, None], both, pen))
+    np.testing.assert_array_equal(got[2], pen[2])  # the check gives way: the learned turn's

@@ -15,7 +15,7 @@ from gcs.mission_file import load_mission
 from gcs.pipeline.case_guidance import UavLimits
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner, ResponseModel
-from gcs.pipeline.ring_guidance import RingGuidance, _Ctx, capped_turn_rate
+from gcs.pipeline.ring_guidance import RingGuidance, _Ctx, capped_turn_rate, fast_turn_rate
 from gcs.threats import ThreatMap
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 
@@ -105,14 +105,17 @@ def test_a_follower_blocked_by_an_air_defence_goes_round_its_nearer_side() -> No
     the threat's contour and turned the long way round it (to 2.7 km from its target for 300
     s, PTTR 0.819). Sent round the nearer side (``soft_escape_side``, the default) it is back
     within 1.8 R_sf sooner (measured: 0.883 over the whole run). With the turn rate capped
-    (``turn_rate_cap``, the default, off here) neither way loses a step there."""
+    (``turn_rate_cap``, the default, off here) or the fast-turn check (``fast_turn_check``, the
+    default, off here) neither way loses a step there."""
     base = with_wind(load_mission(PAPER, include_truth=True), 10.0, 180.0, True)
     m = replace(base, params=replace(base.params, guidance="ring"))
     lost = {}
     for esc in (True, False):
         pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
         assert isinstance(pipe.stage, RingGuidance)
-        pipe.stage = replace(pipe.stage, soft_escape_side=esc, turn_rate_cap=False)
+        pipe.stage = replace(
+            pipe.stage, soft_escape_side=esc, turn_rate_cap=False, fast_turn_check=False
+        )
         log, _ = run_closed_loop(
             m, 100007, noise_sigma_rad=np.deg2rad(1.0), steps=345, pipeline=pipe
         )
@@ -145,7 +148,8 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
     600 m from hill-07 and was sent into a 115 deg left turn the hard-threat check had passed
     under the learned a_lat / V (32 deg/s there); flown at the 20 deg/s limit the turn was wider
     and came to 76 m of the hill's 100 m margin (the bound's premise is 90 m). With the turn
-    rate capped (``turn_rate_cap``, the default) the same run keeps 96.8 m (whole run)."""
+    rate capped (``turn_rate_cap``, the default) the same run keeps 96.8 m (whole run). Both
+    with ``fast_turn_check`` (the default) off: on, it alone keeps 100.4 m here."""
     m = load_mission(LARGE, include_truth=True)
     m = with_alpha(replace(m, params=replace(m.params, guidance="ring")), 0.8)
     assert RingGuidance().turn_rate_cap
@@ -153,7 +157,7 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
     for cap in (True, False):
         pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
         assert isinstance(pipe.stage, RingGuidance)
-        pipe.stage = replace(pipe.stage, turn_rate_cap=cap)
+        pipe.stage = replace(pipe.stage, turn_rate_cap=cap, fast_turn_check=False)
         log, _ = run_closed_loop(
             m, 100009, noise_sigma_rad=np.deg2rad(1.0), steps=375, pipeline=pipe
         )
@@ -161,4 +165,43 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
         least[cap] = float(log.hard_clearance_m[340:].min())
         assert log.hard_incursion.sum() == 0
     assert least[False] < 80.0, least
+    assert least[True] >= 90.0, least
+
+
+def test_the_fast_turn_rate_is_the_limit_s_at_every_speed() -> None:
+    """``fast_turn_rate``: a_lat = w_lim V at the speed now (w_lim the smaller magnitude of the
+    two turn-rate limits), so the turn rate a_lat / V is the limit's at every speed, above the
+    learned one at high speed; the other constants unchanged."""
+    n = 3
+    w = np.deg2rad(20.0)
+    lim = UavLimits(*(np.full(n, x) for x in (20.0, 50.0, -3.0, 3.0, -w, 2 * w)))
+    resp = ResponseModel(*(np.full(n, x) for x in (0.5, 8.7, 0.01, 3.0, 3.0, 3.0)))
+    v = np.array([20.0, 35.0, 48.0])
+    out = fast_turn_rate(resp, lim, v)
+    np.testing.assert_allclose(out.turn_rate_radps(v), w)
+    assert np.all(out.turn_rate_radps(v)[1:] > resp.turn_rate_radps(v)[1:])
+    np.testing.assert_array_equal(out.heading_tau_s, resp.heading_tau_s)
+    np.testing.assert_array_equal(out.accel_down_mps2, resp.accel_down_mps2)
+
+
+def test_a_fast_turn_near_a_hill_stays_outside_the_margin_with_the_fast_turn_check() -> None:
+    """large-12uav, sigma 1 deg, alpha 1, the run of seed 100020: UAV 3 at 48 m/s beside
+    hill-03 held a learned a_lat of 8.7 m/s^2 (10.5 deg/s there, learned in slow turns) and was
+    commanded 36.5 deg right at t = 522 s; the airframe turned at its 20 deg/s, tighter than the
+    check's path, and came to 86.6 m of the hill (the bound's premise is 90 m). With each
+    command near a hill also flown at the limit's rate (``fast_turn_check``, the default) the
+    run keeps 98.2 m. (The whole run: flown for fewer steps the run differs.)"""
+    m = load_mission(LARGE, include_truth=True)
+    m = with_alpha(replace(m, params=replace(m.params, guidance="ring")), 1.0)
+    assert RingGuidance().fast_turn_check
+    least = {}
+    for fast in (True, False):
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        assert isinstance(pipe.stage, RingGuidance)
+        pipe.stage = replace(pipe.stage, fast_turn_check=fast)
+        log, _ = run_closed_loop(m, 100020, noise_sigma_rad=np.deg2rad(1.0), pipeline=pipe)
+        assert log.hard_clearance_m is not None
+        least[fast] = float(log.hard_clearance_m.min())
+        assert log.hard_incursion.sum() == 0
+    assert least[False] < 88.0, least
     assert least[True] >= 90.0, least

@@ -48,7 +48,11 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    (``soft_escape_side``), not the one nearest the blocked heading, which may be the far side.
    The learned response these checks fly is the pipeline's with its turn rate a_lat / V capped
    at the mission's turn-rate limit (``turn_rate_cap``, :func:`capped_turn_rate`): slowed near
-   a hill, a UAV otherwise passed a turn it could not fly that tight.
+   a hill, a UAV otherwise passed a turn it could not fly that tight. The other end of the
+   same one-parameter model (``fast_turn_check``, :func:`fast_turn_rate`): at high speed the
+   learned a_lat / V may be well below the rate the autopilot turns at, so a command the check
+   flew as a wide turn is flown tighter; each command near a hill is also flown at the limit's
+   rate, and a heading is clear only if both paths are (where that leaves one clear).
 
 Wind (``GuidanceInput.wind_mps``, the pipeline's estimate; None: still air): the desired
 velocity of step 4 is a ground velocity, flown as the air velocity v_des - w (heading and
@@ -111,6 +115,23 @@ def capped_turn_rate(response: ResponseModel, lim: UavLimits, v: FloatArray) -> 
     )  # fmt: skip
 
 
+def fast_turn_rate(response: ResponseModel, lim: UavLimits, v: FloatArray) -> ResponseModel:
+    """``response`` with each UAV's lateral acceleration set to w_lim V at its airspeed now
+    ``v`` (S,) m/s (w_lim as :func:`capped_turn_rate`'s): the fastest turn the autopilot may
+    fly, whatever a_lat the learner holds. The learned one-parameter a_lat / V cannot fit both
+    ends of the speed range of an airframe that turns at a fixed rate: large-12uav, sigma 1
+    deg, alpha 1, seed 100020, UAV 3 at 48 m/s held a_lat 8.7 m/s^2 (learned in slow turns,
+    10.5 deg/s at that speed); commanded 36.5 deg right beside hill-03, flown at the
+    airframe's 20 deg/s the turn was tighter than the check's and cut 13 m inside the 100 m
+    margin. ``RingGuidance.fast_turn_check`` flies each checked command at this rate too."""
+    w_lim = np.minimum(-lim.turn_rate_min_radps, lim.turn_rate_max_radps)
+    r = response
+    return ResponseModel(
+        r.heading_tau_s, w_lim * np.maximum(v, 1.0), r.speed_tau_s, r.accel_up_mps2,
+        r.accel_down_mps2, r.brake_accel_mps2,
+    )  # fmt: skip
+
+
 def ring_spacing(k: int) -> float:
     """dpsi of eq. 34 for K followers (rad)."""
     return np.pi / 2.0 if k == 2 else 2.0 * np.pi / max(k, 1)
@@ -161,6 +182,7 @@ class RingGuidance:
     contour_samples: int = 72  # points of that contour
     contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
+    fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -279,6 +301,38 @@ class RingGuidance:
             p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt, wind
         )
         return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
+
+    @staticmethod
+    def _either_turn(
+        pen: FloatArray,
+        filt: CaseGuidance,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        delta: FloatArray,
+        lim: UavLimits,
+        threats: ThreatMap,
+        fast_plan: tuple[ResponseModel, FloatArray, FloatArray],
+        wind: FloatArray | None,
+        near: tuple[BoolArray, float],
+        response: ResponseModel,
+    ) -> FloatArray:
+        """``fast_turn_check``: the hard check's penetrations (S, C) ``pen`` under the learned
+        turn rate combined with those of the same commands (``fast_plan`` = (the fast model,
+        heading, speed command errors)) flown at the fast rate, on the same UAVs near a hill
+        (``near``, the learned model's) where that rate is the faster: per UAV the larger of
+        the two where that leaves a clear candidate, else ``pen`` (the check gives way)."""
+        quicker = fast_plan[0].lateral_accel_mps2 > response.lateral_accel_mps2
+        near_f = (near[0] & quicker[:, None], near[1])
+        pen_f = filt._path_penetration(p, psi, v, delta, lim, threats, fast_plan, wind, near_f)
+        if pen_f is None:
+            pen_f = np.full(pen.shape, -1.0)
+        if ring_kernels.enabled():
+            return ring_kernels.either_turn(pen, pen_f)
+        both = np.maximum(pen, pen_f)
+        clear = np.any(both < 0.0, axis=1)
+        out: FloatArray = np.where(clear[:, None], both, pen)
+        return out
 
     def _slow_targets(
         self, task: BoolArray, a: IntArray, tgt_w: FloatArray, lim: UavLimits, n_tgt: int
@@ -866,6 +920,9 @@ class RingGuidance:
         response = inp.response
         if response is not None and self.turn_rate_cap:
             response = capped_turn_rate(response, lim, v)
+        fast = None  # the fast-turn model of fast_turn_check
+        if response is not None and self.fast_turn_check:
+            fast = fast_turn_rate(response, lim, v)
         n = p.shape[0]
         if wind is False:
             wind = _wind_of(inp, n)
@@ -882,6 +939,7 @@ class RingGuidance:
                 (*threats.guidance_hills[:4], threats.hard_reach_m),
                 (*threats.guidance_soft, threats.soft_sigma_max_m), self._plan_args[4],
                 slow_target if self.soft_turn_slow_deg > 0.0 else None, self._command_prm,
+                None if fast is None else fast.lateral_accel_mps2,
             )  # fmt: skip
         grid, v_lo, v_hi = filt.reachable(v, lim, response)
         delta = grid.delta_rad
@@ -939,6 +997,12 @@ class RingGuidance:
                 pen = filt.hard_penetration(
                     p, psi, v, speed, delta, lim, threats, response, wind, plan
                 )
+                if pen is not None and fast is not None and plan is not None:
+                    near = filt._near_hills(p, v, threats, response, wind)
+                    pen = self._either_turn(
+                        pen, filt, p, psi, v, delta, lim, threats, (fast, *plan), wind, near,
+                        cast(ResponseModel, response),
+                    )  # fmt: skip
             else:  # hard_penetration's learned branch, planning only the UAVs near a hill
                 near = filt._near_hills(p, v, threats, response, wind)
                 close = np.flatnonzero(near[0].any(axis=1))
@@ -946,6 +1010,11 @@ class RingGuidance:
                     lazy.rows(close)  # (the other rows' commands are not read)
                     plan_c = (cast(ResponseModel, response), lazy.err_x[:, :-1], lazy.err_v)
                     pen = filt._path_penetration(p, psi, v, delta, lim, threats, plan_c, wind, near)
+                    if pen is not None and fast is not None:
+                        pen = self._either_turn(
+                            pen, filt, p, psi, v, delta, lim, threats, (fast, *plan_c[1:]),
+                            wind, near, plan_c[0],
+                        )  # fmt: skip
         flown: tuple[FloatArray, FloatArray] | None = None
 
         def paths(rows: IntArray | None = None) -> tuple[FloatArray, FloatArray]:

@@ -2279,6 +2279,30 @@ def _hard_pen(
 
 
 @_jit
+def _either_turn(pen: FloatArray, pen_f: FloatArray) -> FloatArray:
+    """RingGuidance.fast_turn_check's combination of the hard check's penetrations (S, C)
+    under the learned turn rate ``pen`` and the fast one ``pen_f``: per UAV, the larger of
+    the two where that leaves a clear candidate, else ``pen`` (the check gives way)."""
+    n, n_c = pen.shape
+    out = pen.copy()
+    for s in range(n):
+        clear = False
+        for c in range(n_c):
+            if max(pen[s, c], pen_f[s, c]) < 0.0:
+                clear = True
+                break
+        if clear:
+            for c in range(n_c):
+                out[s, c] = max(pen[s, c], pen_f[s, c])
+    return out
+
+
+def either_turn(pen: FloatArray, pen_f: FloatArray) -> FloatArray:
+    """:func:`_either_turn` (numpy's reference: RingGuidance._either_turn)."""
+    return _either_turn(_c(pen), _c(pen_f))  # type: ignore[no-any-return]
+
+
+@_jit
 def _command(
     p: FloatArray,
     psi: FloatArray,
@@ -2315,6 +2339,8 @@ def _command(
     slow_on: bool,
     slow_target: BoolArray,
     prm: FloatArray,
+    fast_on: bool,
+    a_fast: FloatArray,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
     dt, cap, r_th, margin = prm[0], prm[1], prm[2], prm[3]
     horizon_s, max_horizon_s, sample_s, path_s = prm[4], prm[5], prm[6], prm[7]
@@ -2357,6 +2383,16 @@ def _command(
             pen = _hard_pen(p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
                             wind if windy else np.zeros((0, 2)), near, t_pen, cos_yaw, sin_yaw,
                             h_centre, h_axes, margin)  # fmt: skip
+            if fast_on:  # RingGuidance.fast_turn_check: the same commands at the fast rate
+                near_f = np.zeros(near.shape, np.bool_)
+                for s in range(n):
+                    if a_fast[s] > a_lat[s]:
+                        for m in range(near.shape[1]):
+                            near_f[s, m] = near[s, m]
+                pen_f = _hard_pen(p, psi, v, err_x, err_v, tau_h, a_fast, tau_v, a_up, a_dn,
+                                  wind if windy else np.zeros((0, 2)), near_f, t_pen, cos_yaw,
+                                  sin_yaw, h_centre, h_axes, margin)  # fmt: skip
+                pen = _either_turn(pen, pen_f)
             admissible, unsafe = _keep_safe(admissible, pen)
     # the soft-threat and separation filters on the flown paths (LazyPlan.filters)
     times = _arange(path_s, horizon + 1e-9, path_s)
@@ -2457,6 +2493,7 @@ def command(
     filter_prm: FloatArray,
     slow_target: BoolArray | None,
     prm: FloatArray,
+    fast_a_lat: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
     """RingGuidance._command under a learned response compiled, its numpy and piecewise
     kernel path's operations in their order: CaseGuidance.reachable, :func:`wants`, the
@@ -2472,7 +2509,8 @@ def command(
     :meth:`LazyPlan.filters`' and ``filter_prm`` its ``prm``; ``slow_target`` (S,) the
     followers ``soft_turn_slow_deg`` may slow (None: none); ``prm`` = (dt, max command,
     r_TH, margin, horizon_s, max_horizon_s, the check's sampling, the filters' sampling,
-    soft_turn_slow_deg in rad, soft_escape_side (1 / 0)). Returns heading and speed
+    soft_turn_slow_deg in rad, soft_escape_side (1 / 0)); ``fast_a_lat`` (S,) the lateral
+    accelerations of RingGuidance.fast_turn_check (None: off). Returns heading and speed
     commands (S,; NaN inactive) and the cases (S,)."""
     n = v.size
     ang = np.arctan2(v_des[:, 1], v_des[:, 0])  # (numpy's, as the numpy path's)
@@ -2484,7 +2522,8 @@ def command(
         _c(p), _c(psi), _c(v), _cb(act), _cb(task), ang, _c(v_des), _c(err_m),
         braking is not None, brake, tau_h, a_lat, tau_v, a_up, a_dn, _c(limits[0]),
         _c(limits[1]), *fractions, w, wind is not None, *hills, *soft, filter_prm,
-        slow_target is not None, slow, prm,
+        slow_target is not None, slow, prm, fast_a_lat is not None,
+        a_lat if fast_a_lat is None else _c(fast_a_lat),
     )  # fmt: skip
 
 
@@ -2554,4 +2593,5 @@ def warm_up() -> None:
             for slow in (None, b1):
                 command(f3, f1, f1 * 25.0, b1, b1, f2, f1, brk, model, (f1 * 20.0, f1 * 50.0),
                         (f61, f5), wind, hills5, soft5, np.ones(7), slow, prm)  # fmt: skip
+    either_turn(f2, f2)
     _WARM = True
