@@ -145,11 +145,14 @@ def test_around(threats: ThreatMap, seed: int) -> None:
     _same(ref, got, 1e-12)
 
 
+@pytest.mark.parametrize("weight_m", [0.0, 500.0])
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("k", [1, 2, 3, 4])
-def test_phase_fit_and_slots_are_bit_identical(threats: ThreatMap, seed: int, k: int) -> None:
+def test_phase_fit_and_slots_are_bit_identical(
+    threats: ThreatMap, seed: int, k: int, weight_m: float
+) -> None:
     ctx, rng = _ctx(threats, seed, k)
-    rgd = RingGuidance()
+    rgd = RingGuidance(phase_weight_m=weight_m)
     pm = ctx.tgt_m[:, None, :] + rng.normal(0, 800, (5, k, 2))
     uav = rng.permutation(5 * k).reshape(5, k).astype(np.int64)
     prev_phi = rng.uniform(-np.pi, np.pi, 5)
@@ -282,7 +285,8 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
 
 
 @pytest.mark.parametrize(
-    "variant", ["as flown", "wind", "no learned response", "hill contour", "fast turn off"]
+    "variant",
+    ["as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight"],
 )
 def test_ring_stage_matches_reference(
     recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
@@ -300,6 +304,8 @@ def test_ring_stage_matches_reference(
             stage = replace(stage, hill_contour=True)
         elif variant == "fast turn off":
             stage = replace(stage, fast_turn_check=False)
+        elif variant == "phase weight":
+            stage = replace(stage, phase_weight_m=500.0)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)
@@ -324,7 +330,10 @@ def test_fused_planning_matches_reference_on_mixed_groups(
     still air: the same slots, memory and commands."""
     rng = np.random.default_rng(seed)
     stage, inp = recorded[int(rng.integers(20, len(recorded)))]
-    stage = replace(stage, shift_time_weight=40.0 if seed % 2 else 0.0)
+    stage = replace(
+        stage, shift_time_weight=40.0 if seed % 2 else 0.0,
+        phase_weight_m=500.0 if seed >= 5 else 0.0,
+    )  # fmt: skip
     tm = inp.threats
     n_t = 3
     spots = np.concatenate([tm.hard_center_m[:, :2], tm.soft_center_m])

@@ -205,3 +205,26 @@ def test_a_fast_turn_near_a_hill_stays_outside_the_margin_with_the_fast_turn_che
         assert log.hard_incursion.sum() == 0
     assert least[False] < 88.0, least
     assert least[True] >= 90.0, least
+
+
+def test_the_phase_fit_weighs_a_far_follower_less() -> None:
+    """``phase_weight_m``: two followers of a target at the origin on almost one bearing, one on
+    the ring (500 m, 100 deg) and one 4 km out (80 deg). Equal weights put the slots 35 deg from
+    each (the near one must fly half the missing spacing round the ring); weighted, the fit
+    follows the near follower (its slot within 10 deg of where it is) and the far one's slot is
+    90 deg round, which it reaches on its way in."""
+    b = np.deg2rad([100.0, 80.0])
+    pm = (np.array([500.0, 4000.0])[:, None] * np.column_stack([np.cos(b), np.sin(b)]))[None]
+    uav = np.array([[0, 1]], np.int64)
+    nan = np.full(1, np.nan)
+    off = {}
+    for w in (0.0, 500.0):
+        stage = RingGuidance(phase_weight_m=w)
+        uav_o, phase0, _, slot = stage._phase_fit(pm, np.zeros((1, 2)), uav, nan, nan, 2)
+        near = int(np.flatnonzero(uav_o[0] == 0)[0])
+        ang = phase0[0] + slot[0] * (np.pi / 2.0)
+        off[w] = float(np.rad2deg(abs(np.angle(np.exp(1j * (ang[near] - b[0]))))))
+        far_gap = np.rad2deg(abs(np.angle(np.exp(1j * (ang[1 - near] - ang[near])))))
+        np.testing.assert_allclose(far_gap, 90.0, atol=1e-9)
+    np.testing.assert_allclose(off[0.0], 35.0, atol=1e-9)
+    assert off[500.0] < 10.0, off

@@ -183,6 +183,7 @@ class RingGuidance:
     contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
+    phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -207,6 +208,7 @@ class RingGuidance:
             self.standoff_m, self.dt_s, self.g_th, self.margin_m, self.speed_margin_mps,
             self.shift_time_weight, self.route_block_s, self.approach_far_m, self.r_th_m,
             self.time_constant_s, self.g_th - self.soft_buffer, float(self.route_lookahead_s > 0),
+            self.phase_weight_m,
         )  # fmt: skip
         filters = (  # ring_kernels.LazyPlan.filters' options
             self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin, self.h_sep_m,
@@ -462,6 +464,19 @@ class RingGuidance:
             uav = np.take_along_axis(uav, order, axis=1)
             beta = np.take_along_axis(beta, order, axis=1)
             z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
+        if self.phase_weight_m > 0.0:
+            # far followers weigh less (1 / (1 + (d - R_sf - r_TH)+ / phase_weight_m)): the
+            # ring is fitted to those already near it, and a late one's slot is where the
+            # formation wants it, which it has the time to reach on its way in
+            d = np.hypot(rel[..., 0], rel[..., 1])
+            w = 1.0 / (1.0 + np.maximum(d - self.standoff_m - self.r_th_m, 0.0)
+                       / self.phase_weight_m)  # fmt: skip
+            w_o = np.take_along_axis(w, np.argsort(np.arctan2(rel[..., 1], rel[..., 0]), 1), 1)
+            if ring_kernels.enabled():
+                z = ring_kernels.weighted_sums(beta, w_o, dpsi)
+            else:
+                e = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)) * w_o[:, None, :]
+                z = e.sum(axis=2) / w_o.sum(axis=1)[:, None]
         phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
         fit = np.abs(z) + np.where(

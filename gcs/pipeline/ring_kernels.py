@@ -476,6 +476,35 @@ def _complex_sum(xr: FloatArray, xi: FloatArray, k: int) -> tuple[float, float]:
     return re, im
 
 
+@_jit
+def _weighted_sums(beta_o: FloatArray, w_o: FloatArray, dpsi: float) -> NDArray[np.complex128]:
+    n_g, k = beta_o.shape
+    z = np.empty((n_g, k), np.complex128)
+    xr = np.empty(k)
+    xi = np.empty(k)
+    for g in range(n_g):
+        tot = 0.0
+        for i in range(k):
+            tot += w_o[g, i]
+        inv = 1.0 / (tot + 0.0 * 0.0)  # numpy's complex division by (W + 0j): Smith's scale
+        for c in range(k):
+            for i in range(k):
+                a = beta_o[g, i] - ((i - c) % k) * dpsi
+                xr[i] = math.cos(a) * w_o[g, i] - math.sin(a) * 0.0
+                xi[i] = math.cos(a) * 0.0 + math.sin(a) * w_o[g, i]
+            re, im = _complex_sum(xr, xi, k)
+            z[g, c] = complex((re + im * 0.0) * inv, (im - re * 0.0) * inv)
+    return z
+
+
+def weighted_sums(beta_o: FloatArray, w_o: FloatArray, dpsi: float) -> NDArray[np.complex128]:
+    """RingGuidance._phase_fit's weighted circular means (``phase_weight_m``) compiled: for
+    bearings ``beta_o`` (G, K) in rank order and their weights ``w_o`` (G, K), z (G, c) = the
+    weighted mean over the ranks i of exp(1j (beta_i - ((i - c) mod K) dpsi)) (numpy's
+    complex product, sum and division)."""
+    return _weighted_sums(_c(beta_o), _c(w_o), float(dpsi))  # type: ignore[no-any-return]
+
+
 def phase_sums(
     beta: FloatArray, uav: NDArray[np.int64], dpsi: float
 ) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.complex128]]:
@@ -1251,6 +1280,7 @@ def _plan(
     speed_margin, shift_w, block_s, far = prm[4], prm[5], prm[6], prm[7]
     r_th, tc, soft_thr = prm[8], prm[9], prm[10]
     route_on = prm[11] > 0.0
+    w_len = prm[12]
     n_tgt = tgt_p.shape[0]
     n_m = h_centre.shape[0]
     n_q = s_lam.size
@@ -1293,6 +1323,14 @@ def _plan(
                 beta[gi, i] = math.atan2(pm[u, 1] - tg_m[gi, 1], pm[u, 0] - tg_m[gi, 0])
         # _phase_fit: the label cycle of the best circular fit and the formation's phase
         uav_o, _beta_o, z = _phase_sums(beta, uav, dpsi)
+        if w_len > 0.0:  # RingGuidance.phase_weight_m: far followers weigh less
+            w_o = np.empty((n_g, k))
+            for gi in range(n_g):
+                for i in range(k):
+                    u = uav_o[gi, i]
+                    d_i = math.hypot(pm[u, 0] - tg_m[gi, 0], pm[u, 1] - tg_m[gi, 1])
+                    w_o[gi, i] = 1.0 / (1.0 + max(d_i - r - r_th, 0.0) / w_len)
+            z = _weighted_sums(_beta_o, w_o, dpsi)
         phase0 = np.empty(n_g)
         c_best = np.zeros(n_g, np.int64)
         slot_ang = np.empty((n_g, k))
@@ -1567,7 +1605,8 @@ def mid_plan(
     updated in place; ``speed_limits`` (v_min, v_max) (S,); ``grids`` = (phase shifts, rotation
     rates, look-ahead times, their weights, the route look-ahead's times); ``prm`` = (R_sf, dt,
     G_TH, margin, speed margin, shift_time_weight, route_block_s, approach_far_m, r_TH,
-    time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0)); ``hills``
+    time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0),
+    phase_weight_m); ``hills``
     as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
     coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
     target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
@@ -2570,7 +2609,7 @@ def warm_up() -> None:
     i1 = np.zeros(1, np.int64)
     for wind in (None, f2):
         mid_plan(f3, f1, f1, b1, i1, f2, f3, wind, np.full((1, 3), np.nan), (f1, f1 + 10.0),
-                 grids, np.ones(12), (*hills, np.ones((1, 2, 2))), segments, soft)  # fmt: skip
+                 grids, np.ones(13), (*hills, np.ones((1, 2, 2))), segments, soft)  # fmt: skip
     f5 = np.linspace(0.0, 1.0, 5)
     f5.flags.writeable = False  # (as response._fractions': read-only)
     ch = np.zeros((1, 3))
