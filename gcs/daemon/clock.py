@@ -481,18 +481,23 @@ class FleetClock:
 
     def now(self, g: float, online: set[int] | None = None) -> float | None:
         """Consensus fleet time at ground time ``g`` (None: no synchronised vehicle heard)."""
-        vals, fresh = [], []
+        vals: list[float] = []
+        fresh: list[float] = []
         for s, c in self.clocks.items():
             if online is not None and s not in online:
                 continue
             tau = c.newest_tau
             if tau is None:
                 continue
-            p = tau + c.rate() * max(0.0, g - c.newest_g)  # _predicted, inline (every message)
             d = c.delta
+            # _predicted, inline (every stamped message); rate() is called for every clock, also
+            # one heard at g itself (its rate multiplies 0): its cache's refreshes stay the same
+            since = g - c.newest_g
+            r = c.rate()
+            p = tau + r * since if since > 0.0 else tau + r * 0.0
             if d is not None:
                 vals.append(p - d)
-                if g - c.newest_g <= FRESH_S:
+                if since <= FRESH_S:
                     fresh.append(p - d)
         if fresh:
             vals = fresh  # vehicles heard lately: a silent one's extrapolation is a guess

@@ -59,6 +59,9 @@ class InputBuilder:
         self.frame = frame
         self.speed_min = np.array([u.speed_min_mps for u in mission.uavs], float)
         self.speed_max = np.array([u.speed_max_mps for u in mission.uavs], float)
+        self.speed_min_l: list[float] = self.speed_min.tolist()
+        self.speed_max_l: list[float] = self.speed_max.tolist()
+        self.sysids = [int(u.sysid) for u in mission.uavs]
 
     def build(self, bucket: Bucket, now: float, epoch_f: float) -> StepPlan:
         """The input of ``bucket`` at ground time ``now``; mission time 0 is fleet time
@@ -94,6 +97,7 @@ class InputBuilder:
                 commanded.append(v.index)
         scans: list[BearingScan] = []
         missing = 0
+        kept = []  # (index, scan, sensor state) of the scans whose sensor has a position then
         for idx in sorted(bucket.scans):
             sc = bucket.scans[idx]
             sensor = self.registry.by_index(idx)
@@ -101,18 +105,28 @@ class InputBuilder:
             if st is None:
                 missing += 1
                 continue
-            f_scan = bucket.fleet_time_s.get(idx, bucket.time_s)
-            scans.append(
-                BearingScan(
-                    uav_index=idx,
-                    time_s=f_scan - epoch_f,
-                    sensor_position_m=st.position_m.copy(),
-                    azimuth_rad=np.asarray(compass_to_paper(sc.azimuth_compass_rad), float),
-                    elevation_rad=sc.elevation_rad.copy(),
-                    sigma_az_rad=sc.azimuth_std_rad.copy(),
-                    sigma_el_rad=sc.elevation_std_rad.copy(),
+            kept.append((idx, sc, st))
+        if kept:
+            # every scan's azimuths in one compass -> paper conversion (elementwise: the same
+            # numbers as one call a scan), then each scan's slice of it
+            az_all = np.concatenate([sc.azimuth_compass_rad for _, sc, _ in kept])
+            psi_all = np.asarray(compass_to_paper(az_all), float)
+            i0 = 0
+            for idx, sc, st in kept:
+                i1 = i0 + sc.azimuth_compass_rad.shape[0]
+                f_scan = bucket.fleet_time_s.get(idx, bucket.time_s)
+                scans.append(
+                    BearingScan(
+                        uav_index=idx,
+                        time_s=f_scan - epoch_f,
+                        sensor_position_m=st.position_m.copy(),
+                        azimuth_rad=psi_all[i0:i1].copy(),
+                        elevation_rad=sc.elevation_rad.copy(),
+                        sigma_az_rad=sc.azimuth_std_rad.copy(),
+                        sigma_el_rad=sc.elevation_std_rad.copy(),
+                    )
                 )
-            )
+                i0 = i1
         fleet = FleetState(
             t, pos, hdg, spd, active, vg, wind, climb if np.isfinite(climb).any() else None
         )
@@ -123,24 +137,39 @@ class InputBuilder:
         cmd = out.commands
         fleet = plan.input.fleet
         result: list[tuple[int, Setpoint]] = []
+        if not plan.commanded:
+            return result
+        # the commands as Python floats once (float(a[i]) of each, without numpy's scalars)
+        heading, speed, alt = (
+            cmd.heading_rad.tolist(),
+            cmd.speed_mps.tolist(),
+            cmd.altitude_m.tolist(),
+        )
+        courses = None if cmd.course_rad is None else cmd.course_rad.tolist()
+        position = fleet.position_m.tolist()
+        origin_alt = self.frame.origin.alt_m
         for i in plan.commanded:
-            h, v, z = float(cmd.heading_rad[i]), float(cmd.speed_mps[i]), float(cmd.altitude_m[i])
+            h, v, z = heading[i], speed[i], alt[i]
             if not (math.isfinite(h) and math.isfinite(v) and math.isfinite(z)):
                 continue
-            sysid = int(self.mission.uavs[i].sysid)
+            sysid = self.sysids[i]
             veh = self.registry.by_sysid.get(sysid)
             home = None if veh is None else veh.home_amsl_m
-            rel = enu_z_to_relative_alt(self.frame, fleet.position_m[i], z, home)
-            course = None if cmd.course_rad is None else float(cmd.course_rad[i])
-            if course is not None and math.isfinite(course):
+            px, py, _ = position[i]
+            _, _, h_amsl = self.frame.to_geodetic(px, py, z)
+            rel = h_amsl - (origin_alt if home is None else float(home))  # enu_z_to_relative_alt
+            course = None if courses is None else courses[i]
+            steer_course = course is not None and math.isfinite(course)
+            if steer_course:
                 h = course  # the course over ground the guidance planned (wind-aware)
             sp = Setpoint(
-                heading_deg=float(paper_to_compass_deg(h)),
-                airspeed_mps=float(np.clip(v, self.speed_min[i], self.speed_max[i])),
+                heading_deg=paper_to_compass_deg(h),
+                # np.clip's value: min(max(v, lo), hi)
+                airspeed_mps=min(max(v, self.speed_min_l[i]), self.speed_max_l[i]),
                 altitude_rel_m=rel,
                 # above the vehicle's own home (HOME_POSITION), else the mission origin
-                altitude_amsl_m=rel + (self.frame.origin.alt_m if home is None else home),
-                course=course is not None and math.isfinite(course),
+                altitude_amsl_m=rel + (origin_alt if home is None else home),
+                course=steer_course,
             )
             result.append((sysid, sp))
         return result

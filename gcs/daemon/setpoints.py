@@ -96,16 +96,19 @@ class SetpointSender:
             amsl,
             course=sp.course,
         )
+        out = self.outstanding
         for cmd, msg in msgs:
-            self.outstanding[(sysid, cmd)] = Outstanding(msg, now, now, 1)
-            self.counters["sent"] += 1
+            out[(sysid, cmd)] = Outstanding(msg, now, now, 1)
+        self.counters["sent"] += len(msgs)
         send_batch = getattr(self.link, "send_batch", None)
         if send_batch is None:
             for _, msg in msgs:
                 self._write(msg)
             return
         # the vehicle's commands in one datagram (gcs.link.Link.send_batch)
-        self.counters["send_failed"] += sum(1 for ok in send_batch([m for _, m in msgs]) if not ok)
+        ok = send_batch([m for _, m in msgs])
+        if not all(ok):
+            self.counters["send_failed"] += ok.count(False)
 
     def resend_last(self, sysid: int, now: float) -> bool:
         """Send ``sysid``'s last setpoint again (after a mode change back to GUIDED)."""

@@ -638,24 +638,32 @@ class Link:
         if self._closed:
             return ok
         by_addr: dict[Address, list[tuple[int, bytes]]] = {}
+        mav = self.mav
         for i, msg in enumerate(msgs):
-            buf = self._pack(self.mav, msg)
+            buf = self._pack(mav, msg)
             target = int(getattr(msg, "target_system", 0) or 0)
             addr = self._address(target, int(getattr(msg, "target_component", 0) or 0))
             if addr is None:
                 self.counters["no_route"] += 1
                 continue
-            by_addr.setdefault(addr, []).append((i, buf))
+            frames_to = by_addr.get(addr)
+            if frames_to is None:
+                by_addr[addr] = [(i, buf)]
+            else:
+                frames_to.append((i, buf))
+        sendto = self.conn.port.sendto
+        logging_on = self._tlog is not None
         for addr, frames in by_addr.items():
             try:
-                self.conn.port.sendto(b"".join(b for _, b in frames), addr)
+                sendto(frames[0][1] if len(frames) == 1 else b"".join(b for _, b in frames), addr)
             except OSError:
                 self.counters["io_error"] += 1
                 continue
             for i, buf in frames:
                 ok[i] = True
-                self.counters["tx_frames"] += 1
-                self._log(buf)
+                if logging_on:
+                    self._log(buf)
+            self.counters["tx_frames"] += len(frames)
         return ok
 
     def _pack(self, packer: Any, msg: MAVLinkMessage) -> bytes:
