@@ -51,7 +51,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal, overload
+from typing import Any, Literal, NamedTuple, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,7 +60,6 @@ from gcs.daemon.clock import FleetClock
 from gcs.dialect import mavlink as mav
 from gcs.frames import LocalFrame, compass_deg_to_paper, interpolate_state
 from gcs.link.autopilots import autopilot_name, is_guided
-from gcs.link.codec import decode_global_position_int
 from gcs.mission import Mission
 
 FloatArray = NDArray[np.float64]
@@ -72,9 +71,10 @@ REORDER_INSERT_S = 2.0  # telemetry this much older than the newest is put in pl
 MAX_RANGE_M = 2.0e6  # telemetry farther than this from the mission origin is refused
 
 
-@dataclass(frozen=True)
-class Sample:
-    """One telemetry sample in the mission frame."""
+class Sample(NamedTuple):
+    """One telemetry sample in the mission frame (immutable; a NamedTuple rather than a frozen
+    dataclass: one is built for every GLOBAL_POSITION_INT and every interpolation, and a
+    frozen dataclass's ``__init__`` costs ~4x a tuple's)."""
 
     time_s: float
     position_m: FloatArray  # (3,) ENU
@@ -349,27 +349,32 @@ class VehicleRegistry:
 
     def _position(self, v: VehicleState, msg: MAVLinkMessage, now_wall: float) -> str | None:
         """Add one GLOBAL_POSITION_INT sample; returns why it is refused (None: taken)."""
-        g = decode_global_position_int(msg)
+        # decode_global_position_int's values, read straight off the message (no GlobalPosition
+        # tuple for each of them; tests/test_daemon_parts.py checks they agree)
+        lat_deg, lon_deg, alt_m = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        hdg = int(msg.hdg)
+        hdg_deg = math.nan if hdg == 65535 else hdg * 1e-2
         if not (
-            -90.0 <= g.lat_deg <= 90.0
-            and -180.0 <= g.lon_deg <= 180.0
-            and -1000.0 <= g.alt_m <= 50000.0
-            and (math.isnan(g.hdg_deg) or 0.0 <= g.hdg_deg < 360.0)
+            -90.0 <= lat_deg <= 90.0
+            and -180.0 <= lon_deg <= 180.0
+            and -1000.0 <= alt_m <= 50000.0
+            and (hdg_deg != hdg_deg or 0.0 <= hdg_deg < 360.0)
         ):
             return "invalid_value"
-        x, y, z = self.frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
+        x, y, z = self.frame.to_enu(lat_deg, lon_deg, alt_m)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             return "invalid_value"  # (np.isfinite's verdict on the three, without its ~5 us)
         if math.hypot(x, y) > MAX_RANGE_M:
             return "invalid_value"
         pos = np.array([x, y, z], dtype=float)
-        if math.isfinite(g.hdg_deg):
-            psi = float(compass_deg_to_paper(g.hdg_deg))
+        vn_mps, ve_mps = msg.vx * 1e-2, msg.vy * 1e-2
+        if math.isfinite(hdg_deg):
+            psi = float(compass_deg_to_paper(hdg_deg))
         else:
-            psi = math.atan2(g.vn_mps, g.ve_mps)
-        speed = v.airspeed_mps if v.airspeed_mps is not None else math.hypot(g.vn_mps, g.ve_mps)
-        climb = -g.vd_mps  # GLOBAL_POSITION_INT vz is positive down
-        t = g.time_boot_ms * 1e-3
+            psi = math.atan2(vn_mps, ve_mps)
+        speed = v.airspeed_mps if v.airspeed_mps is not None else math.hypot(vn_mps, ve_mps)
+        climb = -(msg.vz * 1e-2)  # GLOBAL_POSITION_INT vz is positive down
+        t = int(msg.time_boot_ms) * 1e-3
         if v.samples:
             newest = v.samples[-1].time_s
             if t == newest:
@@ -380,7 +385,7 @@ class VehicleRegistry:
                 return "duplicate"  # the same sample again, reordered on the link
             if newest - REORDER_INSERT_S <= t < newest:
                 # reordered on the link by less than REORDER_INSERT_S: put it in its place
-                sample = Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps), climb)
+                sample = Sample(t, pos, psi, float(speed), (ve_mps, vn_mps), climb)
                 samples = sorted([*v.samples, sample], key=_time)
                 v.samples.clear()
                 v.samples.extend(samples)
@@ -393,7 +398,7 @@ class VehicleRegistry:
             self._clock_reset(v)
         elif r is not None:
             return r
-        v.samples.append(Sample(t, pos, psi, float(speed), (g.ve_mps, g.vn_mps), climb))
+        v.samples.append(Sample(t, pos, psi, float(speed), (ve_mps, vn_mps), climb))
         return None
 
 
