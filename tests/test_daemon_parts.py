@@ -102,3 +102,115 @@ def test_ready_bucket_says_whether_it_was_complete(mission: Mission) -> None:
     got2 = g.ready(1.3)  # timed out without uav1's scan
     assert got2 is b2 and not got2.covered and not got2.complete
     assert g.counters["incomplete_step"] == 1
+
+
+def test_position_sample_agrees_with_decode_global_position_int(mission: Mission) -> None:
+    """The registry reads GLOBAL_POSITION_INT's fields straight off the message: the sample it
+    keeps is the one decode_global_position_int's values give, heading known or not (65535)."""
+    import math
+
+    import numpy as np
+
+    from gcs.frames import LocalFrame, compass_deg_to_paper
+    from gcs.link.codec import decode_global_position_int
+
+    frame = LocalFrame(mission.origin)
+    rng = np.random.default_rng(7)
+    lat0, lon0 = int(mission.origin.lat_deg * 1e7), int(mission.origin.lon_deg * 1e7)
+    for k in range(40):
+        reg = VehicleRegistry(mission)
+        reg.handle(frame_from(heartbeat(), 1, 1), 0.0)
+        hdg = 65535 if k % 4 == 0 else int(rng.integers(0, 36000))
+        vx, vy, vz = (int(v) for v in rng.integers(-3000, 3000, 3))
+        msg = mav.MAVLink_global_position_int_message(
+            1000 + k,
+            lat0 + int(rng.integers(-50000, 50000)),
+            lon0 + int(rng.integers(-50000, 50000)),
+            int(rng.integers(0, 900000)),
+            int(rng.integers(0, 500000)),
+            vx,
+            vy,
+            vz,
+            hdg,
+        )
+        assert reg.handle(frame_from(msg, 1, 1), 0.1 + k, True).refused is None
+        s = reg.by_sysid[1].samples[-1]
+        g = decode_global_position_int(msg)
+        x, y, z = frame.to_enu(g.lat_deg, g.lon_deg, g.alt_m)
+        psi = (
+            math.atan2(g.vn_mps, g.ve_mps)
+            if math.isnan(g.hdg_deg)
+            else float(compass_deg_to_paper(g.hdg_deg))
+        )
+        assert s.time_s == g.time_boot_ms * 1e-3
+        assert s.position_m.tolist() == [x, y, z]
+        assert s.heading_rad == psi
+        assert s.speed_mps == math.hypot(g.vn_mps, g.ve_mps)
+        assert s.ground_velocity_mps == (g.ve_mps, g.vn_mps)
+        assert s.climb_rate_mps == -g.vd_mps
+    reg = VehicleRegistry(mission)
+    reg.handle(frame_from(heartbeat(), 1, 1), 0.0)
+    bad = mav.MAVLink_global_position_int_message(5, lat0, lon0, 1000, 0, 0, 0, 0, 36000)
+    assert reg.handle(frame_from(bad, 1, 1), 0.1, True).refused == "invalid_value"  # 360 deg
+
+
+def test_setpoints_match_the_per_uav_formulas(mission: Mission) -> None:
+    """InputBuilder.setpoints (Python floats, min/max) gives exactly what the per-UAV numpy
+    formulas give: float(a[i]), np.clip on the UAV's speed limits, enu_z_to_relative_alt, the
+    planned course when there is one."""
+    import numpy as np
+
+    from gcs.daemon.inputs import InputBuilder, StepPlan, enu_z_to_relative_alt
+    from gcs.frames import LocalFrame, paper_to_compass_deg
+    from gcs.types import FleetState, GuidanceCommands, StepInput, StepOutput
+
+    frame = LocalFrame(mission.origin)
+    reg = VehicleRegistry(mission)
+    for s in (1, 2, 3, 4):
+        reg.handle(frame_from(heartbeat(), s, 1), 0.0)
+    reg.by_sysid[2].home_amsl_m = 123.5
+    ib = InputBuilder(mission, reg, frame)
+    rng = np.random.default_rng(3)
+    n = mission.n_uavs
+    lo = np.array([u.speed_min_mps for u in mission.uavs])
+    hi = np.array([u.speed_max_mps for u in mission.uavs])
+    for k in range(30):
+        pos = rng.normal(0.0, 3000.0, (n, 3))
+        fleet = FleetState(
+            0.0, pos, np.zeros(n), np.full(n, 20.0), np.ones(n, bool), None, None, None
+        )
+        heading = rng.uniform(-np.pi, np.pi, n)
+        speed = rng.uniform(lo.min() - 5.0, hi.max() + 5.0, n)  # some clipped, both ways
+        alt = rng.uniform(50.0, 900.0, n)
+        if k % 5 == 0:
+            heading[1] = np.nan  # not commanded
+        course = None if k % 2 else np.where(rng.random(n) < 0.5, np.nan, heading + 0.1)
+        case = np.ones(n, int)
+        cmd = GuidanceCommands(heading, speed, alt, case, course)
+        plan = StepPlan(StepInput(time_s=0.0, fleet=fleet, scans=()), [0, 1, 2, 3])
+        out = StepOutput.__new__(StepOutput)
+        object.__setattr__(out, "commands", cmd)
+        got = ib.setpoints(plan, out)
+        want = []
+        for i in plan.commanded:
+            h, v, z = float(heading[i]), float(speed[i]), float(alt[i])
+            if not (np.isfinite(h) and np.isfinite(v) and np.isfinite(z)):
+                continue
+            home = reg.by_sysid[i + 1].home_amsl_m
+            rel = enu_z_to_relative_alt(frame, pos[i], z, home)
+            c = None if course is None else float(course[i])
+            steer = c is not None and np.isfinite(c)
+            want.append(
+                (
+                    i + 1,
+                    float(paper_to_compass_deg(c if steer else h)),
+                    float(np.clip(v, lo[i], hi[i])),
+                    rel,
+                    rel + (frame.origin.alt_m if home is None else home),
+                    steer,
+                )
+            )
+        assert [
+            (s, p.heading_deg, p.airspeed_mps, p.altitude_rel_m, p.altitude_amsl_m, p.course)
+            for s, p in got
+        ] == want
