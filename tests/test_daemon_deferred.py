@@ -102,3 +102,46 @@ def test_a_timesync_reply_in_the_steps_turn_is_taken_after_the_step(
             assert seen[-1] == (len(clock.clock(sys1).ts), n_ts + 1)
     finally:
         link.close()
+
+
+def test_system_time_waits_only_when_timesync_maps_the_clock(mission: Mission) -> None:
+    """A SYSTEM_TIME in a turn waits for the turn's steps only when its vehicle's clock is
+    mapped by TIMESYNC (its stamp then moves no delta a step uses); mapped by arrival times,
+    it is taken at once (it moves the map). Deferred, its sender counts as heard at once and
+    the message is counted once, after the steps."""
+    link = open_link("udpin:127.0.0.1:0", 255, 190)
+    d = Daemon(mission, DaemonConfig(mavlink_url="udpin", future_s=60.0), link)
+    fr = LocalFrame(mission.origin)
+    sys1 = int(mission.uavs[0].sysid)
+    try:
+        now = d.clock.tick()
+        for u in mission.uavs:
+            p = np.asarray(u.position_m, float)
+            for m in (frame_from(heartbeat(), u.sysid, 1), frame_from(gpi(fr, 1.0, p), u.sysid, 1)):
+                d.dispatch(m, now, in_turn=True)
+        d.dispatch_deferred()
+        c = d.registry.clock.clock(sys1)
+        assert c.delta is not None and c.source == "arrival"
+        n_arr = len(c.arrivals)
+        st = frame_from(mav.MAVLink_system_time_message(0, 1100), sys1, 1)
+        now = d.clock.tick()
+        assert d.dispatch(st, now, in_turn=True) is None
+        assert d._deferred == [] and d.received["SYSTEM_TIME"] == 1  # taken before the step
+        assert len(c.arrivals) == n_arr + 1
+        c.source = "timesync"  # as the TIMESYNC rounds map it
+        now = d.clock.tick()
+        st2 = frame_from(mav.MAVLink_system_time_message(0, 1200), sys1, 1)
+        assert d.dispatch(st2, now, in_turn=True) is None
+        assert len(d._deferred) == 1 and d.received["SYSTEM_TIME"] == 1
+        assert len(c.arrivals) == n_arr + 1  # not taken yet
+        assert d.registry.by_sysid[sys1].last_heard_wall == now  # heard at once
+        assert d.dispatch_deferred() == 1
+        assert d.received["SYSTEM_TIME"] == 2 and len(c.arrivals) == n_arr + 2
+        assert c.arrivals[-1] == (now, 1.2)
+        d.cfg.defer_bookkeeping = False  # off: taken at once
+        now = d.clock.tick()
+        st3 = frame_from(mav.MAVLink_system_time_message(0, 1300), sys1, 1)
+        d.dispatch(st3, now, in_turn=True)
+        assert d._deferred == [] and d.received["SYSTEM_TIME"] == 3
+    finally:
+        link.close()

@@ -157,8 +157,9 @@ class DaemonConfig:
     # of the buckets ready in one turn, those more than this many steps older than the newest
     # are a stale backlog, skipped (Daemon._ready_buckets; None: step every one)
     backlog_steps: int | None = 2
-    # a loop turn's TIMESYNC replies and status-only telemetry are dispatched after the turn's
-    # steps (Daemon.dispatch, in_turn; gcs.daemon.dispatch.after_step), not before them
+    # a loop turn's TIMESYNC replies, status-only telemetry and the SYSTEM_TIMEs of vehicles
+    # whose clock TIMESYNC maps are dispatched after the turn's steps (Daemon.dispatch,
+    # in_turn; gcs.daemon.dispatch.after_step), not before them
     defer_bookkeeping: bool = True
 
 
@@ -360,11 +361,16 @@ class Daemon:
 
         ``in_turn`` (a loop turn's messages, :meth:`poll_once` and the replay): a message no
         step reads (:func:`gcs.daemon.dispatch.after_step`: a TIMESYNC reply, whose clock fit
-        costs ~250 us, and the status-only telemetry) is queued and dispatched by
+        costs ~250 us, the status-only telemetry, and a SYSTEM_TIME of a vehicle whose clock
+        TIMESYNC maps: :meth:`_system_time_after_step`) is queued and dispatched by
         :meth:`dispatch_deferred` at the end of the turn, after its steps' setpoints left, at
         the same ground time ``now`` (returns None for it). Its sender counts as heard at once,
         but for a TIMESYNC reply (heard when the clock takes it, at the turn's end)."""
-        if in_turn and self.cfg.defer_bookkeeping and after_step(msg):
+        if (
+            in_turn
+            and self.cfg.defer_bookkeeping
+            and (after_step(msg) or self._system_time_after_step(msg))
+        ):
             if msg.get_type() != "TIMESYNC":  # a reply counts as heard once it is taken
                 v = self.registry.by_sysid.get(int(msg.get_srcSystem()))
                 if v is not None:
@@ -374,6 +380,18 @@ class Daemon:
         d = self.dispatcher.dispatch(msg, now)
         self._act_on(msg, d, now)
         return d.reason
+
+    def _system_time_after_step(self, msg: MAVLinkMessage) -> bool:
+        """A SYSTEM_TIME of a vehicle whose clock is mapped by TIMESYNC may wait for the turn's
+        steps too: its stamp only adds an arrival (and moves the newest stamp the consensus
+        extrapolates from, which a step reads only through the ``future`` check, a step's
+        margin); the vehicle's clock delta comes from the TIMESYNC rounds. A vehicle mapped by
+        arrival times (no TIMESYNC) or not mapped yet is not deferred: there the stamp moves
+        the map the step uses."""
+        if msg.get_type() != "SYSTEM_TIME":
+            return False
+        c = self.registry.clock.clocks.get(int(msg.get_srcSystem()))
+        return c is not None and c.source == "timesync" and c.delta is not None
 
     def dispatch_deferred(self) -> int:
         """Dispatch the messages :meth:`dispatch` queued (``in_turn``), in their order, each at

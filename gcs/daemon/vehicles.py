@@ -113,6 +113,7 @@ class VehicleState:
     wind_mps: tuple[float, float] | None = None  # ENU wind from ArduPilot's WIND (moving to)
     home_amsl_m: float | None = None  # HOME_POSITION altitude (AMSL, m); None: not heard
     home_enu_m: FloatArray | None = None  # HOME_POSITION in the mission's ENU frame
+    home_key: tuple[int, int, int] | None = None  # the HOME_POSITION those two came from
     samples: deque[Sample] = field(default_factory=lambda: deque(maxlen=64))
 
     @property
@@ -310,8 +311,11 @@ class VehicleRegistry:
             lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
             if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -1000 <= alt <= 50000):
                 return self.reject("invalid_value")
-            v.home_amsl_m = float(alt)
-            v.home_enu_m = np.array(self.frame.to_enu(lat, lon, alt), float)
+            key = (msg.latitude, msg.longitude, msg.altitude)
+            if v.home_enu_m is None or key != v.home_key:  # the same home: its ENU is known
+                v.home_amsl_m = float(alt)
+                v.home_enu_m = np.array(self.frame.to_enu(lat, lon, alt), float)
+                v.home_key = key
             v.last_heard_wall = now_wall
         elif mtype == "VFR_HUD":
             a = float(msg.airspeed)

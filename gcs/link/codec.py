@@ -209,6 +209,9 @@ class ScanAssembler:
         self.counters: dict[str, int] = dict.fromkeys(ASSEMBLER_COUNTERS, 0)
         self._open: dict[tuple[int, int], OrderedDict[int, _Pending]] = {}
         self._done: dict[tuple[int, int], OrderedDict[int, frozenset[int]]] = {}
+        # some scan may be open (False: none is, poll has nothing to look at; a hint kept
+        # conservative: True after a scan opens, recomputed by poll)
+        self._any_open = False
 
     def forget(self, sysid: int) -> None:
         """Drop every open and remembered scan of system ``sysid`` (it rebooted: its scan_seq
@@ -267,7 +270,7 @@ class ScanAssembler:
         now_s: float,
     ) -> Offered:
         """:meth:`add_detection`, also returning why the detection was refused."""
-        out = self.poll(now_s)
+        out = self.poll(now_s) if self._any_open else []
 
         def refused(reason: str) -> Offered:
             self.counters[reason] += 1
@@ -294,6 +297,7 @@ class ScanAssembler:
                 out.append(self._emit(src, oldest))
             pend = _Pending(time_usec, count, now_s, {})
             opened[seq] = pend
+            self._any_open = True
         else:
             if count != pend.count or time_usec != pend.time_usec:
                 return refused("inconsistent")
@@ -316,9 +320,12 @@ class ScanAssembler:
     def poll(self, now_s: float) -> list[AssembledScan]:
         """Emit (partial) every scan open for longer than ``timeout_s``."""
         out: list[AssembledScan] = []
+        if not self._any_open:
+            return out
         for src, opened in self._open.items():
             for seq in [s for s, p in opened.items() if now_s - p.first_rx_s >= self.timeout_s]:
                 out.append(self._emit(src, seq))
+        self._any_open = any(self._open.values())
         return out
 
     def flush(self) -> list[AssembledScan]:
@@ -335,8 +342,14 @@ class ScanAssembler:
 
     def _emit(self, src: tuple[int, int], seq: int) -> AssembledScan:
         pend = self._open[src].pop(seq)
-        idx = sorted(i for i, r in pend.rows.items() if math.isfinite(r[0]))
-        rows = np.array([pend.rows[i] for i in idx], dtype=np.float64).reshape(len(idx), 4)
+        rows_of = pend.rows
+        idx = sorted(i for i, r in rows_of.items() if math.isfinite(r[0]))
+        # the four columns, each its own array (what rows[:, j].copy() of the (n, 4) array gave)
+        if idx:
+            got = [rows_of[i] for i in idx]
+            cols = [np.array(c, dtype=np.float64) for c in zip(*got, strict=True)]
+        else:
+            cols = [np.empty(0, dtype=np.float64) for _ in range(4)]
         complete = len(pend.rows) == pend.count
         if pend.count == 0:
             self.counters["empty"] += 1
@@ -355,10 +368,10 @@ class ScanAssembler:
             scan_seq=seq,
             time_usec=pend.time_usec,
             count=pend.count,
-            azimuth_compass_rad=rows[:, 0].copy(),
-            elevation_rad=rows[:, 1].copy(),
-            azimuth_std_rad=rows[:, 2].copy(),
-            elevation_std_rad=rows[:, 3].copy(),
+            azimuth_compass_rad=cols[0],
+            elevation_rad=cols[1],
+            azimuth_std_rad=cols[2],
+            elevation_std_rad=cols[3],
             indices=tuple(idx),
             complete=complete,
         )
