@@ -20,9 +20,10 @@ long that turn's first datagram had waited in the socket before (the kernel's re
 ``--guidance paper|ring`` flies that guidance law; ``--turn-datagrams 0`` (one loop turn for
 every datagram waiting, as before issue 16's work) and ``--gc auto`` (Python's own garbage
 collector) fly the daemon without those changes (through its environment, ``STANDOFF_DAEMON_TURN``
-and ``STANDOFF_DAEMON_GC``). ``PYTHONPATH=TREE`` times another tree (e.g. a ``git archive`` of
-main) with this script: run it from outside both trees (``cd /tmp``) so the current folder does
-not shadow TREE.
+and ``STANDOFF_DAEMON_GC``); ``--rt-priority P`` flies it under the real-time FIFO scheduler
+(``STANDOFF_DAEMON_RT``; a tree without that option ignores it). ``PYTHONPATH=TREE`` times
+another tree (e.g. a ``git archive`` of main) with this script: run it from outside both trees
+(``cd /tmp``) so the current folder does not shadow TREE.
 
     .venv/bin/python bench/daemon_latency.py [--duration 1200] [--speedup 20] [--json OUT]
     cd /tmp && PYTHONPATH=TREE python REPO/bench/daemon_latency.py --guidance paper
@@ -55,6 +56,8 @@ def loop_case(args: argparse.Namespace) -> int:
         os.environ["STANDOFF_DAEMON_TURN"] = str(args.turn_datagrams)
     if args.gc is not None:
         os.environ["STANDOFF_DAEMON_GC"] = args.gc
+    if args.rt_priority is not None:  # a tree without --rt-priority ignores it
+        os.environ["STANDOFF_DAEMON_RT"] = str(args.rt_priority)
     n_uavs, n_targets = (int(x) for x in args.case.split("x"))
     bench.LOOP_CASES = ((n_uavs, n_targets, args.speedup, args.duration),)  # type: ignore[assignment]
     if hasattr(bench, "LOOP_PIN_EMULATOR"):
@@ -149,6 +152,12 @@ def main() -> int:
     ap.add_argument("--guidance", choices=("paper", "ring"), default=None, help="guidance law")
     ap.add_argument("--turn-datagrams", type=int, default=None, help="daemon: datagrams a turn")
     ap.add_argument("--gc", choices=("idle", "auto"), default=None, help="daemon: gc policy")
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="daemon: real-time FIFO priority (standoff-gcs run --rt-priority; needs root)",
+    )
     ap.add_argument("--json", default=None, help="write the loop case's figures here")
     ap.add_argument("--mission", default=None, help="the speedup table on this mission file")
     ap.add_argument("--speedups", type=float, nargs="+", default=[50.0, 200.0, 0.0])

@@ -181,3 +181,30 @@ def test_a_running_daemon_collects_only_after_its_steps(mission: Mission) -> Non
         daemon.collector.stop()
         _close(daemon, vehicles)
     assert daemon.counters()["gc"]["policy"] == "idle"
+
+
+def test_set_realtime_says_why_or_takes_the_fifo_scheduler() -> None:
+    """``standoff-gcs run --rt-priority P`` (gcs.daemon.cli.set_realtime): a priority out of
+    range is refused with the range; a valid one either puts the process under SCHED_FIFO at
+    that priority or says why the system refused (run in a child: this process keeps its own
+    scheduler)."""
+    import os
+    import subprocess
+    import sys
+
+    from gcs.daemon.cli import set_realtime
+
+    if not hasattr(os, "sched_setscheduler"):
+        assert set_realtime(1) == "real-time scheduling is not supported on this system"
+        return
+    assert "out of range, expected 1..99" in str(set_realtime(0))
+    assert "out of range" in str(set_realtime(100))
+    code = (
+        "import os; from gcs.daemon.cli import set_realtime; why = set_realtime(3); "
+        "print(why if why else (os.sched_getscheduler(0) == os.SCHED_FIFO, "
+        "os.sched_getparam(0).sched_priority))"
+    )
+    got = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
+    ).stdout.strip()
+    assert got == "(True, 3)" or got.startswith("the system refused it"), got

@@ -10,7 +10,8 @@ resumes from it) and ``run1/mission.yaml`` (a copy of the mission, for ``standof
 exits 0 once the mission's duration (or ``--duration``) is flown, and within 2 s on SIGINT or
 SIGTERM. ``--log-level``/``--log-json`` choose the log (stderr; :mod:`gcs.logs`).
 ``--signing-key FILE`` turns on MAVLink 2 signing (required on receive, applied on send); a bad
-key file exits 2. ``--cpu N`` pins the daemon to one CPU, as a real-time loop would be.
+key file exits 2. ``--cpu N`` pins the daemon to one CPU, as a real-time loop would be;
+``--rt-priority P`` runs it under the real-time FIFO scheduler (:func:`set_realtime`).
 """
 
 from __future__ import annotations
@@ -117,7 +118,33 @@ def register(subparsers: Any) -> None:
         help="datagrams read per loop turn (default 0: every one waiting; 1: each its own turn, "
         "a smaller latency but more work per datagram, see README); env STANDOFF_DAEMON_TURN",
     )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=int(os.environ.get("STANDOFF_DAEMON_RT", "0")),
+        metavar="P",
+        help="run the daemon under the real-time FIFO scheduler at priority P (1..99; default 0: "
+        "the ordinary scheduler), so that other processes on its CPU do not delay a step's "
+        "setpoints; needs CAP_SYS_NICE (or root); env STANDOFF_DAEMON_RT",
+    )
     p.set_defaults(func=run)
+
+
+def set_realtime(priority: int) -> str | None:
+    """Put this process (its main thread, and the threads it starts later) under the real-time
+    FIFO scheduler at ``priority`` (1..99); returns None, or why it cannot be done. The daemon
+    sleeps in ``select`` between turns, so it takes its CPU only while it works; the kernel
+    keeps a share of every CPU for the others even so (``kernel.sched_rt_runtime_us``)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "real-time scheduling is not supported on this system"
+    lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+    if not lo <= priority <= hi:
+        return f"priority {priority} is out of range, expected {lo}..{hi}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"the system refused it ({exc.strerror}; needs CAP_SYS_NICE or root)"
+    return None
 
 
 def pin_to_cpu(cpu: int) -> str | None:
@@ -148,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
         if why is not None:
             log.error("standoff-gcs: --cpu %s: %s", args.cpu, why)
             return 2
+    if args.rt_priority:
+        why = set_realtime(args.rt_priority)
+        if why is not None:
+            log.error("standoff-gcs: --rt-priority %s: %s", args.rt_priority, why)
+            return 2
+        log.info("standoff-gcs: real-time FIFO scheduler, priority %d", args.rt_priority)
 
     mission = mission_with_alpha(load_mission(args.mission, include_truth=False), args.alpha)
     duration = mission.params.duration_s if args.duration is None else float(args.duration)
