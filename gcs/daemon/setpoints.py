@@ -106,9 +106,7 @@ class SetpointSender:
                 self._write(msg)
             return
         # the vehicle's commands in one datagram (gcs.link.Link.send_batch)
-        ok = send_batch([m for _, m in msgs])
-        if not all(ok):
-            self.counters["send_failed"] += ok.count(False)
+        self.counters["send_failed"] += send_batch([m for _, m in msgs]).count(False)
 
     def resend_last(self, sysid: int, now: float) -> bool:
         """Send ``sysid``'s last setpoint again (after a mode change back to GUIDED)."""
