@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import fusion_kernels, guidance_kernels, kernels
+from gcs.pipeline import fusion_kernels, guidance_kernels, kernels, response_kernels
 from gcs.pipeline.allocation import KCoverageAllocator
 from gcs.pipeline.anlse import Anlse
 from gcs.pipeline.association import SequentialAssociator
@@ -195,6 +195,7 @@ class Pipeline:
         kernels.warm_up()  # compiled kernels loaded before the first step, once per process
         fusion_kernels.warm_up()  # (the fusion side's, which chains some of the above)
         guidance_kernels.warm_up()  # (the guidance side's)
+        response_kernels.warm_up()  # (the response learner's update and model)
 
     def prior(self, time_s: float) -> TrackPrediction:
         """p_hat(k|k-1) for the step at ``time_s``: what association matches reports against."""

@@ -40,11 +40,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import guidance_kernels, kernels
+from gcs.pipeline import guidance_kernels, kernels, response_kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+# with the kernels on, update takes the new grids' model in the same compiled pass
+# (response_kernels); False: the update and model kernels apart (what it is tested against)
+FUSED_MODEL = True
 
 
 def lag_change(
@@ -172,6 +176,11 @@ class ResponseState:
     cmd_speed_mps: FloatArray  # (S,)
     samples_h: FloatArray  # (S,) heading samples learned from
     samples_v: FloatArray  # (S,) speed samples learned from
+    # the compiled update's model of these grids: (sse_h, sse_v, zh, its (6, S) values), valid
+    # while the grids and the learner's penalty are these very arrays (checked by identity)
+    model_cache: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = field(
+        default=None, repr=False, compare=False
+    )
 
 
 @dataclass(frozen=True)
@@ -336,6 +345,10 @@ class ResponseLearner:
         """The response model of the current estimate (the grid's least-squares point)."""
         n = state.sse_h.shape[0]
         zh, zv = self._penalty
+        mc = state.model_cache
+        if kernels.enabled() and mc is not None and self._cache_valid(state, mc):
+            v = mc[3].copy()  # (taken by the compiled update; a copy: the cache stays as it is)
+            return ResponseModel(v[0], v[1], v[2], v[3], v[4], v[5])
         if kernels.enabled():  # the same minima in one compiled pass (bit-identical)
             grids = (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc)
             return ResponseModel(
@@ -374,6 +387,42 @@ class ResponseLearner:
             cmd_speed_mps=np.asarray(speed_mps, float).copy(),
         )
 
+    def _cache_valid(
+        self, state: ResponseState, mc: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+    ) -> bool:
+        return mc[0] is state.sse_h and mc[1] is state.sse_v and mc[2] is self._penalty[0]
+
+    def _update_fused(
+        self,
+        state: ResponseState,
+        time_s: float,
+        heading_rad: FloatArray,
+        speed_mps: FloatArray,
+        valid: BoolArray,
+    ) -> ResponseState:
+        """:meth:`update` and the new grids' :meth:`model` in one compiled pass
+        (:mod:`gcs.pipeline.response_kernels`, bit-identical): the model rides in the new
+        state's ``model_cache``; UAVs that learned nothing keep the given state's model."""
+        st = state
+        mc = st.model_cache
+        prev = mc[3] if mc is not None and self._cache_valid(st, mc) else None
+        sse_h, sse_v, n_h, n_v, t1, h1, s1, vals = response_kernels.response_step(
+            (st.sse_h, st.sse_v, st.last_time_s, st.last_heading_rad, st.last_speed_mps,
+             st.cmd_heading_rad, st.cmd_speed_mps, st.samples_h, st.samples_v),
+            (time_s, heading_rad, speed_mps, valid),
+            (self.learn, self.forgetting, self.max_gap_s,
+             (self.heading_sd_rad, self.heading_sd_rel, self.min_heading_error_rad),
+             (self.speed_sd_mps, self.speed_sd_rel, self.min_speed_error_mps)),
+            (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc),
+            self._penalty, self.brake_chi2, prev,
+        )  # fmt: skip
+        nan = np.full(t1.shape, np.nan)
+        return replace(
+            state, sse_h=sse_h, sse_v=sse_v, last_time_s=t1, last_heading_rad=h1,
+            last_speed_mps=s1, cmd_heading_rad=nan, cmd_speed_mps=nan.copy(), samples_h=n_h,
+            samples_v=n_v, model_cache=(sse_h, sse_v, self._penalty[0], vals),
+        )  # fmt: skip
+
     # ---- learning ------------------------------------------------------------------------------
     def update(
         self,
@@ -385,6 +434,8 @@ class ResponseLearner:
     ) -> ResponseState:
         """Learn from the telemetry at ``time_s`` (UAVs where ``valid``) against the last sample
         and the commands sent after it; the new telemetry becomes the last sample."""
+        if kernels.enabled() and FUSED_MODEL:  # update and model in one compiled call
+            return self._update_fused(state, time_s, heading_rad, speed_mps, valid)
         if kernels.enabled():  # the whole update in one compiled call
             st = state
             sse_h, sse_v, n_h, n_v, t1, h1, s1 = guidance_kernels.response_update(
