@@ -51,6 +51,11 @@ BoolArray = NDArray[np.bool_]
 
 _FORBIDDEN = 1.0e9
 _SIGMA_FLOOR_RAD = 1e-4
+_FIELDS = ("azimuth_rad", "elevation_rad", "sigma_az_rad", "sigma_el_rad")
+# with the kernels on, a step's association (covariance given, no field of regard) runs as one
+# compiled call (SequentialAssociator._fused); False: the general path, kernels stage by stage
+# and scipy's assignment (what the fused call is tested against)
+FUSED = True
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,19 @@ class SequentialAssociator:
         the sensors whose assignment is not forced (:meth:`_forced`).
         """
         n_tgt = predicted_m.shape[0]
+        if (
+            FUSED
+            and predicted_cov_m2 is not None
+            and field_of_regard is None
+            and n_tgt
+            and scans
+            and kernels.enabled()
+        ):
+            fused = self._fused(
+                scans, predicted_m, predicted_cov_m2, r0_m, threats, clutter_density, p_detect
+            )
+            if fused is not None:
+                return fused
         dropped = {"malformed": 0}
         # ---- well-formed detections of every scan, stacked (scan j owns rows off[j]:off[j+1]);
         # the checks run once over all scans' detections
@@ -228,6 +246,63 @@ class SequentialAssociator:
         assigned[pick] = tgt
         return self._pack(
             n_tgt, tgt[order], pick[order], rows_all, n_det, n_unassoc, dropped, assigned, expected
+        )
+
+    def _fused(
+        self,
+        scans: tuple[BearingScan, ...],
+        predicted_m: FloatArray,
+        predicted_cov_m2: FloatArray,
+        r0_m: FloatArray,
+        threats: ThreatMap,
+        clutter_density: FloatArray | None,
+        p_detect: FloatArray | None,
+    ) -> AssociationResult | None:
+        """:meth:`__call__` (with a covariance, no field of regard) as one compiled call
+        (:func:`gcs.pipeline.fusion_kernels.association_all`: the same kernels, and scipy's
+        assignment algorithm, chained; bit-identical). None where the general path must run:
+        a scan at a non-finite position, arrays of unequal length, no well-formed detection,
+        or an assignment without a finite solution (the general path raises scipy's error)."""
+        positions = np.array([sc.sensor_position_m for sc in scans], float)  # (S, 3)
+        if not np.isfinite(positions).all():
+            return None
+        try:
+            sizes = [
+                (len(sc.azimuth_rad), len(sc.elevation_rad), len(sc.sigma_az_rad),
+                 len(sc.sigma_el_rad))
+                for sc in scans
+            ]  # fmt: skip
+        except TypeError:  # a 0-d field
+            return None
+        size = [z[0] for z in sizes]
+        if any(z != (n, n, n, n) for z, n in zip(sizes, size, strict=True)):
+            return None
+        det4 = np.empty((4, sum(size)))
+        for i, f in enumerate(_FIELDS):
+            np.concatenate([getattr(sc, f) for sc in scans], axis=None, out=det4[i])
+        reach, box = threats._segment_box
+        out, mask, rows, assigned, expected, n_det, n_unassoc, n_bad, status = (
+            fusion_kernels.association_all(
+                positions, np.array([sc.uav_index for sc in scans], np.int64), det4,
+                np.array(size, np.int64), predicted_m, predicted_cov_m2,
+                (r0_m, clutter_density, p_detect), self.gate_sigma,
+                (threats.hard_center_m, threats.hard_shape_inv, reach, box),
+                (self.masked_pd, self.min_pd, self.max_pd), _FORBIDDEN, _SIGMA_FLOOR_RAD,
+            )
+        )  # fmt: skip
+        if status:
+            return None
+        return AssociationResult(
+            AssociatedBearings(
+                out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
+            ),
+            out[..., 7].astype(np.int64),
+            rows,
+            assigned,
+            expected,
+            n_det,
+            n_unassoc,
+            {"malformed": n_bad},
         )
 
     def _costs(

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from gcs import kernel_config
 from gcs.kernel_config import jit
+from gcs.pipeline.assignment import lsa
 from gcs.pipeline.kernels import _association_terms, _iekf_rows
 from gcs.threat_kernels import segment_hits
 
@@ -511,6 +512,188 @@ def association_core(
     )  # fmt: skip
 
 
+@jit
+def _association_all(
+    positions: FloatArray,
+    uav: IntArray,
+    det4: FloatArray,
+    scan_size: IntArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    r0_all: FloatArray,
+    pd_all: FloatArray,
+    log_lam_all: FloatArray,
+    gate2: float,
+    centre: FloatArray,
+    shape_inv: FloatArray,
+    reach: FloatArray,
+    box: FloatArray,
+    masked_pd: float,
+    min_pd: float,
+    max_pd: float,
+    forbidden: float,
+    sigma_floor: float,
+) -> tuple[
+    FloatArray, NDArray[np.bool_], FloatArray, IntArray, FloatArray, int, int, int, int
+]:
+    n_s = positions.shape[0]
+    d0 = det4.shape[1]
+    n_tgt = pred.shape[0]
+    # ---- the well-formed detections, and the scans that have one (in scan order)
+    good = np.empty(d0, np.bool_)
+    n_det = 0
+    for d in range(d0):
+        az, el, sa, se = det4[0, d], det4[1, d], det4[2, d], det4[3, d]
+        ok = math.isfinite(az) and math.isfinite(el) and math.isfinite(sa)
+        ok = ok and math.isfinite(se) and sa >= 0.0 and se >= 0.0 and abs(el) <= math.pi / 2
+        good[d] = ok
+        n_det += ok
+    empty_f = np.zeros((0, 0, 8))
+    if n_det == 0:  # (the caller's numpy path packs the empty result)
+        return (empty_f, np.zeros((0, 0), np.bool_), np.zeros((0, 8)), np.zeros(0, np.int64),
+                np.zeros(0), 0, 0, d0, 1)  # fmt: skip
+    per_scan = np.zeros(n_s, np.int64)
+    sc_of = np.empty(n_det, np.int64)
+    k = 0
+    d = 0
+    for j in range(n_s):
+        for _ in range(scan_size[j]):
+            if good[d]:
+                per_scan[j] += 1
+                sc_of[k] = j
+                k += 1
+            d += 1
+    n_j = 0
+    used = np.empty(n_s, np.int64)
+    for j in range(n_s):
+        if per_scan[j] > 0:
+            used[n_j] = j
+            n_j += 1
+    used = used[:n_j]
+    local = np.full(n_s, -1, np.int64)
+    for q in range(n_j):
+        local[used[q]] = q
+    sid = np.empty(n_det, np.int64)
+    for k in range(n_det):
+        sid[k] = local[sc_of[k]]
+    off = np.zeros(n_j + 1, np.int64)
+    for q in range(n_j):
+        off[q + 1] = off[q] + per_scan[used[q]]
+    sensor = np.empty((n_j, 3))
+    uav_index = np.empty(n_j, np.int64)
+    r0 = np.empty(n_j)
+    pdc = np.empty(n_j)
+    log_lam = np.empty(n_j if log_lam_all.size else 0)
+    for q in range(n_j):
+        j = used[q]
+        for c in range(3):
+            sensor[q, c] = positions[j, c]
+        u = uav[j]
+        uav_index[q] = u
+        r0[q] = r0_all[u]
+        pdc[q] = pd_all[u]
+        if log_lam_all.size:
+            log_lam[q] = log_lam_all[u]
+    det = np.empty((n_det, 4))  # raw [theta, phi, sigma_theta, sigma_phi]
+    k = 0
+    for d in range(d0):
+        if good[d]:
+            for c in range(4):
+                det[k, c] = det4[c, d]
+            k += 1
+    az_ = det[:, 0].copy()
+    el_ = det[:, 1].copy()
+    sa_ = np.empty(n_det)
+    se_ = np.empty(n_det)
+    for k in range(n_det):  # an exact (sigma 0) bearing still needs a finite variance
+        sa_[k] = max(det[k, 2], sigma_floor)
+        se_[k] = max(det[k, 3], sigma_floor)
+    cost_det, gate, miss, expected, forced, take_det, take_tgt = _association_core(
+        sensor, sid, off[:-1], az_, el_, sa_, se_, pred, cov, r0, pdc, gate2, centre,
+        shape_inv, reach, box, log_lam, masked_pd, min_pd, max_pd, forbidden,
+    )  # fmt: skip
+    # ---- the sensors whose assignment is not forced: one 2-D assignment each
+    tgt = np.empty(n_det, np.int64)
+    pick = np.empty(n_det, np.int64)
+    n_pair = take_tgt.size
+    tgt[:n_pair] = take_tgt
+    pick[:n_pair] = take_det
+    for q in range(n_j):
+        if forced[q]:
+            continue
+        a, b = off[q], off[q + 1]
+        m = b - a
+        cost = np.full((n_tgt, m + n_tgt), forbidden)
+        for n in range(n_tgt):
+            for c in range(m):
+                cost[n, c] = cost_det[a + c, n]
+            cost[n, m + n] = miss[q, n]
+        rows, cols, status = lsa(cost)
+        if status != 0:  # (the caller's path raises scipy's error)
+            return (empty_f, np.zeros((0, 0), np.bool_), np.zeros((0, 8)),
+                    np.zeros(0, np.int64), np.zeros(0), 0, 0, d0 - n_det, 2)  # fmt: skip
+        for r in range(rows.size):
+            if cols[r] < m and cost[rows[r], cols[r]] < forbidden:
+                tgt[n_pair] = rows[r]
+                pick[n_pair] = a + cols[r]
+                n_pair += 1
+    tgt = tgt[:n_pair]
+    pick = pick[:n_pair]
+    order = np.argsort(pick, kind="mergesort")  # scan order (each detection once)
+    rows_all = np.empty((n_det, 8))
+    for k in range(n_det):
+        q = sid[k]
+        for c in range(3):
+            rows_all[k, c] = sensor[q, c]
+        for c in range(4):
+            rows_all[k, 3 + c] = det[k, c]
+        rows_all[k, 7] = uav_index[q]
+    assigned = np.full(n_det, -1, np.int64)
+    for k in range(n_pair):
+        assigned[pick[k]] = tgt[k]
+    out, mask = _pack(n_tgt, tgt[order], pick[order], rows_all)
+    return out, mask, rows_all, assigned, expected, n_det, n_det - n_pair, d0 - n_det, 0
+
+
+def association_all(
+    positions: FloatArray,
+    uav: IntArray,
+    det4: FloatArray,
+    scan_size: IntArray,
+    pred: FloatArray,
+    cov: FloatArray,
+    per_uav: tuple[FloatArray, FloatArray | None, FloatArray | None],
+    gate_sigma: float,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    pd_limits: tuple[float, float, float],
+    forbidden: float,
+    sigma_floor: float,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, IntArray, FloatArray, int, int, int, int]:
+    """``SequentialAssociator.__call__`` from the stacked scans on, in one compiled call
+    (with a covariance, no field of regard): the well-formed detections and their scans,
+    :func:`association_core`, a 2-D assignment (:func:`gcs.pipeline.assignment.lsa`, scipy's
+    algorithm) for each sensor not forced, and the packed J-tuples (:func:`association_pack`).
+
+    ``positions`` (S, 3) and ``uav`` (S,) of every scan, ``det4`` (4, D0) [theta, phi,
+    sigma_theta, sigma_phi] of every detection (scan by scan, ``scan_size`` (S,) each);
+    ``per_uav`` = (r0, clutter density or None, constant Pd or None) indexed by UAV. Returns
+    (the (N, J, 8) tuples, their mask, the (D, 8) detection rows, each one's target, the
+    expected detections (N,), D, the unassociated count, the malformed count, status): status
+    1 where no detection is well formed, 2 where a 2-D assignment has no finite solution (the
+    caller's numpy path then gives its result or scipy's error)."""
+    r0_all, lam_all, pd_all = per_uav
+    n_u = int(np.asarray(r0_all).shape[0])
+    pdc = np.full(n_u, np.nan) if pd_all is None else _f64(pd_all)
+    log_lam = np.zeros(0) if lam_all is None else np.log(np.asarray(lam_all, np.float64))
+    kernel: Any = _association_all
+    return kernel(  # type: ignore[no-any-return]
+        _f64(positions), _i64(uav), _f64(det4), _i64(scan_size), _f64(pred), _f64(cov),
+        _f64(r0_all), pdc, log_lam, float(gate_sigma) ** 2, *(_f64(x) for x in hills),
+        float(pd_limits[0]), float(pd_limits[1]), float(pd_limits[2]), float(forbidden),
+        float(sigma_floor),
+    )  # fmt: skip
+
+
 # ---- the tracker's fusion of the bearings (gcs.pipeline.tracker.BearingTracker.step) ----------
 @jit
 def _take_rows(
@@ -825,6 +1008,12 @@ def warm_up() -> None:
                              np.eye(2)[None], f1, pdc, 5.0, hills, lam, (0.05, 1e-3, 0.999),
                              1e9)  # fmt: skip
     association_pack(1, i1, i1, np.ones((1, 8)))
+    det4 = np.array([[0.5], [0.0], [0.01], [0.01]])
+    for lam in (None, f1):
+        for pdc in (None, f1):
+            association_all(np.zeros((1, 3)), i1, det4, i1 + 1, np.ones((1, 3)), np.eye(2)[None],
+                            (f1, lam, pdc), 5.0, hills, (0.05, 1e-3, 0.999), 1e9,
+                            1e-4)  # fmt: skip
     b1 = np.ones(1, np.bool_)
     wind_update(1.0, f1, f1, f1[:, None] * np.ones(2), None, None, b1, (f1, f1 + f1[:, None], f1),
                 (3.0, 60.0, 0.035))  # fmt: skip
