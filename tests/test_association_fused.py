@@ -86,9 +86,16 @@ def _both(scans: tuple[BearingScan, ...], threats: ThreatMap, kw: dict[str, Any]
         association.FUSED = fused
         try:
             out.append(
-                a(scans, kw["predicted_m"], kw["predicted_unc_m"], kw["r0_m"], threats,
-                  predicted_cov_m2=kw["predicted_cov_m2"], clutter_density=kw["clutter_density"],
-                  p_detect=kw["p_detect"])  # fmt: skip
+                a(
+                    scans,
+                    kw["predicted_m"],
+                    kw["predicted_unc_m"],
+                    kw["r0_m"],
+                    threats,
+                    predicted_cov_m2=kw["predicted_cov_m2"],
+                    clutter_density=kw["clutter_density"],
+                    p_detect=kw["p_detect"],
+                )  # fmt: skip
             )
         finally:
             association.FUSED = was

@@ -533,9 +533,7 @@ def _association_all(
     max_pd: float,
     forbidden: float,
     sigma_floor: float,
-) -> tuple[
-    FloatArray, NDArray[np.bool_], FloatArray, IntArray, FloatArray, int, int, int, int
-]:
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, IntArray, FloatArray, int, int, int, int]:
     n_s = positions.shape[0]
     d0 = det4.shape[1]
     n_tgt = pred.shape[0]
