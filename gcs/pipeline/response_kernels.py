@@ -39,16 +39,22 @@ def _speed_pick(a: FloatArray, b: FloatArray, chi2: float, prof: FloatArray) -> 
     for d in range(n_d):
         prof[d] = np.inf
     bad = False
-    best = np.inf
-    k_best = 0
     for o in range(0, a.size, n_d):
         for d in range(n_d):
             x = a[o + d] + b[o + d]
             p = prof[d]
             prof[d] = x if x < p else p
             bad |= x != x
-            if x < best:  # the first least (no NaN: the first entry equal to the least)
-                best, k_best = x, o + d
+    best = np.inf
+    for d in range(n_d):
+        if prof[d] < best:
+            best = prof[d]
+    k_best = 0  # the first entry equal to the least (every entry +inf: 0)
+    if best != np.inf and not bad:
+        for k in range(a.size):
+            if a[k] + b[k] == best:
+                k_best = k
+                break
     return _pick_tail(a, b, chi2, prof, bad, best, k_best)
 
 
@@ -187,27 +193,43 @@ def _response_step(
                     a = g_acc[m]
                     x = (_lag1_ex(e_v[u], t, g_tau_v[i], a, a, ex1) - obs_v[u]) / sdv[u]
                     pred[i, m] = x * x
-            src = sse_v[u]
-            dst = out_v[u]
-            zz = zv[u]
+            src = sse_v[u].ravel()
+            dst = out_v[u].ravel()
+            zz = zv[u].ravel()
             for d in range(n_k):
                 prof[d] = np.inf
             bad = False
-            best = np.inf
-            k_best = 0
-            for i in range(n_i):
+            for i in range(n_i):  # (branch-free inner loops: the sign's branch hoisted out)
                 for j in range(n_j):
                     o = (i * n_j + j) * n_k
-                    for k in range(n_k):
-                        y = lam * src[i, j, k] + (pred[i, j] if pos else pred[i, k])
-                        dst[i, j, k] = y
-                        x = y + zz[i, j, k]
-                        p = prof[k]
-                        prof[k] = x if x < p else p
-                        bad |= x != x
-                        if x < best:
-                            best, k_best = x, o + k
-            iv, ib = _pick_tail(dst.ravel(), zz.ravel(), chi2, prof, bad, best, k_best)
+                    if pos:
+                        x2 = pred[i, j]
+                        for k in range(n_k):
+                            y = lam * src[o + k] + x2
+                            dst[o + k] = y
+                            x = y + zz[o + k]
+                            p = prof[k]
+                            prof[k] = x if x < p else p
+                            bad |= x != x
+                    else:
+                        for k in range(n_k):
+                            y = lam * src[o + k] + pred[i, k]
+                            dst[o + k] = y
+                            x = y + zz[o + k]
+                            p = prof[k]
+                            prof[k] = x if x < p else p
+                            bad |= x != x
+            best = np.inf
+            for d in range(n_k):
+                if prof[d] < best:
+                    best = prof[d]
+            k_best = 0  # the first entry equal to the least (every entry +inf: 0)
+            if best != np.inf and not bad:
+                for k in range(dst.size):
+                    if dst[k] + zz[k] == best:
+                        k_best = k
+                        break
+            iv, ib = _pick_tail(dst, zz, chi2, prof, bad, best, k_best)
         else:
             if any_v:
                 out_v[u] = sse_v[u]
