@@ -417,10 +417,10 @@ class ResponseLearner:
             self._penalty, self.brake_chi2, prev,
         )  # fmt: skip
         nan = np.full(t1.shape, np.nan)
-        return replace(
-            state, sse_h=sse_h, sse_v=sse_v, last_time_s=t1, last_heading_rad=h1,
-            last_speed_mps=s1, cmd_heading_rad=nan, cmd_speed_mps=nan.copy(), samples_h=n_h,
-            samples_v=n_v, model_cache=(sse_h, sse_v, self._penalty[0], vals),
+        # (every field new: built directly, dataclasses.replace's field walk is not needed)
+        return ResponseState(
+            sse_h, sse_v, t1, h1, s1, nan, nan.copy(), n_h, n_v,
+            model_cache=(sse_h, sse_v, self._penalty[0], vals),
         )  # fmt: skip
 
     # ---- learning ------------------------------------------------------------------------------
