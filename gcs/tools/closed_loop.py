@@ -79,7 +79,6 @@ def run_closed_loop(
         case[k] = out.commands.case
         n_sens[k] = out.estimates.n_sensors
         detected[k] = world.last_detected
-        soft[k] = world.soft_threat
         if out.wind_mps is not None:
             wind_err[k] = row_norm(out.wind_mps - world.wind_mps)  # (np.linalg.norm's sums)
         for name, ms in out.stage_ms.items():
@@ -87,6 +86,10 @@ def run_closed_loop(
         world.advance(out.commands)
         hard[k] = world.incursion_during_step | world.hard_incursion
         clearance[k] = world.clearance_during_step
+    # the soft threat G at each UAV's logged position (World.soft_threat of every step), all
+    # steps in one vectorised call: the same elementwise arithmetic and per-row sums
+    if k_steps:
+        soft[:] = world.threat_map.soft_g(uav_p)
     log = RunLog(
         time_s=time_s,
         uav_position_m=uav_p,
