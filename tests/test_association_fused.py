@@ -142,6 +142,12 @@ def test_handed_back_cases(threats: ThreatMap) -> None:
     ref, got = _both(lost, threats, kw)
     _equal(ref, got)
     assert got.dropped["malformed"] >= scans[0].azimuth_rad.size
+    last = (*scans[:-1], dataclasses.replace(scans[-1], uav_index=-1))  # numpy's last UAV
+    ref, got = _both(last, threats, kw)
+    _equal(ref, got)
+    beyond = (*scans[:-1], dataclasses.replace(scans[-1], uav_index=9))
+    with pytest.raises(IndexError):
+        _both(beyond, threats, kw)
     bad = (dataclasses.replace(scans[1], elevation_rad=np.zeros(7)), *scans[1:])
     with pytest.raises(ValueError, match="differ in length"):
         _both(bad, threats, kw)

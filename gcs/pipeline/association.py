@@ -261,8 +261,9 @@ class SequentialAssociator:
         """:meth:`__call__` (with a covariance, no field of regard) as one compiled call
         (:func:`gcs.pipeline.fusion_kernels.association_all`: the same kernels, and scipy's
         assignment algorithm, chained; bit-identical). None where the general path must run:
-        a scan at a non-finite position, arrays of unequal length, no well-formed detection,
-        or an assignment without a finite solution (the general path raises scipy's error)."""
+        a scan at a non-finite position, arrays of unequal length, no well-formed detection, a
+        UAV index outside the per-UAV tables, or an assignment without a finite solution (the
+        general path raises numpy's or scipy's error)."""
         positions = np.array([sc.sensor_position_m for sc in scans], float)  # (S, 3)
         if not np.isfinite(positions).all():
             return None

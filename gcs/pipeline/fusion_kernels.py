@@ -550,6 +550,14 @@ def _association_all(
     if n_det == 0:  # (the caller's numpy path packs the empty result)
         return (empty_f, np.zeros((0, 0), np.bool_), np.zeros((0, 8)), np.zeros(0, np.int64),
                 np.zeros(0), 0, 0, d0, 1)  # fmt: skip
+    for j in range(n_s):  # a UAV index outside the per-UAV tables: numpy's indexing decides
+        u = uav[j]
+        if u < 0 or u >= r0_all.size or u >= pd_all.size:
+            return (empty_f, np.zeros((0, 0), np.bool_), np.zeros((0, 8)),
+                    np.zeros(0, np.int64), np.zeros(0), 0, 0, d0, 3)  # fmt: skip
+        if log_lam_all.size and u >= log_lam_all.size:
+            return (empty_f, np.zeros((0, 0), np.bool_), np.zeros((0, 8)),
+                    np.zeros(0, np.int64), np.zeros(0), 0, 0, d0, 3)  # fmt: skip
     per_scan = np.zeros(n_s, np.int64)
     sc_of = np.empty(n_det, np.int64)
     k = 0
@@ -677,8 +685,9 @@ def association_all(
     ``per_uav`` = (r0, clutter density or None, constant Pd or None) indexed by UAV. Returns
     (the (N, J, 8) tuples, their mask, the (D, 8) detection rows, each one's target, the
     expected detections (N,), D, the unassociated count, the malformed count, status): status
-    1 where no detection is well formed, 2 where a 2-D assignment has no finite solution (the
-    caller's numpy path then gives its result or scipy's error)."""
+    1 where no detection is well formed, 2 where a 2-D assignment has no finite solution, 3
+    where a scan's UAV index is outside the per-UAV tables (the caller's numpy path then gives
+    its result or its error)."""
     r0_all, lam_all, pd_all = per_uav
     n_u = int(np.asarray(r0_all).shape[0])
     pdc = np.full(n_u, np.nan) if pd_all is None else _f64(pd_all)
