@@ -24,8 +24,9 @@ whose guard and re-initiation need hard bearing-to-target decisions, and with cl
 a few false detections per scan over a whole sphere (lambda ~ 0.1 rad^-2) against 1-degree
 sensors the gate holds a false detection with probability ~1e-4: JPDA's soft weights would
 change almost nothing at many times the cost. A detection outside a ``gate_sigma`` gate cannot be
-assigned. scipy's linear_sum_assignment solves each 2-D problem optimally; the result is one
-S-tuple per target, returned as the padded J-tuples of eq. 14.
+assigned. scipy's linear_sum_assignment solves each 2-D problem optimally (with the kernels on,
+:mod:`gcs.pipeline.assignment`, the same algorithm compiled, inside one compiled call for the
+whole stage); the result is one S-tuple per target, returned as the padded J-tuples of eq. 14.
 
 Malformed detections (NaN/inf angle or sigma, non-positive sigma) are dropped and counted.
 """

@@ -262,15 +262,25 @@ class BearingTracker:
         return pos
 
     def _maneuver_q(self) -> FloatArray:
+        return self._maneuver_q_const.copy()
+
+    @cached_property
+    def _maneuver_q_const(self) -> FloatArray:
+        """The manoeuvre's added process noise (5, 5), built once (read-only: never mutated)."""
         q = np.zeros((_NX, _NX))
         q[0, 0] = q[1, 1] = self.maneuver_pos_sigma_m**2
         q[3, 3] = q[4, 4] = self.maneuver_vel_sigma_mps**2
         return q
 
+    @cached_property
+    def _turn_cov(self) -> FloatArray:
+        """(2, 2) one step's worth of an unmodelled turn, built once."""
+        return np.eye(2) * self.maneuver_pos_sigma_m**2
+
     def association_cov(self, pred: TrackPrediction) -> FloatArray:
         """(N, 2, 2) horizontal covariance association uses: the prediction's plus one step's
         worth of an unmodelled turn, so a turning target's bearings still gate."""
-        return pred.cov[:, :2, :2] + np.eye(2) * self.maneuver_pos_sigma_m**2
+        return pred.cov[:, :2, :2] + self._turn_cov
 
     def _propagate(
         self, x: FloatArray, cov: FloatArray, dt: FloatArray, surface_m: FloatArray
