@@ -11,7 +11,7 @@ import pytest
 
 from gcs import kernel_config
 from gcs.pipeline import response
-from gcs.pipeline.response import ResponseLearner, ResponseModel, ResponseState
+from gcs.pipeline.response import ResponseLearner, ResponseModel, ResponseState, model_cache
 
 N = 5
 FIELDS = ("sse_h", "sse_v", "last_time_s", "last_heading_rad", "last_speed_mps",
@@ -87,7 +87,7 @@ def test_fused_update_and_model_are_the_separate_kernels(
         for name in MODEL:
             _identical(getattr(ma, name), getattr(mf, name))
     # the fused path took its model from the cache, there on every state but the poisoned one
-    assert sum(s.model_cache is None for s, _ in fused) == (1 if poison else 0)
+    assert sum(model_cache(s) is None for s, _ in fused) == (1 if poison else 0)
     if learn:
         assert (fused[-1][0].samples_v > 0).any()
 
@@ -110,11 +110,29 @@ def test_a_stale_cache_is_not_used() -> None:
     rng = np.random.default_rng(5)
     learner = ResponseLearner(*(rng.uniform(0.5, 4.0, N) for _ in range(5)))
     st, _ = _run(learner, True, True, False)[-1]
-    assert st.model_cache is not None
+    cache = model_cache(st)
+    assert cache is not None
     grid = st.sse_v.copy()
     grid[:, 7, 3, 11] = -1e6  # a new clear minimum everywhere
-    moved = ResponseState(st.sse_h, grid, *(getattr(st, f) for f in FIELDS[2:]),
-                          model_cache=st.model_cache)  # fmt: skip
+    moved = ResponseState(st.sse_h, grid, *(getattr(st, f) for f in FIELDS[2:]))
+    object.__setattr__(moved, "_model_cache", cache)  # the old grids' cache, now stale
     got = learner.model(moved)
     np.testing.assert_array_equal(got.speed_tau_s, learner._g_tau_v[7])
     np.testing.assert_array_equal(got.accel_up_mps2, learner._g_acc[3])
+
+
+def test_the_cache_is_no_state_field() -> None:
+    """A checkpoint stores every field of the state as an array: the cache is none of them, and
+    a state rebuilt from its fields (as a restore does) has none and learns on correctly."""
+    import dataclasses
+
+    rng = np.random.default_rng(6)
+    learner = ResponseLearner(*(rng.uniform(0.5, 4.0, N) for _ in range(5)))
+    st, model = _run(learner, True, True, False)[-1]
+    assert model_cache(st) is not None
+    assert [f.name for f in dataclasses.fields(st)] == list(FIELDS)
+    restored = ResponseState(*(getattr(st, f).copy() for f in FIELDS))
+    assert model_cache(restored) is None
+    again = learner.model(restored)
+    for name in MODEL:
+        _identical(getattr(model, name), getattr(again, name))

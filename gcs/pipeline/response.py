@@ -51,6 +51,23 @@ BoolArray = NDArray[np.bool_]
 FUSED_MODEL = True
 
 
+_ModelCache = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def model_cache(state: ResponseState) -> _ModelCache | None:
+    """The compiled update's model of ``state``'s grids: (sse_h, sse_v, zh, its (6, S) values),
+    valid while the grids and the learner's penalty are these very arrays (checked by identity);
+    None where there is none. Kept as a plain attribute, not a dataclass field, so that a
+    checkpoint (which stores every field) and a restored state know nothing of it."""
+    return getattr(state, "_model_cache", None)  # type: ignore[no-any-return]
+
+
+def _keep_cache(state: ResponseState, cache: _ModelCache | None) -> ResponseState:
+    if cache is not None:
+        object.__setattr__(state, "_model_cache", cache)
+    return state
+
+
 def lag_change(
     error: FloatArray, t_s: FloatArray | float, tau_s: FloatArray, up: FloatArray, down: FloatArray
 ) -> FloatArray:
@@ -176,11 +193,6 @@ class ResponseState:
     cmd_speed_mps: FloatArray  # (S,)
     samples_h: FloatArray  # (S,) heading samples learned from
     samples_v: FloatArray  # (S,) speed samples learned from
-    # the compiled update's model of these grids: (sse_h, sse_v, zh, its (6, S) values), valid
-    # while the grids and the learner's penalty are these very arrays (checked by identity)
-    model_cache: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = field(
-        default=None, repr=False, compare=False
-    )
 
 
 @dataclass(frozen=True)
@@ -345,7 +357,7 @@ class ResponseLearner:
         """The response model of the current estimate (the grid's least-squares point)."""
         n = state.sse_h.shape[0]
         zh, zv = self._penalty
-        mc = state.model_cache
+        mc = model_cache(state)
         if kernels.enabled() and mc is not None and self._cache_valid(state, mc):
             v = mc[3].copy()  # (taken by the compiled update; a copy: the cache stays as it is)
             return ResponseModel(v[0], v[1], v[2], v[3], v[4], v[5])
@@ -381,15 +393,14 @@ class ResponseLearner:
         self, state: ResponseState, heading_rad: FloatArray, speed_mps: FloatArray
     ) -> ResponseState:
         """Record the commands sent this step (NaN: none sent; the next sample is then skipped)."""
-        return replace(
+        new = replace(
             state,
             cmd_heading_rad=np.asarray(heading_rad, float).copy(),
             cmd_speed_mps=np.asarray(speed_mps, float).copy(),
         )
+        return _keep_cache(new, model_cache(state))  # (the grids are the same arrays)
 
-    def _cache_valid(
-        self, state: ResponseState, mc: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
-    ) -> bool:
+    def _cache_valid(self, state: ResponseState, mc: _ModelCache) -> bool:
         return mc[0] is state.sse_h and mc[1] is state.sse_v and mc[2] is self._penalty[0]
 
     def _update_fused(
@@ -402,9 +413,9 @@ class ResponseLearner:
     ) -> ResponseState:
         """:meth:`update` and the new grids' :meth:`model` in one compiled pass
         (:mod:`gcs.pipeline.response_kernels`, bit-identical): the model rides in the new
-        state's ``model_cache``; UAVs that learned nothing keep the given state's model."""
+        state's :func:`model_cache`; UAVs that learned nothing keep the given state's model."""
         st = state
-        mc = st.model_cache
+        mc = model_cache(st)
         prev = mc[3] if mc is not None and self._cache_valid(st, mc) else None
         sse_h, sse_v, n_h, n_v, t1, h1, s1, vals = response_kernels.response_step(
             (st.sse_h, st.sse_v, st.last_time_s, st.last_heading_rad, st.last_speed_mps,
@@ -418,10 +429,8 @@ class ResponseLearner:
         )  # fmt: skip
         nan = np.full(t1.shape, np.nan)
         # (every field new: built directly, dataclasses.replace's field walk is not needed)
-        return ResponseState(
-            sse_h, sse_v, t1, h1, s1, nan, nan.copy(), n_h, n_v,
-            model_cache=(sse_h, sse_v, self._penalty[0], vals),
-        )  # fmt: skip
+        new = ResponseState(sse_h, sse_v, t1, h1, s1, nan, nan.copy(), n_h, n_v)
+        return _keep_cache(new, (sse_h, sse_v, self._penalty[0], vals))
 
     # ---- learning ------------------------------------------------------------------------------
     def update(
