@@ -40,11 +40,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.mission import Mission
-from gcs.pipeline import guidance_kernels, kernels
+from gcs.pipeline import guidance_kernels, kernels, response_kernels
 from gcs.pipeline.bearings import nan_to_num, wrap_pi
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+# with the kernels on, update takes the new grids' model in the same compiled pass
+# (response_kernels); False: the update and model kernels apart (what it is tested against)
+FUSED_MODEL = True
+
+
+_ModelCache = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def model_cache(state: ResponseState) -> _ModelCache | None:
+    """The compiled update's model of ``state``'s grids: (sse_h, sse_v, zh, its (6, S) values),
+    valid while the grids and the learner's penalty are these very arrays (checked by identity);
+    None where there is none. Kept as a plain attribute, not a dataclass field, so that a
+    checkpoint (which stores every field) and a restored state know nothing of it."""
+    return getattr(state, "_model_cache", None)  # type: ignore[no-any-return]
+
+
+def _keep_cache(state: ResponseState, cache: _ModelCache | None) -> ResponseState:
+    if cache is not None:
+        object.__setattr__(state, "_model_cache", cache)
+    return state
 
 
 def lag_change(
@@ -336,6 +357,10 @@ class ResponseLearner:
         """The response model of the current estimate (the grid's least-squares point)."""
         n = state.sse_h.shape[0]
         zh, zv = self._penalty
+        mc = model_cache(state)
+        if kernels.enabled() and mc is not None and self._cache_valid(state, mc):
+            v = mc[3].copy()  # (taken by the compiled update; a copy: the cache stays as it is)
+            return ResponseModel(v[0], v[1], v[2], v[3], v[4], v[5])
         if kernels.enabled():  # the same minima in one compiled pass (bit-identical)
             grids = (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc)
             return ResponseModel(
@@ -368,11 +393,44 @@ class ResponseLearner:
         self, state: ResponseState, heading_rad: FloatArray, speed_mps: FloatArray
     ) -> ResponseState:
         """Record the commands sent this step (NaN: none sent; the next sample is then skipped)."""
-        return replace(
+        new = replace(
             state,
             cmd_heading_rad=np.asarray(heading_rad, float).copy(),
             cmd_speed_mps=np.asarray(speed_mps, float).copy(),
         )
+        return _keep_cache(new, model_cache(state))  # (the grids are the same arrays)
+
+    def _cache_valid(self, state: ResponseState, mc: _ModelCache) -> bool:
+        return mc[0] is state.sse_h and mc[1] is state.sse_v and mc[2] is self._penalty[0]
+
+    def _update_fused(
+        self,
+        state: ResponseState,
+        time_s: float,
+        heading_rad: FloatArray,
+        speed_mps: FloatArray,
+        valid: BoolArray,
+    ) -> ResponseState:
+        """:meth:`update` and the new grids' :meth:`model` in one compiled pass
+        (:mod:`gcs.pipeline.response_kernels`, bit-identical): the model rides in the new
+        state's :func:`model_cache`; UAVs that learned nothing keep the given state's model."""
+        st = state
+        mc = model_cache(st)
+        prev = mc[3] if mc is not None and self._cache_valid(st, mc) else None
+        sse_h, sse_v, n_h, n_v, t1, h1, s1, vals = response_kernels.response_step(
+            (st.sse_h, st.sse_v, st.last_time_s, st.last_heading_rad, st.last_speed_mps,
+             st.cmd_heading_rad, st.cmd_speed_mps, st.samples_h, st.samples_v),
+            (time_s, heading_rad, speed_mps, valid),
+            (self.learn, self.forgetting, self.max_gap_s,
+             (self.heading_sd_rad, self.heading_sd_rel, self.min_heading_error_rad),
+             (self.speed_sd_mps, self.speed_sd_rel, self.min_speed_error_mps)),
+            (self._g_tau_h, self._g_alat, self._g_tau_v, self._g_acc),
+            self._penalty, self.brake_chi2, prev,
+        )  # fmt: skip
+        nan = np.full(t1.shape, np.nan)
+        # (every field new: built directly, dataclasses.replace's field walk is not needed)
+        new = ResponseState(sse_h, sse_v, t1, h1, s1, nan, nan.copy(), n_h, n_v)
+        return _keep_cache(new, (sse_h, sse_v, self._penalty[0], vals))
 
     # ---- learning ------------------------------------------------------------------------------
     def update(
@@ -385,6 +443,8 @@ class ResponseLearner:
     ) -> ResponseState:
         """Learn from the telemetry at ``time_s`` (UAVs where ``valid``) against the last sample
         and the commands sent after it; the new telemetry becomes the last sample."""
+        if kernels.enabled() and FUSED_MODEL:  # update and model in one compiled call
+            return self._update_fused(state, time_s, heading_rad, speed_mps, valid)
         if kernels.enabled():  # the whole update in one compiled call
             st = state
             sse_h, sse_v, n_h, n_v, t1, h1, s1 = guidance_kernels.response_update(
