@@ -31,7 +31,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import kernel_config
-from gcs.pipeline.kernels import _lag1, _lag_error_rows, _sse_heading, _sse_speed
+from gcs.pipeline.kernels import (
+    _lag1,
+    _lag_error_rows,
+    _nmax,
+    _nmin,
+    _sse_heading,
+    _sse_speed,
+)  # fmt: skip
 
 log = logging.getLogger(__name__)
 
@@ -51,22 +58,6 @@ def _wrap(a: float) -> float:
     if x >= 0.0 and x < 2.0 * math.pi:
         return math.pi - x
     return math.pi - (x % (2.0 * math.pi))
-
-
-@_jit
-def _nmin(a: float, b: float) -> float:
-    """np.minimum of two floats (NaN propagating)."""
-    if a != a or b != b:
-        return a + b
-    return a if a < b else b
-
-
-@_jit
-def _nmax(a: float, b: float) -> float:
-    """np.maximum of two floats (NaN propagating)."""
-    if a != a or b != b:
-        return a + b
-    return a if a > b else b
 
 
 @_jit

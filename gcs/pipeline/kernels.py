@@ -32,6 +32,7 @@ from gcs.pipeline.anlse_kernels import bearing_jacobian_row
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 enabled = kernel_config.enabled
 use_kernels = kernel_config.use_kernels
 _jit = kernel_config.jit
@@ -591,6 +592,22 @@ def _sincos_small(f: float) -> tuple[float, float]:
 
 
 @_jit
+def _nmin(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a < b else b
+
+
+@_jit
+def _nmax(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a > b else b
+
+
+@_jit
 def _learned_penetration(
     p: FloatArray,
     psi: FloatArray,
@@ -622,19 +639,91 @@ def _learned_penetration(
     on the ramp the heading turns by the same angle every substep (a rotation), in the decay
     it is (psi + a) -+ e_s E_j with E_j geometric (exp(-h / tau) a substep), whose small
     angles' sin and cos are their series (:func:`_sincos_small`). Agrees with the numpy
-    reference to rounding (1e-14 in F; tests/test_kernels.py)."""
+    reference to rounding (1e-14 in F; tests/test_kernels.py). Each row is
+    :func:`_pen_row` with every path flown in full."""
     n_s, n_c = err_h.shape
+    out = np.empty((n_s, n_c))
+    step = np.empty(times.size * substeps)
+    for s in range(n_s):
+        _pen_row(s, False, out, step, p, psi, v, err_h, err_v, tau_h, w, tau_v, a_up, a_dn,
+                 times, h, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin)  # fmt: skip
+    return out
+
+
+@_jit
+def _sincos_fast(f: float) -> tuple[float, float]:
+    """:func:`_sincos_small` (|f| <= 0.3) with its divisions by constants as
+    multiplications by their reciprocals: within a few ulp of it, in a fraction of the time
+    (its thirteen chained divisions were a third of a flown path's cost)."""
+    f2 = f * f
+    s = 1.0 - f2 * (1.0 / 110.0) * (1.0 - f2 * (1.0 / 156.0))
+    s = 1.0 - f2 * (1.0 / 6.0) * (
+        1.0 - f2 * (1.0 / 20.0) * (1.0 - f2 * (1.0 / 42.0) * (1.0 - f2 * (1.0 / 72.0) * s))
+    )
+    c = 1.0 - f2 * (1.0 / 90.0) * (1.0 - f2 * (1.0 / 132.0) * (1.0 - f2 * (1.0 / 182.0)))
+    c = 1.0 - f2 * (1.0 / 2.0) * (
+        1.0 - f2 * (1.0 / 12.0) * (1.0 - f2 * (1.0 / 30.0) * (1.0 - f2 * (1.0 / 56.0) * c))
+    )
+    return f * s, c
+
+
+# |F| at or below this in the hard check's fast pass: the candidate decided again with the
+# exact arithmetic (the fast paths' F are within ~1e-14 of the exact ones')
+_F_BAND = 1e-9
+
+
+@_jit
+def _pen_row(
+    s: int,
+    early: bool,
+    out: FloatArray,
+    step: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    w: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> bool:
+    """Row ``s`` of :func:`_learned_penetration` into ``out`` (the paper's and the ring's hard
+    check share it); ``early``: each candidate's path flown only until it first meets
+    F >= 0 (or NaN), the value then that F, and a hill's F not evaluated again while the path
+    (at most its run: the lengths of its steps and the wind's drift) stays within half the
+    distance by which the last evaluated sample cleared the hill's grown section at the UAV's
+    height (F < 0 there by a margin far above rounding: a clear path's value is then the
+    largest F evaluated, < 0), first with the decay's sines and cosines by
+    :func:`_sincos_fast`, then, where a sample's |F| <= _F_BAND leaves it undecided, again with
+    the exact ones. Returns whether any candidate stays clear."""
+    n_c = err_h.shape[1]
     n_m = centre.shape[0]
     n_j = times.size * substeps
-    out = np.empty((n_s, n_c))
-    step = np.empty(n_j)
-    for s in range(n_s):
-        tau, rate = tau_h[s], w[s]
-        q = math.exp(-h / tau)
-        for j in range(n_j):
-            mid = (j + 0.5) * h
-            step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
-        for c in range(n_c):
+    clear = False
+    tau, rate = tau_h[s], w[s]
+    q = math.exp(-h / tau)
+    for j in range(n_j):
+        mid = (j + 0.5) * h
+        step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+    w_run = math.hypot(wind[s, 0], wind[s, 1]) * h  # the wind's drift a substep, at most
+    next_eval = np.empty(n_m)  # (early) the run at which each hill's F is evaluated again
+    for c in range(n_c):
+        for attempt in range(2):  # early: the fast pass, then (undecided) the exact
+            fast = early and attempt == 0
+            undecided = False
+            next_eval[:] = 0.0
+            run = 0.0
             e = err_h[s, c]
             a = abs(e)
             knee = rate * tau
@@ -668,19 +757,22 @@ def _learned_penetration(
                         left = left * q
                     f = sgn * left
                     if abs(f) <= 0.3:
-                        sf, cf = _sincos_small(f)
+                        sf, cf = _sincos_fast(f) if fast else _sincos_small(f)
                     else:
                         sf, cf = math.sin(f), math.cos(f)
                     cj = c_h * cf + s_h * sf
                     sj = s_h * cf - c_h * sf
                 x += step[j] * cj
                 y += step[j] * sj
+                run += abs(step[j]) * (1.0 + 1e-9) + w_run
                 if (j + 1) % substeps != 0:
                     continue
                 t = times[j // substeps]
                 px = x + p[s, 0] + wind[s, 0] * t
                 py = y + p[s, 1] + wind[s, 1] * t
                 for m in range(n_m):
+                    if early and run < next_eval[m]:
+                        continue  # still well clear of this hill
                     dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
                     u = cos_yaw[m] * dx + sin_yaw[m] * dy
                     vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
@@ -688,9 +780,133 @@ def _learned_penetration(
                     a1 = vv / (axes[m, 1] + margin)
                     a2 = dz / (axes[m, 2] + margin)
                     f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                    if fast and abs(f) <= _F_BAND:
+                        undecided = True  # too near the hill's edge for the fast path to tell
+                        break
                     if f > best or f != f:
                         best = f
-            out[s, c] = best
+                    if early and f < 0.0:
+                        # the section at this height: normalised radius r; the sample at rho > r
+                        # lies at least (rho - r) min(a, b) metres outside it
+                        r2 = 1.0 - a2 * a2
+                        if r2 < 0.0:
+                            next_eval[m] = np.inf  # above or below the grown hill: never in it
+                        else:
+                            rho = math.sqrt(a0 * a0 + a1 * a1)
+                            gap = 0.5 * (rho - math.sqrt(r2))
+                            if gap * (2.0 * math.sqrt(r2) + gap) > 1e-9 * (1.0 + rho * rho):
+                                near_ax = _nmin(axes[m, 0], axes[m, 1]) + margin
+                                next_eval[m] = run + gap * near_ax
+                if undecided or (early and not (best < 0.0)):
+                    break  # this path meets a hill: not clear, whatever the rest of it does
+            if not undecided:
+                break
+        out[s, c] = best
+        clear = clear or best < 0.0
+    return clear
+
+
+@_jit
+def _penetration_signs(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_h: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    w: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """:func:`_learned_penetration` (S, C) as far as keep_safe reads it:
+    the same values of the clear candidates (< 0) and of every candidate of a UAV with none
+    clear (keep_safe takes the least there), and for the others of a UAV with a clear one a
+    value >= 0 (or NaN) as soon as their path meets a hill (the rest of it not flown: keep_safe
+    reads only its sign there). The same choice, at a fraction of the paths near a hill."""
+    n_s, n_c = err_h.shape
+    out = np.empty((n_s, n_c))
+    step = np.empty(times.size * substeps)
+    for s in range(n_s):
+        args = (out, step, p, psi, v, err_h, err_v, tau_h, w, tau_v, a_up, a_dn, times, h)
+        if not _pen_row(s, True, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin):
+            # no clear candidate: keep_safe's least penetration needs every value in full
+            _pen_row(s, False, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin)
+    return out
+
+
+@_jit
+def _hard_pen(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    wind: FloatArray,
+    near: BoolArray,
+    times: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """CaseGuidance._path_penetration's learned branch (:func:`learned_penetration`) on the
+    UAVs near a hill (rows of ``near`` (S, M1) with any), against the hills near any of them;
+    -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path, as
+    far as keep_safe reads it (:func:`_penetration_signs`)."""
+    n, n_m = near.shape
+    n_c = err_x.shape[1] - 1
+    out = np.full((n, n_c), -1.0)
+    rows = np.empty(n, np.int64)
+    n_r = 0
+    for s in range(n):
+        for m in range(n_m):
+            if near[s, m]:
+                rows[n_r] = s
+                n_r += 1
+                break
+    if n_r == 0:
+        return out
+    cols = np.empty(n_m, np.int64)
+    n_k = 0
+    for m in range(n_m):
+        for j in range(n_r):
+            if near[rows[j], m]:
+                cols[n_k] = m
+                n_k += 1
+                break
+    rows, cols = rows[:n_r], cols[:n_k]
+    err_h = np.empty((n_r, n_c))
+    w = np.empty(n_r)
+    wnd = np.zeros((n_r, 2))
+    for j in range(n_r):
+        s = rows[j]
+        err_h[j, :] = err_x[s, :n_c]
+        w[j] = a_lat[s] / _nmax(v[s], 1.0)  # ResponseModel.turn_rate_radps
+        if wind.shape[0]:
+            wnd[j, 0], wnd[j, 1] = wind[s, 0], wind[s, 1]
+    pen = _penetration_signs(
+        p[rows], psi[rows], v[rows], err_h, err_v[rows], tau_h[rows], w, tau_v[rows],
+        a_up[rows], a_dn[rows], times, times[0] / 2, 2, wnd, cos_yaw[cols], sin_yaw[cols],
+        centre[cols], axes[cols], margin,
+    )  # fmt: skip
+    for j in range(n_r):
+        out[rows[j], :] = pen[j, :]
     return out
 
 
