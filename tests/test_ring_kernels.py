@@ -422,9 +422,9 @@ def test_fused_command_is_bit_identical_to_the_piecewise_kernels(
 
 @pytest.mark.parametrize("seed", range(4))
 def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) -> None:
-    """kernels._penetration_signs (paths flown only until they meet a hill where their
-    UAV has a clear candidate, a hill's F skipped while the path stays well clear of it)
-    against kernels.learned_penetration (every path in full): the same sign everywhere, the
+    """kernels._learned_penetration with ``signs`` (paths flown only until they meet a hill
+    where their UAV has a clear candidate, a hill's F skipped while the path stays well clear
+    of it) against kernels.learned_penetration (every path in full): the same sign everywhere, the
     same values of every candidate of a UAV with none clear (keep_safe's least penetration),
     so keep_safe chooses the same; with UAVs inside hills, beside them (at their height, above
     and below the grown hill) and clear of them."""
@@ -451,8 +451,8 @@ def test_hard_check_signs_are_the_full_check_s(threats: ThreatMap, seed: int) ->
     hills = (*tm.guidance_hills[:2], tm.hard_center_m, tm.hard_semi_axes_m)
     full = kernels.learned_penetration(p, psi, v, err_h, err_v, model, times, 2, wind, hills,
                                        100.0)  # fmt: skip
-    got = kernels._penetration_signs(
-        p, psi, v, err_h, err_v, *model, times, times[0] / 2, 2, wind, *hills, 100.0
+    got = kernels._learned_penetration(
+        p, psi, v, err_h, err_v, *model, times, times[0] / 2, 2, wind, *hills, 100.0, True
     )
     assert np.array_equal(full < 0.0, got < 0.0)
     unsafe = ~(full < 0.0).any(axis=1)

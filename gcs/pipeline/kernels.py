@@ -628,6 +628,7 @@ def _learned_penetration(
     centre: FloatArray,
     axes: FloatArray,
     margin: float,
+    signs: bool,
 ) -> FloatArray:
     """max over the path samples and the given hills of the margin-grown F (S, C), for paths
     flown as :func:`gcs.pipeline.case_guidance.response_paths` flies them (midpoint rule,
@@ -639,14 +640,22 @@ def _learned_penetration(
     on the ramp the heading turns by the same angle every substep (a rotation), in the decay
     it is (psi + a) -+ e_s E_j with E_j geometric (exp(-h / tau) a substep), whose small
     angles' sin and cos are their series (:func:`_sincos_small`). Agrees with the numpy
-    reference to rounding (1e-14 in F; tests/test_kernels.py). Each row is
-    :func:`_pen_row` with every path flown in full."""
+    reference to rounding (1e-14 in F; tests/test_kernels.py). Each row is :func:`_pen_row`.
+
+    ``signs``: only as far as keep_safe reads it, the same values of the clear candidates
+    (< 0) and of every candidate of a UAV with none clear (keep_safe takes the least there),
+    and for the others of a UAV with a clear one a value >= 0 (or NaN) as soon as their path
+    meets a hill (the rest of it not flown: keep_safe reads only its sign there). The same
+    choice, at a fraction of the paths near a hill."""
     n_s, n_c = err_h.shape
     out = np.empty((n_s, n_c))
     step = np.empty(times.size * substeps)
     for s in range(n_s):
-        _pen_row(s, False, out, step, p, psi, v, err_h, err_v, tau_h, w, tau_v, a_up, a_dn,
-                 times, h, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin)  # fmt: skip
+        args = (out, step, p, psi, v, (err_h, err_v), (tau_h, w, tau_v, a_up, a_dn), times, h)
+        hills = (substeps, wind, (cos_yaw, sin_yaw, centre, axes), margin)
+        if not (signs and _pen_row(s, True, *args, *hills)):
+            # every path in full (no clear candidate: keep_safe's least penetration needs all)
+            _pen_row(s, False, *args, *hills)
     return out
 
 
@@ -681,21 +690,13 @@ def _pen_row(
     p: FloatArray,
     psi: FloatArray,
     v: FloatArray,
-    err_h: FloatArray,
-    err_v: FloatArray,
-    tau_h: FloatArray,
-    w: FloatArray,
-    tau_v: FloatArray,
-    a_up: FloatArray,
-    a_dn: FloatArray,
+    err: tuple[FloatArray, FloatArray],
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     times: FloatArray,
     h: float,
     substeps: int,
     wind: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    centre: FloatArray,
-    axes: FloatArray,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
     margin: float,
 ) -> bool:
     """Row ``s`` of :func:`_learned_penetration` into ``out`` (the paper's and the ring's hard
@@ -706,7 +707,11 @@ def _pen_row(
     height (F < 0 there by a margin far above rounding: a clear path's value is then the
     largest F evaluated, < 0), first with the decay's sines and cosines by
     :func:`_sincos_fast`, then, where a sample's |F| <= _F_BAND leaves it undecided, again with
-    the exact ones. Returns whether any candidate stays clear."""
+    the exact ones. Returns whether any candidate stays clear. ``err`` = (err_h, err_v),
+    ``model`` and ``hills`` as :func:`_learned_penetration`'s."""
+    err_h, err_v = err
+    tau_h, w, tau_v, a_up, a_dn = model
+    cos_yaw, sin_yaw, centre, axes = hills
     n_c = err_h.shape[1]
     n_m = centre.shape[0]
     n_j = times.size * substeps
@@ -807,44 +812,6 @@ def _pen_row(
 
 
 @_jit
-def _penetration_signs(
-    p: FloatArray,
-    psi: FloatArray,
-    v: FloatArray,
-    err_h: FloatArray,
-    err_v: FloatArray,
-    tau_h: FloatArray,
-    w: FloatArray,
-    tau_v: FloatArray,
-    a_up: FloatArray,
-    a_dn: FloatArray,
-    times: FloatArray,
-    h: float,
-    substeps: int,
-    wind: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    centre: FloatArray,
-    axes: FloatArray,
-    margin: float,
-) -> FloatArray:
-    """:func:`_learned_penetration` (S, C) as far as keep_safe reads it:
-    the same values of the clear candidates (< 0) and of every candidate of a UAV with none
-    clear (keep_safe takes the least there), and for the others of a UAV with a clear one a
-    value >= 0 (or NaN) as soon as their path meets a hill (the rest of it not flown: keep_safe
-    reads only its sign there). The same choice, at a fraction of the paths near a hill."""
-    n_s, n_c = err_h.shape
-    out = np.empty((n_s, n_c))
-    step = np.empty(times.size * substeps)
-    for s in range(n_s):
-        args = (out, step, p, psi, v, err_h, err_v, tau_h, w, tau_v, a_up, a_dn, times, h)
-        if not _pen_row(s, True, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin):
-            # no clear candidate: keep_safe's least penetration needs every value in full
-            _pen_row(s, False, *args, substeps, wind, cos_yaw, sin_yaw, centre, axes, margin)
-    return out
-
-
-@_jit
 def _hard_pen(
     p: FloatArray,
     psi: FloatArray,
@@ -868,7 +835,7 @@ def _hard_pen(
     """CaseGuidance._path_penetration's learned branch (:func:`learned_penetration`) on the
     UAVs near a hill (rows of ``near`` (S, M1) with any), against the hills near any of them;
     -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path, as
-    far as keep_safe reads it (:func:`_penetration_signs`)."""
+    far as keep_safe reads it (:func:`_learned_penetration`'s ``signs``)."""
     n, n_m = near.shape
     n_c = err_x.shape[1] - 1
     out = np.full((n, n_c), -1.0)
@@ -900,10 +867,10 @@ def _hard_pen(
         w[j] = a_lat[s] / _nmax(v[s], 1.0)  # ResponseModel.turn_rate_radps
         if wind.shape[0]:
             wnd[j, 0], wnd[j, 1] = wind[s, 0], wind[s, 1]
-    pen = _penetration_signs(
+    pen = _learned_penetration(
         p[rows], psi[rows], v[rows], err_h, err_v[rows], tau_h[rows], w, tau_v[rows],
         a_up[rows], a_dn[rows], times, times[0] / 2, 2, wnd, cos_yaw[cols], sin_yaw[cols],
-        centre[cols], axes[cols], margin,
+        centre[cols], axes[cols], margin, True,
     )  # fmt: skip
     for j in range(n_r):
         out[rows[j], :] = pen[j, :]
@@ -936,4 +903,5 @@ def learned_penetration(
         c(p, np.float64), c(psi, np.float64), c(v, np.float64), c(err_h, np.float64),
         c(err_v, np.float64), tau_h, w, tau_v, a_up, a_dn, c(times, np.float64),
         float(times[0]) / substeps, int(substeps), wnd, cy, sy, centre, axes, float(margin_m),
+        False,
     )  # fmt: skip

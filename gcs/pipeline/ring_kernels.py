@@ -2019,7 +2019,7 @@ def _arange(start: float, stop: float, step: float) -> FloatArray:
 
 
 # (the hard check's row kernel, its fast pass and its UAV and hill selection are shared with the
-# paper's check: gcs.pipeline.kernels._pen_row, _penetration_signs, _hard_pen)
+# paper's check: gcs.pipeline.kernels._pen_row, _learned_penetration, _hard_pen)
 
 
 @_jit
