@@ -190,3 +190,56 @@ def test_fuse_rows_is_the_glue_around_the_iekf(seed: int) -> None:
         _equal(a, b)
     assert not np.array_equal(xk, x)  # something was fused
     assert (nis > 3.0).any()  # the manoeuvre's second pass ran
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("windy", [False, True])
+@pytest.mark.parametrize("safety", [True, False])
+def test_learned_guidance_is_the_piecewise_stage(
+    threats: ThreatMap, seed: int, windy: bool, safety: bool
+) -> None:
+    """guidance_kernels.learned_guidance (CaseGuidance.__call__ under the learned response in
+    one call, its hard check flying each path only until it meets a hill where its UAV has a
+    clear candidate) against the piecewise kernels (case_guidance.FUSED = False): the same
+    commands, cases and unsafe flags bit for bit; with a UAV inside a hill (no safe heading:
+    Case 1 at v_lo), UAVs beside hills (some paths clear, some not), inactive UAVs and UAVs
+    near no hill."""
+    st = _state(threats, seed)
+    g = CaseGuidance(alpha=0.8, g_th=0.5, safety_filter=safety)
+    p, psi, v, lim, model = st["p"], st["psi"], st["v"], st["lim"], st["model"]
+    rng = np.random.default_rng(100 + seed)
+    k = rng.integers(0, threats.n_hard, 3)
+    p[2] = threats.hard_center_m[k[0]]  # inside a hill
+    for row, m in zip((3, 4), k[1:], strict=True):  # beside one at its height, heading past it
+        out = threats.hard_reach_m[m] + g.margin_m + rng.uniform(50.0, 150.0)
+        ang = rng.uniform(-np.pi, np.pi)
+        p[row, :2] = threats.hard_center_m[m, :2] + out * np.array([np.cos(ang), np.sin(ang)])
+        p[row, 2] = threats.hard_center_m[m, 2]
+        psi[row] = ang + np.pi / 2.0
+    p[5, :2] = threats.hard_center_m[:, :2].max(axis=0) + 30_000.0  # far from every hill
+    active = np.ones(p.shape[0], bool)
+    active[0] = False  # (the UAV without a task)
+    wind = st["wind"] if windy else None
+    args = (p, psi, v, lim, st["dummy"], st["dummy_vel"], threats, active, model, wind)
+    before = cg.FUSED
+    try:
+        cg.FUSED = False
+        ref = g(*args)
+        cg.FUSED = True
+        got = g(*args)
+    finally:
+        cg.FUSED = before
+    for name in ("heading_rad", "speed_mps", "case", "unsafe"):
+        _equal(getattr(ref, name), getattr(got, name))
+    assert np.isnan(got.heading_rad[0]) and got.case[0] == 0
+    if safety:
+        assert got.unsafe[2] and got.case[2] == 1  # no safe heading inside the hill
+        # beside the hills: some candidates' paths clear, others not (the early exit taken)
+        grid, _, _ = g.reachable(v, lim, model)
+        speed = np.full(v.shape, 25.0)
+        pen = g.hard_penetration(p, psi, v, speed, grid.delta_rad, lim, threats, model, wind)
+        assert pen is not None
+        mixed = (pen < 0.0).any(axis=1) & (pen >= 0.0).any(axis=1)
+        assert mixed.any()
+    else:
+        assert not got.unsafe.any()

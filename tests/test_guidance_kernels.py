@@ -237,7 +237,7 @@ def test_pipeline_warms_the_guidance_kernels_up() -> None:
     names = ("_learned_reach", "_look_ahead", "_table1", "_keep_safe", "_closest",
              "_response_values", "_commands", "_dummy_plan", "_response_update",
              "_near_hills", "_allocation_costs", "_allocation_result",
-             "_learned_front", "_learned_back")  # fmt: skip
+             "_learned_front", "_learned_back", "_learned_guidance")  # fmt: skip
     dispatchers = [getattr(guidance_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
     assert all(n >= 1 for n in before)  # warmed up

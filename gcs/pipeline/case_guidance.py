@@ -63,6 +63,9 @@ from gcs.threats import ThreatMap
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+# CaseGuidance.__call__ under a learned response in one compiled call
+# (guidance_kernels.learned_guidance); False: the piecewise kernels (the tests compare the two)
+FUSED = True
 
 
 @dataclass(frozen=True)
@@ -140,11 +143,16 @@ class CaseGuidance:
     # per-configuration constants, derived once from the (frozen) fields above
     _frac: FloatArray = field(init=False, repr=False, compare=False)  # (C,) grid over [0, 1]
     _times_s: FloatArray = field(init=False, repr=False, compare=False)  # (T,) path samples
+    _prm: FloatArray = field(init=False, repr=False, compare=False)  # learned_guidance's prm
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_frac", np.linspace(0.0, 1.0, self.n_candidates))
         t = np.arange(self.sample_s, self.horizon_s + 1e-9, self.sample_s)
         object.__setattr__(self, "_times_s", t)
+        prm = (self.dt_s, self.max_command_rad, self.margin_m, self.g_th, self.alpha,
+               self.r_th_m, self.k_v, self.k_r, self.horizon_s, self.max_horizon_s,
+               self.sample_s, 1.0 if self.safety_filter else 0.0, self.brake_fraction)  # fmt: skip
+        object.__setattr__(self, "_prm", np.array(prm, np.float64))
 
     def __call__(
         self,
@@ -174,6 +182,14 @@ class CaseGuidance:
         act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
 
+        if response is not None and FUSED and kernels.enabled():  # all of the below in one call
+            heading, speed, case, unsafe = guidance_kernels.learned_guidance(
+                v, (*_model_arrays(response), response.brake_accel_mps2),
+                (limits.speed_min_mps, limits.speed_max_mps), (self._frac, _fractions(513)), p,
+                psi, wind, (*threats.guidance_hills, threats.hard_reach_m),
+                threats.guidance_soft, dummy_m, dummy_vel_mps, act, self._prm,
+            )  # fmt: skip
+            return GuidanceResult(heading, speed, case, unsafe)
         if response is not None and kernels.enabled():  # the three steps below in one call
             grid, v_lo, cand, case, desired, admissible, speed = self._learned_front(
                 p, psi, v, limits, response, dummy_m, dummy_vel_mps, threats, wind

@@ -32,6 +32,8 @@ from numpy.typing import NDArray
 
 from gcs import kernel_config
 from gcs.pipeline.kernels import (
+    _arange,
+    _hard_pen,
     _lag1,
     _lag_error_rows,
     _nmax,
@@ -986,6 +988,127 @@ def near_hills(
     return near, float(horizon)
 
 
+# ---- the whole stage under the learned response (CaseGuidance.__call__), one call ----------
+@_jit
+def _learned_guidance(
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_min: FloatArray,
+    v_max: FloatArray,
+    frac: FloatArray,
+    frac_inv: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray,
+    windy: bool,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    dummy: FloatArray,
+    dummy_vel: FloatArray,
+    act: NDArray[np.bool_],
+    prm: FloatArray,
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+    dt, cap, margin, g_th = prm[0], prm[1], prm[2], prm[3]
+    alpha, r_th, k_v, k_r = prm[4], prm[5], prm[6], prm[7]
+    horizon_s, max_horizon_s, sample_s, check = prm[8], prm[9], prm[10], prm[11] > 0.0
+    tau_h, a_lat, tau_v, a_up, a_dn, brake_a = model
+    cy, sy, centre, axes, section, reach = hills
+    n = v.size
+    brake = np.empty(n)
+    for s in range(n):  # brake_fraction * brake_accel_mps2
+        brake[s] = prm[12] * brake_a[s]
+    delta, lo, hi, spacing, _, _, v_lo, cand, case, desired, admissible, speed = _learned_front(
+        v, tau_h, a_lat, tau_v, a_up, a_dn, brake, v_min, v_max, dt, cap, frac, p, psi, wind,
+        windy, cy, sy, centre, axes, section, margin, soft[0], soft[1], soft[2], soft[3], g_th,
+        dummy, dummy_vel, alpha, r_th, k_v, k_r,
+    )  # fmt: skip
+    n_c = delta.shape[1]
+    unsafe = np.zeros(n, np.bool_)
+    if check and centre.shape[0]:  # CaseGuidance.hard_penetration and keep_safe
+        near, horizon = _near_hills(p, v, tau_h, a_lat, True, wind, windy, centre, reach, margin,
+                                    horizon_s, max_horizon_s)  # fmt: skip
+        rows = np.empty(n, np.int64)
+        n_r = 0
+        for s in range(n):
+            for m in range(near.shape[1]):
+                if near[s, m]:
+                    rows[n_r] = s
+                    n_r += 1
+                    break
+        if n_r:
+            # the commands (CaseGuidance.commands) of the UAVs near a hill (each UAV's own)
+            rr = rows[:n_r]
+            e_h, d_v = _commands(v[rr], speed[rr], delta[rr], tau_h[rr], a_lat[rr], tau_v[rr],
+                                 a_up[rr], a_dn[rr], v_min[rr], v_max[rr], dt, cap,
+                                 frac_inv)  # fmt: skip
+            err_x = np.zeros((n, n_c + 1))  # (_hard_pen's layout: the ring's last column)
+            err_v = np.zeros(n)
+            for j in range(n_r):
+                s = rows[j]
+                err_x[s, :n_c] = e_h[j, :]
+                err_v[s] = (v[s] + d_v[j]) - v[s]
+            # _path_penetration's samples: every sample_s over the learned horizon
+            t_pen = _arange(sample_s, (horizon if horizon > horizon_s else horizon_s) + 1e-9,
+                            sample_s)  # fmt: skip
+            pen = _hard_pen(p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                            wind if windy else np.zeros((0, 2)), near, t_pen, cy, sy, centre,
+                            axes, margin)  # fmt: skip
+            admissible, unsafe = _keep_safe(admissible, pen)
+            for s in range(n):
+                if unsafe[s]:
+                    case[s] = 1
+                    speed[s] = v_lo[s]
+    heading, cmd_v = _learned_back(psi, cand, delta, admissible, desired, lo, hi, spacing, v,
+                                   speed, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max, dt,
+                                   cap, frac_inv)  # fmt: skip
+    for s in range(n):
+        if not act[s]:
+            heading[s], cmd_v[s], case[s], unsafe[s] = np.nan, np.nan, 0, False
+    return heading, cmd_v, case, unsafe
+
+
+def _cf(x: FloatArray) -> FloatArray:
+    """``x`` as a C-contiguous float64 array, itself where it already is one (the flags test
+    costs a fraction of np.ascontiguousarray's)."""
+    if x.dtype == np.float64 and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(x, np.float64)
+
+
+def learned_guidance(
+    v: FloatArray,
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    v_bounds: tuple[FloatArray, FloatArray],
+    fractions: tuple[FloatArray, FloatArray],
+    p: FloatArray,
+    psi: FloatArray,
+    wind: FloatArray | None,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    dummy_m: FloatArray,
+    dummy_vel_mps: FloatArray,
+    act: BoolArray,
+    prm: FloatArray,
+) -> tuple[FloatArray, FloatArray, IntArray, BoolArray]:
+    """``CaseGuidance.__call__`` under the learned response in one compiled call, the same
+    kernels chained in its order (bit-identical): :func:`learned_front`, the hard-threat check
+    on the UAVs near a hill (``_near_hills``, ``commands`` of those UAVs, the flown paths'
+    penetration as far as keep_safe reads it, kernels._hard_pen), :func:`keep_safe` and the
+    unsafe UAVs' Case 1 at v_lo, :func:`learned_back`, and the inactive UAVs' NaN commands.
+    ``model`` = (tau_h, a_lat, tau_v, a_up, a_dn, brake) (S,) each; ``fractions`` = (the
+    candidate grid's (C,), the inverse table's); ``hills`` = guidance_hills + (reach (M1,));
+    ``soft`` = guidance_soft; ``prm`` = (dt, max command, margin, G_TH, alpha, r_TH, K_V, K_r,
+    horizon_s, max_horizon_s, sample_s, safety filter (1 / 0), brake_fraction). Returns the
+    heading and speed commands (S,; NaN inactive), the cases and the unsafe flags."""
+    n = p.shape[0]
+    wnd = np.zeros((n, 2)) if wind is None else _cf(wind)
+    return _learned_guidance(  # type: ignore[no-any-return]
+        _cf(v), tuple(_cf(x) for x in model), _cf(v_bounds[0]), _cf(v_bounds[1]), *fractions,
+        _cf(p), _cf(psi), wnd, wind is not None, hills, soft, _cf(dummy_m), _cf(dummy_vel_mps),
+        np.ascontiguousarray(act, np.bool_), prm,
+    )  # fmt: skip
+
+
 # ---- K-coverage allocation (KCoverageAllocator.__call__) around scipy's assignment ------------
 @_jit
 def _allocation_costs(
@@ -1467,6 +1590,10 @@ def warm_up() -> None:
     commands(f1 * 20.0, f1 * 21.0, f2, model, f1, f1 * 30.0, 3.0, 2.0, table)
     learned_back(f1, f2, f2, b2, f1, (f1, f1, f1), f1 * 20.0, f1 * 21.0, model,
                  (f1, f1 * 30.0), 3.0, 2.0, table)  # fmt: skip
+    prm = np.array([3.0, 2.0, 100.0, 1.1, 1.0, 300.0, 0.5, 0.05, 6.0, 20.0, 0.5, 1.0, 1.0])
+    for wind in (None, f2):
+        learned_guidance(f1 * 20.0, (*model, f1), (f1 * 15.0, f1 * 30.0), (frac, table), f3, f1,
+                         wind, (*hills, f1 * 100.0), soft, f3, f3, b1, prm)  # fmt: skip
     i1 = np.zeros(1, np.int64)
     idx, d, cost = allocation_costs(f3, f3, b1, 1, 1)
     allocation_result(idx, d, cost, (i1, i1), 1, 1, 1)

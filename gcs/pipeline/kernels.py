@@ -580,6 +580,22 @@ def warm_up() -> None:
 
 # ---- the guidance's flown-path safety check under the learned response ----------------------
 @_jit
+def _arange(start: float, stop: float, step: float) -> FloatArray:
+    """np.arange(start, stop, step) with numpy's own values: ceil((stop - start) / step)
+    samples, the second start + step, the i-th start + i ((start + step) - start)."""
+    n = int(math.ceil((stop - start) / step))
+    out = np.empty(max(n, 0))
+    if n > 0:
+        out[0] = start
+    if n > 1:
+        out[1] = start + step
+        d = out[1] - start
+        for i in range(2, n):
+            out[i] = start + i * d
+    return out
+
+
+@_jit
 def _sincos_small(f: float) -> tuple[float, float]:
     """(sin f, cos f) for |f| <= 0.3 by their Taylor series to f^13 / f^14 (truncation below
     1e-19): a few multiplications where the C library's sin and cos cost ~20 ns each."""

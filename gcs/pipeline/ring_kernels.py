@@ -42,7 +42,7 @@ from gcs.pipeline.guidance_kernels import (
     _pairwise_sum,
     _wrap,
 )  # fmt: skip
-from gcs.pipeline.kernels import _hard_pen, _lag1, _sincos_fast
+from gcs.pipeline.kernels import _arange, _hard_pen, _lag1, _sincos_fast
 from gcs.threat_kernels import segment_hits
 
 log = logging.getLogger(__name__)
@@ -2002,24 +2002,9 @@ class LazyPlan:
 
 
 # ---- RingGuidance._command under the learned response: the whole of it in one call ---------
-@_jit
-def _arange(start: float, stop: float, step: float) -> FloatArray:
-    """np.arange(start, stop, step) with numpy's own values: ceil((stop - start) / step)
-    samples, the second start + step, the i-th start + i ((start + step) - start)."""
-    n = int(math.ceil((stop - start) / step))
-    out = np.empty(max(n, 0))
-    if n > 0:
-        out[0] = start
-    if n > 1:
-        out[1] = start + step
-        d = out[1] - start
-        for i in range(2, n):
-            out[i] = start + i * d
-    return out
-
-
-# (the hard check's row kernel, its fast pass and its UAV and hill selection are shared with the
-# paper's check: gcs.pipeline.kernels._pen_row, _learned_penetration, _hard_pen)
+# (np.arange's values, the hard check's row kernel, its fast pass and its UAV and hill selection
+# are shared with the paper's check: gcs.pipeline.kernels._arange, _pen_row,
+# _learned_penetration, _hard_pen)
 
 
 @_jit
