@@ -9,7 +9,10 @@ least time is the noise-filtered figure. Prints p50 / p99 / mean over the steps 
 ``--dispatches`` also replays the steps once counting the calls from Python into compiled
 (numba) kernels of the ``gcs`` modules, per step, by kernel (a kernel called from another is
 not counted: it is not a dispatch). ``--slow``: over the slowest tenth of the steps, the mean
-least time in each kernel and in the Python around them (the p99 tail, by where it goes).
+least time in each kernel and in the Python around them (the p99 tail, by where it goes);
+``--split``: with ``--slow``, the paper's one-call stage (guidance_kernels._learned_guidance)
+run as Python calling the kernels it chains, so that its time splits by them too (its
+results the same; the dispatches it adds, ~1 us each, counted in the Python).
 Run with ``PYTHONPATH`` set to another tree to time it.
 """
 
@@ -103,15 +106,66 @@ def dispatches(guidance: str) -> tuple[float, dict[str, float]]:
     return sum(counts.values()) / n, {k: v / n for k, v in counts.most_common()}
 
 
-def slow_steps(guidance: str, replays: int, share: float = 0.1) -> tuple[int, dict[str, float]]:
+def _split_learned_guidance(*a: Any) -> tuple[Any, ...]:
+    """guidance_kernels._learned_guidance as Python calling the kernels it chains (the same
+    calls in the same order, so the same results), each then timed by :func:`slow_steps`."""
+    from gcs.pipeline import guidance_kernels as gk
+    from gcs.pipeline import kernels
+
+    v, model, v_min, v_max, frac, frac_inv, p, psi, wind, windy, hills, soft = a[:12]
+    dummy, dummy_vel, act, prm = a[12:]
+    dt, cap, margin, g_th, alpha, r_th, k_v, k_r = (float(x) for x in prm[:8])
+    horizon_s, max_horizon_s, sample_s = float(prm[8]), float(prm[9]), float(prm[10])
+    tau_h, a_lat, tau_v, a_up, a_dn, brake_a = model
+    cy, sy, centre, axes, section, reach = hills
+    brake = prm[12] * brake_a
+    delta, lo, hi, spacing, _, _, v_lo, cand, case, desired, admissible, speed = (
+        gk._learned_front(
+            v, tau_h, a_lat, tau_v, a_up, a_dn, brake, v_min, v_max, dt, cap, frac, p, psi,
+            wind, windy, cy, sy, centre, axes, section, margin, *soft, g_th, dummy, dummy_vel,
+            alpha, r_th, k_v, k_r,
+        )
+    )  # fmt: skip
+    n, n_c = delta.shape
+    unsafe = np.zeros(n, bool)
+    if prm[11] > 0.0 and centre.shape[0]:
+        near, horizon = gk._near_hills(p, v, tau_h, a_lat, True, wind, windy, centre, reach,
+                                       margin, horizon_s, max_horizon_s)  # fmt: skip
+        rr = np.flatnonzero(near.any(axis=1))
+        if rr.size:
+            e_h, d_v = gk._commands(v[rr], speed[rr], delta[rr], tau_h[rr], a_lat[rr],
+                                    tau_v[rr], a_up[rr], a_dn[rr], v_min[rr], v_max[rr], dt,
+                                    cap, frac_inv)  # fmt: skip
+            err_x, err_v = np.zeros((n, n_c + 1)), np.zeros(n)
+            err_x[rr, :n_c], err_v[rr] = e_h, (v[rr] + d_v) - v[rr]
+            t_pen = kernels._arange(sample_s, max(horizon, horizon_s) + 1e-9, sample_s)
+            pen = kernels._hard_pen(p, psi, v, err_x, err_v, tau_h, a_lat, tau_v, a_up, a_dn,
+                                    wind if windy else np.zeros((0, 2)), near, t_pen, cy, sy,
+                                    centre, axes, margin)  # fmt: skip
+            admissible, unsafe = gk._keep_safe(admissible, pen)
+            case[unsafe], speed[unsafe] = 1, v_lo[unsafe]
+    heading, cmd_v = gk._learned_back(psi, cand, delta, admissible, desired, lo, hi, spacing,
+                                      v, speed, tau_h, a_lat, tau_v, a_up, a_dn, v_min, v_max,
+                                      dt, cap, frac_inv)  # fmt: skip
+    heading[~act], cmd_v[~act], case[~act], unsafe[~act] = np.nan, np.nan, 0, False
+    return heading, cmd_v, case, unsafe
+
+
+def slow_steps(
+    guidance: str, replays: int, share: float = 0.1, split: bool = False
+) -> tuple[int, dict[str, float]]:
     """Where the slowest steps' time goes: every numba dispatcher of the ``gcs`` modules
     timed (as :func:`dispatches` counts them), each step replayed ``replays`` times, each
     step's least total and least time in each kernel; over the slowest ``share`` of the steps
     (by that least total), the mean ms in each kernel and in the Python around them (the
-    total less the kernels; the timers' own cost, ~0.2 us a call, included there)."""
+    total less the kernels; the timers' own cost, ~0.2 us a call, included there).
+    ``split``: the paper's one-call stage as :func:`_split_learned_guidance`."""
     from numba.core.registry import CPUDispatcher
 
+    from gcs.pipeline import guidance_kernels as gk
+
     recorded = recorded_stage(guidance)
+    fused = gk._learned_guidance
     spent: collections.Counter[str] = collections.Counter()
     wrapped: list[tuple[Any, str, Any]] = []
 
@@ -131,6 +185,9 @@ def slow_steps(guidance: str, replays: int, share: float = 0.1) -> tuple[int, di
                 if isinstance(obj, CPUDispatcher):
                     wrapped.append((mod, attr, obj))
                     setattr(mod, attr, timer(obj, attr))
+    if split:  # (the kernels it calls are looked up in their modules: timed as wrapped above)
+        wrapped.append((gk, "_learned_guidance", fused))
+        gk._learned_guidance = _split_learned_guidance
     n = len(recorded)
     total = np.full(n, np.inf)
     parts: dict[str, np.ndarray] = collections.defaultdict(lambda: np.full(n, np.inf))
@@ -162,10 +219,13 @@ def main() -> None:
     ap.add_argument(
         "--slow", action="store_true", help="the slowest tenth of the steps: ms by kernel"
     )
+    ap.add_argument(
+        "--split", action="store_true", help="--slow: the paper's one-call stage by kernel"
+    )
     args = ap.parse_args()
     for g in args.guidance.split(","):
         if args.slow:
-            n_slow, by = slow_steps(g, args.replays)
+            n_slow, by = slow_steps(g, args.replays, split=args.split)
             parts = ", ".join(f"{k} {v:.3f}" for k, v in by.items())
             print(f"{g} stage, slowest {n_slow} steps (least of {args.replays}), mean ms: {parts}")
         if args.dispatches:
