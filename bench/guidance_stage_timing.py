@@ -166,6 +166,13 @@ def slow_steps(
 
     recorded = recorded_stage(guidance)
     fused = gk._learned_guidance
+    if split:  # compile what the split calls from Python now, before the timers wrap them
+        gk._learned_guidance = _split_learned_guidance
+        try:
+            for stage, inp in recorded:
+                stage(inp)
+        finally:
+            gk._learned_guidance = fused
     spent: collections.Counter[str] = collections.Counter()
     wrapped: list[tuple[Any, str, Any]] = []
 

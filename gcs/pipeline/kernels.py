@@ -658,11 +658,11 @@ def _learned_penetration(
     angles' sin and cos are their series (:func:`_sincos_small`). Agrees with the numpy
     reference to rounding (1e-14 in F; tests/test_kernels.py). Each row is :func:`_pen_row`.
 
-    ``signs``: only as far as keep_safe reads it, the same values of the clear candidates
-    (< 0) and of every candidate of a UAV with none clear (keep_safe takes the least there),
-    and for the others of a UAV with a clear one a value >= 0 (or NaN) as soon as their path
-    meets a hill (the rest of it not flown: keep_safe reads only its sign there). The same
-    choice, at a fraction of the paths near a hill."""
+    ``signs``: only as far as keep_safe reads it, a value < 0 for the clear candidates (the
+    largest F evaluated), the same values of every candidate of a UAV with none clear
+    (keep_safe takes the least there), and for the others of a UAV with a clear one a value
+    >= 0 (or NaN) as soon as their path meets a hill (the rest of it not flown: keep_safe
+    reads only its sign there). The same choice, at a fraction of the paths near a hill."""
     n_s, n_c = err_h.shape
     out = np.empty((n_s, n_c))
     step = np.empty(times.size * substeps)
@@ -723,7 +723,9 @@ def _pen_row(
     height (F < 0 there by a margin far above rounding: a clear path's value is then the
     largest F evaluated, < 0), first with the decay's sines and cosines by
     :func:`_sincos_fast`, then, where a sample's |F| <= _F_BAND leaves it undecided, again with
-    the exact ones. Returns whether any candidate stays clear. ``err`` = (err_h, err_v),
+    the exact ones; a path whose every hill is skipped for the rest of it (the run at its end
+    within each hill's next evaluation) is not flown further, its value that of flying it to
+    the end. Returns whether any candidate stays clear. ``err`` = (err_h, err_v),
     ``model`` and ``hills`` as :func:`_learned_penetration`'s."""
     err_h, err_v = err
     tau_h, w, tau_v, a_up, a_dn = model
@@ -739,6 +741,9 @@ def _pen_row(
         step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
     w_run = math.hypot(wind[s, 0], wind[s, 1]) * h  # the wind's drift a substep, at most
     next_eval = np.empty(n_m)  # (early) the run at which each hill's F is evaluated again
+    run_end = 0.0  # (early) the run at the path's end, summed as the loop below sums it
+    for j in range(n_j):
+        run_end += abs(step[j]) * (1.0 + 1e-9) + w_run
     for c in range(n_c):
         for attempt in range(2):  # early: the fast pass, then (undecided) the exact
             fast = early and attempt == 0
@@ -820,6 +825,14 @@ def _pen_row(
                                 next_eval[m] = run + gap * near_ax
                 if undecided or (early and not (best < 0.0)):
                     break  # this path meets a hill: not clear, whatever the rest of it does
+                if early:
+                    far = True  # every hill's F skipped for the rest of the path: clear
+                    for m in range(n_m):
+                        if not (next_eval[m] > run_end):
+                            far = False
+                            break
+                    if far:
+                        break
             if not undecided:
                 break
         out[s, c] = best
