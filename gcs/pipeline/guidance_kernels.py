@@ -1406,16 +1406,14 @@ def dummy_plan(
     the candidate turns in order. The last value is False (nothing computed) where the numpy
     code must run: a target with more than three followers (scipy's assignment) or hills
     checked without a margin (eq. 1 itself)."""
-    c = np.ascontiguousarray
     avoid, standoff, psi0, margin, g_th = params
-    centre, cy, sy, axes, reach = (c(x, np.float64) for x in hills)
-    sc, quad, lam = (c(x, np.float64) for x in soft)
+    centre, cy, sy, axes, reach = (_cf(x) for x in hills)
+    sc, quad, lam = (_cf(x) for x in soft)
     return _dummy_plan(  # type: ignore[no-any-return]
-        c(uav_m, np.float64), c(assignment, np.int64), c(target_m, np.float64),
-        c(target_vel_mps, np.float64), c(target_heading_rad, np.float64),
-        c(prev_offset_rad, np.float64), bool(avoid), float(standoff), float(psi0),
-        float(margin), float(g_th), centre, cy, sy, axes, reach, sc, quad, lam,
-        c(turns, np.float64),
+        _cf(uav_m), np.ascontiguousarray(assignment, np.int64), _cf(target_m),
+        _cf(target_vel_mps), _cf(target_heading_rad), _cf(prev_offset_rad), bool(avoid),
+        float(standoff), float(psi0), float(margin), float(g_th), centre, cy, sy, axes, reach,
+        sc, quad, lam, _cf(turns),
     )  # fmt: skip
 
 
