@@ -193,17 +193,18 @@ def test_fuse_rows_is_the_glue_around_the_iekf(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(6))
-@pytest.mark.parametrize("windy", [False, True])
+@pytest.mark.parametrize("wind_kind", ["none", "wind", "zero"])
 @pytest.mark.parametrize("safety", [True, False])
 def test_learned_guidance_is_the_piecewise_stage(
-    threats: ThreatMap, seed: int, windy: bool, safety: bool
+    threats: ThreatMap, seed: int, wind_kind: str, safety: bool
 ) -> None:
     """guidance_kernels.learned_guidance (CaseGuidance.__call__ under the learned response in
     one call, its hard check flying each path only until it meets a hill where its UAV has a
     clear candidate) against the piecewise kernels (case_guidance.FUSED = False): the same
     commands, cases and unsafe flags bit for bit; with a UAV inside a hill (no safe heading:
     Case 1 at v_lo), UAVs beside hills (some paths clear, some not), inactive UAVs and UAVs
-    near no hill."""
+    near no hill; in still air, in wind (a NaN estimate read as 0, an infinite one as the
+    largest float) and in an all-zero wind (still air)."""
     st = _state(threats, seed)
     g = CaseGuidance(alpha=0.8, g_th=0.5, safety_filter=safety)
     p, psi, v, lim, model = st["p"], st["psi"], st["v"], st["lim"], st["model"]
@@ -219,7 +220,9 @@ def test_learned_guidance_is_the_piecewise_stage(
     p[5, :2] = threats.hard_center_m[:, :2].max(axis=0) + 30_000.0  # far from every hill
     active = np.ones(p.shape[0], bool)
     active[0] = False  # (the UAV without a task)
-    wind = st["wind"] if windy else None
+    wind = {"none": None, "wind": st["wind"], "zero": np.zeros((p.shape[0], 2))}[wind_kind]
+    if wind_kind == "wind":
+        wind[1, 0], wind[5, 1] = np.nan, np.inf
     args = (p, psi, v, lim, st["dummy"], st["dummy_vel"], threats, active, model, wind)
     before = cg.FUSED
     try:

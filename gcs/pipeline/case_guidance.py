@@ -174,22 +174,23 @@ class CaseGuidance:
         psi = np.asarray(heading_rad, float)
         v = np.asarray(speed_mps, float)
         n = p.shape[0]
+        act = np.ones(n, bool) if active is None else np.asarray(active, bool)
+        if response is not None and FUSED and kernels.enabled():  # all of the below in one call
+            # (the wind cleaned as below, inside)
+            heading, speed, case, unsafe = guidance_kernels.learned_guidance(
+                v, (*_model_arrays(response), response.brake_accel_mps2),
+                (limits.speed_min_mps, limits.speed_max_mps), (self._frac, _fractions(513)), p,
+                psi, wind_mps, (*threats.guidance_hills, threats.hard_reach_m),
+                threats.guidance_soft, dummy_m, dummy_vel_mps, act, self._prm,
+            )  # fmt: skip
+            return GuidanceResult(heading, speed, case, unsafe)
         wind = None
         if wind_mps is not None:
             wind = nan_to_num(np.asarray(wind_mps, float).reshape(n, 2))
             if not np.count_nonzero(wind):  # (ndarray.any's wrapper costs ~1 us)
                 wind = None
-        act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         dt = self.dt_s
 
-        if response is not None and FUSED and kernels.enabled():  # all of the below in one call
-            heading, speed, case, unsafe = guidance_kernels.learned_guidance(
-                v, (*_model_arrays(response), response.brake_accel_mps2),
-                (limits.speed_min_mps, limits.speed_max_mps), (self._frac, _fractions(513)), p,
-                psi, wind, (*threats.guidance_hills, threats.hard_reach_m),
-                threats.guidance_soft, dummy_m, dummy_vel_mps, act, self._prm,
-            )  # fmt: skip
-            return GuidanceResult(heading, speed, case, unsafe)
         if response is not None and kernels.enabled():  # the three steps below in one call
             grid, v_lo, cand, case, desired, admissible, speed = self._learned_front(
                 p, psi, v, limits, response, dummy_m, dummy_vel_mps, threats, wind

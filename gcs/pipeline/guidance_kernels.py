@@ -1017,6 +1017,14 @@ def _learned_guidance(
     brake = np.empty(n)
     for s in range(n):  # brake_fraction * brake_accel_mps2
         brake[s] = prm[12] * brake_a[s]
+    if windy:  # CaseGuidance.__call__'s nan_to_num of the wind (in place: the wrapper's copy),
+        windy = False  # and still air where it is all 0
+        for s in range(n):
+            for k in range(2):
+                x = wind[s, k]
+                x = 0.0 if x != x else _nmin(_nmax(x, -_FMAX), _FMAX)
+                wind[s, k] = x
+                windy = windy or x != 0.0
     delta, lo, hi, spacing, _, _, v_lo, cand, case, desired, admissible, speed = _learned_front(
         v, tau_h, a_lat, tau_v, a_up, a_dn, brake, v_min, v_max, dt, cap, frac, p, psi, wind,
         windy, cy, sy, centre, axes, section, margin, soft[0], soft[1], soft[2], soft[3], g_th,
@@ -1095,13 +1103,14 @@ def learned_guidance(
     on the UAVs near a hill (``_near_hills``, ``commands`` of those UAVs, the flown paths'
     penetration as far as keep_safe reads it, kernels._hard_pen), :func:`keep_safe` and the
     unsafe UAVs' Case 1 at v_lo, :func:`learned_back`, and the inactive UAVs' NaN commands.
+    ``wind`` (S, 2) as the pipeline estimates it (NaN read as 0; all 0: still air, as None).
     ``model`` = (tau_h, a_lat, tau_v, a_up, a_dn, brake) (S,) each; ``fractions`` = (the
     candidate grid's (C,), the inverse table's); ``hills`` = guidance_hills + (reach (M1,));
     ``soft`` = guidance_soft; ``prm`` = (dt, max command, margin, G_TH, alpha, r_TH, K_V, K_r,
     horizon_s, max_horizon_s, sample_s, safety filter (1 / 0), brake_fraction). Returns the
     heading and speed commands (S,; NaN inactive), the cases and the unsafe flags."""
     n = p.shape[0]
-    wnd = np.zeros((n, 2)) if wind is None else _cf(wind)
+    wnd = np.zeros((n, 2)) if wind is None else np.array(wind, np.float64).reshape(n, 2)
     return _learned_guidance(  # type: ignore[no-any-return]
         _cf(v), tuple(_cf(x) for x in model), _cf(v_bounds[0]), _cf(v_bounds[1]), *fractions,
         _cf(p), _cf(psi), wnd, wind is not None, hills, soft, _cf(dummy_m), _cf(dummy_vel_mps),
