@@ -36,11 +36,13 @@ from gcs.pipeline.kernels import (
     _hard_pen,
     _lag1,
     _lag_error_rows,
-    _nmax,
-    _nmin,
     _sse_heading,
     _sse_speed,
 )  # fmt: skip
+
+# (re-exported: the ring's kernels import them from here)
+from gcs.pipeline.kernels import _nmax as _nmax
+from gcs.pipeline.kernels import _nmin as _nmin
 
 log = logging.getLogger(__name__)
 
@@ -1111,10 +1113,11 @@ def learned_guidance(
     heading and speed commands (S,; NaN inactive), the cases and the unsafe flags."""
     n = p.shape[0]
     wnd = np.zeros((n, 2)) if wind is None else np.array(wind, np.float64).reshape(n, 2)
+    tau_h, a_lat, tau_v, a_up, a_dn, brake = (_cf(x) for x in model)
     return _learned_guidance(  # type: ignore[no-any-return]
-        _cf(v), tuple(_cf(x) for x in model), _cf(v_bounds[0]), _cf(v_bounds[1]), *fractions,
-        _cf(p), _cf(psi), wnd, wind is not None, hills, soft, _cf(dummy_m), _cf(dummy_vel_mps),
-        np.ascontiguousarray(act, np.bool_), prm,
+        _cf(v), (tau_h, a_lat, tau_v, a_up, a_dn, brake), _cf(v_bounds[0]), _cf(v_bounds[1]),
+        *fractions, _cf(p), _cf(psi), wnd, wind is not None, hills, soft, _cf(dummy_m),
+        _cf(dummy_vel_mps), np.ascontiguousarray(act, np.bool_), prm,
     )  # fmt: skip
 
 
