@@ -56,6 +56,35 @@ def test_lag_error_for_matches_reference(cols: int) -> None:
     np.testing.assert_allclose(back[inside], change[inside], atol=1e-3)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_lag_error_rows_shared_bisection_is_each_query_alone(seed: int) -> None:
+    """kernels._lag_error_rows keeps a row's table ends and its last bisection's entries and
+    reads them again: bit for bit what each value's bisection alone gives (one column a call,
+    nothing shared), on sorted rows (the guidance's candidate grid, most sharing), random
+    ones, both signs, NaN and out-of-table values, a zero cap and NaN or zero parameters."""
+    from gcs.pipeline.response import _fractions
+
+    rng = np.random.default_rng(seed)
+    s, k = 8, 61
+    change = rng.normal(0.0, 0.6, (s, k))
+    change[:4] = np.sort(change[:4], axis=1)
+    change[1] = np.linspace(-0.8, 0.8, k)
+    change[4, :3] = np.nan, 9.0, -9.0
+    tau, up, down = rng.uniform(0.05, 5.0, s), rng.uniform(0.05, 0.5, s), rng.uniform(0.05, 0.5, s)
+    cap = rng.uniform(0.5, 3.0, s)
+    cap[5] = 0.0  # an all-zero table
+    tau[6], up[7] = np.nan, 0.0  # NaN and degenerate tables
+    frac = _fractions(513)
+    got = kernels._lag_error_rows(change, 3.0, tau, up, down, cap, frac)
+    alone = np.column_stack([
+        kernels._lag_error_rows(np.ascontiguousarray(change[:, j : j + 1]), 3.0, tau, up, down,
+                                cap, frac)[:, 0]
+        for j in range(k)
+    ])  # fmt: skip
+    assert np.array_equal(got, alone, equal_nan=True)
+    assert np.isfinite(got[:4]).all() and (got[1, :30] < 0.0).all()
+
+
 def test_response_update_matches_reference() -> None:
     """A learner fed the same telemetry learns the same grids with and without the kernels."""
     rng = np.random.default_rng(3)

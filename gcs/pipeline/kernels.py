@@ -136,12 +136,23 @@ def _lag_error_rows(
     """np.interp of |c| (S, K) in row s's table (errors frac * cap[s]), evaluated lazily: the
     bisection computes only the ~log2(len(frac)) table entries it looks at (numpy's
     ``arr_interp`` rules: below the table its first error, above its last, on an entry that
-    entry's error, NaN in NaN out)."""
+    entry's error, NaN in NaN out). An entry depends only on its index (per row and sign), so
+    the table's ends and the entries of the last bisection's path, by depth, are kept and
+    read again where the next one visits the same index (a row's bisections of nearby values
+    share their first levels: the same values, a fraction of the exponentials)."""
     n_s, n_k = c.shape
     n = frac.size
     out = np.empty((n_s, n_k))
+    depth = 1
+    while (1 << depth) < n:
+        depth += 1
+    path_i = np.empty((2, depth + 1), np.int64)  # per sign: the index visited at each depth
+    path_x = np.empty((2, depth + 1))  # ... and its entry
+    ends = np.empty((2, 2))  # per sign: the entries at 0 and n - 1
     for s in range(n_s):
         cp, ts, us, ds = cap[s], tau[s], up[s], down[s]
+        path_i[:, :] = -1
+        have_ends = np.zeros(2, np.bool_)
         for k in range(n_k):
             x0 = c[s, k]
             neg = not (x0 >= 0.0)
@@ -149,10 +160,14 @@ def _lag_error_rows(
             if x != x:
                 out[s, k] = x0
                 continue
+            g = 1 if neg else 0
             e_lo = frac[0] * cp
-            x_lo = _table_entry(e_lo, t, ts, us, ds, neg)
             e_hi = frac[n - 1] * cp
-            x_hi = _table_entry(e_hi, t, ts, us, ds, neg)
+            if not have_ends[g]:
+                ends[g, 0] = _table_entry(e_lo, t, ts, us, ds, neg)
+                ends[g, 1] = _table_entry(e_hi, t, ts, us, ds, neg)
+                have_ends[g] = True
+            x_lo, x_hi = ends[g, 0], ends[g, 1]
             if x < x_lo:
                 r = e_lo
             elif x > x_hi:
@@ -161,10 +176,17 @@ def _lag_error_rows(
                 r = e_hi
             else:
                 lo, hi = 0, n - 1  # table[lo] <= x < table[hi]
+                d = 0
                 while hi - lo > 1:
                     mid = (lo + hi) // 2
                     e_m = frac[mid] * cp
-                    x_m = _table_entry(e_m, t, ts, us, ds, neg)
+                    if path_i[g, d] == mid:
+                        x_m = path_x[g, d]
+                    else:
+                        x_m = _table_entry(e_m, t, ts, us, ds, neg)
+                        path_i[g, d] = mid
+                        path_x[g, d] = x_m
+                    d += 1
                     if x_m <= x:
                         lo, x_lo, e_lo = mid, x_m, e_m
                     else:
