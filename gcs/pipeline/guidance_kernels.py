@@ -36,6 +36,7 @@ from gcs.pipeline.kernels import (
     _hard_pen,
     _lag1,
     _lag_error_rows,
+    _near_rows,
     _sse_heading,
     _sse_speed,
 )  # fmt: skip
@@ -1037,24 +1038,17 @@ def _learned_guidance(
     if check and centre.shape[0]:  # CaseGuidance.hard_penetration and keep_safe
         near, horizon = _near_hills(p, v, tau_h, a_lat, True, wind, windy, centre, reach, margin,
                                     horizon_s, max_horizon_s)  # fmt: skip
-        rows = np.empty(n, np.int64)
-        n_r = 0
-        for s in range(n):
-            for m in range(near.shape[1]):
-                if near[s, m]:
-                    rows[n_r] = s
-                    n_r += 1
-                    break
+        rr = _near_rows(near)
+        n_r = rr.size
         if n_r:
             # the commands (CaseGuidance.commands) of the UAVs near a hill (each UAV's own)
-            rr = rows[:n_r]
             e_h, d_v = _commands(v[rr], speed[rr], delta[rr], tau_h[rr], a_lat[rr], tau_v[rr],
                                  a_up[rr], a_dn[rr], v_min[rr], v_max[rr], dt, cap,
                                  frac_inv)  # fmt: skip
             err_x = np.zeros((n, n_c + 1))  # (_hard_pen's layout: the ring's last column)
             err_v = np.zeros(n)
             for j in range(n_r):
-                s = rows[j]
+                s = rr[j]
                 err_x[s, :n_c] = e_h[j, :]
                 err_v[s] = (v[s] + d_v[j]) - v[s]
             # _path_penetration's samples: every sample_s over the learned horizon

@@ -863,6 +863,20 @@ def _pen_row(
 
 
 @_jit
+def _near_rows(near: BoolArray) -> NDArray[np.int64]:
+    """The rows of ``near`` (S, M) with any True, in order (np.flatnonzero(near.any(1)))."""
+    rows = np.empty(near.shape[0], np.int64)
+    n_r = 0
+    for s in range(near.shape[0]):
+        for m in range(near.shape[1]):
+            if near[s, m]:
+                rows[n_r] = s
+                n_r += 1
+                break
+    return rows[:n_r]
+
+
+@_jit
 def _hard_pen(
     p: FloatArray,
     psi: FloatArray,
@@ -890,14 +904,8 @@ def _hard_pen(
     n, n_m = near.shape
     n_c = err_x.shape[1] - 1
     out = np.full((n, n_c), -1.0)
-    rows = np.empty(n, np.int64)
-    n_r = 0
-    for s in range(n):
-        for m in range(n_m):
-            if near[s, m]:
-                rows[n_r] = s
-                n_r += 1
-                break
+    rows = _near_rows(near)
+    n_r = rows.size
     if n_r == 0:
         return out
     cols = np.empty(n_m, np.int64)
