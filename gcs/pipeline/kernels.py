@@ -32,6 +32,7 @@ from gcs.pipeline.anlse_kernels import bearing_jacobian_row
 log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 enabled = kernel_config.enabled
 use_kernels = kernel_config.use_kernels
 _jit = kernel_config.jit
@@ -135,12 +136,23 @@ def _lag_error_rows(
     """np.interp of |c| (S, K) in row s's table (errors frac * cap[s]), evaluated lazily: the
     bisection computes only the ~log2(len(frac)) table entries it looks at (numpy's
     ``arr_interp`` rules: below the table its first error, above its last, on an entry that
-    entry's error, NaN in NaN out)."""
+    entry's error, NaN in NaN out). An entry depends only on its index (per row and sign), so
+    the table's ends and the entries of the last bisection's path, by depth, are kept and
+    read again where the next one visits the same index (a row's bisections of nearby values
+    share their first levels: the same values, a fraction of the exponentials)."""
     n_s, n_k = c.shape
     n = frac.size
     out = np.empty((n_s, n_k))
+    depth = 1
+    while (1 << depth) < n:
+        depth += 1
+    path_i = np.empty((2, depth + 1), np.int64)  # per sign: the index visited at each depth
+    path_x = np.empty((2, depth + 1))  # ... and its entry
+    ends = np.empty((2, 2))  # per sign: the entries at 0 and n - 1
     for s in range(n_s):
         cp, ts, us, ds = cap[s], tau[s], up[s], down[s]
+        path_i[:, :] = -1
+        have_ends = np.zeros(2, np.bool_)
         for k in range(n_k):
             x0 = c[s, k]
             neg = not (x0 >= 0.0)
@@ -148,10 +160,14 @@ def _lag_error_rows(
             if x != x:
                 out[s, k] = x0
                 continue
+            g = 1 if neg else 0
             e_lo = frac[0] * cp
-            x_lo = _table_entry(e_lo, t, ts, us, ds, neg)
             e_hi = frac[n - 1] * cp
-            x_hi = _table_entry(e_hi, t, ts, us, ds, neg)
+            if not have_ends[g]:
+                ends[g, 0] = _table_entry(e_lo, t, ts, us, ds, neg)
+                ends[g, 1] = _table_entry(e_hi, t, ts, us, ds, neg)
+                have_ends[g] = True
+            x_lo, x_hi = ends[g, 0], ends[g, 1]
             if x < x_lo:
                 r = e_lo
             elif x > x_hi:
@@ -160,10 +176,17 @@ def _lag_error_rows(
                 r = e_hi
             else:
                 lo, hi = 0, n - 1  # table[lo] <= x < table[hi]
+                d = 0
                 while hi - lo > 1:
                     mid = (lo + hi) // 2
                     e_m = frac[mid] * cp
-                    x_m = _table_entry(e_m, t, ts, us, ds, neg)
+                    if path_i[g, d] == mid:
+                        x_m = path_x[g, d]
+                    else:
+                        x_m = _table_entry(e_m, t, ts, us, ds, neg)
+                        path_i[g, d] = mid
+                        path_x[g, d] = x_m
+                    d += 1
                     if x_m <= x:
                         lo, x_lo, e_lo = mid, x_m, e_m
                     else:
@@ -579,6 +602,22 @@ def warm_up() -> None:
 
 # ---- the guidance's flown-path safety check under the learned response ----------------------
 @_jit
+def _arange(start: float, stop: float, step: float) -> FloatArray:
+    """np.arange(start, stop, step) with numpy's own values: ceil((stop - start) / step)
+    samples, the second start + step, the i-th start + i ((start + step) - start)."""
+    n = int(math.ceil((stop - start) / step))
+    out = np.empty(max(n, 0))
+    if n > 0:
+        out[0] = start
+    if n > 1:
+        out[1] = start + step
+        d = out[1] - start
+        for i in range(2, n):
+            out[i] = start + i * d
+    return out
+
+
+@_jit
 def _sincos_small(f: float) -> tuple[float, float]:
     """(sin f, cos f) for |f| <= 0.3 by their Taylor series to f^13 / f^14 (truncation below
     1e-19): a few multiplications where the C library's sin and cos cost ~20 ns each."""
@@ -588,6 +627,22 @@ def _sincos_small(f: float) -> tuple[float, float]:
     c = 1.0 - f2 / 90.0 * (1.0 - f2 / 132.0 * (1.0 - f2 / 182.0))
     c = 1.0 - f2 / 2.0 * (1.0 - f2 / 12.0 * (1.0 - f2 / 30.0 * (1.0 - f2 / 56.0 * c)))
     return f * s, c
+
+
+@_jit
+def _nmin(a: float, b: float) -> float:
+    """np.minimum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a < b else b
+
+
+@_jit
+def _nmax(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN propagating)."""
+    if a != a or b != b:
+        return a + b
+    return a if a > b else b
 
 
 @_jit
@@ -611,6 +666,7 @@ def _learned_penetration(
     centre: FloatArray,
     axes: FloatArray,
     margin: float,
+    signs: bool,
 ) -> FloatArray:
     """max over the path samples and the given hills of the margin-grown F (S, C), for paths
     flown as :func:`gcs.pipeline.case_guidance.response_paths` flies them (midpoint rule,
@@ -622,19 +678,100 @@ def _learned_penetration(
     on the ramp the heading turns by the same angle every substep (a rotation), in the decay
     it is (psi + a) -+ e_s E_j with E_j geometric (exp(-h / tau) a substep), whose small
     angles' sin and cos are their series (:func:`_sincos_small`). Agrees with the numpy
-    reference to rounding (1e-14 in F; tests/test_kernels.py)."""
+    reference to rounding (1e-14 in F; tests/test_kernels.py). Each row is :func:`_pen_row`.
+
+    ``signs``: only as far as keep_safe reads it, a value < 0 for the clear candidates (the
+    largest F evaluated), the same values of every candidate of a UAV with none clear
+    (keep_safe takes the least there), and for the others of a UAV with a clear one a value
+    >= 0 (or NaN) as soon as their path meets a hill (the rest of it not flown: keep_safe
+    reads only its sign there). The same choice, at a fraction of the paths near a hill."""
     n_s, n_c = err_h.shape
+    out = np.empty((n_s, n_c))
+    step = np.empty(times.size * substeps)
+    for s in range(n_s):
+        args = (out, step, p, psi, v, (err_h, err_v), (tau_h, w, tau_v, a_up, a_dn), times, h)
+        hills = (substeps, wind, (cos_yaw, sin_yaw, centre, axes), margin)
+        if not (signs and _pen_row(s, True, *args, *hills)):
+            # every path in full (no clear candidate: keep_safe's least penetration needs all)
+            _pen_row(s, False, *args, *hills)
+    return out
+
+
+@_jit
+def _sincos_fast(f: float) -> tuple[float, float]:
+    """:func:`_sincos_small` (|f| <= 0.3) with its divisions by constants as
+    multiplications by their reciprocals: within a few ulp of it, in a fraction of the time
+    (its thirteen chained divisions were a third of a flown path's cost)."""
+    f2 = f * f
+    s = 1.0 - f2 * (1.0 / 110.0) * (1.0 - f2 * (1.0 / 156.0))
+    s = 1.0 - f2 * (1.0 / 6.0) * (
+        1.0 - f2 * (1.0 / 20.0) * (1.0 - f2 * (1.0 / 42.0) * (1.0 - f2 * (1.0 / 72.0) * s))
+    )
+    c = 1.0 - f2 * (1.0 / 90.0) * (1.0 - f2 * (1.0 / 132.0) * (1.0 - f2 * (1.0 / 182.0)))
+    c = 1.0 - f2 * (1.0 / 2.0) * (
+        1.0 - f2 * (1.0 / 12.0) * (1.0 - f2 * (1.0 / 30.0) * (1.0 - f2 * (1.0 / 56.0) * c))
+    )
+    return f * s, c
+
+
+# |F| at or below this in the hard check's fast pass: the candidate decided again with the
+# exact arithmetic (the fast paths' F are within ~1e-14 of the exact ones')
+_F_BAND = 1e-9
+
+
+@_jit
+def _pen_row(
+    s: int,
+    early: bool,
+    out: FloatArray,
+    step: FloatArray,
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err: tuple[FloatArray, FloatArray],
+    model: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    times: FloatArray,
+    h: float,
+    substeps: int,
+    wind: FloatArray,
+    hills: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    margin: float,
+) -> bool:
+    """Row ``s`` of :func:`_learned_penetration` into ``out`` (the paper's and the ring's hard
+    check share it); ``early``: each candidate's path flown only until it first meets
+    F >= 0 (or NaN), the value then that F, and a hill's F not evaluated again while the path
+    (at most its run: the lengths of its steps and the wind's drift) stays within half the
+    distance by which the last evaluated sample cleared the hill's grown section at the UAV's
+    height (F < 0 there by a margin far above rounding: a clear path's value is then the
+    largest F evaluated, < 0), first with the decay's sines and cosines by
+    :func:`_sincos_fast`, then, where a sample's |F| <= _F_BAND leaves it undecided, again with
+    the exact ones; a path whose every hill is skipped for the rest of it (the run at its end
+    within each hill's next evaluation) is not flown further, its value that of flying it to
+    the end. Returns whether any candidate stays clear. ``err`` = (err_h, err_v),
+    ``model`` and ``hills`` as :func:`_learned_penetration`'s."""
+    err_h, err_v = err
+    tau_h, w, tau_v, a_up, a_dn = model
+    cos_yaw, sin_yaw, centre, axes = hills
+    n_c = err_h.shape[1]
     n_m = centre.shape[0]
     n_j = times.size * substeps
-    out = np.empty((n_s, n_c))
-    step = np.empty(n_j)
-    for s in range(n_s):
-        tau, rate = tau_h[s], w[s]
-        q = math.exp(-h / tau)
-        for j in range(n_j):
-            mid = (j + 0.5) * h
-            step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
-        for c in range(n_c):
+    clear = False
+    tau, rate = tau_h[s], w[s]
+    q = math.exp(-h / tau)
+    for j in range(n_j):
+        mid = (j + 0.5) * h
+        step[j] = (v[s] + _lag1(err_v[s], mid, tau_v[s], a_up[s], a_dn[s])) * h
+    w_run = math.hypot(wind[s, 0], wind[s, 1]) * h  # the wind's drift a substep, at most
+    next_eval = np.empty(n_m)  # (early) the run at which each hill's F is evaluated again
+    run_end = 0.0  # (early) the run at the path's end, summed as the loop below sums it
+    for j in range(n_j):
+        run_end += abs(step[j]) * (1.0 + 1e-9) + w_run
+    for c in range(n_c):
+        for attempt in range(2):  # early: the fast pass, then (undecided) the exact
+            fast = early and attempt == 0
+            undecided = False
+            next_eval[:] = 0.0
+            run = 0.0
             e = err_h[s, c]
             a = abs(e)
             knee = rate * tau
@@ -668,19 +805,22 @@ def _learned_penetration(
                         left = left * q
                     f = sgn * left
                     if abs(f) <= 0.3:
-                        sf, cf = _sincos_small(f)
+                        sf, cf = _sincos_fast(f) if fast else _sincos_small(f)
                     else:
                         sf, cf = math.sin(f), math.cos(f)
                     cj = c_h * cf + s_h * sf
                     sj = s_h * cf - c_h * sf
                 x += step[j] * cj
                 y += step[j] * sj
+                run += abs(step[j]) * (1.0 + 1e-9) + w_run
                 if (j + 1) % substeps != 0:
                     continue
                 t = times[j // substeps]
                 px = x + p[s, 0] + wind[s, 0] * t
                 py = y + p[s, 1] + wind[s, 1] * t
                 for m in range(n_m):
+                    if early and run < next_eval[m]:
+                        continue  # still well clear of this hill
                     dx, dy, dz = px - centre[m, 0], py - centre[m, 1], p[s, 2] - centre[m, 2]
                     u = cos_yaw[m] * dx + sin_yaw[m] * dy
                     vv = -sin_yaw[m] * dx + cos_yaw[m] * dy
@@ -688,9 +828,111 @@ def _learned_penetration(
                     a1 = vv / (axes[m, 1] + margin)
                     a2 = dz / (axes[m, 2] + margin)
                     f = 1.0 - a0 * a0 - a1 * a1 - a2 * a2
+                    if fast and abs(f) <= _F_BAND:
+                        undecided = True  # too near the hill's edge for the fast path to tell
+                        break
                     if f > best or f != f:
                         best = f
-            out[s, c] = best
+                    if early and f < 0.0:
+                        # the section at this height: normalised radius r; the sample at rho > r
+                        # lies at least (rho - r) min(a, b) metres outside it
+                        r2 = 1.0 - a2 * a2
+                        if r2 < 0.0:
+                            next_eval[m] = np.inf  # above or below the grown hill: never in it
+                        else:
+                            rho = math.sqrt(a0 * a0 + a1 * a1)
+                            gap = 0.5 * (rho - math.sqrt(r2))
+                            if gap * (2.0 * math.sqrt(r2) + gap) > 1e-9 * (1.0 + rho * rho):
+                                near_ax = _nmin(axes[m, 0], axes[m, 1]) + margin
+                                next_eval[m] = run + gap * near_ax
+                if undecided or (early and not (best < 0.0)):
+                    break  # this path meets a hill: not clear, whatever the rest of it does
+                if early:
+                    far = True  # every hill's F skipped for the rest of the path: clear
+                    for m in range(n_m):
+                        if not (next_eval[m] > run_end):
+                            far = False
+                            break
+                    if far:
+                        break
+            if not undecided:
+                break
+        out[s, c] = best
+        clear = clear or best < 0.0
+    return clear
+
+
+@_jit
+def _near_rows(near: BoolArray) -> NDArray[np.int64]:
+    """The rows of ``near`` (S, M) with any True, in order (np.flatnonzero(near.any(1)))."""
+    rows = np.empty(near.shape[0], np.int64)
+    n_r = 0
+    for s in range(near.shape[0]):
+        for m in range(near.shape[1]):
+            if near[s, m]:
+                rows[n_r] = s
+                n_r += 1
+                break
+    return rows[:n_r]
+
+
+@_jit
+def _hard_pen(
+    p: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    err_x: FloatArray,
+    err_v: FloatArray,
+    tau_h: FloatArray,
+    a_lat: FloatArray,
+    tau_v: FloatArray,
+    a_up: FloatArray,
+    a_dn: FloatArray,
+    wind: FloatArray,
+    near: BoolArray,
+    times: FloatArray,
+    cos_yaw: FloatArray,
+    sin_yaw: FloatArray,
+    centre: FloatArray,
+    axes: FloatArray,
+    margin: float,
+) -> FloatArray:
+    """CaseGuidance._path_penetration's learned branch (:func:`learned_penetration`) on the
+    UAVs near a hill (rows of ``near`` (S, M1) with any), against the hills near any of them;
+    -1 (clear) for the others: (S, C) max margin-grown F of each candidate's flown path, as
+    far as keep_safe reads it (:func:`_learned_penetration`'s ``signs``)."""
+    n, n_m = near.shape
+    n_c = err_x.shape[1] - 1
+    out = np.full((n, n_c), -1.0)
+    rows = _near_rows(near)
+    n_r = rows.size
+    if n_r == 0:
+        return out
+    cols = np.empty(n_m, np.int64)
+    n_k = 0
+    for m in range(n_m):
+        for j in range(n_r):
+            if near[rows[j], m]:
+                cols[n_k] = m
+                n_k += 1
+                break
+    rows, cols = rows[:n_r], cols[:n_k]
+    err_h = np.empty((n_r, n_c))
+    w = np.empty(n_r)
+    wnd = np.zeros((n_r, 2))
+    for j in range(n_r):
+        s = rows[j]
+        err_h[j, :] = err_x[s, :n_c]
+        w[j] = a_lat[s] / _nmax(v[s], 1.0)  # ResponseModel.turn_rate_radps
+        if wind.shape[0]:
+            wnd[j, 0], wnd[j, 1] = wind[s, 0], wind[s, 1]
+    pen = _learned_penetration(
+        p[rows], psi[rows], v[rows], err_h, err_v[rows], tau_h[rows], w, tau_v[rows],
+        a_up[rows], a_dn[rows], times, times[0] / 2, 2, wnd, cos_yaw[cols], sin_yaw[cols],
+        centre[cols], axes[cols], margin, True,
+    )  # fmt: skip
+    for j in range(n_r):
+        out[rows[j], :] = pen[j, :]
     return out
 
 
@@ -720,4 +962,5 @@ def learned_penetration(
         c(p, np.float64), c(psi, np.float64), c(v, np.float64), c(err_h, np.float64),
         c(err_v, np.float64), tau_h, w, tau_v, a_up, a_dn, c(times, np.float64),
         float(times[0]) / substeps, int(substeps), wnd, cy, sy, centre, axes, float(margin_m),
+        False,
     )  # fmt: skip
