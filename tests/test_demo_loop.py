@@ -167,3 +167,31 @@ def test_demo_with_real_clocks_matches_offline_and_scores_again(tmp_path: Path) 
     assert again["asd_m"] == pytest.approx(row["asd_m"])
     assert again["pttr"] == pytest.approx(row["pttr"])
     assert again["complete_share"] == pytest.approx(summary["complete_share"])
+
+
+def test_demo_warms_every_kernel_module_before_the_daemon_starts() -> None:
+    """The daemon loads the pipeline's kernels before it reports its port; on a cold numba
+    cache (a fresh install) that compile took 76 s of one core here, past the demo's old 30 s
+    wait. ``warm_kernels`` fills the cache first (every module the daemon's pipeline and the
+    ring warm), says so, and leaves each module warm in this process."""
+    import io
+
+    from gcs.kernel_config import enabled
+    from gcs.pipeline import (
+        fusion_kernels,
+        guidance_kernels,
+        kernels,
+        response_kernels,
+        ring_kernels,
+    )
+    from gcs.tools.demo import PORT_WAIT_S, warm_kernels
+
+    buf = io.StringIO()
+    dt = warm_kernels(buf)
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("loading the pipeline's compiled kernels"), lines
+    assert lines[1] == f"kernels ready in {dt:.1f} s", lines
+    modules = (kernels, fusion_kernels, guidance_kernels, response_kernels, ring_kernels)
+    if enabled():
+        assert all(m._WARM for m in modules), [m.__name__ for m in modules if not m._WARM]
+    assert PORT_WAIT_S >= 60.0  # a loaded 2-core machine's cached load has taken over 10 s

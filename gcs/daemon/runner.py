@@ -78,6 +78,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -225,7 +226,13 @@ class Daemon:
         self.setpoints = SetpointSender(
             link, config.resend_s, config.max_tries, autopilot_of=self._autopilot_of
         )
+        t_kernels = time.perf_counter()
+        log.info(
+            "loading the pipeline's compiled kernels (the first start after an install "
+            "compiles them: a minute or two on 2 cores)"
+        )
         self.pipeline = Pipeline(mission)
+        log.info("pipeline ready in %.1f s", time.perf_counter() - t_kernels)
         self.log = GcsLog(mission, self.out_dir, chunk_rows=config.log_every_steps)
         # what is wrong now, said once when it starts and once when it ends (gcs.daemon.problems)
         self.problems = Problems(log)

@@ -50,6 +50,41 @@ DEFAULT_SPEEDUP = 50.0
 DEFAULT_SEED = 1  # the seed of the README's picture
 
 
+PORT_WAIT_S = 120.0
+"""How long the demo waits for the daemon's ``listening`` line (s). The daemon loads the
+pipeline's compiled kernels before it listens: 1-3 s from numba's disk cache, which
+:func:`warm_kernels` has filled before the daemon starts (on a 2-core machine under load the
+load alone has taken over 10 s)."""
+
+
+def warm_kernels(out: IO[str]) -> float:
+    """Compile (the first run after an install or a code change: about 75 s of one core) or
+    load (about 2 s) the pipeline's numba kernels in this process, so that they are in numba's
+    disk cache before the daemon starts and its start stays well inside :data:`PORT_WAIT_S`.
+    Says what it does on ``out`` (before and after: a cold start is long); returns the seconds
+    it took."""
+    from gcs.pipeline import (
+        fusion_kernels,
+        guidance_kernels,
+        kernels,
+        response_kernels,
+        ring_kernels,
+    )
+
+    print(
+        "loading the pipeline's compiled kernels (the first run after an install compiles "
+        "them: a minute or two)",
+        file=out,
+        flush=True,
+    )
+    t0 = time.monotonic()
+    for module in (kernels, fusion_kernels, guidance_kernels, response_kernels, ring_kernels):
+        module.warm_up()
+    dt = time.monotonic() - t0
+    print(f"kernels ready in {dt:.1f} s", file=out, flush=True)
+    return dt
+
+
 class DemoError(RuntimeError):
     """A child failed or timed out (the message says which and shows its log's tail)."""
 
@@ -255,6 +290,7 @@ def run_demo(
         if timeout_s is not None
         else 60.0 + 3.0 * dur / (speedup if speedup > 0 else 200.0)
     )
+    warm_kernels(out)
     children: list[Child] = []
     t_start = time.monotonic()
     try:
@@ -264,8 +300,8 @@ def run_demo(
         while daemon.listening is None:
             if not daemon.alive():
                 raise _fail(daemon, "exited before listening")
-            if time.monotonic() - t_start > 30.0:
-                raise _fail(daemon, "did not report its port within 30 s")
+            if time.monotonic() - t_start > PORT_WAIT_S:
+                raise _fail(daemon, f"did not report its port within {PORT_WAIT_S:.0f} s")
             time.sleep(0.02)
         port = daemon.listening.rsplit(":", 1)[1]
         sim_argv = [
