@@ -294,17 +294,8 @@ class SequentialAssociator:
         )  # fmt: skip
         if status:
             return None
-        return AssociationResult(
-            AssociatedBearings(
-                out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
-            ),
-            out[..., 7].astype(np.int64),
-            rows,
-            assigned,
-            expected,
-            n_det,
-            n_unassoc,
-            {"malformed": n_bad},
+        return SequentialAssociator._packed_result(
+            out, mask, rows, assigned, expected, n_det, n_unassoc, {"malformed": n_bad}
         )
 
     def _costs(
@@ -472,6 +463,23 @@ class SequentialAssociator:
             out, mask = fusion_kernels.association_pack(n_tgt, tgt, det, rows)
         else:
             out, mask = SequentialAssociator._pack_reference(n_tgt, tgt, det, rows)
+        return SequentialAssociator._packed_result(
+            out, mask, rows, assigned, expected, n_det, n_unassoc, dropped
+        )
+
+    @staticmethod
+    def _packed_result(
+        out: FloatArray,
+        mask: NDArray[np.bool_],
+        rows: FloatArray,
+        assigned: IntArray,
+        expected: FloatArray,
+        n_det: int,
+        n_unassoc: int,
+        dropped: dict[str, int],
+    ) -> AssociationResult:
+        """The result whose fields are views of the packed (N, J, 8) ``out`` (sensor ENU m,
+        azimuth, elevation, their sigmas (rad), the UAV) and its ``mask`` (N, J); both paths'."""
         return AssociationResult(
             AssociatedBearings(
                 out[..., :3], out[..., 3], out[..., 4], out[..., 5], out[..., 6], mask
