@@ -172,8 +172,8 @@ def test_demo_with_real_clocks_matches_offline_and_scores_again(tmp_path: Path) 
 def test_demo_warms_every_kernel_module_before_the_daemon_starts() -> None:
     """The daemon loads the pipeline's kernels before it reports its port; on a cold numba
     cache (a fresh install) that compile took 76 s of one core here, past the demo's old 30 s
-    wait. ``warm_kernels`` fills the cache first (every module the daemon's pipeline and the
-    ring warm), says so, and leaves each module warm in this process."""
+    wait. ``warm_kernels`` fills the cache first (it builds the daemon's pipeline, which warms
+    every module its stages and the ring use), says so, and leaves each module warm here."""
     import io
 
     from gcs.kernel_config import enabled
@@ -187,7 +187,7 @@ def test_demo_warms_every_kernel_module_before_the_daemon_starts() -> None:
     from gcs.tools.demo import PORT_WAIT_S, warm_kernels
 
     buf = io.StringIO()
-    dt = warm_kernels(buf)
+    dt = warm_kernels(load_mission(MISSION), buf)  # paper-4uav flies the ring (the default)
     lines = buf.getvalue().splitlines()
     assert lines[0].startswith("loading the pipeline's compiled kernels"), lines
     assert lines[1] == f"kernels ready in {dt:.1f} s", lines

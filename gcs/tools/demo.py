@@ -42,6 +42,7 @@ import numpy as np
 
 from gcs.cli_types import output_dir
 from gcs.daemon.stdout_lines import Listening, Progress, parse_line
+from gcs.mission import Mission
 from gcs.tools.scoring import assemble_runlog, demo_metrics
 
 log = logging.getLogger(__name__)
@@ -57,19 +58,14 @@ pipeline's compiled kernels before it listens: 1-3 s from numba's disk cache, wh
 load alone has taken over 10 s)."""
 
 
-def warm_kernels(out: IO[str]) -> float:
+def warm_kernels(mission: Mission, out: IO[str]) -> float:
     """Compile (the first run after an install or a code change: about 75 s of one core) or
-    load (about 2 s) the pipeline's numba kernels in this process, so that they are in numba's
-    disk cache before the daemon starts and its start stays well inside :data:`PORT_WAIT_S`.
-    Says what it does on ``out`` (before and after: a cold start is long); returns the seconds
-    it took."""
-    from gcs.pipeline import (
-        fusion_kernels,
-        guidance_kernels,
-        kernels,
-        response_kernels,
-        ring_kernels,
-    )
+    load (about 2 s) the numba kernels of ``mission``'s pipeline in this process, by building
+    the same :class:`~gcs.pipeline.pipeline.Pipeline` the daemon builds, so that they are in
+    numba's disk cache before the daemon starts and its start stays well inside
+    :data:`PORT_WAIT_S`. Says what it does on ``out`` (before and after: a cold start is long);
+    returns the seconds it took."""
+    from gcs.pipeline.pipeline import Pipeline
 
     print(
         "loading the pipeline's compiled kernels (the first run after an install compiles "
@@ -78,8 +74,7 @@ def warm_kernels(out: IO[str]) -> float:
         flush=True,
     )
     t0 = time.monotonic()
-    for module in (kernels, fusion_kernels, guidance_kernels, response_kernels, ring_kernels):
-        module.warm_up()
+    Pipeline(mission)
     dt = time.monotonic() - t0
     print(f"kernels ready in {dt:.1f} s", file=out, flush=True)
     return dt
@@ -290,7 +285,7 @@ def run_demo(
         if timeout_s is not None
         else 60.0 + 3.0 * dur / (speedup if speedup > 0 else 200.0)
     )
-    warm_kernels(out)
+    warm_kernels(mission, out)
     children: list[Child] = []
     t_start = time.monotonic()
     try:
