@@ -325,7 +325,9 @@ def test_cpu_option_pins_the_daemon(tmp_path: Path) -> None:
         assert isinstance(parse_line(proc.stdout.readline()), Listening)
         assert os.sched_getaffinity(proc.pid) == {cpu}
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=2.0) == 0
+        # the exit's speed is test_sigterm_exits_zero_within_2s's to judge; pinned to one CPU
+        # that other processes share, the clean exit can take longer than 2 s of wall time
+        assert proc.wait(timeout=30.0) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
