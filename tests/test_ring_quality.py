@@ -15,7 +15,13 @@ from gcs.mission_file import load_mission
 from gcs.pipeline.case_guidance import UavLimits
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner, ResponseModel
-from gcs.pipeline.ring_guidance import RingGuidance, _Ctx, capped_turn_rate, fast_turn_rate
+from gcs.pipeline.ring_guidance import (
+    FloatArray,
+    RingGuidance,
+    _Ctx,
+    capped_turn_rate,
+    fast_turn_rate,
+)
 from gcs.threats import ThreatMap
 from gcs.tools.closed_loop import run_closed_loop, with_alpha
 
@@ -319,3 +325,73 @@ def test_the_phase_fit_weighs_a_far_follower_less() -> None:
         np.testing.assert_allclose(far_gap, 90.0, atol=1e-9)
     np.testing.assert_allclose(off[0.0], 35.0, atol=1e-9)
     assert off[500.0] < 10.0, off
+
+
+def _squeeze_case(threats: ThreatMap) -> tuple[RingGuidance, _Ctx, FloatArray, FloatArray]:
+    """A stopped target at the origin with K = 3 followers on a rigid ring at phase 0 (slots at
+    0, 120, 240 deg), G_TH 0.9 (alpha 0.8); the stage with ``squeeze_min`` 0.7 and the phase
+    candidates (phase 0 plus every shift of its grid)."""
+    stage = RingGuidance(g_th=0.9, squeeze_min=0.7)
+    ctx = replace(_ctx(0.0, 3), threats=threats)
+    phase = stage._shifts[None, :].copy()
+    return stage, ctx, phase, ctx.slot_ang.copy()
+
+
+def _clear_phases(stage: RingGuidance, ctx: _Ctx, ang: FloatArray, phase: FloatArray) -> int:
+    """How many candidate phases put every slot of offsets ``ang`` (1, K) below G_TH."""
+    th = phase[0][:, None] + ang[0][None, :]  # (C, K)
+    pts = 500.0 * np.stack([np.cos(th), np.sin(th)], -1)
+    g = ctx.threats.soft_g(pts.reshape(-1, 2)).reshape(th.shape)
+    return int(np.sum(np.all(g < stage.g_th, axis=1)))
+
+
+def test_squeezed_slots_clear_an_air_defence_the_rigid_ring_cannot() -> None:
+    """``squeeze_min``: an air defence 1.43 km north of a target (intensity 1.4, sigma 1.5 km:
+    the large-12uav alpha 0.8 passage of sam-09) puts about 155 deg of the 500 m ring above
+    G_TH = 0.9, so three followers 120 deg apart (240 deg) cannot all be clear at any phase.
+    The squeezed formation keeps two gaps of f 120 deg (f < 1, one gap widened) and has a phase
+    with every slot clear; with nothing near, the rigid ring itself (f = 1) comes back."""
+    slot = np.array([[0, 1, 2]], np.int64)
+    z = np.zeros(1)
+    sam = SoftThreat("sam", (0.0, 1430.0), np.diag([1500.0**2, 1500.0**2]), 1.4)
+    stage, ctx, phase, rigid = _squeeze_case(ThreatMap.build((), (sam,)))
+    extra = np.zeros(phase.shape)
+    assert _clear_phases(stage, ctx, rigid, phase) == 0
+    ang = stage._squeezed_slots(ctx, slot, 3, phase, z, extra, rigid)
+    gaps = np.sort(np.rad2deg(np.diff(np.sort(np.mod(ang[0], 2.0 * np.pi)))))
+    gaps = np.sort(np.r_[gaps, 360.0 - gaps.sum()])
+    np.testing.assert_allclose(gaps[0], gaps[1], atol=1e-9)  # the squeezed run: equal gaps
+    assert 0.7 * 120.0 - 1e-9 <= gaps[0] < 120.0 - 1e-9
+    assert _clear_phases(stage, ctx, ang, phase) > 0
+    stage, ctx, phase, rigid = _squeeze_case(ThreatMap.build((), ()))
+    ang = stage._squeezed_slots(ctx, slot, 3, phase, z, extra, rigid)
+    np.testing.assert_allclose(np.mod(ang - rigid, 2.0 * np.pi), 0.0, atol=1e-9)
+
+
+def test_the_squeeze_is_off_by_default_and_sends_the_plan_to_numpy() -> None:
+    """The default ring does not squeeze (``squeeze_min`` 1: the compiled plan, unchanged); with
+    it on the plan is numpy's (``_plan_group``, where the squeeze is), as for ``hill_contour``."""
+    assert RingGuidance().squeeze_min >= 1.0
+    m = load_mission(LARGE, include_truth=True)
+    m = with_alpha(replace(m, params=replace(m.params, guidance="ring")), 0.8)
+    calls = {}
+    for sq in (1.0, 0.7):
+        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
+        assert isinstance(pipe.stage, RingGuidance)
+        stage = replace(pipe.stage, squeeze_min=sq)
+        n = [0]
+        orig = stage._plan_group
+
+        def counted(*a: object, _o: object = orig, _n: list[int] = n) -> None:
+            _n[0] += 1
+            _o(*a)  # type: ignore[operator]
+
+        object.__setattr__(stage, "_plan_group", counted)
+        pipe.stage = stage
+        run_closed_loop(m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=3, pipeline=pipe)
+        calls[sq] = n[0]
+    from gcs.pipeline import ring_kernels
+
+    if ring_kernels.enabled():
+        assert calls[1.0] == 0, calls
+    assert calls[0.7] > 0, calls

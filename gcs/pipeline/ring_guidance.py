@@ -36,6 +36,10 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    none a structural win), act while a fast target's own predicted path meets a hill:
    ``route_ahead_m`` (the ring centred ahead of it), ``route_stretch_m`` (slots ahead of it
    moved forward) and ``route_bunch_deg`` (its followers' spacing, so they pass on one side).
+   ``squeeze_min`` (off, numpy's path only; measured in README.md, no win): about a target
+   with K > 2 followers and no hill near, the formation's spacing may be squeezed (one gap
+   widened) where an air defence's G_TH region leaves less of the ring clear than the rigid
+   spacing spans (three followers at alpha 0.8 beside an air defence 1.4 km off).
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
@@ -199,6 +203,14 @@ class RingGuidance:
     # slot ahead of the target, back for one behind (the ring stretched; 0: off; numpy's only)
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
+    squeeze_min: float = 1.0  # near a hazard the slots' spacing may be squeezed to this fraction
+    # of eq. 34's (one gap widened), where the rigid ring cannot keep every slot out of G >= G_TH
+    # or a hill (1: off; numpy's path only): see _squeezed_slots
+    squeeze_steps: int = 7  # the squeeze factors tried, evenly over [squeeze_min, 1]
+    squeeze_weight: float = 1000.0  # cost per rad of the squeezed formation's own AASD deviation
+    squeeze_hills: bool = False  # squeeze about a target near a hill too (the crossings)
+    squeeze_move_weight: float = 300.0  # ... and per rad its slots lie farther from their
+    # followers' bearings than the rigid ring's (the largest of them; negative where nearer)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -260,7 +272,12 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if ring_kernels.enabled() and not self.hill_contour and not self._route_shaping:
+        if (
+            ring_kernels.enabled()
+            and not self.hill_contour
+            and not self._route_shaping
+            and self.squeeze_min >= 1.0
+        ):
             # the set-up below and every group's _plan_group in one compiled call
             # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
             tau, wt, route_tau, prm, _ = self._plan_args
@@ -414,14 +431,23 @@ class RingGuidance:
         if not hazard:  # nothing to avoid near any of these targets: no shift to look for
             sh = sh[:1]
         shift_c = np.broadcast_to(sh[None, :], (n_g, sh.size))
+        # the shifts' own costs: size, flying time, continuity with the last step's phase
+        extra = np.broadcast_to(3.0 * np.abs(sh)[None, :], shift_c.shape).copy()
+        if self.shift_time_weight > 0.0:
+            extra += self._shift_time_cost(ctx, sh)
+        cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
+        extra += np.where(has_prev[:, None], 2.0 * nan_to_num(cont), 0.0)
+        if hazard and k > 2 and self.squeeze_min < 1.0 and not bunch.any():
+            rel_f = pm[uav] - tgt_m[group][:, None, :]
+            beta = np.arctan2(rel_f[..., 1], rel_f[..., 0])  # (G, K) in the slots' order
+            slot_ang = self._squeezed_slots(
+                ctx, slot, k, phase0[:, None] + shift_c, w0, extra, beta
+            )
+            ctx = replace(ctx, slot_ang=slot_ang)
         score = self._score(
             ctx, phase0[:, None] + shift_c, np.broadcast_to(w0[:, None], shift_c.shape)
         )
-        score += 3.0 * np.abs(sh)[None, :]
-        if self.shift_time_weight > 0.0:
-            score += self._shift_time_cost(ctx, sh)
-        cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
-        score += np.where(has_prev[:, None], 2.0 * nan_to_num(cont), 0.0)
+        score += extra
         phi = wrap_pi(phase0 + sh[np.argmin(score, axis=1)])
         w_speed = np.hypot(tgt_w[group, 0], tgt_w[group, 1])[:, None]
         fast = (w_speed >= v_min + self.speed_margin_mps + 1.0) & (w_speed <= v_max - 5.0)
@@ -463,6 +489,82 @@ class RingGuidance:
         err_m[uav] = err
         slot_speed[uav] = spd
         _ = v
+
+    def _squeezed_slots(
+        self,
+        ctx: _Ctx,
+        slot: IntArray,
+        k: int,
+        phase: FloatArray,
+        w0: FloatArray,
+        extra: FloatArray,
+        beta: FloatArray,
+    ) -> FloatArray:
+        """``squeeze_min``: the slot offsets (G, K) of the formation whose spacing is eq. 34's
+        dpsi times a factor f in [``squeeze_min``, 1] (``squeeze_steps`` of them), the K - 1
+        gaps of one run of consecutive slots squeezed about its middle and the gap left
+        widened (for K > 2 each of the K runs is tried; for K = 2 the one 90 deg gap), scored
+        as the rigid ring's shifts are (``phase`` (G, C) the candidate phases at rotation
+        ``w0`` (G,), ``extra`` (G, C) the shifts' own costs) plus ``squeeze_weight`` times the
+        squeezed formation's own AASD deviation, plus ``squeeze_move_weight`` times how much
+        farther (rad, the largest over the followers) its slots lie from their followers'
+        bearings ``beta`` (G, K) than the rigid ring's at the same phase (so a squeeze once
+        flown is kept and one run is not swapped for another from step to step). Where an air
+        defence blocks more of the ring than its spacing leaves (large-12uav alpha 0.8: G_TH
+        0.9 covers about 155 deg of the ring of a target 1.4 km from sam-09, and three
+        followers at 120 deg span 240 deg) the rigid ring keeps one slot inside G_TH, and the
+        soft filter pushes that follower across the ring onto another's bearing (AASD 1.2-1.4
+        rad for a minute); squeezed, every slot can be clear and the deviation is the
+        squeeze's (0.56 rad at f = 0.8, K = 3). f = 1 is the rigid ring itself, so where it is
+        clear nothing changes. Only for K > 2 (two followers need 90 deg of clear ring)."""
+        n_g = phase.shape[0]
+        dpsi = ring_spacing(k)
+        fs = np.linspace(self.squeeze_min, 1.0, max(int(self.squeeze_steps), 2))  # (F,)
+        runs = np.arange(k if k > 2 else 1)  # (J,) the first slot of the squeezed run
+        rel = (slot[:, None, None, :] - runs[None, None, :, None]) % k  # (G, 1, J, K)
+        ang = (
+            (runs * dpsi)[None, None, :, None]
+            + ((k - 1) * dpsi * (1.0 - fs) / 2.0)[None, :, None, None]
+            + rel * (dpsi * fs)[None, :, None, None]
+        )  # (G, F, J, K)
+        n_fj = fs.size * runs.size
+        # the squeezed formation's own deviation: K - 1 gaps of f dpsi, one of 2 pi - (K-1) f dpsi
+        if k == 2:
+            dev = 0.5 * np.pi * (1.0 - fs)
+        else:
+            dev = 2.0 * (k - 1) * dpsi * (1.0 - fs) / k
+        rep = n_fj
+
+        def x(a: FloatArray) -> FloatArray:
+            return np.repeat(a, rep, axis=0)
+
+        gap = None if ctx.hill_gap_m is None else x(ctx.hill_gap_m)
+        ctx_x = _Ctx(
+            x(ctx.tgt_m), x(ctx.tgt_w), x(ctx.z_f), x(ctx.v_min), x(ctx.v_max),
+            np.ascontiguousarray(ang.reshape(n_g * n_fj, k)), ctx.threats, gap,
+        )  # fmt: skip
+        ph = x(phase)
+        sc = self._score(ctx_x, ph, np.broadcast_to(x(w0)[:, None], ph.shape))
+        sc = sc.reshape(n_g, fs.size, runs.size, -1) + extra[:, None, None, :]
+        sc += self.squeeze_weight * dev[None, :, None, None]
+        if self.squeeze_move_weight != 0.0:
+            # (G, F, J, C, K) each slot's angle from its follower, against the rigid ring's
+            off = np.abs(wrap_pi(phase[:, None, None, :, None] + ang[:, :, :, None, :]
+                                 - beta[:, None, None, None, :]))  # fmt: skip
+            rigid = np.abs(wrap_pi(phase[:, :, None] + (slot * dpsi)[:, None, :]
+                                   - beta[:, None, :]))  # fmt: skip
+            sc += self.squeeze_move_weight * (off.max(axis=-1) - rigid.max(axis=-1)[:, None, None])
+        if not self.squeeze_hills and ctx.threats.n_hard:
+            # near a hill (within the look-ahead's reach) the ring stays rigid: squeezed in a
+            # crossing, the followers bunched on one side (large-12uav alpha 1, hill-02 after
+            # 1140 s: AASD of that target 0.24 -> 0.30)
+            speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
+            reach = self.standoff_m + speed_w * self.lookahead_s[-1] + 1.0
+            hill = self._near_hills(ctx, reach).any(axis=1)  # (G,)
+            sc[:, :-1] += np.where(hill, np.inf, 0.0)[:, None, None, None]
+        best = np.argmin(sc.reshape(n_g, -1), axis=1) // phase.shape[1]  # (G,) flat (f, j)
+        out: FloatArray = ang.reshape(n_g, n_fj, k)[np.arange(n_g), best]
+        return out
 
     def _rate_grid(self, lim: UavLimits) -> FloatArray:
         """The ring rotation rates (W,) rad/s: ``n_rates`` over [-rate_max, rate_max], rate_max
