@@ -286,8 +286,11 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
 
 @pytest.mark.parametrize(
     "variant",
-    ["as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight"],
-)
+    [
+        "as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight",
+        "phase lead",
+    ],
+)  # fmt: skip
 def test_ring_stage_matches_reference(
     recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
 ) -> None:
@@ -306,6 +309,8 @@ def test_ring_stage_matches_reference(
             stage = replace(stage, fast_turn_check=False)
         elif variant == "phase weight":
             stage = replace(stage, phase_weight_m=500.0)
+        elif variant == "phase lead":  # (numpy's planning: the fused kernel is off)
+            stage = replace(stage, phase_lead_m=100.0)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)
@@ -314,6 +319,51 @@ def test_ring_stage_matches_reference(
         _same(ref.speed_mps, got.speed_mps, 1e-12)
         cases |= set(ref.case.tolist())
     assert {3, 4} <= cases and cases & {1, 2}  # approaching, on station, and a filter acting
+
+
+def test_phase_lead_plans_on_numpys_path_and_the_defaults_on_the_fused_kernel(
+    recorded: list[tuple[RingGuidance, GuidanceInput]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``phase_lead_m`` (numpy's planning only) sends the step past the fused planning kernel
+    (ring_kernels.mid_plan), so the option acts when set; at the defaults the kernel plans."""
+    stage, inp = recorded[-1]
+    calls: list[int] = []
+    original = ring_kernels.mid_plan
+
+    def counted(*args: Any) -> Any:
+        calls.append(1)
+        return original(*args)
+
+    monkeypatch.setattr(ring_kernels, "mid_plan", counted)
+    stage(inp)
+    assert calls == [1]
+    replace(stage, phase_lead_m=100.0)(inp)
+    assert calls == [1]
+
+
+def test_phase_lead_once_keeps_a_formed_flag_in_a_fourth_memory_column(
+    recorded: list[tuple[RingGuidance, GuidanceInput]],
+) -> None:
+    """``phase_lead_once``: the stage keeps a fourth memory column, 1 once a target's followers
+    were all within R_sf + r_TH of it at once (the weighting then off for good), NaN before;
+    a pipeline's three-column memory is widened, its columns kept."""
+    stage, inp = recorded[-1]
+    once = replace(stage, phase_lead_m=100.0, phase_lead_once=True)
+    assert once.memory_width == 4 and stage.memory_width == 3
+    out = once(inp)
+    assert out.memory.shape == (inp.memory.shape[0], 4)
+    p = inp.position_m[:, :2]
+    for n in range(out.memory.shape[0]):
+        fol = np.flatnonzero(inp.assignment == n)
+        d = np.hypot(*(p[fol] - inp.target_position_m[n, :2]).T)
+        formed = bool(np.all(d < stage.standoff_m + stage.r_th_m - 150.0))  # (mid-step moves)
+        if formed:
+            assert out.memory[n, 3] == 1.0
+        if np.any(d > stage.standoff_m + stage.r_th_m + 150.0):
+            assert np.isnan(out.memory[n, 3])
+    assert np.any(out.memory[:, 3] == 1.0)  # step 235: on station
+    again = once(replace(inp, memory=out.memory))  # formed stays formed
+    assert np.all(again.memory[out.memory[:, 3] == 1.0, 3] == 1.0)
 
 
 _ASSIGN = ([0, 0, 0, 1], [0, 1, 1, 2], [2, 0, 2, -1], [1, 1, 1, 1], [0, 2, 1, 0])

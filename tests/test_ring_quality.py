@@ -319,3 +319,40 @@ def test_the_phase_fit_weighs_a_far_follower_less() -> None:
         np.testing.assert_allclose(far_gap, 90.0, atol=1e-9)
     np.testing.assert_allclose(off[0.0], 35.0, atol=1e-9)
     assert off[500.0] < 10.0, off
+
+
+def test_the_phase_fit_lets_an_incoming_follower_set_the_phase() -> None:
+    """``phase_lead_m``: the case of ``phase_weight_m``'s test the other way round. Two
+    followers of a target at the origin, one on the ring (500 m, 100 deg) and one 4 km out
+    (80 deg). Equal weights put each slot 35 deg from its follower; with the incoming one
+    weighing 1 + (4000 - 800) / 100 = 33 its slot is within 2 deg of its own bearing (it flies
+    straight in) and the arrived one's is 90 deg round from it, on the side it already is (it
+    flies 68 deg round the ring, at R_sf, so the spacing holds while the other comes in)."""
+    assert RingGuidance().phase_lead_m == 0.0
+    b = np.deg2rad([100.0, 80.0])
+    pm = (np.array([500.0, 4000.0])[:, None] * np.column_stack([np.cos(b), np.sin(b)]))[None]
+    uav = np.array([[0, 1]], np.int64)
+    nan = np.full(1, np.nan)
+    off = {}
+    for lead in (0.0, 100.0):
+        stage = RingGuidance(phase_lead_m=lead)
+        uav_o, phase0, _, slot = stage._phase_fit(pm, np.zeros((1, 2)), uav, nan, nan, 2)
+        far = int(np.flatnonzero(uav_o[0] == 1)[0])
+        ang = phase0[0] + slot[0] * (np.pi / 2.0)
+        off[lead] = float(np.rad2deg(abs(np.angle(np.exp(1j * (ang[far] - b[1]))))))
+        gap = np.rad2deg(np.angle(np.exp(1j * (ang[1 - far] - ang[far]))))
+        np.testing.assert_allclose(gap, 90.0, atol=1e-9)  # the arrived one CCW of it
+    np.testing.assert_allclose(off[0.0], 35.0, atol=1e-9)
+    assert off[100.0] < 2.0, off
+    # a follower within phase_lead_from_m weighs 1: two near followers fit as without it
+    pm_near = (np.array([500.0, 700.0])[:, None] * np.column_stack([np.cos(b), np.sin(b)]))[None]
+    ref = RingGuidance()._phase_fit(pm_near, np.zeros((1, 2)), uav, nan, nan, 2)
+    got = RingGuidance(phase_lead_m=100.0)._phase_fit(pm_near, np.zeros((1, 2)), uav, nan, nan, 2)
+    for r_, g_ in zip(ref, got, strict=True):
+        np.testing.assert_allclose(g_, r_, atol=1e-12)
+    # phase_lead_once: a target already formed (lead False) fits as without the option
+    once = RingGuidance(phase_lead_m=100.0, phase_lead_once=True)
+    ref = RingGuidance()._phase_fit(pm, np.zeros((1, 2)), uav, nan, nan, 2)
+    got = once._phase_fit(pm, np.zeros((1, 2)), uav, nan, nan, 2, np.array([False]))
+    for r_, g_ in zip(ref, got, strict=True):
+        np.testing.assert_allclose(g_, r_, atol=1e-12)

@@ -199,6 +199,11 @@ class RingGuidance:
     # slot ahead of the target, back for one behind (the ring stretched; 0: off; numpy's only)
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
+    phase_lead_m: float = 0.0  # the phase fit weighs far followers MORE, 1 + (d - from)+ / this:
+    # an incoming follower sets the phase, the arrived one moves round (0: off; numpy's path only)
+    phase_lead_from_m: float = 800.0  # ... beyond this distance from the target
+    phase_lead_once: bool = False  # ... only until the target's followers first were all within
+    # R_sf + r_TH of it at once (the first approach; kept in a fourth memory column)
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -211,6 +216,8 @@ class RingGuidance:
     _command_prm: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if self.phase_lead_once and self.memory_width < 4:  # the "formed once" column
+            object.__setattr__(self, "memory_width", 4)
         filt = CaseGuidance(dt_s=self.dt_s, g_th=self.g_th, margin_m=self.margin_m)
         object.__setattr__(self, "_filter", filt)
         half = np.arange(self.shift_step_deg, 180.0 + 1e-9, self.shift_step_deg)
@@ -255,12 +262,18 @@ class RingGuidance:
         lim = inp.limits
         dt = self.dt_s
         memory = np.array(inp.memory, float, copy=True)
+        if memory.shape[0] == n_tgt and memory.ndim == 2 and memory.shape[1] < self.memory_width:
+            # (a pipeline built for the narrower stage: the extra columns start unknown)
+            pad = np.full((n_tgt, self.memory_width - memory.shape[1]), np.nan)
+            memory = np.hstack([memory, pad])
         if memory.shape != (n_tgt, self.memory_width):
             memory = np.full((n_tgt, self.memory_width), np.nan)
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if ring_kernels.enabled() and not self.hill_contour and not self._route_shaping:
+        if ring_kernels.enabled() and not (
+            self.hill_contour or self._route_shaping or self.phase_lead_m > 0.0
+        ):
             # the set-up below and every group's _plan_group in one compiled call
             # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
             tau, wt, route_tau, prm, _ = self._plan_args
@@ -391,7 +404,15 @@ class RingGuidance:
         prev_phi, prev_w = memory[group, 0], memory[group, 1]
         phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
-        uav, phase0, c_best, slot = self._phase_fit(pm[uav], tgt_m[group], uav, prev_phi, prev_w, k)
+        lead = None
+        if self.phase_lead_once and memory.shape[1] > 3:  # formed once: no more lead weighting
+            lead = ~(memory[group, 3] > 0.0)
+            rel0 = pm[uav] - tgt_m[group][:, None, :]
+            near = np.hypot(rel0[..., 0], rel0[..., 1]) <= r + self.r_th_m
+            memory[group, 3] = np.where(~lead | near.all(axis=1), 1.0, np.nan)
+        uav, phase0, c_best, slot = self._phase_fit(
+            pm[uav], tgt_m[group], uav, prev_phi, prev_w, k, lead
+        )
         slot_ang = cast(FloatArray, slot * dpsi)  # (G, K)
 
         # candidates, in two passes: phase shifts at the last rate, then rates at the best shift
@@ -481,6 +502,7 @@ class RingGuidance:
         prev_phi: FloatArray,
         prev_w: FloatArray,
         k: int,
+        lead: BoolArray | None = None,
     ) -> tuple[IntArray, FloatArray, IntArray, IntArray]:
         """Followers ``uav`` (G, K) at mid-step ``pm_f`` (G, K, 2) ordered around their
         targets ``tgt_g`` (G, 2) by bearing; the label cycle c (follower of rank i takes slot
@@ -509,6 +531,24 @@ class RingGuidance:
             d = np.hypot(rel[..., 0], rel[..., 1])
             w = 1.0 / (1.0 + np.maximum(d - self.standoff_m - self.r_th_m, 0.0)
                        / self.phase_weight_m)  # fmt: skip
+            w_o = np.take_along_axis(w, np.argsort(np.arctan2(rel[..., 1], rel[..., 0]), 1), 1)
+            if ring_kernels.enabled():
+                z = ring_kernels.weighted_sums(beta, w_o, dpsi)
+            else:
+                e = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)) * w_o[:, None, :]
+                z = e.sum(axis=2) / w_o.sum(axis=1)[:, None]
+        if self.phase_lead_m > 0.0:
+            # an incoming follower weighs more (1 + (d - phase_lead_from_m)+ / phase_lead_m): it
+            # cannot move its bearing cheaply from kilometres out, an arrived one can at R_sf, so
+            # the formation's phase is the incoming one's and the arrived ones take the slots
+            # spaced from it (the spacing the metric counts holds during the approach too)
+            d = np.hypot(rel[..., 0], rel[..., 1])
+            w = 1.0 + np.maximum(d - self.phase_lead_from_m, 0.0) / self.phase_lead_m
+            if lead is not None:  # (phase_lead_once: the targets still in their first approach)
+                w = np.where(lead[:, None], w, 1.0)
+            if self.phase_weight_m > 0.0:
+                w = w / (1.0 + np.maximum(d - self.standoff_m - self.r_th_m, 0.0)
+                         / self.phase_weight_m)  # fmt: skip
             w_o = np.take_along_axis(w, np.argsort(np.arctan2(rel[..., 1], rel[..., 0]), 1), 1)
             if ring_kernels.enabled():
                 z = ring_kernels.weighted_sums(beta, w_o, dpsi)
