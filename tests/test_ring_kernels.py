@@ -288,7 +288,7 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
     "variant",
     [
         "as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight",
-        "phase lead",
+        "phase lead", "phase lead once",
     ],
 )  # fmt: skip
 def test_ring_stage_matches_reference(
@@ -309,8 +309,10 @@ def test_ring_stage_matches_reference(
             stage = replace(stage, fast_turn_check=False)
         elif variant == "phase weight":
             stage = replace(stage, phase_weight_m=500.0)
-        elif variant == "phase lead":  # (numpy's planning: the fused kernel is off)
-            stage = replace(stage, phase_lead_m=100.0)
+        elif variant == "phase lead":
+            stage = replace(stage, phase_lead_m=100.0, phase_lead_once=False)
+        elif variant == "phase lead once":  # (the recorded three-column memory, widened)
+            stage = replace(stage, phase_lead_m=25.0, phase_lead_once=True)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)
@@ -321,11 +323,11 @@ def test_ring_stage_matches_reference(
     assert {3, 4} <= cases and cases & {1, 2}  # approaching, on station, and a filter acting
 
 
-def test_phase_lead_plans_on_numpys_path_and_the_defaults_on_the_fused_kernel(
+def test_phase_lead_plans_on_the_fused_kernel(
     recorded: list[tuple[RingGuidance, GuidanceInput]], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """``phase_lead_m`` (numpy's planning only) sends the step past the fused planning kernel
-    (ring_kernels.mid_plan), so the option acts when set; at the defaults the kernel plans."""
+    """``phase_lead_m`` is planned by the fused kernel (ring_kernels.mid_plan) too, on or off
+    (the reference tests above hold its results to numpy's)."""
     stage, inp = recorded[-1]
     calls: list[int] = []
     original = ring_kernels.mid_plan
@@ -338,7 +340,8 @@ def test_phase_lead_plans_on_numpys_path_and_the_defaults_on_the_fused_kernel(
     stage(inp)
     assert calls == [1]
     replace(stage, phase_lead_m=100.0)(inp)
-    assert calls == [1]
+    replace(stage, phase_lead_m=0.0)(inp)
+    assert calls == [1, 1, 1]
 
 
 def test_phase_lead_once_keeps_a_formed_flag_in_a_fourth_memory_column(
@@ -383,6 +386,7 @@ def test_fused_planning_matches_reference_on_mixed_groups(
     stage = replace(
         stage, shift_time_weight=40.0 if seed % 2 else 0.0,
         phase_weight_m=500.0 if seed >= 5 else 0.0,
+        phase_lead_m=25.0 if seed in (2, 3, 6, 7) else 0.0, phase_lead_once=seed % 2 == 1,
     )  # fmt: skip
     tm = inp.threats
     n_t = 3
@@ -414,7 +418,7 @@ def test_fused_planning_matches_reference_on_mixed_groups(
     _same(ref.heading_rad, got.heading_rad, 1e-12)
     _same(ref.speed_mps, got.speed_mps, 1e-12)
     _same(ref.case, got.case)
-    assert np.isfinite(ref.memory[np.unique(a[a >= 0])]).all()
+    assert np.isfinite(ref.memory[np.unique(a[a >= 0]), :3]).all()
 
 
 def test_building_the_stage_warms_the_ring_kernels_up() -> None:

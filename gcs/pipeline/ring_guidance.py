@@ -200,7 +200,7 @@ class RingGuidance:
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
     phase_lead_m: float = 0.0  # the phase fit weighs far followers MORE, 1 + (d - from)+ / this:
-    # an incoming follower sets the phase, the arrived one moves round (0: off; numpy's path only)
+    # an incoming follower sets the phase, the arrived one moves round (0: off)
     phase_lead_from_m: float = 800.0  # ... beyond this distance from the target
     phase_lead_once: bool = False  # ... only until the target's followers first were all within
     # R_sf + r_TH of it at once (the first approach; kept in a fourth memory column)
@@ -230,7 +230,8 @@ class RingGuidance:
             self.standoff_m, self.dt_s, self.g_th, self.margin_m, self.speed_margin_mps,
             self.shift_time_weight, self.route_block_s, self.approach_far_m, self.r_th_m,
             self.time_constant_s, self.g_th - self.soft_buffer, float(self.route_lookahead_s > 0),
-            self.phase_weight_m,
+            self.phase_weight_m, self.phase_lead_m, self.phase_lead_from_m,
+            float(self.phase_lead_once),
         )  # fmt: skip
         filters = (  # ring_kernels.LazyPlan.filters' options
             self.g_th, self.g_th - self.soft_buffer, self.g_th - self.soft_margin, self.h_sep_m,
@@ -271,9 +272,7 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if ring_kernels.enabled() and not (
-            self.hill_contour or self._route_shaping or self.phase_lead_m > 0.0
-        ):
+        if ring_kernels.enabled() and not self.hill_contour and not self._route_shaping:
             # the set-up below and every group's _plan_group in one compiled call
             # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
             tau, wt, route_tau, prm, _ = self._plan_args
@@ -405,7 +404,8 @@ class RingGuidance:
         phi_pred = prev_phi + nan_to_num(prev_w) * dt
         has_prev = np.isfinite(phi_pred)
         lead = None
-        if self.phase_lead_once and memory.shape[1] > 3:  # formed once: no more lead weighting
+        if self.phase_lead_m > 0.0 and self.phase_lead_once and memory.shape[1] > 3:
+            # formed once (every follower within R_sf + r_TH at once): no more lead weighting
             lead = ~(memory[group, 3] > 0.0)
             rel0 = pm[uav] - tgt_m[group][:, None, :]
             near = np.hypot(rel0[..., 0], rel0[..., 1]) <= r + self.r_th_m

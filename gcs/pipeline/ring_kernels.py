@@ -1281,6 +1281,7 @@ def _plan(
     r_th, tc, soft_thr = prm[8], prm[9], prm[10]
     route_on = prm[11] > 0.0
     w_len = prm[12]
+    lead_m, lead_from, lead_once = prm[13], prm[14], prm[15] > 0.0
     n_tgt = tgt_p.shape[0]
     n_m = h_centre.shape[0]
     n_q = s_lam.size
@@ -1330,6 +1331,29 @@ def _plan(
                     u = uav_o[gi, i]
                     d_i = math.hypot(pm[u, 0] - tg_m[gi, 0], pm[u, 1] - tg_m[gi, 1])
                     w_o[gi, i] = 1.0 / (1.0 + max(d_i - r - r_th, 0.0) / w_len)
+            z = _weighted_sums(_beta_o, w_o, dpsi)
+        if lead_m > 0.0:  # RingGuidance.phase_lead_m: an incoming follower weighs more
+            w_o = np.empty((n_g, k))
+            for gi in range(n_g):
+                t = group[gi]
+                leading = True
+                if lead_once and memory.shape[1] > 3:  # phase_lead_once: until formed once
+                    formed = memory[t, 3] > 0.0
+                    leading = not formed
+                    near_all = True
+                    for i in range(k):
+                        u = fol[start[t] + i]
+                        d_u = math.hypot(pm[u, 0] - tg_m[gi, 0], pm[u, 1] - tg_m[gi, 1])
+                        if not d_u <= r + r_th:
+                            near_all = False
+                    memory[t, 3] = 1.0 if formed or near_all else np.nan
+                for i in range(k):
+                    u = uav_o[gi, i]
+                    d_i = math.hypot(pm[u, 0] - tg_m[gi, 0], pm[u, 1] - tg_m[gi, 1])
+                    wl = 1.0 + max(d_i - lead_from, 0.0) / lead_m if leading else 1.0
+                    if w_len > 0.0:
+                        wl = wl / (1.0 + max(d_i - r - r_th, 0.0) / w_len)
+                    w_o[gi, i] = wl
             z = _weighted_sums(_beta_o, w_o, dpsi)
         phase0 = np.empty(n_g)
         c_best = np.zeros(n_g, np.int64)
@@ -1606,7 +1630,8 @@ def mid_plan(
     rates, look-ahead times, their weights, the route look-ahead's times); ``prm`` = (R_sf, dt,
     G_TH, margin, speed margin, shift_time_weight, route_block_s, approach_far_m, r_TH,
     time_constant_s, G_TH less the soft buffer, route look-ahead on (1) / off (0),
-    phase_weight_m); ``hills``
+    phase_weight_m, phase_lead_m, phase_lead_from_m, phase_lead_once (1) / off (0));
+    ``memory`` (N, 4) with phase_lead_once (its fourth column the "formed once" flag); ``hills``
     as :func:`around`'s, ``segments`` as :func:`score`'s, ``soft`` = (centres, -1/2 Q^-1
     coefficients, intensities, largest standard deviations). Returns (which UAVs follow a
     target with a position (S,), their desired velocities (S, 2), slots at t + dt (S, 2),
