@@ -286,8 +286,11 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
 
 @pytest.mark.parametrize(
     "variant",
-    ["as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight"],
-)
+    [
+        "as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight",
+        "phase lead", "phase lead once",
+    ],
+)  # fmt: skip
 def test_ring_stage_matches_reference(
     recorded: list[tuple[RingGuidance, GuidanceInput]], variant: str
 ) -> None:
@@ -306,6 +309,10 @@ def test_ring_stage_matches_reference(
             stage = replace(stage, fast_turn_check=False)
         elif variant == "phase weight":
             stage = replace(stage, phase_weight_m=500.0)
+        elif variant == "phase lead":
+            stage = replace(stage, phase_lead_m=100.0, phase_lead_once=False)
+        elif variant == "phase lead once":  # (the recorded three-column memory, widened)
+            stage = replace(stage, phase_lead_m=25.0, phase_lead_once=True)
         ref, got = _both(lambda i=inp, st=stage: st(i))
         _same(ref.case, got.case)
         _same(ref.memory, got.memory, 1e-12)
@@ -314,6 +321,52 @@ def test_ring_stage_matches_reference(
         _same(ref.speed_mps, got.speed_mps, 1e-12)
         cases |= set(ref.case.tolist())
     assert {3, 4} <= cases and cases & {1, 2}  # approaching, on station, and a filter acting
+
+
+def test_phase_lead_plans_on_the_fused_kernel(
+    recorded: list[tuple[RingGuidance, GuidanceInput]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``phase_lead_m`` is planned by the fused kernel (ring_kernels.mid_plan) too, on or off
+    (the reference tests above hold its results to numpy's)."""
+    stage, inp = recorded[-1]
+    calls: list[int] = []
+    original = ring_kernels.mid_plan
+
+    def counted(*args: Any) -> Any:
+        calls.append(1)
+        return original(*args)
+
+    monkeypatch.setattr(ring_kernels, "mid_plan", counted)
+    stage(inp)
+    assert calls == [1]
+    replace(stage, phase_lead_m=100.0)(inp)
+    replace(stage, phase_lead_m=0.0)(inp)
+    assert calls == [1, 1, 1]
+
+
+def test_phase_lead_once_keeps_a_formed_flag_in_a_fourth_memory_column(
+    recorded: list[tuple[RingGuidance, GuidanceInput]],
+) -> None:
+    """``phase_lead_once``: the stage keeps a fourth memory column, 1 once a target's followers
+    were all within R_sf + r_TH of it at once (the weighting then off for good), NaN before;
+    a pipeline's three-column memory is widened, its columns kept."""
+    stage, inp = recorded[-1]
+    once = replace(stage, phase_lead_m=100.0, phase_lead_once=True)
+    assert once.memory_width == 4 and stage.memory_width == 3
+    out = once(inp)
+    assert out.memory.shape == (inp.memory.shape[0], 4)
+    p = inp.position_m[:, :2]
+    for n in range(out.memory.shape[0]):
+        fol = np.flatnonzero(inp.assignment == n)
+        d = np.hypot(*(p[fol] - inp.target_position_m[n, :2]).T)
+        formed = bool(np.all(d < stage.standoff_m + stage.r_th_m - 150.0))  # (mid-step moves)
+        if formed:
+            assert out.memory[n, 3] == 1.0
+        if np.any(d > stage.standoff_m + stage.r_th_m + 150.0):
+            assert np.isnan(out.memory[n, 3])
+    assert np.any(out.memory[:, 3] == 1.0)  # step 235: on station
+    again = once(replace(inp, memory=out.memory))  # formed stays formed
+    assert np.all(again.memory[out.memory[:, 3] == 1.0, 3] == 1.0)
 
 
 _ASSIGN = ([0, 0, 0, 1], [0, 1, 1, 2], [2, 0, 2, -1], [1, 1, 1, 1], [0, 2, 1, 0])
@@ -333,6 +386,7 @@ def test_fused_planning_matches_reference_on_mixed_groups(
     stage = replace(
         stage, shift_time_weight=40.0 if seed % 2 else 0.0,
         phase_weight_m=500.0 if seed >= 5 else 0.0,
+        phase_lead_m=25.0 if seed in (2, 3, 6, 7) else 0.0, phase_lead_once=seed % 2 == 1,
     )  # fmt: skip
     tm = inp.threats
     n_t = 3
@@ -364,7 +418,7 @@ def test_fused_planning_matches_reference_on_mixed_groups(
     _same(ref.heading_rad, got.heading_rad, 1e-12)
     _same(ref.speed_mps, got.speed_mps, 1e-12)
     _same(ref.case, got.case)
-    assert np.isfinite(ref.memory[np.unique(a[a >= 0])]).all()
+    assert np.isfinite(ref.memory[np.unique(a[a >= 0]), :3]).all()
 
 
 def test_building_the_stage_warms_the_ring_kernels_up() -> None:
