@@ -34,7 +34,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from gcs.metrics import PTTR_FACTOR, RunLog, aasd_deviation_rad, run_metrics
+from gcs.metrics import (
+    PTTR_FACTOR,
+    RunLog,
+    aasd_deviation_rad,
+    min_hard_clearance_m,
+    run_metrics,
+)
 from gcs.mission import with_wind
 from gcs.mission_file import load_mission
 from gcs.pipeline.pipeline import Pipeline
@@ -128,6 +134,7 @@ def report(log: RunLog, mission: object, settle_m: float, per_window: bool) -> N
         f"{met['aasd_rad']:.4f} (on station {met['aasd_on_station_rad']:.4f})  ASD "
         f"{met['asd_m']:.1f} m  steps>G_TH {met['steps_above_gth']}  incursions "
         f"{met['hard_threat_incursions']}  min hsep {met['min_horizontal_separation_m']:.0f} m"
+        f"  least hill clearance {min_hard_clearance_m(log):.1f} m"
     )
     print(
         f"{'phase':9s} {'UAV-steps':>9s} {'PTTR lost':>9s} {'|d-R| share':>11s} "
