@@ -36,6 +36,9 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    none a structural win), act while a fast target's own predicted path meets a hill:
    ``route_ahead_m`` (the ring centred ahead of it), ``route_stretch_m`` (slots ahead of it
    moved forward) and ``route_bunch_deg`` (its followers' spacing, so they pass on one side).
+   A fourth, ``hill_plan_s`` (off; numpy's path only), replaces those followers' desired
+   velocities by a per-follower score-to-go planner over a local grid and flown primitives
+   (:mod:`gcs.pipeline.ring_route`); measured in README.md, it does not win either.
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
@@ -92,6 +95,7 @@ from gcs.pipeline.case_guidance import (
 )  # fmt: skip
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
 from gcs.pipeline.response import ResponseModel, _fractions
+from gcs.pipeline.ring_route import RoutePlanner
 from gcs.threats import ThreatMap
 
 log = logging.getLogger(__name__)
@@ -199,6 +203,15 @@ class RingGuidance:
     # slot ahead of the target, back for one behind (the ring stretched; 0: off; numpy's only)
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
+    hill_plan_s: float = 0.0  # horizon of the per-follower route planner (gcs.pipeline.ring_route)
+    # flown while a fast target's predicted path meets a grown hill within hill_plan_trigger_s
+    # (0: off; numpy's path only, like the route options)
+    hill_plan_trigger_s: float = 90.0  # ... how far along the target's path a hill triggers it
+    hill_plan_cell_m: float = 50.0  # its grid's cells (100 m: too coarse for a 150 m step)
+    hill_plan_err: float = 0.05  # its reward's weight on |d - R_sf| / R_sf per step
+    hill_plan_spacing: float = 0.1  # ... and on the spacing deviation (rad) against team-mates
+    hill_plan_tol: float = 0.5  # its choices within this of the best: the nearest the ring's
+    hill_plan_pad_m: float = 50.0  # its grid's cells in a hill grown by the margin and this: out
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -260,7 +273,10 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if ring_kernels.enabled() and not self.hill_contour and not self._route_shaping:
+        if (
+            ring_kernels.enabled() and not self.hill_contour and not self._route_shaping
+            and not self.hill_plan_s > 0.0
+        ):  # fmt: skip
             # the set-up below and every group's _plan_group in one compiled call
             # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
             tau, wt, route_tau, prm, _ = self._plan_args
@@ -310,7 +326,7 @@ class RingGuidance:
                 uav = fol[start[group][:, None] + np.arange(k)]  # (G, K)
                 self._plan_group(
                     group, uav, k, p, v, pm, tgt_p, tgt_m, tgt_w, inp.threats, lim, memory,
-                    v_des, slot_end, err_m, slot_speed,
+                    v_des, slot_end, err_m, slot_speed, psi, wind,
                 )  # fmt: skip
         t1 = time.perf_counter()
         slow_tgt = self._slow_targets(task, a, tgt_w, lim, n_tgt)
@@ -381,9 +397,12 @@ class RingGuidance:
         slot_end: FloatArray,
         err_m: FloatArray,
         slot_speed: FloatArray,
+        psi: FloatArray | None = None,
+        wind: FloatArray | None = None,
     ) -> None:
         """Plan the G targets ``group`` that have ``k`` followers each (``uav`` (G, K)); writes
-        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory."""
+        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory.
+        ``psi`` (S,) the headings now and ``wind`` (S, 2) (or None), for ``hill_plan_s``."""
         r = self.standoff_m
         dt = self.dt_s
         n_g = group.size
@@ -458,6 +477,10 @@ class RingGuidance:
             )
         if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
             vd = self._route_lead(ctx, phi, omega, pm_f, ff, vd)
+        if self.hill_plan_s > 0.0 and hazard and threats.n_hard and psi is not None:
+            plan_on = self._route_meets_hill(ctx, self.hill_plan_trigger_s)
+            if plan_on.any():
+                vd, spd = self._hill_planned(plan_on, uav, p, psi, v, lim, ctx, wind, vd, spd)
         v_des[uav] = vd
         slot_end[uav] = end
         err_m[uav] = err
@@ -600,7 +623,57 @@ class RingGuidance:
         r_opts = (self.route_ahead_m, self.route_stretch_m, self.route_bunch_deg)
         return max(r_opts) > 0.0 or self.approach_direct_m > 0.0
 
-    def _route_meets_hill(self, ctx: _Ctx) -> BoolArray:
+    def _hill_planned(
+        self,
+        on: BoolArray,
+        uav: IntArray,
+        p: FloatArray,
+        psi: FloatArray,
+        v: FloatArray,
+        lim: UavLimits,
+        ctx: _Ctx,
+        wind: FloatArray | None,
+        vd: FloatArray,
+        spd: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``hill_plan_s``: the desired velocities ``vd`` (G, K, 2) of the followers of the
+        targets ``on`` (G,) replaced by :class:`gcs.pipeline.ring_route.RoutePlanner`'s (their
+        team-mates' bearings from the target now the spacing's reference), and their slot
+        speeds ``spd`` (G, K) by the planned speeds (the learned braking plans for no slot)."""
+        g_on = np.flatnonzero(on)
+        k = uav.shape[1]
+        u = uav[g_on].reshape(-1)  # (L,)
+        tgt0 = np.repeat(ctx.tgt_m[g_on] - 0.5 * self.dt_s * ctx.tgt_w[g_on], k, axis=0)
+        w_l = np.repeat(ctx.tgt_w[g_on], k, axis=0)
+        rel = p[uav[g_on], :2] - (ctx.tgt_m[g_on] - 0.5 * self.dt_s * ctx.tgt_w[g_on])[:, None]
+        brg = np.arctan2(rel[..., 1], rel[..., 0])  # (G', K)
+        if k > 1:
+            others = np.array([[j for j in range(k) if j != i] for i in range(k)])  # (K, K-1)
+            mates = brg[:, others].reshape(-1, k - 1)
+        else:
+            mates = np.zeros((u.size, 0))
+        planner = RoutePlanner(
+            dt_s=self.dt_s, standoff_m=self.standoff_m, margin_m=self.margin_m,
+            horizon_s=self.hill_plan_s, cell_m=self.hill_plan_cell_m,
+            err_weight=self.hill_plan_err, spacing_weight=self.hill_plan_spacing,
+            soft_block=self.g_th - self.soft_buffer, follow_tol=self.hill_plan_tol,
+            block_pad_m=self.hill_plan_pad_m,
+        )  # fmt: skip
+        limits = (
+            lim.speed_min_mps[u], lim.speed_max_mps[u], lim.accel_min_mps2[u],
+            lim.accel_max_mps2[u], lim.turn_rate_min_radps[u], lim.turn_rate_max_radps[u],
+        )  # fmt: skip
+        vel, _ = planner.plan(
+            p[u, :2], psi[u], v[u], p[u, 2], limits, tgt0, w_l, mates, ring_spacing(k),
+            ctx.threats, None if wind is None else wind[u], vd[g_on].reshape(-1, 2),
+        )  # fmt: skip
+        vd = vd.copy()
+        spd = spd.copy()
+        vd[g_on] = vel.reshape(g_on.size, k, 2)
+        spd[g_on] = np.hypot(vel[:, 0], vel[:, 1]).reshape(g_on.size, k)
+        return vd, spd
+
+    def _route_meets_hill(self, ctx: _Ctx, lookahead_s: float | None = None) -> BoolArray:
         """(G,) the targets at least as fast as their followers' minimum speed whose own
         predicted path (constant velocity, every 6 s up to ``route_shape_lookahead_s``) enters a
         hill grown by the margin at any follower's height: the trigger of ``route_ahead_m``,
@@ -611,7 +684,8 @@ class RingGuidance:
         fast: BoolArray = w_n >= np.max(ctx.v_min, axis=1)
         if not fast.any():
             return fast
-        tau = np.arange(0.0, self.route_shape_lookahead_s + 1e-9, 6.0)
+        ahead = self.route_shape_lookahead_s if lookahead_s is None else lookahead_s
+        tau = np.arange(0.0, ahead + 1e-9, 6.0)
         near = self._near_hills(ctx, float(np.max(w_n)) * tau[-1] + 1.0)
         if not near.any():
             return np.zeros(n_g, bool)
