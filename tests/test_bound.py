@@ -17,14 +17,16 @@ from gcs.metrics import (
     min_hard_clearance_m,
     pttr,
     standoff_error_m,
+    steps_above_gth,
 )
-from gcs.mission import HardThreat, Mission
+from gcs.mission import HardThreat, Mission, SoftThreat
 from gcs.mission_file import load_mission
 from gcs.threats import ThreatMap
 from gcs.tools.bound import (
     _free_cells,
     _Grid,
     _reach_rects,
+    _soft_free_cells,
     compute_bound,
     path_clearance_m,
     witness,
@@ -233,7 +235,8 @@ def test_a_hill_in_the_way_lowers_the_bound() -> None:
 def test_closed_loop_never_beats_the_bound(guidance: str, noise_deg: float, seed: int) -> None:
     """paper-4uav, the whole mission (200 m grid, 50 m about the targets, to be quick): every
     metric of the closed loop on its side of the bound with its own allocation, the premise
-    (hill clearance) held, and the witness path no better than the bound either."""
+    (hill clearance) held, and the witness path no better than the bound either. The soft
+    rule (h) bounds only a run that kept it (no step at G >= G_TH)."""
     from dataclasses import replace
 
     m = load_mission(ROOT / "missions" / "paper-4uav.yaml", include_truth=True)
@@ -241,7 +244,7 @@ def test_closed_loop_never_beats_the_bound(guidance: str, noise_deg: float, seed
     log, _ = run_closed_loop(
         m, seed, noise_sigma_rad=np.radians(noise_deg), true_trajectories=noise_deg == 0.0
     )
-    b = compute_bound(m, log, 200.0)
+    b = compute_bound(m, log, 200.0, soft=steps_above_gth(log) == 0)
     assert b.fine_m == 50.0
     assert min_hard_clearance_m(log) >= b.margin_m
     assert pttr(log) <= b.pttr + 1e-9
@@ -404,3 +407,61 @@ def test_turn_limit_binds_about_a_stopped_target() -> None:
     assert np.abs(np.diff(fw.speeds_mps, axis=0)).max() <= u.accel_max_mps2 * dt + 1e-9
     step = np.hypot(*np.diff(fw.paths_m[:, 0], axis=0).T)
     assert step.min() >= u.speed_min_mps * dt * math.cos(u.turn_rate_max_radps * dt / 2) - 1e-6
+
+
+def _air_defence_mission(guidance: str = "ring") -> Mission:
+    """A stopped target under an air defence (lambda 3, sigma 1 km, G_TH 1.1 at alpha 1): G is
+    at least 3 exp(-1/2 (1.04 km / 1 km)^2) = 1.74 over every cell of the 1.8 R_sf disc, so a
+    law that keeps every step below G_TH is never within it."""
+    sam = SoftThreat("sam", (0.0, 0.0), np.diag([1.0e6, 1.0e6]), 3.0)
+    return small_mission(guidance, [(-4000.0, 0.0, 500.0)], [(0.0, 0.0)], soft=(sam,))
+
+
+def test_soft_free_cells_hold_every_point_below_g_th() -> None:
+    """(h): a cell is dropped only when G >= G_TH at every point of it (random points below
+    G_TH all lie in kept cells; the cells' corner sums are lower bounds), and cells well inside
+    the G_TH contour are dropped."""
+    sams = (
+        SoftThreat("a", (0.0, 0.0), np.array([[4.0e5, 1.5e5], [1.5e5, 2.0e5]]), 1.6),
+        SoftThreat("b", (700.0, -300.0), np.diag([9.0e4, 3.6e5]), 0.9),
+    )
+    m = small_mission("ring", [(-3000.0, 0.0, 500.0)], [(0.0, 0.0)], soft=sams)
+    tm = ThreatMap.from_mission(m)
+    grid = _Grid(-1500.0 + 50.0 * np.arange(61), -1500.0 + 50.0 * np.arange(61), 50.0)
+    free = _soft_free_cells(tm, grid, 1.1)
+    pts = np.random.default_rng(5).uniform(-1500.0, 1500.0, (40000, 2))
+    below = tm.soft_g(pts) < 1.1
+    i = np.floor((pts[:, 0] + 1525.0) / 50.0).astype(int)
+    j = np.floor((pts[:, 1] + 1525.0) / 50.0).astype(int)
+    assert free[i[below], j[below]].all()
+    centres = np.stack(np.meshgrid(grid.xs, grid.ys, indexing="ij"), -1)
+    deep = tm.soft_g(centres) >= 1.3  # well inside: its cells' corners are all above 1.1
+    assert deep.sum() > 50 and not free[deep].any()
+    assert _soft_free_cells(tm, grid, math.nan).all()  # no G_TH: nothing dropped
+
+
+def test_an_air_defence_over_the_target_bounds_a_law_that_keeps_g_th() -> None:
+    """(h): with the rule the bound, the witness and the flyable witness are all 0 (the disc is
+    inside G >= G_TH), without it the UAV reaches the disc; the ring keeps the rule and so lies
+    under the soft bound."""
+    m = _air_defence_mission()
+    log = _still_run(m, 60)
+    assert steps_above_gth(log) == 0  # the premise of (h)
+    soft = compute_bound(m, log, 100.0)
+    free = compute_bound(m, log, 100.0, soft=False)
+    assert soft.soft_g_th == pytest.approx(1.1) and math.isnan(free.soft_g_th)
+    assert soft.pttr == 0.0 < free.pttr
+    assert pttr(log) <= soft.pttr + 1e-9
+    assert standoff_error_m(log) >= soft.standoff_error_m - 1e-9
+    assert soft.standoff_error_m > free.standoff_error_m
+    w = witness(m, log, 50.0, trace=True)
+    assert w.pttr == 0.0 and w.paths_m is not None
+    tm = ThreatMap.from_mission(m)
+    assert (tm.soft_g(w.paths_m[1:]) < 1.1).all()
+    assert witness(m, log, 50.0, soft=False).pttr == pytest.approx(free.pttr, abs=2 / 60)
+    from gcs.tools.bound import flyable_witness
+
+    fw = flyable_witness(m, log, 50.0)
+    assert fw.soft_steps == 0 and fw.pttr == 0.0
+    fw_free = flyable_witness(m, log, 50.0, soft=False)
+    assert fw_free.soft_steps > 0 and 0.0 < fw_free.pttr <= free.pttr + 1e-9

@@ -4,7 +4,9 @@ For each UAV s, with the allocation n(s, k) of a run (its :class:`~gcs.metrics.R
 true-states run flown here) and the targets' true positions T_n(k), a backward dynamic
 programme over square cells bounds the best score of any *real path*, i.e. any sequence x_k
 with x_0 the UAV's start, |x_k+1 - x_k| <= v dt (v = v_max + the steady wind's speed: a ground
-speed) and every x_k outside every hill grown by ``margin_m`` at the UAV's own (held) height.
+speed), every x_k outside every hill grown by ``margin_m`` at the UAV's own (held) height and,
+with ``soft`` (the default), every x_k for k >= 1 where the air defences' total G is below the
+run's G_TH (the rule a law with no step above G_TH keeps; (h) below).
 ``margin_m`` defaults to 0.9 of the mission's threat margin: the closed loop's hill filter holds
 the margin only to within its step (least clearance, true states: ring 96 m and paper 123 m of
 100 on paper-4uav; tests/test_bound.py checks the premise on every run it compares). The
@@ -69,6 +71,14 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
     cell), capped by the plain fine W and fed back into the coarse cells; proof in
     :mod:`gcs.tools.bound_heading`. Same premise as (c). :mod:`gcs.tools.bound_flyable` flies
     the matching witness (a path with the minimum speed and turn rate kept).
+(h) soft threats (``soft``, on by default): a law that keeps every step below G_TH (the goal
+    of 0 steps above it; :func:`gcs.metrics.steps_above_gth` counts G >= G_TH at the steps) is
+    never at a step in a square where G >= G_TH everywhere, so such cells leave the free set
+    from k = 1 (the start is where it is). Each term lambda_m exp(-1/2 d^T Q_m^-1 d) takes its least over
+    a square at a corner (its exponent is concave, a square convex), and the sum of the terms'
+    least values is no more than the least of the sum: a cell is dropped where that sum is
+    >= G_TH (:func:`_soft_free_cells`). A UAV that starts at G >= G_TH cannot keep the rule;
+    it is bounded without it (logged).
 
 Figures (definitions of :mod:`gcs.metrics`):
 
@@ -136,6 +146,7 @@ class Bound:
     per_uav_pttr: FloatArray  # (S,)
     fine_m: float = math.nan  # the fine cell (= cell_m: none)
     margin_m: float = math.nan  # the hills' growth
+    soft_g_th: float = math.nan  # (h) every step kept below this G (NaN: soft threats not used)
     block: int = 1  # steps per block of (f)
     heading_bins: int = 0  # (g): heading bins (0: off)
 
@@ -152,6 +163,7 @@ class Bound:
                     "per_uav_pttr": self.per_uav_pttr,
                     "fine_m": self.fine_m,
                     "margin_m": self.margin_m,
+                    "soft_g_th": self.soft_g_th,
                     "block": self.block,
                     "heading_bins": self.heading_bins,
                 }
@@ -250,6 +262,49 @@ def _free_cells(threats: ThreatMap, grid: _Grid, z: float, margin_m: float) -> B
         whole = inside[:-1, :-1] & inside[1:, :-1] & inside[:-1, 1:] & inside[1:, 1:]
         free[i0 : i1 - 1, j0 : j1 - 1] &= ~whole
     return free
+
+
+def _soft_free_cells(threats: ThreatMap, grid: _Grid, g_th: float) -> BoolArray:
+    """(h): cells with a point where the air defences' G is below ``g_th`` (all, where
+    ``g_th`` is NaN or there are none). A cell is dropped where the sum over the threats of
+    each term's least over its square (at one of its 4 corners: the term's exponent is
+    concave) is >= ``g_th``, a lower bound of G everywhere in it. A term is left out (0, so the
+    sum stays a lower bound) more than 7 of its largest standard deviations from its centre."""
+    free = np.ones(grid.shape, bool)
+    if threats.soft_intensity.size == 0 or not math.isfinite(g_th):
+        return free
+    half = 0.5 * grid.g
+    cx = np.concatenate([grid.xs - half, grid.xs[-1:] + half])  # corner lines
+    cy = np.concatenate([grid.ys - half, grid.ys[-1:] + half])
+    low = np.zeros(grid.shape)
+    for m in range(threats.soft_intensity.size):  # each threat over its own box of corners
+        c = threats.soft_center_m[m, :2]
+        r = 7.0 * float(threats.soft_sigma_max_m[m])
+        i0, i1 = np.searchsorted(cx, [c[0] - r, c[0] + r])
+        j0, j1 = np.searchsorted(cy, [c[1] - r, c[1] + r])
+        if i1 - i0 < 2 or j1 - j0 < 2:
+            continue
+        dx = (cx[i0:i1] - c[0])[:, None]
+        dy = (cy[j0:j1] - c[1])[None, :]
+        qi = threats.soft_cov_inv[m]
+        q = qi[0, 0] * dx * dx + (qi[0, 1] + qi[1, 0]) * dx * dy + qi[1, 1] * dy * dy
+        term = threats.soft_intensity[m] * np.exp(-0.5 * q)  # eq. 3 at the corners
+        least = np.minimum(
+            np.minimum(term[:-1, :-1], term[1:, :-1]), np.minimum(term[:-1, 1:], term[1:, 1:])
+        )
+        low[i0 : i1 - 1, j0 : j1 - 1] += least
+    free &= low < g_th
+    return free
+
+
+def _keeps_soft_rule(threats: ThreatMap, x0: FloatArray, g_th: float, name: str) -> bool:
+    """(h) applies to a UAV whose start is below G_TH (else it is bounded without it)."""
+    if threats.soft_intensity.size == 0 or not math.isfinite(g_th):
+        return False
+    if float(threats.soft_g(np.asarray(x0, float)[:2])) < g_th:
+        return True
+    log.warning("bound: %s starts at G >= G_TH %.3g; bounded without the soft rule", name, g_th)
+    return False
 
 
 @dataclass(frozen=True)
@@ -406,6 +461,7 @@ def compute_bound(
     dynamics: bool = True,
     heading_bins: int = 0,
     heading_window_m: float | None = None,
+    soft: bool = True,
 ) -> Bound:
     """The bound for ``mission`` with the allocation and true target positions of ``run``.
 
@@ -418,7 +474,9 @@ def compute_bound(
     programme of the coarse grid. ``heading_bins`` > 0: the heading-augmented PTTR bound (g) in
     the fine window with that many heading bins (:mod:`gcs.tools.bound_heading`; needs the fine
     grid and ``block`` 1), over the fine cells within ``heading_window_m`` of the target on
-    each axis (default the whole fine window; elsewhere the plain fine bound, any heading)."""
+    each axis (default the whole fine window; elsewhere the plain fine bound, any heading).
+    ``soft``: keep every step k >= 1 out of the cells where G >= the run's G_TH throughout (h);
+    False: the bound of any path, air defences or not."""
     p = mission.params
     dt = p.dt_s
     r_sf = p.standoff_m
@@ -438,6 +496,9 @@ def compute_bound(
     tgt = run.target_true_m[..., :2]  # (K, N, 2)
     k_steps = run.n_steps
     threats = ThreatMap.from_mission(mission)
+    g_th = float(run.g_th) if soft and threats.soft_intensity.size else math.nan
+    soft_ok = _soft_free_cells(threats, grid, g_th)
+    soft_ok_f = _soft_free_cells(threats, fgrid, g_th) if fine else soft_ok
     wind = mission.wind
     v_gust = 0.0
     if wind.gusts is not None:
@@ -459,12 +520,17 @@ def compute_bound(
         x0 = np.asarray(u.position_m[:2], float)
         z = float(u.position_m[2])
         sr = _start_reach(u, wind_v, v_gust, dt, k_steps, dynamics) if use_start else None
+        keep_soft = _keeps_soft_rule(threats, x0, g_th, u.name)
         free = _free_cells(threats, grid, z, margin)
+        if keep_soft:
+            free &= soft_ok
         reach = _forward_reach(grid, free, x0, sr, step_m, k_steps)
 
         a = run.assignment[:, s]
         valid = (a >= 0) & (a < run.n_targets)
         free_f = _free_cells(threats, fgrid, z, margin) if fine else free
+        if fine and keep_soft:
+            free_f &= soft_ok_f
         rects_b = _reach_rects(block * step_m / g)
         rects_bf = _reach_rects(block * step_m / gf)
         pad_b = _pad(rects_bf)
@@ -618,6 +684,7 @@ def compute_bound(
         per_uav_pttr=pttr_s,
         fine_m=gf if fine else cell_m,
         margin_m=margin,
+        soft_g_th=g_th,
         block=block,
         heading_bins=heading_bins,
     )
@@ -803,6 +870,12 @@ def register(subparsers: Any) -> None:
         "acceleration and turn-rate limits of (c); to see what they cost)",
     )
     p.add_argument(
+        "--no-soft-threats",
+        action="store_true",
+        help="let the paths through the air defences (drop (h): by default every step is kept "
+        "below G_TH, as a law with no step above G_TH must)",
+    )
+    p.add_argument(
         "--heading-bins",
         type=int,
         default=0,
@@ -882,15 +955,20 @@ def run(args: argparse.Namespace) -> int:
         dynamics=not args.no_start_state,
         heading_bins=args.heading_bins,
         heading_window_m=args.heading_window_m,
+        soft=not args.no_soft_threats,
     )
     print(format_bound(mission.name, b))
     out = b.as_dict()
     if args.flyable:
-        fw = flyable_witness(mission, runlog, margin_m=args.margin_m)
+        fw = flyable_witness(mission, runlog, margin_m=args.margin_m, soft=not args.no_soft_threats)
         clear = "clear of" if fw.clear else "NOT clear of"
-        print(f"  a flyable path reaches PTTR {fw.pttr:.3f} ({clear} the grown hills)")
+        print(
+            f"  a flyable path reaches PTTR {fw.pttr:.3f} ({clear} the grown hills, "
+            f"{fw.soft_steps} steps at G >= G_TH)"
+        )
         out["flyable_pttr"] = fw.pttr
         out["flyable_clear"] = fw.clear
+        out["flyable_soft_steps"] = fw.soft_steps
     if args.json is not None:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(out, fh, indent=2, allow_nan=False)
@@ -901,7 +979,9 @@ def run(args: argparse.Namespace) -> int:
 def format_bound(name: str, b: Bound) -> str:
     return (
         f"{name}: bound over {b.steps} steps, {b.cell_m:g} m grid ({b.fine_m:g} m about the "
-        f"targets), hills + {b.margin_m:g} m: PTTR <= {b.pttr:.3f}, "
+        f"targets), hills + {b.margin_m:g} m"
+        + (f", every step below G_TH {b.soft_g_th:g}" if math.isfinite(b.soft_g_th) else "")
+        + f": PTTR <= {b.pttr:.3f}, "
         f"mean |d - R_sf| >= {b.standoff_error_m:.0f} m, ASD floor {b.asd_floor_m:.0f} m, "
         f"AASD >= {b.aasd_rad:.3f} rad"
         + (
@@ -937,6 +1017,7 @@ def witness(
     trace: bool = False,
     dynamics: bool = True,
     window_m: float | None = DEFAULT_WITNESS_WINDOW_M,
+    soft: bool = True,
 ) -> Witness:
     """The best PTTR of real paths of a strict programme: from each UAV's start, then from cell
     centre to cell centre at most v_max dt apart (a straight segment flown at up to v_max), on
@@ -946,7 +1027,8 @@ def witness(
     bound's relaxed set and the bound must not be below it (the relaxed optimum lies between
     the two); turn and speed limits after the start are dropped as in the bound, so it is no
     bound of a following law. ``window_m``: the path keeps within this of its target (and,
-    until it can have arrived, of its start) on each axis; None: anywhere on the grid."""
+    until it can have arrived, of its start) on each axis; None: anywhere on the grid.
+    ``soft``: only centres where G is below the run's G_TH (as the bound's (h))."""
     p = mission.params
     dt = p.dt_s
     r_pttr = PTTR_FACTOR * p.standoff_m
@@ -974,6 +1056,10 @@ def witness(
             ok[i : i + 256] = _segment_safe(threats, xy, z, margin, step_m)
         if not _segment_safe(threats, x0, z, margin, step_m):
             raise ValueError(f"witness: {u.name} starts within a step of a hill")
+        if soft and _keeps_soft_rule(threats, x0, float(run.g_th), u.name):
+            for i in range(0, nx, 256):
+                xy = np.stack(np.meshgrid(grid.xs[i : i + 256], grid.ys, indexing="ij"), -1)
+                ok[i : i + 256] &= threats.soft_g(xy) < float(run.g_th)
         sr = _start_reach(u, np.zeros(2), 0.0, dt, k_steps, dynamics)
         # the bound's start reach (c) can exclude a centre at k < k_bind only
         k_bind = max(sr.h.shape[0], int(np.searchsorted(sr.dist, far)))
@@ -1105,15 +1191,17 @@ def flyable_witness(
     run: RunLog,
     cell_m: float = 25.0,
     margin_m: float | None = None,
+    soft: bool = True,
     **fly: Any,
 ) -> Any:
     """The flyable witness (:func:`gcs.tools.bound_flyable.fly_witness`, a
     :class:`~gcs.tools.bound_flyable.FlyableWitness`): each UAV flown with the mission's limits,
     guided by :func:`witness`'s score-to-go on ``cell_m`` cells (no start reach: the flight
     keeps the start state itself), hills grown by ``margin_m`` (default the bound's); ``fly``
-    goes to :func:`~gcs.tools.bound_flyable.fly_witness` (depth, n_turn, buffer_m, sub_s)."""
+    goes to :func:`~gcs.tools.bound_flyable.fly_witness` (depth, n_turn, buffer_m, sub_s);
+    ``soft``: the witness and the flight keep every step below the run's G_TH."""
     from gcs.tools.bound_flyable import fly_witness
 
     margin = MARGIN_SHARE * mission.params.threat_margin_m if margin_m is None else float(margin_m)
-    wit = witness(mission, run, cell_m, margin_m=margin, trace=True, dynamics=False)
-    return fly_witness(mission, run, wit, margin, **fly)
+    wit = witness(mission, run, cell_m, margin_m=margin, trace=True, dynamics=False, soft=soft)
+    return fly_witness(mission, run, wit, margin, soft=soft, **fly)

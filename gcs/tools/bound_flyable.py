@@ -11,7 +11,9 @@ a_max}, held for dt). The primitive is chosen by the witness programme's score-t
 centres, no start reach) at the end of a ``depth``-step look-ahead, ties to the nearer of the
 target's standoff ring;
 one whose sub-steps come within ``buffer_m`` of a hill grown by the bound's margin is not
-flown (the flown path's clearance is measured on every sub-step: :attr:`FlyableWitness.clear`).
+flown (the flown path's clearance is measured on every sub-step: :attr:`FlyableWitness.clear`),
+nor, with ``soft``, one that ends a step where the air defences' G is at or above the run's
+G_TH (the steps are where that rule is judged: :func:`gcs.metrics.steps_above_gth`).
 So the path is flyable by construction and scored exactly at the steps: a lower estimate of the
 flyable optimum, which lies in [this, the heading bound (g)]. Frame: ENU metres, seconds,
 radians.
@@ -44,6 +46,7 @@ class FlyableWitness:
     speeds_mps: FloatArray  # (K, S) airspeed at the steps
     headings_rad: FloatArray  # (K, S) heading at the steps (unwrapped)
     sub_s: float  # the integration step
+    soft_steps: int = 0  # (step, UAV) samples k >= 1 at G >= G_TH (0 where the rule was kept)
 
     @property
     def clear(self) -> bool:
@@ -94,6 +97,7 @@ def fly_witness(
     n_turn: int = 9,
     buffer_m: float = 5.0,
     sub_s: float = 0.1,
+    soft: bool = True,
 ) -> FlyableWitness:
     """The flown paths of the module docstring for every UAV of ``mission`` with the allocation
     of ``run``, guided by ``wit`` (a :class:`gcs.tools.bound.Witness` traced on cells of
@@ -119,7 +123,11 @@ def fly_witness(
     speeds = np.zeros((k_steps, mission.n_uavs))
     heads = np.zeros((k_steps, mission.n_uavs))
     worst = -math.inf
+    g_th = float(run.g_th)
+    has_soft = threats.soft_intensity.size > 0
     for s, u in enumerate(mission.uavs):
+        x_start = np.asarray(u.position_m[:2], float)
+        keep_soft = soft and has_soft and float(threats.soft_g(x_start)) < g_th
         w_p = np.repeat(np.linspace(u.turn_rate_min_radps, u.turn_rate_max_radps, n_turn), 3)
         a_p = np.tile([u.accel_min_mps2, 0.0, u.accel_max_mps2], n_turn)
         lim = (u.speed_min_mps, u.speed_max_mps)
@@ -150,6 +158,8 @@ def fly_witness(
             if threats.n_hard:
                 clear = threats.grown_f_xy(pts, z, margin + buffer_m).max(axis=(1, 2))
                 safe = clear < 0.0
+            if keep_soft:
+                safe &= threats.soft_g(e1) < g_th
             score = value(k + 1, e1) - tie
             if k + 2 < k_steps:
                 # the next step's primitives from each end: a safe way on (a look-ahead, its
@@ -170,6 +180,8 @@ def fly_witness(
                     every = max(per // 5, 1)
                     f2 = threats.grown_f_xy(pts2[:, :, every - 1 :: every], z, margin + buffer_m)
                     safe2 = f2.max(axis=(2, 3)) < 0.0
+                if keep_soft:
+                    safe2 &= threats.soft_g(e2) < g_th
                 if depth >= 2:
                     inside = valid[k + 1, s] & (np.hypot(*(e1 - tg[k + 1, s]).T) <= r_in)
                     v2 = np.where(safe2, value(k + 2, e2), -1e9).max(axis=1)
@@ -187,4 +199,7 @@ def fly_witness(
             x, psi, v = e1[pick], p1[pick], v1[pick]
             paths[k + 1, s], speeds[k + 1, s], heads[k + 1, s] = x, v, psi
     per_uav = flown_pttr(mission, run, paths)
-    return FlyableWitness(float(per_uav.mean()), per_uav, paths, worst, speeds, heads, h)
+    soft_steps = int(np.count_nonzero(threats.soft_g(paths[1:]) >= g_th)) if has_soft else 0
+    return FlyableWitness(
+        float(per_uav.mean()), per_uav, paths, worst, speeds, heads, h, soft_steps
+    )
