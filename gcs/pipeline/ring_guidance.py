@@ -648,29 +648,21 @@ class RingGuidance:
             uav = np.take_along_axis(uav, order, axis=1)
             beta = np.take_along_axis(beta, order, axis=1)
             z = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)).mean(axis=2)  # (G, c)
-        if self.phase_weight_m > 0.0:
-            # far followers weigh less (1 / (1 + (d - R_sf - r_TH)+ / phase_weight_m)): the
-            # ring is fitted to those already near it, and a late one's slot is where the
-            # formation wants it, which it has the time to reach on its way in
+        if self.phase_weight_m > 0.0 or self.phase_lead_m > 0.0:
             d = np.hypot(rel[..., 0], rel[..., 1])
-            w = 1.0 / (1.0 + np.maximum(d - self.standoff_m - self.r_th_m, 0.0)
-                       / self.phase_weight_m)  # fmt: skip
-            w_o = np.take_along_axis(w, np.argsort(np.arctan2(rel[..., 1], rel[..., 0]), 1), 1)
-            if ring_kernels.enabled():
-                z = ring_kernels.weighted_sums(beta, w_o, dpsi)
-            else:
-                e = np.exp(1j * (beta[:, None, :] - cyc[None] * dpsi)) * w_o[:, None, :]
-                z = e.sum(axis=2) / w_o.sum(axis=1)[:, None]
-        if self.phase_lead_m > 0.0:
-            # an incoming follower weighs more (1 + (d - phase_lead_from_m)+ / phase_lead_m): it
-            # cannot move its bearing cheaply from kilometres out, an arrived one can at R_sf, so
-            # the formation's phase is the incoming one's and the arrived ones take the slots
-            # spaced from it (the spacing the metric counts holds during the approach too)
-            d = np.hypot(rel[..., 0], rel[..., 1])
-            w = 1.0 + np.maximum(d - self.phase_lead_from_m, 0.0) / self.phase_lead_m
-            if lead is not None:  # (phase_lead_once: the targets still in their first approach)
-                w = np.where(lead[:, None], w, 1.0)
+            w = np.ones_like(d)
+            if self.phase_lead_m > 0.0:
+                # an incoming follower weighs more (1 + (d - phase_lead_from_m)+ / phase_lead_m):
+                # it cannot move its bearing cheaply from kilometres out, an arrived one can at
+                # R_sf, so the formation's phase is the incoming one's and the arrived ones take
+                # the slots spaced from it (the spacing the metric counts holds during the
+                # approach too); with phase_lead_once only for targets in their first approach
+                lead_w = 1.0 + np.maximum(d - self.phase_lead_from_m, 0.0) / self.phase_lead_m
+                w = lead_w if lead is None else np.where(lead[:, None], lead_w, 1.0)
             if self.phase_weight_m > 0.0:
+                # far followers weigh less (1 / (1 + (d - R_sf - r_TH)+ / phase_weight_m)): the
+                # ring is fitted to those already near it, and a late one's slot is where the
+                # formation wants it, which it has the time to reach on its way in
                 w = w / (1.0 + np.maximum(d - self.standoff_m - self.r_th_m, 0.0)
                          / self.phase_weight_m)  # fmt: skip
             w_o = np.take_along_axis(w, np.argsort(np.arctan2(rel[..., 1], rel[..., 0]), 1), 1)
