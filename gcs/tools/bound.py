@@ -74,11 +74,11 @@ that property (by induction from W_K = 0), and the least of two bounds is a boun
 (h) soft threats (``soft``, on by default): a law that keeps every step below G_TH (the goal
     of 0 steps above it; :func:`gcs.metrics.steps_above_gth` counts G >= G_TH at the steps) is
     never at a step in a square where G >= G_TH everywhere, so such cells leave the free set
-    from k = 1 (the start is where it is). Each term lambda_m exp(-1/2 d^T Q_m^-1 d) takes its least over
-    a square at a corner (its exponent is concave, a square convex), and the sum of the terms'
-    least values is no more than the least of the sum: a cell is dropped where that sum is
-    >= G_TH (:func:`_soft_free_cells`). A UAV that starts at G >= G_TH cannot keep the rule;
-    it is bounded without it (logged).
+    from k = 1 (the start is where it is). Each term lambda_m exp(-1/2 d^T Q_m^-1 d) takes
+    its least over a square at a corner (its exponent is concave, a square convex), and the
+    sum of the terms' least values is no more than the least of the sum: a cell is dropped
+    where that sum is >= G_TH (:func:`_soft_free_cells`). A UAV that starts at G >= G_TH
+    cannot keep the rule; it is bounded without it (logged).
 
 Figures (definitions of :mod:`gcs.metrics`):
 
