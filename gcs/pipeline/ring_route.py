@@ -237,16 +237,18 @@ class RoutePlanner:
         n_p = w_p.shape[1]
         lo, hi = v_min[:, None], v_max[:, None]
         wd = None if wind is None else (wind[:, 0, None], wind[:, 1, None])
-        e1, p1, v1, pts1 = self._fly_l(
+        per = max(int(round(self.dt_s / self.sub_s)), 1)
+        h = self.dt_s / per
+        e1, p1, v1, pts1 = fly_primitives(
             p[:, None, :], np.repeat(psi[:, None], n_p, 1), np.repeat(v[:, None], n_p, 1), w_p,
-            a_p, lo, hi, wd,
+            a_p, lo, hi, wd, per, h,
         )  # fmt: skip
         lo2, hi2 = lo[:, :, None], hi[:, :, None]
         wd2 = None if wd is None else (wd[0][:, :, None], wd[1][:, :, None])
-        e2, _, _, pts2 = self._fly_l(
+        e2, _, _, pts2 = fly_primitives(
             e1[:, :, None, :], np.repeat(p1[:, :, None], n_p, 2), np.repeat(v1[:, :, None], n_p, 2),
             np.broadcast_to(w_p[:, None, :], (n_l, n_p, n_p)),
-            np.broadcast_to(a_p[:, None, :], (n_l, n_p, n_p)), lo2, hi2, wd2,
+            np.broadcast_to(a_p[:, None, :], (n_l, n_p, n_p)), lo2, hi2, wd2, per, h,
         )  # fmt: skip
         safe1 = np.ones((n_l, n_p), bool)
         safe2 = np.ones((n_l, n_p, n_p), bool)
@@ -274,33 +276,36 @@ class RoutePlanner:
             pick = np.argmin(np.where(good, gap, np.inf), axis=1)
         return ends[rows, pick], score[rows, pick]
 
-    def _fly_l(
-        self,
-        x: FloatArray,
-        psi: FloatArray,
-        v: FloatArray,
-        w: FloatArray,
-        acc: FloatArray,
-        v_lo: FloatArray,
-        v_hi: FloatArray,
-        wind: tuple[FloatArray, FloatArray] | None,
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Fly (x (..., 2), psi, v) at turn rate w and acceleration acc for dt in sub-steps, speed
-        clipped to [v_lo, v_hi], drifting with ``wind`` (x, y components): end position, heading,
-        speed and the sub-step points (..., n_sub, 2)."""
-        per = max(int(round(self.dt_s / self.sub_s)), 1)
-        h = self.dt_s / per
-        pts = np.empty(psi.shape + (per, 2))
-        x = np.broadcast_to(x, psi.shape + (2,)).copy()
-        for i in range(per):
-            v = np.clip(v + acc * h, v_lo, v_hi)
-            psi = psi + w * h
-            gx = v * np.cos(psi)
-            gy = v * np.sin(psi)
-            if wind is not None:
-                gx = gx + wind[0]
-                gy = gy + wind[1]
-            x[..., 0] += h * gx
-            x[..., 1] += h * gy
-            pts[..., i, :] = x
-        return x, psi, v, pts
+
+def fly_primitives(
+    x: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    w: FloatArray,
+    acc: FloatArray,
+    v_lo: FloatArray | float,
+    v_hi: FloatArray | float,
+    wind: tuple[FloatArray | float, FloatArray | float] | None,
+    per: int,
+    h: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fly states (x (..., 2) m, heading psi rad, airspeed v m/s) at turn rate w (rad/s) and
+    acceleration acc (m/s^2) held for ``per`` sub-steps of ``h`` s, the speed clipped to
+    [v_lo, v_hi] each sub-step, the ground velocity v e(psi) + ``wind`` ((east, north)
+    components broadcastable to psi; None: still air). Returns the end position, heading and
+    speed and the sub-step points (..., per, 2). The planner's and the flyable witness's
+    (:mod:`gcs.tools.bound_flyable`) flights."""
+    pts = np.empty(psi.shape + (per, 2))
+    x = np.broadcast_to(x, psi.shape + (2,)).copy()
+    for i in range(per):
+        v = np.clip(v + acc * h, v_lo, v_hi)
+        psi = psi + w * h
+        gx = v * np.cos(psi)
+        gy = v * np.sin(psi)
+        if wind is not None:
+            gx = gx + wind[0]
+            gy = gy + wind[1]
+        x[..., 0] += h * gx
+        x[..., 1] += h * gy
+        pts[..., i, :] = x
+    return x, psi, v, pts

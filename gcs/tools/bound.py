@@ -1050,15 +1050,14 @@ def witness(
             raise ValueError(f"witness: cell_m {cell_m:g} m, expected at most v_max dt {step_m:g}")
         x0 = np.asarray(u.position_m[:2], float)
         z = np.asarray(u.position_m[2], float)
+        if not _segment_safe(threats, x0, z, margin, step_m):
+            raise ValueError(f"witness: {u.name} starts within a step of a hill")
+        keep_soft = soft and _keeps_soft_rule(threats, x0, float(run.g_th), u.name)
         ok = np.zeros(grid.shape, bool)
         for i in range(0, nx, 256):  # in row chunks (memory)
             xy = np.stack(np.meshgrid(grid.xs[i : i + 256], grid.ys, indexing="ij"), -1)
             ok[i : i + 256] = _segment_safe(threats, xy, z, margin, step_m)
-        if not _segment_safe(threats, x0, z, margin, step_m):
-            raise ValueError(f"witness: {u.name} starts within a step of a hill")
-        if soft and _keeps_soft_rule(threats, x0, float(run.g_th), u.name):
-            for i in range(0, nx, 256):
-                xy = np.stack(np.meshgrid(grid.xs[i : i + 256], grid.ys, indexing="ij"), -1)
+            if keep_soft:  # (h): centres below G_TH only
                 ok[i : i + 256] &= threats.soft_g(xy) < float(run.g_th)
         sr = _start_reach(u, np.zeros(2), 0.0, dt, k_steps, dynamics)
         # the bound's start reach (c) can exclude a centre at k < k_bind only

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from gcs.metrics import PTTR_FACTOR, RunLog
 from gcs.mission import Mission
+from gcs.pipeline.ring_route import fly_primitives
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
@@ -65,29 +66,6 @@ def flown_pttr(mission: Mission, run: RunLog, paths_m: FloatArray) -> FloatArray
     return out
 
 
-def _fly(
-    x: FloatArray,
-    psi: FloatArray,
-    v: FloatArray,
-    w: FloatArray,
-    acc: FloatArray,
-    lim: tuple[float, float],
-    wind: FloatArray,
-    per: int,
-    h: float,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Fly states (x (..., 2), psi, v) with turn rate w and acceleration acc held for ``per``
-    sub-steps of h s, speed clipped to ``lim``: the end states and the sub-step points
-    (..., per, 2)."""
-    pts = np.empty((*psi.shape, per, 2))
-    for i in range(per):
-        v = np.clip(v + acc * h, lim[0], lim[1])
-        psi = psi + w * h
-        x = x + h * (v[..., None] * np.stack([np.cos(psi), np.sin(psi)], -1) + wind)
-        pts[..., i, :] = x
-    return x, psi, v, pts
-
-
 def fly_witness(
     mission: Mission,
     run: RunLog,
@@ -112,6 +90,7 @@ def fly_witness(
     org = wit.origin_m
     threats = ThreatMap.from_mission(mission)
     wind = np.asarray(mission.wind.velocity_mps, float)[:2]
+    wxy = (float(wind[0]), float(wind[1]))  # the steady wind's components (fly_primitives)
     per = max(int(round(dt / sub_s)), 1)
     h = dt / per
     k_steps = run.n_steps
@@ -148,8 +127,8 @@ def fly_witness(
         psi, v = np.asarray(u.heading_rad, float), np.asarray(np.clip(u.speed_mps, *lim), float)
         paths[0, s], speeds[0, s], heads[0, s] = x, v, psi
         for k in range(k_steps - 1):
-            e1, p1, v1, pts = _fly(
-                x, np.full(w_p.size, psi), np.full(w_p.size, v), w_p, a_p, lim, wind, per, h
+            e1, p1, v1, pts = fly_primitives(
+                x, np.full(w_p.size, psi), np.full(w_p.size, v), w_p, a_p, *lim, wxy, per, h
             )
             # ties (the score-to-go counts steps) to the nearer of the target's ring
             tie = 1e-6 * np.maximum(np.hypot(*(e1 - tg[k + 1, s]).T) - p.standoff_m, 0.0)
@@ -164,14 +143,14 @@ def fly_witness(
             if k + 2 < k_steps:
                 # the next step's primitives from each end: a safe way on (a look-ahead, its
                 # hills checked every 0.5 s), and with depth 2 the best score-to-go after it
-                e2, _, _, pts2 = _fly(
+                e2, _, _, pts2 = fly_primitives(
                     e1[:, None],
                     p1[:, None] + 0.0 * w_p,
                     v1[:, None] + 0.0 * w_p,
                     w_p[None],
                     a_p[None],
-                    lim,
-                    wind,
+                    *lim,
+                    wxy,
                     per,
                     h,
                 )
