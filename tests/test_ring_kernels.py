@@ -287,8 +287,8 @@ def recorded() -> list[tuple[RingGuidance, GuidanceInput]]:
 @pytest.mark.parametrize(
     "variant",
     [
-        "as flown", "wind", "no learned response", "hill contour", "fast turn off", "phase weight",
-        "phase lead", "phase lead once",
+        "as flown", "wind", "no learned response", "fast turn off", "phase weight", "phase lead",
+        "phase lead once",
     ],
 )  # fmt: skip
 def test_ring_stage_matches_reference(
@@ -303,8 +303,6 @@ def test_ring_stage_matches_reference(
             inp = replace(inp, wind_mps=rng.normal(0.0, 8.0, (inp.position_m.shape[0], 2)))
         elif variant == "no learned response":
             inp = replace(inp, response=None)
-        elif variant == "hill contour":  # (the piecewise kernels: the fused planning is off)
-            stage = replace(stage, hill_contour=True)
         elif variant == "fast turn off":
             stage = replace(stage, fast_turn_check=False)
         elif variant == "phase weight":

@@ -16,7 +16,6 @@ from gcs.pipeline.case_guidance import UavLimits
 from gcs.pipeline.pipeline import Pipeline
 from gcs.pipeline.response import ResponseLearner, ResponseModel
 from gcs.pipeline.ring_guidance import (
-    FloatArray,
     RingGuidance,
     _Ctx,
     capped_turn_rate,
@@ -174,97 +173,6 @@ def test_a_slow_turn_near_a_hill_stays_outside_the_margin_with_the_turn_rate_cap
     assert least[True] >= 90.0, least
 
 
-def _hill_ctx(speed_mps: float, hill_x_m: float, radius_m: float = 600.0) -> _Ctx:
-    """:func:`_ctx` (K = 2, followers at 500 m) with a hill of ``radius_m`` 2 km high centred
-    at (``hill_x_m``, 0) on the target's line."""
-    from gcs.mission import HardThreat
-
-    hill = HardThreat("hill", (hill_x_m, 0.0, 0.0), (radius_m, radius_m, 2000.0))
-    return replace(_ctx(speed_mps), threats=ThreatMap.build((hill,), ()))
-
-
-def test_the_route_hill_test_sees_a_fast_targets_route_into_a_hill_only() -> None:
-    """``_route_meets_hill`` (the route-level options' trigger): a 40 m/s target whose route runs
-    into a hill 3.5 km ahead (its edge at 500 m height 2.8 km away; route_shape_lookahead_s =
-    120 s: 4.8 km) is flagged; not with the hill 6 km ahead, nor behind it, nor about a target
-    slower than the followers' minimum speed (orbited), nor with the look-ahead cut to 60 s."""
-    stage = RingGuidance(route_ahead_m=200.0)
-    assert stage._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [True]
-    assert stage._route_meets_hill(_hill_ctx(40.0, 6000.0)).tolist() == [False]
-    assert stage._route_meets_hill(_hill_ctx(40.0, -3000.0)).tolist() == [False]
-    assert stage._route_meets_hill(_hill_ctx(15.0, 1000.0)).tolist() == [False]
-    short = RingGuidance(route_ahead_m=200.0, route_shape_lookahead_s=60.0)
-    assert short._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [False]
-
-
-def test_route_shaped_slots_move_along_the_route_and_equal_the_ring_when_off() -> None:
-    """``_shaped_slots``: with no target flagged, exactly :meth:`RingGuidance._slots` (kernels on
-    or off); flagged, every slot at t + dt moved ``route_ahead_m`` along the target's velocity,
-    and ``route_stretch_m`` further for a slot ahead of the target only (one behind stays)."""
-    from gcs import kernel_config
-
-    rng = np.random.default_rng(3)
-    g_n = 3
-    phi = np.array([0.3, 2.0, -1.0])  # slot 0 ahead of target 0 / 2 (+x), behind target 1
-    args = (
-        phi, rng.uniform(-0.05, 0.05, g_n), np.tile([0.0, np.pi / 2.0], (g_n, 1)),
-        rng.normal(0.0, 1000.0, (g_n, 2)), rng.normal(0.0, 1000.0, (g_n, 2)),
-        np.array([[40.0, 0.0], [40.0, 0.0], [0.0, 30.0]]), rng.normal(0.0, 1500.0, (g_n, 2, 2)),
-        np.full((g_n, 2), 50.0),
-    )  # fmt: skip
-    off = np.zeros(g_n, bool)
-    stage = RingGuidance(route_ahead_m=100.0, route_stretch_m=200.0)
-    for kernels in (True, False):
-        old = kernel_config.use_kernels(kernels)
-        try:
-            for a, b in zip(stage._slots(*args), stage._shaped_slots(off, *args), strict=True):
-                np.testing.assert_array_equal(a, b)
-        finally:
-            kernel_config.use_kernels(old)
-    on = np.array([True, True, False])
-    end0 = stage._slots(*args)[2]
-    end1 = stage._shaped_slots(on, *args)[2]
-    th = phi[:, None] + np.array([0.0, np.pi / 2.0])[None, :]
-    e_w = args[5] / np.hypot(args[5][:, 0], args[5][:, 1])[:, None]
-    ahead = np.cos(th) * e_w[:, :1] + np.sin(th) * e_w[:, 1:] > 0.0
-    want = np.where(on[:, None, None], (100.0 + 200.0 * ahead)[..., None] * e_w[:, None, :], 0.0)
-    np.testing.assert_allclose(end1 - end0, want, atol=1e-9)
-    assert ahead[0, 0] and not ahead[1, 0]  # both kinds of slot are in the test
-
-
-def test_a_far_follower_aims_at_the_rings_point_on_its_own_bearing() -> None:
-    """``approach_direct_m``: a follower farther than that from its target gets the ring's point
-    on its own bearing as its slot (it flies straight in), a near one keeps its formation slot."""
-    stage = RingGuidance(approach_direct_m=1500.0)
-    tgt = np.zeros((1, 2))
-    w = np.array([[10.0, 0.0]])
-    pm_f = np.array([[[0.0, 4000.0], [600.0, 0.0]]])  # follower 0 far north, follower 1 near
-    beta = np.arctan2(pm_f[..., 1], pm_f[..., 0])
-    far = (np.array([[True, False]]), beta)
-    args = (
-        np.array([np.pi]), np.zeros(1), np.array([[0.0, np.pi / 2.0]]), tgt, tgt, w, pm_f,
-        np.full((1, 2), 50.0),
-    )  # fmt: skip
-    end0 = stage._slots(*args)[2]
-    vd, _, end, _, _ = stage._shaped_slots(np.zeros(1, bool), *args, far)
-    np.testing.assert_allclose(end[0, 0], [0.0, 500.0], atol=1e-9)  # its own bearing, north
-    np.testing.assert_allclose(end0[0, 0], [-500.0, 0.0], atol=1e-9)  # the formation slot: west
-    np.testing.assert_array_equal(end[0, 1], end0[0, 1])
-    assert vd[0, 0, 1] < -0.9 * np.hypot(*vd[0, 0])  # straight in, southwards
-
-
-def test_route_wide_hills_limits_the_trigger_to_a_hill_wider_than_the_ring() -> None:
-    """``route_wide_hills``: the route options act only where the route's side tracks at R_sf
-    (500 m left and right) meet the hill too: a 600 m hill (grown by 100 m, 680 m wide at the
-    followers' 500 m) on the route does; a 300 m one (about 390 m there) does not, though the
-    route itself meets it."""
-    wide = RingGuidance(route_bunch_deg=50.0, route_wide_hills=True)
-    plain = RingGuidance(route_bunch_deg=50.0)
-    assert wide._route_meets_hill(_hill_ctx(40.0, 3500.0)).tolist() == [True]
-    assert plain._route_meets_hill(_hill_ctx(40.0, 3500.0, 300.0)).tolist() == [True]
-    assert wide._route_meets_hill(_hill_ctx(40.0, 3500.0, 300.0)).tolist() == [False]
-
-
 def test_the_fast_turn_rate_is_the_limit_s_at_every_speed() -> None:
     """``fast_turn_rate``: a_lat = w_lim V at the speed now (w_lim the smaller magnitude of the
     two turn-rate limits), so the turn rate a_lat / V is the limit's at every speed, above the
@@ -325,76 +233,6 @@ def test_the_phase_fit_weighs_a_far_follower_less() -> None:
         np.testing.assert_allclose(far_gap, 90.0, atol=1e-9)
     np.testing.assert_allclose(off[0.0], 35.0, atol=1e-9)
     assert off[500.0] < 10.0, off
-
-
-def _squeeze_case(threats: ThreatMap) -> tuple[RingGuidance, _Ctx, FloatArray, FloatArray]:
-    """A stopped target at the origin with K = 3 followers on a rigid ring at phase 0 (slots at
-    0, 120, 240 deg), G_TH 0.9 (alpha 0.8); the stage with ``squeeze_min`` 0.7 and the phase
-    candidates (phase 0 plus every shift of its grid)."""
-    stage = RingGuidance(g_th=0.9, squeeze_min=0.7)
-    ctx = replace(_ctx(0.0, 3), threats=threats)
-    phase = stage._shifts[None, :].copy()
-    return stage, ctx, phase, ctx.slot_ang.copy()
-
-
-def _clear_phases(stage: RingGuidance, ctx: _Ctx, ang: FloatArray, phase: FloatArray) -> int:
-    """How many candidate phases put every slot of offsets ``ang`` (1, K) below G_TH."""
-    th = phase[0][:, None] + ang[0][None, :]  # (C, K)
-    pts = 500.0 * np.stack([np.cos(th), np.sin(th)], -1)
-    g = ctx.threats.soft_g(pts.reshape(-1, 2)).reshape(th.shape)
-    return int(np.sum(np.all(g < stage.g_th, axis=1)))
-
-
-def test_squeezed_slots_clear_an_air_defence_the_rigid_ring_cannot() -> None:
-    """``squeeze_min``: an air defence 1.43 km north of a target (intensity 1.4, sigma 1.5 km:
-    the large-12uav alpha 0.8 passage of sam-09) puts about 155 deg of the 500 m ring above
-    G_TH = 0.9, so three followers 120 deg apart (240 deg) cannot all be clear at any phase.
-    The squeezed formation keeps two gaps of f 120 deg (f < 1, one gap widened) and has a phase
-    with every slot clear; with nothing near, the rigid ring itself (f = 1) comes back."""
-    slot = np.array([[0, 1, 2]], np.int64)
-    z = np.zeros(1)
-    sam = SoftThreat("sam", (0.0, 1430.0), np.diag([1500.0**2, 1500.0**2]), 1.4)
-    stage, ctx, phase, rigid = _squeeze_case(ThreatMap.build((), (sam,)))
-    extra = np.zeros(phase.shape)
-    assert _clear_phases(stage, ctx, rigid, phase) == 0
-    ang = stage._squeezed_slots(ctx, slot, 3, phase, z, extra, rigid)
-    gaps = np.sort(np.rad2deg(np.diff(np.sort(np.mod(ang[0], 2.0 * np.pi)))))
-    gaps = np.sort(np.r_[gaps, 360.0 - gaps.sum()])
-    np.testing.assert_allclose(gaps[0], gaps[1], atol=1e-9)  # the squeezed run: equal gaps
-    assert 0.7 * 120.0 - 1e-9 <= gaps[0] < 120.0 - 1e-9
-    assert _clear_phases(stage, ctx, ang, phase) > 0
-    stage, ctx, phase, rigid = _squeeze_case(ThreatMap.build((), ()))
-    ang = stage._squeezed_slots(ctx, slot, 3, phase, z, extra, rigid)
-    np.testing.assert_allclose(np.mod(ang - rigid, 2.0 * np.pi), 0.0, atol=1e-9)
-
-
-def test_the_squeeze_is_off_by_default_and_sends_the_plan_to_numpy() -> None:
-    """The default ring does not squeeze (``squeeze_min`` 1: the compiled plan, unchanged); with
-    it on the plan is numpy's (``_plan_group``, where the squeeze is), as for ``hill_contour``."""
-    assert RingGuidance().squeeze_min >= 1.0
-    m = load_mission(LARGE, include_truth=True)
-    m = with_alpha(replace(m, params=replace(m.params, guidance="ring")), 0.8)
-    calls = {}
-    for sq in (1.0, 0.7):
-        pipe = Pipeline(m, response=ResponseLearner.from_mission(m, True))
-        assert isinstance(pipe.stage, RingGuidance)
-        stage = replace(pipe.stage, squeeze_min=sq)
-        n = [0]
-        orig = stage._plan_group
-
-        def counted(*a: object, _o: object = orig, _n: list[int] = n) -> None:
-            _n[0] += 1
-            _o(*a)  # type: ignore[operator]
-
-        object.__setattr__(stage, "_plan_group", counted)
-        pipe.stage = stage
-        run_closed_loop(m, 1, noise_sigma_rad=0.0, true_trajectories=True, steps=3, pipeline=pipe)
-        calls[sq] = n[0]
-    from gcs.pipeline import ring_kernels
-
-    if ring_kernels.enabled():
-        assert calls[1.0] == 0, calls
-    assert calls[0.7] > 0, calls
 
 
 def test_the_phase_fit_lets_an_incoming_follower_set_the_phase() -> None:

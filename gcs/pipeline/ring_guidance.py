@@ -28,22 +28,11 @@ is free and whose rotation is chosen, every step, per target n with K followers:
    (-4.1%), 0 0.885; a swing a hill near the formation needs comes later the higher the weight.
    A target slower than the UAVs' minimum speed gets an orbit (omega != 0); a fast one, none.
    A follower whose slot runs into a hill heads for the slot's exit point, round the first hill
-   in the way (:meth:`RingGuidance._around`); optionally (``hill_contour``, off by default) by
-   the shorter side of the hill's grown contour, along it (:meth:`RingGuidance._contour_around`),
-   the target's own crossing leading too: measured, it does not win (paper-4uav 10 runs at
-   1 deg: PTTR -0.006 / -0.003, AASD +0.024 / +0.011 rad at alpha 1 / 0.8).
-   Three more route-level options, off by default (numpy's path only, measured in README.md:
-   none a structural win), act while a fast target's own predicted path meets a hill:
-   ``route_ahead_m`` (the ring centred ahead of it), ``route_stretch_m`` (slots ahead of it
-   moved forward) and ``route_bunch_deg`` (its followers' spacing, so they pass on one side).
-   ``squeeze_min`` (off, numpy's path only; measured in README.md, no win): about a target
-   with K > 2 followers and no hill near, the formation's spacing may be squeezed (one gap
-   widened) where an air defence's G_TH region leaves less of the ring clear than the rigid
-   spacing spans (three followers at alpha 0.8 beside an air defence 1.4 km off).
-   ``hill_plan_s`` (off; numpy's path only) replaces the desired velocities of a fast
-   target's followers, while its path meets a hill, by a per-follower score-to-go planner over
-   a local grid and flown primitives (:mod:`gcs.pipeline.ring_route`); measured in README.md,
-   it does not win either.
+   in the way (:meth:`RingGuidance._around`). Options measured and dropped, none a win (a
+   detour along the hill's grown contour, the ring centred ahead of or stretched along a
+   fast target's route, bunched or rear-centred followers through a crossing, a squeezed
+   spacing beside an air defence, a per-follower grid route planner, a far follower aimed
+   at the ring's point on its own bearing): README.md's ring section, with their figures.
 4. Velocity command = slot velocity (target velocity + omega R t_hat: the target's velocity is
    matched first) + the position error / ``time_constant_s``, the error scaled down to keep the
    total under the maximum speed. The rotation term is fed forward in full within r_TH of the
@@ -83,7 +72,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
@@ -100,7 +89,6 @@ from gcs.pipeline.case_guidance import (
 )  # fmt: skip
 from gcs.pipeline.guidance_stage import GuidanceInput, GuidanceOutput
 from gcs.pipeline.response import ResponseModel, _fractions
-from gcs.pipeline.ring_route import RoutePlanner
 from gcs.threats import ThreatMap
 
 log = logging.getLogger(__name__)
@@ -190,46 +178,14 @@ class RingGuidance:
     shift_time_weight: float = 20.0  # cost per second a phase shift takes to fly (0: off)
     soft_turn_slow_deg: float = 60.0  # held this far off its way by the soft filter: slow (0: off)
     soft_escape_side: bool = True  # held off its way by the soft filter: round the nearer side
-    hill_contour: bool = False  # detour along the grown hill's contour, side by path length
-    contour_pad_m: float = 60.0  # the contour flown: the hill grown by the margin and this
-    contour_samples: int = 72  # points of that contour
-    contour_target_lead: bool = True  # with hill_contour: the target's own crossing leads too
     turn_rate_cap: bool = True  # the learned turn rate a_lat / V capped by the mission's limit
-    route_ahead_m: float = 0.0  # ring centred this far ahead of a fast target whose route meets
-    # a hill within route_lookahead_s (0: off; numpy's path only, like hill_contour)
-    approach_direct_m: float = 0.0  # a follower farther than this from its target aims at the
-    # ring's point on its own bearing, not its slot (0: off; numpy's path only)
-    route_wide_hills: bool = False  # the route options only for a hill wider than the ring:
-    # the route's side tracks at R_sf meet it too (both sides blocked at the same sample)
-    route_shape_lookahead_s: float = 120.0  # how far the three route_* options look ahead
-    route_bunch_deg: float = 0.0  # spacing of the followers of a target whose route meets a
-    # hill within route_lookahead_s (0: off, the ring's spacing; numpy's path only)
-    route_stretch_m: float = 0.0  # ... each slot moved this far along the route, forward for a
-    # slot ahead of the target, back for one behind (the ring stretched; 0: off; numpy's only)
     fast_turn_check: bool = True  # the hard check also flies each command at the limit's rate
     phase_weight_m: float = 0.0  # the phase fit weighs far followers less, on this scale (0: off)
-    squeeze_min: float = 1.0  # near a hazard the slots' spacing may be squeezed to this fraction
-    # of eq. 34's (one gap widened), where the rigid ring cannot keep every slot out of G >= G_TH
-    # or a hill (1: off; numpy's path only): see _squeezed_slots
-    squeeze_steps: int = 7  # the squeeze factors tried, evenly over [squeeze_min, 1]
-    squeeze_weight: float = 1000.0  # cost per rad of the squeezed formation's own AASD deviation
-    squeeze_hills: bool = False  # squeeze about a target near a hill too (the crossings)
-    squeeze_move_weight: float = 300.0  # ... and per rad its slots lie farther from their
-    # followers' bearings than the rigid ring's (the largest of them; negative where nearer)
     phase_lead_m: float = 0.0  # the phase fit weighs far followers MORE, 1 + (d - from)+ / this:
     # an incoming follower sets the phase, the arrived one moves round (0: off)
     phase_lead_from_m: float = 800.0  # ... beyond this distance from the target
     phase_lead_once: bool = False  # ... only until the target's followers first were all within
     # R_sf + r_TH of it at once (the first approach; kept in a fourth memory column)
-    hill_plan_s: float = 0.0  # horizon of the per-follower route planner (gcs.pipeline.ring_route)
-    # flown while a fast target's predicted path meets a grown hill within hill_plan_trigger_s
-    # (0: off; numpy's path only, like the route options)
-    hill_plan_trigger_s: float = 90.0  # ... how far along the target's path a hill triggers it
-    hill_plan_cell_m: float = 50.0  # its grid's cells (100 m: too coarse for a 150 m step)
-    hill_plan_err: float = 0.05  # its reward's weight on |d - R_sf| / R_sf per step
-    hill_plan_spacing: float = 0.1  # ... and on the spacing deviation (rad) against team-mates
-    hill_plan_tol: float = 0.5  # its choices within this of the best: the nearest the ring's
-    hill_plan_pad_m: float = 50.0  # its grid's cells in a hill grown by the margin and this: out
     memory_width: int = 3
     path_sample_s: float = 1.0  # sampling of the flown paths the soft and separation filters check
     _filter: CaseGuidance = field(init=False, repr=False, compare=False)
@@ -298,15 +254,8 @@ class RingGuidance:
         tgt_p = np.asarray(inp.target_position_m, float)[:, :2]
         a = np.asarray(inp.assignment)
         wind = _wind_of(inp, n_uav)
-        if (
-            ring_kernels.enabled()
-            and not self.hill_contour
-            and not self._route_shaping
-            and self.squeeze_min >= 1.0
-            and not self.hill_plan_s > 0.0
-        ):
-            # the set-up below and every group's _plan_group in one compiled call
-            # (ring_kernels.mid_plan; the contour detour, hill_contour, is numpy's only)
+        if ring_kernels.enabled():
+            # the set-up below and every group's _plan_group in one compiled call (mid_plan)
             tau, wt, route_tau, prm, _ = self._plan_args
             th = inp.threats
             s_centre, _, s_quad, s_lam = th.guidance_soft
@@ -323,25 +272,20 @@ class RingGuidance:
                 p, psi, v, v_des, err_m, task, act, inp, slot_speed, slow_tgt, wind
             )
             return GuidanceOutput(slot_end, heading, speed, case, memory, (t1 - t0) * 1e3)
-        if ring_kernels.enabled():  # the same set-up compiled (ring_kernels.mid_step)
-            pm, tgt_m, tgt_w, task, fol, s_n, start = ring_kernels.mid_step(
-                p, psi, v, act, a, tgt_p, np.asarray(inp.target_velocity_mps, float)[:, :2],
-                wind, dt,
-            )  # fmt: skip
-        else:
-            tgt_w = nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
-            tgt_ok = np.isfinite(tgt_p).all(axis=1)
-            task = act & (a >= 0) & (a < n_tgt)
-            task[task] &= tgt_ok[a[task]]
-            pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
-            if wind is not None:
-                pm = pm + 0.5 * dt * wind
-            tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
-            fol = np.nonzero(task)[0]
-            if fol.size:
-                fol = fol[np.argsort(a[fol], kind="stable")]
-                s_n = np.bincount(a[fol], minlength=n_tgt)
-                start = np.cumsum(s_n) - s_n
+        # numpy's reference path (STANDOFF_KERNELS=numpy)
+        tgt_w = nan_to_num(np.asarray(inp.target_velocity_mps, float)[:, :2])
+        tgt_ok = np.isfinite(tgt_p).all(axis=1)
+        task = act & (a >= 0) & (a < n_tgt)
+        task[task] &= tgt_ok[a[task]]
+        pm = p[:, :2] + (0.5 * dt * v)[:, None] * np.column_stack([np.cos(psi), np.sin(psi)])
+        if wind is not None:
+            pm = pm + 0.5 * dt * wind
+        tgt_m = tgt_p - 0.5 * dt * tgt_w  # targets at mid-step
+        fol = np.nonzero(task)[0]
+        if fol.size:
+            fol = fol[np.argsort(a[fol], kind="stable")]
+            s_n = np.bincount(a[fol], minlength=n_tgt)
+            start = np.cumsum(s_n) - s_n
 
         v_des = np.full((n_uav, 2), np.nan)  # desired velocity of each follower
         slot_end = np.full((n_uav, 2), np.nan)  # its slot at t + dt (reported as the dummy)
@@ -354,7 +298,7 @@ class RingGuidance:
                 uav = fol[start[group][:, None] + np.arange(k)]  # (G, K)
                 self._plan_group(
                     group, uav, k, p, v, pm, tgt_p, tgt_m, tgt_w, inp.threats, lim, memory,
-                    v_des, slot_end, err_m, slot_speed, psi, wind,
+                    v_des, slot_end, err_m, slot_speed,
                 )  # fmt: skip
         t1 = time.perf_counter()
         slow_tgt = self._slow_targets(task, a, tgt_w, lim, n_tgt)
@@ -425,12 +369,9 @@ class RingGuidance:
         slot_end: FloatArray,
         err_m: FloatArray,
         slot_speed: FloatArray,
-        psi: FloatArray | None = None,
-        wind: FloatArray | None = None,
     ) -> None:
         """Plan the G targets ``group`` that have ``k`` followers each (``uav`` (G, K)); writes
-        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory.
-        ``psi`` (S,) the headings now and ``wind`` (S, 2) (or None), for ``hill_plan_s``."""
+        the followers' rows of ``v_des``, ``slot_end``, ``err_m`` and the targets' memory."""
         r = self.standoff_m
         dt = self.dt_s
         n_g = group.size
@@ -459,14 +400,6 @@ class RingGuidance:
         gap = self._hill_gap(tgt_m[group], threats) if threats.n_hard else None
         ctx = _Ctx(tgt_m[group], tgt_w[group], p[uav, 2], v_min, v_max, slot_ang, threats, gap)
         hazard = self._hazard(ctx)
-        bunch = np.zeros(n_g, bool)
-        if hazard and threats.n_hard and self.route_bunch_deg > 0.0 and k > 1:
-            bunch = self._route_meets_hill(ctx)
-            if bunch.any():  # the followers of a target crossing a hill pass on one side
-                slot_ang = np.where(
-                    bunch[:, None], slot * np.deg2rad(self.route_bunch_deg), slot_ang
-                )
-                ctx = replace(ctx, slot_ang=slot_ang)
         if not hazard:  # nothing to avoid near any of these targets: no shift to look for
             sh = sh[:1]
         shift_c = np.broadcast_to(sh[None, :], (n_g, sh.size))
@@ -476,13 +409,6 @@ class RingGuidance:
             extra += self._shift_time_cost(ctx, sh)
         cont = np.abs(wrap_pi(phase0[:, None] + sh[None, :] - phi_pred[:, None]))
         extra += np.where(has_prev[:, None], 2.0 * nan_to_num(cont), 0.0)
-        if hazard and k > 2 and self.squeeze_min < 1.0 and not bunch.any():
-            rel_f = pm[uav] - tgt_m[group][:, None, :]
-            beta = np.arctan2(rel_f[..., 1], rel_f[..., 0])  # (G, K) in the slots' order
-            slot_ang = self._squeezed_slots(
-                ctx, slot, k, phase0[:, None] + shift_c, w0, extra, beta
-            )
-            ctx = replace(ctx, slot_ang=slot_ang)
         score = self._score(
             ctx, phase0[:, None] + shift_c, np.broadcast_to(w0[:, None], shift_c.shape)
         )
@@ -504,110 +430,16 @@ class RingGuidance:
         # slots at mid-step, their velocity (feed-forward) and the correction
         pm_f = pm[uav]
         c_m, c_p = tgt_m[group], tgt_p[group]
-        on = np.zeros(n_g, bool)
-        if hazard and threats.n_hard and self._route_shaping:
-            on = self._route_meets_hill(ctx)
-        far: tuple[BoolArray, FloatArray] | None = None
-        if self.approach_direct_m > 0.0:  # a far follower: the ring's point on its own bearing
-            rel = pm_f - c_m[:, None, :]
-            is_far = np.hypot(rel[..., 0], rel[..., 1]) > self.approach_direct_m
-            if is_far.any():
-                far = (is_far, np.arctan2(rel[..., 1], rel[..., 0]))
-        if on.any() or far is not None:
-            vd, ff, end, err, spd = self._shaped_slots(
-                on, phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max, far
-            )
-        else:
-            vd, ff, end, err, spd = self._slots(
-                phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max
-            )
+        vd, ff, end, err, spd = self._slots(
+            phi, omega, slot_ang, c_m, c_p, tgt_w[group], pm_f, v_max
+        )
         if hazard and threats.n_hard and self.route_lookahead_s > 0.0:
             vd = self._route_lead(ctx, phi, omega, pm_f, ff, vd)
-        if self.hill_plan_s > 0.0 and hazard and threats.n_hard and psi is not None:
-            plan_on = self._route_meets_hill(ctx, self.hill_plan_trigger_s)
-            if plan_on.any():
-                vd, spd = self._hill_planned(plan_on, uav, p, psi, v, lim, ctx, wind, vd, spd)
         v_des[uav] = vd
         slot_end[uav] = end
         err_m[uav] = err
         slot_speed[uav] = spd
         _ = v
-
-    def _squeezed_slots(
-        self,
-        ctx: _Ctx,
-        slot: IntArray,
-        k: int,
-        phase: FloatArray,
-        w0: FloatArray,
-        extra: FloatArray,
-        beta: FloatArray,
-    ) -> FloatArray:
-        """``squeeze_min``: the slot offsets (G, K) of the formation whose spacing is eq. 34's
-        dpsi times a factor f in [``squeeze_min``, 1] (``squeeze_steps`` of them), the K - 1
-        gaps of one run of consecutive slots squeezed about its middle and the gap left
-        widened (for K > 2 each of the K runs is tried; for K = 2 the one 90 deg gap), scored
-        as the rigid ring's shifts are (``phase`` (G, C) the candidate phases at rotation
-        ``w0`` (G,), ``extra`` (G, C) the shifts' own costs) plus ``squeeze_weight`` times the
-        squeezed formation's own AASD deviation, plus ``squeeze_move_weight`` times how much
-        farther (rad, the largest over the followers) its slots lie from their followers'
-        bearings ``beta`` (G, K) than the rigid ring's at the same phase (so a squeeze once
-        flown is kept and one run is not swapped for another from step to step). Where an air
-        defence blocks more of the ring than its spacing leaves (large-12uav alpha 0.8: G_TH
-        0.9 covers about 155 deg of the ring of a target 1.4 km from sam-09, and three
-        followers at 120 deg span 240 deg) the rigid ring keeps one slot inside G_TH, and the
-        soft filter pushes that follower across the ring onto another's bearing (AASD 1.2-1.4
-        rad for a minute); squeezed, every slot can be clear and the deviation is the
-        squeeze's (0.56 rad at f = 0.8, K = 3). f = 1 is the rigid ring itself, so where it is
-        clear nothing changes. Only for K > 2 (two followers need 90 deg of clear ring)."""
-        n_g = phase.shape[0]
-        dpsi = ring_spacing(k)
-        fs = np.linspace(self.squeeze_min, 1.0, max(int(self.squeeze_steps), 2))  # (F,)
-        runs = np.arange(k if k > 2 else 1)  # (J,) the first slot of the squeezed run
-        rel = (slot[:, None, None, :] - runs[None, None, :, None]) % k  # (G, 1, J, K)
-        ang = (
-            (runs * dpsi)[None, None, :, None]
-            + ((k - 1) * dpsi * (1.0 - fs) / 2.0)[None, :, None, None]
-            + rel * (dpsi * fs)[None, :, None, None]
-        )  # (G, F, J, K)
-        n_fj = fs.size * runs.size
-        # the squeezed formation's own deviation: K - 1 gaps of f dpsi, one of 2 pi - (K-1) f dpsi
-        if k == 2:
-            dev = 0.5 * np.pi * (1.0 - fs)
-        else:
-            dev = 2.0 * (k - 1) * dpsi * (1.0 - fs) / k
-        rep = n_fj
-
-        def x(a: FloatArray) -> FloatArray:
-            return np.repeat(a, rep, axis=0)
-
-        gap = None if ctx.hill_gap_m is None else x(ctx.hill_gap_m)
-        ctx_x = _Ctx(
-            x(ctx.tgt_m), x(ctx.tgt_w), x(ctx.z_f), x(ctx.v_min), x(ctx.v_max),
-            np.ascontiguousarray(ang.reshape(n_g * n_fj, k)), ctx.threats, gap,
-        )  # fmt: skip
-        ph = x(phase)
-        sc = self._score(ctx_x, ph, np.broadcast_to(x(w0)[:, None], ph.shape))
-        sc = sc.reshape(n_g, fs.size, runs.size, -1) + extra[:, None, None, :]
-        sc += self.squeeze_weight * dev[None, :, None, None]
-        if self.squeeze_move_weight != 0.0:
-            # (G, F, J, C, K) each slot's angle from its follower, against the rigid ring's
-            off = np.abs(wrap_pi(phase[:, None, None, :, None] + ang[:, :, :, None, :]
-                                 - beta[:, None, None, None, :]))  # fmt: skip
-            rigid = np.abs(wrap_pi(phase[:, :, None] + (slot * dpsi)[:, None, :]
-                                   - beta[:, None, :]))  # fmt: skip
-            sc += self.squeeze_move_weight * (off.max(axis=-1) - rigid.max(axis=-1)[:, None, None])
-        if not self.squeeze_hills and ctx.threats.n_hard:
-            # near a hill (within the look-ahead's reach) the ring stays rigid: squeezed in a
-            # crossing, the followers bunched on one side (large-12uav alpha 1, hill-02 after
-            # 1140 s: AASD of that target 0.24 -> 0.30)
-            speed_w = float(np.max(np.hypot(ctx.tgt_w[:, 0], ctx.tgt_w[:, 1])))
-            reach = self.standoff_m + speed_w * self.lookahead_s[-1] + 1.0
-            hill = self._near_hills(ctx, reach).any(axis=1)  # (G,)
-            sc[:, :-1] += np.where(hill, np.inf, 0.0)[:, None, None, None]
-        best = np.argmin(sc.reshape(n_g, -1), axis=1) // phase.shape[1]  # (G,) flat (f, j)
-        out: FloatArray = ang.reshape(n_g, n_fj, k)[np.arange(n_g), best]
-        return out
 
     def _rate_grid(self, lim: UavLimits) -> FloatArray:
         """The ring rotation rates (W,) rad/s: ``n_rates`` over [-rate_max, rate_max], rate_max
@@ -751,136 +583,6 @@ class RingGuidance:
         out: FloatArray = self.shift_time_weight * t * fast[:, None]
         return out
 
-    @property
-    def _route_shaping(self) -> bool:
-        r_opts = (self.route_ahead_m, self.route_stretch_m, self.route_bunch_deg)
-        return max(r_opts) > 0.0 or self.approach_direct_m > 0.0
-
-    def _hill_planned(
-        self,
-        on: BoolArray,
-        uav: IntArray,
-        p: FloatArray,
-        psi: FloatArray,
-        v: FloatArray,
-        lim: UavLimits,
-        ctx: _Ctx,
-        wind: FloatArray | None,
-        vd: FloatArray,
-        spd: FloatArray,
-    ) -> tuple[FloatArray, FloatArray]:
-        """``hill_plan_s``: the desired velocities ``vd`` (G, K, 2) of the followers of the
-        targets ``on`` (G,) replaced by :class:`gcs.pipeline.ring_route.RoutePlanner`'s (their
-        team-mates' bearings from the target now the spacing's reference), and their slot
-        speeds ``spd`` (G, K) by the planned speeds (the learned braking plans for no slot)."""
-        g_on = np.flatnonzero(on)
-        k = uav.shape[1]
-        u = uav[g_on].reshape(-1)  # (L,)
-        tgt0 = np.repeat(ctx.tgt_m[g_on] - 0.5 * self.dt_s * ctx.tgt_w[g_on], k, axis=0)
-        w_l = np.repeat(ctx.tgt_w[g_on], k, axis=0)
-        rel = p[uav[g_on], :2] - (ctx.tgt_m[g_on] - 0.5 * self.dt_s * ctx.tgt_w[g_on])[:, None]
-        brg = np.arctan2(rel[..., 1], rel[..., 0])  # (G', K)
-        if k > 1:
-            others = np.array([[j for j in range(k) if j != i] for i in range(k)])  # (K, K-1)
-            mates = brg[:, others].reshape(-1, k - 1)
-        else:
-            mates = np.zeros((u.size, 0))
-        planner = RoutePlanner(
-            dt_s=self.dt_s, standoff_m=self.standoff_m, margin_m=self.margin_m,
-            horizon_s=self.hill_plan_s, cell_m=self.hill_plan_cell_m,
-            err_weight=self.hill_plan_err, spacing_weight=self.hill_plan_spacing,
-            soft_block=self.g_th - self.soft_buffer, follow_tol=self.hill_plan_tol,
-            block_pad_m=self.hill_plan_pad_m,
-        )  # fmt: skip
-        limits = (
-            lim.speed_min_mps[u], lim.speed_max_mps[u], lim.accel_min_mps2[u],
-            lim.accel_max_mps2[u], lim.turn_rate_min_radps[u], lim.turn_rate_max_radps[u],
-        )  # fmt: skip
-        vel, _ = planner.plan(
-            p[u, :2], psi[u], v[u], p[u, 2], limits, tgt0, w_l, mates, ring_spacing(k),
-            ctx.threats, None if wind is None else wind[u], vd[g_on].reshape(-1, 2),
-        )  # fmt: skip
-        vd = vd.copy()
-        spd = spd.copy()
-        vd[g_on] = vel.reshape(g_on.size, k, 2)
-        spd[g_on] = np.hypot(vel[:, 0], vel[:, 1]).reshape(g_on.size, k)
-        return vd, spd
-
-    def _route_meets_hill(self, ctx: _Ctx, lookahead_s: float | None = None) -> BoolArray:
-        """(G,) the targets at least as fast as their followers' minimum speed whose own
-        predicted path (constant velocity, every 6 s up to ``route_shape_lookahead_s``) enters a
-        hill grown by the margin at any follower's height: the trigger of ``route_ahead_m``,
-        ``route_stretch_m`` and ``route_bunch_deg``."""
-        n_g = ctx.tgt_m.shape[0]
-        w = ctx.tgt_w
-        w_n = np.hypot(w[:, 0], w[:, 1])
-        fast: BoolArray = w_n >= np.max(ctx.v_min, axis=1)
-        if not fast.any():
-            return fast
-        ahead = self.route_shape_lookahead_s if lookahead_s is None else lookahead_s
-        tau = np.arange(0.0, ahead + 1e-9, 6.0)
-        near = self._near_hills(ctx, float(np.max(w_n)) * tau[-1] + 1.0)
-        if not near.any():
-            return np.zeros(n_g, bool)
-        k = ctx.z_f.shape[1]
-        centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * w[:, None, :]  # (G, T, 2)
-        pts = np.ascontiguousarray(np.broadcast_to(centre[:, :, None, :], (n_g, tau.size, k, 2)))
-        meets = self._hard_hits(pts, ctx.z_f, near, ctx.threats)
-        if self.route_wide_hills:  # ... and the route's side tracks at R_sf (left, right) too
-            e_w = w / np.maximum(w_n, 1e-9)[:, None]
-            side = self.standoff_m * np.stack([-e_w[:, 1], e_w[:, 0]], -1)  # (G, 2) left
-            for sgn in (1.0, -1.0):
-                trk = np.ascontiguousarray(pts + sgn * side[:, None, None, :])
-                meets &= self._hard_hits(trk, ctx.z_f, near, ctx.threats)
-        out: BoolArray = fast & meets.any(axis=(1, 2))
-        return out
-
-    def _shaped_slots(
-        self,
-        on: BoolArray,
-        phi: FloatArray,
-        omega: FloatArray,
-        slot_ang: FloatArray,
-        tgt_g: FloatArray,
-        tgt_p_g: FloatArray,
-        tgt_w_g: FloatArray,
-        pm_f: FloatArray,
-        v_max: FloatArray,
-        far: tuple[BoolArray, FloatArray] | None = None,
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-        """:meth:`_slots` with the slots of the targets ``on`` (G,) moved along the target's
-        velocity: all by ``route_ahead_m`` (the ring centred ahead of the target), and each by
-        ``route_stretch_m`` forward when it is ahead of the target, back when behind (the ring
-        stretched along the route). A follower gains on a fast target at no more than
-        v_max - |w| (10 m/s: 50 m/s UAVs, a 40 m/s target) but falls back fast, so the detour
-        round a hill on the route costs the least tracking time from a slot near the front or
-        the back of the PTTR disc, not from one beside the target (paper-4uav after 1100 s:
-        the flyable witness keeps its followers within 900 m 4-6 steps longer than the ring).
-        R_sf + route_ahead_m + route_stretch_m <= 1.8 R_sf keeps every slot inside that disc.
-        ``far`` (mask (G, K), bearings (G, K) rad; ``approach_direct_m``): those followers'
-        slots put on their own bearing from the target (the nearest point of the ring, so a
-        far follower flies straight in rather than round to its formation slot).
-        Each slot is computed as its own one-follower formation (the same arithmetic)."""
-        n_g, k = slot_ang.shape
-        th = phi[:, None] + slot_ang  # (G, K)
-        if far is not None:
-            th = np.where(far[0], far[1], th)
-        w_n = np.hypot(tgt_w_g[:, 0], tgt_w_g[:, 1])
-        e_w = tgt_w_g / np.maximum(w_n, 1e-9)[:, None]  # (G, 2)
-        along = np.cos(th) * e_w[:, 0, None] + np.sin(th) * e_w[:, 1, None]  # (G, K)
-        shift = self.route_ahead_m + self.route_stretch_m * (along > 0.0)
-        off = np.where(on[:, None, None], shift[..., None] * e_w[:, None, :], 0.0)  # (G, K, 2)
-        rep = np.repeat
-        vd, ff, end, err, spd = self._slots(
-            th.reshape(-1), rep(omega, k), np.zeros((n_g * k, 1)),
-            (tgt_g[:, None, :] + off).reshape(-1, 2), (tgt_p_g[:, None, :] + off).reshape(-1, 2),
-            rep(tgt_w_g, k, axis=0), pm_f.reshape(-1, 1, 2), v_max.reshape(-1, 1),
-        )  # fmt: skip
-        return (
-            vd.reshape(n_g, k, 2), ff.reshape(n_g, k, 2), end.reshape(n_g, k, 2),
-            err.reshape(n_g, k), spd.reshape(n_g, k),
-        )  # fmt: skip
-
     def _route_lead(
         self,
         ctx: _Ctx,
@@ -903,10 +605,7 @@ class RingGuidance:
         near = self._near_hills(ctx, reach)
         if not near.any():
             return vd
-        lead_target = self.hill_contour and self.contour_target_lead
-        if ring_kernels.enabled() and not lead_target:
-            # the same tests compiled (ring_kernels.route_exits; the contour option's test of the
-            # target's own crossing, contour_target_lead, is numpy's only)
+        if ring_kernels.enabled():  # the same tests compiled (ring_kernels.route_exits)
             lead, goal_gk, t_gk = ring_kernels.route_exits(
                 phi, omega, ctx.slot_ang, ctx.tgt_m, ctx.tgt_w, ctx.z_f, near, tau,
                 self.route_block_s, r, ctx.threats.guidance_hills[:4], self.margin_m,
@@ -923,9 +622,6 @@ class RingGuidance:
             centre = ctx.tgt_m[:, None, :] + tau[None, :, None] * ctx.tgt_w[:, None, :]
             pts = centre[:, :, None, :] + r * np.stack([np.cos(theta), np.sin(theta)], -1)
             inside = self._hard_hits(pts, ctx.z_f, near, threats)  # (G, T, K)
-            if lead_target:  # the target's own crossing (at each follower's height) leads too
-                c_k = np.broadcast_to(centre[:, :, None, :], pts.shape)
-                inside = inside | self._hard_hits(c_k, ctx.z_f, near, threats)
             soon = inside[:, tau <= self.route_block_s].any(axis=1)  # (G, K)
             first_in = np.argmax(inside, axis=1)  # (G, K)
             after = (np.arange(tau.size)[None, :, None] > first_in[:, None, :]) & ~inside
@@ -939,12 +635,7 @@ class RingGuidance:
             t_e = np.maximum(tau[j_e[gi, ki]], self.dt_s)
         d = goal - pm[gi, ki]
         dist = np.hypot(d[:, 0], d[:, 1])
-        if self.hill_contour:
-            # (flying the way's own length in the time left, path_m / t_e, instead of the 1.25
-            # allowance: paper-4uav noise 0 PTTR .918 -> .903 at alpha 0.8, so not used)
-            d, _path_m = self._contour_around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
-        else:
-            d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
+        d = self._around(ctx, pm[gi, ki], goal, ctx.z_f[gi, ki], d)
         need = np.maximum(1.25 * dist / t_e, np.hypot(ff[gi, ki, 0], ff[gi, ki, 1]))
         need = np.minimum(need, ctx.v_max[gi, ki])
         out = vd.copy()
@@ -1005,94 +696,6 @@ class RingGuidance:
             assert best is not None
             out[i] = best - start[i]
         return out
-
-    def _contour_around(
-        self, ctx: _Ctx, start: FloatArray, goal: FloatArray, z: FloatArray, d: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """:meth:`_around`'s contract, as a crossing planner (``hill_contour``): where the first
-        hill in the way blocks ``start`` -> ``goal`` (L, 2) at heights ``z`` (L,), its section
-        at the follower's height grown by the margin and ``contour_pad_m`` is sampled as a
-        convex polygon; each side's shortest way round is tangent leg + contour arc + tangent
-        leg (a contour point is visible from a point on the outer side of its tangent line),
-        a side whose arc meets G >= G_TH less the buffer or another grown hill costing 1e4 m;
-        the follower flies to the tangent point of the shorter side, and once there (within
-        150 m) along the contour, two samples ahead, so it hugs the hill round to the exit
-        point instead of re-choosing its side every step. ``d`` (L, 2): the straight
-        directions, kept where nothing is in the way. Also returns each way's length (L,) m:
-        the chosen side's, or the straight distance."""
-        threats = ctx.threats
-        length = np.hypot(d[:, 0], d[:, 1])
-        blocked = threats.segment_blocked(np.column_stack([start, z]), np.column_stack([goal, z]))
-        if not blocked.any():
-            return d, length
-        out = d.copy()
-        n_s = self.contour_samples
-        ang = np.linspace(0.0, 2.0 * np.pi, n_s, endpoint=False)
-        cu, su = np.cos(ang), np.sin(ang)
-        c_all = threats.hard_center_m
-        for i in np.flatnonzero(blocked):  # few followers detour at once
-            seg = goal[i] - start[i]
-            _, valid = threats.section_shape(np.asarray(z[i]))
-            c = c_all[:, :2]
-            t = np.clip(((c - start[i]) @ seg) / max(float(seg @ seg), 1e-9), 0.0, 1.0)
-            closest = start[i] + t[:, None] * seg
-            f = threats.grown_f_xy(closest, np.full(len(c), z[i]), self.margin_m)
-            hit = np.flatnonzero(valid & (np.diagonal(f) >= 0.0))
-            if hit.size == 0:
-                continue
-            m = hit[np.argmin(t[hit])]
-            dz = (z[i] - c_all[m, 2]) / threats.hard_semi_axes_m[m, 2]
-            scale = np.sqrt(max(1.0 - dz * dz, 0.0))
-            grow = self.margin_m + self.contour_pad_m
-            ax = threats.hard_semi_axes_m[m, 0] * scale + grow
-            by = threats.hard_semi_axes_m[m, 1] * scale + grow
-            cy, sy = np.cos(threats.hard_yaw_rad[m]), np.sin(threats.hard_yaw_rad[m])
-            lx, ly = ax * cu, by * su  # ellipse in the hill's frame, counter-clockwise
-            pts = c[m] + np.column_stack([cy * lx - sy * ly, sy * lx + cy * ly])  # (N, 2)
-            nx, ny = cu / ax, su / by  # outward normals (hill frame)
-            nrm = np.column_stack([cy * nx - sy * ny, sy * nx + cy * ny])
-            seg_len = np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)  # j -> j+1
-            cum = np.r_[0.0, np.cumsum(seg_len)]
-            perim = float(cum[-1])
-            nrm /= np.hypot(nrm[:, 0], nrm[:, 1])[:, None]
-            # a follower already hugging the contour may sit up to the pad inside it
-            vis_s = ((start[i] - pts) * nrm).sum(1) >= -self.contour_pad_m
-            vis_g = ((goal[i] - pts) * nrm).sum(1) >= 0.0
-            leg_s = np.hypot(*(pts - start[i]).T)
-            leg_g = np.hypot(*(pts - goal[i]).T)
-            # points on the contour the follower must not ride: other hills, soft threats
-            bad = np.zeros(n_s, bool)
-            if threats.soft_intensity.size:
-                bad |= threats.soft_g(pts) >= self.g_th - self.soft_buffer
-            if threats.n_hard > 1:
-                others = np.delete(np.arange(threats.n_hard), m)
-                fo = threats.grown_f_xy(pts, np.asarray(z[i]), self.margin_m)[:, others]
-                bad |= np.any(fo >= 0.0, axis=1)
-            jj, kk = np.meshgrid(np.arange(n_s), np.arange(n_s), indexing="ij")
-            ccw = (cum[kk] - cum[jj]) % perim  # (N, N) arc j -> k counter-clockwise (m)
-            # bad samples on the counter-clockwise arc j, j+1, ..., k
-            bc = np.r_[0, np.cumsum(bad)]
-            nb_ccw = np.where(kk >= jj, bc[kk + 1] - bc[jj], bc[-1] - bc[jj] + bc[kk + 1])
-            ok = vis_s[:, None] & vis_g[None, :]
-            base = leg_s[:, None] + leg_g[None, :]
-            best_pt, best_cost, best_len = None, np.inf, 0.0
-            for side in (1, -1):
-                arc, nb = (ccw, nb_ccw) if side > 0 else (ccw.T, nb_ccw.T)
-                cost = np.where(ok, base + arc + 1e4 * (nb > 0), np.inf)
-                j = int(np.argmin(cost))
-                jb, kb = divmod(j, n_s)
-                if float(cost.flat[j]) < best_cost:
-                    best_cost = float(cost.flat[j])
-                    best_len = float(base.flat[j] + arc.flat[j])
-                    on_it = leg_s[jb] < 150.0 and jb != kb
-                    best_pt = pts[(jb + 2 * side) % n_s] if on_it else pts[jb]
-            if best_pt is None:  # no visible pair (start inside the grown contour): keep _around
-                out[i] = self._around(ctx, start[i : i + 1], goal[i : i + 1], z[i : i + 1],
-                                      d[i : i + 1])[0]  # fmt: skip
-                continue
-            out[i] = best_pt - start[i]
-            length[i] = best_len
-        return out, length
 
     def _near_hills(self, ctx: _Ctx, reach: float) -> BoolArray:
         """(G, M1) the hills whose grown ellipse comes within ``reach`` of each target."""

@@ -1028,32 +1028,6 @@ def _mid_step(
     return pm, tgt_m, tgt_w, task, fol, s_n, start
 
 
-def mid_step(
-    p: FloatArray,
-    psi: FloatArray,
-    v: FloatArray,
-    act: BoolArray,
-    assignment: NDArray[np.int64],
-    tgt_p: FloatArray,
-    tgt_v: FloatArray,
-    wind: FloatArray | None,
-    dt: float,
-) -> tuple[
-    FloatArray, FloatArray, FloatArray, BoolArray, NDArray[np.int64], NDArray[np.int64],
-    NDArray[np.int64],
-]:  # fmt: skip
-    """RingGuidance.__call__'s set-up compiled: (UAVs at mid-step (S, 2), flown straight half a
-    step and drifting with ``wind`` (S, 2; None: still air), targets at mid-step (N, 2), their
-    velocities (N, 2; NaN as 0), which UAVs follow a target with a position (S,), the
-    followers ordered by target (F,), each target's follower count (N,) and its first place in
-    that order (N,))."""
-    w = np.zeros((0, 2)) if wind is None else _c(wind)
-    return _mid_step(  # type: ignore[no-any-return]
-        _c(p), _c(psi), _c(v), _cb(act), np.ascontiguousarray(assignment, np.int64),
-        _c(tgt_p), _c(tgt_v), w, wind is not None, float(dt),
-    )  # fmt: skip
-
-
 # ---- RingGuidance._command: desired heading, wanted speed, case, candidates -----------------
 @_jit
 def _wants(
@@ -1620,7 +1594,7 @@ def mid_plan(
     segments: tuple[FloatArray, FloatArray, FloatArray],
     soft: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
 ) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray]:
-    """RingGuidance.__call__ up to its commands compiled: :func:`mid_step`'s set-up (the
+    """RingGuidance.__call__ up to its commands compiled: :func:`_mid_step`'s set-up (the
     arguments up to ``wind`` as its), then the formation planning, every group of targets in one
     call: (RingGuidance._plan_group for each follower count K, ascending: _phase_fit, _hill_gap,
     _hazard, the phase-shift then rotation-rate candidates by :func:`_score`, the continuity,
@@ -2354,8 +2328,6 @@ def warm_up() -> None:
     b2 = np.ones((1, 2), np.bool_)
     soft_tiers(b2, np.zeros(1, np.int64), f2, 1.0, 1.1)
     narrow(b2, b2, f2, f1, np.zeros(1, np.bool_))
-    for wind in (None, f2):
-        mid_step(f3, f1, f1, b1, np.zeros(1, np.int64), f2, f3, wind, 3.0)
     for brake in (None, (f1, f1)):
         wants(b1, f1, f2, f1, f1, f1, f1, brake, f1, 300.0, f2)
     around(f2, f2 + 1.0, f1, f2, (*hills, np.ones((1, 2, 2))), segments, 100.0, soft[:3], 1.0)

@@ -30,10 +30,42 @@ from numpy.typing import NDArray
 
 from gcs.metrics import PTTR_FACTOR, RunLog
 from gcs.mission import Mission
-from gcs.pipeline.ring_route import fly_primitives
 from gcs.threats import ThreatMap
 
 FloatArray = NDArray[np.float64]
+
+
+def fly_primitives(
+    x: FloatArray,
+    psi: FloatArray,
+    v: FloatArray,
+    w: FloatArray,
+    acc: FloatArray,
+    v_lo: FloatArray | float,
+    v_hi: FloatArray | float,
+    wind: tuple[FloatArray | float, FloatArray | float] | None,
+    per: int,
+    h: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Fly states (x (..., 2) m, heading psi rad, airspeed v m/s) at turn rate w (rad/s) and
+    acceleration acc (m/s^2) held for ``per`` sub-steps of ``h`` s, the speed clipped to
+    [v_lo, v_hi] each sub-step, the ground velocity v e(psi) + ``wind`` ((east, north)
+    components broadcastable to psi; None: still air). Returns the end position, heading and
+    speed and the sub-step points (..., per, 2): the flyable witness's flight."""
+    pts = np.empty(psi.shape + (per, 2))
+    x = np.broadcast_to(x, psi.shape + (2,)).copy()
+    for i in range(per):
+        v = np.clip(v + acc * h, v_lo, v_hi)
+        psi = psi + w * h
+        gx = v * np.cos(psi)
+        gy = v * np.sin(psi)
+        if wind is not None:
+            gx = gx + wind[0]
+            gy = gy + wind[1]
+        x[..., 0] += h * gx
+        x[..., 1] += h * gy
+        pts[..., i, :] = x
+    return x, psi, v, pts
 
 
 @dataclass(frozen=True)
