@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import wait_for
 
 from gcs.dialect import mavlink as mav
 from gcs.link import Link, ScanAssembler, bound_address, open_link
@@ -235,23 +236,36 @@ def test_command_ack_rules(harness: Harness, mission: Mission) -> None:
 
 
 def test_gcs_failsafe_loiters_and_resumes_with_commands(mission: Mission) -> None:
-    h = Harness(mission, speedup=20.0, seed=1, gcs_timeout_s=0.3).start()
+    """ArduPlane's GCS failsafe: a vehicle that never heard a GCS does not loiter however long
+    it goes on; one that heard a HEARTBEAT and then none for ``gcs_timeout_s`` (wall time)
+    loiters, and only the one then commanded resumes. Every wait is on a condition with a
+    deadline: the failsafe's clock is the wall's, so a loaded machine must only slow the test."""
+    h = Harness(mission, speedup=20.0, seed=1, gcs_timeout_s=1.0).start()
     try:
         assert h.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 4)
-        k = h.fleet.world.kinematics
-        # no GCS heard yet: no failsafe
-        h.collect(0.5)
+        fleet = h.fleet
+        k = fleet.world.kinematics
+        # no GCS heard yet: no failsafe after twice its timeout, with the fleet stepping
+        t0 = fleet.world.time_s
+        h.collect(2.0)
+        wait_for(lambda: fleet.world.time_s > t0, 30.0, "the fleet's clock to advance")
         assert not k.loitering.any()
-        h.link.send(gcs_heartbeat())  # to every vehicle
-        h.collect(0.1)
-        assert not k.loitering.any()
-        h.collect(0.6)  # no more heartbeats: failsafe
-        assert k.loitering.all()
-        assert all(v.failsafe for v in h.fleet.vehicles)
+        assert all(v.failsafe_events == 0 for v in fleet.vehicles)
+        h.link.send(gcs_heartbeat())  # to every vehicle, then silence: failsafe
+        wait_for(
+            lambda: all(v.gcs_last_hb_wall is not None for v in fleet.vehicles),
+            30.0, "every vehicle to hear the GCS",
+        )  # fmt: skip
+        wait_for(
+            lambda: k.loitering.all() and all(v.failsafe for v in fleet.vehicles),
+            30.0, "every vehicle's GCS failsafe",
+        )  # fmt: skip
+        assert all(v.failsafe_events == 1 for v in fleet.vehicles)
         h.link.send(gcs_heartbeat())
         h.link.send(cmd_change_heading(3, 1, 10.0))
-        assert h.ack(3, mav.MAV_CMD_GUIDED_CHANGE_HEADING) == mav.MAV_RESULT_ACCEPTED
-        assert not k.loitering[2]
+        assert h.ack(3, mav.MAV_CMD_GUIDED_CHANGE_HEADING, 30.0) == mav.MAV_RESULT_ACCEPTED
+        assert not k.loitering[2]  # the commanded one flies its heading again
+        assert k.loitering[[0, 1, 3]].all()  # the others loiter until commanded
     finally:
         h.close()
 
