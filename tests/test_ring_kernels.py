@@ -426,7 +426,7 @@ def test_building_the_stage_warms_the_ring_kernels_up() -> None:
     Pipeline(m)
     names = ("_score", "_hard_hits", "_soft_peak", "_phase_sums", "_slots", "_route_exits",
              "_response_paths", "_separation_rows", "_separation", "_soft_tiers",
-             "_narrow", "_mid_step", "_wants", "_around", "_plan_rows", "_fly_rows",
+             "_narrow", "_wants", "_around", "_plan_rows", "_fly_rows",
              "_chosen", "_filters", "_mid_plan", "_command", "_either_turn")  # fmt: skip
     dispatchers = [getattr(ring_kernels, n) for n in names]
     before = [len(d.signatures) for d in dispatchers]
