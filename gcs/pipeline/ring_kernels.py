@@ -1298,20 +1298,13 @@ def _plan(
                 beta[gi, i] = math.atan2(pm[u, 1] - tg_m[gi, 1], pm[u, 0] - tg_m[gi, 0])
         # _phase_fit: the label cycle of the best circular fit and the formation's phase
         uav_o, _beta_o, z = _phase_sums(beta, uav, dpsi)
-        if w_len > 0.0:  # RingGuidance.phase_weight_m: far followers weigh less
-            w_o = np.empty((n_g, k))
-            for gi in range(n_g):
-                for i in range(k):
-                    u = uav_o[gi, i]
-                    d_i = math.hypot(pm[u, 0] - tg_m[gi, 0], pm[u, 1] - tg_m[gi, 1])
-                    w_o[gi, i] = 1.0 / (1.0 + max(d_i - r - r_th, 0.0) / w_len)
-            z = _weighted_sums(_beta_o, w_o, dpsi)
-        if lead_m > 0.0:  # RingGuidance.phase_lead_m: an incoming follower weighs more
+        if w_len > 0.0 or lead_m > 0.0:  # RingGuidance._phase_fit's one weight array:
+            # phase_lead_m (an incoming follower weighs more) times phase_weight_m's factor
             w_o = np.empty((n_g, k))
             for gi in range(n_g):
                 t = group[gi]
-                leading = True
-                if lead_once and memory.shape[1] > 3:  # phase_lead_once: until formed once
+                leading = lead_m > 0.0
+                if leading and lead_once and memory.shape[1] > 3:  # until formed once
                     formed = memory[t, 3] > 0.0
                     leading = not formed
                     near_all = True
